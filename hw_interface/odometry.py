@@ -1,0 +1,332 @@
+"""ODOMETRY (#331) <-> controller state estimate.
+
+The controller state is ``x = (r_enu [m], v_enu [m/s], q_enu_flu, omega_flu [rad/s])``,
+shape ``(13,)``, with ``q_enu_flu = (qw, qx, qy, qz)`` rotating body FLU into
+world ENU. MAVLink ODOMETRY carries position in ``frame_id`` (we accept only
+MAV_FRAME_LOCAL_NED), the attitude ``q_ned_frd``, velocity in ``child_frame_id``
+(MAV_FRAME_BODY_FRD or MAV_FRAME_LOCAL_NED) and body FRD angular rates.
+
+:func:`decode_odometry` checks one message on its own; :class:`OdometryFilter`
+adds the checks that need history (sender, time order, estimator resets) and is
+what the service should use.
+"""
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from hw_interface import frames
+from hw_interface._mavlink import mavlink
+from hw_interface.reject import RejectReason
+
+__all__ = [
+    "DEFAULT_QUATERNION_TOLERANCE",
+    "OdometryFilter",
+    "RejectReason",
+    "Rejected",
+    "StateEstimate",
+    "decode_odometry",
+    "encode_odometry",
+]
+
+DEFAULT_QUATERNION_TOLERANCE = 1e-2
+"""Maximum accepted | |q| - 1 |. ODOMETRY floats are float32, so a correct
+sender's norm error is ~1e-7; 1e-2 only catches corrupted or garbage attitudes."""
+
+STATE_DIM = 13
+
+_ODOMETRY_REASONS = (
+    RejectReason.WRONG_FRAME,
+    RejectReason.NON_FINITE,
+    RejectReason.BAD_QUATERNION,
+    RejectReason.TIME_BACKWARDS,
+    RejectReason.ESTIMATOR_RESET,
+    RejectReason.WRONG_SYSTEM,
+)
+
+_VELOCITY_FRAMES = {
+    "body": mavlink.MAV_FRAME_BODY_FRD,
+    "local": mavlink.MAV_FRAME_LOCAL_NED,
+}
+
+
+@dataclass(frozen=True)
+class StateEstimate:
+    """A validated state estimate in controller frames.
+
+    Attributes
+    ----------
+    time_s : float
+        Vehicle estimator time (ODOMETRY ``time_usec`` / 1e6) [s].
+    x : numpy.ndarray, shape (13,)
+        ``(r_enu [m], v_enu [m/s], q_enu_flu (qw, qx, qy, qz), omega_flu [rad/s])``,
+        unit quaternion; read-only.
+    reset_counter : int
+        Estimator reset counter from the message.
+    """
+
+    time_s: float
+    x: np.ndarray
+    reset_counter: int
+
+    def __post_init__(self) -> None:
+        x = np.array(self.x, dtype=float)
+        if x.shape != (STATE_DIM,):
+            raise ValueError(f"x must have shape ({STATE_DIM},), got {x.shape}")
+        # frozen only stops attribute assignment; also freeze the buffer.
+        x.setflags(write=False)
+        object.__setattr__(self, "x", x)
+
+
+@dataclass(frozen=True)
+class Rejected:
+    """A message that must not reach the controller, and why."""
+
+    reason: RejectReason
+    detail: str
+
+
+def _require_odometry(msg: mavlink.MAVLink_message) -> None:
+    if msg.get_type() != "ODOMETRY":
+        raise TypeError(f"expected an ODOMETRY message, got {msg.get_type()}")
+
+
+def decode_odometry(
+    msg: mavlink.MAVLink_odometry_message,
+    quaternion_tolerance: float = DEFAULT_QUATERNION_TOLERANCE,
+) -> StateEstimate | Rejected:
+    """Convert one ODOMETRY message to a :class:`StateEstimate`, or reject it.
+
+    Only checks that need no history: frames, finiteness and quaternion norm.
+    A quaternion within tolerance is renormalised.
+
+    Parameters
+    ----------
+    msg : MAVLink_odometry_message
+    quaternion_tolerance : float
+        Maximum accepted | |q| - 1 |.
+
+    Returns
+    -------
+    StateEstimate or Rejected
+        Rejected with WRONG_FRAME, NON_FINITE or BAD_QUATERNION.
+
+    Raises
+    ------
+    TypeError
+        If ``msg`` is not an ODOMETRY message (a programming error, not bad data).
+    """
+    _require_odometry(msg)
+    if msg.frame_id != mavlink.MAV_FRAME_LOCAL_NED or msg.child_frame_id not in (
+        mavlink.MAV_FRAME_BODY_FRD,
+        mavlink.MAV_FRAME_LOCAL_NED,
+    ):
+        return Rejected(
+            RejectReason.WRONG_FRAME,
+            f"frame_id={msg.frame_id} child_frame_id={msg.child_frame_id}; expected "
+            f"frame_id=MAV_FRAME_LOCAL_NED and child_frame_id MAV_FRAME_BODY_FRD or LOCAL_NED",
+        )
+
+    pos_ned_m = np.array([msg.x, msg.y, msg.z], dtype=float)
+    q_ned_frd = np.array(msg.q, dtype=float)
+    vel_child_m_s = np.array([msg.vx, msg.vy, msg.vz], dtype=float)
+    omega_frd_rad_s = np.array([msg.rollspeed, msg.pitchspeed, msg.yawspeed], dtype=float)
+    values = np.concatenate([pos_ned_m, q_ned_frd, vel_child_m_s, omega_frd_rad_s])
+    if not np.all(np.isfinite(values)):
+        return Rejected(RejectReason.NON_FINITE, f"non-finite field in {values.tolist()}")
+
+    q_norm = float(np.linalg.norm(q_ned_frd))
+    if abs(q_norm - 1.0) > quaternion_tolerance:
+        return Rejected(
+            RejectReason.BAD_QUATERNION,
+            f"|q| = {q_norm:.6g}, tolerance {quaternion_tolerance:g}",
+        )
+    q_ned_frd = q_ned_frd / q_norm
+
+    if msg.child_frame_id == mavlink.MAV_FRAME_BODY_FRD:
+        vel_ned_m_s = frames.quat_rotate(q_ned_frd, vel_child_m_s)
+    else:
+        vel_ned_m_s = vel_child_m_s
+
+    x = np.concatenate(
+        [
+            frames.ned_to_enu(pos_ned_m),
+            frames.ned_to_enu(vel_ned_m_s),
+            frames.q_ned_frd_to_q_enu_flu(q_ned_frd),
+            frames.frd_to_flu(omega_frd_rad_s),
+        ]
+    )
+    return StateEstimate(time_s=msg.time_usec * 1e-6, x=x, reset_counter=msg.reset_counter)
+
+
+@dataclass
+class OdometryFilter:
+    """Stateful ODOMETRY gate: nothing rejected ever reaches the controller.
+
+    Adds to :func:`decode_odometry`: the sender must be ``vehicle_system_id``
+    (WRONG_SYSTEM), ``time_usec`` must strictly increase over the last accepted
+    message (TIME_BACKWARDS), and a change of ``reset_counter`` is reported once
+    as ESTIMATOR_RESET (the state jumped; the caller should enter failsafe)
+    after which messages with the new counter are accepted again.
+
+    Parameters
+    ----------
+    vehicle_system_id : int
+        MAVLink system id of the vehicle whose estimator we trust.
+    quaternion_tolerance : float
+        See :func:`decode_odometry`.
+    """
+
+    vehicle_system_id: int
+    quaternion_tolerance: float = DEFAULT_QUATERNION_TOLERANCE
+    accepted_count: int = field(default=0, init=False)
+    _reject_counts: dict[RejectReason, int] = field(init=False, repr=False)
+    _last_time_usec: int | None = field(default=None, init=False, repr=False)
+    _reset_counter: int | None = field(default=None, init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.vehicle_system_id <= 255:
+            raise ValueError(f"vehicle_system_id must be in 1..255, got {self.vehicle_system_id}")
+        if not self.quaternion_tolerance > 0:
+            raise ValueError(f"quaternion_tolerance must be > 0, got {self.quaternion_tolerance}")
+        self._reject_counts = dict.fromkeys(_ODOMETRY_REASONS, 0)
+
+    @property
+    def reject_counts(self) -> dict[RejectReason, int]:
+        """Number of rejected messages per reason (a copy)."""
+        return dict(self._reject_counts)
+
+    @property
+    def last_accepted_time_s(self) -> float | None:
+        """Estimator time of the last accepted message [s], None before the first."""
+        return None if self._last_time_usec is None else self._last_time_usec * 1e-6
+
+    def process(self, msg: mavlink.MAVLink_odometry_message) -> StateEstimate | Rejected:
+        """Validate one received ODOMETRY message.
+
+        Parameters
+        ----------
+        msg : MAVLink_odometry_message
+            As returned by :meth:`hw_interface.link.MavlinkLink.poll`.
+
+        Returns
+        -------
+        StateEstimate or Rejected
+        """
+        result = self._check(msg)
+        if isinstance(result, Rejected):
+            self._reject_counts[result.reason] += 1
+        else:
+            self.accepted_count += 1
+        return result
+
+    def _check(self, msg: mavlink.MAVLink_odometry_message) -> StateEstimate | Rejected:
+        _require_odometry(msg)
+        if msg.get_srcSystem() != self.vehicle_system_id:
+            return Rejected(
+                RejectReason.WRONG_SYSTEM,
+                f"from system {msg.get_srcSystem()}, vehicle is {self.vehicle_system_id}",
+            )
+        decoded = decode_odometry(msg, self.quaternion_tolerance)
+        if isinstance(decoded, Rejected):
+            return decoded
+        if self._last_time_usec is not None and msg.time_usec <= self._last_time_usec:
+            return Rejected(
+                RejectReason.TIME_BACKWARDS,
+                f"time_usec {msg.time_usec} <= last accepted {self._last_time_usec}",
+            )
+        if self._reset_counter is not None and msg.reset_counter != self._reset_counter:
+            previous = self._reset_counter
+            self._reset_counter = msg.reset_counter
+            return Rejected(
+                RejectReason.ESTIMATOR_RESET,
+                f"reset_counter {previous} -> {msg.reset_counter}",
+            )
+        self._reset_counter = msg.reset_counter
+        self._last_time_usec = msg.time_usec
+        return decoded
+
+
+def encode_odometry(
+    mav: mavlink.MAVLink,
+    time_s: float,
+    x: np.ndarray,
+    velocity_frame: Literal["body", "local"] = "body",
+    reset_counter: int = 0,
+) -> mavlink.MAVLink_odometry_message:
+    """Build an ODOMETRY message from a controller-frame state (vehicle/SITL side).
+
+    Parameters
+    ----------
+    mav : pymavlink MAVLink
+        Protocol object of the sending link (``MavlinkLink.mav``).
+    time_s : float
+        Estimator time [s], sent as ``time_usec``.
+    x : array_like, shape (13,)
+        ``(r_enu, v_enu, q_enu_flu, omega_flu)``; the quaternion is renormalised.
+    velocity_frame : {"body", "local"}
+        Send velocity in body FRD (child_frame_id MAV_FRAME_BODY_FRD, what PX4
+        sends) or in local NED (child_frame_id MAV_FRAME_LOCAL_NED).
+    reset_counter : int
+        Estimator reset counter, 0..255.
+
+    Returns
+    -------
+    MAVLink_odometry_message
+        Covariances are marked unknown (NaN first element, per the spec).
+
+    Raises
+    ------
+    ValueError
+        On a wrong shape, non-finite value, zero quaternion, negative time,
+        unknown ``velocity_frame`` or out-of-range ``reset_counter``.
+    """
+    state = np.asarray(x, dtype=float)
+    if state.shape != (STATE_DIM,):
+        raise ValueError(f"x must have shape ({STATE_DIM},), got {state.shape}")
+    if not np.all(np.isfinite(state)):
+        raise ValueError(f"x must be finite, got {state.tolist()}")
+    if not (np.isfinite(time_s) and time_s >= 0):
+        raise ValueError(f"time_s must be finite and >= 0, got {time_s}")
+    if velocity_frame not in _VELOCITY_FRAMES:
+        raise ValueError(f"velocity_frame must be 'body' or 'local', got {velocity_frame!r}")
+    if not 0 <= reset_counter <= 255:
+        raise ValueError(f"reset_counter must be in 0..255, got {reset_counter}")
+
+    pos_enu_m, vel_enu_m_s = state[0:3], state[3:6]
+    q_enu_flu, omega_flu_rad_s = state[6:10], state[10:13]
+    q_norm = np.linalg.norm(q_enu_flu)
+    if q_norm < 1e-6:
+        raise ValueError("q_enu_flu must be non-zero")
+    q_enu_flu = q_enu_flu / q_norm
+
+    if velocity_frame == "body":
+        vel_flu_m_s = frames.quat_rotate(frames.quat_conjugate(q_enu_flu), vel_enu_m_s)
+        vel_child_m_s = frames.flu_to_frd(vel_flu_m_s)
+    else:
+        vel_child_m_s = frames.enu_to_ned(vel_enu_m_s)
+    pos_ned_m = frames.enu_to_ned(pos_enu_m)
+    q_ned_frd = frames.q_enu_flu_to_q_ned_frd(q_enu_flu)
+    omega_frd_rad_s = frames.flu_to_frd(omega_flu_rad_s)
+    unknown_covariance = [float("nan")] + [0.0] * 20
+
+    return mav.odometry_encode(
+        time_usec=int(round(time_s * 1e6)),
+        frame_id=mavlink.MAV_FRAME_LOCAL_NED,
+        child_frame_id=_VELOCITY_FRAMES[velocity_frame],
+        x=pos_ned_m[0],
+        y=pos_ned_m[1],
+        z=pos_ned_m[2],
+        q=q_ned_frd.tolist(),
+        vx=vel_child_m_s[0],
+        vy=vel_child_m_s[1],
+        vz=vel_child_m_s[2],
+        rollspeed=omega_frd_rad_s[0],
+        pitchspeed=omega_frd_rad_s[1],
+        yawspeed=omega_frd_rad_s[2],
+        pose_covariance=unknown_covariance,
+        velocity_covariance=unknown_covariance,
+        reset_counter=reset_counter,
+        estimator_type=mavlink.MAV_ESTIMATOR_TYPE_UNKNOWN,
+    )
