@@ -1,0 +1,16 @@
+# Table IV: regulation through the aperture, cost (36) with terminal weight 10.
+# N in {25, 35} and Q_v in {0.02, 0.05} are the Table VI settings (override with --set).
+name: aperture
+dt_s: 0.02
+horizon: 25
+weights:
+  position: [1, 1, 1]
+  velocity: [0.02, 0.02, 0.02]
+  attitude: [0.01, 0.01, 0.01]
+  angular_rate: [0.01, 0.01, 0.01]
+  input: [0.5, 0.5, 0.5, 0.5]
+terminal_weight_factor: 10.0
+prox_regularisation: 0.01
+param_deviation_max: [0.02, 0.02, 0.01, 0.1]
+gains: riccati
+tube_cap_fraction: 0.5

@@ -1,0 +1,77 @@
+"""Compile CasADi functions to C once, cache the shared library, call it into numpy buffers.
+
+The C source is generated on every start (milliseconds) and hashed; the library is built
+only when no library of that hash is cached yet. Without a C compiler the CasADi virtual
+machine runs the same functions (about ten times slower), and a log line says so.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import os
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+
+def cache_dir() -> Path:
+    root = os.environ.get("FLIGHTCTL_CACHE_DIR") or Path.home() / ".cache" / "flightctl"
+    path = Path(root)
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def compile_functions(functions: list[ca.Function], name: str) -> dict[str, ca.Function]:
+    """Return the functions by name, backed by a compiled library when a compiler exists."""
+    compiler = shutil.which(os.environ.get("CC", "gcc")) or shutil.which("cc")
+    if compiler is None or os.environ.get("FLIGHTCTL_NO_CODEGEN"):
+        log.warning("no C compiler (or FLIGHTCTL_NO_CODEGEN set): running %s in the CasADi "
+                    "virtual machine, expect about ten times slower linearisation", name)
+        return {f.name(): f for f in functions}
+    with tempfile.TemporaryDirectory() as tmp:
+        gen = ca.CodeGenerator(f"{name}.c", {"with_header": False})
+        for f in functions:
+            gen.add(f)
+        source_path = Path(gen.generate(tmp + os.sep))
+        source = source_path.read_bytes()
+        digest = hashlib.sha256(source + compiler.encode()).hexdigest()[:16]
+        library = cache_dir() / f"{name}_{digest}.so"
+        if not library.exists():
+            log.info("compiling %s to C (once per machine, cached in %s)", name, library)
+            partial = library.with_suffix(f".{os.getpid()}.tmp")
+            subprocess.run([compiler, "-O2", "-fPIC", "-shared", "-o", str(partial),
+                            str(source_path), "-lm"], check=True, capture_output=True)
+            os.replace(partial, library)  # atomic: parallel workers never load a partial file
+    return {f.name(): ca.external(f.name(), str(library)) for f in functions}
+
+
+class BufferedCall:
+    """A CasADi function bound to preallocated numpy arrays: one call, no conversions.
+
+    CasADi stores matrices column-major, so a (rows, cols) output lands in a numpy array of
+    shape (cols, rows); `outputs[i]` are those raw arrays and callers take views of them.
+    """
+
+    def __init__(self, function: ca.Function):
+        self.inputs = [np.zeros((function.size_in(i)[1], function.size_in(i)[0]))
+                       for i in range(function.n_in())]
+        self.outputs = [np.zeros((function.size_out(i)[1], function.size_out(i)[0]))
+                        for i in range(function.n_out())]
+        for i in range(function.n_out()):
+            if function.sparsity_out(i).nnz() != function.numel_out(i):
+                raise ValueError(f"{function.name()} output {i} is sparse: densify it")
+        self._buffer, self._eval = function.buffer()
+        for i, arr in enumerate(self.inputs):
+            self._buffer.set_arg(i, memoryview(arr))
+        for i, arr in enumerate(self.outputs):
+            self._buffer.set_res(i, memoryview(arr))
+
+    def __call__(self) -> None:
+        self._eval()

@@ -1,0 +1,274 @@
+"""Validated, frozen configuration loaded from YAML.
+
+Every field declares its unit and allowed range in its metadata; the loader rejects an
+unknown key, a missing key, a wrong type or an out-of-range value with one message that
+names the file, the key and what was expected.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+CONFIG_DIR = Path(__file__).resolve().parent.parent / "config"
+
+
+class ConfigError(ValueError):
+    """A configuration file does not match its schema."""
+
+
+def spec(lo: float | None = None, hi: float | None = None, unit: str = "", doc: str = "",
+         default: Any = dataclasses.MISSING, length: int | None = None, choices: tuple = ()):
+    """A dataclass field with its unit, allowed range [lo, hi] and, for lists, its length."""
+    meta = {"lo": lo, "hi": hi, "unit": unit, "doc": doc, "length": length, "choices": choices}
+    if isinstance(default, list | dict):
+        return field(default_factory=lambda d=default: type(d)(d), metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+def _expected(meta: dict, kind: str) -> str:
+    parts = [kind]
+    if meta.get("length"):
+        parts.append(f"of length {meta['length']}")
+    lo, hi = meta.get("lo"), meta.get("hi")
+    if lo is not None or hi is not None:
+        parts.append(f"in [{'-inf' if lo is None else lo}, {'inf' if hi is None else hi}]")
+    if meta.get("choices"):
+        parts.append("one of " + ", ".join(map(str, meta["choices"])))
+    if meta.get("unit"):
+        parts.append(f"({meta['unit']})")
+    return " ".join(parts)
+
+
+def _check_number(value: Any, meta: dict, where: str, kind: str, integer: bool = False):
+    if isinstance(value, str) and not integer:
+        # PyYAML follows YAML 1.1, which reads 1.0e6 (no exponent sign) as a string.
+        try:
+            value = float(value)
+        except ValueError:
+            pass
+    ok = isinstance(value, int | float) and not isinstance(value, bool)
+    if integer:
+        ok = isinstance(value, int) and not isinstance(value, bool)
+    if not ok or not math.isfinite(float(value)):
+        raise ConfigError(f"{where}: expected {_expected(meta, kind)}, got {value!r}")
+    lo, hi = meta.get("lo"), meta.get("hi")
+    if (lo is not None and value < lo) or (hi is not None and value > hi):
+        raise ConfigError(f"{where}: expected {_expected(meta, kind)}, got {value!r}")
+    return int(value) if integer else float(value)
+
+
+def _convert(value: Any, tp: Any, meta: dict, where: str) -> Any:
+    origin = typing.get_origin(tp)
+    if dataclasses.is_dataclass(tp):
+        if not isinstance(value, dict):
+            raise ConfigError(f"{where}: expected a mapping of {tp.__name__} fields, got {value!r}")
+        return from_mapping(tp, value, f"{where}.")
+    if origin in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        if value is None:
+            return None
+        return _convert(value, args[0], meta, where)
+    if tp is float:
+        return _check_number(value, meta, where, "a number")
+    if tp is int:
+        return _check_number(value, meta, where, "an integer", integer=True)
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{where}: expected true or false, got {value!r}")
+        return value
+    if tp is str:
+        if not isinstance(value, str) or (meta.get("choices") and value not in meta["choices"]):
+            raise ConfigError(f"{where}: expected {_expected(meta, 'a string')}, got {value!r}")
+        return value
+    if origin is tuple:
+        (item_tp, *_rest) = typing.get_args(tp)
+        if not isinstance(value, list | tuple) or (
+            meta.get("length") and len(value) != meta["length"]
+        ):
+            kind = "a list of " + ("numbers" if item_tp is float else item_tp.__name__)
+            raise ConfigError(f"{where}: expected {_expected(meta, kind)}, got {value!r}")
+        return tuple(_convert(v, item_tp, meta, f"{where}[{i}]") for i, v in enumerate(value))
+    raise TypeError(f"unsupported config type {tp!r} at {where}")
+
+
+def from_mapping(cls: type, data: dict, where: str):
+    """Build the frozen dataclass `cls` from `data`.
+
+    `where` is "<file>: " for a whole file, "<file>: outer." for a nested mapping; it
+    prefixes the key in every error message, e.g. "config/x.yaml: weights.position".
+    """
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        raise ConfigError(f"{where}{unknown[0]}: unknown key (allowed: {', '.join(fields)})")
+    values = {}
+    for name, f in fields.items():
+        key = f"{where}{name}"
+        if name not in data:
+            has_default = (f.default is not dataclasses.MISSING
+                           or f.default_factory is not dataclasses.MISSING)
+            if has_default:
+                continue
+            raise ConfigError(f"{key}: missing key, expected {_expected(f.metadata, 'a value')}")
+        values[name] = _convert(data[name], hints[name], dict(f.metadata), key)
+    return cls(**values)
+
+
+def load_yaml(path: Path) -> dict:
+    try:
+        with open(path) as fh:
+            data = yaml.safe_load(fh)
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: file not found") from None
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{path}: not valid YAML: {exc}") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: expected a mapping at the top level")
+    return data
+
+
+def resolve(name_or_path: str | Path, folder: str) -> Path:
+    """A config name (`iris_sim`) resolves to `config/<folder>/<name>.yaml`; a path is a path."""
+    text = str(name_or_path)
+    if text.endswith((".yaml", ".yml")) or "/" in text:
+        return Path(text).expanduser().resolve()
+    return CONFIG_DIR / folder / f"{text}.yaml"
+
+
+# ---------------------------------------------------------------------------------------------
+# Vehicle (Table II)
+
+
+@dataclass(frozen=True)
+class Rotor:
+    angle_deg: float = spec(-360, 360, "deg", "rotor arm direction in the body FLU x-y plane")
+    spin: str = spec(choices=("ccw", "cw"), doc="rotation seen from above; the reaction "
+                                                "torque on the body is opposite")
+
+
+@dataclass(frozen=True)
+class VehicleConfig:
+    """Quadrotor physical parameters: nominal values p_c and the fixed ones."""
+
+    name: str = spec(doc="vehicle name")
+    mass_robot_kg: float = spec(0.05, 50, "kg", "m_r, mass without payload")
+    payload_mass_kg: float = spec(0, 20, "kg", "m_p, nominal payload mass")
+    com_offset_m: tuple[float, ...] = spec(-1, 1, "m", "g_C, nominal CoM offset in body FLU",
+                                           length=3)
+    inertia_kg_m2: tuple[float, ...] = spec(1e-5, 10, "kg m^2", "Ixx, Iyy, Izz", length=3)
+    payload_offset_z_m: float = spec(-1, 1, "m", "d_z, payload position below the centre")
+    thrust_coefficient: float = spec(1e-9, 1e-2, "N/(rad/s)^2", "k_f")
+    moment_ratio_m: float = spec(0, 1, "m", "k_m, rotor drag torque per unit thrust")
+    arm_length_m: float = spec(0.01, 5, "m", "l, centre to rotor axis")
+    rotor_speed_min_rad_s: float = spec(0, 1e5, "rad/s")
+    rotor_speed_max_rad_s: float = spec(1, 1e5, "rad/s")
+    input_scale_rad2_s2: float = spec(1, 1e9, "(rad/s)^2",
+                                      "u = rotor speed^2 / scale, so u is O(1) at hover")
+    rotors: tuple[Rotor, ...] = spec(length=4, doc="rotor layout, in input order")
+    gravity_m_s2: float = spec(9, 10.5, "m/s^2", default=9.81)
+
+    def __post_init__(self):
+        if self.rotor_speed_max_rad_s <= self.rotor_speed_min_rad_s:
+            raise ConfigError(f"vehicle {self.name}: rotor_speed_max_rad_s must exceed "
+                              f"rotor_speed_min_rad_s")
+        if self.hover_input >= self.input_max:
+            raise ConfigError(f"vehicle {self.name}: hover needs {self.hover_input:.3f} per "
+                              f"rotor, above the maximum {self.input_max:.3f}")
+
+    @property
+    def mass_kg(self) -> float:
+        return self.mass_robot_kg + self.payload_mass_kg
+
+    @property
+    def nominal_params(self) -> tuple[float, float, float, float]:
+        """p_c = (gx, gy, gz, m_p)."""
+        return (*self.com_offset_m, self.payload_mass_kg)
+
+    @property
+    def input_min(self) -> float:
+        return self.rotor_speed_min_rad_s**2 / self.input_scale_rad2_s2
+
+    @property
+    def input_max(self) -> float:
+        return self.rotor_speed_max_rad_s**2 / self.input_scale_rad2_s2
+
+    @property
+    def hover_input(self) -> float:
+        """u_h = m g / (4 k_f), in input units, with the nominal parameters."""
+        return (self.mass_kg * self.gravity_m_s2
+                / (4 * self.thrust_coefficient * self.input_scale_rad2_s2))
+
+
+# ---------------------------------------------------------------------------------------------
+# Controller (Tables III and IV)
+
+
+@dataclass(frozen=True)
+class Weights:
+    """Diagonal least-squares weights of the cost (35)/(36)."""
+
+    position: tuple[float, ...] = spec(0, 1e6, "1/m^2", "Q_r diagonal", length=3)
+    velocity: tuple[float, ...] = spec(0, 1e6, "s^2/m^2", "Q_v diagonal", length=3)
+    attitude: tuple[float, ...] = spec(0, 1e6, "", "Q_q diagonal on (q q_d^-1)_v", length=3)
+    angular_rate: tuple[float, ...] = spec(0, 1e6, "s^2/rad^2", "Q_w diagonal", length=3)
+    input: tuple[float, ...] = spec(1e-9, 1e6, "1/u^2", "Q_u diagonal (positive)", length=4)
+
+
+@dataclass(frozen=True)
+class QPSettings:
+    eps_abs: float = spec(1e-14, 1e-2, "", "ProxQP absolute tolerance", default=1e-8)
+    max_iter: int = spec(1, 100000, "", "iteration bound of one feedback solve", default=200)
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    name: str = spec(doc="settings name")
+    dt_s: float = spec(1e-3, 1.0, "s", "OCP step delta_t")
+    horizon: int = spec(2, 200, "", "N, number of OCP stages")
+    weights: Weights = spec(doc="cost weights")
+    terminal_weight_factor: float = spec(0, 1e6, "", "l_N = factor * l_x")
+    prox_regularisation: float = spec(1e-9, 1e3, "", "varrho of Remark 4")
+    param_deviation_max: tuple[float, ...] = spec(0, 10, "m, m, m, kg",
+                                                  "Delta p_max of (gx, gy, gz, m_p)", length=4)
+    gains: str = spec(choices=("riccati", "kkt-lu"), default="riccati",
+                      doc="route to the MPC gains")
+    task_tubes: bool = spec(default=False, doc="tighten h(x,u) by its tube rho^h too")
+    tube_cap_fraction: float = spec(0, 1, "", "rho <= fraction * min(u_h - u_min, u_max - u_h)",
+                                    default=0.5)
+    qp: QPSettings = spec(default=QPSettings(), doc="feedback QP solver settings")
+
+
+def load_vehicle(name_or_path: str | Path) -> VehicleConfig:
+    path = resolve(name_or_path, "vehicles")
+    return from_mapping(VehicleConfig, load_yaml(path), f"{path}: ")
+
+
+def load_controller(name_or_path: str | Path) -> ControllerConfig:
+    path = resolve(name_or_path, "controllers")
+    return from_mapping(ControllerConfig, load_yaml(path), f"{path}: ")
+
+
+def replace_path(cfg, dotted: str, value: Any, where: str = "override: "):
+    """Return `cfg` with the (possibly nested, dotted) field set, validated like YAML input."""
+    head, _, rest = dotted.partition(".")
+    fields = {f.name: f for f in dataclasses.fields(cfg)}
+    if head not in fields:
+        raise ConfigError(f"{where}{head}: unknown key (allowed: {', '.join(fields)})")
+    if rest:
+        return dataclasses.replace(cfg, **{head: replace_path(getattr(cfg, head), rest, value,
+                                                               f"{where}{head}.")})
+    hints = typing.get_type_hints(type(cfg))
+    meta = dict(fields[head].metadata)
+    if typing.get_origin(hints[head]) is tuple and isinstance(value, int | float):
+        value = [value] * (meta.get("length") or 1)
+    return dataclasses.replace(cfg, **{head: _convert(value, hints[head], meta,
+                                                      f"{where}{head}")})

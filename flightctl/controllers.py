@@ -1,0 +1,227 @@
+"""Controllers: one RTI core and four tube policies (Sect. IV-C).
+
+* ``mpc``        standard MPC, rho = 0.
+* ``st-mpc``     ST-MPC: KKT gains with the Remark 3 active set, sensitivity tubes (8)-(9).
+* ``st-mpc-lqr`` the same gains with no inequality constraints.
+* ``zoro``       zoRO (40) with K = F_{0|0} at hover and N_k = M_k W M_k'.
+
+A cycle is `feedback(x_hat, t)` (solve the prepared QP, return the command) then
+`prepare()` (gains, tubes, shift, linearise, next QP); `step` does both.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from flightctl.config import replace_path
+from flightctl.gains import ActiveSet, kkt_lu_gains, riccati_gains
+from flightctl.model import NU, NX, hover_state
+from flightctl.qp import QPSolution, SolveStatus
+from flightctl.rti import RTI, PreparedQP
+from flightctl.scenario import Scenario
+from flightctl.tubes import Tubes, cap_radii, sensitivity_tubes, task_tube_radii, zoro_tubes
+
+CONTROLLER_KINDS = ("mpc", "st-mpc", "st-mpc-lqr", "zoro")
+MULTIPLIER_TOL = 1e-7   # |mu| above this counts as active
+TIGHTENED_TOL = 1e-9    # an input bound with rho above this is a tightened bound
+
+
+@dataclass
+class Prediction:
+    """The controller's current plan and tubes.
+
+    x (N+1, 13), u (N, 4) in model units; rho_u (N, 4) the tube radii applied to the next
+    QP; gains (N, 4, 13) F~ per stage (F_{k|k} first) or None for standard MPC;
+    position_tube (N+1, 3, 3) ellipsoid matrices Pi_r W Pi_r' (zeros for standard MPC).
+    """
+
+    x: np.ndarray
+    u: np.ndarray
+    status: SolveStatus
+    rho_u: np.ndarray
+    gains: np.ndarray | None
+    position_tube: np.ndarray
+    qp_iterations: int = 0
+    capped_radii: int = 0
+
+
+@dataclass
+class PhaseTimes:
+    """Wall time of the phases of the last cycle, ms."""
+
+    feedback: float = 0.0
+    gains: float = 0.0
+    tubes: float = 0.0
+    linearise_and_build: float = 0.0
+
+    @property
+    def preparation(self) -> float:
+        return self.gains + self.tubes + self.linearise_and_build
+
+
+@dataclass
+class Diagnostics:
+    cycles: int = 0
+    solver_failures: int = 0
+    consecutive_failures: int = 0
+    capped_radii: int = 0
+    failure_statuses: dict = field(default_factory=dict)
+
+
+class Controller:
+    """RTI MPC with a tube policy. Inputs u are model units (see `flightctl.model`)."""
+
+    def __init__(self, kind: str, scenario: Scenario, period_s: float | None = None):
+        if kind not in CONTROLLER_KINDS:
+            raise ValueError(f"unknown controller '{kind}' (one of {', '.join(CONTROLLER_KINDS)})")
+        self.kind = kind
+        self.scenario = scenario
+        cfg = scenario.controller
+        self.N = cfg.horizon
+        self.period_s = cfg.dt_s if period_s is None else period_s
+        self.rti = RTI(scenario)
+        self.param_weight = np.square(cfg.param_deviation_max)
+        v = scenario.vehicle
+        self.rho_cap = cfg.tube_cap_fraction * min(v.hover_input - v.input_min,
+                                                   v.input_max - v.hover_input)
+        self.gain_route = cfg.gains
+        self.diagnostics = Diagnostics()
+        self.times = PhaseTimes()
+        self.prediction: Prediction | None = None
+        self._rho_u = np.zeros((self.N, NU))
+        self._rho_h = None
+        self._solution: tuple[QPSolution, np.ndarray, np.ndarray] | None = None
+        self._t_next = 0.0
+        self.zoro_gain = self._hover_gain() if kind == "zoro" else None
+
+    # -- Alg. 1, L1-L4 ---------------------------------------------------------------------
+    def initialize(self, x0: np.ndarray, t0: float) -> None:
+        """Solve the OCP at x0 without tubes (Gauss-Newton to convergence), compute the
+        tubes, and prepare the first QP around that solution for the same x0, t0."""
+        self.rti.reset_guess(x0)
+        sol, x, u = self.rti.solve_to_convergence(x0, t0)
+        self._solution = (sol, x, u)
+        self._t_next = t0
+        self._prepare(shift_stages=0.0)
+
+    @property
+    def initialized(self) -> bool:
+        return self.rti.prepared is not None
+
+    def step(self, x: np.ndarray, t: float) -> np.ndarray:
+        """One full cycle: feedback for the state estimate x (13,) at time t, then the
+        preparation of the next cycle. Returns the command u (4,) in model units."""
+        if not self.initialized:
+            self.initialize(x, t)
+        u0 = self.feedback(x, t)
+        self.prepare()
+        return u0
+
+    def feedback(self, x: np.ndarray, t: float) -> np.ndarray:
+        """Feedback phase: solve the prepared QP. A failed solve is reported in
+        `prediction.status`; its command is the shifted previous solution's first input."""
+        start = time.perf_counter()
+        sol, x_pred, u_pred = self.rti.feedback(np.asarray(x, dtype=float))
+        d = self.diagnostics
+        d.cycles += 1
+        if sol.status.ok:
+            d.consecutive_failures = 0
+        else:
+            d.solver_failures += 1
+            d.consecutive_failures += 1
+            d.failure_statuses[sol.status.value] = d.failure_statuses.get(sol.status.value, 0) + 1
+        u0 = np.clip(u_pred[0], self.rti.u_min, self.rti.u_max)
+        self._solution = (sol, x_pred, u_pred)
+        self._t_next = t + self.period_s
+        self.times.feedback = (time.perf_counter() - start) * 1e3
+        return u0
+
+    def prepare(self) -> None:
+        """Preparation phase for the cycle at t + period."""
+        self._prepare(shift_stages=self.period_s / self.rti.dt_s)
+
+    # -- internals -------------------------------------------------------------------------
+    def _prepare(self, shift_stages: float) -> None:
+        sol, x_pred, u_pred = self._solution
+        qp = self.rti.prepared or None
+        t0 = time.perf_counter()
+        gains, tubes = None, None
+        capped = 0
+        if self.kind != "mpc" and qp is not None and sol.status.ok:
+            gains = self._gains(qp, sol, u_pred)
+            t1 = time.perf_counter()
+            tubes = self._tubes(qp, gains)
+            self._rho_u, capped = cap_radii(tubes.rho_u, self.rho_cap)
+            if self.scenario.controller.task_tubes and self.rti.constraint is not None:
+                ap = self.scenario.aperture
+                self._rho_h, _ = cap_radii(task_tube_radii(tubes.state_sensitivity,
+                                                           self.param_weight, 2),
+                                           self.scenario.controller.tube_cap_fraction
+                                           * ap.half_height)
+            t2 = time.perf_counter()
+        else:
+            t1 = t2 = t0
+        self.diagnostics.capped_radii += capped
+        position_tube = (tubes.position_tube if tubes is not None
+                         else np.zeros((self.N + 1, 3, 3)))
+        self.prediction = Prediction(x_pred, u_pred, sol.status, self._rho_u.copy(), gains,
+                                     position_tube, sol.iterations, capped)
+        if self.kind == "mpc" or self.rti.prepared is None:
+            self._rho_u = np.zeros((self.N, NU))
+        self.rti.shift(x_pred, u_pred, shift_stages)
+        self.rti.prepare(self._t_next, self._rho_u, self._rho_h)
+        t3 = time.perf_counter()
+        self.times.gains = (t1 - t0) * 1e3
+        self.times.tubes = (t2 - t1) * 1e3
+        self.times.linearise_and_build = (t3 - t2) * 1e3
+
+    def active_set(self, qp: PreparedQP, sol: QPSolution) -> ActiveSet:
+        """Remark 3: keep active constraints except input bounds active only because of the
+        tightening (rho > 0); ST-MPC-LQR keeps none."""
+        if self.kind == "st-mpc-lqr":
+            return ActiveSet.empty(self.N)
+        mu_u = np.abs(sol.box_multipliers)
+        keep = (mu_u > MULTIPLIER_TOL) & (qp.rho_u <= TIGHTENED_TOL)
+        mu_x = np.abs(sol.row_multipliers) if len(sol.row_multipliers) else np.zeros(self.N)
+        return ActiveSet(np.where(keep, mu_u, 0.0), np.where(mu_x > MULTIPLIER_TOL, mu_x, 0.0))
+
+    def _gains(self, qp: PreparedQP, sol: QPSolution, u_pred) -> np.ndarray:
+        if self.kind == "zoro":
+            return np.broadcast_to(self.zoro_gain, (self.N, NU, NX)).copy()
+        active = self.active_set(qp, sol)
+        varrho = self.scenario.controller.prox_regularisation
+        args = (qp.A, qp.B, qp.costs.Hx, qp.costs.Hu, active, varrho)
+        if self.gain_route == "kkt-lu":
+            return kkt_lu_gains(*args).gains
+        return riccati_gains(*args)
+
+    def _tubes(self, qp: PreparedQP, gains: np.ndarray) -> Tubes:
+        if self.kind == "zoro":
+            return zoro_tubes(qp.A, qp.B, qp.M, self.zoro_gain, self.param_weight)
+        return sensitivity_tubes(qp.A, qp.B, qp.M, gains, self.param_weight)
+
+    def _hover_gain(self) -> np.ndarray:
+        """F_{0|0} of the MPC regulating hover at the start, no active constraints."""
+        x_h = hover_state(self.scenario.start)
+        self.rti.reset_guess(x_h)
+        qp = self.rti.prepare(0.0)
+        gains = riccati_gains(qp.A, qp.B, qp.costs.Hx, qp.costs.Hu, ActiveSet.empty(self.N),
+                              self.scenario.controller.prox_regularisation)
+        self.rti.prepared = None
+        return gains[0]
+
+
+def make_controller(kind: str, scenario: Scenario, period_s: float | None = None,
+                    **overrides) -> Controller:
+    """A controller of `kind` for `scenario`; keyword overrides replace controller settings
+    (`horizon=35`, `gains="kkt-lu"`, or dotted names via a dict: `**{"weights.velocity": 0.05}`)."""
+    cfg = scenario.controller
+    for key, value in overrides.items():
+        cfg = replace_path(cfg, key, value)
+    if cfg is not scenario.controller:
+        scenario = dataclasses.replace(scenario, controller=cfg)
+    return Controller(kind, scenario, period_s)

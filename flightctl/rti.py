@@ -1,0 +1,177 @@
+"""Real-time iteration (Alg. 1) of the multiple-shooting OCP: one Gauss-Newton QP per cycle.
+
+`prepare` linearises around the current guess and hands the QP to the solver; `feedback`
+solves it for the state estimate. Between cycles the solution is shifted to serve as the
+next guess (and warm start). Tube radii enter `prepare` as tightened input bounds (39).
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from flightctl import codegen
+from flightctl.config import VehicleConfig
+from flightctl.model import NU, NX, QUAT, continuous_dynamics, linearised_step, rk4
+from flightctl.ocp import ApertureConstraint, PathConstraintRows, StageCosts, TrackingCost
+from flightctl.qp import CondensedQP, ProxQPSolver, QPSolution, SolveStatus, condense
+from flightctl.scenario import Scenario
+
+
+@functools.lru_cache(maxsize=8)
+def _compiled_model(vehicle: VehicleConfig, dt_s: float, horizon: int) -> dict:
+    step = rk4(continuous_dynamics(vehicle), dt_s, 1, "F")
+    lin = linearised_step(step)
+    mapped = lin.map(horizon)
+    args = mapped.mx_in()
+    horizon_lin = ca.Function("F_lin_horizon", args, mapped(*args), ["X", "U", "P"],
+                              ["X_next", "A", "B", "M"])
+    # The library name need not be unique: codegen keys the cache on the source's hash.
+    return codegen.compile_functions([lin, horizon_lin], f"quad_{vehicle.name}_N{horizon}")
+
+
+class HorizonLinearisation:
+    """x+, A, B, M of the discrete model at every stage of a guess, in one compiled call."""
+
+    def __init__(self, vehicle: VehicleConfig, dt_s: float, horizon: int):
+        functions = _compiled_model(vehicle, dt_s, horizon)
+        self.call = codegen.BufferedCall(functions["F_lin_horizon"])
+        self.x_in, self.u_in, self.p_in = self.call.inputs  # (N, 13), (N, 4), (N, 4)
+        self.p_in[:] = np.array(vehicle.nominal_params)
+        x_next, A, B, M = self.call.outputs
+        N = horizon
+        self.x_next = x_next                                   # (N, 13)
+        self.A = A.reshape(N, NX, NX).transpose(0, 2, 1)        # (N, 13, 13) views
+        self.B = B.reshape(N, NU, NX).transpose(0, 2, 1)        # (N, 13, 4)
+        self.M = M.reshape(N, NU, NX).transpose(0, 2, 1)        # (N, 13, 4)
+
+    def __call__(self, x_bar: np.ndarray, u_bar: np.ndarray) -> None:
+        self.x_in[:] = x_bar[:-1]
+        self.u_in[:] = u_bar
+        self.call()
+
+
+@dataclass
+class PreparedQP:
+    """Everything the feedback phase and the gains need of one QP, frozen at preparation."""
+
+    t_s: float
+    x_bar: np.ndarray      # (N+1, 13) linearisation point
+    u_bar: np.ndarray      # (N, 4)
+    A: np.ndarray          # (N, 13, 13)
+    B: np.ndarray          # (N, 13, 4)
+    M: np.ndarray          # (N, 13, 4)
+    costs: StageCosts
+    rows: PathConstraintRows | None
+    rho_u: np.ndarray      # (N, 4) tightening applied to the input bounds
+    condensed: CondensedQP
+
+
+class RTI:
+    """The RTI core shared by every controller; the tube policy only supplies rho."""
+
+    def __init__(self, scenario: Scenario):
+        c, v = scenario.controller, scenario.vehicle
+        self.scenario = scenario
+        self.N, self.dt_s = c.horizon, c.dt_s
+        self.u_min, self.u_max, self.u_hover = v.input_min, v.input_max, v.hover_input
+        self.cost = TrackingCost(scenario)
+        self.constraint = ApertureConstraint(scenario) if scenario.kind == "aperture" else None
+        self.linearisation = HorizonLinearisation(v, c.dt_s, c.horizon)
+        self.solver = ProxQPSolver(self.N, self.N if self.constraint else 0, c.qp)
+        self.x_bar = np.zeros((self.N + 1, NX))
+        self.u_bar = np.full((self.N, NU), self.u_hover)
+        self.prepared: PreparedQP | None = None
+
+    # -- guess ----------------------------------------------------------------------------
+    def reset_guess(self, x0: np.ndarray) -> None:
+        """Trivial initial guess (Alg. 1, L1): hold x0 with the hover input."""
+        self.x_bar[:] = x0
+        self.u_bar[:] = self.u_hover
+
+    def shift(self, x: np.ndarray, u: np.ndarray, stages: float = 1.0) -> None:
+        """Guess for the next cycle: the trajectory (x, u) advanced by `stages` (may be
+        fractional when the loop period differs from dt), the last stage held."""
+        tau_x = np.minimum(np.arange(self.N + 1) + stages, self.N)
+        tau_u = np.minimum(np.arange(self.N) + stages, self.N - 1)
+        self.x_bar[:] = _interpolate(x, tau_x)
+        self.u_bar[:] = _interpolate(u, tau_u)
+        self.x_bar[:, QUAT] /= np.linalg.norm(self.x_bar[:, QUAT], axis=1, keepdims=True)
+
+    # -- preparation ----------------------------------------------------------------------
+    def prepare(self, t_s: float, rho_u: np.ndarray | None = None,
+                rho_h: np.ndarray | None = None) -> PreparedQP:
+        """Linearise at the guess and build the QP for the cycle starting at t_s."""
+        N = self.N
+        self.linearisation(self.x_bar, self.u_bar)
+        lin = self.linearisation
+        defects = lin.x_next - self.x_bar[1:]
+        ref = self.scenario.reference(t_s + self.dt_s * np.arange(N + 1))
+        costs = self.cost.quadratic_model(self.x_bar, self.u_bar, ref)
+        rho_u = np.zeros((N, NU)) if rho_u is None else rho_u
+        box_lower = (self.u_min + rho_u - self.u_bar).reshape(-1)
+        box_upper = (self.u_max - rho_u - self.u_bar).reshape(-1)
+        rows = self.constraint.linearise(self.x_bar, rho_h) if self.constraint else None
+        z_bar = self.x_bar[1:, 2] if rows is not None else None
+        condensed = condense(lin.A, lin.B, defects, costs, box_lower, box_upper, rows, z_bar)
+        self.solver.load(condensed)
+        self.prepared = PreparedQP(t_s, self.x_bar.copy(), self.u_bar.copy(), lin.A.copy(),
+                                   lin.B.copy(), lin.M.copy(), costs, rows, rho_u, condensed)
+        return self.prepared
+
+    # -- feedback -------------------------------------------------------------------------
+    def feedback(self, x_hat: np.ndarray) -> tuple[QPSolution, np.ndarray, np.ndarray]:
+        """Solve the prepared QP for x_hat; returns the QP result and the predicted (x, u).
+
+        On failure the prediction is the prepared guess (the shifted previous solution),
+        never the failed iterate.
+        """
+        p = self.prepared
+        x_hat = align_quaternion(x_hat, p.x_bar[0])
+        dx0 = x_hat - p.x_bar[0]
+        sol = self.solver.solve(dx0)
+        if not sol.status.ok:
+            return sol, p.x_bar.copy(), p.u_bar.copy()
+        Z = p.condensed.Z
+        dx = Z[:, :, :NX] @ dx0 + Z[:, :, NX:-1] @ sol.du + Z[:, :, -1]
+        x = p.x_bar + dx
+        u = p.u_bar + sol.du.reshape(self.N, NU)
+        return sol, x, u
+
+    def solve_to_convergence(self, x_hat: np.ndarray, t_s: float, max_iter: int = 50,
+                             tol: float = 1e-8) -> tuple[QPSolution, np.ndarray, np.ndarray]:
+        """Iterate the RTI at a fixed state and time (no shift) until the step is below tol:
+        the full Gauss-Newton SQP (Alg. 1, L1 and the RTI-vs-NLP check)."""
+        self.x_bar[0] = x_hat
+        for _ in range(max_iter):
+            self.prepare(t_s)
+            sol, x, u = self.feedback(x_hat)
+            if not sol.status.ok:
+                return sol, x, u
+            step = max(np.max(np.abs(x - self.x_bar)), np.max(np.abs(u - self.u_bar)))
+            self.x_bar[:], self.u_bar[:] = x, u
+            self.x_bar[:, QUAT] /= np.linalg.norm(self.x_bar[:, QUAT], axis=1, keepdims=True)
+            if step < tol:
+                break
+        return sol, x, u
+
+
+def align_quaternion(x: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """x with its quaternion sign chosen in the hemisphere of `reference`'s (q ~ -q)."""
+    if np.dot(x[QUAT], reference[QUAT]) < 0:
+        x = x.copy()
+        x[QUAT] *= -1
+    return x
+
+
+def _interpolate(traj: np.ndarray, tau: np.ndarray) -> np.ndarray:
+    lo = np.floor(tau).astype(int)
+    hi = np.minimum(lo + 1, len(traj) - 1)
+    frac = (tau - lo)[:, None]
+    return (1 - frac) * traj[lo] + frac * traj[hi]
+
+
+__all__ = ["RTI", "PreparedQP", "SolveStatus", "align_quaternion"]

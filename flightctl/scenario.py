@@ -1,0 +1,158 @@
+"""Scenarios: a vehicle, controller settings, a start and a task (Sect. IV-B).
+
+A scenario is a YAML file; the built-in names (`track-A`, `aperture`, ...) resolve to
+`config/scenarios/<name>.yaml`, where their design is documented. `vehicle` and `controller`
+name files of `config/` (or are paths), wherever the scenario file lives.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from flightctl.config import (
+    CONFIG_DIR,
+    ConfigError,
+    ControllerConfig,
+    VehicleConfig,
+    from_mapping,
+    load_controller,
+    load_vehicle,
+    load_yaml,
+    spec,
+)
+
+
+@dataclass(frozen=True)
+class Aperture:
+    """The gap of (37): |z - center_z| <= half_height while (x, y) is over the footprint."""
+
+    x_range: tuple[float, ...] = spec(-1e3, 1e3, "m", "footprint x interval", length=2)
+    y_range: tuple[float, ...] = spec(-1e3, 1e3, "m", "footprint y interval", length=2)
+    center_z: float = spec(-1e3, 1e3, "m", "h_z")
+    half_height: float = spec(1e-3, 100, "m", "a_z")
+
+    def over_footprint(self, xy: np.ndarray) -> np.ndarray:
+        """Whether each (x, y) row of `xy` (..., 2) lies over the footprint A_fp."""
+        xy = np.asarray(xy)
+        return ((xy[..., 0] >= self.x_range[0]) & (xy[..., 0] <= self.x_range[1])
+                & (xy[..., 1] >= self.y_range[0]) & (xy[..., 1] <= self.y_range[1]))
+
+    def violated(self, r: np.ndarray) -> np.ndarray:
+        """Whether positions r (..., 3) violate (37)."""
+        r = np.asarray(r)
+        return self.over_footprint(r[..., :2]) & (np.abs(r[..., 2] - self.center_z)
+                                                  > self.half_height)
+
+
+@dataclass(frozen=True)
+class ScenarioFile:
+    """The YAML schema of a scenario file (paths and names unresolved)."""
+
+    kind: str = spec(choices=("tracking", "aperture"))
+    vehicle: str = spec(doc="config/vehicles/<name>.yaml, or a path")
+    controller: str = spec(doc="config/controllers/<name>.yaml, or a path")
+    start: tuple[float, ...] = spec(-1e3, 1e3, "m", "hover start position", length=3)
+    duration_s: float = spec(0.02, 3600, "s")
+    description: str = spec(default="", doc="what the scenario is for")
+    waypoints: tuple[tuple[float, ...], ...] | None = spec(-1e3, 1e3, "m", default=None)
+    speed_m_s: float | None = spec(0.01, 20, "m/s", default=None)
+    yaw: str = spec(choices=("constant", "heading"), default="constant")
+    goal: tuple[float, ...] | None = spec(-1e3, 1e3, "m", length=3, default=None)
+    aperture: Aperture | None = spec(default=None)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    kind: str
+    vehicle: VehicleConfig
+    controller: ControllerConfig
+    start: np.ndarray
+    duration_s: float
+    waypoints: np.ndarray | None = None
+    speed_m_s: float | None = None
+    yaw: str = "constant"
+    goal: np.ndarray | None = None
+    aperture: Aperture | None = None
+    description: str = ""
+
+    def with_controller(self, controller: ControllerConfig) -> Scenario:
+        return dataclasses.replace(self, controller=controller)
+
+    def reference(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Desired position (K, 3), velocity (K, 3) and attitude q_d (K, 4) at times t_s."""
+        t_s = np.atleast_1d(np.asarray(t_s, dtype=float))
+        quat = np.zeros((len(t_s), 4))
+        quat[:, 0] = 1.0
+        if self.kind == "aperture":
+            pos = np.broadcast_to(self.goal, (len(t_s), 3)).copy()
+            return pos, np.zeros((len(t_s), 3)), quat
+        return self._waypoint_reference(t_s, quat)
+
+    def _waypoint_reference(self, t_s, quat):
+        wp = self.waypoints
+        seg = np.diff(wp, axis=0)
+        seg_len = np.linalg.norm(seg, axis=1)
+        s_end = np.concatenate([[0.0], np.cumsum(seg_len)])
+        s = np.clip(self.speed_m_s * t_s, 0.0, s_end[-1])
+        idx = np.clip(np.searchsorted(s_end, s, side="right") - 1, 0, len(seg) - 1)
+        unit = seg / np.maximum(seg_len, 1e-12)[:, None]
+        pos = wp[idx] + unit[idx] * (s - s_end[idx])[:, None]
+        moving = self.speed_m_s * t_s < s_end[-1]
+        vel = np.where(moving[:, None], unit[idx] * self.speed_m_s, 0.0)
+        if self.yaw == "heading":
+            # psi_d = atan2(dy_d, dx_d); a vertical segment keeps the heading before it.
+            heading = np.arctan2(unit[:, 1], unit[:, 0])
+            horizontal = np.hypot(unit[:, 0], unit[:, 1]) > 1e-9
+            for i in range(1, len(heading)):
+                if not horizontal[i]:
+                    heading[i] = heading[i - 1]
+            psi = heading[idx]
+            quat[:, 0], quat[:, 3] = np.cos(psi / 2), np.sin(psi / 2)
+        return pos, vel, quat
+
+
+BUILTIN_SCENARIOS = ("track-A", "track-A-yaw", "track-B", "track-B-yaw", "aperture")
+
+
+def _config_ref(value: str, base: Path) -> str:
+    """`value` as a config name, or as a path relative to the scenario file's folder."""
+    if value.endswith((".yaml", ".yml")) or "/" in value:
+        path = Path(value).expanduser()
+        return str(path if path.is_absolute() else (base / path).resolve())
+    return value
+
+
+def load_scenario(name_or_path: str | Path) -> Scenario:
+    """Load a built-in scenario by name or any scenario YAML file by path."""
+    text = str(name_or_path)
+    path = Path(text).expanduser()
+    if not (text.endswith((".yaml", ".yml")) or path.exists()):
+        path = CONFIG_DIR / "scenarios" / f"{text}.yaml"
+        if not path.exists():
+            raise ConfigError(f"unknown scenario '{text}' (built in: "
+                              f"{', '.join(BUILTIN_SCENARIOS)}; or give a YAML path)")
+    path = path.resolve()
+    where = f"{path}: "
+    raw = from_mapping(ScenarioFile, load_yaml(path), where)
+    if raw.kind == "tracking":
+        if raw.waypoints is None or raw.speed_m_s is None:
+            raise ConfigError(f"{where}waypoints, speed_m_s: required for kind tracking")
+        waypoints = np.array(raw.waypoints, dtype=float)
+        if waypoints.ndim != 2 or waypoints.shape[1] != 3 or len(waypoints) < 2:
+            raise ConfigError(f"{where}waypoints: expected a list of at least two [x, y, z]")
+    elif raw.goal is None or raw.aperture is None:
+        raise ConfigError(f"{where}goal, aperture: required for kind aperture")
+    else:
+        waypoints = None
+    return Scenario(
+        name=path.stem, kind=raw.kind, description=raw.description,
+        vehicle=load_vehicle(_config_ref(raw.vehicle, path.parent)),
+        controller=load_controller(_config_ref(raw.controller, path.parent)),
+        start=np.array(raw.start), duration_s=raw.duration_s, waypoints=waypoints,
+        speed_m_s=raw.speed_m_s, yaw=raw.yaw,
+        goal=None if raw.goal is None else np.array(raw.goal), aperture=raw.aperture)

@@ -1,0 +1,143 @@
+"""One in-process closed-loop flight: a controller against the plant, no network, no clock.
+
+This is what `flightctl sim` runs and what campaigns repeat; its metrics are those of
+Tables V and VI.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from flightctl.controllers import Controller
+from flightctl.model import hover_state
+from flightctl.ocp import TrackingCost
+from flightctl.scenario import Scenario
+from sitl.plant import Plant
+
+
+@dataclass
+class FlightResult:
+    scenario: str
+    controller: str
+    dp: list
+    dp_at_s: float
+    success: bool
+    failure_reason: str | None
+    t_pass: float | None
+    rmse_to_reference_m: float
+    state_cost: float
+    input_cost: float
+    saturated_fraction: float
+    solver_failures: int
+    capped_radii: int
+    timing_ms: dict
+    t: np.ndarray           # (K,) s
+    r: np.ndarray           # (K, 3) m, world ENU
+    u: np.ndarray           # (K, 4) model units, commanded
+    x: np.ndarray           # (K, 13)
+    rho_u: np.ndarray | None = None    # (K, N, 4) with log_tubes
+    u_pred: np.ndarray | None = None   # (K, N, 4) with log_tubes
+    extra: dict = field(default_factory=dict)
+
+    def summary(self) -> dict:
+        """The JSON record of `flightctl sim --json` (time series as lists)."""
+        out = {k: getattr(self, k) for k in (
+            "scenario", "controller", "dp", "dp_at_s", "success", "failure_reason", "t_pass",
+            "rmse_to_reference_m", "state_cost", "input_cost", "saturated_fraction",
+            "solver_failures", "capped_radii", "timing_ms")}
+        for k in ("t", "r", "u"):
+            out[k] = getattr(self, k).tolist()
+        if self.rho_u is not None:
+            out["rho_u"] = self.rho_u.tolist()
+            out["u_pred"] = self.u_pred.tolist()
+        return out
+
+
+def _stats(ms: list[float]) -> dict:
+    a = np.asarray(ms)
+    return {"median": float(np.median(a)), "p99": float(np.percentile(a, 99))}
+
+
+def passed_aperture(scenario: Scenario, r: np.ndarray) -> np.ndarray:
+    """Per sample, whether the drone has fully passed the aperture's far edge (along x,
+    in the direction from the start to the goal)."""
+    ap = scenario.aperture
+    if scenario.goal[0] >= scenario.start[0]:
+        return r[:, 0] > ap.x_range[1]
+    return r[:, 0] < ap.x_range[0]
+
+
+def fly(scenario: Scenario, controller: Controller, dp=None, dp_at_s: float = 0.0,
+        log_tubes: bool = False, on_cycle=None) -> FlightResult:
+    """Fly `scenario` for its duration; stop early on a plant event or solver failure.
+
+    The run fails on an aperture violation, a ground collision or divergence; on a QP
+    failure in the aperture scenario (footnote 8: the MPC became infeasible); elsewhere
+    after N - 1 consecutive QP failures (the shifted fallback is used up); and in the
+    aperture scenario if the drone never passes the aperture.
+    """
+    period = controller.period_s
+    dp = np.zeros(4) if dp is None else np.asarray(dp, dtype=float)
+    x0 = hover_state(scenario.start)
+    plant = Plant(scenario.vehicle, period, x0, dp, dp_at_s, aperture=scenario.aperture)
+    steps = int(round(scenario.duration_s / period))
+    ts, xs, us, rhos, upreds = [], [], [], [], []
+    fb_ms, prep_ms = [], []
+    failure = None
+    x = x0
+    controller.initialize(x0, 0.0)
+    for k in range(steps):
+        t = k * period
+        u = controller.feedback(x, t)
+        pred = controller.prediction
+        status = controller._solution[0].status
+        controller.prepare()
+        fb_ms.append(controller.times.feedback)
+        prep_ms.append(controller.times.preparation)
+        ts.append(t)
+        xs.append(x)
+        us.append(u)
+        if log_tubes:
+            rhos.append(controller.prediction.rho_u)
+            upreds.append(controller.prediction.u)
+        if on_cycle is not None:
+            on_cycle(t, x, u, controller)
+        del pred
+        if not status.ok and (scenario.kind == "aperture" or controller.diagnostics
+                              .consecutive_failures >= controller.N - 1):
+            failure = f"solver_failed:{status.value}"
+            break
+        step = plant.step(u)
+        x = step.x
+        if step.event is not None:
+            failure = step.event.value
+            break
+    t_arr, x_arr, u_arr = np.array(ts), np.array(xs), np.array(us)
+    r = x_arr[:, 0:3]
+    ref = scenario.reference(t_arr)
+    rmse = float(np.sqrt(np.mean(np.sum((r - ref[0]) ** 2, axis=1))))
+    cost = TrackingCost(scenario)
+    state_cost, input_cost = cost.value(x_arr, u_arr, ref)
+    v = scenario.vehicle
+    span = v.input_max - v.input_min
+    saturated = np.mean((u_arr >= v.input_max - 1e-6 * span) | (u_arr <= v.input_min
+                                                                 + 1e-6 * span))
+    t_pass = None
+    if scenario.kind == "aperture":
+        passed = passed_aperture(scenario, r)
+        t_pass = float(t_arr[np.argmax(passed)]) if passed.any() else None
+        if failure is None and t_pass is None:
+            failure = "did_not_pass"
+    return FlightResult(
+        scenario=scenario.name, controller=controller.kind, dp=dp.tolist(), dp_at_s=dp_at_s,
+        success=failure is None, failure_reason=failure, t_pass=t_pass,
+        rmse_to_reference_m=rmse, state_cost=state_cost, input_cost=input_cost,
+        saturated_fraction=float(saturated),
+        solver_failures=controller.diagnostics.solver_failures,
+        capped_radii=controller.diagnostics.capped_radii,
+        timing_ms={"feedback": _stats(fb_ms), "preparation": _stats(prep_ms)},
+        t=t_arr, r=r, u=u_arr, x=x_arr,
+        rho_u=np.array(rhos) if log_tubes else None,
+        u_pred=np.array(upreds) if log_tubes else None)

@@ -1,0 +1,100 @@
+"""The simulated quadrotor: the controller's model with the TRUE parameters p = p_c + dp.
+
+Differences from the prediction model, on purpose: a finer integrator (RK4 substeps), rotor
+speed saturation, quaternion renormalisation, and per-substep safety checks.
+"""
+
+from __future__ import annotations
+
+import enum
+import functools
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from flightctl import codegen
+from flightctl.config import VehicleConfig
+from flightctl.model import NP, NU, NX, QUAT, continuous_dynamics
+from flightctl.scenario import Aperture
+
+DIVERGENCE_RADIUS_M = 100.0
+GROUND_Z_M = 0.0
+
+
+class PlantEvent(enum.Enum):
+    APERTURE_VIOLATION = "aperture_violation"
+    GROUND_COLLISION = "ground_collision"
+    DIVERGED = "diverged"
+
+
+@functools.lru_cache(maxsize=8)
+def _plant_function(vehicle: VehicleConfig, dt_s: float, substeps: int):
+    """(x, u, p) -> states after each of `substeps` RK4 substeps, (13, substeps)."""
+    f_c = continuous_dynamics(vehicle)
+    x, u, p = ca.SX.sym("x", NX), ca.SX.sym("u", NU), ca.SX.sym("p", NP)
+    h = dt_s / substeps
+    xk, out = x, []
+    for _ in range(substeps):
+        k1 = f_c(xk, u, p)
+        k2 = f_c(xk + h / 2 * k1, u, p)
+        k3 = f_c(xk + h / 2 * k2, u, p)
+        k4 = f_c(xk + h * k3, u, p)
+        xk = xk + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        xk = ca.vertcat(xk[0:6], xk[QUAT] / ca.norm_2(xk[QUAT]), xk[10:13])
+        out.append(xk)
+    plant = ca.Function("plant_step", [x, u, p], [ca.horzcat(*out)], ["x", "u", "p"], ["xs"])
+    return codegen.compile_functions([plant], f"plant_{vehicle.name}_{substeps}")["plant_step"]
+
+
+@dataclass
+class PlantStep:
+    x: np.ndarray
+    event: PlantEvent | None
+
+
+class Plant:
+    """Integrates the true dynamics over one control period at a time."""
+
+    def __init__(self, vehicle: VehicleConfig, period_s: float, x0: np.ndarray,
+                 dp: np.ndarray | None = None, dp_at_s: float = 0.0, substeps: int = 8,
+                 aperture: Aperture | None = None):
+        self.vehicle = vehicle
+        self.period_s = period_s
+        self.nominal = np.array(vehicle.nominal_params)
+        self.dp = np.zeros(NP) if dp is None else np.asarray(dp, dtype=float)
+        true_mass = vehicle.payload_mass_kg + self.dp[3]
+        if true_mass < 0:
+            raise ValueError(f"payload mass {true_mass:.3f} kg < 0: dp[3] too negative")
+        self.dp_at_s = dp_at_s
+        self.aperture = aperture
+        self.u_min, self.u_max = vehicle.input_min, vehicle.input_max
+        self.call = codegen.BufferedCall(_plant_function(vehicle, period_s, substeps))
+        self.x_in, self.u_in, self.p_in = self.call.inputs
+        self.x = np.array(x0, dtype=float)
+        self.t_s = 0.0
+
+    def params(self, t_s: float) -> np.ndarray:
+        """True parameters at time t_s: nominal until dp_at_s, nominal + dp from then on."""
+        return self.nominal + (self.dp if t_s >= self.dp_at_s else 0.0)
+
+    def step(self, u: np.ndarray) -> PlantStep:
+        """Apply the saturated input for one period; report the first safety event."""
+        self.x_in[0] = self.x
+        self.u_in[0] = np.clip(u, self.u_min, self.u_max)
+        self.p_in[0] = self.params(self.t_s)
+        self.call()
+        states = self.call.outputs[0]  # (substeps, 13)
+        self.x = states[-1].copy()
+        self.t_s += self.period_s
+        return PlantStep(self.x, self.check(states))
+
+    def check(self, states: np.ndarray) -> PlantEvent | None:
+        r = states[:, 0:3]
+        if not np.all(np.isfinite(states)) or np.any(np.abs(r) > DIVERGENCE_RADIUS_M):
+            return PlantEvent.DIVERGED
+        if np.any(r[:, 2] < GROUND_Z_M):
+            return PlantEvent.GROUND_COLLISION
+        if self.aperture is not None and np.any(self.aperture.violated(r)):
+            return PlantEvent.APERTURE_VIOLATION
+        return None
