@@ -1,0 +1,377 @@
+"""MAVLink 2 UDP link: framing checks, heartbeats, optional signing and .tlog.
+
+:class:`MavlinkLink` wraps a ``pymavlink.mavutil`` UDP connection but frames
+each datagram itself instead of feeding pymavlink's byte-stream parser:
+
+* A UDP datagram holds whole packets. pymavlink's stream parser keeps the tail
+  of a truncated packet and glues it to the next datagram, so one bad datagram
+  could corrupt the next good one. Here a framing error drops only the rest of
+  its own datagram.
+* The signature hash is verified *before* pymavlink sees a packet.
+  ``MAVLink.check_signature`` stores the packet's timestamp as the stream's
+  latest *before* comparing the hash, so a forged packet (bad signature,
+  far-future timestamp, genuine sender ids) would make every later genuine
+  packet look like a replay. Only packets with a correct hash reach pymavlink,
+  which then does its replay (timestamp) check.
+* Unknown message ids are dropped: pymavlink returns them without checking
+  their CRC or signature.
+"""
+
+import struct
+import time
+from collections import deque
+from collections.abc import Callable
+from pathlib import Path
+from typing import BinaryIO
+
+from hw_interface._mavlink import mavlink, mavutil
+from hw_interface.reject import RejectReason
+from hw_interface.signing import (
+    SigningConfig,
+    TimestampStore,
+    load_signing_key,
+    signature_matches,
+    signing_timestamp_now,
+)
+
+__all__ = ["DEFAULT_COMPONENT_ID", "LINK_REJECT_REASONS", "MavlinkLink"]
+
+DEFAULT_COMPONENT_ID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER  # 191
+DEFAULT_MAX_DATAGRAM_BYTES = 4096
+"""Several packets may share a datagram (autopilots batch up to one MTU);
+anything far beyond that is not MAVLink and is dropped unparsed."""
+
+LINK_REJECT_REASONS = (
+    RejectReason.OVERSIZED_DATAGRAM,
+    RejectReason.BAD_PREFIX,
+    RejectReason.MAVLINK1,
+    RejectReason.BAD_HEADER,
+    RejectReason.TRUNCATED,
+    RejectReason.UNKNOWN_MESSAGE,
+    RejectReason.PAYLOAD_TOO_LONG,
+    RejectReason.BAD_CRC,
+    RejectReason.UNSIGNED,
+    RejectReason.BAD_SIGNATURE,
+    RejectReason.STALE_SIGNATURE,
+    RejectReason.MALFORMED,
+)
+
+_STX_V2 = mavlink.PROTOCOL_MARKER_V2
+_STX_V1 = mavlink.PROTOCOL_MARKER_V1
+_HEADER_LEN = mavlink.HEADER_LEN_V2
+_CRC_LEN = 2
+_SIGNED = mavlink.MAVLINK_IFLAG_SIGNED
+_SIGNATURE_BLOCK_LEN = mavlink.MAVLINK_SIGNATURE_BLOCK_LEN
+_CRC_FORMAT = struct.Struct("<H")
+_TLOG_TIME_FORMAT = struct.Struct(">Q")
+
+
+class MavlinkLink:
+    """One MAVLink 2 UDP endpoint of the flight-controller service.
+
+    Parameters
+    ----------
+    device : str
+        ``"udpin:HOST:PORT"`` to listen (replies go to whoever sent to us) or
+        ``"udpout:HOST:PORT"`` to send to a fixed address (replies arrive on
+        our ephemeral port). Port 0 with ``udpin`` binds a free port, see
+        :attr:`local_address`.
+    system_id : int
+        Our MAVLink system id.
+    component_id : int
+        Our component id, MAV_COMP_ID_ONBOARD_COMPUTER (191) by default.
+    peer_system_id : int, optional
+        System whose HEARTBEAT :meth:`peer_alive` tracks; any other system when None.
+    heartbeat_period_s : float
+        Interval of :meth:`send_heartbeat_if_due`.
+    signing : SigningConfig, optional
+        Sign everything we send and accept only correctly signed packets.
+    tlog_path : Path, optional
+        Log every packet sent and every packet accepted, in pymavlink's .tlog
+        format (8-byte big-endian Unix time in us, then the raw packet).
+    max_datagram_bytes : int
+        Larger datagrams are dropped unparsed (OVERSIZED_DATAGRAM).
+    clock : callable
+        Monotonic seconds; stamps received heartbeats. Pass the same clock's
+        readings as ``now_s`` to the methods below.
+
+    Raises
+    ------
+    ValueError
+        On a non-UDP device or out-of-range ids.
+    hw_interface.signing.KeyFileError
+        If signing is configured and the key file is unusable.
+    """
+
+    def __init__(
+        self,
+        device: str,
+        *,
+        system_id: int = 1,
+        component_id: int = DEFAULT_COMPONENT_ID,
+        peer_system_id: int | None = None,
+        heartbeat_period_s: float = 1.0,
+        signing: SigningConfig | None = None,
+        tlog_path: Path | str | None = None,
+        max_datagram_bytes: int = DEFAULT_MAX_DATAGRAM_BYTES,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        if not device.startswith(("udpin:", "udpout:")):
+            raise ValueError(f"device must be 'udpin:HOST:PORT' or 'udpout:HOST:PORT': {device!r}")
+        for name, value in (("system_id", system_id), ("component_id", component_id)):
+            if not 1 <= value <= 255:
+                raise ValueError(f"{name} must be in 1..255, got {value}")
+        if peer_system_id is not None and not 1 <= peer_system_id <= 255:
+            raise ValueError(f"peer_system_id must be in 1..255, got {peer_system_id}")
+        if not heartbeat_period_s > 0:
+            raise ValueError(f"heartbeat_period_s must be > 0, got {heartbeat_period_s}")
+
+        self.system_id = system_id
+        self.component_id = component_id
+        self.peer_system_id = peer_system_id
+        self.heartbeat_period_s = heartbeat_period_s
+        self.max_datagram_bytes = max_datagram_bytes
+        self._clock = clock
+        self._drop_counts = dict.fromkeys(LINK_REJECT_REASONS, 0)
+        self._pending: deque[mavlink.MAVLink_message] = deque()
+        self._last_heartbeat_sent_s: float | None = None
+        self._last_peer_heartbeat_s: float | None = None
+
+        # Load the key before opening anything so a bad key file leaks nothing.
+        self._signing_key: bytes | None = None
+        self._timestamp_store: TimestampStore | None = None
+        if signing is not None:
+            self._signing_key = load_signing_key(signing.key_path)
+            self._timestamp_store = TimestampStore(
+                signing.timestamp_path, signing.timestamp_save_period_s
+            )
+            initial_timestamp = self._timestamp_store.initial_timestamp()
+
+        self._conn = mavutil.mavlink_connection(
+            device, source_system=system_id, source_component=component_id, dialect="common"
+        )
+        if self._timestamp_store is not None:
+            self._conn.setup_signing(
+                self._signing_key,
+                sign_outgoing=True,
+                allow_unsigned_callback=None,
+                initial_timestamp=initial_timestamp,
+                link_id=signing.link_id,
+            )
+            # Claim the start value at once: a crash before the first periodic
+            # save must not let the next run start below it.
+            self._timestamp_store.save(self._conn.mav.signing.timestamp, clock())
+        self._tlog: BinaryIO | None = open(tlog_path, "wb") if tlog_path is not None else None
+
+    # -- properties ---------------------------------------------------------
+
+    @property
+    def mav(self) -> mavlink.MAVLink:
+        """pymavlink protocol object, for the ``encode_*`` helpers."""
+        return self._conn.mav
+
+    @property
+    def local_address(self) -> tuple[str, int]:
+        """(host, port) our UDP socket is bound to."""
+        return self._conn.port.getsockname()
+
+    @property
+    def drop_counts(self) -> dict[RejectReason, int]:
+        """Dropped packets/datagrams per link-level reason (a copy)."""
+        return dict(self._drop_counts)
+
+    @property
+    def last_peer_heartbeat_s(self) -> float | None:
+        """Clock time of the last peer HEARTBEAT, None if none yet."""
+        return self._last_peer_heartbeat_s
+
+    # -- sending ------------------------------------------------------------
+
+    def send(self, msg: mavlink.MAVLink_message) -> None:
+        """Pack (and sign) ``msg`` and send it."""
+        mav = self._conn.mav
+        if self._signing_key is not None:
+            # pymavlink only adds 1 tick per packet; without following the wall
+            # clock our timestamps fall behind real time, and a receiver that
+            # restarts rejects any new stream more than a minute behind its own.
+            mav.signing.timestamp = max(mav.signing.timestamp, signing_timestamp_now())
+        mav.send(msg)
+        self._log(msg.get_msgbuf())
+        if self._timestamp_store is not None:
+            self._timestamp_store.save_if_due(mav.signing.timestamp, self._clock())
+
+    def send_heartbeat_if_due(self, now_s: float) -> bool:
+        """Send our HEARTBEAT if ``heartbeat_period_s`` has passed since the last.
+
+        Call it from the control loop, so that a stalled loop stops the
+        heartbeat and the vehicle notices.
+
+        Parameters
+        ----------
+        now_s : float
+            Current time on the link's clock [s].
+
+        Returns
+        -------
+        bool
+            Whether a heartbeat was sent.
+        """
+        last = self._last_heartbeat_sent_s
+        if last is not None and now_s - last < self.heartbeat_period_s:
+            return False
+        self.send(
+            self._conn.mav.heartbeat_encode(
+                type=mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
+                autopilot=mavlink.MAV_AUTOPILOT_INVALID,
+                base_mode=0,
+                custom_mode=0,
+                system_status=mavlink.MAV_STATE_ACTIVE,
+            )
+        )
+        self._last_heartbeat_sent_s = now_s
+        return True
+
+    # -- receiving ----------------------------------------------------------
+
+    def peer_alive(self, now_s: float, timeout_s: float = 3.0) -> bool:
+        """Whether a peer HEARTBEAT arrived within the last ``timeout_s`` seconds."""
+        last = self._last_peer_heartbeat_s
+        return last is not None and now_s - last <= timeout_s
+
+    def poll(self, max_messages: int = 64) -> list[mavlink.MAVLink_message]:
+        """Read what has arrived, without blocking.
+
+        Reads at most ``max_messages`` datagrams, so a flood of garbage cannot
+        stall the control loop; messages beyond ``max_messages`` wait for the
+        next call.
+
+        Parameters
+        ----------
+        max_messages : int
+            Upper bound on returned messages (and datagrams read).
+
+        Returns
+        -------
+        list of MAVLink_message
+            Messages that passed every link check, in arrival order.
+        """
+        if max_messages < 1:
+            raise ValueError(f"max_messages must be >= 1, got {max_messages}")
+        for _ in range(max_messages):
+            if len(self._pending) >= max_messages:
+                break
+            datagram = self._conn.recv()
+            if not datagram:
+                break
+            self._pending.extend(self._parse_datagram(bytes(datagram)))
+        count = min(max_messages, len(self._pending))
+        return [self._pending.popleft() for _ in range(count)]
+
+    def _drop(self, reason: RejectReason) -> None:
+        self._drop_counts[reason] += 1
+
+    def _parse_datagram(self, datagram: bytes) -> list[mavlink.MAVLink_message]:
+        if len(datagram) > self.max_datagram_bytes:
+            self._drop(RejectReason.OVERSIZED_DATAGRAM)
+            return []
+        accepted = []
+        offset = 0
+        while offset < len(datagram):
+            packet_len = self._frame_length(datagram, offset)
+            if isinstance(packet_len, RejectReason):
+                # Packet boundaries are lost; the rest of the datagram goes too.
+                self._drop(packet_len)
+                break
+            packet = datagram[offset : offset + packet_len]
+            offset += packet_len
+            msg = self._check_packet(packet)
+            if isinstance(msg, RejectReason):
+                self._drop(msg)
+                continue
+            self._log(packet)
+            self._note_heartbeat(msg)
+            accepted.append(msg)
+        return accepted
+
+    @staticmethod
+    def _frame_length(datagram: bytes, offset: int) -> int | RejectReason:
+        """Length of the MAVLink 2 packet starting at ``offset``, or why there is none."""
+        remaining = len(datagram) - offset
+        marker = datagram[offset]
+        if marker == _STX_V1:
+            return RejectReason.MAVLINK1
+        if marker != _STX_V2:
+            return RejectReason.BAD_PREFIX
+        if remaining < _HEADER_LEN + _CRC_LEN:
+            return RejectReason.TRUNCATED
+        payload_len, incompat_flags = datagram[offset + 1], datagram[offset + 2]
+        if incompat_flags & ~_SIGNED:
+            return RejectReason.BAD_HEADER
+        packet_len = _HEADER_LEN + payload_len + _CRC_LEN
+        if incompat_flags & _SIGNED:
+            packet_len += _SIGNATURE_BLOCK_LEN
+        if remaining < packet_len:
+            return RejectReason.TRUNCATED
+        return packet_len
+
+    def _check_packet(self, packet: bytes) -> mavlink.MAVLink_message | RejectReason:
+        payload_len = packet[1]
+        signed = bool(packet[2] & _SIGNED)
+        msg_id = packet[7] | packet[8] << 8 | packet[9] << 16
+        msg_type = mavlink.mavlink_map.get(msg_id)
+        if msg_type is None:
+            return RejectReason.UNKNOWN_MESSAGE
+        if payload_len > msg_type.unpacker.size:
+            # pymavlink would silently cut the payload to size and accept it.
+            return RejectReason.PAYLOAD_TOO_LONG
+        crc_end = _HEADER_LEN + payload_len
+        crc = mavlink.x25crc(packet[1:crc_end])
+        crc.accumulate(bytes([msg_type.crc_extra]))
+        if crc.crc != _CRC_FORMAT.unpack_from(packet, crc_end)[0]:
+            return RejectReason.BAD_CRC
+        if self._signing_key is not None:
+            if not signed:
+                return RejectReason.UNSIGNED
+            if not signature_matches(self._signing_key, packet):
+                return RejectReason.BAD_SIGNATURE
+        try:
+            return self._conn.mav.decode(bytearray(packet))
+        except mavlink.MAVError as err:
+            # CRC and hash are already good, so a signature complaint here is
+            # pymavlink's timestamp (replay) check.
+            if self._signing_key is not None and "signature" in str(err):
+                return RejectReason.STALE_SIGNATURE
+            return RejectReason.MALFORMED
+
+    def _note_heartbeat(self, msg: mavlink.MAVLink_message) -> None:
+        if msg.get_type() != "HEARTBEAT":
+            return
+        src_system = msg.get_srcSystem()
+        expected = self.peer_system_id
+        if (expected is None and src_system != self.system_id) or src_system == expected:
+            self._last_peer_heartbeat_s = self._clock()
+
+    # -- logging and shutdown -------------------------------------------------
+
+    def _log(self, packet: bytes) -> None:
+        if self._tlog is None:
+            return
+        # Same layout as mavutil's setup_logfile, so mavlogdump.py reads it.
+        usec = int(time.time() * 1e6)
+        self._tlog.write(_TLOG_TIME_FORMAT.pack(usec) + packet)
+
+    def close(self) -> None:
+        """Persist the signing timestamp, close the .tlog and the socket."""
+        if self._timestamp_store is not None:
+            self._timestamp_store.save(self._conn.mav.signing.timestamp, self._clock())
+            self._timestamp_store = None
+        if self._tlog is not None:
+            self._tlog.close()
+            self._tlog = None
+        self._conn.close()
+
+    def __enter__(self) -> "MavlinkLink":
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
