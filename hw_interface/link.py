@@ -188,7 +188,12 @@ class MavlinkLink:
     # -- sending ------------------------------------------------------------
 
     def send(self, msg: mavlink.MAVLink_message) -> None:
-        """Pack (and sign) ``msg`` and send it."""
+        """Pack (and sign) ``msg`` and send it.
+
+        Best effort, like UDP itself: pymavlink swallows socket errors, and a
+        ``udpin`` link sends nothing until some peer has sent it a datagram
+        (that is how it learns where to send).
+        """
         mav = self._conn.mav
         if self._signing_key is not None:
             # pymavlink only adds 1 tick per packet; without following the wall
