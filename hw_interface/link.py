@@ -15,6 +15,10 @@ each datagram itself instead of feeding pymavlink's byte-stream parser:
   which then does its replay (timestamp) check.
 * Unknown message ids are dropped: pymavlink returns them without checking
   their CRC or signature.
+* A ``udpin`` link replies to every address pymavlink has heard from. We read
+  the socket ourselves and register a sender as a reply address only once one
+  of its datagrams held an accepted packet, so garbage or unsigned traffic
+  cannot make us stream telemetry to a stranger.
 """
 
 import struct
@@ -40,6 +44,8 @@ DEFAULT_COMPONENT_ID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER  # 191
 DEFAULT_MAX_DATAGRAM_BYTES = 4096
 """Several packets may share a datagram (autopilots batch up to one MTU);
 anything far beyond that is not MAVLink and is dropped unparsed."""
+
+UDP_MAX_DATAGRAM_BYTES = 65_535
 
 LINK_REJECT_REASONS = (
     RejectReason.OVERSIZED_DATAGRAM,
@@ -265,12 +271,31 @@ class MavlinkLink:
         for _ in range(max_messages):
             if len(self._pending) >= max_messages:
                 break
-            datagram = self._conn.recv()
-            if not datagram:
+            received = self._receive_datagram()
+            if received is None:
                 break
-            self._pending.extend(self._parse_datagram(bytes(datagram)))
+            datagram, sender_address = received
+            accepted = self._parse_datagram(datagram)
+            if accepted and self._conn.udp_server:
+                self._conn.clients.add(sender_address)
+                self._conn.clients_last_alive[sender_address] = time.time()
+            self._pending.extend(accepted)
         count = min(max_messages, len(self._pending))
         return [self._pending.popleft() for _ in range(count)]
+
+    def _receive_datagram(self) -> tuple[bytes, tuple[str, int]] | None:
+        """One datagram and its sender, or None when nothing is waiting.
+
+        Replaces ``mavudp.recv``, which would register every sender as a reply
+        address; the socket is non-blocking (set by mavutil).
+        """
+        # Linux reports ICMP port-unreachable only on connected sockets, and
+        # mavutil connects none of the udpin/udpout sockets, so "nothing
+        # waiting" is the only expected error.
+        try:
+            return self._conn.port.recvfrom(UDP_MAX_DATAGRAM_BYTES)
+        except BlockingIOError:
+            return None
 
     def _drop(self, reason: RejectReason) -> None:
         self._drop_counts[reason] += 1

@@ -177,6 +177,30 @@ def test_other_systems_do_not_count_as_the_peer(raw_socket):
         assert link.last_peer_heartbeat_s is None
 
 
+def test_udpin_replies_only_to_senders_of_valid_packets(listener, raw_socket):
+    raw_socket.settimeout(0.2)
+    raw_socket.sendto(b"\xfd junk", listener.local_address)
+    _settle(listener)
+    listener.send_heartbeat_if_due(0.0)
+    with pytest.raises(TimeoutError):
+        raw_socket.recvfrom(1024)
+
+    raw_socket.sendto(_packet(_vehicle_heartbeat()), listener.local_address)
+    assert len(_poll_until(listener, 1)) == 1
+    listener.send_heartbeat_if_due(10.0)
+    data, _ = raw_socket.recvfrom(1024)
+    assert mavlink.MAVLink(None).decode(bytearray(data)).get_type() == "HEARTBEAT"
+
+
+def test_udpout_survives_an_absent_peer(raw_socket):
+    port = raw_socket.getsockname()[1]
+    raw_socket.close()  # nobody listens there any more
+    with MavlinkLink(f"udpout:{LOOPBACK}:{port}") as link:
+        for t in range(3):
+            link.send_heartbeat_if_due(float(t))
+            assert link.poll() == []
+
+
 def test_bad_configuration_is_refused():
     with pytest.raises(ValueError, match="udpin"):
         MavlinkLink("tcp:127.0.0.1:5760")
