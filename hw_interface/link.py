@@ -68,6 +68,7 @@ _HEADER_LEN = mavlink.HEADER_LEN_V2
 _CRC_LEN = 2
 _SIGNED = mavlink.MAVLINK_IFLAG_SIGNED
 _SIGNATURE_BLOCK_LEN = mavlink.MAVLINK_SIGNATURE_BLOCK_LEN
+_MAX_PACKET_LEN = _HEADER_LEN + 255 + _CRC_LEN + _SIGNATURE_BLOCK_LEN
 _CRC_FORMAT = struct.Struct("<H")
 _TLOG_TIME_FORMAT = struct.Struct(">Q")
 
@@ -78,7 +79,8 @@ class MavlinkLink:
     Parameters
     ----------
     device : str
-        ``"udpin:HOST:PORT"`` to listen (replies go to whoever sent to us) or
+        ``"udpin:HOST:PORT"`` to listen (replies go to every address that sent
+        us an accepted packet) or
         ``"udpout:HOST:PORT"`` to send to a fixed address (replies arrive on
         our ephemeral port). Port 0 with ``udpin`` binds a free port, see
         :attr:`local_address`.
@@ -131,6 +133,11 @@ class MavlinkLink:
             raise ValueError(f"peer_system_id must be in 1..255, got {peer_system_id}")
         if not heartbeat_period_s > 0:
             raise ValueError(f"heartbeat_period_s must be > 0, got {heartbeat_period_s}")
+        if max_datagram_bytes < _MAX_PACKET_LEN:
+            raise ValueError(
+                f"max_datagram_bytes must be >= {_MAX_PACKET_LEN} (one maximal packet), "
+                f"got {max_datagram_bytes}"
+            )
 
         self.system_id = system_id
         self.component_id = component_id
@@ -143,7 +150,7 @@ class MavlinkLink:
         self._last_heartbeat_sent_s: float | None = None
         self._last_peer_heartbeat_s: float | None = None
 
-        # Load the key before opening anything so a bad key file leaks nothing.
+        # Load the key first so a bad key file fails before a socket exists.
         self._signing_key: bytes | None = None
         self._timestamp_store: TimestampStore | None = None
         if signing is not None:
@@ -156,7 +163,7 @@ class MavlinkLink:
         self._conn = mavutil.mavlink_connection(
             device, source_system=system_id, source_component=component_id, dialect="common"
         )
-        if self._timestamp_store is not None:
+        if signing is not None:
             self._conn.setup_signing(
                 self._signing_key,
                 sign_outgoing=True,

@@ -206,6 +206,8 @@ def test_bad_configuration_is_refused():
         MavlinkLink("tcp:127.0.0.1:5760")
     with pytest.raises(ValueError, match="system_id"):
         MavlinkLink(f"udpin:{LOOPBACK}:0", system_id=0)
+    with pytest.raises(ValueError, match="max_datagram_bytes"):
+        MavlinkLink(f"udpin:{LOOPBACK}:0", max_datagram_bytes=100)
 
 
 def test_poll_returns_at_most_max_messages(listener, raw_socket):
