@@ -51,7 +51,8 @@ _VELOCITY_FRAMES = {
 }
 
 
-@dataclass(frozen=True)
+# eq=False: field-wise == on an ndarray is ambiguous; compare .x explicitly.
+@dataclass(frozen=True, eq=False)
 class StateEstimate:
     """A validated state estimate in controller frames.
 
