@@ -8,6 +8,14 @@ Public API::
     controller.prediction.x, .u, .status, .rho_u, .gains, .position_tube
 """
 
+import os
+
+# The matrices of one cycle are small (13 x 13 to 100 x 100): BLAS threads only add wake-up
+# latency, and on a loaded 2-core machine oversubscription makes each call 10-100x slower.
+# This takes effect only if numpy is not imported yet; set the variables yourself otherwise.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
 from flightctl.controllers import CONTROLLER_KINDS, Controller, Prediction, make_controller
 from flightctl.qp import SolveStatus
 from flightctl.scenario import Scenario, load_scenario

@@ -51,16 +51,15 @@ class Prediction:
 
 @dataclass
 class PhaseTimes:
-    """Wall time of the phases of the last cycle, ms."""
+    """Wall time of the phases of the last cycle, ms; preparation is the whole phase
+    (gains, tubes, shift, linearisation, QP build)."""
 
     feedback: float = 0.0
+    preparation: float = 0.0
     gains: float = 0.0
     tubes: float = 0.0
-    linearise_and_build: float = 0.0
-
-    @property
-    def preparation(self) -> float:
-        return self.gains + self.tubes + self.linearise_and_build
+    linearise: float = 0.0
+    qp_build: float = 0.0
 
 
 @dataclass
@@ -97,6 +96,8 @@ class Controller:
         self._solution: tuple[QPSolution, np.ndarray, np.ndarray] | None = None
         self._t_next = 0.0
         self.zoro_gain = self._hover_gain() if kind == "zoro" else None
+        # (A, B, Hx, Hu, active set, varrho) of the last gain computation, for checks
+        self.last_gain_problem: tuple | None = None
 
     # -- Alg. 1, L1-L4 ---------------------------------------------------------------------
     def initialize(self, x0: np.ndarray, t0: float) -> None:
@@ -177,7 +178,9 @@ class Controller:
         t3 = time.perf_counter()
         self.times.gains = (t1 - t0) * 1e3
         self.times.tubes = (t2 - t1) * 1e3
-        self.times.linearise_and_build = (t3 - t2) * 1e3
+        self.times.linearise = self.rti.linearise_ms
+        self.times.qp_build = self.rti.qp_build_ms
+        self.times.preparation = (t3 - t0) * 1e3
 
     def active_set(self, qp: PreparedQP, sol: QPSolution) -> ActiveSet:
         """Remark 3: keep active constraints except input bounds active only because of the
@@ -195,6 +198,7 @@ class Controller:
         active = self.active_set(qp, sol)
         varrho = self.scenario.controller.prox_regularisation
         args = (qp.A, qp.B, qp.costs.Hx, qp.costs.Hu, active, varrho)
+        self.last_gain_problem = args
         if self.gain_route == "kkt-lu":
             return kkt_lu_gains(*args).gains
         return riccati_gains(*args)

@@ -53,7 +53,7 @@ class CondensedQP:
     """min 1/2 du' H du + (g + G_x0 dx0)' du  s.t.  box_lower <= du <= box_upper,
     row_lower - C_x0 dx0 <= C du <= row_upper - C_x0 dx0 (one row per stage, z_{i+1}).
 
-    Z (N+1, 13, 13 + 4N + 1) stacks [Phi_i | Gamma_i | c_i] to recover the states.
+    A, B, defects are kept to recover the predicted states from (dx0, du).
     """
 
     H: np.ndarray
@@ -61,59 +61,88 @@ class CondensedQP:
     G_x0: np.ndarray
     box_lower: np.ndarray
     box_upper: np.ndarray
-    Z: np.ndarray
     C: np.ndarray
     C_x0: np.ndarray
     row_lower: np.ndarray
     row_upper: np.ndarray
+    A: np.ndarray
+    B: np.ndarray
+    defects: np.ndarray
 
-    @property
-    def Phi(self):
-        return self.Z[:, :, :NX]
-
-    @property
-    def Gamma(self):
-        return self.Z[:, :, NX:-1]
-
-    @property
-    def c(self):
-        return self.Z[:, :, -1]
+    def states(self, dx0: np.ndarray, du: np.ndarray) -> np.ndarray:
+        """dx (N+1, 13) of the linearised dynamics for the initial deviation and inputs."""
+        N = self.A.shape[0]
+        du = du.reshape(N, NU)
+        dx = np.empty((N + 1, NX))
+        dx[0] = dx0
+        for i in range(N):
+            dx[i + 1] = self.A[i] @ dx[i] + self.B[i] @ du[i] + self.defects[i]
+        return dx
 
 
 def condense(A: np.ndarray, B: np.ndarray, defects: np.ndarray, costs: StageCosts,
              box_lower: np.ndarray, box_upper: np.ndarray,
              rows: PathConstraintRows | None, z_bar: np.ndarray | None) -> CondensedQP:
     """Build the condensed QP from A (N,13,13), B (N,13,4), defects (N,13), the stage costs,
-    input bounds on du (N*4,) and optional stage rows on z_{i+1} with z_bar (N,) the guess."""
+    input bounds on du (N*4,) and optional stage rows on z_{i+1} with z_bar (N,) the guess.
+
+    O(N^2) condensing by backward recursions (no dense Gamma' Q Gamma product):
+    P_m = Q_m + A_m' P_{m+1} A_m gives H[i, j] = B_i' A_{i+1}' .. A_j' P_{j+1} B_j (i <= j).
+    """
     N = A.shape[0]
     n_u = N * NU
-    Z = np.zeros((N + 1, NX, NX + n_u + 1))
-    Z[0, :, :NX] = np.eye(NX)
+    Q = costs.Hx
+    # forward: Phi_i = A_{i-1} .. A_0 and the affine part c_i of the free response
+    Phi = np.empty((N + 1, NX, NX))
+    c = np.empty((N + 1, NX))
+    Phi[0], c[0] = np.eye(NX), 0.0
     for i in range(N):
-        Z[i + 1] = A[i] @ Z[i]
-        Z[i + 1, :, NX + NU * i:NX + NU * (i + 1)] += B[i]
-        Z[i + 1, :, -1] += defects[i]
-    flat = Z.reshape(-1, Z.shape[2])
-    HZ = np.matmul(costs.Hx, Z).reshape(-1, Z.shape[2])
-    M = flat.T @ HZ
-    g_stage = costs.gx.reshape(-1) @ flat
-    H = M[NX:-1, NX:-1].copy()
+        Phi[i + 1] = A[i] @ Phi[i]
+        c[i + 1] = A[i] @ c[i] + defects[i]
+    # backward: P_m and sigma_m = sum_{k>=m} Phi(k, m)' (Q_k c_k + gx_k)
+    q = np.einsum("kij,kj->ki", Q, c) + costs.gx
+    P = np.empty((N + 1, NX, NX))
+    sigma = np.empty((N + 1, NX))
+    P[N], sigma[N] = Q[N], q[N]
+    for m in range(N - 1, 0, -1):
+        AtP = A[m].T @ P[m + 1]
+        P[m] = Q[m] + AtP @ A[m]
+        sigma[m] = q[m] + A[m].T @ sigma[m + 1]
+    Y = np.matmul(P[1:], B)                      # (N, 13, 4): P_{j+1} B_j
+    H = np.zeros((n_u, n_u))
+    X = np.zeros((NX, n_u))                      # columns j >= i hold A_{i+1}'..A_j' Y_j
+    for i in range(N - 1, -1, -1):
+        if i < N - 1:
+            X[:, NU * (i + 1):] = A[i + 1].T @ X[:, NU * (i + 1):]
+        X[:, NU * i:NU * (i + 1)] = Y[i]
+        H[NU * i:NU * (i + 1), NU * i:] = B[i].T @ X[:, NU * i:]
+    H = np.triu(H) + np.triu(H, 1).T
     idx = np.arange(N)
     H.reshape(N, NU, N, NU)[idx, :, idx, :] += costs.Hu
-    g = g_stage[NX:-1] + M[NX:-1, -1] + costs.gu.reshape(-1)
-    G_x0 = M[NX:-1, :NX]
+    g = (np.einsum("kxu,kx->ku", B, sigma[1:]) + costs.gu).reshape(-1)
+    G_x0 = np.matmul(Y.transpose(0, 2, 1), Phi[1:]).reshape(n_u, NX)
     if rows is None:
-        C = np.zeros((0, n_u))
-        C_x0 = np.zeros((0, NX))
+        C, C_x0 = np.zeros((0, n_u)), np.zeros((0, NX))
         lo = hi = np.zeros(0)
     else:
-        zrow = Z[1:, 2, :]  # z_{i+1} for stages i = 0..N-1
-        C = np.where(rows.active_stage[:, None], zrow[:, NX:-1], 0.0)
-        C_x0 = np.where(rows.active_stage[:, None], zrow[:, :NX], 0.0)
-        offset = z_bar + zrow[:, -1]
-        lo = np.where(rows.active_stage, rows.lower - offset, -INFINITY)
-        hi = np.where(rows.active_stage, rows.upper - offset, INFINITY)
-    return CondensedQP(H, g, G_x0, box_lower, box_upper, Z, C, C_x0, lo, hi)
+        # z-row of Gamma_{i+1} by the forward recursion Gamma_{i+1} = A_i Gamma_i + [B_i]
+        zi = ApertureRowIndex
+        Gamma = np.zeros((NX, n_u))
+        zrow = np.zeros((N, n_u))
+        for i in range(N):
+            Gamma[:, :NU * i] = A[i] @ Gamma[:, :NU * i]
+            Gamma[:, NU * i:NU * (i + 1)] = B[i]
+            zrow[i] = Gamma[zi]
+        act = rows.active_stage
+        C = np.where(act[:, None], zrow, 0.0)
+        C_x0 = np.where(act[:, None], Phi[1:, zi, :], 0.0)
+        offset = z_bar + c[1:, zi]
+        lo = np.where(act, rows.lower - offset, -INFINITY)
+        hi = np.where(act, rows.upper - offset, INFINITY)
+    return CondensedQP(H, g, G_x0, box_lower, box_upper, C, C_x0, lo, hi, A, B, defects)
+
+
+ApertureRowIndex = 2  # the path constraint rows act on z
 
 
 @dataclass

@@ -8,6 +8,7 @@ next guess (and warm start). Tube radii enter `prepare` as tightened input bound
 from __future__ import annotations
 
 import functools
+import time
 from dataclasses import dataclass
 
 import casadi as ca
@@ -85,6 +86,8 @@ class RTI:
         self.x_bar = np.zeros((self.N + 1, NX))
         self.u_bar = np.full((self.N, NU), self.u_hover)
         self.prepared: PreparedQP | None = None
+        self.linearise_ms = 0.0  # wall time of the last preparation's two parts
+        self.qp_build_ms = 0.0
 
     # -- guess ----------------------------------------------------------------------------
     def reset_guess(self, x0: np.ndarray) -> None:
@@ -106,8 +109,10 @@ class RTI:
                 rho_h: np.ndarray | None = None) -> PreparedQP:
         """Linearise at the guess and build the QP for the cycle starting at t_s."""
         N = self.N
+        start = time.perf_counter()
         self.linearisation(self.x_bar, self.u_bar)
         lin = self.linearisation
+        linearised = time.perf_counter()
         defects = lin.x_next - self.x_bar[1:]
         ref = self.scenario.reference(t_s + self.dt_s * np.arange(N + 1))
         costs = self.cost.quadratic_model(self.x_bar, self.u_bar, ref)
@@ -120,6 +125,8 @@ class RTI:
         self.solver.load(condensed)
         self.prepared = PreparedQP(t_s, self.x_bar.copy(), self.u_bar.copy(), lin.A.copy(),
                                    lin.B.copy(), lin.M.copy(), costs, rows, rho_u, condensed)
+        self.linearise_ms = (linearised - start) * 1e3
+        self.qp_build_ms = (time.perf_counter() - linearised) * 1e3
         return self.prepared
 
     # -- feedback -------------------------------------------------------------------------
@@ -135,9 +142,7 @@ class RTI:
         sol = self.solver.solve(dx0)
         if not sol.status.ok:
             return sol, p.x_bar.copy(), p.u_bar.copy()
-        Z = p.condensed.Z
-        dx = Z[:, :, :NX] @ dx0 + Z[:, :, NX:-1] @ sol.du + Z[:, :, -1]
-        x = p.x_bar + dx
+        x = p.x_bar + p.condensed.states(dx0, sol.du)
         u = p.u_bar + sol.du.reshape(self.N, NU)
         return sol, x, u
 

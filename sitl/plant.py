@@ -1,7 +1,8 @@
 """The simulated quadrotor: the controller's model with the TRUE parameters p = p_c + dp.
 
 Differences from the prediction model, on purpose: a finer integrator (RK4 substeps), rotor
-speed saturation, quaternion renormalisation, and per-substep safety checks.
+speed saturation, quaternion renormalisation. Safety is checked at every control sample,
+where the discrete-time constraint (37) of the OCP is defined.
 """
 
 from __future__ import annotations
@@ -30,11 +31,11 @@ class PlantEvent(enum.Enum):
 
 @functools.lru_cache(maxsize=8)
 def _plant_function(vehicle: VehicleConfig, dt_s: float, substeps: int):
-    """(x, u, p) -> states after each of `substeps` RK4 substeps, (13, substeps)."""
+    """(x, u, p) -> state after `substeps` RK4 substeps, renormalising q after each."""
     f_c = continuous_dynamics(vehicle)
     x, u, p = ca.SX.sym("x", NX), ca.SX.sym("u", NU), ca.SX.sym("p", NP)
     h = dt_s / substeps
-    xk, out = x, []
+    xk = x
     for _ in range(substeps):
         k1 = f_c(xk, u, p)
         k2 = f_c(xk + h / 2 * k1, u, p)
@@ -42,8 +43,7 @@ def _plant_function(vehicle: VehicleConfig, dt_s: float, substeps: int):
         k4 = f_c(xk + h * k3, u, p)
         xk = xk + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
         xk = ca.vertcat(xk[0:6], xk[QUAT] / ca.norm_2(xk[QUAT]), xk[10:13])
-        out.append(xk)
-    plant = ca.Function("plant_step", [x, u, p], [ca.horzcat(*out)], ["x", "u", "p"], ["xs"])
+    plant = ca.Function("plant_step", [x, u, p], [xk], ["x", "u", "p"], ["x_next"])
     return codegen.compile_functions([plant], f"plant_{vehicle.name}_{substeps}")["plant_step"]
 
 
@@ -84,17 +84,16 @@ class Plant:
         self.u_in[0] = np.clip(u, self.u_min, self.u_max)
         self.p_in[0] = self.params(self.t_s)
         self.call()
-        states = self.call.outputs[0]  # (substeps, 13)
-        self.x = states[-1].copy()
+        self.x = self.call.outputs[0][0].copy()
         self.t_s += self.period_s
-        return PlantStep(self.x, self.check(states))
+        return PlantStep(self.x, self.check(self.x))
 
-    def check(self, states: np.ndarray) -> PlantEvent | None:
-        r = states[:, 0:3]
-        if not np.all(np.isfinite(states)) or np.any(np.abs(r) > DIVERGENCE_RADIUS_M):
+    def check(self, x: np.ndarray) -> PlantEvent | None:
+        r = x[0:3]
+        if not np.all(np.isfinite(x)) or np.any(np.abs(r) > DIVERGENCE_RADIUS_M):
             return PlantEvent.DIVERGED
-        if np.any(r[:, 2] < GROUND_Z_M):
+        if r[2] < GROUND_Z_M:
             return PlantEvent.GROUND_COLLISION
-        if self.aperture is not None and np.any(self.aperture.violated(r)):
+        if self.aperture is not None and self.aperture.violated(r):
             return PlantEvent.APERTURE_VIOLATION
         return None

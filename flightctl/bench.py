@@ -1,0 +1,82 @@
+"""`flightctl bench`: per-phase cycle times of each controller on the same nominal flight.
+
+Every controller flies the scenario in-process `repeat` times; each cycle's phases are
+timed by the controller itself (feedback QP; preparation = gains + tubes + linearisation +
+QP build + shift). The initialisation cycle is left out. For ST-MPC the paper's KKT-LU
+route is timed on the same QPs beside the Riccati route the controller uses.
+"""
+
+from __future__ import annotations
+
+import platform
+import time
+
+import numpy as np
+
+PHASES = ("cycle", "feedback", "preparation", "linearise", "gains", "tubes", "qp_build")
+
+
+def _stats(values) -> dict:
+    a = np.asarray(values, dtype=float)
+    return {"median_ms": float(np.median(a)), "p99_ms": float(np.percentile(a, 99)),
+            "samples": int(a.size)}
+
+
+def run_benchmark(scenario_name: str, kinds: list[str], horizon: int, repeat: int) -> dict:
+    from flightctl import load_scenario, make_controller
+    from flightctl.gains import kkt_lu_gains
+    from sitl.closed_loop import fly
+
+    scenario = load_scenario(scenario_name)
+    report: dict = {"_meta": {"scenario": scenario_name, "horizon": horizon,
+                              "repeat": repeat, "machine": platform.processor()
+                              or platform.machine(), "python": platform.python_version(),
+                              "date": time.strftime("%Y-%m-%d %H:%M:%S")}}
+    for kind in kinds:
+        samples: dict[str, list] = {p: [] for p in PHASES}
+        kkt_ms: list[float] = []
+
+        def record(t, x, u, controller, samples=samples, kkt_ms=kkt_ms, kind=kind):
+            tm = controller.times
+            samples["cycle"].append(tm.feedback + tm.preparation)
+            for phase in PHASES[1:]:
+                samples[phase].append(getattr(tm, phase))
+            if kind == "st-mpc" and controller.last_gain_problem is not None:
+                start = time.perf_counter()
+                kkt_lu_gains(*controller.last_gain_problem)
+                kkt_ms.append((time.perf_counter() - start) * 1e3)
+
+        for _ in range(repeat):
+            controller = make_controller(kind, scenario, horizon=horizon)
+            fly(scenario, controller, on_cycle=record)
+        entry = {p: _stats(v) for p, v in samples.items()}
+        if kkt_ms:
+            entry["gains_kkt_lu"] = _stats(kkt_ms)
+        report[kind] = entry
+    if "mpc" in report:
+        base = report["mpc"]["cycle"]
+        for kind in kinds:
+            c = report[kind]["cycle"]
+            report[kind]["ratio_to_mpc"] = {"median": c["median_ms"] / base["median_ms"],
+                                            "p99": c["p99_ms"] / base["p99_ms"]}
+    return report
+
+
+def format_table(report: dict) -> str:
+    meta = report["_meta"]
+    lines = [f"scenario {meta['scenario']}, N = {meta['horizon']}, {meta['repeat']} flights "
+             f"per controller; median / p99 in ms"]
+    cols = ["cycle", "feedback", "preparation", "linearise", "gains", "tubes", "qp_build",
+            "gains_kkt_lu"]
+    lines.append(f"{'controller':<11}" + "".join(f"{c:>16}" for c in cols) + f"{'/mpc':>12}")
+    for kind, entry in report.items():
+        if kind.startswith("_"):
+            continue
+        row = f"{kind:<11}"
+        for c in cols:
+            s = entry.get(c)
+            row += f"{s['median_ms']:>8.3f}/{s['p99_ms']:<7.3f}" if s else f"{'-':>16}"
+        ratio = entry.get("ratio_to_mpc")
+        row += f"{ratio['median']:>6.2f}/{ratio['p99']:<5.2f}" if ratio else ""
+        lines.append(row)
+    return "\n".join(lines)
