@@ -16,9 +16,9 @@ import os
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
-from flightctl.controllers import CONTROLLER_KINDS, Controller, Prediction, make_controller
-from flightctl.qp import SolveStatus
-from flightctl.scenario import Scenario, load_scenario
+from flightctl.controllers import CONTROLLER_KINDS, Controller, Prediction, make_controller  # noqa: E402
+from flightctl.qp import SolveStatus  # noqa: E402
+from flightctl.scenario import Scenario, load_scenario  # noqa: E402
 
 __all__ = ["CONTROLLER_KINDS", "Controller", "Prediction", "Scenario", "SolveStatus",
            "load_scenario", "make_controller"]
