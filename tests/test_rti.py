@@ -1,0 +1,247 @@
+"""RTI against the same OCP solved as an NLP by IPOPT, and the controller's failure handling."""
+
+from types import SimpleNamespace
+
+import casadi as ca
+import numpy as np
+import proxsuite
+import pytest
+
+from flightctl import make_controller
+from flightctl.config import replace_path
+from flightctl.model import continuous_dynamics, hover_state, rk4
+from flightctl.qp import SolveStatus
+from flightctl.rti import RTI
+from flightctl.scenario import load_scenario
+from sitl.plant import Plant
+
+PROXQP = proxsuite.proxqp.QPSolverOutput
+
+
+def _tight(scenario):
+    cfg = replace_path(scenario.controller, "qp.eps_abs", 1e-11)
+    return scenario.with_controller(replace_path(cfg, "qp.max_iter", 5000))
+
+
+def _quat_mul(a, b):
+    """Hamilton product (w, x, y, z)."""
+    return ca.vertcat(a[0] * b[0] - ca.dot(a[1:4], b[1:4]),
+                      a[0] * b[1:4] + b[0] * a[1:4] + ca.cross(a[1:4], b[1:4]))
+
+
+def _ipopt_ocp(scenario, x_hat, t0, band=None):
+    """The OCP (20) with cost (35)/(36) as a multiple-shooting NLP, solved by IPOPT from the
+    trivial guess (hold x_hat, hover input). `band` = (stage mask (N,), z_lo, z_hi) imposes
+    z_lo <= z_{i+1} <= z_hi on the masked stages i."""
+    v, c = scenario.vehicle, scenario.controller
+    N, dt = c.horizon, c.dt_s
+    F = rk4(continuous_dynamics(v), dt, 1)
+    p_c = np.array(v.nominal_params)
+    pos, vel, quat = scenario.reference(t0 + dt * np.arange(N + 1))
+    w = c.weights
+    Q = np.diag([*w.position, *w.velocity, *w.attitude, *w.angular_rate])
+    R = np.diag(w.input)
+    u_h = v.hover_input
+    X, U = ca.SX.sym("X", 13, N + 1), ca.SX.sym("U", 4, N)
+    cost = 0
+    g, lbg, ubg = [X[:, 0] - x_hat], [0.0] * 13, [0.0] * 13
+    for i in range(N + 1):
+        q_d_inv = np.array([quat[i, 0], *(-quat[i, 1:])])
+        e = ca.vertcat(X[0:3, i] - pos[i], X[3:6, i] - vel[i],
+                       _quat_mul(X[6:10, i], q_d_inv)[1:4], X[10:13, i])
+        factor = c.terminal_weight_factor if i == N else 1.0
+        cost += factor * ca.mtimes([e.T, Q, e])
+        if i == N:
+            break
+        du = U[:, i] - u_h
+        cost += ca.mtimes([du.T, R, du])
+        g.append(X[:, i + 1] - F(X[:, i], U[:, i], p_c))
+        lbg += [0.0] * 13
+        ubg += [0.0] * 13
+        if band is not None and band[0][i]:
+            g.append(X[2, i + 1])
+            lbg.append(band[1])
+            ubg.append(band[2])
+    z = ca.vertcat(ca.vec(X), ca.vec(U))
+    n_x = 13 * (N + 1)
+    lbz = np.r_[np.full(n_x, -np.inf), np.full(4 * N, v.input_min)]
+    ubz = np.r_[np.full(n_x, np.inf), np.full(4 * N, v.input_max)]
+    z0 = np.r_[np.tile(x_hat, N + 1), np.full(4 * N, u_h)]
+    solver = ca.nlpsol("ocp", "ipopt", {"x": z, "f": cost, "g": ca.vertcat(*g)},
+                       {"ipopt.tol": 1e-12, "ipopt.constr_viol_tol": 1e-12,
+                        "ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False})
+    res = solver(x0=z0, lbx=lbz, ubx=ubz, lbg=np.array(lbg), ubg=np.array(ubg))
+    assert solver.stats()["success"], solver.stats()["return_status"]
+    zs = np.array(res["x"]).ravel()
+    # casadi vec() is column-major: column i of X is the state of stage i.
+    return zs[:n_x].reshape(N + 1, 13), zs[n_x:].reshape(N, 4)
+
+
+def test_rti_converged_equals_ipopt_tracking():
+    sc = _tight(load_scenario("track-A"))
+    v = sc.vehicle
+    x_hat = hover_state(sc.start)
+    t0 = 1.0  # the reference is 1 m ahead: the inputs are pushed onto their bounds
+    rti = RTI(sc)
+    rti.reset_guess(x_hat)
+    sol, x, u = rti.solve_to_convergence(x_hat, t0, tol=1e-10)
+    assert sol.status is SolveStatus.SOLVED
+    X, U = _ipopt_ocp(sc, x_hat, t0)
+    # The constraints are really exercised, on both sides.
+    assert np.sum(U > v.input_max - 1e-7) >= 4 and np.sum(U < v.input_min + 1e-7) >= 1
+    np.testing.assert_allclose(u, U, atol=1e-5)
+    np.testing.assert_allclose(x, X, atol=1e-5)
+    # ProxQP's sign convention: upper bound active <=> positive multiplier.
+    mu = sol.box_multipliers
+    assert np.all(mu[U > v.input_max - 1e-7] > 0) and np.all(mu[U < v.input_min + 1e-7] < 0)
+
+
+def test_rti_converged_equals_ipopt_heading_reference():
+    # Yaw following the path, with the horizon crossing a corner where q_d turns by 90 deg:
+    # exercises the attitude residual (q q_d^-1)_v with q_d != identity.
+    sc = _tight(load_scenario("track-A-yaw"))
+    t0 = 2.0
+    pos, _, quat = sc.reference(t0 + sc.controller.dt_s * np.arange(sc.controller.horizon + 1))
+    assert abs(quat[0, 3]) < 1e-9 and quat[-1, 3] > 0.5
+    x_hat = hover_state(pos[0])
+    rti = RTI(sc)
+    rti.reset_guess(x_hat)
+    sol, x, u = rti.solve_to_convergence(x_hat, t0, tol=1e-10)
+    assert sol.status is SolveStatus.SOLVED
+    X, U = _ipopt_ocp(sc, x_hat, t0)
+    assert np.abs(X[-1, 9]) > 1e-3  # the prediction does yaw
+    np.testing.assert_allclose(u, U, atol=1e-5)
+    np.testing.assert_allclose(x, X, atol=1e-5)
+
+
+def test_rti_converged_equals_ipopt_through_the_aperture():
+    sc = _tight(load_scenario("aperture"))
+    ap = sc.aperture
+    x_hat = hover_state([1.0, 0.0, 0.62])
+    x_hat[3] = 1.5  # flying towards the gap
+    rti = RTI(sc)
+    rti.reset_guess(x_hat)
+    sol, x, u = rti.solve_to_convergence(x_hat, 0.0, tol=1e-10)
+    assert sol.status is SolveStatus.SOLVED
+    # The footprint membership of the converged prediction, decided here, not by the code.
+    xy = x[1:, :2]
+    mask = ((xy[:, 0] >= ap.x_range[0]) & (xy[:, 0] <= ap.x_range[1])
+            & (xy[:, 1] >= ap.y_range[0]) & (xy[:, 1] <= ap.y_range[1]))
+    assert 2 <= mask.sum() < len(mask)
+    # No stage sits on a footprint edge, so the mask is unambiguous.
+    assert np.min(np.abs(xy[:, 0, None] - np.array(ap.x_range)[None, :])) > 5e-3
+    np.testing.assert_array_equal(rti.prepared.rows.active_stage, mask)
+    lo, hi = ap.center_z - ap.half_height, ap.center_z + ap.half_height
+    X, U = _ipopt_ocp(sc, x_hat, 0.0, band=(mask, lo, hi))
+    z_band = X[1:, 2][mask]
+    assert np.all(z_band <= hi + 1e-8) and np.all(z_band >= lo - 1e-8)
+    assert np.any(np.abs(z_band - hi) < 1e-7)  # the band is active
+    assert np.any(x[1:, 2] > hi + 1e-3)  # ... and binding: outside the footprint it climbs
+    np.testing.assert_allclose(u, U, atol=1e-5)
+    np.testing.assert_allclose(x, X, atol=1e-5)
+    active = np.abs(X[1:, 2] - hi) < 1e-7
+    assert np.all(sol.row_multipliers[active & mask] > 0)
+
+
+# -- failure handling -------------------------------------------------------------------------
+
+
+class _FaultyQP:
+    """Wraps the real ProxQP object; its results report `status` and, optionally, NaN."""
+
+    def __init__(self, real, status, nan):
+        self.real, self.status, self.nan = real, status, nan
+
+    @property
+    def settings(self):
+        return self.real.settings
+
+    def update(self, **kwargs):
+        self.real.update(**kwargs)
+
+    def solve(self, *args):
+        self.real.solve(*args)
+
+    @property
+    def results(self):
+        res = self.real.results
+        x = np.array(res.x)
+        if self.nan:
+            x[:] = np.nan
+        return SimpleNamespace(x=x, z=np.array(res.z),
+                               info=SimpleNamespace(status=self.status, iter=res.info.iter))
+
+
+def _fly_a_little(cycles=10):
+    sc = load_scenario("track-A")
+    c = make_controller("mpc", sc)
+    plant = Plant(sc.vehicle, c.period_s, hover_state(sc.start))
+    t = 0.0
+    for _ in range(cycles):
+        plant.step(c.step(plant.x, t))
+        t += c.period_s
+        assert c.prediction.status is SolveStatus.SOLVED
+    return sc, c, plant, t
+
+
+def _check_fallback(c, u_cmd, u_expected):
+    assert np.all(np.isfinite(u_cmd))
+    assert np.all(u_cmd >= c.rti.u_min) and np.all(u_cmd <= c.rti.u_max)
+    np.testing.assert_allclose(u_cmd, np.clip(u_expected, c.rti.u_min, c.rti.u_max),
+                               atol=1e-12)
+
+
+@pytest.mark.parametrize("inject, expected", [
+    ("max_iter", SolveStatus.MAX_ITER),
+    (PROXQP.PROXQP_MAX_ITER_REACHED, SolveStatus.MAX_ITER),
+    (PROXQP.PROXQP_PRIMAL_INFEASIBLE, SolveStatus.PRIMAL_INFEASIBLE),
+    ("nan", SolveStatus.NON_FINITE),
+])
+def test_solver_failure_falls_back_to_shifted_solution(inject, expected):
+    _, c, plant, t = _fly_a_little()
+    real = c.rti.solver.qp
+    u_prev = c.prediction.u.copy()  # the last solution; the next guess is it shifted by one
+    if inject == "max_iter":
+        real.settings.max_iter = 1  # a real ProxQP failure
+    elif inject == "nan":
+        c.rti.solver.qp = _FaultyQP(real, PROXQP.PROXQP_SOLVED, nan=True)
+    else:
+        c.rti.solver.qp = _FaultyQP(real, inject, nan=False)
+    failures = []
+    for k in (1, 2):  # two failed cycles in a row: the fallback walks along u_prev
+        u_cmd = c.step(plant.x, t)
+        assert c.prediction.status is expected
+        _check_fallback(c, u_cmd, u_prev[k])
+        failures.append(u_cmd)
+        assert c.diagnostics.solver_failures == k
+        assert c.diagnostics.consecutive_failures == k
+        plant.step(u_cmd)
+        t += c.period_s
+    assert c.diagnostics.failure_statuses == {expected.value: 2}
+    # Recovery.
+    c.rti.solver.qp = real
+    real.settings.max_iter = c.scenario.controller.qp.max_iter
+    u_cmd = c.step(plant.x, t)
+    assert c.prediction.status is SolveStatus.SOLVED
+    assert c.diagnostics.consecutive_failures == 0 and c.diagnostics.solver_failures == 2
+    assert np.all(np.isfinite(u_cmd))
+
+
+def test_nan_state_estimate():
+    _, c, plant, t = _fly_a_little()
+    u_prev = c.prediction.u.copy()
+    x_bad = plant.x.copy()
+    x_bad[4] = np.nan
+    u_cmd = c.step(x_bad, t)
+    assert c.prediction.status is SolveStatus.NON_FINITE
+    _check_fallback(c, u_cmd, u_prev[1])
+    assert c.diagnostics.solver_failures == 1
+    plant.step(u_cmd)
+    x_inf = plant.x.copy()
+    x_inf[7] = np.inf
+    assert np.all(np.isfinite(c.step(x_inf, t + c.period_s)))
+    assert c.prediction.status is SolveStatus.NON_FINITE
+    plant.step(u_cmd)
+    c.step(plant.x, t + 2 * c.period_s)
+    assert c.prediction.status is SolveStatus.SOLVED
+    assert np.all(np.isfinite(c.prediction.u))
