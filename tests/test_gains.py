@@ -1,0 +1,252 @@
+"""MPC gains (Sect. III-B, App. A) against finite differences of the QP they come from.
+
+* F_{k|k}: central differences of the solved QP's first input w.r.t. the state estimate
+  x_hat, same linearisation, QP tolerance 1e-11, against the UNregularised gains
+  (varrho = 1e-9) with the active set read off that solution.
+* F~_{k+i|k+i} (31): central differences of the tail QP (stages i..N of the same
+  linearisation, built here from the PreparedQP's arrays) w.r.t. x_i.
+* Riccati against KKT-LU, with the regularisation of Remark 4 and the Remark 3 active set.
+
+Errors are normalised by the largest gain over the horizon (METHOD.md: F_{k|k} is exactly
+zero when all four stage-0 rotors saturate).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import flightctl
+from flightctl.config import QPSettings
+from flightctl.gains import ActiveSet, kkt_lu_gains, riccati_gains
+from flightctl.model import NU, NX, hover_state
+from flightctl.ocp import PathConstraintRows, StageCosts
+from flightctl.qp import ProxQPSolver, condense
+from sitl.plant import Plant
+
+TIGHT = {"qp.eps_abs": 1e-11, "qp.max_iter": 10000}
+ACTIVE_TOL = 1e-7      # |mu| above this: active
+H_FD = 1e-6            # finite-difference step on x_hat / x_i (<= 1e-5, METHOD.md)
+UNREG = 1e-12          # "unregularised" varrho (1e-9 leaves 4e-6 at the pinned-z stages)
+FD_RTOL = 1e-6         # FD error / max gain over the horizon
+
+
+def fly_until(scenario_name: str, kind: str, stop, max_cycles: int = 200, **overrides):
+    """Closed loop with the nominal plant; returns (controller, x_hat, k) at the first cycle
+    where stop(k, controller) holds, right after the feedback phase: controller.rti.prepared
+    is then the QP just solved and controller._solution its solution."""
+    sc = flightctl.load_scenario(scenario_name)
+    c = flightctl.make_controller(kind, sc, **overrides)
+    x = hover_state(sc.start)
+    plant = Plant(sc.vehicle, c.period_s, x, aperture=sc.aperture)
+    c.initialize(x, 0.0)
+    for k in range(max_cycles):
+        u = c.feedback(x, k * c.period_s)
+        assert c._solution[0].status.ok, (k, c._solution[0].status)
+        if stop(k, c):
+            return c, x, k
+        c.prepare()
+        x = plant.step(u).x
+    raise AssertionError(f"stop condition never met in {max_cycles} cycles")
+
+
+def all_active(sol, N: int) -> ActiveSet:
+    """Every active inequality of the solution (tightened or not): what the QP itself sees."""
+    mu_u = np.abs(sol.box_multipliers)
+    mu_x = np.abs(sol.row_multipliers) if len(sol.row_multipliers) else np.zeros(N)
+    return ActiveSet(np.where(mu_u > ACTIVE_TOL, mu_u, 0.0),
+                     np.where(mu_x > ACTIVE_TOL, mu_x, 0.0))
+
+
+def active_pattern(sol):
+    box = np.sign(sol.box_multipliers) * (np.abs(sol.box_multipliers) > ACTIVE_TOL)
+    rows = np.sign(sol.row_multipliers) * (np.abs(sol.row_multipliers) > ACTIVE_TOL)
+    return np.concatenate([box.ravel(), rows.ravel()])
+
+
+def assert_strictly_complementary(sol, lo, hi, row_val=None, row_lo=None, row_hi=None):
+    """No weakly active constraint (at the bound with ~zero multiplier): the solution map is
+    differentiable there and the central differences mean something."""
+    slack = np.minimum(sol.du - lo, hi - sol.du).reshape(-1, NU)
+    mu = np.abs(sol.box_multipliers)
+    assert np.all((mu > 1e-5) | (slack > 1e-6)), "weakly active input bound"
+    assert np.all((mu < ACTIVE_TOL) | (slack < 1e-8)), "multiplier on a slack bound"
+    if row_val is not None and len(row_val):
+        slack = np.minimum(row_val - row_lo, row_hi - row_val)
+        mu = np.abs(sol.row_multipliers)
+        assert np.all((mu > 1e-5) | (slack > 1e-6)), "weakly active aperture row"
+
+
+def central_difference(solve, x0: np.ndarray, base_pattern, n_out: int, h: float = H_FD):
+    """d(first n_out entries of du)/dx0 by central differences; checks that the active set
+    is the same at the +/- perturbations as at x0."""
+    J = np.zeros((n_out, NX))
+    for j in range(NX):
+        e = np.zeros(NX)
+        e[j] = h
+        plus, minus = solve(x0 + e), solve(x0 - e)
+        for s in (plus, minus):
+            assert s.status.ok
+            np.testing.assert_array_equal(active_pattern(s), base_pattern,
+                                          err_msg=f"active set changes along x[{j}]")
+        J[:, j] = (plus.du[:n_out] - minus.du[:n_out]) / (2 * h)
+    return J
+
+
+def gain_problem(qp, active):
+    return qp.A, qp.B, qp.costs.Hx, qp.costs.Hu, active
+
+
+# -- cycles used below ---------------------------------------------------------------------
+
+def hover_cycle():
+    """track-A at t = 1.0 s: the start-up saturation (first ~0.25 s) is over, the drone
+    cruises the first segment near hover input, no inequality is active."""
+    return fly_until("track-A", "st-mpc", lambda k, c: k == 50, **TIGHT)
+
+
+def aperture_cycle():
+    """aperture: the first cycle where the prediction crosses the footprint with the row
+    multiplier nonzero and at least two stage-0 rotors free (so F_{k|k} is not zero)."""
+    def stop(k, c):
+        sol = c._solution[0]
+        free0 = np.sum(np.abs(sol.box_multipliers[0]) <= ACTIVE_TOL)
+        return np.any(np.abs(sol.row_multipliers) > 1e-6) and free0 >= 2
+    return fly_until("aperture", "st-mpc", stop, **TIGHT)
+
+
+def saturated_cycle():
+    """track-A right after the start: stage-0 rotors saturated, Remark 3 drops the bounds
+    that only the tightening makes active."""
+    def stop(k, c):
+        sol = c._solution[0]
+        return k >= 1 and np.any(np.abs(sol.box_multipliers[0]) > ACTIVE_TOL)
+    return fly_until("track-A", "st-mpc", stop)
+
+
+# -- 1. F_{k|k} against finite differences of the QP in x_hat --------------------------------
+
+@pytest.mark.parametrize("cycle", [hover_cycle, aperture_cycle], ids=["free", "aperture"])
+def test_first_gain_matches_finite_differences_of_the_qp(cycle):
+    c, x_hat, k = cycle()
+    qp = c.rti.prepared
+    base = c.rti.feedback(x_hat)[0]
+    np.testing.assert_allclose(base.du, c._solution[0].du, atol=1e-12)
+    cq = qp.condensed
+    row_val = cq.C @ base.du + cq.C_x0 @ (x_hat - qp.x_bar[0]) if len(cq.C) else None
+    assert_strictly_complementary(base, cq.box_lower, cq.box_upper, row_val,
+                                  cq.row_lower, cq.row_upper)
+    pattern = active_pattern(base)
+    if cycle is hover_cycle:
+        assert not np.any(pattern), "expected no active inequality"
+    else:
+        assert np.any(np.abs(base.row_multipliers) > 1e-6), "expected the aperture row active"
+
+    fd = central_difference(lambda x: c.rti.feedback(x)[0], x_hat, pattern, NU)
+    active = all_active(base, c.N)
+    kkt = kkt_lu_gains(*gain_problem(qp, active), UNREG)
+    ric = riccati_gains(*gain_problem(qp, active), UNREG)
+    scale = np.abs(kkt.input_sensitivity).max()
+    assert scale > 1e-3
+    err_kkt = np.abs(fd - kkt.gains[0]).max() / scale
+    err_ric = np.abs(fd - ric[0]).max() / scale
+    print(f"\nk={k} max|F| over horizon {scale:.3g}, max|F_k|k| {np.abs(fd).max():.3g}, "
+          f"FD err kkt {err_kkt:.2e}, riccati {err_ric:.2e}")
+    assert np.abs(fd).max() > 1e-2 * scale, "F_{k|k} is (nearly) zero: not a useful check"
+    assert err_kkt < FD_RTOL
+    assert err_ric < FD_RTOL
+    # the whole dy/dx_hat block of the inputs, not only stage 0
+    fd_all = central_difference(lambda x: c.rti.feedback(x)[0], x_hat, pattern, c.N * NU)
+    F_all = kkt.input_sensitivity.reshape(c.N * NU, NX)
+    assert np.abs(fd_all - F_all).max() / scale < FD_RTOL
+
+
+# -- 2. F~_{k+i|k+i} against finite differences of the tail QP in x_i -------------------------
+
+def tail_solver(qp, i: int):
+    """The QP of stages i..N of the same linearisation, as a function of dx_i."""
+    cq = qp.condensed
+    N = qp.A.shape[0]
+    costs = StageCosts(qp.costs.Hx[i:], qp.costs.gx[i:], qp.costs.Hu[i:], qp.costs.gu[i:])
+    rows, z_bar = None, None
+    if qp.rows is not None:
+        rows = PathConstraintRows(qp.rows.active_stage[i:], qp.rows.lower[i:],
+                                  qp.rows.upper[i:])
+        z_bar = qp.x_bar[i + 1:, 2]
+    tail = condense(qp.A[i:], qp.B[i:], cq.defects[i:], costs, cq.box_lower[NU * i:],
+                    cq.box_upper[NU * i:], rows, z_bar)
+    solver = ProxQPSolver(N - i, 0 if rows is None else N - i,
+                          QPSettings(eps_abs=1e-11, max_iter=10000))
+    solver.load(tail)
+    return solver.solve
+
+
+@pytest.mark.parametrize("cycle", [hover_cycle, aperture_cycle], ids=["free", "aperture"])
+def test_future_gains_match_finite_differences_of_the_tail_qp(cycle):
+    c, x_hat, k = cycle()
+    qp = c.rti.prepared
+    sol, x_pred, _ = c.rti.feedback(x_hat)
+    active = all_active(sol, c.N)
+    kkt = kkt_lu_gains(*gain_problem(qp, active), UNREG)
+    ric = riccati_gains(*gain_problem(qp, active), UNREG)
+    scale = np.abs(ric).max()   # the deadbeat gains before the aperture row dominate
+    checked = 0
+    for i in (1, 3, 8, 12, 18, c.N - 2):
+        solve = tail_solver(qp, i)
+        dx_i = x_pred[i] - qp.x_bar[i]
+        base = solve(dx_i)
+        assert base.status.ok
+        # principle of optimality: the tail QP at the predicted x_i is the tail of the plan
+        np.testing.assert_allclose(base.du, sol.du[NU * i:], atol=1e-7)
+        pattern = active_pattern(base)
+        np.testing.assert_array_equal(pattern[:NU * (c.N - i)],
+                                      active_pattern(sol)[NU * i:NU * c.N])
+        try:
+            fd = central_difference(solve, dx_i, pattern, NU)
+        except AssertionError:
+            continue   # active set not locally constant at this stage: no derivative
+        err_ric = np.abs(fd - ric[i]).max() / scale
+        err_kkt = np.abs(fd - kkt.gains[i]).max() / scale
+        print(f"\nk={k} stage {i}: max|dU_i/dx_i| {np.abs(fd).max():.3g}, "
+              f"err riccati {err_ric:.2e}, err F P^-1 {err_kkt:.2e}")
+        assert err_ric < FD_RTOL, i
+        assert err_kkt < FD_RTOL, i
+        checked += 1
+    assert checked >= 4
+
+
+# -- 3. Riccati == KKT-LU ------------------------------------------------------------------
+
+@pytest.mark.parametrize("cycle", [hover_cycle, saturated_cycle, aperture_cycle],
+                         ids=["free", "saturated", "aperture"])
+@pytest.mark.parametrize("varrho", [1e-2, 1e-6])
+def test_riccati_equals_kkt_lu(cycle, varrho):
+    c, x_hat, k = cycle()
+    qp = c.rti.prepared
+    sol = c._solution[0]
+    remark3 = c.active_set(qp, sol)
+    if cycle is saturated_cycle:
+        assert np.any(remark3.input_multiplier[0] > 0), "expected saturated stage-0 inputs"
+    if cycle is aperture_cycle:
+        assert np.any(remark3.state_multiplier > 0), "expected the aperture row kept"
+    for active in (remark3, ActiveSet.empty(c.N), all_active(sol, c.N)):
+        kkt = kkt_lu_gains(*gain_problem(qp, active), varrho)
+        ric = riccati_gains(*gain_problem(qp, active), varrho)
+        scale = np.abs(kkt.gains).max()
+        err = np.abs(ric - kkt.gains).max() / scale
+        assert err < 1e-6, (k, varrho, err)
+        # F~_0 is F_{k|k} by definition
+        np.testing.assert_array_equal(kkt.gains[0], kkt.input_sensitivity[0])
+
+
+def test_controller_gains_are_those_of_its_active_set():
+    """The controller's own gains (Riccati route, varrho of the config) equal KKT-LU on the
+    Remark 3 active set of the QP it solved."""
+    c, x_hat, k = saturated_cycle()
+    qp, sol = c.rti.prepared, c._solution[0]
+    active = c.active_set(qp, sol)
+    c.prepare()
+    varrho = c.scenario.controller.prox_regularisation
+    kkt = kkt_lu_gains(*gain_problem(qp, active), varrho)
+    err = np.abs(c.prediction.gains - kkt.gains).max() / np.abs(kkt.gains).max()
+    assert err < 1e-6
