@@ -114,8 +114,23 @@ def test_rti_converged_equals_ipopt_heading_reference():
     np.testing.assert_allclose(x, X, atol=1e-5)
 
 
-def test_rti_converged_equals_ipopt_through_the_aperture():
-    sc = _tight(load_scenario("aperture"))
+# The aperture geometry of this test, fixed here so that edits of the shipped scenario do not
+# move the state below away from the gap.
+APERTURE_SCENARIO = """
+kind: aperture
+vehicle: iris_sim
+controller: aperture
+start: [0.0, 0.0, 1.0]
+goal: [3.0, 0.0, 1.0]
+aperture: {x_range: [1.4, 1.6], y_range: [-1.0, 1.0], center_z: 0.6, half_height: 0.1}
+duration_s: 3.0
+"""
+
+
+def test_rti_converged_equals_ipopt_through_the_aperture(tmp_path):
+    path = tmp_path / "gap.yaml"
+    path.write_text(APERTURE_SCENARIO)
+    sc = _tight(load_scenario(path))
     ap = sc.aperture
     x_hat = hover_state([1.0, 0.0, 0.62])
     x_hat[3] = 1.5  # flying towards the gap
