@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from flightctl.config import replace_path
-from flightctl.gains import ActiveSet, kkt_lu_gains, riccati_gains
+from flightctl.gains import ActiveSet, RiccatiKernel, kkt_lu_gains, riccati_gains
 from flightctl.model import NU, NX, hover_state
 from flightctl.qp import QPSolution, SolveStatus
 from flightctl.rti import RTI, PreparedQP
@@ -88,6 +88,7 @@ class Controller:
         self.rho_cap = cfg.tube_cap_fraction * min(v.hover_input - v.input_min,
                                                    v.input_max - v.hover_input)
         self.gain_route = cfg.gains
+        self.riccati = RiccatiKernel(self.N) if kind != "mpc" and cfg.gains == "riccati" else None
         self.diagnostics = Diagnostics()
         self.times = PhaseTimes()
         self.prediction: Prediction | None = None
@@ -201,7 +202,7 @@ class Controller:
         self.last_gain_problem = args
         if self.gain_route == "kkt-lu":
             return kkt_lu_gains(*args).gains
-        return riccati_gains(*args)
+        return self.riccati(*args)
 
     def _tubes(self, qp: PreparedQP, gains: np.ndarray) -> Tubes:
         if self.kind == "zoro":

@@ -174,7 +174,9 @@ class ProxQPSolver:
         args = dict(H=problem.H, g=problem.g, C=problem.C, l=problem.row_lower,
                     u=problem.row_upper, l_box=problem.box_lower, u_box=problem.box_upper)
         if self._initialised:
-            self.qp.update(**args, update_preconditioner=True)
+            # Successive QPs are alike: the first QP's equilibration serves them all (same
+            # closed loop to 1e-6 m, same iterations) and recomputing it costs 0.5 ms.
+            self.qp.update(**args, update_preconditioner=False)
         else:
             self.qp.init(**args, A=None, b=None)
             self._initialised = True

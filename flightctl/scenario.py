@@ -41,11 +41,15 @@ class Aperture:
         return ((xy[..., 0] >= self.x_range[0]) & (xy[..., 0] <= self.x_range[1])
                 & (xy[..., 1] >= self.y_range[0]) & (xy[..., 1] <= self.y_range[1]))
 
-    def violated(self, r: np.ndarray) -> np.ndarray:
-        """Whether positions r (..., 3) violate (37)."""
+    def violated(self, r: np.ndarray, tolerance_m: float = 1e-3) -> np.ndarray:
+        """Whether positions r (..., 3) violate (37) by more than `tolerance_m`.
+
+        The MPC plans exactly on the bound when it has to; the plant then lands within
+        about 1e-8 m of it (finer integrator, RTI residual), so the check allows 1 mm.
+        """
         r = np.asarray(r)
         return self.over_footprint(r[..., :2]) & (np.abs(r[..., 2] - self.center_z)
-                                                  > self.half_height)
+                                                  > self.half_height + tolerance_m)
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,119 @@
+"""The service configuration, `config/flightctl.yaml`, as a frozen, validated dataclass.
+
+Every key has a unit and a range; a wrong value gives one error naming the file, the key
+and what was expected (see `flightctl.config.from_mapping`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from flightctl.config import CONFIG_DIR, ConfigError, from_mapping, load_yaml, spec
+from flightctl.controllers import CONTROLLER_KINDS
+
+DEFAULT_CONFIG = CONFIG_DIR / "flightctl.yaml"
+
+
+@dataclass(frozen=True)
+class LinkConfig:
+    device: str = spec(doc="udpin:HOST:PORT (listen) or udpout:HOST:PORT",
+                       default="udpin:127.0.0.1:14540")
+    system_id: int = spec(1, 255, doc="our MAVLink system id (the vehicle's, as an onboard "
+                          "computer)", default=1)
+    component_id: int = spec(1, 255, doc="our component id (191 = onboard computer)",
+                             default=191)
+    vehicle_system_id: int = spec(1, 255, doc="system whose ODOMETRY and HEARTBEAT we trust",
+                                  default=1)
+    vehicle_component_id: int = spec(0, 255, doc="target component of actuator messages",
+                                     default=1)
+    heartbeat_period_s: float = spec(0.05, 10, "s", default=1.0)
+    peer_timeout_s: float = spec(0.1, 60, "s", "peer counted lost after this", default=3.0)
+    actuator_message: str = spec(choices=("hil_actuator_controls",
+                                          "set_actuator_control_target"),
+                                 default="hil_actuator_controls")
+    rotor_order: tuple[int, ...] = spec(0, 3, doc="output channel of rotor i", length=4,
+                                        default=[0, 1, 2, 3])
+    quaternion_tolerance: float = spec(1e-6, 0.5, doc="max | |q| - 1 |", default=0.01)
+    max_datagram_bytes: int = spec(280, 65535, "bytes", default=4096)
+    tlog_path: str = spec(doc="telemetry log (.tlog); empty for none", default="")
+
+
+@dataclass(frozen=True)
+class FailsafeConfig:
+    stale_after_s: float = spec(0.001, 1.0, "s", "estimate older than this is stale",
+                                default=0.1)
+    hold_periods: int = spec(0, 10, "periods", "hold the last valid command this long",
+                             default=1)
+    hover_s: float = spec(0.0, 10.0, "s", "open-loop hover command before the descent",
+                          default=0.2)
+    descent_thrust_fraction: float = spec(0.5, 1.0, "", "descent thrust / hover thrust",
+                                          default=0.9)
+    descent_timeout_s: float = spec(0.0, 60.0, "s", "then rotors 0 and disarmed",
+                                    default=3.0)
+    recovery_valid_estimates: int = spec(1, 1000, "cycles", "consecutive fresh valid "
+                                         "estimates before the controller is re-initialised",
+                                         default=10)
+
+
+@dataclass(frozen=True)
+class RealtimeConfig:
+    sched_fifo_priority: int = spec(0, 99, doc="SCHED_FIFO priority; 0 leaves the policy",
+                                    default=0)
+    cpu_affinity: tuple[int, ...] = spec(0, 1023, doc="CPUs to pin to; empty leaves it",
+                                         default=[])
+    mlockall: bool = spec(doc="lock current and future memory", default=False)
+    gc_freeze: bool = spec(doc="freeze and disable the GC in flight, collect in slack",
+                           default=True)
+    overrun_fraction: float = spec(1.0, 10.0, "", "a cycle longer than this x period is an "
+                                   "overrun", default=1.2)
+    watchdog_ping_s: float = spec(0.05, 60.0, "s", "WATCHDOG=1 interval", default=0.5)
+
+
+@dataclass(frozen=True)
+class SigningSection:
+    enabled: bool = spec(default=False)
+    key_path: str = spec(doc="32 raw bytes or 64 hex chars, mode 0600", default="")
+    timestamp_path: str = spec(doc="persisted signing timestamp", default="")
+    link_id: int = spec(0, 255, default=0)
+
+
+@dataclass(frozen=True)
+class ServiceConfig:
+    scenario: str = spec(doc="built-in scenario name or YAML path: reference, vehicle, OCP")
+    controller: str = spec(choices=CONTROLLER_KINDS, default="st-mpc")
+    horizon: int | None = spec(2, 200, doc="override the OCP horizon N", default=None)
+    rate_hz: float = spec(1.0, 1000.0, "Hz", "control loop rate", default=50.0)
+    log_path: str = spec(doc="per-cycle JSON lines; empty for none", default="")
+    link: LinkConfig = spec(default=LinkConfig())
+    failsafe: FailsafeConfig = spec(default=FailsafeConfig())
+    realtime: RealtimeConfig = spec(default=RealtimeConfig())
+    signing: SigningSection = spec(default=SigningSection())
+
+    @property
+    def period_s(self) -> float:
+        return 1.0 / self.rate_hz
+
+
+def load_service_config(path: str | Path = DEFAULT_CONFIG, **overrides) -> ServiceConfig:
+    """Read and validate a service YAML; `overrides` ("rate_hz", "link.device", ...) replace
+    keys before validation, so they get the same checks and messages."""
+    path = Path(path)
+    data = load_yaml(path)
+    for dotted, value in overrides.items():
+        if value is None:
+            continue
+        *outer, last = dotted.split(".")
+        node = data
+        for key in outer:
+            node = node.setdefault(key, {})
+            if not isinstance(node, dict):
+                raise ConfigError(f"{path}: {key}: expected a mapping")
+        node[last] = value
+    cfg = from_mapping(ServiceConfig, data, f"{path}: ")
+    if cfg.signing.enabled and not (cfg.signing.key_path and cfg.signing.timestamp_path):
+        raise ConfigError(f"{path}: signing: enabled needs key_path and timestamp_path")
+    if sorted(cfg.link.rotor_order) != [0, 1, 2, 3]:
+        raise ConfigError(f"{path}: link.rotor_order: expected a permutation of 0..3, "
+                          f"got {list(cfg.link.rotor_order)}")
+    return cfg

@@ -1,0 +1,186 @@
+"""The failsafe state machine of the service.
+
+States (``Mode``) and transitions, evaluated once per control cycle::
+
+    DISARMED --arm (MAVLink COMPONENT_ARM_DISARM or --arm), fresh valid estimate-->
+        controller re-initialised at the current state, flight time 0  --> NOMINAL
+
+    NOMINAL   controller command (the QP's first input).
+      QP failed            --> FALLBACK
+      estimate stale/invalid --> HOLD (cause: estimate)
+    FALLBACK  the shifted previous solution's first input (what `feedback` returns on a
+              failed QP), for at most N-1 consecutive failed cycles.
+      QP ok                --> NOMINAL
+      N-th consecutive failure, or a non-finite / rejected command --> HOLD (cause: qp)
+      estimate stale/invalid --> HOLD (cause: estimate)
+    HOLD      the last command sent in NOMINAL/FALLBACK, for `hold_periods` cycles (1).
+      cause estimate, and a fresh valid estimate is back --> NOMINAL (the RTI resumes with
+                                                            the QP it had prepared)
+      otherwise, after hold_periods --> HOVER
+    HOVER     open-loop hover from the nominal model: u = hover_input on every rotor,
+              for `hover_s` (0.2 s).
+      --> DESCENT
+    DESCENT   open-loop reduced thrust, u = descent_thrust_fraction * hover_input (0.9),
+              for at most `descent_timeout_s` (3 s).
+      timeout --> DISARMED (rotors 0, disarmed; re-arming is needed)
+    HOVER/DESCENT recovery: `recovery_valid_estimates` (10) consecutive cycles with a fresh
+              valid estimate --> controller re-initialised at the current state and flight
+              time --> NOMINAL.
+
+    any state --disarm command--> DISARMED
+
+An estimate is *fresh and valid* in a cycle when the last ODOMETRY from the vehicle's
+system was accepted (not NaN/inf, |q| within tolerance of 1, time strictly increasing, no
+estimator reset) and the newest accepted one was read at most `stale_after_s` (0.1 s)
+before the cycle started. Messages from other systems and link-level garbage are dropped
+and counted but do not change the estimate's validity.
+
+Commands are always clipped to the vehicle's rotor speed range, and a non-finite command is
+never sent: it is replaced by the failsafe ladder (HOLD with cause qp).
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass
+
+from flightctl.service.config import FailsafeConfig
+
+
+class Mode(enum.Enum):
+    DISARMED = "disarmed"
+    NOMINAL = "nominal"
+    FALLBACK = "fallback"
+    HOLD = "hold"
+    HOVER = "hover"
+    DESCENT = "descent"
+
+    @property
+    def failsafe(self) -> bool:
+        """Whether the command is not the controller's (HOLD, HOVER, DESCENT)."""
+        return self in (Mode.HOLD, Mode.HOVER, Mode.DESCENT)
+
+
+@dataclass
+class Decision:
+    """What this cycle does: run the controller's feedback, re-initialise it first."""
+
+    run_controller: bool
+    reinitialise: bool = False
+
+
+class Failsafe:
+    """Holds the mode; the loop calls `begin_cycle`, then `after_feedback`, then `command`.
+
+    Parameters
+    ----------
+    cfg : FailsafeConfig
+    horizon : int
+        N of the OCP: the shifted solution is used for at most N - 1 cycles.
+    hover_input, input_min, input_max : float
+        Model input units (rotor speed squared / input scale).
+    """
+
+    def __init__(self, cfg: FailsafeConfig, horizon: int, hover_input: float,
+                 input_min: float, input_max: float):
+        self.cfg = cfg
+        self.horizon = horizon
+        self.hover_input = hover_input
+        self.input_min, self.input_max = input_min, input_max
+        self.mode = Mode.DISARMED
+        self.cause = ""
+        self._entered_s = 0.0
+        self._cycles_in_mode = 0
+        self._valid_streak = 0
+        self._qp_failures = 0
+        self._last_command = None
+        self.transitions: list[tuple[float, str, str, str]] = []
+
+    # -- transitions -------------------------------------------------------------------------
+    def _enter(self, mode: Mode, now_s: float, cause: str = "") -> None:
+        if mode is not self.mode:
+            self.transitions.append((now_s, self.mode.value, mode.value, cause))
+        self.mode, self.cause = mode, cause
+        self._entered_s = now_s
+        self._cycles_in_mode = 0
+
+    @property
+    def armed(self) -> bool:
+        return self.mode is not Mode.DISARMED
+
+    def arm(self, now_s: float) -> None:
+        """Arm (the caller has just re-initialised the controller at a valid estimate)."""
+        self._qp_failures = 0
+        self._last_command = None
+        self._enter(Mode.NOMINAL, now_s, "armed")
+
+    def disarm(self, now_s: float, cause: str = "disarm command") -> None:
+        self._enter(Mode.DISARMED, now_s, cause)
+
+    def begin_cycle(self, now_s: float, estimate_ok: bool, why: str = "") -> Decision:
+        """Advance the mode for this cycle's estimate; say whether to run the controller."""
+        self._cycles_in_mode += 1
+        self._valid_streak = self._valid_streak + 1 if estimate_ok else 0
+        m = self.mode
+        if m is Mode.DISARMED:
+            return Decision(False)
+        if m in (Mode.NOMINAL, Mode.FALLBACK):
+            if estimate_ok:
+                return Decision(True)
+            self._enter(Mode.HOLD, now_s, f"estimate {why}")
+            return Decision(False)
+        if m is Mode.HOLD:
+            if estimate_ok and self.cause.startswith("estimate"):
+                self._enter(Mode.NOMINAL, now_s, "estimate back")
+                return Decision(True)
+            if self._cycles_in_mode > self.cfg.hold_periods:
+                self._enter(Mode.HOVER, now_s, self.cause)
+            m = self.mode
+        if m in (Mode.HOVER, Mode.DESCENT):
+            if self._valid_streak >= self.cfg.recovery_valid_estimates:
+                self._qp_failures = 0
+                self._enter(Mode.NOMINAL, now_s, "recovered")
+                return Decision(True, reinitialise=True)
+            if m is Mode.HOVER and now_s - self._entered_s >= self.cfg.hover_s:
+                self._enter(Mode.DESCENT, now_s, self.cause)
+            elif m is Mode.DESCENT and now_s - self._entered_s >= self.cfg.descent_timeout_s:
+                self._enter(Mode.DISARMED, now_s, "descent timeout")
+        return Decision(False)
+
+    def after_feedback(self, now_s: float, qp_ok: bool) -> None:
+        """Account for the QP status of the feedback that just ran."""
+        if qp_ok:
+            self._qp_failures = 0
+            if self.mode is Mode.FALLBACK:
+                self._enter(Mode.NOMINAL, now_s, "qp ok")
+            return
+        self._qp_failures += 1
+        if self._qp_failures >= self.horizon:
+            self._enter(Mode.HOLD, now_s, f"qp failed {self._qp_failures} times")
+        elif self.mode is not Mode.FALLBACK:
+            self._enter(Mode.FALLBACK, now_s, "qp failed")
+
+    def command_rejected(self, now_s: float) -> None:
+        """The controller's command was not finite: fall into the ladder."""
+        self._enter(Mode.HOLD, now_s, "qp non-finite command")
+
+    # -- the command of this cycle --------------------------------------------------------
+    def command(self, u_controller) -> tuple[list[float], bool]:
+        """The rotor command (model units, 4) and armed flag for this cycle's mode.
+
+        `u_controller` is the controller's u (or None when it did not run).
+        """
+        m = self.mode
+        if m is Mode.DISARMED:
+            return [0.0] * 4, False
+        if (m in (Mode.NOMINAL, Mode.FALLBACK) and u_controller is not None
+                and all(math.isfinite(float(v)) for v in u_controller)):
+            u = [min(max(float(v), self.input_min), self.input_max) for v in u_controller]
+            self._last_command = u
+            return u, True
+        if m is Mode.HOLD and self._last_command is not None:
+            return list(self._last_command), True
+        if m is Mode.DESCENT:
+            return [self.cfg.descent_thrust_fraction * self.hover_input] * 4, True
+        return [self.hover_input] * 4, True
