@@ -207,7 +207,8 @@ def test_future_gains_match_finite_differences_of_the_tail_qp(cycle):
             continue   # active set not locally constant at this stage: no derivative
         err_ric = np.abs(fd - ric[i]).max() / scale
         err_kkt = np.abs(fd - kkt.gains[i]).max() / scale
-        print(f"\nk={k} stage {i}: max|dU_i/dx_i| {np.abs(fd).max():.3g}, "
+        print(f"\nk={k} stage {i}: max|dU_i/dx_i| {np.abs(fd).max():.3g} "
+              f"(max gain {scale:.3g}), "
               f"err riccati {err_ric:.2e}, err F P^-1 {err_kkt:.2e}")
         assert err_ric < FD_RTOL, i
         assert err_kkt < FD_RTOL, i
