@@ -1,4 +1,4 @@
-"""The `flightctl` command line: sim, bench."""
+"""The `flightctl` command line: sim, bench, serve, sitl."""
 
 from __future__ import annotations
 
@@ -85,12 +85,82 @@ def _cmd_bench(args) -> int:
     return 0
 
 
+def _add_serve(sub) -> None:
+    p = sub.add_parser("serve", help="the onboard service: fixed-rate loop over MAVLink")
+    p.add_argument("--config", default="config/flightctl.yaml", help="service YAML")
+    p.add_argument("--arm", action="store_true",
+                   help="arm at the first valid estimate (SITL); else wait for "
+                        "MAV_CMD_COMPONENT_ARM_DISARM")
+    p.add_argument("--lockstep", action="store_true",
+                   help="cycle on each estimate with virtual time (tests, with sitl --lockstep)")
+    p.add_argument("--duration", type=float, metavar="S", help="stop S s after arming")
+    for name, kind, hlp in (("scenario", str, "override `scenario`"),
+                            ("controller", str, "override `controller`"),
+                            ("horizon", int, "override `horizon`"),
+                            ("rate", float, "override `rate_hz`"),
+                            ("log", str, "override `log_path` (per-cycle JSON lines)"),
+                            ("device", str, "override `link.device`"),
+                            ("tlog", str, "override `link.tlog_path`")):
+        p.add_argument(f"--{name}", type=kind, help=hlp)
+    p.set_defaults(func=_cmd_serve)
+
+
+def _cmd_serve(args) -> int:
+    from flightctl.service.config import load_service_config
+    from flightctl.service.loop import serve
+
+    cfg = load_service_config(args.config, **{
+        "scenario": args.scenario, "controller": args.controller, "horizon": args.horizon,
+        "rate_hz": args.rate, "log_path": args.log, "link.device": args.device,
+        "link.tlog_path": args.tlog})
+    return serve(cfg, arm=args.arm, lockstep=args.lockstep, duration_s=args.duration)
+
+
+def _add_sitl(sub) -> None:
+    p = sub.add_parser("sitl", help="the simulated vehicle behind MAVLink (UDP)")
+    p.add_argument("--scenario", default="track-A")
+    p.add_argument("--dp", nargs=4, type=float, metavar=("GX", "GY", "GZ", "MP"),
+                   help="true parameter perturbation: CoM offset m, m, m; payload kg")
+    p.add_argument("--dp-at", type=float, default=0.0, metavar="S")
+    p.add_argument("--connect", default="udpout:127.0.0.1:14540",
+                   help="link to the service (default udpout:127.0.0.1:14540)")
+    p.add_argument("--rate", type=float, default=200.0, help="odometry rate, Hz (real time)")
+    p.add_argument("--control-rate", type=float, default=50.0,
+                   help="lockstep: the service's rate, Hz (one plant step per command)")
+    p.add_argument("--lockstep", action="store_true")
+    p.add_argument("--noise", nargs=4, type=float, default=(0.0, 0.0, 0.0, 0.0),
+                   metavar=("POS", "VEL", "QUAT", "RATE"),
+                   help="odometry noise std: m, m/s, quaternion components, rad/s")
+    p.add_argument("--latency-ms", type=float, default=0.0)
+    p.add_argument("--fault", action="append", default=[], metavar="KIND:AT:DUR[:VALUE]",
+                   help="stop|delay|nan|corrupt from flight time AT for DUR s (delay: VALUE ms)")
+    p.add_argument("--velocity-frame", choices=("body", "local"), default="body")
+    p.add_argument("--send-arm", action="store_true",
+                   help="arm the service with MAV_CMD_COMPONENT_ARM_DISARM")
+    p.add_argument("--duration", type=float, metavar="S",
+                   help="flight seconds (default: the scenario's duration)")
+    p.add_argument("--log", metavar="OUT", help="trajectory log, JSON lines")
+    p.add_argument("--with-serve", action="store_true",
+                   help="also start `flightctl serve` on loopback, armed")
+    p.add_argument("--serve-config", default="config/flightctl.yaml")
+    p.add_argument("--serve-log", metavar="OUT", help="with --with-serve: its cycle log")
+    p.set_defaults(func=_cmd_sitl)
+
+
+def _cmd_sitl(args) -> int:
+    from sitl.vehicle import main_from_args
+
+    return main_from_args(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="flightctl", description=__doc__)
     parser.add_argument("-v", "--verbose", action="store_true")
     sub = parser.add_subparsers(dest="command", required=True)
     _add_sim(sub)
     _add_bench(sub)
+    _add_serve(sub)
+    _add_sitl(sub)
     return parser
 
 

@@ -188,6 +188,10 @@ class MavlinkLink:
         """(host, port) our UDP socket is bound to."""
         return self._conn.port.getsockname()
 
+    def fileno(self) -> int:
+        """File descriptor of the UDP socket, for ``select``/``poll`` before :meth:`poll`."""
+        return self._conn.port.fileno()
+
     @property
     def drop_counts(self) -> dict[RejectReason, int]:
         """Dropped packets/datagrams per link-level reason (a copy)."""
@@ -217,6 +221,10 @@ class MavlinkLink:
         self._log(msg.get_msgbuf())
         if self._timestamp_store is not None:
             self._timestamp_store.save_if_due(mav.signing.timestamp, self._clock())
+
+    def send_raw(self, data: bytes) -> None:
+        """Send bytes as one datagram, unchecked and unlogged (fault injection in SITL)."""
+        self._conn.write(data)
 
     def send_heartbeat_if_due(self, now_s: float) -> bool:
         """Send our HEARTBEAT if ``heartbeat_period_s`` has passed since the last.

@@ -1,0 +1,39 @@
+# flightctl serve: simulation settings (50 Hz, ST-MPC N = 25 on track-A, SITL on loopback).
+# Every key is checked on load (unit, range); see flightctl/service/config.py.
+scenario: track-A            # reference, vehicle (Table II) and OCP (Table III) to fly
+controller: st-mpc           # mpc | st-mpc | st-mpc-lqr | zoro
+horizon: 25                  # N; null keeps the scenario controller's
+rate_hz: 50                  # control loop, independent of the OCP dt
+log_path: ""                 # per-cycle JSON lines (+ summaries); "" for none
+link:
+  device: udpin:127.0.0.1:14540   # we listen; the vehicle (flightctl sitl) sends here
+  system_id: 1               # ours: the vehicle's system, as an onboard computer
+  component_id: 191          # MAV_COMP_ID_ONBOARD_COMPUTER; arm commands go here
+  vehicle_system_id: 1       # ODOMETRY / HEARTBEAT accepted only from this system
+  vehicle_component_id: 1    # addressee of SET_ACTUATOR_CONTROL_TARGET
+  heartbeat_period_s: 1.0
+  peer_timeout_s: 3.0
+  actuator_message: hil_actuator_controls   # or set_actuator_control_target
+  rotor_order: [0, 1, 2, 3]  # output channel of rotor i
+  quaternion_tolerance: 0.01
+  max_datagram_bytes: 4096
+  tlog_path: ""              # .tlog of every packet sent and accepted; "" for none
+failsafe:
+  stale_after_s: 0.1         # estimate older than this -> failsafe
+  hold_periods: 1            # hold the last command this many cycles
+  hover_s: 0.2               # then open-loop hover (u = hover_input)
+  descent_thrust_fraction: 0.9   # then descent at 0.9 x hover thrust
+  descent_timeout_s: 3.0     # then rotors 0, disarmed
+  recovery_valid_estimates: 10   # fresh valid estimates in a row to recover from hover/descent
+realtime:
+  sched_fifo_priority: 0     # 0: leave the policy (shared laptop); the NUC uses 80
+  cpu_affinity: []           # e.g. [1]
+  mlockall: false
+  gc_freeze: true
+  overrun_fraction: 1.2
+  watchdog_ping_s: 0.5
+signing:
+  enabled: false
+  key_path: ""
+  timestamp_path: ""
+  link_id: 0
