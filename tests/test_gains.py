@@ -18,7 +18,7 @@ import pytest
 
 import flightctl
 from flightctl.config import QPSettings
-from flightctl.gains import ActiveSet, kkt_lu_gains, riccati_gains
+from flightctl.gains import ActiveSet, RiccatiKernel, kkt_lu_gains, riccati_gains
 from flightctl.model import NU, NX, hover_state
 from flightctl.ocp import PathConstraintRows, StageCosts
 from flightctl.qp import ProxQPSolver, condense
@@ -230,12 +230,16 @@ def test_riccati_equals_kkt_lu(cycle, varrho):
         assert np.any(remark3.input_multiplier[0] > 0), "expected saturated stage-0 inputs"
     if cycle is aperture_cycle:
         assert np.any(remark3.state_multiplier > 0), "expected the aperture row kept"
+    kernel = RiccatiKernel(c.N)
     for active in (remark3, ActiveSet.empty(c.N), all_active(sol, c.N)):
         kkt = kkt_lu_gains(*gain_problem(qp, active), varrho)
         ric = riccati_gains(*gain_problem(qp, active), varrho)
         scale = np.abs(kkt.gains).max()
         err = np.abs(ric - kkt.gains).max() / scale
         assert err < 1e-6, (k, varrho, err)
+        compiled = np.array(kernel(*gain_problem(qp, active), varrho))  # the controller's
+        err = np.abs(compiled - kkt.gains).max() / scale
+        assert err < 1e-6, (k, varrho, "compiled Riccati", err)
         # F~_0 is F_{k|k} by definition
         np.testing.assert_array_equal(kkt.gains[0], kkt.input_sensitivity[0])
 
