@@ -226,7 +226,9 @@ class Weights:
 @dataclass(frozen=True)
 class QPSettings:
     eps_abs: float = spec(1e-14, 1e-2, "", "ProxQP absolute tolerance", default=1e-8)
-    max_iter: int = spec(1, 100000, "", "iteration bound of one feedback solve", default=200)
+    max_iter: int = spec(1, 100000, "", "ProxQP outer (proximal) iterations", default=50)
+    max_iter_in: int = spec(1, 100000, "", "ProxQP inner iterations per outer one; one solve "
+                            "does at most max_iter * max_iter_in", default=20)
 
 
 @dataclass(frozen=True)

@@ -148,32 +148,31 @@ class Controller:
 
     # -- internals -------------------------------------------------------------------------
     def _prepare(self, shift_stages: float) -> None:
+        """Gains and tubes from the QP just solved (if it was), then the next QP.
+
+        After a failed solve the tubes of the last successful cycle are kept.
+        """
         sol, x_pred, u_pred = self._solution
-        qp = self.rti.prepared or None
+        solved_qp = self.rti.prepared
         t0 = time.perf_counter()
-        gains, tubes = None, None
-        capped = 0
-        if self.kind != "mpc" and qp is not None and sol.status.ok:
-            gains = self._gains(qp, sol, u_pred)
+        gains, tubes, capped = None, None, 0
+        t1 = t0
+        if self.kind != "mpc" and sol.status.ok:
+            gains = self._gains(solved_qp, sol)
             t1 = time.perf_counter()
-            tubes = self._tubes(qp, gains)
+            tubes = self._tubes(solved_qp, gains)
             self._rho_u, capped = cap_radii(tubes.rho_u, self.rho_cap)
             if self.scenario.controller.task_tubes and self.rti.constraint is not None:
-                ap = self.scenario.aperture
-                self._rho_h, _ = cap_radii(task_tube_radii(tubes.state_sensitivity,
-                                                           self.param_weight, 2),
-                                           self.scenario.controller.tube_cap_fraction
-                                           * ap.half_height)
-            t2 = time.perf_counter()
-        else:
-            t1 = t2 = t0
+                rho_h = task_tube_radii(tubes.state_sensitivity, self.param_weight,
+                                        self.rti.constraint.state_index)
+                self._rho_h, _ = cap_radii(rho_h, self.scenario.controller.tube_cap_fraction
+                                           * self.scenario.aperture.half_height)
+        t2 = time.perf_counter()
         self.diagnostics.capped_radii += capped
         position_tube = (tubes.position_tube if tubes is not None
                          else np.zeros((self.N + 1, 3, 3)))
         self.prediction = Prediction(x_pred, u_pred, sol.status, self._rho_u.copy(), gains,
                                      position_tube, sol.iterations, capped)
-        if self.kind == "mpc" or self.rti.prepared is None:
-            self._rho_u = np.zeros((self.N, NU))
         self.rti.shift(x_pred, u_pred, shift_stages)
         self.rti.prepare(self._t_next, self._rho_u, self._rho_h)
         t3 = time.perf_counter()
@@ -193,7 +192,7 @@ class Controller:
         mu_x = np.abs(sol.row_multipliers) if len(sol.row_multipliers) else np.zeros(self.N)
         return ActiveSet(np.where(keep, mu_u, 0.0), np.where(mu_x > MULTIPLIER_TOL, mu_x, 0.0))
 
-    def _gains(self, qp: PreparedQP, sol: QPSolution, u_pred) -> np.ndarray:
+    def _gains(self, qp: PreparedQP, sol: QPSolution) -> np.ndarray:
         if self.kind == "zoro":
             return np.broadcast_to(self.zoro_gain, (self.N, NU, NX)).copy()
         active = self.active_set(qp, sol)

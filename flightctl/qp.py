@@ -164,6 +164,7 @@ class ProxQPSolver:
         self.qp.settings.eps_abs = settings.eps_abs
         self.qp.settings.eps_rel = 0.0
         self.qp.settings.max_iter = settings.max_iter
+        self.qp.settings.max_iter_in = settings.max_iter_in
         self.qp.settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START
         self._initialised = False
         self._zero = np.zeros(self.n_u)

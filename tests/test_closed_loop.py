@@ -16,11 +16,13 @@ def _waypoint_reference(waypoints, speed, t):
     return np.stack([np.interp(s, s_nodes, wp[:, j]) for j in range(3)], axis=1)
 
 
-def _band_violated(aperture, r):
+def _band_violated(aperture, r, tolerance_m=1e-3):
+    """(37) checked by hand; the MPC plans on the bound, the plant lands ~1e-8 m from it, so
+    the same 1 mm as the plant's check (documented in Aperture.violated)."""
     ap = aperture
     over = ((r[:, 0] >= ap.x_range[0]) & (r[:, 0] <= ap.x_range[1])
             & (r[:, 1] >= ap.y_range[0]) & (r[:, 1] <= ap.y_range[1]))
-    return over & (np.abs(r[:, 2] - ap.center_z) > ap.half_height), over
+    return over & (np.abs(r[:, 2] - ap.center_z) > ap.half_height + tolerance_m), over
 
 
 def test_nominal_track_a_with_mpc():
