@@ -96,6 +96,7 @@ class Controller:
         self._rho_h = None
         self._solution: tuple[QPSolution, np.ndarray, np.ndarray] | None = None
         self._t_next = 0.0
+        self._dx0 = np.zeros(NX)
         self.zoro_gain = self._hover_gain() if kind == "zoro" else None
         # (A, B, Hx, Hu, active set, varrho) of the last gain computation, for checks
         self.last_gain_problem: tuple | None = None
@@ -109,6 +110,11 @@ class Controller:
         self._solution = (sol, x, u)
         self._t_next = t0
         self._prepare(shift_stages=0.0)
+
+    @property
+    def last_status(self) -> SolveStatus:
+        """Status of the last feedback QP (NOT_RUN before the first)."""
+        return self._solution[0].status if self._solution else SolveStatus.NOT_RUN
 
     @property
     def initialized(self) -> bool:
@@ -127,7 +133,7 @@ class Controller:
         """Feedback phase: solve the prepared QP. A failed solve is reported in
         `prediction.status`; its command is the shifted previous solution's first input."""
         start = time.perf_counter()
-        sol, x_pred, u_pred = self.rti.feedback(np.asarray(x, dtype=float))
+        sol, u_pred, self._dx0 = self.rti.solve(np.asarray(x, dtype=float))
         d = self.diagnostics
         d.cycles += 1
         if sol.status.ok:
@@ -137,7 +143,7 @@ class Controller:
             d.consecutive_failures += 1
             d.failure_statuses[sol.status.value] = d.failure_statuses.get(sol.status.value, 0) + 1
         u0 = np.clip(u_pred[0], self.rti.u_min, self.rti.u_max)
-        self._solution = (sol, x_pred, u_pred)
+        self._solution = (sol, None, u_pred)  # states filled in by the preparation
         self._t_next = t + self.period_s
         self.times.feedback = (time.perf_counter() - start) * 1e3
         return u0
@@ -152,9 +158,12 @@ class Controller:
 
         After a failed solve the tubes of the last successful cycle are kept.
         """
+        t0 = time.perf_counter()
         sol, x_pred, u_pred = self._solution
         solved_qp = self.rti.prepared
-        t0 = time.perf_counter()
+        if x_pred is None:
+            x_pred = self.rti.predicted_states(sol, self._dx0)
+            self._solution = (sol, x_pred, u_pred)
         gains, tubes, capped = None, None, 0
         t1 = t0
         if self.kind != "mpc" and sol.status.ok:

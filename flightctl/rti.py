@@ -130,21 +130,32 @@ class RTI:
         return self.prepared
 
     # -- feedback -------------------------------------------------------------------------
-    def feedback(self, x_hat: np.ndarray) -> tuple[QPSolution, np.ndarray, np.ndarray]:
-        """Solve the prepared QP for x_hat; returns the QP result and the predicted (x, u).
+    def solve(self, x_hat: np.ndarray) -> tuple[QPSolution, np.ndarray, np.ndarray]:
+        """Feedback phase proper: solve the prepared QP for x_hat.
 
-        On failure the prediction is the prepared guess (the shifted previous solution),
-        never the failed iterate.
+        Returns the QP result, the predicted inputs u (N, 4) and dx0 = x_hat - x_bar_0. On
+        failure the inputs are the prepared guess (the shifted previous solution), never
+        the failed iterate.
         """
         p = self.prepared
-        x_hat = align_quaternion(x_hat, p.x_bar[0])
-        dx0 = x_hat - p.x_bar[0]
+        dx0 = align_quaternion(x_hat, p.x_bar[0]) - p.x_bar[0]
         sol = self.solver.solve(dx0)
         if not sol.status.ok:
-            return sol, p.x_bar.copy(), p.u_bar.copy()
-        x = p.x_bar + p.condensed.states(dx0, sol.du)
-        u = p.u_bar + sol.du.reshape(self.N, NU)
-        return sol, x, u
+            return sol, p.u_bar.copy(), dx0
+        return sol, p.u_bar + sol.du.reshape(self.N, NU), dx0
+
+    def predicted_states(self, sol: QPSolution, dx0: np.ndarray) -> np.ndarray:
+        """x (N+1, 13) of the solved QP (the prepared guess if it failed); kept out of the
+        feedback phase because the command does not need it."""
+        p = self.prepared
+        if not sol.status.ok:
+            return p.x_bar.copy()
+        return p.x_bar + p.condensed.states(dx0, sol.du)
+
+    def feedback(self, x_hat: np.ndarray) -> tuple[QPSolution, np.ndarray, np.ndarray]:
+        """`solve` and `predicted_states` together: (QP result, x (N+1, 13), u (N, 4))."""
+        sol, u, dx0 = self.solve(x_hat)
+        return sol, self.predicted_states(sol, dx0), u
 
     def solve_to_convergence(self, x_hat: np.ndarray, t_s: float, max_iter: int = 50,
                              tol: float = 1e-8) -> tuple[QPSolution, np.ndarray, np.ndarray]:

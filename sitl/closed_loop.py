@@ -91,8 +91,7 @@ def fly(scenario: Scenario, controller: Controller, dp=None, dp_at_s: float = 0.
     for k in range(steps):
         t = k * period
         u = controller.feedback(x, t)
-        pred = controller.prediction
-        status = controller._solution[0].status
+        status = controller.last_status
         controller.prepare()
         fb_ms.append(controller.times.feedback)
         prep_ms.append(controller.times.preparation)
@@ -104,7 +103,6 @@ def fly(scenario: Scenario, controller: Controller, dp=None, dp_at_s: float = 0.
             upreds.append(controller.prediction.u)
         if on_cycle is not None:
             on_cycle(t, x, u, controller)
-        del pred
         if not status.ok and (scenario.kind == "aperture" or controller.diagnostics
                               .consecutive_failures >= controller.N - 1):
             failure = f"solver_failed:{status.value}"
