@@ -54,6 +54,17 @@ class TrackingCost:
         self.stage_factor[-1] = c.terminal_weight_factor
         self.u_ref = np.full(NU, scenario.vehicle.hover_input)
         self.Hu = np.broadcast_to(2 * np.diag(self.input_weight), (self.N, NU, NU)).copy()
+        self._cached_q_d: np.ndarray | None = None  # the Hessian depends on q_d only
+
+    def _weighted_jacobian(self, q_d: np.ndarray):
+        """(J, W J, Hx) for the attitude reference q_d (N+1, 4), reused while q_d repeats."""
+        if self._cached_q_d is None or not np.array_equal(q_d, self._cached_q_d):
+            J = self.residual_jacobian(q_d)
+            weight = self.state_weight[None, :] * self.stage_factor[:, None]
+            WJ = weight[:, :, None] * J
+            self._cached = (J, WJ, 2 * np.einsum("kri,krj->kij", J, WJ))
+            self._cached_q_d = q_d.copy()
+        return self._cached
 
     def residual_jacobian(self, q_d: np.ndarray) -> np.ndarray:
         """d e / d x (K, 12, 13) for the residual e = (r - r_d, v - v_d, (q q_d^-1)_v, w)."""
@@ -72,11 +83,11 @@ class TrackingCost:
 
     def quadratic_model(self, x_bar: np.ndarray, u_bar: np.ndarray, ref) -> StageCosts:
         """Gauss-Newton model at the guess (x_bar (N+1, 13), u_bar (N, 4))."""
-        J = self.residual_jacobian(ref[2])
-        weight = self.state_weight[None, :] * self.stage_factor[:, None]
-        WJ = weight[:, :, None] * J
-        Hx = 2 * np.einsum("kri,krj->kij", J, WJ)
-        e = self.state_residual(x_bar, ref)
+        pos, vel, quat = ref
+        J, WJ, Hx = self._weighted_jacobian(quat)
+        e = np.einsum("kij,kj->ki", J, x_bar)
+        e[:, 0:3] -= pos
+        e[:, 3:6] -= vel
         gx = 2 * np.einsum("kri,kr->ki", WJ, e)
         gu = 2 * self.input_weight * (u_bar - self.u_ref)
         return StageCosts(Hx, gx, self.Hu, gu)
