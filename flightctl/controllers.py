@@ -165,7 +165,7 @@ class Controller:
             x_pred = self.rti.predicted_states(sol, self._dx0)
             self._solution = (sol, x_pred, u_pred)
         gains, tubes, capped = None, None, 0
-        t1 = t0
+        t1 = ts = time.perf_counter()
         if self.kind != "mpc" and sol.status.ok:
             gains = self._gains(solved_qp, sol)
             t1 = time.perf_counter()
@@ -185,7 +185,7 @@ class Controller:
         self.rti.shift(x_pred, u_pred, shift_stages)
         self.rti.prepare(self._t_next, self._rho_u, self._rho_h)
         t3 = time.perf_counter()
-        self.times.gains = (t1 - t0) * 1e3
+        self.times.gains = (t1 - ts) * 1e3
         self.times.tubes = (t2 - t1) * 1e3
         self.times.linearise = self.rti.linearise_ms
         self.times.qp_build = self.rti.qp_build_ms
