@@ -82,8 +82,10 @@ def continuous_dynamics(vehicle: VehicleConfig) -> ca.Function:
     return ca.Function("f_c", [x, u, p], [x_dot], ["x", "u", "p"], ["x_dot"])
 
 
-def rk4(f_c: ca.Function, dt_s: float, substeps: int = 1, name: str = "F") -> ca.Function:
-    """x+ = F(x, u, p): `substeps` RK4 steps over dt_s with u held constant."""
+def rk4(f_c: ca.Function, dt_s: float, substeps: int = 1, name: str = "F",
+        renormalise_quaternion: bool = False) -> ca.Function:
+    """x+ = F(x, u, p): `substeps` RK4 steps over dt_s with u held constant; the plant
+    renormalises q after each substep, the prediction model does not (it stays smooth)."""
     x, u, p = ca.SX.sym("x", NX), ca.SX.sym("u", NU), ca.SX.sym("p", NP)
     h = dt_s / substeps
     xk = x
@@ -93,6 +95,8 @@ def rk4(f_c: ca.Function, dt_s: float, substeps: int = 1, name: str = "F") -> ca
         k3 = f_c(xk + h / 2 * k2, u, p)
         k4 = f_c(xk + h * k3, u, p)
         xk = xk + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        if renormalise_quaternion:
+            xk = ca.vertcat(xk[0:6], xk[QUAT] / ca.norm_2(xk[QUAT]), xk[10:13])
     return ca.Function(name, [x, u, p], [xk], ["x", "u", "p"], ["x_next"])
 
 

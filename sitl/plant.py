@@ -11,12 +11,11 @@ import enum
 import functools
 from dataclasses import dataclass
 
-import casadi as ca
 import numpy as np
 
 from flightctl import codegen
 from flightctl.config import VehicleConfig
-from flightctl.model import NP, NU, NX, QUAT, continuous_dynamics
+from flightctl.model import NP, continuous_dynamics, rk4
 from flightctl.scenario import Aperture
 
 DIVERGENCE_RADIUS_M = 100.0
@@ -32,18 +31,8 @@ class PlantEvent(enum.Enum):
 @functools.lru_cache(maxsize=8)
 def _plant_function(vehicle: VehicleConfig, dt_s: float, substeps: int):
     """(x, u, p) -> state after `substeps` RK4 substeps, renormalising q after each."""
-    f_c = continuous_dynamics(vehicle)
-    x, u, p = ca.SX.sym("x", NX), ca.SX.sym("u", NU), ca.SX.sym("p", NP)
-    h = dt_s / substeps
-    xk = x
-    for _ in range(substeps):
-        k1 = f_c(xk, u, p)
-        k2 = f_c(xk + h / 2 * k1, u, p)
-        k3 = f_c(xk + h / 2 * k2, u, p)
-        k4 = f_c(xk + h * k3, u, p)
-        xk = xk + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        xk = ca.vertcat(xk[0:6], xk[QUAT] / ca.norm_2(xk[QUAT]), xk[10:13])
-    plant = ca.Function("plant_step", [x, u, p], [xk], ["x", "u", "p"], ["x_next"])
+    plant = rk4(continuous_dynamics(vehicle), dt_s, substeps, "plant_step",
+                renormalise_quaternion=True)
     return codegen.compile_functions([plant], f"plant_{vehicle.name}_{substeps}")["plant_step"]
 
 
