@@ -24,7 +24,7 @@ failsafe:
   hover_s: 0.2               # then open-loop hover (u = hover_input)
   descent_thrust_fraction: 0.9   # then descent at 0.9 x hover thrust
   descent_timeout_s: 3.0     # then rotors 0, disarmed
-  recovery_valid_estimates: 10   # fresh valid estimates in a row to recover from hover/descent
+  recovery_valid_estimates: 5    # fresh valid estimates in a row to recover from hover/descent
 realtime:
   sched_fifo_priority: 0     # 0: leave the policy (shared laptop); the NUC uses 80
   cpu_affinity: []           # e.g. [1]

@@ -140,6 +140,8 @@ def _add_sitl(sub) -> None:
     p.add_argument("--duration", type=float, metavar="S",
                    help="flight seconds (default: the scenario's duration)")
     p.add_argument("--log", metavar="OUT", help="trajectory log, JSON lines")
+    p.add_argument("--signing-key", metavar="PATH", help="sign with this key (mode 0600)")
+    p.add_argument("--signing-timestamp", metavar="PATH", help="with --signing-key")
     p.add_argument("--with-serve", action="store_true",
                    help="also start `flightctl serve` on loopback, armed")
     p.add_argument("--serve-config", default="config/flightctl.yaml")

@@ -377,11 +377,20 @@ def main_from_args(args) -> int:
             cmd += ["--log", args.serve_log]
         serve = subprocess.Popen(cmd)
         print(f"flightctl sitl: started serve (pid {serve.pid}): {' '.join(cmd)}", flush=True)
+    signing = None
+    if args.signing_key:
+        from pathlib import Path
+
+        from hw_interface.signing import SigningConfig
+        if not args.signing_timestamp:
+            raise ConfigError("--signing-key needs --signing-timestamp")
+        signing = SigningConfig(Path(args.signing_key), Path(args.signing_timestamp))
     vehicle = SimulatedVehicle(
         scenario, device=args.connect, dp=args.dp, dp_at_s=args.dp_at,
         odometry_rate_hz=args.rate, control_rate_hz=args.control_rate,
         lockstep=args.lockstep, noise=args.noise, latency_ms=args.latency_ms, faults=faults,
-        velocity_frame=args.velocity_frame, log_path=args.log, send_arm=args.send_arm)
+        velocity_frame=args.velocity_frame, log_path=args.log, send_arm=args.send_arm,
+        signing=signing)
     install_signal_handlers(vehicle)
     try:
         summary = vehicle.run(duration)

@@ -43,7 +43,7 @@ class LinkConfig:
 class FailsafeConfig:
     stale_after_s: float = spec(0.001, 1.0, "s", "estimate older than this is stale",
                                 default=0.1)
-    hold_periods: int = spec(0, 10, "periods", "hold the last valid command this long",
+    hold_periods: int = spec(1, 10, "periods", "hold the last valid command this long",
                              default=1)
     hover_s: float = spec(0.0, 10.0, "s", "open-loop hover command before the descent",
                           default=0.2)
@@ -53,7 +53,7 @@ class FailsafeConfig:
                                     default=3.0)
     recovery_valid_estimates: int = spec(1, 1000, "cycles", "consecutive fresh valid "
                                          "estimates before the controller is re-initialised",
-                                         default=10)
+                                         default=5)
 
 
 @dataclass(frozen=True)

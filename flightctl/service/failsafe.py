@@ -23,11 +23,16 @@ States (``Mode``) and transitions, evaluated once per control cycle::
     DESCENT   open-loop reduced thrust, u = descent_thrust_fraction * hover_input (0.9),
               for at most `descent_timeout_s` (3 s).
       timeout --> DISARMED (rotors 0, disarmed; re-arming is needed)
-    HOVER/DESCENT recovery: `recovery_valid_estimates` (10) consecutive cycles with a fresh
-              valid estimate --> controller re-initialised at the current state and flight
-              time --> NOMINAL.
+    HOVER/DESCENT recovery: in the `recovery_valid_estimates`-th (5) consecutive cycle with
+              a fresh valid estimate, the ladder command is still sent, then the controller
+              is re-initialised at that estimate for the next cycle's flight time (a full
+              Gauss-Newton solve, tens to ~200 ms: the loop skips those periods)
+              --> NOMINAL from the next cycle.
 
     any state --disarm command--> DISARMED
+
+In NOMINAL/FALLBACK a cycle without a new estimate (but a fresh one) repeats the last
+command without running the controller.
 
 An estimate is *fresh and valid* in a cycle when the last ODOMETRY from the vehicle's
 system was accepted (not NaN/inf, |q| within tolerance of 1, time strictly increasing, no
@@ -64,7 +69,8 @@ class Mode(enum.Enum):
 
 @dataclass
 class Decision:
-    """What this cycle does: run the controller's feedback, re-initialise it first."""
+    """What this cycle does: run the controller's feedback; re-initialise the controller
+    after sending the command (recovery)."""
 
     run_controller: bool
     reinitialise: bool = False
@@ -118,35 +124,49 @@ class Failsafe:
     def disarm(self, now_s: float, cause: str = "disarm command") -> None:
         self._enter(Mode.DISARMED, now_s, cause)
 
-    def begin_cycle(self, now_s: float, estimate_ok: bool, why: str = "") -> Decision:
-        """Advance the mode for this cycle's estimate; say whether to run the controller."""
+    def begin_cycle(self, now_s: float, estimate_ok: bool, why: str = "",
+                    new: bool = True) -> Decision:
+        """Advance the mode for this cycle's estimate; say whether to run the controller.
+
+        `new`: an estimate arrived since the last cycle. A valid but repeated estimate does
+        not run the controller (the reference would run ahead of a frozen state): the last
+        command is repeated and the mode kept.
+        """
         self._cycles_in_mode += 1
-        self._valid_streak = self._valid_streak + 1 if estimate_ok else 0
+        if not estimate_ok:
+            self._valid_streak = 0
+        elif new:
+            self._valid_streak += 1
         m = self.mode
         if m is Mode.DISARMED:
             return Decision(False)
         if m in (Mode.NOMINAL, Mode.FALLBACK):
             if estimate_ok:
-                return Decision(True)
+                return Decision(new)
             self._enter(Mode.HOLD, now_s, f"estimate {why}")
             return Decision(False)
         if m is Mode.HOLD:
             if estimate_ok and self.cause.startswith("estimate"):
                 self._enter(Mode.NOMINAL, now_s, "estimate back")
                 return Decision(True)
-            if self._cycles_in_mode > self.cfg.hold_periods:
+            if self._cycles_in_mode >= self.cfg.hold_periods:
                 self._enter(Mode.HOVER, now_s, self.cause)
             m = self.mode
         if m in (Mode.HOVER, Mode.DESCENT):
             if self._valid_streak >= self.cfg.recovery_valid_estimates:
-                self._qp_failures = 0
-                self._enter(Mode.NOMINAL, now_s, "recovered")
-                return Decision(True, reinitialise=True)
+                # this cycle still sends the ladder command; the loop re-initialises the
+                # controller after sending it and calls `recovered`
+                return Decision(False, reinitialise=True)
             if m is Mode.HOVER and now_s - self._entered_s >= self.cfg.hover_s:
                 self._enter(Mode.DESCENT, now_s, self.cause)
             elif m is Mode.DESCENT and now_s - self._entered_s >= self.cfg.descent_timeout_s:
                 self._enter(Mode.DISARMED, now_s, "descent timeout")
         return Decision(False)
+
+    def recovered(self, now_s: float) -> None:
+        """The controller was re-initialised at a valid estimate: NOMINAL from next cycle."""
+        self._qp_failures = 0
+        self._enter(Mode.NOMINAL, now_s, "recovered")
 
     def after_feedback(self, now_s: float, qp_ok: bool) -> None:
         """Account for the QP status of the feedback that just ran."""
@@ -179,7 +199,7 @@ class Failsafe:
             u = [min(max(float(v), self.input_min), self.input_max) for v in u_controller]
             self._last_command = u
             return u, True
-        if m is Mode.HOLD and self._last_command is not None:
+        if m in (Mode.NOMINAL, Mode.FALLBACK, Mode.HOLD) and self._last_command is not None:
             return list(self._last_command), True
         if m is Mode.DESCENT:
             return [self.cfg.descent_thrust_fraction * self.hover_input] * 4, True

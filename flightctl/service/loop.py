@@ -216,25 +216,25 @@ class Service:
             self._disarm_requested = False
             fs.disarm(tick_s)
             self.gc.leave_flight()
-        reinit = False
+        arming = recover = False
         if self._arm_requested and not fs.armed and est_ok:
             self._arm_requested = False
             self._arm_tick_s = deadline_s
-            reinit = True
+            arming = True
             fs.arm(tick_s)
             self.gc.enter_flight()
             decision_run = True
         else:
-            decision = fs.begin_cycle(tick_s, est_ok, estimate)
+            decision = fs.begin_cycle(tick_s, est_ok, estimate, self._estimate_new)
             decision_run = decision.run_controller
-            reinit = decision.reinitialise
+            recover = decision.reinitialise
         flight_t = deadline_s - self._arm_tick_s
         ctrl = self.controller
         u_ctrl, status, ran = None, None, False
         fb_ms = 0.0
         if decision_run:
             x = np.array(self._estimate.x)
-            if reinit:
+            if arming:                        # as `flightctl sim`: initialise, then feedback
                 ctrl.initialize(x, flight_t)
             u_ctrl = ctrl.feedback(x, flight_t)
             fb_ms = ctrl.times.feedback
@@ -259,9 +259,14 @@ class Service:
                           latency_ms=((sent_perf - self._estimate_read_perf) * 1e3
                                       if ran and self._estimate_new else None),
                           work_ms=0.0, feedback_ms=fb_ms, armed=armed,
-                          reinitialised=reinit,
+                          reinitialised=arming or recover,
                           command_rad_s=self._last_speeds.tolist())
         self._estimate_new = False
+        if recover:
+            # after the ladder command went out: the slow re-initialisation, for the next
+            # cycle's flight time
+            ctrl.initialize(np.array(self._estimate.x), flight_t + self.period_s)
+            fs.recovered(tick_s)
         if ran:
             ctrl.prepare()
             t = ctrl.times
@@ -306,10 +311,10 @@ class Service:
     # -- the loop -------------------------------------------------------------------------
     def run(self) -> int:
         self.start()
-        k = 0
+        k = 0                      # cycles run
+        slot = 1                   # deadline index: deadline = t0 + slot * period
         period = self.period_s
-        deadline = time.monotonic() + period
-        skipped = 0
+        t0 = time.monotonic()
         try:
             while self._running:
                 if self.lockstep:
@@ -317,29 +322,30 @@ class Service:
                     self._wait_lockstep()
                     tick = deadline = self._vnow
                 else:
+                    deadline = t0 + slot * period
                     delay = deadline - time.monotonic()
                     if delay > 0:
                         time.sleep(delay)
                     tick = time.monotonic()
                     behind = int((tick - deadline) // period)
                     if behind > 0:               # skip whole missed periods, do not catch up
-                        deadline += behind * period
-                        skipped += behind
+                        slot += behind
+                        self.skipped_periods += behind
+                        deadline = t0 + slot * period
                 if not self._running:
                     break
                 self.cycle(k, tick, deadline)
                 k += 1
+                slot += 1
                 if not self.lockstep:
-                    deadline += period
-                    self.gc.collect_in_slack(deadline - time.monotonic(), period)
+                    self.gc.collect_in_slack(t0 + slot * period - time.monotonic(), period)
                 if self._print_stats:
                     self._print_stats = False
                     self._report()
                 if (self.duration_s is not None and self.failsafe.transitions
-                        and deadline - self._arm_tick_s >= self.duration_s):
+                        and deadline - self._arm_tick_s >= self.duration_s - 1e-9):
                     break                        # flown for duration_s since arming
         finally:
-            self.skipped_periods = skipped
             self.shutdown()
         return 0
 

@@ -1,0 +1,166 @@
+"""The failsafe state machine: unit tests of each transition, then two real processes
+(real time, loopback UDP) with odometry stopped and NaN odometry injected by the plant."""
+
+import json
+import math
+import os
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from flightctl.service.config import FailsafeConfig
+from flightctl.service.failsafe import Failsafe, Mode
+
+REPO = Path(__file__).resolve().parents[1]
+HOVER, UMIN, UMAX, N = 0.7, 0.0, 1.2, 5
+
+
+def machine(**kw) -> Failsafe:
+    fs = Failsafe(FailsafeConfig(**kw), N, HOVER, UMIN, UMAX)
+    fs.arm(0.0)
+    return fs
+
+
+def cycle(fs, t, ok, qp_ok=True, u=(0.8, 0.8, 0.8, 0.8)):
+    d = fs.begin_cycle(t, ok, "" if ok else "stale")
+    if d.run_controller:
+        fs.after_feedback(t, qp_ok)
+        return fs.command(u), d
+    return fs.command(None), d
+
+
+def test_disarmed_sends_zero_and_does_not_run():
+    fs = Failsafe(FailsafeConfig(), N, HOVER, UMIN, UMAX)
+    (u, armed), d = cycle(fs, 0.0, True)
+    assert not armed and u == [0.0] * 4 and not d.run_controller
+
+
+def test_stale_ladder_hold_hover_descent_disarm():
+    fs = machine(hold_periods=1, hover_s=0.1, descent_timeout_s=0.2)
+    cycle(fs, 0.00, True)
+    (u, _), _ = cycle(fs, 0.02, False)
+    assert fs.mode is Mode.HOLD and u == [0.8] * 4          # last valid command
+    (u, _), _ = cycle(fs, 0.04, False)
+    assert fs.mode is Mode.HOVER and u == [HOVER] * 4       # nominal-model hover
+    t = 0.04
+    while fs.mode is Mode.HOVER:
+        t += 0.02
+        cycle(fs, t, False)
+    assert fs.mode is Mode.DESCENT and fs.command(None)[0] == [0.9 * HOVER] * 4
+    while fs.mode is Mode.DESCENT:
+        t += 0.02
+        cycle(fs, t, False)
+    assert fs.mode is Mode.DISARMED and fs.command(None) == ([0.0] * 4, False)
+    assert t == pytest.approx(0.04 + 0.1 + 0.2 + 0.02, abs=0.021)
+    (u, armed), d = cycle(fs, t + 0.02, True)               # no recovery without arming
+    assert not armed and not d.run_controller
+
+
+def test_hold_recovers_at_once_when_the_estimate_returns():
+    fs = machine()
+    cycle(fs, 0.0, True)
+    cycle(fs, 0.02, False)
+    (u, armed), d = cycle(fs, 0.04, True)
+    assert fs.mode is Mode.NOMINAL and d.run_controller and not d.reinitialise
+
+
+def test_recovery_from_hover_needs_n_valid_estimates_and_reinitialises():
+    fs = machine(recovery_valid_estimates=3, hover_s=1.0)
+    cycle(fs, 0.0, True)
+    cycle(fs, 0.02, False)
+    cycle(fs, 0.04, False)
+    assert fs.mode is Mode.HOVER
+    decisions = [cycle(fs, 0.06 + 0.02 * i, ok)[1] for i, ok in
+                 enumerate([True, True, False, True, True])]
+    assert not any(d.run_controller or d.reinitialise for d in decisions)  # gap: recount
+    (u, _), d = cycle(fs, 0.2, True)
+    assert d.reinitialise and not d.run_controller and u == [HOVER] * 4
+    fs.recovered(0.2)
+    (u, _), d = cycle(fs, 0.22, True)
+    assert d.run_controller and fs.mode is Mode.NOMINAL
+
+
+def test_qp_failures_use_the_shifted_solution_for_n_minus_1_cycles():
+    fs = machine(hover_s=1.0)
+    for i in range(N - 1):
+        (u, _), _ = cycle(fs, 0.02 * i, True, qp_ok=False, u=(0.9,) * 4)
+        assert fs.mode is Mode.FALLBACK and u == [0.9] * 4
+    cycle(fs, 0.1, True, qp_ok=False)
+    assert fs.mode is Mode.HOLD
+    (u, _), d = cycle(fs, 0.12, True)                        # valid estimate, still ladder
+    assert fs.mode is Mode.HOVER and not d.run_controller
+
+
+def test_commands_are_finite_and_in_range():
+    fs = machine()
+    (u, _), _ = cycle(fs, 0.0, True, u=(math.nan, 5.0, -1.0, 0.5))
+    assert fs.mode is Mode.NOMINAL and u == [HOVER] * 4     # non-finite: never passed on
+    (u, _), _ = cycle(fs, 0.02, True, u=(0.5, 5.0, -1.0, 0.5))
+    assert u == [0.5, UMAX, UMIN, 0.5]
+
+
+# -- two processes ----------------------------------------------------------------------
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def run_pair(tmp_path, serve_args, sitl_args, timeout=60):
+    port = free_port()
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    cli = [sys.executable, "-m", "flightctl.cli"]
+    serve_log, sitl_log = tmp_path / "serve.jsonl", tmp_path / "sitl.jsonl"
+    serve = subprocess.Popen(
+        cli + ["serve", "--config", str(REPO / "config" / "flightctl.yaml"),
+               "--device", f"udpin:127.0.0.1:{port}", "--log", str(serve_log)] + serve_args,
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    sitl = subprocess.run(
+        cli + ["sitl", "--connect", f"udpout:127.0.0.1:{port}", "--log", str(sitl_log)]
+        + sitl_args, env=env, capture_output=True, text=True, timeout=timeout)
+    out, _ = serve.communicate(timeout=timeout)
+    return serve.returncode, out, sitl, read(serve_log), read(sitl_log)
+
+
+def read(path):
+    return [json.loads(line) for line in Path(path).read_text().splitlines()]
+
+
+def test_odometry_stop_and_nan_two_processes(tmp_path):
+    rc, out, sitl, serve_recs, sitl_recs = run_pair(
+        tmp_path, ["--arm", "--duration", "3.7"],
+        ["--scenario", "track-A", "--duration", "3.5", "--fault", "stop:1.2:0.3",
+         "--fault", "nan:2.3:0.06"])
+    assert rc == 0, out
+    cycles = [r for r in serve_recs if "k" in r]
+    # never a NaN or out-of-range command, whatever happened
+    for r in cycles:
+        assert all(math.isfinite(w) and 0.0 <= w <= 1100.0 for w in r["command_rad_s"]), r
+    windows = sitl_recs[-1]["summary"]["fault_windows"]
+    stop_on = next(w["wall"] for w in windows if w["kind"] == "stop" and w["on"])
+    first_failsafe = next(r for r in cycles if r["tick_s"] > stop_on and r["mode"] == "hold")
+    assert first_failsafe["tick_s"] - stop_on <= 0.150, first_failsafe
+    assert all(r["mode"] == "nominal" for r in cycles
+               if r["armed"] and r["tick_s"] < stop_on and r["k"] > 0)
+    # recovery only as documented: in the 5th fresh valid estimate in a row the ladder
+    # command is sent and the controller re-initialised; nominal from the next cycle
+    rec_i = next(i for i, r in enumerate(cycles) if r["tick_s"] > stop_on and r["reinitialised"])
+    streak = cycles[rec_i - 4:rec_i + 1]
+    assert all(r["estimate"] == "valid" and r["mode"] in ("hover", "descent")
+               for r in streak[:-1]), streak
+    assert streak[-1]["estimate"] == "valid" and streak[-1]["flight_t_s"] is None
+    assert cycles[rec_i - 5]["estimate"] != "valid"
+    assert cycles[rec_i + 1]["mode"] == "nominal" and cycles[rec_i + 1]["flight_t_s"]
+    # NaN odometry is rejected (counted) and makes the estimate invalid -> hold
+    nan_on = next(w["wall"] for w in windows if w["kind"] == "nan" and w["on"])
+    assert any(r["estimate"] == "invalid" and r["mode"] == "hold" for r in cycles
+               if nan_on <= r["tick_s"] <= nan_on + 0.15)
+    summary = serve_recs[-1]
+    assert summary["extra"]["odometry rejected"].get("non_finite", 0) > 0
+    assert cycles[-1]["mode"] == "nominal"
+    assert "event: None" in sitl.stdout, sitl.stdout
