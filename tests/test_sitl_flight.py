@@ -1,0 +1,69 @@
+"""Two real processes over loopback UDP, lockstep: `flightctl sitl` + `flightctl serve` fly
+track-A for 10 s and track as well as the in-process `flightctl sim`; the service is armed
+by MAVLink (COMPONENT_ARM_DISARM from the vehicle side) and its .tlog decodes with
+pymavlink's mavlogdump.py."""
+
+import dataclasses
+import json
+import os
+import shutil
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import flightctl
+from sitl.closed_loop import fly
+
+REPO = Path(__file__).resolve().parents[1]
+FLIGHT_S = 10.0
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_lockstep_flight_matches_in_process_and_tlog_decodes(tmp_path):
+    port = free_port()
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    cli = [sys.executable, "-m", "flightctl.cli"]
+    tlog = tmp_path / "serve.tlog"
+    serve = subprocess.Popen(
+        cli + ["serve", "--config", str(REPO / "config" / "flightctl.yaml"), "--lockstep",
+               "--duration", str(FLIGHT_S), "--device", f"udpin:127.0.0.1:{port}",
+               "--tlog", str(tlog), "--log", str(tmp_path / "serve.jsonl")],
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    sitl = subprocess.run(
+        cli + ["sitl", "--scenario", "track-A", "--lockstep", "--send-arm", "--duration",
+               str(FLIGHT_S), "--connect", f"udpout:127.0.0.1:{port}",
+               "--log", str(tmp_path / "sitl.jsonl")],
+        env=env, capture_output=True, text=True, timeout=90)
+    out, _ = serve.communicate(timeout=30)
+    assert sitl.returncode == 0 and serve.returncode == 0, sitl.stdout + sitl.stderr + out
+    summary = json.loads((tmp_path / "sitl.jsonl").read_text().splitlines()[-1])["summary"]
+    assert summary["event"] is None and summary["armed_commands"] == int(FLIGHT_S / 0.02)
+
+    scenario = dataclasses.replace(flightctl.load_scenario("track-A"), duration_s=FLIGHT_S)
+    reference = fly(scenario, flightctl.make_controller("st-mpc", scenario, period_s=0.02,
+                                                        horizon=25))
+    rmse, rmse_ref = summary["rmse_to_reference_m"], reference.rmse_to_reference_m
+    assert abs(rmse - rmse_ref) <= 0.2 * rmse_ref, (rmse, rmse_ref)
+
+    cycles = [json.loads(line) for line in (tmp_path / "serve.jsonl").read_text().splitlines()
+              if line.startswith('{"k"')]
+    flown = [c for c in cycles if c["armed"]]
+    assert all(c["mode"] == "nominal" and c["qp_status"] == "solved" for c in flown)
+    assert not any(c["armed"] for c in cycles[:1]) or cycles[0]["reinitialised"]
+
+    mavlogdump = shutil.which("mavlogdump.py", path=os.path.dirname(sys.executable))
+    dump_cmd = ([sys.executable, mavlogdump] if mavlogdump
+                else [sys.executable, "-m", "pymavlink.tools.mavlogdump"])
+    dump = subprocess.run(dump_cmd + ["--types", "HEARTBEAT,HIL_ACTUATOR_CONTROLS,ODOMETRY",
+                                      str(tlog)], capture_output=True, text=True, timeout=60,
+                          env=dict(os.environ, MAVLINK20="1"))
+    assert dump.returncode == 0, dump.stderr
+    for kind in ("HEARTBEAT", "HIL_ACTUATOR_CONTROLS", "ODOMETRY"):
+        assert kind in dump.stdout, kind
+    assert dump.stdout.count("HIL_ACTUATOR_CONTROLS") >= int(FLIGHT_S / 0.02)
