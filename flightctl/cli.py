@@ -9,6 +9,7 @@ import sys
 
 from flightctl.config import ConfigError
 from flightctl.controllers import CONTROLLER_KINDS
+from flightctl.viz.cli import add_replay, add_rerun_option
 
 
 def _add_sim(sub) -> None:
@@ -23,6 +24,7 @@ def _add_sim(sub) -> None:
     p.add_argument("--json", metavar="OUT", help="write the run record as JSON")
     p.add_argument("--log-tubes", action="store_true",
                    help="with --json: add rho_u and u_pred (K, N, 4) per cycle")
+    add_rerun_option(p)
     p.set_defaults(func=_cmd_sim)
 
 
@@ -42,12 +44,21 @@ def _overrides(args) -> dict:
 
 def _cmd_sim(args) -> int:
     from flightctl import load_scenario, make_controller
+    from flightctl.viz.cli import make_logger
+    from flightctl.viz.cli import report as report_rerun
     from sitl.closed_loop import fly
 
     scenario = load_scenario(args.scenario)
     controller = make_controller(args.controller, scenario, **_overrides(args))
-    result = fly(scenario, controller, dp=args.dp, dp_at_s=args.dp_at,
-                 log_tubes=args.log_tubes)
+    viz = make_logger(args, scenario, queue_size=int(scenario.duration_s
+                                                     / controller.period_s) + 2,
+                      name=f"{scenario.name}-{controller.kind}")
+    try:
+        result = fly(scenario, controller, dp=args.dp, dp_at_s=args.dp_at,
+                     log_tubes=args.log_tubes, on_cycle=None if viz is None else viz.on_cycle)
+    finally:
+        if viz is not None:
+            viz.close()
     t = result.timing_ms
     print(f"{result.scenario} / {result.controller}  dp={result.dp} from t={args.dp_at} s")
     print(f"  success: {result.success}" + (f" ({result.failure_reason})"
@@ -61,6 +72,7 @@ def _cmd_sim(args) -> int:
     print(f"  feedback ms: median {t['feedback']['median']:.3f} p99 {t['feedback']['p99']:.3f}"
           f"; preparation ms: median {t['preparation']['median']:.3f} "
           f"p99 {t['preparation']['p99']:.3f}")
+    report_rerun(viz)
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(result.summary(), fh)
@@ -163,6 +175,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_bench(sub)
     _add_serve(sub)
     _add_sitl(sub)
+    add_replay(sub)
     return parser
 
 

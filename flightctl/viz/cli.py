@@ -1,0 +1,73 @@
+"""Command-line pieces for `--rerun` (any subcommand) and `flightctl replay`.
+
+Importing this module does not import rerun; only a `--rerun` run does.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+RERUN_HELP = ("rerun sink: 'spawn' (local viewer), 'connect [URL]' (gRPC, default "
+              "rerun+http://127.0.0.1:9876/proxy) or 'save FILE.rrd'; repeat for several")
+
+
+def add_rerun_option(p: argparse.ArgumentParser) -> None:
+    """`--rerun MODE [ARG]`, repeatable; `args.rerun` is a list of word lists (or None)."""
+    p.add_argument("--rerun", action="append", nargs="+", metavar="SINK", help=RERUN_HELP)
+    p.add_argument("--rerun-queue", type=int, metavar="FRAMES",
+                   help="frames waiting for the logging thread before cycles are dropped "
+                        "(default: 64 live; sim: the whole flight)")
+
+
+def make_logger(args, scenario, *, queue_size: int | None = None, name: str | None = None):
+    """A started `TubeLogger` for the `--rerun` options, or None when they are absent.
+    Raises ConfigError for a malformed sink."""
+    if not getattr(args, "rerun", None):
+        return None
+    from flightctl.config import ConfigError
+    from flightctl.viz.logger import DEFAULT_QUEUE, TubeLogger, parse_sinks
+
+    try:
+        sinks = parse_sinks(args.rerun)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+    size = args.rerun_queue or queue_size or DEFAULT_QUEUE
+    return TubeLogger(scenario, sinks, queue_size=size, name=name)
+
+
+def report(logger) -> None:
+    if logger is not None:
+        print(f"  rerun: {logger.logged} cycles logged, {logger.dropped} dropped")
+
+
+def add_replay(sub) -> None:
+    p = sub.add_parser("replay", help="a service cycle log (JSON lines) as a rerun recording")
+    p.add_argument("log", metavar="FILE.jsonl", help="per-cycle JSON lines (flightctl serve)")
+    p.add_argument("--scenario", help="scenario of the flight (reference, aperture, bounds); "
+                                      "default: the one in --config")
+    p.add_argument("--config", default="config/flightctl.yaml",
+                   help="service YAML whose `scenario` is used without --scenario")
+    p.add_argument("--rerun", action="append", nargs="+", metavar="SINK", required=True,
+                   help=RERUN_HELP)
+    p.set_defaults(func=cmd_replay)
+
+
+def cmd_replay(args) -> int:
+    from flightctl import load_scenario
+    from flightctl.config import ConfigError
+    from flightctl.viz.logger import parse_sinks
+    from flightctl.viz.replay import replay
+
+    try:
+        sinks = parse_sinks(args.rerun)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+    name = args.scenario
+    if name is None:
+        from flightctl.service.config import load_service_config
+
+        name = load_service_config(args.config).scenario
+    scenario = load_scenario(name)
+    counts = replay(args.log, scenario, sinks)
+    print(f"replay {args.log}: {counts['cycles']} cycles ({scenario.name})")
+    return 0
