@@ -167,6 +167,39 @@ def _cmd_sitl(args) -> int:
     return main_from_args(args)
 
 
+def _add_campaign(sub) -> None:
+    p = sub.add_parser("campaign", help="Monte Carlo campaign over the parameter grid "
+                                         "(Tables V and VI), resumable")
+    p.add_argument("--scenario", help="built-in name or scenario YAML path")
+    p.add_argument("--controllers", default="mpc,st-mpc,zoro")
+    p.add_argument("--grid", default="5x5x3x6", help="points per (gx, gy, gz, mp), "
+                   "evenly spaced over +-dp_max (default 5x5x3x6 = 450)")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=int, help="local processes (default: all cores)")
+    where.add_argument("--dask", metavar="ADDRESS",
+                       help="run on a Dask distributed scheduler, e.g. tcp://host:8786")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="controller setting for the whole campaign, e.g. horizon=35 "
+                        "or weights.velocity=0.05 (repeatable)")
+    p.add_argument("--out", required=True, metavar="DIR", help="campaign directory")
+    p.add_argument("--show-run", metavar="INDEX",
+                   help="print the stored record of one run (grid index or run name)")
+    p.add_argument("--combine", nargs="+", metavar="DIR",
+                   help="combine aperture campaigns (one per setting) into --out")
+    p.add_argument("--report-only", action="store_true",
+                   help="only rewrite summary and plots from the stored runs")
+    p.add_argument("--no-plots", action="store_true")
+    p.add_argument("--progress-interval", type=float, default=30.0, metavar="S",
+                   help="seconds between progress lines when not on a terminal")
+    p.set_defaults(func=_cmd_campaign, argv=None)
+
+
+def _cmd_campaign(args) -> int:
+    from flightctl.campaign.command import main_from_args
+
+    return main_from_args(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="flightctl", description=__doc__)
     parser.add_argument("-v", "--verbose", action="store_true")
@@ -176,6 +209,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_serve(sub)
     _add_sitl(sub)
     add_replay(sub)
+    _add_campaign(sub)
     return parser
 
 

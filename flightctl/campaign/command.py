@@ -1,0 +1,108 @@
+"""`flightctl campaign`: argument handling around execution, tables and plots."""
+
+from __future__ import annotations
+
+import os
+import shlex
+import sys
+
+from flightctl.config import ConfigError
+
+
+def parse_sets(items) -> dict:
+    """['horizon=35', 'weights.velocity=0.05'] -> {'horizon': 35, 'weights.velocity': 0.05}."""
+    import yaml
+
+    out = {}
+    for item in items or []:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise ConfigError(f"--set: expected key=value, got '{item}'")
+        out[key.strip()] = yaml.safe_load(value)
+    return out
+
+
+def apply_sets(scenario, overrides: dict):
+    from flightctl.config import replace_path
+
+    cfg = scenario.controller
+    for key, value in overrides.items():
+        cfg = replace_path(cfg, key, value, where="--set ")
+    return scenario.with_controller(cfg)
+
+
+def main_from_args(args) -> int:
+    from flightctl.campaign.store import CampaignStore, IdentityMismatch
+
+    if args.combine:
+        from flightctl.campaign.plots import plot_success
+        from flightctl.campaign.tables import write_combined_aperture
+
+        per_setting = write_combined_aperture(args.combine, args.out)
+        plot_success(per_setting, os.path.join(args.out, "success_rates.png"),
+                     "Aperture: success rates per setting")
+        print(open(os.path.join(args.out, "summary.md")).read())
+        return 0
+    if args.show_run is not None:
+        # Issue 6 will re-fly the run; for now print its stored record.
+        rows = [r for r in CampaignStore(args.out).rows()
+                if r["run"] == args.show_run or str(r["index"]) == args.show_run]
+        if not rows:
+            print(f"flightctl campaign: no run '{args.show_run}' in {args.out}",
+                  file=sys.stderr)
+            return 1
+        for r in rows:
+            print(" ".join(f"{k}={v}" for k, v in r.items()))
+        return 0
+    if not args.scenario:
+        raise ConfigError("--scenario is required (unless --combine or --show-run)")
+
+    from flightctl import CONTROLLER_KINDS, load_scenario
+    from flightctl.campaign.grid import parse_shape
+
+    kinds = [k.strip() for k in args.controllers.split(",") if k.strip()]
+    for kind in kinds:
+        if kind not in CONTROLLER_KINDS:
+            raise ConfigError(f"--controllers: unknown '{kind}' (one of "
+                              f"{', '.join(CONTROLLER_KINDS)})")
+    if len(set(kinds)) != len(kinds) or not kinds:
+        raise ConfigError("--controllers: give each controller once")
+    try:
+        shape = parse_shape(args.grid)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+    overrides = parse_sets(args.set)
+    scenario = apply_sets(load_scenario(args.scenario), overrides)
+    command = "flightctl " + shlex.join(sys.argv[1:] if args.argv is None else args.argv)
+
+    if not args.report_only:
+        from flightctl.campaign.execution import DaskCluster, LocalPool, run_campaign
+
+        if args.dask:
+            backend = DaskCluster(args.dask)
+        else:
+            backend = LocalPool(args.workers or os.cpu_count() or 1)
+        try:
+            record = run_campaign(scenario, kinds, shape, args.out, overrides, backend,
+                                  command=command,
+                                  progress_interval_s=args.progress_interval)
+        except IdentityMismatch as exc:
+            backend.close(cancel=True)
+            print(f"flightctl campaign: {exc}", file=sys.stderr)
+            return 2
+        backend.close()
+        if record["runs_executed"]:
+            print(f"campaign: {record['runs_executed']} runs in {record['wall_s']:.1f} s, "
+                  f"{record['runs_per_s_per_core']:.3f} runs/s/core "
+                  f"({record['cores']} cores)")
+        errors = record["task_errors"]
+    else:
+        errors = 0
+    from flightctl.campaign.plots import write_plots
+    from flightctl.campaign.tables import write_summary
+
+    if not args.no_plots:
+        write_plots(args.out)
+    summary = write_summary(args.out)
+    print(summary["markdown"])
+    return 1 if errors else 0
