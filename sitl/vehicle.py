@@ -86,6 +86,7 @@ class VehicleSummary:
     rmse_to_reference_m: float | None = None
     max_rotor_speed_rad_s: float = 0.0
     bad_commands: int = 0
+    catch_up_steps: int = 0
     peer_heartbeat_seen: bool = False
     link_dropped: dict = field(default_factory=dict)
     fault_windows: list = field(default_factory=list)
@@ -296,11 +297,15 @@ class SimulatedVehicle:
             self._odometry(now)
             self._flush_queue(now)
             deadline += self.step_s
+            # plant time follows the wall clock: after a stall, integrate the missed steps
+            # (holding the command) and send only the newest state
+            while deadline + self.step_s <= time.monotonic() and not self._done(duration_s):
+                self._step_plant()
+                self.summary.catch_up_steps += 1
+                deadline += self.step_s
             delay = deadline - time.monotonic()
             if delay > 0:
                 time.sleep(delay)
-            elif delay < -10 * self.step_s:     # far behind (machine stalled): re-anchor
-                deadline = time.monotonic()
 
     def _run_lockstep(self, duration_s):
         fd = self.link.fileno()
@@ -351,7 +356,8 @@ def format_summary(s: VehicleSummary) -> str:
         f"{s.commands} commands ({s.armed_commands} armed), {s.odometry_sent} odometry sent "
         f"({s.odometry_suppressed} suppressed by faults)",
         f"  RMSE to reference: {rmse}; event: {s.event}; max rotor speed "
-        f"{s.max_rotor_speed_rad_s:.1f} rad/s; bad commands {s.bad_commands}",
+        f"{s.max_rotor_speed_rad_s:.1f} rad/s; bad commands {s.bad_commands}; "
+        f"catch-up steps {s.catch_up_steps}",
         f"  service heartbeat seen: {s.peer_heartbeat_seen}; link dropped: {s.link_dropped}",
     ])
 
