@@ -245,7 +245,7 @@ class ControllerConfig:
                       doc="route to the MPC gains")
     task_tubes: bool = spec(default=False, doc="tighten h(x,u) by its tube rho^h too")
     tube_cap_fraction: float = spec(0, 1, "", "rho <= fraction * min(u_h - u_min, u_max - u_h)",
-                                    default=0.5)
+                                    default=0.75)
     qp: QPSettings = spec(default=QPSettings(), doc="feedback QP solver settings")
 
 

@@ -13,4 +13,4 @@ terminal_weight_factor: 10.0
 prox_regularisation: 0.01
 param_deviation_max: [0.02, 0.02, 0.01, 0.1]
 gains: riccati
-tube_cap_fraction: 0.5
+tube_cap_fraction: 0.75
