@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import collections
 import logging
+import sys
 import threading
 import time
 from dataclasses import dataclass
@@ -121,7 +122,8 @@ class TubeLogger:
     """
 
     def __init__(self, scenario, sinks=None, *, recording=None, queue_size: int = DEFAULT_QUEUE,
-                 name: str | None = None, path_points: int = 2000, start: bool = True):
+                 name: str | None = None, path_points: int = 2000, start: bool = True,
+                 switch_interval_s: float | None = 0.0005):
         from flightctl.viz import layout
 
         if recording is None:
@@ -139,7 +141,15 @@ class TubeLogger:
         self._stop = False
         self._writer = layout.FrameWriter(recording, scenario, path_points=path_points)
         layout.log_static(recording, scenario)
+        self.write_ms: list[float] = []          # logging thread: time per frame
         self._thread = threading.Thread(target=self._run, name="flightctl-rerun", daemon=True)
+        # The logging thread shares the GIL with the loop: a loop thread waking up while the
+        # logger runs Python code waits up to the switch interval (CPython default 5 ms).
+        # A shorter interval bounds that wait; restored by close().
+        self._old_switch = None
+        if switch_interval_s is not None:
+            self._old_switch = sys.getswitchinterval()
+            sys.setswitchinterval(min(self._old_switch, switch_interval_s))
         if start:
             self._thread.start()
 
@@ -183,8 +193,11 @@ class TubeLogger:
             while q:
                 frame = q.popleft()
                 try:
+                    t0 = time.perf_counter()
                     self._write(frame)
                     self.logged += 1
+                    if len(self.write_ms) < 100_000:
+                        self.write_ms.append((time.perf_counter() - t0) * 1e3)
                 except Exception:               # never let a bad frame kill the thread
                     self.errors += 1
                     if self.errors == 1:
@@ -199,6 +212,9 @@ class TubeLogger:
         self._wake.set()
         if self._thread.is_alive():
             self._thread.join(timeout_s)
+        if self._old_switch is not None:
+            sys.setswitchinterval(self._old_switch)
+            self._old_switch = None
         try:
             self.rec.flush(timeout_sec=10.0 if timeout_s is None else timeout_s)
         except Exception as exc:                # e.g. a viewer that never answered
