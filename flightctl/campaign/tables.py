@@ -7,8 +7,7 @@ import io
 import math
 from pathlib import Path
 
-from flightctl.campaign.metrics import aperture_metrics, controllers_in, grid_rows, \
-    tracking_metrics
+from flightctl.campaign.metrics import aperture_metrics, controllers_in, grid_rows, tracking_metrics
 from flightctl.campaign.store import CampaignStore
 
 NAMES = {"mpc": "MPC", "st-mpc": "ST-MPC", "st-mpc-lqr": "ST-MPC-LQR", "zoro": "zoRO"}
@@ -98,7 +97,8 @@ def _header(store: CampaignStore, ident: dict, rows) -> list[str]:
     kinds = controllers_in(rows)
     n_in = sum(r["inside"] for r in grid_rows(rows, kinds[0])) if kinds else 0
     n_pts = len(grid_rows(rows, kinds[0])) if kinds else 0
-    lines = [f"# Campaign {ident['scenario']}: {', '.join(method_name(k) for k in ident['controllers'])}",
+    methods = ", ".join(method_name(k) for k in ident["controllers"])
+    lines = [f"# Campaign {ident['scenario']}: {methods}",
              "", "```", last.get("command", "(command not recorded)"), "```", "",
              f"- flightctl {last.get('version', '?')}, git commit {last.get('commit', '?')}"
              + (" (with uncommitted changes in flightctl/ or sitl/)" if last.get("dirty")
