@@ -102,11 +102,17 @@ class Controller:
         self.last_gain_problem: tuple | None = None
 
     # -- Alg. 1, L1-L4 ---------------------------------------------------------------------
-    def initialize(self, x0: np.ndarray, t0: float) -> None:
-        """Solve the OCP at x0 without tubes (Gauss-Newton to convergence), compute the
-        tubes, and prepare the first QP around that solution for the same x0, t0."""
+    def initialize(self, x0: np.ndarray, t0: float, max_iter: int = 50) -> None:
+        """Solve the OCP at x0 without tubes (Gauss-Newton, at most `max_iter` iterations),
+        compute the tubes, and prepare the first QP around that solution for x0, t0.
+
+        Each iteration costs about one cycle (~1.5 ms at N = 25): in flight (re-arming,
+        failsafe recovery) a small `max_iter` keeps the loop on time; the RTI converges over
+        the next cycles anyway.
+        """
         self.rti.reset_guess(x0)
-        sol, x, u = self.rti.solve_to_convergence(x0, t0)
+        self.diagnostics.consecutive_failures = 0
+        sol, x, u = self.rti.solve_to_convergence(x0, t0, max_iter=max_iter)
         self._solution = (sol, x, u)
         self._t_next = t0
         self._prepare(shift_stages=0.0)

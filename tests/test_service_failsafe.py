@@ -154,7 +154,12 @@ def test_odometry_stop_and_nan_two_processes(tmp_path):
     assert all(r["estimate"] == "valid" and r["mode"] in ("hover", "descent")
                for r in streak[:-1]), streak
     assert streak[-1]["estimate"] == "valid" and streak[-1]["flight_t_s"] is None
-    assert cycles[rec_i - 5]["estimate"] != "valid"
+    # not earlier than documented: at least 5 valid estimates since the odometry came back
+    # (a cycle can see a valid but not new estimate on a loaded machine, so count, do not
+    # require the cycle before the streak to be invalid)
+    stop_off = next(w["wall"] for w in windows if w["kind"] == "stop" and not w["on"])
+    assert sum(r["estimate"] == "valid" for r in cycles[:rec_i + 1]
+               if r["tick_s"] >= stop_off) >= 5
     assert cycles[rec_i + 1]["mode"] == "nominal" and cycles[rec_i + 1]["flight_t_s"]
     # NaN odometry is rejected (counted) and makes the estimate invalid -> hold
     nan_on = next(w["wall"] for w in windows if w["kind"] == "nan" and w["on"])

@@ -45,6 +45,9 @@ from hw_interface.signing import SigningConfig
 
 log = logging.getLogger("flightctl.serve")
 
+IN_FLIGHT_INIT_ITERATIONS = 5
+"""Gauss-Newton iterations of a (re-)initialisation inside a cycle (~1.5 ms each)."""
+
 LOCKSTEP_WAIT_S = 1.0
 """Lockstep: wall time to wait for the next estimate before the cycle runs without one."""
 
@@ -235,10 +238,10 @@ class Service:
         if decision_run:
             x = np.array(self._estimate.x)
             if arming:                        # as `flightctl sim`: initialise, then feedback
-                ctrl.initialize(x, flight_t)
+                ctrl.initialize(x, flight_t, max_iter=IN_FLIGHT_INIT_ITERATIONS)
             u_ctrl = ctrl.feedback(x, flight_t)
             fb_ms = ctrl.times.feedback
-            status = ctrl._solution[0].status
+            status = ctrl.last_status
             ran = True
             fs.after_feedback(tick_s, status.ok)
         u_model, armed = fs.command(u_ctrl)
@@ -265,7 +268,8 @@ class Service:
         if recover:
             # after the ladder command went out: the slow re-initialisation, for the next
             # cycle's flight time
-            ctrl.initialize(np.array(self._estimate.x), flight_t + self.period_s)
+            ctrl.initialize(np.array(self._estimate.x), flight_t + self.period_s,
+                            max_iter=IN_FLIGHT_INIT_ITERATIONS)
             fs.recovered(tick_s)
         if ran:
             ctrl.prepare()
