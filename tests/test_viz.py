@@ -72,6 +72,13 @@ def test_sim_rerun_save_records_every_cycle(tmp_path, capsys):
     assert len(rotor) == cycles
     assert [t for t, _ in rotor] == [round(k * scenario.controller.dt_s * 1e9)
                                      for k in range(cycles)]
+    # static data shadows temporal data of the same component: styles only
+    for entity, column in (("/world/path", "LineStrips3D:strips"),
+                           ("/world/reference/now", "Points3D:positions"),
+                           ("/world/drone", "Transform3D:translation"),
+                           ("/plots/rotor0", "Scalars:scalars")):
+        assert not any(column in rb.schema.names for static, rb in data[entity] if static)
+    assert len(temporal_rows(data["/world/path"], "LineStrips3D:strips")) == cycles - 1
     # styles once, static; nominal bounds in every row
     names = [rb.column("SeriesLines:names").to_pylist()[0]
              for static, rb in data["/plots/rotor0"] if static]

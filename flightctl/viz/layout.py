@@ -9,7 +9,7 @@ Entity layout (timeline ``time``: flight time in seconds)::
     world/reference            LineStrips3D of the whole reference, or the goal (static)
     world/reference/now        Points3D, reference position at t
     world/aperture/gap         Boxes3D wireframe: the free gap |z - h_z| <= a_z (static)
-    world/aperture/walls       Boxes3D translucent: the footprint above/below the gap (static)
+    world/aperture/walls       Boxes3D translucent: the footprint 0.3 m above/below the gap
     world/drone                Transform3D, actual position and attitude
     world/drone/axes           Arrows3D body x, y, z (static, moves with world/drone)
     world/drone/arms           LineStrips3D the X frame (static)
@@ -43,6 +43,7 @@ GREY = (140, 140, 140)
 TIGHT_COLOURS = ((255, 127, 14), (255, 170, 60), (255, 210, 120))
 ARM_M = 0.12
 AXIS_M = 0.2
+WALL_M = 0.3
 
 WORLD = "world"
 ENTITIES_3D = ("world/reference", "world/reference/now", "world/drone", "world/drone/axes",
@@ -107,13 +108,28 @@ def tube_ellipsoids(position_tube: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.sqrt(np.maximum(w, 0.0)), matrix_to_quat_xyzw(V)
 
 
-def blueprint() -> rrb.Blueprint:
-    rotor_views = [rrb.TimeSeriesView(origin=f"plots/rotor{i}", name=f"rotor {i} input")
+def blueprint(scenario=None) -> rrb.Blueprint:
+    """3-D world left, rotor inputs right, the other series below. With a scenario, the
+    eye looks at the middle of the flight area from behind-left and above."""
+    rotor_views = [rrb.TimeSeriesView(origin=f"plots/rotor{i}", name=f"rotor {i} input",
+                                      plot_legend=rrb.PlotLegend(visible=i == 0))
                    for i in range(4)]
+    eye = None
+    if scenario is not None:
+        pts = [np.asarray(scenario.start, dtype=float)]
+        if scenario.goal is not None:
+            pts.append(np.asarray(scenario.goal, dtype=float))
+        if scenario.waypoints is not None:
+            pts += list(np.asarray(scenario.waypoints, dtype=float))
+        pts = np.array(pts)
+        centre = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
+        span = max(float(np.max(pts.max(axis=0) - pts.min(axis=0))), 1.0)
+        eye = rrb.EyeControls3D(position=centre + span * np.array([-0.35, -1.1, 0.55]),
+                                look_target=centre, eye_up=[0.0, 0.0, 1.0])
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(
-                rrb.Spatial3DView(origin=WORLD, name="world (ENU, z up)"),
+                rrb.Spatial3DView(origin=WORLD, name="world (ENU, z up)", eye_controls=eye),
                 rrb.Horizontal(
                     rrb.TimeSeriesView(origin="plots/position_error", name="position error m"),
                     rrb.TimeSeriesView(origin="plots/tube_radius", name="tube radius rho"),
@@ -159,10 +175,10 @@ def log_static(rec: rr.RecordingStream, scenario, tight_stages=TIGHT_STAGES) -> 
                                                           ap.half_height]],
                 colors=[(0, 200, 0)], labels=["gap"], fill_mode="majorwireframe"),
                 static=True)
-            top = hi + 1.0
+            wall = WALL_M            # drawn this far above and below the gap
             rec.log("world/aperture/walls", rr.Boxes3D(
-                mins=[[x0, y0, 0.0], [x0, y0, hi]],
-                sizes=[[x1 - x0, y1 - y0, lo], [x1 - x0, y1 - y0, top - hi]],
+                mins=[[x0, y0, lo - wall], [x0, y0, hi]],
+                sizes=[[x1 - x0, y1 - y0, wall], [x1 - x0, y1 - y0, wall]],
                 colors=[(120, 120, 120, 90)], fill_mode="solid"), static=True)
     # the drone's body, moved by the Transform3D at world/drone
     rec.log("world/drone/axes", rr.Arrows3D(
@@ -172,9 +188,11 @@ def log_static(rec: rr.RecordingStream, scenario, tight_stages=TIGHT_STAGES) -> 
     rec.log("world/drone/arms", rr.LineStrips3D(
         [[[d, d, 0], [-d, -d, 0]], [[d, -d, 0], [-d, d, 0]]], colors=[(230, 230, 230)],
         radii=0.008), static=True)
-    rec.log("world/path", rr.LineStrips3D([], colors=[(31, 119, 180)], radii=0.006),
+    # styles only: a static component shadows the temporal values of the same component
+    rec.log("world/path", rr.LineStrips3D.from_fields(colors=[(31, 119, 180)], radii=0.006),
             static=True)
-    rec.log("world/reference/now", rr.Points3D([], colors=[GREY], radii=0.02), static=True)
+    rec.log("world/reference/now", rr.Points3D.from_fields(colors=[GREY], radii=0.02),
+            static=True)
     # series styles
     names = rotor_series_names(tight_stages)
     for i in range(4):

@@ -128,7 +128,7 @@ class TubeLogger:
 
         if recording is None:
             parsed = sinks if sinks and isinstance(sinks[0], tuple) else parse_sinks(sinks)
-            recording = open_recording(parsed, name=name, blueprint=layout.blueprint())
+            recording = open_recording(parsed, name=name, blueprint=layout.blueprint(scenario))
         self.rec = recording
         self.scenario = scenario
         self.queue_size = int(queue_size)

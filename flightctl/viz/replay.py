@@ -87,7 +87,7 @@ def replay(path: str | Path, scenario, sinks, name: str | None = None) -> dict:
     from flightctl.viz.logger import open_recording, parse_sinks
 
     rec = open_recording(parse_sinks(sinks), name=name or Path(path).stem,
-                         blueprint=layout.blueprint())
+                         blueprint=layout.blueprint(scenario))
     layout.log_static(rec, scenario)
     writer = layout.FrameWriter(rec, scenario)
     cycles = 0
