@@ -167,6 +167,10 @@ def test_odometry_stop_and_nan_two_processes(tmp_path):
                if nan_on <= r["tick_s"] <= nan_on + 0.15)
     summary = serve_recs[-1]
     assert summary["extra"]["odometry rejected"].get("non_finite", 0) > 0
-    assert cycles[-1]["mode"] == "nominal"
+    # back to nominal after the NaN episode (judged well before the plant process ends:
+    # the service outlives it, and its last cycles rightly see a stale estimate)
+    nan_off = next(w["wall"] for w in windows if w["kind"] == "nan" and not w["on"])
+    after = [r for r in cycles if nan_off + 0.5 <= r["tick_s"] <= nan_off + 0.8]
+    assert after and all(r["mode"] == "nominal" for r in after), after
     # Not asserted: that the plant survives. The ladder is open loop (no attitude damping),
     # and on a loaded machine the plant may miss its deadlines and fall during it.
