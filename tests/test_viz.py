@@ -177,6 +177,26 @@ def test_stalled_sink_drops_frames_and_never_blocks_the_loop(tmp_path):
     assert dropped[-1][1] == [float(logger.dropped)]
 
 
+def test_stalled_sink_in_a_real_flight(tmp_path):
+    scenario = load_scenario("aperture")
+    controller = make_controller("st-mpc", scenario, horizon=25)
+    logger = StalledLogger(scenario, [["save", str(tmp_path / "f.rrd")]], queue_size=8)
+    call_ms = []
+
+    def on_cycle(t, x, u, ctrl):
+        t0 = time.perf_counter()
+        logger.log_cycle(t, x, u, ctrl)
+        call_ms.append((time.perf_counter() - t0) * 1e3)
+
+    result = fly(scenario, controller, on_cycle=on_cycle)
+    assert result.success and len(call_ms) == len(result.t) == 150
+    assert logger.enqueued <= 9 and logger.enqueued + logger.dropped == 150
+    assert np.median(call_ms) < 0.3
+    logger.release.set()
+    logger.close()
+    assert logger.logged == logger.enqueued
+
+
 def test_frame_copies_the_controller_arrays():
     ctrl = _fake_controller()
     f = Frame.from_controller(0.5, np.zeros(13), np.ones(4), ctrl)
@@ -184,6 +204,9 @@ def test_frame_copies_the_controller_arrays():
     ctrl.prediction.position_tube[:] = 0.0
     assert np.any(f.x_pred != 0.0) and np.any(f.position_tube != 0.0)
     assert f.times == (0.2, 1.0, 0.3, 0.1) and f.qp_iterations == 7
+    ctrl.prediction = None                               # not prepared yet: state only
+    f = Frame.from_controller(0.0, np.zeros(13), np.ones(4), ctrl)
+    assert f.x_pred is None and f.position_tube is None and f.u is not None
 
 
 def test_tube_ellipsoids_known_rotation():

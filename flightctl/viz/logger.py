@@ -29,6 +29,8 @@ log = logging.getLogger("flightctl.viz")
 
 DEFAULT_URL = "rerun+http://127.0.0.1:9876/proxy"
 DEFAULT_QUEUE = 64
+FLUSH_TIMEOUT_S = 5.0
+"""close(): wait at most this long for the sinks (a viewer that never answers)."""
 
 
 @dataclass
@@ -56,6 +58,9 @@ class Frame:
                         mode: str | None = None) -> Frame:
         p = controller.prediction
         tm = controller.times
+        if p is None:                            # not prepared yet: the state only
+            return cls(float(t_s), np.array(x, dtype=float), np.array(u, dtype=float),
+                       cycle_ms=cycle_ms, mode=mode)
         return cls(float(t_s), np.array(x, dtype=float), np.array(u, dtype=float),
                    p.x.copy(), p.u.copy(), p.rho_u.copy(),
                    None if controller.kind == "mpc" else p.position_tube.copy(),
@@ -216,7 +221,7 @@ class TubeLogger:
             sys.setswitchinterval(self._old_switch)
             self._old_switch = None
         try:
-            self.rec.flush(timeout_sec=10.0 if timeout_s is None else timeout_s)
+            self.rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
         except Exception as exc:                # e.g. a viewer that never answered
             log.warning("rerun: flush incomplete: %s", exc)
         finally:
