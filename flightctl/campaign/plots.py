@@ -36,11 +36,13 @@ def plot_spread(store: CampaignStore, ident: dict, rows, path: Path) -> None:
     for j, kind in enumerate(kinds):
         ax = fig.add_subplot(1, len(kinds), j + 1, **({} if aperture else
                                                       {"projection": "3d"}))
-        for r in grid_rows(rows, kind):
+        runs = grid_rows(rows, kind)
+        alpha = min(0.6, max(0.05, 10.0 / max(1, len(runs))))
+        for r in runs:
             if not store.has_series(kind, r["run"]):
                 continue
             pos = store.series(kind, r["run"])["r"]
-            style = dict(color=COLORS.get(kind, "gray"), alpha=0.15, lw=0.6)
+            style = dict(color=COLORS.get(kind, "gray"), alpha=alpha, lw=0.6)
             if aperture:
                 ax.plot(pos[:, 0], pos[:, 2], **style)
             else:
