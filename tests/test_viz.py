@@ -223,6 +223,17 @@ def test_tube_ellipsoids_known_rotation():
     assert np.all(half0 == 0.0)
 
 
+def test_every_kth_cycle(tmp_path):
+    scenario = load_scenario("aperture")
+    logger = TubeLogger(scenario, [["save", str(tmp_path / "e.rrd")]], every=3)
+    for k in range(10):
+        logger.log_cycle(k * 0.02, np.zeros(13), np.ones(4), _fake_controller())
+    logger.close()
+    assert (logger.logged, logger.skipped, logger.dropped) == (4, 6, 0)
+    rows = temporal_rows(read_rrd(tmp_path / "e.rrd")["/world/tube"], "Ellipsoids3D:centers")
+    assert [t for t, _ in rows] == [round(k * 0.02 * 1e9) for k in (0, 3, 6, 9)]
+
+
 def test_parse_sinks():
     assert parse_sinks([["spawn"], ["connect"], ["connect", "rerun+http://h:1/proxy"],
                         ["save", "a.rrd"]]) == [

@@ -6,7 +6,9 @@
 Flies the scenario in process (`sitl.closed_loop.fly`) three ways: without logging, and
 with a `TubeLogger` (live queue size, file sink) both flat out and paced at `--rate` Hz
 (the callback sleeps out the rest of the period, as the service's loop does). Reports, on
-the loop thread: the `log_cycle` call (median, p99, max), and the controller's feedback
+the loop thread: the `log_cycle` call (median, p99, max; wall and thread CPU time; in the
+runs without logging the same array copies alone, as a control for scheduling noise), and
+the controller's feedback
 and preparation times with and without the logging thread running beside it (the thread
 shares the GIL with the loop).
 """
@@ -29,27 +31,31 @@ def _stats(a) -> dict:
 
 
 def run(scenario_name: str, kind: str, horizon: int, rate_hz: float | None,
-        out: str | None, queue_size: int) -> dict:
+        out: str | None, queue_size: int, every: int = 1) -> dict:
     from flightctl import load_scenario, make_controller
-    from flightctl.viz.logger import TubeLogger
+    from flightctl.viz.logger import Frame, TubeLogger
     from sitl.closed_loop import fly
 
     scenario = load_scenario(scenario_name)
     controller = make_controller(kind, scenario, horizon=horizon)
     logger = None
     if out is not None:
-        logger = TubeLogger(scenario, [("save", out)], queue_size=queue_size)
-    call_ms, fb_ms, prep_ms = [], [], []
+        logger = TubeLogger(scenario, [("save", out)], queue_size=queue_size, every=every)
+    call_ms, cpu_ms, fb_ms, prep_ms = [], [], [], []
     period = 1.0 / rate_hz if rate_hz else None
     next_deadline = [None]
 
     def on_cycle(t, x, u, ctrl):
         fb_ms.append(ctrl.times.feedback)
         prep_ms.append(ctrl.times.preparation)
+        t0 = time.perf_counter()
+        c0 = time.thread_time()
         if logger is not None:
-            t0 = time.perf_counter()
             logger.log_cycle(t, x, u, ctrl)
-            call_ms.append((time.perf_counter() - t0) * 1e3)
+        else:                      # control: the same copies, no queue, no thread
+            Frame.from_controller(t, x, u, ctrl)
+        call_ms.append((time.perf_counter() - t0) * 1e3)
+        cpu_ms.append((time.thread_time() - c0) * 1e3)
         if period is not None:
             now = time.perf_counter()
             if next_deadline[0] is None:
@@ -61,10 +67,11 @@ def run(scenario_name: str, kind: str, horizon: int, rate_hz: float | None,
 
     fly(scenario, controller, on_cycle=on_cycle)
     res = {"cycles": len(fb_ms), "rate_hz": rate_hz, "feedback_ms": _stats(fb_ms),
-           "preparation_ms": _stats(prep_ms)}
+           "preparation_ms": _stats(prep_ms), "call_ms": _stats(call_ms),
+           "call_cpu_ms": _stats(cpu_ms)}
     if logger is not None:
         logger.close()
-        res.update(log_cycle_ms=_stats(call_ms), dropped=logger.dropped, logged=logger.logged,
+        res.update(dropped=logger.dropped, logged=logger.logged,
                    thread_write_ms=_stats(logger.write_ms))
     return res
 
@@ -77,6 +84,7 @@ def main(argv=None) -> int:
     ap.add_argument("--horizon", type=int, default=25)
     ap.add_argument("--rate", type=float, default=50.0, help="paced run, Hz")
     ap.add_argument("--queue", type=int, default=64)
+    ap.add_argument("--every", type=int, default=1, help="log every k-th cycle")
     ap.add_argument("--out", default="/tmp/flightctl-viz-bench.rrd")
     ap.add_argument("--json", metavar="OUT")
     args = ap.parse_args(argv)
@@ -86,16 +94,19 @@ def main(argv=None) -> int:
                              (f"no logging, {args.rate:g} Hz", args.rate, None),
                              (f"rerun, {args.rate:g} Hz", args.rate, args.out)):
         report[label] = r = run(args.scenario, args.controller, args.horizon, rate, out,
-                                args.queue)
+                                args.queue, args.every)
         line = (f"{label:24s} cycles {r['cycles']:4d}  feedback ms median "
                 f"{r['feedback_ms']['median']:.3f} p99 {r['feedback_ms']['p99']:.3f}  "
                 f"preparation ms median {r['preparation_ms']['median']:.3f} "
                 f"p99 {r['preparation_ms']['p99']:.3f}")
-        if "log_cycle_ms" in r:
-            c = r["log_cycle_ms"]
-            line += (f"\n{'':24s} log_cycle ms median {c['median']:.4f} p99 {c['p99']:.4f} "
-                     f"max {c['max']:.4f}; logged {r['logged']}, dropped {r['dropped']}; "
-                     f"logging thread ms/frame median {r['thread_write_ms']['median']:.3f}")
+        c, cpu = r["call_ms"], r["call_cpu_ms"]
+        what = "log_cycle" if out else "copies only"
+        line += (f"\n{'':24s} {what} ms median {c['median']:.4f} p99 {c['p99']:.4f} "
+                 f"max {c['max']:.4f} (thread CPU ms median {cpu['median']:.4f} "
+                 f"p99 {cpu['p99']:.4f})")
+        if out:
+            line += (f"; logged {r['logged']}, dropped {r['dropped']}; logging thread "
+                     f"ms/frame median {r['thread_write_ms']['median']:.3f}")
         print(line, flush=True)
     if args.json:
         with open(args.json, "w") as fh:

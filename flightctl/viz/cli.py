@@ -17,6 +17,8 @@ def add_rerun_option(p: argparse.ArgumentParser) -> None:
     p.add_argument("--rerun-queue", type=int, metavar="FRAMES",
                    help="frames waiting for the logging thread before cycles are dropped "
                         "(default: 64 live; sim: the whole flight)")
+    p.add_argument("--rerun-every", type=int, default=1, metavar="K",
+                   help="log every K-th cycle only (default 1: all)")
 
 
 def make_logger(args, scenario, *, queue_size: int | None = None, name: str | None = None):
@@ -32,12 +34,14 @@ def make_logger(args, scenario, *, queue_size: int | None = None, name: str | No
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
     size = args.rerun_queue or queue_size or DEFAULT_QUEUE
-    return TubeLogger(scenario, sinks, queue_size=size, name=name)
+    return TubeLogger(scenario, sinks, queue_size=size, name=name,
+                      every=getattr(args, "rerun_every", 1) or 1)
 
 
 def report(logger) -> None:
     if logger is not None:
-        print(f"  rerun: {logger.logged} cycles logged, {logger.dropped} dropped")
+        print(f"  rerun: {logger.logged} cycles logged, {logger.dropped} dropped"
+              + (f", {logger.skipped} skipped (--rerun-every)" if logger.skipped else ""))
 
 
 def add_replay(sub) -> None:

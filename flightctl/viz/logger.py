@@ -128,7 +128,7 @@ class TubeLogger:
 
     def __init__(self, scenario, sinks=None, *, recording=None, queue_size: int = DEFAULT_QUEUE,
                  name: str | None = None, path_points: int = 2000, start: bool = True,
-                 switch_interval_s: float | None = 0.0005):
+                 switch_interval_s: float | None = 0.0005, every: int = 1):
         from flightctl.viz import layout
 
         if recording is None:
@@ -137,6 +137,9 @@ class TubeLogger:
         self.rec = recording
         self.scenario = scenario
         self.queue_size = int(queue_size)
+        self.every = max(1, int(every))          # log every k-th cycle (the rest: skipped)
+        self.skipped = 0
+        self._cycles = 0
         self.enqueued = 0
         self.dropped = 0
         self.logged = 0
@@ -164,6 +167,10 @@ class TubeLogger:
         """Enqueue this cycle (after `controller.prepare()`); False if it was dropped.
 
         Never blocks: copies x, u and the controller's prediction, tubes and times."""
+        self._cycles += 1
+        if self.every > 1 and (self._cycles - 1) % self.every:
+            self.skipped += 1
+            return False
         if len(self._queue) >= self.queue_size:
             self.dropped += 1
             return False
