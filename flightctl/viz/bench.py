@@ -3,9 +3,11 @@
     python -m flightctl.viz.bench [--scenario track-A] [--controller st-mpc] [--horizon 25]
                                   [--rate 50] [--out /tmp/bench.rrd]
 
-Flies the scenario in process (`sitl.closed_loop.fly`) three ways: without logging, and
-with a `TubeLogger` (live queue size, file sink) both flat out and paced at `--rate` Hz
-(the callback sleeps out the rest of the period, as the service's loop does). Reports, on
+Flies the scenario in process (`sitl.closed_loop.fly`) without logging and with a
+`TubeLogger` (live queue size, file sink): flat out, paced at `--rate` Hz (the callback
+sleeps out the rest of the period, as the service's loop does), and paced with the
+service's garbage-collector policy (`flightctl.service.rt.GcPolicy`: frozen and disabled
+in flight, young generations collected in the slack). Reports, on
 the loop thread: the `log_cycle` call (median, p99, max; wall and thread CPU time; in the
 runs without logging the same array copies alone, as a control for scheduling noise), and
 the controller's feedback
@@ -31,7 +33,7 @@ def _stats(a) -> dict:
 
 
 def run(scenario_name: str, kind: str, horizon: int, rate_hz: float | None,
-        out: str | None, queue_size: int, every: int = 1) -> dict:
+        out: str | None, queue_size: int, every: int = 1, serve_gc: bool = False) -> dict:
     from flightctl import load_scenario, make_controller
     from flightctl.viz.logger import Frame, TubeLogger
     from sitl.closed_loop import fly
@@ -61,11 +63,23 @@ def run(scenario_name: str, kind: str, horizon: int, rate_hz: float | None,
             if next_deadline[0] is None:
                 next_deadline[0] = now
             next_deadline[0] += period
+            if gc_policy is not None:
+                gc_policy.collect_in_slack(next_deadline[0] - time.perf_counter(), period)
             delay = next_deadline[0] - time.perf_counter()
             if delay > 0:
                 time.sleep(delay)
 
-    fly(scenario, controller, on_cycle=on_cycle)
+    gc_policy = None
+    if serve_gc:                   # as `flightctl serve`: gc frozen and off in flight,
+        from flightctl.service.rt import GcPolicy  # young generations in the slack
+
+        gc_policy = GcPolicy(True)
+        gc_policy.enter_flight()
+    try:
+        fly(scenario, controller, on_cycle=on_cycle)
+    finally:
+        if gc_policy is not None:
+            gc_policy.leave_flight()
     res = {"cycles": len(fb_ms), "rate_hz": rate_hz, "feedback_ms": _stats(fb_ms),
            "preparation_ms": _stats(prep_ms), "call_ms": _stats(call_ms),
            "call_cpu_ms": _stats(cpu_ms)}
@@ -89,19 +103,22 @@ def main(argv=None) -> int:
     ap.add_argument("--json", metavar="OUT")
     args = ap.parse_args(argv)
     report = {}
-    for label, rate, out in (("no logging, flat out", None, None),
-                             ("rerun, flat out", None, args.out),
-                             (f"no logging, {args.rate:g} Hz", args.rate, None),
-                             (f"rerun, {args.rate:g} Hz", args.rate, args.out)):
+    hz = f"{args.rate:g} Hz"
+    for label, rate, out, serve_gc in (("no logging, flat out", None, None, False),
+                                       ("rerun, flat out", None, args.out, False),
+                                       (f"no logging, {hz}", args.rate, None, False),
+                                       (f"rerun, {hz}", args.rate, args.out, False),
+                                       (f"no logging, {hz}, serve gc", args.rate, None, True),
+                                       (f"rerun, {hz}, serve gc", args.rate, args.out, True)):
         report[label] = r = run(args.scenario, args.controller, args.horizon, rate, out,
-                                args.queue, args.every)
-        line = (f"{label:24s} cycles {r['cycles']:4d}  feedback ms median "
+                                args.queue, args.every, serve_gc)
+        line = (f"{label:32s} cycles {r['cycles']:4d}  feedback ms median "
                 f"{r['feedback_ms']['median']:.3f} p99 {r['feedback_ms']['p99']:.3f}  "
                 f"preparation ms median {r['preparation_ms']['median']:.3f} "
                 f"p99 {r['preparation_ms']['p99']:.3f}")
         c, cpu = r["call_ms"], r["call_cpu_ms"]
         what = "log_cycle" if out else "copies only"
-        line += (f"\n{'':24s} {what} ms median {c['median']:.4f} p99 {c['p99']:.4f} "
+        line += (f"\n{'':32s} {what} ms median {c['median']:.4f} p99 {c['p99']:.4f} "
                  f"max {c['max']:.4f} (thread CPU ms median {cpu['median']:.4f} "
                  f"p99 {cpu['p99']:.4f})")
         if out:
