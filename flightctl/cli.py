@@ -114,6 +114,7 @@ def _add_serve(sub) -> None:
                             ("device", str, "override `link.device`"),
                             ("tlog", str, "override `link.tlog_path`")):
         p.add_argument(f"--{name}", type=kind, help=hlp)
+    add_rerun_option(p)
     p.set_defaults(func=_cmd_serve)
 
 
@@ -125,7 +126,8 @@ def _cmd_serve(args) -> int:
         "scenario": args.scenario, "controller": args.controller, "horizon": args.horizon,
         "rate_hz": args.rate, "log_path": args.log, "link.device": args.device,
         "link.tlog_path": args.tlog})
-    return serve(cfg, arm=args.arm, lockstep=args.lockstep, duration_s=args.duration)
+    return serve(cfg, arm=args.arm, lockstep=args.lockstep, duration_s=args.duration,
+                 rerun_args=args if args.rerun else None)
 
 
 def _add_sitl(sub) -> None:
@@ -158,6 +160,7 @@ def _add_sitl(sub) -> None:
                    help="also start `flightctl serve` on loopback, armed")
     p.add_argument("--serve-config", default="config/flightctl.yaml")
     p.add_argument("--serve-log", metavar="OUT", help="with --with-serve: its cycle log")
+    add_rerun_option(p)  # forwarded to the service started by --with-serve
     p.set_defaults(func=_cmd_sitl)
 
 

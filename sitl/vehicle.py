@@ -371,6 +371,9 @@ def main_from_args(args) -> int:
         raise ConfigError(str(exc)) from None
     scenario = load_scenario(args.scenario)
     duration = args.duration if args.duration is not None else scenario.duration_s
+    if getattr(args, "rerun", None) and not args.with_serve:
+        raise ConfigError("--rerun on sitl goes with --with-serve: the service logs the "
+                          "prediction and tubes")
     serve = None
     if args.with_serve:
         port = args.connect.rsplit(":", 1)[1]
@@ -381,6 +384,8 @@ def main_from_args(args) -> int:
             cmd += ["--lockstep", "--rate", str(args.control_rate)]
         if args.serve_log:
             cmd += ["--log", args.serve_log]
+        for words in args.rerun or ():
+            cmd += ["--rerun", *words]
         serve = subprocess.Popen(cmd)
         print(f"flightctl sitl: started serve (pid {serve.pid}): {' '.join(cmd)}", flush=True)
     signing = None

@@ -99,6 +99,8 @@ def load_service_config(path: str | Path = DEFAULT_CONFIG, **overrides) -> Servi
     """Read and validate a service YAML; `overrides` ("rate_hz", "link.device", ...) replace
     keys before validation, so they get the same checks and messages."""
     path = Path(path)
+    if not path.is_absolute() and not path.exists() and (CONFIG_DIR.parent / path).exists():
+        path = CONFIG_DIR.parent / path  # `config/...` means the project's, from any folder
     data = load_yaml(path)
     for dotted, value in overrides.items():
         if value is None:

@@ -56,7 +56,7 @@ class Service:
     """The onboard loop. `run()` returns the process exit code."""
 
     def __init__(self, cfg: ServiceConfig, *, arm: bool = False, lockstep: bool = False,
-                 duration_s: float | None = None):
+                 duration_s: float | None = None, rerun_args=None):
         self.cfg = cfg
         self.period_s = cfg.period_s
         self.lockstep = lockstep
@@ -70,6 +70,10 @@ class Service:
 
         overrides = {"horizon": cfg.horizon} if cfg.horizon else {}
         self.scenario = load_scenario(cfg.scenario)
+        self.viz = None
+        if rerun_args is not None:
+            from flightctl.viz.cli import make_logger
+            self.viz = make_logger(rerun_args, self.scenario, name="flightctl-serve")
         self.controller = make_controller(cfg.controller, self.scenario,
                                           period_s=self.period_s, **overrides)
         v = self.scenario.vehicle
@@ -281,6 +285,9 @@ class Service:
             rec.rho_u_max = float(np.max(p.rho_u))
             rec.position = [float(v) for v in self._estimate.x[0:3]]
         rec.work_ms = (time.perf_counter() - start_perf) * 1e3
+        if self.viz is not None and ran:  # enqueue only: the logging thread does the rest
+            self.viz.log_cycle(flight_t, self._estimate.x, u_model, ctrl,
+                               cycle_ms=rec.work_ms, mode=fs.mode.value)
         rec.overrun = (not self.lockstep) and self.stats.is_overrun(tick_s, deadline_s,
                                                                      rec.work_ms)
         self.stats.add(rec)
@@ -389,11 +396,14 @@ class Service:
             self._log_fh = None
         self.link.close()
         self.notifier.close()
+        if self.viz is not None:
+            self.viz.close()
 
 
 def serve(cfg: ServiceConfig, *, arm: bool = False, lockstep: bool = False,
-          duration_s: float | None = None) -> int:
-    service = Service(cfg, arm=arm, lockstep=lockstep, duration_s=duration_s)
+          duration_s: float | None = None, rerun_args=None) -> int:
+    service = Service(cfg, arm=arm, lockstep=lockstep, duration_s=duration_s,
+                      rerun_args=rerun_args)
     service.install_signal_handlers()
     return service.run()
 
