@@ -293,12 +293,22 @@ def test_tiny_campaign_pool_and_dask_give_identical_results(tmp_path):
 
         rec_d = run_campaign(scen, kinds, shape, tmp_path / "dask", {}, DaskCluster(client),
                              log=lambda *a: None, progress_stream=open(os.devnull, "w"))
+        # and the command line's --dask ADDRESS on the same cluster
+        from flightctl.cli import main
+
+        assert main(["campaign", "--scenario", str(path), "--controllers", "mpc,st-mpc",
+                     "--grid", "2x1x1x2", "--dask", cluster.scheduler_address,
+                     "--no-plots", "--out", str(tmp_path / "dask-cli")]) == 0
     assert rec_d["runs_executed"] == 12
+    _assert_same_results(_comparable(CampaignStore(tmp_path / "dask-cli")),
+                         _comparable(CampaignStore(tmp_path / "dask")))
     a, b = CampaignStore(tmp_path / "pool"), CampaignStore(tmp_path / "dask")
     rows_a, rows_b = _comparable(a), _comparable(b)
     assert len(rows_a) == 12
     _assert_same_results(rows_a, rows_b)
     assert all(r["samples"] == 20 for r in rows_a)
+    # long-lived workers: at most one process per worker over the whole campaign
+    assert len({r["worker"] for r in a.rows()}) <= 2
     assert all(r["rmse_deviation_m"] > 0 for r in rows_a if r["index"] >= 0)
     for r in rows_a:
         sa, sb = a.series(r["controller"], r["run"]), b.series(r["controller"], r["run"])
