@@ -36,8 +36,16 @@ def main_from_args(args) -> int:
 
     if args.combine:
         from flightctl.campaign.plots import plot_success
-        from flightctl.campaign.tables import write_combined_aperture
+        from flightctl.campaign.tables import write_combined_aperture, write_combined_tracking
 
+        kinds = {CampaignStore(d).load_identity()["resolved_scenario"]["kind"]
+                 for d in args.combine}
+        if len(kinds) != 1:
+            raise ConfigError("--combine: give only tracking or only aperture campaigns")
+        if kinds == {"tracking"}:
+            write_combined_tracking(args.combine, args.out)
+            print(open(os.path.join(args.out, "summary.md")).read())
+            return 0
         per_setting = write_combined_aperture(args.combine, args.out)
         plot_success(per_setting, os.path.join(args.out, "success_rates.png"),
                      "Aperture: success rates per setting")

@@ -180,3 +180,23 @@ def write_combined_aperture(dirs, out: str | Path) -> list[dict]:
     (out / "summary.md").write_text("\n".join(lines))
     write_csv(out / "summary.csv", [r for _, r in keyed])
     return per_setting
+
+
+def write_combined_tracking(dirs, out: str | Path) -> list[dict]:
+    """Table V over several tracking campaigns (one per trajectory) into out/summary.*."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    body, records, sources = [], [], []
+    for d in dirs:
+        store = CampaignStore(d)
+        ident = store.load_identity()
+        head, b, r = tracking_table(store.rows(), ident["scenario"])
+        body += b
+        records += r
+        last = (store.sessions() or [{}])[-1]
+        sources.append(f"- `{Path(d).name}`: `{last.get('command', '?')}` "
+                       f"(commit {last.get('commit', '?')[:12]})")
+    lines = ["# Table V: tracking campaigns", "", *sources, "", markdown(head, body)]
+    (out / "summary.md").write_text("\n".join(lines))
+    write_csv(out / "summary.csv", records)
+    return records
