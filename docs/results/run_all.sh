@@ -19,3 +19,5 @@ $PY -m flightctl.cli campaign --combine docs/results/aperture-N25-Qv0.02 \
 for S in track-A-yaw track-B track-B-yaw; do
   camp --scenario $S --controllers mpc,st-mpc,zoro --out docs/results/$S
 done
+$PY -m flightctl.cli campaign --combine docs/results/track-A docs/results/track-A-yaw \
+  docs/results/track-B docs/results/track-B-yaw --out docs/results/tracking
