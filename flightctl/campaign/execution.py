@@ -197,6 +197,7 @@ def run_campaign(scenario, controllers, shape, out, overrides: dict, backend,
     start = time.monotonic()
     errors = 0
     executed = 0
+    cpu_s = 0.0
     try:
         for spec in pending_nominal:
             submit(spec)
@@ -214,6 +215,7 @@ def run_campaign(scenario, controllers, shape, out, overrides: dict, backend,
                 progress.update()
                 continue
             store.append(result["row"], result["series"])
+            cpu_s += result.get("cpu_s", 0.0)
             executed += 1
             progress.update()
             if spec.index == -1:
@@ -225,7 +227,10 @@ def run_campaign(scenario, controllers, shape, out, overrides: dict, backend,
         backend.close(cancel=True)
         raise
     wall = time.monotonic() - start
+    # cpu_s: the workers' CPU time in the flights; on a shared machine executed / cpu_s is
+    # the rate per fully available core (wall-based runs/s/core counts others' load too).
     record.update({"runs_executed": executed, "task_errors": errors, "wall_s": wall,
+                   "cpu_s": cpu_s, "runs_per_cpu_s": executed / cpu_s if cpu_s else None,
                    "runs_per_s_per_core": executed / wall / backend.cores() if wall > 0
                    and executed else None})
     store.log_session(record)

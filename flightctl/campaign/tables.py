@@ -117,7 +117,10 @@ def _header(store: CampaignStore, ident: dict, rows) -> list[str]:
             rps = s.get("runs_per_s_per_core")
             lines.append(f"- session {s['started']}: {s['runs_executed']} runs in "
                          f"{s['wall_s']:.0f} s on {s['backend']}"
-                         + (f", {rps:.3f} runs/s/core" if rps else ""))
+                         + (f", {rps:.3f} runs/s/core" if rps else "")
+                         + (f" (flights used {s['cpu_s']:.0f} CPU s: "
+                            f"{s['runs_per_cpu_s']:.3f} runs per CPU second)"
+                            if s.get("runs_per_cpu_s") else ""))
     return lines + [""]
 
 

@@ -78,10 +78,11 @@ def run_flight(scenario, spec: RunSpec, r_nom: np.ndarray | None = None) -> dict
     from sitl.closed_loop import fly
 
     with _FLIGHT_LOCK:
-        start = time.perf_counter()
+        start, cpu_start = time.perf_counter(), time.process_time()
         controller = Controller(spec.controller, scenario)
         res = fly(scenario, controller, dp=np.array(spec.dp, dtype=float))
         wall = time.perf_counter() - start
+        cpu = time.process_time() - cpu_start
     ref = scenario.reference(res.t)[0]
     rmse_ref = rmse(_fsum_rows_sq(res.r - ref))
     state_cost, input_cost = flight_costs(scenario, res.x, res.u, res.t)
@@ -107,4 +108,4 @@ def run_flight(scenario, spec: RunSpec, r_nom: np.ndarray | None = None) -> dict
     series = {"t": res.t, "r": res.r, "u": res.u, "e": e}
     if spec.index == -1:
         series["rd"] = ref
-    return {"row": row, "series": series}
+    return {"row": row, "series": series, "cpu_s": cpu}
