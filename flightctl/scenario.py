@@ -120,7 +120,8 @@ class Scenario:
         return pos, vel, quat
 
 
-BUILTIN_SCENARIOS = ("track-A", "track-A-yaw", "track-B", "track-B-yaw", "aperture")
+BUILTIN_SCENARIOS = ("track-A", "track-A-yaw", "track-B", "track-B-yaw", "aperture",
+                     "aperture-dive")
 
 
 def _config_ref(value: str, base: Path) -> str:
