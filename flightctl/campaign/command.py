@@ -38,6 +38,13 @@ def main_from_args(args) -> int:
         from flightctl.campaign.plots import plot_success
         from flightctl.campaign.tables import write_combined_aperture, write_combined_tracking
 
+        missing = [d for d in args.combine if not CampaignStore(d).identity_path.exists()]
+        for d in missing:
+            print(f"flightctl campaign: --combine: {d} holds no campaign, left out",
+                  file=sys.stderr)
+        args.combine = [d for d in args.combine if d not in missing]
+        if not args.combine:
+            raise ConfigError("--combine: none of the directories holds a campaign")
         kinds = {CampaignStore(d).load_identity()["resolved_scenario"]["kind"]
                  for d in args.combine}
         if len(kinds) != 1:
