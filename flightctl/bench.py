@@ -80,3 +80,27 @@ def format_table(report: dict) -> str:
         row += f"{ratio['median']:>6.2f}/{ratio['p99']:<5.2f}" if ratio else ""
         lines.append(row)
     return "\n".join(lines)
+
+
+def timer_probe(rate_hz: float, duration_s: float) -> dict:
+    """How late this machine wakes a fixed-rate loop, with no controller work at all: a
+    sleeping loop (as the service's) and a busy-waiting one. If even the busy loop misses
+    its deadlines, the CPU itself was taken away (a VM's host, SMIs): no code can fix it."""
+    period = 1.0 / rate_hz
+    out = {}
+    for mode in ("sleep", "spin"):
+        late_ms = []
+        deadline = time.monotonic()
+        for _ in range(int(duration_s * rate_hz / 2)):
+            deadline += period
+            if mode == "sleep":
+                time.sleep(max(0.0, deadline - time.monotonic()))
+            while time.monotonic() < deadline:
+                pass
+            late_ms.append((time.monotonic() - deadline) * 1e3)
+        a = np.asarray(late_ms)
+        out[mode] = {"median_ms": float(np.median(a)), "p99_ms": float(np.percentile(a, 99)),
+                     "max_ms": float(a.max()),
+                     "over_20pct_period": int(np.count_nonzero(a > 0.2 * period * 1e3)),
+                     "samples": int(a.size)}
+    return out

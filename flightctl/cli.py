@@ -35,6 +35,10 @@ def _add_bench(sub) -> None:
     p.add_argument("--horizon", type=int, default=25)
     p.add_argument("--repeat", type=int, default=3, help="flights per controller")
     p.add_argument("--json", metavar="OUT")
+    p.add_argument("--timer-probe", type=float, metavar="RATE_HZ",
+                   help="instead: measure how late this machine wakes a RATE_HZ loop with "
+                        "no work (sleeping and busy-waiting), for --probe-s seconds")
+    p.add_argument("--probe-s", type=float, default=60.0)
     p.set_defaults(func=_cmd_bench)
 
 
@@ -83,6 +87,16 @@ def _cmd_sim(args) -> int:
 def _cmd_bench(args) -> int:
     from flightctl.bench import format_table, run_benchmark
 
+    if args.timer_probe:
+        from flightctl.bench import timer_probe
+
+        probe = timer_probe(args.timer_probe, args.probe_s)
+        for mode, st in probe.items():
+            print(f"{mode:>5} loop at {args.timer_probe:g} Hz: lateness median "
+                  f"{st['median_ms']:.3f} ms, p99 {st['p99_ms']:.3f} ms, max "
+                  f"{st['max_ms']:.1f} ms; {st['over_20pct_period']} of {st['samples']} "
+                  f"periods late by more than 20 %")
+        return 0
     kinds = [k.strip() for k in args.controllers.split(",") if k.strip()]
     for kind in kinds:
         if kind not in CONTROLLER_KINDS:
