@@ -2,10 +2,11 @@
 # ahead, beyond a gap whose centre is 0.4 m BELOW the start height: while (x, y) is over
 # the footprint, |z - 1.6| <= 0.1 (37). To drop into the gap in time the plan cuts the
 # rotors to zero for a few stages, so the binding input bound is the LOWER one. Campaigns
-# (docs/results/aperture-dive-*) show why that regime is not the paper's: the lower
-# tightened bound u_min + rho forbids the motor cut that the nominal MPC still has, so
-# ST-MPC's QP becomes infeasible more often than standard MPC's (a real difference of this
-# design, not a defect: with the lower bound left untightened the failing QPs solve).
+# (docs/results/aperture-dive-*): here standard MPC succeeds most often and ST-MPC's QP
+# becomes infeasible more often. In one failing QP examined, the lower tightened bound
+# u_min + rho forbade the motor cut the nominal MPC still has (with only that bound
+# untightened it solved); in eight others, even removing all tightening left them
+# infeasible (ST-MPC's more cautious plan reached the gap higher and later).
 kind: aperture
 description: "Dive 0.4 m into a 0.2 m high gap 1 m ahead (lower input bound binds)"
 vehicle: iris_sim
