@@ -200,7 +200,9 @@ def _add_campaign(sub) -> None:
                         "or weights.velocity=0.05 (repeatable)")
     p.add_argument("--out", required=True, metavar="DIR", help="campaign directory")
     p.add_argument("--show-run", metavar="INDEX",
-                   help="print the stored record of one run (grid index or run name)")
+                   help="print the stored record of one run (grid index or run name); "
+                        "with --rerun, fly it again into the rerun sinks")
+    add_rerun_option(p)
     p.add_argument("--combine", nargs="+", metavar="DIR",
                    help="combine aperture campaigns (one per setting) into --out")
     p.add_argument("--report-only", action="store_true",

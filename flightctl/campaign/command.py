@@ -31,6 +31,49 @@ def apply_sets(scenario, overrides: dict):
     return scenario.with_controller(cfg)
 
 
+def scenario_from_identity(ident: dict):
+    """The campaign's scenario exactly as it was flown (settings after --set included),
+    rebuilt from campaign.json, so the scenario file need not be at hand or unchanged."""
+    import numpy as np
+
+    from flightctl.config import ControllerConfig, VehicleConfig, from_mapping
+    from flightctl.scenario import Aperture, Scenario
+
+    d = dict(ident["resolved_scenario"])
+    where = "campaign.json: resolved_scenario."
+    d["vehicle"] = from_mapping(VehicleConfig, d["vehicle"], f"{where}vehicle.")
+    d["controller"] = from_mapping(ControllerConfig, d["controller"], f"{where}controller.")
+    if d.get("aperture") is not None:
+        d["aperture"] = from_mapping(Aperture, d["aperture"], f"{where}aperture.")
+    for key in ("start", "waypoints", "goal"):
+        if d.get(key) is not None:
+            d[key] = np.array(d[key], dtype=float)
+    return Scenario(**d)
+
+
+def _refly_with_rerun(args, ident: dict, rows) -> int:
+    """Fly the chosen runs again (deterministic: the same flight) into the --rerun sinks."""
+    from flightctl import make_controller
+    from flightctl.viz.cli import make_logger, report
+    from sitl.closed_loop import fly
+
+    scenario = scenario_from_identity(ident)
+    for r in rows:
+        dp = [float(r[k]) for k in ("gx", "gy", "gz", "mp")]
+        controller = make_controller(r["controller"], scenario)
+        viz = make_logger(args, scenario, queue_size=int(scenario.duration_s
+                                                         / controller.period_s) + 2,
+                          name=f"{scenario.name}-{r['controller']}-{r['run']}")
+        try:
+            result = fly(scenario, controller, dp=dp, on_cycle=viz.on_cycle)
+        finally:
+            viz.close()
+        print(f"re-flown {r['controller']} {r['run']} dp={dp}: success {result.success}"
+              + (f" ({result.failure_reason})" if result.failure_reason else ""))
+        report(viz)
+    return 0
+
+
 def main_from_args(args) -> int:
     from flightctl.campaign.store import CampaignStore, IdentityMismatch
 
@@ -59,8 +102,8 @@ def main_from_args(args) -> int:
         print(open(os.path.join(args.out, "summary.md")).read())
         return 0
     if args.show_run is not None:
-        # Issue 6 will re-fly the run; for now print its stored record.
-        rows = [r for r in CampaignStore(args.out).rows()
+        store = CampaignStore(args.out)
+        rows = [r for r in store.rows()
                 if r["run"] == args.show_run or str(r["index"]) == args.show_run]
         if not rows:
             print(f"flightctl campaign: no run '{args.show_run}' in {args.out}",
@@ -68,6 +111,13 @@ def main_from_args(args) -> int:
             return 1
         for r in rows:
             print(" ".join(f"{k}={v}" for k, v in r.items()))
+        if getattr(args, "rerun", None):
+            if args.controllers:
+                rows = [r for r in rows if r["controller"] in args.controllers.split(",")]
+            if len(rows) != 1:
+                raise ConfigError(f"--show-run with --rerun flies one run: choose one of "
+                                  f"{sorted(r['controller'] for r in rows)} with --controllers")
+            return _refly_with_rerun(args, store.load_identity(), rows)
         return 0
     if not args.scenario:
         raise ConfigError("--scenario is required (unless --combine or --show-run)")
