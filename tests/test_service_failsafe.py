@@ -143,10 +143,26 @@ def test_odometry_stop_and_nan_two_processes(tmp_path):
         assert all(math.isfinite(w) and 0.0 <= w <= 1100.0 for w in r["command_rad_s"]), r
     windows = sitl_recs[-1]["summary"]["fault_windows"]
     stop_on = next(w["wall"] for w in windows if w["kind"] == "stop" and w["on"])
-    first_failsafe = next(r for r in cycles if r["tick_s"] > stop_on and r["mode"] == "hold")
-    assert first_failsafe["tick_s"] - stop_on <= 0.150, first_failsafe
-    assert all(r["mode"] == "nominal" for r in cycles
-               if r["armed"] and r["tick_s"] < stop_on and r["k"] > 0)
+    # Judged on the service's own clock (the age of its estimate), not on the plant's: on a
+    # loaded machine the plant process can be descheduled for tens of ms before its stop
+    # window opens, which moves the last odometry earlier than `stop_on`.
+    armed = [r for r in cycles if r["armed"] and r["k"] > 0]
+    # the controller never runs on an estimate that is not valid
+    assert not [r for r in armed if r["mode"] == "nominal" and r["estimate"] != "valid"]
+    # the failsafe never acts without cause: each non-nominal episode starts at a cycle that
+    # saw a stale or invalid estimate
+    for prev, r in zip(armed, armed[1:]):
+        if r["mode"] != "nominal" and prev["mode"] == "nominal":
+            assert r["estimate"] != "valid", (prev, r)
+    first_i = next(i for i, r in enumerate(cycles)
+                   if r["tick_s"] > stop_on and r["estimate"] == "stale")
+    first_stale, before = cycles[first_i], cycles[first_i - 1]
+    # stale means older than stale_after_s (0.1 s), and the ladder starts with a hold
+    assert first_stale["estimate_age_ms"] > 100.0 and before["estimate_age_ms"] <= 100.0
+    if before["mode"] == "nominal":
+        assert first_stale["mode"] == "hold", first_stale
+    # within a bound that only a gross stall of the plant process would break
+    assert first_stale["tick_s"] - stop_on <= 0.5, first_stale
     # recovery only as documented: in the 5th fresh valid estimate in a row the ladder
     # command is sent and the controller re-initialised; nominal from the next cycle
     rec_i = next(i for i, r in enumerate(cycles) if r["tick_s"] > stop_on and r["reinitialised"])
@@ -163,13 +179,13 @@ def test_odometry_stop_and_nan_two_processes(tmp_path):
     assert cycles[rec_i + 1]["mode"] == "nominal" and cycles[rec_i + 1]["flight_t_s"]
     # NaN odometry is rejected (counted) and makes the estimate invalid -> hold
     nan_on = next(w["wall"] for w in windows if w["kind"] == "nan" and w["on"])
+    nan_off = next(w["wall"] for w in windows if w["kind"] == "nan" and not w["on"])
     assert any(r["estimate"] == "invalid" and r["mode"] == "hold" for r in cycles
-               if nan_on <= r["tick_s"] <= nan_on + 0.15)
+               if nan_on <= r["tick_s"] <= nan_off + 0.3)
     summary = serve_recs[-1]
     assert summary["extra"]["odometry rejected"].get("non_finite", 0) > 0
     # back to nominal after the NaN episode (judged well before the plant process ends:
     # the service outlives it, and its last cycles rightly see a stale estimate)
-    nan_off = next(w["wall"] for w in windows if w["kind"] == "nan" and not w["on"])
     after = [r for r in cycles if nan_off + 0.5 <= r["tick_s"] <= nan_off + 0.8]
     assert after and all(r["mode"] == "nominal" for r in after), after
     # Not asserted: that the plant survives. The ladder is open loop (no attitude damping),

@@ -168,7 +168,9 @@ def test_stalled_sink_drops_frames_and_never_blocks_the_loop(tmp_path):
     assert logger.enqueued + logger.dropped == n
     assert n - queue - 1 <= logger.dropped <= n - queue
     assert np.median(call_ms) < 0.3, np.median(call_ms)
-    assert max(call_ms) < 20.0
+    # the sink never returns, so a call that waited on it would never return either; the
+    # bound only has to be far above this VM's scheduling stalls (up to ~80 ms seen)
+    assert max(call_ms) < 500.0
     logger.release.set()
     logger.close()
     assert logger.logged == logger.enqueued
