@@ -1,6 +1,7 @@
 """The failsafe state machine: unit tests of each transition, then two real processes
 (real time, loopback UDP) with odometry stopped and NaN odometry injected by the plant."""
 
+import itertools
 import json
 import math
 import os
@@ -151,7 +152,7 @@ def test_odometry_stop_and_nan_two_processes(tmp_path):
     assert not [r for r in armed if r["mode"] == "nominal" and r["estimate"] != "valid"]
     # the failsafe never acts without cause: each non-nominal episode starts at a cycle that
     # saw a stale or invalid estimate
-    for prev, r in zip(armed, armed[1:]):
+    for prev, r in itertools.pairwise(armed):
         if r["mode"] != "nominal" and prev["mode"] == "nominal":
             assert r["estimate"] != "valid", (prev, r)
     first_i = next(i for i, r in enumerate(cycles)
