@@ -160,6 +160,10 @@ def test_odometry_stop_and_nan_two_processes(tmp_path):
     first_stale, before = cycles[first_i], cycles[first_i - 1]
     # stale means older than stale_after_s (0.1 s), and the ladder starts with a hold
     assert first_stale["estimate_age_ms"] > 100.0 and before["estimate_age_ms"] <= 100.0
+    # in failsafe within 150 ms of the last odometry the service read, plus however late
+    # the OS woke the loop for that tick (the loop's own jitter, measured elsewhere)
+    late_ms = (first_stale["tick_s"] - first_stale["deadline_s"]) * 1e3
+    assert first_stale["estimate_age_ms"] <= 150.0 + late_ms, first_stale
     if before["mode"] == "nominal":
         assert first_stale["mode"] == "hold", first_stale
     # within a bound that only a gross stall of the plant process would break
