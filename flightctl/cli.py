@@ -190,7 +190,8 @@ def _add_campaign(sub) -> None:
     p.add_argument("--scenario", help="built-in name or scenario YAML path")
     p.add_argument("--controllers", default="mpc,st-mpc,zoro")
     p.add_argument("--grid", default="5x5x3x6", help="points per (gx, gy, gz, mp), "
-                   "evenly spaced over +-dp_max (default 5x5x3x6 = 450)")
+                   "evenly spaced over +-dp_max (default 5x5x3x6 = 450); or inside:M, "
+                   "M points uniform in the ellipsoid E_p")
     where = p.add_mutually_exclusive_group()
     where.add_argument("--workers", type=int, help="local processes (default: all cores)")
     where.add_argument("--dask", metavar="ADDRESS",

@@ -16,7 +16,14 @@ import pytest
 
 import flightctl
 from flightctl.campaign.execution import LocalPool, Progress, plan, run_campaign
-from flightctl.campaign.grid import axis_values, inside_ellipsoid, make_grid, parse_shape
+from flightctl.campaign.grid import (
+    axis_values,
+    ellipsoid_points,
+    inside_ellipsoid,
+    make_grid,
+    parse_grid,
+    parse_shape,
+)
 from flightctl.campaign.metrics import (
     aperture_metrics,
     deviation_over_time,
@@ -60,6 +67,27 @@ def test_parse_shape():
     for bad in ("5x5x3", "5x5x3x0", "axbxcxd", ""):
         with pytest.raises(ValueError, match="--grid"):
             parse_shape(bad)
+
+
+def test_parse_grid_takes_a_shape_or_points_inside():
+    assert parse_grid("5x5x3x6") == (5, 5, 3, 6)
+    assert parse_grid("inside:200") == "inside:200"
+    for bad in ("inside:", "inside:0", "inside:-3", "inside:2.5", "inside:1000001"):
+        with pytest.raises(ValueError, match="inside:M"):
+            parse_grid(bad)
+
+
+def test_points_inside_are_uniform_in_the_ellipsoid_and_repeatable():
+    pts = ellipsoid_points(TRACK_DP_MAX, 4000)
+    assert pts.shape == (4000, 4) and inside_ellipsoid(pts, TRACK_DP_MAX).all()
+    np.testing.assert_array_equal(pts, ellipsoid_points(TRACK_DP_MAX, 4000))
+    np.testing.assert_array_equal(pts[:10], ellipsoid_points(TRACK_DP_MAX, 10))
+    # uniform in a 4-ball: P(radius <= r) = r^4, so the quartiles of the scaled radius
+    # are 0.25^(1/4), 0.5^(1/4), 0.75^(1/4); and each coordinate is symmetric about 0
+    radius = np.sqrt(np.sum((pts / np.array(TRACK_DP_MAX)) ** 2, axis=1))
+    np.testing.assert_allclose(np.quantile(radius, [0.25, 0.5, 0.75]),
+                               np.array([0.25, 0.5, 0.75]) ** 0.25, atol=0.01)
+    np.testing.assert_allclose(pts.mean(axis=0) / np.array(TRACK_DP_MAX), 0.0, atol=0.01)
 
 
 def test_axis_values_include_the_endpoints():

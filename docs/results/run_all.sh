@@ -16,6 +16,15 @@ done
 $PY -m flightctl.cli campaign --combine docs/results/aperture-N25-Qv0.02 \
   docs/results/aperture-N25-Qv0.05 docs/results/aperture-N35-Qv0.02 \
   docs/results/aperture-N35-Qv0.05 --out docs/results/aperture
+for N in 25 35; do
+  for QV in 0.02 0.05; do
+    camp --scenario aperture --controllers mpc,st-mpc,st-mpc-lqr,zoro --grid inside:200 \
+      --set horizon=$N --set weights.velocity=$QV --out docs/results/aperture-inside-N$N-Qv$QV
+  done
+done
+$PY -m flightctl.cli campaign --combine docs/results/aperture-inside-N25-Qv0.02 \
+  docs/results/aperture-inside-N25-Qv0.05 docs/results/aperture-inside-N35-Qv0.02 \
+  docs/results/aperture-inside-N35-Qv0.05 --out docs/results/aperture-inside
 for S in track-A-yaw track-B track-B-yaw; do
   camp --scenario $S --controllers mpc,st-mpc,zoro --out docs/results/$S
 done

@@ -123,7 +123,7 @@ def main_from_args(args) -> int:
         raise ConfigError("--scenario is required (unless --combine or --show-run)")
 
     from flightctl import CONTROLLER_KINDS, load_scenario
-    from flightctl.campaign.grid import parse_shape
+    from flightctl.campaign.grid import parse_grid
 
     kinds = [k.strip() for k in args.controllers.split(",") if k.strip()]
     for kind in kinds:
@@ -133,7 +133,7 @@ def main_from_args(args) -> int:
     if len(set(kinds)) != len(kinds) or not kinds:
         raise ConfigError("--controllers: give each controller once")
     try:
-        shape = parse_shape(args.grid)
+        grid = parse_grid(args.grid)
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
     overrides = parse_sets(args.set)
@@ -148,7 +148,7 @@ def main_from_args(args) -> int:
         else:
             backend = LocalPool(args.workers or os.cpu_count() or 1)
         try:
-            record = run_campaign(scenario, kinds, shape, args.out, overrides, backend,
+            record = run_campaign(scenario, kinds, grid, args.out, overrides, backend,
                                   command=command,
                                   progress_interval_s=args.progress_interval)
         except IdentityMismatch as exc:

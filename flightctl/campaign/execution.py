@@ -19,16 +19,16 @@ from pathlib import Path
 
 import numpy as np
 
-from flightctl.campaign.grid import inside_ellipsoid, make_grid
+from flightctl.campaign.grid import inside_ellipsoid, make_points
 from flightctl.campaign.store import CampaignStore, identity
 from flightctl.campaign.tasks import RunSpec, run_flight
 
 EXAMPLE_DP = (0.02, -0.02, 0.0, 0.05)  # Fig. 5
 
 
-def plan(controllers, dp_max, shape, example_dp=EXAMPLE_DP):
-    """{controller: (nominal spec, [grid and example specs])}."""
-    points = make_grid(dp_max, shape)
+def plan(controllers, dp_max, grid, example_dp=EXAMPLE_DP):
+    """{controller: (nominal spec, [grid and example specs])}; `grid` as `parse_grid`."""
+    points = make_points(dp_max, grid)
     inside = inside_ellipsoid(points, dp_max)
     out = {}
     for kind in controllers:
@@ -153,7 +153,7 @@ def code_version() -> dict:
     return {"version": ver, "commit": commit, "dirty": dirty}
 
 
-def run_campaign(scenario, controllers, shape, out, overrides: dict, backend,
+def run_campaign(scenario, controllers, grid, out, overrides: dict, backend,
                  command: str = "", example_dp=EXAMPLE_DP, progress_stream=None,
                  progress_interval_s: float = 30.0, log=print) -> dict:
     """Run whatever is missing in `out`; return the session record.
@@ -162,9 +162,9 @@ def run_campaign(scenario, controllers, shape, out, overrides: dict, backend,
     """
     store = CampaignStore(out)
     dp_max = scenario.controller.param_deviation_max
-    store.open(identity(scenario, controllers, shape, overrides, example_dp))
+    store.open(identity(scenario, controllers, grid, overrides, example_dp))
     have = {(r["controller"], r["run"]) for r in store.rows()}
-    plans = plan(controllers, dp_max, shape, example_dp)
+    plans = plan(controllers, dp_max, grid, example_dp)
     pending_nominal, waiting, ready = [], {}, []
     r_nom = {}
     for kind, (nominal, rest) in plans.items():

@@ -49,7 +49,7 @@ def _plain(value):
     return value
 
 
-def identity(scenario, controllers, shape, overrides: dict, example_dp) -> dict:
+def identity(scenario, controllers, grid, overrides: dict, example_dp) -> dict:
     """What makes two invocations the same campaign: the fully resolved scenario (vehicle,
     controller settings after --set, task), the controllers, the grid and the example dp."""
     resolved = _plain(scenario)
@@ -57,7 +57,7 @@ def identity(scenario, controllers, shape, overrides: dict, example_dp) -> dict:
     return {
         "scenario": scenario.name,
         "controllers": list(controllers),
-        "grid": list(shape),
+        "grid": grid if isinstance(grid, str) else list(grid),
         "set": {k: _plain(v) for k, v in sorted(overrides.items())},
         "param_deviation_max": list(scenario.controller.param_deviation_max),
         "example_dp": list(example_dp),

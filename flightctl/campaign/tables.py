@@ -7,6 +7,7 @@ import io
 import math
 from pathlib import Path
 
+from flightctl.campaign.grid import describe_grid
 from flightctl.campaign.metrics import aperture_metrics, controllers_in, grid_rows, tracking_metrics
 from flightctl.campaign.store import CampaignStore
 
@@ -103,7 +104,7 @@ def _header(store: CampaignStore, ident: dict, rows) -> list[str]:
              f"- flightctl {last.get('version', '?')}, git commit {last.get('commit', '?')}"
              + (" (with uncommitted changes in flightctl/ or sitl/)" if last.get("dirty")
                 else ""),
-             f"- grid {'x'.join(map(str, ident['grid']))} over P with dp_max = "
+             f"- {describe_grid(ident['grid'])} with dp_max = "
              f"{ident['param_deviation_max']} (gx, gy, gz [m], m_p [kg]); "
              f"{n_pts} points per controller, {n_in} inside E_p (P_ie), "
              f"{n_pts - n_in} outside (P_nie)",
