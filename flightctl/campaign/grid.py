@@ -4,8 +4,8 @@ P is the box |dp_i| <= dp_max_i; the grid takes `shape[i]` evenly spaced values 
 parameter with both endpoints +-dp_max_i (a single value is the centre, 0). E_p is
 dp' W^-1 dp <= 1 with W = diag(dp_max^2).
 
-The paper's grid puts few points in E_p (38 of 450 with endpoints at +-dp_max), and those
-near its centre, where the tubes' guarantee is meant to hold. `inside:M` instead takes M
+The paper's grid puts few points in E_p (38 of 450 with endpoints at +-dp_max), most of them
+near its centre, although the tubes are sized for all of E_p. `inside:M` instead takes M
 points uniformly distributed in E_p, for statistics on P_ie alone.
 """
 
