@@ -138,7 +138,12 @@ def plot_success(per_setting: list[tuple[dict, list[dict]]], path: Path, title: 
     plt = _plt()
     subsets = (("success_ie", "P_ie"), ("success_nie", "P_nie"),
                ("success_nie_nbs", "P_nie,nbs"), ("success_total", "total"))
-    fig, axes = plt.subplots(1, len(subsets), figsize=(4 * len(subsets), 3.8), sharey=True)
+    # a subset no setting has points in (P_nie of `--grid inside:M`) gets no panel
+    subsets = tuple((key, name) for key, name in subsets
+                    if any(np.isfinite(r[key]) for _, recs in per_setting for r in recs))
+    fig, axes = plt.subplots(1, len(subsets), figsize=(4 * len(subsets), 3.8), sharey=True,
+                             squeeze=False)
+    axes = axes[0]
     labels = [f"N={s['N']}\nQv={s['Q_v']:g}" for s, _ in per_setting]
     methods = []
     for _, recs in per_setting:
