@@ -68,6 +68,7 @@ class Diagnostics:
     solver_failures: int = 0
     consecutive_failures: int = 0
     capped_radii: int = 0
+    relaxed_solves: int = 0   # tightened QP failed, the nominal-bound QP solved (RTI.solve)
     failure_statuses: dict = field(default_factory=dict)
 
 
@@ -142,6 +143,7 @@ class Controller:
         sol, u_pred, self._dx0 = self.rti.solve(np.asarray(x, dtype=float))
         d = self.diagnostics
         d.cycles += 1
+        d.relaxed_solves += self.rti.last_solve_relaxed
         if sol.status.ok:
             d.consecutive_failures = 0
         else:

@@ -183,6 +183,10 @@ class ProxQPSolver:
             self._initialised = True
         self.problem = problem
 
+    def update_box(self, box_lower: np.ndarray, box_upper: np.ndarray) -> None:
+        """Replace the input bounds of the loaded QP (the rest stays)."""
+        self.qp.update(l_box=box_lower, u_box=box_upper, update_preconditioner=False)
+
     def solve(self, dx0: np.ndarray) -> QPSolution:
         """Feedback phase: add the dx0 terms, solve warm-started at du = 0 (the shifted guess)."""
         p = self.problem

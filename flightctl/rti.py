@@ -86,6 +86,7 @@ class RTI:
         self.x_bar = np.zeros((self.N + 1, NX))
         self.u_bar = np.full((self.N, NU), self.u_hover)
         self.prepared: PreparedQP | None = None
+        self.last_solve_relaxed = False  # the last `solve` needed the nominal bounds
         self.linearise_ms = 0.0  # wall time of the last preparation's two parts
         self.qp_build_ms = 0.0
 
@@ -140,9 +141,28 @@ class RTI:
         p = self.prepared
         dx0 = align_quaternion(x_hat, p.x_bar[0]) - p.x_bar[0]
         sol = self.solver.solve(dx0)
+        self.last_solve_relaxed = False
+        if not sol.status.ok and np.any(p.rho_u > 0.0):
+            sol = self._solve_untightened(dx0)
         if not sol.status.ok:
             return sol, p.u_bar.copy(), dx0
         return sol, p.u_bar + sol.du.reshape(self.N, NU), dx0
+
+    def _solve_untightened(self, dx0: np.ndarray) -> QPSolution:
+        """The tightening (39) must never make the QP infeasible by itself (with the
+        aperture rows it can: the tightened thrust may not reach the gap in time). So a
+        failed tightened QP is solved again with the nominal bounds, as standard MPC would
+        solve it this cycle, and the prepared QP becomes that QP (rho = 0), so that the
+        gains' active set (Remark 3) and the predicted states match what was solved."""
+        p = self.prepared
+        q = p.condensed
+        p.rho_u = np.zeros_like(p.rho_u)
+        q.box_lower = (self.u_min - p.u_bar).reshape(-1)
+        q.box_upper = (self.u_max - p.u_bar).reshape(-1)
+        self.solver.update_box(q.box_lower, q.box_upper)
+        sol = self.solver.solve(dx0)
+        self.last_solve_relaxed = sol.status.ok
+        return sol
 
     def predicted_states(self, sol: QPSolution, dx0: np.ndarray) -> np.ndarray:
         """x (N+1, 13) of the solved QP (the prepared guess if it failed); kept out of the

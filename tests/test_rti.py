@@ -260,3 +260,66 @@ def test_nan_state_estimate():
     c.step(plant.x, t + 2 * c.period_s)
     assert c.prediction.status is SolveStatus.SOLVED
     assert np.all(np.isfinite(c.prediction.u))
+
+
+# -- the tightening never makes the QP infeasible by itself ----------------------------------
+
+
+def _lp_feasible(q, dx0, active):
+    """An LP (HiGHS), independent of ProxQP: is the QP's constraint set non-empty?"""
+    from scipy.optimize import linprog
+
+    lo = (q.row_lower - q.C_x0 @ dx0)[active]
+    hi = (q.row_upper - q.C_x0 @ dx0)[active]
+    lp = linprog(np.zeros(q.H.shape[0]), A_ub=np.vstack([q.C[active], -q.C[active]]),
+                 b_ub=np.concatenate([hi, -lo]),
+                 bounds=np.column_stack([q.box_lower, q.box_upper]))
+    return lp.status == 0
+
+
+def _approaching_the_gap(rti, rho):
+    """0.4 m before the footprint at 2 m/s, 0.2 m below the gap's centre: the rows are on."""
+    x0 = hover_state([0.5, 0.0, 2.2])
+    x0[3] = 2.0
+    rti.reset_guess(x0)
+    rti.x_bar[:, 0] = 0.5 + 2.0 * rti.dt_s * np.arange(rti.N + 1)
+    return x0, rti.prepare(0.0, rho_u=rho)
+
+
+def test_a_qp_infeasible_only_by_the_tightening_is_solved_with_the_nominal_bounds():
+    sc = load_scenario("aperture")
+    rho = np.full((sc.controller.horizon, 4), 0.2)
+    rho[0] = 0.0
+    rti = RTI(sc)
+    x0, tightened = _approaching_the_gap(rti, rho)
+    active = tightened.rows.active_stage
+    assert active.any()
+    assert not _lp_feasible(tightened.condensed, np.zeros(13), active)
+    sol, u, _ = rti.solve(x0)
+    assert sol.status is SolveStatus.SOLVED and rti.last_solve_relaxed
+    # the prepared QP is now the untightened one, so the gains see what was solved
+    np.testing.assert_array_equal(rti.prepared.rho_u, 0.0)
+    # the same QP prepared without tubes from the start gives the same solution
+    reference = RTI(sc)
+    _, untightened = _approaching_the_gap(reference, np.zeros_like(rho))
+    assert _lp_feasible(untightened.condensed, np.zeros(13), active)
+    ref_sol, ref_u, _ = reference.solve(x0)
+    assert ref_sol.status is SolveStatus.SOLVED and not reference.last_solve_relaxed
+    np.testing.assert_allclose(u, ref_u, atol=1e-7)
+    tol = 10 * sc.controller.qp.eps_abs                 # the QP tolerance, not more
+    assert np.all(u >= sc.vehicle.input_min - tol) and np.all(u <= sc.vehicle.input_max + tol)
+
+
+def test_a_qp_infeasible_with_nominal_bounds_too_still_fails():
+    sc = load_scenario("aperture")
+    rti = RTI(sc)
+    x0 = hover_state([0.6, 0.0, 2.1])
+    x0[3] = 3.0
+    rti.reset_guess(x0)
+    rti.x_bar[:, 0] = 0.6 + 3.0 * rti.dt_s * np.arange(rti.N + 1)
+    rho = np.full((rti.N, 4), 0.2)
+    rho[0] = 0.0
+    p = rti.prepare(0.0, rho_u=rho)
+    sol, u, _ = rti.solve(x0)
+    assert not sol.status.ok and not rti.last_solve_relaxed
+    np.testing.assert_array_equal(u, p.u_bar)        # the fallback, never the failed iterate

@@ -6,14 +6,18 @@ one footprint treatment per call; one JSON line per controller on stdout:
     python docs/results/aperture_failures.py --variant VARIANT [--horizon 25] [--qv 0.05]
 
 VARIANT:
-  base        the product: footprint membership of (37) at the RTI linearisation point;
-              each failed QP is also checked for feasibility with an LP (HiGHS), so the
-              line says whether `max_iter_reached` meant "infeasible" or "ran out of budget"
-  inflate     membership tested on the footprint grown by one step's travel |v_xy| dt
-  commit      a flight time once planned over the footprint stays constrained on later
-              cycles until the plan has passed the far side (time hysteresis)
-  relax       on a failed tightened QP, re-solve the same cycle with the nominal bounds
-Each variant is a patch of this script only; the product is unchanged.
+  base        the product: footprint membership of (37) at the RTI linearisation point,
+              and a tightened QP that fails is solved again with the nominal bounds
+              (`RTI._solve_untightened`: the tightening must not make a QP infeasible
+              by itself)
+  strict      the paper's ST-MPC: the same without that second solve
+  inflate     base, with membership tested on the footprint grown by one step's travel
+              |v_xy| dt
+  commit      base, with a flight time once planned over the footprint kept constrained
+              on later cycles until the plan has passed the far side (time hysteresis)
+Each failed QP is also checked for feasibility with an LP (HiGHS), so the line says
+whether `max_iter_reached` meant "infeasible" or "ran out of budget". Each variant is a
+patch of this script only; the product is unchanged.
 """
 
 import argparse
@@ -71,25 +75,9 @@ def _committed_membership():
     return linearise, prepare
 
 
-def _relaxed_retry(counts):
-    original = rti_module.RTI.solve
-
-    def solve(self, x_hat):
-        sol, u, dx0 = original(self, x_hat)
-        p = self.prepared
-        if sol.status.ok or not np.any(p.rho_u > 0):
-            return sol, u, dx0
-        q = p.condensed
-        self.solver.qp.update(l_box=(self.u_min - p.u_bar).reshape(-1),
-                              u_box=(self.u_max - p.u_bar).reshape(-1),
-                              update_preconditioner=False)
-        retry = self.solver.solve(dx0)
-        self.solver.qp.update(l_box=q.box_lower, u_box=q.box_upper, update_preconditioner=False)
-        if not retry.status.ok:
-            return sol, u, dx0
-        counts["relaxed_cycles"] += 1
-        return retry, p.u_bar + retry.du.reshape(self.N, -1), dx0
-    return solve
+def _keep_the_failure(self, dx0):
+    """The paper's ST-MPC: a failed tightened QP is a failed cycle."""
+    return self.solver.solve(dx0)
 
 
 def _feasibility_check(counts):
@@ -112,23 +100,20 @@ def _feasibility_check(counts):
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--variant", choices=("base", "inflate", "commit", "relax"), required=True)
+    ap.add_argument("--variant", choices=("base", "strict", "inflate", "commit"), required=True)
     ap.add_argument("--horizon", type=int, default=25)
     ap.add_argument("--qv", type=float, default=0.05)
     ap.add_argument("--controllers", default="mpc,st-mpc")
     args = ap.parse_args()
     scenario = load_scenario("aperture")
-    counts: dict[str, int] = {}  # what the variant counts, reset per controller
+    counts = {"relaxed_cycles": 0, "failed_qp_feasible": 0, "failed_qp_infeasible": 0}
     if args.variant == "inflate":
         ocp_module.ApertureConstraint.linearise = _inflated_membership(scenario.aperture)
     elif args.variant == "commit":
         ocp_module.ApertureConstraint.linearise, rti_module.RTI.prepare = _committed_membership()
-    elif args.variant == "relax":
-        counts["relaxed_cycles"] = 0
-        rti_module.RTI.solve = _relaxed_retry(counts)
-    else:
-        counts.update(failed_qp_feasible=0, failed_qp_infeasible=0)
-        rti_module.RTI.solve = _feasibility_check(counts)
+    elif args.variant == "strict":
+        rti_module.RTI._solve_untightened = _keep_the_failure
+    rti_module.RTI.solve = _feasibility_check(counts)
     grid = list(itertools.product(*[np.linspace(-1.0, 1.0, n) * d
                                     for n, d in zip(SUBGRID, DP_MAX, strict=True)]))
     for kind in args.controllers.split(","):
@@ -139,6 +124,7 @@ def main() -> None:
                                          **{"weights.velocity": args.qv})
             controller.rti.constraint.dt_s = controller.rti.dt_s
             succeeded += bool(fly(scenario, controller, dp=np.array(dp)).success)
+            counts["relaxed_cycles"] += controller.diagnostics.relaxed_solves
         print(json.dumps(dict(variant=args.variant, horizon=args.horizon, qv=args.qv,
                               controller=kind, succeeded=succeeded, runs=len(grid), **counts)),
               flush=True)
