@@ -281,6 +281,7 @@ class Service:
             p = ctrl.prediction
             rec.preparation_ms, rec.gains_ms, rec.tubes_ms = t.preparation, t.gains, t.tubes
             rec.qp_status = status.value
+            rec.qp_relaxed = ctrl.rti.last_solve_relaxed
             rec.qp_iterations = int(p.qp_iterations)
             rec.rho_u_max = float(np.max(p.rho_u))
             rec.position = [float(v) for v in self._estimate.x[0:3]]
@@ -368,6 +369,7 @@ class Service:
             "failsafe transitions": len(self.failsafe.transitions),
             "skipped periods": self.skipped_periods,
             "controller solver failures": self.controller.diagnostics.solver_failures,
+            "controller relaxed solves": self.controller.diagnostics.relaxed_solves,
             "peer alive": self.link.peer_alive(self.clock(), self.cfg.link.peer_timeout_s),
             "realtime": self.rt_status,
         }

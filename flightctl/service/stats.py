@@ -28,6 +28,7 @@ class CycleRecord:
     gains_ms: float = 0.0
     tubes_ms: float = 0.0
     qp_status: str | None = None
+    qp_relaxed: bool = False  # solved only with the nominal bounds (RTI._solve_untightened)
     qp_iterations: int | None = None
     rho_u_max: float | None = None
     command_rad_s: list = field(default_factory=list)
