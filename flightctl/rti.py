@@ -134,7 +134,8 @@ class RTI:
     def solve(self, x_hat: np.ndarray) -> tuple[QPSolution, np.ndarray, np.ndarray]:
         """Feedback phase proper: solve the prepared QP for x_hat.
 
-        Returns the QP result, the predicted inputs u (N, 4) and dx0 = x_hat - x_bar_0. On
+        Returns the QP result, the predicted inputs u (N, 4) and dx0 = x_hat - x_bar_0. A
+        tightened QP that fails is solved again untightened (`_solve_untightened`). On
         failure the inputs are the prepared guess (the shifted previous solution), never
         the failed iterate.
         """
