@@ -80,14 +80,19 @@ def _check_order(order: Sequence[int]) -> tuple[int, ...]:
     return order
 
 
+def _finite_rotor_values(values: Sequence[float], what: str) -> np.ndarray:
+    """One finite value per rotor, or CommandRejected naming `what` (e.g. "rotor speed")."""
+    arr = np.asarray(values, dtype=float)
+    if arr.shape != (NUM_ROTORS,):
+        raise CommandRejected(f"expected {NUM_ROTORS} {what}s, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise CommandRejected(f"non-finite {what} {arr.tolist()}")
+    return arr
+
+
 def _finite_controls(controls: Sequence[float]) -> np.ndarray:
     """Validate rotor controls (channel order) and clip them to [0, 1]."""
-    values = np.asarray(controls, dtype=float)
-    if values.shape != (NUM_ROTORS,):
-        raise CommandRejected(f"expected {NUM_ROTORS} controls, got shape {values.shape}")
-    if not np.all(np.isfinite(values)):
-        raise CommandRejected(f"non-finite actuator control {values.tolist()}")
-    return np.clip(values, 0.0, 1.0)
+    return np.clip(_finite_rotor_values(controls, "actuator control"), 0.0, 1.0)
 
 
 def rotor_speeds_to_controls(
@@ -119,11 +124,7 @@ def rotor_speeds_to_controls(
     """
     _check_speed_range(w_min_rad_s, w_max_rad_s)
     order = _check_order(order)
-    speeds = np.asarray(rotor_speeds_rad_s, dtype=float)
-    if speeds.shape != (NUM_ROTORS,):
-        raise CommandRejected(f"expected {NUM_ROTORS} rotor speeds, got shape {speeds.shape}")
-    if not np.all(np.isfinite(speeds)):
-        raise CommandRejected(f"non-finite rotor speed {speeds.tolist()}")
+    speeds = _finite_rotor_values(rotor_speeds_rad_s, "rotor speed")
     controls = np.empty(NUM_ROTORS)
     controls[list(order)] = (speeds - w_min_rad_s) / (w_max_rad_s - w_min_rad_s)
     return np.clip(controls, 0.0, 1.0)

@@ -47,18 +47,23 @@ def parse_grid(text: str) -> tuple[int, int, int, int] | str:
     return parse_shape(text)
 
 
+def _inside_count(grid) -> int | None:
+    """M of a parsed 'inside:M' grid, None for a box grid."""
+    return int(grid[len(INSIDE_PREFIX):]) if isinstance(grid, str) else None
+
+
 def describe_grid(grid) -> str:
     """The grid as the summaries name it."""
-    if isinstance(grid, str):
-        return f"{grid[len(INSIDE_PREFIX):]} points uniform in E_p (scrambled Sobol, seed 0)"
+    count = _inside_count(grid)
+    if count is not None:
+        return f"{count} points uniform in E_p (scrambled Sobol, seed 0)"
     return f"grid {'x'.join(map(str, grid))} over P"
 
 
 def make_points(dp_max, grid) -> np.ndarray:
     """The perturbations (M, 4) of a parsed grid: the box grid, or the points in E_p."""
-    if isinstance(grid, str):
-        return ellipsoid_points(dp_max, int(grid[len(INSIDE_PREFIX):]))
-    return make_grid(dp_max, grid)
+    count = _inside_count(grid)
+    return make_grid(dp_max, grid) if count is None else ellipsoid_points(dp_max, count)
 
 
 def ellipsoid_points(dp_max, count: int, seed: int = 0) -> np.ndarray:
