@@ -1,4 +1,4 @@
-"""The `flightctl` command line: sim, bench, serve, sitl."""
+"""The `flightctl` command line: sim, bench, coverage, serve, sitl, replay, campaign."""
 
 from __future__ import annotations
 
@@ -107,6 +107,53 @@ def _cmd_bench(args) -> int:
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(report, fh, indent=1)
+        print(f"wrote {args.json}")
+    return 0
+
+
+def _add_coverage(sub) -> None:
+    p = sub.add_parser("coverage", help="Monte Carlo coverage of one cycle's input tubes by "
+                                         "the real input deviations (per stage)")
+    p.add_argument("--scenario", required=True, help="built-in name or scenario YAML path")
+    p.add_argument("--at", nargs="+", type=float, required=True, metavar="SECONDS",
+                   help="flight time(s) of the cycle whose tubes are checked")
+    p.add_argument("--samples", type=int, default=50, help="dp in E_p (a third on its "
+                   "boundary)")
+    p.add_argument("--controller", default="st-mpc", choices=CONTROLLER_KINDS)
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="controller setting, e.g. tube_gains=receding (repeatable)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--brief", action="store_true", help="only the summary line per time")
+    p.add_argument("--json", metavar="OUT", help="write the results as JSON")
+    p.set_defaults(func=_cmd_coverage)
+
+
+def _cmd_coverage(args) -> int:
+    from flightctl import load_scenario
+    from flightctl.campaign.command import parse_sets
+    from flightctl.coverage import format_coverage, measure_coverage
+
+    if args.samples < 1:
+        raise ConfigError(f"--samples: expected an integer >= 1, got {args.samples}")
+    if args.controller == "mpc":
+        raise ConfigError("--controller: mpc has no tubes (rho = 0); choose st-mpc, "
+                          "st-mpc-lqr or zoro")
+    scenario = load_scenario(args.scenario)
+    overrides = parse_sets(args.set)
+    results = []
+    for at_s in args.at:
+        try:
+            r = measure_coverage(scenario, args.controller, at_s, args.samples, args.seed,
+                                 **overrides)
+        except ValueError as exc:
+            if isinstance(exc, ConfigError):
+                raise
+            raise ConfigError(str(exc)) from None
+        print(format_coverage(r, per_stage=not args.brief), flush=True)
+        results.append(r.summary())
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(results, fh, indent=1)
         print(f"wrote {args.json}")
     return 0
 
@@ -226,6 +273,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     _add_sim(sub)
     _add_bench(sub)
+    _add_coverage(sub)
     _add_serve(sub)
     _add_sitl(sub)
     add_replay(sub)

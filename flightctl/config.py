@@ -243,6 +243,11 @@ class ControllerConfig:
                                                   "Delta p_max of (gx, gy, gz, m_p)", length=4)
     gains: str = spec(choices=("riccati", "kkt-lu"), default="riccati",
                       doc="route to the MPC gains")
+    tube_gains: str = spec(choices=("paper", "infinite-tail", "receding"), default="paper",
+                           doc="gains the tubes are propagated with: the paper's F~_{k+i|k+i} "
+                               "(31); the same with the infinite-horizon cost-to-go of the "
+                               "last stage as terminal cost of the gain problem; or a "
+                               "receding full-horizon gain per stage")
     task_tubes: bool = spec(default=False, doc="tighten h(x,u) by its tube rho^h too")
     tube_cap_fraction: float = spec(0, 1, "", "rho <= fraction * min(u_h - u_min, u_max - u_h)",
                                     default=0.75)

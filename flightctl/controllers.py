@@ -18,7 +18,15 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from flightctl.config import replace_path
-from flightctl.gains import ActiveSet, RiccatiKernel, kkt_lu_gains, riccati_gains
+from flightctl.gains import (
+    ActiveSet,
+    DareKernel,
+    RiccatiKernel,
+    TubeGains,
+    riccati_gains,
+    stage_gains,
+    tube_gain_problem,
+)
 from flightctl.model import NU, NX, hover_state
 from flightctl.qp import QPSolution, SolveStatus
 from flightctl.rti import RTI, PreparedQP
@@ -90,6 +98,9 @@ class Controller:
                                                    v.input_max - v.hover_input)
         self.gain_route = cfg.gains
         self.riccati = RiccatiKernel(self.N) if kind != "mpc" and cfg.gains == "riccati" else None
+        self.tube_gains = TubeGains(cfg.tube_gains)
+        self.dare = (DareKernel() if kind in ("st-mpc", "st-mpc-lqr")
+                     and self.tube_gains is TubeGains.INFINITE_TAIL else None)
         self.diagnostics = Diagnostics()
         self.times = PhaseTimes()
         self.prediction: Prediction | None = None
@@ -112,6 +123,8 @@ class Controller:
         the next cycles anyway.
         """
         self.rti.reset_guess(x0)
+        if self.dare is not None:
+            self.dare.reset()   # re-initialisation is deterministic: a cold DARE
         self.diagnostics.consecutive_failures = 0
         sol, x, u = self.rti.solve_to_convergence(x0, t0, max_iter=max_iter)
         self._solution = (sol, x, u)
@@ -214,11 +227,10 @@ class Controller:
             return np.broadcast_to(self.zoro_gain, (self.N, NU, NX)).copy()
         active = self.active_set(qp, sol)
         varrho = self.scenario.controller.prox_regularisation
-        args = (qp.A, qp.B, qp.costs.Hx, qp.costs.Hu, active, varrho)
-        self.last_gain_problem = args
-        if self.gain_route == "kkt-lu":
-            return kkt_lu_gains(*args).gains
-        return self.riccati(*args)
+        problem = tube_gain_problem(self.tube_gains, qp.A, qp.B, qp.costs.Hx, qp.costs.Hu,
+                                    active, varrho, qp.x_bar, self.dare)
+        self.last_gain_problem = problem
+        return stage_gains(self.tube_gains, self.gain_route, problem, self.riccati)
 
     def _tubes(self, qp: PreparedQP, gains: np.ndarray) -> Tubes:
         if self.kind == "zoro":

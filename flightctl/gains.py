@@ -10,10 +10,28 @@ Two routes to the same numbers:
   recursion yields the stage gains F~_{k+i|k+i} directly in O(N).
 
 Both take an `ActiveSet`, which the tube policy chooses (Remark 3).
+
+Which gains the tubes use (`TubeGains`, config `tube_gains`):
+
+* ``paper``: F~_{k+i|k+i} (31). Near the end of the horizon these are the gains of a
+  problem with only the terminal weight left to go: they weaken and the tail of the tubes
+  collapses, although the vehicle is in fact flown by the receding controller, whose gain
+  at every instant is a full-horizon gain.
+* ``infinite-tail``: the same two routes on the gain problem whose terminal Hessian is the
+  infinite-horizon cost-to-go of the last stage's linearisation (the DARE, solved by the
+  Riccati recursion continued past N until it converges, warm-started across cycles:
+  `DareKernel`); the QP itself is untouched.
+* ``receding``: stage i gets the one-step gain of its own linearisation and active set
+  (A_i, B_i, R~_i) against the full-horizon cost-to-go P_1 of the plan, the cost-to-go
+  F_{k|k} itself is computed from: F_{k|k} at stage 0, and at every stage a gain with N - 1
+  stages to go, as the receding controller will apply there. Both routes give P_1: the
+  Riccati recursion directly, KKT-LU from the multipliers, P_1 = -(d lambda_1/d x_hat)
+  P_{k+1|k}^-1 (lambda_1 = -grad V_1).
 """
 
 from __future__ import annotations
 
+import enum
 import functools
 from dataclasses import dataclass
 
@@ -23,7 +41,13 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from flightctl import codegen
-from flightctl.model import NU, NX
+from flightctl.model import NU, NX, QUAT
+
+
+class TubeGains(enum.Enum):
+    PAPER = "paper"
+    INFINITE_TAIL = "infinite-tail"
+    RECEDING = "receding"
 
 
 @dataclass
@@ -54,30 +78,154 @@ def regularised_stage_hessians(Hx, Hu, active: ActiveSet, varrho: float):
     return Hx, Hu
 
 
-def riccati_gains(A, B, Hx, Hu, active: ActiveSet, varrho: float) -> np.ndarray:
-    """Stage gains F~ (N, 4, 13) by the backward Riccati recursion; F~_0 = F_{k|k}."""
+def riccati_gains(A, B, Hx, Hu, active: ActiveSet, varrho: float,
+                  with_cost_to_go: bool = False):
+    """Stage gains F~ (N, 4, 13) by the backward Riccati recursion; F~_0 = F_{k|k}.
+    With `with_cost_to_go`, also P_1 (13, 13), the Hessian of the cost-to-go at stage 1."""
     Q, R = regularised_stage_hessians(Hx, Hu, active, varrho)
     N = A.shape[0]
     K = np.empty((N, NU, NX))
     P = Q[N]
+    P_1 = P
     for i in range(N - 1, -1, -1):
+        if i == 0:
+            P_1 = P
         BtP = B[i].T @ P
         K[i] = -np.linalg.solve(R[i] + BtP @ B[i], BtP @ A[i])
         P = Q[i] + A[i].T @ P @ (A[i] + B[i] @ K[i])
         P = 0.5 * (P + P.T)
-    return K
+    return (K, P_1) if with_cost_to_go else K
+
+
+def receding_gains(A, B, Hu, active: ActiveSet, varrho: float, cost_to_go_1) -> np.ndarray:
+    """`receding`: F_i = -(R~_i + B_i' P_1 B_i)^-1 B_i' P_1 A_i per stage, R~ regularised
+    by the stage's own active inputs (Remark 4). Stage 0 gives F_{k|k} exactly."""
+    R = Hu.copy()
+    idx = np.arange(NU)
+    R[:, idx, idx] += active.input_multiplier / varrho
+    BtP = np.matmul(B.transpose(0, 2, 1), cost_to_go_1)
+    return -np.linalg.solve(R + BtP @ B, BtP @ A)
+
+
+def with_terminal_hessian(Hx: np.ndarray, terminal: np.ndarray) -> np.ndarray:
+    """Hx (N+1, 13, 13) with the terminal block replaced (`infinite-tail`)."""
+    out = Hx.copy()
+    out[-1] = terminal
+    return out
+
+
+DARE_CHUNK_STEPS = 8        # Riccati steps per compiled call (about 35 us)
+DARE_TOL = 1e-6             # cold start: converged when K changes less over one chunk
+DARE_MAX_CHUNKS_COLD = 500  # cold start: at most 4000 steps
+
+
+@functools.lru_cache(maxsize=2)
+def _dare_function(steps: int, n_x: int) -> ca.Function:
+    """`steps` Riccati steps P <- Q + A'P(A + BK), K = -(R + B'PB)^-1 B'PA on one stage's
+    data (n_x states), and the relative change of the gain K over them."""
+    P0, A, Q = (ca.MX.sym(n, n_x, n_x) for n in ("P", "A", "Q"))
+    B, R = ca.MX.sym("B", n_x, NU), ca.MX.sym("R", NU, NU)
+    step = _riccati_step(n_x)
+    P, K_first = step(P0, A, B, Q, R)
+    K = K_first
+    for _ in range(steps - 1):
+        P, K = step(P, A, B, Q, R)
+    change = ca.mmax(ca.fabs(K - K_first)) / ca.mmax(ca.fabs(K))
+    return ca.Function("dare_steps", [P0, A, B, Q, R], [P, change])
+
+
+def tangent_basis(x_bar) -> np.ndarray:
+    """T (13, 12): an orthonormal basis of the states orthogonal to the quaternion-norm
+    direction n = (0, q/|q|, 0) at x_bar (a Householder reflection's other columns)."""
+    n = np.zeros(NX)
+    n[QUAT] = x_bar[QUAT] / np.linalg.norm(x_bar[QUAT])
+    k = 6 + int(np.argmax(np.abs(n[QUAT])))
+    v = n.copy()
+    v[k] += np.sign(n[k])
+    H = np.eye(NX) - 2.0 * np.outer(v, v) / (v @ v)   # H e_k = -sign(n_k) n
+    return np.delete(H, k, axis=1)
+
+
+class DareKernel:
+    """The infinite-horizon cost-to-go of one stage: the Riccati recursion iterated on that
+    stage's data until it converges, warm-started from the previous call (generated C).
+
+    It runs in the 12 coordinates orthogonal to the quaternion's norm direction (the
+    error-state of the attitude): that direction is one no input moves and that the
+    dynamics keep (eigenvalue 1 to round-off, 0.99998 with the small rotation an angular
+    rate gives it), while the stage cost sees it whenever q != q_d. Over an infinite
+    horizon its cost diverges or converges over tens of thousands of steps, and it
+    leaks into the gains at 1e-3; perturbations never excite it (M and B are orthogonal
+    to q to first order). P = T P_12 T' (`tangent_basis`).
+
+    A cold start (first call, `reset`) iterates until the gain changes by less than
+    DARE_TOL (relative) over a chunk (a few hundred steps, 1-3 ms). In flight the fixed
+    point moves with the linearisation from cycle to cycle, so more steps per cycle buy
+    little: the error of a warm start that runs m steps per cycle settles near
+    delta / (1 - rho^(2m)) for a move delta per cycle and a slowest closed-loop mode rho
+    (about 0.96 on track-B); one chunk per cycle keeps it at a few delta
+    (`tests/test_gains.py` checks it against a cold solve and scipy's DARE).
+    `last_change` is the relative change of the gain over the last chunk.
+    """
+
+    def __init__(self, chunk_steps: int = DARE_CHUNK_STEPS):
+        self.chunk_steps = chunk_steps
+        self.call = codegen.BufferedCall(
+            codegen.compile_functions([_dare_function(chunk_steps, NX - 1)],
+                                      f"dare_{chunk_steps}")["dare_steps"])
+        self.P0, self.A, self.B, self.Q, self.R = self.call.inputs  # transposed (col-major)
+        self.P, self._change = self.call.outputs
+        self.warm = False
+        self.last_change = np.inf
+        self.last_steps = 0
+
+    def reset(self) -> None:
+        self.warm = False
+
+    def __call__(self, A, B, Q, R, x_bar, terminal=None) -> np.ndarray:
+        """P (13, 13) for the stage (A, B) with costs (Q, R), linearised at x_bar (13,).
+        A cold start begins at `terminal` (the OCP's terminal Hessian: the recursion
+        continued past N), or at Q; a warm one at the last result."""
+        T = tangent_basis(x_bar)
+        if self.warm:
+            self.P0[:] = T.T @ self._last @ T
+        else:
+            self.P0[:] = T.T @ (Q if terminal is None else terminal) @ T
+        self.A[:] = (T.T @ A @ T).T
+        self.B[:] = B.T @ T
+        self.Q[:] = T.T @ Q @ T
+        self.R[:] = R
+        max_chunks = 1 if self.warm else DARE_MAX_CHUNKS_COLD
+        self.last_steps = 0
+        for _ in range(max_chunks):
+            self.call()
+            self.last_steps += self.chunk_steps
+            self.last_change = float(self._change[0, 0])
+            if self.last_change < DARE_TOL or not np.isfinite(self.last_change):
+                break
+            self.P0[:] = self.P
+        if not np.isfinite(self.last_change):
+            raise FloatingPointError("DARE iteration diverged")
+        self.warm = True
+        P = T @ self.P.T @ T.T
+        self._last = 0.5 * (P + P.T)
+        return self._last.copy()
+
+
+def _riccati_step(n_x: int = NX) -> ca.Function:
+    """One backward Riccati step (P, A, B, Q, R) -> (P_prev, K), in SX."""
+    P, A, Q = (ca.SX.sym(n, n_x, n_x) for n in ("P", "A", "Q"))
+    B, R = ca.SX.sym("B", n_x, NU), ca.SX.sym("R", NU, NU)
+    BtP = ca.mtimes(B.T, P)
+    K = -ca.solve(R + ca.mtimes(BtP, B), ca.mtimes(BtP, A))
+    P_prev = Q + ca.mtimes(ca.mtimes(A.T, P), A + ca.mtimes(B, K))
+    return ca.Function("riccati_step", [P, A, B, Q, R], [0.5 * (P_prev + P_prev.T), K])
 
 
 @functools.lru_cache(maxsize=8)
 def _riccati_function(horizon: int) -> ca.Function:
     """The backward recursion as one compiled loop: (P_N, reversed stage data) -> K."""
-    P, A, Q = (ca.SX.sym(n, NX, NX) for n in ("P", "A", "Q"))
-    B, R = ca.SX.sym("B", NX, NU), ca.SX.sym("R", NU, NU)
-    BtP = ca.mtimes(B.T, P)
-    K = -ca.solve(R + ca.mtimes(BtP, B), ca.mtimes(BtP, A))
-    P_prev = Q + ca.mtimes(ca.mtimes(A.T, P), A + ca.mtimes(B, K))
-    step = ca.Function("riccati_step", [P, A, B, Q, R], [0.5 * (P_prev + P_prev.T), K])
-    loop = step.mapaccum("riccati", horizon)
+    loop = _riccati_step().mapaccum("riccati", horizon)
     return codegen.compile_functions([loop], f"riccati_N{horizon}")["riccati"]
 
 
@@ -95,6 +243,12 @@ class RiccatiKernel:
         self.Q = Q.reshape(N, NX, NX)
         self.R = R.reshape(N, NU, NU)
         self.K = self.call.outputs[1].reshape(N, NX, NU)
+        self.P = self.call.outputs[0].reshape(N, NX, NX)  # P_{N-1}, ..., P_0, transposed
+
+    @property
+    def cost_to_go_1(self) -> np.ndarray:
+        """P_1 (13, 13) of the last call."""
+        return self.P[self.N - 2].T.copy()
 
     def __call__(self, A, B, Hx, Hu, active: ActiveSet, varrho: float) -> np.ndarray:
         Q, R = regularised_stage_hessians(Hx, Hu, active, varrho)
@@ -109,11 +263,13 @@ class RiccatiKernel:
 
 @dataclass
 class KKTSensitivity:
-    """Blocks of dy/dx_hat: F_{k+i|k} (N, 4, 13), P_{k+i|k} (N+1, 13, 13), and the gains."""
+    """Blocks of dy/dx_hat: F_{k+i|k} (N, 4, 13), P_{k+i|k} (N+1, 13, 13), the gains, and
+    the cost-to-go Hessian at stage 1, -(d lambda_1/d x_hat) P_{k+1|k}^-1 (13, 13)."""
 
     input_sensitivity: np.ndarray
     state_sensitivity: np.ndarray
     gains: np.ndarray
+    cost_to_go_1: np.ndarray
 
 
 def kkt_matrix(A, B, Hx, Hu, active: ActiveSet, varrho: float) -> tuple[sp.csc_matrix, dict]:
@@ -182,4 +338,40 @@ def kkt_lu_gains(A, B, Hx, Hu, active: ActiveSet, varrho: float) -> KKTSensitivi
     # F~_i = F_i P_i^-1, i.e. solve P_i' F~_i' = F_i'
     gains[1:] = np.linalg.solve(P[1:N].transpose(0, 2, 1), F[1:].transpose(0, 2, 1)
                                 ).transpose(0, 2, 1)
-    return KKTSensitivity(F, P, gains)
+    # lambda_1: multiplier of x_1 - A_0 x_0 - B_0 u_0 = 0; stationarity in x_1 makes it
+    # -grad V_1(x_1), so d lambda_1/d x_hat = -P_1 P_{k+1|k}
+    row = at["eq0"] + NX
+    dlam = dy[row:row + NX]
+    cost_to_go = -np.linalg.solve(P[1].T, dlam.T).T
+    return KKTSensitivity(F, P, gains, 0.5 * (cost_to_go + cost_to_go.T))
+
+
+def tube_gain_problem(setting: TubeGains, A, B, Hx, Hu, active: ActiveSet, varrho: float,
+                      x_bar, dare: DareKernel | None = None) -> tuple:
+    """The gain problem (A, B, Hx, Hu, active, varrho) for `setting`: for `infinite-tail`
+    the terminal Hessian is the DARE solution at the last stage (A_{N-1}, B_{N-1}, stage
+    costs Hx_{N-1}, Hu_{N-1}, linearised at x_bar_{N-1}); otherwise the QP's own."""
+    if setting is TubeGains.INFINITE_TAIL:
+        dare = dare or DareKernel()
+        N = A.shape[0]
+        Hx = with_terminal_hessian(Hx, dare(A[-1], B[-1], Hx[N - 1], Hu[-1], x_bar[N - 1],
+                                            terminal=Hx[N]))
+    return A, B, Hx, Hu, active, varrho
+
+
+def stage_gains(setting: TubeGains, route: str, problem: tuple,
+                kernel: RiccatiKernel | None = None) -> np.ndarray:
+    """Gains (N, 4, 13) the tubes are propagated with, by `route` (riccati | kkt-lu; the
+    compiled `kernel` if given) on `problem` (from `tube_gain_problem`)."""
+    A, B, _, Hu, active, varrho = problem
+    if route == "kkt-lu":
+        sens = kkt_lu_gains(*problem)
+        gains, cost_to_go = sens.gains, sens.cost_to_go_1
+    elif kernel is not None:
+        gains = kernel(*problem)
+        cost_to_go = kernel.cost_to_go_1 if setting is TubeGains.RECEDING else None
+    else:
+        gains, cost_to_go = riccati_gains(*problem, with_cost_to_go=True)
+    if setting is TubeGains.RECEDING:
+        return receding_gains(A, B, Hu, active, varrho, cost_to_go)
+    return gains

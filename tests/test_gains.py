@@ -18,7 +18,17 @@ import pytest
 
 import flightctl
 from flightctl.config import QPSettings
-from flightctl.gains import ActiveSet, RiccatiKernel, kkt_lu_gains, riccati_gains
+from flightctl.gains import (
+    ActiveSet,
+    DareKernel,
+    RiccatiKernel,
+    TubeGains,
+    kkt_lu_gains,
+    riccati_gains,
+    stage_gains,
+    tangent_basis,
+    tube_gain_problem,
+)
 from flightctl.model import NU, NX, hover_state
 from flightctl.ocp import PathConstraintRows, StageCosts
 from flightctl.qp import ProxQPSolver, condense
@@ -255,3 +265,81 @@ def test_controller_gains_are_those_of_its_active_set():
     kkt = kkt_lu_gains(*gain_problem(qp, active), varrho)
     err = np.abs(c.prediction.gains - kkt.gains).max() / np.abs(kkt.gains).max()
     assert err < 1e-6
+
+
+# -- 4. tube_gains settings: the same gains by both routes ---------------------------------
+
+@pytest.mark.parametrize("cycle", [hover_cycle, saturated_cycle, aperture_cycle],
+                         ids=["free", "saturated", "aperture"])
+@pytest.mark.parametrize("setting", list(TubeGains), ids=[s.value for s in TubeGains])
+def test_tube_gain_settings_agree_across_routes(cycle, setting):
+    c, x_hat, k = cycle()
+    qp, sol = c.rti.prepared, c._solution[0]
+    varrho = c.scenario.controller.prox_regularisation
+    problem = tube_gain_problem(setting, qp.A, qp.B, qp.costs.Hx, qp.costs.Hu,
+                                c.active_set(qp, sol), varrho, qp.x_bar, DareKernel())
+    kkt = stage_gains(setting, "kkt-lu", problem)
+    ric = stage_gains(setting, "riccati", problem)
+    compiled = stage_gains(setting, "riccati", problem, RiccatiKernel(c.N))
+    scale = np.abs(kkt).max()
+    assert np.abs(ric - kkt).max() / scale < 1e-6, (setting, k)
+    assert np.abs(compiled - kkt).max() / scale < 1e-6, (setting, k)
+    paper = stage_gains(TubeGains.PAPER, "kkt-lu", problem)
+    # stage 0 is F_{k|k} of the gain problem in every setting
+    np.testing.assert_allclose(kkt[0], paper[0], rtol=0, atol=1e-9 * scale)
+    if setting is TubeGains.PAPER:
+        np.testing.assert_array_equal(problem[2], qp.costs.Hx)
+
+
+def test_cost_to_go_from_the_multipliers_equals_riccati():
+    """KKT-LU's P_1 = -(d lambda_1 / d x_hat) P_{k+1|k}^-1 is the Riccati P_1."""
+    for cycle in (hover_cycle, aperture_cycle):
+        c, x_hat, k = cycle()
+        qp, sol = c.rti.prepared, c._solution[0]
+        problem = (*gain_problem(qp, c.active_set(qp, sol)), 1e-2)
+        _, P_1 = riccati_gains(*problem, with_cost_to_go=True)
+        kkt = kkt_lu_gains(*problem)
+        assert np.abs(kkt.cost_to_go_1 - P_1).max() / np.abs(P_1).max() < 1e-6
+        kernel = RiccatiKernel(c.N)
+        kernel(*problem)
+        assert np.abs(kernel.cost_to_go_1 - P_1).max() / np.abs(P_1).max() < 1e-9
+
+
+def test_infinite_tail_is_the_lqr_of_the_last_stage():
+    """The DARE solution against scipy's (a different algorithm), and the last stage's
+    gain against the infinite-horizon LQR gain built from scipy's solution."""
+    import scipy.linalg as sl
+
+    c, x_hat, k = hover_cycle()
+    qp = c.rti.prepared
+    N = c.N
+    A, B, Q, R = qp.A[-1], qp.B[-1], qp.costs.Hx[N - 1], qp.costs.Hu[-1]
+    dare = DareKernel()
+    P = dare(A, B, Q, R, qp.x_bar[N - 1], terminal=qp.costs.Hx[N])
+    assert dare.last_change < 1e-6
+    T = tangent_basis(qp.x_bar[N - 1])
+    np.testing.assert_allclose(T.T @ T, np.eye(NX - 1), atol=1e-12)
+    assert np.abs(T.T @ np.r_[np.zeros(6), qp.x_bar[N - 1, 6:10], np.zeros(3)]).max() < 1e-12
+    X = T @ sl.solve_discrete_are(T.T @ A @ T, T.T @ B, T.T @ Q @ T, R) @ T.T
+    assert np.abs(P - X).max() / np.abs(X).max() < 1e-5
+    lqr = -np.linalg.solve(R + B.T @ X @ B, B.T @ X @ A)
+    problem = tube_gain_problem(TubeGains.INFINITE_TAIL, qp.A, qp.B, qp.costs.Hx,
+                                qp.costs.Hu, ActiveSet.empty(N), 1e-2, qp.x_bar, DareKernel())
+    gains = stage_gains(TubeGains.INFINITE_TAIL, "kkt-lu", problem)
+    assert np.abs(gains[-1] - lqr).max() / np.abs(lqr).max() < 1e-5
+    paper = stage_gains(TubeGains.PAPER, "kkt-lu", problem[:2] + (qp.costs.Hx,)
+                        + problem[3:])
+    assert np.abs(paper[-1]).max() < 0.5 * np.abs(lqr).max(), "the paper's tail is weak"
+
+
+def test_warm_started_dare_tracks_the_cold_solution_in_flight():
+    """In flight the DARE runs one chunk per cycle from the previous solution: after 2 s
+    of track-B its terminal cost is within 2 % of a cold solve at that cycle."""
+    c, x_hat, k = fly_until("track-B", "st-mpc", lambda k, c: k == 100,
+                            tube_gains="infinite-tail")
+    c.prepare()   # the gains of the QP solved at k, with the warm DARE
+    A, B, Hx, Hu, _, _ = c.last_gain_problem
+    N = c.N
+    qp_x_bar = c.prediction.x
+    cold = DareKernel()(A[-1], B[-1], Hx[N - 1], Hu[-1], qp_x_bar[N - 1], terminal=None)
+    assert np.abs(Hx[N] - cold).max() / np.abs(cold).max() < 2e-2

@@ -1,0 +1,140 @@
+"""`flightctl coverage`: do the input tubes of one cycle contain the real closed-loop input
+deviations caused by parameter errors inside E_p?
+
+Method (tests/test_coverage.py, issue 14): fly the scenario with the nominal parameters
+up to the cycle k0 = round(T / period) and record the radii rho (N, 4) that the plan made
+at k0 predicts. Then fly it again once per sample dp in E_p = {dp' W^-1 dp <= 1},
+W = diag(dp_max^2) (a third on the boundary, uniform directions; the rest uniform
+inside), with the plant switching to p_c + dp at (k0 - 1/2) period, so the step from
+x_k0 to x_k0+1 is the first one flown with the error: stage i of the plan at k0 is i steps
+after the last known-nominal state, which is what tubes with Pi_0 = 0 describe. An entry
+(sample, stage i, rotor j) is covered when |u_{k0+i,j}(dp) - u_{k0+i,j}(0)| <= rho_{i,j}.
+
+The runs share their history up to k0 exactly (the controller is deterministic; checked
+to round-off), which replaces a copy of the controller (the compiled CasADi functions and
+the ProxQP object do not pickle). Stage 0 has rho_0 = 0 and no deviation by construction;
+"whole horizon" below means stages 1..N-1.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+
+HISTORY_ATOL = 1e-10   # runs agree to this up to k0 (multi-threaded BLAS sums at 1e-15)
+
+
+def parameter_samples(dp_max, n: int, seed: int = 0, boundary_fraction: float = 1 / 3
+                      ) -> np.ndarray:
+    """n deviations (n, 4) in E_p: the first round(n * boundary_fraction) on its boundary
+    (uniform directions), the rest uniform inside the ellipsoid."""
+    dp_max = np.asarray(dp_max, dtype=float)
+    rng = np.random.default_rng(seed)
+    sigma = rng.standard_normal((n, len(dp_max)))
+    sigma /= np.linalg.norm(sigma, axis=1, keepdims=True)
+    n_boundary = int(round(n * boundary_fraction))
+    radius = np.ones(n)
+    radius[n_boundary:] = rng.uniform(0.0, 1.0, n - n_boundary) ** (1.0 / len(dp_max))
+    return sigma * radius[:, None] * dp_max
+
+
+@dataclass
+class CoverageResult:
+    """Coverage of the tubes of the plan made at cycle k0.
+
+    per_stage (N,) fraction of (sample, rotor) entries covered per stage; rho_max,
+    deviation_max (N,) the largest radius and |du| per stage; failed: samples whose flight
+    ended before k0 + N (left out)."""
+
+    scenario: str
+    controller: str
+    tube_gains: str
+    at_s: float
+    k0: int
+    samples: int
+    failed: int
+    per_stage: np.ndarray
+    rho_max: np.ndarray
+    deviation_max: np.ndarray
+    overall: float          # stages 1..N-1
+    head: float             # stages 1..N/2
+    tail: float             # stages N/2+1..N-1
+    rmse_nominal_m: float   # the whole nominal flight, to the reference
+
+    def summary(self) -> dict:
+        out = dataclasses.asdict(self)
+        for k in ("per_stage", "rho_max", "deviation_max"):
+            out[k] = getattr(self, k).tolist()
+        return out
+
+
+def measure_coverage(scenario, kind: str, at_s: float, samples: int, seed: int = 0,
+                     **overrides) -> CoverageResult:
+    """Coverage at flight time `at_s` of `kind` on `scenario` (overrides as in
+    `make_controller`), over `samples` dp in E_p."""
+    from flightctl import make_controller
+    from sitl.closed_loop import fly
+
+    probe = make_controller(kind, scenario, **overrides)
+    scenario = probe.scenario   # with the overrides
+    N, period = probe.N, probe.period_s
+    k0 = int(round(at_s / period))
+    if k0 < 1 or (k0 + N) * period > scenario.duration_s + 1e-9:
+        raise ValueError(f"--at: {at_s} s leaves no full horizon inside the flight "
+                         f"(allowed: {period} to {scenario.duration_s - N * period:.2f} s)")
+    short = dataclasses.replace(scenario, duration_s=(k0 + N + 1) * period)
+    dp_at_s = (k0 - 0.5) * period
+    dps = parameter_samples(scenario.controller.param_deviation_max, samples, seed)
+
+    full = fly(scenario, make_controller(kind, scenario))
+    nominal = fly(short, probe, dp_at_s=dp_at_s, log_tubes=True)
+    if len(nominal.u) < k0 + N:
+        raise RuntimeError(f"the nominal flight ended at {nominal.t[-1]:.2f} s "
+                           f"({nominal.failure_reason}), before {at_s} s + the horizon")
+    rho = nominal.rho_u[k0]
+    u_nom = nominal.u[k0:k0 + N]
+    deviation = []
+    for dp in dps:
+        run = fly(short, make_controller(kind, scenario), dp=dp, dp_at_s=dp_at_s)
+        if len(run.u) < k0 + N:
+            continue
+        if (np.abs(run.x[:k0 + 1] - nominal.x[:k0 + 1]).max() > HISTORY_ATOL
+                or np.abs(run.u[:k0 + 1] - nominal.u[:k0 + 1]).max() > HISTORY_ATOL):
+            raise RuntimeError("the flights do not share their history up to k0: the "
+                               "controller is not deterministic")
+        deviation.append(np.abs(run.u[k0:k0 + N] - u_nom))
+    if not deviation:
+        raise RuntimeError("every perturbed flight ended before the end of the horizon")
+    dev = np.array(deviation)                     # (S, N, 4)
+    inside = dev <= rho[None] + 1e-12
+    half = N // 2
+    return CoverageResult(
+        scenario=scenario.name, controller=kind,
+        tube_gains=scenario.controller.tube_gains, at_s=k0 * period, k0=k0,
+        samples=len(dev), failed=samples - len(dev),
+        per_stage=inside.mean(axis=(0, 2)), rho_max=rho.max(axis=1),
+        deviation_max=dev.max(axis=(0, 2)), overall=float(inside[:, 1:].mean()),
+        head=float(inside[:, 1:half + 1].mean()), tail=float(inside[:, half + 1:].mean()),
+        rmse_nominal_m=full.rmse_to_reference_m)
+
+
+def format_coverage(r: CoverageResult, per_stage: bool = True) -> str:
+    N = len(r.per_stage)
+    half = N // 2
+    lines = [f"{r.scenario} / {r.controller} tube_gains={r.tube_gains}, t = {r.at_s:.2f} s "
+             f"(k0 = {r.k0}), {r.samples} samples in E_p"
+             + (f" ({r.failed} flights failed, left out)" if r.failed else "")]
+    if per_stage:
+        lines.append("stage  rho_max  max|du|  coverage")
+        lines += [f"{i:5d}  {r.rho_max[i]:7.4f}  {r.deviation_max[i]:7.4f}  "
+                  f"{100 * r.per_stage[i]:7.1f} %" for i in range(N)]
+    worst = 1 + int(np.argmin(r.per_stage[1:]))
+    lines.append(f"stages 1-{half}: {100 * r.head:.1f} %, {half + 1}-{N - 1}: "
+                 f"{100 * r.tail:.1f} %, whole horizon 1-{N - 1}: {100 * r.overall:.1f} %; "
+                 f"worst stage {worst}: {100 * r.per_stage[worst]:.1f} %; stage {N - 1}: "
+                 f"{100 * r.per_stage[-1]:.1f} %; rho max at stage 6 / {N - 1}: "
+                 f"{r.rho_max[min(6, N - 1)]:.3f} / {r.rho_max[-1]:.3f}; "
+                 f"RMSE nominal {r.rmse_nominal_m:.4f} m")
+    return "\n".join(lines)
