@@ -22,7 +22,11 @@ def _stats(values) -> dict:
             "samples": int(a.size)}
 
 
-def run_benchmark(scenario_name: str, kinds: list[str], horizon: int, repeat: int) -> dict:
+def run_benchmark(scenario_name: str, kinds: list[str], horizon: int, repeat: int,
+                  tube_gains: list[str] | None = None) -> dict:
+    """Per-phase times of each controller of `kinds`; with `tube_gains`, the tube
+    controllers (st-mpc, st-mpc-lqr) once per value, as `st-mpc/<value>` (the paper's
+    route included), in the same run."""
     from flightctl import load_scenario, make_controller
     from flightctl.gains import kkt_lu_gains
     from sitl.closed_loop import fly
@@ -32,7 +36,13 @@ def run_benchmark(scenario_name: str, kinds: list[str], horizon: int, repeat: in
                               "repeat": repeat, "machine": platform.processor()
                               or platform.machine(), "python": platform.python_version(),
                               "date": time.strftime("%Y-%m-%d %H:%M:%S")}}
+    variants = []
     for kind in kinds:
+        if tube_gains and kind in ("st-mpc", "st-mpc-lqr"):
+            variants += [(f"{kind}/{tg}", kind, {"tube_gains": tg}) for tg in tube_gains]
+        else:
+            variants.append((kind, kind, {}))
+    for label, kind, overrides in variants:
         samples: dict[str, list] = {p: [] for p in PHASES}
         kkt_ms: list[float] = []
 
@@ -47,18 +57,19 @@ def run_benchmark(scenario_name: str, kinds: list[str], horizon: int, repeat: in
                 kkt_ms.append((time.perf_counter() - start) * 1e3)
 
         for _ in range(repeat):
-            controller = make_controller(kind, scenario, horizon=horizon)
+            controller = make_controller(kind, scenario, horizon=horizon, **overrides)
             fly(scenario, controller, on_cycle=record)
         entry = {p: _stats(v) for p, v in samples.items()}
+        entry["gains_tubes"] = _stats(np.add(samples["gains"], samples["tubes"]))
         if kkt_ms:
             entry["gains_kkt_lu"] = _stats(kkt_ms)
-        report[kind] = entry
+        report[label] = entry
     if "mpc" in report:
         base = report["mpc"]["cycle"]
-        for kind in kinds:
-            c = report[kind]["cycle"]
-            report[kind]["ratio_to_mpc"] = {"median": c["median_ms"] / base["median_ms"],
-                                            "p99": c["p99_ms"] / base["p99_ms"]}
+        for label, _, _ in variants:
+            c = report[label]["cycle"]
+            report[label]["ratio_to_mpc"] = {"median": c["median_ms"] / base["median_ms"],
+                                             "p99": c["p99_ms"] / base["p99_ms"]}
     return report
 
 
@@ -66,13 +77,15 @@ def format_table(report: dict) -> str:
     meta = report["_meta"]
     lines = [f"scenario {meta['scenario']}, N = {meta['horizon']}, {meta['repeat']} flights "
              f"per controller; median / p99 in ms"]
-    cols = ["cycle", "feedback", "preparation", "linearise", "gains", "tubes", "qp_build",
-            "gains_kkt_lu"]
-    lines.append(f"{'controller':<11}" + "".join(f"{c:>16}" for c in cols) + f"{'/mpc':>12}")
+    cols = ["cycle", "feedback", "preparation", "linearise", "gains", "tubes", "gains_tubes",
+            "qp_build", "gains_kkt_lu"]
+    width = max([11] + [len(k) + 1 for k in report if not k.startswith("_")])
+    lines.append(f"{'controller':<{width}}" + "".join(f"{c:>16}" for c in cols)
+                 + f"{'/mpc':>12}")
     for kind, entry in report.items():
         if kind.startswith("_"):
             continue
-        row = f"{kind:<11}"
+        row = f"{kind:<{width}}"
         for c in cols:
             s = entry.get(c)
             row += f"{s['median_ms']:>8.3f}/{s['p99_ms']:<7.3f}" if s else f"{'-':>16}"

@@ -34,6 +34,9 @@ def _add_bench(sub) -> None:
     p.add_argument("--controllers", default=",".join(CONTROLLER_KINDS))
     p.add_argument("--horizon", type=int, default=25)
     p.add_argument("--repeat", type=int, default=3, help="flights per controller")
+    p.add_argument("--tube-gains", metavar="LIST",
+                   help="st-mpc and st-mpc-lqr once per tube_gains value, e.g. "
+                        "paper,infinite-tail,receding (same run)")
     p.add_argument("--json", metavar="OUT")
     p.add_argument("--timer-probe", type=float, metavar="RATE_HZ",
                    help="instead: measure how late this machine wakes a RATE_HZ loop with "
@@ -102,7 +105,16 @@ def _cmd_bench(args) -> int:
         if kind not in CONTROLLER_KINDS:
             raise ConfigError(f"--controllers: unknown '{kind}' (one of "
                               f"{', '.join(CONTROLLER_KINDS)})")
-    report = run_benchmark(args.scenario, kinds, args.horizon, args.repeat)
+    tube_gains = None
+    if args.tube_gains:
+        from flightctl.gains import TubeGains
+
+        allowed = [t.value for t in TubeGains]
+        tube_gains = [t.strip() for t in args.tube_gains.split(",") if t.strip()]
+        for tg in tube_gains:
+            if tg not in allowed:
+                raise ConfigError(f"--tube-gains: unknown '{tg}' (one of {', '.join(allowed)})")
+    report = run_benchmark(args.scenario, kinds, args.horizon, args.repeat, tube_gains)
     print(format_table(report))
     if args.json:
         with open(args.json, "w") as fh:
