@@ -97,8 +97,9 @@ class Controller:
         self.rho_cap = cfg.tube_cap_fraction * min(v.hover_input - v.input_min,
                                                    v.input_max - v.hover_input)
         self.gain_route = cfg.gains
-        self.riccati = RiccatiKernel(self.N) if kind != "mpc" and cfg.gains == "riccati" else None
         self.tube_gains = TubeGains(cfg.tube_gains)
+        self.riccati = (RiccatiKernel(self.N, receding=self.tube_gains is TubeGains.RECEDING)
+                        if kind != "mpc" and cfg.gains == "riccati" else None)
         self.dare = (DareKernel() if kind in ("st-mpc", "st-mpc-lqr")
                      and self.tube_gains is TubeGains.INFINITE_TAIL else None)
         self.diagnostics = Diagnostics()

@@ -120,30 +120,46 @@ DARE_MAX_CHUNKS_COLD = 500  # cold start: at most 4000 steps
 
 
 @functools.lru_cache(maxsize=2)
-def _dare_function(steps: int, n_x: int) -> ca.Function:
-    """`steps` Riccati steps P <- Q + A'P(A + BK), K = -(R + B'PB)^-1 B'PA on one stage's
-    data (n_x states), and the relative change of the gain K over them."""
-    P0, A, Q = (ca.MX.sym(n, n_x, n_x) for n in ("P", "A", "Q"))
-    B, R = ca.MX.sym("B", n_x, NU), ca.MX.sym("R", NU, NU)
-    step = _riccati_step(n_x)
-    P, K_first = step(P0, A, B, Q, R)
+def _dare_function(steps: int) -> ca.Function:
+    """(P_start, q, A, B, Q, R) -> (P, change): `steps` Riccati steps
+    P <- Q + A'P(A + BK), K = -(R + B'PB)^-1 B'PA on one stage's data in the 12 error-state
+    coordinates T' x (`tangent_basis`, T built from q here too), P returned as T P_12 T',
+    and the relative change of the gain K over the steps."""
+    P0, A, Q = (ca.MX.sym(n, NX, NX) for n in ("P", "A", "Q"))
+    B, R, q = ca.MX.sym("B", NX, NU), ca.MX.sym("R", NU, NU), ca.MX.sym("q", 4)
+    T = _tangent_basis_sx()(q)
+    Ar, Br, Qr = T.T @ A @ T, T.T @ B, T.T @ Q @ T
+    step = _riccati_step(NX - 1)
+    Pr, K_first = step(T.T @ P0 @ T, Ar, Br, Qr, R)
     K = K_first
     for _ in range(steps - 1):
-        P, K = step(P, A, B, Q, R)
+        Pr, K = step(Pr, Ar, Br, Qr, R)
     change = ca.mmax(ca.fabs(K - K_first)) / ca.mmax(ca.fabs(K))
-    return ca.Function("dare_steps", [P0, A, B, Q, R], [P, change])
+    P = T @ Pr @ T.T
+    return ca.Function("dare_steps", [P0, q, A, B, Q, R], [0.5 * (P + P.T), change])
+
+
+def _tangent_basis_sx() -> ca.Function:
+    """`tangent_basis` as a CasADi function of q (4,): the reflection about v = n + s e_qw,
+    s = sign(q_w) (|v| >= sqrt 2 for every unit q), its qw column removed."""
+    q = ca.SX.sym("q", 4)
+    n = ca.vertcat(ca.SX.zeros(6), q / ca.norm_2(q), ca.SX.zeros(3))
+    s = ca.if_else(q[0] >= 0, 1, -1)
+    v = n + s * ca.DM.eye(NX)[:, 6]
+    H = ca.SX.eye(NX) - 2 * (v @ v.T) / ca.dot(v, v)
+    return ca.Function("tangent_basis", [q], [ca.horzcat(H[:, 0:6], H[:, 7:NX])])
 
 
 def tangent_basis(x_bar) -> np.ndarray:
     """T (13, 12): an orthonormal basis of the states orthogonal to the quaternion-norm
-    direction n = (0, q/|q|, 0) at x_bar (a Householder reflection's other columns)."""
+    direction n = (0, q/|q|, 0) at x_bar: the Householder reflection about
+    v = n + sign(q_w) e_qw without its q_w column (the generated DARE builds the same)."""
     n = np.zeros(NX)
     n[QUAT] = x_bar[QUAT] / np.linalg.norm(x_bar[QUAT])
-    k = 6 + int(np.argmax(np.abs(n[QUAT])))
     v = n.copy()
-    v[k] += np.sign(n[k])
-    H = np.eye(NX) - 2.0 * np.outer(v, v) / (v @ v)   # H e_k = -sign(n_k) n
-    return np.delete(H, k, axis=1)
+    v[6] += 1.0 if n[6] >= 0 else -1.0
+    H = np.eye(NX) - 2.0 * np.outer(v, v) / (v @ v)
+    return np.delete(H, 6, axis=1)
 
 
 class DareKernel:
@@ -171,9 +187,9 @@ class DareKernel:
     def __init__(self, chunk_steps: int = DARE_CHUNK_STEPS):
         self.chunk_steps = chunk_steps
         self.call = codegen.BufferedCall(
-            codegen.compile_functions([_dare_function(chunk_steps, NX - 1)],
+            codegen.compile_functions([_dare_function(chunk_steps)],
                                       f"dare_{chunk_steps}")["dare_steps"])
-        self.P0, self.A, self.B, self.Q, self.R = self.call.inputs  # transposed (col-major)
+        self.P0, self.q, self.A, self.B, self.Q, self.R = self.call.inputs  # col-major
         self.P, self._change = self.call.outputs
         self.warm = False
         self.last_change = np.inf
@@ -186,14 +202,14 @@ class DareKernel:
         """P (13, 13) for the stage (A, B) with costs (Q, R), linearised at x_bar (13,).
         A cold start begins at `terminal` (the OCP's terminal Hessian: the recursion
         continued past N), or at Q; a warm one at the last result."""
-        T = tangent_basis(x_bar)
-        if self.warm:
-            self.P0[:] = T.T @ self._last @ T
+        if not self.warm:
+            self.P0[:] = Q if terminal is None else terminal   # symmetric
         else:
-            self.P0[:] = T.T @ (Q if terminal is None else terminal) @ T
-        self.A[:] = (T.T @ A @ T).T
-        self.B[:] = B.T @ T
-        self.Q[:] = T.T @ Q @ T
+            self.P0[:] = self.P
+        self.q[0] = x_bar[QUAT]
+        self.A[:] = A.T
+        self.B[:] = B.T
+        self.Q[:] = Q
         self.R[:] = R
         max_chunks = 1 if self.warm else DARE_MAX_CHUNKS_COLD
         self.last_steps = 0
@@ -207,9 +223,7 @@ class DareKernel:
         if not np.isfinite(self.last_change):
             raise FloatingPointError("DARE iteration diverged")
         self.warm = True
-        P = T @ self.P.T @ T.T
-        self._last = 0.5 * (P + P.T)
-        return self._last.copy()
+        return self.P.copy()   # symmetric
 
 
 def _riccati_step(n_x: int = NX) -> ca.Function:
@@ -223,18 +237,38 @@ def _riccati_step(n_x: int = NX) -> ca.Function:
 
 
 @functools.lru_cache(maxsize=8)
-def _riccati_function(horizon: int) -> ca.Function:
-    """The backward recursion as one compiled loop: (P_N, reversed stage data) -> K."""
+def _riccati_function(horizon: int, receding: bool = False) -> ca.Function:
+    """The backward recursion as one compiled loop: (P_N, reversed stage data) -> (P, K);
+    with `receding`, also the `receding_gains` of every stage against P_1."""
     loop = _riccati_step().mapaccum("riccati", horizon)
-    return codegen.compile_functions([loop], f"riccati_N{horizon}")["riccati"]
+    if not receding:
+        return codegen.compile_functions([loop], f"riccati_N{horizon}")["riccati"]
+    args = loop.mx_in()
+    P_seq, K = loop(*args)
+    P_1 = P_seq[:, (horizon - 2) * NX:(horizon - 1) * NX]
+    _, A, B, _, R = args
+    one_step = _one_step_gain().map("receding", "serial", horizon, [0], [])
+    f = ca.Function("riccati_receding", args, [P_seq, K, one_step(P_1, A, B, R)])
+    return codegen.compile_functions([f], f"riccati_receding_N{horizon}")["riccati_receding"]
+
+
+def _one_step_gain() -> ca.Function:
+    """(P, A, B, R) -> -(R + B'PB)^-1 B'PA, in SX."""
+    P, A = ca.SX.sym("P", NX, NX), ca.SX.sym("A", NX, NX)
+    B, R = ca.SX.sym("B", NX, NU), ca.SX.sym("R", NU, NU)
+    BtP = ca.mtimes(B.T, P)
+    return ca.Function("one_step_gain", [P, A, B, R],
+                       [-ca.solve(R + ca.mtimes(BtP, B), ca.mtimes(BtP, A))])
 
 
 class RiccatiKernel:
-    """`riccati_gains` as generated C: the same recursion, about 20x faster than numpy."""
+    """`riccati_gains` as generated C: the same recursion, about 20x faster than numpy.
+    With `receding`, the same call also gives the `receding_gains` (`receding_gains_out`)."""
 
-    def __init__(self, horizon: int):
+    def __init__(self, horizon: int, receding: bool = False):
         self.N = horizon
-        self.call = codegen.BufferedCall(_riccati_function(horizon))
+        self.receding = receding
+        self.call = codegen.BufferedCall(_riccati_function(horizon, receding))
         P_N, A, B, Q, R = self.call.inputs
         N = horizon
         self.P_N = P_N                                  # (13, 13), symmetric
@@ -244,6 +278,12 @@ class RiccatiKernel:
         self.R = R.reshape(N, NU, NU)
         self.K = self.call.outputs[1].reshape(N, NX, NU)
         self.P = self.call.outputs[0].reshape(N, NX, NX)  # P_{N-1}, ..., P_0, transposed
+        self.K_receding = self.call.outputs[2].reshape(N, NX, NU) if receding else None
+
+    @property
+    def receding_gains_out(self) -> np.ndarray:
+        """`receding_gains` (N, 4, 13) of the last call."""
+        return self.K_receding[::-1].transpose(0, 2, 1).copy()
 
     @property
     def cost_to_go_1(self) -> np.ndarray:
@@ -369,7 +409,10 @@ def stage_gains(setting: TubeGains, route: str, problem: tuple,
         gains, cost_to_go = sens.gains, sens.cost_to_go_1
     elif kernel is not None:
         gains = kernel(*problem)
-        cost_to_go = kernel.cost_to_go_1 if setting is TubeGains.RECEDING else None
+        if setting is TubeGains.RECEDING:
+            if kernel.receding:
+                return kernel.receding_gains_out
+            cost_to_go = kernel.cost_to_go_1
     else:
         gains, cost_to_go = riccati_gains(*problem, with_cost_to_go=True)
     if setting is TubeGains.RECEDING:

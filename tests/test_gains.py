@@ -280,10 +280,11 @@ def test_tube_gain_settings_agree_across_routes(cycle, setting):
                                 c.active_set(qp, sol), varrho, qp.x_bar, DareKernel())
     kkt = stage_gains(setting, "kkt-lu", problem)
     ric = stage_gains(setting, "riccati", problem)
-    compiled = stage_gains(setting, "riccati", problem, RiccatiKernel(c.N))
     scale = np.abs(kkt).max()
     assert np.abs(ric - kkt).max() / scale < 1e-6, (setting, k)
-    assert np.abs(compiled - kkt).max() / scale < 1e-6, (setting, k)
+    for kernel in (RiccatiKernel(c.N), RiccatiKernel(c.N, receding=True)):
+        compiled = stage_gains(setting, "riccati", problem, kernel)
+        assert np.abs(compiled - kkt).max() / scale < 1e-6, (setting, k, kernel.receding)
     paper = stage_gains(TubeGains.PAPER, "kkt-lu", problem)
     # stage 0 is F_{k|k} of the gain problem in every setting
     np.testing.assert_allclose(kkt[0], paper[0], rtol=0, atol=1e-9 * scale)
