@@ -71,9 +71,10 @@ class CoverageResult:
 
 
 def measure_coverage(scenario, kind: str, at_s: float, samples: int, seed: int = 0,
-                     **overrides) -> CoverageResult:
+                     nominal_rmse: bool = True, **overrides) -> CoverageResult:
     """Coverage at flight time `at_s` of `kind` on `scenario` (overrides as in
-    `make_controller`), over `samples` dp in E_p."""
+    `make_controller`), over `samples` dp in E_p. `nominal_rmse` flies the whole nominal
+    flight too for its RMSE to the reference (nan without)."""
     from flightctl import make_controller
     from sitl.closed_loop import fly
 
@@ -88,7 +89,8 @@ def measure_coverage(scenario, kind: str, at_s: float, samples: int, seed: int =
     dp_at_s = (k0 - 0.5) * period
     dps = parameter_samples(scenario.controller.param_deviation_max, samples, seed)
 
-    full = fly(scenario, make_controller(kind, scenario))
+    rmse = (fly(scenario, make_controller(kind, scenario)).rmse_to_reference_m
+            if nominal_rmse else float("nan"))
     nominal = fly(short, probe, dp_at_s=dp_at_s, log_tubes=True)
     if len(nominal.u) < k0 + N:
         raise RuntimeError(f"the nominal flight ended at {nominal.t[-1]:.2f} s "
@@ -117,7 +119,7 @@ def measure_coverage(scenario, kind: str, at_s: float, samples: int, seed: int =
         per_stage=inside.mean(axis=(0, 2)), rho_max=rho.max(axis=1),
         deviation_max=dev.max(axis=(0, 2)), overall=float(inside[:, 1:].mean()),
         head=float(inside[:, 1:half + 1].mean()), tail=float(inside[:, half + 1:].mean()),
-        rmse_nominal_m=full.rmse_to_reference_m)
+        rmse_nominal_m=rmse)
 
 
 def format_coverage(r: CoverageResult, per_stage: bool = True) -> str:
