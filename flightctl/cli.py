@@ -133,15 +133,20 @@ def _add_serve(sub) -> None:
 
 
 def _cmd_serve(args) -> int:
+    from flightctl import load_scenario
     from flightctl.service.config import load_service_config
     from flightctl.service.loop import serve
+    from flightctl.service.sinks import RerunSink
+    from flightctl.viz.cli import make_logger
 
     cfg = load_service_config(args.config, **{
         "scenario": args.scenario, "controller": args.controller, "horizon": args.horizon,
         "rate_hz": args.rate, "log_path": args.log, "link.device": args.device,
         "link.tlog_path": args.tlog})
+    scenario = load_scenario(cfg.scenario)
+    viz = make_logger(args, scenario, name="flightctl-serve")
     return serve(cfg, arm=args.arm, lockstep=args.lockstep, duration_s=args.duration,
-                 rerun_args=args if args.rerun else None)
+                 scenario=scenario, sinks=[RerunSink(viz)] if viz is not None else [])
 
 
 def _add_sitl(sub) -> None:

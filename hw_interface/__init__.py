@@ -8,7 +8,7 @@ odometry
     ODOMETRY -> validated ``StateEstimate`` (``OdometryFilter``) and the encoder
     used by the SITL plant.
 actuators
-    Rotor speeds -> HIL_ACTUATOR_CONTROLS / SET_ACTUATOR_CONTROL_TARGET and the
+    Rotor controls -> HIL_ACTUATOR_CONTROLS / SET_ACTUATOR_CONTROL_TARGET and the
     vehicle-side decoder.
 link
     ``MavlinkLink``: UDP endpoint with per-reason drop counters, heartbeats,
@@ -22,13 +22,13 @@ Typical control-loop use::
 
     link = MavlinkLink("udpin:127.0.0.1:14550", system_id=1, peer_system_id=1)
     gate = OdometryFilter(vehicle_system_id=1)
-    output = ActuatorOutput(w_min_rad_s, w_max_rad_s)
+    output = ActuatorOutput()           # controls from flightctl.rotors.RotorUnits
     while running:
         now_s = time.monotonic()
         for msg in link.poll():
             if msg.get_type() == "ODOMETRY":
                 result = gate.process(msg)   # StateEstimate or Rejected
-        link.send(output.encode(link.mav, time_usec, rotor_speeds_rad_s, armed))
+        link.send(output.encode(link.mav, time_usec, controls, armed))
         link.send_heartbeat_if_due(now_s)
         if not link.peer_alive(now_s):
             ...  # failsafe

@@ -1,16 +1,17 @@
-"""Rotor speed commands <-> MAVLink actuator messages.
+"""Normalised rotor controls <-> MAVLink actuator messages.
 
-Normalisation
--------------
-The controller commands rotor speeds ``w`` [rad/s]. On the wire each rotor is
-a normalised control ``c = (w - w_min) / (w_max - w_min)`` clipped to [0, 1],
-with ``w_min`` / ``w_max`` the vehicle's idle and maximum rotor speeds. The map
-is linear in *speed*, not thrust; the receiving side (our SITL plant via
-:func:`decode_actuator_command`) inverts it with the same ``w_min`` / ``w_max``.
-An autopilot mixer that treats ``c`` as throttle applies its own thrust curve.
+The wire carries one normalised control per rotor, ``c`` in [0, 1]. What ``c`` means in
+rotor speed (``c = (w - w_min) / (w_max - w_min)``, linear in speed, not thrust) is the
+vehicle's business and lives in one place, ``flightctl.rotors.RotorUnits``, used by the
+service and the SITL vehicle alike. An autopilot mixer that treats ``c`` as throttle
+applies its own thrust curve.
 
 Rotor ``i`` is written to output channel ``order[i]``; ``order`` is a
 permutation of (0, 1, 2, 3), so channels 0..3 carry the rotors and the rest 0.
+
+The sender checks, it does not clip: a control outside [0, 1] or not finite is a bug
+upstream (the command path clips once, in ``RotorUnits.speeds_from_input``) and raises
+CommandRejected before anything is built. The receiver clips to [0, 1] (float32 rounding).
 
 Messages
 --------
@@ -43,11 +44,9 @@ __all__ = [
     "CommandRejected",
     "DEFAULT_ROTOR_ORDER",
     "NUM_ROTORS",
-    "controls_to_rotor_speeds",
     "decode_actuator_command",
     "encode_hil_actuator_controls",
     "encode_set_actuator_control_target",
-    "rotor_speeds_to_controls",
 ]
 
 NUM_ROTORS = 4
@@ -66,13 +65,6 @@ class CommandRejected(ValueError):
     """An actuator command that must not be sent (or applied)."""
 
 
-def _check_speed_range(w_min_rad_s: float, w_max_rad_s: float) -> None:
-    if not (np.isfinite(w_min_rad_s) and np.isfinite(w_max_rad_s)):
-        raise ValueError(f"w_min/w_max must be finite, got {w_min_rad_s}, {w_max_rad_s}")
-    if not 0 <= w_min_rad_s < w_max_rad_s:
-        raise ValueError(f"need 0 <= w_min < w_max, got w_min={w_min_rad_s}, w_max={w_max_rad_s}")
-
-
 def _check_order(order: Sequence[int]) -> tuple[int, ...]:
     order = tuple(int(channel) for channel in order)
     if sorted(order) != list(range(NUM_ROTORS)):
@@ -80,85 +72,19 @@ def _check_order(order: Sequence[int]) -> tuple[int, ...]:
     return order
 
 
-def _finite_rotor_values(values: Sequence[float], what: str) -> np.ndarray:
-    """One finite value per rotor, or CommandRejected naming `what` (e.g. "rotor speed")."""
+def _rotor_values(values: Sequence[float]) -> np.ndarray:
     arr = np.asarray(values, dtype=float)
     if arr.shape != (NUM_ROTORS,):
-        raise CommandRejected(f"expected {NUM_ROTORS} {what}s, got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise CommandRejected(f"non-finite {what} {arr.tolist()}")
+        raise CommandRejected(f"expected {NUM_ROTORS} actuator controls, got shape {arr.shape}")
     return arr
 
 
-def _finite_controls(controls: Sequence[float]) -> np.ndarray:
-    """Validate rotor controls (channel order) and clip them to [0, 1]."""
-    return np.clip(_finite_rotor_values(controls, "actuator control"), 0.0, 1.0)
-
-
-def rotor_speeds_to_controls(
-    rotor_speeds_rad_s: Sequence[float],
-    w_min_rad_s: float,
-    w_max_rad_s: float,
-    order: Sequence[int] = DEFAULT_ROTOR_ORDER,
-) -> np.ndarray:
-    """Map rotor speeds to normalised controls in output-channel order.
-
-    Parameters
-    ----------
-    rotor_speeds_rad_s : array_like, shape (4,)
-        Commanded speed of each rotor (controller rotor numbering) [rad/s].
-    w_min_rad_s, w_max_rad_s : float
-        Rotor speed at control 0 and at control 1 [rad/s].
-    order : sequence of int
-        ``order[i]`` is the output channel of rotor ``i``.
-
-    Returns
-    -------
-    numpy.ndarray, shape (4,)
-        Control of output channels 0..3, clipped to [0, 1].
-
-    Raises
-    ------
-    CommandRejected
-        On a non-finite speed or a wrong shape.
-    """
-    _check_speed_range(w_min_rad_s, w_max_rad_s)
-    order = _check_order(order)
-    speeds = _finite_rotor_values(rotor_speeds_rad_s, "rotor speed")
-    controls = np.empty(NUM_ROTORS)
-    controls[list(order)] = (speeds - w_min_rad_s) / (w_max_rad_s - w_min_rad_s)
-    return np.clip(controls, 0.0, 1.0)
-
-
-def controls_to_rotor_speeds(
-    controls: Sequence[float],
-    w_min_rad_s: float,
-    w_max_rad_s: float,
-    order: Sequence[int] = DEFAULT_ROTOR_ORDER,
-) -> np.ndarray:
-    """Inverse of :func:`rotor_speeds_to_controls` (vehicle side).
-
-    Parameters
-    ----------
-    controls : array_like, shape (4,)
-        Controls of output channels 0..3; clipped to [0, 1] first.
-    w_min_rad_s, w_max_rad_s : float
-    order : sequence of int
-
-    Returns
-    -------
-    numpy.ndarray, shape (4,)
-        Rotor speeds in controller rotor numbering [rad/s].
-
-    Raises
-    ------
-    CommandRejected
-        On a non-finite control or a wrong shape.
-    """
-    _check_speed_range(w_min_rad_s, w_max_rad_s)
-    order = _check_order(order)
-    clipped = _finite_controls(controls)
-    return w_min_rad_s + clipped[list(order)] * (w_max_rad_s - w_min_rad_s)
+def _checked_controls(controls: Sequence[float]) -> np.ndarray:
+    """Sender side: every control finite and in [0, 1] (NaN fails the comparison)."""
+    arr = _rotor_values(controls)
+    if not np.all((arr >= 0.0) & (arr <= 1.0)):
+        raise CommandRejected(f"actuator controls {arr.tolist()} not finite in [0, 1]")
+    return arr
 
 
 def encode_hil_actuator_controls(
@@ -174,19 +100,19 @@ def encode_hil_actuator_controls(
         Command time [us]; the caller keeps it strictly increasing
         (:class:`ActuatorOutput` does).
     controls : array_like, shape (4,)
-        Controls of channels 0..3; clipped to [0, 1].
+        Controls of channels 0..3, each in [0, 1].
     armed : bool
         When False the message says disarmed and every control is 0.
 
     Raises
     ------
     CommandRejected
-        On a non-finite control (checked even when disarmed: it is a bug upstream).
+        On a control not finite in [0, 1] (checked even when disarmed: a bug upstream).
     """
-    clipped = _finite_controls(controls)
+    checked = _checked_controls(controls)
     wire = np.zeros(_HIL_CONTROLS_LEN)
     if armed:
-        wire[:NUM_ROTORS] = clipped
+        wire[:NUM_ROTORS] = checked
     return mav.hil_actuator_controls_encode(
         time_usec=int(time_usec),
         controls=wire.tolist(),
@@ -216,12 +142,12 @@ def encode_set_actuator_control_target(
     Raises
     ------
     CommandRejected
-        On a non-finite control.
+        On a control not finite in [0, 1].
     """
-    clipped = _finite_controls(controls)
+    checked = _checked_controls(controls)
     wire = np.zeros(_SET_TARGET_CONTROLS_LEN)
     if armed:
-        wire[:NUM_ROTORS] = clipped
+        wire[:NUM_ROTORS] = checked
         wire[ARM_FLAG_CHANNEL] = 1.0
     return mav.set_actuator_control_target_encode(
         time_usec=int(time_usec),
@@ -234,24 +160,21 @@ def encode_set_actuator_control_target(
 
 def decode_actuator_command(
     msg: mavlink.MAVLink_message,
-    w_min_rad_s: float,
-    w_max_rad_s: float,
     order: Sequence[int] = DEFAULT_ROTOR_ORDER,
 ) -> tuple[np.ndarray, bool]:
-    """Recover rotor speeds and arming state from an actuator message (SITL side).
+    """Recover rotor controls and arming state from an actuator message (SITL side).
 
     Parameters
     ----------
     msg : HIL_ACTUATOR_CONTROLS or SET_ACTUATOR_CONTROL_TARGET message
-    w_min_rad_s, w_max_rad_s : float
-        Must match the sender's values [rad/s].
     order : sequence of int
         Must match the sender's rotor -> channel order.
 
     Returns
     -------
-    rotor_speeds_rad_s : numpy.ndarray, shape (4,)
-        Commanded speed per rotor [rad/s]; all 0 when disarmed (rotors stopped).
+    controls : numpy.ndarray, shape (4,)
+        Control per rotor (rotor numbering), clipped to [0, 1]; meaningless when disarmed
+        (the rotors are stopped, not idling).
     armed : bool
 
     Raises
@@ -270,17 +193,15 @@ def decode_actuator_command(
         armed = bool(msg.controls[ARM_FLAG_CHANNEL] >= 0.5)
     else:
         raise TypeError(f"not an actuator command: {msg_type}")
-    rotor_speeds_rad_s = controls_to_rotor_speeds(
-        msg.controls[:NUM_ROTORS], w_min_rad_s, w_max_rad_s, order
-    )
-    if not armed:
-        return np.zeros(NUM_ROTORS), False
-    return rotor_speeds_rad_s, True
+    channels = _rotor_values(msg.controls[:NUM_ROTORS])
+    if not np.all(np.isfinite(channels)):
+        raise CommandRejected(f"non-finite actuator control {channels.tolist()}")
+    return np.clip(channels[list(_check_order(order))], 0.0, 1.0), armed
 
 
 @dataclass
 class ActuatorOutput:
-    """Turns controller rotor speeds into the configured actuator message.
+    """Turns rotor controls into the configured actuator message.
 
     Guarantees a strictly increasing ``time_usec`` across the messages it builds:
     a repeated or earlier timestamp (clock step, two commands in one
@@ -289,8 +210,6 @@ class ActuatorOutput:
 
     Parameters
     ----------
-    w_min_rad_s, w_max_rad_s : float
-        Rotor speed at control 0 / 1 [rad/s].
     order : tuple of int
         ``order[i]`` is the output channel of rotor ``i``.
     message : {"hil_actuator_controls", "set_actuator_control_target"}
@@ -298,8 +217,6 @@ class ActuatorOutput:
         Addressee, used by SET_ACTUATOR_CONTROL_TARGET only.
     """
 
-    w_min_rad_s: float
-    w_max_rad_s: float
     order: tuple[int, ...] = DEFAULT_ROTOR_ORDER
     message: MessageKind = "hil_actuator_controls"
     target_system: int = 1
@@ -307,8 +224,8 @@ class ActuatorOutput:
     _last_time_usec: int | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self) -> None:
-        _check_speed_range(self.w_min_rad_s, self.w_max_rad_s)
         self.order = _check_order(self.order)
+        self._channels = list(self.order)
         if self.message not in ("hil_actuator_controls", "set_actuator_control_target"):
             raise ValueError(f"unknown actuator message {self.message!r}")
 
@@ -316,7 +233,7 @@ class ActuatorOutput:
         self,
         mav: mavlink.MAVLink,
         time_usec: int,
-        rotor_speeds_rad_s: Sequence[float],
+        controls: Sequence[float],
         armed: bool,
     ) -> mavlink.MAVLink_message:
         """Build the actuator message for one control step.
@@ -327,26 +244,27 @@ class ActuatorOutput:
             Protocol object of the sending link (``MavlinkLink.mav``).
         time_usec : int
             Command time [us].
-        rotor_speeds_rad_s : array_like, shape (4,)
-            Controller rotor speeds [rad/s].
+        controls : array_like, shape (4,)
+            Control per rotor (rotor numbering), each in [0, 1].
         armed : bool
 
         Raises
         ------
         CommandRejected
-            On any non-finite speed; nothing is built and the time is not consumed.
+            On a control not finite in [0, 1]; nothing is built and the time is not
+            consumed.
         """
-        controls = rotor_speeds_to_controls(
-            rotor_speeds_rad_s, self.w_min_rad_s, self.w_max_rad_s, self.order
-        )
+        rotor = _rotor_values(controls)
+        channels = np.empty(NUM_ROTORS)
+        channels[self._channels] = rotor
         time_usec = int(time_usec)
         if self._last_time_usec is not None and time_usec <= self._last_time_usec:
             time_usec = self._last_time_usec + 1
         if self.message == "hil_actuator_controls":
-            msg = encode_hil_actuator_controls(mav, time_usec, controls, armed)
+            msg = encode_hil_actuator_controls(mav, time_usec, channels, armed)
         else:
             msg = encode_set_actuator_control_target(
-                mav, time_usec, controls, armed, self.target_system, self.target_component
+                mav, time_usec, channels, armed, self.target_system, self.target_component
             )
         self._last_time_usec = time_usec
         return msg

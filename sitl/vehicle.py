@@ -35,6 +35,7 @@ import numpy as np
 from flightctl import load_scenario
 from flightctl.config import ConfigError
 from flightctl.model import hover_state
+from flightctl.rotors import RotorUnits
 from flightctl.scenario import Scenario
 from hw_interface._mavlink import mavlink
 from hw_interface.actuators import CommandRejected, decode_actuator_command
@@ -104,6 +105,7 @@ class SimulatedVehicle:
         self.scenario = scenario
         v = scenario.vehicle
         self.vehicle = v
+        self.units = RotorUnits.of(v)
         self.lockstep = lockstep
         self.step_s = 1.0 / (control_rate_hz if lockstep else odometry_rate_hz)
         self.x0 = hover_state(scenario.start)
@@ -149,9 +151,7 @@ class SimulatedVehicle:
             kind = msg.get_type()
             if kind in ("HIL_ACTUATOR_CONTROLS", "SET_ACTUATOR_CONTROL_TARGET"):
                 try:
-                    speeds, armed = decode_actuator_command(
-                        msg, self.vehicle.rotor_speed_min_rad_s,
-                        self.vehicle.rotor_speed_max_rad_s, self.rotor_order)
+                    controls, armed = decode_actuator_command(msg, self.rotor_order)
                 except (CommandRejected, ValueError) as exc:
                     self.summary.bad_commands += 1
                     log.warning("bad actuator command: %s", exc)
@@ -165,7 +165,9 @@ class SimulatedVehicle:
                         self.armed_once = True
                         self.arm_t_est_s = self.t_est_s
                         self._sample()
-                self.u = np.square(speeds) / self.vehicle.input_scale_rad2_s2
+                speeds = (self.units.speeds_from_controls(controls) if armed
+                          else np.zeros(4))          # disarmed: stopped, not idling
+                self.u = self.units.input_from_speeds(speeds)
                 self.summary.max_rotor_speed_rad_s = max(self.summary.max_rotor_speed_rad_s,
                                                          float(np.max(speeds)))
                 if on_command is not None:

@@ -1,21 +1,22 @@
-"""Rotor speed -> actuator message encoding and the vehicle-side decoder."""
+"""Rotor units (u <-> rad/s <-> control) and the actuator message encoding / decoder."""
 
 import math
 
 import numpy as np
 import pytest
 
+from flightctl.rotors import NonFiniteCommand, RotorUnits
 from hw_interface._mavlink import mavlink
 from hw_interface.actuators import (
     ActuatorOutput,
     CommandRejected,
     decode_actuator_command,
     encode_hil_actuator_controls,
-    rotor_speeds_to_controls,
 )
 
 W_MIN = 100.0
 W_MAX = 1100.0
+UNITS = RotorUnits(W_MIN, W_MAX, 1e6)   # u = w^2 / 1e6
 
 
 def _over_the_wire(msg):
@@ -23,48 +24,56 @@ def _over_the_wire(msg):
     return mavlink.MAVLink(None).decode(bytearray(msg.pack(sender)))
 
 
-def test_speeds_map_linearly_and_clip():
-    controls = rotor_speeds_to_controls([100.0, 600.0, 1100.0, 5000.0], W_MIN, W_MAX)
-    np.testing.assert_allclose(controls, [0.0, 0.5, 1.0, 1.0])
-    np.testing.assert_allclose(
-        rotor_speeds_to_controls([0.0, 350.0, 850.0, -1.0], W_MIN, W_MAX), [0, 0.25, 0.75, 0]
-    )
+def test_input_to_speed_is_the_square_root_and_clips_to_the_speed_range():
+    # hand values: u = 0.36 -> 600 rad/s; 5.0 -> sqrt(5e6) = 2236 -> 1100; 0 and -1 -> idle
+    w = UNITS.speeds_from_input([0.36, 5.0, 0.0, -1.0])
+    np.testing.assert_allclose(w, [600.0, W_MAX, W_MIN, W_MIN])
+    np.testing.assert_allclose(UNITS.input_from_speeds([600.0, 1000.0]), [0.36, 1.0])
+    assert UNITS.input_min == pytest.approx(0.01) and UNITS.input_max == pytest.approx(1.21)
 
 
-def test_rotor_order_selects_output_channel():
-    # rotor i -> channel order[i]
-    controls = rotor_speeds_to_controls([100.0, 350.0, 600.0, 850.0], W_MIN, W_MAX, (2, 0, 3, 1))
-    np.testing.assert_allclose(controls, [0.25, 0.75, 0.0, 0.5])
+def test_speed_to_control_is_linear_and_inverted_by_the_vehicle_side():
+    c = UNITS.controls_from_speeds([100.0, 350.0, 850.0, 1100.0])
+    np.testing.assert_allclose(c, [0.0, 0.25, 0.75, 1.0])
+    np.testing.assert_allclose(UNITS.speeds_from_controls(c), [100.0, 350.0, 850.0, 1100.0])
+    np.testing.assert_allclose(UNITS.speeds_from_controls([-0.5, 1.5]), [W_MIN, W_MAX])
 
 
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
-def test_non_finite_speeds_are_rejected(bad):
-    with pytest.raises(CommandRejected, match="non-finite"):
-        rotor_speeds_to_controls([500.0, bad, 500.0, 500.0], W_MIN, W_MAX)
-    output = ActuatorOutput(W_MIN, W_MAX)
+def test_non_finite_commands_are_rejected_not_clipped(bad):
+    with pytest.raises(NonFiniteCommand):
+        UNITS.speeds_from_input([0.5, bad, 0.5, 0.5])
+    output = ActuatorOutput()
     with pytest.raises(CommandRejected):
-        output.encode(mavlink.MAVLink(None), 1, [500.0, 500.0, 500.0, bad], armed=False)
+        output.encode(mavlink.MAVLink(None), 1, [0.5, 0.5, 0.5, bad], armed=False)
 
 
-def test_non_finite_controls_are_rejected_even_when_disarmed():
+def test_the_sender_checks_range_instead_of_clipping():
+    with pytest.raises(CommandRejected, match=r"\[0, 1\]"):
+        encode_hil_actuator_controls(mavlink.MAVLink(None), 1, [0.1, 0.2, 1.7, -0.3], True)
     with pytest.raises(CommandRejected):
         encode_hil_actuator_controls(mavlink.MAVLink(None), 1, [0.1, math.nan, 0.1, 0.1], False)
 
 
+def test_rotor_order_selects_output_channel():
+    # rotor i -> channel order[i]
+    msg = _over_the_wire(ActuatorOutput(order=(2, 0, 3, 1)).encode(
+        mavlink.MAVLink(None), 1, [0.0, 0.25, 0.5, 0.75], armed=True))
+    np.testing.assert_allclose(msg.controls[:4], [0.25, 0.75, 0.0, 0.5])
+
+
 def test_bad_configuration_is_refused():
     with pytest.raises(ValueError, match="permutation"):
-        ActuatorOutput(W_MIN, W_MAX, order=(0, 1, 1, 3))
-    with pytest.raises(ValueError, match="w_min"):
-        ActuatorOutput(W_MAX, W_MIN)
+        ActuatorOutput(order=(0, 1, 1, 3))
     with pytest.raises(ValueError, match="unknown actuator message"):
-        ActuatorOutput(W_MIN, W_MAX, message="rc_override")
+        ActuatorOutput(message="rc_override")
     with pytest.raises(CommandRejected, match="shape"):
-        rotor_speeds_to_controls([1.0, 2.0, 3.0], W_MIN, W_MAX)
+        ActuatorOutput().encode(mavlink.MAVLink(None), 1, [0.1, 0.2, 0.3], True)
 
 
 def test_hil_actuator_controls_armed_sets_mode_bits_and_controls():
     msg = _over_the_wire(
-        encode_hil_actuator_controls(mavlink.MAVLink(None), 123, [0.1, 0.2, 1.7, -0.3], True)
+        encode_hil_actuator_controls(mavlink.MAVLink(None), 123, [0.1, 0.2, 1.0, 0.0], True)
     )
     assert msg.get_type() == "HIL_ACTUATOR_CONTROLS"
     assert msg.time_usec == 123
@@ -82,33 +91,33 @@ def test_hil_actuator_controls_disarmed_has_no_mode_bits_and_zero_controls():
 
 
 def test_output_time_is_strictly_monotonic():
-    output = ActuatorOutput(W_MIN, W_MAX)
+    output = ActuatorOutput()
     mav = mavlink.MAVLink(None)
-    times = [output.encode(mav, t, [500.0] * 4, True).time_usec for t in (10, 10, 5, 20)]
+    times = [output.encode(mav, t, [0.5] * 4, True).time_usec for t in (10, 10, 5, 20)]
     assert times == [10, 11, 12, 20]
 
 
 @pytest.mark.parametrize("message", ["hil_actuator_controls", "set_actuator_control_target"])
 def test_decoder_recovers_speeds_and_arming(message):
     order = (1, 2, 3, 0)
-    output = ActuatorOutput(W_MIN, W_MAX, order=order, message=message)
+    output = ActuatorOutput(order=order, message=message)
     mav = mavlink.MAVLink(None)
     speeds = np.array([150.0, 400.0, 900.0, 1050.0])
+    controls = UNITS.controls_from_speeds(speeds)
 
-    armed_msg = _over_the_wire(output.encode(mav, 1, speeds, armed=True))
-    decoded, armed = decode_actuator_command(armed_msg, W_MIN, W_MAX, order)
+    armed_msg = _over_the_wire(output.encode(mav, 1, controls, armed=True))
+    decoded, armed = decode_actuator_command(armed_msg, order)
     assert armed is True
-    np.testing.assert_allclose(decoded, speeds, rtol=1e-6)
+    np.testing.assert_allclose(UNITS.speeds_from_controls(decoded), speeds, rtol=1e-6)
 
-    disarmed_msg = _over_the_wire(output.encode(mav, 2, speeds, armed=False))
-    decoded, armed = decode_actuator_command(disarmed_msg, W_MIN, W_MAX, order)
+    disarmed_msg = _over_the_wire(output.encode(mav, 2, controls, armed=False))
+    decoded, armed = decode_actuator_command(disarmed_msg, order)
     assert armed is False
-    assert decoded.tolist() == [0.0] * 4
 
 
 def test_set_actuator_control_target_layout():
-    output = ActuatorOutput(W_MIN, W_MAX, message="set_actuator_control_target", target_system=7)
-    msg = _over_the_wire(output.encode(mavlink.MAVLink(None), 1, [600.0] * 4, armed=True))
+    output = ActuatorOutput(message="set_actuator_control_target", target_system=7)
+    msg = _over_the_wire(output.encode(mavlink.MAVLink(None), 1, [0.5] * 4, armed=True))
     assert msg.get_type() == "SET_ACTUATOR_CONTROL_TARGET"
     assert (msg.group_mlx, msg.target_system, msg.target_component) == (0, 7, 1)
     np.testing.assert_allclose(msg.controls, [0.5, 0.5, 0.5, 0.5, 0, 0, 0, 1.0])
@@ -119,9 +128,9 @@ def test_decoder_rejects_garbage_commands():
         1, [math.nan] + [0.0] * 15, mavlink.MAV_MODE_FLAG_SAFETY_ARMED, 0
     )
     with pytest.raises(CommandRejected, match="non-finite"):
-        decode_actuator_command(_over_the_wire(bad), W_MIN, W_MAX)
+        decode_actuator_command(_over_the_wire(bad))
     other_group = mavlink.MAVLink_set_actuator_control_target_message(1, 2, 1, 1, [0.0] * 8)
     with pytest.raises(CommandRejected, match="group_mlx"):
-        decode_actuator_command(_over_the_wire(other_group), W_MIN, W_MAX)
+        decode_actuator_command(_over_the_wire(other_group))
     with pytest.raises(TypeError):
-        decode_actuator_command(mavlink.MAVLink_heartbeat_message(0, 0, 0, 0, 0, 3), W_MIN, W_MAX)
+        decode_actuator_command(mavlink.MAVLink_heartbeat_message(0, 0, 0, 0, 0, 3))

@@ -13,28 +13,31 @@ from pathlib import Path
 import pytest
 
 from flightctl.service.config import FailsafeConfig
-from flightctl.service.failsafe import Failsafe, Mode
+from flightctl.service.estimate import EstimateState
+from flightctl.service.failsafe import Cause, Failsafe, Mode
 
 REPO = Path(__file__).resolve().parents[1]
-HOVER, UMIN, UMAX, N = 0.7, 0.0, 1.2, 5
+HOVER, N = 0.7, 5
 
 
 def machine(**kw) -> Failsafe:
-    fs = Failsafe(FailsafeConfig(**kw), N, HOVER, UMIN, UMAX)
+    fs = Failsafe(FailsafeConfig(**kw), N, HOVER)
     fs.arm(0.0)
     return fs
 
 
 def cycle(fs, t, ok, qp_ok=True, u=(0.8, 0.8, 0.8, 0.8)):
-    d = fs.begin_cycle(t, ok, "" if ok else "stale")
+    d = fs.begin_cycle(t, EstimateState.VALID if ok else EstimateState.STALE)
     if d.run_controller:
         fs.after_feedback(t, qp_ok)
-        return fs.command(u), d
-    return fs.command(None), d
+    u, armed = fs.command(u if d.run_controller else None)
+    if armed:
+        fs.sent(u)
+    return (u, armed), d
 
 
 def test_disarmed_sends_zero_and_does_not_run():
-    fs = Failsafe(FailsafeConfig(), N, HOVER, UMIN, UMAX)
+    fs = Failsafe(FailsafeConfig(), N, HOVER)
     (u, armed), d = cycle(fs, 0.0, True)
     assert not armed and u == [0.0] * 4 and not d.run_controller
 
@@ -95,12 +98,20 @@ def test_qp_failures_use_the_shifted_solution_for_n_minus_1_cycles():
     assert fs.mode is Mode.HOVER and not d.run_controller
 
 
-def test_commands_are_finite_and_in_range():
+def test_causes_are_enums_and_only_a_lost_estimate_comes_back_at_once():
     fs = machine()
-    (u, _), _ = cycle(fs, 0.0, True, u=(math.nan, 5.0, -1.0, 0.5))
-    assert fs.mode is Mode.NOMINAL and u == [HOVER] * 4     # non-finite: never passed on
-    (u, _), _ = cycle(fs, 0.02, True, u=(0.5, 5.0, -1.0, 0.5))
-    assert u == [0.5, UMAX, UMIN, 0.5]
+    cycle(fs, 0.0, True)
+    fs.begin_cycle(0.02, EstimateState.INVALID)
+    assert fs.mode is Mode.HOLD and fs.cause is Cause.ESTIMATE_INVALID
+    fs.begin_cycle(0.04, EstimateState.VALID)
+    assert fs.mode is Mode.NOMINAL and fs.cause is Cause.ESTIMATE_BACK
+    fs.command_rejected(0.06)                 # a non-finite command: no quick way back
+    assert fs.mode is Mode.HOLD and fs.cause is Cause.NON_FINITE_COMMAND
+    fs.begin_cycle(0.08, EstimateState.VALID)
+    assert fs.mode is Mode.HOVER and fs.cause is Cause.NON_FINITE_COMMAND
+    assert [(t.old, t.new, t.cause) for t in fs.transitions][-2:] == [
+        (Mode.NOMINAL, Mode.HOLD, Cause.NON_FINITE_COMMAND),
+        (Mode.HOLD, Mode.HOVER, Cause.NON_FINITE_COMMAND)]
 
 
 # -- two processes ----------------------------------------------------------------------

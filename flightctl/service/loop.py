@@ -1,46 +1,54 @@
 """`flightctl serve`: the controller in a fixed-rate loop over MAVLink.
 
-One cycle, at absolute deadlines t_k = t_0 + k * period (no drift; missed deadlines are
-skipped, not caught up):
+`Service` is a thin loop over parts handed to it (`ServiceParts`: controller, link,
+estimate tracker, failsafe, command output, clock, sinks); `build_service` is the one
+factory that builds them from the configuration. One cycle, at absolute deadlines
+t_k = t_0 + k * period (no drift; missed deadlines are skipped, not caught up):
 
-1. poll the link (non-blocking), pass ODOMETRY through `OdometryFilter` (only accepted
+1. poll the link (non-blocking), pass ODOMETRY through the estimate tracker (only accepted
    estimates reach the controller), handle COMPONENT_ARM_DISARM;
 2. failsafe decision for the estimate (see `flightctl.service.failsafe`);
 3. feedback phase (QP) on the newest estimate, if the mode runs the controller;
-4. command out (rotor speeds clipped to the vehicle range; never non-finite);
+4. command out (`flightctl.service.output`: checked and clipped once, never non-finite);
 5. heartbeat from the loop itself (a hung loop stops it);
 6. preparation phase for the next deadline;
-7. per-cycle record, systemd watchdog, garbage collection in the remaining slack.
+7. per-cycle record to the sinks, systemd watchdog, garbage collection in the slack.
 
 In lockstep mode (tests) the loop does not follow the wall clock: a cycle starts when the
-next estimate arrives and its time is virtual, k * period.
+next estimate arrives and its time is virtual, k * period (`VirtualClock`).
 """
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 import select
 import signal
 import sys
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from flightctl import load_scenario, make_controller
+from flightctl.controllers import Controller
 from flightctl.model import hover_state
+from flightctl.rotors import NonFiniteCommand, RotorUnits
+from flightctl.scenario import Scenario
 from flightctl.service import rt
+from flightctl.service.clock import MonotonicClock, VirtualClock
 from flightctl.service.config import ServiceConfig
+from flightctl.service.estimate import EstimateState, EstimateTracker
 from flightctl.service.failsafe import Failsafe, Mode
 from flightctl.service.notify import Notifier
+from flightctl.service.output import CommandOutput
+from flightctl.service.sinks import CycleLogSink
 from flightctl.service.stats import CycleRecord, LoopStats, format_summary
 from hw_interface._mavlink import mavlink
-from hw_interface.actuators import ActuatorOutput, CommandRejected
+from hw_interface.actuators import ActuatorOutput
 from hw_interface.link import MavlinkLink
-from hw_interface.odometry import OdometryFilter, Rejected, StateEstimate
-from hw_interface.reject import RejectReason
+from hw_interface.odometry import OdometryFilter
 from hw_interface.signing import SigningConfig
 
 log = logging.getLogger("flightctl.serve")
@@ -51,81 +59,74 @@ IN_FLIGHT_INIT_ITERATIONS = 5
 LOCKSTEP_WAIT_S = 1.0
 """Lockstep: wall time to wait for the next estimate before the cycle runs without one."""
 
+POLL_MAX_MESSAGES = 256
+"""Messages read per poll: a flood cannot stall the loop; the rest waits a cycle."""
+
+
+@dataclass
+class ServiceParts:
+    """What the loop works with; `build_service` makes them from the configuration, unit
+    tests hand in fakes (a link with `poll`/`send`/`send_heartbeat_if_due`/`mav`, a clock
+    with `now_s`/`perf_s`)."""
+
+    controller: Controller
+    link: MavlinkLink
+    tracker: EstimateTracker
+    failsafe: Failsafe
+    output: CommandOutput
+    clock: MonotonicClock | VirtualClock
+    sinks: list = field(default_factory=list)
+    notifier: Notifier = field(default_factory=lambda: Notifier({}))
+    gc: rt.GcPolicy = field(default_factory=lambda: rt.GcPolicy(False))
+    initial_state: np.ndarray | None = None   # where the controller is first initialised
+    scenario_name: str = ""
+
 
 class Service:
-    """The onboard loop. `run()` returns the process exit code."""
+    """The onboard loop over `parts`. `run()` returns the process exit code."""
 
-    def __init__(self, cfg: ServiceConfig, *, arm: bool = False, lockstep: bool = False,
-                 duration_s: float | None = None, rerun_args=None):
+    def __init__(self, cfg: ServiceConfig, parts: ServiceParts, *, arm: bool = False,
+                 lockstep: bool = False, duration_s: float | None = None,
+                 rt_apply=rt.apply):
         self.cfg = cfg
+        self.parts = parts
+        self.controller = parts.controller
+        self.link = parts.link
+        self.tracker = parts.tracker
+        self.failsafe = parts.failsafe
+        self.output = parts.output
+        self.clock = parts.clock
+        self.sinks = list(parts.sinks)
+        self.notifier = parts.notifier
+        self.gc = parts.gc
         self.period_s = cfg.period_s
         self.lockstep = lockstep
         self.duration_s = duration_s
+        self.stats = LoopStats(self.period_s, cfg.realtime.overrun_fraction)
+        self._rt_apply = rt_apply
         self._arm_requested = arm
         self._disarm_requested = False
         self._running = True
         self._print_stats = False
-        self._vnow = 0.0
-        self.clock = (lambda: self._vnow) if lockstep else time.monotonic
-
-        overrides = {"horizon": cfg.horizon} if cfg.horizon else {}
-        self.scenario = load_scenario(cfg.scenario)
-        self.viz = None
-        if rerun_args is not None:
-            from flightctl.viz.cli import make_logger
-            self.viz = make_logger(rerun_args, self.scenario, name="flightctl-serve")
-        self.controller = make_controller(cfg.controller, self.scenario,
-                                          period_s=self.period_s, **overrides)
-        v = self.scenario.vehicle
-        self.vehicle = v
-        self.w_min, self.w_max = v.rotor_speed_min_rad_s, v.rotor_speed_max_rad_s
-        lc = cfg.link
-        self.output = ActuatorOutput(self.w_min, self.w_max, tuple(lc.rotor_order),
-                                     lc.actuator_message, lc.vehicle_system_id,
-                                     lc.vehicle_component_id)
-        signing = None
-        if cfg.signing.enabled:
-            signing = SigningConfig(Path(cfg.signing.key_path),
-                                    Path(cfg.signing.timestamp_path), cfg.signing.link_id)
-        self.link = MavlinkLink(lc.device, system_id=lc.system_id,
-                                component_id=lc.component_id,
-                                peer_system_id=lc.vehicle_system_id,
-                                heartbeat_period_s=lc.heartbeat_period_s, signing=signing,
-                                tlog_path=lc.tlog_path or None,
-                                max_datagram_bytes=lc.max_datagram_bytes, clock=self.clock)
-        self.gate = OdometryFilter(lc.vehicle_system_id, lc.quaternion_tolerance)
-        self.failsafe = Failsafe(cfg.failsafe, self.controller.N, v.hover_input,
-                                 v.input_min, v.input_max)
-        self.stats = LoopStats(self.period_s, cfg.realtime.overrun_fraction)
-        self.gc = rt.GcPolicy(cfg.realtime.gc_freeze)
-        self.notifier = Notifier()
-        self._log_fh = open(cfg.log_path, "w") if cfg.log_path else None
-        self._estimate: StateEstimate | None = None
-        self._estimate_read_s = -math.inf     # loop clock
-        self._estimate_read_perf = 0.0
-        self._estimate_new = False
-        self._last_vehicle_odometry_ok = True
-        self._last_reject: str = ""
-        self._reject_logged_s: dict[RejectReason, float] = {}
         self._arm_tick_s = 0.0
         self._watchdog_last = -math.inf
         self._watchdog_clean = True
         self.rt_status: dict = {}
-        self._last_speeds = np.zeros(4)
         self.skipped_periods = 0
 
     # -- setup --------------------------------------------------------------------------
     def start(self) -> None:
         """Real-time measures, then the slow initialisation (the first prepared QP)."""
-        self.rt_status = rt.apply(self.cfg.realtime)
+        self.rt_status = self._rt_apply(self.cfg.realtime)
         t0 = time.perf_counter()
-        self.controller.initialize(hover_state(self.scenario.start), 0.0)
-        log.info("controller %s N=%d initialised in %.1f ms; %s at %.0f Hz on %s",
+        x0 = self.parts.initial_state
+        self.controller.initialize(x0 if x0 is not None else np.zeros(13), 0.0)
+        log.info("controller %s N=%d initialised in %.1f ms; at %.0f Hz on %s",
                  self.controller.kind, self.controller.N, (time.perf_counter() - t0) * 1e3,
-                 self.scenario.name, self.cfg.rate_hz, self.cfg.link.device)
+                 self.cfg.rate_hz, self.cfg.link.device)
         self.notifier.ready(f"ready, {self.controller.kind} at {self.cfg.rate_hz:g} Hz")
         print(f"flightctl serve: READY {self.controller.kind} N={self.controller.N} "
-              f"{self.cfg.rate_hz:g} Hz {self.scenario.name} on {self.cfg.link.device}"
+              f"{self.cfg.rate_hz:g} Hz {self.parts.scenario_name} on {self.cfg.link.device}"
               f"{' (lockstep)' if self.lockstep else ''}", flush=True)
 
     def install_signal_handlers(self) -> None:
@@ -137,36 +138,16 @@ class Service:
         self._running = False
 
     # -- receiving ----------------------------------------------------------------------
-    def _handle(self, msgs, read_clock_s: float, read_perf: float) -> bool:
+    def _handle(self, msgs, read_s: float, read_perf_s: float) -> bool:
         """Process received messages; return whether any vehicle ODOMETRY was among them."""
         got_odometry = False
         for msg in msgs:
             kind = msg.get_type()
             if kind == "ODOMETRY":
-                result = self.gate.process(msg)
-                if isinstance(result, StateEstimate):
-                    self._estimate = result
-                    self._estimate_read_s = read_clock_s
-                    self._estimate_read_perf = read_perf
-                    self._estimate_new = True
-                    self._last_vehicle_odometry_ok = True
-                    got_odometry = True
-                elif isinstance(result, Rejected):
-                    self._note_reject(result)
-                    if result.reason is not RejectReason.WRONG_SYSTEM:
-                        self._last_vehicle_odometry_ok = False
-                        self._last_reject = result.reason.value
-                        got_odometry = True
+                got_odometry |= self.tracker.on_odometry(msg, read_s, read_perf_s)
             elif kind == "COMMAND_LONG":
                 self._command_long(msg)
         return got_odometry
-
-    def _note_reject(self, rej: Rejected) -> None:
-        now = time.monotonic()
-        if now - self._reject_logged_s.get(rej.reason, -math.inf) >= 1.0:
-            self._reject_logged_s[rej.reason] = now
-            log.warning("odometry rejected: %s (%s); total %d", rej.reason.value, rej.detail,
-                        self.gate.reject_counts[rej.reason])
 
     def _command_long(self, msg) -> None:
         lc = self.cfg.link
@@ -176,7 +157,7 @@ class Service:
         arm = msg.param1 >= 0.5
         result = mavlink.MAV_RESULT_ACCEPTED
         if arm:
-            if self._estimate is None:
+            if self.tracker.estimate is None:
                 result = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
             else:
                 self._arm_requested = True
@@ -188,23 +169,13 @@ class Service:
             mavlink.MAV_CMD_COMPONENT_ARM_DISARM, result, 0, 0, msg.get_srcSystem(),
             msg.get_srcComponent()))
 
-    def _estimate_state(self, now_s: float) -> tuple[str, float | None]:
-        if self._estimate is None:
-            return "none", None
-        age_s = now_s - self._estimate_read_s
-        if not self._last_vehicle_odometry_ok:
-            return "invalid", age_s
-        if age_s > self.cfg.failsafe.stale_after_s:
-            return "stale", age_s
-        return "valid", age_s
-
     def _wait_lockstep(self) -> None:
         """Lockstep: read until the vehicle's next ODOMETRY arrives (or a wall timeout)."""
         end = time.monotonic() + LOCKSTEP_WAIT_S
         fd = self.link.fileno()
         while self._running:
-            msgs = self.link.poll(256)
-            if msgs and self._handle(msgs, self._vnow, time.perf_counter()):
+            msgs = self.link.poll(POLL_MAX_MESSAGES)
+            if msgs and self._handle(msgs, self.clock.now_s(), self.clock.perf_s()):
                 return
             remaining = end - time.monotonic()
             if remaining <= 0:
@@ -213,12 +184,13 @@ class Service:
 
     # -- one cycle ------------------------------------------------------------------------
     def cycle(self, k: int, tick_s: float, deadline_s: float) -> CycleRecord:
-        start_perf = time.perf_counter()
+        clock = self.clock
+        start_perf = clock.perf_s()
         if not self.lockstep:
-            self._handle(self.link.poll(256), tick_s, start_perf)
-        fs = self.failsafe
-        estimate, age_s = self._estimate_state(tick_s)
-        est_ok = estimate == "valid"
+            self._handle(self.link.poll(POLL_MAX_MESSAGES), tick_s, start_perf)
+        fs, tracker = self.failsafe, self.tracker
+        estimate, age_s = tracker.state(tick_s)
+        est_ok = estimate is EstimateState.VALID
         if self._disarm_requested:
             self._disarm_requested = False
             fs.disarm(tick_s)
@@ -232,7 +204,7 @@ class Service:
             self.gc.enter_flight()
             decision_run = True
         else:
-            decision = fs.begin_cycle(tick_s, est_ok, estimate, self._estimate_new)
+            decision = fs.begin_cycle(tick_s, estimate, tracker.new)
             decision_run = decision.run_controller
             recover = decision.reinitialise
         flight_t = deadline_s - self._arm_tick_s
@@ -240,7 +212,7 @@ class Service:
         u_ctrl, status, ran = None, None, False
         fb_ms = 0.0
         if decision_run:
-            x = np.array(self._estimate.x)
+            x = np.array(tracker.estimate.x)
             if arming:                        # as `flightctl sim`: initialise, then feedback
                 ctrl.initialize(x, flight_t, max_iter=IN_FLIGHT_INIT_ITERATIONS)
             u_ctrl = ctrl.feedback(x, flight_t)
@@ -250,29 +222,31 @@ class Service:
             fs.after_feedback(tick_s, status.ok)
         u_model, armed = fs.command(u_ctrl)
         try:
-            msg = self._encode(u_model, armed, tick_s)
-        except CommandRejected as exc:
+            msg = self.output.encode(self.link.mav, u_model, armed, tick_s)
+        except NonFiniteCommand as exc:
             log.error("command rejected (%s): failsafe", exc)
             fs.command_rejected(tick_s)
             u_model, armed = fs.command(None)
-            msg = self._encode(u_model, armed, tick_s)
+            msg = self.output.encode(self.link.mav, u_model, armed, tick_s)
+        if armed:
+            fs.sent(u_model)
         self.link.send(msg)
-        sent_perf = time.perf_counter()
+        sent_perf = clock.perf_s()
         self.link.send_heartbeat_if_due(tick_s)
         rec = CycleRecord(k=k, tick_s=tick_s, deadline_s=deadline_s,
                           flight_t_s=flight_t if ran else None, mode=fs.mode.value,
-                          estimate=estimate,
+                          estimate=estimate.value,
                           estimate_age_ms=None if age_s is None else age_s * 1e3,
-                          latency_ms=((sent_perf - self._estimate_read_perf) * 1e3
-                                      if ran and self._estimate_new else None),
+                          latency_ms=((sent_perf - tracker.read_perf_s) * 1e3
+                                      if ran and tracker.new else None),
                           work_ms=0.0, feedback_ms=fb_ms, armed=armed,
                           reinitialised=arming or recover,
-                          command_rad_s=self._last_speeds.tolist())
-        self._estimate_new = False
+                          command_rad_s=self.output.last_speeds_rad_s.tolist())
+        tracker.consumed()
         if recover:
             # after the ladder command went out: the slow re-initialisation, for the next
             # cycle's flight time
-            ctrl.initialize(np.array(self._estimate.x), flight_t + self.period_s,
+            ctrl.initialize(np.array(tracker.estimate.x), flight_t + self.period_s,
                             max_iter=IN_FLIGHT_INIT_ITERATIONS)
             fs.recovered(tick_s)
         if ran:
@@ -284,30 +258,16 @@ class Service:
             rec.qp_relaxed = ctrl.rti.last_solve_relaxed
             rec.qp_iterations = int(p.qp_iterations)
             rec.rho_u_max = float(np.max(p.rho_u))
-            rec.position = [float(v) for v in self._estimate.x[0:3]]
-        rec.work_ms = (time.perf_counter() - start_perf) * 1e3
-        if self.viz is not None and ran:  # enqueue only: the logging thread does the rest
-            self.viz.log_cycle(flight_t, self._estimate.x, u_model, ctrl,
-                               cycle_ms=rec.work_ms, mode=fs.mode.value)
+            rec.position = [float(v) for v in tracker.estimate.x[0:3]]
+        rec.work_ms = (clock.perf_s() - start_perf) * 1e3
         rec.overrun = (not self.lockstep) and self.stats.is_overrun(tick_s, deadline_s,
                                                                      rec.work_ms)
         self.stats.add(rec)
-        if self._log_fh is not None:
-            self._log_fh.write(rec.to_json() + "\n")
+        x_now = tracker.estimate.x if tracker.estimate is not None else None
+        for sink in self.sinks:     # enqueue only: a slow sink has its own thread
+            sink.cycle(rec, x_now, u_model, ctrl)
         self._watchdog(rec.overrun)
         return rec
-
-    def _encode(self, u_model, armed: bool, tick_s: float):
-        u = np.clip(np.asarray(u_model, dtype=float), self.vehicle.input_min,
-                    self.vehicle.input_max)
-        speeds = np.clip(np.sqrt(u * self.vehicle.input_scale_rad2_s2), self.w_min, self.w_max)
-        if not armed:
-            speeds = np.zeros(4)
-        if not np.all(np.isfinite(speeds)):
-            raise CommandRejected(f"non-finite rotor speeds {speeds.tolist()}")
-        msg = self.output.encode(self.link.mav, int(tick_s * 1e6), speeds, armed)
-        self._last_speeds = speeds
-        return msg
 
     def _watchdog(self, overrun: bool) -> None:
         if not self.notifier.enabled:
@@ -326,19 +286,20 @@ class Service:
         k = 0                      # cycles run
         slot = 1                   # deadline index: deadline = t0 + slot * period
         period = self.period_s
-        t0 = time.monotonic()
+        clock = self.clock
+        t0 = clock.now_s()
         try:
             while self._running:
                 if self.lockstep:
-                    self._vnow = k * period
+                    clock.set(k * period)
                     self._wait_lockstep()
-                    tick = deadline = self._vnow
+                    tick = deadline = clock.now_s()
                 else:
                     deadline = t0 + slot * period
-                    delay = deadline - time.monotonic()
+                    delay = deadline - clock.now_s()
                     if delay > 0:
                         time.sleep(delay)
-                    tick = time.monotonic()
+                    tick = clock.now_s()
                     behind = int((tick - deadline) // period)
                     if behind > 0:               # skip whole missed periods, do not catch up
                         slot += behind
@@ -350,11 +311,11 @@ class Service:
                 k += 1
                 slot += 1
                 if not self.lockstep:
-                    self.gc.collect_in_slack(t0 + slot * period - time.monotonic(), period)
+                    self.gc.collect_in_slack(t0 + slot * period - clock.now_s(), period)
                 if self._print_stats:
                     self._print_stats = False
                     self._report()
-                if (self.duration_s is not None and self.failsafe.transitions
+                if (self.duration_s is not None and self.failsafe.transition_count
                         and deadline - self._arm_tick_s >= self.duration_s - 1e-9):
                     break                        # flown for duration_s since arming
         finally:
@@ -362,15 +323,17 @@ class Service:
         return 0
 
     def extra_summary(self) -> dict:
+        gate = self.tracker.gate
         return {
-            "odometry accepted": self.gate.accepted_count,
-            "odometry rejected": {r.value: n for r, n in self.gate.reject_counts.items() if n},
+            "odometry accepted": gate.accepted_count,
+            "odometry rejected": {r.value: n for r, n in gate.reject_counts.items() if n},
             "link dropped": {r.value: n for r, n in self.link.drop_counts.items() if n},
-            "failsafe transitions": len(self.failsafe.transitions),
+            "failsafe transitions": self.failsafe.transition_count,
             "skipped periods": self.skipped_periods,
             "controller solver failures": self.controller.diagnostics.solver_failures,
             "controller relaxed solves": self.controller.diagnostics.relaxed_solves,
-            "peer alive": self.link.peer_alive(self.clock(), self.cfg.link.peer_timeout_s),
+            "peer alive": self.link.peer_alive(self.clock.now_s(),
+                                               self.cfg.link.peer_timeout_s),
             "realtime": self.rt_status,
         }
 
@@ -378,10 +341,8 @@ class Service:
         summary = self.stats.summary()
         extra = self.extra_summary()
         print(format_summary(summary, extra), file=sys.stderr, flush=True)
-        if self._log_fh is not None:
-            self._log_fh.write(json.dumps({"summary": summary, "extra": extra},
-                                          default=str) + "\n")
-            self._log_fh.flush()
+        for sink in self.sinks:
+            sink.summary({"summary": summary, "extra": extra})
 
     def shutdown(self) -> None:
         self.notifier.stopping()
@@ -391,23 +352,60 @@ class Service:
         self.gc.leave_flight()
         print("flightctl serve: stopped", flush=True)
         self._report()
-        for when, old, new, cause in self.failsafe.transitions:
-            log.info("failsafe at %.3f: %s -> %s (%s)", when, old, new, cause)
-        if self._log_fh is not None:
-            self._log_fh.close()
-            self._log_fh = None
+        for tr in self.failsafe.transitions:
+            log.info("failsafe at %.3f: %s", tr.at_s, tr)
+        for sink in self.sinks:
+            sink.close()
+        self.sinks = []
         self.link.close()
         self.notifier.close()
-        if self.viz is not None:
-            self.viz.close()
+
+
+def build_service(cfg: ServiceConfig, *, arm: bool = False, lockstep: bool = False,
+                  duration_s: float | None = None, scenario: Scenario | None = None,
+                  sinks=()) -> Service:
+    """The one factory: every part of the service from its configuration.
+
+    `sinks` are extra per-cycle sinks built by the caller (e.g. a rerun logger wrapped in
+    `flightctl.service.sinks.RerunSink`); the cycle log (`log_path`) is added here.
+    """
+    scenario = scenario if scenario is not None else load_scenario(cfg.scenario)
+    overrides = {"horizon": cfg.horizon} if cfg.horizon else {}
+    controller = make_controller(cfg.controller, scenario, period_s=cfg.period_s, **overrides)
+    clock = VirtualClock() if lockstep else MonotonicClock()
+    lc = cfg.link
+    signing = None
+    if cfg.signing.enabled:
+        signing = SigningConfig(Path(cfg.signing.key_path), Path(cfg.signing.timestamp_path),
+                                cfg.signing.link_id)
+    link = MavlinkLink(lc.device, system_id=lc.system_id, component_id=lc.component_id,
+                       peer_system_id=lc.vehicle_system_id,
+                       heartbeat_period_s=lc.heartbeat_period_s, signing=signing,
+                       tlog_path=lc.tlog_path or None,
+                       max_datagram_bytes=lc.max_datagram_bytes, clock=clock.now_s)
+    vehicle = scenario.vehicle
+    tracker = EstimateTracker(OdometryFilter(lc.vehicle_system_id, lc.quaternion_tolerance),
+                              cfg.failsafe.stale_after_s, clock.now_s)
+    failsafe = Failsafe(cfg.failsafe, controller.N, vehicle.hover_input)
+    output = CommandOutput(RotorUnits.of(vehicle),
+                           ActuatorOutput(tuple(lc.rotor_order), lc.actuator_message,
+                                          lc.vehicle_system_id, lc.vehicle_component_id))
+    all_sinks = ([CycleLogSink(cfg.log_path)] if cfg.log_path else []) + list(sinks)
+    parts = ServiceParts(controller=controller, link=link, tracker=tracker,
+                         failsafe=failsafe, output=output, clock=clock, sinks=all_sinks,
+                         notifier=Notifier(), gc=rt.GcPolicy(cfg.realtime.gc_freeze),
+                         initial_state=hover_state(scenario.start),
+                         scenario_name=scenario.name)
+    return Service(cfg, parts, arm=arm, lockstep=lockstep, duration_s=duration_s)
 
 
 def serve(cfg: ServiceConfig, *, arm: bool = False, lockstep: bool = False,
-          duration_s: float | None = None, rerun_args=None) -> int:
-    service = Service(cfg, arm=arm, lockstep=lockstep, duration_s=duration_s,
-                      rerun_args=rerun_args)
+          duration_s: float | None = None, scenario: Scenario | None = None,
+          sinks=()) -> int:
+    service = build_service(cfg, arm=arm, lockstep=lockstep, duration_s=duration_s,
+                            scenario=scenario, sinks=sinks)
     service.install_signal_handlers()
     return service.run()
 
 
-__all__ = ["Mode", "Service", "serve"]
+__all__ = ["Mode", "Service", "ServiceParts", "build_service", "serve"]

@@ -1,0 +1,40 @@
+"""The loop's clock: the wall's monotonic clock, or virtual time (lockstep, tests).
+
+`now_s()` is what deadlines, estimate ages, heartbeats and the failsafe's timers use;
+`perf_s()` only measures durations (cycle work, receive-to-send latency).
+"""
+
+from __future__ import annotations
+
+import time
+
+
+class MonotonicClock:
+    virtual = False
+
+    @staticmethod
+    def now_s() -> float:
+        return time.monotonic()
+
+    @staticmethod
+    def perf_s() -> float:
+        return time.perf_counter()
+
+
+class VirtualClock:
+    """Time that moves only when told (`set`): the lockstep loop and unit tests."""
+
+    virtual = True
+
+    def __init__(self, start_s: float = 0.0):
+        self._now_s = start_s
+
+    def now_s(self) -> float:
+        return self._now_s
+
+    def set(self, now_s: float) -> None:
+        self._now_s = now_s
+
+    @staticmethod
+    def perf_s() -> float:
+        return time.perf_counter()

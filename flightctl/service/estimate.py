@@ -1,0 +1,103 @@
+"""The service's view of the vehicle's state estimate: the newest accepted ODOMETRY and
+whether it is usable in this cycle.
+
+`EstimateTracker` passes every ODOMETRY through the gate (`hw_interface.odometry
+.OdometryFilter`); only accepted estimates are kept. The estimate of a cycle is
+
+* NONE     no estimate accepted yet;
+* INVALID  the last ODOMETRY from the vehicle's system was rejected (NaN, bad quaternion,
+           time going backwards, implausible values, an estimator reset);
+* STALE    the newest accepted one was read more than `stale_after_s` before the cycle;
+* VALID    otherwise.
+
+Messages from other systems are counted but do not change the validity (a stranger on the
+bus cannot make our estimate invalid).
+"""
+
+from __future__ import annotations
+
+import enum
+import logging
+import math
+from collections.abc import Callable
+
+from hw_interface.odometry import OdometryFilter, Rejected, StateEstimate
+from hw_interface.reject import RejectReason
+
+log = logging.getLogger("flightctl.serve")
+
+REJECT_LOG_INTERVAL_S = 1.0
+"""At most one warning per reject reason per interval (a flood must not flood the log)."""
+
+
+class EstimateState(enum.Enum):
+    NONE = "none"
+    VALID = "valid"
+    STALE = "stale"
+    INVALID = "invalid"
+
+
+class EstimateTracker:
+    """Newest accepted estimate, when it was read, and whether the vehicle's last ODOMETRY
+    was accepted.
+
+    Parameters
+    ----------
+    gate : OdometryFilter
+    stale_after_s : float
+        An estimate older than this (loop clock) is STALE.
+    clock : callable
+        Monotonic seconds, for rate-limiting the reject warnings.
+    """
+
+    def __init__(self, gate: OdometryFilter, stale_after_s: float,
+                 clock: Callable[[], float]):
+        self.gate = gate
+        self.stale_after_s = stale_after_s
+        self._clock = clock
+        self.estimate: StateEstimate | None = None
+        self.read_s = -math.inf          # loop clock of the newest accepted estimate
+        self.read_perf_s = 0.0           # perf_counter of the same, for the latency
+        self.new = False                 # accepted since the last `consumed()`
+        self._vehicle_ok = True
+        self.last_reject: RejectReason | None = None
+        self._reject_logged_s: dict[RejectReason, float] = {}
+
+    def on_odometry(self, msg, read_s: float, read_perf_s: float) -> bool:
+        """Pass one ODOMETRY through the gate; return whether it came from the vehicle."""
+        result = self.gate.process(msg)
+        if isinstance(result, StateEstimate):
+            self.estimate = result
+            self.read_s, self.read_perf_s = read_s, read_perf_s
+            self.new = True
+            self._vehicle_ok = True
+            return True
+        assert isinstance(result, Rejected)
+        self._warn(result)
+        if result.reason is RejectReason.WRONG_SYSTEM:
+            return False
+        self._vehicle_ok = False
+        self.last_reject = result.reason
+        return True
+
+    def state(self, now_s: float) -> tuple[EstimateState, float | None]:
+        """This cycle's estimate state and its age [s] (None without an estimate)."""
+        if self.estimate is None:
+            return EstimateState.NONE, None
+        age_s = now_s - self.read_s
+        if not self._vehicle_ok:
+            return EstimateState.INVALID, age_s
+        if age_s > self.stale_after_s:
+            return EstimateState.STALE, age_s
+        return EstimateState.VALID, age_s
+
+    def consumed(self) -> None:
+        """The cycle has used the newest estimate (the next one is `new` again)."""
+        self.new = False
+
+    def _warn(self, rej: Rejected) -> None:
+        now = self._clock()
+        if now - self._reject_logged_s.get(rej.reason, -math.inf) >= REJECT_LOG_INTERVAL_S:
+            self._reject_logged_s[rej.reason] = now
+            log.warning("odometry rejected: %s (%s); total %d", rej.reason.value, rej.detail,
+                        self.gate.reject_counts[rej.reason])

@@ -1,0 +1,46 @@
+"""Where the per-cycle records go: the cycle log (JSON lines) and, handed in from outside,
+a rerun logger. A sink has `cycle(rec, x, u_model, controller)`, `summary(dict)` and
+`close()`; the service calls them in that order and knows nothing else about them.
+"""
+
+from __future__ import annotations
+
+import json
+
+from flightctl.service.stats import CycleRecord
+
+
+class CycleLogSink:
+    """Per-cycle JSON lines at `path`, a summary line on each report."""
+
+    def __init__(self, path: str):
+        self._fh = open(path, "w")
+
+    def cycle(self, rec: CycleRecord, x, u_model, controller) -> None:
+        self._fh.write(rec.to_json() + "\n")
+
+    def summary(self, report: dict) -> None:
+        self._fh.write(json.dumps(report, default=str) + "\n")
+        self._fh.flush()
+
+    def close(self) -> None:
+        self._fh.close()
+
+
+class RerunSink:
+    """Adapts a `flightctl.viz.logger.TubeLogger` (built by the caller) to the service:
+    cycles where the controller ran are enqueued (the logging thread does the rest)."""
+
+    def __init__(self, logger):
+        self.logger = logger
+
+    def cycle(self, rec: CycleRecord, x, u_model, controller) -> None:
+        if rec.flight_t_s is not None:
+            self.logger.log_cycle(rec.flight_t_s, x, u_model, controller,
+                                  cycle_ms=rec.work_ms, mode=rec.mode)
+
+    def summary(self, report: dict) -> None:
+        pass
+
+    def close(self) -> None:
+        self.logger.close()
