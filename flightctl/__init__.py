@@ -10,6 +10,8 @@ Public API::
 
 import os
 
+from flightctl._version import __version__
+
 # The matrices of one cycle are small (13 x 13 to 100 x 100): BLAS threads only add wake-up
 # latency, and on a loaded 2-core machine oversubscription makes each call 10-100x slower.
 # This takes effect only if numpy is not imported yet; set the variables yourself otherwise.
@@ -20,5 +22,5 @@ from flightctl.controllers import CONTROLLER_KINDS, Controller, Prediction, make
 from flightctl.qp import SolveStatus  # noqa: E402
 from flightctl.scenario import Scenario, load_scenario  # noqa: E402
 
-__all__ = ["CONTROLLER_KINDS", "Controller", "Prediction", "Scenario", "SolveStatus",
+__all__ = ["__version__", "CONTROLLER_KINDS", "Controller", "Prediction", "Scenario", "SolveStatus",
            "load_scenario", "make_controller"]

@@ -8,10 +8,13 @@ route is timed on the same QPs beside the Riccati route the controller uses.
 
 from __future__ import annotations
 
+import logging
 import platform
 import time
 
 import numpy as np
+
+log = logging.getLogger(__name__)
 
 PHASES = ("cycle", "feedback", "preparation", "linearise", "gains", "tubes", "qp_build")
 
@@ -25,13 +28,17 @@ def _stats(values) -> dict:
 def run_benchmark(scenario_name: str, kinds: list[str], horizon: int, repeat: int) -> dict:
     from flightctl import load_scenario, make_controller
     from flightctl.gains import kkt_lu_gains
+    from flightctl.provenance import scenario_settings
     from sitl.closed_loop import fly
 
     scenario = load_scenario(scenario_name)
     report: dict = {"_meta": {"scenario": scenario_name, "horizon": horizon,
                               "repeat": repeat, "machine": platform.processor()
                               or platform.machine(), "python": platform.python_version(),
-                              "date": time.strftime("%Y-%m-%d %H:%M:%S")}}
+                              "date": time.strftime("%Y-%m-%d %H:%M:%S"),
+                              "settings": scenario_settings(
+                                  scenario, horizon_override=horizon, controllers=kinds,
+                                  repeat=repeat)}}
     for kind in kinds:
         samples: dict[str, list] = {p: [] for p in PHASES}
         kkt_ms: list[float] = []
@@ -87,6 +94,8 @@ def timer_probe(rate_hz: float, duration_s: float) -> dict:
     sleeping loop (as the service's) and a busy-waiting one. If even the busy loop misses
     its deadlines, the CPU itself was taken away (a VM's host, SMIs): no code can fix it."""
     period = 1.0 / rate_hz
+    log.info("timer probe: a %g Hz loop, sleeping then busy-waiting, %g s each", rate_hz,
+             duration_s / 2)
     out = {}
     for mode in ("sleep", "spin"):
         late_ms = []

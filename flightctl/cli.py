@@ -1,12 +1,20 @@
-"""The `flightctl` command line: sim, bench, serve, sitl."""
+"""The `flightctl` command line."""
 
 from __future__ import annotations
 
 import argparse
-import json
-import logging
+import functools
 import sys
 
+from flightctl import __version__
+from flightctl.cli_common import (
+    INTERRUPTED_EXIT,
+    add_common_options,
+    add_json_option,
+    configure_logging,
+    human_stream,
+    write_json,
+)
 from flightctl.config import ConfigError
 from flightctl.controllers import CONTROLLER_KINDS
 from flightctl.viz.cli import add_replay, add_rerun_option
@@ -15,13 +23,14 @@ from flightctl.viz.cli import add_replay, add_rerun_option
 def _add_sim(sub) -> None:
     p = sub.add_parser("sim", help="fly one in-process SITL run and print a summary")
     p.add_argument("--scenario", required=True, help="built-in name or scenario YAML path")
-    p.add_argument("--controller", default="st-mpc", choices=CONTROLLER_KINDS)
+    p.add_argument("--controller", default="st-mpc", choices=CONTROLLER_KINDS,
+                   help="controller kind (default st-mpc)")
     p.add_argument("--dp", nargs=4, type=float, metavar=("GX", "GY", "GZ", "MP"),
                    help="plant parameter perturbation: CoM offset m, m, m; payload kg")
     p.add_argument("--dp-at", type=float, default=0.0, metavar="SECONDS",
                    help="apply --dp from this flight time on (default 0)")
     p.add_argument("--horizon", type=int, help="override the OCP horizon N")
-    p.add_argument("--json", metavar="OUT", help="write the run record as JSON")
+    add_json_option(p, "the run record (with its provenance)")
     p.add_argument("--log-tubes", action="store_true",
                    help="with --json: add rho_u and u_pred (K, N, 4) per cycle")
     add_rerun_option(p)
@@ -30,15 +39,18 @@ def _add_sim(sub) -> None:
 
 def _add_bench(sub) -> None:
     p = sub.add_parser("bench", help="time the controller phases on a nominal flight")
-    p.add_argument("--scenario", default="aperture")
-    p.add_argument("--controllers", default=",".join(CONTROLLER_KINDS))
-    p.add_argument("--horizon", type=int, default=25)
+    p.add_argument("--scenario", default="aperture",
+                   help="built-in name or scenario YAML path (default aperture)")
+    p.add_argument("--controllers", default=",".join(CONTROLLER_KINDS),
+                   help="comma-separated controller kinds (default: all)")
+    p.add_argument("--horizon", type=int, default=25, help="OCP horizon N (default 25)")
     p.add_argument("--repeat", type=int, default=3, help="flights per controller")
-    p.add_argument("--json", metavar="OUT")
+    add_json_option(p, "the timing report (with its provenance)")
     p.add_argument("--timer-probe", type=float, metavar="RATE_HZ",
                    help="instead: measure how late this machine wakes a RATE_HZ loop with "
                         "no work (sleeping and busy-waiting), for --probe-s seconds")
-    p.add_argument("--probe-s", type=float, default=60.0)
+    p.add_argument("--probe-s", type=float, default=60.0, metavar="S",
+                   help="with --timer-probe: seconds per mode (default 60)")
     p.set_defaults(func=_cmd_bench)
 
 
@@ -48,14 +60,17 @@ def _overrides(args) -> dict:
 
 def _cmd_sim(args) -> int:
     from flightctl import load_scenario, make_controller
+    from flightctl.provenance import provenance, scenario_settings
     from flightctl.viz.cli import make_logger
     from flightctl.viz.cli import report as report_rerun
     from sitl.closed_loop import fly
 
     scenario = load_scenario(args.scenario)
     controller = make_controller(args.controller, scenario, **_overrides(args))
-    viz = make_logger(args, scenario, queue_size=int(scenario.duration_s
-                                                     / controller.period_s) + 2,
+    settings = scenario_settings(controller.scenario, controller_kind=controller.kind,
+                                 dp=args.dp, dp_at_s=args.dp_at, log_tubes=args.log_tubes)
+    viz = make_logger(args, controller.scenario, settings=settings,
+                      queue_size=int(scenario.duration_s / controller.period_s) + 2,
                       name=f"{scenario.name}-{controller.kind}")
     try:
         result = fly(scenario, controller, dp=args.dp, dp_at_s=args.dp_at,
@@ -64,29 +79,33 @@ def _cmd_sim(args) -> int:
         if viz is not None:
             viz.close()
     t = result.timing_ms
-    print(f"{result.scenario} / {result.controller}  dp={result.dp} from t={args.dp_at} s")
-    print(f"  success: {result.success}" + (f" ({result.failure_reason})"
-                                            if result.failure_reason else ""))
+    out = human_stream(args)
+    say = functools.partial(print, file=out)
+    say(f"{result.scenario} / {result.controller}  dp={result.dp} from t={args.dp_at} s")
+    say(f"  success: {result.success}" + (f" ({result.failure_reason})"
+                                          if result.failure_reason else ""))
     if result.t_pass is not None:
-        print(f"  passed the aperture at t = {result.t_pass:.3f} s")
-    print(f"  RMSE to reference: {result.rmse_to_reference_m:.4f} m, "
-          f"state cost {result.state_cost:.1f}, input cost {result.input_cost:.2f}, "
-          f"saturated {100 * result.saturated_fraction:.1f} % of rotor samples")
-    print(f"  QP failures: {result.solver_failures}, capped tube radii: {result.capped_radii}")
-    print(f"  feedback ms: median {t['feedback']['median']:.3f} p99 {t['feedback']['p99']:.3f}"
-          f"; preparation ms: median {t['preparation']['median']:.3f} "
-          f"p99 {t['preparation']['p99']:.3f}")
-    report_rerun(viz)
+        say(f"  passed the aperture at t = {result.t_pass:.3f} s")
+    say(f"  RMSE to reference: {result.rmse_to_reference_m:.4f} m, "
+        f"state cost {result.state_cost:.1f}, input cost {result.input_cost:.2f}, "
+        f"saturated {100 * result.saturated_fraction:.1f} % of rotor samples")
+    say(f"  QP failures: {result.solver_failures}, capped tube radii: {result.capped_radii}")
+    say(f"  feedback ms: median {t['feedback']['median']:.3f} p99 {t['feedback']['p99']:.3f}"
+        f"; preparation ms: median {t['preparation']['median']:.3f} "
+        f"p99 {t['preparation']['p99']:.3f}")
+    report_rerun(viz, out)
     if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(result.summary(), fh)
-        print(f"  wrote {args.json}")
+        write_json(args.json, {**result.summary(), "provenance": provenance(settings)})
+        if args.json != "-":
+            say(f"  wrote {args.json}")
     return 0 if result.success else 1
 
 
 def _cmd_bench(args) -> int:
     from flightctl.bench import format_table, run_benchmark
+    from flightctl.provenance import provenance
 
+    out = human_stream(args)
     if args.timer_probe:
         from flightctl.bench import timer_probe
 
@@ -95,7 +114,11 @@ def _cmd_bench(args) -> int:
             print(f"{mode:>5} loop at {args.timer_probe:g} Hz: lateness median "
                   f"{st['median_ms']:.3f} ms, p99 {st['p99_ms']:.3f} ms, max "
                   f"{st['max_ms']:.1f} ms; {st['over_20pct_period']} of {st['samples']} "
-                  f"periods late by more than 20 %")
+                  f"periods late by more than 20 %", file=out)
+        if args.json:
+            write_json(args.json, {"timer_probe": probe, "rate_hz": args.timer_probe,
+                                   "provenance": provenance({"probe_s": args.probe_s})},
+                       indent=1)
         return 0
     kinds = [k.strip() for k in args.controllers.split(",") if k.strip()]
     for kind in kinds:
@@ -103,11 +126,12 @@ def _cmd_bench(args) -> int:
             raise ConfigError(f"--controllers: unknown '{kind}' (one of "
                               f"{', '.join(CONTROLLER_KINDS)})")
     report = run_benchmark(args.scenario, kinds, args.horizon, args.repeat)
-    print(format_table(report))
+    print(format_table(report), file=out)
     if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(report, fh, indent=1)
-        print(f"wrote {args.json}")
+        report["provenance"] = provenance(report["_meta"].pop("settings", None))
+        write_json(args.json, report, indent=1)
+        if args.json != "-":
+            print(f"wrote {args.json}", file=out)
     return 0
 
 
@@ -146,23 +170,28 @@ def _cmd_serve(args) -> int:
 
 def _add_sitl(sub) -> None:
     p = sub.add_parser("sitl", help="the simulated vehicle behind MAVLink (UDP)")
-    p.add_argument("--scenario", default="track-A")
+    p.add_argument("--scenario", default="track-A",
+                   help="built-in name or scenario YAML path (default track-A)")
     p.add_argument("--dp", nargs=4, type=float, metavar=("GX", "GY", "GZ", "MP"),
                    help="true parameter perturbation: CoM offset m, m, m; payload kg")
-    p.add_argument("--dp-at", type=float, default=0.0, metavar="S")
+    p.add_argument("--dp-at", type=float, default=0.0, metavar="S",
+                   help="apply --dp from this flight time on (default 0)")
     p.add_argument("--connect", default="udpout:127.0.0.1:14540",
                    help="link to the service (default udpout:127.0.0.1:14540)")
     p.add_argument("--rate", type=float, default=200.0, help="odometry rate, Hz (real time)")
     p.add_argument("--control-rate", type=float, default=50.0,
                    help="lockstep: the service's rate, Hz (one plant step per command)")
-    p.add_argument("--lockstep", action="store_true")
+    p.add_argument("--lockstep", action="store_true",
+                   help="one plant step per command on virtual time (with serve --lockstep)")
     p.add_argument("--noise", nargs=4, type=float, default=(0.0, 0.0, 0.0, 0.0),
                    metavar=("POS", "VEL", "QUAT", "RATE"),
                    help="odometry noise std: m, m/s, quaternion components, rad/s")
-    p.add_argument("--latency-ms", type=float, default=0.0)
+    p.add_argument("--latency-ms", type=float, default=0.0,
+                   help="delay every odometry message by this much, ms (default 0)")
     p.add_argument("--fault", action="append", default=[], metavar="KIND:AT:DUR[:VALUE]",
                    help="stop|delay|nan|corrupt from flight time AT for DUR s (delay: VALUE ms)")
-    p.add_argument("--velocity-frame", choices=("body", "local"), default="body")
+    p.add_argument("--velocity-frame", choices=("body", "local"), default="body",
+                   help="frame of ODOMETRY's velocity: body FRD (default) or local NED")
     p.add_argument("--send-arm", action="store_true",
                    help="arm the service with MAV_CMD_COMPONENT_ARM_DISARM")
     p.add_argument("--duration", type=float, metavar="S",
@@ -172,7 +201,8 @@ def _add_sitl(sub) -> None:
     p.add_argument("--signing-timestamp", metavar="PATH", help="with --signing-key")
     p.add_argument("--with-serve", action="store_true",
                    help="also start `flightctl serve` on loopback, armed")
-    p.add_argument("--serve-config", default="config/flightctl.yaml")
+    p.add_argument("--serve-config", default="config/flightctl.yaml",
+                   help="with --with-serve: the service YAML (default config/flightctl.yaml)")
     p.add_argument("--serve-log", metavar="OUT", help="with --with-serve: its cycle log")
     add_rerun_option(p)  # forwarded to the service started by --with-serve
     p.set_defaults(func=_cmd_sitl)
@@ -188,7 +218,8 @@ def _add_campaign(sub) -> None:
     p = sub.add_parser("campaign", help="Monte Carlo campaign over the parameter grid "
                                          "(Tables V and VI), resumable")
     p.add_argument("--scenario", help="built-in name or scenario YAML path")
-    p.add_argument("--controllers", default="mpc,st-mpc,zoro")
+    p.add_argument("--controllers", default="mpc,st-mpc,zoro",
+                   help="comma-separated controller kinds (default mpc,st-mpc,zoro)")
     p.add_argument("--grid", default="5x5x3x6", help="points per (gx, gy, gz, mp), "
                    "evenly spaced over +-dp_max (default 5x5x3x6 = 450); or inside:M, "
                    "M points uniform in the ellipsoid E_p")
@@ -208,7 +239,7 @@ def _add_campaign(sub) -> None:
                    help="combine aperture campaigns (one per setting) into --out")
     p.add_argument("--report-only", action="store_true",
                    help="only rewrite summary and plots from the stored runs")
-    p.add_argument("--no-plots", action="store_true")
+    p.add_argument("--no-plots", action="store_true", help="write no PNG plots")
     p.add_argument("--progress-interval", type=float, default=30.0, metavar="S",
                    help="seconds between progress lines when not on a terminal")
     p.set_defaults(func=_cmd_campaign, argv=None)
@@ -221,27 +252,39 @@ def _cmd_campaign(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="flightctl", description=__doc__)
-    parser.add_argument("-v", "--verbose", action="store_true")
-    sub = parser.add_subparsers(dest="command", required=True)
+    parser = argparse.ArgumentParser(
+        prog="flightctl", description="Sensitivity-Aware Tube MPC (ST-MPC) for quadrotors: "
+        "simulate, benchmark, run onboard, run campaigns. `flightctl COMMAND --help` for "
+        "a command's options.")
+    parser.add_argument("--version", action="version", version=f"flightctl {__version__}",
+                        help="print the version and exit")
+    add_common_options(parser, top_level=True)
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     _add_sim(sub)
     _add_bench(sub)
     _add_serve(sub)
     _add_sitl(sub)
     add_replay(sub)
     _add_campaign(sub)
+    for name, subparser in sub.choices.items():  # every subcommand, also ones added later
+        add_common_options(subparser)
+        if not subparser.description:
+            subparser.description = next(a.help for a in sub._choices_actions
+                                         if a.dest == name)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
-                        format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    configure_logging(args.log_level)
     try:
         return args.func(args)
     except ConfigError as exc:
         print(f"flightctl: configuration error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt as exc:
+        print(f"flightctl {args.command}: {str(exc) or 'interrupted'}", file=sys.stderr)
+        return INTERRUPTED_EXIT
 
 
 if __name__ == "__main__":

@@ -13,6 +13,7 @@ import os
 import shutil
 import subprocess
 import tempfile
+import time
 from pathlib import Path
 
 import casadi as ca
@@ -28,8 +29,10 @@ def cache_dir() -> Path:
     return path
 
 
-def compile_functions(functions: list[ca.Function], name: str) -> dict[str, ca.Function]:
-    """Return the functions by name, backed by a compiled library when a compiler exists."""
+def compile_functions(functions: list[ca.Function], name: str,
+                      description: str = "") -> dict[str, ca.Function]:
+    """Return the functions by name, backed by a compiled library when a compiler exists.
+    `description` ("the model for N = 35") names the work in the progress log line."""
     compiler = shutil.which(os.environ.get("CC", "gcc")) or shutil.which("cc")
     if compiler is None or os.environ.get("FLIGHTCTL_NO_CODEGEN"):
         log.warning("no C compiler (or FLIGHTCTL_NO_CODEGEN set): running %s in the CasADi "
@@ -44,11 +47,14 @@ def compile_functions(functions: list[ca.Function], name: str) -> dict[str, ca.F
         digest = hashlib.sha256(source + compiler.encode()).hexdigest()[:16]
         library = cache_dir() / f"{name}_{digest}.so"
         if not library.exists():
-            log.info("compiling %s to C (once per machine, cached in %s)", name, library)
+            log.info("compiling %s to C: once per machine per setting, about 5-20 s "
+                     "(cached in %s)", description or name, library)
+            start = time.monotonic()
             partial = library.with_suffix(f".{os.getpid()}.tmp")
             subprocess.run([compiler, "-O2", "-fPIC", "-shared", "-o", str(partial),
                             str(source_path), "-lm"], check=True, capture_output=True)
             os.replace(partial, library)  # atomic: parallel workers never load a partial file
+            log.info("compiled %s in %.1f s", description or name, time.monotonic() - start)
     return {f.name(): ca.external(f.name(), str(library)) for f in functions}
 
 

@@ -78,7 +78,8 @@ def _riccati_function(horizon: int) -> ca.Function:
     P_prev = Q + ca.mtimes(ca.mtimes(A.T, P), A + ca.mtimes(B, K))
     step = ca.Function("riccati_step", [P, A, B, Q, R], [0.5 * (P_prev + P_prev.T), K])
     loop = step.mapaccum("riccati", horizon)
-    return codegen.compile_functions([loop], f"riccati_N{horizon}")["riccati"]
+    return codegen.compile_functions([loop], f"riccati_N{horizon}",
+                                    f"the Riccati gain recursion for N = {horizon}")["riccati"]
 
 
 class RiccatiKernel:

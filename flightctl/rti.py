@@ -31,7 +31,8 @@ def _compiled_model(vehicle: VehicleConfig, dt_s: float, horizon: int) -> dict:
     horizon_lin = ca.Function("F_lin_horizon", args, mapped(*args), ["X", "U", "P"],
                               ["X_next", "A", "B", "M"])
     # The library name need not be unique: codegen keys the cache on the source's hash.
-    return codegen.compile_functions([lin, horizon_lin], f"quad_{vehicle.name}_N{horizon}")
+    return codegen.compile_functions([lin, horizon_lin], f"quad_{vehicle.name}_N{horizon}",
+                                    f"the {vehicle.name} model for N = {horizon}")
 
 
 class HorizonLinearisation:

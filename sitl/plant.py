@@ -33,7 +33,8 @@ def _plant_function(vehicle: VehicleConfig, dt_s: float, substeps: int):
     """(x, u, p) -> state after `substeps` RK4 substeps, renormalising q after each."""
     plant = rk4(continuous_dynamics(vehicle), dt_s, substeps, "plant_step",
                 renormalise_quaternion=True)
-    return codegen.compile_functions([plant], f"plant_{vehicle.name}_{substeps}")["plant_step"]
+    return codegen.compile_functions([plant], f"plant_{vehicle.name}_{substeps}",
+                                    f"the {vehicle.name} plant")["plant_step"]
 
 
 @dataclass

@@ -11,14 +11,14 @@ import math
 import multiprocessing
 import os
 import queue
-import subprocess
+import signal
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
-from pathlib import Path
 
 import numpy as np
 
+from flightctl import provenance
 from flightctl.campaign.grid import inside_ellipsoid, make_points
 from flightctl.campaign.store import CampaignStore, identity
 from flightctl.campaign.tasks import RunSpec, run_flight
@@ -42,6 +42,9 @@ def plan(controllers, dp_max, grid, example_dp=EXAMPLE_DP):
 
 
 def _init_worker() -> None:
+    # Ctrl-C reaches the whole process group: the parent alone handles it (one line, exit
+    # 130, finished runs kept); a worker finishes its flight instead of printing a traceback.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ[var] = "1"
     import flightctl  # noqa: F401
@@ -128,29 +131,11 @@ class Progress:
 
 
 def code_version() -> dict:
-    """Package version and git commit (with a dirty flag) of the code that runs."""
-    try:
-        from importlib.metadata import version
-        ver = version("flightctl")
-    except Exception:  # noqa: BLE001  (not installed: read pyproject)
-        ver = "unknown"
-    root = Path(__file__).resolve().parents[2]
-    if ver == "unknown" and (root / "pyproject.toml").exists():
-        for line in (root / "pyproject.toml").read_text().splitlines():
-            if line.startswith("version"):
-                ver = line.split("=")[1].strip().strip('"')
-                break
-    commit, dirty = "unknown", False
-    try:
-        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True,
-                                text=True, timeout=10).stdout.strip() or "unknown"
-        status = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no",
-                                 "flightctl", "sitl"], cwd=root, capture_output=True,
-                                text=True, timeout=10).stdout
-        dirty = bool(status.strip())
-    except Exception:  # noqa: BLE001
-        pass
-    return {"version": ver, "commit": commit, "dirty": dirty}
+    """Version, commit ("unknown" outside a checkout), dirty flag and library versions, for
+    the session record (`sessions.jsonl`)."""
+    v = provenance.code_version()
+    return {"version": v["version"], "commit": v["commit"] or "unknown",
+            "dirty": bool(v["dirty"]), "dependencies": provenance.dependency_versions()}
 
 
 def run_campaign(scenario, controllers, grid, out, overrides: dict, backend,
@@ -223,9 +208,9 @@ def run_campaign(scenario, controllers, grid, out, overrides: dict, backend,
                 for s in waiting.pop(spec.controller, []):
                     submit(s)
     except KeyboardInterrupt:
-        log("\ncampaign: interrupted; finished runs are kept, re-run the command to resume")
         backend.close(cancel=True)
-        raise
+        raise KeyboardInterrupt("interrupted; finished runs are kept, re-run the "
+                                "command to resume") from None
     wall = time.monotonic() - start
     # cpu_s: the workers' CPU time in the flights; on a shared machine executed / cpu_s is
     # the rate per fully available core (wall-based runs/s/core counts others' load too).

@@ -13,7 +13,6 @@ line cut by a kill is dropped when the table is opened again.
 from __future__ import annotations
 
 import csv
-import dataclasses
 import hashlib
 import io
 import json
@@ -22,6 +21,8 @@ import os
 from pathlib import Path
 
 import numpy as np
+
+from flightctl.provenance import plain
 
 COLUMNS = ("controller", "run", "index", "gx", "gy", "gz", "mp", "inside", "success",
            "failure_reason", "t_pass", "samples", "rmse_to_reference_m", "rmse_deviation_m",
@@ -36,17 +37,7 @@ class IdentityMismatch(RuntimeError):
     pass
 
 
-def _plain(value):
-    """JSON-able form of configs and scenarios (dataclasses, arrays, tuples)."""
-    if dataclasses.is_dataclass(value):
-        return {f.name: _plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, list | tuple):
-        return [_plain(v) for v in value]
-    if isinstance(value, dict):
-        return {k: _plain(v) for k, v in value.items()}
-    return value
+_plain = plain
 
 
 def identity(scenario, controllers, grid, overrides: dict, example_dp) -> dict:

@@ -31,6 +31,7 @@ import numpy as np
 
 from flightctl import load_scenario, make_controller
 from flightctl.model import hover_state
+from flightctl.provenance import provenance
 from flightctl.service import rt
 from flightctl.service.config import ServiceConfig
 from flightctl.service.failsafe import Failsafe, Mode
@@ -73,7 +74,8 @@ class Service:
         self.viz = None
         if rerun_args is not None:
             from flightctl.viz.cli import make_logger
-            self.viz = make_logger(rerun_args, self.scenario, name="flightctl-serve")
+            self.viz = make_logger(rerun_args, self.scenario, name="flightctl-serve",
+                                   settings={"service": cfg})
         self.controller = make_controller(cfg.controller, self.scenario,
                                           period_s=self.period_s, **overrides)
         v = self.scenario.vehicle
@@ -100,6 +102,9 @@ class Service:
         self.gc = rt.GcPolicy(cfg.realtime.gc_freeze)
         self.notifier = Notifier()
         self._log_fh = open(cfg.log_path, "w") if cfg.log_path else None
+        if self._log_fh is not None:  # first line: what wrote this log (replay skips it)
+            self._log_fh.write(json.dumps({"provenance": provenance(
+                {"service": cfg, "scenario": self.controller.scenario})}, default=str) + "\n")
         self._estimate: StateEstimate | None = None
         self._estimate_read_s = -math.inf     # loop clock
         self._estimate_read_perf = 0.0

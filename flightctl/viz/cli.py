@@ -8,7 +8,9 @@ from __future__ import annotations
 import argparse
 
 RERUN_HELP = ("rerun sink: 'spawn' (local viewer), 'connect [URL]' (gRPC, default "
-              "rerun+http://127.0.0.1:9876/proxy) or 'save FILE.rrd'; repeat for several")
+              "rerun+http://127.0.0.1:9876/proxy), 'save FILE.rrd' or 'serve-web [PORT] "
+              "[BIND]' (web viewer on PORT, default 9090, bound to 127.0.0.1 unless BIND); "
+              "repeat for several")
 
 
 def add_rerun_option(p: argparse.ArgumentParser) -> None:
@@ -21,7 +23,8 @@ def add_rerun_option(p: argparse.ArgumentParser) -> None:
                    help="log every K-th cycle only (default 1: all)")
 
 
-def make_logger(args, scenario, *, queue_size: int | None = None, name: str | None = None):
+def make_logger(args, scenario, *, queue_size: int | None = None, name: str | None = None,
+                settings: dict | None = None):
     """A started `TubeLogger` for the `--rerun` options, or None when they are absent.
     Raises ConfigError for a malformed sink."""
     if not getattr(args, "rerun", None):
@@ -34,14 +37,16 @@ def make_logger(args, scenario, *, queue_size: int | None = None, name: str | No
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
     size = args.rerun_queue or queue_size or DEFAULT_QUEUE
+    if settings is None or "scenario" not in settings:
+        settings = {**(settings or {}), "scenario": scenario}
     return TubeLogger(scenario, sinks, queue_size=size, name=name,
-                      every=getattr(args, "rerun_every", 1) or 1)
+                      every=getattr(args, "rerun_every", 1) or 1, settings=settings)
 
 
-def report(logger) -> None:
+def report(logger, out=None) -> None:
+    """One line on what reached the rerun sinks (`out`: default standard output)."""
     if logger is not None:
-        print(f"  rerun: {logger.logged} cycles logged, {logger.dropped} dropped"
-              + (f", {logger.skipped} skipped (--rerun-every)" if logger.skipped else ""))
+        print(f"  rerun: {logger.outcome()}", file=out)
 
 
 def add_replay(sub) -> None:
@@ -71,7 +76,19 @@ def cmd_replay(args) -> int:
         from flightctl.service.config import load_service_config
 
         name = load_service_config(args.config).scenario
+    from pathlib import Path
+
+    from flightctl.viz.replay import log_provenance
+
+    if not Path(args.log).is_file():
+        raise ConfigError(f"{args.log}: no such file (the cycle log of `flightctl serve "
+                          "--log` or `log_path`)")
     scenario = load_scenario(name)
-    counts = replay(args.log, scenario, sinks)
+    try:
+        counts = replay(args.log, scenario, sinks, settings={
+            "replayed_log": str(Path(args.log).resolve()), "scenario": scenario,
+            "log_provenance": log_provenance(args.log)})
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
     print(f"replay {args.log}: {counts['cycles']} cycles ({scenario.name})")
     return 0

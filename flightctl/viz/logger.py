@@ -12,15 +12,23 @@ Sinks (``--rerun`` on the command line, several allowed)::
     spawn            start a local viewer (`rerun` on PATH) and stream to it over gRPC
     connect [URL]    stream to a running viewer; URL default rerun+http://127.0.0.1:9876/proxy
     save FILE.rrd    record to a file
+    serve-web [PORT] [BIND]   host the web viewer (default port 9090, gRPC on 9876) for a
+                     browser elsewhere, bound to 127.0.0.1 unless BIND says otherwise (0.0.0.0)
+
+`connect` first checks that something listens at the URL: a viewer that does not answer
+is left out with a warning, and its frames are not counted as logged.
 """
 
 from __future__ import annotations
 
 import collections
+import json
 import logging
+import socket
 import sys
 import threading
 import time
+import urllib.parse
 from dataclasses import dataclass
 
 import numpy as np
@@ -28,6 +36,9 @@ import numpy as np
 log = logging.getLogger("flightctl.viz")
 
 DEFAULT_URL = "rerun+http://127.0.0.1:9876/proxy"
+DEFAULT_WEB_PORT = 9090
+DEFAULT_GRPC_PORT = 9876
+PROBE_TIMEOUT_S = 1.0
 DEFAULT_QUEUE = 64
 FLUSH_TIMEOUT_S = 5.0
 """close(): wait at most this long for the sinks (a viewer that never answers)."""
@@ -77,8 +88,21 @@ class Frame:
         return out
 
 
-def parse_sinks(specs) -> list[tuple[str, str | None]]:
-    """`--rerun` values (lists of words) to [(kind, arg)]; raises ValueError."""
+def _port(text: str, words) -> int:
+    try:
+        port = int(text)
+    except ValueError:
+        port = -1
+    if not 0 <= port <= 65535:
+        raise ValueError(f"--rerun {' '.join(words)}: PORT: expected an integer in "
+                         f"[0, 65535], got {text!r}")
+    return port
+
+
+def parse_sinks(specs) -> list[tuple[str, object]]:
+    """`--rerun` values (lists of words) to [(kind, arg)]; raises ValueError.
+
+    serve-web's arg is (web port, bind address)."""
     out = []
     for spec in specs or []:
         words = [spec] if isinstance(spec, str) else list(spec)
@@ -89,32 +113,110 @@ def parse_sinks(specs) -> list[tuple[str, str | None]]:
             out.append(("connect", rest[0] if rest else DEFAULT_URL))
         elif kind == "save" and len(rest) == 1:
             out.append(("save", rest[0]))
+        elif kind == "serve-web" and len(rest) <= 2:
+            port = _port(rest[0], words) if rest else DEFAULT_WEB_PORT
+            out.append(("serve-web", (port, rest[1] if len(rest) > 1 else "127.0.0.1")))
         else:
-            raise ValueError(f"--rerun {' '.join(words)}: expected 'spawn', 'connect [URL]' "
-                             "or 'save FILE.rrd'")
+            raise ValueError(f"--rerun {' '.join(words)}: expected 'spawn', 'connect [URL]', "
+                             "'save FILE.rrd' or 'serve-web [PORT] [BIND]'")
     return out
 
 
+def viewer_answers(url: str, timeout_s: float = PROBE_TIMEOUT_S) -> bool:
+    """Whether something accepts TCP connections at a rerun gRPC URL's host and port."""
+    parsed = urllib.parse.urlsplit(url.replace("rerun+http", "http", 1)
+                                   .replace("rerun+https", "https", 1)
+                                   .replace("rerun://", "https://", 1))
+    host = parsed.hostname or "127.0.0.1"
+    port = parsed.port or (443 if parsed.scheme == "https" else DEFAULT_GRPC_PORT)
+    try:
+        with socket.create_connection((host, port), timeout=timeout_s):
+            return True
+    except OSError:
+        return False
+
+
+class Recording:
+    """A rerun RecordingStream with its sinks, and what became of them (`notes`)."""
+
+    def __init__(self, stream, notes: list[str], live_sinks: int, web_url: str | None):
+        self.stream = stream
+        self.notes = notes            # one line per sink left out or opened elsewhere
+        self.live_sinks = live_sinks  # sinks that receive the frames
+        self.web_url = web_url
+
+
 def open_recording(sinks, application_id: str = "flightctl", name: str | None = None,
-                   blueprint=None):
-    """A RecordingStream writing to every sink of `parse_sinks(...)` output."""
+                   blueprint=None, settings: dict | None = None, *, spawner=None,
+                   web_server=None):
+    """A RecordingStream writing to every sink of `parse_sinks(...)` output (returned as a
+    `Recording`, whose `.stream` is the RecordingStream).
+
+    `spawner` (default `rerun.spawn`) and `web_server` (default `rerun.serve_web_viewer`)
+    are parameters so that tests can check the calls without a display.
+    """
     import rerun as rr
 
+    spawner = spawner or rr.spawn
+    web_server = web_server or rr.serve_web_viewer
     rec = rr.RecordingStream(application_id, recording_id=name)
     targets: dict = {}                   # duplicate sinks are an error in rerun: keep one
+    notes: list[str] = []
+    web = None
     for kind, arg in sinks:
         if kind == "spawn":
             if "spawned" not in targets:
-                rr.spawn(connect=False)
+                # The recording must be passed: without it rerun checks the (absent) global
+                # recording, says "Rerun is disabled - spawn() call ignored" and starts nothing.
+                spawner(port=DEFAULT_GRPC_PORT, connect=False, recording=rec)
                 targets["spawned"] = None
             targets[("grpc", DEFAULT_URL)] = lambda: rr.GrpcSink(DEFAULT_URL)
         elif kind == "connect":
+            if ("grpc", arg) in targets:
+                continue
+            if not viewer_answers(arg):
+                notes.append(f"no viewer answers at {arg} (start `rerun` there first): "
+                             "not streaming to it")
+                log.warning("rerun: %s", notes[-1])
+                continue
             targets[("grpc", arg)] = lambda arg=arg: rr.GrpcSink(arg)
         elif kind == "save":
             targets[("file", arg)] = lambda arg=arg: rr.FileSink(arg)
-    rec.set_sinks(*[make() for make in targets.values() if make is not None],
-                  default_blueprint=blueprint)
-    return rec
+        elif kind == "serve-web" and web is None:
+            web = arg
+            targets[("grpc-server",)] = lambda bind=arg[1]: rr.GrpcServerSink(
+                bind_ip=bind, port=DEFAULT_GRPC_PORT)
+    made = [make() for make in targets.values() if make is not None]
+    rec.set_sinks(*made, default_blueprint=blueprint)
+    web_url = None
+    if web is not None:
+        port, bind = web
+        server = next(m for m in made if isinstance(m, rr.GrpcServerSink))
+        grpc_uri = server.uri
+        web_server(web_port=port, open_browser=False, connect_to=grpc_uri)
+        web_url = f"http://{bind}:{port}/?url={urllib.parse.quote(grpc_uri, safe='')}"
+        notes.append(f"web viewer at {web_url} (gRPC {grpc_uri})")
+        log.warning("rerun: %s", notes[-1])
+    if settings is not None:
+        _log_provenance(rec, settings)
+    return Recording(rec, notes, len(made), web_url)
+
+
+def _log_provenance(rec, settings: dict) -> None:
+    """The provenance record as a recording property and a static text entity."""
+    import rerun as rr
+
+    from flightctl.provenance import one_line, provenance
+
+    prov = provenance(settings)
+    deps = prov["dependencies"]
+    rec.send_property("flightctl", rr.AnyValues(
+        version=prov["flightctl"]["version"], commit=prov["flightctl"]["commit"] or "",
+        dependencies=", ".join(f"{k} {v}" for k, v in deps.items()),
+        command=prov["command"]))
+    rec.log("provenance", rr.TextDocument(f"{one_line(prov)}\n\n"
+                                          + json.dumps(prov, indent=1, default=str)),
+            static=True)
 
 
 class TubeLogger:
@@ -128,12 +230,19 @@ class TubeLogger:
 
     def __init__(self, scenario, sinks=None, *, recording=None, queue_size: int = DEFAULT_QUEUE,
                  name: str | None = None, path_points: int = 2000, start: bool = True,
-                 switch_interval_s: float | None = 0.0005, every: int = 1):
+                 switch_interval_s: float | None = 0.0005, every: int = 1,
+                 settings: dict | None = None, spawner=None):
         from flightctl.viz import layout
 
+        self.notes: list[str] = []
+        self.live_sinks = 1
         if recording is None:
             parsed = sinks if sinks and isinstance(sinks[0], tuple) else parse_sinks(sinks)
-            recording = open_recording(parsed, name=name, blueprint=layout.blueprint(scenario))
+            opened = open_recording(parsed, name=name, blueprint=layout.blueprint(scenario),
+                                    settings=settings, spawner=spawner)
+            recording, self.notes, self.live_sinks = (opened.stream, opened.notes,
+                                                      opened.live_sinks)
+        self.flush_failed = False
         self.rec = recording
         self.scenario = scenario
         self.queue_size = int(queue_size)
@@ -229,13 +338,24 @@ class TubeLogger:
             self._old_switch = None
         try:
             self.rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
-        except Exception as exc:                # e.g. a viewer that never answered
+        except Exception as exc:                # e.g. a viewer that went away
+            self.flush_failed = True
             log.warning("rerun: flush incomplete: %s", exc)
         finally:
             self.rec.disconnect()
         if self.dropped:
             log.warning("rerun: %d of %d cycles dropped (logging thread behind)",
                         self.dropped, self.dropped + self.enqueued)
+
+    def outcome(self) -> str:
+        """What reached the sinks, in one line (no frame counted as logged without a sink)."""
+        if self.live_sinks == 0:
+            return "nothing logged: " + "; ".join(self.notes)
+        text = (f"{self.logged} cycles logged, {self.dropped} dropped"
+                + (f", {self.skipped} skipped (--rerun-every)" if self.skipped else ""))
+        if self.flush_failed:
+            text += "; delivery to a sink incomplete (see the warning above)"
+        return "; ".join([text, *self.notes])
 
     def __enter__(self) -> TubeLogger:
         return self

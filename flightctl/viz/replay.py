@@ -65,6 +65,17 @@ def frame_from_record(rec: dict) -> Frame | None:
         command_rad_s=_arr(rec, "command_rad_s"), rho_u_max=rec.get("rho_u_max"))
 
 
+def log_provenance(path: str | Path) -> dict | None:
+    """The provenance header (first line) of a cycle log written by `flightctl serve`."""
+    with open(path) as fh:
+        first = fh.readline()
+    try:
+        rec = json.loads(first)
+    except json.JSONDecodeError:
+        return None
+    return rec.get("provenance") if isinstance(rec, dict) else None
+
+
 def read_frames(path: str | Path):
     """Yield (line number, Frame) for the flown cycles of a JSON-lines log."""
     with open(path) as fh:
@@ -81,13 +92,14 @@ def read_frames(path: str | Path):
                 yield n, frame
 
 
-def replay(path: str | Path, scenario, sinks, name: str | None = None) -> dict:
+def replay(path: str | Path, scenario, sinks, name: str | None = None,
+           settings: dict | None = None) -> dict:
     """Write the log at `path` to the sinks; returns counts. Not real time: no queue."""
     from flightctl.viz import layout
     from flightctl.viz.logger import open_recording, parse_sinks
 
     rec = open_recording(parse_sinks(sinks), name=name or Path(path).stem,
-                         blueprint=layout.blueprint(scenario))
+                         blueprint=layout.blueprint(scenario), settings=settings).stream
     layout.log_static(rec, scenario)
     writer = layout.FrameWriter(rec, scenario)
     cycles = 0
