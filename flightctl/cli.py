@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import functools
+import os
 import sys
 
 from flightctl import __version__
@@ -16,6 +17,7 @@ from flightctl.cli_common import (
     write_json,
 )
 from flightctl.config import ConfigError
+from flightctl.config_cli import add_config
 from flightctl.controllers import CONTROLLER_KINDS
 from flightctl.viz.cli import add_replay, add_rerun_option
 
@@ -266,6 +268,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_sitl(sub)
     add_replay(sub)
     _add_campaign(sub)
+    add_config(sub)
     for name, subparser in sub.choices.items():  # every subcommand, also ones added later
         add_common_options(subparser)
         if not subparser.description:
@@ -285,6 +288,9 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt as exc:
         print(f"flightctl {args.command}: {str(exc) or 'interrupted'}", file=sys.stderr)
         return INTERRUPTED_EXIT
+    except BrokenPipeError:  # `flightctl config list | head`: the reader left, not an error
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
 
 
 if __name__ == "__main__":

@@ -8,6 +8,7 @@ names the file, the key and what was expected.
 from __future__ import annotations
 
 import dataclasses
+import importlib.resources
 import math
 import types
 import typing
@@ -17,7 +18,39 @@ from typing import Any
 
 import yaml
 
-CONFIG_DIR = Path(__file__).resolve().parent.parent / "config"
+CONFIG_FOLDERS = ("vehicles", "controllers", "scenarios")
+"""Sub-folders of the built-in configuration; service configs sit at its top level."""
+
+
+def builtin_config_dir() -> Path:
+    """The built-in configuration: `config/` of the source checkout this code runs from
+    (editable install, PYTHONPATH), else `flightctl/_config` of the installed wheel, which
+    setup.py builds from that same folder (one copy, no drift)."""
+    checkout = Path(__file__).resolve().parent.parent / "config"
+    if (checkout / "scenarios").is_dir() and (checkout.parent / "pyproject.toml").is_file():
+        return checkout
+    return Path(str(importlib.resources.files("flightctl") / "_config"))
+
+
+CONFIG_DIR = builtin_config_dir()
+
+
+def builtin_names(folder: str = "") -> list[str]:
+    """Names of the built-in files of `folder` ("" for the service configs) that exist."""
+    return sorted(p.stem for p in (CONFIG_DIR / folder).glob("*.yaml"))
+
+
+def builtin_path(text: str | Path, folder: str = "") -> Path | None:
+    """The built-in file that `text` names ("iris_sim", "config/vehicles/iris_sim.yaml"), or
+    None. A `config/...` path means the built-in configuration from any folder."""
+    text = str(text)
+    rel = Path(text[len("config/"):]) if text.startswith("config/") else None
+    if rel is None and not text.endswith((".yaml", ".yml")) and "/" not in text:
+        rel = Path(folder) / f"{text}.yaml"
+    if rel is None:
+        return None
+    path = CONFIG_DIR / rel
+    return path if path.is_file() else None
 
 
 class ConfigError(ValueError):
@@ -140,7 +173,8 @@ def resolve(name_or_path: str | Path, folder: str) -> Path:
     """A config name (`iris_sim`) resolves to `config/<folder>/<name>.yaml`; a path is a path."""
     text = str(name_or_path)
     if text.endswith((".yaml", ".yml")) or "/" in text:
-        return Path(text).expanduser().resolve()
+        path = Path(text).expanduser()
+        return (path if path.exists() else builtin_path(text) or path).resolve()
     return CONFIG_DIR / folder / f"{text}.yaml"
 
 

@@ -18,6 +18,8 @@ from flightctl.config import (
     ConfigError,
     ControllerConfig,
     VehicleConfig,
+    builtin_names,
+    builtin_path,
     from_mapping,
     load_controller,
     load_vehicle,
@@ -120,10 +122,6 @@ class Scenario:
         return pos, vel, quat
 
 
-BUILTIN_SCENARIOS = ("track-A", "track-A-yaw", "track-B", "track-B-yaw", "aperture",
-                     "aperture-dive")
-
-
 def _config_ref(value: str, base: Path) -> str:
     """`value` as a config name, or as a path relative to the scenario file's folder."""
     if value.endswith((".yaml", ".yml")) or "/" in value:
@@ -136,11 +134,13 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     """Load a built-in scenario by name or any scenario YAML file by path."""
     text = str(name_or_path)
     path = Path(text).expanduser()
+    if not path.exists():
+        path = builtin_path(text, "scenarios") or path
     if not (text.endswith((".yaml", ".yml")) or path.exists()):
         path = CONFIG_DIR / "scenarios" / f"{text}.yaml"
-        if not path.exists():
+        if not path.exists():  # only names that load: the files that are there
             raise ConfigError(f"unknown scenario '{text}' (built in: "
-                              f"{', '.join(BUILTIN_SCENARIOS)}; or give a YAML path)")
+                              f"{', '.join(builtin_names('scenarios'))}; or give a YAML path)")
     path = path.resolve()
     where = f"{path}: "
     raw = from_mapping(ScenarioFile, load_yaml(path), where)

@@ -9,7 +9,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from flightctl.config import CONFIG_DIR, ConfigError, from_mapping, load_yaml, spec
+from flightctl.config import (
+    CONFIG_DIR,
+    ConfigError,
+    builtin_path,
+    from_mapping,
+    load_yaml,
+    spec,
+)
 from flightctl.controllers import CONTROLLER_KINDS
 
 DEFAULT_CONFIG = CONFIG_DIR / "flightctl.yaml"
@@ -99,8 +106,8 @@ def load_service_config(path: str | Path = DEFAULT_CONFIG, **overrides) -> Servi
     """Read and validate a service YAML; `overrides` ("rate_hz", "link.device", ...) replace
     keys before validation, so they get the same checks and messages."""
     path = Path(path)
-    if not path.is_absolute() and not path.exists() and (CONFIG_DIR.parent / path).exists():
-        path = CONFIG_DIR.parent / path  # `config/...` means the project's, from any folder
+    if not path.exists():  # `config/flightctl.yaml` or `flightctl_experiment`: built in
+        path = builtin_path(path) or path
     data = load_yaml(path)
     for dotted, value in overrides.items():
         if value is None:
