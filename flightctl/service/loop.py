@@ -34,6 +34,7 @@ import numpy as np
 from flightctl import load_scenario, make_controller
 from flightctl.controllers import Controller
 from flightctl.model import hover_state
+from flightctl.provenance import provenance
 from flightctl.rotors import NonFiniteCommand, RotorUnits
 from flightctl.scenario import Scenario
 from flightctl.service import rt
@@ -390,7 +391,8 @@ def build_service(cfg: ServiceConfig, *, arm: bool = False, lockstep: bool = Fal
     output = CommandOutput(RotorUnits.of(vehicle),
                            ActuatorOutput(tuple(lc.rotor_order), lc.actuator_message,
                                           lc.vehicle_system_id, lc.vehicle_component_id))
-    all_sinks = ([CycleLogSink(cfg.log_path)] if cfg.log_path else []) + list(sinks)
+    log_header = provenance({"service": cfg, "scenario": controller.scenario})
+    all_sinks = ([CycleLogSink(cfg.log_path, log_header)] if cfg.log_path else []) + list(sinks)
     parts = ServiceParts(controller=controller, link=link, tracker=tracker,
                          failsafe=failsafe, output=output, clock=clock, sinks=all_sinks,
                          notifier=Notifier(), gc=rt.GcPolicy(cfg.realtime.gc_freeze),

@@ -11,10 +11,13 @@ from flightctl.service.stats import CycleRecord
 
 
 class CycleLogSink:
-    """Per-cycle JSON lines at `path`, a summary line on each report."""
+    """Per-cycle JSON lines at `path`, a summary line on each report. The first line is
+    `{"provenance": header}` when a header is given (what wrote this log; replay skips it)."""
 
-    def __init__(self, path: str):
+    def __init__(self, path: str, header: dict | None = None):
         self._fh = open(path, "w")
+        if header is not None:
+            self._fh.write(json.dumps({"provenance": header}, default=str) + "\n")
 
     def cycle(self, rec: CycleRecord, x, u_model, controller) -> None:
         self._fh.write(rec.to_json() + "\n")
