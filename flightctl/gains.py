@@ -187,8 +187,8 @@ class DareKernel:
     def __init__(self, chunk_steps: int = DARE_CHUNK_STEPS):
         self.chunk_steps = chunk_steps
         self.call = codegen.BufferedCall(
-            codegen.compile_functions([_dare_function(chunk_steps)],
-                                      f"dare_{chunk_steps}")["dare_steps"])
+            codegen.compile_functions([_dare_function(chunk_steps)], f"dare_{chunk_steps}",
+                                      "the infinite-horizon cost-to-go (DARE)")["dare_steps"])
         self.P0, self.q, self.A, self.B, self.Q, self.R = self.call.inputs  # col-major
         self.P, self._change = self.call.outputs
         self.warm = False
@@ -242,14 +242,18 @@ def _riccati_function(horizon: int, receding: bool = False) -> ca.Function:
     with `receding`, also the `receding_gains` of every stage against P_1."""
     loop = _riccati_step().mapaccum("riccati", horizon)
     if not receding:
-        return codegen.compile_functions([loop], f"riccati_N{horizon}")["riccati"]
+        return codegen.compile_functions([loop], f"riccati_N{horizon}",
+                                         f"the Riccati gain recursion for N = {horizon}"
+                                         )["riccati"]
     args = loop.mx_in()
     P_seq, K = loop(*args)
     P_1 = P_seq[:, (horizon - 2) * NX:(horizon - 1) * NX]
     _, A, B, _, R = args
     one_step = _one_step_gain().map("receding", "serial", horizon, [0], [])
     f = ca.Function("riccati_receding", args, [P_seq, K, one_step(P_1, A, B, R)])
-    return codegen.compile_functions([f], f"riccati_receding_N{horizon}")["riccati_receding"]
+    return codegen.compile_functions([f], f"riccati_receding_N{horizon}",
+                                     f"the Riccati and receding gains for N = {horizon}"
+                                     )["riccati_receding"]
 
 
 def _one_step_gain() -> ca.Function:
