@@ -32,6 +32,8 @@ def _add_sim(sub) -> None:
     p.add_argument("--dp-at", type=float, default=0.0, metavar="SECONDS",
                    help="apply --dp from this flight time on (default 0)")
     p.add_argument("--horizon", type=int, help="override the OCP horizon N")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="controller setting, e.g. tube_gains=infinite-tail (repeatable)")
     add_json_option(p, "the run record (with its provenance)")
     p.add_argument("--log-tubes", action="store_true",
                    help="with --json: add rho_u and u_pred (K, N, 4) per cycle")
@@ -60,7 +62,12 @@ def _add_bench(sub) -> None:
 
 
 def _overrides(args) -> dict:
-    return {"horizon": args.horizon} if getattr(args, "horizon", None) else {}
+    from flightctl.campaign.command import parse_sets
+
+    out = parse_sets(getattr(args, "set", None))
+    if getattr(args, "horizon", None):
+        out["horizon"] = args.horizon
+    return out
 
 
 def _cmd_sim(args) -> int:

@@ -63,3 +63,17 @@ def test_input_tubes_cover_monte_carlo_deviations():
     r = measure_coverage(sc, "st-mpc", AT_S, samples=50, nominal_rmse=False)
     print("\n" + format_coverage(r))
     _check(r, MIN_STAGE)
+
+
+def test_coverage_command_rejects_bad_input_with_one_line(capsys):
+    from flightctl.cli import main
+
+    assert main(["coverage", "--scenario", "track-A", "--at", "11.9", "--samples", "1"]) == 2
+    err = capsys.readouterr().err
+    assert "--at" in err and "allowed" in err
+    assert main(["coverage", "--scenario", "track-A", "--at", "2", "--samples", "0"]) == 2
+    assert main(["coverage", "--scenario", "track-A", "--at", "2",
+                 "--set", "tube_gains=forever"]) == 2
+    assert "tube_gains" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["coverage", "--scenario", "track-A", "--at", "2", "--controller", "mpc"])
