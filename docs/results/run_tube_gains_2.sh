@@ -22,6 +22,9 @@ done
 [ -f docs/results/ocp_dare_terminal.jsonl ] || \
   $PY docs/results/ocp_dare_terminal.py > docs/results/ocp_dare_terminal.jsonl.tmp && \
   mv docs/results/ocp_dare_terminal.jsonl.tmp docs/results/ocp_dare_terminal.jsonl
+[ -f docs/results/receding_variants.jsonl ] || \
+  $PY docs/results/receding_variants.py > docs/results/receding_variants.jsonl.tmp && \
+  mv docs/results/receding_variants.jsonl.tmp docs/results/receding_variants.jsonl
 for TG in infinite-tail receding; do
   for N in 25 35; do
     for QV in 0.02 0.05; do
