@@ -277,7 +277,8 @@ class ControllerConfig:
                                                   "Delta p_max of (gx, gy, gz, m_p)", length=4)
     gains: str = spec(choices=("riccati", "kkt-lu"), default="riccati",
                       doc="route to the MPC gains")
-    tube_gains: str = spec(choices=("paper", "infinite-tail", "receding"), default="paper",
+    tube_gains: str = spec(choices=("paper", "infinite-tail", "receding"),
+                           default="infinite-tail",
                            doc="gains the tubes are propagated with: the paper's F~_{k+i|k+i} "
                                "(31); the same with the infinite-horizon cost-to-go of the "
                                "last stage as terminal cost of the gain problem; or a "

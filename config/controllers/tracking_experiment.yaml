@@ -12,4 +12,5 @@ terminal_weight_factor: 1.0
 prox_regularisation: 0.01
 param_deviation_max: [0.03, 0.03, 0.02, 0.05]
 gains: riccati
+tube_gains: infinite-tail   # paper | infinite-tail | receding (README, issue 14)
 tube_cap_fraction: 0.75

@@ -87,7 +87,7 @@ def main() -> None:
         for name in ("track-A", "track-A-yaw", "track-B", "track-B-yaw"):
             sc = load_scenario(name)
             for kind in ("mpc", "st-mpc"):
-                nominal, run, d = deviation(sc, kind, {})
+                nominal, run, d = deviation(sc, kind, {"tube_gains": "paper"})
                 print(json.dumps({"terminal": terminal, "scenario": name, "controller": kind,
                                   "rmse_nominal_m": nominal.rmse_to_reference_m,
                                   "example_mean_dev_m": float(d.mean()),
@@ -97,14 +97,15 @@ def main() -> None:
                       flush=True)
         sc = load_scenario("aperture")
         for kind in ("mpc", "st-mpc"):
-            ov = {"horizon": 25, "weights.velocity": 0.05}
+            ov = {"horizon": 25, "weights.velocity": 0.05, "tube_gains": "paper"}
             nominal, run, d = deviation(sc, kind, ov)
             print(json.dumps({"terminal": terminal, "scenario": "aperture-N25-Qv0.05",
                               "controller": kind, "nominal_success": nominal.success,
                               "nominal_t_pass": nominal.t_pass,
                               "example_success": run.success,
                               "example_failure": run.failure_reason}), flush=True)
-        r = measure_coverage(load_scenario("track-B"), "st-mpc", 4.0, args.samples)
+        r = measure_coverage(load_scenario("track-B"), "st-mpc", 4.0, args.samples,
+                             tube_gains="paper")
         print(json.dumps({"terminal": terminal, "coverage": "track-B t=4", "samples":
                           r.samples, "whole": r.overall, "head": r.head, "tail": r.tail,
                           "stage_last": float(r.per_stage[-1]),
