@@ -161,7 +161,8 @@ def _add_sitl(sub) -> None:
                    help="odometry noise std: m, m/s, quaternion components, rad/s")
     p.add_argument("--latency-ms", type=float, default=0.0)
     p.add_argument("--fault", action="append", default=[], metavar="KIND:AT:DUR[:VALUE]",
-                   help="stop|delay|nan|corrupt from flight time AT for DUR s (delay: VALUE ms)")
+                   help="stop|freeze|attitude-stop|blackout|delay|nan|corrupt from flight time AT "
+                        "for DUR s (delay: VALUE ms)")
     p.add_argument("--velocity-frame", choices=("body", "local"), default="body")
     p.add_argument("--send-arm", action="store_true",
                    help="arm the service with MAV_CMD_COMPONENT_ARM_DISARM")
@@ -174,6 +175,22 @@ def _add_sitl(sub) -> None:
                    help="also start `flightctl serve` on loopback, armed")
     p.add_argument("--serve-config", default="config/flightctl.yaml")
     p.add_argument("--serve-log", metavar="OUT", help="with --with-serve: its cycle log")
+    p.add_argument("--serve-controller", choices=CONTROLLER_KINDS,
+                   help="with --with-serve: the service's controller (default: its config)")
+    p.add_argument("--kill-serve-at", type=float, metavar="T",
+                   help="with --with-serve: SIGKILL the service at flight time T s")
+    p.add_argument("--json", metavar="OUT", help="outcome judged from the plant's true state")
+    p.add_argument("--command-timeout", type=float, default=0.1, metavar="S",
+                   help="command-loss failsafe after S s without a valid armed command")
+    p.add_argument("--imu-noise", nargs=2, type=float, metavar=("ATT_DEG", "GYRO_RAD_S"),
+                   help="autopilot IMU noise std (default 0.29 deg, 0.02 rad/s)")
+    p.add_argument("--imu-bias", nargs=2, type=float, metavar=("ATT_DEG", "GYRO_RAD_S"),
+                   help="IMU bias, random direction (default 0.52 deg, 0.01 rad/s)")
+    p.add_argument("--baro-noise", nargs=2, type=float, metavar=("ALT_M", "CLIMB_M_S"),
+                   help="barometer height/climb noise std (default 0.1 m, 0.05 m/s)")
+    p.add_argument("--baro-bias", nargs=1, type=float, metavar="ALT_M",
+                   help="barometer height bias, random sign (default 0.2 m)")
+    p.add_argument("--seed", type=int, default=0, help="noise and bias seed")
     add_rerun_option(p)  # forwarded to the service started by --with-serve
     p.set_defaults(func=_cmd_sitl)
 

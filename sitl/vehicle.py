@@ -2,7 +2,26 @@
 
 The plant (`sitl.plant.Plant`, true parameters p_c + dp) receives HIL_ACTUATOR_CONTROLS (or
 SET_ACTUATOR_CONTROL_TARGET), decoded with the same rotor speed mapping as the service,
-and sends ODOMETRY (LOCAL_NED / BODY_FRD) and a 1 Hz HEARTBEAT.
+and sends, as an autopilot with an external estimate does: ODOMETRY (LOCAL_NED / BODY_FRD,
+the external estimate: motion capture or VIO, `--noise`), ATTITUDE_QUATERNION (its IMU
+attitude and rates, at the odometry rate) and VFR_HUD (barometric height and climb rate,
+50 Hz), each with its own noise and bias (`ImuBaroNoise`), and a HEARTBEAT (1 Hz and on
+every mode change).
+
+Command-loss failsafe (`VehicleMode`), as PX4's offboard loss or ArduPilot's GCS/companion
+failsafe set to land: OFFBOARD follows the commands; when no valid armed actuator command
+has arrived for `command_timeout_s` (0.1 s), or the onboard computer asks for it with
+MAV_CMD_NAV_LAND, the vehicle enters FAILSAFE: it flies `LevelRegulator` (the same
+level-and-descend regulator as the service) on its own IMU attitude and barometric climb
+rate, levels and descends at `failsafe_descent_m_s`, says so (HEARTBEAT system_status
+CRITICAL, STATUSTEXT) and disarms on touchdown (LANDED). Commands back within the timeout
+are simply followed; after FAILSAFE only an explicit re-arm (COMPONENT_ARM_DISARM to the
+vehicle) returns to OFFBOARD. Without a position fix it drifts, as a real one does.
+
+The outcome is judged from the plant's true state (`FlightOutcome`, `--json OUT`): a
+touchdown with tilt <= 20 deg and vertical and horizontal speed <= 1 m/s is `landed`, any
+other ground contact `crashed`; a flight that reaches its duration in the air and in
+nominal control is `completed`; one still airborne `FAILSAFE_GRACE_S` after it is `timeout`.
 
 Before the first armed command the vehicle is held at the scenario's start pose (on a
 stand): the plant does not move and its time does not count as flight time.
@@ -13,22 +32,29 @@ control period per received command and then sends the new state at once, so a t
 flight reproduces the in-process `flightctl sim` sample for sample.
 
 Faults (`--fault KIND:AT:DURATION[:VALUE]`, times in flight seconds since arming):
-stop (no odometry), delay (odometry VALUE ms late), nan (NaN position), corrupt (one
-payload byte flipped, so the CRC fails).
+stop (no odometry; everything else flows: mocap/VIO loss), freeze (odometry with advancing
+time but the values of the fault's start: a stuck estimator), attitude-stop (no odometry
+and no ATTITUDE_QUATERNION), blackout (no traffic either way: radio or cable loss), delay
+(odometry VALUE ms late), nan (NaN position), corrupt (one payload byte flipped, so the CRC
+fails). With `--with-serve`, `--kill-serve-at T` sends SIGKILL to the service at flight
+time T.
 """
 
 from __future__ import annotations
 
+import enum
 import json
 import logging
 import math
+import os
 import select
 import signal
 import subprocess
 import sys
 import time
 from collections import deque
-from dataclasses import dataclass, field
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
@@ -36,22 +62,107 @@ from flightctl import load_scenario
 from flightctl.config import ConfigError
 from flightctl.model import hover_state
 from flightctl.scenario import Scenario
+from flightctl.service.degraded import DeadReckoning, LevelRegulator, RegulatorInput, tilt_rad
+from flightctl.service.failsafe import parse_announcement
+from hw_interface import frames
 from hw_interface._mavlink import mavlink
 from hw_interface.actuators import CommandRejected, decode_actuator_command
+from hw_interface.autopilot import (
+    encode_attitude_quaternion,
+    encode_statustext,
+    encode_vfr_hud,
+    statustext_of,
+)
 from hw_interface.link import MavlinkLink
 from hw_interface.odometry import encode_odometry
-from sitl.plant import Plant
+from sitl.plant import Plant, PlantEvent
 
 log = logging.getLogger("flightctl.sitl")
 
-FAULT_KINDS = ("stop", "delay", "nan", "corrupt")
+
+class FaultKind(enum.Enum):
+    STOP = "stop"
+    FREEZE = "freeze"
+    ATTITUDE_STOP = "attitude-stop"
+    BLACKOUT = "blackout"
+    DELAY = "delay"
+    NAN = "nan"
+    CORRUPT = "corrupt"
+
+
+FAULT_KINDS = tuple(k.value for k in FaultKind)
+NO_ODOMETRY = {FaultKind.STOP, FaultKind.ATTITUDE_STOP, FaultKind.BLACKOUT}
+AIDING_LOSS = {FaultKind.STOP, FaultKind.FREEZE, FaultKind.ATTITUDE_STOP, FaultKind.BLACKOUT}
+"""Faults that take the external estimate away from the autopilot's own EKF as well."""
+EKF_VELOCITY_NOISE_M_S = 0.03
+EKF_DEAD_RECKONING_S = 1.0
+"""The autopilot's EKF velocity: truth + noise while aided, dead-reckoned for 1 s after."""
+STREAM_COMMANDS = 5
+ARMING_COMMAND_TIMEOUT_S = 1.0
+"""Until 5 armed commands have come (the stream is established, as PX4 wants a setpoint
+stream before offboard), the command timeout is 1 s (PX4's COM_OF_LOSS_T default): the
+service's arming cycle initialises its controller and may take a few hundred ms."""
+KILL = "kill"
+"""Fault-window name of `--kill-serve-at`."""
+
 LOCKSTEP_IDLE_S = 0.2
-"""Lockstep, before arming: resend the (held) state if no command came for this long."""
+"""Lockstep: with no command for this long, the vehicle steps on its own (before arming
+held on the stand; armed, its command-loss failsafe runs)."""
+
+HEIGHT_SOURCE_DIVIDER = 4
+"""VFR_HUD goes out every 4th plant step (50 Hz at the 200 Hz odometry rate)."""
+
+LANDED_MAX_TILT_DEG = 20.0
+LANDED_MAX_SPEED_M_S = 1.0
+"""Touchdown limits of a `landed` outcome (vertical and horizontal speed each)."""
+
+FAILSAFE_GRACE_S = 15.0
+"""After the scenario's duration a vehicle still in a failsafe gets this long to land."""
+
+
+class VehicleMode(enum.Enum):
+    STAND = "stand"          # never armed: held at the start pose
+    OFFBOARD = "offboard"    # following the onboard computer's commands
+    FAILSAFE = "failsafe"    # own attitude-stabilised descent
+    LANDED = "landed"        # touched down, disarmed
+
+    @property
+    def system_status(self) -> int:
+        return {VehicleMode.STAND: mavlink.MAV_STATE_STANDBY,
+                VehicleMode.OFFBOARD: mavlink.MAV_STATE_ACTIVE,
+                VehicleMode.FAILSAFE: mavlink.MAV_STATE_CRITICAL,
+                VehicleMode.LANDED: mavlink.MAV_STATE_STANDBY}[self]
+
+
+class Outcome(enum.Enum):
+    COMPLETED = "completed"
+    LANDED = "landed"
+    CRASHED = "crashed"
+    TIMEOUT = "timeout"
+
+
+@dataclass(frozen=True)
+class ImuBaroNoise:
+    """Noise (std per sample) and bias (constant per flight, random direction) of the
+    autopilot's own sensors; defaults typical of a small autopilot's IMU and barometer."""
+
+    attitude_noise_rad: float = 0.005
+    attitude_bias_rad: float = 0.009
+    gyro_noise_rad_s: float = 0.02
+    gyro_bias_rad_s: float = 0.01
+    height_noise_m: float = 0.1
+    height_bias_m: float = 0.2
+    climb_noise_m_s: float = 0.05
+
+    def __post_init__(self) -> None:
+        for name, value in asdict(self).items():
+            if not (math.isfinite(value) and 0.0 <= value <= 10.0):
+                raise ConfigError(f"{name}: expected a number in [0, 10], got {value}")
 
 
 @dataclass(frozen=True)
 class Fault:
-    kind: str
+    kind: FaultKind
     at_s: float
     duration_s: float
     value: float = 0.0
@@ -66,12 +177,27 @@ class Fault:
             nums = [float(p) for p in parts[1:]]
         except ValueError:
             raise ValueError(f"--fault {text!r}: AT, DURATION, VALUE must be numbers") from None
-        if nums[0] < 0 or nums[1] <= 0:
+        if not all(math.isfinite(n) for n in nums) or nums[0] < 0 or nums[1] <= 0:
             raise ValueError(f"--fault {text!r}: need AT >= 0 and DURATION > 0 (s)")
-        return cls(parts[0], nums[0], nums[1], nums[2] if len(nums) == 4 else 0.0)
+        return cls(FaultKind(parts[0]), nums[0], nums[1], nums[2] if len(nums) == 4 else 0.0)
 
     def active(self, flight_t_s: float | None) -> bool:
         return flight_t_s is not None and self.at_s <= flight_t_s < self.at_s + self.duration_s
+
+
+@dataclass
+class Touchdown:
+    t_s: float
+    vertical_speed_m_s: float
+    horizontal_speed_m_s: float
+    tilt_deg: float
+    mode: str
+
+    @property
+    def upright(self) -> bool:
+        return (self.tilt_deg <= LANDED_MAX_TILT_DEG
+                and self.vertical_speed_m_s <= LANDED_MAX_SPEED_M_S
+                and self.horizontal_speed_m_s <= LANDED_MAX_SPEED_M_S)
 
 
 @dataclass
@@ -90,6 +216,22 @@ class VehicleSummary:
     peer_heartbeat_seen: bool = False
     link_dropped: dict = field(default_factory=dict)
     fault_windows: list = field(default_factory=list)
+    outcome: str | None = None
+    touchdown: dict | None = None
+    max_tilt_deg_after_fault: float | None = None
+    vehicle_modes: list = field(default_factory=list)
+    service_modes: list = field(default_factory=list)
+    reaction_ms: float | None = None
+    reacted_by: str | None = None
+    vehicle_reaction_ms: float | None = None
+
+
+def small_rotation(theta: np.ndarray) -> np.ndarray:
+    """Unit quaternion of the rotation vector theta (rad)."""
+    angle = float(np.linalg.norm(theta))
+    if angle < 1e-12:
+        return np.array([1.0, 0.0, 0.0, 0.0])
+    return np.concatenate([[math.cos(angle / 2)], math.sin(angle / 2) * theta / angle])
 
 
 class SimulatedVehicle:
@@ -100,7 +242,10 @@ class SimulatedVehicle:
                  faults: tuple[Fault, ...] = (), system_id: int = 1, component_id: int = 1,
                  velocity_frame: str = "body", rotor_order=(0, 1, 2, 3),
                  log_path: str | None = None, send_arm: bool = False,
-                 service_component_id: int = 191, signing=None, seed: int = 0):
+                 service_component_id: int = 191, signing=None, seed: int = 0,
+                 sensors: ImuBaroNoise = ImuBaroNoise(), command_timeout_s: float = 0.1,
+                 failsafe_descent_m_s: float = 0.5,
+                 kill_serve: tuple[float, Callable[[], None]] | None = None):
         self.scenario = scenario
         v = scenario.vehicle
         self.vehicle = v
@@ -119,6 +264,22 @@ class SimulatedVehicle:
         self.send_arm = send_arm
         self.service_component_id = service_component_id
         self.rng = np.random.default_rng(seed)
+        self.sensors = sensors
+        self._attitude_bias = self._random_direction(sensors.attitude_bias_rad)
+        self._gyro_bias = self._random_direction(sensors.gyro_bias_rad_s)
+        self._height_bias = sensors.height_bias_m * (1 if self.rng.random() < 0.5 else -1)
+        if not 0.01 <= command_timeout_s <= 10.0:
+            raise ConfigError(f"command_timeout_s: expected a number in [0.01, 10] (s), "
+                              f"got {command_timeout_s}")
+        if not 0.1 <= failsafe_descent_m_s <= 3.0:
+            raise ConfigError(f"failsafe_descent_m_s: expected a number in [0.1, 3] (m/s), "
+                              f"got {failsafe_descent_m_s}")
+        self.command_timeout_s = command_timeout_s
+        self.failsafe_descent_m_s = failsafe_descent_m_s
+        self.regulator = LevelRegulator(v, self.step_s)
+        self.ekf_velocity = DeadReckoning(v, EKF_DEAD_RECKONING_S)
+        self.kill_serve = kill_serve
+        self.mode = VehicleMode.STAND
         self.u = np.zeros(4)               # model units
         self.armed = False
         self.armed_once = False
@@ -129,9 +290,24 @@ class SimulatedVehicle:
         self._log = open(log_path, "w") if log_path else None
         self._running = True
         self._fault_state: dict[str, bool] = {}
+        self._active: set[FaultKind] = set()
+        self._frozen_x: np.ndarray | None = None
         self._samples_t: list[float] = []
         self._samples_r: list[np.ndarray] = []
         self._last_arm_request = -math.inf
+        self._last_command_t: float | None = None      # flight time of the last valid one
+        self._last_command_wall = -math.inf
+        self._last_odometry_wall = -math.inf
+        self._fault_onset_wall: float | None = None     # last valid odometry before it
+        self._fault_onset_t: float | None = None
+        self._service_failsafe_wall: float | None = None  # its STATUSTEXT, then a command
+        self._service_mode: str | None = None
+        self._killed = False
+        self._hb_last = -math.inf
+
+    def _random_direction(self, magnitude: float) -> np.ndarray:
+        d = self.rng.normal(size=3)
+        return magnitude * d / np.linalg.norm(d)
 
     # -- time ----------------------------------------------------------------------------
     def flight_t(self) -> float | None:
@@ -140,12 +316,60 @@ class SimulatedVehicle:
     def stop(self) -> None:
         self._running = False
 
+    # -- modes ---------------------------------------------------------------------------
+    def _set_mode(self, mode: VehicleMode, why: str) -> None:
+        if mode is self.mode:
+            return
+        ft = self.flight_t()
+        log.warning("vehicle %s -> %s at flight t=%.3f s (%s)", self.mode.value, mode.value,
+                    ft or 0.0, why)
+        self.summary.vehicle_modes.append({"t": ft, "wall": time.monotonic(),
+                                           "from": self.mode.value, "to": mode.value,
+                                           "why": why})
+        self.mode = mode
+        if mode is VehicleMode.FAILSAFE:
+            self.armed = True
+            self.ekf_velocity.hold_here()
+            if self._last_command_wall > -math.inf:
+                self.summary.vehicle_reaction_ms = (time.monotonic()
+                                                    - self._last_command_wall) * 1e3
+            self._note_reaction("vehicle")
+        if mode is VehicleMode.LANDED:
+            self.armed = False
+            self.u = np.zeros(4)
+        if not self._blackout():
+            self._send_heartbeat(time.monotonic())
+            self.link.send(encode_statustext(self.link.mav, f"vehicle {mode.value}: {why}"))
+
+    def _note_reaction(self, by: str) -> None:
+        """First failsafe command after the first fault, measured from the last valid
+        odometry the vehicle sent before it (loopback: what the service last received)."""
+        if self.summary.reaction_ms is not None or self._fault_onset_wall is None:
+            return
+        self.summary.reaction_ms = (time.monotonic() - self._fault_onset_wall) * 1e3
+        self.summary.reacted_by = by
+
+    def _check_command_timeout(self) -> None:
+        ft = self.flight_t()
+        timeout = (self.command_timeout_s if self.summary.armed_commands >= STREAM_COMMANDS
+                   else ARMING_COMMAND_TIMEOUT_S)
+        if (self.mode is VehicleMode.OFFBOARD and self.armed and ft is not None
+                and self._last_command_t is not None
+                and ft - self._last_command_t > timeout + 1e-9):
+            self._set_mode(VehicleMode.FAILSAFE, "command loss")
+
     # -- receiving -----------------------------------------------------------------------
+    def _blackout(self) -> bool:
+        return FaultKind.BLACKOUT in self._active
+
     def _receive(self, on_command=None) -> int:
         """Apply received commands (calling `on_command` after each); return how many
         actuator commands arrived."""
+        msgs = self.link.poll(256)
+        if self._blackout():
+            return 0
         n = 0
-        for msg in self.link.poll(256):
+        for msg in msgs:
             kind = msg.get_type()
             if kind in ("HIL_ACTUATOR_CONTROLS", "SET_ACTUATOR_CONTROL_TARGET"):
                 try:
@@ -158,12 +382,20 @@ class SimulatedVehicle:
                     continue
                 n += 1
                 self.summary.commands += 1
+                if self._service_failsafe_wall is not None:
+                    self._note_reaction("service")
+                if self.mode in (VehicleMode.FAILSAFE, VehicleMode.LANDED):
+                    continue               # only an explicit re-arm gives control back
                 self.armed = bool(armed)
                 if armed:
                     self.summary.armed_commands += 1
+                    self._last_command_t = self.flight_t() if self.armed_once else 0.0
+                    self._last_command_wall = time.monotonic()
                     if not self.armed_once:
                         self.armed_once = True
                         self.arm_t_est_s = self.t_est_s
+                        self._last_command_t = 0.0
+                        self._set_mode(VehicleMode.OFFBOARD, "armed command")
                         self._sample()
                 self.u = np.square(speeds) / self.vehicle.input_scale_rad2_s2
                 self.summary.max_rotor_speed_rad_s = max(self.summary.max_rotor_speed_rad_s,
@@ -172,7 +404,40 @@ class SimulatedVehicle:
                     on_command()
             elif kind == "HEARTBEAT":
                 self.summary.peer_heartbeat_seen = True
+            elif kind == "STATUSTEXT":
+                self._service_text(statustext_of(msg))
+            elif kind == "COMMAND_LONG":
+                self._command_long(msg)
         return n
+
+    def _service_text(self, text: str) -> None:
+        parsed = parse_announcement(text)
+        if parsed is None:
+            return
+        mode, failsafe = parsed
+        self._service_mode = mode
+        self.summary.service_modes.append({"t": self.flight_t(), "wall": time.monotonic(),
+                                           "text": text})
+        if failsafe and self._fault_onset_wall is not None and self._service_failsafe_wall \
+                is None:
+            self._service_failsafe_wall = time.monotonic()
+
+    def _command_long(self, msg) -> None:
+        if msg.target_system != self.link.system_id or msg.target_component not in (
+                0, self.link.mav.srcComponent):
+            return
+        if msg.command == mavlink.MAV_CMD_NAV_LAND:
+            if self.mode is VehicleMode.OFFBOARD:
+                self._set_mode(VehicleMode.FAILSAFE, "land requested by the onboard computer")
+        elif (msg.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM and msg.param1 >= 0.5
+              and self.mode is VehicleMode.FAILSAFE):
+            self._last_command_t = self.flight_t()
+            self._set_mode(VehicleMode.OFFBOARD, "re-armed")
+        else:
+            return
+        self.link.send(self.link.mav.command_ack_encode(
+            msg.command, mavlink.MAV_RESULT_ACCEPTED, 0, 0, msg.get_srcSystem(),
+            msg.get_srcComponent()))
 
     def _maybe_send_arm(self, now_s: float) -> None:
         if not self.send_arm or self.armed_once or now_s - self._last_arm_request < 0.5:
@@ -186,18 +451,66 @@ class SimulatedVehicle:
         log.info("sent COMPONENT_ARM_DISARM (arm) to %d/%d", self.link.system_id,
                  self.service_component_id)
 
+    # -- the autopilot's own sensors -------------------------------------------------------
+    def imu(self) -> tuple[np.ndarray, np.ndarray]:
+        """(q_enu_flu, omega_flu): true attitude and rates with the IMU's noise and bias."""
+        s, x = self.sensors, self.plant.x
+        theta = self._attitude_bias + self.rng.normal(0.0, 1.0, 3) * s.attitude_noise_rad
+        q = frames.quat_multiply(x[6:10], small_rotation(theta))
+        omega = x[10:13] + self._gyro_bias + self.rng.normal(0.0, 1.0, 3) * s.gyro_noise_rad_s
+        return q / np.linalg.norm(q), omega
+
+    def baro(self) -> tuple[float, float]:
+        """(height above the ground, climb rate): truth with the barometer's noise/bias."""
+        s, x = self.sensors, self.plant.x
+        return (float(x[2]) + self._height_bias + float(self.rng.normal()) * s.height_noise_m,
+                float(x[5]) + float(self.rng.normal()) * s.climb_noise_m_s)
+
     # -- plant ----------------------------------------------------------------------------
     def _step_plant(self) -> None:
         """One plant step: moves only once armed (held on the stand before)."""
+        self._check_command_timeout()
+        ft = self.flight_t()
+        q, omega = self.imu()
+        if ft is not None:
+            if self._active & AIDING_LOSS:
+                self.ekf_velocity.propagate(ft, q, self.u)
+            else:
+                self.ekf_velocity.measured(
+                    self.plant.x[3:5] + self.rng.normal(0.0, EKF_VELOCITY_NOISE_M_S, 2), ft)
+        if self.mode is VehicleMode.FAILSAFE:
+            _, climb = self.baro()
+            ekf = self.ekf_velocity
+            self.u = self.regulator.command(
+                RegulatorInput(q, omega, ekf.velocity_enu, climb, ekf.displacement_enu),
+                -self.failsafe_descent_m_s)
         if self.armed_once and self.summary.event is None:
             step = self.plant.step(self.u)
             if step.event is not None:
-                self.summary.event = step.event.value
-                log.warning("plant event at flight t=%.3f s: %s", self.flight_t() or 0.0,
-                            step.event.value)
+                self._plant_event(step.event)
+            if self._fault_onset_t is not None:
+                tilt = math.degrees(tilt_rad(self.plant.x[6:10]))
+                prev = self.summary.max_tilt_deg_after_fault
+                self.summary.max_tilt_deg_after_fault = tilt if prev is None else max(prev,
+                                                                                      tilt)
         self.t_est_s += self.step_s
         self.summary.steps += 1
         self._sample()
+
+    def _plant_event(self, event: PlantEvent) -> None:
+        self.summary.event = event.value
+        ft = self.flight_t() or 0.0
+        x = self.plant.x
+        log.warning("plant event at flight t=%.3f s: %s", ft, event.value)
+        if event is PlantEvent.GROUND_COLLISION:
+            td = Touchdown(ft, float(-x[5]), float(np.hypot(x[3], x[4])),
+                           math.degrees(tilt_rad(x[6:10])), self.mode.value)
+            self.summary.touchdown = asdict(td)
+            self.summary.outcome = (Outcome.LANDED if td.upright else Outcome.CRASHED).value
+            self._set_mode(VehicleMode.LANDED, f"touchdown at {td.vertical_speed_m_s:.2f} "
+                           f"m/s, tilt {td.tilt_deg:.0f} deg")
+        else:
+            self.summary.outcome = Outcome.CRASHED.value
 
     def _sample(self) -> None:
         ft = self.flight_t()
@@ -210,24 +523,49 @@ class SimulatedVehicle:
         if self._log is not None:
             self._log.write(json.dumps({"t": round(ft, 6), "wall": time.monotonic(),
                                         "x": self.plant.x.tolist(), "u": self.u.tolist(),
-                                        "armed": self.armed}) + "\n")
+                                        "armed": self.armed, "mode": self.mode.value}) + "\n")
 
     # -- sending -------------------------------------------------------------------------
-    def _faults_now(self) -> set[str]:
+    def _faults_now(self) -> set[FaultKind]:
         ft = self.flight_t()
         active = {f.kind for f in self.faults if f.active(ft)}
-        for kind in FAULT_KINDS:
+        for kind in FaultKind:
             on = kind in active
-            if on != self._fault_state.get(kind, False):
-                self._fault_state[kind] = on
-                self.summary.fault_windows.append({"kind": kind, "on": on, "flight_t": ft,
-                                                   "wall": time.monotonic()})
-                log.info("fault %s %s at flight t=%.3f", kind, "on" if on else "off", ft)
+            if on != self._fault_state.get(kind.value, False):
+                self._fault_state[kind.value] = on
+                self._window(kind.value, on, ft)
+        if (self.kill_serve is not None and not self._killed and ft is not None
+                and ft >= self.kill_serve[0]):
+            self._killed = True
+            self._window(KILL, True, ft)
+            self.kill_serve[1]()
+        self._active = active
         return active
 
-    def _odometry(self, now_s: float) -> None:
+    def _window(self, kind: str, on: bool, ft: float | None) -> None:
+        self.summary.fault_windows.append({"kind": kind, "on": on, "flight_t": ft,
+                                           "wall": time.monotonic()})
+        log.info("fault %s %s at flight t=%.3f", kind, "on" if on else "off", ft)
+        if on and self._fault_onset_wall is None:
+            self._fault_onset_wall = self._last_odometry_wall
+            self._fault_onset_t = ft
+
+    def _telemetry(self, now_s: float) -> None:
+        """This step's ODOMETRY, ATTITUDE_QUATERNION and (every few steps) VFR_HUD."""
         faults = self._faults_now()
-        if "stop" in faults:
+        if FaultKind.BLACKOUT in faults:
+            self.summary.odometry_suppressed += 1
+            return
+        if FaultKind.ATTITUDE_STOP not in faults:
+            q, omega = self.imu()
+            self.link.send(encode_attitude_quaternion(self.link.mav, self.t_est_s, q, omega))
+        if self.summary.steps % HEIGHT_SOURCE_DIVIDER == 0 or self.lockstep:
+            height, climb = self.baro()
+            self.link.send(encode_vfr_hud(self.link.mav, height, climb))
+        self._odometry(now_s, faults)
+
+    def _odometry(self, now_s: float, faults: set[FaultKind]) -> None:
+        if faults & NO_ODOMETRY:
             self.summary.odometry_suppressed += 1
             return
         x = self.plant.x.copy()
@@ -235,12 +573,21 @@ class SimulatedVehicle:
             sigma = np.repeat(self.noise, [3, 3, 4, 3])
             x = x + self.rng.normal(0.0, 1.0, 13) * sigma
             x[6:10] /= np.linalg.norm(x[6:10])
+        if FaultKind.FREEZE in faults:     # a stuck estimator: its last output, new times
+            if self._frozen_x is None:
+                self._frozen_x = x
+            x = self._frozen_x
+        else:
+            self._frozen_x = None
         msg = encode_odometry(self.link.mav, self.t_est_s, x, self.velocity_frame)
-        if "nan" in faults:
+        if FaultKind.NAN in faults:
             msg.x = msg.y = msg.z = float("nan")
         delay = self.latency_s + max([f.value * 1e-3 for f in self.faults
-                                      if f.kind == "delay" and f.kind in faults], default=0.0)
-        corrupt = "corrupt" in faults
+                                      if f.kind is FaultKind.DELAY and f.kind in faults],
+                                     default=0.0)
+        corrupt = FaultKind.CORRUPT in faults
+        if not (faults & {FaultKind.FREEZE, FaultKind.NAN, FaultKind.CORRUPT}):
+            self._last_odometry_wall = time.monotonic()
         if delay <= 0 or self.lockstep:
             self._send(msg, corrupt)
         else:
@@ -258,17 +605,19 @@ class SimulatedVehicle:
     def _flush_queue(self, now_s: float) -> None:
         while self._queue and self._queue[0][0] <= now_s:
             _, msg, corrupt = self._queue.popleft()
-            self._send(msg, corrupt)
+            if not self._blackout():
+                self._send(msg, corrupt)
 
     def _heartbeat(self, now_s: float) -> None:
-        last = getattr(self, "_hb_last", -math.inf)
-        if now_s - last < 1.0:
-            return
+        if now_s - self._hb_last >= 1.0 and not self._blackout():
+            self._send_heartbeat(now_s)
+
+    def _send_heartbeat(self, now_s: float) -> None:
         self._hb_last = now_s
         self.link.send(self.link.mav.heartbeat_encode(
             mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_GENERIC,
             mavlink.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0, 0,
-            mavlink.MAV_STATE_ACTIVE))
+            self.mode.system_status))
 
     # -- loops ---------------------------------------------------------------------------
     def run(self, duration_s: float | None = None) -> VehicleSummary:
@@ -281,10 +630,23 @@ class SimulatedVehicle:
             self.close()
         return self.summary
 
+    def _in_failsafe(self) -> bool:
+        """The vehicle's own failsafe flies, or the service announced one of its own."""
+        if self.mode is VehicleMode.FAILSAFE:
+            return True
+        parsed = None if self._service_mode is None else parse_announcement(
+            f"flightctl {self._service_mode}: ")
+        return parsed is not None and parsed[1]
+
     def _done(self, duration_s: float | None) -> bool:
         ft = self.flight_t()
-        return not self._running or (duration_s is not None and ft is not None
-                                     and ft >= duration_s - 1e-9)
+        if not self._running or self.summary.event is not None:
+            return True
+        if duration_s is None or ft is None or ft < duration_s - 1e-9:
+            return False
+        if not self._in_failsafe() or not (self.faults or self.kill_serve):
+            return True
+        return ft >= duration_s + FAILSAFE_GRACE_S - 1e-9
 
     def _run_realtime(self, duration_s):
         deadline = time.monotonic()
@@ -294,7 +656,7 @@ class SimulatedVehicle:
             self._heartbeat(now)
             self._maybe_send_arm(now)
             self._step_plant()
-            self._odometry(now)
+            self._telemetry(now)
             self._flush_queue(now)
             deadline += self.step_s
             # plant time follows the wall clock: after a stall, integrate the missed steps
@@ -310,28 +672,35 @@ class SimulatedVehicle:
     def _run_lockstep(self, duration_s):
         fd = self.link.fileno()
         self._heartbeat(time.monotonic())
-        self._odometry(time.monotonic())
+        self._telemetry(time.monotonic())
         last_activity = time.monotonic()
         while not self._done(duration_s):
-            readable, _, _ = select.select([fd], [], [], LOCKSTEP_IDLE_S / 4)
+            free_running = self.mode is VehicleMode.FAILSAFE
+            readable, _, _ = select.select([fd], [], [],
+                                           0.0 if free_running else LOCKSTEP_IDLE_S / 4)
             now = time.monotonic()
             self._heartbeat(now)
             self._maybe_send_arm(now)
+
             def advance(now=now):
                 if not self._done(duration_s):
                     self._step_plant()
-                    self._odometry(now)
+                    self._telemetry(now)
 
             n = self._receive(advance) if readable else 0
-            if n:
+            if n and self.mode is not VehicleMode.FAILSAFE:
                 last_activity = now
-            if n == 0 and not self.armed_once and now - last_activity > LOCKSTEP_IDLE_S:
-                self._step_plant()             # held on the stand: time moves, plant not
-                self._odometry(now)
-                last_activity = now
+            elif free_running or now - last_activity > LOCKSTEP_IDLE_S:
+                # on the stand time moves but the plant does not; armed, commands stopped:
+                # the plant flies on (its command timeout then engages the failsafe)
+                advance()
+                last_activity = now if not self.armed_once else last_activity
 
     def close(self) -> None:
         s = self.summary
+        if s.outcome is None and self.armed_once:
+            timed_out = self._in_failsafe() and (self.faults or self.kill_serve)
+            s.outcome = (Outcome.TIMEOUT if timed_out else Outcome.COMPLETED).value
         if self._samples_t:
             ref = self.scenario.reference(np.asarray(self._samples_t))[0]
             err = np.asarray(self._samples_r) - ref
@@ -343,6 +712,22 @@ class SimulatedVehicle:
             self._log = None
         self.link.close()
 
+    def outcome_record(self) -> dict:
+        """`--json OUT`: the outcome from the plant's truth, and what the link showed."""
+        s = self.summary
+        return {"outcome": s.outcome, "touchdown": s.touchdown,
+                "max_tilt_deg_after_fault": s.max_tilt_deg_after_fault,
+                "faults": [{"kind": f.kind.value, "at_s": f.at_s, "duration_s": f.duration_s,
+                            "value": f.value} for f in self.faults]
+                + ([{"kind": KILL, "at_s": self.kill_serve[0]}] if self.kill_serve else []),
+                "fault_windows": s.fault_windows,
+                "vehicle_modes": s.vehicle_modes, "service_modes": s.service_modes,
+                "reaction_ms": s.reaction_ms, "reacted_by": s.reacted_by,
+                "vehicle_reaction_ms": s.vehicle_reaction_ms,
+                "flight_time_s": s.flight_time_s, "event": s.event,
+                "rmse_to_reference_m": s.rmse_to_reference_m, "scenario": self.scenario.name,
+                "dp": self.plant.dp.tolist()}
+
 
 def install_signal_handlers(vehicle: SimulatedVehicle) -> None:
     signal.signal(signal.SIGTERM, lambda *_: vehicle.stop())
@@ -351,10 +736,15 @@ def install_signal_handlers(vehicle: SimulatedVehicle) -> None:
 
 def format_summary(s: VehicleSummary) -> str:
     rmse = "-" if s.rmse_to_reference_m is None else f"{s.rmse_to_reference_m:.4f} m"
+    td = s.touchdown
+    landing = "" if td is None else (
+        f"; touchdown at t={td['t_s']:.2f} s: {td['vertical_speed_m_s']:.2f} m/s down, "
+        f"{td['horizontal_speed_m_s']:.2f} m/s across, tilt {td['tilt_deg']:.1f} deg")
     return "\n".join([
         f"flightctl sitl: flew {s.flight_time_s:.2f} s, {s.steps} plant steps, "
         f"{s.commands} commands ({s.armed_commands} armed), {s.odometry_sent} odometry sent "
         f"({s.odometry_suppressed} suppressed by faults)",
+        f"  outcome: {s.outcome}{landing}",
         f"  RMSE to reference: {rmse}; event: {s.event}; max rotor speed "
         f"{s.max_rotor_speed_rad_s:.1f} rad/s; bad commands {s.bad_commands}; "
         f"catch-up steps {s.catch_up_steps}",
@@ -369,6 +759,12 @@ def main_from_args(args) -> int:
         faults = tuple(Fault.parse(f) for f in args.fault)
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
+    kill_at = getattr(args, "kill_serve_at", None)
+    if kill_at is not None and not args.with_serve:
+        raise ConfigError("--kill-serve-at goes with --with-serve")
+    if kill_at is not None and not (math.isfinite(kill_at) and kill_at >= 0):
+        raise ConfigError(f"--kill-serve-at: expected a flight time >= 0 (s), got {kill_at}")
+    sensors = _sensors_from_args(args)
     scenario = load_scenario(args.scenario)
     duration = args.duration if args.duration is not None else scenario.duration_s
     if getattr(args, "rerun", None) and not args.with_serve:
@@ -380,6 +776,8 @@ def main_from_args(args) -> int:
         cmd = [sys.executable, "-m", "flightctl.cli", "serve", "--config", args.serve_config,
                "--arm", "--scenario", args.scenario, "--device", f"udpin:127.0.0.1:{port}",
                "--duration", str(duration)]
+        if getattr(args, "serve_controller", None):
+            cmd += ["--controller", args.serve_controller]
         if args.lockstep:
             cmd += ["--lockstep", "--rate", str(args.control_rate)]
         if args.serve_log:
@@ -396,21 +794,54 @@ def main_from_args(args) -> int:
         if not args.signing_timestamp:
             raise ConfigError("--signing-key needs --signing-timestamp")
         signing = SigningConfig(Path(args.signing_key), Path(args.signing_timestamp))
+    kill = None
+    if kill_at is not None:
+        def kill_service(pid=serve.pid):
+            log.warning("SIGKILL to the service (pid %d)", pid)
+            os.kill(pid, signal.SIGKILL)
+        kill = (kill_at, kill_service)
     vehicle = SimulatedVehicle(
         scenario, device=args.connect, dp=args.dp, dp_at_s=args.dp_at,
         odometry_rate_hz=args.rate, control_rate_hz=args.control_rate,
         lockstep=args.lockstep, noise=args.noise, latency_ms=args.latency_ms, faults=faults,
         velocity_frame=args.velocity_frame, log_path=args.log, send_arm=args.send_arm,
-        signing=signing)
+        signing=signing, sensors=sensors,
+        command_timeout_s=getattr(args, "command_timeout", 0.1), kill_serve=kill,
+        seed=getattr(args, "seed", 0))
     install_signal_handlers(vehicle)
     try:
         summary = vehicle.run(duration)
     finally:
         if serve is not None:
             try:
-                serve.wait(timeout=10)
+                serve.wait(timeout=5 if summary_landed(vehicle) else 10)
             except subprocess.TimeoutExpired:
                 serve.terminate()
-                serve.wait(timeout=10)
+                try:
+                    serve.wait(timeout=10)
+                except subprocess.TimeoutExpired:
+                    serve.kill()
+                    serve.wait()
     print(format_summary(summary), flush=True)
-    return 0 if summary.event is None else 1
+    if getattr(args, "json", None):
+        with open(args.json, "w") as fh:
+            json.dump(vehicle.outcome_record(), fh, indent=1)
+    if summary.outcome is None:
+        return 0 if summary.event is None else 1
+    return 0 if summary.outcome in (Outcome.COMPLETED.value, Outcome.LANDED.value) else 1
+
+
+def summary_landed(vehicle: SimulatedVehicle) -> bool:
+    return vehicle.summary.touchdown is not None
+
+
+def _sensors_from_args(args) -> ImuBaroNoise:
+    d = ImuBaroNoise()
+    imu_noise = getattr(args, "imu_noise", None) or (math.degrees(d.attitude_noise_rad),
+                                                     d.gyro_noise_rad_s)
+    imu_bias = getattr(args, "imu_bias", None) or (math.degrees(d.attitude_bias_rad),
+                                                   d.gyro_bias_rad_s)
+    baro_noise = getattr(args, "baro_noise", None) or (d.height_noise_m, d.climb_noise_m_s)
+    baro_bias = getattr(args, "baro_bias", None) or (d.height_bias_m,)
+    return ImuBaroNoise(math.radians(imu_noise[0]), math.radians(imu_bias[0]), imu_noise[1],
+                        imu_bias[1], baro_noise[0], baro_bias[0], baro_noise[1])

@@ -204,3 +204,24 @@ class Failsafe:
         if m is Mode.DESCENT:
             return [self.cfg.descent_thrust_fraction * self.hover_input] * 4, True
         return [self.hover_input] * 4, True
+
+
+# -- announcements on the link (STATUSTEXT) ----------------------------------------------------
+
+ANNOUNCEMENT_PREFIX = "flightctl "
+
+
+def announcement(mode: Mode, cause: str) -> str:
+    """The STATUSTEXT sent on every transition: ``flightctl <mode>: <cause>``."""
+    return f"{ANNOUNCEMENT_PREFIX}{mode.value}: {cause}"
+
+
+def parse_announcement(text: str) -> tuple[str, bool] | None:
+    """(mode, whether it is a failsafe mode) of an `announcement`, else None."""
+    if not text.startswith(ANNOUNCEMENT_PREFIX) or ":" not in text:
+        return None
+    name = text[len(ANNOUNCEMENT_PREFIX):].split(":", 1)[0]
+    try:
+        return name, Mode(name).failsafe
+    except ValueError:
+        return None

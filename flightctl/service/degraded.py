@@ -1,0 +1,343 @@
+"""Level and descend: the closed-loop regulator both sides fly when the estimate is lost.
+
+An LQ regulator of the nominal model linearised at hover, on the part of the state that
+does not need a position fix: velocity in the heading frame (world ENU turned by -yaw),
+the tilt (vector part of the tilt quaternion, x and y), the body rates, and the horizontal
+displacement since the regulator took over (integral of the velocity)::
+
+    z = (v_x, v_y, v_z, q_tilt_x, q_tilt_y, omega_x, omega_y, omega_z, d_x, d_y)   (10,)
+    u = u_eq - K (z - z_ref),   z_ref = (0, 0, climb_ref, 0, ..., 0)
+
+Yaw itself is not regulated (only its rate): a vehicle coming down does not need a
+heading. The attitude q = q_yaw (x) q_tilt is split so that the gains, designed at yaw 0,
+hold at any heading. K is the discrete LQR gain of the model discretised (zero-order hold)
+at the period it runs at (5 ms on the vehicle, the loop period in the service). The
+displacement term is what takes up a CoM offset the nominal model does not know: a
+velocity-only loop balances the offset's torque with a standing drift (about 0.5 m/s for
+2 cm on the Iris). A component the caller cannot estimate (velocity without a young
+estimate, climb rate without a height source) is left out of the feedback (its error taken
+as zero), so the regulator then only levels and holds rates.
+
+Velocity without a fresh measurement comes from `DeadReckoning`: the nominal model's
+thrust along the measured attitude, integrated from the last measured velocity.
+
+Saturation keeps the torque: the collective part of the command is clipped into the range
+the differential part leaves free, and only if no collective fits is the differential part
+scaled down.
+
+`flightctl serve` flies it in LEVEL/DESCEND (see `failsafe.py`) on the freshest estimate of
+each part of the state (`FreshestState`); `flightctl sitl`'s command-loss failsafe flies the
+same regulator on its own IMU attitude, barometric climb rate and EKF velocity (measured
+while its external aiding lasts, dead-reckoned after), as an autopilot's descent does.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+import scipy.linalg
+
+from flightctl.config import VehicleConfig
+from flightctl.model import (
+    NU,
+    NX,
+    QUAT,
+    RATE,
+    VEL,
+    continuous_dynamics,
+    hover_state,
+    rotation_matrix,
+)
+
+REGULATED_STATE = (3, 4, 5, 7, 8, 10, 11, 12)
+"""Indices into x of z: velocity, tilt quaternion x/y, body rates."""
+
+STATE_WEIGHTS = (2.0, 2.0, 4.0, 400.0, 400.0, 2.0, 2.0, 1.0, 0.5, 0.5)
+"""Diagonal of Q for (z, d): levelling first (tilt), then rates, climb rate, drift last."""
+
+INPUT_WEIGHT = 1.0
+"""R = INPUT_WEIGHT * I on u in model units (u_h ~ 0.7 on the Iris)."""
+
+
+
+def split_attitude(q_enu_flu: np.ndarray) -> tuple[float, np.ndarray]:
+    """q = q_yaw(psi) (x) q_tilt: return (psi [rad], q_tilt (w, x, y, 0) as (4,)).
+
+    The tilt's axis is horizontal and the same in the body and the heading frame.
+    """
+    w, x, y, z = (float(c) for c in q_enu_flu)
+    w_t = math.hypot(w, z)
+    if w_t < 1e-9:                               # upside down: the heading is undefined
+        return 0.0, np.array([0.0, x, y, 0.0]) / max(math.hypot(x, y), 1e-12)
+    c, s = w / w_t, z / w_t
+    return 2.0 * math.atan2(z, w), np.array([w_t, c * x + s * y, c * y - s * x, 0.0])
+
+
+def tilt_rad(q_enu_flu: np.ndarray) -> float:
+    """Angle between the body z axis and the world's up [rad]."""
+    r33 = 1.0 - 2.0 * (float(q_enu_flu[1]) ** 2 + float(q_enu_flu[2]) ** 2)
+    return math.acos(min(1.0, max(-1.0, r33)))
+
+
+def hover_linearisation(vehicle: VehicleConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(u_eq (4,), A (13, 13), B (13, 4)) of the nominal model at level hover.
+
+    u_eq solves the (input-affine) dynamics for zero acceleration, so a nominal CoM offset
+    gives the asymmetric hover input it needs.
+    """
+    f = continuous_dynamics(vehicle)
+    x, u = ca.SX.sym("x", NX), ca.SX.sym("u", NU)
+    p = ca.DM(vehicle.nominal_params)
+    jac = ca.Function("hover_jacobians", [x, u], [f(x, u, p), ca.jacobian(f(x, u, p), x),
+                                      ca.jacobian(f(x, u, p), u)])
+    x_h = hover_state([0.0, 0.0, 0.0])
+    u0 = np.full(NU, vehicle.hover_input)
+    rows = [5, 10, 11, 12]                       # climb and angular accelerations
+    f0, _, b0 = (np.array(m) for m in jac(x_h, u0))
+    u_eq = u0 - np.linalg.solve(b0[rows], f0[rows, 0])
+    _, a, b = (np.array(m) for m in jac(x_h, u_eq))
+    return u_eq, a, b
+
+
+def discrete_riccati(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: np.ndarray,
+                     tol: float = 1e-10, max_iter: int = 100) -> np.ndarray:
+    """P of the discrete algebraic Riccati equation by structured doubling.
+
+    scipy's QZ-based solver reports an ill-conditioned pencil for this model at 5 ms (the
+    vehicle's rate); doubling converges quadratically and needs no reordering.
+    """
+    n = a.shape[0]
+    a_k, g_k, h_k = a.copy(), b @ np.linalg.solve(r, b.T), q.copy()
+    for _ in range(max_iter):
+        w = np.linalg.inv(np.eye(n) + g_k @ h_k)
+        a_next = a_k @ w @ a_k
+        g_k = g_k + a_k @ w @ g_k @ a_k.T
+        h_next = h_k + a_k.T @ h_k @ w @ a_k
+        done = np.linalg.norm(h_next - h_k) <= tol * max(1.0, np.linalg.norm(h_next))
+        a_k, h_k = a_next, h_next
+        if done:
+            return 0.5 * (h_k + h_k.T)
+    raise RuntimeError("discrete Riccati equation: doubling did not converge")
+
+
+@dataclass(frozen=True)
+class RegulatorInput:
+    """What the regulator is fed; None where no estimate is fresh enough."""
+
+    q_enu_flu: np.ndarray                 # (4,)
+    omega_flu_rad_s: np.ndarray           # (3,)
+    velocity_enu_m_s: np.ndarray | None = None    # (3,) or (2,): horizontal part used
+    climb_m_s: float | None = None
+    displacement_enu_m: np.ndarray | None = None  # (2,) since the regulator took over
+
+
+class LevelRegulator:
+    """u = u_eq - K (z - z_ref), saturated keeping the torque (see the module docstring).
+
+    Parameters
+    ----------
+    vehicle : VehicleConfig
+        The nominal model's vehicle.
+    period_s : float
+        Period the regulator runs at (the gain is designed for it).
+    """
+
+    def __init__(self, vehicle: VehicleConfig, period_s: float,
+                 state_weights=STATE_WEIGHTS, input_weight: float = INPUT_WEIGHT):
+        self.vehicle = vehicle
+        self.period_s = period_s
+        self.u_eq, a_full, b_full = hover_linearisation(vehicle)
+        idx = list(REGULATED_STATE)
+        a, b = a_full[np.ix_(idx, idx)], b_full[idx]
+        n, m = a.shape[0], b.shape[1]
+        # augmented with the horizontal displacement d = integral of v_xy: position hold
+        # on dead reckoning, which also takes up a CoM offset's torque (a velocity-only
+        # loop would balance it with a standing drift)
+        a_aug = np.zeros((n + 2, n + 2))
+        a_aug[:n, :n] = a
+        a_aug[n:, 0:2] = np.eye(2)
+        b_aug = np.vstack([b, np.zeros((2, m))])
+        block = np.zeros((n + 2 + m, n + 2 + m))
+        block[:n + 2, :n + 2], block[:n + 2, n + 2:] = a_aug, b_aug
+        phi = scipy.linalg.expm(block * period_s)
+        self.a_d, self.b_d = phi[:n + 2, :n + 2], phi[:n + 2, n + 2:]
+        q = np.diag(state_weights)
+        r = input_weight * np.eye(m)
+        p = discrete_riccati(self.a_d, self.b_d, q, r)
+        self.gain = np.linalg.solve(r + self.b_d.T @ p @ self.b_d, self.b_d.T @ p @ self.a_d)
+        self.u_min, self.u_max = vehicle.input_min, vehicle.input_max
+
+    def regulated_state(self, inp: RegulatorInput, climb_ref_m_s: float) -> np.ndarray:
+        """z - z_ref (10,), with zero error where no estimate is given."""
+        yaw, q_tilt = split_attitude(inp.q_enu_flu)
+        c, s = math.cos(yaw), math.sin(yaw)
+        err = np.zeros(len(REGULATED_STATE) + 2)
+        if inp.velocity_enu_m_s is not None:
+            vx, vy = float(inp.velocity_enu_m_s[0]), float(inp.velocity_enu_m_s[1])
+            err[0:2] = (c * vx + s * vy, -s * vx + c * vy)
+        if inp.climb_m_s is not None:
+            err[2] = inp.climb_m_s - climb_ref_m_s
+        err[3:5] = q_tilt[1:3]
+        err[5:8] = inp.omega_flu_rad_s
+        if inp.displacement_enu_m is not None:
+            dx, dy = float(inp.displacement_enu_m[0]), float(inp.displacement_enu_m[1])
+            err[8:10] = (c * dx + s * dy, -s * dx + c * dy)
+        return err
+
+    def command(self, inp: RegulatorInput, climb_ref_m_s: float = 0.0) -> np.ndarray:
+        """Rotor command in model units (4,), inside [u_min, u_max]."""
+        return self.saturate(self.u_eq - self.gain @ self.regulated_state(inp, climb_ref_m_s))
+
+    def saturate(self, u: np.ndarray) -> np.ndarray:
+        """Clip the collective into what the differential part leaves; scale the
+        differential part only when no collective fits."""
+        mean = float(np.mean(u))
+        diff = u - mean
+        lo, hi = self.u_min - float(np.min(diff)), self.u_max - float(np.max(diff))
+        if lo <= hi:
+            return np.clip(min(max(mean, lo), hi) + diff, self.u_min, self.u_max)
+        centre = 0.5 * (self.u_min + self.u_max)
+        spread = float(np.max(np.abs(diff)))
+        scale = (0.5 * (self.u_max - self.u_min)) / spread
+        return np.clip(centre + scale * diff, self.u_min, self.u_max)
+
+
+class DeadReckoning:
+    """Horizontal velocity and displacement from the last known velocity, propagated with
+    the nominal model: thrust (from the commands sent) along the measured attitude.
+
+    While younger than `young_s` since the last measurement the velocity is the
+    propagated absolute value; after that its absolute value is no longer believed and is
+    taken as zero at that moment, and only changes from then on are propagated (so the
+    regulator still holds against a drift it can see in the attitude).
+    """
+
+    def __init__(self, vehicle: VehicleConfig, young_s: float):
+        self.young_s = young_s
+        self.mass_kg = vehicle.mass_kg
+        self.thrust_per_u_n = vehicle.thrust_coefficient * vehicle.input_scale_rad2_s2
+        self.velocity_enu = np.zeros(2)
+        self.displacement_enu = np.zeros(2)
+        self._t = None
+        self._measured_t = -math.inf
+        self.known = False                   # ever measured
+
+    def measured(self, velocity_enu_m_s, t_s: float) -> None:
+        """A measured velocity (the displacement integrates on, see `hold_here`)."""
+        if self._t is not None and t_s > self._t:
+            self.displacement_enu += self.velocity_enu * (t_s - self._t)
+        self.velocity_enu = np.array(velocity_enu_m_s[0:2], dtype=float)
+        self._t = self._measured_t = t_s
+        self.known = True
+
+    def hold_here(self) -> None:
+        """Zero the displacement: the regulator holds the position it has now."""
+        self.displacement_enu = np.zeros(2)
+
+    def propagate(self, t_s: float, q_enu_flu, u_model) -> None:
+        if not self.known or self._t is None or t_s <= self._t:
+            return
+        if t_s - self._measured_t > self.young_s and math.isfinite(self._measured_t):
+            self.velocity_enu[:] = 0.0       # the absolute value is no longer believed
+            self._measured_t = math.inf
+        dt = t_s - self._t
+        thrust_n = self.thrust_per_u_n * float(np.sum(u_model))
+        acc = rotation_matrix(np.asarray(q_enu_flu, float))[0:2, 2] * thrust_n / self.mass_kg
+        self.displacement_enu += self.velocity_enu * dt + 0.5 * acc * dt * dt
+        self.velocity_enu += acc * dt
+        self._t = t_s
+
+
+# -- the freshest estimate of each part of the state -------------------------------------------
+
+@dataclass
+class _Stamped:
+    value: object
+    read_s: float                          # loop clock when it was received
+
+
+class FreshestState:
+    """Collects the estimates the service still has and builds the regulator's input.
+
+    Attitude and rates: the last valid ODOMETRY while fresh, else the autopilot's
+    ATTITUDE_QUATERNION while fresh, else none (then only the autopilot can act). Climb
+    rate: the autopilot's height source (VFR_HUD) while fresh, else the odometry's.
+    Horizontal velocity: the last valid ODOMETRY, then `DeadReckoning` (young for
+    `velocity_young_s`, then assumed zero).
+
+    Parameters
+    ----------
+    vehicle : VehicleConfig
+    fresh_s : float
+        A source older than this is not used.
+    velocity_young_s : float
+        How long the propagated horizontal velocity is believed.
+    """
+
+    def __init__(self, vehicle: VehicleConfig, fresh_s: float, velocity_young_s: float):
+        self.fresh_s = fresh_s
+        self.odometry: _Stamped | None = None      # x (13,)
+        self.attitude: _Stamped | None = None      # (q (4,), omega (3,))
+        self.height: _Stamped | None = None        # (height_m, climb_m_s)
+        self.velocity = DeadReckoning(vehicle, velocity_young_s)
+
+    def odometry_valid(self, x: np.ndarray, read_s: float) -> None:
+        self.odometry = _Stamped(np.asarray(x, dtype=float), read_s)
+        self.velocity.measured(x[VEL], read_s)
+
+    def attitude_received(self, q_enu_flu, omega_flu_rad_s, read_s: float) -> None:
+        self.attitude = _Stamped((np.asarray(q_enu_flu, float),
+                                  np.asarray(omega_flu_rad_s, float)), read_s)
+
+    def height_received(self, height_m: float, climb_m_s: float, read_s: float) -> None:
+        self.height = _Stamped((float(height_m), float(climb_m_s)), read_s)
+
+    def _fresh(self, src: _Stamped | None, now_s: float) -> bool:
+        return src is not None and now_s - src.read_s <= self.fresh_s
+
+    def attitude_source(self, now_s: float, odometry_ok: bool = True) -> str | None:
+        """'odometry', 'attitude' or None: where this cycle's attitude comes from."""
+        if odometry_ok and self._fresh(self.odometry, now_s):
+            return "odometry"
+        if self._fresh(self.attitude, now_s):
+            return "attitude"
+        return None
+
+    def height_m(self, now_s: float, odometry_ok: bool = True) -> float | None:
+        """Height above the ground: the autopilot's, else the odometry's; None if stale."""
+        if self._fresh(self.height, now_s):
+            return self.height.value[0]
+        if odometry_ok and self._fresh(self.odometry, now_s):
+            return float(self.odometry.value[2])
+        return None
+
+    def regulator_input(self, now_s: float, odometry_ok: bool = True) -> RegulatorInput | None:
+        """The regulator's input from the freshest sources; None without a fresh attitude."""
+        src = self.attitude_source(now_s, odometry_ok)
+        if src is None:
+            return None
+        if src == "odometry":
+            x = self.odometry.value
+            q, omega = x[QUAT], x[RATE]
+        else:
+            q, omega = self.attitude.value
+        climb = None
+        if self._fresh(self.height, now_s):
+            climb = self.height.value[1]
+        elif src == "odometry":
+            climb = float(self.odometry.value[5])
+        v = self.velocity
+        return RegulatorInput(q, omega, v.velocity_enu if v.known else None, climb,
+                              v.displacement_enu if v.known else None)
+
+    def propagate(self, now_s: float, u_sent: np.ndarray, odometry_ok: bool = True) -> None:
+        """Dead-reckon the horizontal velocity to now_s under the command just sent, on the
+        freshest attitude (none fresh: no propagation)."""
+        src = self.attitude_source(now_s, odometry_ok)
+        if src == "attitude":
+            self.velocity.propagate(now_s, self.attitude.value[0], u_sent)
+        elif src == "odometry":
+            self.velocity.propagate(now_s, self.odometry.value[QUAT], u_sent)

@@ -1,0 +1,102 @@
+"""What the autopilot streams from its own sensors, and the failsafe's words on the link.
+
+* ATTITUDE_QUATERNION (#61): the autopilot's attitude (q_ned_frd) and body FRD rates from
+  its IMU. It keeps coming when the external estimate (ODOMETRY: motion capture, VIO)
+  fails, which is what the service's level-and-descend mode flies on.
+* VFR_HUD (#74): ``alt`` (m, above mean sea level) and ``climb`` (m/s, up) from the
+  autopilot's barometer-aided height estimate. Chosen over ALTITUDE (#141) because the
+  regulator needs a climb rate and ALTITUDE carries heights only; LOCAL_POSITION_NED comes
+  from the same estimator as ODOMETRY and fails with it. VFR_HUD has no timestamp, so its
+  freshness is its arrival time. ``flightctl sitl`` sends height above its ground (z = 0)
+  as ``alt`` (a home altitude of 0 m).
+* STATUSTEXT (#253) and HEARTBEAT ``system_status``: how either side announces a failsafe.
+* MAV_CMD_NAV_LAND from the onboard computer: "I have no attitude: take over and land".
+
+Decoders check one message on their own (finite values, |q| near 1) and return
+``Rejected`` otherwise, as :func:`hw_interface.odometry.decode_odometry` does.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from hw_interface import frames
+from hw_interface._mavlink import mavlink
+from hw_interface.odometry import DEFAULT_QUATERNION_TOLERANCE, Rejected
+from hw_interface.reject import RejectReason
+
+__all__ = [
+    "AttitudeSample",
+    "HeightSample",
+    "decode_attitude_quaternion",
+    "decode_vfr_hud",
+    "encode_attitude_quaternion",
+    "encode_statustext",
+    "encode_vfr_hud",
+    "statustext_of",
+]
+
+STATUSTEXT_MAX_CHARS = 50
+
+
+@dataclass(frozen=True, eq=False)
+class AttitudeSample:
+    """ATTITUDE_QUATERNION in controller frames."""
+
+    time_s: float                  # time_boot_ms / 1e3
+    q_enu_flu: np.ndarray          # (4,), unit
+    omega_flu_rad_s: np.ndarray    # (3,)
+
+
+@dataclass(frozen=True)
+class HeightSample:
+    """VFR_HUD's height and climb rate (up positive)."""
+
+    height_m: float
+    climb_m_s: float
+
+
+def encode_attitude_quaternion(mav, time_s: float, q_enu_flu, omega_flu_rad_s):
+    q = frames.q_enu_flu_to_q_ned_frd(np.asarray(q_enu_flu, dtype=float))
+    w = frames.flu_to_frd(np.asarray(omega_flu_rad_s, dtype=float))
+    return mav.attitude_quaternion_encode(int(round(time_s * 1e3)) & 0xFFFFFFFF,
+                                          *(float(c) for c in q), *(float(c) for c in w))
+
+
+def decode_attitude_quaternion(msg, quaternion_tolerance: float = DEFAULT_QUATERNION_TOLERANCE
+                               ) -> AttitudeSample | Rejected:
+    q = np.array([msg.q1, msg.q2, msg.q3, msg.q4], dtype=float)
+    w = np.array([msg.rollspeed, msg.pitchspeed, msg.yawspeed], dtype=float)
+    if not (np.all(np.isfinite(q)) and np.all(np.isfinite(w))):
+        return Rejected(RejectReason.NON_FINITE, f"ATTITUDE_QUATERNION q={q.tolist()} "
+                        f"rates={w.tolist()}")
+    norm = float(np.linalg.norm(q))
+    if abs(norm - 1.0) > quaternion_tolerance:
+        return Rejected(RejectReason.BAD_QUATERNION, f"ATTITUDE_QUATERNION |q| = {norm:.6g}")
+    return AttitudeSample(msg.time_boot_ms * 1e-3, frames.q_ned_frd_to_q_enu_flu(q / norm),
+                          frames.frd_to_flu(w))
+
+
+def encode_vfr_hud(mav, height_m: float, climb_m_s: float, heading_deg: int = 0,
+                   throttle_pct: int = 0):
+    return mav.vfr_hud_encode(0.0, 0.0, int(heading_deg) % 360, int(throttle_pct),
+                              float(height_m), float(climb_m_s))
+
+
+def decode_vfr_hud(msg) -> HeightSample | Rejected:
+    if not (np.isfinite(msg.alt) and np.isfinite(msg.climb)):
+        return Rejected(RejectReason.NON_FINITE, f"VFR_HUD alt={msg.alt} climb={msg.climb}")
+    return HeightSample(float(msg.alt), float(msg.climb))
+
+
+def encode_statustext(mav, text: str, severity: int = mavlink.MAV_SEVERITY_CRITICAL):
+    return mav.statustext_encode(severity, text[:STATUSTEXT_MAX_CHARS].encode())
+
+
+def statustext_of(msg) -> str:
+    text = msg.text
+    if isinstance(text, bytes | bytearray):
+        text = text.decode(errors="replace")
+    return text.rstrip("\x00")

@@ -1,0 +1,167 @@
+"""The level-and-descend regulator on the nominal model (flown by an independent RK4 plant
+with the true, perturbed parameters), dead reckoning, and the freshest-source selection."""
+
+import math
+
+import numpy as np
+import pytest
+
+from flightctl import load_scenario
+from flightctl.service.degraded import (
+    DeadReckoning,
+    FreshestState,
+    LevelRegulator,
+    RegulatorInput,
+    discrete_riccati,
+    hover_linearisation,
+    split_attitude,
+    tilt_rad,
+)
+from sitl.plant import Plant
+
+VEHICLE = load_scenario("track-B").vehicle
+FIG5_DP = (0.02, -0.02, 0.0, 0.05)
+
+
+def tilted_state(tilt_deg, rate_rad_s, axis=(1.0, 1.0, 0.0), height_m=1.5, v=(0, 0, 0)):
+    a = np.asarray(axis, float) / np.linalg.norm(axis)
+    th = math.radians(tilt_deg)
+    x = np.zeros(13)
+    x[2], x[3:6] = height_m, v
+    x[6], x[7:10] = math.cos(th / 2), math.sin(th / 2) * a
+    x[10:13] = rate_rad_s * a          # turning further away from level
+    return x
+
+
+def fly(x0, period_s, seconds, dp=(0, 0, 0, 0), velocity=False, climb_ref=-0.5):
+    plant = Plant(VEHICLE, period_s, x0, np.asarray(dp))
+    reg = LevelRegulator(VEHICLE, period_s)
+    dr = DeadReckoning(VEHICLE, young_s=1.0)
+    dr.measured(x0[3:6], 0.0)
+    u = reg.u_eq.copy()
+    out = []
+    for k in range(round(seconds / period_s)):
+        x = plant.x
+        dr.propagate(k * period_s, x[6:10], u)
+        inp = RegulatorInput(x[6:10], x[10:13], dr.velocity_enu if velocity else None, x[5],
+                             dr.displacement_enu if velocity else None)
+        u = reg.command(inp, climb_ref)
+        assert np.all(np.isfinite(u)) and np.all(u >= VEHICLE.input_min - 1e-12) \
+            and np.all(u <= VEHICLE.input_max + 1e-12)
+        step = plant.step(u)
+        out.append(((k + 1) * period_s, step.x.copy()))
+        if step.event is not None:
+            break
+    return out
+
+
+@pytest.mark.parametrize("axis", [(1, 0, 0), (0, 1, 0), (1, 1, 0), (-1, 0.3, 0)])
+@pytest.mark.parametrize("period_s", [0.02, 0.005])
+def test_levels_from_60_deg_at_3_rad_s_within_half_a_second(axis, period_s):
+    out = fly(tilted_state(60, 3.0, axis), period_s, 1.5)
+    at = [x for t, x in out if t >= 0.5 - 1e-9]
+    tilt = [math.degrees(tilt_rad(x[6:10])) for x in at]
+    rates = [np.linalg.norm(x[10:13]) for x in at]
+    assert tilt[0] < 5.0 and rates[0] < 1.0, (tilt[0], rates[0])
+    assert max(tilt) < 5.0 and max(rates[10:]) < 0.5     # and it stays level
+
+
+@pytest.mark.parametrize("dp", [(0, 0, 0, 0), FIG5_DP])
+def test_descends_and_touches_down_upright_with_velocity_and_a_com_offset(dp):
+    out = fly(tilted_state(15, 1.0, height_m=1.0, v=(1.0, 0.5, 0)), 0.02, 6.0, dp=dp,
+              velocity=True)
+    t, x = out[-1]
+    assert x[2] < 0.0                                      # reached the ground
+    assert math.degrees(tilt_rad(x[6:10])) < 5.0
+    assert -x[5] <= 0.7 and np.hypot(x[3], x[4]) < 0.5, x[3:6]
+
+
+def test_without_horizontal_velocity_the_feedback_has_no_velocity_term():
+    reg = LevelRegulator(VEHICLE, 0.02)
+    q = tilted_state(0, 0)[6:10]
+    a = reg.command(RegulatorInput(q, np.zeros(3), None, 0.0))
+    b = reg.command(RegulatorInput(q, np.zeros(3), np.array([3.0, -2.0, 0.0]), 0.0))
+    np.testing.assert_allclose(a, reg.u_eq, atol=1e-12)   # level, still: hover input
+    assert np.ptp(b) > 1e-3                                 # velocity known: it brakes
+
+
+def test_hover_input_solves_the_dynamics_and_level_at_rest_is_symmetric():
+    u_eq, a, b = hover_linearisation(VEHICLE)
+    np.testing.assert_allclose(u_eq, VEHICLE.hover_input, rtol=1e-9)  # CoM at the centre
+    # a finite-difference check of one column of B (climb acceleration per rotor input)
+    from flightctl.model import continuous_dynamics, hover_state
+    f = continuous_dynamics(VEHICLE)
+    x = hover_state([0, 0, 0])
+    h = 1e-6
+    e0 = np.array(f(x, u_eq + [h, 0, 0, 0], VEHICLE.nominal_params)).ravel()
+    e1 = np.array(f(x, u_eq - [h, 0, 0, 0], VEHICLE.nominal_params)).ravel()
+    np.testing.assert_allclose((e0 - e1) / (2 * h), b[:, 0], rtol=1e-6, atol=1e-9)
+
+
+def test_discrete_riccati_matches_scipy_where_scipy_converges():
+    import scipy.linalg
+    rng = np.random.default_rng(1)
+    a = np.eye(4) + 0.05 * rng.normal(size=(4, 4))
+    b = rng.normal(size=(4, 2))
+    q, r = np.eye(4), np.eye(2)
+    np.testing.assert_allclose(discrete_riccati(a, b, q, r),
+                               scipy.linalg.solve_discrete_are(a, b, q, r), rtol=1e-7)
+
+
+def test_split_attitude_recovers_yaw_and_tilt():
+    yaw, tilt = 1.1, 0.4
+    qz = np.array([math.cos(yaw / 2), 0, 0, math.sin(yaw / 2)])
+    qt = np.array([math.cos(tilt / 2), math.sin(tilt / 2), 0, 0])
+    from hw_interface.frames import quat_multiply
+    psi, q_tilt = split_attitude(quat_multiply(qz, qt))
+    assert psi == pytest.approx(yaw)
+    np.testing.assert_allclose(q_tilt, qt, atol=1e-12)
+    assert tilt_rad(quat_multiply(qz, qt)) == pytest.approx(tilt)
+
+
+def test_saturation_keeps_the_torque_and_the_range():
+    reg = LevelRegulator(VEHICLE, 0.02)
+    wanted = np.array([1.3, 1.0, 0.4, 1.0])           # too much collective for this torque
+    u = reg.saturate(wanted)
+    assert np.all(u <= reg.u_max + 1e-12) and np.all(u >= reg.u_min - 1e-12)
+    np.testing.assert_allclose(u - u.mean(), wanted - wanted.mean(), atol=1e-12)
+    wider = np.array([1.5, 1.0, 0.2, 1.0])            # no collective fits: scaled, same ratios
+    u = reg.saturate(wider)
+    d_in, d_out = wider - wider.mean(), u - u.mean()
+    np.testing.assert_allclose(d_out / np.max(np.abs(d_out)), d_in / np.max(np.abs(d_in)),
+                               atol=1e-12)
+    assert np.max(u) == pytest.approx(reg.u_max) or np.min(u) == pytest.approx(reg.u_min)
+
+
+def test_dead_reckoning_integrates_the_tilted_thrust_then_forgets_the_absolute_value():
+    dr = DeadReckoning(VEHICLE, young_s=0.5)
+    dr.measured([1.0, 0.0, 0.0], 0.0)
+    level = np.array([1.0, 0, 0, 0])
+    u = np.full(4, VEHICLE.hover_input)
+    for k in range(1, 26):
+        dr.propagate(0.02 * k, level, u)
+    np.testing.assert_allclose(dr.velocity_enu, [1.0, 0.0], atol=1e-12)   # level: coasting
+    assert dr.displacement_enu[0] == pytest.approx(0.5)
+    th = math.radians(5)
+    pitched = np.array([math.cos(th / 2), 0, math.sin(th / 2), 0])       # thrust towards +x
+    for k in range(26, 31):
+        dr.propagate(0.02 * k, pitched, u)
+    # past young_s the absolute velocity is dropped, then only the change is integrated
+    # (the step that crosses it starts from zero): hover thrust tilted by 5 deg for 0.1 s
+    assert dr.velocity_enu[0] == pytest.approx(9.81 * math.sin(th) * 0.1, rel=1e-6)
+
+
+def test_freshest_state_prefers_odometry_then_attitude_then_nothing():
+    fs = FreshestState(VEHICLE, fresh_s=0.05, velocity_young_s=1.0)
+    x = tilted_state(10, 0.2)
+    fs.odometry_valid(x, 0.0)
+    q_ap = tilted_state(20, 0.0)[6:10]
+    fs.attitude_received(q_ap, np.zeros(3), 0.04)
+    fs.height_received(1.2, -0.3, 0.04)
+    inp = fs.regulator_input(0.045)
+    np.testing.assert_allclose(inp.q_enu_flu, x[6:10])
+    assert inp.climb_m_s == -0.3                       # the autopilot's climb rate first
+    assert fs.regulator_input(0.045, odometry_ok=False).q_enu_flu is not None
+    np.testing.assert_allclose(fs.regulator_input(0.08).q_enu_flu, q_ap)   # odometry stale
+    assert fs.regulator_input(0.2) is None             # nothing fresh: no command at all
+    assert fs.attitude_source(0.2) is None
