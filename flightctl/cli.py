@@ -201,6 +201,26 @@ def _cmd_sitl(args) -> int:
     return main_from_args(args)
 
 
+def _add_faults(sub) -> None:
+    p = sub.add_parser("faults", help="two-process SITL flights, one per fault kind and time, "
+                                       "judged from the plant's truth (resumable)")
+    p.add_argument("--scenario", required=True)
+    p.add_argument("--controller", default="st-mpc", choices=CONTROLLER_KINDS)
+    p.add_argument("--faults", default="stop,freeze,attitude-stop,blackout,kill",
+                   help="comma-separated: stop, freeze, attitude-stop, blackout, kill")
+    p.add_argument("--times", required=True, help="comma-separated fault times, flight s")
+    p.add_argument("--dp", nargs=4, type=float, metavar=("GX", "GY", "GZ", "MP"))
+    p.add_argument("--serve-config", default="config/flightctl.yaml")
+    p.add_argument("--out", required=True, metavar="DIR")
+    p.set_defaults(func=_cmd_faults)
+
+
+def _cmd_faults(args) -> int:
+    from sitl.faults import main_from_args
+
+    return main_from_args(args)
+
+
 def _add_campaign(sub) -> None:
     p = sub.add_parser("campaign", help="Monte Carlo campaign over the parameter grid "
                                          "(Tables V and VI), resumable")
@@ -245,6 +265,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_bench(sub)
     _add_serve(sub)
     _add_sitl(sub)
+    _add_faults(sub)
     add_replay(sub)
     _add_campaign(sub)
     return parser
