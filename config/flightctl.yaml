@@ -19,12 +19,15 @@ link:
   max_datagram_bytes: 4096
   tlog_path: ""              # .tlog of every packet sent and accepted; "" for none
 failsafe:
-  stale_after_s: 0.1         # estimate older than this -> failsafe
-  hold_periods: 1            # hold the last command this many cycles
-  hover_s: 0.2               # then open-loop hover (u = hover_input)
-  descent_thrust_fraction: 0.9   # then descent at 0.9 x hover thrust
-  descent_timeout_s: 3.0     # then rotors 0, disarmed
-  recovery_valid_estimates: 5    # fresh valid estimates in a row to recover from hover/descent
+  stale_after_s: 0.06        # estimate older than this -> LEVEL (closed loop, see README)
+  freeze_repeats: 2          # identical accepted ODOMETRY in a row -> frozen -> LEVEL
+  attitude_fresh_s: 0.05     # ATTITUDE_QUATERNION fresher than this flies LEVEL/DESCEND
+  height_fresh_s: 0.3        # VFR_HUD (height, climb rate) fresher than this is used
+  velocity_young_s: 1.0      # dead-reckoned horizontal velocity believed this long
+  level_s: 0.5               # LEVEL holds the height this long, then DESCEND
+  descent_m_s: 0.5           # DESCEND's sink rate
+  descent_timeout_s: 20.0    # then hand over to the autopilot (MAV_CMD_NAV_LAND)
+  recovery_valid_estimates: 5    # fresh valid estimates in a row to re-initialise, NOMINAL
 realtime:
   sched_fifo_priority: 0     # 0: leave the policy (shared laptop); the NUC uses 80
   cpu_affinity: []           # e.g. [1]

@@ -248,6 +248,8 @@ def _add_faults(sub) -> None:
     p.add_argument("--times", required=True, help="comma-separated fault times, flight s")
     p.add_argument("--dp", nargs=4, type=float, metavar=("GX", "GY", "GZ", "MP"))
     p.add_argument("--serve-config", default="config/flightctl.yaml")
+    p.add_argument("--lockstep", action="store_true",
+                   help="one plant step per command (a loaded machine cannot starve a flight)")
     p.add_argument("--out", required=True, metavar="DIR")
     p.set_defaults(func=_cmd_faults)
 

@@ -226,7 +226,8 @@ class MavlinkLink:
         """Send bytes as one datagram, unchecked and unlogged (fault injection in SITL)."""
         self._conn.write(data)
 
-    def send_heartbeat_if_due(self, now_s: float) -> bool:
+    def send_heartbeat_if_due(self, now_s: float, system_status: int | None = None,
+                              force: bool = False) -> bool:
         """Send our HEARTBEAT if ``heartbeat_period_s`` has passed since the last.
 
         Call it from the control loop, so that a stalled loop stops the
@@ -236,6 +237,10 @@ class MavlinkLink:
         ----------
         now_s : float
             Current time on the link's clock [s].
+        system_status : int, optional
+            MAV_STATE of the sender (default MAV_STATE_ACTIVE).
+        force : bool
+            Send now (a change of state), whatever the period.
 
         Returns
         -------
@@ -243,7 +248,7 @@ class MavlinkLink:
             Whether a heartbeat was sent.
         """
         last = self._last_heartbeat_sent_s
-        if last is not None and now_s - last < self.heartbeat_period_s:
+        if not force and last is not None and now_s - last < self.heartbeat_period_s:
             return False
         self.send(
             self._conn.mav.heartbeat_encode(
@@ -251,7 +256,8 @@ class MavlinkLink:
                 autopilot=mavlink.MAV_AUTOPILOT_INVALID,
                 base_mode=0,
                 custom_mode=0,
-                system_status=mavlink.MAV_STATE_ACTIVE,
+                system_status=(mavlink.MAV_STATE_ACTIVE if system_status is None
+                               else system_status),
             )
         )
         self._last_heartbeat_sent_s = now_s

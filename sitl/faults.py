@@ -1,8 +1,9 @@
 """`flightctl faults`: the two-process SITL flown once per fault kind and fault time.
 
-Each run is `flightctl sitl --with-serve` in real time on loopback with one fault that lasts
-for the rest of the flight (`stop`, `freeze`, `attitude-stop`, `blackout`) or a SIGKILL of
-the service (`kill`), judged from the plant's true state (`sitl --json`). Runs go one at a
+Each run is `flightctl sitl --with-serve` on loopback (real time, or `--lockstep`: one plant
+step per command, so a loaded machine changes the wall time but not the flight) with one
+fault that lasts for the rest of the flight (`stop`, `freeze`, `attitude-stop`,
+`blackout`) or a SIGKILL of the service (`kill`), judged from the plant's true state (`sitl --json`). Runs go one at a
 time (two real-time processes each); finished runs are kept in DIR/runs/ and not flown again,
 so the same command resumes. DIR/runs.csv has one row per run, DIR/summary.md/.csv one row
 per fault kind: landed / crashed / timeout / completed %, reaction median and max, touchdown
@@ -71,7 +72,8 @@ def free_port() -> int:
 
 
 def sitl_command(run: FaultRun, scenario: str, controller: str, dp, out_json: Path,
-                 serve_config: str, serve_log: Path | None = None) -> list[str]:
+                 serve_config: str, serve_log: Path | None = None,
+                 lockstep: bool = False) -> list[str]:
     cmd = [sys.executable, "-m", "flightctl.cli", "sitl", "--scenario", scenario,
            "--with-serve", "--serve-controller", controller, "--serve-config", serve_config,
            "--connect", f"udpout:127.0.0.1:{free_port()}", "--json", str(out_json)]
@@ -83,17 +85,20 @@ def sitl_command(run: FaultRun, scenario: str, controller: str, dp, out_json: Pa
         cmd += ["--fault", f"{run.kind}:{run.at_s:g}:{PERMANENT_S:g}"]
     if serve_log is not None:
         cmd += ["--serve-log", str(serve_log)]
+    if lockstep:
+        cmd += ["--lockstep"]
     return cmd
 
 
 def fly(run: FaultRun, out_dir: Path, scenario: str, controller: str, dp,
-        serve_config: str) -> dict:
+        serve_config: str, lockstep: bool = False) -> dict:
     runs_dir = out_dir / "runs"
     runs_dir.mkdir(parents=True, exist_ok=True)
     path = runs_dir / f"{run.name}.json"
     if path.exists():
         return json.loads(path.read_text())
-    cmd = sitl_command(run, scenario, controller, dp, path.with_suffix(".tmp"), serve_config)
+    cmd = sitl_command(run, scenario, controller, dp, path.with_suffix(".tmp"), serve_config,
+                       lockstep=lockstep)
     t0 = time.monotonic()
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=RUN_TIMEOUT_S)
     tmp = path.with_suffix(".tmp")
@@ -203,12 +208,15 @@ def main_from_args(args) -> int:
               f"{' '.join(f'{v:g}' for v in args.dp) if args.dp else 'nominal'}\n\n"
               f"`flightctl faults --scenario {args.scenario} --controller {args.controller} "
               f"--faults {args.faults} --times {args.times}"
-              f"{' --dp ' + ' '.join(f'{v:g}' for v in args.dp) if args.dp else ''} "
-              f"--out {args.out}`; each fault lasts for the rest of the flight. Reaction: "
+              f"{' --dp ' + ' '.join(f'{v:g}' for v in args.dp) if args.dp else ''}"
+              f"{' --lockstep' if args.lockstep else ''} --out {args.out}`; each fault "
+              f"lasts for the rest of the flight. Reaction: "
               f"from the last valid odometry before the fault to the first failsafe command "
-              f"on the wire (the service's, or the vehicle's own when it acts first).")
+              f"on the wire (the service's, or the vehicle's own when it acts first), in "
+              f"flight (plant) time.")
     for i, run in enumerate(runs):
-        record = fly(run, out_dir, args.scenario, args.controller, args.dp, args.serve_config)
+        record = fly(run, out_dir, args.scenario, args.controller, args.dp, args.serve_config,
+                     args.lockstep)
         rows.append(row(record))
         r = rows[-1]
         print(f"[{i + 1}/{len(runs)}] {run.name}: {r['outcome']} reaction "

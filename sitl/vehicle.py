@@ -298,11 +298,10 @@ class SimulatedVehicle:
         self._samples_r: list[np.ndarray] = []
         self._last_arm_request = -math.inf
         self._last_command_t: float | None = None      # flight time of the last valid one
-        self._last_command_wall = -math.inf
-        self._last_odometry_wall = -math.inf
-        self._fault_onset_wall: float | None = None     # last valid odometry before it
+        self._last_odometry_t: float | None = None
+        self._last_valid_odometry_t_before_fault = 0.0
         self._fault_onset_t: float | None = None
-        self._service_failsafe_wall: float | None = None  # its STATUSTEXT, then a command
+        self._service_failsafe_seen = False      # its STATUSTEXT; the next command reacts
         self._service_mode: str | None = None
         self._killed = False
         self._hb_last = -math.inf
@@ -332,9 +331,8 @@ class SimulatedVehicle:
         if mode is VehicleMode.FAILSAFE:
             self.armed = True
             self.ekf_velocity.hold_here()
-            if self._last_command_wall > -math.inf:
-                self.summary.vehicle_reaction_ms = (time.monotonic()
-                                                    - self._last_command_wall) * 1e3
+            if self._last_command_t is not None and ft is not None:
+                self.summary.vehicle_reaction_ms = (ft - self._last_command_t) * 1e3
             self._note_reaction("vehicle")
         if mode is VehicleMode.LANDED:
             self.armed = False
@@ -344,11 +342,14 @@ class SimulatedVehicle:
             self.link.send(encode_statustext(self.link.mav, f"vehicle {mode.value}: {why}"))
 
     def _note_reaction(self, by: str) -> None:
-        """First failsafe command after the first fault, measured from the last valid
-        odometry the vehicle sent before it (loopback: what the service last received)."""
-        if self.summary.reaction_ms is not None or self._fault_onset_wall is None:
+        """First failsafe command after the first fault, measured in flight (plant) time
+        from the last valid odometry the vehicle sent before it (loopback: what the service
+        last received). Plant time follows the wall clock in real time and the commands in
+        lockstep, so the figure means the same in both."""
+        ft = self.flight_t()
+        if self.summary.reaction_ms is not None or self._fault_onset_t is None or ft is None:
             return
-        self.summary.reaction_ms = (time.monotonic() - self._fault_onset_wall) * 1e3
+        self.summary.reaction_ms = (ft - self._last_valid_odometry_t_before_fault) * 1e3
         self.summary.reacted_by = by
 
     def _check_command_timeout(self) -> None:
@@ -382,7 +383,7 @@ class SimulatedVehicle:
                     continue
                 n += 1
                 self.summary.commands += 1
-                if self._service_failsafe_wall is not None:
+                if self._service_failsafe_seen:
                     self._note_reaction("service")
                 if self.mode in (VehicleMode.FAILSAFE, VehicleMode.LANDED):
                     continue               # only an explicit re-arm gives control back
@@ -390,7 +391,6 @@ class SimulatedVehicle:
                 if armed:
                     self.summary.armed_commands += 1
                     self._last_command_t = self.flight_t() if self.armed_once else 0.0
-                    self._last_command_wall = time.monotonic()
                     if not self.armed_once:
                         self.armed_once = True
                         self.arm_t_est_s = self.t_est_s
@@ -420,9 +420,8 @@ class SimulatedVehicle:
         self._service_mode = mode
         self.summary.service_modes.append({"t": self.flight_t(), "wall": time.monotonic(),
                                            "text": text})
-        if failsafe and self._fault_onset_wall is not None and self._service_failsafe_wall \
-                is None:
-            self._service_failsafe_wall = time.monotonic()
+        if failsafe and self._fault_onset_t is not None:
+            self._service_failsafe_seen = True
 
     def _command_long(self, msg) -> None:
         if msg.target_system != self.link.system_id or msg.target_component not in (
@@ -430,6 +429,7 @@ class SimulatedVehicle:
             return
         if msg.command == mavlink.MAV_CMD_NAV_LAND:
             if self.mode is VehicleMode.OFFBOARD:
+                self._note_reaction("service hand-over")
                 self._set_mode(VehicleMode.FAILSAFE, "land requested by the onboard computer")
         elif (msg.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM and msg.param1 >= 0.5
               and self.mode is VehicleMode.FAILSAFE):
@@ -548,9 +548,10 @@ class SimulatedVehicle:
         self.summary.fault_windows.append({"kind": kind, "on": on, "flight_t": ft,
                                            "wall": time.monotonic()})
         log.info("fault %s %s at flight t=%.3f", kind, "on" if on else "off", ft)
-        if on and self._fault_onset_wall is None:
-            self._fault_onset_wall = self._last_odometry_wall
+        if on and self._fault_onset_t is None:
             self._fault_onset_t = ft
+            self._last_valid_odometry_t_before_fault = (
+                self._last_odometry_t if self._last_odometry_t is not None else ft)
 
     def _telemetry(self, now_s: float) -> None:
         """This step's ODOMETRY, ATTITUDE_QUATERNION and (every few steps) VFR_HUD."""
@@ -558,13 +559,13 @@ class SimulatedVehicle:
         if FaultKind.BLACKOUT in faults:
             self.summary.odometry_suppressed += 1
             return
+        self._odometry(now_s, faults)       # first: in lockstep the service cycles on it
         if FaultKind.ATTITUDE_STOP not in faults:
             q, omega = self.imu()
             self.link.send(encode_attitude_quaternion(self.link.mav, self.t_est_s, q, omega))
         if self.summary.steps % HEIGHT_SOURCE_DIVIDER == 0 or self.lockstep:
             height, climb = self.baro()
             self.link.send(encode_vfr_hud(self.link.mav, height, climb))
-        self._odometry(now_s, faults)
 
     def _odometry(self, now_s: float, faults: set[FaultKind]) -> None:
         if faults & NO_ODOMETRY:
@@ -589,7 +590,7 @@ class SimulatedVehicle:
                                      default=0.0)
         corrupt = FaultKind.CORRUPT in faults
         if not (faults & {FaultKind.FREEZE, FaultKind.NAN, FaultKind.CORRUPT}):
-            self._last_odometry_wall = time.monotonic()
+            self._last_odometry_t = self.flight_t()
         if delay <= 0 or self.lockstep:
             self._send(msg, corrupt)
         else:

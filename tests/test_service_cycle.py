@@ -47,7 +47,7 @@ class FakeLink:
     def send(self, msg):
         self.sent.append(msg)
 
-    def send_heartbeat_if_due(self, now_s):
+    def send_heartbeat_if_due(self, now_s, system_status=None, force=False):
         return False
 
     def peer_alive(self, now_s, timeout_s):

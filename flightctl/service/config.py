@@ -49,15 +49,20 @@ class LinkConfig:
 @dataclass(frozen=True)
 class FailsafeConfig:
     stale_after_s: float = spec(0.001, 1.0, "s", "estimate older than this is stale",
-                                default=0.1)
-    hold_periods: int = spec(1, 10, "periods", "hold the last valid command this long",
-                             default=1)
-    hover_s: float = spec(0.0, 10.0, "s", "open-loop hover command before the descent",
-                          default=0.2)
-    descent_thrust_fraction: float = spec(0.5, 1.0, "", "descent thrust / hover thrust",
-                                          default=0.9)
-    descent_timeout_s: float = spec(0.0, 60.0, "s", "then rotors 0 and disarmed",
-                                    default=3.0)
+                                default=0.06)
+    freeze_repeats: int = spec(1, 100, "messages", "accepted ODOMETRY identical to the one "
+                               "before, in a row, that make the estimate frozen", default=2)
+    attitude_fresh_s: float = spec(0.005, 1.0, "s", "ATTITUDE_QUATERNION older than this "
+                                   "is not used", default=0.05)
+    height_fresh_s: float = spec(0.01, 2.0, "s", "VFR_HUD (height, climb) older than this "
+                                 "is not used", default=0.3)
+    velocity_young_s: float = spec(0.0, 10.0, "s", "dead-reckoned horizontal velocity is "
+                                   "believed this long after the last estimate", default=1.0)
+    level_s: float = spec(0.0, 10.0, "s", "LEVEL holds the height this long, then DESCEND",
+                          default=0.5)
+    descent_m_s: float = spec(0.1, 3.0, "m/s", "DESCEND's sink rate", default=0.5)
+    descent_timeout_s: float = spec(0.0, 120.0, "s", "then hand over to the autopilot",
+                                    default=20.0)
     recovery_valid_estimates: int = spec(1, 1000, "cycles", "consecutive fresh valid "
                                          "estimates before the controller is re-initialised",
                                          default=5)

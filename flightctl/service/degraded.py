@@ -51,6 +51,12 @@ from flightctl.model import (
     hover_state,
     rotation_matrix,
 )
+from hw_interface.autopilot import (
+    AttitudeSample,
+    HeightSample,
+    decode_attitude_quaternion,
+    decode_vfr_hud,
+)
 
 REGULATED_STATE = (3, 4, 5, 7, 8, 10, 11, 12)
 """Indices into x of z: velocity, tilt quaternion x/y, body rates."""
@@ -277,8 +283,10 @@ class FreshestState:
         How long the propagated horizontal velocity is believed.
     """
 
-    def __init__(self, vehicle: VehicleConfig, fresh_s: float, velocity_young_s: float):
+    def __init__(self, vehicle: VehicleConfig, fresh_s: float, velocity_young_s: float,
+                 height_fresh_s: float | None = None):
         self.fresh_s = fresh_s
+        self.height_fresh_s = fresh_s if height_fresh_s is None else height_fresh_s
         self.odometry: _Stamped | None = None      # x (13,)
         self.attitude: _Stamped | None = None      # (q (4,), omega (3,))
         self.height: _Stamped | None = None        # (height_m, climb_m_s)
@@ -296,7 +304,8 @@ class FreshestState:
         self.height = _Stamped((float(height_m), float(climb_m_s)), read_s)
 
     def _fresh(self, src: _Stamped | None, now_s: float) -> bool:
-        return src is not None and now_s - src.read_s <= self.fresh_s
+        limit = self.height_fresh_s if src is self.height else self.fresh_s
+        return src is not None and now_s - src.read_s <= limit
 
     def attitude_source(self, now_s: float, odometry_ok: bool = True) -> str | None:
         """'odometry', 'attitude' or None: where this cycle's attitude comes from."""
@@ -341,3 +350,66 @@ class FreshestState:
             self.velocity.propagate(now_s, self.attitude.value[0], u_sent)
         elif src == "odometry":
             self.velocity.propagate(now_s, self.odometry.value[QUAT], u_sent)
+
+
+class DegradedMode:
+    """The service's part for LEVEL/DESCEND: the autopilot's own telemetry in, the
+    regulator's command out.
+
+    Parameters
+    ----------
+    vehicle : VehicleConfig
+    period_s : float
+        The loop period (the regulator's gain is designed for it).
+    attitude_fresh_s, height_fresh_s, velocity_young_s : float
+        See `FailsafeConfig`.
+    quaternion_tolerance : float
+        ATTITUDE_QUATERNION with | |q| - 1 | beyond this is dropped (and counted).
+    """
+
+    def __init__(self, vehicle: VehicleConfig, period_s: float, attitude_fresh_s: float,
+                 height_fresh_s: float, velocity_young_s: float,
+                 quaternion_tolerance: float = 1e-2):
+        self.regulator = LevelRegulator(vehicle, period_s)
+        self.state = FreshestState(vehicle, attitude_fresh_s, velocity_young_s,
+                                   height_fresh_s)
+        self.quaternion_tolerance = quaternion_tolerance
+        self.rejected = 0
+
+    def on_message(self, msg, read_s: float) -> bool:
+        """ATTITUDE_QUATERNION or VFR_HUD from the vehicle; return whether it was one."""
+        kind = msg.get_type()
+        if kind == "ATTITUDE_QUATERNION":
+            sample = decode_attitude_quaternion(msg, self.quaternion_tolerance)
+            if isinstance(sample, AttitudeSample):
+                self.state.attitude_received(sample.q_enu_flu, sample.omega_flu_rad_s, read_s)
+            else:
+                self.rejected += 1
+            return True
+        if kind == "VFR_HUD":
+            sample = decode_vfr_hud(msg)
+            if isinstance(sample, HeightSample):
+                self.state.height_received(sample.height_m, sample.climb_m_s, read_s)
+            else:
+                self.rejected += 1
+            return True
+        return False
+
+    def odometry_valid(self, x, read_s: float) -> None:
+        self.state.odometry_valid(x, read_s)
+
+    def attitude_ok(self, now_s: float, odometry_ok: bool) -> bool:
+        return self.state.attitude_source(now_s, odometry_ok) is not None
+
+    def take_over(self) -> None:
+        """The regulator starts flying: hold the position it has now."""
+        self.state.velocity.hold_here()
+
+    def command(self, now_s: float, climb_ref_m_s: float, odometry_ok: bool):
+        """The regulator's command (4,) on the freshest sources, None without an attitude."""
+        inp = self.state.regulator_input(now_s, odometry_ok)
+        return None if inp is None else self.regulator.command(inp, climb_ref_m_s)
+
+    def sent(self, now_s: float, u_model, odometry_ok: bool) -> None:
+        """Dead-reckon under the command that went out."""
+        self.state.propagate(now_s, np.asarray(u_model, dtype=float), odometry_ok)

@@ -7,6 +7,9 @@ whether it is usable in this cycle.
 * NONE     no estimate accepted yet;
 * INVALID  the last ODOMETRY from the vehicle's system was rejected (NaN, bad quaternion,
            time going backwards, implausible values, an estimator reset);
+* FROZEN   while armed, the last `freeze_repeats` accepted ones repeated the one before
+           exactly (time advancing, values identical: a stuck estimator; a real estimate's
+           own noise never repeats all 13 values);
 * STALE    the newest accepted one was read more than `stale_after_s` before the cycle;
 * VALID    otherwise.
 
@@ -20,6 +23,8 @@ import enum
 import logging
 import math
 from collections.abc import Callable
+
+import numpy as np
 
 from hw_interface.odometry import OdometryFilter, Rejected, StateEstimate
 from hw_interface.reject import RejectReason
@@ -35,6 +40,7 @@ class EstimateState(enum.Enum):
     VALID = "valid"
     STALE = "stale"
     INVALID = "invalid"
+    FROZEN = "frozen"
 
 
 class EstimateTracker:
@@ -51,9 +57,12 @@ class EstimateTracker:
     """
 
     def __init__(self, gate: OdometryFilter, stale_after_s: float,
-                 clock: Callable[[], float]):
+                 clock: Callable[[], float], freeze_repeats: int = 2):
         self.gate = gate
         self.stale_after_s = stale_after_s
+        self.freeze_repeats = freeze_repeats
+        self._watch_freeze = False       # on while armed: a vehicle at rest may repeat
+        self._repeats = 0
         self._clock = clock
         self.estimate: StateEstimate | None = None
         self.read_s = -math.inf          # loop clock of the newest accepted estimate
@@ -67,6 +76,10 @@ class EstimateTracker:
         """Pass one ODOMETRY through the gate; return whether it came from the vehicle."""
         result = self.gate.process(msg)
         if isinstance(result, StateEstimate):
+            if self.estimate is not None and np.array_equal(result.x, self.estimate.x):
+                self._repeats += 1
+            else:
+                self._repeats = 0
             self.estimate = result
             self.read_s, self.read_perf_s = read_s, read_perf_s
             self.new = True
@@ -87,9 +100,21 @@ class EstimateTracker:
         age_s = now_s - self.read_s
         if not self._vehicle_ok:
             return EstimateState.INVALID, age_s
+        if self.frozen:
+            return EstimateState.FROZEN, age_s
         if age_s > self.stale_after_s:
             return EstimateState.STALE, age_s
         return EstimateState.VALID, age_s
+
+    @property
+    def frozen(self) -> bool:
+        return self._watch_freeze and self._repeats >= self.freeze_repeats
+
+    def watch_freeze(self, on: bool) -> None:
+        """Freeze detection on (armed: repeats counted from now) or off."""
+        if on and not self._watch_freeze:
+            self._repeats = 0
+        self._watch_freeze = on
 
     def consumed(self) -> None:
         """The cycle has used the newest estimate (the next one is `new` again)."""

@@ -5,46 +5,53 @@ States (``Mode``) and transitions, evaluated once per control cycle::
     DISARMED --arm (MAVLink COMPONENT_ARM_DISARM or --arm), fresh valid estimate-->
         controller re-initialised at the current state, flight time 0  --> NOMINAL
 
-    NOMINAL   controller command (the QP's first input).
-      QP failed            --> FALLBACK
-      estimate stale/invalid --> HOLD (cause: estimate)
-    FALLBACK  the shifted previous solution's first input (what `feedback` returns on a
-              failed QP), for at most N-1 consecutive failed cycles.
-      QP ok                --> NOMINAL
-      N-th consecutive failure, or a non-finite / rejected command --> HOLD (cause: qp)
-      estimate stale/invalid --> HOLD (cause: estimate)
-    HOLD      the last command sent in NOMINAL/FALLBACK, for `hold_periods` cycles (1).
-      cause estimate, and a fresh valid estimate is back --> NOMINAL (the RTI resumes with
-                                                            the QP it had prepared)
-      otherwise, after hold_periods --> HOVER
-    HOVER     open-loop hover from the nominal model: u = hover_input on every rotor,
-              for `hover_s` (0.2 s).
-      --> DESCENT
-    DESCENT   open-loop reduced thrust, u = descent_thrust_fraction * hover_input (0.9),
-              for at most `descent_timeout_s` (3 s).
-      timeout --> DISARMED (rotors 0, disarmed; re-arming is needed)
-    HOVER/DESCENT recovery: in the `recovery_valid_estimates`-th (5) consecutive cycle with
-              a fresh valid estimate, the ladder command is still sent, then the controller
-              is re-initialised at that estimate for the next cycle's flight time (a full
-              Gauss-Newton solve, tens to ~200 ms: the loop skips those periods)
-              --> NOMINAL from the next cycle.
+    NOMINAL   controller command (the QP's first input), on the fresh valid estimate.
+      QP failed                             --> FALLBACK
+      estimate stale, invalid or frozen     --> LEVEL (cause: the estimate's state)
+    FALLBACK  the shifted previous solution's first input, for at most N-1 failed cycles.
+      QP ok                                 --> NOMINAL
+      N-th consecutive failure, or a non-finite command --> LEVEL (cause: qp)
+      estimate stale/invalid/frozen         --> LEVEL
+    LEVEL     closed loop, `LevelRegulator` on the freshest estimate of each part of the
+              state (`FreshestState`: attitude and rates from ODOMETRY while valid, else
+              ATTITUDE_QUATERNION; climb rate from VFR_HUD; horizontal velocity dead-
+              reckoned from the last valid estimate), climb rate 0, for `level_s` (0.5 s).
+      --> DESCEND
+    DESCEND   the same regulator, sinking at `descent_m_s` (0.5 m/s).
+      the vehicle reports itself disarmed (its land detector) --> DISARMED
+      `descent_timeout_s` (20 s)            --> HANDOVER
+    LEVEL/DESCEND without a fresh attitude from either source (never an asymmetric
+              command without one)           --> HANDOVER
+    HANDOVER  no commands; MAV_CMD_NAV_LAND to the autopilot once (its own command-loss
+              failsafe lands the vehicle, at once instead of after its timeout).
+      left only by a disarm or an explicit re-arm (the autopilot needs one as well).
+    LEVEL/DESCEND recovery: in the `recovery_valid_estimates`-th (5) consecutive cycle
+              with a new, fresh, valid estimate the regulator's command is still sent, then
+              the controller is re-initialised at that estimate for the next cycle's flight
+              time --> NOMINAL from the next cycle. Not after a stop request.
 
+    SIGTERM while armed (`stop_requested`) --> LEVEL (no recovery), then as above; the
+              service exits once DISARMED or in HANDOVER.
     any state --disarm command--> DISARMED
+
+Every transition goes out as a STATUSTEXT (`announcement`) before that cycle's command, and
+the service's HEARTBEAT system_status says CRITICAL in LEVEL/DESCEND, EMERGENCY in
+HANDOVER.
 
 In NOMINAL/FALLBACK a cycle without a new estimate (but a fresh one) repeats the last
 command without running the controller.
 
 An estimate is *fresh and valid* in a cycle when the last ODOMETRY from the vehicle's
 system was accepted (not NaN/inf, |q| within tolerance of 1, time strictly increasing, no
-estimator reset) and the newest accepted one was read at most `stale_after_s` (0.1 s)
-before the cycle started. Messages from other systems and link-level garbage are dropped
-and counted but do not change the estimate's validity.
+estimator reset), is not frozen (`freeze_repeats` identical accepted messages in a row
+while armed) and the newest accepted one was read at most `stale_after_s` (0.06 s) before
+the cycle started. Messages from other systems and link-level garbage are dropped and
+counted but do not change the estimate's validity.
 
 The failsafe only selects the command (model input units); the service converts it once
 (`flightctl.rotors.RotorUnits.speeds_from_input`: the one finiteness check and the one clip
 on the command path). A non-finite controller command is never sent: the service reports
-it with `command_rejected` and sends the ladder's command instead (HOLD, cause
-NON_FINITE_COMMAND). HOLD repeats the last command that was actually sent (`sent`).
+it with `command_rejected` and flies LEVEL instead.
 """
 
 from __future__ import annotations
@@ -55,20 +62,36 @@ from dataclasses import dataclass
 
 from flightctl.service.config import FailsafeConfig
 from flightctl.service.estimate import EstimateState
+from hw_interface._mavlink import mavlink
 
 
 class Mode(enum.Enum):
     DISARMED = "disarmed"
     NOMINAL = "nominal"
     FALLBACK = "fallback"
-    HOLD = "hold"
-    HOVER = "hover"
-    DESCENT = "descent"
+    LEVEL = "level"
+    DESCEND = "descend"
+    HANDOVER = "handover"
 
     @property
     def failsafe(self) -> bool:
-        """Whether the command is not the controller's (HOLD, HOVER, DESCENT)."""
-        return self in (Mode.HOLD, Mode.HOVER, Mode.DESCENT)
+        """Whether the command is not the controller's (LEVEL, DESCEND, HANDOVER)."""
+        return self in (Mode.LEVEL, Mode.DESCEND, Mode.HANDOVER)
+
+    @property
+    def regulated(self) -> bool:
+        """Flown by the level-and-descend regulator."""
+        return self in (Mode.LEVEL, Mode.DESCEND)
+
+    @property
+    def system_status(self) -> int:
+        """HEARTBEAT system_status of the service in this mode."""
+        if self is Mode.HANDOVER:
+            return mavlink.MAV_STATE_EMERGENCY
+        if self.regulated:
+            return mavlink.MAV_STATE_CRITICAL
+        return mavlink.MAV_STATE_ACTIVE if self is not Mode.DISARMED \
+            else mavlink.MAV_STATE_STANDBY
 
 
 class Cause(enum.Enum):
@@ -79,23 +102,29 @@ class Cause(enum.Enum):
     ESTIMATE_NONE = "estimate none"
     ESTIMATE_STALE = "estimate stale"
     ESTIMATE_INVALID = "estimate invalid"
-    ESTIMATE_BACK = "estimate back"
+    ESTIMATE_FROZEN = "estimate frozen"
     QP_FAILED = "qp failed"
     QP_FALLBACK_EXHAUSTED = "qp failed N times in a row"
     NON_FINITE_COMMAND = "non-finite command"
     QP_OK = "qp ok"
     RECOVERED = "recovered"
+    LEVELLED = "levelled"
+    NO_ATTITUDE = "no fresh attitude"
+    VEHICLE_DISARMED = "vehicle disarmed (touchdown)"
     DESCENT_TIMEOUT = "descent timeout"
+    STOP_REQUESTED = "stop requested"
 
     @classmethod
     def of_estimate(cls, state: EstimateState) -> Cause:
         return {EstimateState.NONE: cls.ESTIMATE_NONE, EstimateState.STALE: cls.ESTIMATE_STALE,
-                EstimateState.INVALID: cls.ESTIMATE_INVALID}[state]
+                EstimateState.INVALID: cls.ESTIMATE_INVALID,
+                EstimateState.FROZEN: cls.ESTIMATE_FROZEN}[state]
 
     @property
     def estimate_lost(self) -> bool:
         """The mode was entered because the estimate went away (it may come back)."""
-        return self in (Cause.ESTIMATE_NONE, Cause.ESTIMATE_STALE, Cause.ESTIMATE_INVALID)
+        return self in (Cause.ESTIMATE_NONE, Cause.ESTIMATE_STALE, Cause.ESTIMATE_INVALID,
+                        Cause.ESTIMATE_FROZEN)
 
 
 @dataclass(frozen=True)
@@ -116,10 +145,11 @@ TRANSITIONS_KEPT = 256
 @dataclass
 class Decision:
     """What this cycle does: run the controller's feedback; re-initialise the controller
-    after sending the command (recovery)."""
+    after sending the command (recovery); fly the regulator with this climb rate."""
 
     run_controller: bool
     reinitialise: bool = False
+    climb_ref_m_s: float | None = None      # None: the regulator does not fly
 
 
 class Failsafe:
@@ -141,73 +171,89 @@ class Failsafe:
         self.mode = Mode.DISARMED
         self.cause = Cause.DISARM_COMMAND
         self._entered_s = 0.0
-        self._cycles_in_mode = 0
         self._valid_streak = 0
         self._qp_failures = 0
         self._last_command = None
         self.transitions: deque[Transition] = deque(maxlen=TRANSITIONS_KEPT)
         self.transition_count = 0
+        self.stopping = False
 
     # -- transitions -------------------------------------------------------------------------
     def _enter(self, mode: Mode, now_s: float, cause: Cause) -> None:
         if mode is not self.mode:
             self.transitions.append(Transition(now_s, self.mode, mode, cause))
             self.transition_count += 1
+            self._entered_s = now_s
         self.mode, self.cause = mode, cause
-        self._entered_s = now_s
-        self._cycles_in_mode = 0
 
     @property
     def armed(self) -> bool:
         return self.mode is not Mode.DISARMED
 
+    @property
+    def commanding(self) -> bool:
+        """Whether this mode sends actuator commands (HANDOVER does not)."""
+        return self.mode is not Mode.HANDOVER
+
     def arm(self, now_s: float) -> None:
         """Arm (the caller has just re-initialised the controller at a valid estimate)."""
         self._qp_failures = 0
         self._last_command = None
+        self.stopping = False
         self._enter(Mode.NOMINAL, now_s, Cause.ARMED)
 
     def disarm(self, now_s: float, cause: Cause = Cause.DISARM_COMMAND) -> None:
         self._enter(Mode.DISARMED, now_s, cause)
 
-    def begin_cycle(self, now_s: float, estimate: EstimateState, new: bool = True) -> Decision:
-        """Advance the mode for this cycle's estimate; say whether to run the controller.
+    def stop_requested(self, now_s: float) -> None:
+        """SIGTERM: level and land; no recovery to NOMINAL from here."""
+        self.stopping = True
+        if self.mode in (Mode.NOMINAL, Mode.FALLBACK):
+            self._enter(Mode.LEVEL, now_s, Cause.STOP_REQUESTED)
+
+    def vehicle_disarmed(self, now_s: float) -> None:
+        """The vehicle says it is disarmed (its land detector after our descent)."""
+        if self.mode.failsafe:
+            self._enter(Mode.DISARMED, now_s, Cause.VEHICLE_DISARMED)
+
+    def begin_cycle(self, now_s: float, estimate: EstimateState, new: bool = True,
+                    attitude_ok: bool = False) -> Decision:
+        """Advance the mode for this cycle's estimate; say what to fly.
 
         `new`: an estimate arrived since the last cycle. A valid but repeated estimate does
         not run the controller (the reference would run ahead of a frozen state): the last
-        command is repeated and the mode kept.
+        command is repeated and the mode kept. `attitude_ok`: a fresh attitude from either
+        source (the regulator can fly).
         """
-        self._cycles_in_mode += 1
         estimate_ok = estimate is EstimateState.VALID
         if not estimate_ok:
             self._valid_streak = 0
         elif new:
             self._valid_streak += 1
         m = self.mode
-        if m is Mode.DISARMED:
+        if m in (Mode.DISARMED, Mode.HANDOVER):
             return Decision(False)
         if m in (Mode.NOMINAL, Mode.FALLBACK):
             if estimate_ok:
                 return Decision(new)
-            self._enter(Mode.HOLD, now_s, Cause.of_estimate(estimate))
+            self._enter(Mode.LEVEL, now_s, Cause.of_estimate(estimate))
+        if not attitude_ok:
+            self._enter(Mode.HANDOVER, now_s, Cause.NO_ATTITUDE)
             return Decision(False)
-        if m is Mode.HOLD:
-            if estimate_ok and self.cause.estimate_lost:
-                self._enter(Mode.NOMINAL, now_s, Cause.ESTIMATE_BACK)
-                return Decision(True)
-            if self._cycles_in_mode >= self.cfg.hold_periods:
-                self._enter(Mode.HOVER, now_s, self.cause)
-            m = self.mode
-        if m in (Mode.HOVER, Mode.DESCENT):
-            if self._valid_streak >= self.cfg.recovery_valid_estimates:
-                # this cycle still sends the ladder command; the loop re-initialises the
-                # controller after sending it and calls `recovered`
-                return Decision(False, reinitialise=True)
-            if m is Mode.HOVER and now_s - self._entered_s >= self.cfg.hover_s:
-                self._enter(Mode.DESCENT, now_s, self.cause)
-            elif m is Mode.DESCENT and now_s - self._entered_s >= self.cfg.descent_timeout_s:
-                self._enter(Mode.DISARMED, now_s, Cause.DESCENT_TIMEOUT)
-        return Decision(False)
+        if not self.stopping and self._valid_streak >= self.cfg.recovery_valid_estimates:
+            # this cycle still sends the regulator's command; the loop re-initialises the
+            # controller after sending it and calls `recovered`
+            return Decision(False, reinitialise=True, climb_ref_m_s=self._climb_ref())
+        if self.mode is Mode.LEVEL and now_s - self._entered_s >= self.cfg.level_s:
+            self._enter(Mode.DESCEND, now_s, Cause.LEVELLED)
+        elif (self.mode is Mode.DESCEND
+              and now_s - self._entered_s >= self.cfg.descent_timeout_s):
+            self._enter(Mode.HANDOVER, now_s, Cause.DESCENT_TIMEOUT)
+            return Decision(False)
+        return Decision(False, climb_ref_m_s=self._climb_ref())
+
+    def _climb_ref(self) -> float:
+        return 0.0 if self.mode is Mode.LEVEL else -self.cfg.descent_m_s
 
     def recovered(self, now_s: float) -> None:
         """The controller was re-initialised at a valid estimate: NOMINAL from next cycle."""
@@ -223,35 +269,41 @@ class Failsafe:
             return
         self._qp_failures += 1
         if self._qp_failures >= self.horizon:
-            self._enter(Mode.HOLD, now_s, Cause.QP_FALLBACK_EXHAUSTED)
+            self._enter(Mode.LEVEL, now_s, Cause.QP_FALLBACK_EXHAUSTED)
         elif self.mode is not Mode.FALLBACK:
             self._enter(Mode.FALLBACK, now_s, Cause.QP_FAILED)
 
     def command_rejected(self, now_s: float) -> None:
-        """The controller's command was not finite: fall into the ladder."""
-        self._enter(Mode.HOLD, now_s, Cause.NON_FINITE_COMMAND)
+        """The controller's command was not finite: the regulator flies instead."""
+        self._enter(Mode.LEVEL, now_s, Cause.NON_FINITE_COMMAND)
 
     # -- the command of this cycle --------------------------------------------------------
-    def command(self, u_controller) -> tuple[list[float], bool]:
-        """The rotor command (model units, 4) and armed flag for this cycle's mode.
+    def command(self, u_controller, u_regulator=None) -> tuple[list[float], bool] | None:
+        """The rotor command (model units, 4) and armed flag for this cycle's mode, or None
+        (HANDOVER, or LEVEL/DESCEND without a regulator command): send nothing.
 
         `u_controller` is the controller's u (or None when it did not run); it is passed on
-        as is in NOMINAL/FALLBACK (the service checks and clips it once).
+        as is in NOMINAL/FALLBACK (the service checks and clips it once). `u_regulator` is
+        the level-and-descend command for LEVEL/DESCEND.
         """
         m = self.mode
         if m is Mode.DISARMED:
             return [0.0] * 4, False
-        if m in (Mode.NOMINAL, Mode.FALLBACK) and u_controller is not None:
+        if m is Mode.HANDOVER:
+            return None
+        if m.regulated:
+            return None if u_regulator is None else ([float(v) for v in u_regulator], True)
+        if u_controller is not None:
             return [float(v) for v in u_controller], True
-        if m in (Mode.NOMINAL, Mode.FALLBACK, Mode.HOLD) and self._last_command is not None:
+        if self._last_command is not None:     # fresh estimate, not a new one
             return list(self._last_command), True
-        if m is Mode.DESCENT:
-            return [self.cfg.descent_thrust_fraction * self.hover_input] * 4, True
         return [self.hover_input] * 4, True
 
     def sent(self, u) -> None:
-        """The command `u` (finite, model units) went out: HOLD repeats it."""
+        """The command `u` (finite, model units) went out: a cycle without a new estimate
+        repeats it."""
         self._last_command = list(u)
+
 
 # -- announcements on the link (STATUSTEXT) ----------------------------------------------------
 

@@ -7,10 +7,15 @@ t_k = t_0 + k * period (no drift; missed deadlines are skipped, not caught up):
 
 1. poll the link (non-blocking), pass ODOMETRY through the estimate tracker (only accepted
    estimates reach the controller), handle COMPONENT_ARM_DISARM;
+   ATTITUDE_QUATERNION / VFR_HUD into the degraded mode's freshest-state (`degraded`), the
+   vehicle's HEARTBEAT (its armed flag: touchdown after our descent);
 2. failsafe decision for the estimate (see `flightctl.service.failsafe`);
-3. feedback phase (QP) on the newest estimate, if the mode runs the controller;
-4. command out (`flightctl.service.output`: checked and clipped once, never non-finite);
-5. heartbeat from the loop itself (a hung loop stops it);
+3. feedback phase (QP) on the newest estimate, if the mode runs the controller, or the
+   level-and-descend regulator (`flightctl.service.degraded`) in LEVEL/DESCEND;
+4. a STATUSTEXT per failsafe transition (MAV_CMD_NAV_LAND on a hand-over), then the command
+   out (`flightctl.service.output`: checked and clipped once, never non-finite; none in
+   HANDOVER);
+5. heartbeat from the loop itself (a hung loop stops it; system_status from the mode);
 6. preparation phase for the next deadline;
 7. per-cycle record to the sinks, systemd watchdog, garbage collection in the slack.
 
@@ -40,14 +45,16 @@ from flightctl.scenario import Scenario
 from flightctl.service import rt
 from flightctl.service.clock import MonotonicClock, VirtualClock
 from flightctl.service.config import ServiceConfig
+from flightctl.service.degraded import DegradedMode
 from flightctl.service.estimate import EstimateState, EstimateTracker
-from flightctl.service.failsafe import Failsafe, Mode
+from flightctl.service.failsafe import Failsafe, Mode, announcement
 from flightctl.service.notify import Notifier
 from flightctl.service.output import CommandOutput
 from flightctl.service.sinks import CycleLogSink
 from flightctl.service.stats import CycleRecord, LoopStats, format_summary
 from hw_interface._mavlink import mavlink
 from hw_interface.actuators import ActuatorOutput
+from hw_interface.autopilot import encode_statustext
 from hw_interface.link import MavlinkLink
 from hw_interface.odometry import OdometryFilter
 from hw_interface.signing import SigningConfig
@@ -59,6 +66,9 @@ IN_FLIGHT_INIT_ITERATIONS = 5
 
 LOCKSTEP_WAIT_S = 1.0
 """Lockstep: wall time to wait for the next estimate before the cycle runs without one."""
+
+LOCKSTEP_STEP_GAP_S = 0.002
+"""Lockstep: a vehicle step's messages go out back to back; a gap this long ends the step."""
 
 POLL_MAX_MESSAGES = 256
 """Messages read per poll: a flood cannot stall the loop; the rest waits a cycle."""
@@ -81,6 +91,7 @@ class ServiceParts:
     gc: rt.GcPolicy = field(default_factory=lambda: rt.GcPolicy(False))
     initial_state: np.ndarray | None = None   # where the controller is first initialised
     scenario_name: str = ""
+    degraded: DegradedMode | None = None      # None: no regulator, LEVEL hands over at once
 
 
 class Service:
@@ -100,6 +111,7 @@ class Service:
         self.sinks = list(parts.sinks)
         self.notifier = parts.notifier
         self.gc = parts.gc
+        self.degraded = parts.degraded
         self.period_s = cfg.period_s
         self.lockstep = lockstep
         self.duration_s = duration_s
@@ -107,6 +119,10 @@ class Service:
         self._rt_apply = rt_apply
         self._arm_requested = arm
         self._disarm_requested = False
+        self._stop_requested = False
+        self._vehicle_disarmed = False
+        self._lockstep_step_t = -math.inf
+        self._lockstep_unstamped = False
         self._running = True
         self._print_stats = False
         self._arm_tick_s = 0.0
@@ -136,18 +152,37 @@ class Service:
         signal.signal(signal.SIGUSR1, lambda *_: setattr(self, "_print_stats", True))
 
     def stop(self) -> None:
-        self._running = False
+        """SIGTERM/SIGINT: while armed and commanding, level and land first (the loop
+        ends once DISARMED or handed over); a second signal, or disarmed: stop now."""
+        fs = self.failsafe
+        if fs.armed and fs.commanding and not self._stop_requested and not fs.stopping:
+            self._stop_requested = True
+        else:
+            self._running = False
 
     # -- receiving ----------------------------------------------------------------------
     def _handle(self, msgs, read_s: float, read_perf_s: float) -> bool:
         """Process received messages; return whether any vehicle ODOMETRY was among them."""
         got_odometry = False
+        vehicle = self.cfg.link.vehicle_system_id
         for msg in msgs:
             kind = msg.get_type()
             if kind == "ODOMETRY":
+                accepted = self.tracker.gate.accepted_count
                 got_odometry |= self.tracker.on_odometry(msg, read_s, read_perf_s)
+                if (self.degraded is not None and self.tracker.gate.accepted_count > accepted
+                        and not self.tracker.frozen):
+                    self.degraded.odometry_valid(self.tracker.estimate.x, read_s)
             elif kind == "COMMAND_LONG":
                 self._command_long(msg)
+            elif msg.get_srcSystem() != vehicle:
+                continue
+            elif kind == "HEARTBEAT":
+                if (msg.get_srcComponent() == self.cfg.link.vehicle_component_id
+                        and not msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED):
+                    self._vehicle_disarmed = True
+            elif self.degraded is not None:
+                self.degraded.on_message(msg, read_s)
         return got_odometry
 
     def _command_long(self, msg) -> None:
@@ -171,17 +206,50 @@ class Service:
             msg.get_srcComponent()))
 
     def _wait_lockstep(self) -> None:
-        """Lockstep: read until the vehicle's next ODOMETRY arrives (or a wall timeout)."""
+        """Lockstep: read until the vehicle's next step arrives, then whatever else that
+        step sent, or until a wall timeout.
+
+        A step is a vehicle time stamp (ODOMETRY time_usec, ATTITUDE_QUATERNION
+        time_boot_ms) newer than the last one; with neither flowing (both stopped), a
+        VFR_HUD, once a wait has ended without a stamped message."""
         end = time.monotonic() + LOCKSTEP_WAIT_S
         fd = self.link.fileno()
         while self._running:
             msgs = self.link.poll(POLL_MAX_MESSAGES)
-            if msgs and self._handle(msgs, self.clock.now_s(), self.clock.perf_s()):
+            if msgs:
+                self._handle(msgs, self.clock.now_s(), self.clock.perf_s())
+            if self._lockstep_stepped(msgs):
+                while select.select([fd], [], [], LOCKSTEP_STEP_GAP_S)[0]:
+                    more = self.link.poll(POLL_MAX_MESSAGES)
+                    if not more:
+                        break
+                    self._handle(more, self.clock.now_s(), self.clock.perf_s())
+                    self._lockstep_stepped(more)
                 return
             remaining = end - time.monotonic()
             if remaining <= 0:
+                self._lockstep_unstamped = True
                 return
             select.select([fd], [], [], remaining)
+
+    def _lockstep_stepped(self, msgs) -> bool:
+        vehicle = self.cfg.link.vehicle_system_id
+        stamped = unstamped = False
+        for m in msgs:
+            if m.get_srcSystem() != vehicle:
+                continue
+            kind = m.get_type()
+            if kind in ("ODOMETRY", "ATTITUDE_QUATERNION"):
+                t = m.time_usec * 1e-6 if kind == "ODOMETRY" else m.time_boot_ms * 1e-3
+                if t > self._lockstep_step_t + 5e-4:
+                    self._lockstep_step_t = t
+                    stamped = True
+            elif kind == "VFR_HUD":
+                unstamped = True
+        if stamped:
+            self._lockstep_unstamped = False
+            return True
+        return unstamped and self._lockstep_unstamped
 
     # -- one cycle ------------------------------------------------------------------------
     def cycle(self, k: int, tick_s: float, deadline_s: float) -> CycleRecord:
@@ -192,22 +260,36 @@ class Service:
         fs, tracker = self.failsafe, self.tracker
         estimate, age_s = tracker.state(tick_s)
         est_ok = estimate is EstimateState.VALID
+        transitions_before = fs.transition_count
         if self._disarm_requested:
             self._disarm_requested = False
             fs.disarm(tick_s)
+        if self._vehicle_disarmed:
+            self._vehicle_disarmed = False
+            fs.vehicle_disarmed(tick_s)
+        if self._stop_requested and not fs.stopping:
+            fs.stop_requested(tick_s)
+        if not fs.armed:
+            tracker.watch_freeze(False)
             self.gc.leave_flight()
         arming = recover = False
+        climb_ref = None
+        deg = self.degraded
+        attitude_ok = deg is not None and deg.attitude_ok(tick_s, est_ok)
+        was_regulated = fs.mode.regulated
         if self._arm_requested and not fs.armed and est_ok:
             self._arm_requested = False
             self._arm_tick_s = deadline_s
             arming = True
             fs.arm(tick_s)
+            tracker.watch_freeze(True)
             self.gc.enter_flight()
             decision_run = True
         else:
-            decision = fs.begin_cycle(tick_s, estimate, tracker.new)
+            decision = fs.begin_cycle(tick_s, estimate, tracker.new, attitude_ok)
             decision_run = decision.run_controller
             recover = decision.reinitialise
+            climb_ref = decision.climb_ref_m_s
         flight_t = deadline_s - self._arm_tick_s
         ctrl = self.controller
         u_ctrl, status, ran = None, None, False
@@ -221,26 +303,40 @@ class Service:
             status = ctrl.last_status
             ran = True
             fs.after_feedback(tick_s, status.ok)
-        u_model, armed = fs.command(u_ctrl)
+        u_reg = self._regulate(tick_s, climb_ref, est_ok, was_regulated)
+        out = fs.command(u_ctrl, u_reg)
+        msg = None
         try:
-            msg = self.output.encode(self.link.mav, u_model, armed, tick_s)
+            if out is not None:
+                msg = self.output.encode(self.link.mav, *out, tick_s)
         except NonFiniteCommand as exc:
             log.error("command rejected (%s): failsafe", exc)
             fs.command_rejected(tick_s)
-            u_model, armed = fs.command(None)
-            msg = self.output.encode(self.link.mav, u_model, armed, tick_s)
-        if armed:
-            fs.sent(u_model)
-        self.link.send(msg)
+            if not attitude_ok:
+                fs.begin_cycle(tick_s, estimate, False, False)     # -> HANDOVER
+            climb_ref = 0.0 if fs.mode.regulated else None
+            out = fs.command(None, self._regulate(tick_s, climb_ref, est_ok, False))
+            msg = None if out is None else self.output.encode(self.link.mav, *out, tick_s)
+        self._announce(transitions_before)
+        u_model, armed = out if out is not None else (None, fs.armed)
+        if msg is not None:
+            self.link.send(msg)
+            if armed:
+                fs.sent(u_model)
+                if deg is not None:
+                    deg.sent(tick_s, u_model, est_ok)
+        else:
+            self.output.last_speeds_rad_s = np.zeros(4)
         sent_perf = clock.perf_s()
-        self.link.send_heartbeat_if_due(tick_s)
+        self.link.send_heartbeat_if_due(tick_s, fs.mode.system_status,
+                                        force=fs.transition_count != transitions_before)
         rec = CycleRecord(k=k, tick_s=tick_s, deadline_s=deadline_s,
                           flight_t_s=flight_t if ran else None, mode=fs.mode.value,
                           estimate=estimate.value,
                           estimate_age_ms=None if age_s is None else age_s * 1e3,
                           latency_ms=((sent_perf - tracker.read_perf_s) * 1e3
                                       if ran and tracker.new else None),
-                          work_ms=0.0, feedback_ms=fb_ms, armed=armed,
+                          work_ms=0.0, feedback_ms=fb_ms, armed=bool(armed),
                           reinitialised=arming or recover,
                           command_rad_s=self.output.last_speeds_rad_s.tolist())
         tracker.consumed()
@@ -269,6 +365,33 @@ class Service:
             sink.cycle(rec, x_now, u_model, ctrl)
         self._watchdog(rec.overrun)
         return rec
+
+    def _regulate(self, tick_s: float, climb_ref, est_ok: bool, was_regulated: bool):
+        """The level-and-descend command of this cycle (None when it does not fly)."""
+        if climb_ref is None or self.degraded is None:
+            return None
+        if not was_regulated:
+            self.degraded.take_over()
+        return self.degraded.command(tick_s, climb_ref, est_ok)
+
+    def _announce(self, transitions_before: int) -> None:
+        """A STATUSTEXT per transition of this cycle; a hand-over also asks the autopilot to
+        land (MAV_CMD_NAV_LAND) so that its failsafe does not wait for its timeout."""
+        fs = self.failsafe
+        new = fs.transition_count - transitions_before
+        if new <= 0:
+            return
+        for tr in list(fs.transitions)[-new:]:
+            self.link.send(encode_statustext(self.link.mav, announcement(tr.new, tr.cause.value)))
+            log.warning("failsafe: %s", tr)
+            if tr.new is Mode.HANDOVER:
+                self._hand_over()
+
+    def _hand_over(self) -> None:
+        lc = self.cfg.link
+        self.link.send(self.link.mav.command_long_encode(
+            lc.vehicle_system_id, lc.vehicle_component_id, mavlink.MAV_CMD_NAV_LAND, 0,
+            0, 0, 0, 0, 0, 0, 0))
 
     def _watchdog(self, overrun: bool) -> None:
         if not self.notifier.enabled:
@@ -316,9 +439,13 @@ class Service:
                 if self._print_stats:
                     self._print_stats = False
                     self._report()
-                if (self.duration_s is not None and self.failsafe.transition_count
+                fs = self.failsafe
+                if fs.stopping and not (fs.armed and fs.commanding):
+                    break                        # stop requested: landed or handed over
+                if (self.duration_s is not None and fs.transition_count
+                        and not fs.mode.regulated
                         and deadline - self._arm_tick_s >= self.duration_s - 1e-9):
-                    break                        # flown for duration_s since arming
+                    break                        # flown for duration_s (a descent ends first)
         finally:
             self.shutdown()
         return 0
@@ -347,9 +474,14 @@ class Service:
 
     def shutdown(self) -> None:
         self.notifier.stopping()
-        if self.failsafe.armed:
-            log.warning("stopping while armed (%s): no further commands; the vehicle "
-                        "side's command-loss failsafe takes over", self.failsafe.mode.value)
+        fs = self.failsafe
+        if fs.armed and fs.commanding:
+            log.warning("stopping while armed (%s): handing over to the vehicle "
+                        "(MAV_CMD_NAV_LAND); its command-loss failsafe lands it",
+                        fs.mode.value)
+            self.link.send(encode_statustext(self.link.mav,
+                                             announcement(Mode.HANDOVER, "service stopping")))
+            self._hand_over()
         self.gc.leave_flight()
         print("flightctl serve: stopped", flush=True)
         self._report()
@@ -385,8 +517,11 @@ def build_service(cfg: ServiceConfig, *, arm: bool = False, lockstep: bool = Fal
                        tlog_path=lc.tlog_path or None,
                        max_datagram_bytes=lc.max_datagram_bytes, clock=clock.now_s)
     vehicle = scenario.vehicle
+    fc = cfg.failsafe
     tracker = EstimateTracker(OdometryFilter(lc.vehicle_system_id, lc.quaternion_tolerance),
-                              cfg.failsafe.stale_after_s, clock.now_s)
+                              fc.stale_after_s, clock.now_s, fc.freeze_repeats)
+    degraded = DegradedMode(vehicle, cfg.period_s, fc.attitude_fresh_s, fc.height_fresh_s,
+                            fc.velocity_young_s, lc.quaternion_tolerance)
     failsafe = Failsafe(cfg.failsafe, controller.N, vehicle.hover_input)
     output = CommandOutput(RotorUnits.of(vehicle),
                            ActuatorOutput(tuple(lc.rotor_order), lc.actuator_message,
@@ -397,7 +532,7 @@ def build_service(cfg: ServiceConfig, *, arm: bool = False, lockstep: bool = Fal
                          failsafe=failsafe, output=output, clock=clock, sinks=all_sinks,
                          notifier=Notifier(), gc=rt.GcPolicy(cfg.realtime.gc_freeze),
                          initial_state=hover_state(scenario.start),
-                         scenario_name=scenario.name)
+                         scenario_name=scenario.name, degraded=degraded)
     return Service(cfg, parts, arm=arm, lockstep=lockstep, duration_s=duration_s)
 
 
