@@ -107,8 +107,11 @@ KILL = "kill"
 """Fault-window name of `--kill-serve-at`."""
 
 LOCKSTEP_IDLE_S = 0.2
-"""Lockstep: with no command for this long, the vehicle steps on its own (before arming
-held on the stand; armed, its command-loss failsafe runs)."""
+"""Lockstep, before arming: with no command for this long (wall), resend the held state."""
+LOCKSTEP_ARMED_IDLE_S = 2.0
+"""Lockstep, armed: with no command for this long (wall) the service is taken to be gone
+(killed, or a blackout) and the vehicle steps on its own, so its command-loss failsafe
+runs in plant time. Long enough that a service starved by a loaded machine is not."""
 
 HEIGHT_SOURCE_DIVIDER = 4
 """VFR_HUD goes out every 4th plant step (50 Hz at the 200 Hz odometry rate)."""
@@ -693,7 +696,8 @@ class SimulatedVehicle:
             n = self._receive(advance) if readable else 0
             if n and self.mode is not VehicleMode.FAILSAFE:
                 last_activity = now
-            elif free_running or now - last_activity > LOCKSTEP_IDLE_S:
+            elif free_running or now - last_activity > (
+                    LOCKSTEP_ARMED_IDLE_S if self.armed_once else LOCKSTEP_IDLE_S):
                 # on the stand time moves but the plant does not; armed, commands stopped:
                 # the plant flies on (its command timeout then engages the failsafe)
                 advance()

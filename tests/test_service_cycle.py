@@ -16,12 +16,14 @@ from flightctl.model import hover_state
 from flightctl.rotors import RotorUnits
 from flightctl.service.clock import VirtualClock
 from flightctl.service.config import ServiceConfig
+from flightctl.service.degraded import DegradedMode, LevelRegulator, RegulatorInput
 from flightctl.service.estimate import EstimateTracker
 from flightctl.service.failsafe import Cause, Failsafe, Mode
 from flightctl.service.loop import Service, ServiceParts
 from flightctl.service.output import CommandOutput
 from hw_interface._mavlink import mavlink
 from hw_interface.actuators import ActuatorOutput
+from hw_interface.autopilot import encode_attitude_quaternion, encode_vfr_hud, statustext_of
 from hw_interface.odometry import OdometryFilter, encode_odometry
 
 PERIOD_S = 0.02
@@ -90,20 +92,42 @@ def make_service(scenario, controller, arm=True):
     clock = VirtualClock()
     link = FakeLink()
     v = scenario.vehicle
+    fc = cfg.failsafe
     parts = ServiceParts(
         controller=controller, link=link,
-        tracker=EstimateTracker(OdometryFilter(1), cfg.failsafe.stale_after_s, clock.now_s),
+        tracker=EstimateTracker(OdometryFilter(1), fc.stale_after_s, clock.now_s,
+                                fc.freeze_repeats),
         failsafe=Failsafe(cfg.failsafe, controller.N, v.hover_input),
         output=CommandOutput(RotorUnits.of(v), ActuatorOutput()), clock=clock,
-        initial_state=hover_state(scenario.start))
+        initial_state=hover_state(scenario.start),
+        degraded=DegradedMode(v, PERIOD_S, fc.attitude_fresh_s, fc.height_fresh_s,
+                              fc.velocity_young_s))
     service = Service(cfg, parts, arm=arm, rt_apply=lambda _cfg: {})
     controller.initialize(hover_state(scenario.start), 0.0)
     return service, link, clock
 
 
-def odometry(link, scenario, t_s, src_system=1, **kw):
-    x = hover_state(scenario.start)
+def odometry(link, scenario, t_s, src_system=1, x=None, **kw):
+    """ODOMETRY at estimator time t_s; by default hovering at the start, drifting 0.1 mm/s
+    after t = 1 s (identical values in a row are a frozen estimator)."""
+    if x is None:
+        x = hover_state(scenario.start)
+        x[0] += 1e-4 * max(t_s - 1.0, 0.0)
     link.deliver(encode_odometry(link.mav, t_s, x, **kw), src_system=src_system)
+
+
+TILTED_Q = np.array([math.cos(0.1), math.sin(0.1), 0.0, 0.0])     # 11.5 deg of roll
+TILTED_RATES = np.array([0.5, -0.2, 0.1])
+
+
+def autopilot(link, t_s, q=TILTED_Q, rates=TILTED_RATES, climb=-0.2):
+    """The autopilot's own ATTITUDE_QUATERNION and VFR_HUD, as `flightctl sitl` sends them."""
+    link.deliver(encode_attitude_quaternion(link.mav, t_s, q, rates))
+    link.deliver(encode_vfr_hud(link.mav, 1.0, climb))
+
+
+def texts(link):
+    return [statustext_of(m) for m in link.of_type("STATUSTEXT")]
 
 
 def wire_speeds(msg, vehicle):
@@ -116,11 +140,6 @@ def wire_speeds(msg, vehicle):
 def run(service, clock, k, t_s):
     clock.set(t_s)
     return service.cycle(k, t_s, t_s)
-
-
-def hover_speed(vehicle):
-    # m g = 4 k_f w^2 with the nominal parameters
-    return math.sqrt(vehicle.mass_kg * vehicle.gravity_m_s2 / (4 * vehicle.thrust_coefficient))
 
 
 def test_arms_at_the_first_valid_estimate_and_sends_the_controllers_command(scenario,
@@ -146,36 +165,168 @@ def test_arms_at_the_first_valid_estimate_and_sends_the_controllers_command(scen
     np.testing.assert_allclose(w, expected, rtol=1e-5, atol=1e-2)
 
 
-def test_stale_estimate_holds_then_hovers_on_the_fake_clock(scenario, shared_controller):
+def test_stale_estimate_levels_on_the_autopilot_attitude(scenario, shared_controller):
     service, link, clock = make_service(scenario, shared_controller)
     odometry(link, scenario, 1.0)
-    held = run(service, clock, 0, 0.0).command_rad_s
-    t, k = 0.0, 1
-    modes = []
-    while t < 0.2:                                        # no further odometry
+    run(service, clock, 0, 0.0)
+    t, k, modes = 0.0, 1, []
+    level = np.array([1.0, 0.0, 0.0, 0.0])
+    while t < 0.2:       # no further odometry; the autopilot's attitude tilts after 0.06 s
         t += PERIOD_S
+        autopilot(link, t, q=level if t <= 0.06 + 1e-9 else TILTED_Q)
         modes.append(run(service, clock, k, t))
         k += 1
     stale = [r for r in modes if r.estimate == "stale"]
-    assert stale and all(r.estimate_age_ms > 100.0 for r in stale)
-    assert all(r.estimate == "valid" for r in modes if r.tick_s <= 0.1 + 1e-9)
+    assert stale and all(r.estimate_age_ms > 60.0 for r in stale)
+    assert all(r.estimate == "valid" for r in modes if r.tick_s <= 0.06 + 1e-9)
     first = stale[0]
-    assert first.mode == "hold" and first.command_rad_s == held
-    hover = [r for r in modes if r.mode == "hover"]
-    assert hover and hover[0].k == first.k + 1
-    np.testing.assert_allclose(hover[0].command_rad_s, hover_speed(scenario.vehicle), rtol=1e-9)
+    assert first.mode == "level" and first.estimate_age_ms <= 60.0 + PERIOD_S * 1e3 + 1e-6
     assert service.failsafe.cause is Cause.ESTIMATE_STALE
+    # the STATUSTEXT goes out before the first failsafe command
+    i_text = next(i for i, m in enumerate(link.sent) if m.get_type() == "STATUSTEXT"
+                  and "level" in statustext_of(m))
+    assert link.sent[i_text + 1].get_type() == "HIL_ACTUATOR_CONTROLS"
+    assert "flightctl level: estimate stale" in texts(link)
+    # second route: the regulator itself on the autopilot's attitude and climb rate, with the
+    # velocity of the last estimate (zero; dead-reckoned on a level attitude until then) and
+    # no displacement yet
+    reg = LevelRegulator(scenario.vehicle, PERIOD_S)
+    u = reg.command(RegulatorInput(TILTED_Q, TILTED_RATES, np.zeros(3), -0.2, np.zeros(2)))
+    w = wire_speeds(link.sent[i_text + 1], scenario.vehicle)
+    np.testing.assert_allclose(w, np.sqrt(u * scenario.vehicle.input_scale_rad2_s2),
+                               rtol=1e-4, atol=1e-2)
+    assert np.ptp(w) > 1.0                 # it corrects the roll: not a symmetric command
+    # after level_s (0.5 s) it descends
+    while t < 0.75:
+        t += PERIOD_S
+        autopilot(link, t)
+        rec = run(service, clock, k, t)
+        k += 1
+    assert rec.mode == "descend" and "flightctl descend: levelled" in texts(link)
+
+
+def test_no_attitude_hands_over_and_stops_commanding(scenario, shared_controller):
+    service, link, clock = make_service(scenario, shared_controller)
+    odometry(link, scenario, 1.0)
+    run(service, clock, 0, 0.0)
+    n_commands = len(link.of_type("HIL_ACTUATOR_CONTROLS"))
+    t, k = 0.0, 1
+    while t < 0.2:                                        # nothing at all from the vehicle
+        t += PERIOD_S
+        rec = run(service, clock, k, t)
+        k += 1
+    assert rec.mode == "handover" and service.failsafe.cause is Cause.NO_ATTITUDE
+    # valid commands until the estimate went stale, then none at all: no command without a
+    # fresh attitude (the last one went out while the estimate was still fresh)
+    sent = link.of_type("HIL_ACTUATOR_CONTROLS")[n_commands:]
+    assert len(sent) == round(0.06 / PERIOD_S)
+    land = link.of_type("COMMAND_LONG")
+    assert [m.command for m in land] == [mavlink.MAV_CMD_NAV_LAND]
+    assert "flightctl handover: no fresh attitude" in texts(link)
+    # estimates coming back do not resume: the autopilot's failsafe has the vehicle
+    for i in range(8):
+        t += PERIOD_S
+        odometry(link, scenario, 2.0 + i * PERIOD_S)
+        rec = run(service, clock, k, t)
+        k += 1
+    assert rec.mode == "handover" and len(link.of_type("HIL_ACTUATOR_CONTROLS")) == \
+        n_commands + len(sent)
+
+
+def test_frozen_estimate_is_detected_within_three_messages(scenario, shared_controller):
+    service, link, clock = make_service(scenario, shared_controller)
+    x = hover_state(scenario.start)
+    odometry(link, scenario, 1.0, x=x)
+    run(service, clock, 0, 0.0)
+    t, k, recs = 0.0, 1, []
+    for i in range(6):
+        t += PERIOD_S
+        moving = x.copy()
+        moving[0] += 0.001 * (i if i < 2 else 2)          # values stop changing after i = 2
+        odometry(link, scenario, 1.0 + t, x=moving)
+        autopilot(link, t)
+        recs.append(run(service, clock, k, t))
+        k += 1
+    assert [r.estimate for r in recs[:3]] == ["valid"] * 3
+    assert recs[4].estimate == "frozen" and recs[4].mode == "level"
+    assert service.failsafe.transitions[-1].cause is Cause.ESTIMATE_FROZEN
+
+
+def test_recovers_after_n_valid_estimates_and_reinitialises(scenario, shared_controller):
+    service, link, clock = make_service(scenario, shared_controller)
+    odometry(link, scenario, 1.0)
+    run(service, clock, 0, 0.0)
+    t, k = 0.0, 1
+    for _ in range(5):                                     # 0.1 s without odometry
+        t += PERIOD_S
+        autopilot(link, t)
+        run(service, clock, k, t)
+        k += 1
+    assert service.failsafe.mode is Mode.LEVEL
+    recs = []
+    for i in range(7):
+        t += PERIOD_S
+        odometry(link, scenario, 1.2 + i * PERIOD_S)
+        autopilot(link, t)
+        recs.append(run(service, clock, k, t))
+        k += 1
+    assert [r.mode for r in recs[:4]] == ["level"] * 4
+    assert recs[4].reinitialised and recs[4].flight_t_s is None     # 5th: still regulated
+    assert recs[5].mode == "nominal" and recs[5].qp_status == "solved"
+
+
+def test_vehicle_disarming_after_the_descent_disarms_the_service(scenario, shared_controller):
+    service, link, clock = make_service(scenario, shared_controller)
+    odometry(link, scenario, 1.0)
+    run(service, clock, 0, 0.0)
+    t, k = 0.0, 1
+    while t < 0.7:
+        t += PERIOD_S
+        autopilot(link, t)
+        rec = run(service, clock, k, t)
+        k += 1
+    assert rec.mode == "descend"
+    link.deliver(link.mav.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR,
+                                           mavlink.MAV_AUTOPILOT_GENERIC, 0, 0,
+                                           mavlink.MAV_STATE_STANDBY))
+    rec = run(service, clock, k, t + PERIOD_S)
+    assert rec.mode == "disarmed" and not rec.armed
+    assert service.failsafe.cause is Cause.VEHICLE_DISARMED
+
+
+def test_stop_request_while_armed_levels_and_lands_without_recovering(scenario,
+                                                                      shared_controller):
+    service, link, clock = make_service(scenario, shared_controller)
+    t, k = 0.0, 0
+    for _ in range(3):
+        odometry(link, scenario, 1.0 + t)
+        autopilot(link, t)
+        run(service, clock, k, t)
+        t, k = t + PERIOD_S, k + 1
+    service.stop()                                         # SIGTERM
+    assert service._running                                # not yet: it lands first
+    modes = []
+    for _ in range(40):                                    # estimates keep coming
+        odometry(link, scenario, 1.0 + t)
+        autopilot(link, t)
+        modes.append(run(service, clock, k, t).mode)
+        t, k = t + PERIOD_S, k + 1
+    assert modes[0] == "level" and "nominal" not in modes and modes[-1] == "descend"
+    assert service.failsafe.cause in (Cause.STOP_REQUESTED, Cause.LEVELLED)
+    service.stop()                                         # a second signal: now
+    assert not service._running
 
 
 def test_a_non_finite_controller_command_never_leaves(scenario, shared_controller):
     service, link, clock = make_service(scenario, NanController(shared_controller, 3))
     for k in range(5):
         odometry(link, scenario, 1.0 + k * PERIOD_S)
+        autopilot(link, k * PERIOD_S)
         rec = run(service, clock, k, k * PERIOD_S)
     for msg in link.of_type("HIL_ACTUATOR_CONTROLS"):
         assert all(math.isfinite(c) and 0.0 <= c <= 1.0 for c in msg.controls)
     assert service.failsafe.transitions[1].cause is Cause.NON_FINITE_COMMAND
-    assert rec.mode in ("hold", "hover") and rec.armed
+    assert rec.mode == "level" and rec.armed
 
 
 def test_strangers_do_not_move_the_estimate_and_disarm_is_acknowledged(scenario,
