@@ -1,5 +1,7 @@
 """The failsafe state machine: unit tests of each transition, then two real processes
-(real time, loopback UDP) with odometry stopped and NaN odometry injected by the plant."""
+(loopback UDP, MAVLink 2): short dropouts and NaN odometry in real time (recover and keep
+tracking), and `stop`, `blackout` and a SIGKILL of the service in lockstep, judged from the
+plant's true state (`flightctl sitl --json`: `landed`)."""
 
 import itertools
 import json
@@ -14,7 +16,14 @@ import pytest
 
 from flightctl.service.config import FailsafeConfig
 from flightctl.service.estimate import EstimateState
-from flightctl.service.failsafe import Cause, Failsafe, Mode
+from flightctl.service.failsafe import (
+    Cause,
+    Failsafe,
+    Mode,
+    announcement,
+    parse_announcement,
+)
+from hw_interface._mavlink import mavlink
 
 REPO = Path(__file__).resolve().parents[1]
 HOVER, N = 0.7, 5
@@ -26,92 +35,138 @@ def machine(**kw) -> Failsafe:
     return fs
 
 
-def cycle(fs, t, ok, qp_ok=True, u=(0.8, 0.8, 0.8, 0.8)):
-    d = fs.begin_cycle(t, EstimateState.VALID if ok else EstimateState.STALE)
+V, S, I, F = (EstimateState.VALID, EstimateState.STALE, EstimateState.INVALID,
+              EstimateState.FROZEN)
+REG = [0.6, 0.8, 0.7, 0.75]                      # a regulator command (asymmetric)
+
+
+def cycle(fs, t, est=V, qp_ok=True, u=(0.8, 0.8, 0.8, 0.8), attitude=True, new=True):
+    d = fs.begin_cycle(t, est, new, attitude)
     if d.run_controller:
         fs.after_feedback(t, qp_ok)
-    u, armed = fs.command(u if d.run_controller else None)
-    if armed:
-        fs.sent(u)
-    return (u, armed), d
+        return fs.command(u), d
+    return fs.command(None, REG if d.climb_ref_m_s is not None else None), d
 
 
 def test_disarmed_sends_zero_and_does_not_run():
     fs = Failsafe(FailsafeConfig(), N, HOVER)
-    (u, armed), d = cycle(fs, 0.0, True)
+    (u, armed), d = cycle(fs, 0.0)
     assert not armed and u == [0.0] * 4 and not d.run_controller
 
 
-def test_stale_ladder_hold_hover_descent_disarm():
-    fs = machine(hold_periods=1, hover_s=0.1, descent_timeout_s=0.2)
-    cycle(fs, 0.00, True)
-    (u, _), _ = cycle(fs, 0.02, False)
-    assert fs.mode is Mode.HOLD and u == [0.8] * 4          # last valid command
-    (u, _), _ = cycle(fs, 0.04, False)
-    assert fs.mode is Mode.HOVER and u == [HOVER] * 4       # nominal-model hover
-    t = 0.04
-    while fs.mode is Mode.HOVER:
+@pytest.mark.parametrize("lost", [S, I, F])
+def test_lost_estimate_levels_then_descends_on_the_regulator(lost):
+    fs = machine(level_s=0.1, descent_m_s=0.4)
+    cycle(fs, 0.0)
+    (u, armed), d = cycle(fs, 0.02, lost)
+    assert fs.mode is Mode.LEVEL and fs.cause is Cause.of_estimate(lost)
+    assert u == REG and armed and d.climb_ref_m_s == 0.0      # level, hold the height
+    t = 0.02
+    while fs.mode is Mode.LEVEL:
         t += 0.02
-        cycle(fs, t, False)
-    assert fs.mode is Mode.DESCENT and fs.command(None)[0] == [0.9 * HOVER] * 4
-    while fs.mode is Mode.DESCENT:
-        t += 0.02
-        cycle(fs, t, False)
-    assert fs.mode is Mode.DISARMED and fs.command(None) == ([0.0] * 4, False)
-    assert t == pytest.approx(0.04 + 0.1 + 0.2 + 0.02, abs=0.021)
-    (u, armed), d = cycle(fs, t + 0.02, True)               # no recovery without arming
-    assert not armed and not d.run_controller
+        (u, _), d = cycle(fs, t, lost)
+    assert t == pytest.approx(0.12) and fs.mode is Mode.DESCEND and fs.cause is Cause.LEVELLED
+    assert d.climb_ref_m_s == -0.4 and u == REG
 
 
-def test_hold_recovers_at_once_when_the_estimate_returns():
+def test_no_fresh_attitude_hands_over_and_sends_nothing():
     fs = machine()
-    cycle(fs, 0.0, True)
-    cycle(fs, 0.02, False)
-    (u, armed), d = cycle(fs, 0.04, True)
-    assert fs.mode is Mode.NOMINAL and d.run_controller and not d.reinitialise
+    cycle(fs, 0.0)
+    out, d = cycle(fs, 0.02, S, attitude=False)
+    assert fs.mode is Mode.HANDOVER and fs.cause is Cause.NO_ATTITUDE and out is None
+    assert not fs.commanding and fs.armed
+    for k in range(10):                               # estimates back: still the autopilot's
+        out, d = cycle(fs, 0.04 + 0.02 * k)
+        assert out is None and not d.run_controller and fs.mode is Mode.HANDOVER
+    fs.arm(1.0)                                       # only an explicit re-arm
+    assert fs.mode is Mode.NOMINAL
 
 
-def test_recovery_from_hover_needs_n_valid_estimates_and_reinitialises():
-    fs = machine(recovery_valid_estimates=3, hover_s=1.0)
-    cycle(fs, 0.0, True)
-    cycle(fs, 0.02, False)
-    cycle(fs, 0.04, False)
-    assert fs.mode is Mode.HOVER
-    decisions = [cycle(fs, 0.06 + 0.02 * i, ok)[1] for i, ok in
-                 enumerate([True, True, False, True, True])]
+def test_attitude_lost_during_the_descent_hands_over():
+    fs = machine(level_s=0.0)
+    cycle(fs, 0.0)
+    cycle(fs, 0.02, S)
+    cycle(fs, 0.04, S)
+    assert fs.mode is Mode.DESCEND
+    out, _ = cycle(fs, 0.06, S, attitude=False)
+    assert out is None and fs.mode is Mode.HANDOVER
+
+
+def test_descent_timeout_hands_over_and_vehicle_disarm_ends_it():
+    fs = machine(level_s=0.0, descent_timeout_s=0.1)
+    cycle(fs, 0.0)
+    t = 0.0
+    while fs.mode is not Mode.HANDOVER:
+        t += 0.02
+        cycle(fs, t, S)
+    assert fs.cause is Cause.DESCENT_TIMEOUT and t == pytest.approx(0.02 + 0.1)  # level_s 0
+    fs.vehicle_disarmed(t)
+    assert fs.mode is Mode.DISARMED and fs.cause is Cause.VEHICLE_DISARMED
+    fs2 = machine()
+    fs2.vehicle_disarmed(0.0)                        # a stale heartbeat in flight: ignored
+    assert fs2.mode is Mode.NOMINAL
+
+
+def test_recovery_needs_n_new_valid_estimates_and_reinitialises():
+    fs = machine(recovery_valid_estimates=3)
+    cycle(fs, 0.0)
+    cycle(fs, 0.02, S)
+    decisions = [cycle(fs, 0.04 + 0.02 * i, est)[1] for i, est in
+                 enumerate([V, V, S, V, V])]
     assert not any(d.run_controller or d.reinitialise for d in decisions)  # gap: recount
-    (u, _), d = cycle(fs, 0.2, True)
-    assert d.reinitialise and not d.run_controller and u == [HOVER] * 4
-    fs.recovered(0.2)
-    (u, _), d = cycle(fs, 0.22, True)
-    assert d.run_controller and fs.mode is Mode.NOMINAL
+    assert cycle(fs, 0.14, V, new=False)[1].reinitialise is False          # not a new one
+    (u, _), d = cycle(fs, 0.16, V)
+    assert d.reinitialise and not d.run_controller and u == REG   # still the regulator
+    fs.recovered(0.16)
+    (u, _), d = cycle(fs, 0.18)
+    assert d.run_controller and fs.mode is Mode.NOMINAL and u == [0.8] * 4
 
 
-def test_qp_failures_use_the_shifted_solution_for_n_minus_1_cycles():
-    fs = machine(hover_s=1.0)
-    for i in range(N - 1):
-        (u, _), _ = cycle(fs, 0.02 * i, True, qp_ok=False, u=(0.9,) * 4)
-        assert fs.mode is Mode.FALLBACK and u == [0.9] * 4
-    cycle(fs, 0.1, True, qp_ok=False)
-    assert fs.mode is Mode.HOLD
-    (u, _), d = cycle(fs, 0.12, True)                        # valid estimate, still ladder
-    assert fs.mode is Mode.HOVER and not d.run_controller
+def test_stop_request_levels_and_never_recovers():
+    fs = machine(recovery_valid_estimates=1, level_s=0.04)
+    cycle(fs, 0.0)
+    fs.stop_requested(0.01)
+    assert fs.mode is Mode.LEVEL and fs.cause is Cause.STOP_REQUESTED and fs.stopping
+    modes = [(cycle(fs, 0.02 * k)[1], fs.mode) for k in range(1, 10)]
+    assert all(not d.reinitialise and not d.run_controller for d, _ in modes)
+    assert modes[-1][1] is Mode.DESCEND
 
 
-def test_causes_are_enums_and_only_a_lost_estimate_comes_back_at_once():
+def test_qp_failures_use_the_shifted_solution_then_the_regulator():
     fs = machine()
-    cycle(fs, 0.0, True)
-    fs.begin_cycle(0.02, EstimateState.INVALID)
-    assert fs.mode is Mode.HOLD and fs.cause is Cause.ESTIMATE_INVALID
-    fs.begin_cycle(0.04, EstimateState.VALID)
-    assert fs.mode is Mode.NOMINAL and fs.cause is Cause.ESTIMATE_BACK
-    fs.command_rejected(0.06)                 # a non-finite command: no quick way back
-    assert fs.mode is Mode.HOLD and fs.cause is Cause.NON_FINITE_COMMAND
-    fs.begin_cycle(0.08, EstimateState.VALID)
-    assert fs.mode is Mode.HOVER and fs.cause is Cause.NON_FINITE_COMMAND
-    assert [(t.old, t.new, t.cause) for t in fs.transitions][-2:] == [
-        (Mode.NOMINAL, Mode.HOLD, Cause.NON_FINITE_COMMAND),
-        (Mode.HOLD, Mode.HOVER, Cause.NON_FINITE_COMMAND)]
+    for i in range(N - 1):
+        (u, _), _ = cycle(fs, 0.02 * i, qp_ok=False, u=(0.9,) * 4)
+        assert fs.mode is Mode.FALLBACK and u == [0.9] * 4
+    cycle(fs, 0.1, qp_ok=False)
+    assert fs.mode is Mode.LEVEL and fs.cause is Cause.QP_FALLBACK_EXHAUSTED
+    (u, _), d = cycle(fs, 0.12)                       # valid estimate: regulator, counting
+    assert fs.mode is Mode.LEVEL and not d.run_controller and u == REG
+
+
+def test_a_non_finite_command_goes_to_the_regulator():
+    fs = machine()
+    cycle(fs, 0.0)
+    fs.command_rejected(0.02)
+    assert fs.mode is Mode.LEVEL and fs.cause is Cause.NON_FINITE_COMMAND
+    assert fs.command(None, None) is None             # no regulator command: nothing
+
+
+def test_a_repeated_estimate_repeats_the_last_command_sent():
+    fs = machine()
+    cycle(fs, 0.0)
+    fs.sent([0.8, 0.7, 0.8, 0.7])
+    (u, _), d = cycle(fs, 0.02, new=False)
+    assert not d.run_controller and u == [0.8, 0.7, 0.8, 0.7]
+
+
+def test_modes_announce_and_parse():
+    text = announcement(Mode.LEVEL, Cause.ESTIMATE_STALE.value)
+    assert text == "flightctl level: estimate stale"
+    assert parse_announcement(text) == ("level", True)
+    assert parse_announcement("flightctl nominal: armed") == ("nominal", False)
+    assert parse_announcement("something else") is None
+    assert Mode.HANDOVER.system_status == mavlink.MAV_STATE_EMERGENCY
+    assert Mode.DESCEND.system_status == mavlink.MAV_STATE_CRITICAL
 
 
 # -- two processes ----------------------------------------------------------------------
@@ -123,13 +178,25 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+def tolerant_config(tmp_path) -> Path:
+    """config/flightctl.yaml with a 0.2 s attitude freshness: on a loaded two-core VM both
+    processes can be descheduled for 60-80 ms at once, which with the default 0.05 s hands
+    the vehicle over for good (right on a vehicle, noise for a test of recovery)."""
+    import yaml
+    data = yaml.safe_load((REPO / "config" / "flightctl.yaml").read_text())
+    data["failsafe"]["attitude_fresh_s"] = 0.2
+    path = tmp_path / "flightctl.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
 def run_pair(tmp_path, serve_args, sitl_args, timeout=60):
     port = free_port()
     env = dict(os.environ, PYTHONPATH=str(REPO))
     cli = [sys.executable, "-m", "flightctl.cli"]
     serve_log, sitl_log = tmp_path / "serve.jsonl", tmp_path / "sitl.jsonl"
     serve = subprocess.Popen(
-        cli + ["serve", "--config", str(REPO / "config" / "flightctl.yaml"),
+        cli + ["serve", "--config", str(tolerant_config(tmp_path)),
                "--device", f"udpin:127.0.0.1:{port}", "--log", str(serve_log)] + serve_args,
         env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     sitl = subprocess.run(
@@ -147,7 +214,7 @@ def test_odometry_stop_and_nan_two_processes(tmp_path):
     rc, out, sitl, serve_recs, sitl_recs = run_pair(
         tmp_path, ["--arm", "--duration", "3.7"],
         ["--scenario", "track-A", "--duration", "3.5", "--fault", "stop:1.2:0.3",
-         "--fault", "nan:2.3:0.06"])
+         "--fault", "nan:2.3:0.06", "--command-timeout", "0.5"])
     assert rc == 0, out
     cycles = [r for r in serve_recs if "k" in r]
     # never a NaN or out-of-range command, whatever happened
@@ -169,21 +236,21 @@ def test_odometry_stop_and_nan_two_processes(tmp_path):
     first_i = next(i for i, r in enumerate(cycles)
                    if r["tick_s"] > stop_on and r["estimate"] == "stale")
     first_stale, before = cycles[first_i], cycles[first_i - 1]
-    # stale means older than stale_after_s (0.1 s), and the ladder starts with a hold
-    assert first_stale["estimate_age_ms"] > 100.0 and before["estimate_age_ms"] <= 100.0
-    # in failsafe within 150 ms of the last odometry the service read, plus however late
+    # stale means older than stale_after_s (0.06 s), and the ladder starts with LEVEL
+    assert first_stale["estimate_age_ms"] > 60.0 and before["estimate_age_ms"] <= 60.0
+    # in failsafe within 100 ms of the last odometry the service read, plus however late
     # the OS woke the loop for that tick (the loop's own jitter, measured elsewhere)
     late_ms = (first_stale["tick_s"] - first_stale["deadline_s"]) * 1e3
-    assert first_stale["estimate_age_ms"] <= 150.0 + late_ms, first_stale
+    assert first_stale["estimate_age_ms"] <= 100.0 + late_ms, first_stale
     if before["mode"] == "nominal":
-        assert first_stale["mode"] == "hold", first_stale
+        assert first_stale["mode"] == "level", first_stale
     # within a bound that only a gross stall of the plant process would break
     assert first_stale["tick_s"] - stop_on <= 0.5, first_stale
     # recovery only as documented: in the 5th fresh valid estimate in a row the ladder
     # command is sent and the controller re-initialised; nominal from the next cycle
     rec_i = next(i for i, r in enumerate(cycles) if r["tick_s"] > stop_on and r["reinitialised"])
     streak = cycles[rec_i - 4:rec_i + 1]
-    assert all(r["estimate"] == "valid" and r["mode"] in ("hover", "descent")
+    assert all(r["estimate"] == "valid" and r["mode"] in ("level", "descend")
                for r in streak[:-1]), streak
     assert streak[-1]["estimate"] == "valid" and streak[-1]["flight_t_s"] is None
     # not earlier than documented: at least 5 valid estimates since the odometry came back
@@ -193,10 +260,10 @@ def test_odometry_stop_and_nan_two_processes(tmp_path):
     assert sum(r["estimate"] == "valid" for r in cycles[:rec_i + 1]
                if r["tick_s"] >= stop_off) >= 5
     assert cycles[rec_i + 1]["mode"] == "nominal" and cycles[rec_i + 1]["flight_t_s"]
-    # NaN odometry is rejected (counted) and makes the estimate invalid -> hold
+    # NaN odometry is rejected (counted) and makes the estimate invalid -> level
     nan_on = next(w["wall"] for w in windows if w["kind"] == "nan" and w["on"])
     nan_off = next(w["wall"] for w in windows if w["kind"] == "nan" and not w["on"])
-    assert any(r["estimate"] == "invalid" and r["mode"] == "hold" for r in cycles
+    assert any(r["estimate"] == "invalid" and r["mode"] == "level" for r in cycles
                if nan_on <= r["tick_s"] <= nan_off + 0.3)
     summary = serve_recs[-1]
     assert summary["extra"]["odometry rejected"].get("non_finite", 0) > 0
@@ -204,5 +271,54 @@ def test_odometry_stop_and_nan_two_processes(tmp_path):
     # the service outlives it, and its last cycles rightly see a stale estimate)
     after = [r for r in cycles if nan_off + 0.5 <= r["tick_s"] <= nan_off + 0.8]
     assert after and all(r["mode"] == "nominal" for r in after), after
-    # Not asserted: that the plant survives. The ladder is open loop (no attitude damping),
-    # and on a loaded machine the plant may miss its deadlines and fall during it.
+    # Not asserted here: that the plant survives (in real time on a loaded machine the
+    # vehicle's own 0.1 s command timeout may take over); the lockstep tests below judge
+    # landings from the plant's truth.
+
+
+def fly_fault(tmp_path, fault_args, duration_s=2.5, timeout=240):
+    """`flightctl sitl --with-serve --lockstep` with one fault; its `--json` outcome."""
+    out = tmp_path / "outcome.json"
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    proc = subprocess.run(
+        [sys.executable, "-m", "flightctl.cli", "sitl", "--scenario", "track-A", "--lockstep",
+         "--with-serve", "--duration", str(duration_s),
+         "--connect", f"udpout:127.0.0.1:{free_port()}", "--json", str(out), *fault_args],
+        env=env, capture_output=True, text=True, timeout=timeout, cwd=tmp_path)
+    assert out.exists(), proc.stdout[-3000:] + proc.stderr[-3000:]
+    return proc.returncode, json.loads(out.read_text())
+
+
+def assert_landed_upright(rec, fault_t_s):
+    td = rec["touchdown"]
+    assert rec["outcome"] == "landed", rec
+    assert td["t_s"] > fault_t_s                       # it flew until the fault, then down
+    # the limits of `landed`, re-checked here on the plant's truth the record carries
+    assert td["tilt_deg"] <= 20.0 and td["vertical_speed_m_s"] <= 1.0
+    assert td["horizontal_speed_m_s"] <= 1.0
+    assert rec["max_tilt_deg_after_fault"] < 60.0
+
+
+@pytest.mark.slow
+def test_odometry_stop_the_service_levels_and_lands_it(tmp_path):
+    rc, rec = fly_fault(tmp_path, ["--fault", "stop:1.5:100"])
+    assert rc == 0
+    assert_landed_upright(rec, 1.5)
+    texts = [m["text"] for m in rec["service_modes"]]
+    assert "flightctl level: estimate stale" in texts and "flightctl descend: levelled" in texts
+    assert rec["reacted_by"] == "service" and rec["reaction_ms"] <= 100.0
+    assert rec["touchdown"]["mode"] == "offboard"     # the service flew it down
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("fault", [["--fault", "blackout:1.5:100"], ["--kill-serve-at", "1.5"]],
+                         ids=["blackout", "kill"])
+def test_link_loss_or_a_killed_service_the_vehicle_lands_itself(tmp_path, fault):
+    rc, rec = fly_fault(tmp_path, fault)
+    assert rc == 0
+    assert_landed_upright(rec, 1.5)
+    modes = [(m["to"], m["t"]) for m in rec["vehicle_modes"]]
+    assert ("failsafe", pytest.approx(modes[1][1])) == modes[1] and modes[1][1] >= 1.5
+    assert rec["touchdown"]["mode"] == "failsafe"
+    # its command timeout (0.1 s) after the last command, on the 20 ms lockstep grid
+    assert 100.0 <= rec["vehicle_reaction_ms"] <= 100.0 + 20.0 + 1e-6
