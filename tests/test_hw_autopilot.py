@@ -1,0 +1,65 @@
+"""ATTITUDE_QUATERNION and VFR_HUD through a real MAVLink 2 pack/parse, frames checked
+against the ODOMETRY route (frames.py) and hand-computed NED values."""
+
+import math
+
+import numpy as np
+
+from hw_interface._mavlink import mavlink
+from hw_interface.autopilot import (
+    AttitudeSample,
+    HeightSample,
+    decode_attitude_quaternion,
+    decode_vfr_hud,
+    encode_attitude_quaternion,
+    encode_statustext,
+    encode_vfr_hud,
+    statustext_of,
+)
+from hw_interface.odometry import Rejected
+from hw_interface.reject import RejectReason
+
+
+def roundtrip(msg):
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    return mavlink.MAVLink(None).decode(bytearray(msg.pack(mav)))
+
+
+MAV = mavlink.MAVLink(None)
+
+
+def test_attitude_roundtrip_and_ned_values():
+    yaw = 0.7                                   # ENU yaw: from east towards north
+    q = np.array([math.cos(yaw / 2), 0, 0, math.sin(yaw / 2)])
+    w = np.array([0.1, -0.2, 0.3])               # FLU
+    msg = roundtrip(encode_attitude_quaternion(MAV, 12.345, q, w))
+    # NED: heading measured from north towards east = pi/2 - yaw; FRD rates flip y and z
+    heading = math.pi / 2 - yaw
+    np.testing.assert_allclose(abs(msg.q1), math.cos(heading / 2), atol=1e-6)
+    np.testing.assert_allclose([msg.rollspeed, msg.pitchspeed, msg.yawspeed], [0.1, 0.2, -0.3],
+                               atol=1e-6)
+    assert msg.time_boot_ms == 12345
+    s = decode_attitude_quaternion(msg)
+    assert isinstance(s, AttitudeSample)
+    np.testing.assert_allclose(np.sign(s.q_enu_flu[0]) * s.q_enu_flu, q, atol=1e-6)
+    np.testing.assert_allclose(s.omega_flu_rad_s, w, atol=1e-6)
+
+
+def test_bad_attitudes_are_rejected():
+    msg = roundtrip(MAV.attitude_quaternion_encode(0, 1.0, 0, 0, 0, math.nan, 0, 0))
+    assert decode_attitude_quaternion(msg).reason is RejectReason.NON_FINITE
+    msg = roundtrip(MAV.attitude_quaternion_encode(0, 0.5, 0, 0, 0, 0, 0, 0))
+    r = decode_attitude_quaternion(msg)
+    assert isinstance(r, Rejected) and r.reason is RejectReason.BAD_QUATERNION
+
+
+def test_vfr_hud_height_and_climb():
+    s = decode_vfr_hud(roundtrip(encode_vfr_hud(MAV, 1.25, -0.5)))
+    assert isinstance(s, HeightSample) and s.height_m == 1.25 and s.climb_m_s == -0.5
+    bad = roundtrip(MAV.vfr_hud_encode(0, 0, 0, 0, math.inf, 0))
+    assert decode_vfr_hud(bad).reason is RejectReason.NON_FINITE
+
+
+def test_statustext_is_bounded_and_decodes():
+    msg = roundtrip(encode_statustext(MAV, "flightctl level: " + "x" * 80))
+    assert statustext_of(msg) == ("flightctl level: " + "x" * 80)[:50]
