@@ -241,16 +241,20 @@ def _cmd_sitl(args) -> int:
 def _add_faults(sub) -> None:
     p = sub.add_parser("faults", help="two-process SITL flights, one per fault kind and time, "
                                        "judged from the plant's truth (resumable)")
-    p.add_argument("--scenario", required=True)
-    p.add_argument("--controller", default="st-mpc", choices=CONTROLLER_KINDS)
+    p.add_argument("--scenario", required=True, help="built-in name or scenario YAML path")
+    p.add_argument("--controller", default="st-mpc", choices=CONTROLLER_KINDS,
+                   help="the service's controller (default st-mpc)")
     p.add_argument("--faults", default="stop,freeze,attitude-stop,blackout,kill",
                    help="comma-separated: stop, freeze, attitude-stop, blackout, kill")
     p.add_argument("--times", required=True, help="comma-separated fault times, flight s")
-    p.add_argument("--dp", nargs=4, type=float, metavar=("GX", "GY", "GZ", "MP"))
-    p.add_argument("--serve-config", default="config/flightctl.yaml")
+    p.add_argument("--dp", nargs=4, type=float, metavar=("GX", "GY", "GZ", "MP"),
+                   help="true parameter perturbation: CoM offset m, m, m; payload kg")
+    p.add_argument("--serve-config", default="config/flightctl.yaml",
+                   help="the service YAML (default config/flightctl.yaml)")
     p.add_argument("--lockstep", action="store_true",
                    help="one plant step per command (a loaded machine cannot starve a flight)")
-    p.add_argument("--out", required=True, metavar="DIR")
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="results: DIR/runs/, runs.csv, summary.md/.csv")
     p.set_defaults(func=_cmd_faults)
 
 

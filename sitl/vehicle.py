@@ -821,7 +821,7 @@ def main_from_args(args) -> int:
     finally:
         if serve is not None:
             try:
-                serve.wait(timeout=5 if summary_landed(vehicle) else 10)
+                serve.wait(timeout=2 if summary_landed(vehicle) else 10)
             except subprocess.TimeoutExpired:
                 serve.terminate()
                 try:
