@@ -154,6 +154,9 @@ def _add_serve(sub) -> None:
                             ("device", str, "override `link.device`"),
                             ("tlog", str, "override `link.tlog_path`")):
         p.add_argument(f"--{name}", type=kind, help=hlp)
+    p.add_argument("--log-prediction", action="store_true", default=None,
+                   help="set `log_prediction`: the cycle log also carries the prediction and "
+                        "tubes, so that `flightctl replay` draws them")
     add_rerun_option(p)
     p.set_defaults(func=_cmd_serve)
 
@@ -164,7 +167,8 @@ def _cmd_serve(args) -> int:
 
     cfg = load_service_config(args.config, **{
         "scenario": args.scenario, "controller": args.controller, "horizon": args.horizon,
-        "rate_hz": args.rate, "log_path": args.log, "link.device": args.device,
+        "rate_hz": args.rate, "log_path": args.log, "log_prediction": args.log_prediction,
+        "link.device": args.device,
         "link.tlog_path": args.tlog})
     return serve(cfg, arm=args.arm, lockstep=args.lockstep, duration_s=args.duration,
                  rerun_args=args if args.rerun else None)

@@ -92,6 +92,9 @@ class ServiceConfig:
     horizon: int | None = spec(2, 200, doc="override the OCP horizon N", default=None)
     rate_hz: float = spec(1.0, 1000.0, "Hz", "control loop rate", default=50.0)
     log_path: str = spec(doc="per-cycle JSON lines; empty for none", default="")
+    log_prediction: bool = spec(doc="with log_path: also log the state, command, prediction "
+                                "and tubes of each cycle (about 12 kB a cycle at N = 25), "
+                                "so that `flightctl replay` draws them", default=False)
     link: LinkConfig = spec(default=LinkConfig())
     failsafe: FailsafeConfig = spec(default=FailsafeConfig())
     realtime: RealtimeConfig = spec(default=RealtimeConfig())

@@ -290,6 +290,11 @@ class Service:
             rec.qp_iterations = int(p.qp_iterations)
             rec.rho_u_max = float(np.max(p.rho_u))
             rec.position = [float(v) for v in self._estimate.x[0:3]]
+            if self.cfg.log_prediction and self._log_fh is not None:
+                rec.prediction = {"x": np.asarray(self._estimate.x).tolist(),
+                                  "u": np.asarray(u_model).tolist(), "x_pred": p.x.tolist(),
+                                  "u_pred": p.u.tolist(), "rho_u": p.rho_u.tolist(),
+                                  "position_tube": p.position_tube.tolist()}
         rec.work_ms = (time.perf_counter() - start_perf) * 1e3
         if self.viz is not None and ran:  # enqueue only: the logging thread does the rest
             self.viz.log_cycle(flight_t, self._estimate.x, u_model, ctrl,

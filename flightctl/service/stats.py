@@ -36,6 +36,7 @@ class CycleRecord:
     overrun: bool = False
     reinitialised: bool = False
     position: list | None = None
+    prediction: dict | None = None   # with log_prediction: x, u, x_pred, u_pred, rho_u, tube
 
     def to_json(self) -> str:
         return json.dumps(asdict(self), allow_nan=False, default=_default)

@@ -25,6 +25,7 @@ import collections
 import json
 import logging
 import socket
+import subprocess
 import sys
 import threading
 import time
@@ -139,30 +140,67 @@ def viewer_answers(url: str, timeout_s: float = PROBE_TIMEOUT_S) -> bool:
 class Recording:
     """A rerun RecordingStream with its sinks, and what became of them (`notes`)."""
 
-    def __init__(self, stream, notes: list[str], live_sinks: int, web_url: str | None):
+    def __init__(self, stream, notes: list[str], live_sinks: int, children=()):
         self.stream = stream
         self.notes = notes            # one line per sink left out or opened elsewhere
         self.live_sinks = live_sinks  # sinks that receive the frames
-        self.web_url = web_url
+        self.children = list(children)  # web-viewer server processes, ended by close()
+
+    def close(self) -> None:
+        """Disconnect the sinks and end the web-viewer servers this recording started."""
+        try:
+            self.stream.disconnect()
+        finally:
+            for proc in self.children:
+                proc.terminate()
+                try:
+                    proc.wait(timeout=5)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+            self.children = []
+
+
+def start_web_viewer(web_port: int, bind: str, grpc_port: int = DEFAULT_GRPC_PORT,
+                     wait_s: float = 20.0) -> subprocess.Popen:
+    """The rerun CLI hosting the web viewer and its gRPC proxy, both bound to `bind`.
+
+    rerun's Python `serve_web_viewer` always listens on all interfaces; the CLI's `--bind`
+    covers both servers, so a companion computer exposes nothing unless told to."""
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "rerun", "--serve-web", "--bind", bind,
+         "--web-viewer-port", str(web_port), "--port", str(grpc_port)],
+        stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+        text=True)
+    deadline = time.monotonic() + wait_s
+    url = f"rerun+http://{bind if bind not in ('0.0.0.0', '::') else '127.0.0.1'}:{grpc_port}/proxy"
+    while not viewer_answers(url, 0.2):
+        if proc.poll() is not None or time.monotonic() > deadline:
+            proc.kill()
+            err = (proc.communicate()[1] or "").strip().splitlines()
+            raise ValueError(f"--rerun serve-web {web_port} {bind}: the rerun web server did "
+                             f"not start ({err[-1] if err else 'no answer on gRPC port '}"
+                             f"{'' if err else grpc_port})")
+        time.sleep(0.1)
+    return proc
 
 
 def open_recording(sinks, application_id: str = "flightctl", name: str | None = None,
                    blueprint=None, settings: dict | None = None, *, spawner=None,
-                   web_server=None):
-    """A RecordingStream writing to every sink of `parse_sinks(...)` output (returned as a
-    `Recording`, whose `.stream` is the RecordingStream).
+                   web_server=None) -> Recording:
+    """A `Recording` whose `.stream` (a rerun RecordingStream) writes to every sink of
+    `parse_sinks(...)` output.
 
-    `spawner` (default `rerun.spawn`) and `web_server` (default `rerun.serve_web_viewer`)
-    are parameters so that tests can check the calls without a display.
+    `spawner` (default `rerun.spawn`) and `web_server` (default `start_web_viewer`) are
+    parameters so that tests can check the calls without a display.
     """
     import rerun as rr
 
     spawner = spawner or rr.spawn
-    web_server = web_server or rr.serve_web_viewer
+    web_server = web_server or start_web_viewer
     rec = rr.RecordingStream(application_id, recording_id=name)
     targets: dict = {}                   # duplicate sinks are an error in rerun: keep one
     notes: list[str] = []
-    web = None
+    children = []
     for kind, arg in sinks:
         if kind == "spawn":
             if "spawned" not in targets:
@@ -182,24 +220,20 @@ def open_recording(sinks, application_id: str = "flightctl", name: str | None = 
             targets[("grpc", arg)] = lambda arg=arg: rr.GrpcSink(arg)
         elif kind == "save":
             targets[("file", arg)] = lambda arg=arg: rr.FileSink(arg)
-        elif kind == "serve-web" and web is None:
-            web = arg
-            targets[("grpc-server",)] = lambda bind=arg[1]: rr.GrpcServerSink(
-                bind_ip=bind, port=DEFAULT_GRPC_PORT)
+        elif kind == "serve-web" and not children:
+            port, bind = arg
+            children.append(web_server(port, bind, DEFAULT_GRPC_PORT))
+            host = bind if bind not in ("0.0.0.0", "::") else socket.gethostname()  # noqa: S104
+            grpc_url = f"rerun+http://127.0.0.1:{DEFAULT_GRPC_PORT}/proxy"
+            targets[("grpc", grpc_url)] = lambda url=grpc_url: rr.GrpcSink(url)
+            notes.append(f"web viewer at http://{host}:{port}/?url="
+                         f"{urllib.parse.quote(grpc_url, safe='')}")
+            log.warning("rerun: %s", notes[-1])
     made = [make() for make in targets.values() if make is not None]
     rec.set_sinks(*made, default_blueprint=blueprint)
-    web_url = None
-    if web is not None:
-        port, bind = web
-        server = next(m for m in made if isinstance(m, rr.GrpcServerSink))
-        grpc_uri = server.uri
-        web_server(web_port=port, open_browser=False, connect_to=grpc_uri)
-        web_url = f"http://{bind}:{port}/?url={urllib.parse.quote(grpc_uri, safe='')}"
-        notes.append(f"web viewer at {web_url} (gRPC {grpc_uri})")
-        log.warning("rerun: %s", notes[-1])
     if settings is not None:
         _log_provenance(rec, settings)
-    return Recording(rec, notes, len(made), web_url)
+    return Recording(rec, notes, len(made), children)
 
 
 def _log_provenance(rec, settings: dict) -> None:
@@ -231,17 +265,20 @@ class TubeLogger:
     def __init__(self, scenario, sinks=None, *, recording=None, queue_size: int = DEFAULT_QUEUE,
                  name: str | None = None, path_points: int = 2000, start: bool = True,
                  switch_interval_s: float | None = 0.0005, every: int = 1,
-                 settings: dict | None = None, spawner=None):
+                 settings: dict | None = None, spawner=None, web_server=None):
         from flightctl.viz import layout
 
         self.notes: list[str] = []
         self.live_sinks = 1
+        self._opened = None
         if recording is None:
             parsed = sinks if sinks and isinstance(sinks[0], tuple) else parse_sinks(sinks)
-            opened = open_recording(parsed, name=name, blueprint=layout.blueprint(scenario),
-                                    settings=settings, spawner=spawner)
-            recording, self.notes, self.live_sinks = (opened.stream, opened.notes,
-                                                      opened.live_sinks)
+            self._opened = open_recording(parsed, name=name,
+                                          blueprint=layout.blueprint(scenario),
+                                          settings=settings, spawner=spawner,
+                                          web_server=web_server)
+            recording, self.notes, self.live_sinks = (self._opened.stream, self._opened.notes,
+                                                      self._opened.live_sinks)
         self.flush_failed = False
         self.rec = recording
         self.scenario = scenario
@@ -277,6 +314,8 @@ class TubeLogger:
 
         Never blocks: copies x, u and the controller's prediction, tubes and times."""
         self._cycles += 1
+        if not self.live_sinks:                  # no sink answered: nothing to copy for
+            return False
         if self.every > 1 and (self._cycles - 1) % self.every:
             self.skipped += 1
             return False
@@ -342,7 +381,10 @@ class TubeLogger:
             self.flush_failed = True
             log.warning("rerun: flush incomplete: %s", exc)
         finally:
-            self.rec.disconnect()
+            if self._opened is not None:
+                self._opened.close()
+            else:
+                self.rec.disconnect()
         if self.dropped:
             log.warning("rerun: %d of %d cycles dropped (logging thread behind)",
                         self.dropped, self.dropped + self.enqueued)

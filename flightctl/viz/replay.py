@@ -25,6 +25,13 @@ rho_u (N, 4)         `Frame.to_record()`         tightened bounds and tube radiu
 position_tube (N+1, 3, 3)  `Frame.to_record()`   tube ellipsoids
 ===================  ==========================  ========================================
 
+`flightctl serve --log-prediction` (config `log_prediction: true`) writes x, u, x_pred,
+u_pred, rho_u and position_tube under a ``prediction`` key: its replay shows the same
+layout as the live viewer, tubes and prediction included. Without it the log carries the
+largest tube radius only, and the replay shows the path, commands, nominal bounds, errors,
+iterations and times, but no prediction, no tube ellipsoids and no tightened bounds. The
+first line of a serve log (``provenance``) is skipped.
+
 The reference, the aperture and the nominal input bounds come from the scenario
 (``--scenario``, else the ``scenario`` of the service config ``--config``).
 """
@@ -48,6 +55,8 @@ def frame_from_record(rec: dict) -> Frame | None:
     """One log line (already parsed) to a Frame, or None if it is not a flown cycle."""
     if not isinstance(rec, dict) or "summary" in rec:
         return None
+    if isinstance(rec.get("prediction"), dict):  # serve's log_prediction
+        rec = {**rec, **rec["prediction"]}
     t = rec.get("flight_t_s", rec.get("t_s"))
     if t is None:
         return None
@@ -98,8 +107,9 @@ def replay(path: str | Path, scenario, sinks, name: str | None = None,
     from flightctl.viz import layout
     from flightctl.viz.logger import open_recording, parse_sinks
 
-    rec = open_recording(parse_sinks(sinks), name=name or Path(path).stem,
-                         blueprint=layout.blueprint(scenario), settings=settings).stream
+    opened = open_recording(parse_sinks(sinks), name=name or Path(path).stem,
+                            blueprint=layout.blueprint(scenario), settings=settings)
+    rec = opened.stream
     layout.log_static(rec, scenario)
     writer = layout.FrameWriter(rec, scenario)
     cycles = 0
@@ -109,5 +119,5 @@ def replay(path: str | Path, scenario, sinks, name: str | None = None,
             cycles += 1
         rec.flush(timeout_sec=30.0)
     finally:
-        rec.disconnect()
+        opened.close()
     return {"cycles": cycles}
