@@ -14,7 +14,8 @@ KINDS = {"vehicles": "vehicle", "controllers": "controller", "scenarios": "scena
 def add_config(sub) -> None:
     p = sub.add_parser("config", help="list, show or copy the built-in vehicles, "
                                       "controllers, scenarios and service configs")
-    verbs = p.add_subparsers(dest="verb", required=True, metavar="VERB")
+    verbs = p.add_subparsers(dest="verb", required=True, metavar="VERB",
+                             help="list, show NAME or copy NAME DIR")
     verbs.add_parser("list", help="every built-in file, by kind, with its path")
     show = verbs.add_parser("show", help="print one built-in file")
     show.add_argument("name", metavar="NAME",
