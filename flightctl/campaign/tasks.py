@@ -32,6 +32,9 @@ import numpy as np  # noqa: E402
 _FLIGHT_LOCK = threading.Lock()
 
 
+EXAMPLE_INDEX = -2   # RunSpec.index of the example run (Fig. 5); -1 is the nominal run
+
+
 @dataclass(frozen=True)
 class RunSpec:
     controller: str          # kind: mpc, st-mpc, st-mpc-lqr, zoro
@@ -72,7 +75,8 @@ def flight_costs(scenario, x: np.ndarray, u: np.ndarray, t: np.ndarray) -> tuple
 
 
 def run_flight(scenario, spec: RunSpec, r_nom: np.ndarray | None = None) -> dict:
-    """Fly one run; return {"row": CSV fields, "series": {t, r, u, e}}."""
+    """Fly one run; return {"row": CSV fields, "series": {t, r, u, e}}; the nominal run's
+    series adds rd (reference), the example run's rho_stage1 (K, 4)."""
     import flightctl  # noqa: F401  (BLAS thread setting, before numpy work)
     from flightctl.controllers import Controller
     from sitl.closed_loop import fly
@@ -80,7 +84,8 @@ def run_flight(scenario, spec: RunSpec, r_nom: np.ndarray | None = None) -> dict
     with _FLIGHT_LOCK:
         start, cpu_start = time.perf_counter(), time.process_time()
         controller = Controller(spec.controller, scenario)
-        res = fly(scenario, controller, dp=np.array(spec.dp, dtype=float))
+        res = fly(scenario, controller, dp=np.array(spec.dp, dtype=float),
+                  log_tubes=spec.index == EXAMPLE_INDEX)
         wall = time.perf_counter() - start
         cpu = time.process_time() - cpu_start
     ref = scenario.reference(res.t)[0]
@@ -108,4 +113,7 @@ def run_flight(scenario, spec: RunSpec, r_nom: np.ndarray | None = None) -> dict
     series = {"t": res.t, "r": res.r, "u": res.u, "e": e}
     if spec.index == -1:
         series["rd"] = ref
+    if res.rho_u is not None and res.rho_u.shape[1] > 1:
+        # Fig. 5's tightened bounds: stage 1 of each plan (stage 0 always has rho = 0)
+        series["rho_stage1"] = res.rho_u[:, 1, :]
     return {"row": row, "series": series, "cpu_s": cpu}
