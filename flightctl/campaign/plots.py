@@ -119,8 +119,8 @@ def plot_example(store: CampaignStore, ident: dict, path: Path, rows=None) -> No
     u_min, u_max = w_min ** 2 / scale, w_max ** 2 / scale
     dt = ident["resolved_scenario"]["controller"]["dt_s"]
     n = len(kinds)
-    with _figure(n + 1, 4, figsize=(11, 1.8 * n + 2.2), sharex=True, squeeze=False,
-                 gridspec_kw={"height_ratios": [1] * n + [1.1]}) as (plt, fig, axes):
+    with _figure(n + 1, 4, figsize=(11, 1.9 * n + 2.6), sharex=True, squeeze=False,
+                 layout="constrained") as (plt, fig, axes):
         any_tight = False
         for row_i, kind in enumerate(kinds):
             s = store.series(kind, "example")
@@ -132,7 +132,7 @@ def plot_example(store: CampaignStore, ident: dict, path: Path, rows=None) -> No
             for i in range(4):
                 ax = axes[row_i, i]
                 ax.stairs(omega[:, i], t_steps, color=ROTOR_COLORS[i], lw=1.0,
-                          label="command", baseline=None)
+                          label="command (held one period)", baseline=None)
                 ax.axhline(w_max, color="0.35", ls="--", lw=0.8, label="nominal bounds")
                 ax.axhline(w_min, color="0.35", ls="--", lw=0.8)
                 if rho is not None and np.any(rho[:, i] > 0):
@@ -140,43 +140,49 @@ def plot_example(store: CampaignStore, ident: dict, path: Path, rows=None) -> No
                     hi = np.sqrt(np.maximum(u_max - rho[:, i], 0.0) * scale)
                     lo = np.sqrt(np.maximum(u_min + rho[:, i], 0.0) * scale)
                     ax.stairs(hi, t_steps, color="k", lw=0.8, ls=":", baseline=None,
-                              label="tightened bounds (stage 1)")
+                              label="tightened bounds (stage 1 of the plan made at t)")
                     ax.stairs(lo, t_steps, color="k", lw=0.8, ls=":", baseline=None)
                 if failed:
-                    ax.plot(t_steps[-1], omega[-1, i], "x", color=FAILED_COLOR, ms=5)
-                ax.set_title(f"{method_name(kind)}, rotor {i}" + (f": {failed}" if failed
-                                                                  else ""),
-                             color="firebrick" if failed else "black")
-                if i == 0:
-                    ax.set_ylabel("rotor speed [rad/s]")
-        handles, labels = axes[0, 0].get_legend_handles_labels()
-        for r in range(n):
-            h, lab = axes[r, 0].get_legend_handles_labels()
-            if len(h) > len(handles):
-                handles, labels = h, lab
+                    ax.plot(t_steps[-1], omega[-1, i], "x", color=FAILED_COLOR, ms=5,
+                            label="run ended (failed)")
+                ax.set_title(f"rotor {i}", loc="right")
+            axes[row_i, 0].set_ylabel(f"{method_name(kind)}\nrotor speed [rad/s]",
+                                      color="firebrick" if failed else "black")
+            if failed:
+                reason = example[kind]["failure_reason"].split(":")[0] or "no pass"
+                axes[row_i, 0].set_title(f"FAILED at t = {t_steps[-1]:.2f} s ({reason})",
+                                         loc="left", color="firebrick", fontsize=7)
+        handles, labels = [], []
+        for ax in axes[:n].ravel():
+            for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
+                if lab not in labels:
+                    handles.append(h)
+                    labels.append(lab)
         if not any_tight:
-            labels = [*labels, "(tightened bounds not stored by this campaign)"]
-            handles = [*handles, plt.Line2D([], [], color="none")]
-        fig.legend(handles, labels, loc="upper right", ncol=len(labels), frameon=False)
+            labels.append("(no tightened bounds: standard MPC, or not stored by this "
+                          "campaign)")
+            handles.append(plt.Line2D([], [], color="none"))
+        fig.legend(handles, labels, loc="outside lower center", ncol=min(4, len(labels)),
+                   frameon=False)
         gs = axes[n, 0].get_gridspec()
         for ax in axes[n]:
             ax.remove()
-        ax = fig.add_subplot(gs[n, :])
+        ax = fig.add_subplot(gs[n, :], sharex=axes[0, 0])
+        for a in axes[n - 1]:
+            a.tick_params(labelbottom=True)
         for kind in kinds:
             s = store.series(kind, "example")
             te = s["t"][:len(s["e"])]
-            ax.plot(te, s["e"], color=COLORS.get(kind), label=method_name(kind)
-                    + (" (failed)" if _failure_text(example.get(kind)) else ""))
-            if _failure_text(example.get(kind)) and len(te):
+            failed = _failure_text(example.get(kind))
+            ax.plot(te, s["e"], color=COLORS.get(kind),
+                    label=method_name(kind) + (" (failed, x: end)" if failed else ""))
+            if failed and len(te):
                 ax.plot(te[-1], s["e"][-1], "x", color=COLORS.get(kind), ms=5)
         ax.set_ylabel("||r - r_nom|| [m]")
         ax.set_xlabel("t [s]")
         ax.legend(ncol=len(kinds))
-        for a in axes[n - 1]:
-            a.tick_params(labelbottom=True)
-            a.set_xlabel("t [s]")
         fig.suptitle(f"{ident['scenario']}: example run, dp = {tuple(ident['example_dp'])} "
-                     "(gx, gy, gz [m], m_p [kg])", y=1.02)
+                     "(gx, gy, gz [m], m_p [kg])")
         fig.savefig(path)
 
 
@@ -222,10 +228,16 @@ def plot_success(per_setting: list[tuple[dict, list[dict]]], path: Path, title: 
                 methods.append(r["method"])
     width = 0.8 / max(1, len(methods))
     inv = {method_name(k): k for k in COLORS}
-    with _figure(1, len(subsets), figsize=(3.3 * len(subsets) * max(1, len(per_setting)) ** 0.5
-                                           + 1, 3.8), sharey=True, squeeze=False) \
-            as (plt, fig, axes):
-        for ax, (key, n_key, name) in zip(axes[0], subsets, strict=True):
+    bars_per_panel = len(per_setting) * len(methods)
+    ncols = len(subsets) if bars_per_panel <= 8 else 2
+    nrows = -(-len(subsets) // ncols)
+    panel_w = max(3.2, 0.42 * bars_per_panel + 1.0)
+    vertical = bars_per_panel > 8                     # labels upright would overlap
+    with _figure(nrows, ncols, figsize=(panel_w * ncols, 3.6 * nrows), sharey=True,
+                 squeeze=False, layout="constrained") as (plt, fig, axes):
+        for ax in axes.ravel()[len(subsets):]:
+            ax.remove()
+        for ax, (key, n_key, name) in zip(axes.ravel(), subsets, strict=False):
             for m_i, m in enumerate(methods):
                 vals, notes = [], []
                 for _, recs in per_setting:
@@ -233,18 +245,21 @@ def plot_success(per_setting: list[tuple[dict, list[dict]]], path: Path, title: 
                     v = r[key] if r is not None else np.nan
                     vals.append(v)
                     n = int(r.get(n_key, 0) or 0) if r is not None else 0
-                    notes.append(f"{round(v * n / 100)}/{n}\n{v:.0f}%" if np.isfinite(v)
+                    sep = " " if vertical else "\n"
+                    notes.append(f"{round(v * n / 100)}/{n}{sep}{v:.0f}%" if np.isfinite(v)
                                  and n else "")
                 x = np.arange(len(per_setting)) + (m_i - (len(methods) - 1) / 2) * width
                 bars = ax.bar(x, vals, width, label=m, color=COLORS.get(inv.get(m, ""), None))
-                ax.bar_label(bars, notes, fontsize=5, padding=1)
+                ax.bar_label(bars, notes, fontsize=6 if vertical else 5.5, padding=2,
+                             rotation=90 if vertical else 0)
             ax.set_xticks(np.arange(len(per_setting)), labels)
             ax.set_title(name)
-            ax.set_ylim(0, 118)
+            ax.set_ylim(0, 135 if vertical else 118)
             ax.set_yticks(range(0, 101, 20))
             ax.grid(axis="x", visible=False)
-        axes[0][0].set_ylabel("success rate [%]")
-        axes[0][-1].legend(loc="lower right", framealpha=0.9)
+            ax.set_ylabel("success rate [%]")
+        fig.legend(*axes[0][0].get_legend_handles_labels(), loc="outside lower center",
+                   ncol=len(methods), frameon=False)
         fig.suptitle(f"{title} (bar labels: successes/runs and rate)")
         fig.savefig(path)
 
