@@ -11,6 +11,8 @@ link:
   component_id: 191          # MAV_COMP_ID_ONBOARD_COMPUTER; arm commands go here
   vehicle_system_id: 1       # ODOMETRY / HEARTBEAT accepted only from this system
   vehicle_component_id: 1    # addressee of SET_ACTUATOR_CONTROL_TARGET
+  command_sources: [[1, 1], [255, 190]]   # [system, component] allowed to command us:
+                             # the vehicle's autopilot and a ground station (0 = any component)
   heartbeat_period_s: 1.0
   peer_timeout_s: 3.0
   actuator_message: hil_actuator_controls   # or set_actuator_control_target
@@ -18,6 +20,13 @@ link:
   quaternion_tolerance: 0.01
   max_datagram_bytes: 4096
   tlog_path: ""              # .tlog of every packet sent and accepted; "" for none
+estimate:                    # plausibility of an estimate; outside: rejected (implausible)
+  flight_volume_min_enu_m: [-50, -50, -1]   # m, world ENU
+  flight_volume_max_enu_m: [50, 50, 50]
+  flight_volume_margin_m: 10   # accepted beyond the volume
+  speed_max_m_s: 25
+  angular_rate_max_rad_s: 35   # per body axis; gyro full scale 2000 deg/s
+  time_jump_tolerance_s: 0.5   # estimator time ahead of the local time elapsed
 failsafe:
   stale_after_s: 0.1         # estimate older than this -> failsafe
   hold_periods: 1            # hold the last command this many cycles

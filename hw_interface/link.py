@@ -19,8 +19,15 @@ each datagram itself instead of feeding pymavlink's byte-stream parser:
   the socket ourselves and register a sender as a reply address only once one
   of its datagrams held an accepted packet, so garbage or unsigned traffic
   cannot make us stream telemetry to a stranger.
+* pymavlink binds ``udpin`` sockets with SO_REUSEADDR, so a second process on the
+  same port starts silently and the kernel hands it the datagrams. We bind the
+  listening socket ourselves, without SO_REUSEADDR, before anything else: a
+  taken port raises :class:`PortInUse`, and while we hold it nobody else can
+  bind it.
 """
 
+import errno
+import socket
 import struct
 import time
 from collections import deque
@@ -38,7 +45,7 @@ from hw_interface.signing import (
     signing_timestamp_now,
 )
 
-__all__ = ["DEFAULT_COMPONENT_ID", "LINK_REJECT_REASONS", "MavlinkLink"]
+__all__ = ["DEFAULT_COMPONENT_ID", "LINK_REJECT_REASONS", "MavlinkLink", "PortInUse"]
 
 DEFAULT_COMPONENT_ID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER  # 191
 DEFAULT_MAX_DATAGRAM_BYTES = 4096
@@ -71,6 +78,30 @@ _SIGNATURE_BLOCK_LEN = mavlink.MAVLINK_SIGNATURE_BLOCK_LEN
 _MAX_PACKET_LEN = _HEADER_LEN + 255 + _CRC_LEN + _SIGNATURE_BLOCK_LEN
 _CRC_FORMAT = struct.Struct("<H")
 _TLOG_TIME_FORMAT = struct.Struct(">Q")
+
+
+class PortInUse(OSError):
+    """The UDP address of a ``udpin`` device is already bound by another socket."""
+
+
+def _bind_exclusive(device: str) -> socket.socket:
+    """A non-blocking UDP socket bound to ``udpin:HOST:PORT`` without SO_REUSEADDR."""
+    host, _, port = device.partition(":")[2].rpartition(":")
+    try:
+        address = (host, int(port))
+    except ValueError:
+        raise ValueError(f"device {device!r}: expected udpin:HOST:PORT") from None
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        sock.bind(address)
+    except OSError as err:
+        sock.close()
+        if err.errno == errno.EADDRINUSE:
+            raise PortInUse(err.errno, f"UDP {host}:{port} is already in use by another "
+                            f"process (a second flightctl serve?)") from None
+        raise
+    sock.setblocking(False)
+    return sock
 
 
 class MavlinkLink:
@@ -160,9 +191,20 @@ class MavlinkLink:
             )
             initial_timestamp = self._timestamp_store.initial_timestamp()
 
-        self._conn = mavutil.mavlink_connection(
-            device, source_system=system_id, source_component=component_id, dialect="common"
-        )
+        if device.startswith("udpin:"):
+            # bind first and exclusively; pymavlink's own socket (SO_REUSEADDR, on an
+            # ephemeral port) is replaced by it at once
+            exclusive = _bind_exclusive(device)
+            self._conn = mavutil.mavlink_connection(
+                "udpin:" + exclusive.getsockname()[0] + ":0", source_system=system_id,
+                source_component=component_id, dialect="common")
+            self._conn.port.close()
+            self._conn.port = exclusive
+            self._conn.fd = exclusive.fileno()
+        else:
+            self._conn = mavutil.mavlink_connection(
+                device, source_system=system_id, source_component=component_id,
+                dialect="common")
         if signing is not None:
             self._conn.setup_signing(
                 self._signing_key,
@@ -226,7 +268,9 @@ class MavlinkLink:
         """Send bytes as one datagram, unchecked and unlogged (fault injection in SITL)."""
         self._conn.write(data)
 
-    def send_heartbeat_if_due(self, now_s: float) -> bool:
+    def send_heartbeat_if_due(self, now_s: float,
+                              system_status: int = mavlink.MAV_STATE_ACTIVE,
+                              base_mode: int = 0) -> bool:
         """Send our HEARTBEAT if ``heartbeat_period_s`` has passed since the last.
 
         Call it from the control loop, so that a stalled loop stops the
@@ -236,6 +280,10 @@ class MavlinkLink:
         ----------
         now_s : float
             Current time on the link's clock [s].
+        system_status : int
+            MAV_STATE of the sender (the service's failsafe mode).
+        base_mode : int
+            MAV_MODE_FLAG bits (SAFETY_ARMED while armed).
 
         Returns
         -------
@@ -249,9 +297,9 @@ class MavlinkLink:
             self._conn.mav.heartbeat_encode(
                 type=mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
                 autopilot=mavlink.MAV_AUTOPILOT_INVALID,
-                base_mode=0,
+                base_mode=base_mode,
                 custom_mode=0,
-                system_status=mavlink.MAV_STATE_ACTIVE,
+                system_status=system_status,
             )
         )
         self._last_heartbeat_sent_s = now_s

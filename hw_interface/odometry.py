@@ -7,10 +7,12 @@ MAV_FRAME_LOCAL_NED), the attitude ``q_ned_frd``, velocity in ``child_frame_id``
 (MAV_FRAME_BODY_FRD or MAV_FRAME_LOCAL_NED) and body FRD angular rates.
 
 :func:`decode_odometry` checks one message on its own; :class:`OdometryFilter`
-adds the checks that need history (sender, time order, estimator resets) and is
-what the service should use.
+adds the sender, the physical plausibility (:class:`Plausibility`) and the checks
+that need history (estimator resets, time order, time jumps) and is what the
+service should use.
 """
 
+import math
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -23,6 +25,7 @@ from hw_interface.reject import RejectReason
 __all__ = [
     "DEFAULT_QUATERNION_TOLERANCE",
     "OdometryFilter",
+    "Plausibility",
     "RejectReason",
     "Rejected",
     "StateEstimate",
@@ -40,10 +43,18 @@ _ODOMETRY_REASONS = (
     RejectReason.WRONG_FRAME,
     RejectReason.NON_FINITE,
     RejectReason.BAD_QUATERNION,
+    RejectReason.IMPLAUSIBLE,
     RejectReason.TIME_BACKWARDS,
-    RejectReason.ESTIMATOR_RESET,
+    RejectReason.TIME_JUMP,
     RejectReason.WRONG_SYSTEM,
 )
+
+REANCHOR_SPAN_S = 0.5
+"""A stream rejected only for its time (backwards or jumping ahead) that is consistent in
+itself for this long (local time) becomes the new time base: a vehicle whose estimator
+restarted without counting a reset, or a real stream after one spoofed far-future stamp
+that arrived before any genuine one, is not locked out for good."""
+REANCHOR_MIN_MESSAGES = 5
 
 _VELOCITY_FRAMES = {
     "body": mavlink.MAV_FRAME_BODY_FRD,
@@ -65,11 +76,16 @@ class StateEstimate:
         unit quaternion; read-only.
     reset_counter : int
         Estimator reset counter from the message.
+    new_time_base : bool
+        The first estimate of a new time base (an estimator reset, or a re-anchored
+        stream, see :class:`OdometryFilter`): the state may have jumped, so a controller
+        should be re-initialised at it.
     """
 
     time_s: float
     x: np.ndarray
     reset_counter: int
+    new_time_base: bool = False
 
     def __post_init__(self) -> None:
         x = np.array(self.x, dtype=float)
@@ -161,15 +177,63 @@ def decode_odometry(
     return StateEstimate(time_s=msg.time_usec * 1e-6, x=x, reset_counter=msg.reset_counter)
 
 
+@dataclass(frozen=True)
+class Plausibility:
+    """Physical limits of an estimate (controller frames); infinite limits check nothing.
+
+    Parameters
+    ----------
+    position_min_enu_m, position_max_enu_m : tuple of 3 float
+        Flight volume, margin included [m].
+    speed_max_m_s : float
+        Largest |v| [m/s].
+    angular_rate_max_rad_s : float
+        Largest |omega| per body axis [rad/s].
+    time_jump_tolerance_s : float
+        ``time_usec`` may run ahead of the last accepted one by at most the local time
+        elapsed since then plus this [s] (latency changes: a delayed message, then a
+        prompt one).
+    """
+
+    position_min_enu_m: tuple[float, float, float] = (-math.inf,) * 3
+    position_max_enu_m: tuple[float, float, float] = (math.inf,) * 3
+    speed_max_m_s: float = math.inf
+    angular_rate_max_rad_s: float = math.inf
+    time_jump_tolerance_s: float = math.inf
+
+    def violation(self, x: np.ndarray) -> str | None:
+        """Why the state `x` (13,) is implausible, or None."""
+        r, v, w = x[0:3], x[3:6], x[10:13]
+        if np.any(r < self.position_min_enu_m) or np.any(r > self.position_max_enu_m):
+            return (f"position {r.tolist()} m outside the flight volume "
+                    f"{list(self.position_min_enu_m)}..{list(self.position_max_enu_m)}")
+        speed = float(np.linalg.norm(v))
+        if speed > self.speed_max_m_s:
+            return f"speed {speed:.4g} m/s > {self.speed_max_m_s:g}"
+        rate = float(np.max(np.abs(w)))
+        if rate > self.angular_rate_max_rad_s:
+            return f"angular rate {rate:.4g} rad/s > {self.angular_rate_max_rad_s:g}"
+        return None
+
+
 @dataclass
 class OdometryFilter:
-    """Stateful ODOMETRY gate: nothing rejected ever reaches the controller.
+    """Stateful ODOMETRY gate: nothing rejected ever reaches the controller, and nothing
+    rejected moves any reference (time, reset counter) of the gate.
 
-    Adds to :func:`decode_odometry`: the sender must be ``vehicle_system_id``
-    (WRONG_SYSTEM), ``time_usec`` must strictly increase over the last accepted
-    message (TIME_BACKWARDS), and a change of ``reset_counter`` is reported once
-    as ESTIMATOR_RESET (the state jumped; the caller should enter failsafe)
-    after which messages with the new counter are accepted again.
+    Order of the checks, each on what passed the previous ones:
+
+    1. the sender must be ``vehicle_system_id`` (WRONG_SYSTEM);
+    2. :func:`decode_odometry` (WRONG_FRAME, NON_FINITE, BAD_QUATERNION);
+    3. ``plausibility`` (IMPLAUSIBLE);
+    4. a change of ``reset_counter`` is an estimator reset: recognised *before* the time
+       checks, it is accepted as a new time base (``new_time_base``), whatever its time;
+    5. ``time_usec`` must strictly increase over the last accepted message
+       (TIME_BACKWARDS) and, when the caller passes the local time, may not run ahead of
+       it by more than the local time elapsed plus a tolerance (TIME_JUMP);
+    6. a stream rejected only by 5. but consistent in itself for ``REANCHOR_SPAN_S`` of
+       local time becomes the new time base (``new_time_base``), so no stamp, however
+       far in the future, can lock the vehicle out for good.
 
     Parameters
     ----------
@@ -177,14 +241,23 @@ class OdometryFilter:
         MAVLink system id of the vehicle whose estimator we trust.
     quaternion_tolerance : float
         See :func:`decode_odometry`.
+    plausibility : Plausibility
+        Physical limits; none by default.
     """
 
     vehicle_system_id: int
     quaternion_tolerance: float = DEFAULT_QUATERNION_TOLERANCE
+    plausibility: Plausibility = field(default_factory=Plausibility)
     accepted_count: int = field(default=0, init=False)
+    new_time_bases: int = field(default=0, init=False)
     _reject_counts: dict[RejectReason, int] = field(init=False, repr=False)
     _last_time_usec: int | None = field(default=None, init=False, repr=False)
+    _last_local_s: float | None = field(default=None, init=False, repr=False)
     _reset_counter: int | None = field(default=None, init=False, repr=False)
+    # the time-rejected stream that may become the new time base: (first local s,
+    # last time_usec, last local s, messages)
+    _candidate: tuple[float, int, float, int] | None = field(default=None, init=False,
+                                                            repr=False)
 
     def __post_init__(self) -> None:
         if not 1 <= self.vehicle_system_id <= 255:
@@ -203,26 +276,41 @@ class OdometryFilter:
         """Estimator time of the last accepted message [s], None before the first."""
         return None if self._last_time_usec is None else self._last_time_usec * 1e-6
 
-    def process(self, msg: mavlink.MAVLink_odometry_message) -> StateEstimate | Rejected:
+    def process(self, msg: mavlink.MAVLink_odometry_message,
+                now_s: float | None = None) -> StateEstimate | Rejected:
         """Validate one received ODOMETRY message.
 
         Parameters
         ----------
         msg : MAVLink_odometry_message
             As returned by :meth:`hw_interface.link.MavlinkLink.poll`.
+        now_s : float, optional
+            Local monotonic time the message was read [s]; without it there is no
+            TIME_JUMP check and no re-anchoring.
 
         Returns
         -------
         StateEstimate or Rejected
         """
-        result = self._check(msg)
+        result = self._check(msg, now_s)
         if isinstance(result, Rejected):
             self._reject_counts[result.reason] += 1
         else:
             self.accepted_count += 1
+            self.new_time_bases += int(result.new_time_base)
         return result
 
-    def _check(self, msg: mavlink.MAVLink_odometry_message) -> StateEstimate | Rejected:
+    def _accept(self, msg, decoded: StateEstimate, now_s: float | None,
+                new_time_base: bool) -> StateEstimate:
+        self._reset_counter = msg.reset_counter
+        self._last_time_usec = msg.time_usec
+        self._last_local_s = now_s
+        self._candidate = None
+        if new_time_base:
+            return StateEstimate(decoded.time_s, decoded.x, decoded.reset_counter, True)
+        return decoded
+
+    def _check(self, msg, now_s: float | None) -> StateEstimate | Rejected:
         _require_odometry(msg)
         if msg.get_srcSystem() != self.vehicle_system_id:
             return Rejected(
@@ -232,21 +320,47 @@ class OdometryFilter:
         decoded = decode_odometry(msg, self.quaternion_tolerance)
         if isinstance(decoded, Rejected):
             return decoded
-        if self._last_time_usec is not None and msg.time_usec <= self._last_time_usec:
-            return Rejected(
-                RejectReason.TIME_BACKWARDS,
-                f"time_usec {msg.time_usec} <= last accepted {self._last_time_usec}",
-            )
-        if self._reset_counter is not None and msg.reset_counter != self._reset_counter:
-            previous = self._reset_counter
-            self._reset_counter = msg.reset_counter
-            return Rejected(
-                RejectReason.ESTIMATOR_RESET,
-                f"reset_counter {previous} -> {msg.reset_counter}",
-            )
-        self._reset_counter = msg.reset_counter
-        self._last_time_usec = msg.time_usec
-        return decoded
+        why = self.plausibility.violation(decoded.x)
+        if why is not None:
+            return Rejected(RejectReason.IMPLAUSIBLE, why)
+        if self._last_time_usec is None:
+            return self._accept(msg, decoded, now_s, False)
+        if msg.reset_counter != self._reset_counter:
+            return self._accept(msg, decoded, now_s, True)
+        rejected = self._time_rejection(msg.time_usec, now_s)
+        if rejected is None:
+            return self._accept(msg, decoded, now_s, False)
+        if self._reanchors(msg.time_usec, now_s):
+            return self._accept(msg, decoded, now_s, True)
+        return rejected
+
+    def _time_rejection(self, time_usec: int, now_s: float | None) -> Rejected | None:
+        last = self._last_time_usec
+        if time_usec <= last:
+            return Rejected(RejectReason.TIME_BACKWARDS,
+                            f"time_usec {time_usec} <= last accepted {last}")
+        if now_s is None or self._last_local_s is None:
+            return None
+        allowed_s = now_s - self._last_local_s + self.plausibility.time_jump_tolerance_s
+        if (time_usec - last) * 1e-6 > allowed_s:
+            return Rejected(RejectReason.TIME_JUMP,
+                            f"time_usec {time_usec} is {(time_usec - last) * 1e-6:.6g} s "
+                            f"after the last accepted, {allowed_s:.3g} s allowed")
+        return None
+
+    def _reanchors(self, time_usec: int, now_s: float | None) -> bool:
+        """Count a time-rejected message into the candidate stream; whether that stream
+        is now long and consistent enough to become the new time base."""
+        if now_s is None:
+            return False
+        c = self._candidate
+        tolerance_s = min(self.plausibility.time_jump_tolerance_s, REANCHOR_SPAN_S)
+        if (c is None or time_usec <= c[1]
+                or (time_usec - c[1]) * 1e-6 > now_s - c[2] + tolerance_s):
+            self._candidate = (now_s, time_usec, now_s, 1)
+            return False
+        self._candidate = (c[0], time_usec, now_s, c[3] + 1)
+        return now_s - c[0] >= REANCHOR_SPAN_S and c[3] + 1 >= REANCHOR_MIN_MESSAGES
 
 
 def encode_odometry(

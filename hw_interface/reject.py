@@ -18,10 +18,14 @@ class RejectReason(Enum):
     """NaN or inf in position, attitude, velocity or angular rate."""
     BAD_QUATERNION = "bad_quaternion"
     """Quaternion norm differs from 1 by more than the tolerance."""
+    IMPLAUSIBLE = "implausible"
+    """Finite but outside the physical limits: position outside the flight volume and its
+    margin, speed or angular rate beyond what the vehicle can do."""
     TIME_BACKWARDS = "time_backwards"
     """time_usec not strictly greater than the last accepted one."""
-    ESTIMATOR_RESET = "estimator_reset"
-    """reset_counter changed: the state jumped, the caller should failsafe."""
+    TIME_JUMP = "time_jump"
+    """time_usec ahead of the last accepted one by more than the local time elapsed since
+    plus a tolerance (a spoofed or corrupt far-future stamp)."""
     WRONG_SYSTEM = "wrong_system"
     """Sender system id is not the configured vehicle."""
 

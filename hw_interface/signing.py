@@ -17,6 +17,7 @@ from pathlib import Path
 
 __all__ = [
     "KeyFileError",
+    "TimestampFileError",
     "SigningConfig",
     "TimestampStore",
     "load_signing_key",
@@ -34,6 +35,10 @@ _SIGNATURE_LEN_BYTES = 6
 
 class KeyFileError(ValueError):
     """The signing key file is missing, unsafe or malformed."""
+
+
+class TimestampFileError(ValueError):
+    """The persisted signing timestamp file cannot be read or is corrupt."""
 
 
 @dataclass(frozen=True)

@@ -12,6 +12,7 @@ import pytest
 from hw_interface._mavlink import mavlink
 from hw_interface.odometry import (
     OdometryFilter,
+    Plausibility,
     Rejected,
     RejectReason,
     StateEstimate,
@@ -24,6 +25,7 @@ SQRT_HALF = math.sqrt(0.5)
 # Yaw +90 deg about NED down: nose points east.
 Q_NED_FRD_FACING_EAST = [SQRT_HALF, 0.0, 0.0, SQRT_HALF]
 UNKNOWN_COV = [math.nan] + [0.0] * 20
+LIMITS = Plausibility((-60.0, -60.0, -11.0), (60.0, 60.0, 60.0), 25.0, 35.0, 0.5)
 
 
 def _over_the_wire(msg, src_system=VEHICLE_SYSTEM_ID):
@@ -174,7 +176,7 @@ def test_quaternion_tolerance_is_configurable():
 
 
 def test_filter_triggers_and_counts_every_reason():
-    gate = OdometryFilter(vehicle_system_id=VEHICLE_SYSTEM_ID)
+    gate = OdometryFilter(vehicle_system_id=VEHICLE_SYSTEM_ID, plausibility=LIMITS)
     stream = [
         (_odometry(time_usec=1_000), None),
         (_odometry(time_usec=2_000, src_system=42), RejectReason.WRONG_SYSTEM),
@@ -187,8 +189,10 @@ def test_filter_triggers_and_counts_every_reason():
         (_odometry(time_usec=1_000), RejectReason.TIME_BACKWARDS),  # equal
         (_odometry(time_usec=999), RejectReason.TIME_BACKWARDS),  # older
         (_odometry(time_usec=2_000), None),
-        (_odometry(time_usec=3_000, reset_counter=1), RejectReason.ESTIMATOR_RESET),
-        (_odometry(time_usec=4_000, reset_counter=1), None),  # new counter accepted
+        (_odometry(time_usec=3_000, pos_ned=(0, 0, -1e30)), RejectReason.IMPLAUSIBLE),
+        (_odometry(time_usec=3_000, vel=(30, 0, 0)), RejectReason.IMPLAUSIBLE),
+        (_odometry(time_usec=3_000, rates_frd=(0, 0, 40)), RejectReason.IMPLAUSIBLE),
+        (_odometry(time_usec=4_000, reset_counter=1), None),  # a reset: new time base
         (_odometry(time_usec=5_000, reset_counter=1), None),
     ]
     for msg, expected in stream:
@@ -205,9 +209,11 @@ def test_filter_triggers_and_counts_every_reason():
         RejectReason.WRONG_FRAME: 1,
         RejectReason.NON_FINITE: 1,
         RejectReason.BAD_QUATERNION: 1,
+        RejectReason.IMPLAUSIBLE: 3,
         RejectReason.TIME_BACKWARDS: 2,
-        RejectReason.ESTIMATOR_RESET: 1,
+        RejectReason.TIME_JUMP: 0,
     }
+    assert gate.new_time_bases == 1
 
 
 def test_rejected_messages_do_not_advance_the_time_gate():
@@ -229,3 +235,71 @@ def test_filter_refuses_other_message_types_and_bad_config():
         OdometryFilter(vehicle_system_id=0)
     with pytest.raises(ValueError, match="quaternion_tolerance"):
         OdometryFilter(vehicle_system_id=1, quaternion_tolerance=0.0)
+
+
+def _gate():
+    return OdometryFilter(vehicle_system_id=VEHICLE_SYSTEM_ID, plausibility=LIMITS)
+
+
+@pytest.mark.parametrize("value", [1e30, 3.4028235e38])
+def test_absurd_finite_values_are_implausible_and_move_nothing(value):
+    # probe 1: finite but absurd values (|r| = 1e30, f32 max) never reach the controller
+    gate = _gate()
+    assert isinstance(gate.process(_odometry(time_usec=1_000), 0.0), StateEstimate)
+    for kw in ({"pos_ned": (value, 0, 0)}, {"vel": (0, value, 0)},
+               {"rates_frd": (value, 0, 0)}):
+        result = gate.process(_odometry(time_usec=10**15, **kw), 0.001)
+        assert isinstance(result, Rejected) and result.reason is RejectReason.IMPLAUSIBLE
+    assert gate.last_accepted_time_s == pytest.approx(1e-3)
+    assert isinstance(gate.process(_odometry(time_usec=2_000), 0.002), StateEstimate)
+
+
+def test_a_far_future_stamp_is_rejected_and_does_not_lock_the_vehicle_out():
+    # probe 3: one spoofed ODOMETRY as the vehicle with time_usec = 2^62
+    gate = _gate()
+    assert isinstance(gate.process(_odometry(time_usec=1_000_000), 10.0), StateEstimate)
+    spoof = gate.process(_odometry(time_usec=2**62), 10.005)
+    assert isinstance(spoof, Rejected) and spoof.reason is RejectReason.TIME_JUMP
+    for i in range(1, 50):                                   # the real stream carries on
+        result = gate.process(_odometry(time_usec=1_000_000 + i * 10_000), 10.0 + i * 0.01)
+        assert isinstance(result, StateEstimate) and not result.new_time_base, result
+
+
+def test_a_spoofed_first_stamp_is_outlived_by_the_real_stream():
+    # the spoof arrives before any genuine estimate: nothing to compare it with, so it is
+    # accepted, but the real stream becomes the time base again after REANCHOR_SPAN_S
+    gate = _gate()
+    assert isinstance(gate.process(_odometry(time_usec=2**62), 0.0), StateEstimate)
+    results = [gate.process(_odometry(time_usec=1_000_000 + i * 10_000), 0.01 * (i + 1))
+               for i in range(80)]
+    first_ok = next(i for i, r in enumerate(results) if isinstance(r, StateEstimate))
+    assert results[first_ok].new_time_base
+    assert 0.5 <= 0.01 * first_ok <= 0.6
+    assert all(isinstance(r, StateEstimate) for r in results[first_ok:])
+    assert all(r.reason is RejectReason.TIME_BACKWARDS for r in results[:first_ok])
+
+
+def test_an_estimator_restart_is_a_new_time_base_not_a_lockout():
+    # probe 4: the estimator restarts, time near 0 and reset_counter + 1
+    gate = _gate()
+    for i in range(10):
+        assert isinstance(gate.process(_odometry(time_usec=5_000_000 + i * 10_000),
+                                       1.0 + 0.01 * i), StateEstimate)
+    restart = gate.process(_odometry(time_usec=1_000, reset_counter=1), 1.1)
+    assert isinstance(restart, StateEstimate) and restart.new_time_base
+    nxt = gate.process(_odometry(time_usec=11_000, reset_counter=1), 1.11)
+    assert isinstance(nxt, StateEstimate) and not nxt.new_time_base
+    gate.process(_odometry(time_usec=2_000_000, reset_counter=1), 3.1)
+    # a restart that forgets to count its reset is re-anchored after REANCHOR_SPAN_S
+    results = [gate.process(_odometry(time_usec=2_000 + i * 10_000, reset_counter=1),
+                            3.2 + 0.01 * i) for i in range(70)]
+    assert any(isinstance(r, StateEstimate) and r.new_time_base for r in results)
+    assert isinstance(results[-1], StateEstimate)
+
+
+def test_an_implausible_reset_is_rejected_before_it_moves_the_time_base():
+    gate = _gate()
+    gate.process(_odometry(time_usec=1_000_000), 0.0)
+    bad = gate.process(_odometry(time_usec=10, reset_counter=3, pos_ned=(1e6, 0, 0)), 0.01)
+    assert bad.reason is RejectReason.IMPLAUSIBLE
+    assert isinstance(gate.process(_odometry(time_usec=1_010_000), 0.02), StateEstimate)

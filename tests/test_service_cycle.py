@@ -15,14 +15,16 @@ from flightctl import load_scenario, make_controller
 from flightctl.model import hover_state
 from flightctl.rotors import RotorUnits
 from flightctl.service.clock import VirtualClock
+from flightctl.service.commands import CommandHandler
 from flightctl.service.config import ServiceConfig
-from flightctl.service.estimate import EstimateTracker
+from flightctl.service.estimate import EstimateTracker, plausibility_from
 from flightctl.service.failsafe import Cause, Failsafe, Mode
 from flightctl.service.loop import Service, ServiceParts
 from flightctl.service.output import CommandOutput
 from hw_interface._mavlink import mavlink
 from hw_interface.actuators import ActuatorOutput
 from hw_interface.odometry import OdometryFilter, encode_odometry
+from hw_interface.reject import RejectReason
 
 PERIOD_S = 0.02
 
@@ -35,6 +37,7 @@ class FakeLink:
         self.inbox: list = []
         self.sent: list = []
         self.drop_counts: dict = {}
+        self.heartbeats: list = []
 
     def deliver(self, msg, src_system=1, src_component=1):
         sender = mavlink.MAVLink(None, srcSystem=src_system, srcComponent=src_component)
@@ -47,8 +50,9 @@ class FakeLink:
     def send(self, msg):
         self.sent.append(msg)
 
-    def send_heartbeat_if_due(self, now_s):
-        return False
+    def send_heartbeat_if_due(self, now_s, system_status, base_mode):
+        self.heartbeats.append((system_status, base_mode))
+        return True
 
     def peer_alive(self, now_s, timeout_s):
         return True
@@ -92,18 +96,26 @@ def make_service(scenario, controller, arm=True):
     v = scenario.vehicle
     parts = ServiceParts(
         controller=controller, link=link,
-        tracker=EstimateTracker(OdometryFilter(1), cfg.failsafe.stale_after_s, clock.now_s),
+        tracker=EstimateTracker(OdometryFilter(1, plausibility=plausibility_from(cfg.estimate)),
+                                cfg.failsafe.stale_after_s, clock.now_s),
         failsafe=Failsafe(cfg.failsafe, controller.N, v.hover_input),
         output=CommandOutput(RotorUnits.of(v), ActuatorOutput()), clock=clock,
+        commands=CommandHandler(link, 1, 191, cfg.link.command_sources),
         initial_state=hover_state(scenario.start))
     service = Service(cfg, parts, arm=arm, rt_apply=lambda _cfg: {})
     controller.initialize(hover_state(scenario.start), 0.0)
     return service, link, clock
 
 
-def odometry(link, scenario, t_s, src_system=1, **kw):
-    x = hover_state(scenario.start)
+def odometry(link, scenario, t_s, src_system=1, position=None, **kw):
+    x = hover_state(scenario.start if position is None else position)
     link.deliver(encode_odometry(link.mav, t_s, x, **kw), src_system=src_system)
+
+
+def arm_disarm(link, arm, src_system=255, src_component=190, target=(1, 191)):
+    link.deliver(link.mav.command_long_encode(*target, mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
+                                              0, float(arm), 0, 0, 0, 0, 0, 0),
+                 src_system=src_system, src_component=src_component)
 
 
 def wire_speeds(msg, vehicle):
@@ -187,12 +199,114 @@ def test_strangers_do_not_move_the_estimate_and_disarm_is_acknowledged(scenario,
     odometry(link, scenario, 1.0 + PERIOD_S)
     rec = run(service, clock, 1, PERIOD_S)
     assert rec.estimate == "valid" and service.tracker.estimate.time_s == pytest.approx(1.02)
-    link.deliver(link.mav.command_long_encode(1, 191, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0,
-                                              0, 0, 0, 0, 0, 0, 0), src_system=255,
-                 src_component=190)
+    arm_disarm(link, False)
     odometry(link, scenario, 1.0 + 2 * PERIOD_S)
     rec = run(service, clock, 2, 2 * PERIOD_S)
     assert rec.mode == "disarmed" and not rec.armed and rec.command_rad_s == [0.0] * 4
     ack = link.of_type("COMMAND_ACK")[-1]
     assert ack.result == mavlink.MAV_RESULT_ACCEPTED and ack.target_system == 255
     assert service.failsafe.mode is Mode.DISARMED
+
+
+def statustexts(link):
+    return [m.text for m in link.of_type("STATUSTEXT")]
+
+
+def test_commands_only_from_command_sources_and_every_one_acknowledged(scenario,
+                                                                       shared_controller):
+    # probe 2: ARM_DISARM from system 77 disarmed the vehicle in flight
+    service, link, clock = make_service(scenario, shared_controller)
+    odometry(link, scenario, 1.0)
+    run(service, clock, 0, 0.0)
+    arm_disarm(link, False, src_system=77, src_component=1)
+    odometry(link, scenario, 1.02)
+    rec = run(service, clock, 1, PERIOD_S)
+    assert rec.armed and rec.mode == "nominal"
+    ack = link.of_type("COMMAND_ACK")[-1]
+    assert (ack.result, ack.target_system, ack.target_component) == (
+        mavlink.MAV_RESULT_DENIED, 77, 1)
+    assert any("denied" in t and "77/1" in t for t in statustexts(link))
+    # a command we do not implement: UNSUPPORTED, with a status text
+    link.deliver(link.mav.command_long_encode(1, 191, mavlink.MAV_CMD_NAV_TAKEOFF, 0,
+                                              0, 0, 0, 0, 0, 0, 5), src_system=255,
+                 src_component=190)
+    # addressed to another component: not ours, no answer
+    arm_disarm(link, False, target=(1, 1))
+    odometry(link, scenario, 1.04)
+    rec = run(service, clock, 2, 2 * PERIOD_S)
+    acks = link.of_type("COMMAND_ACK")
+    assert len(acks) == 2 and acks[-1].result == mavlink.MAV_RESULT_UNSUPPORTED
+    assert rec.armed
+    assert service.commands.counts == {"accepted": 0, "denied": 1, "unsupported": 1,
+                                       "temporarily_rejected": 0}
+
+
+def test_arming_without_an_estimate_is_temporarily_rejected(scenario, shared_controller):
+    service, link, clock = make_service(scenario, shared_controller, arm=False)
+    arm_disarm(link, True, src_system=1, src_component=1)      # the vehicle's autopilot
+    rec = run(service, clock, 0, 0.0)
+    assert not rec.armed
+    assert link.of_type("COMMAND_ACK")[-1].result == mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+    odometry(link, scenario, 1.0)
+    arm_disarm(link, True, src_system=1, src_component=1)
+    rec = run(service, clock, 1, PERIOD_S)
+    assert rec.armed and link.of_type("COMMAND_ACK")[-1].result == mavlink.MAV_RESULT_ACCEPTED
+
+
+def test_failsafe_transitions_are_status_texts_and_the_heartbeat_follows(scenario,
+                                                                         shared_controller):
+    service, link, clock = make_service(scenario, shared_controller)
+    run(service, clock, 0, 0.0)
+    assert link.heartbeats[-1] == (mavlink.MAV_STATE_STANDBY, 0)
+    odometry(link, scenario, 1.0)
+    run(service, clock, 1, PERIOD_S)
+    assert link.heartbeats[-1] == (mavlink.MAV_STATE_ACTIVE, mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+    t, k = PERIOD_S, 2
+    states = []
+    while t < 0.25:                                         # odometry stops
+        t += PERIOD_S
+        rec = run(service, clock, k, t)
+        states.append((rec.mode, link.heartbeats[-1][0]))
+        k += 1
+    assert ("hold", mavlink.MAV_STATE_CRITICAL) in states
+    assert ("hover", mavlink.MAV_STATE_EMERGENCY) in states
+    texts = statustexts(link)
+    assert "flightctl nominal: armed" in texts
+    assert "flightctl hold: estimate stale" in texts
+    assert "flightctl hover: estimate stale" in texts
+    sev = {m.text: m.severity for m in link.of_type("STATUSTEXT")}
+    assert sev["flightctl hover: estimate stale"] == mavlink.MAV_SEVERITY_EMERGENCY
+
+
+def test_an_estimator_reset_reinitialises_the_controller_at_the_new_estimate(
+        scenario, shared_controller):
+    # probe 4 at the service: time near 0 and reset_counter + 1 keeps the vehicle flying
+    service, link, clock = make_service(scenario, shared_controller)
+    for k in range(3):
+        odometry(link, scenario, 5.0 + k * PERIOD_S)
+        run(service, clock, k, k * PERIOD_S)
+    moved = np.array(scenario.start) + [0.3, 0.0, 0.0]     # the reset moved the estimate
+    odometry(link, scenario, 0.001, position=moved, reset_counter=1)
+    rec = run(service, clock, 3, 3 * PERIOD_S)
+    assert rec.estimate == "valid" and rec.mode == "nominal" and rec.reinitialised
+    assert rec.position == pytest.approx(list(moved), abs=1e-6)
+    # the controller plans from there: its (shifted) linearisation starts near the new
+    # estimate, not near the old one 0.3 m away
+    assert abs(service.controller.rti.x_bar[0][0] - moved[0]) < 0.05
+    odometry(link, scenario, 0.021, position=moved, reset_counter=1)
+    rec = run(service, clock, 4, 4 * PERIOD_S)
+    assert rec.estimate == "valid" and rec.mode == "nominal" and not rec.reinitialised
+
+
+def test_an_implausible_estimate_reaches_nothing(scenario, shared_controller):
+    # probe 1 at the service: |r| = 1e30 is rejected, held, and the next good one flies on
+    service, link, clock = make_service(scenario, shared_controller)
+    odometry(link, scenario, 1.0)
+    run(service, clock, 0, 0.0)
+    odometry(link, scenario, 1.02, position=[1e30, 0.0, 1.0])
+    rec = run(service, clock, 1, PERIOD_S)
+    assert rec.estimate == "invalid" and rec.mode == "hold" and rec.qp_status is None
+    assert service.tracker.gate.reject_counts[RejectReason.IMPLAUSIBLE] == 1
+    odometry(link, scenario, 1.04)
+    rec = run(service, clock, 2, 2 * PERIOD_S)
+    assert rec.estimate == "valid" and rec.mode == "nominal" and rec.qp_status == "solved"

@@ -27,6 +27,9 @@ class LinkConfig:
                                   default=1)
     vehicle_component_id: int = spec(0, 255, doc="target component of actuator messages",
                                      default=1)
+    command_sources: tuple[tuple[int, ...], ...] = spec(
+        0, 255, doc="[system, component] pairs whose commands (arm, disarm, ...) are "
+        "accepted; component 0 = any component of that system", default=[[1, 1], [255, 190]])
     heartbeat_period_s: float = spec(0.05, 10, "s", default=1.0)
     peer_timeout_s: float = spec(0.1, 60, "s", "peer counted lost after this", default=3.0)
     actuator_message: str = spec(choices=("hil_actuator_controls",
@@ -37,6 +40,26 @@ class LinkConfig:
     quaternion_tolerance: float = spec(1e-6, 0.5, doc="max | |q| - 1 |", default=0.01)
     max_datagram_bytes: int = spec(280, 65535, "bytes", default=4096)
     tlog_path: str = spec(doc="telemetry log (.tlog); empty for none", default="")
+
+
+@dataclass(frozen=True)
+class EstimateConfig:
+    """Plausibility of an ODOMETRY estimate (after the finiteness checks); an estimate
+    outside these limits is rejected (IMPLAUSIBLE) and never reaches the controller."""
+
+    flight_volume_min_enu_m: tuple[float, ...] = spec(-1e5, 1e5, "m", "flight volume "
+                                                      "corner, world ENU", length=3,
+                                                      default=[-50.0, -50.0, -1.0])
+    flight_volume_max_enu_m: tuple[float, ...] = spec(-1e5, 1e5, "m", "opposite corner",
+                                                      length=3, default=[50.0, 50.0, 50.0])
+    flight_volume_margin_m: float = spec(0.0, 1e4, "m", "accepted beyond the volume",
+                                         default=10.0)
+    speed_max_m_s: float = spec(0.1, 340.0, "m/s", "largest plausible |v|", default=25.0)
+    angular_rate_max_rad_s: float = spec(0.1, 100.0, "rad/s", "largest plausible body "
+                                         "rate per axis (gyro full scale 2000 deg/s = 34.9)",
+                                         default=35.0)
+    time_jump_tolerance_s: float = spec(0.01, 10.0, "s", "estimator time may run ahead of "
+                                        "the local time elapsed by this much", default=0.5)
 
 
 @dataclass(frozen=True)
@@ -86,6 +109,7 @@ class ServiceConfig:
     rate_hz: float = spec(1.0, 1000.0, "Hz", "control loop rate", default=50.0)
     log_path: str = spec(doc="per-cycle JSON lines; empty for none", default="")
     link: LinkConfig = spec(default=LinkConfig())
+    estimate: EstimateConfig = spec(default=EstimateConfig())
     failsafe: FailsafeConfig = spec(default=FailsafeConfig())
     realtime: RealtimeConfig = spec(default=RealtimeConfig())
     signing: SigningSection = spec(default=SigningSection())
@@ -115,6 +139,17 @@ def load_service_config(path: str | Path = DEFAULT_CONFIG, **overrides) -> Servi
     cfg = from_mapping(ServiceConfig, data, f"{path}: ")
     if cfg.signing.enabled and not (cfg.signing.key_path and cfg.signing.timestamp_path):
         raise ConfigError(f"{path}: signing: enabled needs key_path and timestamp_path")
+    for i, pair in enumerate(cfg.link.command_sources):
+        if len(pair) != 2 or not 1 <= pair[0] <= 255:
+            raise ConfigError(f"{path}: link.command_sources[{i}]: expected [system 1..255, "
+                              f"component 0..255], got {list(pair)}")
+    ec = cfg.estimate
+    if any(lo >= hi for lo, hi in zip(ec.flight_volume_min_enu_m, ec.flight_volume_max_enu_m,
+                                      strict=True)):
+        raise ConfigError(f"{path}: estimate.flight_volume_max_enu_m: expected above "
+                          f"flight_volume_min_enu_m on every axis, got "
+                          f"{list(ec.flight_volume_min_enu_m)} .. "
+                          f"{list(ec.flight_volume_max_enu_m)}")
     if sorted(cfg.link.rotor_order) != [0, 1, 2, 3]:
         raise ConfigError(f"{path}: link.rotor_order: expected a permutation of 0..3, "
                           f"got {list(cfg.link.rotor_order)}")

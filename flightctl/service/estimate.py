@@ -6,12 +6,14 @@ whether it is usable in this cycle.
 
 * NONE     no estimate accepted yet;
 * INVALID  the last ODOMETRY from the vehicle's system was rejected (NaN, bad quaternion,
-           time going backwards, implausible values, an estimator reset);
+           implausible values, time going backwards or jumping ahead);
 * STALE    the newest accepted one was read more than `stale_after_s` before the cycle;
 * VALID    otherwise.
 
 Messages from other systems are counted but do not change the validity (a stranger on the
-bus cannot make our estimate invalid).
+bus cannot make our estimate invalid). An estimator reset (or a re-anchored time base, see
+`OdometryFilter`) is accepted and sets `reinitialise`: the loop re-initialises the
+controller at that estimate before it next runs it.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ import logging
 import math
 from collections.abc import Callable
 
-from hw_interface.odometry import OdometryFilter, Rejected, StateEstimate
+from hw_interface.odometry import OdometryFilter, Plausibility, Rejected, StateEstimate
 from hw_interface.reject import RejectReason
 
 log = logging.getLogger("flightctl.serve")
@@ -59,14 +61,20 @@ class EstimateTracker:
         self.read_s = -math.inf          # loop clock of the newest accepted estimate
         self.read_perf_s = 0.0           # perf_counter of the same, for the latency
         self.new = False                 # accepted since the last `consumed()`
+        self.reinitialise = False        # a new time base: re-initialise the controller
         self._vehicle_ok = True
         self.last_reject: RejectReason | None = None
         self._reject_logged_s: dict[RejectReason, float] = {}
 
     def on_odometry(self, msg, read_s: float, read_perf_s: float) -> bool:
         """Pass one ODOMETRY through the gate; return whether it came from the vehicle."""
-        result = self.gate.process(msg)
+        result = self.gate.process(msg, read_s)
         if isinstance(result, StateEstimate):
+            if result.new_time_base:
+                log.warning("estimator time base reset (t = %.6f s, reset_counter %d): the "
+                            "controller is re-initialised at the new estimate",
+                            result.time_s, result.reset_counter)
+                self.reinitialise = True
             self.estimate = result
             self.read_s, self.read_perf_s = read_s, read_perf_s
             self.new = True
@@ -101,3 +109,12 @@ class EstimateTracker:
             self._reject_logged_s[rej.reason] = now
             log.warning("odometry rejected: %s (%s); total %d", rej.reason.value, rej.detail,
                         self.gate.reject_counts[rej.reason])
+
+
+def plausibility_from(cfg) -> Plausibility:
+    """The gate's limits from the service's `estimate` section (`EstimateConfig`)."""
+    m = cfg.flight_volume_margin_m
+    return Plausibility(tuple(v - m for v in cfg.flight_volume_min_enu_m),
+                        tuple(v + m for v in cfg.flight_volume_max_enu_m),
+                        cfg.speed_max_m_s, cfg.angular_rate_max_rad_s,
+                        cfg.time_jump_tolerance_s)

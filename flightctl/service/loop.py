@@ -32,24 +32,25 @@ from pathlib import Path
 import numpy as np
 
 from flightctl import load_scenario, make_controller
+from flightctl.config import ConfigError
 from flightctl.controllers import Controller
 from flightctl.model import hover_state
 from flightctl.rotors import NonFiniteCommand, RotorUnits
 from flightctl.scenario import Scenario
 from flightctl.service import rt
 from flightctl.service.clock import MonotonicClock, VirtualClock
+from flightctl.service.commands import CommandHandler, Request, heartbeat_fields
 from flightctl.service.config import ServiceConfig
-from flightctl.service.estimate import EstimateState, EstimateTracker
+from flightctl.service.estimate import EstimateState, EstimateTracker, plausibility_from
 from flightctl.service.failsafe import Failsafe, Mode
 from flightctl.service.notify import Notifier
 from flightctl.service.output import CommandOutput
 from flightctl.service.sinks import CycleLogSink
 from flightctl.service.stats import CycleRecord, LoopStats, format_summary
-from hw_interface._mavlink import mavlink
 from hw_interface.actuators import ActuatorOutput
 from hw_interface.link import MavlinkLink
 from hw_interface.odometry import OdometryFilter
-from hw_interface.signing import SigningConfig
+from hw_interface.signing import KeyFileError, SigningConfig, TimestampFileError
 
 log = logging.getLogger("flightctl.serve")
 
@@ -75,6 +76,7 @@ class ServiceParts:
     failsafe: Failsafe
     output: CommandOutput
     clock: MonotonicClock | VirtualClock
+    commands: CommandHandler
     sinks: list = field(default_factory=list)
     notifier: Notifier = field(default_factory=lambda: Notifier({}))
     gc: rt.GcPolicy = field(default_factory=lambda: rt.GcPolicy(False))
@@ -96,6 +98,8 @@ class Service:
         self.failsafe = parts.failsafe
         self.output = parts.output
         self.clock = parts.clock
+        self.commands = parts.commands
+        self._announced = 0
         self.sinks = list(parts.sinks)
         self.notifier = parts.notifier
         self.gc = parts.gc
@@ -145,29 +149,22 @@ class Service:
             kind = msg.get_type()
             if kind == "ODOMETRY":
                 got_odometry |= self.tracker.on_odometry(msg, read_s, read_perf_s)
-            elif kind == "COMMAND_LONG":
-                self._command_long(msg)
+            elif kind in ("COMMAND_LONG", "COMMAND_INT"):
+                request = self.commands.handle(msg, self.tracker.estimate is not None)
+                if request is Request.ARM:
+                    self._arm_requested = True
+                elif request is Request.DISARM:
+                    self._disarm_requested = True
         return got_odometry
 
-    def _command_long(self, msg) -> None:
-        lc = self.cfg.link
-        if (msg.command != mavlink.MAV_CMD_COMPONENT_ARM_DISARM
-                or msg.target_system != lc.system_id or msg.target_component != lc.component_id):
-            return
-        arm = msg.param1 >= 0.5
-        result = mavlink.MAV_RESULT_ACCEPTED
-        if arm:
-            if self.tracker.estimate is None:
-                result = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
-            else:
-                self._arm_requested = True
-        else:
-            self._disarm_requested = True
-        log.info("COMPONENT_ARM_DISARM %s from %d/%d: %s", "arm" if arm else "disarm",
-                 msg.get_srcSystem(), msg.get_srcComponent(), result)
-        self.link.send(self.link.mav.command_ack_encode(
-            mavlink.MAV_CMD_COMPONENT_ARM_DISARM, result, 0, 0, msg.get_srcSystem(),
-            msg.get_srcComponent()))
+    def _announce_transitions(self) -> None:
+        """A STATUSTEXT for every failsafe transition since the last cycle."""
+        fs = self.failsafe
+        new = fs.transition_count - self._announced
+        if new:
+            for tr in list(fs.transitions)[-min(new, len(fs.transitions)):]:
+                self.commands.announce(tr)
+            self._announced = fs.transition_count
 
     def _wait_lockstep(self) -> None:
         """Lockstep: read until the vehicle's next ODOMETRY arrives (or a wall timeout)."""
@@ -211,9 +208,13 @@ class Service:
         ctrl = self.controller
         u_ctrl, status, ran = None, None, False
         fb_ms = 0.0
+        reset_reinit = False
         if decision_run:
             x = np.array(tracker.estimate.x)
-            if arming:                        # as `flightctl sim`: initialise, then feedback
+            # as `flightctl sim`: initialise, then feedback; after an estimator reset the
+            # state jumped, so the prepared QP is for another state
+            if arming or tracker.reinitialise:
+                reset_reinit, tracker.reinitialise = tracker.reinitialise, False
                 ctrl.initialize(x, flight_t, max_iter=IN_FLIGHT_INIT_ITERATIONS)
             u_ctrl = ctrl.feedback(x, flight_t)
             fb_ms = ctrl.times.feedback
@@ -232,7 +233,8 @@ class Service:
             fs.sent(u_model)
         self.link.send(msg)
         sent_perf = clock.perf_s()
-        self.link.send_heartbeat_if_due(tick_s)
+        self._announce_transitions()
+        self.link.send_heartbeat_if_due(tick_s, *heartbeat_fields(fs.mode))
         rec = CycleRecord(k=k, tick_s=tick_s, deadline_s=deadline_s,
                           flight_t_s=flight_t if ran else None, mode=fs.mode.value,
                           estimate=estimate.value,
@@ -240,7 +242,7 @@ class Service:
                           latency_ms=((sent_perf - tracker.read_perf_s) * 1e3
                                       if ran and tracker.new else None),
                           work_ms=0.0, feedback_ms=fb_ms, armed=armed,
-                          reinitialised=arming or recover,
+                          reinitialised=arming or recover or reset_reinit,
                           command_rad_s=self.output.last_speeds_rad_s.tolist())
         tracker.consumed()
         if recover:
@@ -248,7 +250,9 @@ class Service:
             # cycle's flight time
             ctrl.initialize(np.array(tracker.estimate.x), flight_t + self.period_s,
                             max_iter=IN_FLIGHT_INIT_ITERATIONS)
+            tracker.reinitialise = False
             fs.recovered(tick_s)
+            self._announce_transitions()
         if ran:
             ctrl.prepare()
             t = ctrl.times
@@ -326,9 +330,11 @@ class Service:
         gate = self.tracker.gate
         return {
             "odometry accepted": gate.accepted_count,
+            "odometry new time bases": gate.new_time_bases,
             "odometry rejected": {r.value: n for r, n in gate.reject_counts.items() if n},
             "link dropped": {r.value: n for r, n in self.link.drop_counts.items() if n},
             "failsafe transitions": self.failsafe.transition_count,
+            "commands": {k: n for k, n in self.commands.counts.items() if n},
             "skipped periods": self.skipped_periods,
             "controller solver failures": self.controller.diagnostics.solver_failures,
             "controller relaxed solves": self.controller.diagnostics.relaxed_solves,
@@ -378,21 +384,32 @@ def build_service(cfg: ServiceConfig, *, arm: bool = False, lockstep: bool = Fal
     if cfg.signing.enabled:
         signing = SigningConfig(Path(cfg.signing.key_path), Path(cfg.signing.timestamp_path),
                                 cfg.signing.link_id)
-    link = MavlinkLink(lc.device, system_id=lc.system_id, component_id=lc.component_id,
-                       peer_system_id=lc.vehicle_system_id,
-                       heartbeat_period_s=lc.heartbeat_period_s, signing=signing,
-                       tlog_path=lc.tlog_path or None,
-                       max_datagram_bytes=lc.max_datagram_bytes, clock=clock.now_s)
+    try:
+        link = MavlinkLink(lc.device, system_id=lc.system_id, component_id=lc.component_id,
+                           peer_system_id=lc.vehicle_system_id,
+                           heartbeat_period_s=lc.heartbeat_period_s, signing=signing,
+                           tlog_path=lc.tlog_path or None,
+                           max_datagram_bytes=lc.max_datagram_bytes, clock=clock.now_s)
+    except KeyFileError as exc:
+        raise ConfigError(f"signing.key_path: {exc}") from None
+    except TimestampFileError as exc:
+        raise ConfigError(f"signing.timestamp_path: {exc}") from None
+    except OSError as exc:      # a taken port (PortInUse), an address we cannot bind, ...
+        raise ConfigError(f"link.device {lc.device}: {exc.strerror or exc}") from None
     vehicle = scenario.vehicle
-    tracker = EstimateTracker(OdometryFilter(lc.vehicle_system_id, lc.quaternion_tolerance),
-                              cfg.failsafe.stale_after_s, clock.now_s)
+    gate = OdometryFilter(lc.vehicle_system_id, lc.quaternion_tolerance,
+                          plausibility_from(cfg.estimate))
+    tracker = EstimateTracker(gate, cfg.failsafe.stale_after_s, clock.now_s)
     failsafe = Failsafe(cfg.failsafe, controller.N, vehicle.hover_input)
     output = CommandOutput(RotorUnits.of(vehicle),
                            ActuatorOutput(tuple(lc.rotor_order), lc.actuator_message,
                                           lc.vehicle_system_id, lc.vehicle_component_id))
     all_sinks = ([CycleLogSink(cfg.log_path)] if cfg.log_path else []) + list(sinks)
     parts = ServiceParts(controller=controller, link=link, tracker=tracker,
-                         failsafe=failsafe, output=output, clock=clock, sinks=all_sinks,
+                         failsafe=failsafe, output=output, clock=clock,
+                         commands=CommandHandler(link, lc.system_id, lc.component_id,
+                                                 lc.command_sources),
+                         sinks=all_sinks,
                          notifier=Notifier(), gc=rt.GcPolicy(cfg.realtime.gc_freeze),
                          initial_state=hover_state(scenario.start),
                          scenario_name=scenario.name)
