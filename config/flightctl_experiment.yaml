@@ -5,6 +5,8 @@ controller: st-mpc           # mpc | st-mpc | st-mpc-lqr | zoro
 horizon: 20                  # N (Table III, experiments)
 rate_hz: 100                 # control loop, independent of the OCP dt (25 ms)
 log_path: ""                 # per-cycle JSON lines (+ summaries); "" for none
+log_max_bytes: 50000000     # rotate the cycle log at 50 MB (about 25 min at 50 Hz)
+log_backups: 3              # keep log_path.1 .. log_path.3
 link:
   device: udpin:127.0.0.1:14540   # we listen; the vehicle (flightctl sitl) sends here
   system_id: 1               # ours: the vehicle's system, as an onboard computer
@@ -46,3 +48,5 @@ signing:
   key_path: ""
   timestamp_path: ""
   link_id: 0
+  future_tolerance_s: 1.0    # received stamps further ahead of our clock: rejected
+  new_stream_window_s: 1.0   # a stream's first packet after start: at most this old

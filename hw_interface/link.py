@@ -7,12 +7,14 @@ each datagram itself instead of feeding pymavlink's byte-stream parser:
   of a truncated packet and glues it to the next datagram, so one bad datagram
   could corrupt the next good one. Here a framing error drops only the rest of
   its own datagram.
-* The signature hash is verified *before* pymavlink sees a packet.
-  ``MAVLink.check_signature`` stores the packet's timestamp as the stream's
-  latest *before* comparing the hash, so a forged packet (bad signature,
-  far-future timestamp, genuine sender ids) would make every later genuine
-  packet look like a replay. Only packets with a correct hash reach pymavlink,
-  which then does its replay (timestamp) check.
+* Signed packets are checked here, not by pymavlink: the hash first
+  (``MAVLink.check_signature`` stores the packet's timestamp as the stream's
+  latest *before* comparing the hash, so a forged packet would make every later
+  genuine packet look like a replay), then the timestamp against the local clock
+  and the persisted per-stream timestamps
+  (:class:`hw_interface.signing.StreamTimestamps`). pymavlink only decodes, with
+  a protocol object that has no key, so it never raises our send timestamp to a
+  received one.
 * Unknown message ids are dropped: pymavlink returns them without checking
   their CRC or signature.
 * A ``udpin`` link replies to every address pymavlink has heard from. We read
@@ -39,6 +41,7 @@ from hw_interface._mavlink import mavlink, mavutil
 from hw_interface.reject import RejectReason
 from hw_interface.signing import (
     SigningConfig,
+    StreamTimestamps,
     TimestampStore,
     load_signing_key,
     signature_matches,
@@ -66,6 +69,7 @@ LINK_REJECT_REASONS = (
     RejectReason.UNSIGNED,
     RejectReason.BAD_SIGNATURE,
     RejectReason.STALE_SIGNATURE,
+    RejectReason.FUTURE_SIGNATURE,
     RejectReason.MALFORMED,
 )
 
@@ -78,6 +82,7 @@ _SIGNATURE_BLOCK_LEN = mavlink.MAVLINK_SIGNATURE_BLOCK_LEN
 _MAX_PACKET_LEN = _HEADER_LEN + 255 + _CRC_LEN + _SIGNATURE_BLOCK_LEN
 _CRC_FORMAT = struct.Struct("<H")
 _TLOG_TIME_FORMAT = struct.Struct(">Q")
+_SIGNATURE_TIME_FORMAT = struct.Struct("<IH")
 
 
 class PortInUse(OSError):
@@ -184,12 +189,18 @@ class MavlinkLink:
         # Load the key first so a bad key file fails before a socket exists.
         self._signing_key: bytes | None = None
         self._timestamp_store: TimestampStore | None = None
+        self._streams: StreamTimestamps | None = None
         if signing is not None:
             self._signing_key = load_signing_key(signing.key_path)
             self._timestamp_store = TimestampStore(
                 signing.timestamp_path, signing.timestamp_save_period_s
             )
             initial_timestamp = self._timestamp_store.initial_timestamp()
+            self._streams = StreamTimestamps(
+                Path(f"{signing.timestamp_path}.streams"), signing.future_tolerance_s,
+                signing.new_stream_window_s, signing.timestamp_save_period_s)
+        # decodes only: no key, so pymavlink neither checks nor learns timestamps
+        self._decoder = mavlink.MAVLink(None)
 
         if device.startswith("udpin:"):
             # bind first and exclusively; pymavlink's own socket (SO_REUSEADDR, on an
@@ -262,7 +273,9 @@ class MavlinkLink:
         mav.send(msg)
         self._log(msg.get_msgbuf())
         if self._timestamp_store is not None:
-            self._timestamp_store.save_if_due(mav.signing.timestamp, self._clock())
+            now_s = self._clock()
+            self._timestamp_store.save_if_due(mav.signing.timestamp, now_s)
+            self._streams.save_if_due(now_s)
 
     def send_raw(self, data: bytes) -> None:
         """Send bytes as one datagram, unchecked and unlogged (fault injection in SITL)."""
@@ -422,19 +435,28 @@ class MavlinkLink:
         crc.accumulate(bytes([msg_type.crc_extra]))
         if crc.crc != _CRC_FORMAT.unpack_from(packet, crc_end)[0]:
             return RejectReason.BAD_CRC
+        stream = None
         if self._signing_key is not None:
             if not signed:
                 return RejectReason.UNSIGNED
             if not signature_matches(self._signing_key, packet):
                 return RejectReason.BAD_SIGNATURE
-        try:
-            return self._conn.mav.decode(bytearray(packet))
-        except mavlink.MAVError as err:
-            # CRC and hash are already good, so a signature complaint here is
-            # pymavlink's timestamp (replay) check.
-            if self._signing_key is not None and "signature" in str(err):
+            low, high = _SIGNATURE_TIME_FORMAT.unpack_from(packet, len(packet) - 12)
+            timestamp = low + (high << 32)
+            stream = (packet[-13], packet[5], packet[6])      # link id, system, component
+            verdict = self._streams.check(stream, timestamp, signing_timestamp_now())
+            if verdict == "future":
+                return RejectReason.FUTURE_SIGNATURE
+            if verdict == "stale":
                 return RejectReason.STALE_SIGNATURE
+        try:
+            msg = self._decoder.decode(bytearray(packet))
+        except mavlink.MAVError:
             return RejectReason.MALFORMED
+        if stream is not None:
+            self._streams.accept(stream, timestamp)
+            msg._signed, msg._link_id = True, stream[0]   # verified here, not by pymavlink
+        return msg
 
     def _note_heartbeat(self, msg: mavlink.MAVLink_message) -> None:
         if msg.get_type() != "HEARTBEAT":
@@ -454,9 +476,11 @@ class MavlinkLink:
         self._tlog.write(_TLOG_TIME_FORMAT.pack(usec) + packet)
 
     def close(self) -> None:
-        """Persist the signing timestamp, close the .tlog and the socket."""
+        """Persist the signing timestamps, close the .tlog and the socket."""
         if self._timestamp_store is not None:
-            self._timestamp_store.save(self._conn.mav.signing.timestamp, self._clock())
+            now_s = self._clock()
+            self._timestamp_store.save(self._conn.mav.signing.timestamp, now_s)
+            self._streams.save(now_s)
             self._timestamp_store = None
         if self._tlog is not None:
             self._tlog.close()

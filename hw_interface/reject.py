@@ -51,6 +51,10 @@ class RejectReason(Enum):
     BAD_SIGNATURE = "bad_signature"
     """Signature does not match the shared key."""
     STALE_SIGNATURE = "stale_signature"
-    """Correctly signed but with a timestamp already seen (replay) or too old."""
+    """Correctly signed but with a timestamp already seen (replay), not newer than the
+    stream's persisted one, or, for a stream's first packet, too old."""
+    FUTURE_SIGNATURE = "future_signature"
+    """Correctly signed but stamped further ahead of the local clock than the tolerance
+    (never stored, so it cannot lock out the genuine sender)."""
     MALFORMED = "malformed"
     """pymavlink could not decode an otherwise well-framed packet."""

@@ -5,9 +5,28 @@ carry a 48-bit timestamp in units of 10 us since 2015-01-01 00:00 UTC. A
 receiver drops packets whose timestamp does not increase per
 ``(link_id, system, component)`` stream, so a sender must never reuse a
 timestamp, not even after a restart on a computer without a real-time clock.
+
+Receiving (:class:`StreamTimestamps`, not pymavlink's check): pymavlink accepts
+a stream it has not seen up to 60 s old (so a signed ARM captured a little
+earlier is accepted again after a restart), forgets every stream on restart,
+and raises our own send timestamp to the largest one it received (so one
+correctly signed packet from a peer whose clock is an hour ahead makes us sign
+an hour ahead, persists that, and every receiver rejects us). Here:
+
+* a timestamp more than ``future_tolerance_s`` ahead of the local clock is
+  rejected (FUTURE_SIGNATURE) and never stored, so nothing in the future is ever
+  persisted and our own send timestamp follows only our own clock;
+* the last accepted timestamp of each stream is persisted (next to the send
+  timestamp, ``<timestamp_path>.streams``) and after a restart a stream must be
+  newer than it (STALE_SIGNATURE);
+* the first packet of a stream in a process, known before or not, must be at
+  most ``new_stream_window_s`` older than the local clock (STALE_SIGNATURE): a
+  packet captured earlier and replayed after a restart is refused even if the
+  last save did not reach the disk.
 """
 
 import hashlib
+import json
 import os
 import stat
 import tempfile
@@ -19,6 +38,7 @@ __all__ = [
     "KeyFileError",
     "TimestampFileError",
     "SigningConfig",
+    "StreamTimestamps",
     "TimestampStore",
     "load_signing_key",
     "signature_matches",
@@ -55,13 +75,20 @@ class SigningConfig:
     link_id : int
         MAVLink link id (0..255) written into our signatures.
     timestamp_save_period_s : float
-        How often the timestamp is written while running (also on close).
+        How often the timestamps are written while running (also on close).
+    future_tolerance_s : float
+        A received timestamp further ahead of the local clock is rejected.
+    new_stream_window_s : float
+        The first packet of a stream in this process may be at most this much older
+        than the local clock.
     """
 
     key_path: Path
     timestamp_path: Path
     link_id: int = 0
     timestamp_save_period_s: float = 10.0
+    future_tolerance_s: float = 1.0
+    new_stream_window_s: float = 1.0
 
     def __post_init__(self) -> None:
         if not 0 <= self.link_id <= 255:
@@ -171,16 +198,20 @@ class TimestampStore:
         self._last_save_s: float | None = None
 
     def initial_timestamp(self, unix_time_s: float | None = None) -> int:
-        """Timestamp to start signing from: ``max(stored + margin, now)``.
+        """Timestamp to start signing from.
 
-        Between two periodic saves the live timestamp may have advanced past
-        the stored one without being written (crash). pymavlink adds 1 tick per
-        packet, so a margin of one save period of ticks covers any rate up to
-        100 000 packets/s even when the wall clock is wrong.
+        Our send timestamp is ``max(last + 1, wall clock)``, so every timestamp used
+        before is at most the wall clock of its time: when the clock is past the stored
+        value, the clock itself is safe and keeps our stamps where receivers expect them
+        (a receiver refuses stamps ahead of its clock). Only when the clock is behind the
+        stored value (it went back, or no real-time clock) could stamps used after the
+        last save be reused; then start one save period of ticks above the stored value
+        (pymavlink adds 1 tick per packet, so that covers any rate up to 100 000
+        packets/s).
 
         Raises
         ------
-        ValueError
+        TimestampFileError
             If the file exists but does not hold a non-negative integer.
         """
         now_ticks = signing_timestamp_now(unix_time_s)
@@ -188,29 +219,25 @@ class TimestampStore:
             text = self.path.read_text()
         except FileNotFoundError:
             return now_ticks
+        except (OSError, UnicodeDecodeError) as err:
+            raise TimestampFileError(f"signing timestamp file {self.path}: cannot read it: "
+                                     f"{getattr(err, 'strerror', None) or err}") from None
         try:
             stored = int(text.strip())
-        except ValueError as err:
-            raise ValueError(f"signing timestamp file {self.path} is corrupt: {text!r}") from err
+        except ValueError:
+            raise TimestampFileError(f"signing timestamp file {self.path} is corrupt: "
+                                     f"expected one non-negative integer, got "
+                                     f"{text[:40]!r}") from None
         if stored < 0:
-            raise ValueError(f"signing timestamp file {self.path} holds negative {stored}")
-        margin = int(self.save_period_s * TIMESTAMP_TICKS_PER_S)
-        return max(stored + margin, now_ticks)
+            raise TimestampFileError(f"signing timestamp file {self.path} holds negative "
+                                     f"{stored}")
+        if now_ticks > stored:
+            return now_ticks
+        return stored + int(self.save_period_s * TIMESTAMP_TICKS_PER_S)
 
     def save(self, timestamp: int, now_s: float) -> None:
         """Write ``timestamp`` atomically (a crash mid-write keeps the old value)."""
-        directory = self.path.parent
-        directory.mkdir(parents=True, exist_ok=True)
-        fd, tmp_name = tempfile.mkstemp(dir=directory, prefix=self.path.name, suffix=".tmp")
-        try:
-            with os.fdopen(fd, "w") as tmp:
-                tmp.write(f"{timestamp}\n")
-                tmp.flush()
-                os.fsync(tmp.fileno())
-            os.replace(tmp_name, self.path)
-        except BaseException:
-            Path(tmp_name).unlink(missing_ok=True)
-            raise
+        _write_atomically(self.path, f"{timestamp}\n")
         self._last_save_s = now_s
 
     def save_if_due(self, timestamp: int, now_s: float) -> bool:
@@ -219,3 +246,95 @@ class TimestampStore:
             return False
         self.save(timestamp, now_s)
         return True
+
+
+def _write_atomically(path: Path, text: str) -> None:
+    """Write `text` to `path` (mode 0600) so that a crash leaves the old or the new file."""
+    directory = path.parent
+    directory.mkdir(parents=True, exist_ok=True)
+    fd, tmp_name = tempfile.mkstemp(dir=directory, prefix=path.name, suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as tmp:
+            tmp.write(text)
+            tmp.flush()
+            os.fsync(tmp.fileno())
+        os.replace(tmp_name, path)
+    except BaseException:
+        Path(tmp_name).unlink(missing_ok=True)
+        raise
+
+
+MAX_STREAMS = 1024
+"""Streams remembered; only correctly signed packets create one, so this bounds memory
+against a key holder cycling through ids, not against strangers."""
+
+StreamKey = tuple[int, int, int]   # (link_id, system, component)
+
+
+class StreamTimestamps:
+    """Replay and future-stamp protection for received signed packets (module docstring).
+
+    Parameters
+    ----------
+    path : Path
+        JSON file of the last accepted timestamp per stream.
+    future_tolerance_s, new_stream_window_s, save_period_s : float
+        See :class:`SigningConfig`.
+    """
+
+    def __init__(self, path: Path | str, future_tolerance_s: float,
+                 new_stream_window_s: float, save_period_s: float) -> None:
+        self.path = Path(path)
+        self.future_ticks = int(future_tolerance_s * TIMESTAMP_TICKS_PER_S)
+        self.window_ticks = int(new_stream_window_s * TIMESTAMP_TICKS_PER_S)
+        self.save_period_s = save_period_s
+        self._last: dict[StreamKey, int] = self._load()
+        self._seen: set[StreamKey] = set()      # streams with a packet in this process
+        self._dirty = False
+        self._last_save_s: float | None = None
+
+    def _load(self) -> dict[StreamKey, int]:
+        try:
+            data = json.loads(self.path.read_text())
+            return {tuple(int(v) for v in key.split("/")): int(ts)
+                    for key, ts in data.items()}
+        except FileNotFoundError:
+            return {}
+        except (OSError, UnicodeDecodeError, ValueError, AttributeError, TypeError) as err:
+            raise TimestampFileError(f"signing stream file {self.path} is corrupt or "
+                                     f"unreadable ({err}); delete it to accept every "
+                                     f"stream as new") from None
+
+    def check(self, key: StreamKey, timestamp: int, now_ticks: int) -> str | None:
+        """Why a correctly signed packet of stream `key` must be dropped, or None.
+
+        Returns "future" or "stale"; changes nothing (call `accept` once it is used).
+        """
+        if timestamp > now_ticks + self.future_ticks:
+            return "future"
+        last = self._last.get(key)
+        if last is not None and timestamp <= last:
+            return "stale"
+        if key not in self._seen and timestamp < now_ticks - self.window_ticks:
+            return "stale"
+        return None
+
+    def accept(self, key: StreamKey, timestamp: int) -> None:
+        if key not in self._last and len(self._last) >= MAX_STREAMS:
+            del self._last[min(self._last, key=self._last.__getitem__)]
+        self._last[key] = timestamp
+        self._seen.add(key)
+        self._dirty = True
+
+    def save_if_due(self, now_s: float) -> None:
+        if not self._dirty:
+            return
+        if self._last_save_s is not None and now_s - self._last_save_s < self.save_period_s:
+            return
+        self.save(now_s)
+
+    def save(self, now_s: float) -> None:
+        text = json.dumps({"/".join(map(str, k)): ts for k, ts in self._last.items()})
+        _write_atomically(self.path, text + "\n")
+        self._dirty = False
+        self._last_save_s = now_s

@@ -18,7 +18,7 @@ import pytest
 from pymavlink.dialects.v10 import common as mavlink1
 
 from hw_interface._mavlink import mavlink, mavutil
-from hw_interface.link import MavlinkLink
+from hw_interface.link import MavlinkLink, PortInUse
 from hw_interface.odometry import OdometryFilter, StateEstimate
 from hw_interface.signing import (
     KeyFileError,
@@ -226,7 +226,7 @@ _SENDER_SCRIPT = r"""
 import json, sys, time
 import numpy as np
 from hw_interface._mavlink import mavlink
-from hw_interface.link import MavlinkLink
+from hw_interface.link import MavlinkLink, PortInUse
 from hw_interface.odometry import encode_odometry
 
 port, total = int(sys.argv[1]), int(sys.argv[2])
@@ -508,6 +508,101 @@ def test_corrupt_timestamp_file_is_reported(tmp_path, key_file):
     config.timestamp_path.write_text("not a number")
     with pytest.raises(ValueError, match=str(config.timestamp_path)):
         MavlinkLink(f"udpin:{LOOPBACK}:0", signing=config)
+
+
+def _signed_by_key_holder(msg, timestamp, link_id=3, src_system=1, src_component=1):
+    """A packet correctly signed with KEY at `timestamp`: a peer with the key and a wrong
+    clock, or a capture of a genuine packet."""
+    mav = mavlink.MAVLink(None, srcSystem=src_system, srcComponent=src_component)
+    mav.signing.secret_key = KEY
+    mav.signing.sign_outgoing = True
+    mav.signing.link_id = link_id
+    mav.signing.timestamp = timestamp
+    return msg.pack(mav)
+
+
+def _arm_command():
+    return mavlink.MAVLink_command_long_message(2, 191, mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
+                                                0, 1, 0, 0, 0, 0, 0, 0)
+
+
+def _restart(link, tmp_path, key_file):
+    link.close()
+    return MavlinkLink(f"udpin:{LOOPBACK}:0", system_id=2,
+                       signing=_signing(tmp_path, key_file, "rx"))
+
+
+def test_a_future_signed_stamp_is_refused_and_never_persisted(signed_pair, raw_socket,
+                                                               tmp_path, key_file):
+    # probe 5: one correctly signed packet stamped 1 h ahead locked the genuine stream out,
+    # also after a restart (pymavlink raised and persisted the timestamp)
+    sender, receiver = signed_pair
+    sender.send(_vehicle_heartbeat())
+    assert len(_poll_until(receiver, 1)) == 1
+    hour_ahead = signing_timestamp_now() + 3600 * 100_000
+    raw_socket.sendto(_signed_by_key_holder(_vehicle_heartbeat(), hour_ahead),
+                      receiver.local_address)
+    time.sleep(0.02)
+    sender.send(_vehicle_heartbeat())
+    assert len(_settle(receiver)) == 1                        # the genuine one
+    assert _nonzero(receiver.drop_counts) == {"future_signature": 1}
+    assert receiver.mav.signing.timestamp < signing_timestamp_now() + 100_000
+    receiver = _restart(receiver, tmp_path, key_file)
+    try:
+        stored = json.loads((tmp_path / "rx.ts.streams").read_text())
+        assert max(stored.values()) < signing_timestamp_now() + 100_000
+        assert int((tmp_path / "rx.ts").read_text()) < signing_timestamp_now() + 100_000
+        sender._conn.port.close()                              # send to the new receiver
+        with MavlinkLink(f"udpout:{LOOPBACK}:{receiver.local_address[1]}", system_id=1,
+                         component_id=1,
+                         signing=_signing(tmp_path, key_file, "tx", link_id=3)) as again:
+            again.send(_vehicle_heartbeat())
+            assert len(_poll_until(receiver, 1)) == 1
+    finally:
+        receiver.close()
+
+
+def test_a_captured_signed_arm_is_refused_after_a_restart(signed_pair, raw_socket, tmp_path,
+                                                          key_file):
+    # probe 6: a signed ARM captured 2 s earlier, replayed after a restart, armed the service
+    sender, receiver = signed_pair
+    arm = _arm_command()
+    sender.send(arm)
+    captured = arm.get_msgbuf()
+    assert [m.get_type() for m in _poll_until(receiver, 1)] == ["COMMAND_LONG"]
+    receiver = _restart(receiver, tmp_path, key_file)        # persisted on close
+    try:
+        raw_socket.sendto(bytes(captured), receiver.local_address)
+        assert _settle(receiver) == []
+        assert _nonzero(receiver.drop_counts) == {"stale_signature": 1}
+    finally:
+        receiver.close()
+    # after a crash (nothing persisted) the new-stream window still refuses a packet stamped
+    # 2 s ago, and accepts one within the window (1 s by default)
+    (tmp_path / "rx.ts.streams").unlink()
+    receiver = MavlinkLink(f"udpin:{LOOPBACK}:0", system_id=2,
+                           signing=_signing(tmp_path, key_file, "rx"))
+    try:
+        now = signing_timestamp_now()
+        raw_socket.sendto(_signed_by_key_holder(_arm_command(), now - 200_000),
+                          receiver.local_address)
+        assert _settle(receiver) == []
+        raw_socket.sendto(_signed_by_key_holder(_arm_command(), now - 20_000),
+                          receiver.local_address)
+        assert [m.get_type() for m in _settle(receiver)] == ["COMMAND_LONG"]
+        assert _nonzero(receiver.drop_counts) == {"stale_signature": 1}
+    finally:
+        receiver.close()
+
+
+def test_a_udp_port_in_use_is_refused(listener):
+    # probe 7: a second service on the same port started silently and took the odometry
+    address = f"udpin:{LOOPBACK}:{listener.local_address[1]}"
+    with pytest.raises(PortInUse, match="already in use"):
+        MavlinkLink(address)
+    # nor can a plain pymavlink endpoint (SO_REUSEADDR) share it while we hold it
+    with pytest.raises(OSError):
+        mavutil.mavlink_connection(address)
 
 
 # -- telemetry log ---------------------------------------------------------------------

@@ -99,6 +99,11 @@ class SigningSection:
     key_path: str = spec(doc="32 raw bytes or 64 hex chars, mode 0600", default="")
     timestamp_path: str = spec(doc="persisted signing timestamp", default="")
     link_id: int = spec(0, 255, default=0)
+    future_tolerance_s: float = spec(0.0, 60.0, "s", "a received signing timestamp further "
+                                     "ahead of the local clock is rejected", default=1.0)
+    new_stream_window_s: float = spec(0.01, 60.0, "s", "the first packet of a stream after "
+                                      "start may be at most this much older than the local "
+                                      "clock", default=1.0)
 
 
 @dataclass(frozen=True)
@@ -108,6 +113,10 @@ class ServiceConfig:
     horizon: int | None = spec(2, 200, doc="override the OCP horizon N", default=None)
     rate_hz: float = spec(1.0, 1000.0, "Hz", "control loop rate", default=50.0)
     log_path: str = spec(doc="per-cycle JSON lines; empty for none", default="")
+    log_max_bytes: int = spec(0, 2**40, "bytes", "rotate the cycle log at this size; 0 "
+                              "never", default=50_000_000)
+    log_backups: int = spec(0, 100, "files", "rotated cycle logs kept (log_path.1 ..)",
+                            default=3)
     link: LinkConfig = spec(default=LinkConfig())
     estimate: EstimateConfig = spec(default=EstimateConfig())
     failsafe: FailsafeConfig = spec(default=FailsafeConfig())

@@ -382,8 +382,10 @@ def build_service(cfg: ServiceConfig, *, arm: bool = False, lockstep: bool = Fal
     lc = cfg.link
     signing = None
     if cfg.signing.enabled:
-        signing = SigningConfig(Path(cfg.signing.key_path), Path(cfg.signing.timestamp_path),
-                                cfg.signing.link_id)
+        sc = cfg.signing
+        signing = SigningConfig(Path(sc.key_path), Path(sc.timestamp_path), sc.link_id,
+                                future_tolerance_s=sc.future_tolerance_s,
+                                new_stream_window_s=sc.new_stream_window_s)
     try:
         link = MavlinkLink(lc.device, system_id=lc.system_id, component_id=lc.component_id,
                            peer_system_id=lc.vehicle_system_id,
@@ -404,7 +406,9 @@ def build_service(cfg: ServiceConfig, *, arm: bool = False, lockstep: bool = Fal
     output = CommandOutput(RotorUnits.of(vehicle),
                            ActuatorOutput(tuple(lc.rotor_order), lc.actuator_message,
                                           lc.vehicle_system_id, lc.vehicle_component_id))
-    all_sinks = ([CycleLogSink(cfg.log_path)] if cfg.log_path else []) + list(sinks)
+    log_sink = (CycleLogSink(cfg.log_path, cfg.log_max_bytes, cfg.log_backups)
+                if cfg.log_path else None)
+    all_sinks = ([log_sink] if log_sink else []) + list(sinks)
     parts = ServiceParts(controller=controller, link=link, tracker=tracker,
                          failsafe=failsafe, output=output, clock=clock,
                          commands=CommandHandler(link, lc.system_id, lc.component_id,

@@ -6,21 +6,47 @@ a rerun logger. A sink has `cycle(rec, x, u_model, controller)`, `summary(dict)`
 from __future__ import annotations
 
 import json
+import os
 
 from flightctl.service.stats import CycleRecord
 
 
 class CycleLogSink:
-    """Per-cycle JSON lines at `path`, a summary line on each report."""
+    """Per-cycle JSON lines at `path`, a summary line on each report.
 
-    def __init__(self, path: str):
+    Rotates by size: when the file passes `max_bytes` it becomes `path.1` (the older ones
+    `path.2` .. `path.<backups>`, the oldest deleted) and a new `path` is started, so the
+    log never takes more than about (backups + 1) x max_bytes. `max_bytes` 0: no rotation.
+    """
+
+    def __init__(self, path: str, max_bytes: int = 0, backups: int = 0):
+        self.path = path
+        self.max_bytes = max_bytes
+        self.backups = backups
+        self.rotations = 0
         self._fh = open(path, "w")
 
+    def _write(self, line: str) -> None:
+        self._fh.write(line)
+        if self.max_bytes and self._fh.tell() >= self.max_bytes:
+            self._rotate()
+
+    def _rotate(self) -> None:
+        self._fh.close()
+        for i in range(self.backups - 1, 0, -1):
+            older = f"{self.path}.{i}"
+            if os.path.exists(older):
+                os.replace(older, f"{self.path}.{i + 1}")
+        if self.backups:
+            os.replace(self.path, f"{self.path}.1")
+        self._fh = open(self.path, "w")
+        self.rotations += 1
+
     def cycle(self, rec: CycleRecord, x, u_model, controller) -> None:
-        self._fh.write(rec.to_json() + "\n")
+        self._write(rec.to_json() + "\n")
 
     def summary(self, report: dict) -> None:
-        self._fh.write(json.dumps(report, default=str) + "\n")
+        self._write(json.dumps(report, default=str) + "\n")
         self._fh.flush()
 
     def close(self) -> None:

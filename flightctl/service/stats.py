@@ -1,4 +1,9 @@
-"""Per-cycle records and the summary: period jitter, overruns, latency, solver failures."""
+"""Per-cycle records and the summary: period jitter, overruns, latency, solver failures.
+
+The summary's medians and p99s come from fixed logarithmic histograms (`LogHistogram`),
+not from a list of every cycle: memory stays the same however long the service runs, and a
+quantile is within one bin (1.2 %) of the exact one.
+"""
 
 from __future__ import annotations
 
@@ -47,8 +52,44 @@ def _default(obj):
     raise TypeError(type(obj).__name__)
 
 
-def _pct(values, q) -> float | None:
-    return float(np.percentile(values, q)) if len(values) else None
+class LogHistogram:
+    """Counts of non-negative values in logarithmic bins; quantiles within one bin width.
+
+    Bins are `BINS_PER_DECADE` per factor of ten between `LO` and `HI` (ms); values at or
+    below `LO` share the first bin, values above `HI` the last. The maximum is exact.
+    """
+
+    LO, HI = 1e-4, 1e6
+    BINS_PER_DECADE = 200
+
+    def __init__(self):
+        self._log_lo = math.log10(self.LO)
+        self.n_bins = int(round((math.log10(self.HI) - self._log_lo) * self.BINS_PER_DECADE))
+        self.counts = np.zeros(self.n_bins + 1, dtype=np.int64)
+        self.count = 0
+        self.max = -math.inf
+
+    def add(self, value: float) -> None:
+        self.count += 1
+        if value > self.max:
+            self.max = value
+        if value <= self.LO:
+            i = 0
+        else:
+            i = min(self.n_bins, int((math.log10(value) - self._log_lo)
+                                     * self.BINS_PER_DECADE) + 1)
+        self.counts[i] += 1
+
+    def quantile(self, q: float) -> float | None:
+        """The q-quantile (0..1): the geometric centre of the bin it falls in."""
+        if self.count == 0:
+            return None
+        rank = q * (self.count - 1)
+        i = int(np.searchsorted(np.cumsum(self.counts), rank, side="right"))
+        if i == 0:
+            return 0.0
+        lo = self._log_lo + (i - 1) / self.BINS_PER_DECADE
+        return min(10 ** (lo + 0.5 / self.BINS_PER_DECADE), self.max)
 
 
 class LoopStats:
@@ -62,10 +103,10 @@ class LoopStats:
         self.reinit_overruns = 0
         self.solver_failures = 0
         self.modes: dict[str, int] = {}
-        self._intervals_ms: list[float] = []
-        self._lateness_ms: list[float] = []
-        self._latency_ms: list[float] = []
-        self._work_ms: list[float] = []
+        self._jitter_ms = LogHistogram()        # |interval - period|
+        self._lateness_ms = LogHistogram()
+        self._latency_ms = LogHistogram()
+        self._work_ms = LogHistogram()
         self._last_tick_s: float | None = None
 
     def is_overrun(self, tick_s: float, deadline_s: float, work_ms: float) -> bool:
@@ -84,27 +125,28 @@ class LoopStats:
             self.solver_failures += 1
         self.modes[rec.mode] = self.modes.get(rec.mode, 0) + 1
         if self._last_tick_s is not None:
-            self._intervals_ms.append((rec.tick_s - self._last_tick_s) * 1e3)
+            interval_ms = (rec.tick_s - self._last_tick_s) * 1e3
+            self._jitter_ms.add(abs(interval_ms - self.period_s * 1e3))
         self._last_tick_s = rec.tick_s
-        self._lateness_ms.append((rec.tick_s - rec.deadline_s) * 1e3)
-        self._work_ms.append(rec.work_ms)
+        self._lateness_ms.add(max(0.0, (rec.tick_s - rec.deadline_s) * 1e3))
+        self._work_ms.add(rec.work_ms)
         if rec.latency_ms is not None and rec.flight_t_s is not None:
-            self._latency_ms.append(rec.latency_ms)
+            self._latency_ms.add(rec.latency_ms)
 
     def summary(self) -> dict:
         p_ms = self.period_s * 1e3
-        dev = np.abs(np.asarray(self._intervals_ms) - p_ms)
+        j, late, lat, work = self._jitter_ms, self._lateness_ms, self._latency_ms, self._work_ms
         return {
             "cycles": self.cycles, "period_ms": p_ms,
             "overruns": self.overruns, "overruns_at_reinitialisation": self.reinit_overruns,
             "solver_failures": self.solver_failures, "modes": dict(self.modes),
-            "period_jitter_ms": {"median": _pct(dev, 50), "p99": _pct(dev, 99),
-                                 "max": float(dev.max()) if len(dev) else None},
-            "start_lateness_ms": {"median": _pct(self._lateness_ms, 50),
-                                  "p99": _pct(self._lateness_ms, 99)},
-            "latency_ms": {"median": _pct(self._latency_ms, 50),
-                           "p99": _pct(self._latency_ms, 99), "count": len(self._latency_ms)},
-            "work_ms": {"median": _pct(self._work_ms, 50), "p99": _pct(self._work_ms, 99)},
+            "period_jitter_ms": {"median": j.quantile(0.5), "p99": j.quantile(0.99),
+                                 "max": j.max if j.count else None},
+            "start_lateness_ms": {"median": late.quantile(0.5), "p99": late.quantile(0.99)},
+            "latency_ms": {"median": lat.quantile(0.5), "p99": lat.quantile(0.99),
+                           "count": lat.count},
+            "work_ms": {"median": work.quantile(0.5), "p99": work.quantile(0.99),
+                        "max": work.max if work.count else None},
         }
 
 
