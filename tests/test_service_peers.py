@@ -1,0 +1,157 @@
+"""The service against stray and spoofed packets, two real processes over loopback UDP.
+
+Probes 1-4 and 7 of issue 10: absurd but finite ODOMETRY, commands from a stranger, one
+far-future time stamp, an estimator restart, a second service on the same port. Where a
+plant flies, the outcome is judged from its true state (the `flightctl sitl` log)."""
+
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from test_service_bad_input import free_port, odometry_bytes, wait_armed
+
+from flightctl.model import hover_state
+from hw_interface._mavlink import mavlink
+from hw_interface.link import MavlinkLink
+from hw_interface.odometry import encode_odometry
+
+REPO = Path(__file__).resolve().parents[1]
+CLI = [sys.executable, "-m", "flightctl.cli"]
+ENV = dict(os.environ, PYTHONPATH=str(REPO))
+CONFIG = str(REPO / "config" / "flightctl.yaml")
+
+
+def read(path):
+    return [json.loads(line) for line in Path(path).read_text().splitlines()]
+
+
+def serve(port, log, *extra):
+    return subprocess.Popen(CLI + ["serve", "--config", CONFIG, "--device",
+                                   f"udpin:127.0.0.1:{port}", "--log", str(log), *extra],
+                            env=ENV, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True)
+
+
+def command_bytes(src_system, arm):
+    mav = mavlink.MAVLink(None, srcSystem=src_system, srcComponent=1)
+    msg = mav.command_long_encode(1, 191, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0,
+                                  float(arm), 0, 0, 0, 0, 0, 0)
+    return bytes(msg.pack(mav))
+
+
+def test_strays_and_spoofs_do_not_take_over_a_flying_vehicle(tmp_path):
+    import socket
+
+    flight_s = 3.0
+    port = free_port()
+    serve_log, sitl_log = tmp_path / "serve.jsonl", tmp_path / "sitl.jsonl"
+    service = serve(port, serve_log, "--arm", "--duration", str(flight_s))
+    sitl = subprocess.Popen(
+        CLI + ["sitl", "--scenario", "track-A", "--duration", str(flight_s), "--connect",
+               f"udpout:127.0.0.1:{port}", "--log", str(sitl_log)],
+        env=ENV, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        wait_armed(serve_log)
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+            send = lambda data: sock.sendto(data, ("127.0.0.1", port))  # noqa: E731
+            for value in (1e30, 3.4028235e38):                       # probe 1
+                for _ in range(3):
+                    send(odometry_bytes(mutate=lambda m, v=value: setattr(m, "x", v)))
+                    send(odometry_bytes(mutate=lambda m, v=value: setattr(m, "vy", v)))
+                    time.sleep(0.03)
+            send(command_bytes(77, arm=False))                        # probe 2
+            time.sleep(0.1)
+            send(command_bytes(77, arm=True))
+            send(odometry_bytes(time_s=2**62 / 1e6))                  # probe 3
+            injected_s = time.monotonic()
+        sitl_out, _ = sitl.communicate(timeout=60)
+        serve_out, _ = service.communicate(timeout=60)
+    finally:
+        for p in (sitl, service):
+            if p.poll() is None:
+                p.kill()
+    assert service.returncode == 0, serve_out
+    # the plant's true state: never disarmed in flight, no crash
+    samples = read(sitl_log)
+    assert samples[-1]["summary"]["event"] is None, sitl_out
+    flight = [s for s in samples[:-1]]
+    assert flight and all(s["armed"] for s in flight), "disarmed in flight"
+    assert all(math.isfinite(v) for s in flight for v in s["x"])
+    lines = read(serve_log)
+    cycles, extra = [r for r in lines if "k" in r], lines[-1]["extra"]
+    assert extra["odometry rejected"].get("implausible", 0) >= 12, extra
+    assert extra["odometry rejected"].get("time_jump", 0) >= 1, extra
+    assert extra["commands"].get("denied", 0) == 2, extra
+    for c in cycles:
+        assert all(math.isfinite(w) and 0 <= w <= 1100.0 for w in c["command_rad_s"]), c
+    # the real estimates keep flowing after the far-future stamp (no lockout)
+    after = [c for c in cycles if injected_s + 0.3 <= c["tick_s"] <= injected_s + 0.8]
+    assert after and all(c["estimate"] == "valid" and c["mode"] == "nominal"
+                         for c in after), after
+
+
+def test_estimator_restart_heartbeat_status_and_status_texts(tmp_path):
+    """A scripted vehicle (this process, a real MavlinkLink): hover ODOMETRY at 50 Hz, then
+    its estimator restarts (time near 0, reset_counter + 1); it reads what the service says."""
+    port = free_port()
+    serve_log = tmp_path / "serve.jsonl"
+    service = serve(port, serve_log, "--arm", "--duration", "2.0")
+    x = hover_state([0.0, 0.0, 1.0])
+    heard = []
+    try:
+        with MavlinkLink(f"udpout:127.0.0.1:{port}", system_id=1, component_id=1) as vehicle:
+            t_est, reset, step = 100.0, 0, 0.02
+            end = time.monotonic() + 30
+            restarted_at = None
+            while service.poll() is None and time.monotonic() < end:
+                vehicle.send(encode_odometry(vehicle.mav, t_est, x, reset_counter=reset))
+                vehicle.send_heartbeat_if_due(time.monotonic())
+                heard += vehicle.poll(64)
+                armed = any(m.get_type() == "STATUSTEXT" and "armed" in m.text for m in heard)
+                if armed and restarted_at is None and t_est > 101.0:
+                    t_est, reset, restarted_at = 0.001, 1, time.monotonic()   # probe 4
+                t_est += step
+                time.sleep(step)
+        out, _ = service.communicate(timeout=30)
+    finally:
+        if service.poll() is None:
+            service.kill()
+    assert service.returncode == 0, out
+    assert restarted_at is not None, out
+    cycles = [r for r in read(serve_log) if "k" in r]
+    after = [c for c in cycles if c["tick_s"] >= restarted_at]
+    assert after and any(c["reinitialised"] for c in after)
+    assert not any(c["estimate"] == "invalid" for c in after), after
+    assert all(c["armed"] for c in after if c["mode"] != "disarmed")
+    texts = [m.text for m in heard if m.get_type() == "STATUSTEXT"]
+    assert "flightctl nominal: armed" in texts, texts
+    statuses = {m.system_status for m in heard
+                if m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 191}
+    assert mavlink.MAV_STATE_ACTIVE in statuses, statuses
+
+
+def test_a_second_service_on_a_taken_port_exits_2(tmp_path):
+    # probe 7: the second service started silently and took all the odometry
+    port = free_port()
+    first = serve(port, tmp_path / "a.jsonl")
+    try:
+        end = time.monotonic() + 60
+        line = ""
+        while "READY" not in line and time.monotonic() < end and first.poll() is None:
+            line = first.stdout.readline()
+        assert "READY" in line, line
+        second = subprocess.run(CLI + ["serve", "--config", CONFIG, "--device",
+                                       f"udpin:127.0.0.1:{port}"],
+                                env=ENV, capture_output=True, text=True, timeout=60)
+        assert second.returncode == 2, second.stdout + second.stderr
+        err = second.stderr.strip().splitlines()
+        assert len(err) == 1 and "already in use" in err[0] and "link.device" in err[0], err
+        assert "Traceback" not in second.stderr
+        assert first.poll() is None                     # the first one is untouched
+    finally:
+        first.terminate()
+        first.communicate(timeout=30)
