@@ -3,9 +3,9 @@
 Each run is `flightctl sitl --with-serve` on loopback (real time, or `--lockstep`: one plant
 step per command, so a loaded machine changes the wall time but not the flight) with one
 fault that lasts for the rest of the flight (`stop`, `freeze`, `attitude-stop`,
-`blackout`) or a SIGKILL of the service (`kill`), judged from the plant's true state (`sitl --json`). Runs go one at a
-time (two real-time processes each); finished runs are kept in DIR/runs/ and not flown again,
-so the same command resumes. DIR/runs.csv has one row per run, DIR/summary.md/.csv one row
+`blackout`) or a SIGKILL of the service (`kill`), judged from the plant's true state
+(`sitl --json`). Runs go one at a time (two processes each); finished runs are kept in
+DIR/runs/ and not flown again, so the same command resumes. DIR/runs.csv has one row per run, DIR/summary.md/.csv one row
 per fault kind: landed / crashed / timeout / completed %, reaction median and max, touchdown
 speeds median and max, the largest tilt after the fault.
 """

@@ -15,9 +15,10 @@ from flightctl import load_scenario, make_controller
 from flightctl.model import hover_state
 from flightctl.rotors import RotorUnits
 from flightctl.service.clock import VirtualClock
+from flightctl.service.commands import CommandHandler
 from flightctl.service.config import ServiceConfig
 from flightctl.service.degraded import DegradedMode, LevelRegulator, RegulatorInput
-from flightctl.service.estimate import EstimateTracker
+from flightctl.service.estimate import EstimateTracker, plausibility_from
 from flightctl.service.failsafe import Cause, Failsafe, Mode
 from flightctl.service.loop import Service, ServiceParts
 from flightctl.service.output import CommandOutput
@@ -25,6 +26,7 @@ from hw_interface._mavlink import mavlink
 from hw_interface.actuators import ActuatorOutput
 from hw_interface.autopilot import encode_attitude_quaternion, encode_vfr_hud, statustext_of
 from hw_interface.odometry import OdometryFilter, encode_odometry
+from hw_interface.reject import RejectReason
 
 PERIOD_S = 0.02
 
@@ -37,6 +39,7 @@ class FakeLink:
         self.inbox: list = []
         self.sent: list = []
         self.drop_counts: dict = {}
+        self.heartbeats: list = []
 
     def deliver(self, msg, src_system=1, src_component=1):
         sender = mavlink.MAVLink(None, srcSystem=src_system, srcComponent=src_component)
@@ -49,8 +52,9 @@ class FakeLink:
     def send(self, msg):
         self.sent.append(msg)
 
-    def send_heartbeat_if_due(self, now_s, system_status=None, force=False):
-        return False
+    def send_heartbeat_if_due(self, now_s, system_status, base_mode, force=False):
+        self.heartbeats.append((system_status, base_mode))
+        return True
 
     def peer_alive(self, now_s, timeout_s):
         return True
@@ -95,10 +99,11 @@ def make_service(scenario, controller, arm=True):
     fc = cfg.failsafe
     parts = ServiceParts(
         controller=controller, link=link,
-        tracker=EstimateTracker(OdometryFilter(1), fc.stale_after_s, clock.now_s,
-                                fc.freeze_repeats),
+        tracker=EstimateTracker(OdometryFilter(1, plausibility=plausibility_from(cfg.estimate)),
+                                fc.stale_after_s, clock.now_s, fc.freeze_repeats),
         failsafe=Failsafe(cfg.failsafe, controller.N, v.hover_input),
         output=CommandOutput(RotorUnits.of(v), ActuatorOutput()), clock=clock,
+        commands=CommandHandler(link, 1, 191, cfg.link.command_sources),
         initial_state=hover_state(scenario.start),
         degraded=DegradedMode(v, PERIOD_S, fc.attitude_fresh_s, fc.height_fresh_s,
                               fc.velocity_young_s))
@@ -107,13 +112,19 @@ def make_service(scenario, controller, arm=True):
     return service, link, clock
 
 
-def odometry(link, scenario, t_s, src_system=1, x=None, **kw):
-    """ODOMETRY at estimator time t_s; by default hovering at the start, drifting 0.1 mm/s
-    after t = 1 s (identical values in a row are a frozen estimator)."""
+def odometry(link, scenario, t_s, src_system=1, position=None, x=None, **kw):
+    """ODOMETRY at estimator time t_s; by default hovering at the start (or `position`),
+    drifting 0.1 mm/s after t = 1 s (identical values in a row are a frozen estimator)."""
     if x is None:
-        x = hover_state(scenario.start)
+        x = hover_state(scenario.start if position is None else position)
         x[0] += 1e-4 * max(t_s - 1.0, 0.0)
     link.deliver(encode_odometry(link.mav, t_s, x, **kw), src_system=src_system)
+
+
+def arm_disarm(link, arm, src_system=255, src_component=190, target=(1, 191)):
+    link.deliver(link.mav.command_long_encode(*target, mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
+                                              0, float(arm), 0, 0, 0, 0, 0, 0),
+                 src_system=src_system, src_component=src_component)
 
 
 TILTED_Q = np.array([math.cos(0.1), math.sin(0.1), 0.0, 0.0])     # 11.5 deg of roll
@@ -124,10 +135,6 @@ def autopilot(link, t_s, q=TILTED_Q, rates=TILTED_RATES, climb=-0.2):
     """The autopilot's own ATTITUDE_QUATERNION and VFR_HUD, as `flightctl sitl` sends them."""
     link.deliver(encode_attitude_quaternion(link.mav, t_s, q, rates))
     link.deliver(encode_vfr_hud(link.mav, 1.0, climb))
-
-
-def texts(link):
-    return [statustext_of(m) for m in link.of_type("STATUSTEXT")]
 
 
 def wire_speeds(msg, vehicle):
@@ -186,7 +193,7 @@ def test_stale_estimate_levels_on_the_autopilot_attitude(scenario, shared_contro
     i_text = next(i for i, m in enumerate(link.sent) if m.get_type() == "STATUSTEXT"
                   and "level" in statustext_of(m))
     assert link.sent[i_text + 1].get_type() == "HIL_ACTUATOR_CONTROLS"
-    assert "flightctl level: estimate stale" in texts(link)
+    assert "flightctl level: estimate stale" in statustexts(link)
     # second route: the regulator itself on the autopilot's attitude and climb rate, with the
     # velocity of the last estimate (zero; dead-reckoned on a level attitude until then) and
     # no displacement yet
@@ -202,7 +209,7 @@ def test_stale_estimate_levels_on_the_autopilot_attitude(scenario, shared_contro
         autopilot(link, t)
         rec = run(service, clock, k, t)
         k += 1
-    assert rec.mode == "descend" and "flightctl descend: levelled" in texts(link)
+    assert rec.mode == "descend" and "flightctl descend: levelled" in statustexts(link)
 
 
 def test_no_attitude_hands_over_and_stops_commanding(scenario, shared_controller):
@@ -222,7 +229,7 @@ def test_no_attitude_hands_over_and_stops_commanding(scenario, shared_controller
     assert len(sent) == round(0.06 / PERIOD_S)
     land = link.of_type("COMMAND_LONG")
     assert [m.command for m in land] == [mavlink.MAV_CMD_NAV_LAND]
-    assert "flightctl handover: no fresh attitude" in texts(link)
+    assert "flightctl handover: no fresh attitude" in statustexts(link)
     # estimates coming back do not resume: the autopilot's failsafe has the vehicle
     for i in range(8):
         t += PERIOD_S
@@ -338,12 +345,117 @@ def test_strangers_do_not_move_the_estimate_and_disarm_is_acknowledged(scenario,
     odometry(link, scenario, 1.0 + PERIOD_S)
     rec = run(service, clock, 1, PERIOD_S)
     assert rec.estimate == "valid" and service.tracker.estimate.time_s == pytest.approx(1.02)
-    link.deliver(link.mav.command_long_encode(1, 191, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0,
-                                              0, 0, 0, 0, 0, 0, 0), src_system=255,
-                 src_component=190)
+    arm_disarm(link, False)
     odometry(link, scenario, 1.0 + 2 * PERIOD_S)
     rec = run(service, clock, 2, 2 * PERIOD_S)
     assert rec.mode == "disarmed" and not rec.armed and rec.command_rad_s == [0.0] * 4
     ack = link.of_type("COMMAND_ACK")[-1]
     assert ack.result == mavlink.MAV_RESULT_ACCEPTED and ack.target_system == 255
     assert service.failsafe.mode is Mode.DISARMED
+
+
+def statustexts(link):
+    return [m.text for m in link.of_type("STATUSTEXT")]
+
+
+def test_commands_only_from_command_sources_and_every_one_acknowledged(scenario,
+                                                                       shared_controller):
+    # probe 2: ARM_DISARM from system 77 disarmed the vehicle in flight
+    service, link, clock = make_service(scenario, shared_controller)
+    odometry(link, scenario, 1.0)
+    run(service, clock, 0, 0.0)
+    arm_disarm(link, False, src_system=77, src_component=1)
+    odometry(link, scenario, 1.02)
+    rec = run(service, clock, 1, PERIOD_S)
+    assert rec.armed and rec.mode == "nominal"
+    ack = link.of_type("COMMAND_ACK")[-1]
+    assert (ack.result, ack.target_system, ack.target_component) == (
+        mavlink.MAV_RESULT_DENIED, 77, 1)
+    assert any("denied" in t and "77/1" in t for t in statustexts(link))
+    # a command we do not implement: UNSUPPORTED, with a status text
+    link.deliver(link.mav.command_long_encode(1, 191, mavlink.MAV_CMD_NAV_TAKEOFF, 0,
+                                              0, 0, 0, 0, 0, 0, 5), src_system=255,
+                 src_component=190)
+    # addressed to another component: not ours, no answer
+    arm_disarm(link, False, target=(1, 1))
+    odometry(link, scenario, 1.04)
+    rec = run(service, clock, 2, 2 * PERIOD_S)
+    acks = link.of_type("COMMAND_ACK")
+    assert len(acks) == 2 and acks[-1].result == mavlink.MAV_RESULT_UNSUPPORTED
+    assert rec.armed
+    assert service.commands.counts == {"accepted": 0, "denied": 1, "unsupported": 1,
+                                       "temporarily_rejected": 0}
+
+
+def test_arming_without_an_estimate_is_temporarily_rejected(scenario, shared_controller):
+    service, link, clock = make_service(scenario, shared_controller, arm=False)
+    arm_disarm(link, True, src_system=1, src_component=1)      # the vehicle's autopilot
+    rec = run(service, clock, 0, 0.0)
+    assert not rec.armed
+    assert link.of_type("COMMAND_ACK")[-1].result == mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+    odometry(link, scenario, 1.0)
+    arm_disarm(link, True, src_system=1, src_component=1)
+    rec = run(service, clock, 1, PERIOD_S)
+    assert rec.armed and link.of_type("COMMAND_ACK")[-1].result == mavlink.MAV_RESULT_ACCEPTED
+
+
+def test_failsafe_transitions_are_status_texts_and_the_heartbeat_follows(scenario,
+                                                                         shared_controller):
+    service, link, clock = make_service(scenario, shared_controller)
+    run(service, clock, 0, 0.0)
+    assert link.heartbeats[-1] == (mavlink.MAV_STATE_STANDBY, 0)
+    odometry(link, scenario, 1.0)
+    run(service, clock, 1, PERIOD_S)
+    assert link.heartbeats[-1] == (mavlink.MAV_STATE_ACTIVE, mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+    t, k = PERIOD_S, 2
+    states = []
+    while t < 0.3:           # odometry stops; the autopilot's attitude too after 0.15 s
+        t += PERIOD_S
+        if t < 0.15:
+            autopilot(link, t)
+        rec = run(service, clock, k, t)
+        states.append((rec.mode, link.heartbeats[-1][0]))
+        k += 1
+    assert ("level", mavlink.MAV_STATE_CRITICAL) in states
+    assert ("handover", mavlink.MAV_STATE_EMERGENCY) in states
+    texts = statustexts(link)
+    assert "flightctl nominal: armed" in texts
+    assert "flightctl level: estimate stale" in texts
+    assert "flightctl handover: no fresh attitude" in texts
+    sev = {m.text: m.severity for m in link.of_type("STATUSTEXT")}
+    assert sev["flightctl handover: no fresh attitude"] == mavlink.MAV_SEVERITY_EMERGENCY
+
+
+def test_an_estimator_reset_reinitialises_the_controller_at_the_new_estimate(
+        scenario, shared_controller):
+    # probe 4 at the service: time near 0 and reset_counter + 1 keeps the vehicle flying
+    service, link, clock = make_service(scenario, shared_controller)
+    for k in range(3):
+        odometry(link, scenario, 5.0 + k * PERIOD_S)
+        run(service, clock, k, k * PERIOD_S)
+    moved = np.array(scenario.start) + [0.3, 0.0, 0.0]     # the reset moved the estimate
+    odometry(link, scenario, 0.001, position=moved, reset_counter=1)
+    rec = run(service, clock, 3, 3 * PERIOD_S)
+    assert rec.estimate == "valid" and rec.mode == "nominal" and rec.reinitialised
+    assert rec.position == pytest.approx(list(moved), abs=1e-6)
+    # the controller plans from there: its (shifted) linearisation starts near the new
+    # estimate, not near the old one 0.3 m away
+    assert abs(service.controller.rti.x_bar[0][0] - moved[0]) < 0.05
+    odometry(link, scenario, 0.021, position=moved, reset_counter=1)
+    rec = run(service, clock, 4, 4 * PERIOD_S)
+    assert rec.estimate == "valid" and rec.mode == "nominal" and not rec.reinitialised
+
+
+def test_an_implausible_estimate_reaches_nothing(scenario, shared_controller):
+    # probe 1 at the service: |r| = 1e30 is rejected, held, and the next good one flies on
+    service, link, clock = make_service(scenario, shared_controller)
+    odometry(link, scenario, 1.0)
+    run(service, clock, 0, 0.0)
+    odometry(link, scenario, 1.02, position=[1e30, 0.0, 1.0])
+    autopilot(link, PERIOD_S)
+    rec = run(service, clock, 1, PERIOD_S)
+    assert rec.estimate == "invalid" and rec.mode == "level" and rec.qp_status is None
+    assert service.tracker.gate.reject_counts[RejectReason.IMPLAUSIBLE] == 1
+    odometry(link, scenario, 1.04)
+    rec = run(service, clock, 2, 2 * PERIOD_S)
+    assert rec.estimate == "valid" and rec.mode == "nominal" and rec.qp_status == "solved"

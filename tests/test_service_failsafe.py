@@ -112,14 +112,30 @@ def test_recovery_needs_n_new_valid_estimates_and_reinitialises():
     cycle(fs, 0.0)
     cycle(fs, 0.02, S)
     decisions = [cycle(fs, 0.04 + 0.02 * i, est)[1] for i, est in
-                 enumerate([V, V, S, V, V])]
+                 enumerate([S, V, V, S, V, V])]
     assert not any(d.run_controller or d.reinitialise for d in decisions)  # gap: recount
-    assert cycle(fs, 0.14, V, new=False)[1].reinitialise is False          # not a new one
-    (u, _), d = cycle(fs, 0.16, V)
+    assert cycle(fs, 0.16, V, new=False)[1].reinitialise is False          # not a new one
+    (u, _), d = cycle(fs, 0.18, V)
     assert d.reinitialise and not d.run_controller and u == REG   # still the regulator
-    fs.recovered(0.16)
-    (u, _), d = cycle(fs, 0.18)
+    fs.recovered(0.18)
+    (u, _), d = cycle(fs, 0.20)
     assert d.run_controller and fs.mode is Mode.NOMINAL and u == [0.8] * 4
+
+
+@pytest.mark.parametrize("lost", [S, I, F])
+def test_a_single_lost_cycle_returns_to_nominal_at_once(lost):
+    fs = machine()
+    cycle(fs, 0.0)
+    (u, _), _ = cycle(fs, 0.02, lost)
+    assert fs.mode is Mode.LEVEL and u == REG          # one regulated period
+    (u, _), d = cycle(fs, 0.04)
+    assert fs.mode is Mode.NOMINAL and fs.cause is Cause.ESTIMATE_BACK and d.run_controller
+    assert not d.reinitialise and u == [0.8] * 4
+    fs2 = machine()                                    # not on a repeated estimate
+    cycle(fs2, 0.0)
+    cycle(fs2, 0.02, lost)
+    cycle(fs2, 0.04, V, new=False)
+    assert fs2.mode is Mode.LEVEL
 
 
 def test_stop_request_levels_and_never_recovers():
@@ -165,8 +181,10 @@ def test_modes_announce_and_parse():
     assert parse_announcement(text) == ("level", True)
     assert parse_announcement("flightctl nominal: armed") == ("nominal", False)
     assert parse_announcement("something else") is None
-    assert Mode.HANDOVER.system_status == mavlink.MAV_STATE_EMERGENCY
-    assert Mode.DESCEND.system_status == mavlink.MAV_STATE_CRITICAL
+    from flightctl.service.commands import heartbeat_fields
+    assert heartbeat_fields(Mode.HANDOVER)[0] == mavlink.MAV_STATE_EMERGENCY
+    assert heartbeat_fields(Mode.DESCEND) == (mavlink.MAV_STATE_CRITICAL,
+                                              mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
 
 
 # -- two processes ----------------------------------------------------------------------

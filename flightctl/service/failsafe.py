@@ -25,6 +25,9 @@ States (``Mode``) and transitions, evaluated once per control cycle::
     HANDOVER  no commands; MAV_CMD_NAV_LAND to the autopilot once (its own command-loss
               failsafe lands the vehicle, at once instead of after its timeout).
       left only by a disarm or an explicit re-arm (the autopilot needs one as well).
+    LEVEL, entered for a lost estimate, and a new valid estimate in the very next cycle
+              --> NOMINAL at once (the RTI resumes with the QP it had prepared: one late or
+              rejected message costs one regulated period, no re-initialisation).
     LEVEL/DESCEND recovery: in the `recovery_valid_estimates`-th (5) consecutive cycle
               with a new, fresh, valid estimate the regulator's command is still sent, then
               the controller is re-initialised at that estimate for the next cycle's flight
@@ -34,9 +37,9 @@ States (``Mode``) and transitions, evaluated once per control cycle::
               service exits once DISARMED or in HANDOVER.
     any state --disarm command--> DISARMED
 
-Every transition goes out as a STATUSTEXT (`announcement`) before that cycle's command, and
-the service's HEARTBEAT system_status says CRITICAL in LEVEL/DESCEND, EMERGENCY in
-HANDOVER.
+Every transition goes out as a STATUSTEXT (`announcement`, `commands.py`) before that
+cycle's command, and the service's HEARTBEAT system_status says CRITICAL in
+FALLBACK/LEVEL/DESCEND, EMERGENCY in HANDOVER.
 
 In NOMINAL/FALLBACK a cycle without a new estimate (but a fresh one) repeats the last
 command without running the controller.
@@ -62,7 +65,6 @@ from dataclasses import dataclass
 
 from flightctl.service.config import FailsafeConfig
 from flightctl.service.estimate import EstimateState
-from hw_interface._mavlink import mavlink
 
 
 class Mode(enum.Enum):
@@ -83,16 +85,6 @@ class Mode(enum.Enum):
         """Flown by the level-and-descend regulator."""
         return self in (Mode.LEVEL, Mode.DESCEND)
 
-    @property
-    def system_status(self) -> int:
-        """HEARTBEAT system_status of the service in this mode."""
-        if self is Mode.HANDOVER:
-            return mavlink.MAV_STATE_EMERGENCY
-        if self.regulated:
-            return mavlink.MAV_STATE_CRITICAL
-        return mavlink.MAV_STATE_ACTIVE if self is not Mode.DISARMED \
-            else mavlink.MAV_STATE_STANDBY
-
 
 class Cause(enum.Enum):
     """Why the failsafe entered its mode (logged, sent as STATUSTEXT)."""
@@ -103,6 +95,7 @@ class Cause(enum.Enum):
     ESTIMATE_STALE = "estimate stale"
     ESTIMATE_INVALID = "estimate invalid"
     ESTIMATE_FROZEN = "estimate frozen"
+    ESTIMATE_BACK = "estimate back"
     QP_FAILED = "qp failed"
     QP_FALLBACK_EXHAUSTED = "qp failed N times in a row"
     NON_FINITE_COMMAND = "non-finite command"
@@ -172,6 +165,7 @@ class Failsafe:
         self.cause = Cause.DISARM_COMMAND
         self._entered_s = 0.0
         self._valid_streak = 0
+        self._cycles_in_mode = 0
         self._qp_failures = 0
         self._last_command = None
         self.transitions: deque[Transition] = deque(maxlen=TRANSITIONS_KEPT)
@@ -184,6 +178,7 @@ class Failsafe:
             self.transitions.append(Transition(now_s, self.mode, mode, cause))
             self.transition_count += 1
             self._entered_s = now_s
+            self._cycles_in_mode = 0
         self.mode, self.cause = mode, cause
 
     @property
@@ -226,11 +221,18 @@ class Failsafe:
         source (the regulator can fly).
         """
         estimate_ok = estimate is EstimateState.VALID
+        self._cycles_in_mode += 1
         if not estimate_ok:
             self._valid_streak = 0
         elif new:
             self._valid_streak += 1
         m = self.mode
+        if (m is Mode.LEVEL and self._cycles_in_mode == 1 and self.cause.estimate_lost
+                and estimate_ok and new and not self.stopping):
+            # one regulated period, and a new valid estimate is back: the RTI resumes with
+            # the QP it had prepared (a single late or rejected message costs one period)
+            self._enter(Mode.NOMINAL, now_s, Cause.ESTIMATE_BACK)
+            return Decision(True)
         if m in (Mode.DISARMED, Mode.HANDOVER):
             return Decision(False)
         if m in (Mode.NOMINAL, Mode.FALLBACK):

@@ -37,6 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from flightctl import load_scenario, make_controller
+from flightctl.config import ConfigError
 from flightctl.controllers import Controller
 from flightctl.model import hover_state
 from flightctl.provenance import provenance
@@ -44,9 +45,10 @@ from flightctl.rotors import NonFiniteCommand, RotorUnits
 from flightctl.scenario import Scenario
 from flightctl.service import rt
 from flightctl.service.clock import MonotonicClock, VirtualClock
+from flightctl.service.commands import CommandHandler, Request, heartbeat_fields
 from flightctl.service.config import ServiceConfig
 from flightctl.service.degraded import DegradedMode
-from flightctl.service.estimate import EstimateState, EstimateTracker
+from flightctl.service.estimate import EstimateState, EstimateTracker, plausibility_from
 from flightctl.service.failsafe import Failsafe, Mode, announcement
 from flightctl.service.notify import Notifier
 from flightctl.service.output import CommandOutput
@@ -54,10 +56,9 @@ from flightctl.service.sinks import CycleLogSink
 from flightctl.service.stats import CycleRecord, LoopStats, format_summary
 from hw_interface._mavlink import mavlink
 from hw_interface.actuators import ActuatorOutput
-from hw_interface.autopilot import encode_statustext
 from hw_interface.link import MavlinkLink
 from hw_interface.odometry import OdometryFilter
-from hw_interface.signing import SigningConfig
+from hw_interface.signing import KeyFileError, SigningConfig, TimestampFileError
 
 log = logging.getLogger("flightctl.serve")
 
@@ -86,6 +87,7 @@ class ServiceParts:
     failsafe: Failsafe
     output: CommandOutput
     clock: MonotonicClock | VirtualClock
+    commands: CommandHandler
     sinks: list = field(default_factory=list)
     notifier: Notifier = field(default_factory=lambda: Notifier({}))
     gc: rt.GcPolicy = field(default_factory=lambda: rt.GcPolicy(False))
@@ -108,6 +110,8 @@ class Service:
         self.failsafe = parts.failsafe
         self.output = parts.output
         self.clock = parts.clock
+        self.commands = parts.commands
+        self._announced = 0
         self.sinks = list(parts.sinks)
         self.notifier = parts.notifier
         self.gc = parts.gc
@@ -173,8 +177,12 @@ class Service:
                 if (self.degraded is not None and self.tracker.gate.accepted_count > accepted
                         and not self.tracker.frozen):
                     self.degraded.odometry_valid(self.tracker.estimate.x, read_s)
-            elif kind == "COMMAND_LONG":
-                self._command_long(msg)
+            elif kind in ("COMMAND_LONG", "COMMAND_INT"):
+                request = self.commands.handle(msg, self.tracker.estimate is not None)
+                if request is Request.ARM:
+                    self._arm_requested = True
+                elif request is Request.DISARM:
+                    self._disarm_requested = True
             elif msg.get_srcSystem() != vehicle:
                 continue
             elif kind == "HEARTBEAT":
@@ -185,25 +193,19 @@ class Service:
                 self.degraded.on_message(msg, read_s)
         return got_odometry
 
-    def _command_long(self, msg) -> None:
-        lc = self.cfg.link
-        if (msg.command != mavlink.MAV_CMD_COMPONENT_ARM_DISARM
-                or msg.target_system != lc.system_id or msg.target_component != lc.component_id):
-            return
-        arm = msg.param1 >= 0.5
-        result = mavlink.MAV_RESULT_ACCEPTED
-        if arm:
-            if self.tracker.estimate is None:
-                result = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
-            else:
-                self._arm_requested = True
-        else:
-            self._disarm_requested = True
-        log.info("COMPONENT_ARM_DISARM %s from %d/%d: %s", "arm" if arm else "disarm",
-                 msg.get_srcSystem(), msg.get_srcComponent(), result)
-        self.link.send(self.link.mav.command_ack_encode(
-            mavlink.MAV_CMD_COMPONENT_ARM_DISARM, result, 0, 0, msg.get_srcSystem(),
-            msg.get_srcComponent()))
+    def _announce_transitions(self) -> None:
+        """A STATUSTEXT for every failsafe transition since the last announcement (sent
+        before the cycle's command); a hand-over also asks the autopilot to land
+        (MAV_CMD_NAV_LAND), so that its failsafe does not wait for its command timeout."""
+        fs = self.failsafe
+        new = fs.transition_count - self._announced
+        if new:
+            for tr in list(fs.transitions)[-min(new, len(fs.transitions)):]:
+                self.commands.announce(tr)
+                log.warning("failsafe: %s", tr)
+                if tr.new is Mode.HANDOVER:
+                    self._hand_over()
+            self._announced = fs.transition_count
 
     def _wait_lockstep(self) -> None:
         """Lockstep: read until the vehicle's next step arrives, then whatever else that
@@ -294,9 +296,13 @@ class Service:
         ctrl = self.controller
         u_ctrl, status, ran = None, None, False
         fb_ms = 0.0
+        reset_reinit = False
         if decision_run:
             x = np.array(tracker.estimate.x)
-            if arming:                        # as `flightctl sim`: initialise, then feedback
+            # as `flightctl sim`: initialise, then feedback; after an estimator reset the
+            # state jumped, so the prepared QP is for another state
+            if arming or tracker.reinitialise:
+                reset_reinit, tracker.reinitialise = tracker.reinitialise, False
                 ctrl.initialize(x, flight_t, max_iter=IN_FLIGHT_INIT_ITERATIONS)
             u_ctrl = ctrl.feedback(x, flight_t)
             fb_ms = ctrl.times.feedback
@@ -317,7 +323,7 @@ class Service:
             climb_ref = 0.0 if fs.mode.regulated else None
             out = fs.command(None, self._regulate(tick_s, climb_ref, est_ok, False))
             msg = None if out is None else self.output.encode(self.link.mav, *out, tick_s)
-        self._announce(transitions_before)
+        self._announce_transitions()
         u_model, armed = out if out is not None else (None, fs.armed)
         if msg is not None:
             self.link.send(msg)
@@ -328,7 +334,7 @@ class Service:
         else:
             self.output.last_speeds_rad_s = np.zeros(4)
         sent_perf = clock.perf_s()
-        self.link.send_heartbeat_if_due(tick_s, fs.mode.system_status,
+        self.link.send_heartbeat_if_due(tick_s, *heartbeat_fields(fs.mode),
                                         force=fs.transition_count != transitions_before)
         rec = CycleRecord(k=k, tick_s=tick_s, deadline_s=deadline_s,
                           flight_t_s=flight_t if ran else None, mode=fs.mode.value,
@@ -337,7 +343,7 @@ class Service:
                           latency_ms=((sent_perf - tracker.read_perf_s) * 1e3
                                       if ran and tracker.new else None),
                           work_ms=0.0, feedback_ms=fb_ms, armed=bool(armed),
-                          reinitialised=arming or recover,
+                          reinitialised=arming or recover or reset_reinit,
                           command_rad_s=self.output.last_speeds_rad_s.tolist())
         tracker.consumed()
         if recover:
@@ -345,7 +351,9 @@ class Service:
             # cycle's flight time
             ctrl.initialize(np.array(tracker.estimate.x), flight_t + self.period_s,
                             max_iter=IN_FLIGHT_INIT_ITERATIONS)
+            tracker.reinitialise = False
             fs.recovered(tick_s)
+            self._announce_transitions()
         if ran:
             ctrl.prepare()
             t = ctrl.times
@@ -373,19 +381,6 @@ class Service:
         if not was_regulated:
             self.degraded.take_over()
         return self.degraded.command(tick_s, climb_ref, est_ok)
-
-    def _announce(self, transitions_before: int) -> None:
-        """A STATUSTEXT per transition of this cycle; a hand-over also asks the autopilot to
-        land (MAV_CMD_NAV_LAND) so that its failsafe does not wait for its timeout."""
-        fs = self.failsafe
-        new = fs.transition_count - transitions_before
-        if new <= 0:
-            return
-        for tr in list(fs.transitions)[-new:]:
-            self.link.send(encode_statustext(self.link.mav, announcement(tr.new, tr.cause.value)))
-            log.warning("failsafe: %s", tr)
-            if tr.new is Mode.HANDOVER:
-                self._hand_over()
 
     def _hand_over(self) -> None:
         lc = self.cfg.link
@@ -454,9 +449,11 @@ class Service:
         gate = self.tracker.gate
         return {
             "odometry accepted": gate.accepted_count,
+            "odometry new time bases": gate.new_time_bases,
             "odometry rejected": {r.value: n for r, n in gate.reject_counts.items() if n},
             "link dropped": {r.value: n for r, n in self.link.drop_counts.items() if n},
             "failsafe transitions": self.failsafe.transition_count,
+            "commands": {k: n for k, n in self.commands.counts.items() if n},
             "skipped periods": self.skipped_periods,
             "controller solver failures": self.controller.diagnostics.solver_failures,
             "controller relaxed solves": self.controller.diagnostics.relaxed_solves,
@@ -479,8 +476,8 @@ class Service:
             log.warning("stopping while armed (%s): handing over to the vehicle "
                         "(MAV_CMD_NAV_LAND); its command-loss failsafe lands it",
                         fs.mode.value)
-            self.link.send(encode_statustext(self.link.mav,
-                                             announcement(Mode.HANDOVER, "service stopping")))
+            self.commands.status_text(mavlink.MAV_SEVERITY_EMERGENCY,
+                                      announcement(Mode.HANDOVER, "service stopping"))
             self._hand_over()
         self.gc.leave_flight()
         print("flightctl serve: stopped", flush=True)
@@ -509,17 +506,27 @@ def build_service(cfg: ServiceConfig, *, arm: bool = False, lockstep: bool = Fal
     lc = cfg.link
     signing = None
     if cfg.signing.enabled:
-        signing = SigningConfig(Path(cfg.signing.key_path), Path(cfg.signing.timestamp_path),
-                                cfg.signing.link_id)
-    link = MavlinkLink(lc.device, system_id=lc.system_id, component_id=lc.component_id,
-                       peer_system_id=lc.vehicle_system_id,
-                       heartbeat_period_s=lc.heartbeat_period_s, signing=signing,
-                       tlog_path=lc.tlog_path or None,
-                       max_datagram_bytes=lc.max_datagram_bytes, clock=clock.now_s)
+        sc = cfg.signing
+        signing = SigningConfig(Path(sc.key_path), Path(sc.timestamp_path), sc.link_id,
+                                future_tolerance_s=sc.future_tolerance_s,
+                                new_stream_window_s=sc.new_stream_window_s)
+    try:
+        link = MavlinkLink(lc.device, system_id=lc.system_id, component_id=lc.component_id,
+                           peer_system_id=lc.vehicle_system_id,
+                           heartbeat_period_s=lc.heartbeat_period_s, signing=signing,
+                           tlog_path=lc.tlog_path or None,
+                           max_datagram_bytes=lc.max_datagram_bytes, clock=clock.now_s)
+    except KeyFileError as exc:
+        raise ConfigError(f"signing.key_path: {exc}") from None
+    except TimestampFileError as exc:
+        raise ConfigError(f"signing.timestamp_path: {exc}") from None
+    except OSError as exc:      # a taken port (PortInUse), an address we cannot bind, ...
+        raise ConfigError(f"link.device {lc.device}: {exc.strerror or exc}") from None
     vehicle = scenario.vehicle
     fc = cfg.failsafe
-    tracker = EstimateTracker(OdometryFilter(lc.vehicle_system_id, lc.quaternion_tolerance),
-                              fc.stale_after_s, clock.now_s, fc.freeze_repeats)
+    gate = OdometryFilter(lc.vehicle_system_id, lc.quaternion_tolerance,
+                          plausibility_from(cfg.estimate))
+    tracker = EstimateTracker(gate, fc.stale_after_s, clock.now_s, fc.freeze_repeats)
     degraded = DegradedMode(vehicle, cfg.period_s, fc.attitude_fresh_s, fc.height_fresh_s,
                             fc.velocity_young_s, lc.quaternion_tolerance)
     failsafe = Failsafe(cfg.failsafe, controller.N, vehicle.hover_input)
@@ -527,9 +534,14 @@ def build_service(cfg: ServiceConfig, *, arm: bool = False, lockstep: bool = Fal
                            ActuatorOutput(tuple(lc.rotor_order), lc.actuator_message,
                                           lc.vehicle_system_id, lc.vehicle_component_id))
     log_header = provenance({"service": cfg, "scenario": controller.scenario})
-    all_sinks = ([CycleLogSink(cfg.log_path, log_header)] if cfg.log_path else []) + list(sinks)
+    log_sink = (CycleLogSink(cfg.log_path, log_header, cfg.log_prediction,
+                             cfg.log_max_bytes, cfg.log_backups) if cfg.log_path else None)
+    all_sinks = ([log_sink] if log_sink else []) + list(sinks)
     parts = ServiceParts(controller=controller, link=link, tracker=tracker,
-                         failsafe=failsafe, output=output, clock=clock, sinks=all_sinks,
+                         failsafe=failsafe, output=output, clock=clock,
+                         commands=CommandHandler(link, lc.system_id, lc.component_id,
+                                                 lc.command_sources),
+                         sinks=all_sinks,
                          notifier=Notifier(), gc=rt.GcPolicy(cfg.realtime.gc_freeze),
                          initial_state=hover_state(scenario.start),
                          scenario_name=scenario.name, degraded=degraded)
