@@ -1,13 +1,13 @@
 """`flightctl faults`: the two-process SITL flown once per fault kind and fault time.
 
-Each run is `flightctl sitl --with-serve` on loopback (real time, or `--lockstep`: one plant
-step per command, so a loaded machine changes the wall time but not the flight) with one
-fault that lasts for the rest of the flight (`stop`, `freeze`, `attitude-stop`,
+Each run is `flightctl sitl --with-serve` on loopback (real time, or `--lockstep`: one
+plant step per command, so a loaded machine changes the wall time but not the flight)
+with one fault that lasts for the rest of the flight (`stop`, `freeze`, `attitude-stop`,
 `blackout`) or a SIGKILL of the service (`kill`), judged from the plant's true state
 (`sitl --json`). Runs go one at a time (two processes each); finished runs are kept in
-DIR/runs/ and not flown again, so the same command resumes. DIR/runs.csv has one row per run, DIR/summary.md/.csv one row
-per fault kind: landed / crashed / timeout / completed %, reaction median and max, touchdown
-speeds median and max, the largest tilt after the fault.
+DIR/runs/ and not flown again, so the same command resumes. DIR/runs.csv has one row per
+run, DIR/summary.md/.csv one row per fault kind: landed / crashed / timeout / completed %,
+reaction median and max, touchdown speeds median and max, the largest tilt after the fault.
 """
 
 from __future__ import annotations
