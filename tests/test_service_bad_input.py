@@ -60,8 +60,10 @@ def fly_with_injection(tmp_path, inject, serve_config=None, sitl_extra=()):
                "--log", str(serve_log)],
         env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     sitl = subprocess.Popen(
-        cli + ["sitl", "--scenario", "track-A", "--duration", str(FLIGHT_S), "--connect",
-               f"udpout:127.0.0.1:{port}", *sitl_extra],
+        # --command-timeout 1: the vehicle's 0.1 s command-loss failsafe is tested elsewhere
+        cli + ["sitl", "--scenario", "track-A", "--duration", str(FLIGHT_S),
+               "--command-timeout", "1.0", "--connect", f"udpout:127.0.0.1:{port}",
+               *sitl_extra],
         env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         wait_armed(serve_log)

@@ -43,6 +43,7 @@ def test_mavproxy_sees_both_heartbeats(tmp_path):
             env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True))
         sitl = subprocess.run(
             cli + ["sitl", "--scenario", "track-A", "--duration", "3",
+                   "--command-timeout", "1.0",
                    "--connect", f"udpout:127.0.0.1:{vehicle_port}"],
             env=env, capture_output=True, text=True, timeout=90)
         assert "service heartbeat seen: True" in sitl.stdout, sitl.stdout + sitl.stderr

@@ -12,6 +12,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 from test_service_bad_input import free_port, odometry_bytes, wait_armed
 
 from flightctl.model import hover_state
@@ -51,7 +52,10 @@ def test_strays_and_spoofs_do_not_take_over_a_flying_vehicle(tmp_path):
     serve_log, sitl_log = tmp_path / "serve.jsonl", tmp_path / "sitl.jsonl"
     service = serve(port, serve_log, "--arm", "--duration", str(flight_s))
     sitl = subprocess.Popen(
-        CLI + ["sitl", "--scenario", "track-A", "--duration", str(flight_s), "--connect",
+        # --command-timeout 1: the vehicle's own 0.1 s command-loss failsafe is tested in
+        # test_service_failsafe; here a loaded VM stalling the service must not take over
+        CLI + ["sitl", "--scenario", "track-A", "--duration", str(flight_s),
+               "--command-timeout", "1.0", "--connect",
                f"udpout:127.0.0.1:{port}", "--log", str(sitl_log)],
         env=ENV, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
@@ -102,12 +106,15 @@ def test_estimator_restart_heartbeat_status_and_status_texts(tmp_path):
     service = serve(port, serve_log, "--arm", "--duration", "2.0")
     x = hover_state([0.0, 0.0, 1.0])
     heard = []
+    drift = np.array([1e-4, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0])   # identical values in a
+    # row are a frozen estimator (FROZEN), which this test is not about
     try:
         with MavlinkLink(f"udpout:127.0.0.1:{port}", system_id=1, component_id=1) as vehicle:
             t_est, reset, step = 100.0, 0, 0.02
             end = time.monotonic() + 30
             restarted_at = None
             while service.poll() is None and time.monotonic() < end:
+                x = x + drift
                 vehicle.send(encode_odometry(vehicle.mav, t_est, x, reset_counter=reset))
                 vehicle.send_heartbeat_if_due(time.monotonic())
                 heard += vehicle.poll(64)
