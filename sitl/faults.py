@@ -188,8 +188,8 @@ def write_tables(out_dir: Path, rows: list[dict], summary: list[dict], header: s
              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for s in summary:
         lines.append(
-            f"| {s['fault']} | {s['runs']} | {_fmt(s['landed_pct'])} | {_fmt(s['crashed_pct'])}"
-            f" | {_fmt(s['timeout_pct'])} | {_fmt(s['completed_pct'])} | "
+            f"| {s['fault']} | {s['runs']} | {s['landed_pct']:.0f} | {s['crashed_pct']:.0f}"
+            f" | {s['timeout_pct']:.0f} | {s['completed_pct']:.0f} | "
             f"{_fmt(s['reaction_median_ms'])} / {_fmt(s['reaction_max_ms'])} | "
             f"{_fmt(s['vertical_median_m_s'])} / {_fmt(s['vertical_max_m_s'])} | "
             f"{_fmt(s['horizontal_median_m_s'])} / {_fmt(s['horizontal_max_m_s'])} | "
