@@ -361,7 +361,7 @@ class SimulatedVehicle:
                    else ARMING_COMMAND_TIMEOUT_S)
         if (self.mode is VehicleMode.OFFBOARD and self.armed and ft is not None
                 and self._last_command_t is not None
-                and ft - self._last_command_t > timeout + 1e-9):
+                and ft - self._last_command_t >= timeout - 1e-9):
             self._set_mode(VehicleMode.FAILSAFE, "command loss")
 
     # -- receiving -----------------------------------------------------------------------
