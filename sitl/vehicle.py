@@ -472,9 +472,14 @@ class SimulatedVehicle:
                 float(x[5]) + float(self.rng.normal()) * s.climb_noise_m_s)
 
     # -- plant ----------------------------------------------------------------------------
-    def _step_plant(self) -> None:
-        """One plant step: moves only once armed (held on the stand before)."""
-        self._check_command_timeout()
+    def _step_plant(self, check_command_timeout: bool = True) -> None:
+        """One plant step: moves only once armed (held on the stand before).
+
+        Catch-up steps (real time, after this process was descheduled) do not check the
+        command timeout: the commands that came meanwhile are still unread in the socket,
+        so the stall of the simulator itself would look like a command loss."""
+        if check_command_timeout:
+            self._check_command_timeout()
         ft = self.flight_t()
         q, omega = self.imu()
         if ft is not None:
@@ -668,7 +673,7 @@ class SimulatedVehicle:
             # plant time follows the wall clock: after a stall, integrate the missed steps
             # (holding the command) and send only the newest state
             while deadline + self.step_s <= time.monotonic() and not self._done(duration_s):
-                self._step_plant()
+                self._step_plant(check_command_timeout=False)
                 self.summary.catch_up_steps += 1
                 deadline += self.step_s
             delay = deadline - time.monotonic()
