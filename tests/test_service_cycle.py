@@ -459,3 +459,36 @@ def test_an_implausible_estimate_reaches_nothing(scenario, shared_controller):
     odometry(link, scenario, 1.04)
     rec = run(service, clock, 2, 2 * PERIOD_S)
     assert rec.estimate == "valid" and rec.mode == "nominal" and rec.qp_status == "solved"
+
+
+def test_qp_failures_hand_the_same_cycle_to_the_regulator(scenario, shared_controller):
+    from flightctl.qp import SolveStatus
+
+    class FailingQP:                       # a real controller whose QP "fails" from call 2
+        def __init__(self, inner):
+            self._inner, self.calls = inner, 0
+
+        def feedback(self, x, t):
+            self.calls += 1
+            return self._inner.feedback(x, t)
+
+        @property
+        def last_status(self):
+            return self._inner.last_status if self.calls < 2 else SolveStatus.MAX_ITER
+
+        def __getattr__(self, name):
+            return getattr(self._inner, name)
+
+    service, link, clock = make_service(scenario, FailingQP(shared_controller))
+    t, k, recs = 0.0, 0, []
+    for _ in range(service.controller.N + 2):
+        odometry(link, scenario, 1.0 + t)
+        autopilot(link, t)
+        recs.append(run(service, clock, k, t))
+        t, k = t + PERIOD_S, k + 1
+    to_level = next(tr for tr in service.failsafe.transitions if tr.new is Mode.LEVEL)
+    assert to_level.cause is Cause.QP_FALLBACK_EXHAUSTED
+    first_level = next(r for r in recs if r.mode == "level")
+    # the cycle whose QP failed the N-th time already sends the regulator's command
+    assert first_level.qp_status == "max_iter_reached"
+    assert all(w > 0 for w in first_level.command_rad_s)

@@ -254,6 +254,11 @@ class Failsafe:
             return Decision(False)
         return Decision(False, climb_ref_m_s=self._climb_ref())
 
+    def hand_over(self, now_s: float) -> None:
+        """No fresh attitude for the regulator: the autopilot's failsafe takes over."""
+        if self.mode.regulated:
+            self._enter(Mode.HANDOVER, now_s, Cause.NO_ATTITUDE)
+
     def _climb_ref(self) -> float:
         return 0.0 if self.mode is Mode.LEVEL else -self.cfg.descent_m_s
 

@@ -309,6 +309,7 @@ class Service:
             status = ctrl.last_status
             ran = True
             fs.after_feedback(tick_s, status.ok)
+        climb_ref = self._entered_regulation(tick_s, climb_ref, attitude_ok)
         u_reg = self._regulate(tick_s, climb_ref, est_ok, was_regulated)
         out = fs.command(u_ctrl, u_reg)
         msg = None
@@ -318,9 +319,7 @@ class Service:
         except NonFiniteCommand as exc:
             log.error("command rejected (%s): failsafe", exc)
             fs.command_rejected(tick_s)
-            if not attitude_ok:
-                fs.begin_cycle(tick_s, estimate, False, False)     # -> HANDOVER
-            climb_ref = 0.0 if fs.mode.regulated else None
+            climb_ref = self._entered_regulation(tick_s, None, attitude_ok)
             out = fs.command(None, self._regulate(tick_s, climb_ref, est_ok, False))
             msg = None if out is None else self.output.encode(self.link.mav, *out, tick_s)
         self._announce_transitions()
@@ -373,6 +372,17 @@ class Service:
             sink.cycle(rec, x_now, u_model, ctrl)
         self._watchdog(rec.overrun)
         return rec
+
+    def _entered_regulation(self, tick_s: float, climb_ref, attitude_ok: bool):
+        """LEVEL entered after the decision (the QP failed N times, a non-finite command):
+        the regulator flies this very cycle, or, without a fresh attitude, hand over."""
+        fs = self.failsafe
+        if not fs.mode.regulated or climb_ref is not None:
+            return climb_ref
+        if attitude_ok:
+            return 0.0
+        fs.hand_over(tick_s)
+        return None
 
     def _regulate(self, tick_s: float, climb_ref, est_ok: bool, was_regulated: bool):
         """The level-and-descend command of this cycle (None when it does not fly)."""
