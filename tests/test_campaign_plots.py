@@ -70,3 +70,18 @@ def test_every_figure_is_written_and_kept_without_series(campaign):
     assert [p.name for p in again] == ["success_rates.png"]
     assert {p.name: p.read_bytes() for p in copy.glob("fig*.png")} == before
     assert len(lines) == 3 and all("not redrawn" in ln for ln in lines)
+
+
+def test_summary_csv_says_where_it_came_from(campaign):
+    import csv
+
+    import flightctl
+
+    _, out = campaign
+    with open(out / "summary.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert rows and all(r["flightctl_version"] == flightctl.__version__ for r in rows)
+    assert all("numpy " in r["dependencies"] and "rerun-sdk " in r["dependencies"]
+               for r in rows)
+    ident = CampaignStore(out).load_identity()
+    assert all(r["settings_sha256"] == ident["scenario_sha256"] for r in rows)

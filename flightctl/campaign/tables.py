@@ -125,6 +125,18 @@ def _header(store: CampaignStore, ident: dict, rows) -> list[str]:
     return lines + [""]
 
 
+def provenance_columns(store: CampaignStore, ident: dict) -> dict:
+    """Columns that say where a summary row came from: the version and commit of the last
+    session that flew runs, its library versions, and the fingerprint of the fully resolved
+    settings (stored in full in campaign.json)."""
+    sessions = [s for s in store.sessions() if s.get("runs_executed")] or store.sessions()
+    last = sessions[-1] if sessions else {}
+    deps = last.get("dependencies") or {}
+    return {"flightctl_version": last.get("version", ""), "commit": last.get("commit", ""),
+            "dependencies": "; ".join(f"{k} {v}" for k, v in deps.items()),
+            "settings_sha256": ident.get("scenario_sha256", "")}
+
+
 def write_summary(out: str | Path) -> dict:
     """Write DIR/summary.md and DIR/summary.csv from DIR/runs.csv; return the records."""
     store = CampaignStore(out)
@@ -154,7 +166,8 @@ def write_summary(out: str | Path) -> dict:
     if plots:
         lines += ["## Plots", ""] + [f"![{p}]({p})" for p in plots] + [""]
     (Path(out) / "summary.md").write_text("\n".join(lines))
-    write_csv(Path(out) / "summary.csv", records)
+    where = provenance_columns(store, ident)
+    write_csv(Path(out) / "summary.csv", [{**r, **where} for r in records])
     return {"records": records, "markdown": "\n".join(lines)}
 
 
@@ -169,8 +182,9 @@ def write_combined_aperture(dirs, out: str | Path) -> list[dict]:
         ident = store.load_identity()
         settings = settings_of(ident)
         head, body, records = aperture_table(store.rows(), settings)
+        where = provenance_columns(store, ident)
         all_body += body
-        all_records += records
+        all_records += [{**r, **where} for r in records]
         per_setting.append((settings, records))
         last = (store.sessions() or [{}])[-1]
         sources.append(f"- `{Path(d).name}`: `{last.get('command', '?')}` "
@@ -195,8 +209,9 @@ def write_combined_tracking(dirs, out: str | Path) -> list[dict]:
         store = CampaignStore(d)
         ident = store.load_identity()
         head, b, r = tracking_table(store.rows(), ident["scenario"])
+        where = provenance_columns(store, ident)
         body += b
-        records += r
+        records += [{**x, **where} for x in r]
         last = (store.sessions() or [{}])[-1]
         sources.append(f"- `{Path(d).name}`: `{last.get('command', '?')}` "
                        f"(commit {last.get('commit', '?')[:12]})")
