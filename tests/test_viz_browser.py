@@ -41,14 +41,15 @@ async function report(path, body) { await fetch(path, {method: "POST", body: bod
     const handle = new wasm_bindgen.WebHandle({url: [location.origin + "/rec.rrd"],
       hideWelcomeScreen: true, enableHistory: false, persist: false, notebook: false});
     await handle.start(document.getElementById("c"));
-    for (let i = 0; i < 90; i++) {
+    let size = -1;                  // ingested in the background: post each new state
+    for (let i = 0; i < 200; i++) {
       await new Promise(r => setTimeout(r, 1000));
       try {
         const bytes = handle.save_recording();
-        if (bytes.length > 10000) { await report("/saved", bytes); return; }
+        if (bytes.length !== size) { size = bytes.length; await report("/saved", bytes); }
       } catch (e) { last = String(e); }
     }
-    await report("/error", "no recording after 90 s: " + last);
+    await report("/error", "still loading after 200 s: " + last);
   } catch (e) { await report("/error", String(e)); }
 })();
 </script></body></html>"""
@@ -80,7 +81,9 @@ def test_web_viewer_loads_a_recording_with_its_tubes(tmp_path):
              "/re_viewer_bg.wasm": (assets["re_viewer_bg.wasm"], "application/wasm"),
              "/rec.rrd": (rrd.read_bytes(), "application/octet-stream")}
     posted: dict[str, bytes] = {}
-    done = threading.Event()
+    lock = threading.Lock()
+    fresh = threading.Event()
+    required = ("/world/tube", "/world/prediction", "/world/drone", "/plots/tube_radius")
 
     class Handler(BaseHTTPRequestHandler):
         def do_GET(self):  # noqa: N802
@@ -92,11 +95,13 @@ def test_web_viewer_loads_a_recording_with_its_tubes(tmp_path):
             self.wfile.write(body)
 
         def do_POST(self):  # noqa: N802
-            posted[self.path] = self.rfile.read(int(self.headers["Content-Length"]))
+            body = self.rfile.read(int(self.headers["Content-Length"]))
+            with lock:
+                posted[self.path] = body
             self.send_response(200)
             self.send_header("Content-Length", "0")
             self.end_headers()
-            done.set()
+            fresh.set()
 
         def log_message(self, *args):
             pass
@@ -111,10 +116,23 @@ def test_web_viewer_loads_a_recording_with_its_tubes(tmp_path):
          "--disable-quic", f"--user-data-dir={profile}",
          f"http://127.0.0.1:{server.server_address[1]}/test.html"],
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    paths: set[str] = set()
     try:
-        deadline = time.monotonic() + 180
-        while not done.is_set() and time.monotonic() < deadline and chrome.poll() is None:
-            done.wait(1.0)
+        deadline = time.monotonic() + 240
+        while time.monotonic() < deadline and chrome.poll() is None:
+            if not fresh.wait(1.0):
+                continue
+            fresh.clear()
+            with lock:
+                error, saved = posted.get("/error"), posted.get("/saved")
+            if error is not None:
+                break
+            if saved:
+                held = tmp_path / "held_by_viewer.rrd"
+                held.write_bytes(saved)
+                paths = {str(c.entity_path) for c in RrdReader(str(held)).stream()}
+                if all(p in paths for p in required):
+                    break
     finally:
         chrome.terminate()
         try:
@@ -124,8 +142,5 @@ def test_web_viewer_loads_a_recording_with_its_tubes(tmp_path):
         server.shutdown()
     assert "/error" not in posted, posted["/error"].decode(errors="replace")
     assert "/saved" in posted, "the page never reported (Chromium ended or timed out)"
-    held = tmp_path / "held_by_viewer.rrd"
-    held.write_bytes(posted["/saved"])
-    paths = {str(c.entity_path) for c in RrdReader(str(held)).stream()}
-    for path in ("/world/tube", "/world/prediction", "/world/drone", "/plots/tube_radius"):
+    for path in required:
         assert path in paths, sorted(paths)

@@ -18,10 +18,12 @@ shares the GIL with the loop).
 from __future__ import annotations
 
 import argparse
-import json
 import time
 
 import numpy as np
+
+from flightctl.cli_common import add_json_option, human_stream, write_json
+from flightctl.provenance import provenance
 
 
 def _stats(a) -> dict:
@@ -93,14 +95,14 @@ def run(scenario_name: str, kind: str, horizon: int, rate_hz: float | None,
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m flightctl.viz.bench", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--scenario", default="track-A")
-    ap.add_argument("--controller", default="st-mpc")
-    ap.add_argument("--horizon", type=int, default=25)
+    ap.add_argument("--scenario", default="track-A", help="scenario (default track-A)")
+    ap.add_argument("--controller", default="st-mpc", help="controller kind (default st-mpc)")
+    ap.add_argument("--horizon", type=int, default=25, help="OCP horizon N (default 25)")
     ap.add_argument("--rate", type=float, default=50.0, help="paced run, Hz")
-    ap.add_argument("--queue", type=int, default=64)
+    ap.add_argument("--queue", type=int, default=64, help="logging queue size, frames")
     ap.add_argument("--every", type=int, default=1, help="log every k-th cycle")
-    ap.add_argument("--out", default="/tmp/flightctl-viz-bench.rrd")
-    ap.add_argument("--json", metavar="OUT")
+    ap.add_argument("--out", default="/tmp/flightctl-viz-bench.rrd", help="recording file")
+    add_json_option(ap, "the timing report (with its provenance)")
     args = ap.parse_args(argv)
     report = {}
     hz = f"{args.rate:g} Hz"
@@ -124,10 +126,10 @@ def main(argv=None) -> int:
         if out:
             line += (f"; logged {r['logged']}, dropped {r['dropped']}; logging thread "
                      f"ms/frame median {r['thread_write_ms']['median']:.3f}")
-        print(line, flush=True)
+        print(line, flush=True, file=human_stream(args))
     if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(report, fh, indent=1)
+        report["provenance"] = provenance(vars(args))
+        write_json(args.json, report, indent=1)
     return 0
 
 
