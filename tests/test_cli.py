@@ -127,3 +127,31 @@ def test_ctrl_c_ends_a_command_with_one_line_and_130(tmp_path):
             proc.kill()
     assert proc.returncode == 130
     assert err.strip().splitlines() == ["flightctl bench: interrupted"], err
+
+
+@pytest.mark.slow
+def test_ctrl_c_on_a_campaign_one_line_no_worker_tracebacks(tmp_path):
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    out = tmp_path / "camp"
+    proc = subprocess.Popen([sys.executable, "-m", "flightctl.cli", "campaign", "--scenario",
+                             "aperture", "--controllers", "mpc", "--grid", "3x3x1x3",
+                             "--workers", "1", "--out", str(out), "--progress-interval", "0"],
+                            cwd=tmp_path, env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 120
+        runs = out / "runs.csv"
+        while time.monotonic() < deadline and proc.poll() is None:
+            if runs.exists() and runs.read_text().count("\n") >= 3:
+                break
+            time.sleep(0.05)
+        assert proc.poll() is None, "the campaign ended before it was interrupted"
+        os.killpg(proc.pid, signal.SIGINT)        # the CLI and its pool worker, as Ctrl-C
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130
+    lines = [ln for ln in err.splitlines() if not ln.startswith("campaign: ")]  # progress
+    assert lines == ["flightctl campaign: interrupted; finished runs are kept, re-run the "
+                     "command to resume"], err
