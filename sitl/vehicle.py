@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from flightctl import load_scenario
+from flightctl.cli_common import INTERRUPTED_EXIT
 from flightctl.config import ConfigError
 from flightctl.model import hover_state
 from flightctl.rotors import RotorUnits
@@ -130,6 +131,7 @@ class SimulatedVehicle:
         self._queue: deque = deque()
         self._log = open(log_path, "w") if log_path else None
         self._running = True
+        self.interrupted = False   # stopped by SIGINT (Ctrl-C): the command exits 130
         self._fault_state: dict[str, bool] = {}
         self._samples_t: list[float] = []
         self._samples_r: list[np.ndarray] = []
@@ -139,8 +141,9 @@ class SimulatedVehicle:
     def flight_t(self) -> float | None:
         return None if self.arm_t_est_s is None else self.t_est_s - self.arm_t_est_s
 
-    def stop(self) -> None:
+    def stop(self, interrupted: bool = False) -> None:
         self._running = False
+        self.interrupted |= interrupted
 
     # -- receiving -----------------------------------------------------------------------
     def _receive(self, on_command=None) -> int:
@@ -348,7 +351,7 @@ class SimulatedVehicle:
 
 def install_signal_handlers(vehicle: SimulatedVehicle) -> None:
     signal.signal(signal.SIGTERM, lambda *_: vehicle.stop())
-    signal.signal(signal.SIGINT, lambda *_: vehicle.stop())
+    signal.signal(signal.SIGINT, lambda *_: vehicle.stop(interrupted=True))
 
 
 def format_summary(s: VehicleSummary) -> str:
@@ -415,4 +418,6 @@ def main_from_args(args) -> int:
                 serve.terminate()
                 serve.wait(timeout=10)
     print(format_summary(summary), flush=True)
+    if vehicle.interrupted:
+        return INTERRUPTED_EXIT
     return 0 if summary.event is None else 1

@@ -6,6 +6,7 @@ import argparse
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -155,3 +156,32 @@ def test_ctrl_c_on_a_campaign_one_line_no_worker_tracebacks(tmp_path):
     lines = [ln for ln in err.splitlines() if not ln.startswith("campaign: ")]  # progress
     assert lines == ["flightctl campaign: interrupted; finished runs are kept, re-run the "
                      "command to resume"], err
+
+
+@pytest.mark.slow
+def test_ctrl_c_on_serve_and_sitl_stops_them_cleanly_with_130(tmp_path):
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    proc = subprocess.Popen([sys.executable, "-m", "flightctl.cli", "sitl", "--scenario",
+                             "track-A", "--with-serve", "--duration", "60", "--connect",
+                             f"udpout:127.0.0.1:{port}"], cwd=tmp_path, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            start_new_session=True)
+    try:
+        deadline = time.monotonic() + 120
+        seen = ""
+        while time.monotonic() < deadline and "READY" not in seen:
+            line = proc.stdout.readline()
+            assert line or proc.poll() is None, seen
+            seen += line
+        time.sleep(1.0)
+        os.killpg(proc.pid, signal.SIGINT)        # Ctrl-C reaches sitl and its serve
+        out, _ = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, seen + out
+    assert "flightctl serve: stopped" in out and "flightctl sitl: flew" in out
+    assert "Traceback" not in out

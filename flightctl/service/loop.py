@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from flightctl import load_scenario, make_controller
+from flightctl.cli_common import INTERRUPTED_EXIT
 from flightctl.config import ConfigError
 from flightctl.controllers import Controller
 from flightctl.model import hover_state
@@ -112,6 +113,7 @@ class Service:
         self._arm_requested = arm
         self._disarm_requested = False
         self._running = True
+        self.interrupted = False   # stopped by SIGINT (Ctrl-C): the command exits 130
         self._print_stats = False
         self._arm_tick_s = 0.0
         self._watchdog_last = -math.inf
@@ -136,11 +138,12 @@ class Service:
 
     def install_signal_handlers(self) -> None:
         signal.signal(signal.SIGTERM, lambda *_: self.stop())
-        signal.signal(signal.SIGINT, lambda *_: self.stop())
+        signal.signal(signal.SIGINT, lambda *_: self.stop(interrupted=True))
         signal.signal(signal.SIGUSR1, lambda *_: setattr(self, "_print_stats", True))
 
-    def stop(self) -> None:
+    def stop(self, interrupted: bool = False) -> None:
         self._running = False
+        self.interrupted |= interrupted
 
     # -- receiving ----------------------------------------------------------------------
     def _handle(self, msgs, read_s: float, read_perf_s: float) -> bool:
@@ -428,7 +431,8 @@ def serve(cfg: ServiceConfig, *, arm: bool = False, lockstep: bool = False,
     service = build_service(cfg, arm=arm, lockstep=lockstep, duration_s=duration_s,
                             scenario=scenario, sinks=sinks)
     service.install_signal_handlers()
-    return service.run()
+    rc = service.run()
+    return INTERRUPTED_EXIT if service.interrupted else rc
 
 
 __all__ = ["Mode", "Service", "ServiceParts", "build_service", "serve"]
