@@ -121,8 +121,9 @@ class ServiceConfig:
     rate_hz: float = spec(1.0, 1000.0, "Hz", "control loop rate", default=50.0)
     log_path: str = spec(doc="per-cycle JSON lines; empty for none", default="")
     log_prediction: bool = spec(doc="with log_path: also log the state, command, prediction "
-                                "and tubes of each cycle (about 12 kB a cycle at N = 25), "
-                                "so that `flightctl replay` draws them", default=False)
+                                "and tubes of each cycle (about 17 kB and 0.7 ms of JSON a "
+                                "cycle at N = 25), so that `flightctl replay` draws them",
+                                default=False)
     log_max_bytes: int = spec(0, 2**40, "bytes", "rotate the cycle log at this size; 0 "
                               "never", default=50_000_000)
     log_backups: int = spec(0, 100, "files", "rotated cycle logs kept (log_path.1 ..)",
