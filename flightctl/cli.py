@@ -226,8 +226,9 @@ def _cmd_sitl(args) -> int:
 
 
 def _add_campaign(sub) -> None:
-    p = sub.add_parser("campaign", help="Monte Carlo campaign over the parameter grid "
-                                         "(Tables V and VI), resumable")
+    p = sub.add_parser("campaign", help="resumable Monte Carlo campaign (Tables V, VI)",
+                       description="Monte Carlo campaign over the parameter grid (Tables V "
+                                   "and VI), resumable: a re-run flies only what is missing")
     p.add_argument("--scenario", help="built-in name or scenario YAML path")
     p.add_argument("--controllers", default="mpc,st-mpc,zoro",
                    help="comma-separated controller kinds (default mpc,st-mpc,zoro)")

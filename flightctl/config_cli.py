@@ -12,8 +12,9 @@ KINDS = {"vehicles": "vehicle", "controllers": "controller", "scenarios": "scena
 
 
 def add_config(sub) -> None:
-    p = sub.add_parser("config", help="list, show or copy the built-in vehicles, "
-                                      "controllers, scenarios and service configs")
+    p = sub.add_parser("config", help="list, show or copy the built-in configuration",
+                       description="list, show or copy the built-in vehicles, controllers, "
+                                   "scenarios and service configs")
     verbs = p.add_subparsers(dest="verb", required=True, metavar="VERB",
                              help="list, show NAME or copy NAME DIR")
     verbs.add_parser("list", help="every built-in file, by kind, with its path")

@@ -59,6 +59,7 @@ def test_top_level_help_lists_every_subcommand_with_a_line():
     assert set(helped) == set(sub.choices)
     for name, line in helped.items():
         assert line, name
+        assert len(line) <= 54, (name, "help wraps in an 80-column `flightctl --help`")
         assert name in text
 
 
