@@ -186,3 +186,13 @@ def test_ctrl_c_on_serve_and_sitl_stops_them_cleanly_with_130(tmp_path):
     assert proc.returncode == 130, seen + out
     assert "flightctl serve: stopped" in out and "flightctl sitl: flew" in out
     assert "Traceback" not in out
+
+
+def test_bench_json_dash_carries_provenance(capsys):
+    assert main(["bench", "--timer-probe", "200", "--probe-s", "0.2", "--json", "-"]) == 0
+    out, err = capsys.readouterr()
+    record = json.loads(out)
+    assert set(record["timer_probe"]) == {"sleep", "spin"}
+    assert record["provenance"]["settings"] == {"probe_s": 0.2}
+    assert record["provenance"]["dependencies"]["numpy"]
+    assert "loop at 200 Hz" in err
