@@ -59,6 +59,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from flightctl import load_scenario
+from flightctl.cli_common import INTERRUPTED_EXIT
 from flightctl.config import ConfigError
 from flightctl.model import hover_state
 from flightctl.rotors import RotorUnits
@@ -294,6 +295,7 @@ class SimulatedVehicle:
         self._queue: deque = deque()
         self._log = open(log_path, "w") if log_path else None
         self._running = True
+        self.interrupted = False   # stopped by SIGINT (Ctrl-C): the command exits 130
         self._fault_state: dict[str, bool] = {}
         self._active: set[FaultKind] = set()
         self._frozen_x: np.ndarray | None = None
@@ -317,8 +319,9 @@ class SimulatedVehicle:
     def flight_t(self) -> float | None:
         return None if self.arm_t_est_s is None else self.t_est_s - self.arm_t_est_s
 
-    def stop(self) -> None:
+    def stop(self, interrupted: bool = False) -> None:
         self._running = False
+        self.interrupted |= interrupted
 
     # -- modes ---------------------------------------------------------------------------
     def _set_mode(self, mode: VehicleMode, why: str) -> None:
@@ -738,7 +741,7 @@ class SimulatedVehicle:
 
 def install_signal_handlers(vehicle: SimulatedVehicle) -> None:
     signal.signal(signal.SIGTERM, lambda *_: vehicle.stop())
-    signal.signal(signal.SIGINT, lambda *_: vehicle.stop())
+    signal.signal(signal.SIGINT, lambda *_: vehicle.stop(interrupted=True))
 
 
 def format_summary(s: VehicleSummary) -> str:
@@ -833,6 +836,8 @@ def main_from_args(args) -> int:
     if getattr(args, "json", None):
         with open(args.json, "w") as fh:
             json.dump(vehicle.outcome_record(), fh, indent=1)
+    if vehicle.interrupted:
+        return INTERRUPTED_EXIT
     if summary.outcome is None:
         return 0 if summary.event is None else 1
     return 0 if summary.outcome in (Outcome.COMPLETED.value, Outcome.LANDED.value) else 1

@@ -37,6 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from flightctl import load_scenario, make_controller
+from flightctl.cli_common import INTERRUPTED_EXIT
 from flightctl.config import ConfigError
 from flightctl.controllers import Controller
 from flightctl.model import hover_state
@@ -128,6 +129,7 @@ class Service:
         self._lockstep_step_t = -math.inf
         self._lockstep_unstamped = False
         self._running = True
+        self.interrupted = False   # stopped by SIGINT (Ctrl-C): the command exits 130
         self._print_stats = False
         self._arm_tick_s = 0.0
         self._watchdog_last = -math.inf
@@ -152,12 +154,14 @@ class Service:
 
     def install_signal_handlers(self) -> None:
         signal.signal(signal.SIGTERM, lambda *_: self.stop())
-        signal.signal(signal.SIGINT, lambda *_: self.stop())
+        signal.signal(signal.SIGINT, lambda *_: self.stop(interrupted=True))
         signal.signal(signal.SIGUSR1, lambda *_: setattr(self, "_print_stats", True))
 
-    def stop(self) -> None:
+    def stop(self, interrupted: bool = False) -> None:
         """SIGTERM/SIGINT: while armed and commanding, level and land first (the loop
-        ends once DISARMED or handed over); a second signal, or disarmed: stop now."""
+        ends once DISARMED or handed over); a second signal, or disarmed: stop now.
+        `interrupted` (SIGINT, Ctrl-C): the command exits 130."""
+        self.interrupted |= interrupted
         fs = self.failsafe
         if fs.armed and fs.commanding and not self._stop_requested and not fs.stopping:
             self._stop_requested = True
@@ -554,7 +558,8 @@ def serve(cfg: ServiceConfig, *, arm: bool = False, lockstep: bool = False,
     service = build_service(cfg, arm=arm, lockstep=lockstep, duration_s=duration_s,
                             scenario=scenario, sinks=sinks)
     service.install_signal_handlers()
-    return service.run()
+    rc = service.run()
+    return INTERRUPTED_EXIT if service.interrupted else rc
 
 
 __all__ = ["Mode", "Service", "ServiceParts", "build_service", "serve"]
