@@ -43,6 +43,7 @@ realtime:
   gc_freeze: true
   overrun_fraction: 1.2
   watchdog_ping_s: 0.5
+  feedback_budget_fraction: 0.6   # QP iterations bounded to end within 0.6 x period
 signing:
   enabled: false
   key_path: ""

@@ -5,22 +5,29 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import sys
 
+from flightctl import inputs
 from flightctl.config import ConfigError
 from flightctl.controllers import CONTROLLER_KINDS
 from flightctl.viz.cli import add_replay, add_rerun_option
+
+FINITE = inputs.number()
+NON_NEGATIVE = inputs.number(0.0)
+POSITIVE = inputs.number(0.0, lo_open=True)
+HORIZON = inputs.number(2, 200, integer=True)
 
 
 def _add_sim(sub) -> None:
     p = sub.add_parser("sim", help="fly one in-process SITL run and print a summary")
     p.add_argument("--scenario", required=True, help="built-in name or scenario YAML path")
     p.add_argument("--controller", default="st-mpc", choices=CONTROLLER_KINDS)
-    p.add_argument("--dp", nargs=4, type=float, metavar=("GX", "GY", "GZ", "MP"),
+    p.add_argument("--dp", nargs=4, type=FINITE, metavar=("GX", "GY", "GZ", "MP"),
                    help="plant parameter perturbation: CoM offset m, m, m; payload kg")
-    p.add_argument("--dp-at", type=float, default=0.0, metavar="SECONDS",
+    p.add_argument("--dp-at", type=NON_NEGATIVE, default=0.0, metavar="SECONDS",
                    help="apply --dp from this flight time on (default 0)")
-    p.add_argument("--horizon", type=int, help="override the OCP horizon N")
+    p.add_argument("--horizon", type=HORIZON, help="override the OCP horizon N")
     p.add_argument("--json", metavar="OUT", help="write the run record as JSON")
     p.add_argument("--log-tubes", action="store_true",
                    help="with --json: add rho_u and u_pred (K, N, 4) per cycle")
@@ -32,18 +39,23 @@ def _add_bench(sub) -> None:
     p = sub.add_parser("bench", help="time the controller phases on a nominal flight")
     p.add_argument("--scenario", default="aperture")
     p.add_argument("--controllers", default=",".join(CONTROLLER_KINDS))
-    p.add_argument("--horizon", type=int, default=25)
-    p.add_argument("--repeat", type=int, default=3, help="flights per controller")
+    p.add_argument("--horizon", type=HORIZON, default=25)
+    p.add_argument("--repeat", type=inputs.number(1, integer=True), default=3,
+                   help="flights per controller")
     p.add_argument("--json", metavar="OUT")
-    p.add_argument("--timer-probe", type=float, metavar="RATE_HZ",
+    p.add_argument("--timer-probe", type=inputs.number(0.0, 100_000.0, lo_open=True),
+                   metavar="RATE_HZ",
                    help="instead: measure how late this machine wakes a RATE_HZ loop with "
                         "no work (sleeping and busy-waiting), for --probe-s seconds")
-    p.add_argument("--probe-s", type=float, default=60.0)
+    p.add_argument("--probe-s", type=POSITIVE, default=60.0)
+    p.add_argument("--service-overhead", type=POSITIVE, metavar="S",
+                   help="instead: fly serve + sitl on loopback for S s and report the "
+                        "service's cycle work beyond the controller's, with the timer probe")
     p.set_defaults(func=_cmd_bench)
 
 
 def _overrides(args) -> dict:
-    return {"horizon": args.horizon} if getattr(args, "horizon", None) else {}
+    return {"horizon": args.horizon} if getattr(args, "horizon", None) is not None else {}
 
 
 def _cmd_sim(args) -> int:
@@ -52,7 +64,9 @@ def _cmd_sim(args) -> int:
     from flightctl.viz.cli import report as report_rerun
     from sitl.closed_loop import fly
 
+    inputs.output_file(args.json, "--json")
     scenario = load_scenario(args.scenario)
+    inputs.parameter_deviation(args.dp, scenario.vehicle)
     controller = make_controller(args.controller, scenario, **_overrides(args))
     viz = make_logger(args, scenario, queue_size=int(scenario.duration_s
                                                      / controller.period_s) + 2,
@@ -87,7 +101,17 @@ def _cmd_sim(args) -> int:
 def _cmd_bench(args) -> int:
     from flightctl.bench import format_table, run_benchmark
 
-    if args.timer_probe:
+    inputs.output_file(args.json, "--json")
+    if args.service_overhead is not None:
+        from flightctl.service.bench import format_overhead, service_overhead
+
+        result = service_overhead(args.service_overhead)
+        print(format_overhead(result))
+        if args.json:
+            with open(args.json, "w") as fh:
+                json.dump(result, fh, indent=1)
+        return 0
+    if args.timer_probe is not None:
         from flightctl.bench import timer_probe
 
         probe = timer_probe(args.timer_probe, args.probe_s)
@@ -119,7 +143,7 @@ def _add_serve(sub) -> None:
                         "MAV_CMD_COMPONENT_ARM_DISARM")
     p.add_argument("--lockstep", action="store_true",
                    help="cycle on each estimate with virtual time (tests, with sitl --lockstep)")
-    p.add_argument("--duration", type=float, metavar="S", help="stop S s after arming")
+    p.add_argument("--duration", type=POSITIVE, metavar="S", help="stop S s after arming")
     for name, kind, hlp in (("scenario", str, "override `scenario`"),
                             ("controller", str, "override `controller`"),
                             ("horizon", int, "override `horizon`"),
@@ -143,6 +167,8 @@ def _cmd_serve(args) -> int:
         "scenario": args.scenario, "controller": args.controller, "horizon": args.horizon,
         "rate_hz": args.rate, "log_path": args.log, "link.device": args.device,
         "link.tlog_path": args.tlog})
+    inputs.output_file(cfg.log_path, f"{args.config}: log_path")
+    inputs.output_file(cfg.link.tlog_path, f"{args.config}: link.tlog_path")
     scenario = load_scenario(cfg.scenario)
     viz = make_logger(args, scenario, name="flightctl-serve")
     return serve(cfg, arm=args.arm, lockstep=args.lockstep, duration_s=args.duration,
@@ -152,25 +178,27 @@ def _cmd_serve(args) -> int:
 def _add_sitl(sub) -> None:
     p = sub.add_parser("sitl", help="the simulated vehicle behind MAVLink (UDP)")
     p.add_argument("--scenario", default="track-A")
-    p.add_argument("--dp", nargs=4, type=float, metavar=("GX", "GY", "GZ", "MP"),
+    p.add_argument("--dp", nargs=4, type=FINITE, metavar=("GX", "GY", "GZ", "MP"),
                    help="true parameter perturbation: CoM offset m, m, m; payload kg")
-    p.add_argument("--dp-at", type=float, default=0.0, metavar="S")
+    p.add_argument("--dp-at", type=NON_NEGATIVE, default=0.0, metavar="S")
     p.add_argument("--connect", default="udpout:127.0.0.1:14540",
                    help="link to the service (default udpout:127.0.0.1:14540)")
-    p.add_argument("--rate", type=float, default=200.0, help="odometry rate, Hz (real time)")
-    p.add_argument("--control-rate", type=float, default=50.0,
+    p.add_argument("--rate", type=inputs.number(0.0, 10_000.0, lo_open=True), default=200.0,
+                   help="odometry rate, Hz (real time)")
+    p.add_argument("--control-rate", type=inputs.number(0.0, 1000.0, lo_open=True),
+                   default=50.0,
                    help="lockstep: the service's rate, Hz (one plant step per command)")
     p.add_argument("--lockstep", action="store_true")
-    p.add_argument("--noise", nargs=4, type=float, default=(0.0, 0.0, 0.0, 0.0),
+    p.add_argument("--noise", nargs=4, type=NON_NEGATIVE, default=(0.0, 0.0, 0.0, 0.0),
                    metavar=("POS", "VEL", "QUAT", "RATE"),
                    help="odometry noise std: m, m/s, quaternion components, rad/s")
-    p.add_argument("--latency-ms", type=float, default=0.0)
+    p.add_argument("--latency-ms", type=NON_NEGATIVE, default=0.0)
     p.add_argument("--fault", action="append", default=[], metavar="KIND:AT:DUR[:VALUE]",
                    help="stop|delay|nan|corrupt from flight time AT for DUR s (delay: VALUE ms)")
     p.add_argument("--velocity-frame", choices=("body", "local"), default="body")
     p.add_argument("--send-arm", action="store_true",
                    help="arm the service with MAV_CMD_COMPONENT_ARM_DISARM")
-    p.add_argument("--duration", type=float, metavar="S",
+    p.add_argument("--duration", type=POSITIVE, metavar="S",
                    help="flight seconds (default: the scenario's duration)")
     p.add_argument("--log", metavar="OUT", help="trajectory log, JSON lines")
     p.add_argument("--signing-key", metavar="PATH", help="sign with this key (mode 0600)")
@@ -198,7 +226,8 @@ def _add_campaign(sub) -> None:
                    "evenly spaced over +-dp_max (default 5x5x3x6 = 450); or inside:M, "
                    "M points uniform in the ellipsoid E_p")
     where = p.add_mutually_exclusive_group()
-    where.add_argument("--workers", type=int, help="local processes (default: all cores)")
+    where.add_argument("--workers", type=inputs.number(1, 4096, integer=True),
+                       help="local processes (default: all cores)")
     where.add_argument("--dask", metavar="ADDRESS",
                        help="run on a Dask distributed scheduler, e.g. tcp://host:8786")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
@@ -214,7 +243,7 @@ def _add_campaign(sub) -> None:
     p.add_argument("--report-only", action="store_true",
                    help="only rewrite summary and plots from the stored runs")
     p.add_argument("--no-plots", action="store_true")
-    p.add_argument("--progress-interval", type=float, default=30.0, metavar="S",
+    p.add_argument("--progress-interval", type=NON_NEGATIVE, default=30.0, metavar="S",
                    help="seconds between progress lines when not on a terminal")
     p.set_defaults(func=_cmd_campaign, argv=None)
 
@@ -225,8 +254,15 @@ def _cmd_campaign(args) -> int:
     return main_from_args(args)
 
 
+class _Parser(argparse.ArgumentParser):
+    """Argument errors as one line naming the option (exit 2), not the usage block."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="flightctl", description=__doc__)
+    parser = _Parser(prog="flightctl", description=__doc__)
     parser.add_argument("-v", "--verbose", action="store_true")
     sub = parser.add_subparsers(dest="command", required=True)
     _add_sim(sub)
@@ -247,6 +283,15 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"flightctl: configuration error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:              # a file or socket the user named
+        print(f"flightctl: error: {exc}", file=sys.stderr)
+        return 2
+    except Exception as exc:            # a bug: one line; FLIGHTCTL_DEBUG=1 shows where
+        if os.environ.get("FLIGHTCTL_DEBUG"):
+            raise
+        print(f"flightctl: internal error: {type(exc).__name__}: {exc} (FLIGHTCTL_DEBUG=1 "
+              f"shows the traceback)", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

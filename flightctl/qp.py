@@ -166,9 +166,18 @@ class ProxQPSolver:
         self.qp.settings.max_iter = settings.max_iter
         self.qp.settings.max_iter_in = settings.max_iter_in
         self.qp.settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START
+        self.settings = settings
         self._initialised = False
         self._zero = np.zeros(self.n_u)
         self.problem: CondensedQP | None = None
+
+    def limit_iterations(self, total: int) -> None:
+        """Bound one solve to about `total` ProxQP iterations (inner ones, which is what
+        `QPSolution.iterations` counts), never above the configured bound: a real-time
+        caller's time budget. A solve that reaches it ends as MAX_ITER (a failed solve)."""
+        inner = max(1, min(self.settings.max_iter_in, total))
+        self.qp.settings.max_iter_in = inner
+        self.qp.settings.max_iter = max(1, min(self.settings.max_iter, total // inner))
 
     def load(self, problem: CondensedQP) -> None:
         """Preparation phase: hand the state-independent part to the solver."""

@@ -48,7 +48,8 @@ from hw_interface.signing import (
     signing_timestamp_now,
 )
 
-__all__ = ["DEFAULT_COMPONENT_ID", "LINK_REJECT_REASONS", "MavlinkLink", "PortInUse"]
+__all__ = ["DEFAULT_COMPONENT_ID", "LINK_REJECT_REASONS", "MavlinkLink", "PortInUse",
+           "parse_udp_device"]
 
 DEFAULT_COMPONENT_ID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER  # 191
 DEFAULT_MAX_DATAGRAM_BYTES = 4096
@@ -89,13 +90,27 @@ class PortInUse(OSError):
     """The UDP address of a ``udpin`` device is already bound by another socket."""
 
 
+def parse_udp_device(device: str) -> tuple[str, str, int]:
+    """``"udpin:HOST:PORT"`` / ``"udpout:HOST:PORT"`` -> (mode, host, port).
+
+    Raises ValueError naming what was expected (UDP only: the bad-input guards work per
+    datagram; bridge a serial or TCP autopilot with mavlink-router).
+    """
+    mode, _, rest = device.partition(":")
+    host, _, port = rest.rpartition(":")
+    expected = (f"expected udpin:HOST:PORT or udpout:HOST:PORT with PORT 0..65535 (UDP "
+                f"only; bridge serial/TCP with mavlink-router), got {device!r}")
+    if mode not in ("udpin", "udpout") or not host or not port.isdigit():
+        raise ValueError(expected)
+    if not 0 <= int(port) <= 65535 or (mode == "udpout" and int(port) == 0):
+        raise ValueError(expected)
+    return mode, host, int(port)
+
+
 def _bind_exclusive(device: str) -> socket.socket:
     """A non-blocking UDP socket bound to ``udpin:HOST:PORT`` without SO_REUSEADDR."""
-    host, _, port = device.partition(":")[2].rpartition(":")
-    try:
-        address = (host, int(port))
-    except ValueError:
-        raise ValueError(f"device {device!r}: expected udpin:HOST:PORT") from None
+    _, host, port = parse_udp_device(device)
+    address = (host, port)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
         sock.bind(address)
@@ -160,8 +175,7 @@ class MavlinkLink:
         max_datagram_bytes: int = DEFAULT_MAX_DATAGRAM_BYTES,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
-        if not device.startswith(("udpin:", "udpout:")):
-            raise ValueError(f"device must be 'udpin:HOST:PORT' or 'udpout:HOST:PORT': {device!r}")
+        parse_udp_device(device)
         for name, value in (("system_id", system_id), ("component_id", component_id)):
             if not 1 <= value <= 255:
                 raise ValueError(f"{name} must be in 1..255, got {value}")
@@ -185,6 +199,7 @@ class MavlinkLink:
         self._pending: deque[mavlink.MAVLink_message] = deque()
         self._last_heartbeat_sent_s: float | None = None
         self._last_peer_heartbeat_s: float | None = None
+        self._superseded = 0
 
         # Load the key first so a bad key file fails before a socket exists.
         self._signing_key: bytes | None = None
@@ -325,7 +340,14 @@ class MavlinkLink:
         last = self._last_peer_heartbeat_s
         return last is not None and now_s - last <= timeout_s
 
-    def poll(self, max_messages: int = 64) -> list[mavlink.MAVLink_message]:
+    @property
+    def superseded_count(self) -> int:
+        """Checked packets not decoded because a newer one of the same kind and sender
+        arrived in the same poll (see ``newest_only``)."""
+        return self._superseded
+
+    def poll(self, max_messages: int = 64,
+             newest_only: frozenset[int] = frozenset()) -> list[mavlink.MAVLink_message]:
         """Read what has arrived, without blocking.
 
         Reads at most ``max_messages`` datagrams, so a flood of garbage cannot
@@ -336,14 +358,22 @@ class MavlinkLink:
         ----------
         max_messages : int
             Upper bound on returned messages (and datagrams read).
+        newest_only : frozenset of int
+            Message ids of which only the newest per sender (system, component) is
+            decoded and returned; the older ones of this poll are checked (CRC,
+            signature) but not decoded, and counted in :attr:`superseded_count`.
+            Decoding is most of the receive cost; a controller needs only the newest
+            state estimate.
 
         Returns
         -------
         list of MAVLink_message
-            Messages that passed every link check, in arrival order.
+            Messages that passed every link check, in arrival order (the newest-only
+            ones after the others).
         """
         if max_messages < 1:
             raise ValueError(f"max_messages must be >= 1, got {max_messages}")
+        newest: dict[tuple[int, int, int], tuple] = {}
         for _ in range(max_messages):
             if len(self._pending) >= max_messages:
                 break
@@ -351,11 +381,18 @@ class MavlinkLink:
             if received is None:
                 break
             datagram, sender_address = received
-            accepted = self._parse_datagram(datagram)
-            if accepted and self._conn.udp_server:
+            accepted, any_valid = self._parse_datagram(datagram, newest_only, newest)
+            if any_valid and self._conn.udp_server:
                 self._conn.clients.add(sender_address)
                 self._conn.clients_last_alive[sender_address] = time.time()
             self._pending.extend(accepted)
+        for packet, stream, timestamp in newest.values():
+            msg = self._decode(packet, stream, timestamp)
+            if isinstance(msg, RejectReason):
+                self._drop(msg)
+            else:
+                self._log(packet)
+                self._pending.append(msg)
         count = min(max_messages, len(self._pending))
         return [self._pending.popleft() for _ in range(count)]
 
@@ -376,11 +413,15 @@ class MavlinkLink:
     def _drop(self, reason: RejectReason) -> None:
         self._drop_counts[reason] += 1
 
-    def _parse_datagram(self, datagram: bytes) -> list[mavlink.MAVLink_message]:
+    def _parse_datagram(self, datagram: bytes, newest_only: frozenset[int] = frozenset(),
+                        newest: dict | None = None) -> tuple[list, bool]:
+        """The datagram's decoded messages, and whether any packet in it passed the
+        checks; newest-only kinds go into `newest` (see :meth:`poll`)."""
         if len(datagram) > self.max_datagram_bytes:
             self._drop(RejectReason.OVERSIZED_DATAGRAM)
-            return []
+            return [], False
         accepted = []
+        any_valid = False
         offset = 0
         while offset < len(datagram):
             packet_len = self._frame_length(datagram, offset)
@@ -390,14 +431,26 @@ class MavlinkLink:
                 break
             packet = datagram[offset : offset + packet_len]
             offset += packet_len
-            msg = self._check_packet(packet)
+            verified = self._verify(packet)
+            if isinstance(verified, RejectReason):
+                self._drop(verified)
+                continue
+            any_valid = True
+            msg_id = packet[7] | packet[8] << 8 | packet[9] << 16
+            if msg_id in newest_only:
+                key = (msg_id, packet[5], packet[6])
+                if key in newest:
+                    self._superseded += 1
+                newest[key] = (packet, *verified)
+                continue
+            msg = self._decode(packet, *verified)
             if isinstance(msg, RejectReason):
                 self._drop(msg)
                 continue
             self._log(packet)
             self._note_heartbeat(msg)
             accepted.append(msg)
-        return accepted
+        return accepted, any_valid
 
     @staticmethod
     def _frame_length(datagram: bytes, offset: int) -> int | RejectReason:
@@ -421,6 +474,14 @@ class MavlinkLink:
         return packet_len
 
     def _check_packet(self, packet: bytes) -> mavlink.MAVLink_message | RejectReason:
+        verified = self._verify(packet)
+        if isinstance(verified, RejectReason):
+            return verified
+        return self._decode(packet, *verified)
+
+    def _verify(self, packet: bytes) -> tuple | RejectReason:
+        """Every check short of decoding: (signing stream, timestamp), None for unsigned
+        links, or why the packet is dropped."""
         payload_len = packet[1]
         signed = bool(packet[2] & _SIGNED)
         msg_id = packet[7] | packet[8] << 8 | packet[9] << 16
@@ -435,20 +496,24 @@ class MavlinkLink:
         crc.accumulate(bytes([msg_type.crc_extra]))
         if crc.crc != _CRC_FORMAT.unpack_from(packet, crc_end)[0]:
             return RejectReason.BAD_CRC
-        stream = None
-        if self._signing_key is not None:
-            if not signed:
-                return RejectReason.UNSIGNED
-            if not signature_matches(self._signing_key, packet):
-                return RejectReason.BAD_SIGNATURE
-            low, high = _SIGNATURE_TIME_FORMAT.unpack_from(packet, len(packet) - 12)
-            timestamp = low + (high << 32)
-            stream = (packet[-13], packet[5], packet[6])      # link id, system, component
-            verdict = self._streams.check(stream, timestamp, signing_timestamp_now())
-            if verdict == "future":
-                return RejectReason.FUTURE_SIGNATURE
-            if verdict == "stale":
-                return RejectReason.STALE_SIGNATURE
+        if self._signing_key is None:
+            return None, 0
+        if not signed:
+            return RejectReason.UNSIGNED
+        if not signature_matches(self._signing_key, packet):
+            return RejectReason.BAD_SIGNATURE
+        low, high = _SIGNATURE_TIME_FORMAT.unpack_from(packet, len(packet) - 12)
+        timestamp = low + (high << 32)
+        stream = (packet[-13], packet[5], packet[6])      # link id, system, component
+        verdict = self._streams.check(stream, timestamp, signing_timestamp_now())
+        if verdict == "future":
+            return RejectReason.FUTURE_SIGNATURE
+        if verdict == "stale":
+            return RejectReason.STALE_SIGNATURE
+        return stream, timestamp
+
+    def _decode(self, packet: bytes, stream, timestamp: int
+                ) -> mavlink.MAVLink_message | RejectReason:
         try:
             msg = self._decoder.decode(bytearray(packet))
         except mavlink.MAVError:

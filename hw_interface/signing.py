@@ -322,7 +322,9 @@ class StreamTimestamps:
     def accept(self, key: StreamKey, timestamp: int) -> None:
         if key not in self._last and len(self._last) >= MAX_STREAMS:
             del self._last[min(self._last, key=self._last.__getitem__)]
-        self._last[key] = timestamp
+        # max: a newest-only packet (hw_interface.link.MavlinkLink.poll) is accepted after
+        # later packets of its stream that were decoded at once
+        self._last[key] = max(timestamp, self._last.get(key, 0))
         self._seen.add(key)
         self._dirty = True
 

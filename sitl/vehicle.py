@@ -26,13 +26,14 @@ import select
 import signal
 import subprocess
 import sys
+import threading
 import time
 from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from flightctl import load_scenario
+from flightctl import inputs, load_scenario
 from flightctl.config import ConfigError
 from flightctl.model import hover_state
 from flightctl.rotors import RotorUnits
@@ -364,47 +365,89 @@ def format_summary(s: VehicleSummary) -> str:
     ])
 
 
+def _start_service(args, duration: float):
+    """`--with-serve`: its configuration checked here first (a bad one is this command's
+    error, exit 2), then `flightctl serve` on loopback."""
+    from flightctl.service.config import load_service_config
+
+    port = args.connect.rsplit(":", 1)[1]
+    device = f"udpin:127.0.0.1:{port}"
+    cfg = load_service_config(args.serve_config, **{"scenario": args.scenario,
+                                                    "link.device": device,
+                                                    "log_path": args.serve_log})
+    inputs.output_file(cfg.log_path, "--serve-log")
+    cmd = [sys.executable, "-m", "flightctl.cli", "serve", "--config", args.serve_config,
+           "--arm", "--scenario", args.scenario, "--device", device,
+           "--duration", str(duration)]
+    if args.lockstep:
+        cmd += ["--lockstep", "--rate", str(args.control_rate)]
+    if args.serve_log:
+        cmd += ["--log", args.serve_log]
+    for words in args.rerun or ():
+        cmd += ["--rerun", *words]
+    serve = subprocess.Popen(cmd)
+    print(f"flightctl sitl: started serve (pid {serve.pid}): {' '.join(cmd)}", flush=True)
+    return serve
+
+
+def _stop_when_the_service_dies(serve, vehicle: SimulatedVehicle) -> threading.Thread:
+    """A watcher: the vehicle stops as soon as the service process fails (a service that
+    ends cleanly after its --duration leaves the vehicle to finish its own)."""
+    def watch():
+        if serve.wait() != 0:
+            vehicle.stop()
+    thread = threading.Thread(target=watch, name="serve-watch", daemon=True)
+    thread.start()
+    return thread
+
+
 def main_from_args(args) -> int:
     """`flightctl sitl` (arguments from `flightctl.cli`)."""
+    from pathlib import Path
+
+    from hw_interface.link import parse_udp_device
+    from hw_interface.signing import KeyFileError, SigningConfig, TimestampFileError
 
     try:
         faults = tuple(Fault.parse(f) for f in args.fault)
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
+    try:
+        parse_udp_device(args.connect)
+    except ValueError as exc:
+        raise ConfigError(f"--connect: {exc}") from None
+    inputs.output_file(args.log, "--log")
     scenario = load_scenario(args.scenario)
+    inputs.parameter_deviation(args.dp, scenario.vehicle)
     duration = args.duration if args.duration is not None else scenario.duration_s
     if getattr(args, "rerun", None) and not args.with_serve:
         raise ConfigError("--rerun on sitl goes with --with-serve: the service logs the "
                           "prediction and tubes")
-    serve = None
-    if args.with_serve:
-        port = args.connect.rsplit(":", 1)[1]
-        cmd = [sys.executable, "-m", "flightctl.cli", "serve", "--config", args.serve_config,
-               "--arm", "--scenario", args.scenario, "--device", f"udpin:127.0.0.1:{port}",
-               "--duration", str(duration)]
-        if args.lockstep:
-            cmd += ["--lockstep", "--rate", str(args.control_rate)]
-        if args.serve_log:
-            cmd += ["--log", args.serve_log]
-        for words in args.rerun or ():
-            cmd += ["--rerun", *words]
-        serve = subprocess.Popen(cmd)
-        print(f"flightctl sitl: started serve (pid {serve.pid}): {' '.join(cmd)}", flush=True)
     signing = None
     if args.signing_key:
-        from pathlib import Path
-
-        from hw_interface.signing import SigningConfig
         if not args.signing_timestamp:
             raise ConfigError("--signing-key needs --signing-timestamp")
         signing = SigningConfig(Path(args.signing_key), Path(args.signing_timestamp))
-    vehicle = SimulatedVehicle(
-        scenario, device=args.connect, dp=args.dp, dp_at_s=args.dp_at,
-        odometry_rate_hz=args.rate, control_rate_hz=args.control_rate,
-        lockstep=args.lockstep, noise=args.noise, latency_ms=args.latency_ms, faults=faults,
-        velocity_frame=args.velocity_frame, log_path=args.log, send_arm=args.send_arm,
-        signing=signing)
+    serve = _start_service(args, duration) if args.with_serve else None
+    try:
+        vehicle = SimulatedVehicle(
+            scenario, device=args.connect, dp=args.dp, dp_at_s=args.dp_at,
+            odometry_rate_hz=args.rate, control_rate_hz=args.control_rate,
+            lockstep=args.lockstep, noise=args.noise, latency_ms=args.latency_ms,
+            faults=faults, velocity_frame=args.velocity_frame, log_path=args.log,
+            send_arm=args.send_arm, signing=signing)
+    except KeyFileError as exc:
+        _end(serve)
+        raise ConfigError(f"--signing-key: {exc}") from None
+    except TimestampFileError as exc:
+        _end(serve)
+        raise ConfigError(f"--signing-timestamp: {exc}") from None
+    except OSError as exc:
+        _end(serve)
+        raise ConfigError(f"--connect {args.connect}: {exc.strerror or exc}") from None
     install_signal_handlers(vehicle)
+    if serve is not None:
+        _stop_when_the_service_dies(serve, vehicle)
     try:
         summary = vehicle.run(duration)
     finally:
@@ -415,4 +458,14 @@ def main_from_args(args) -> int:
                 serve.terminate()
                 serve.wait(timeout=10)
     print(format_summary(summary), flush=True)
+    if serve is not None and serve.returncode != 0:
+        print(f"flightctl sitl: error: the service exited with code {serve.returncode} "
+              f"after {summary.flight_time_s:.2f} s of flight", file=sys.stderr, flush=True)
+        return serve.returncode if serve.returncode > 0 else 1
     return 0 if summary.event is None else 1
+
+
+def _end(serve) -> None:
+    if serve is not None:
+        serve.terminate()
+        serve.wait(timeout=10)

@@ -605,6 +605,28 @@ def test_a_udp_port_in_use_is_refused(listener):
         mavutil.mavlink_connection(address)
 
 
+def test_only_the_newest_odometry_per_sender_is_decoded(listener, raw_socket):
+    from flightctl.model import hover_state
+    from hw_interface.odometry import encode_odometry
+
+    x = hover_state([0.0, 0.0, 1.0])
+
+    def odometry(t_s, system):
+        return _packet(encode_odometry(mavlink.MAVLink(None), t_s, x), src_system=system)
+
+    for i in range(5):
+        raw_socket.sendto(odometry(1.0 + 0.01 * i, 1), listener.local_address)
+    raw_socket.sendto(odometry(7.0, 7) + odometry(7.5, 7), listener.local_address)
+    raw_socket.sendto(_packet(_vehicle_heartbeat()), listener.local_address)
+    time.sleep(0.1)                                   # all of it waiting in the socket
+    got = listener.poll(64, newest_only=frozenset({mavlink.MAVLINK_MSG_ID_ODOMETRY}))
+    odo = {m.get_srcSystem(): m.time_usec for m in got if m.get_type() == "ODOMETRY"}
+    assert odo == {1: 1_040_000, 7: 7_500_000}
+    assert [m.get_type() for m in got].count("HEARTBEAT") == 1
+    assert listener.superseded_count == 5
+    assert listener.peer_alive(listener._clock(), 1.0)
+
+
 # -- telemetry log ---------------------------------------------------------------------
 
 

@@ -28,8 +28,9 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def odometry_bytes(system_id=1, time_s=1e3, mutate=None, sign_key=None) -> bytes:
-    mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=1)
+def odometry_bytes(system_id=1, time_s=1e3, mutate=None, sign_key=None,
+                   component_id=1) -> bytes:
+    mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
     if sign_key is not None:
         mav.signing.secret_key = sign_key
         mav.signing.sign_outgoing = True
@@ -97,10 +98,15 @@ def test_bad_input_rejected_counted_and_loop_keeps_rate(tmp_path):
     def wrong_frame(m):
         m.frame_id = mavlink.MAV_FRAME_BODY_FRD
 
+    # From another component of the vehicle's system, more than a period apart: the
+    # service decodes only the newest ODOMETRY per sender and cycle, and the vehicle's own
+    # 200 Hz stream or the next injected message must not supersede these undecoded.
     good = odometry_bytes()
     kinds = [
-        odometry_bytes(mutate=nan), odometry_bytes(mutate=bad_quat),
-        odometry_bytes(mutate=wrong_frame), odometry_bytes(time_s=1e-6),   # time backwards
+        odometry_bytes(mutate=nan, component_id=2),
+        odometry_bytes(mutate=bad_quat, component_id=2),
+        odometry_bytes(mutate=wrong_frame, component_id=2),
+        odometry_bytes(time_s=1e-6, component_id=2),                          # time backwards
         odometry_bytes(system_id=7),                                          # wrong system
         bytes(range(0, 200)),                                                 # random bytes
         good[: len(good) // 2],                                               # truncated
@@ -111,8 +117,8 @@ def test_bad_input_rejected_counted_and_loop_keeps_rate(tmp_path):
         for _ in range(3):
             for data in kinds:
                 send(data)
-                time.sleep(0.01)
-            time.sleep(0.15)
+                time.sleep(0.03)
+            time.sleep(0.1)
 
     rc, out, sitl_out, cycles, last = fly_with_injection(tmp_path, inject)
     assert rc == 0, out
@@ -148,6 +154,8 @@ def test_signing_drops_unsigned_and_badly_signed(tmp_path):
     assert rc == 0, out
     dropped = last["extra"]["link dropped"]
     assert dropped.get("unsigned", 0) >= 5 and dropped.get("bad_signature", 0) >= 5, dropped
-    assert last["extra"]["odometry accepted"] > FLIGHT_S * 150
+    # every signed estimate passed the link (the service decodes only the newest per cycle)
+    extra = last["extra"]
+    assert extra["odometry accepted"] + extra["odometry superseded"] > FLIGHT_S * 150
     assert all(c["estimate"] == "valid" for c in cycles if c["armed"])
     assert_loop_kept_rate(cycles)

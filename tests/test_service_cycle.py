@@ -43,7 +43,9 @@ class FakeLink:
         sender = mavlink.MAVLink(None, srcSystem=src_system, srcComponent=src_component)
         self.inbox.append(mavlink.MAVLink(None).decode(bytearray(msg.pack(sender))))
 
-    def poll(self, max_messages):
+    superseded_count = 0
+
+    def poll(self, max_messages, newest_only=frozenset()):
         out, self.inbox = self.inbox[:max_messages], self.inbox[max_messages:]
         return out
 

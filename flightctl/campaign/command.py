@@ -74,7 +74,43 @@ def _refly_with_rerun(args, ident: dict, rows) -> int:
     return 0
 
 
+def lock_folder(out: str):
+    """Hold an exclusive lock on campaign folder `out` while this process writes it; a
+    second campaign into the same folder is refused (it would fly every run twice). The
+    lock is the kernel's (flock), so it goes with the process, however it ends."""
+    import fcntl
+
+    os.makedirs(out, exist_ok=True)
+    fh = open(os.path.join(out, ".lock"), "a+")
+    try:
+        fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        fh.seek(0)
+        holder = fh.read().strip() or "?"
+        fh.close()
+        raise ConfigError(f"--out {out}: another campaign (pid {holder}) is writing this "
+                          f"folder; wait for it or choose another --out") from None
+    fh.seek(0)
+    fh.truncate()
+    fh.write(f"{os.getpid()}\n")
+    fh.flush()
+    return fh
+
+
 def main_from_args(args) -> int:
+    from flightctl.inputs import output_dir
+
+    if args.show_run is not None:
+        return _main(args)
+    output_dir(args.out, "--out")
+    lock = lock_folder(args.out)
+    try:
+        return _main(args)
+    finally:
+        lock.close()
+
+
+def _main(args) -> int:
     from flightctl.campaign.store import CampaignStore, IdentityMismatch
 
     if args.combine:

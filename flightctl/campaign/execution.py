@@ -13,6 +13,7 @@ import os
 import queue
 import subprocess
 import sys
+import threading
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -41,7 +42,36 @@ def plan(controllers, dp_max, grid, example_dp=EXAMPLE_DP):
     return out
 
 
+PARENT_CHECK_S = 1.0
+"""How often a worker checks that the campaign process that started it is still alive."""
+
+
+def _die_with_parent() -> None:
+    """A worker ends when its campaign process ends, however it ended (kill -9 included):
+    the kernel's parent-death signal where there is one (Linux), and a watcher thread that
+    sees the parent change (re-parenting to init or a subreaper) everywhere."""
+    parent = os.getppid()
+    try:
+        import ctypes
+        import signal
+
+        PR_SET_PDEATHSIG = 1
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+    except (OSError, AttributeError):
+        pass
+    if os.getppid() != parent:                  # died before prctl took effect
+        os._exit(1)
+
+    def watch():
+        while True:
+            time.sleep(PARENT_CHECK_S)
+            if os.getppid() != parent:
+                os._exit(1)
+    threading.Thread(target=watch, name="parent-watch", daemon=True).start()
+
+
 def _init_worker() -> None:
+    _die_with_parent()
     for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ[var] = "1"
     import flightctl  # noqa: F401

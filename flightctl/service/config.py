@@ -11,6 +11,7 @@ from pathlib import Path
 
 from flightctl.config import CONFIG_DIR, ConfigError, from_mapping, load_yaml, spec
 from flightctl.controllers import CONTROLLER_KINDS
+from hw_interface.link import parse_udp_device
 
 DEFAULT_CONFIG = CONFIG_DIR / "flightctl.yaml"
 
@@ -91,6 +92,10 @@ class RealtimeConfig:
     overrun_fraction: float = spec(1.0, 10.0, "", "a cycle longer than this x period is an "
                                    "overrun", default=1.2)
     watchdog_ping_s: float = spec(0.05, 60.0, "s", "WATCHDOG=1 interval", default=0.5)
+    feedback_budget_fraction: float = spec(0.05, 1.0, "", "the feedback QP's iterations "
+                                           "are bounded so that a solve ends within this "
+                                           "fraction of the period (else it failed: "
+                                           "FALLBACK)", default=0.6)
 
 
 @dataclass(frozen=True)
@@ -159,6 +164,10 @@ def load_service_config(path: str | Path = DEFAULT_CONFIG, **overrides) -> Servi
                           f"flight_volume_min_enu_m on every axis, got "
                           f"{list(ec.flight_volume_min_enu_m)} .. "
                           f"{list(ec.flight_volume_max_enu_m)}")
+    try:
+        parse_udp_device(cfg.link.device)
+    except ValueError as exc:
+        raise ConfigError(f"{path}: link.device: {exc}") from None
     if sorted(cfg.link.rotor_order) != [0, 1, 2, 3]:
         raise ConfigError(f"{path}: link.rotor_order: expected a permutation of 0..3, "
                           f"got {list(cfg.link.rotor_order)}")

@@ -47,6 +47,7 @@ from flightctl.service.notify import Notifier
 from flightctl.service.output import CommandOutput
 from flightctl.service.sinks import CycleLogSink
 from flightctl.service.stats import CycleRecord, LoopStats, format_summary
+from hw_interface._mavlink import mavlink
 from hw_interface.actuators import ActuatorOutput
 from hw_interface.link import MavlinkLink
 from hw_interface.odometry import OdometryFilter
@@ -62,6 +63,9 @@ LOCKSTEP_WAIT_S = 1.0
 
 POLL_MAX_MESSAGES = 256
 """Messages read per poll: a flood cannot stall the loop; the rest waits a cycle."""
+
+NEWEST_ONLY = frozenset({mavlink.MAVLINK_MSG_ID_ODOMETRY})
+"""Only the newest ODOMETRY per sender and cycle is decoded (the older ones are counted)."""
 
 
 @dataclass
@@ -82,6 +86,7 @@ class ServiceParts:
     gc: rt.GcPolicy = field(default_factory=lambda: rt.GcPolicy(False))
     initial_state: np.ndarray | None = None   # where the controller is first initialised
     scenario_name: str = ""
+    budget: rt.IterationBudget | None = None  # bounds the feedback QP; None: its own bound
 
 
 class Service:
@@ -107,6 +112,7 @@ class Service:
         self.lockstep = lockstep
         self.duration_s = duration_s
         self.stats = LoopStats(self.period_s, cfg.realtime.overrun_fraction)
+        self.budget = parts.budget
         self._rt_apply = rt_apply
         self._arm_requested = arm
         self._disarm_requested = False
@@ -171,7 +177,7 @@ class Service:
         end = time.monotonic() + LOCKSTEP_WAIT_S
         fd = self.link.fileno()
         while self._running:
-            msgs = self.link.poll(POLL_MAX_MESSAGES)
+            msgs = self.link.poll(POLL_MAX_MESSAGES, NEWEST_ONLY)
             if msgs and self._handle(msgs, self.clock.now_s(), self.clock.perf_s()):
                 return
             remaining = end - time.monotonic()
@@ -184,7 +190,7 @@ class Service:
         clock = self.clock
         start_perf = clock.perf_s()
         if not self.lockstep:
-            self._handle(self.link.poll(POLL_MAX_MESSAGES), tick_s, start_perf)
+            self._handle(self.link.poll(POLL_MAX_MESSAGES, NEWEST_ONLY), tick_s, start_perf)
         fs, tracker = self.failsafe, self.tracker
         estimate, age_s = tracker.state(tick_s)
         est_ok = estimate is EstimateState.VALID
@@ -261,6 +267,8 @@ class Service:
             rec.qp_status = status.value
             rec.qp_relaxed = ctrl.rti.last_solve_relaxed
             rec.qp_iterations = int(p.qp_iterations)
+            if self.budget is not None and not (arming or reset_reinit):
+                self.budget.after_feedback(fb_ms, rec.qp_iterations)
             rec.rho_u_max = float(np.max(p.rho_u))
             rec.position = [float(v) for v in tracker.estimate.x[0:3]]
         rec.work_ms = (clock.perf_s() - start_perf) * 1e3
@@ -333,11 +341,13 @@ class Service:
             "odometry new time bases": gate.new_time_bases,
             "odometry rejected": {r.value: n for r, n in gate.reject_counts.items() if n},
             "link dropped": {r.value: n for r, n in self.link.drop_counts.items() if n},
+            "odometry superseded": self.link.superseded_count,
             "failsafe transitions": self.failsafe.transition_count,
             "commands": {k: n for k, n in self.commands.counts.items() if n},
             "skipped periods": self.skipped_periods,
             "controller solver failures": self.controller.diagnostics.solver_failures,
             "controller relaxed solves": self.controller.diagnostics.relaxed_solves,
+            "qp iteration cap": None if self.budget is None else self.budget.cap,
             "peer alive": self.link.peer_alive(self.clock.now_s(),
                                                self.cfg.link.peer_timeout_s),
             "realtime": self.rt_status,
@@ -416,7 +426,10 @@ def build_service(cfg: ServiceConfig, *, arm: bool = False, lockstep: bool = Fal
                          sinks=all_sinks,
                          notifier=Notifier(), gc=rt.GcPolicy(cfg.realtime.gc_freeze),
                          initial_state=hover_state(scenario.start),
-                         scenario_name=scenario.name)
+                         scenario_name=scenario.name,
+                         budget=rt.IterationBudget(cfg.realtime.feedback_budget_fraction
+                                                   * cfg.period_s * 1e3,
+                                                   controller.rti.solver))
     return Service(cfg, parts, arm=arm, lockstep=lockstep, duration_s=duration_s)
 
 

@@ -105,3 +105,36 @@ def apply(cfg: RealtimeConfig) -> dict:
             "cpu_affinity": set_affinity(cfg.cpu_affinity),
             "mlockall": lock_memory(cfg.mlockall),
             "gc_freeze": cfg.gc_freeze}
+
+
+class IterationBudget:
+    """Bounds the feedback QP by iterations so that a solve ends within the cycle's budget.
+
+    ProxQP has no time limit, only iteration limits, so the time of one iteration is
+    learnt from the solves so far: feedback time / iterations of solves with at least
+    `LEARN_FROM_ITERATIONS` iterations (so the feedback's fixed work is spread thin; it
+    still errs long). The estimate follows any slower solve at once and relaxes by 1 % per
+    cycle. A solve that reaches the cap is a failed solve: the failsafe's FALLBACK, never
+    a late cycle. (The untightened re-solve of a failed tightened QP gets the same cap.)
+    """
+
+    MIN_ITERATIONS = 30
+    LEARN_FROM_ITERATIONS = 20
+    RELAX = 0.99
+
+    def __init__(self, budget_ms: float, solver):
+        self.budget_ms = budget_ms
+        self.solver = solver
+        self.ms_per_iteration: float | None = None
+        self.cap: int | None = None
+
+    def after_feedback(self, feedback_ms: float, iterations: int) -> None:
+        if iterations < self.LEARN_FROM_ITERATIONS:
+            return
+        cost = feedback_ms / iterations
+        est = self.ms_per_iteration
+        self.ms_per_iteration = cost if est is None else max(cost, est * self.RELAX)
+        cap = max(self.MIN_ITERATIONS, int(self.budget_ms / self.ms_per_iteration))
+        if cap != self.cap:
+            self.cap = cap
+            self.solver.limit_iterations(cap)

@@ -1,0 +1,92 @@
+"""`flightctl bench --service-overhead S`: what the service adds to the controller.
+
+Two real processes on loopback, as in flight: `flightctl serve` (real time) and
+`flightctl sitl` streaming ODOMETRY at 200 Hz on track-A. From the service's cycle log, per
+cycle where the controller ran: the cycle's work (poll to end of preparation), the
+controller's share (feedback + preparation), their difference (the service's overhead:
+receive, decode, gate, failsafe, encode, send, record) and the receive-to-send latency.
+Then the timer probe at the same rate for the same time, so the figures can be read
+against what the machine's scheduler alone does.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from flightctl.bench import timer_probe
+from flightctl.config import CONFIG_DIR
+
+
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _stats(values) -> dict:
+    a = np.asarray(values, dtype=float)
+    if not a.size:
+        return {"median": None, "p99": None, "n": 0}
+    return {"median": float(np.median(a)), "p99": float(np.percentile(a, 99)),
+            "n": int(a.size)}
+
+
+def service_overhead(duration_s: float, config: str | None = None) -> dict:
+    """Fly `duration_s` on loopback; the figures described in the module docstring."""
+    config = config or str(CONFIG_DIR / "flightctl.yaml")
+    cli = [sys.executable, "-m", "flightctl.cli"]
+    port = _free_port()
+    with tempfile.TemporaryDirectory() as tmp:
+        log = Path(tmp) / "serve.jsonl"
+        serve = subprocess.Popen(cli + ["serve", "--config", config, "--arm", "--duration",
+                                        str(duration_s), "--device",
+                                        f"udpin:127.0.0.1:{port}", "--log", str(log)],
+                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        sitl = subprocess.run(cli + ["sitl", "--scenario", "track-A", "--duration",
+                                     str(duration_s + 1.0), "--connect",
+                                     f"udpout:127.0.0.1:{port}"],
+                              capture_output=True, text=True, timeout=duration_s + 120)
+        serve.wait(timeout=60)
+        lines = [json.loads(line) for line in log.read_text().splitlines()]
+    cycles = [r for r in lines if "k" in r and r["flight_t_s"] is not None]
+    summary = lines[-1]
+    work = [r["work_ms"] for r in cycles]
+    ctrl = [r["feedback_ms"] + r["preparation_ms"] for r in cycles]
+    period_s = summary["summary"]["period_ms"] * 1e-3
+    probe = timer_probe(1.0 / period_s, duration_s)
+    return {
+        "duration_s": duration_s, "cycles": len(cycles), "sitl_rc": sitl.returncode,
+        "cycle_work_ms": _stats(work), "controller_ms": _stats(ctrl),
+        "service_overhead_ms": _stats(np.subtract(work, ctrl)),
+        "latency_ms": _stats([r["latency_ms"] for r in cycles if r["latency_ms"] is not None]),
+        "skipped_periods": summary["extra"]["skipped periods"],
+        "odometry_superseded": summary["extra"].get("odometry superseded"),
+        "timer_probe": probe, "load_average": os.getloadavg(),
+    }
+
+
+def format_overhead(r: dict) -> str:
+    def f(s):
+        return "-" if s["median"] is None else f"median {s['median']:.3f} p99 {s['p99']:.3f}"
+    sleep = r["timer_probe"]["sleep"]
+    return "\n".join([
+        f"service on loopback, {r['cycles']} controller cycles in {r['duration_s']:g} s "
+        f"(load average {', '.join(f'{v:.2f}' for v in r['load_average'])})",
+        f"  cycle work ms:          {f(r['cycle_work_ms'])}",
+        f"  controller ms:          {f(r['controller_ms'])}  (feedback + preparation)",
+        f"  service overhead ms:    {f(r['service_overhead_ms'])}",
+        f"  receive-to-send ms:     {f(r['latency_ms'])}",
+        f"  skipped periods: {r['skipped_periods']}; odometry superseded (not decoded): "
+        f"{r['odometry_superseded']}",
+        f"  timer probe (sleeping loop, no work): lateness median {sleep['median_ms']:.3f} "
+        f"p99 {sleep['p99_ms']:.3f} max {sleep['max_ms']:.1f} ms; "
+        f"{sleep['over_20pct_period']} of {sleep['samples']} periods late by > 20 %",
+    ])
