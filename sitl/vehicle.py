@@ -51,6 +51,7 @@ import select
 import signal
 import subprocess
 import sys
+import threading
 import time
 from collections import deque
 from collections.abc import Callable
@@ -58,7 +59,8 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from flightctl import load_scenario
+from flightctl import inputs, load_scenario
+from flightctl.cli_common import INTERRUPTED_EXIT
 from flightctl.config import ConfigError
 from flightctl.model import hover_state
 from flightctl.rotors import RotorUnits
@@ -294,6 +296,7 @@ class SimulatedVehicle:
         self._queue: deque = deque()
         self._log = open(log_path, "w") if log_path else None
         self._running = True
+        self.interrupted = False   # stopped by SIGINT (Ctrl-C): the command exits 130
         self._fault_state: dict[str, bool] = {}
         self._active: set[FaultKind] = set()
         self._frozen_x: np.ndarray | None = None
@@ -317,8 +320,9 @@ class SimulatedVehicle:
     def flight_t(self) -> float | None:
         return None if self.arm_t_est_s is None else self.t_est_s - self.arm_t_est_s
 
-    def stop(self) -> None:
+    def stop(self, interrupted: bool = False) -> None:
         self._running = False
+        self.interrupted |= interrupted
 
     # -- modes ---------------------------------------------------------------------------
     def _set_mode(self, mode: VehicleMode, why: str) -> None:
@@ -743,7 +747,7 @@ class SimulatedVehicle:
 
 def install_signal_handlers(vehicle: SimulatedVehicle) -> None:
     signal.signal(signal.SIGTERM, lambda *_: vehicle.stop())
-    signal.signal(signal.SIGINT, lambda *_: vehicle.stop())
+    signal.signal(signal.SIGINT, lambda *_: vehicle.stop(interrupted=True))
 
 
 def format_summary(s: VehicleSummary) -> str:
@@ -764,8 +768,50 @@ def format_summary(s: VehicleSummary) -> str:
     ])
 
 
+def _start_service(args, duration: float):
+    """`--with-serve`: its configuration checked here first (a bad one is this command's
+    error, exit 2), then `flightctl serve` on loopback."""
+    from flightctl.service.config import load_service_config
+
+    port = args.connect.rsplit(":", 1)[1]
+    device = f"udpin:127.0.0.1:{port}"
+    cfg = load_service_config(args.serve_config, **{"scenario": args.scenario,
+                                                    "link.device": device,
+                                                    "log_path": args.serve_log})
+    inputs.output_file(cfg.log_path, "--serve-log")
+    cmd = [sys.executable, "-m", "flightctl.cli", "serve", "--config", args.serve_config,
+           "--arm", "--scenario", args.scenario, "--device", device,
+           "--duration", str(duration)]
+    if getattr(args, "serve_controller", None):
+        cmd += ["--controller", args.serve_controller]
+    if args.lockstep:
+        cmd += ["--lockstep", "--rate", str(args.control_rate)]
+    if args.serve_log:
+        cmd += ["--log", args.serve_log]
+    for words in args.rerun or ():
+        cmd += ["--rerun", *words]
+    serve = subprocess.Popen(cmd)
+    print(f"flightctl sitl: started serve (pid {serve.pid}): {' '.join(cmd)}", flush=True)
+    return serve
+
+
+def _stop_when_the_service_dies(serve, vehicle: SimulatedVehicle) -> threading.Thread:
+    """A watcher: the vehicle stops as soon as the service process fails (a service that
+    ends cleanly after its --duration leaves the vehicle to finish its own)."""
+    def watch():
+        if serve.wait() != 0:
+            vehicle.stop()
+    thread = threading.Thread(target=watch, name="serve-watch", daemon=True)
+    thread.start()
+    return thread
+
+
 def main_from_args(args) -> int:
     """`flightctl sitl` (arguments from `flightctl.cli`)."""
+    from pathlib import Path
+
+    from hw_interface.link import parse_udp_device
+    from hw_interface.signing import KeyFileError, SigningConfig, TimestampFileError
 
     try:
         faults = tuple(Fault.parse(f) for f in args.fault)
@@ -777,50 +823,51 @@ def main_from_args(args) -> int:
     if kill_at is not None and not (math.isfinite(kill_at) and kill_at >= 0):
         raise ConfigError(f"--kill-serve-at: expected a flight time >= 0 (s), got {kill_at}")
     sensors = _sensors_from_args(args)
+    try:
+        parse_udp_device(args.connect)
+    except ValueError as exc:
+        raise ConfigError(f"--connect: {exc}") from None
+    inputs.output_file(args.log, "--log")
+    inputs.output_file(getattr(args, "json", None), "--json")
     scenario = load_scenario(args.scenario)
+    inputs.parameter_deviation(args.dp, scenario.vehicle)
     duration = args.duration if args.duration is not None else scenario.duration_s
     if getattr(args, "rerun", None) and not args.with_serve:
         raise ConfigError("--rerun on sitl goes with --with-serve: the service logs the "
                           "prediction and tubes")
-    serve = None
-    if args.with_serve:
-        port = args.connect.rsplit(":", 1)[1]
-        cmd = [sys.executable, "-m", "flightctl.cli", "serve", "--config", args.serve_config,
-               "--arm", "--scenario", args.scenario, "--device", f"udpin:127.0.0.1:{port}",
-               "--duration", str(duration)]
-        if getattr(args, "serve_controller", None):
-            cmd += ["--controller", args.serve_controller]
-        if args.lockstep:
-            cmd += ["--lockstep", "--rate", str(args.control_rate)]
-        if args.serve_log:
-            cmd += ["--log", args.serve_log]
-        for words in args.rerun or ():
-            cmd += ["--rerun", *words]
-        serve = subprocess.Popen(cmd)
-        print(f"flightctl sitl: started serve (pid {serve.pid}): {' '.join(cmd)}", flush=True)
     signing = None
     if args.signing_key:
-        from pathlib import Path
-
-        from hw_interface.signing import SigningConfig
         if not args.signing_timestamp:
             raise ConfigError("--signing-key needs --signing-timestamp")
         signing = SigningConfig(Path(args.signing_key), Path(args.signing_timestamp))
+    serve = _start_service(args, duration) if args.with_serve else None
     kill = None
     if kill_at is not None:
         def kill_service(pid=serve.pid):
             log.warning("SIGKILL to the service (pid %d)", pid)
             os.kill(pid, signal.SIGKILL)
         kill = (kill_at, kill_service)
-    vehicle = SimulatedVehicle(
-        scenario, device=args.connect, dp=args.dp, dp_at_s=args.dp_at,
-        odometry_rate_hz=args.rate, control_rate_hz=args.control_rate,
-        lockstep=args.lockstep, noise=args.noise, latency_ms=args.latency_ms, faults=faults,
-        velocity_frame=args.velocity_frame, log_path=args.log, send_arm=args.send_arm,
-        signing=signing, sensors=sensors,
-        command_timeout_s=getattr(args, "command_timeout", 0.1), kill_serve=kill,
-        seed=getattr(args, "seed", 0))
+    try:
+        vehicle = SimulatedVehicle(
+            scenario, device=args.connect, dp=args.dp, dp_at_s=args.dp_at,
+            odometry_rate_hz=args.rate, control_rate_hz=args.control_rate,
+            lockstep=args.lockstep, noise=args.noise, latency_ms=args.latency_ms,
+            faults=faults, velocity_frame=args.velocity_frame, log_path=args.log,
+            send_arm=args.send_arm, signing=signing, sensors=sensors,
+            command_timeout_s=getattr(args, "command_timeout", 0.1), kill_serve=kill,
+            seed=getattr(args, "seed", 0))
+    except KeyFileError as exc:
+        _end(serve)
+        raise ConfigError(f"--signing-key: {exc}") from None
+    except TimestampFileError as exc:
+        _end(serve)
+        raise ConfigError(f"--signing-timestamp: {exc}") from None
+    except OSError as exc:
+        _end(serve)
+        raise ConfigError(f"--connect {args.connect}: {exc.strerror or exc}") from None
     install_signal_handlers(vehicle)
+    if serve is not None and kill_at is None:   # a service killed on purpose is the test
+        _stop_when_the_service_dies(serve, vehicle)
     try:
         summary = vehicle.run(duration)
     finally:
@@ -838,6 +885,12 @@ def main_from_args(args) -> int:
     if getattr(args, "json", None):
         with open(args.json, "w") as fh:
             json.dump(vehicle.outcome_record(), fh, indent=1)
+    if vehicle.interrupted:
+        return INTERRUPTED_EXIT
+    if serve is not None and kill_at is None and serve.returncode != 0:
+        print(f"flightctl sitl: error: the service exited with code {serve.returncode} "
+              f"after {summary.flight_time_s:.2f} s of flight", file=sys.stderr, flush=True)
+        return serve.returncode if serve.returncode > 0 else 1
     if summary.outcome is None:
         return 0 if summary.event is None else 1
     return 0 if summary.outcome in (Outcome.COMPLETED.value, Outcome.LANDED.value) else 1
@@ -857,3 +910,9 @@ def _sensors_from_args(args) -> ImuBaroNoise:
     baro_bias = getattr(args, "baro_bias", None) or (d.height_bias_m,)
     return ImuBaroNoise(math.radians(imu_noise[0]), math.radians(imu_bias[0]), imu_noise[1],
                         imu_bias[1], baro_noise[0], baro_bias[0], baro_noise[1])
+
+
+def _end(serve) -> None:
+    if serve is not None:
+        serve.terminate()
+        serve.wait(timeout=10)

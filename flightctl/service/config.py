@@ -18,6 +18,7 @@ from flightctl.config import (
     spec,
 )
 from flightctl.controllers import CONTROLLER_KINDS
+from hw_interface.link import parse_udp_device
 
 DEFAULT_CONFIG = CONFIG_DIR / "flightctl.yaml"
 
@@ -103,6 +104,10 @@ class RealtimeConfig:
     overrun_fraction: float = spec(1.0, 10.0, "", "a cycle longer than this x period is an "
                                    "overrun", default=1.2)
     watchdog_ping_s: float = spec(0.05, 60.0, "s", "WATCHDOG=1 interval", default=0.5)
+    feedback_budget_fraction: float = spec(0.05, 1.0, "", "the feedback QP's iterations "
+                                           "are bounded so that a solve ends within this "
+                                           "fraction of the period (else it failed: "
+                                           "FALLBACK)", default=0.6)
 
 
 @dataclass(frozen=True)
@@ -126,8 +131,9 @@ class ServiceConfig:
     rate_hz: float = spec(1.0, 1000.0, "Hz", "control loop rate", default=50.0)
     log_path: str = spec(doc="per-cycle JSON lines; empty for none", default="")
     log_prediction: bool = spec(doc="with log_path: also log the state, command, prediction "
-                                "and tubes of each cycle (about 12 kB a cycle at N = 25), "
-                                "so that `flightctl replay` draws them", default=False)
+                                "and tubes of each cycle (about 17 kB and 0.7 ms of JSON a "
+                                "cycle at N = 25), so that `flightctl replay` draws them",
+                                default=False)
     log_max_bytes: int = spec(0, 2**40, "bytes", "rotate the cycle log at this size; 0 "
                               "never", default=50_000_000)
     log_backups: int = spec(0, 100, "files", "rotated cycle logs kept (log_path.1 ..)",
@@ -174,6 +180,10 @@ def load_service_config(path: str | Path = DEFAULT_CONFIG, **overrides) -> Servi
                           f"flight_volume_min_enu_m on every axis, got "
                           f"{list(ec.flight_volume_min_enu_m)} .. "
                           f"{list(ec.flight_volume_max_enu_m)}")
+    try:
+        parse_udp_device(cfg.link.device)
+    except ValueError as exc:
+        raise ConfigError(f"{path}: link.device: {exc}") from None
     if sorted(cfg.link.rotor_order) != [0, 1, 2, 3]:
         raise ConfigError(f"{path}: link.rotor_order: expected a permutation of 0..3, "
                           f"got {list(cfg.link.rotor_order)}")

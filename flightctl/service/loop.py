@@ -37,6 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from flightctl import load_scenario, make_controller
+from flightctl.cli_common import INTERRUPTED_EXIT
 from flightctl.config import ConfigError
 from flightctl.controllers import Controller
 from flightctl.model import hover_state
@@ -74,6 +75,9 @@ LOCKSTEP_STEP_GAP_S = 0.002
 POLL_MAX_MESSAGES = 256
 """Messages read per poll: a flood cannot stall the loop; the rest waits a cycle."""
 
+NEWEST_ONLY = frozenset({mavlink.MAVLINK_MSG_ID_ODOMETRY})
+"""Only the newest ODOMETRY per sender and cycle is decoded (the older ones are counted)."""
+
 
 @dataclass
 class ServiceParts:
@@ -94,6 +98,7 @@ class ServiceParts:
     initial_state: np.ndarray | None = None   # where the controller is first initialised
     scenario_name: str = ""
     degraded: DegradedMode | None = None      # None: no regulator, LEVEL hands over at once
+    budget: rt.IterationBudget | None = None  # bounds the feedback QP; None: its own bound
 
 
 class Service:
@@ -120,6 +125,7 @@ class Service:
         self.lockstep = lockstep
         self.duration_s = duration_s
         self.stats = LoopStats(self.period_s, cfg.realtime.overrun_fraction)
+        self.budget = parts.budget
         self._rt_apply = rt_apply
         self._arm_requested = arm
         self._disarm_requested = False
@@ -128,6 +134,7 @@ class Service:
         self._lockstep_step_t = -math.inf
         self._lockstep_unstamped = False
         self._running = True
+        self.interrupted = False   # stopped by SIGINT (Ctrl-C): the command exits 130
         self._print_stats = False
         self._arm_tick_s = 0.0
         self._watchdog_last = -math.inf
@@ -152,12 +159,14 @@ class Service:
 
     def install_signal_handlers(self) -> None:
         signal.signal(signal.SIGTERM, lambda *_: self.stop())
-        signal.signal(signal.SIGINT, lambda *_: self.stop())
+        signal.signal(signal.SIGINT, lambda *_: self.stop(interrupted=True))
         signal.signal(signal.SIGUSR1, lambda *_: setattr(self, "_print_stats", True))
 
-    def stop(self) -> None:
+    def stop(self, interrupted: bool = False) -> None:
         """SIGTERM/SIGINT: while armed and commanding, level and land first (the loop
-        ends once DISARMED or handed over); a second signal, or disarmed: stop now."""
+        ends once DISARMED or handed over); a second signal, or disarmed: stop now.
+        `interrupted` (SIGINT, Ctrl-C): the command exits 130."""
+        self.interrupted |= interrupted
         fs = self.failsafe
         if fs.armed and fs.commanding and not self._stop_requested and not fs.stopping:
             self._stop_requested = True
@@ -217,12 +226,12 @@ class Service:
         end = time.monotonic() + LOCKSTEP_WAIT_S
         fd = self.link.fileno()
         while self._running:
-            msgs = self.link.poll(POLL_MAX_MESSAGES)
+            msgs = self.link.poll(POLL_MAX_MESSAGES, NEWEST_ONLY)
             if msgs:
                 self._handle(msgs, self.clock.now_s(), self.clock.perf_s())
             if self._lockstep_stepped(msgs):
                 while select.select([fd], [], [], LOCKSTEP_STEP_GAP_S)[0]:
-                    more = self.link.poll(POLL_MAX_MESSAGES)
+                    more = self.link.poll(POLL_MAX_MESSAGES, NEWEST_ONLY)
                     if not more:
                         break
                     self._handle(more, self.clock.now_s(), self.clock.perf_s())
@@ -258,7 +267,7 @@ class Service:
         clock = self.clock
         start_perf = clock.perf_s()
         if not self.lockstep:
-            self._handle(self.link.poll(POLL_MAX_MESSAGES), tick_s, start_perf)
+            self._handle(self.link.poll(POLL_MAX_MESSAGES, NEWEST_ONLY), tick_s, start_perf)
         fs, tracker = self.failsafe, self.tracker
         estimate, age_s = tracker.state(tick_s)
         est_ok = estimate is EstimateState.VALID
@@ -361,6 +370,8 @@ class Service:
             rec.qp_status = status.value
             rec.qp_relaxed = ctrl.rti.last_solve_relaxed
             rec.qp_iterations = int(p.qp_iterations)
+            if self.budget is not None and not (arming or reset_reinit):
+                self.budget.after_feedback(fb_ms, rec.qp_iterations)
             rec.rho_u_max = float(np.max(p.rho_u))
             rec.position = [float(v) for v in tracker.estimate.x[0:3]]
         rec.work_ms = (clock.perf_s() - start_perf) * 1e3
@@ -462,11 +473,13 @@ class Service:
             "odometry new time bases": gate.new_time_bases,
             "odometry rejected": {r.value: n for r, n in gate.reject_counts.items() if n},
             "link dropped": {r.value: n for r, n in self.link.drop_counts.items() if n},
+            "odometry superseded": self.link.superseded_count,
             "failsafe transitions": self.failsafe.transition_count,
             "commands": {k: n for k, n in self.commands.counts.items() if n},
             "skipped periods": self.skipped_periods,
             "controller solver failures": self.controller.diagnostics.solver_failures,
             "controller relaxed solves": self.controller.diagnostics.relaxed_solves,
+            "qp iteration cap": None if self.budget is None else self.budget.cap,
             "peer alive": self.link.peer_alive(self.clock.now_s(),
                                                self.cfg.link.peer_timeout_s),
             "realtime": self.rt_status,
@@ -554,7 +567,10 @@ def build_service(cfg: ServiceConfig, *, arm: bool = False, lockstep: bool = Fal
                          sinks=all_sinks,
                          notifier=Notifier(), gc=rt.GcPolicy(cfg.realtime.gc_freeze),
                          initial_state=hover_state(scenario.start),
-                         scenario_name=scenario.name, degraded=degraded)
+                         scenario_name=scenario.name, degraded=degraded,
+                         budget=rt.IterationBudget(cfg.realtime.feedback_budget_fraction
+                                                   * cfg.period_s * 1e3,
+                                                   controller.rti.solver))
     return Service(cfg, parts, arm=arm, lockstep=lockstep, duration_s=duration_s)
 
 
@@ -564,7 +580,8 @@ def serve(cfg: ServiceConfig, *, arm: bool = False, lockstep: bool = False,
     service = build_service(cfg, arm=arm, lockstep=lockstep, duration_s=duration_s,
                             scenario=scenario, sinks=sinks)
     service.install_signal_handlers()
-    return service.run()
+    rc = service.run()
+    return INTERRUPTED_EXIT if service.interrupted else rc
 
 
 __all__ = ["Mode", "Service", "ServiceParts", "build_service", "serve"]
