@@ -9,7 +9,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from flightctl.config import CONFIG_DIR, ConfigError, from_mapping, load_yaml, spec
+from flightctl.config import (
+    CONFIG_DIR,
+    ConfigError,
+    builtin_path,
+    from_mapping,
+    load_yaml,
+    spec,
+)
 from flightctl.controllers import CONTROLLER_KINDS
 from hw_interface.link import parse_udp_device
 
@@ -92,10 +99,6 @@ class RealtimeConfig:
     overrun_fraction: float = spec(1.0, 10.0, "", "a cycle longer than this x period is an "
                                    "overrun", default=1.2)
     watchdog_ping_s: float = spec(0.05, 60.0, "s", "WATCHDOG=1 interval", default=0.5)
-    feedback_budget_fraction: float = spec(0.05, 1.0, "", "the feedback QP's iterations "
-                                           "are bounded so that a solve ends within this "
-                                           "fraction of the period (else it failed: "
-                                           "FALLBACK)", default=0.6)
 
 
 @dataclass(frozen=True)
@@ -118,6 +121,9 @@ class ServiceConfig:
     horizon: int | None = spec(2, 200, doc="override the OCP horizon N", default=None)
     rate_hz: float = spec(1.0, 1000.0, "Hz", "control loop rate", default=50.0)
     log_path: str = spec(doc="per-cycle JSON lines; empty for none", default="")
+    log_prediction: bool = spec(doc="with log_path: also log the state, command, prediction "
+                                "and tubes of each cycle (about 12 kB a cycle at N = 25), "
+                                "so that `flightctl replay` draws them", default=False)
     log_max_bytes: int = spec(0, 2**40, "bytes", "rotate the cycle log at this size; 0 "
                               "never", default=50_000_000)
     log_backups: int = spec(0, 100, "files", "rotated cycle logs kept (log_path.1 ..)",
@@ -137,8 +143,8 @@ def load_service_config(path: str | Path = DEFAULT_CONFIG, **overrides) -> Servi
     """Read and validate a service YAML; `overrides` ("rate_hz", "link.device", ...) replace
     keys before validation, so they get the same checks and messages."""
     path = Path(path)
-    if not path.is_absolute() and not path.exists() and (CONFIG_DIR.parent / path).exists():
-        path = CONFIG_DIR.parent / path  # `config/...` means the project's, from any folder
+    if not path.exists():  # `config/flightctl.yaml` or `flightctl_experiment`: built in
+        path = builtin_path(path) or path
     data = load_yaml(path)
     for dotted, value in overrides.items():
         if value is None:

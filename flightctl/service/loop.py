@@ -35,6 +35,7 @@ from flightctl import load_scenario, make_controller
 from flightctl.config import ConfigError
 from flightctl.controllers import Controller
 from flightctl.model import hover_state
+from flightctl.provenance import provenance
 from flightctl.rotors import NonFiniteCommand, RotorUnits
 from flightctl.scenario import Scenario
 from flightctl.service import rt
@@ -86,7 +87,6 @@ class ServiceParts:
     gc: rt.GcPolicy = field(default_factory=lambda: rt.GcPolicy(False))
     initial_state: np.ndarray | None = None   # where the controller is first initialised
     scenario_name: str = ""
-    budget: rt.IterationBudget | None = None  # bounds the feedback QP; None: its own bound
 
 
 class Service:
@@ -112,7 +112,6 @@ class Service:
         self.lockstep = lockstep
         self.duration_s = duration_s
         self.stats = LoopStats(self.period_s, cfg.realtime.overrun_fraction)
-        self.budget = parts.budget
         self._rt_apply = rt_apply
         self._arm_requested = arm
         self._disarm_requested = False
@@ -267,8 +266,6 @@ class Service:
             rec.qp_status = status.value
             rec.qp_relaxed = ctrl.rti.last_solve_relaxed
             rec.qp_iterations = int(p.qp_iterations)
-            if self.budget is not None and not (arming or reset_reinit):
-                self.budget.after_feedback(fb_ms, rec.qp_iterations)
             rec.rho_u_max = float(np.max(p.rho_u))
             rec.position = [float(v) for v in tracker.estimate.x[0:3]]
         rec.work_ms = (clock.perf_s() - start_perf) * 1e3
@@ -347,7 +344,6 @@ class Service:
             "skipped periods": self.skipped_periods,
             "controller solver failures": self.controller.diagnostics.solver_failures,
             "controller relaxed solves": self.controller.diagnostics.relaxed_solves,
-            "qp iteration cap": None if self.budget is None else self.budget.cap,
             "peer alive": self.link.peer_alive(self.clock.now_s(),
                                                self.cfg.link.peer_timeout_s),
             "realtime": self.rt_status,
@@ -416,8 +412,9 @@ def build_service(cfg: ServiceConfig, *, arm: bool = False, lockstep: bool = Fal
     output = CommandOutput(RotorUnits.of(vehicle),
                            ActuatorOutput(tuple(lc.rotor_order), lc.actuator_message,
                                           lc.vehicle_system_id, lc.vehicle_component_id))
-    log_sink = (CycleLogSink(cfg.log_path, cfg.log_max_bytes, cfg.log_backups)
-                if cfg.log_path else None)
+    log_header = provenance({"service": cfg, "scenario": controller.scenario})
+    log_sink = (CycleLogSink(cfg.log_path, log_header, cfg.log_prediction,
+                             cfg.log_max_bytes, cfg.log_backups) if cfg.log_path else None)
     all_sinks = ([log_sink] if log_sink else []) + list(sinks)
     parts = ServiceParts(controller=controller, link=link, tracker=tracker,
                          failsafe=failsafe, output=output, clock=clock,
@@ -426,10 +423,7 @@ def build_service(cfg: ServiceConfig, *, arm: bool = False, lockstep: bool = Fal
                          sinks=all_sinks,
                          notifier=Notifier(), gc=rt.GcPolicy(cfg.realtime.gc_freeze),
                          initial_state=hover_state(scenario.start),
-                         scenario_name=scenario.name,
-                         budget=rt.IterationBudget(cfg.realtime.feedback_budget_fraction
-                                                   * cfg.period_s * 1e3,
-                                                   controller.rti.solver))
+                         scenario_name=scenario.name)
     return Service(cfg, parts, arm=arm, lockstep=lockstep, duration_s=duration_s)
 
 

@@ -25,6 +25,13 @@ rho_u (N, 4)         `Frame.to_record()`         tightened bounds and tube radiu
 position_tube (N+1, 3, 3)  `Frame.to_record()`   tube ellipsoids
 ===================  ==========================  ========================================
 
+`flightctl serve --log-prediction` (config `log_prediction: true`) writes x, u, x_pred,
+u_pred, rho_u and position_tube under a ``prediction`` key: its replay shows the same
+layout as the live viewer, tubes and prediction included. Without it the log carries the
+largest tube radius only, and the replay shows the path, commands, nominal bounds, errors,
+iterations and times, but no prediction, no tube ellipsoids and no tightened bounds. The
+first line of a serve log (``provenance``) is skipped.
+
 The reference, the aperture and the nominal input bounds come from the scenario
 (``--scenario``, else the ``scenario`` of the service config ``--config``).
 """
@@ -48,6 +55,8 @@ def frame_from_record(rec: dict) -> Frame | None:
     """One log line (already parsed) to a Frame, or None if it is not a flown cycle."""
     if not isinstance(rec, dict) or "summary" in rec:
         return None
+    if isinstance(rec.get("prediction"), dict):  # serve's log_prediction
+        rec = {**rec, **rec["prediction"]}
     t = rec.get("flight_t_s", rec.get("t_s"))
     if t is None:
         return None
@@ -63,6 +72,17 @@ def frame_from_record(rec: dict) -> Frame | None:
         qp_iterations=None if it is None else int(it), times=times,
         cycle_ms=rec.get("work_ms"), mode=rec.get("mode"), position=_arr(rec, "position"),
         command_rad_s=_arr(rec, "command_rad_s"), rho_u_max=rec.get("rho_u_max"))
+
+
+def log_provenance(path: str | Path) -> dict | None:
+    """The provenance header (first line) of a cycle log written by `flightctl serve`."""
+    with open(path) as fh:
+        first = fh.readline()
+    try:
+        rec = json.loads(first)
+    except json.JSONDecodeError:
+        return None
+    return rec.get("provenance") if isinstance(rec, dict) else None
 
 
 def read_frames(path: str | Path):
@@ -81,13 +101,15 @@ def read_frames(path: str | Path):
                 yield n, frame
 
 
-def replay(path: str | Path, scenario, sinks, name: str | None = None) -> dict:
+def replay(path: str | Path, scenario, sinks, name: str | None = None,
+           settings: dict | None = None) -> dict:
     """Write the log at `path` to the sinks; returns counts. Not real time: no queue."""
     from flightctl.viz import layout
     from flightctl.viz.logger import open_recording, parse_sinks
 
-    rec = open_recording(parse_sinks(sinks), name=name or Path(path).stem,
-                         blueprint=layout.blueprint(scenario))
+    opened = open_recording(parse_sinks(sinks), name=name or Path(path).stem,
+                            blueprint=layout.blueprint(scenario), settings=settings)
+    rec = opened.stream
     layout.log_static(rec, scenario)
     writer = layout.FrameWriter(rec, scenario)
     cycles = 0
@@ -97,5 +119,5 @@ def replay(path: str | Path, scenario, sinks, name: str | None = None) -> dict:
             cycles += 1
         rec.flush(timeout_sec=30.0)
     finally:
-        rec.disconnect()
+        opened.close()
     return {"cycles": cycles}
