@@ -190,9 +190,8 @@ class Plausibility:
     angular_rate_max_rad_s : float
         Largest |omega| per body axis [rad/s].
     time_jump_tolerance_s : float
-        ``time_usec`` may run ahead of the last accepted one by at most the local time
-        elapsed since then plus this [s] (latency changes: a delayed message, then a
-        prompt one).
+        ``time_usec`` may run ahead of the local clock by at most this much more than any
+        accepted message did [s] (see :class:`OdometryFilter`).
     """
 
     position_min_enu_m: tuple[float, float, float] = (-math.inf,) * 3
@@ -230,7 +229,10 @@ class OdometryFilter:
        checks, it is accepted as a new time base (``new_time_base``), whatever its time;
     5. ``time_usec`` must strictly increase over the last accepted message
        (TIME_BACKWARDS) and, when the caller passes the local time, may not run ahead of
-       it by more than the local time elapsed plus a tolerance (TIME_JUMP);
+       the local clock by more than the most any accepted message did, plus a tolerance
+       (TIME_JUMP). "The most any did" (max of time_usec - local read time) is the
+       offset of the least delayed message, so a genuine message, however late the
+       previous ones were read, is within it; a forged far-future stamp is not;
     6. a stream rejected only by 5. but consistent in itself for ``REANCHOR_SPAN_S`` of
        local time becomes the new time base (``new_time_base``), so no stamp, however
        far in the future, can lock the vehicle out for good.
@@ -252,7 +254,7 @@ class OdometryFilter:
     new_time_bases: int = field(default=0, init=False)
     _reject_counts: dict[RejectReason, int] = field(init=False, repr=False)
     _last_time_usec: int | None = field(default=None, init=False, repr=False)
-    _last_local_s: float | None = field(default=None, init=False, repr=False)
+    _max_offset_s: float | None = field(default=None, init=False, repr=False)
     _reset_counter: int | None = field(default=None, init=False, repr=False)
     # the time-rejected stream that may become the new time base: (first local s,
     # last time_usec, last local s, messages)
@@ -304,7 +306,10 @@ class OdometryFilter:
                 new_time_base: bool) -> StateEstimate:
         self._reset_counter = msg.reset_counter
         self._last_time_usec = msg.time_usec
-        self._last_local_s = now_s
+        if now_s is not None:
+            offset_s = msg.time_usec * 1e-6 - now_s
+            self._max_offset_s = (offset_s if new_time_base or self._max_offset_s is None
+                                  else max(self._max_offset_s, offset_s))
         self._candidate = None
         if new_time_base:
             return StateEstimate(decoded.time_s, decoded.x, decoded.reset_counter, True)
@@ -339,13 +344,14 @@ class OdometryFilter:
         if time_usec <= last:
             return Rejected(RejectReason.TIME_BACKWARDS,
                             f"time_usec {time_usec} <= last accepted {last}")
-        if now_s is None or self._last_local_s is None:
+        if now_s is None or self._max_offset_s is None:
             return None
-        allowed_s = now_s - self._last_local_s + self.plausibility.time_jump_tolerance_s
-        if (time_usec - last) * 1e-6 > allowed_s:
+        ahead_s = time_usec * 1e-6 - now_s - self._max_offset_s
+        if ahead_s > self.plausibility.time_jump_tolerance_s:
             return Rejected(RejectReason.TIME_JUMP,
-                            f"time_usec {time_usec} is {(time_usec - last) * 1e-6:.6g} s "
-                            f"after the last accepted, {allowed_s:.3g} s allowed")
+                            f"time_usec {time_usec} is {ahead_s:.6g} s further ahead of the "
+                            f"local clock than any accepted estimate, "
+                            f"{self.plausibility.time_jump_tolerance_s:g} s allowed")
         return None
 
     def _reanchors(self, time_usec: int, now_s: float | None) -> bool:

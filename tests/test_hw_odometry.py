@@ -303,3 +303,19 @@ def test_an_implausible_reset_is_rejected_before_it_moves_the_time_base():
     bad = gate.process(_odometry(time_usec=10, reset_counter=3, pos_ned=(1e6, 0, 0)), 0.01)
     assert bad.reason is RejectReason.IMPLAUSIBLE
     assert isinstance(gate.process(_odometry(time_usec=1_010_000), 0.02), StateEstimate)
+
+
+def test_a_message_read_late_does_not_make_the_next_prompt_one_a_time_jump():
+    # the vehicle sends every 10 ms; one message waits 0.8 s in the socket (a stalled
+    # reader), the next is read at once: its stamp is 0.8 s "ahead" of the elapsed read
+    # time, but not ahead of what the least delayed messages showed
+    gate = _gate()
+    for i in range(5):
+        assert isinstance(gate.process(_odometry(time_usec=1_000_000 + i * 10_000),
+                                       10.0 + i * 0.01), StateEstimate)
+    late = gate.process(_odometry(time_usec=1_050_000), 10.05 + 0.8)
+    prompt = gate.process(_odometry(time_usec=1_860_000), 10.86)
+    assert isinstance(late, StateEstimate) and isinstance(prompt, StateEstimate), prompt
+    # while a stamp 0.6 s ahead of any accepted one is not
+    jump = gate.process(_odometry(time_usec=2_470_000), 10.87)
+    assert isinstance(jump, Rejected) and jump.reason is RejectReason.TIME_JUMP
