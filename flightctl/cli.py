@@ -119,8 +119,8 @@ def _cmd_bench(args) -> int:
     from flightctl.bench import format_table, run_benchmark
     from flightctl.provenance import provenance
 
-    out = human_stream(args)
     inputs.output_file(args.json, "--json")
+    out = human_stream(args)
     if args.service_overhead is not None:
         from flightctl.service.bench import format_overhead, service_overhead
 
