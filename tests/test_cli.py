@@ -20,6 +20,12 @@ from flightctl.cli import build_parser, main
 REPO = Path(__file__).resolve().parents[1]
 
 
+def _ctrl_c_able():
+    """A child whose SIGINT is at its default, as under a terminal. A shell starts background
+    jobs (`cmd &`, CI wrappers) with SIGINT ignored, and Python keeps an ignored SIGINT."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _subparsers(parser):
     action = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
     return action
@@ -115,7 +121,7 @@ def test_ctrl_c_ends_a_command_with_one_line_and_130(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "flightctl.cli", "bench", "-v",
                              "--timer-probe", "50", "--probe-s", "60"], cwd=tmp_path,
                             env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, start_new_session=True)
+                            text=True, start_new_session=True, preexec_fn=_ctrl_c_able)
     try:
         deadline = time.monotonic() + 120
         line = ""
@@ -139,9 +145,10 @@ def test_ctrl_c_on_a_campaign_one_line_no_worker_tracebacks(tmp_path):
                              "aperture", "--controllers", "mpc", "--grid", "3x3x1x3",
                              "--workers", "1", "--out", str(out), "--progress-interval", "0"],
                             cwd=tmp_path, env=env, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+                            stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            preexec_fn=_ctrl_c_able)
     try:
-        deadline = time.monotonic() + 120
+        deadline = time.monotonic() + 300
         runs = out / "runs.csv"
         while time.monotonic() < deadline and proc.poll() is None:
             if runs.exists() and runs.read_text().count("\n") >= 3:
@@ -165,25 +172,26 @@ def test_ctrl_c_on_serve_and_sitl_stops_them_cleanly_with_130(tmp_path):
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     env = dict(os.environ, PYTHONPATH=str(REPO))
+    sitl_log = tmp_path / "sitl.jsonl"
     proc = subprocess.Popen([sys.executable, "-m", "flightctl.cli", "sitl", "--scenario",
                              "track-A", "--with-serve", "--duration", "60", "--connect",
-                             f"udpout:127.0.0.1:{port}"], cwd=tmp_path, env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            start_new_session=True)
+                             f"udpout:127.0.0.1:{port}", "--log", str(sitl_log)],
+                            cwd=tmp_path, env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, start_new_session=True,
+                            preexec_fn=_ctrl_c_able)
     try:
-        deadline = time.monotonic() + 120
-        seen = ""
-        while time.monotonic() < deadline and "READY" not in seen:
-            line = proc.stdout.readline()
-            assert line or proc.poll() is None, seen
-            seen += line
-        time.sleep(1.0)
+        deadline = time.monotonic() + 300    # a first run compiles the model and the plant
+        while time.monotonic() < deadline and proc.poll() is None:
+            if sitl_log.exists() and sitl_log.read_text().count("\n") >= 20:
+                break                        # flying: both have their handlers installed
+            time.sleep(0.1)
+        assert proc.poll() is None, "sitl ended before it was interrupted"
         os.killpg(proc.pid, signal.SIGINT)        # Ctrl-C reaches sitl and its serve
-        out, _ = proc.communicate(timeout=60)
+        out, _ = proc.communicate(timeout=120)
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert proc.returncode == 130, seen + out
+    assert proc.returncode == 130, out
     assert "flightctl serve: stopped" in out and "flightctl sitl: flew" in out
     assert "Traceback" not in out
 
