@@ -9,8 +9,8 @@ acknowledgements, status texts and the heartbeat's system status.
   a STATUSTEXT, so a ground station shows why.
 * Every failsafe transition is a STATUSTEXT (severity by the mode entered).
 * HEARTBEAT system_status follows the failsafe mode: STANDBY disarmed, ACTIVE nominal,
-  CRITICAL while the command is degraded (fallback, hold), EMERGENCY in the open-loop ladder
-  (hover, descent).
+  CRITICAL while the command is degraded (fallback, level, descend), EMERGENCY once handed
+  over to the autopilot.
 
 Commands addressed to another system or component, or broadcast, are not ours and get no
 answer (the MAVLink command protocol: only the addressee acknowledges).
@@ -22,7 +22,7 @@ import enum
 import logging
 from dataclasses import dataclass
 
-from flightctl.service.failsafe import Mode, Transition
+from flightctl.service.failsafe import Mode, Transition, announcement
 from hw_interface._mavlink import mavlink
 
 log = logging.getLogger("flightctl.serve")
@@ -34,18 +34,18 @@ HEARTBEAT_STATUS = {
     Mode.DISARMED: mavlink.MAV_STATE_STANDBY,
     Mode.NOMINAL: mavlink.MAV_STATE_ACTIVE,
     Mode.FALLBACK: mavlink.MAV_STATE_CRITICAL,
-    Mode.HOLD: mavlink.MAV_STATE_CRITICAL,
-    Mode.HOVER: mavlink.MAV_STATE_EMERGENCY,
-    Mode.DESCENT: mavlink.MAV_STATE_EMERGENCY,
+    Mode.LEVEL: mavlink.MAV_STATE_CRITICAL,
+    Mode.DESCEND: mavlink.MAV_STATE_CRITICAL,
+    Mode.HANDOVER: mavlink.MAV_STATE_EMERGENCY,
 }
 
 _TRANSITION_SEVERITY = {
     Mode.DISARMED: mavlink.MAV_SEVERITY_NOTICE,
     Mode.NOMINAL: mavlink.MAV_SEVERITY_INFO,
     Mode.FALLBACK: mavlink.MAV_SEVERITY_WARNING,
-    Mode.HOLD: mavlink.MAV_SEVERITY_CRITICAL,
-    Mode.HOVER: mavlink.MAV_SEVERITY_EMERGENCY,
-    Mode.DESCENT: mavlink.MAV_SEVERITY_EMERGENCY,
+    Mode.LEVEL: mavlink.MAV_SEVERITY_CRITICAL,
+    Mode.DESCEND: mavlink.MAV_SEVERITY_CRITICAL,
+    Mode.HANDOVER: mavlink.MAV_SEVERITY_EMERGENCY,
 }
 
 
@@ -128,7 +128,7 @@ class CommandHandler:
     def announce(self, transition: Transition) -> None:
         """A STATUSTEXT for one failsafe transition."""
         self.status_text(_TRANSITION_SEVERITY[transition.new],
-                         f"flightctl {transition.new.value}: {transition.cause.value}")
+                         announcement(transition.new, transition.cause.value))
 
 
 def heartbeat_fields(mode: Mode) -> tuple[int, int]:

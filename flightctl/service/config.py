@@ -18,6 +18,7 @@ from flightctl.config import (
     spec,
 )
 from flightctl.controllers import CONTROLLER_KINDS
+from hw_interface.link import parse_udp_device
 
 DEFAULT_CONFIG = CONFIG_DIR / "flightctl.yaml"
 
@@ -72,15 +73,20 @@ class EstimateConfig:
 @dataclass(frozen=True)
 class FailsafeConfig:
     stale_after_s: float = spec(0.001, 1.0, "s", "estimate older than this is stale",
-                                default=0.1)
-    hold_periods: int = spec(1, 10, "periods", "hold the last valid command this long",
-                             default=1)
-    hover_s: float = spec(0.0, 10.0, "s", "open-loop hover command before the descent",
-                          default=0.2)
-    descent_thrust_fraction: float = spec(0.5, 1.0, "", "descent thrust / hover thrust",
-                                          default=0.9)
-    descent_timeout_s: float = spec(0.0, 60.0, "s", "then rotors 0 and disarmed",
-                                    default=3.0)
+                                default=0.06)
+    freeze_repeats: int = spec(1, 100, "messages", "accepted ODOMETRY identical to the one "
+                               "before, in a row, that make the estimate frozen", default=2)
+    attitude_fresh_s: float = spec(0.005, 1.0, "s", "ATTITUDE_QUATERNION older than this "
+                                   "is not used", default=0.05)
+    height_fresh_s: float = spec(0.01, 2.0, "s", "VFR_HUD (height, climb) older than this "
+                                 "is not used", default=0.3)
+    velocity_young_s: float = spec(0.0, 10.0, "s", "dead-reckoned horizontal velocity is "
+                                   "believed this long after the last estimate", default=1.0)
+    level_s: float = spec(0.0, 10.0, "s", "LEVEL holds the height this long, then DESCEND",
+                          default=0.5)
+    descent_m_s: float = spec(0.1, 3.0, "m/s", "DESCEND's sink rate", default=0.5)
+    descent_timeout_s: float = spec(0.0, 120.0, "s", "then hand over to the autopilot",
+                                    default=20.0)
     recovery_valid_estimates: int = spec(1, 1000, "cycles", "consecutive fresh valid "
                                          "estimates before the controller is re-initialised",
                                          default=5)
@@ -98,6 +104,10 @@ class RealtimeConfig:
     overrun_fraction: float = spec(1.0, 10.0, "", "a cycle longer than this x period is an "
                                    "overrun", default=1.2)
     watchdog_ping_s: float = spec(0.05, 60.0, "s", "WATCHDOG=1 interval", default=0.5)
+    feedback_budget_fraction: float = spec(0.05, 1.0, "", "the feedback QP's iterations "
+                                           "are bounded so that a solve ends within this "
+                                           "fraction of the period (else it failed: "
+                                           "FALLBACK)", default=0.6)
 
 
 @dataclass(frozen=True)
@@ -170,6 +180,10 @@ def load_service_config(path: str | Path = DEFAULT_CONFIG, **overrides) -> Servi
                           f"flight_volume_min_enu_m on every axis, got "
                           f"{list(ec.flight_volume_min_enu_m)} .. "
                           f"{list(ec.flight_volume_max_enu_m)}")
+    try:
+        parse_udp_device(cfg.link.device)
+    except ValueError as exc:
+        raise ConfigError(f"{path}: link.device: {exc}") from None
     if sorted(cfg.link.rotor_order) != [0, 1, 2, 3]:
         raise ConfigError(f"{path}: link.rotor_order: expected a permutation of 0..3, "
                           f"got {list(cfg.link.rotor_order)}")
