@@ -5,12 +5,16 @@ controller: st-mpc           # mpc | st-mpc | st-mpc-lqr | zoro
 horizon: 25                  # N; null keeps the scenario controller's
 rate_hz: 50                  # control loop, independent of the OCP dt
 log_path: ""                 # per-cycle JSON lines (+ summaries); "" for none
+log_max_bytes: 50000000     # rotate the cycle log at 50 MB (about 25 min at 50 Hz)
+log_backups: 3              # keep log_path.1 .. log_path.3
 link:
   device: udpin:127.0.0.1:14540   # we listen; the vehicle (flightctl sitl) sends here
   system_id: 1               # ours: the vehicle's system, as an onboard computer
   component_id: 191          # MAV_COMP_ID_ONBOARD_COMPUTER; arm commands go here
   vehicle_system_id: 1       # ODOMETRY / HEARTBEAT accepted only from this system
   vehicle_component_id: 1    # addressee of SET_ACTUATOR_CONTROL_TARGET
+  command_sources: [[1, 1], [255, 190]]   # [system, component] allowed to command us:
+                             # the vehicle's autopilot and a ground station (0 = any component)
   heartbeat_period_s: 1.0
   peer_timeout_s: 3.0
   actuator_message: hil_actuator_controls   # or set_actuator_control_target
@@ -18,13 +22,23 @@ link:
   quaternion_tolerance: 0.01
   max_datagram_bytes: 4096
   tlog_path: ""              # .tlog of every packet sent and accepted; "" for none
+estimate:                    # plausibility of an estimate; outside: rejected (implausible)
+  flight_volume_min_enu_m: [-50, -50, -1]   # m, world ENU
+  flight_volume_max_enu_m: [50, 50, 50]
+  flight_volume_margin_m: 10   # accepted beyond the volume
+  speed_max_m_s: 25
+  angular_rate_max_rad_s: 35   # per body axis; gyro full scale 2000 deg/s
+  time_jump_tolerance_s: 0.5   # estimator time ahead of the local time elapsed
 failsafe:
-  stale_after_s: 0.1         # estimate older than this -> failsafe
-  hold_periods: 1            # hold the last command this many cycles
-  hover_s: 0.2               # then open-loop hover (u = hover_input)
-  descent_thrust_fraction: 0.9   # then descent at 0.9 x hover thrust
-  descent_timeout_s: 3.0     # then rotors 0, disarmed
-  recovery_valid_estimates: 5    # fresh valid estimates in a row to recover from hover/descent
+  stale_after_s: 0.06        # estimate older than this -> LEVEL (closed loop, see README)
+  freeze_repeats: 2          # identical accepted ODOMETRY in a row -> frozen -> LEVEL
+  attitude_fresh_s: 0.05     # ATTITUDE_QUATERNION fresher than this flies LEVEL/DESCEND
+  height_fresh_s: 0.3        # VFR_HUD (height, climb rate) fresher than this is used
+  velocity_young_s: 1.0      # dead-reckoned horizontal velocity believed this long
+  level_s: 0.5               # LEVEL holds the height this long, then DESCEND
+  descent_m_s: 0.5           # DESCEND's sink rate
+  descent_timeout_s: 20.0    # then hand over to the autopilot (MAV_CMD_NAV_LAND)
+  recovery_valid_estimates: 5    # fresh valid estimates in a row to re-initialise, NOMINAL
 realtime:
   sched_fifo_priority: 0     # 0: leave the policy (shared laptop); the NUC uses 80
   cpu_affinity: []           # e.g. [1]
@@ -37,3 +51,5 @@ signing:
   key_path: ""
   timestamp_path: ""
   link_id: 0
+  future_tolerance_s: 1.0    # received stamps further ahead of our clock: rejected
+  new_stream_window_s: 1.0   # a stream's first packet after start: at most this old

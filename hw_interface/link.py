@@ -7,20 +7,29 @@ each datagram itself instead of feeding pymavlink's byte-stream parser:
   of a truncated packet and glues it to the next datagram, so one bad datagram
   could corrupt the next good one. Here a framing error drops only the rest of
   its own datagram.
-* The signature hash is verified *before* pymavlink sees a packet.
-  ``MAVLink.check_signature`` stores the packet's timestamp as the stream's
-  latest *before* comparing the hash, so a forged packet (bad signature,
-  far-future timestamp, genuine sender ids) would make every later genuine
-  packet look like a replay. Only packets with a correct hash reach pymavlink,
-  which then does its replay (timestamp) check.
+* Signed packets are checked here, not by pymavlink: the hash first
+  (``MAVLink.check_signature`` stores the packet's timestamp as the stream's
+  latest *before* comparing the hash, so a forged packet would make every later
+  genuine packet look like a replay), then the timestamp against the local clock
+  and the persisted per-stream timestamps
+  (:class:`hw_interface.signing.StreamTimestamps`). pymavlink only decodes, with
+  a protocol object that has no key, so it never raises our send timestamp to a
+  received one.
 * Unknown message ids are dropped: pymavlink returns them without checking
   their CRC or signature.
 * A ``udpin`` link replies to every address pymavlink has heard from. We read
   the socket ourselves and register a sender as a reply address only once one
   of its datagrams held an accepted packet, so garbage or unsigned traffic
   cannot make us stream telemetry to a stranger.
+* pymavlink binds ``udpin`` sockets with SO_REUSEADDR, so a second process on the
+  same port starts silently and the kernel hands it the datagrams. We bind the
+  listening socket ourselves, without SO_REUSEADDR, before anything else: a
+  taken port raises :class:`PortInUse`, and while we hold it nobody else can
+  bind it.
 """
 
+import errno
+import socket
 import struct
 import time
 from collections import deque
@@ -32,13 +41,15 @@ from hw_interface._mavlink import mavlink, mavutil
 from hw_interface.reject import RejectReason
 from hw_interface.signing import (
     SigningConfig,
+    StreamTimestamps,
     TimestampStore,
     load_signing_key,
     signature_matches,
     signing_timestamp_now,
 )
 
-__all__ = ["DEFAULT_COMPONENT_ID", "LINK_REJECT_REASONS", "MavlinkLink"]
+__all__ = ["DEFAULT_COMPONENT_ID", "LINK_REJECT_REASONS", "MavlinkLink", "PortInUse",
+           "parse_udp_device"]
 
 DEFAULT_COMPONENT_ID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER  # 191
 DEFAULT_MAX_DATAGRAM_BYTES = 4096
@@ -59,6 +70,7 @@ LINK_REJECT_REASONS = (
     RejectReason.UNSIGNED,
     RejectReason.BAD_SIGNATURE,
     RejectReason.STALE_SIGNATURE,
+    RejectReason.FUTURE_SIGNATURE,
     RejectReason.MALFORMED,
 )
 
@@ -71,6 +83,45 @@ _SIGNATURE_BLOCK_LEN = mavlink.MAVLINK_SIGNATURE_BLOCK_LEN
 _MAX_PACKET_LEN = _HEADER_LEN + 255 + _CRC_LEN + _SIGNATURE_BLOCK_LEN
 _CRC_FORMAT = struct.Struct("<H")
 _TLOG_TIME_FORMAT = struct.Struct(">Q")
+_SIGNATURE_TIME_FORMAT = struct.Struct("<IH")
+
+
+class PortInUse(OSError):
+    """The UDP address of a ``udpin`` device is already bound by another socket."""
+
+
+def parse_udp_device(device: str) -> tuple[str, str, int]:
+    """``"udpin:HOST:PORT"`` / ``"udpout:HOST:PORT"`` -> (mode, host, port).
+
+    Raises ValueError naming what was expected (UDP only: the bad-input guards work per
+    datagram; bridge a serial or TCP autopilot with mavlink-router).
+    """
+    mode, _, rest = device.partition(":")
+    host, _, port = rest.rpartition(":")
+    expected = (f"expected udpin:HOST:PORT or udpout:HOST:PORT with PORT 0..65535 (UDP "
+                f"only; bridge serial/TCP with mavlink-router), got {device!r}")
+    if mode not in ("udpin", "udpout") or not host or not port.isdigit():
+        raise ValueError(expected)
+    if not 0 <= int(port) <= 65535 or (mode == "udpout" and int(port) == 0):
+        raise ValueError(expected)
+    return mode, host, int(port)
+
+
+def _bind_exclusive(device: str) -> socket.socket:
+    """A non-blocking UDP socket bound to ``udpin:HOST:PORT`` without SO_REUSEADDR."""
+    _, host, port = parse_udp_device(device)
+    address = (host, port)
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        sock.bind(address)
+    except OSError as err:
+        sock.close()
+        if err.errno == errno.EADDRINUSE:
+            raise PortInUse(err.errno, f"UDP {host}:{port} is already in use by another "
+                            f"process (a second flightctl serve?)") from None
+        raise
+    sock.setblocking(False)
+    return sock
 
 
 class MavlinkLink:
@@ -124,8 +175,7 @@ class MavlinkLink:
         max_datagram_bytes: int = DEFAULT_MAX_DATAGRAM_BYTES,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
-        if not device.startswith(("udpin:", "udpout:")):
-            raise ValueError(f"device must be 'udpin:HOST:PORT' or 'udpout:HOST:PORT': {device!r}")
+        parse_udp_device(device)
         for name, value in (("system_id", system_id), ("component_id", component_id)):
             if not 1 <= value <= 255:
                 raise ValueError(f"{name} must be in 1..255, got {value}")
@@ -149,20 +199,38 @@ class MavlinkLink:
         self._pending: deque[mavlink.MAVLink_message] = deque()
         self._last_heartbeat_sent_s: float | None = None
         self._last_peer_heartbeat_s: float | None = None
+        self._superseded = 0
 
         # Load the key first so a bad key file fails before a socket exists.
         self._signing_key: bytes | None = None
         self._timestamp_store: TimestampStore | None = None
+        self._streams: StreamTimestamps | None = None
         if signing is not None:
             self._signing_key = load_signing_key(signing.key_path)
             self._timestamp_store = TimestampStore(
                 signing.timestamp_path, signing.timestamp_save_period_s
             )
             initial_timestamp = self._timestamp_store.initial_timestamp()
+            self._streams = StreamTimestamps(
+                Path(f"{signing.timestamp_path}.streams"), signing.future_tolerance_s,
+                signing.new_stream_window_s, signing.timestamp_save_period_s)
+        # decodes only: no key, so pymavlink neither checks nor learns timestamps
+        self._decoder = mavlink.MAVLink(None)
 
-        self._conn = mavutil.mavlink_connection(
-            device, source_system=system_id, source_component=component_id, dialect="common"
-        )
+        if device.startswith("udpin:"):
+            # bind first and exclusively; pymavlink's own socket (SO_REUSEADDR, on an
+            # ephemeral port) is replaced by it at once
+            exclusive = _bind_exclusive(device)
+            self._conn = mavutil.mavlink_connection(
+                "udpin:" + exclusive.getsockname()[0] + ":0", source_system=system_id,
+                source_component=component_id, dialect="common")
+            self._conn.port.close()
+            self._conn.port = exclusive
+            self._conn.fd = exclusive.fileno()
+        else:
+            self._conn = mavutil.mavlink_connection(
+                device, source_system=system_id, source_component=component_id,
+                dialect="common")
         if signing is not None:
             self._conn.setup_signing(
                 self._signing_key,
@@ -220,13 +288,17 @@ class MavlinkLink:
         mav.send(msg)
         self._log(msg.get_msgbuf())
         if self._timestamp_store is not None:
-            self._timestamp_store.save_if_due(mav.signing.timestamp, self._clock())
+            now_s = self._clock()
+            self._timestamp_store.save_if_due(mav.signing.timestamp, now_s)
+            self._streams.save_if_due(now_s)
 
     def send_raw(self, data: bytes) -> None:
         """Send bytes as one datagram, unchecked and unlogged (fault injection in SITL)."""
         self._conn.write(data)
 
-    def send_heartbeat_if_due(self, now_s: float) -> bool:
+    def send_heartbeat_if_due(self, now_s: float,
+                              system_status: int = mavlink.MAV_STATE_ACTIVE,
+                              base_mode: int = 0, force: bool = False) -> bool:
         """Send our HEARTBEAT if ``heartbeat_period_s`` has passed since the last.
 
         Call it from the control loop, so that a stalled loop stops the
@@ -236,6 +308,12 @@ class MavlinkLink:
         ----------
         now_s : float
             Current time on the link's clock [s].
+        system_status : int
+            MAV_STATE of the sender (the service's failsafe mode).
+        base_mode : int
+            MAV_MODE_FLAG bits (SAFETY_ARMED while armed).
+        force : bool
+            Send now (a change of state), whatever the period.
 
         Returns
         -------
@@ -243,15 +321,15 @@ class MavlinkLink:
             Whether a heartbeat was sent.
         """
         last = self._last_heartbeat_sent_s
-        if last is not None and now_s - last < self.heartbeat_period_s:
+        if not force and last is not None and now_s - last < self.heartbeat_period_s:
             return False
         self.send(
             self._conn.mav.heartbeat_encode(
                 type=mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
                 autopilot=mavlink.MAV_AUTOPILOT_INVALID,
-                base_mode=0,
+                base_mode=base_mode,
                 custom_mode=0,
-                system_status=mavlink.MAV_STATE_ACTIVE,
+                system_status=system_status,
             )
         )
         self._last_heartbeat_sent_s = now_s
@@ -264,7 +342,14 @@ class MavlinkLink:
         last = self._last_peer_heartbeat_s
         return last is not None and now_s - last <= timeout_s
 
-    def poll(self, max_messages: int = 64) -> list[mavlink.MAVLink_message]:
+    @property
+    def superseded_count(self) -> int:
+        """Checked packets not decoded because a newer one of the same kind and sender
+        arrived in the same poll (see ``newest_only``)."""
+        return self._superseded
+
+    def poll(self, max_messages: int = 64,
+             newest_only: frozenset[int] = frozenset()) -> list[mavlink.MAVLink_message]:
         """Read what has arrived, without blocking.
 
         Reads at most ``max_messages`` datagrams, so a flood of garbage cannot
@@ -275,14 +360,22 @@ class MavlinkLink:
         ----------
         max_messages : int
             Upper bound on returned messages (and datagrams read).
+        newest_only : frozenset of int
+            Message ids of which only the newest per sender (system, component) is
+            decoded and returned; the older ones of this poll are checked (CRC,
+            signature) but not decoded, and counted in :attr:`superseded_count`.
+            Decoding is most of the receive cost; a controller needs only the newest
+            state estimate.
 
         Returns
         -------
         list of MAVLink_message
-            Messages that passed every link check, in arrival order.
+            Messages that passed every link check, in arrival order (the newest-only
+            ones after the others).
         """
         if max_messages < 1:
             raise ValueError(f"max_messages must be >= 1, got {max_messages}")
+        newest: dict[tuple[int, int, int], tuple] = {}
         for _ in range(max_messages):
             if len(self._pending) >= max_messages:
                 break
@@ -290,11 +383,18 @@ class MavlinkLink:
             if received is None:
                 break
             datagram, sender_address = received
-            accepted = self._parse_datagram(datagram)
-            if accepted and self._conn.udp_server:
+            accepted, any_valid = self._parse_datagram(datagram, newest_only, newest)
+            if any_valid and self._conn.udp_server:
                 self._conn.clients.add(sender_address)
                 self._conn.clients_last_alive[sender_address] = time.time()
             self._pending.extend(accepted)
+        for packet, stream, timestamp in newest.values():
+            msg = self._decode(packet, stream, timestamp)
+            if isinstance(msg, RejectReason):
+                self._drop(msg)
+            else:
+                self._log(packet)
+                self._pending.append(msg)
         count = min(max_messages, len(self._pending))
         return [self._pending.popleft() for _ in range(count)]
 
@@ -315,11 +415,15 @@ class MavlinkLink:
     def _drop(self, reason: RejectReason) -> None:
         self._drop_counts[reason] += 1
 
-    def _parse_datagram(self, datagram: bytes) -> list[mavlink.MAVLink_message]:
+    def _parse_datagram(self, datagram: bytes, newest_only: frozenset[int] = frozenset(),
+                        newest: dict | None = None) -> tuple[list, bool]:
+        """The datagram's decoded messages, and whether any packet in it passed the
+        checks; newest-only kinds go into `newest` (see :meth:`poll`)."""
         if len(datagram) > self.max_datagram_bytes:
             self._drop(RejectReason.OVERSIZED_DATAGRAM)
-            return []
+            return [], False
         accepted = []
+        any_valid = False
         offset = 0
         while offset < len(datagram):
             packet_len = self._frame_length(datagram, offset)
@@ -329,14 +433,26 @@ class MavlinkLink:
                 break
             packet = datagram[offset : offset + packet_len]
             offset += packet_len
-            msg = self._check_packet(packet)
+            verified = self._verify(packet)
+            if isinstance(verified, RejectReason):
+                self._drop(verified)
+                continue
+            any_valid = True
+            msg_id = packet[7] | packet[8] << 8 | packet[9] << 16
+            if msg_id in newest_only:
+                key = (msg_id, packet[5], packet[6])
+                if key in newest:
+                    self._superseded += 1
+                newest[key] = (packet, *verified)
+                continue
+            msg = self._decode(packet, *verified)
             if isinstance(msg, RejectReason):
                 self._drop(msg)
                 continue
             self._log(packet)
             self._note_heartbeat(msg)
             accepted.append(msg)
-        return accepted
+        return accepted, any_valid
 
     @staticmethod
     def _frame_length(datagram: bytes, offset: int) -> int | RejectReason:
@@ -360,6 +476,14 @@ class MavlinkLink:
         return packet_len
 
     def _check_packet(self, packet: bytes) -> mavlink.MAVLink_message | RejectReason:
+        verified = self._verify(packet)
+        if isinstance(verified, RejectReason):
+            return verified
+        return self._decode(packet, *verified)
+
+    def _verify(self, packet: bytes) -> tuple | RejectReason:
+        """Every check short of decoding: (signing stream, timestamp), None for unsigned
+        links, or why the packet is dropped."""
         payload_len = packet[1]
         signed = bool(packet[2] & _SIGNED)
         msg_id = packet[7] | packet[8] << 8 | packet[9] << 16
@@ -374,19 +498,32 @@ class MavlinkLink:
         crc.accumulate(bytes([msg_type.crc_extra]))
         if crc.crc != _CRC_FORMAT.unpack_from(packet, crc_end)[0]:
             return RejectReason.BAD_CRC
-        if self._signing_key is not None:
-            if not signed:
-                return RejectReason.UNSIGNED
-            if not signature_matches(self._signing_key, packet):
-                return RejectReason.BAD_SIGNATURE
+        if self._signing_key is None:
+            return None, 0
+        if not signed:
+            return RejectReason.UNSIGNED
+        if not signature_matches(self._signing_key, packet):
+            return RejectReason.BAD_SIGNATURE
+        low, high = _SIGNATURE_TIME_FORMAT.unpack_from(packet, len(packet) - 12)
+        timestamp = low + (high << 32)
+        stream = (packet[-13], packet[5], packet[6])      # link id, system, component
+        verdict = self._streams.check(stream, timestamp, signing_timestamp_now())
+        if verdict == "future":
+            return RejectReason.FUTURE_SIGNATURE
+        if verdict == "stale":
+            return RejectReason.STALE_SIGNATURE
+        return stream, timestamp
+
+    def _decode(self, packet: bytes, stream, timestamp: int
+                ) -> mavlink.MAVLink_message | RejectReason:
         try:
-            return self._conn.mav.decode(bytearray(packet))
-        except mavlink.MAVError as err:
-            # CRC and hash are already good, so a signature complaint here is
-            # pymavlink's timestamp (replay) check.
-            if self._signing_key is not None and "signature" in str(err):
-                return RejectReason.STALE_SIGNATURE
+            msg = self._decoder.decode(bytearray(packet))
+        except mavlink.MAVError:
             return RejectReason.MALFORMED
+        if stream is not None:
+            self._streams.accept(stream, timestamp)
+            msg._signed, msg._link_id = True, stream[0]   # verified here, not by pymavlink
+        return msg
 
     def _note_heartbeat(self, msg: mavlink.MAVLink_message) -> None:
         if msg.get_type() != "HEARTBEAT":
@@ -406,9 +543,11 @@ class MavlinkLink:
         self._tlog.write(_TLOG_TIME_FORMAT.pack(usec) + packet)
 
     def close(self) -> None:
-        """Persist the signing timestamp, close the .tlog and the socket."""
+        """Persist the signing timestamps, close the .tlog and the socket."""
         if self._timestamp_store is not None:
-            self._timestamp_store.save(self._conn.mav.signing.timestamp, self._clock())
+            now_s = self._clock()
+            self._timestamp_store.save(self._conn.mav.signing.timestamp, now_s)
+            self._streams.save(now_s)
             self._timestamp_store = None
         if self._tlog is not None:
             self._tlog.close()

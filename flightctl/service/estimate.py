@@ -6,12 +6,17 @@ whether it is usable in this cycle.
 
 * NONE     no estimate accepted yet;
 * INVALID  the last ODOMETRY from the vehicle's system was rejected (NaN, bad quaternion,
-           time going backwards, implausible values, an estimator reset);
+           implausible values, time going backwards or jumping ahead);
+* FROZEN   while armed, the last `freeze_repeats` accepted ones repeated the one before
+           exactly (time advancing, values identical: a stuck estimator; a real estimate's
+           own noise never repeats all 13 values);
 * STALE    the newest accepted one was read more than `stale_after_s` before the cycle;
 * VALID    otherwise.
 
 Messages from other systems are counted but do not change the validity (a stranger on the
-bus cannot make our estimate invalid).
+bus cannot make our estimate invalid). An estimator reset (or a re-anchored time base, see
+`OdometryFilter`) is accepted and sets `reinitialise`: the loop re-initialises the
+controller at that estimate before it next runs it.
 """
 
 from __future__ import annotations
@@ -21,7 +26,9 @@ import logging
 import math
 from collections.abc import Callable
 
-from hw_interface.odometry import OdometryFilter, Rejected, StateEstimate
+import numpy as np
+
+from hw_interface.odometry import OdometryFilter, Plausibility, Rejected, StateEstimate
 from hw_interface.reject import RejectReason
 
 log = logging.getLogger("flightctl.serve")
@@ -35,6 +42,7 @@ class EstimateState(enum.Enum):
     VALID = "valid"
     STALE = "stale"
     INVALID = "invalid"
+    FROZEN = "frozen"
 
 
 class EstimateTracker:
@@ -51,22 +59,35 @@ class EstimateTracker:
     """
 
     def __init__(self, gate: OdometryFilter, stale_after_s: float,
-                 clock: Callable[[], float]):
+                 clock: Callable[[], float], freeze_repeats: int = 2):
         self.gate = gate
         self.stale_after_s = stale_after_s
+        self.freeze_repeats = freeze_repeats
+        self._watch_freeze = False       # on while armed: a vehicle at rest may repeat
+        self._repeats = 0
         self._clock = clock
         self.estimate: StateEstimate | None = None
         self.read_s = -math.inf          # loop clock of the newest accepted estimate
         self.read_perf_s = 0.0           # perf_counter of the same, for the latency
         self.new = False                 # accepted since the last `consumed()`
+        self.reinitialise = False        # a new time base: re-initialise the controller
         self._vehicle_ok = True
         self.last_reject: RejectReason | None = None
         self._reject_logged_s: dict[RejectReason, float] = {}
 
     def on_odometry(self, msg, read_s: float, read_perf_s: float) -> bool:
         """Pass one ODOMETRY through the gate; return whether it came from the vehicle."""
-        result = self.gate.process(msg)
+        result = self.gate.process(msg, read_s)
         if isinstance(result, StateEstimate):
+            if self.estimate is not None and np.array_equal(result.x, self.estimate.x):
+                self._repeats += 1
+            else:
+                self._repeats = 0
+            if result.new_time_base:
+                log.warning("estimator time base reset (t = %.6f s, reset_counter %d): the "
+                            "controller is re-initialised at the new estimate",
+                            result.time_s, result.reset_counter)
+                self.reinitialise = True
             self.estimate = result
             self.read_s, self.read_perf_s = read_s, read_perf_s
             self.new = True
@@ -87,9 +108,21 @@ class EstimateTracker:
         age_s = now_s - self.read_s
         if not self._vehicle_ok:
             return EstimateState.INVALID, age_s
+        if self.frozen:
+            return EstimateState.FROZEN, age_s
         if age_s > self.stale_after_s:
             return EstimateState.STALE, age_s
         return EstimateState.VALID, age_s
+
+    @property
+    def frozen(self) -> bool:
+        return self._watch_freeze and self._repeats >= self.freeze_repeats
+
+    def watch_freeze(self, on: bool) -> None:
+        """Freeze detection on (armed: repeats counted from now) or off."""
+        if on and not self._watch_freeze:
+            self._repeats = 0
+        self._watch_freeze = on
 
     def consumed(self) -> None:
         """The cycle has used the newest estimate (the next one is `new` again)."""
@@ -101,3 +134,12 @@ class EstimateTracker:
             self._reject_logged_s[rej.reason] = now
             log.warning("odometry rejected: %s (%s); total %d", rej.reason.value, rej.detail,
                         self.gate.reject_counts[rej.reason])
+
+
+def plausibility_from(cfg) -> Plausibility:
+    """The gate's limits from the service's `estimate` section (`EstimateConfig`)."""
+    m = cfg.flight_volume_margin_m
+    return Plausibility(tuple(v - m for v in cfg.flight_volume_min_enu_m),
+                        tuple(v + m for v in cfg.flight_volume_max_enu_m),
+                        cfg.speed_max_m_s, cfg.angular_rate_max_rad_s,
+                        cfg.time_jump_tolerance_s)
