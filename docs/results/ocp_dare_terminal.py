@@ -8,7 +8,7 @@ QP of every cycle. The gains then come from that QP with the paper's route (31):
 terminal Hessian is already the DARE. This is a patch of this script only; the product is
 unchanged. One JSON line per measurement on stdout:
 
-    python docs/results/ocp_dare_terminal.py [--samples 30]
+    python docs/results/ocp_dare_terminal.py [--samples 30] [--scenarios track-A,track-B]
 
 Measured per tracking scenario, for mpc and st-mpc, with and without the patch: RMSE of
 the nominal flight to the reference, and for the Fig. 5 example dp = (0.02, -0.02, 0,
@@ -81,10 +81,12 @@ def deviation(scenario, kind, overrides):
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--samples", type=int, default=30)
+    ap.add_argument("--scenarios", default="track-A,track-A-yaw,track-B,track-B-yaw",
+                    help="tracking scenarios (comma-separated)")
     args = ap.parse_args()
     for terminal in ("ocp", "dare"):
         patch(terminal == "dare")
-        for name in ("track-A", "track-A-yaw", "track-B", "track-B-yaw"):
+        for name in args.scenarios.split(","):
             sc = load_scenario(name)
             for kind in ("mpc", "st-mpc"):
                 nominal, run, d = deviation(sc, kind, {"tube_gains": "paper"})
