@@ -67,9 +67,16 @@ def tracking(case="track-B"):
                                   case))
     for tg in SETTINGS[1:]:
         new = runs(f"{case}-{tg}")
-        if new:
-            m = tracking_metrics(new, ["st-mpc"])["st-mpc"]
-            body.append(_tracking_row(case, "st-mpc", tg, m, f"{case}-{tg}"))
+        if not new:
+            continue
+        m = tracking_metrics(new, ["st-mpc"])["st-mpc"]
+        body.append(_tracking_row(case, "st-mpc", tg, m, f"{case}-{tg}"))
+        if m["runs"] < 450:   # a partial campaign: today's ST-MPC on the same grid points
+            done = {r["index"] for r in new}
+            same = [r for r in today if r["controller"] == "st-mpc"
+                    and (r["index"] in done or r["run"] == "nominal")]
+            body.append(_tracking_row(case, "st-mpc", "paper, same points", tracking_metrics(
+                same, ["st-mpc"])["st-mpc"], case))
     head = ["Case", "Method", "tube_gains", "RMSE deviation [m] mean (± std)",
             "Maximum deviation [m]", "Nominal RMSE [m]", "Cumul. state cost",
             "Cumul. input cost", "Failed runs", "folder"]
