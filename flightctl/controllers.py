@@ -5,6 +5,10 @@
 * ``st-mpc-lqr`` the same gains with no inequality constraints.
 * ``zoro``       zoRO (40) with K = F_{0|0} at hover and N_k = M_k W M_k'.
 
+ST-MPC and ST-MPC-LQR propagate their tubes with the gains `tube_gains` chooses
+(`flightctl.gains.TubeGains`: the paper's F~ (31), the same with an infinite-horizon tail,
+or a receding full-horizon gain per stage).
+
 A cycle is `feedback(x_hat, t)` (solve the prepared QP, return the command) then
 `prepare()` (gains, tubes, shift, linearise, next QP); `step` does both.
 """

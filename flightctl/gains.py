@@ -194,6 +194,7 @@ class DareKernel:
         self.warm = False
         self.last_change = np.inf
         self.last_steps = 0
+        self.failures = 0   # calls that produced a non-finite P (fell back, see __call__)
 
     def reset(self) -> None:
         self.warm = False
@@ -220,8 +221,12 @@ class DareKernel:
             if self.last_change < DARE_TOL or not np.isfinite(self.last_change):
                 break
             self.P0[:] = self.P
-        if not np.isfinite(self.last_change):
-            raise FloatingPointError("DARE iteration diverged")
+        if not np.all(np.isfinite(self.P)):
+            # never seen; if it happens, this cycle's tubes use the OCP's own terminal
+            # Hessian (the paper's gains) and the next cycle starts cold
+            self.failures += 1
+            self.warm = False
+            return (Q if terminal is None else terminal).copy()
         self.warm = True
         return self.P.copy()   # symmetric
 

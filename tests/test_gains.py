@@ -344,3 +344,20 @@ def test_warm_started_dare_tracks_the_cold_solution_in_flight():
     qp_x_bar = c.prediction.x
     cold = DareKernel()(A[-1], B[-1], Hx[N - 1], Hu[-1], qp_x_bar[N - 1], terminal=None)
     assert np.abs(Hx[N] - cold).max() / np.abs(cold).max() < 2e-2
+
+
+def test_dare_falls_back_to_the_terminal_hessian_on_a_non_finite_stage():
+    """A NaN in the stage data never leaves the DARE as a gain problem: that cycle uses the
+    OCP's terminal Hessian and the next call starts cold."""
+    c, x_hat, k = hover_cycle()
+    qp = c.rti.prepared
+    N = c.N
+    dare = DareKernel()
+    args = (qp.A[-1], qp.B[-1], qp.costs.Hx[N - 1], qp.costs.Hu[-1], qp.x_bar[N - 1])
+    good = dare(*args, terminal=qp.costs.Hx[N])
+    A_bad = qp.A[-1].copy()
+    A_bad[0, 0] = np.nan
+    out = dare(A_bad, *args[1:], terminal=qp.costs.Hx[N])
+    np.testing.assert_array_equal(out, qp.costs.Hx[N])
+    assert dare.failures == 1 and not dare.warm
+    np.testing.assert_allclose(dare(*args, terminal=qp.costs.Hx[N]), good, rtol=1e-9)
