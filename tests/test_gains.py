@@ -254,16 +254,32 @@ def test_riccati_equals_kkt_lu(cycle, varrho):
         np.testing.assert_array_equal(kkt.gains[0], kkt.input_sensitivity[0])
 
 
-def test_controller_gains_are_those_of_its_active_set():
+@pytest.mark.parametrize("setting", list(TubeGains), ids=[s.value for s in TubeGains])
+def test_controller_gains_are_those_of_its_active_set(setting):
     """The controller's own gains (Riccati route, varrho of the config) equal KKT-LU on the
-    Remark 3 active set of the QP it solved."""
-    c, x_hat, k = saturated_cycle()
+    Remark 3 active set of the QP it solved, for each tube_gains setting; its gain problem
+    is that QP's, with only the terminal Hessian replaced for infinite-tail (by a DARE
+    solution of the last stage within 2 % of a cold one, which warm starts track)."""
+    def stop(k, c):
+        sol = c._solution[0]
+        return k >= 1 and np.any(np.abs(sol.box_multipliers[0]) > ACTIVE_TOL)
+    c, x_hat, k = fly_until("track-A", "st-mpc", stop, tube_gains=setting.value)
     qp, sol = c.rti.prepared, c._solution[0]
     active = c.active_set(qp, sol)
     c.prepare()
     varrho = c.scenario.controller.prox_regularisation
-    kkt = kkt_lu_gains(*gain_problem(qp, active), varrho)
-    err = np.abs(c.prediction.gains - kkt.gains).max() / np.abs(kkt.gains).max()
+    A, B, Hx, Hu, used_active, used_varrho = c.last_gain_problem
+    np.testing.assert_array_equal(Hx[:-1], qp.costs.Hx[:-1])
+    np.testing.assert_array_equal(used_active.input_multiplier, active.input_multiplier)
+    assert used_varrho == varrho and A is qp.A and Hu is qp.costs.Hu
+    if setting is TubeGains.INFINITE_TAIL:
+        N = c.N
+        cold = DareKernel()(A[-1], B[-1], Hx[N - 1], Hu[-1], qp.x_bar[N - 1])
+        assert np.abs(Hx[N] - cold).max() / np.abs(cold).max() < 2e-2
+    else:
+        np.testing.assert_array_equal(Hx[-1], qp.costs.Hx[-1])
+    kkt = stage_gains(setting, "kkt-lu", (qp.A, qp.B, Hx, qp.costs.Hu, active, varrho))
+    err = np.abs(c.prediction.gains - kkt).max() / np.abs(kkt).max()
     assert err < 1e-6
 
 
