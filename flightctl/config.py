@@ -120,7 +120,10 @@ def from_mapping(cls: type, data: dict, where: str):
                 continue
             raise ConfigError(f"{key}: missing key, expected {_expected(f.metadata, 'a value')}")
         values[name] = _convert(data[name], hints[name], dict(f.metadata), key)
-    return cls(**values)
+    try:
+        return cls(**values)
+    except ConfigError as exc:  # a cross-field check of __post_init__: say where
+        raise ConfigError(f"{where}{exc}") from None
 
 
 def load_yaml(path: Path) -> dict:
@@ -156,6 +159,55 @@ class Rotor:
 
 
 @dataclass(frozen=True)
+class Box:
+    """An axis-aligned box in the world frame (ENU, z up)."""
+
+    x_range_m: tuple[float, ...] = spec(-1e4, 1e4, "m", "x interval [min, max]", length=2)
+    y_range_m: tuple[float, ...] = spec(-1e4, 1e4, "m", "y interval [min, max]", length=2)
+    z_range_m: tuple[float, ...] = spec(-1e4, 1e4, "m", "z interval [min, max]", length=2)
+
+    def __post_init__(self):
+        for name in ("x_range_m", "y_range_m", "z_range_m"):
+            lo, hi = getattr(self, name)
+            if hi <= lo:
+                raise ConfigError(f"box {name}: expected min < max, got [{lo}, {hi}]")
+
+    @property
+    def lower(self) -> tuple[float, float, float]:
+        return (self.x_range_m[0], self.y_range_m[0], self.z_range_m[0])
+
+    @property
+    def upper(self) -> tuple[float, float, float]:
+        return (self.x_range_m[1], self.y_range_m[1], self.z_range_m[1])
+
+
+@dataclass(frozen=True)
+class EnvelopeConfig:
+    """The flight envelope: limits every plan keeps on every stage x_1..x_N and the plant's
+    true trajectory is judged by (flightctl.envelope). A scenario may only narrow it."""
+
+    floor_z_m: float = spec(-1e3, 1e3, "m", "the ground; z below it is ground contact",
+                            default=0.0)
+    floor_margin_m: float = spec(0, 10, "m", "plans keep z >= floor_z_m + floor_margin_m",
+                                 default=0.3)
+    ceiling_z_m: float | None = spec(-1e3, 1e3, "m", "optional upper z limit", default=None)
+    max_tilt_deg: float = spec(1, 89, "deg", "angle between body z and world z", default=45.0)
+    max_speed_horizontal_m_s: float = spec(0.1, 100, "m/s", "|(vx, vy)| limit", default=5.0)
+    max_speed_vertical_m_s: float = spec(0.1, 100, "m/s", "|vz| limit", default=3.0)
+    geofence: Box | None = spec(default=None, doc="optional box the vehicle stays inside")
+    keep_out: tuple[Box, ...] = spec(default=(), doc="axis-aligned obstacles to stay out of")
+    keep_out_margin_m: float = spec(0, 10, "m", "clearance plans keep from a keep-out box",
+                                    default=0.3)
+
+    def __post_init__(self):
+        if self.ceiling_z_m is not None and (self.ceiling_z_m
+                                             <= self.floor_z_m + self.floor_margin_m):
+            raise ConfigError(f"envelope.ceiling_z_m: expected above floor_z_m + "
+                              f"floor_margin_m = {self.floor_z_m + self.floor_margin_m}, "
+                              f"got {self.ceiling_z_m}")
+
+
+@dataclass(frozen=True)
 class VehicleConfig:
     """Quadrotor physical parameters: nominal values p_c and the fixed ones."""
 
@@ -175,6 +227,8 @@ class VehicleConfig:
                                       "u = rotor speed^2 / scale, so u is O(1) at hover")
     rotors: tuple[Rotor, ...] = spec(length=4, doc="rotor layout, in input order")
     gravity_m_s2: float = spec(9, 10.5, "m/s^2", default=9.81)
+    envelope: EnvelopeConfig = spec(default=EnvelopeConfig(),
+                                    doc="physical flight envelope; scenarios may narrow it")
 
     def __post_init__(self):
         if self.rotor_speed_max_rad_s <= self.rotor_speed_min_rad_s:
@@ -247,6 +301,13 @@ class ControllerConfig:
     tube_cap_fraction: float = spec(0, 1, "", "rho <= fraction * min(u_h - u_min, u_max - u_h)",
                                     default=0.75)
     qp: QPSettings = spec(default=QPSettings(), doc="feedback QP solver settings")
+    envelope_tubes: bool = spec(default=True, doc="tighten the envelope rows by their task "
+                                "tubes rho^h (10); standard MPC has none")
+    strict: bool = spec(default=False, doc="the paper's semantics: hard state constraints, an "
+                        "infeasible QP is a failure and is not re-solved untightened")
+    slack_penalty: float = spec(1e-3, 1e9, "", "weight c of the exact L1 penalty c * sum(s) on "
+                                "the state-constraint slacks; exact while c > max |mu| of the "
+                                "hard QP's row multipliers", default=1e4)
 
 
 def load_vehicle(name_or_path: str | Path) -> VehicleConfig:

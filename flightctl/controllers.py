@@ -23,11 +23,12 @@ from flightctl.model import NU, NX, hover_state
 from flightctl.qp import QPSolution, SolveStatus
 from flightctl.rti import RTI, PreparedQP
 from flightctl.scenario import Scenario
-from flightctl.tubes import Tubes, cap_radii, sensitivity_tubes, task_tube_radii, zoro_tubes
+from flightctl.tubes import Tubes, cap_radii, sensitivity_tubes, zoro_tubes
 
 CONTROLLER_KINDS = ("mpc", "st-mpc", "st-mpc-lqr", "zoro")
 MULTIPLIER_TOL = 1e-7   # |mu| above this counts as active
 TIGHTENED_TOL = 1e-9    # an input bound with rho above this is a tightened bound
+SLACK_TOL = 1e-7        # a soft row with a slack above this is relaxed, not active
 
 
 @dataclass
@@ -47,6 +48,10 @@ class Prediction:
     position_tube: np.ndarray
     qp_iterations: int = 0
     capped_radii: int = 0
+    slack: np.ndarray | None = None     # (R,) >= 0: worst violation of each limit over
+    #                                     the plan (soft rows; None with strict)
+    rho_h: np.ndarray | None = None     # (N, R) task tubes applied to the rows of that QP
+    row_labels: tuple[str, ...] = ()    # (R,) names of the path rows (flightctl.envelope)
 
 
 @dataclass
@@ -69,6 +74,10 @@ class Diagnostics:
     consecutive_failures: int = 0
     capped_radii: int = 0
     relaxed_solves: int = 0   # tightened QP failed, the nominal-bound QP solved (RTI.solve)
+    slack_cycles: int = 0     # cycles whose soft rows needed a slack > SLACK_TOL
+    max_slack: float = 0.0    # largest slack of any row in any cycle
+    max_row_multiplier: float = 0.0  # largest sum over stages of |mu| of a limit held with
+    #                                  zero slack: the exact penalty needs slack_penalty above
     failure_statuses: dict = field(default_factory=dict)
 
 
@@ -94,7 +103,7 @@ class Controller:
         self.times = PhaseTimes()
         self.prediction: Prediction | None = None
         self._rho_u = np.zeros((self.N, NU))
-        self._rho_h = None
+        self._state_covariance = None  # (N, 13, 13) of x_{1..N}: the task tubes' matrix
         self._solution: tuple[QPSolution, np.ndarray, np.ndarray] | None = None
         self._t_next = 0.0
         self._dx0 = np.zeros(NX)
@@ -146,6 +155,14 @@ class Controller:
         d.relaxed_solves += self.rti.last_solve_relaxed
         if sol.status.ok:
             d.consecutive_failures = 0
+            if sol.slack is not None and len(sol.slack):
+                worst = float(sol.slack.max())
+                d.max_slack = max(d.max_slack, worst)
+                d.slack_cycles += worst > SLACK_TOL
+                held = sol.slack <= SLACK_TOL   # per limit: sum of |mu| over the stages
+                mu = np.abs(sol.row_multipliers).reshape(self.N, -1).sum(axis=0)
+                if np.any(held):
+                    d.max_row_multiplier = max(d.max_row_multiplier, float(mu[held].max()))
         else:
             d.solver_failures += 1
             d.consecutive_failures += 1
@@ -179,19 +196,20 @@ class Controller:
             t1 = time.perf_counter()
             tubes = self._tubes(solved_qp, gains)
             self._rho_u, capped = cap_radii(tubes.rho_u, self.rho_cap)
-            if self.scenario.controller.task_tubes and self.rti.constraint is not None:
-                rho_h = task_tube_radii(tubes.state_sensitivity, self.param_weight,
-                                        self.rti.constraint.state_index)
-                self._rho_h, _ = cap_radii(rho_h, self.scenario.controller.tube_cap_fraction
-                                           * self.scenario.aperture.half_height)
+            # stage alignment as for rho_u (tubes.py): the rows on x_{i+1} of the next QP
+            # take the tube of x_{i+1} here
+            self._state_covariance = tubes.state_covariance[1:]
         t2 = time.perf_counter()
         self.diagnostics.capped_radii += capped
         position_tube = (tubes.position_tube if tubes is not None
                          else np.zeros((self.N + 1, 3, 3)))
+        rows = solved_qp.rows
+        slack = sol.slack
         self.prediction = Prediction(x_pred, u_pred, sol.status, self._rho_u.copy(), gains,
-                                     position_tube, sol.iterations, capped)
+                                     position_tube, sol.iterations, capped, slack,
+                                     rows.rho, rows.labels)
         self.rti.shift(x_pred, u_pred, shift_stages)
-        self.rti.prepare(self._t_next, self._rho_u, self._rho_h)
+        self.rti.prepare(self._t_next, self._rho_u, self._state_covariance)
         t3 = time.perf_counter()
         self.times.gains = (t1 - ts) * 1e3
         self.times.tubes = (t2 - t1) * 1e3
@@ -206,8 +224,13 @@ class Controller:
             return ActiveSet.empty(self.N)
         mu_u = np.abs(sol.box_multipliers)
         keep = (mu_u > MULTIPLIER_TOL) & (qp.rho_u <= TIGHTENED_TOL)
-        mu_x = np.abs(sol.row_multipliers) if len(sol.row_multipliers) else np.zeros(self.N)
-        return ActiveSet(np.where(keep, mu_u, 0.0), np.where(mu_x > MULTIPLIER_TOL, mu_x, 0.0))
+        R = qp.rows.n_rows
+        mu_x = np.abs(sol.row_multipliers).reshape(self.N, R)
+        held = mu_x > MULTIPLIER_TOL
+        if sol.slack is not None:  # a relaxed limit (s > 0) is not a constraint of the plan
+            held &= (sol.slack <= SLACK_TOL)[None, :]
+        return ActiveSet(np.where(keep, mu_u, 0.0), np.where(held, mu_x, 0.0),
+                         qp.rows.gradient)
 
     def _gains(self, qp: PreparedQP, sol: QPSolution) -> np.ndarray:
         if self.kind == "zoro":

@@ -31,11 +31,24 @@ class ActiveSet:
     """Active inequalities and their multipliers |mu| (> 0 where active, 0 elsewhere).
 
     input_multiplier (N, 4): input bounds of stage i; state_multiplier (N,): the path
-    constraint row of stage i, which acts on z_{i+1}.
+    constraint row of stage i, which acts on z_{i+1}; or (N, R) with state_gradient
+    (N, R, 13): rows G x_{i+1} of stage i (the envelope's and the aperture's).
     """
 
     input_multiplier: np.ndarray
     state_multiplier: np.ndarray
+    state_gradient: np.ndarray | None = None
+
+    def state_rows(self):
+        """(stage, multiplier, gradient (13,)) of every active path row."""
+        if self.state_gradient is None:
+            e = np.zeros(NX)
+            e[STATE_ROW_INDEX] = 1.0
+            for i in np.nonzero(self.state_multiplier > 0)[0]:
+                yield i, self.state_multiplier[i], e
+            return
+        for i, r in zip(*np.nonzero(self.state_multiplier > 0), strict=True):
+            yield i, self.state_multiplier[i, r], self.state_gradient[i, r]
 
     @staticmethod
     def empty(N: int) -> ActiveSet:
@@ -50,7 +63,11 @@ def regularised_stage_hessians(Hx, Hu, active: ActiveSet, varrho: float):
     Hx, Hu = Hx.copy(), Hu.copy()
     idx = np.arange(NU)
     Hu[:, idx, idx] += active.input_multiplier / varrho
-    Hx[1:, STATE_ROW_INDEX, STATE_ROW_INDEX] += active.state_multiplier / varrho
+    if active.state_gradient is None:
+        Hx[1:, STATE_ROW_INDEX, STATE_ROW_INDEX] += active.state_multiplier / varrho
+    else:
+        Hx[1:] += np.einsum("nr,nri,nrj->nij", active.state_multiplier / varrho,
+                            active.state_gradient, active.state_gradient)
     return Hx, Hu
 
 
@@ -150,11 +167,9 @@ def kkt_matrix(A, B, Hx, Hu, active: ActiveSet, varrho: float) -> tuple[sp.csc_m
         rows.append((ineq0 + k, u_at(i), e))
         reg.append(-varrho / active.input_multiplier[i, j])
         k += 1
-    for i in np.nonzero(active.state_multiplier > 0)[0]:
-        e = np.zeros((1, NX))
-        e[0, STATE_ROW_INDEX] = 1.0
-        rows.append((ineq0 + k, x_at(i + 1), e))
-        reg.append(-varrho / active.state_multiplier[i])
+    for i, mu, grad in active.state_rows():
+        rows.append((ineq0 + k, x_at(i + 1), grad[None, :]))
+        reg.append(-varrho / mu)
         k += 1
     for r0, c0, M in rows:
         put(r0, c0, M)

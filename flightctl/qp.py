@@ -17,9 +17,15 @@ import proxsuite
 
 from flightctl.config import QPSettings
 from flightctl.model import NU, NX
-from flightctl.ocp import PathConstraintRows, StageCosts
+from flightctl.envelope import PathRows
+from flightctl.ocp import StageCosts
 
 INFINITY = 1e20
+# Z of the slack penalty c s + Z/2 s^2 (acados' z and Z): ProxQP converges poorly on
+# variables without curvature (48 ms per solve with Z = 0, 1.3 ms with Z = 1e4 on the
+# aperture). Z leaves the penalty exact: its slope at s = 0 is zero.
+SLACK_HESSIAN = 1e4
+SLACK_MAX = 1e3  # finite: with +inf ProxQP reported feasible soft QPs primal infeasible
 _PROXQP = proxsuite.proxqp.QPSolverOutput
 
 
@@ -51,7 +57,8 @@ _STATUS = {
 @dataclass
 class CondensedQP:
     """min 1/2 du' H du + (g + G_x0 dx0)' du  s.t.  box_lower <= du <= box_upper,
-    row_lower - C_x0 dx0 <= C du <= row_upper - C_x0 dx0 (one row per stage, z_{i+1}).
+    row_lower - C_x0 dx0 <= C du <= row_upper - C_x0 dx0 (the path rows of stage i on
+    x_{i+1}, stage-major: row i * R + r; inert rows are zero with infinite bounds).
 
     A, B, defects are kept to recover the predicted states from (dx0, du).
     """
@@ -82,9 +89,9 @@ class CondensedQP:
 
 def condense(A: np.ndarray, B: np.ndarray, defects: np.ndarray, costs: StageCosts,
              box_lower: np.ndarray, box_upper: np.ndarray,
-             rows: PathConstraintRows | None, z_bar: np.ndarray | None) -> CondensedQP:
+             rows: PathRows | None, x_bar_next: np.ndarray | None) -> CondensedQP:
     """Build the condensed QP from A (N,13,13), B (N,13,4), defects (N,13), the stage costs,
-    input bounds on du (N*4,) and optional stage rows on z_{i+1} with z_bar (N,) the guess.
+    input bounds on du (N*4,) and optional path rows on x_{i+1}, x_bar_next (N, 13) the guess.
 
     O(N^2) condensing by backward recursions (no dense Gamma' Q Gamma product):
     P_m = Q_m + A_m' P_{m+1} A_m gives H[i, j] = B_i' A_{i+1}' .. A_j' P_{j+1} B_j (i <= j).
@@ -125,24 +132,22 @@ def condense(A: np.ndarray, B: np.ndarray, defects: np.ndarray, costs: StageCost
         C, C_x0 = np.zeros((0, n_u)), np.zeros((0, NX))
         lo = hi = np.zeros(0)
     else:
-        # z-row of Gamma_{i+1} by the forward recursion Gamma_{i+1} = A_i Gamma_i + [B_i]
-        zi = ApertureRowIndex
+        R = rows.n_rows
+        inert = (rows.lower <= -INFINITY / 2) & (rows.upper >= INFINITY / 2)   # (N, R)
+        grad = np.where(inert[:, :, None], 0.0, rows.gradient)               # (N, R, 13)
+        # rows of Gamma_{i+1} by the forward recursion Gamma_{i+1} = A_i Gamma_i + [B_i]
         Gamma = np.zeros((NX, n_u))
-        zrow = np.zeros((N, n_u))
+        C = np.zeros((N, R, n_u))
         for i in range(N):
             Gamma[:, :NU * i] = A[i] @ Gamma[:, :NU * i]
             Gamma[:, NU * i:NU * (i + 1)] = B[i]
-            zrow[i] = Gamma[zi]
-        act = rows.active_stage
-        C = np.where(act[:, None], zrow, 0.0)
-        C_x0 = np.where(act[:, None], Phi[1:, zi, :], 0.0)
-        offset = z_bar + c[1:, zi]
-        lo = np.where(act, rows.lower - offset, -INFINITY)
-        hi = np.where(act, rows.upper - offset, INFINITY)
+            C[i, :, :NU * (i + 1)] = grad[i] @ Gamma[:, :NU * (i + 1)]
+        C_x0 = np.einsum("nri,nij->nrj", grad, Phi[1:])
+        offset = np.einsum("nri,ni->nr", grad, x_bar_next + c[1:])
+        lo = np.where(rows.lower > -INFINITY / 2, rows.lower - offset, -INFINITY)
+        hi = np.where(rows.upper < INFINITY / 2, rows.upper - offset, INFINITY)
+        C, C_x0, lo, hi = C.reshape(N * R, n_u), C_x0.reshape(N * R, NX), lo.ravel(), hi.ravel()
     return CondensedQP(H, g, G_x0, box_lower, box_upper, C, C_x0, lo, hi, A, B, defects)
-
-
-ApertureRowIndex = 2  # the path constraint rows act on z
 
 
 @dataclass
@@ -150,30 +155,80 @@ class QPSolution:
     status: SolveStatus
     du: np.ndarray          # (N*4,)
     box_multipliers: np.ndarray  # (N, 4), > 0 upper bound active, < 0 lower bound active
-    row_multipliers: np.ndarray  # (N,), same sign convention
+    row_multipliers: np.ndarray  # (N*R,) of the path rows, same sign convention
     iterations: int
+    slack: np.ndarray | None = None  # (groups,) >= 0 of the soft rows; None for hard rows
 
 
 class ProxQPSolver:
-    """ProxQP dense with box constraints; iterations bounded, every status checked."""
+    """ProxQP dense with box constraints; iterations bounded, every status checked.
 
-    def __init__(self, horizon: int, n_rows: int, settings: QPSettings):
+    Soft rows (`slack_penalty` c given): each path row j becomes l_j - s_k <= C_j du <= u_j + s_k
+    with the slack s_k >= 0 of its group k = slack_group[j] (one group per kind of limit, all
+    stages: s_k is the worst violation of limit k over the horizon), and c * sum_k s_k joins
+    the cost: an exact penalty (an L-infinity penalty per limit, Nocedal & Wright Thm. 17.3).
+    Exactness rule: whenever the hard QP is feasible and, for every group k, c > sum over
+    its rows of |mu_j| (the dual norm of the max over stages), the soft QP's minimiser has
+    s = 0 and is the hard QP's minimiser. Few slacks keep ProxQP's dense solve cheap (one
+    slack per row, 100+ more variables, made it 20-60x slower). The variables are (du, s),
+    the rows [C, S] >= l and [C, -S] <= u, and s >= 0 joins the box; inputs stay hard.
+    """
+
+    def __init__(self, horizon: int, n_rows: int, settings: QPSettings,
+                 slack_penalty: float | None = None, slack_group: np.ndarray | None = None):
         self.n_u = horizon * NU
         self.n_rows = n_rows
-        self.qp = proxsuite.proxqp.dense.QP(self.n_u, 0, n_rows, True)
+        self.soft = slack_penalty is not None and n_rows > 0
+        group = np.zeros(n_rows, int) if slack_group is None else np.asarray(slack_group)
+        self.n_s = int(group.max()) + 1 if self.soft else 0
+        self._group_matrix = np.zeros((n_rows, self.n_s))
+        if self.soft:
+            self._group_matrix[np.arange(n_rows), group] = 1.0
+        self.slack_penalty = slack_penalty
+        n = self.n_u + self.n_s
+        self.qp = proxsuite.proxqp.dense.QP(n, 0, 2 * n_rows if self.soft else n_rows, True)
         self.qp.settings.eps_abs = settings.eps_abs
         self.qp.settings.eps_rel = 0.0
         self.qp.settings.max_iter = settings.max_iter
         self.qp.settings.max_iter_in = settings.max_iter_in
         self.qp.settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START
+        if self.soft:
+            # A soft QP is feasible by construction; with the default 1e-4 ProxQP declared
+            # feasible ones (an LP checks them) primal infeasible.
+            self.qp.settings.eps_primal_inf = 1e-12
         self._initialised = False
-        self._zero = np.zeros(self.n_u)
+        self._zero = np.zeros(n)
         self.problem: CondensedQP | None = None
+
+    def _extended(self, problem: CondensedQP) -> dict:
+        """The QP in the solver's variables: (du) hard, or (du, s) soft."""
+        if not self.soft:
+            return dict(H=problem.H, g=problem.g, C=problem.C, l=problem.row_lower,
+                        u=problem.row_upper, l_box=problem.box_lower, u_box=problem.box_upper)
+        n_u, n_s = self.n_u, self.n_s
+        H = np.zeros((n_u + n_s, n_u + n_s))
+        H[:n_u, :n_u] = problem.H
+        H[n_u:, n_u:] = SLACK_HESSIAN * np.eye(n_s)
+        inert = ~np.any(problem.C != 0.0, axis=1)
+        S = np.where(inert[:, None], 0.0, self._group_matrix)
+        C = np.block([[problem.C, S], [problem.C, -S]])
+        return dict(H=H, g=self._g(problem.g), C=C, l=self._rows_l(problem.row_lower),
+                    u=self._rows_u(problem.row_upper),
+                    l_box=np.concatenate([problem.box_lower, np.zeros(n_s)]),
+                    u_box=np.concatenate([problem.box_upper, np.full(n_s, SLACK_MAX)]))
+
+    def _g(self, g: np.ndarray) -> np.ndarray:
+        return np.concatenate([g, np.full(self.n_s, self.slack_penalty)]) if self.soft else g
+
+    def _rows_l(self, lower: np.ndarray) -> np.ndarray:
+        return np.concatenate([lower, np.full(self.n_rows, -INFINITY)]) if self.soft else lower
+
+    def _rows_u(self, upper: np.ndarray) -> np.ndarray:
+        return np.concatenate([np.full(self.n_rows, INFINITY), upper]) if self.soft else upper
 
     def load(self, problem: CondensedQP) -> None:
         """Preparation phase: hand the state-independent part to the solver."""
-        args = dict(H=problem.H, g=problem.g, C=problem.C, l=problem.row_lower,
-                    u=problem.row_upper, l_box=problem.box_lower, u_box=problem.box_upper)
+        args = self._extended(problem)
         if self._initialised:
             # Successive QPs are alike: the first QP's equilibration serves them all (same
             # closed loop to 1e-6 m, same iterations) and recomputing it costs 0.5 ms.
@@ -185,28 +240,35 @@ class ProxQPSolver:
 
     def update_box(self, box_lower: np.ndarray, box_upper: np.ndarray) -> None:
         """Replace the input bounds of the loaded QP (the rest stays)."""
+        if self.soft:
+            box_lower = np.concatenate([box_lower, np.zeros(self.n_s)])
+            box_upper = np.concatenate([box_upper, np.full(self.n_s, SLACK_MAX)])
         self.qp.update(l_box=box_lower, u_box=box_upper, update_preconditioner=False)
 
     def solve(self, dx0: np.ndarray) -> QPSolution:
         """Feedback phase: add the dx0 terms, solve warm-started at du = 0 (the shifted guess)."""
         p = self.problem
-        N = self.n_u // NU
-        failed = QPSolution(SolveStatus.NON_FINITE, self._zero, np.zeros((N, NU)),
-                            np.zeros(self.n_rows), 0)
+        N, m, n_u = self.n_u // NU, self.n_rows, self.n_u
+        failed = QPSolution(SolveStatus.NON_FINITE, self._zero[:n_u], np.zeros((N, NU)),
+                            np.zeros(m), 0, np.zeros(self.n_s) if self.soft else None)
         if not np.all(np.isfinite(dx0)):
             return failed
-        g = p.g + p.G_x0 @ dx0
-        if self.n_rows:
+        g = self._g(p.g + p.G_x0 @ dx0)
+        if m:
             shift = p.C_x0 @ dx0
-            self.qp.update(g=g, l=p.row_lower - shift, u=p.row_upper - shift)
+            self.qp.update(g=g, l=self._rows_l(p.row_lower - shift),
+                           u=self._rows_u(p.row_upper - shift))
         else:
             self.qp.update(g=g)
         self.qp.solve(self._zero, None, None)
         res = self.qp.results
         status = _STATUS.get(res.info.status, SolveStatus.NOT_RUN)
-        du = np.array(res.x)
-        if status.ok and not np.all(np.isfinite(du)):
+        x = np.array(res.x)
+        if status.ok and not np.all(np.isfinite(x)):
             status = SolveStatus.NON_FINITE
         z = np.array(res.z)
-        return QPSolution(status, du, z[self.n_rows:].reshape(N, NU), z[:self.n_rows],
-                          int(res.info.iter))
+        m_rows = 2 * m if self.soft else m
+        rows = z[:m] + z[m:2 * m] if self.soft else z[:m]
+        slack = np.maximum(x[n_u:], 0.0) if self.soft else None
+        return QPSolution(status, x[:n_u], z[m_rows:m_rows + n_u].reshape(N, NU), rows,
+                          int(res.info.iter), slack)

@@ -17,7 +17,8 @@ import numpy as np
 from flightctl import codegen
 from flightctl.config import VehicleConfig
 from flightctl.model import NU, NX, QUAT, continuous_dynamics, linearised_step, rk4
-from flightctl.ocp import ApertureConstraint, PathConstraintRows, StageCosts, TrackingCost
+from flightctl.envelope import Limit, PathConstraints, PathRows
+from flightctl.ocp import StageCosts, TrackingCost
 from flightctl.qp import CondensedQP, ProxQPSolver, QPSolution, SolveStatus, condense
 from flightctl.scenario import Scenario
 
@@ -66,7 +67,7 @@ class PreparedQP:
     B: np.ndarray          # (N, 13, 4)
     M: np.ndarray          # (N, 13, 4)
     costs: StageCosts
-    rows: PathConstraintRows | None
+    rows: PathRows
     rho_u: np.ndarray      # (N, 4) tightening applied to the input bounds
     condensed: CondensedQP
 
@@ -80,9 +81,18 @@ class RTI:
         self.N, self.dt_s = c.horizon, c.dt_s
         self.u_min, self.u_max, self.u_hover = v.input_min, v.input_max, v.hover_input
         self.cost = TrackingCost(scenario)
-        self.constraint = ApertureConstraint(scenario) if scenario.kind == "aperture" else None
+        self.constraint = PathConstraints(
+            scenario.envelope, self.N, scenario.aperture if scenario.kind == "aperture"
+            else None, c.tube_cap_fraction)
+        # which rows the task tubes tighten: the envelope's by default, the aperture's on
+        # `task_tubes` (measured against the untightened aperture in docs/results)
+        self.tube_rows = np.array([c.task_tubes if lim is Limit.APERTURE else c.envelope_tubes
+                                   for lim in self.constraint.limits])
+        self.strict = c.strict
         self.linearisation = HorizonLinearisation(v, c.dt_s, c.horizon)
-        self.solver = ProxQPSolver(self.N, self.N if self.constraint else 0, c.qp)
+        R = self.constraint.n_rows
+        self.solver = ProxQPSolver(self.N, self.N * R, c.qp, None if c.strict else c.slack_penalty,
+                                   slack_group=np.tile(np.arange(R), self.N))
         self.x_bar = np.zeros((self.N + 1, NX))
         self.u_bar = np.full((self.N, NU), self.u_hover)
         self.prepared: PreparedQP | None = None
@@ -107,8 +117,11 @@ class RTI:
 
     # -- preparation ----------------------------------------------------------------------
     def prepare(self, t_s: float, rho_u: np.ndarray | None = None,
-                rho_h: np.ndarray | None = None) -> PreparedQP:
-        """Linearise at the guess and build the QP for the cycle starting at t_s."""
+                state_covariance: np.ndarray | None = None) -> PreparedQP:
+        """Linearise at the guess and build the QP for the cycle starting at t_s.
+
+        rho_u (N, 4) tightens the input bounds (39); state_covariance (N, 13, 13) of
+        x_{1..N} (Pi W Pi' or zoRO's Sigma) the path rows by their task tubes (10)."""
         N = self.N
         start = time.perf_counter()
         self.linearisation(self.x_bar, self.u_bar)
@@ -120,9 +133,9 @@ class RTI:
         rho_u = np.zeros((N, NU)) if rho_u is None else rho_u
         box_lower = (self.u_min + rho_u - self.u_bar).reshape(-1)
         box_upper = (self.u_max - rho_u - self.u_bar).reshape(-1)
-        rows = self.constraint.linearise(self.x_bar, rho_h) if self.constraint else None
-        z_bar = self.x_bar[1:, 2] if rows is not None else None
-        condensed = condense(lin.A, lin.B, defects, costs, box_lower, box_upper, rows, z_bar)
+        rows = self.constraint.linearise(self.x_bar, state_covariance, self.tube_rows)
+        condensed = condense(lin.A, lin.B, defects, costs, box_lower, box_upper, rows,
+                             self.x_bar[1:])
         self.solver.load(condensed)
         self.prepared = PreparedQP(t_s, self.x_bar.copy(), self.u_bar.copy(), lin.A.copy(),
                                    lin.B.copy(), lin.M.copy(), costs, rows, rho_u, condensed)
@@ -135,15 +148,16 @@ class RTI:
         """Feedback phase proper: solve the prepared QP for x_hat.
 
         Returns the QP result, the predicted inputs u (N, 4) and dx0 = x_hat - x_bar_0. A
-        tightened QP that fails is solved again untightened (`_solve_untightened`). On
-        failure the inputs are the prepared guess (the shifted previous solution), never
-        the failed iterate.
+        tightened QP that fails is solved again untightened (`_solve_untightened`), except
+        with `strict` (the paper: such a cycle is a failure). On failure the inputs are the
+        prepared guess (the shifted previous solution), never the failed iterate.
         """
         p = self.prepared
         dx0 = align_quaternion(x_hat, p.x_bar[0]) - p.x_bar[0]
         sol = self.solver.solve(dx0)
         self.last_solve_relaxed = False
-        if not sol.status.ok and np.any(p.rho_u > 0.0):
+        if not sol.status.ok and not self.strict and (np.any(p.rho_u > 0.0)
+                                                      or np.any(p.rows.rho > 0.0)):
             sol = self._solve_untightened(dx0)
         if not sol.status.ok:
             return sol, p.u_bar.copy(), dx0
@@ -160,7 +174,13 @@ class RTI:
         p.rho_u = np.zeros_like(p.rho_u)
         q.box_lower = (self.u_min - p.u_bar).reshape(-1)
         q.box_upper = (self.u_max - p.u_bar).reshape(-1)
-        self.solver.update_box(q.box_lower, q.box_upper)
+        if np.any(p.rows.rho > 0.0):  # the rows' own tubes go too: rebuild them untightened
+            p.rows = self.constraint.linearise(p.x_bar)
+            p.condensed = q = condense(p.A, p.B, q.defects, p.costs, q.box_lower, q.box_upper,
+                                       p.rows, p.x_bar[1:])
+            self.solver.load(q)
+        else:
+            self.solver.update_box(q.box_lower, q.box_upper)
         sol = self.solver.solve(dx0)
         self.last_solve_relaxed = sol.status.ok
         return sol

@@ -15,8 +15,10 @@ import numpy as np
 
 from flightctl.config import (
     CONFIG_DIR,
+    Box,
     ConfigError,
     ControllerConfig,
+    EnvelopeConfig,
     VehicleConfig,
     from_mapping,
     load_controller,
@@ -53,6 +55,57 @@ class Aperture:
 
 
 @dataclass(frozen=True)
+class EnvelopeNarrowing:
+    """A scenario's `envelope` section: any subset of the vehicle's limits, each only
+    narrower (a higher floor, a lower ceiling, smaller tilt and speeds, a geofence inside
+    the vehicle's); keep-out boxes add to the vehicle's."""
+
+    floor_z_m: float | None = spec(-1e3, 1e3, "m", default=None)
+    floor_margin_m: float | None = spec(0, 10, "m", default=None)
+    ceiling_z_m: float | None = spec(-1e3, 1e3, "m", default=None)
+    max_tilt_deg: float | None = spec(1, 89, "deg", default=None)
+    max_speed_horizontal_m_s: float | None = spec(0.1, 100, "m/s", default=None)
+    max_speed_vertical_m_s: float | None = spec(0.1, 100, "m/s", default=None)
+    geofence: Box | None = spec(default=None)
+    keep_out: tuple[Box, ...] = spec(default=())
+    keep_out_margin_m: float | None = spec(0, 10, "m", default=None)
+
+
+def narrow_envelope(vehicle: EnvelopeConfig, narrowing: EnvelopeNarrowing | None,
+                    where: str) -> EnvelopeConfig:
+    """The vehicle's envelope narrowed by a scenario; widening any limit is an error."""
+    if narrowing is None:
+        return vehicle
+    changes: dict = {}
+    lower_is_narrower = ("max_tilt_deg", "max_speed_horizontal_m_s", "max_speed_vertical_m_s")
+    for name in ("floor_z_m", "floor_margin_m", "keep_out_margin_m", *lower_is_narrower):
+        value, limit = getattr(narrowing, name), getattr(vehicle, name)
+        if value is None:
+            continue
+        wider = value > limit if name in lower_is_narrower else value < limit
+        if wider:
+            raise ConfigError(f"{where}envelope.{name}: {value} widens the vehicle's "
+                              f"{limit} (a scenario may only narrow the envelope)")
+        changes[name] = value
+    if narrowing.ceiling_z_m is not None:
+        if vehicle.ceiling_z_m is not None and narrowing.ceiling_z_m > vehicle.ceiling_z_m:
+            raise ConfigError(f"{where}envelope.ceiling_z_m: {narrowing.ceiling_z_m} widens "
+                              f"the vehicle's {vehicle.ceiling_z_m}")
+        changes["ceiling_z_m"] = narrowing.ceiling_z_m
+    if narrowing.geofence is not None:
+        outer = vehicle.geofence
+        if outer is not None and (np.any(np.less(narrowing.geofence.lower, outer.lower))
+                                  or np.any(np.greater(narrowing.geofence.upper, outer.upper))):
+            raise ConfigError(f"{where}envelope.geofence: must lie inside the vehicle's")
+        changes["geofence"] = narrowing.geofence
+    changes["keep_out"] = vehicle.keep_out + narrowing.keep_out
+    try:
+        return dataclasses.replace(vehicle, **changes)
+    except ConfigError as exc:
+        raise ConfigError(f"{where}{exc}") from None
+
+
+@dataclass(frozen=True)
 class ScenarioFile:
     """The YAML schema of a scenario file (paths and names unresolved)."""
 
@@ -67,6 +120,7 @@ class ScenarioFile:
     yaw: str = spec(choices=("constant", "heading"), default="constant")
     goal: tuple[float, ...] | None = spec(-1e3, 1e3, "m", length=3, default=None)
     aperture: Aperture | None = spec(default=None)
+    envelope: EnvelopeNarrowing | None = spec(default=None, doc="narrows the vehicle's")
 
 
 @dataclass(frozen=True)
@@ -83,6 +137,7 @@ class Scenario:
     goal: np.ndarray | None = None
     aperture: Aperture | None = None
     description: str = ""
+    envelope: EnvelopeConfig = EnvelopeConfig()
 
     def with_controller(self, controller: ControllerConfig) -> Scenario:
         return dataclasses.replace(self, controller=controller)
@@ -121,6 +176,7 @@ class Scenario:
 
 
 BUILTIN_SCENARIOS = ("track-A", "track-A-yaw", "track-B", "track-B-yaw", "aperture",
+                     "aperture-low", "dive", "track-low", "track-keep-out",
                      "aperture-dive")
 
 
@@ -154,9 +210,10 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         raise ConfigError(f"{where}goal, aperture: required for kind aperture")
     else:
         waypoints = None
+    vehicle = load_vehicle(_config_ref(raw.vehicle, path.parent))
     return Scenario(
-        name=path.stem, kind=raw.kind, description=raw.description,
-        vehicle=load_vehicle(_config_ref(raw.vehicle, path.parent)),
+        name=path.stem, kind=raw.kind, description=raw.description, vehicle=vehicle,
+        envelope=narrow_envelope(vehicle.envelope, raw.envelope, where),
         controller=load_controller(_config_ref(raw.controller, path.parent)),
         start=np.array(raw.start), duration_s=raw.duration_s, waypoints=waypoints,
         speed_m_s=raw.speed_m_s, yaw=raw.yaw,

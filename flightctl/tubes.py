@@ -18,12 +18,15 @@ from flightctl.model import POS
 @dataclass
 class Tubes:
     """rho_u (N, 4) input radii (19); position_tube (N+1, 3, 3) = Pi_r W Pi_r';
-    state_sensitivity Pi (N+1, 13, 4); input_sensitivity Theta (N, 4, 4)."""
+    state_sensitivity Pi (N+1, 13, 4); input_sensitivity Theta (N, 4, 4);
+    state_covariance (N+1, 13, 13): Pi W Pi' (zoRO: Sigma), the matrix of every task tube
+    rho^h = sqrt(grad_h' . grad_h) of (10)."""
 
     rho_u: np.ndarray
     position_tube: np.ndarray
     state_sensitivity: np.ndarray
     input_sensitivity: np.ndarray
+    state_covariance: np.ndarray | None = None
 
 
 def sensitivity_tubes(A, B, M, gains, param_weight) -> Tubes:
@@ -36,7 +39,8 @@ def sensitivity_tubes(A, B, M, gains, param_weight) -> Tubes:
     rho_u = np.sqrt(np.einsum("kjp,p,kjp->kj", Theta, param_weight, Theta))
     Pr = Pi[:, POS, :]
     position_tube = np.einsum("kap,p,kbp->kab", Pr, param_weight, Pr)
-    return Tubes(rho_u, position_tube, Pi, Theta)
+    covariance = np.einsum("kap,p,kbp->kab", Pi, param_weight, Pi)
+    return Tubes(rho_u, position_tube, Pi, Theta, covariance)
 
 
 def zoro_tubes(A, B, M, gain, param_weight) -> Tubes:
@@ -50,7 +54,7 @@ def zoro_tubes(A, B, M, gain, param_weight) -> Tubes:
     KS = np.einsum("ux,kxy,vy->kuv", gain, Sigma[:N], gain)
     rho_u = np.sqrt(np.maximum(np.einsum("kuu->ku", KS), 0.0))
     return Tubes(rho_u, Sigma[:, POS, POS].copy(), np.zeros((N + 1, A.shape[1], M.shape[2])),
-                 np.zeros((N, gain.shape[0], M.shape[2])))
+                 np.zeros((N, gain.shape[0], M.shape[2])), Sigma)
 
 
 def task_tube_radii(state_sensitivity, param_weight, state_index: int) -> np.ndarray:

@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from flightctl.controllers import Controller
+from flightctl.envelope import TERMINAL, envelope_metrics, first_violation
 from flightctl.model import hover_state
 from flightctl.ocp import TrackingCost
 from flightctl.scenario import Scenario
@@ -37,6 +38,8 @@ class FlightResult:
     r: np.ndarray           # (K, 3) m, world ENU
     u: np.ndarray           # (K, 4) model units, commanded
     x: np.ndarray           # (K, 13)
+    envelope: dict = field(default_factory=dict)  # envelope_metrics of the true states
+    max_slack: float = 0.0             # largest slack of the soft path rows in the flight
     rho_u: np.ndarray | None = None    # (K, N, 4) with log_tubes
     u_pred: np.ndarray | None = None   # (K, N, 4) with log_tubes
     extra: dict = field(default_factory=dict)
@@ -46,7 +49,8 @@ class FlightResult:
         out = {k: getattr(self, k) for k in (
             "scenario", "controller", "dp", "dp_at_s", "success", "failure_reason", "t_pass",
             "rmse_to_reference_m", "state_cost", "input_cost", "saturated_fraction",
-            "solver_failures", "capped_radii", "timing_ms")}
+            "solver_failures", "capped_radii", "timing_ms", "max_slack")}
+        out.update(self.envelope)
         for k in ("t", "r", "u"):
             out[k] = getattr(self, k).tolist()
         if self.rho_u is not None:
@@ -73,7 +77,10 @@ def fly(scenario: Scenario, controller: Controller, dp=None, dp_at_s: float = 0.
         log_tubes: bool = False, on_cycle=None) -> FlightResult:
     """Fly `scenario` for its duration; stop early on a plant event or solver failure.
 
-    The run fails on an aperture violation, a ground collision or divergence; on a QP
+    The run fails when the plant's true state leaves the envelope (flightctl.envelope:
+    ground contact or a keep-out box end the flight; tilt, speed, ceiling and geofence are
+    counted and the flight goes on; `failure_reason` names the first), on an aperture
+    violation or divergence; on a QP
     failure in the aperture scenario (footnote 8: the MPC became infeasible); elsewhere
     after N - 1 consecutive QP failures (the shifted fallback is used up); and in the
     aperture scenario if the drone never passes the aperture.
@@ -81,7 +88,8 @@ def fly(scenario: Scenario, controller: Controller, dp=None, dp_at_s: float = 0.
     period = controller.period_s
     dp = np.zeros(4) if dp is None else np.asarray(dp, dtype=float)
     x0 = hover_state(scenario.start)
-    plant = Plant(scenario.vehicle, period, x0, dp, dp_at_s, aperture=scenario.aperture)
+    plant = Plant(scenario.vehicle, period, x0, dp, dp_at_s, aperture=scenario.aperture,
+                  floor_z_m=scenario.envelope.floor_z_m)
     steps = int(round(scenario.duration_s / period))
     ts, xs, us, rhos, upreds = [], [], [], [], []
     fb_ms, prep_ms = [], []
@@ -110,9 +118,16 @@ def fly(scenario: Scenario, controller: Controller, dp=None, dp_at_s: float = 0.
         step = plant.step(u)
         x = step.x
         if step.event is not None:
-            failure = step.event.value
+            failure = failure or step.event.value
+            break
+        broken = first_violation(scenario.envelope, x)
+        if broken is not None and failure is None:
+            failure = f"envelope_{broken.value}"
+        if broken in TERMINAL:
             break
     t_arr, x_arr, u_arr = np.array(ts), np.array(xs), np.array(us)
+    # the judgement covers the state the flight ended in (a crash is its last sample)
+    env = envelope_metrics(scenario.envelope, np.vstack([x_arr, x[None]]))
     r = x_arr[:, 0:3]
     ref = scenario.reference(t_arr)
     rmse = float(np.sqrt(np.mean(np.sum((r - ref[0]) ** 2, axis=1))))
@@ -136,6 +151,7 @@ def fly(scenario: Scenario, controller: Controller, dp=None, dp_at_s: float = 0.
         solver_failures=controller.diagnostics.solver_failures,
         capped_radii=controller.diagnostics.capped_radii,
         timing_ms={"feedback": _stats(fb_ms), "preparation": _stats(prep_ms)},
+        envelope=env, max_slack=controller.diagnostics.max_slack,
         t=t_arr, r=r, u=u_arr, x=x_arr,
         rho_u=np.array(rhos) if log_tubes else None,
         u_pred=np.array(upreds) if log_tubes else None)

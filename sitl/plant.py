@@ -47,7 +47,7 @@ class Plant:
 
     def __init__(self, vehicle: VehicleConfig, period_s: float, x0: np.ndarray,
                  dp: np.ndarray | None = None, dp_at_s: float = 0.0, substeps: int = 8,
-                 aperture: Aperture | None = None):
+                 aperture: Aperture | None = None, floor_z_m: float = GROUND_Z_M):
         self.vehicle = vehicle
         self.period_s = period_s
         self.nominal = np.array(vehicle.nominal_params)
@@ -57,6 +57,7 @@ class Plant:
             raise ValueError(f"payload mass {true_mass:.3f} kg < 0: dp[3] too negative")
         self.dp_at_s = dp_at_s
         self.aperture = aperture
+        self.floor_z_m = floor_z_m
         self.u_min, self.u_max = vehicle.input_min, vehicle.input_max
         self.call = codegen.BufferedCall(_plant_function(vehicle, period_s, substeps))
         self.x_in, self.u_in, self.p_in = self.call.inputs
@@ -81,7 +82,7 @@ class Plant:
         r = x[0:3]
         if not np.all(np.isfinite(x)) or np.any(np.abs(r) > DIVERGENCE_RADIUS_M):
             return PlantEvent.DIVERGED
-        if r[2] < GROUND_Z_M:
+        if r[2] < self.floor_z_m:
             return PlantEvent.GROUND_COLLISION
         if self.aperture is not None and self.aperture.violated(r):
             return PlantEvent.APERTURE_VIOLATION

@@ -31,7 +31,8 @@ def _quat_mul(a, b):
 
 def _ipopt_ocp(scenario, x_hat, t0, band=None):
     """The OCP (20) with cost (35)/(36) as a multiple-shooting NLP, solved by IPOPT from the
-    trivial guess (hold x_hat, hover input). `band` = (stage mask (N,), z_lo, z_hi) imposes
+    trivial guess (hold x_hat, hover input), with the scenario's envelope as exact nonlinear
+    constraints on x_1..x_N. `band` = (stage mask (N,), z_lo, z_hi) imposes
     z_lo <= z_{i+1} <= z_hi on the masked stages i."""
     v, c = scenario.vehicle, scenario.controller
     N, dt = c.horizon, c.dt_s
@@ -58,6 +59,13 @@ def _ipopt_ocp(scenario, x_hat, t0, band=None):
         g.append(X[:, i + 1] - F(X[:, i], U[:, i], p_c))
         lbg += [0.0] * 13
         ubg += [0.0] * 13
+        # the envelope (flightctl.envelope), exact: floor, tilt, horizontal/vertical speed
+        env, xn = scenario.envelope, X[:, i + 1]
+        g += [xn[2], 2 * (xn[7] ** 2 + xn[8] ** 2), xn[3] ** 2 + xn[4] ** 2, xn[5]]
+        lbg += [env.floor_z_m + env.floor_margin_m, -np.inf, -np.inf,
+                -env.max_speed_vertical_m_s]
+        ubg += [np.inf, 1 - np.cos(np.radians(env.max_tilt_deg)),
+                env.max_speed_horizontal_m_s ** 2, env.max_speed_vertical_m_s]
         if band is not None and band[0][i]:
             g.append(X[2, i + 1])
             lbg.append(band[1])
@@ -145,7 +153,9 @@ def test_rti_converged_equals_ipopt_through_the_aperture(tmp_path):
     assert 2 <= mask.sum() < len(mask)
     # No stage sits on a footprint edge, so the mask is unambiguous.
     assert np.min(np.abs(xy[:, 0, None] - np.array(ap.x_range)[None, :])) > 5e-3
-    np.testing.assert_array_equal(rti.prepared.rows.active_stage, mask)
+    rows = rti.prepared.rows
+    r_ap = rows.labels.index("aperture")
+    np.testing.assert_array_equal(rows.upper[:, r_ap] < 1e19, mask)
     lo, hi = ap.center_z - ap.half_height, ap.center_z + ap.half_height
     X, U = _ipopt_ocp(sc, x_hat, 0.0, band=(mask, lo, hi))
     z_band = X[1:, 2][mask]
@@ -155,7 +165,7 @@ def test_rti_converged_equals_ipopt_through_the_aperture(tmp_path):
     np.testing.assert_allclose(u, U, atol=1e-5)
     np.testing.assert_allclose(x, X, atol=1e-5)
     active = np.abs(X[1:, 2] - hi) < 1e-7
-    assert np.all(sol.row_multipliers[active & mask] > 0)
+    assert np.all(sol.row_multipliers.reshape(len(mask), -1)[:, r_ap][active & mask] > 0)
 
 
 # -- failure handling -------------------------------------------------------------------------
@@ -266,13 +276,14 @@ def test_nan_state_estimate():
 
 
 def _lp_feasible(q, dx0, active):
-    """An LP (HiGHS), independent of ProxQP: is the QP's constraint set non-empty?"""
+    """An LP (HiGHS), independent of ProxQP: is the hard QP's constraint set non-empty?"""
     from scipy.optimize import linprog
 
     lo = (q.row_lower - q.C_x0 @ dx0)[active]
     hi = (q.row_upper - q.C_x0 @ dx0)[active]
-    lp = linprog(np.zeros(q.H.shape[0]), A_ub=np.vstack([q.C[active], -q.C[active]]),
-                 b_ub=np.concatenate([hi, -lo]),
+    A = np.vstack([q.C[active][hi < 1e19], -q.C[active][lo > -1e19]])
+    lp = linprog(np.zeros(q.H.shape[0]), A_ub=A,
+                 b_ub=np.concatenate([hi[hi < 1e19], -lo[lo > -1e19]]),
                  bounds=np.column_stack([q.box_lower, q.box_upper]))
     return lp.status == 0
 
@@ -286,40 +297,64 @@ def _approaching_the_gap(rti, rho):
     return x0, rti.prepare(0.0, rho_u=rho)
 
 
-def test_a_qp_infeasible_only_by_the_tightening_is_solved_with_the_nominal_bounds():
+def _rows_on(p):
+    return (p.condensed.row_lower > -1e19) | (p.condensed.row_upper < 1e19)
+
+
+def _strict(sc, strict=True):
+    return sc.with_controller(replace_path(sc.controller, "strict", strict))
+
+
+def test_a_qp_infeasible_only_by_the_tightening():
+    """Strict (the paper): the cycle fails, no re-solve. Default: the soft rows solve it,
+    with a slack on the aperture only, and the inputs inside their hard bounds."""
     sc = load_scenario("aperture")
     rho = np.full((sc.controller.horizon, 4), 0.2)
     rho[0] = 0.0
-    rti = RTI(sc)
-    x0, tightened = _approaching_the_gap(rti, rho)
-    active = tightened.rows.active_stage
-    assert active.any()
+    strict = RTI(_strict(sc))
+    x0, tightened = _approaching_the_gap(strict, rho)
+    active = _rows_on(tightened)
     assert not _lp_feasible(tightened.condensed, np.zeros(13), active)
-    sol, u, _ = rti.solve(x0)
-    assert sol.status is SolveStatus.SOLVED and rti.last_solve_relaxed
-    # the prepared QP is now the untightened one, so the gains see what was solved
-    np.testing.assert_array_equal(rti.prepared.rho_u, 0.0)
-    # the same QP prepared without tubes from the start gives the same solution
-    reference = RTI(sc)
+    reference = RTI(_strict(sc))
     _, untightened = _approaching_the_gap(reference, np.zeros_like(rho))
     assert _lp_feasible(untightened.condensed, np.zeros(13), active)
-    ref_sol, ref_u, _ = reference.solve(x0)
-    assert ref_sol.status is SolveStatus.SOLVED and not reference.last_solve_relaxed
-    np.testing.assert_allclose(u, ref_u, atol=1e-7)
+    sol, u, _ = strict.solve(x0)
+    assert not sol.status.ok and not strict.last_solve_relaxed
+    np.testing.assert_array_equal(u, tightened.u_bar)   # the fallback, not the iterate
+
+    soft = RTI(sc)
+    _approaching_the_gap(soft, rho)
+    sol, u, _ = soft.solve(x0)
+    assert sol.status is SolveStatus.SOLVED and not soft.last_solve_relaxed
+    labels = soft.prepared.rows.labels
+    assert sol.slack[labels.index("aperture")] > 1e-3
+    assert np.all(np.delete(sol.slack, labels.index("aperture")) < 1e-7)
     tol = 10 * sc.controller.qp.eps_abs                 # the QP tolerance, not more
     assert np.all(u >= sc.vehicle.input_min - tol) and np.all(u <= sc.vehicle.input_max + tol)
 
 
-def test_a_qp_infeasible_with_nominal_bounds_too_still_fails():
+def test_a_qp_infeasible_with_nominal_bounds_too():
     sc = load_scenario("aperture")
-    rti = RTI(sc)
-    x0 = hover_state([0.6, 0.0, 2.1])
-    x0[3] = 3.0
-    rti.reset_guess(x0)
-    rti.x_bar[:, 0] = 0.6 + 3.0 * rti.dt_s * np.arange(rti.N + 1)
-    rho = np.full((rti.N, 4), 0.2)
-    rho[0] = 0.0
-    p = rti.prepare(0.0, rho_u=rho)
-    sol, u, _ = rti.solve(x0)
-    assert not sol.status.ok and not rti.last_solve_relaxed
+
+    def prepared(rti):
+        x0 = hover_state([0.6, 0.0, 2.1])
+        x0[3] = 3.0
+        rti.reset_guess(x0)
+        rti.x_bar[:, 0] = 0.6 + 3.0 * rti.dt_s * np.arange(rti.N + 1)
+        rho = np.full((rti.N, 4), 0.2)
+        rho[0] = 0.0
+        return x0, rti.prepare(0.0, rho_u=rho)
+
+    strict = RTI(_strict(sc))
+    x0, p = prepared(strict)
+    untightened = dataclasses.replace(p.condensed,
+                                      box_lower=(sc.vehicle.input_min - p.u_bar).ravel(),
+                                      box_upper=(sc.vehicle.input_max - p.u_bar).ravel())
+    assert not _lp_feasible(untightened, np.zeros(13), _rows_on(p))
+    sol, u, _ = strict.solve(x0)
+    assert not sol.status.ok and not strict.last_solve_relaxed
     np.testing.assert_array_equal(u, p.u_bar)        # the fallback, never the failed iterate
+    soft = RTI(sc)
+    x0, _ = prepared(soft)
+    sol, u, _ = soft.solve(x0)
+    assert sol.status is SolveStatus.SOLVED and sol.slack.max() > 1e-3

@@ -26,10 +26,13 @@ import numpy as np
 COLUMNS = ("controller", "run", "index", "gx", "gy", "gz", "mp", "inside", "success",
            "failure_reason", "t_pass", "samples", "rmse_to_reference_m", "rmse_deviation_m",
            "max_deviation_m", "state_cost", "input_cost", "saturated_fraction",
-           "solver_failures", "capped_radii", "wall_s", "worker")
+           "solver_failures", "capped_radii", "wall_s", "worker",
+           "min_height_m", "max_tilt_deg", "max_speed_m_s", "envelope_violations", "max_slack")
+# envelope_violations: "kind:samples;..." of the kinds with samples (flightctl.envelope), or ""
+ENVELOPE_COLUMNS = COLUMNS[COLUMNS.index("min_height_m"):]
 _INT = {"index", "samples", "solver_failures", "capped_radii"}
 _BOOL = {"inside", "success"}
-_STR = {"controller", "run", "failure_reason", "worker"}
+_STR = {"controller", "run", "failure_reason", "worker", "envelope_violations"}
 
 
 class IdentityMismatch(RuntimeError):
@@ -133,13 +136,16 @@ class CampaignStore:
         header = next(reader, None)
         if header is None:
             return []
-        if tuple(header) != COLUMNS:
-            raise IdentityMismatch(f"{self.runs_path}: unexpected columns {header}")
+        header = tuple(header)
+        # a table from before the envelope columns is read with them empty (nan, "")
+        if header != COLUMNS and header != COLUMNS[:len(COLUMNS) - len(ENVELOPE_COLUMNS)]:
+            raise IdentityMismatch(f"{self.runs_path}: unexpected columns {list(header)}")
+        missing = {k: _parse(k, "" if k in _STR else "nan") for k in COLUMNS[len(header):]}
         out, seen = [], set()
         for fields in reader:
-            if len(fields) != len(COLUMNS):
+            if len(fields) != len(header):
                 continue
-            row = {k: _parse(k, v) for k, v in zip(COLUMNS, fields, strict=True)}
+            row = {k: _parse(k, v) for k, v in zip(header, fields, strict=True)} | missing
             key = (row["controller"], row["run"])
             if key in seen:
                 continue
@@ -148,6 +154,11 @@ class CampaignStore:
         return out
 
     def append(self, row: dict, series: dict | None = None) -> None:
+        if self.runs_path.exists() and self.runs_path.stat().st_size:
+            with open(self.runs_path) as fh:
+                if tuple(next(csv.reader(fh))) != COLUMNS:
+                    raise IdentityMismatch(f"{self.runs_path}: written before the envelope "
+                                           "columns; use another --out directory")
         if series is not None:
             self.write_series(row["controller"], row["run"], series)
         new = not self.runs_path.exists() or self.runs_path.stat().st_size == 0

@@ -104,6 +104,12 @@ def run_flight(scenario, spec: RunSpec, r_nom: np.ndarray | None = None) -> dict
         "saturated_fraction": res.saturated_fraction,
         "solver_failures": res.solver_failures, "capped_radii": res.capped_radii,
         "wall_s": wall, "worker": f"{socket.gethostname()}:{os.getpid()}",
+        "min_height_m": res.envelope["min_height_m"],
+        "max_tilt_deg": res.envelope["max_tilt_deg"],
+        "max_speed_m_s": res.envelope["max_speed_m_s"],
+        "envelope_violations": ";".join(f"{k}:{n}" for k, n in
+                                        res.envelope["envelope_violations"].items() if n),
+        "max_slack": res.max_slack,
     }
     series = {"t": res.t, "r": res.r, "u": res.u, "e": e}
     if spec.index == -1:
