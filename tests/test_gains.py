@@ -20,7 +20,8 @@ import flightctl
 from flightctl.config import QPSettings
 from flightctl.gains import ActiveSet, RiccatiKernel, kkt_lu_gains, riccati_gains
 from flightctl.model import NU, NX, hover_state
-from flightctl.ocp import PathConstraintRows, StageCosts
+from flightctl.envelope import PathRows
+from flightctl.ocp import StageCosts
 from flightctl.qp import ProxQPSolver, condense
 from sitl.plant import Plant
 
@@ -50,12 +51,12 @@ def fly_until(scenario_name: str, kind: str, stop, max_cycles: int = 200, **over
     raise AssertionError(f"stop condition never met in {max_cycles} cycles")
 
 
-def all_active(sol, N: int) -> ActiveSet:
+def all_active(sol, qp) -> ActiveSet:
     """Every active inequality of the solution (tightened or not): what the QP itself sees."""
     mu_u = np.abs(sol.box_multipliers)
-    mu_x = np.abs(sol.row_multipliers) if len(sol.row_multipliers) else np.zeros(N)
+    mu_x = np.abs(sol.row_multipliers).reshape(qp.rows.gradient.shape[:2])
     return ActiveSet(np.where(mu_u > ACTIVE_TOL, mu_u, 0.0),
-                     np.where(mu_x > ACTIVE_TOL, mu_x, 0.0))
+                     np.where(mu_x > ACTIVE_TOL, mu_x, 0.0), qp.rows.gradient)
 
 
 def active_pattern(sol):
@@ -111,7 +112,9 @@ def aperture_cycle():
     def stop(k, c):
         sol = c._solution[0]
         free0 = np.sum(np.abs(sol.box_multipliers[0]) <= ACTIVE_TOL)
-        return np.any(np.abs(sol.row_multipliers) > 1e-6) and free0 >= 2
+        rows = c.rti.prepared.rows
+        mu = np.abs(sol.row_multipliers).reshape(rows.gradient.shape[:2])
+        return np.any(mu[:, rows.labels.index("aperture")] > 1e-6) and free0 >= 2
     return fly_until("aperture", "st-mpc", stop, **TIGHT)
 
 
@@ -130,8 +133,13 @@ def saturated_cycle():
 def test_first_gain_matches_finite_differences_of_the_qp(cycle):
     c, x_hat, k = cycle()
     qp = c.rti.prepared
+    # differences of the hard QP (the soft one equals it here, tests/test_envelope.py, but
+    # its slacks' penalty costs digits at this tolerance)
+    c.rti.solver = ProxQPSolver(c.N, len(qp.condensed.C), QPSettings(eps_abs=1e-11,
+                                                                      max_iter=10000))
+    c.rti.solver.load(qp.condensed)
     base = c.rti.feedback(x_hat)[0]
-    np.testing.assert_allclose(base.du, c._solution[0].du, atol=1e-12)
+    np.testing.assert_allclose(base.du, c._solution[0].du, atol=1e-7)
     cq = qp.condensed
     row_val = cq.C @ base.du + cq.C_x0 @ (x_hat - qp.x_bar[0]) if len(cq.C) else None
     assert_strictly_complementary(base, cq.box_lower, cq.box_upper, row_val,
@@ -143,7 +151,7 @@ def test_first_gain_matches_finite_differences_of_the_qp(cycle):
         assert np.any(np.abs(base.row_multipliers) > 1e-6), "expected the aperture row active"
 
     fd = central_difference(lambda x: c.rti.feedback(x)[0], x_hat, pattern, NU)
-    active = all_active(base, c.N)
+    active = all_active(base, qp)
     kkt = kkt_lu_gains(*gain_problem(qp, active), UNREG)
     ric = riccati_gains(*gain_problem(qp, active), UNREG)
     scale = np.abs(kkt.input_sensitivity).max()
@@ -168,15 +176,11 @@ def tail_solver(qp, i: int):
     cq = qp.condensed
     N = qp.A.shape[0]
     costs = StageCosts(qp.costs.Hx[i:], qp.costs.gx[i:], qp.costs.Hu[i:], qp.costs.gu[i:])
-    rows, z_bar = None, None
-    if qp.rows is not None:
-        rows = PathConstraintRows(qp.rows.active_stage[i:], qp.rows.lower[i:],
-                                  qp.rows.upper[i:])
-        z_bar = qp.x_bar[i + 1:, 2]
+    r = qp.rows
+    rows = PathRows(r.gradient[i:], r.lower[i:], r.upper[i:], r.rho[i:], r.labels)
     tail = condense(qp.A[i:], qp.B[i:], cq.defects[i:], costs, cq.box_lower[NU * i:],
-                    cq.box_upper[NU * i:], rows, z_bar)
-    solver = ProxQPSolver(N - i, 0 if rows is None else N - i,
-                          QPSettings(eps_abs=1e-11, max_iter=10000))
+                    cq.box_upper[NU * i:], rows, qp.x_bar[i + 1:])
+    solver = ProxQPSolver(N - i, (N - i) * r.n_rows, QPSettings(eps_abs=1e-11, max_iter=10000))
     solver.load(tail)
     return solver.solve
 
@@ -186,7 +190,7 @@ def test_future_gains_match_finite_differences_of_the_tail_qp(cycle):
     c, x_hat, k = cycle()
     qp = c.rti.prepared
     sol, x_pred, _ = c.rti.feedback(x_hat)
-    active = all_active(sol, c.N)
+    active = all_active(sol, qp)
     kkt = kkt_lu_gains(*gain_problem(qp, active), UNREG)
     ric = riccati_gains(*gain_problem(qp, active), UNREG)
     scale = np.abs(ric).max()   # the deadbeat gains before the aperture row dominate
@@ -231,7 +235,7 @@ def test_riccati_equals_kkt_lu(cycle, varrho):
     if cycle is aperture_cycle:
         assert np.any(remark3.state_multiplier > 0), "expected the aperture row kept"
     kernel = RiccatiKernel(c.N)
-    for active in (remark3, ActiveSet.empty(c.N), all_active(sol, c.N)):
+    for active in (remark3, ActiveSet.empty(c.N), all_active(sol, qp)):
         kkt = kkt_lu_gains(*gain_problem(qp, active), varrho)
         ric = riccati_gains(*gain_problem(qp, active), varrho)
         scale = np.abs(kkt.gains).max()

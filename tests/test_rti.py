@@ -1,5 +1,6 @@
 """RTI against the same OCP solved as an NLP by IPOPT, and the controller's failure handling."""
 
+import dataclasses
 from types import SimpleNamespace
 
 import casadi as ca
