@@ -166,7 +166,8 @@ class CampaignStore:
         writer = csv.writer(buf, lineterminator="\n")
         if new:
             writer.writerow(COLUMNS)
-        writer.writerow([_fmt(row[k]) for k in COLUMNS])
+        blank = {k: "" if k in _STR else math.nan for k in ENVELOPE_COLUMNS}
+        writer.writerow([_fmt(row[k] if k in row else blank[k]) for k in COLUMNS])
         with open(self.runs_path, "a") as fh:
             fh.write(buf.getvalue())
             fh.flush()

@@ -1,0 +1,286 @@
+"""The flight envelope: config, rows against finite differences, the soft QP against an
+independent hard solve (quadprog), the plant's judgement, the issue's scene, task tubes."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import quadprog
+
+import flightctl
+from flightctl.config import Box, ConfigError, EnvelopeConfig, QPSettings
+from flightctl.envelope import (
+    INFINITY,
+    PathConstraints,
+    Violation,
+    envelope_metrics,
+    tilt_deg,
+    violations,
+)
+from flightctl.model import QUAT, hover_state, rotation_matrix
+from flightctl.qp import ProxQPSolver
+from flightctl.rti import align_quaternion
+from flightctl.scenario import load_scenario
+from sitl.closed_loop import fly
+from sitl.plant import Plant
+
+from test_coverage import parameter_samples
+
+# -- config ----------------------------------------------------------------------------------
+
+
+def _scenario_file(tmp_path, envelope: str) -> str:
+    path = tmp_path / "s.yaml"
+    path.write_text("kind: tracking\nvehicle: iris_sim\ncontroller: tracking_sim\n"
+                    "start: [0, 0, 1]\nwaypoints: [[0, 0, 1], [1, 0, 1]]\nspeed_m_s: 1.0\n"
+                    f"duration_s: 1.0\n{envelope}")
+    return str(path)
+
+
+def test_defaults_without_an_envelope_section():
+    env = load_scenario("aperture").envelope
+    assert env == EnvelopeConfig()
+    assert (env.floor_z_m, env.floor_margin_m, env.max_tilt_deg) == (0.0, 0.3, 45.0)
+    assert (env.max_speed_horizontal_m_s, env.max_speed_vertical_m_s) == (5.0, 3.0)
+
+
+def test_a_scenario_narrows_and_may_not_widen(tmp_path):
+    sc = load_scenario(_scenario_file(tmp_path, "envelope: {max_tilt_deg: 30, floor_z_m: 0.1,"
+                                      " keep_out: [{x_range_m: [1, 2], y_range_m: [0, 1],"
+                                      " z_range_m: [0, 2]}]}"))
+    assert sc.envelope.max_tilt_deg == 30 and sc.envelope.floor_z_m == 0.1
+    assert len(sc.envelope.keep_out) == 1 and sc.envelope.max_speed_vertical_m_s == 3.0
+    with pytest.raises(ConfigError, match=r"envelope.max_tilt_deg: 60.0 widens"):
+        load_scenario(_scenario_file(tmp_path, "envelope: {max_tilt_deg: 60}"))
+    with pytest.raises(ConfigError, match=r"envelope.max_tilt_deg: expected a number in \[1, 89"):
+        load_scenario(_scenario_file(tmp_path, "envelope: {max_tilt_deg: 95}"))
+    with pytest.raises(ConfigError, match=r"keep_out\[0\].*x_range_m: expected min < max"):
+        load_scenario(_scenario_file(tmp_path, "envelope: {keep_out: [{x_range_m: [2, 1],"
+                                     " y_range_m: [0, 1], z_range_m: [0, 2]}]}"))
+    with pytest.raises(ConfigError, match=r"ceiling_z_m: expected above"):
+        load_scenario(_scenario_file(tmp_path, "envelope: {ceiling_z_m: 0.2}"))
+
+
+# -- rows against finite differences of the true h -------------------------------------------
+
+
+def _h_true(x: np.ndarray) -> np.ndarray:
+    """z, 1 - cos(tilt), |v_xy|, vz of a state, from their definitions (cos(tilt) is the
+    world z component of body z, R(q)[2, 2], on q as the prediction carries it)."""
+    cos_tilt = rotation_matrix(x[QUAT])[2, 2]
+    return np.array([x[2], 1.0 - cos_tilt, np.hypot(x[3], x[4]), x[5]])
+
+
+def test_rows_are_the_linearisation_of_h_at_the_guess():
+    rng = np.random.default_rng(1)
+    N = 5
+    pc = PathConstraints(EnvelopeConfig(), N)
+    x_bar = np.tile(hover_state([0.0, 0.0, 1.0]), (N + 1, 1))
+    x_bar[:, 3:6] = rng.normal(0, 1.5, (N + 1, 3))
+    q = rng.normal(0, 0.3, (N + 1, 4))
+    q[:, 0] += 1.0
+    x_bar[:, QUAT] = q / np.linalg.norm(q, axis=1, keepdims=True)
+    rows = pc.linearise(x_bar)
+    for i in range(N):
+        x = x_bar[i + 1]
+        J = np.zeros((4, 13))
+        for j in range(13):
+            e = np.zeros(13)
+            e[j] = 1e-6
+            J[:, j] = (_h_true(x + e) - _h_true(x - e)) / 2e-6
+        np.testing.assert_allclose(rows.gradient[i, 0], J[0], atol=1e-8)
+        np.testing.assert_allclose(rows.gradient[i, 1], J[1], rtol=1e-6, atol=1e-8)
+        np.testing.assert_allclose(rows.gradient[i, 2], J[2], atol=1e-6)
+        np.testing.assert_allclose(rows.gradient[i, 3], J[3], atol=1e-8)
+        # the row's bound is h(x_bar) <= limit, moved to G x form
+        room = 1 - np.cos(np.radians(45.0))
+        h = _h_true(x)
+        assert abs((rows.upper[i, 1] - rows.gradient[i, 1] @ x) - (room - h[1])) < 1e-12
+        assert abs((rows.upper[i, 2] - rows.gradient[i, 2] @ x) - (5.0 - h[2])) < 1e-12
+
+
+def test_keep_out_face_excludes_the_box_and_holds_the_guess():
+    box = Box((2.0, 2.6), (-1.0, 0.15), (0.0, 3.0))
+    pc = PathConstraints(EnvelopeConfig(keep_out=(box,)), 4)
+    x_bar = np.tile(hover_state([0.0, 0.0, 1.0]), (5, 1))
+    x_bar[:, 0] = [1.6, 1.8, 2.0, 2.2, 2.4]          # through the box's edge, at y = 0
+    rows = pc.linearise(x_bar)
+    r = rows.labels.index("keep_out_0")
+    # the closest approach is inside; its least-penetrated face is +y (0.45 - 0 < 0.6+)
+    np.testing.assert_array_equal(rows.gradient[:, r, 1], 1.0)
+    np.testing.assert_allclose(rows.lower[:, r], 0.15 + 0.3)
+    # every point of the half-space y >= 0.45 lies outside the box
+    corners = np.array([[x, y, z] for x in box.x_range_m for y in box.y_range_m
+                        for z in box.z_range_m])
+    assert np.all(corners[:, 1] < rows.lower[0, r])
+
+
+# -- soft QP == hard QP (independent solve) --------------------------------------------------
+
+
+def _hard_by_quadprog(q, dx0):
+    """min 1/2 du' H du + g' du s.t. box and rows, by Goldfarb-Idnani (quadprog)."""
+    g = q.g + q.G_x0 @ dx0
+    lo, hi = q.row_lower - q.C_x0 @ dx0, q.row_upper - q.C_x0 @ dx0
+    n = len(g)
+    A = [np.eye(n), -np.eye(n)]
+    b = [q.box_lower, -q.box_upper]
+    keep_lo, keep_hi = lo > -INFINITY / 2, hi < INFINITY / 2
+    A += [q.C[keep_lo], -q.C[keep_hi]]
+    b += [lo[keep_lo], -hi[keep_hi]]
+    A, b = np.vstack(A), np.concatenate(b)
+    return quadprog.solve_qp(q.H, -g, A.T, b, 0)[0]
+
+
+def _cycle_with_rows_active(name: str, kind: str, labels: tuple[str, ...], max_cycles=200):
+    """Fly `name` with the nominal plant until a solved QP has one of `labels` active (its
+    multiplier nonzero), with zero slack; returns (controller, x_hat)."""
+    sc = load_scenario(name)
+    c = flightctl.make_controller(kind, sc)
+    x = hover_state(sc.start)
+    plant = Plant(sc.vehicle, c.period_s, x, floor_z_m=sc.envelope.floor_z_m)
+    c.initialize(x, 0.0)
+    for k in range(max_cycles):
+        u = c.feedback(x, k * c.period_s)
+        sol = c._solution[0]
+        rows = c.rti.prepared.rows
+        mu = np.abs(sol.row_multipliers).reshape(rows.gradient.shape[:2])
+        cols = [rows.labels.index(lab) for lab in labels]
+        if sol.status.ok and np.any(mu[:, cols] > 1e-4) and sol.slack.max() < 1e-9:
+            return c, x
+        c.prepare()
+        x = plant.step(u).x
+    raise AssertionError(f"no cycle with {labels} active")
+
+
+@pytest.mark.parametrize("name, labels", [("aperture", ("aperture",)),
+                                          ("dive", ("height", "tilt", "speed_v")),
+                                          ("aperture-low", ("height", "tilt", "speed_h"))])
+def test_soft_qp_equals_the_hard_qp_when_that_is_feasible(name, labels):
+    c, x_hat = _cycle_with_rows_active(name, "st-mpc", labels)
+    p = c.rti.prepared
+    dx0 = align_quaternion(x_hat, p.x_bar[0]) - p.x_bar[0]
+    soft = ProxQPSolver(c.N, len(p.condensed.C), QPSettings(eps_abs=1e-10, max_iter=1000),
+                        c.scenario.controller.slack_penalty,
+                        np.tile(np.arange(p.rows.n_rows), c.N))
+    soft.load(p.condensed)
+    sol = soft.solve(dx0)
+    assert sol.status.ok
+    reference = _hard_by_quadprog(p.condensed, dx0)
+    np.testing.assert_allclose(sol.du, reference, atol=1e-6)
+    assert sol.slack.max() < 1e-7
+    # the exactness rule holds here: per limit, sum_i |mu_i| < c
+    mu = np.abs(sol.row_multipliers).reshape(c.N, -1).sum(axis=0)
+    assert mu.max() < c.scenario.controller.slack_penalty
+    # ... and it is tight: a penalty below a limit's multiplier sum gives up that limit
+    worst = int(np.argmax(mu))
+    low = ProxQPSolver(c.N, len(p.condensed.C), QPSettings(eps_abs=1e-10, max_iter=1000),
+                       0.5 * mu[worst], np.tile(np.arange(p.rows.n_rows), c.N))
+    low.load(p.condensed)
+    relaxed = low.solve(dx0)
+    assert relaxed.status.ok and relaxed.slack[worst] > 1e-6
+
+
+# -- the plant's judgement -------------------------------------------------------------------
+
+
+def test_violations_from_the_true_state():
+    env = EnvelopeConfig(keep_out=(Box((1, 2), (1, 2), (0, 1)),))
+    x = np.tile(hover_state([0.0, 0.0, 1.0]), (5, 1))
+    angle = np.radians(48.0)                     # 3 deg past the limit (tolerance 2)
+    x[1, QUAT] = [np.cos(angle / 2), np.sin(angle / 2), 0, 0]
+    x[2, 3:5] = [4.0, 3.2]                       # |v_xy| = 5.12 < 5 + 0.2: not yet
+    x[3, 5] = -3.3                               # |vz| 3.3 > 3.2
+    x[4, 0:3] = [1.5, 1.5, -0.01]                # in the box and below the floor
+    bad = violations(env, x)
+    assert np.degrees(np.arccos(rotation_matrix(x[1, QUAT])[2, 2])) == pytest.approx(48.0)
+    assert tilt_deg(x[1, QUAT]) == pytest.approx(48.0)
+    assert list(bad[Violation.TILT]) == [False, True, False, False, False]
+    assert not bad[Violation.SPEED_HORIZONTAL].any()
+    assert list(bad[Violation.SPEED_VERTICAL]) == [False, False, False, True, False]
+    assert list(bad[Violation.GROUND]) == [False] * 4 + [True]
+    assert not bad[Violation.KEEP_OUT][4]        # below the box's floor z = 0: outside it
+    m = envelope_metrics(env, x)
+    assert m["min_height_m"] == pytest.approx(-0.01) and m["max_tilt_deg"] == pytest.approx(48)
+    assert m["envelope_violations"]["tilt"] == 1
+
+
+# -- the issue's scene -----------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("kind", ["mpc", "st-mpc", "zoro"])
+def test_the_aperture_near_the_floor_stays_out_of_the_ground(kind):
+    sc = load_scenario("aperture-low")
+    res = fly(sc, flightctl.make_controller(kind, sc))
+    assert res.success, res.failure_reason
+    assert res.t_pass is not None
+    assert res.envelope["min_height_m"] > 0.25              # floor + margin 0.3, less a bit
+    assert sum(res.envelope["envelope_violations"].values()) == 0
+    summary = res.summary()
+    for key in ("min_height_m", "max_tilt_deg", "max_speed_m_s", "envelope_violations",
+                "max_slack"):
+        assert key in summary
+
+
+def test_a_ground_contact_is_the_failure_reason(tmp_path):
+    """Without the envelope rows (a floor 10 m below, tilt and speeds at their widest),
+    the same scene ends in the ground; the plant says so, not a QP status."""
+    sc = load_scenario("aperture-low")
+    wide = dataclasses.replace(sc.envelope, floor_z_m=-10.0, max_tilt_deg=89.0,
+                               max_speed_horizontal_m_s=100.0, max_speed_vertical_m_s=100.0)
+    judged = dataclasses.replace(sc, envelope=wide)
+    res = fly(judged, flightctl.make_controller("mpc", judged))
+    ground = res.r[:, 2].min()
+    assert ground < 0.0            # it did go below the real floor (z = 0) ...
+    judged_at_0 = envelope_metrics(sc.envelope, res.x)
+    assert judged_at_0["envelope_violations"]["ground"] > 0
+
+
+# -- task tubes: Monte Carlo coverage --------------------------------------------------------
+
+K0 = 85           # track-low at 1.7 s: the plan's horizon [1.7, 2.2] s holds the first corner
+SAMPLES = 50
+MIN_COVERAGE = 0.90
+
+
+@pytest.mark.slow
+def test_task_tubes_cover_monte_carlo_deviations_of_h():
+    sc = load_scenario("track-low")
+    N, dt = sc.controller.horizon, sc.controller.dt_s
+    dp_max = np.array(sc.controller.param_deviation_max)
+    short = dataclasses.replace(sc, duration_s=(K0 + N + 1) * dt)
+    dp_at_s = (K0 - 0.5) * dt
+    logged = {}
+
+    def log(t, x, u, c):
+        if abs(t - K0 * dt) < dt / 2:
+            logged["cov"] = c._state_covariance.copy()     # (N, 13, 13) of x_{1..N} at k0
+            logged["x"] = c.prediction.x.copy()
+
+    nominal = fly(short, flightctl.make_controller("st-mpc", sc), dp_at_s=dp_at_s, on_cycle=log)
+    assert nominal.success and len(nominal.x) >= K0 + N
+    pc = PathConstraints(sc.envelope, N)
+    G = pc.linearise(logged["x"]).gradient[:, :4]           # height, tilt, speed_h, speed_v
+    rho = np.sqrt(np.einsum("nri,nij,nrj->nr", G, logged["cov"], G))   # (N, 4)
+    assert np.all(rho[:, [0, 3]] > 0)
+
+    def h(x):
+        q = x[:, QUAT]
+        return np.column_stack([x[:, 2], 2 * (q[:, 1] ** 2 + q[:, 2] ** 2),
+                                np.hypot(x[:, 3], x[:, 4]), x[:, 5]])
+
+    h_nom = h(nominal.x[K0 + 1:K0 + N + 1])
+    deviation = np.empty((SAMPLES, N, 4))
+    for s, dp in enumerate(parameter_samples(dp_max, SAMPLES)):
+        run = fly(short, flightctl.make_controller("st-mpc", sc), dp=dp, dp_at_s=dp_at_s)
+        assert run.success, (dp, run.failure_reason)
+        np.testing.assert_allclose(run.x[:K0 + 1], nominal.x[:K0 + 1], rtol=0, atol=1e-10)
+        deviation[s] = np.abs(h(run.x[K0 + 1:K0 + N + 1]) - h_nom)
+    inside = deviation <= rho[None] + 1e-9
+    per_stage = inside.mean(axis=(0, 2))
+    print("\nstage  coverage (height, tilt, speed_h, speed_v)")
+    for i in range(N):
+        print(f"{i + 1:5d}  {per_stage[i]:.2f}  {inside[:, i].mean(axis=0)}")
+    assert np.all(per_stage[:N // 2] >= MIN_COVERAGE), per_stage[:N // 2]
