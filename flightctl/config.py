@@ -301,6 +301,8 @@ class ControllerConfig:
     tube_cap_fraction: float = spec(0, 1, "", "rho <= fraction * min(u_h - u_min, u_max - u_h)",
                                     default=0.75)
     qp: QPSettings = spec(default=QPSettings(), doc="feedback QP solver settings")
+    envelope: bool = spec(default=True, doc="the OCP keeps the flight envelope (false: it "
+                          "ignores it, as before issue 11; the plant still judges it)")
     envelope_tubes: bool = spec(default=True, doc="tighten the envelope rows by their task "
                                 "tubes rho^h (10); standard MPC has none")
     strict: bool = spec(default=False, doc="the paper's semantics: hard state constraints, an "

@@ -97,11 +97,15 @@ def _unit(index: int) -> np.ndarray:
 class PathConstraints:
     """All path rows of a scenario: the envelope's and, in the aperture scene, (38)."""
 
-    def __init__(self, envelope: EnvelopeConfig, horizon: int, aperture=None,
+    def __init__(self, envelope: EnvelopeConfig | None, horizon: int, aperture=None,
                  tube_cap_fraction: float = 0.75):
+        """`envelope` None: the aperture's rows only (or none)."""
         self.envelope = envelope
         self.N = horizon
         self.aperture = aperture
+        if envelope is None:
+            self._aperture_only(tube_cap_fraction)
+            return
         e = envelope
         gf = e.geofence
         floor = e.floor_z_m + e.floor_margin_m
@@ -133,6 +137,15 @@ class PathConstraints:
                                  for lim in self.limits])
         self._fixed = self._constant_rows()
 
+    def _aperture_only(self, tube_cap_fraction: float) -> None:
+        self.limits = (Limit.APERTURE,) if self.aperture is not None else ()
+        self.labels = tuple(lim.value for lim in self.limits)
+        self.aperture_row = 0 if self.aperture is not None else None
+        self.rho_cap = np.array([tube_cap_fraction * self.aperture.half_height]
+                                if self.aperture is not None else [])
+        R = len(self.limits)
+        self._fixed = (np.zeros((R, NX)), np.full(R, -INFINITY), np.full(R, INFINITY))
+
     @property
     def n_rows(self) -> int:
         return len(self.limits)
@@ -160,6 +173,26 @@ class PathConstraints:
         G = np.broadcast_to(G0, (N, R, NX)).copy()
         lo = np.broadcast_to(lo0, (N, R)).copy()
         hi = np.broadcast_to(hi0, (N, R)).copy()
+        if self.envelope is not None:
+            self._envelope_rows(xs, G, lo, hi)
+        if self.aperture_row is not None:
+            ap = self.aperture
+            over = ap.over_footprint(xs[:, :2])
+            r = self.aperture_row
+            G[:, r, 2] = 1.0
+            lo[:, r] = np.where(over, ap.center_z - ap.half_height, -INFINITY)
+            hi[:, r] = np.where(over, ap.center_z + ap.half_height, INFINITY)
+        rho = np.zeros((N, R))
+        if covariance is not None and tube_rows is not None and np.any(tube_rows):
+            rho = np.sqrt(np.maximum(np.einsum("nri,nij,nrj->nr", G, covariance, G), 0.0))
+            rho = np.where(tube_rows[None, :], np.minimum(rho, self.rho_cap[None, :]), 0.0)
+            lo = np.where(lo > -INFINITY / 2, lo + rho, lo)
+            hi = np.where(hi < INFINITY / 2, hi - rho, hi)
+        return PathRows(G, lo, hi, rho, self.labels)
+
+    def _envelope_rows(self, xs: np.ndarray, G, lo, hi) -> None:
+        """Fill the guess-dependent envelope rows of x_{1..N} = xs (N, 13) in place."""
+        R = self.n_rows
         # tilt: 2 (qx^2 + qy^2) <= room, linearised: h(q_bar) + dh (q - q_bar) <= room
         qx, qy = xs[:, QUAT.start + 1], xs[:, QUAT.start + 2]
         G[:, 1, QUAT.start + 1], G[:, 1, QUAT.start + 2] = 4 * qx, 4 * qy
@@ -175,20 +208,6 @@ class PathConstraints:
         for b, box in enumerate(self.envelope.keep_out):
             self._keep_out_rows(box, xs[:, 0:3], G[:, first_box + b], lo[:, first_box + b],
                                 hi[:, first_box + b])
-        if self.aperture_row is not None:
-            ap = self.aperture
-            over = ap.over_footprint(xs[:, :2])
-            r = self.aperture_row
-            G[:, r, 2] = 1.0
-            lo[:, r] = np.where(over, ap.center_z - ap.half_height, -INFINITY)
-            hi[:, r] = np.where(over, ap.center_z + ap.half_height, INFINITY)
-        rho = np.zeros((N, R))
-        if covariance is not None and tube_rows is not None and np.any(tube_rows):
-            rho = np.sqrt(np.maximum(np.einsum("nri,nij,nrj->nr", G, covariance, G), 0.0))
-            rho = np.where(tube_rows[None, :], np.minimum(rho, self.rho_cap[None, :]), 0.0)
-            lo = np.where(lo > -INFINITY / 2, lo + rho, lo)
-            hi = np.where(hi < INFINITY / 2, hi - rho, hi)
-        return PathRows(G, lo, hi, rho, self.labels)
 
     def _keep_out_rows(self, box, p: np.ndarray, G, lo, hi) -> None:
         """One face of the (inflated) box for the whole plan, as a half-space row on every

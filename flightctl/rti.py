@@ -82,8 +82,8 @@ class RTI:
         self.u_min, self.u_max, self.u_hover = v.input_min, v.input_max, v.hover_input
         self.cost = TrackingCost(scenario)
         self.constraint = PathConstraints(
-            scenario.envelope, self.N, scenario.aperture if scenario.kind == "aperture"
-            else None, c.tube_cap_fraction)
+            scenario.envelope if c.envelope else None, self.N,
+            scenario.aperture if scenario.kind == "aperture" else None, c.tube_cap_fraction)
         # which rows the task tubes tighten: the envelope's by default, the aperture's on
         # `task_tubes` (measured against the untightened aperture in docs/results)
         self.tube_rows = np.array([c.task_tubes if lim is Limit.APERTURE else c.envelope_tubes
@@ -92,7 +92,7 @@ class RTI:
         self.linearisation = HorizonLinearisation(v, c.dt_s, c.horizon)
         R = self.constraint.n_rows
         self.solver = ProxQPSolver(self.N, self.N * R, c.qp, None if c.strict else c.slack_penalty,
-                                   slack_group=np.tile(np.arange(R), self.N))
+                                   slack_group=np.tile(np.arange(R), self.N) if R else None)
         self.x_bar = np.zeros((self.N + 1, NX))
         self.u_bar = np.full((self.N, NU), self.u_hover)
         self.prepared: PreparedQP | None = None
