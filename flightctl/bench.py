@@ -41,13 +41,17 @@ def run_benchmark(scenario_name: str, kinds: list[str], horizon: int, repeat: in
             samples["cycle"].append(tm.feedback + tm.preparation)
             for phase in PHASES[1:]:
                 samples[phase].append(getattr(tm, phase))
-            if kind == "st-mpc" and controller.last_gain_problem is not None:
+            if kind.startswith("st-mpc") and controller.last_gain_problem is not None:
                 start = time.perf_counter()
                 kkt_lu_gains(*controller.last_gain_problem)
                 kkt_ms.append((time.perf_counter() - start) * 1e3)
 
+        # "<kind>/no-envelope": the same controller with the OCP's envelope rows off (the
+        # baseline of issue 11's cost figure, measured in the same run)
+        base_kind, _, variant = kind.partition("/")
+        settings = {"envelope": False} if variant == "no-envelope" else {}
         for _ in range(repeat):
-            controller = make_controller(kind, scenario, horizon=horizon)
+            controller = make_controller(base_kind, scenario, horizon=horizon, **settings)
             fly(scenario, controller, on_cycle=record)
         entry = {p: _stats(v) for p, v in samples.items()}
         if kkt_ms:

@@ -99,7 +99,7 @@ def _cmd_bench(args) -> int:
         return 0
     kinds = [k.strip() for k in args.controllers.split(",") if k.strip()]
     for kind in kinds:
-        if kind not in CONTROLLER_KINDS:
+        if kind.removesuffix("/no-envelope") not in CONTROLLER_KINDS:
             raise ConfigError(f"--controllers: unknown '{kind}' (one of "
                               f"{', '.join(CONTROLLER_KINDS)})")
     report = run_benchmark(args.scenario, kinds, args.horizon, args.repeat)

@@ -138,6 +138,7 @@ class PathConstraints:
         self._fixed = self._constant_rows()
 
     def _aperture_only(self, tube_cap_fraction: float) -> None:
+        self.height_bounds = (-INFINITY, INFINITY)
         self.limits = (Limit.APERTURE,) if self.aperture is not None else ()
         self.labels = tuple(lim.value for lim in self.limits)
         self.aperture_row = 0 if self.aperture is not None else None
@@ -149,6 +150,15 @@ class PathConstraints:
     @property
     def n_rows(self) -> int:
         return len(self.limits)
+
+    def sides(self) -> tuple[np.ndarray, np.ndarray]:
+        """(has_lower, has_upper) (R,) of each row, the same in every QP: a soft row needs a
+        solver row per side it can have (a tilt or speed limit only an upper one)."""
+        has_lower = np.array([lim not in (Limit.TILT, Limit.SPEED_HORIZONTAL, Limit.KEEP_OUT)
+                              for lim in self.limits], bool)
+        has_upper = np.array([lim is not Limit.HEIGHT or self.height_bounds[1] < INFINITY / 2
+                              for lim in self.limits], bool)
+        return has_lower, has_upper
 
     def _constant_rows(self):
         """Gradient and bounds of the rows that do not depend on the guess."""
@@ -220,12 +230,12 @@ class PathConstraints:
         closest = np.argmin(separation.max(axis=1))
         face = int(np.argmax(separation[closest]))
         axis = face % 3
+        # as an upper bound either way (the row's sides are fixed, `sides`): x_a >= up_a is
+        # -x_a <= -up_a
+        sign = -1.0 if face >= 3 else 1.0
         G[:] = 0.0
-        G[:, axis] = 1.0
-        if face >= 3:
-            lo[:], hi[:] = up[axis], INFINITY
-        else:
-            lo[:], hi[:] = -INFINITY, low[axis]
+        G[:, axis] = sign
+        lo[:], hi[:] = -INFINITY, -up[axis] if face >= 3 else low[axis]
 
 
 # ---------------------------------------------------------------------------------------------

@@ -171,11 +171,15 @@ class ProxQPSolver:
     its rows of |mu_j| (the dual norm of the max over stages), the soft QP's minimiser has
     s = 0 and is the hard QP's minimiser. Few slacks keep ProxQP's dense solve cheap (one
     slack per row, 100+ more variables, made it 20-60x slower). The variables are (du, s),
-    the rows [C, S] >= l and [C, -S] <= u, and s >= 0 joins the box; inputs stay hard.
+    the rows [C, S] >= l and [C, -S] <= u (only the sides a row can have), and s >= 0 joins
+    the box; inputs stay hard.
     """
 
     def __init__(self, horizon: int, n_rows: int, settings: QPSettings,
-                 slack_penalty: float | None = None, slack_group: np.ndarray | None = None):
+                 slack_penalty: float | None = None, slack_group: np.ndarray | None = None,
+                 row_sides: tuple[np.ndarray, np.ndarray] | None = None):
+        """`row_sides` (has_lower, has_upper) (n_rows,): which sides a soft row can have;
+        each needs its own solver row. Default: both."""
         self.n_u = horizon * NU
         self.n_rows = n_rows
         self.soft = slack_penalty is not None and n_rows > 0
@@ -184,9 +188,12 @@ class ProxQPSolver:
         self._group_matrix = np.zeros((n_rows, self.n_s))
         if self.soft:
             self._group_matrix[np.arange(n_rows), group] = 1.0
+        both = np.ones(n_rows, bool)
+        self._lower, self._upper = (both, both) if row_sides is None else row_sides
         self.slack_penalty = slack_penalty
         n = self.n_u + self.n_s
-        self.qp = proxsuite.proxqp.dense.QP(n, 0, 2 * n_rows if self.soft else n_rows, True)
+        n_in = int(self._lower.sum() + self._upper.sum()) if self.soft else n_rows
+        self.qp = proxsuite.proxqp.dense.QP(n, 0, n_in, True)
         self.qp.settings.eps_abs = settings.eps_abs
         self.qp.settings.eps_rel = 0.0
         self.qp.settings.max_iter = settings.max_iter
@@ -198,6 +205,7 @@ class ProxQPSolver:
             self.qp.settings.eps_primal_inf = 1e-12
         self._initialised = False
         self._zero = np.zeros(n)
+        self._z_warm: np.ndarray | None = None
         self.problem: CondensedQP | None = None
 
     def _extended(self, problem: CondensedQP) -> dict:
@@ -211,7 +219,8 @@ class ProxQPSolver:
         H[n_u:, n_u:] = SLACK_HESSIAN * np.eye(n_s)
         inert = ~np.any(problem.C != 0.0, axis=1)
         S = np.where(inert[:, None], 0.0, self._group_matrix)
-        C = np.block([[problem.C, S], [problem.C, -S]])
+        lo, up = self._lower, self._upper
+        C = np.block([[problem.C[lo], S[lo]], [problem.C[up], -S[up]]])
         return dict(H=H, g=self._g(problem.g), C=C, l=self._rows_l(problem.row_lower),
                     u=self._rows_u(problem.row_upper),
                     l_box=np.concatenate([problem.box_lower, np.zeros(n_s)]),
@@ -221,10 +230,14 @@ class ProxQPSolver:
         return np.concatenate([g, np.full(self.n_s, self.slack_penalty)]) if self.soft else g
 
     def _rows_l(self, lower: np.ndarray) -> np.ndarray:
-        return np.concatenate([lower, np.full(self.n_rows, -INFINITY)]) if self.soft else lower
+        if not self.soft:
+            return lower
+        return np.concatenate([lower[self._lower], np.full(self._upper.sum(), -INFINITY)])
 
     def _rows_u(self, upper: np.ndarray) -> np.ndarray:
-        return np.concatenate([np.full(self.n_rows, INFINITY), upper]) if self.soft else upper
+        if not self.soft:
+            return upper
+        return np.concatenate([np.full(self._lower.sum(), INFINITY), upper[self._upper]])
 
     def load(self, problem: CondensedQP) -> None:
         """Preparation phase: hand the state-independent part to the solver."""
@@ -260,15 +273,32 @@ class ProxQPSolver:
                            u=self._rows_u(p.row_upper - shift))
         else:
             self.qp.update(g=g)
-        self.qp.solve(self._zero, None, None)
+        # Soft: warm-start the duals with the last solution's; the slacks' bound s >= 0
+        # carries a multiplier of about c, which a cold start takes ~6 more iterations to
+        # reach.
+        if self.soft and self._z_warm is not None:
+            self.qp.settings.initial_guess = (
+                proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT)
+            self.qp.results.x[:] = 0.0
+            self.qp.solve()
+        else:
+            self.qp.solve(self._zero, None, None)
         res = self.qp.results
         status = _STATUS.get(res.info.status, SolveStatus.NOT_RUN)
         x = np.array(res.x)
         if status.ok and not np.all(np.isfinite(x)):
             status = SolveStatus.NON_FINITE
         z = np.array(res.z)
-        m_rows = 2 * m if self.soft else m
-        rows = z[:m] + z[m:2 * m] if self.soft else z[:m]
+        if self.soft and status.ok:
+            self._z_warm = z
+        if self.soft:
+            n_lo = int(self._lower.sum())
+            m_rows = n_lo + int(self._upper.sum())
+            rows = np.zeros(m)
+            rows[self._lower] += z[:n_lo]
+            rows[self._upper] += z[n_lo:m_rows]
+        else:
+            m_rows, rows = m, z[:m]
         slack = np.maximum(x[n_u:], 0.0) if self.soft else None
         return QPSolution(status, x[:n_u], z[m_rows:m_rows + n_u].reshape(N, NU), rows,
                           int(res.info.iter), slack)

@@ -92,7 +92,9 @@ class RTI:
         self.linearisation = HorizonLinearisation(v, c.dt_s, c.horizon)
         R = self.constraint.n_rows
         self.solver = ProxQPSolver(self.N, self.N * R, c.qp, None if c.strict else c.slack_penalty,
-                                   slack_group=np.tile(np.arange(R), self.N) if R else None)
+                                   slack_group=np.tile(np.arange(R), self.N) if R else None,
+                                   row_sides=tuple(np.tile(side, self.N)
+                                                   for side in self.constraint.sides()))
         self.x_bar = np.zeros((self.N + 1, NX))
         self.u_bar = np.full((self.N, NU), self.u_hover)
         self.prepared: PreparedQP | None = None

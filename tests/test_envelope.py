@@ -108,13 +108,15 @@ def test_keep_out_face_excludes_the_box_and_holds_the_guess():
     x_bar[:, 0] = [1.6, 1.8, 2.0, 2.2, 2.4]          # through the box's edge, at y = 0
     rows = pc.linearise(x_bar)
     r = rows.labels.index("keep_out_0")
-    # the closest approach is inside; its least-penetrated face is +y (0.45 - 0 < 0.6+)
-    np.testing.assert_array_equal(rows.gradient[:, r, 1], 1.0)
-    np.testing.assert_allclose(rows.lower[:, r], 0.15 + 0.3)
-    # every point of the half-space y >= 0.45 lies outside the box
+    # the closest approach is inside; its least-penetrated face is +y (0.45 - 0 < 0.6+):
+    # y >= 0.45, written as an upper bound -y <= -0.45
+    np.testing.assert_array_equal(rows.gradient[:, r, 1], -1.0)
+    np.testing.assert_allclose(rows.upper[:, r], -(0.15 + 0.3))
+    assert np.all(rows.lower[:, r] <= -INFINITY / 2)
+    # every point of that half-space lies outside the box
     corners = np.array([[x, y, z] for x in box.x_range_m for y in box.y_range_m
                         for z in box.z_range_m])
-    assert np.all(corners[:, 1] < rows.lower[0, r])
+    assert np.all(corners @ rows.gradient[0, r, :3] > rows.upper[0, r])
 
 
 # -- soft QP == hard QP (independent solve) --------------------------------------------------
@@ -162,9 +164,10 @@ def test_soft_qp_equals_the_hard_qp_when_that_is_feasible(name, labels):
     c, x_hat = _cycle_with_rows_active(name, "st-mpc", labels)
     p = c.rti.prepared
     dx0 = align_quaternion(x_hat, p.x_bar[0]) - p.x_bar[0]
+    groups = np.tile(np.arange(p.rows.n_rows), c.N)
+    sides = tuple(np.tile(side, c.N) for side in c.rti.constraint.sides())
     soft = ProxQPSolver(c.N, len(p.condensed.C), QPSettings(eps_abs=1e-10, max_iter=1000),
-                        c.scenario.controller.slack_penalty,
-                        np.tile(np.arange(p.rows.n_rows), c.N))
+                        c.scenario.controller.slack_penalty, groups, sides)
     soft.load(p.condensed)
     sol = soft.solve(dx0)
     assert sol.status.ok
@@ -177,7 +180,7 @@ def test_soft_qp_equals_the_hard_qp_when_that_is_feasible(name, labels):
     # ... and it is tight: a penalty below a limit's multiplier sum gives up that limit
     worst = int(np.argmax(mu))
     low = ProxQPSolver(c.N, len(p.condensed.C), QPSettings(eps_abs=1e-10, max_iter=1000),
-                       0.5 * mu[worst], np.tile(np.arange(p.rows.n_rows), c.N))
+                       0.5 * mu[worst], groups, sides)
     low.load(p.condensed)
     relaxed = low.solve(dx0)
     assert relaxed.status.ok and relaxed.slack[worst] > 1e-6
