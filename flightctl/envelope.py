@@ -14,16 +14,17 @@ row does. The rows, one per stage each:
               where the direction is undefined and the limit far away.
 * speed_v     |vz| <= max: linear.
 * geofence_x, geofence_y: linear (geofence z goes into the height row).
-* keep_out_k  outside box k (inflated by keep_out_margin_m): non-convex. Linearised by one
-              face of the box for the whole plan: the face that the guess's closest
-              approach to the box is furthest outside of (largest signed separation; the
-              least-penetrated face if it is inside). The half-space beyond that face
-              excludes the whole box, a convex inner approximation. One face per plan,
-              not one per stage: per stage, the stages still in front of a box that the
-              path clips would get its front face and stop the plan there; with the face
-              of the closest approach the whole plan steps sideways round it. The face
-              can change between cycles as the guess moves; a box squarely across the
-              reference can still hold the plan in front of it (a local solution).
+* keep_out_k  outside box k (inflated by keep_out_margin_m): non-convex. Linearised per
+              stage by the face of the box that the stage's guess is furthest outside of
+              (largest signed separation; least deep inside of, if it is in): the
+              half-space beyond that face holds the guess and excludes the whole box, a
+              convex inner approximation, so a plan that keeps its rows never enters the
+              box. A stage's face can change between cycles as its guess moves, so the
+              plan slides round a corner of the box as the guess does. A box that the
+              REFERENCE runs through holds the plan at the face it meets (a local
+              solution; tried: choosing the face from the reference instead moves the
+              face under the current state, whose violation the per-limit slack then
+              spreads over the whole plan, and the plan cut through the box).
 * aperture    (37)-(38) as before, on the stages whose guess lies over the footprint.
 
 Task tubes (10): with Cov_i = Pi_i W Pi_i' (ST-MPC, ST-MPC-LQR) or Sigma_i (zoRO) of x_i,
@@ -220,22 +221,21 @@ class PathConstraints:
                                 hi[:, first_box + b])
 
     def _keep_out_rows(self, box, p: np.ndarray, G, lo, hi) -> None:
-        """One face of the (inflated) box for the whole plan, as a half-space row on every
-        stage: the face that the guess's closest approach (the stage with the smallest
-        largest separation) is furthest outside of, or least deep inside of."""
+        """Per stage, the face of the (inflated) box that the guess p (N, 3) is furthest
+        outside of (least deep inside of), as an upper-bound row (the row's sides are
+        fixed, `sides`: x_a >= up_a is written -x_a <= -up_a)."""
         m = self.envelope.keep_out_margin_m
         low = np.array(box.lower) - m
         up = np.array(box.upper) + m
         separation = np.concatenate([low - p, p - up], axis=1)  # (N, 6): -x, -y, -z, +x, ..
-        closest = np.argmin(separation.max(axis=1))
-        face = int(np.argmax(separation[closest]))
+        face = np.argmax(separation, axis=1)
         axis = face % 3
-        # as an upper bound either way (the row's sides are fixed, `sides`): x_a >= up_a is
-        # -x_a <= -up_a
-        sign = -1.0 if face >= 3 else 1.0
+        beyond_upper = face >= 3
+        n = np.arange(len(p))
         G[:] = 0.0
-        G[:, axis] = sign
-        lo[:], hi[:] = -INFINITY, -up[axis] if face >= 3 else low[axis]
+        G[n, axis] = np.where(beyond_upper, -1.0, 1.0)
+        lo[:] = -INFINITY
+        hi[:] = np.where(beyond_upper, -up[axis], low[axis])
 
 
 # ---------------------------------------------------------------------------------------------

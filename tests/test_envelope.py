@@ -101,22 +101,22 @@ def test_rows_are_the_linearisation_of_h_at_the_guess():
         assert abs((rows.upper[i, 2] - rows.gradient[i, 2] @ x) - (5.0 - h[2])) < 1e-12
 
 
-def test_keep_out_face_excludes_the_box_and_holds_the_guess():
-    box = Box((2.0, 2.6), (-1.0, 0.15), (0.0, 3.0))
-    pc = PathConstraints(EnvelopeConfig(keep_out=(box,)), 4)
-    x_bar = np.tile(hover_state([0.0, 0.0, 1.0]), (5, 1))
-    x_bar[:, 0] = [1.6, 1.8, 2.0, 2.2, 2.4]          # through the box's edge, at y = 0
+def test_keep_out_faces_exclude_the_box_and_hold_the_guess():
+    box = Box((2.0, 2.6), (0.4, 1.5), (0.0, 3.0))     # inflated: x [1.7, 2.9], y [0.1, 1.8]
+    pc = PathConstraints(EnvelopeConfig(keep_out=(box,)), 3)
+    x_bar = np.tile(hover_state([0.0, 0.0, 1.0]), (4, 1))
+    x_bar[1:, 0:2] = [[1.0, 0.5], [2.3, -0.2], [3.5, 1.0]]   # before, beside (below), after
     rows = pc.linearise(x_bar)
     r = rows.labels.index("keep_out_0")
-    # the closest approach is inside; its least-penetrated face is +y (0.45 - 0 < 0.6+):
-    # y >= 0.45, written as an upper bound -y <= -0.45
-    np.testing.assert_array_equal(rows.gradient[:, r, 1], -1.0)
-    np.testing.assert_allclose(rows.upper[:, r], -(0.15 + 0.3))
+    G, hi = rows.gradient[:, r, :3], rows.upper[:, r]
+    np.testing.assert_array_equal(G, [[1, 0, 0], [0, 1, 0], [-1, 0, 0]])   # x<=, y<=, x>=
+    np.testing.assert_allclose(hi, [1.7, 0.1, -2.9])
     assert np.all(rows.lower[:, r] <= -INFINITY / 2)
-    # every point of that half-space lies outside the box
     corners = np.array([[x, y, z] for x in box.x_range_m for y in box.y_range_m
                         for z in box.z_range_m])
-    assert np.all(corners @ rows.gradient[0, r, :3] > rows.upper[0, r])
+    for i in range(3):
+        assert G[i] @ x_bar[i + 1, :3] <= hi[i]               # the guess satisfies its row
+        assert np.all(corners @ G[i] > hi[i])                  # no point of the box does
 
 
 # -- soft QP == hard QP (independent solve) --------------------------------------------------
