@@ -300,9 +300,13 @@ def envelope_metrics(envelope: EnvelopeConfig, x: np.ndarray) -> dict:
     samples per violation kind, of the true states x (K, 13)."""
     x = np.atleast_2d(x)
     bad = violations(envelope, x)
+    v = x[:, 3:6]
+    # elementwise, no reductions but min/max: the same bits in any process (campaigns
+    # compare pool and Dask runs exactly)
+    speed = np.sqrt(v[:, 0] * v[:, 0] + v[:, 1] * v[:, 1] + v[:, 2] * v[:, 2])
     return {"min_height_m": float(np.min(x[:, 2]) - envelope.floor_z_m),
             "max_tilt_deg": float(np.max(tilt_deg(x[:, QUAT]))),
-            "max_speed_m_s": float(np.max(np.linalg.norm(x[:, 3:6], axis=1))),
+            "max_speed_m_s": float(np.max(speed)),
             "envelope_violations": {k.value: int(np.count_nonzero(m)) for k, m in bad.items()}}
 
 

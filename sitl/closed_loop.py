@@ -80,8 +80,8 @@ def fly(scenario: Scenario, controller: Controller, dp=None, dp_at_s: float = 0.
     The run fails when the plant's true state leaves the envelope (flightctl.envelope:
     ground contact or a keep-out box end the flight; tilt, speed, ceiling and geofence are
     counted and the flight goes on; `failure_reason` names the first), on an aperture
-    violation or divergence; on a QP
-    failure in the aperture scenario (footnote 8: the MPC became infeasible); elsewhere
+    violation or divergence; with `strict`, on a QP failure in the aperture scenario
+    (footnote 8: the MPC became infeasible); elsewhere
     after N - 1 consecutive QP failures (the shifted fallback is used up); and in the
     aperture scenario if the drone never passes the aperture.
     """
@@ -111,7 +111,10 @@ def fly(scenario: Scenario, controller: Controller, dp=None, dp_at_s: float = 0.
             upreds.append(controller.prediction.u)
         if on_cycle is not None:
             on_cycle(t, x, u, controller)
-        if not status.ok and (scenario.kind == "aperture" or controller.diagnostics
+        # strict (the paper, footnote 8): a failed QP in the aperture scene is a failure;
+        # otherwise the plant judges, and only a used-up fallback ends the flight
+        strict_aperture = scenario.kind == "aperture" and controller.rti.strict
+        if not status.ok and (strict_aperture or controller.diagnostics
                               .consecutive_failures >= controller.N - 1):
             failure = f"solver_failed:{status.value}"
             break

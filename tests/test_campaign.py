@@ -264,7 +264,9 @@ def test_store_refuses_another_campaign_and_drops_a_cut_line(tmp_path):
     with open(store.runs_path, "a") as fh:
         fh.write("mpc,g0001,1,0.1")          # a kill in the middle of a line
     rows = store.rows()
-    assert len(rows) == 1 and rows[0] == row
+    # the envelope columns the row did not give are read back empty
+    assert len(rows) == 1 and {k: rows[0][k] for k in row} == row
+    assert rows[0]["envelope_violations"] == "" and np.isnan(rows[0]["max_slack"])
     assert store.runs_path.read_text().endswith("\n")
     np.testing.assert_array_equal(store.series("mpc", "g0000")["t"], [0, 1, 2])
 
@@ -276,7 +278,8 @@ def test_store_refuses_another_campaign_and_drops_a_cut_line(tmp_path):
 # of its inputs, which varies per allocation (see flightctl/campaign/tasks.py). Discrete
 # outcomes must match exactly, continuous ones to rounding.
 FLOAT_FIELDS = ("t_pass", "rmse_to_reference_m", "rmse_deviation_m", "max_deviation_m",
-                "state_cost", "input_cost", "saturated_fraction")
+                "state_cost", "input_cost", "saturated_fraction", "min_height_m",
+                "max_tilt_deg", "max_speed_m_s", "max_slack")
 
 
 def _assert_same_results(rows_a, rows_b):
@@ -288,7 +291,9 @@ def _assert_same_results(rows_a, rows_b):
             if ra[k] == "nan":
                 assert rb[k] == "nan", k
             else:
-                assert ra[k] == pytest.approx(rb[k], rel=1e-9, abs=1e-12), k
+                # max_slack: zero to the QP tolerance, not to rounding
+                assert ra[k] == pytest.approx(rb[k], rel=1e-9,
+                                              abs=1e-8 if k == "max_slack" else 1e-12), k
 
 
 def _comparable(store: CampaignStore):

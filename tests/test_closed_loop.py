@@ -74,10 +74,11 @@ def test_aperture_with_a_large_payload_change_fails_with_the_plant_event():
     assert res.dp == dp and res.dp_at_s == 0.56
 
 
-def test_aperture_stops_on_a_qp_failure():
-    # Footnote 8: in the aperture scenario one failed QP ends the run.
+def test_aperture_stops_on_a_qp_failure_when_strict():
+    # Footnote 8 (strict: the paper's semantics): in the aperture scenario one failed QP
+    # ends the run. Not strict, the plant judges (test_envelope.py).
     sc = load_scenario("aperture")
-    ctl = make_controller("mpc", sc)
+    ctl = make_controller("mpc", sc, strict=True)
     fail_after = 10
 
     def on_cycle(t, x, u, controller):

@@ -36,7 +36,7 @@ def scenario_from_identity(ident: dict):
     rebuilt from campaign.json, so the scenario file need not be at hand or unchanged."""
     import numpy as np
 
-    from flightctl.config import ControllerConfig, VehicleConfig, from_mapping
+    from flightctl.config import ControllerConfig, EnvelopeConfig, VehicleConfig, from_mapping
     from flightctl.scenario import Aperture, Scenario
 
     d = dict(ident["resolved_scenario"])
@@ -45,6 +45,8 @@ def scenario_from_identity(ident: dict):
     d["controller"] = from_mapping(ControllerConfig, d["controller"], f"{where}controller.")
     if d.get("aperture") is not None:
         d["aperture"] = from_mapping(Aperture, d["aperture"], f"{where}aperture.")
+    if d.get("envelope") is not None:  # campaigns from before issue 11 have none: defaults
+        d["envelope"] = from_mapping(EnvelopeConfig, d["envelope"], f"{where}envelope.")
     for key in ("start", "waypoints", "goal"):
         if d.get(key) is not None:
             d[key] = np.array(d[key], dtype=float)
