@@ -16,8 +16,8 @@ import numpy as np
 import proxsuite
 
 from flightctl.config import QPSettings
-from flightctl.model import NU, NX
 from flightctl.envelope import PathRows
+from flightctl.model import NU, NX
 from flightctl.ocp import StageCosts
 
 INFINITY = 1e20

@@ -7,20 +7,29 @@ each datagram itself instead of feeding pymavlink's byte-stream parser:
   of a truncated packet and glues it to the next datagram, so one bad datagram
   could corrupt the next good one. Here a framing error drops only the rest of
   its own datagram.
-* The signature hash is verified *before* pymavlink sees a packet.
-  ``MAVLink.check_signature`` stores the packet's timestamp as the stream's
-  latest *before* comparing the hash, so a forged packet (bad signature,
-  far-future timestamp, genuine sender ids) would make every later genuine
-  packet look like a replay. Only packets with a correct hash reach pymavlink,
-  which then does its replay (timestamp) check.
+* Signed packets are checked here, not by pymavlink: the hash first
+  (``MAVLink.check_signature`` stores the packet's timestamp as the stream's
+  latest *before* comparing the hash, so a forged packet would make every later
+  genuine packet look like a replay), then the timestamp against the local clock
+  and the persisted per-stream timestamps
+  (:class:`hw_interface.signing.StreamTimestamps`). pymavlink only decodes, with
+  a protocol object that has no key, so it never raises our send timestamp to a
+  received one.
 * Unknown message ids are dropped: pymavlink returns them without checking
   their CRC or signature.
 * A ``udpin`` link replies to every address pymavlink has heard from. We read
   the socket ourselves and register a sender as a reply address only once one
   of its datagrams held an accepted packet, so garbage or unsigned traffic
   cannot make us stream telemetry to a stranger.
+* pymavlink binds ``udpin`` sockets with SO_REUSEADDR, so a second process on the
+  same port starts silently and the kernel hands it the datagrams. We bind the
+  listening socket ourselves, without SO_REUSEADDR, before anything else: a
+  taken port raises :class:`PortInUse`, and while we hold it nobody else can
+  bind it.
 """
 
+import errno
+import socket
 import struct
 import time
 from collections import deque
@@ -32,13 +41,14 @@ from hw_interface._mavlink import mavlink, mavutil
 from hw_interface.reject import RejectReason
 from hw_interface.signing import (
     SigningConfig,
+    StreamTimestamps,
     TimestampStore,
     load_signing_key,
     signature_matches,
     signing_timestamp_now,
 )
 
-__all__ = ["DEFAULT_COMPONENT_ID", "LINK_REJECT_REASONS", "MavlinkLink"]
+__all__ = ["DEFAULT_COMPONENT_ID", "LINK_REJECT_REASONS", "MavlinkLink", "PortInUse"]
 
 DEFAULT_COMPONENT_ID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER  # 191
 DEFAULT_MAX_DATAGRAM_BYTES = 4096
@@ -59,6 +69,7 @@ LINK_REJECT_REASONS = (
     RejectReason.UNSIGNED,
     RejectReason.BAD_SIGNATURE,
     RejectReason.STALE_SIGNATURE,
+    RejectReason.FUTURE_SIGNATURE,
     RejectReason.MALFORMED,
 )
 
@@ -71,6 +82,31 @@ _SIGNATURE_BLOCK_LEN = mavlink.MAVLINK_SIGNATURE_BLOCK_LEN
 _MAX_PACKET_LEN = _HEADER_LEN + 255 + _CRC_LEN + _SIGNATURE_BLOCK_LEN
 _CRC_FORMAT = struct.Struct("<H")
 _TLOG_TIME_FORMAT = struct.Struct(">Q")
+_SIGNATURE_TIME_FORMAT = struct.Struct("<IH")
+
+
+class PortInUse(OSError):
+    """The UDP address of a ``udpin`` device is already bound by another socket."""
+
+
+def _bind_exclusive(device: str) -> socket.socket:
+    """A non-blocking UDP socket bound to ``udpin:HOST:PORT`` without SO_REUSEADDR."""
+    host, _, port = device.partition(":")[2].rpartition(":")
+    try:
+        address = (host, int(port))
+    except ValueError:
+        raise ValueError(f"device {device!r}: expected udpin:HOST:PORT") from None
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        sock.bind(address)
+    except OSError as err:
+        sock.close()
+        if err.errno == errno.EADDRINUSE:
+            raise PortInUse(err.errno, f"UDP {host}:{port} is already in use by another "
+                            f"process (a second flightctl serve?)") from None
+        raise
+    sock.setblocking(False)
+    return sock
 
 
 class MavlinkLink:
@@ -153,16 +189,33 @@ class MavlinkLink:
         # Load the key first so a bad key file fails before a socket exists.
         self._signing_key: bytes | None = None
         self._timestamp_store: TimestampStore | None = None
+        self._streams: StreamTimestamps | None = None
         if signing is not None:
             self._signing_key = load_signing_key(signing.key_path)
             self._timestamp_store = TimestampStore(
                 signing.timestamp_path, signing.timestamp_save_period_s
             )
             initial_timestamp = self._timestamp_store.initial_timestamp()
+            self._streams = StreamTimestamps(
+                Path(f"{signing.timestamp_path}.streams"), signing.future_tolerance_s,
+                signing.new_stream_window_s, signing.timestamp_save_period_s)
+        # decodes only: no key, so pymavlink neither checks nor learns timestamps
+        self._decoder = mavlink.MAVLink(None)
 
-        self._conn = mavutil.mavlink_connection(
-            device, source_system=system_id, source_component=component_id, dialect="common"
-        )
+        if device.startswith("udpin:"):
+            # bind first and exclusively; pymavlink's own socket (SO_REUSEADDR, on an
+            # ephemeral port) is replaced by it at once
+            exclusive = _bind_exclusive(device)
+            self._conn = mavutil.mavlink_connection(
+                "udpin:" + exclusive.getsockname()[0] + ":0", source_system=system_id,
+                source_component=component_id, dialect="common")
+            self._conn.port.close()
+            self._conn.port = exclusive
+            self._conn.fd = exclusive.fileno()
+        else:
+            self._conn = mavutil.mavlink_connection(
+                device, source_system=system_id, source_component=component_id,
+                dialect="common")
         if signing is not None:
             self._conn.setup_signing(
                 self._signing_key,
@@ -220,13 +273,17 @@ class MavlinkLink:
         mav.send(msg)
         self._log(msg.get_msgbuf())
         if self._timestamp_store is not None:
-            self._timestamp_store.save_if_due(mav.signing.timestamp, self._clock())
+            now_s = self._clock()
+            self._timestamp_store.save_if_due(mav.signing.timestamp, now_s)
+            self._streams.save_if_due(now_s)
 
     def send_raw(self, data: bytes) -> None:
         """Send bytes as one datagram, unchecked and unlogged (fault injection in SITL)."""
         self._conn.write(data)
 
-    def send_heartbeat_if_due(self, now_s: float) -> bool:
+    def send_heartbeat_if_due(self, now_s: float,
+                              system_status: int = mavlink.MAV_STATE_ACTIVE,
+                              base_mode: int = 0) -> bool:
         """Send our HEARTBEAT if ``heartbeat_period_s`` has passed since the last.
 
         Call it from the control loop, so that a stalled loop stops the
@@ -236,6 +293,10 @@ class MavlinkLink:
         ----------
         now_s : float
             Current time on the link's clock [s].
+        system_status : int
+            MAV_STATE of the sender (the service's failsafe mode).
+        base_mode : int
+            MAV_MODE_FLAG bits (SAFETY_ARMED while armed).
 
         Returns
         -------
@@ -249,9 +310,9 @@ class MavlinkLink:
             self._conn.mav.heartbeat_encode(
                 type=mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
                 autopilot=mavlink.MAV_AUTOPILOT_INVALID,
-                base_mode=0,
+                base_mode=base_mode,
                 custom_mode=0,
-                system_status=mavlink.MAV_STATE_ACTIVE,
+                system_status=system_status,
             )
         )
         self._last_heartbeat_sent_s = now_s
@@ -374,19 +435,28 @@ class MavlinkLink:
         crc.accumulate(bytes([msg_type.crc_extra]))
         if crc.crc != _CRC_FORMAT.unpack_from(packet, crc_end)[0]:
             return RejectReason.BAD_CRC
+        stream = None
         if self._signing_key is not None:
             if not signed:
                 return RejectReason.UNSIGNED
             if not signature_matches(self._signing_key, packet):
                 return RejectReason.BAD_SIGNATURE
-        try:
-            return self._conn.mav.decode(bytearray(packet))
-        except mavlink.MAVError as err:
-            # CRC and hash are already good, so a signature complaint here is
-            # pymavlink's timestamp (replay) check.
-            if self._signing_key is not None and "signature" in str(err):
+            low, high = _SIGNATURE_TIME_FORMAT.unpack_from(packet, len(packet) - 12)
+            timestamp = low + (high << 32)
+            stream = (packet[-13], packet[5], packet[6])      # link id, system, component
+            verdict = self._streams.check(stream, timestamp, signing_timestamp_now())
+            if verdict == "future":
+                return RejectReason.FUTURE_SIGNATURE
+            if verdict == "stale":
                 return RejectReason.STALE_SIGNATURE
+        try:
+            msg = self._decoder.decode(bytearray(packet))
+        except mavlink.MAVError:
             return RejectReason.MALFORMED
+        if stream is not None:
+            self._streams.accept(stream, timestamp)
+            msg._signed, msg._link_id = True, stream[0]   # verified here, not by pymavlink
+        return msg
 
     def _note_heartbeat(self, msg: mavlink.MAVLink_message) -> None:
         if msg.get_type() != "HEARTBEAT":
@@ -406,9 +476,11 @@ class MavlinkLink:
         self._tlog.write(_TLOG_TIME_FORMAT.pack(usec) + packet)
 
     def close(self) -> None:
-        """Persist the signing timestamp, close the .tlog and the socket."""
+        """Persist the signing timestamps, close the .tlog and the socket."""
         if self._timestamp_store is not None:
-            self._timestamp_store.save(self._conn.mav.signing.timestamp, self._clock())
+            now_s = self._clock()
+            self._timestamp_store.save(self._conn.mav.signing.timestamp, now_s)
+            self._streams.save(now_s)
             self._timestamp_store = None
         if self._tlog is not None:
             self._tlog.close()

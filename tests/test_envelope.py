@@ -8,6 +8,7 @@ import dataclasses
 import numpy as np
 import pytest
 import quadprog
+from test_coverage import parameter_samples
 
 import flightctl
 from flightctl.config import Box, ConfigError, EnvelopeConfig, QPSettings
@@ -25,8 +26,6 @@ from flightctl.rti import align_quaternion
 from flightctl.scenario import load_scenario
 from sitl.closed_loop import fly
 from sitl.plant import Plant
-
-from test_coverage import parameter_samples
 
 # -- config ----------------------------------------------------------------------------------
 

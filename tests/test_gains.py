@@ -18,9 +18,9 @@ import pytest
 
 import flightctl
 from flightctl.config import QPSettings
+from flightctl.envelope import PathRows
 from flightctl.gains import ActiveSet, RiccatiKernel, kkt_lu_gains, riccati_gains
 from flightctl.model import NU, NX, hover_state
-from flightctl.envelope import PathRows
 from flightctl.ocp import StageCosts
 from flightctl.qp import ProxQPSolver, condense
 from sitl.plant import Plant
