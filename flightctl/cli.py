@@ -92,6 +92,11 @@ def _cmd_sim(args) -> int:
         f"state cost {result.state_cost:.1f}, input cost {result.input_cost:.2f}, "
         f"saturated {100 * result.saturated_fraction:.1f} % of rotor samples")
     say(f"  QP failures: {result.solver_failures}, capped tube radii: {result.capped_radii}")
+    env = result.envelope
+    broken = ", ".join(f"{k} {n}" for k, n in env["envelope_violations"].items() if n) or "none"
+    say(f"  envelope: min height {env['min_height_m']:.3f} m, max tilt "
+        f"{env['max_tilt_deg']:.1f} deg, max speed {env['max_speed_m_s']:.2f} m/s; samples "
+        f"outside: {broken}; max slack {result.max_slack:.2g}")
     say(f"  feedback ms: median {t['feedback']['median']:.3f} p99 {t['feedback']['p99']:.3f}"
         f"; preparation ms: median {t['preparation']['median']:.3f} "
         f"p99 {t['preparation']['p99']:.3f}")

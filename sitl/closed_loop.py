@@ -40,6 +40,8 @@ class FlightResult:
     x: np.ndarray           # (K, 13)
     envelope: dict = field(default_factory=dict)  # envelope_metrics of the true states
     max_slack: float = 0.0             # largest slack of the soft path rows in the flight
+    slack: np.ndarray | None = None    # (K, R) per cycle, the limits' worst violations in
+    slack_labels: tuple = ()           # the plan (prediction.slack); labels (R,)
     rho_u: np.ndarray | None = None    # (K, N, 4) with log_tubes
     u_pred: np.ndarray | None = None   # (K, N, 4) with log_tubes
     extra: dict = field(default_factory=dict)
@@ -51,6 +53,9 @@ class FlightResult:
             "rmse_to_reference_m", "state_cost", "input_cost", "saturated_fraction",
             "solver_failures", "capped_radii", "timing_ms", "max_slack")}
         out.update(self.envelope)
+        if self.slack is not None:
+            out["slack"] = self.slack.tolist()
+            out["slack_labels"] = list(self.slack_labels)
         for k in ("t", "r", "u"):
             out[k] = getattr(self, k).tolist()
         if self.rho_u is not None:
@@ -91,7 +96,7 @@ def fly(scenario: Scenario, controller: Controller, dp=None, dp_at_s: float = 0.
     plant = Plant(scenario.vehicle, period, x0, dp, dp_at_s, aperture=scenario.aperture,
                   floor_z_m=scenario.envelope.floor_z_m)
     steps = int(round(scenario.duration_s / period))
-    ts, xs, us, rhos, upreds = [], [], [], [], []
+    ts, xs, us, rhos, upreds, slacks = [], [], [], [], [], []
     fb_ms, prep_ms = [], []
     failure = None
     x = x0
@@ -106,6 +111,8 @@ def fly(scenario: Scenario, controller: Controller, dp=None, dp_at_s: float = 0.
         ts.append(t)
         xs.append(x)
         us.append(u)
+        pred = controller.prediction
+        slacks.append(pred.slack if pred.slack is not None else np.zeros(len(pred.row_labels)))
         if log_tubes:
             rhos.append(controller.prediction.rho_u)
             upreds.append(controller.prediction.u)
@@ -155,6 +162,7 @@ def fly(scenario: Scenario, controller: Controller, dp=None, dp_at_s: float = 0.
         capped_radii=controller.diagnostics.capped_radii,
         timing_ms={"feedback": _stats(fb_ms), "preparation": _stats(prep_ms)},
         envelope=env, max_slack=controller.diagnostics.max_slack,
+        slack=np.array(slacks), slack_labels=controller.prediction.row_labels,
         t=t_arr, r=r, u=u_arr, x=x_arr,
         rho_u=np.array(rhos) if log_tubes else None,
         u_pred=np.array(upreds) if log_tubes else None)
