@@ -142,8 +142,8 @@ def condense(A: np.ndarray, B: np.ndarray, defects: np.ndarray, costs: StageCost
             Gamma[:, :NU * i] = A[i] @ Gamma[:, :NU * i]
             Gamma[:, NU * i:NU * (i + 1)] = B[i]
             C[i, :, :NU * (i + 1)] = grad[i] @ Gamma[:, :NU * (i + 1)]
-        C_x0 = np.einsum("nri,nij->nrj", grad, Phi[1:])
-        offset = np.einsum("nri,ni->nr", grad, x_bar_next + c[1:])
+        C_x0 = np.matmul(grad, Phi[1:])                                     # (N, R, 13)
+        offset = np.matmul(grad, (x_bar_next + c[1:])[:, :, None])[:, :, 0]    # (N, R)
         lo = np.where(rows.lower > -INFINITY / 2, rows.lower - offset, -INFINITY)
         hi = np.where(rows.upper < INFINITY / 2, rows.upper - offset, INFINITY)
         C, C_x0, lo, hi = C.reshape(N * R, n_u), C_x0.reshape(N * R, NX), lo.ravel(), hi.ravel()

@@ -242,7 +242,7 @@ def test_a_ground_contact_is_the_failure_reason(tmp_path):
 
 # -- task tubes: Monte Carlo coverage --------------------------------------------------------
 
-K0 = 85           # track-low at 1.7 s: the plan's horizon [1.7, 2.2] s holds the first corner
+K0 = 60           # track-low at 1.2 s: cruising the first leg at 2.2 m/s, 0.4 m up
 SAMPLES = 50
 MIN_COVERAGE = 0.90
 
