@@ -21,14 +21,13 @@ from flightctl.config import replace_path
 from flightctl.gains import ActiveSet, RiccatiKernel, kkt_lu_gains, riccati_gains
 from flightctl.model import NU, NX, hover_state
 from flightctl.qp import QPSolution, SolveStatus
-from flightctl.rti import RTI, PreparedQP
+from flightctl.rti import RTI, SLACK_TOL, PreparedQP
 from flightctl.scenario import Scenario
 from flightctl.tubes import Tubes, cap_radii, sensitivity_tubes, zoro_tubes
 
 CONTROLLER_KINDS = ("mpc", "st-mpc", "st-mpc-lqr", "zoro")
 MULTIPLIER_TOL = 1e-7   # |mu| above this counts as active
 TIGHTENED_TOL = 1e-9    # an input bound with rho above this is a tightened bound
-SLACK_TOL = 1e-7        # a soft row with a slack above this is relaxed, not active
 
 
 @dataclass

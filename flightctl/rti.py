@@ -22,6 +22,8 @@ from flightctl.ocp import StageCosts, TrackingCost
 from flightctl.qp import CondensedQP, ProxQPSolver, QPSolution, SolveStatus, condense
 from flightctl.scenario import Scenario
 
+SLACK_TOL = 1e-7  # a soft row's slack above this: the hard QP would have been infeasible
+
 
 @functools.lru_cache(maxsize=8)
 def _compiled_model(vehicle: VehicleConfig, dt_s: float, horizon: int) -> dict:
@@ -159,8 +161,14 @@ class RTI:
         dx0 = align_quaternion(x_hat, p.x_bar[0]) - p.x_bar[0]
         sol = self.solver.solve(dx0)
         self.last_solve_relaxed = False
-        if not sol.status.ok and not self.strict and (np.any(p.rho_u > 0.0)
-                                                      or np.any(p.rows.rho > 0.0)):
+        tightened = np.any(p.rho_u > 0.0) or np.any(p.rows.rho > 0.0)
+        # Soft rows: a slack > 0 says the hard tightened QP is infeasible; as for a failed
+        # QP, the tightening must not be what breaks a state constraint (tried: keeping the
+        # slacked plan flew ST-MPC into the aperture's wall where the untightened plan
+        # passes), so that QP is solved untightened too.
+        relaxed_rows = (sol.status.ok and sol.slack is not None
+                        and float(sol.slack.max(initial=0.0)) > SLACK_TOL)
+        if (not sol.status.ok or relaxed_rows) and not self.strict and tightened:
             sol = self._solve_untightened(dx0)
         if not sol.status.ok:
             return sol, p.u_bar.copy(), dx0

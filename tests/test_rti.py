@@ -307,8 +307,9 @@ def _strict(sc, strict=True):
 
 
 def test_a_qp_infeasible_only_by_the_tightening():
-    """Strict (the paper): the cycle fails, no re-solve. Default: the soft rows solve it,
-    with a slack on the aperture only, and the inputs inside their hard bounds."""
+    """Strict (the paper): the cycle fails, no re-solve. Default: the soft rows would need a
+    slack, so the QP is solved untightened, as standard MPC would solve it; the prepared QP
+    becomes that QP, and its solution is the untightened QP's, with no slack."""
     sc = load_scenario("aperture")
     rho = np.full((sc.controller.horizon, 4), 0.2)
     rho[0] = 0.0
@@ -322,14 +323,16 @@ def test_a_qp_infeasible_only_by_the_tightening():
     sol, u, _ = strict.solve(x0)
     assert not sol.status.ok and not strict.last_solve_relaxed
     np.testing.assert_array_equal(u, tightened.u_bar)   # the fallback, not the iterate
+    ref_sol, ref_u, _ = reference.solve(x0)
+    assert ref_sol.status is SolveStatus.SOLVED
 
     soft = RTI(sc)
     _approaching_the_gap(soft, rho)
     sol, u, _ = soft.solve(x0)
-    assert sol.status is SolveStatus.SOLVED and not soft.last_solve_relaxed
-    labels = soft.prepared.rows.labels
-    assert sol.slack[labels.index("aperture")] > 1e-3
-    assert np.all(np.delete(sol.slack, labels.index("aperture")) < 1e-7)
+    assert sol.status is SolveStatus.SOLVED and soft.last_solve_relaxed
+    np.testing.assert_array_equal(soft.prepared.rho_u, 0.0)
+    assert sol.slack.max() < 1e-7
+    np.testing.assert_allclose(u, ref_u, atol=1e-6)
     tol = 10 * sc.controller.qp.eps_abs                 # the QP tolerance, not more
     assert np.all(u >= sc.vehicle.input_min - tol) and np.all(u <= sc.vehicle.input_max + tol)
 
