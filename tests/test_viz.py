@@ -61,7 +61,7 @@ def test_sim_rerun_save_records_every_cycle(tmp_path, capsys):
     assert rc == 0
     assert "150 cycles logged, 0 dropped" in capsys.readouterr().out
     data = read_rrd(path)
-    for entity in ENTITIES_3D + ENTITIES_APERTURE + ENTITIES_PLOTS:
+    for entity in ENTITIES_3D + ENTITIES_APERTURE + ENTITIES_PLOTS + ("world/envelope/floor",):
         assert "/" + entity in data, entity
     scenario = load_scenario("aperture")
     cycles = int(round(scenario.duration_s / scenario.controller.dt_s))

@@ -10,6 +10,9 @@ Entity layout (timeline ``time``: flight time in seconds)::
     world/reference/now        Points3D, reference position at t
     world/aperture/gap         Boxes3D wireframe: the free gap |z - h_z| <= a_z (static)
     world/aperture/walls       Boxes3D translucent: the footprint 0.3 m above/below the gap
+    world/envelope/floor       Boxes3D solid: the floor plane z = floor_z_m (static)
+    world/envelope/keep_out    Boxes3D translucent: keep-out boxes (static)
+    world/envelope/geofence    Boxes3D wireframe: the geofence, if any (static)
     world/drone                Transform3D, actual position and attitude
     world/drone/axes           Arrows3D body x, y, z (static, moves with world/drone)
     world/drone/arms           LineStrips3D the X frame (static)
@@ -21,6 +24,8 @@ Entity layout (timeline ``time``: flight time in seconds)::
     plots/tube_radius          Scalars: rho per rotor, max over the horizon
     plots/tube_radius/max      Scalars: max rho (replay of a service log without rho_u)
     plots/position_error       Scalars: x, y, z, |e| (m) against the reference at t
+    plots/tilt_deg             Scalars: tilt of the state, and the envelope's limit
+    plots/speed_m_s            Scalars: |v_xy|, |v_z| and their limits
     plots/qp_iterations        Scalars
     plots/cycle_ms             Scalars: feedback, preparation, gains, tubes[, cycle work]
     plots/dropped_frames       Scalars: frames the loop dropped so far (queue full)
@@ -49,9 +54,12 @@ WORLD = "world"
 ENTITIES_3D = ("world/reference", "world/reference/now", "world/drone", "world/drone/axes",
                "world/drone/arms", "world/path", "world/prediction", "world/tube")
 ENTITIES_APERTURE = ("world/aperture/gap", "world/aperture/walls")
+ENTITIES_ENVELOPE = ("world/envelope/floor", "world/envelope/keep_out",
+                     "world/envelope/geofence")
 ENTITIES_PLOTS = tuple(f"plots/rotor{i}" for i in range(4)) + (
     "plots/tube_radius", "plots/position_error", "plots/qp_iterations", "plots/cycle_ms",
-    "plots/dropped_frames")
+    "plots/dropped_frames", "plots/tilt_deg", "plots/speed_m_s")
+FLOOR_HALF_M = 6.0   # the floor plane is drawn this far around the start
 CYCLE_MS_SERIES = ("feedback", "preparation", "gains", "tubes", "cycle work")
 
 
@@ -180,6 +188,7 @@ def log_static(rec: rr.RecordingStream, scenario, tight_stages=TIGHT_STAGES) -> 
                 mins=[[x0, y0, lo - wall], [x0, y0, hi]],
                 sizes=[[x1 - x0, y1 - y0, wall], [x1 - x0, y1 - y0, wall]],
                 colors=[(120, 120, 120, 90)], fill_mode="solid"), static=True)
+        _log_envelope(rec, scenario)
     # the drone's body, moved by the Transform3D at world/drone
     rec.log("world/drone/axes", rr.Arrows3D(
         vectors=np.eye(3) * AXIS_M, colors=[(255, 0, 0), (0, 255, 0), (0, 0, 255)]),
@@ -214,6 +223,32 @@ def log_static(rec: rr.RecordingStream, scenario, tight_stages=TIGHT_STAGES) -> 
                                              (214, 39, 40), (0, 0, 0)]), static=True)
     rec.log("plots/dropped_frames", rr.SeriesLines(names=["dropped"], colors=[(214, 39, 40)]),
             static=True)
+
+
+def _log_envelope(rec: rr.RecordingStream, scenario) -> None:
+    """The envelope's static geometry and the styles of its plots."""
+    env = scenario.envelope
+    x0, y0 = float(scenario.start[0]), float(scenario.start[1])
+    rec.log("world/envelope/floor", rr.Boxes3D(
+        centers=[[x0, y0, env.floor_z_m - 0.005]], half_sizes=[[FLOOR_HALF_M, FLOOR_HALF_M,
+                                                                0.005]],
+        colors=[(110, 90, 60, 120)], fill_mode="solid", labels=["floor"]), static=True)
+    if env.keep_out:
+        rec.log("world/envelope/keep_out", rr.Boxes3D(
+            mins=[b.lower for b in env.keep_out],
+            sizes=[np.subtract(b.upper, b.lower) for b in env.keep_out],
+            colors=[(214, 39, 40, 110)], fill_mode="solid"), static=True)
+    if env.geofence is not None:
+        g = env.geofence
+        rec.log("world/envelope/geofence", rr.Boxes3D(
+            mins=[g.lower], sizes=[np.subtract(g.upper, g.lower)], colors=[(0, 120, 255)],
+            fill_mode="majorwireframe", labels=["geofence"]), static=True)
+    rec.log("plots/tilt_deg", rr.SeriesLines(names=["tilt", "limit"],
+                                             colors=[(31, 119, 180), GREY]), static=True)
+    rec.log("plots/speed_m_s", rr.SeriesLines(
+        names=["|v_xy|", "|v_z|", "limit xy", "limit z"],
+        colors=[(31, 119, 180), (44, 160, 44), (120, 150, 200), (130, 190, 130)]),
+        static=True)
 
 
 class FrameWriter:
@@ -254,6 +289,14 @@ class FrameWriter:
                 del self._path[: len(self._path) - self.path_points]
             if len(self._path) >= 2:
                 rec.log("world/path", rr.LineStrips3D([np.array(self._path)]))
+        if self.scenario is not None and f.x is not None:
+            env, v = self.scenario.envelope, f.x[3:6]
+            cos_tilt = 1.0 - 2.0 * (f.x[7] ** 2 + f.x[8] ** 2)
+            rec.log("plots/tilt_deg", rr.Scalars(
+                [float(np.degrees(np.arccos(np.clip(cos_tilt, -1.0, 1.0)))), env.max_tilt_deg]))
+            rec.log("plots/speed_m_s", rr.Scalars(
+                [float(np.hypot(v[0], v[1])), abs(float(v[2])), env.max_speed_horizontal_m_s,
+                 env.max_speed_vertical_m_s]))
         if self.scenario is not None:
             ref = self.scenario.reference(np.array([f.t_s]))[0][0]
             rec.log("world/reference/now", rr.Points3D([ref]))
