@@ -205,7 +205,6 @@ class ProxQPSolver:
             self.qp.settings.eps_primal_inf = 1e-12
         self._initialised = False
         self._zero = np.zeros(n)
-        self._z_warm: np.ndarray | None = None
         self.problem: CondensedQP | None = None
 
     def _extended(self, problem: CondensedQP) -> dict:
@@ -273,24 +272,17 @@ class ProxQPSolver:
                            u=self._rows_u(p.row_upper - shift))
         else:
             self.qp.update(g=g)
-        # Soft: warm-start the duals with the last solution's; the slacks' bound s >= 0
-        # carries a multiplier of about c, which a cold start takes ~6 more iterations to
-        # reach.
-        if self.soft and self._z_warm is not None:
-            self.qp.settings.initial_guess = (
-                proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT)
-            self.qp.results.x[:] = 0.0
-            self.qp.solve()
-        else:
-            self.qp.solve(self._zero, None, None)
+        # Cold duals every cycle. Warm duals (ProxQP's WARM_START_WITH_PREVIOUS_RESULT,
+        # which also keeps its penalty parameters) took 2 iterations instead of 8 when no
+        # slack was needed, but up to 900 instead of at most 71 when the hard QP turned
+        # infeasible: the slowest cycles would be the ones that matter.
+        self.qp.solve(self._zero, None, None)
         res = self.qp.results
         status = _STATUS.get(res.info.status, SolveStatus.NOT_RUN)
         x = np.array(res.x)
         if status.ok and not np.all(np.isfinite(x)):
             status = SolveStatus.NON_FINITE
         z = np.array(res.z)
-        if self.soft and status.ok:
-            self._z_warm = z
         if self.soft:
             n_lo = int(self._lower.sum())
             m_rows = n_lo + int(self._upper.sum())
