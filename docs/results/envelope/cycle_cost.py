@@ -1,7 +1,8 @@
 """Per-cycle cost of the cycles whose soft rows needed a slack, against the flight's median.
 
 Usage: python docs/results/envelope/cycle_cost.py SCENARIO KIND RUNS_CSV RUNS
-(RUNS_CSV: a campaign table to take the runs' dp from, e.g. docs/results/aperture-N25-Qv0.02/runs.csv)
+(RUNS_CSV: a campaign table to take the runs' dp from,
+ e.g. docs/results/aperture-N25-Qv0.02/runs.csv)
 """
 
 import csv
