@@ -9,6 +9,7 @@ on the state estimate is prepared ahead; the feedback phase adds only the dx_0 t
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 from dataclasses import dataclass
 
@@ -26,6 +27,7 @@ INFINITY = 1e20
 # aperture). Z leaves the penalty exact: its slope at s = 0 is zero.
 SLACK_HESSIAN = 1e4
 SLACK_MAX = 1e3  # finite: with +inf ProxQP reported feasible soft QPs primal infeasible
+HARD_FIRST_MAX_ITER = 3  # outer iterations of the hard attempt (feasible ones need 1-2)
 _PROXQP = proxsuite.proxqp.QPSolverOutput
 
 
@@ -173,6 +175,12 @@ class ProxQPSolver:
     slack per row, 100+ more variables, made it 20-60x slower). The variables are (du, s),
     the rows [C, S] >= l and [C, -S] <= u (only the sides a row can have), and s >= 0 joins
     the box; inputs stay hard.
+
+    Hard first: the soft QP costs 8 ProxQP iterations where the hard one needs 2, so each
+    cycle first solves the hard QP with at most HARD_FIRST_MAX_ITER outer iterations; only
+    if that does not end SOLVED is the soft QP loaded and solved. Both give the same
+    solution whenever the hard QP is feasible (the penalty is exact), so this changes the
+    cost, not the result.
     """
 
     def __init__(self, horizon: int, n_rows: int, settings: QPSettings,
@@ -206,6 +214,10 @@ class ProxQPSolver:
         self._initialised = False
         self._zero = np.zeros(n)
         self.problem: CondensedQP | None = None
+        self._soft_stale = True
+        self.hard = (ProxQPSolver(horizon, n_rows, dataclasses.replace(
+            settings, max_iter=min(settings.max_iter, HARD_FIRST_MAX_ITER)))
+            if self.soft else None)
 
     def _extended(self, problem: CondensedQP) -> dict:
         """The QP in the solver's variables: (du) hard, or (du, s) soft."""
@@ -239,7 +251,16 @@ class ProxQPSolver:
         return np.concatenate([np.full(self._lower.sum(), INFINITY), upper[self._upper]])
 
     def load(self, problem: CondensedQP) -> None:
-        """Preparation phase: hand the state-independent part to the solver."""
+        """Preparation phase: hand the state-independent part to the solver (soft: to the
+        hard-first solver; the soft QP is built only in a cycle that needs it)."""
+        self.problem = problem
+        if self.hard is not None:
+            self.hard.load(problem)
+            self._soft_stale = True
+            return
+        self._load_own(problem)
+
+    def _load_own(self, problem: CondensedQP) -> None:
         args = self._extended(problem)
         if self._initialised:
             # Successive QPs are alike: the first QP's equilibration serves them all (same
@@ -248,10 +269,14 @@ class ProxQPSolver:
         else:
             self.qp.init(**args, A=None, b=None)
             self._initialised = True
-        self.problem = problem
+        self._soft_stale = False
 
     def update_box(self, box_lower: np.ndarray, box_upper: np.ndarray) -> None:
         """Replace the input bounds of the loaded QP (the rest stays)."""
+        if self.hard is not None:
+            self.hard.update_box(box_lower, box_upper)
+            if self._soft_stale:
+                return
         if self.soft:
             box_lower = np.concatenate([box_lower, np.zeros(self.n_s)])
             box_upper = np.concatenate([box_upper, np.full(self.n_s, SLACK_MAX)])
@@ -265,6 +290,15 @@ class ProxQPSolver:
                             np.zeros(m), 0, np.zeros(self.n_s) if self.soft else None)
         if not np.all(np.isfinite(dx0)):
             return failed
+        hard_iterations = 0
+        if self.hard is not None:
+            first = self.hard.solve(dx0)
+            if first.status.ok:
+                first.slack = np.zeros(self.n_s)
+                return first
+            hard_iterations = first.iterations
+            if self._soft_stale:
+                self._load_own(p)
         g = self._g(p.g + p.G_x0 @ dx0)
         if m:
             shift = p.C_x0 @ dx0
@@ -293,4 +327,4 @@ class ProxQPSolver:
             m_rows, rows = m, z[:m]
         slack = np.maximum(x[n_u:], 0.0) if self.soft else None
         return QPSolution(status, x[:n_u], z[m_rows:m_rows + n_u].reshape(N, NU), rows,
-                          int(res.info.iter), slack)
+                          hard_iterations + int(res.info.iter), slack)

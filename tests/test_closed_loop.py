@@ -67,7 +67,10 @@ def test_aperture_with_a_large_payload_change_fails_with_the_plant_event():
     assert max_thrust < (v.mass_kg + dp[3]) * v.gravity_m_s2
     res = fly(sc, make_controller("mpc", sc), dp=dp, dp_at_s=0.56)
     assert not res.success
-    assert res.failure_reason == "ground_collision"
+    # the first envelope violation is the fall's vertical speed; the ground contact ends it
+    assert res.failure_reason == "envelope_speed_vertical"
+    assert res.envelope["envelope_violations"]["ground"] == 1
+    assert res.envelope["min_height_m"] < 0.0
     assert len(res.t) < int(round(sc.duration_s / sc.controller.dt_s))  # stopped early
     # The last logged state, one period before the impact, is low and sinking.
     assert res.r[-1, 2] < 0.5 and res.x[-1, 5] < -1.0

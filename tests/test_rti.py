@@ -225,7 +225,9 @@ def _check_fallback(c, u_cmd, u_expected):
 ])
 def test_solver_failure_falls_back_to_shifted_solution(inject, expected):
     _, c, plant, t = _fly_a_little()
+    # the fault in the soft QP's solver; the hard-first attempt (qp.py) fails before it
     real = c.rti.solver.qp
+    c.rti.solver.hard.qp.settings.max_iter = 1
     u_prev = c.prediction.u.copy()  # the last solution; the next guess is it shifted by one
     if inject == "max_iter":
         real.settings.max_iter = 1  # a real ProxQP failure
@@ -247,6 +249,7 @@ def test_solver_failure_falls_back_to_shifted_solution(inject, expected):
     # Recovery.
     c.rti.solver.qp = real
     real.settings.max_iter = c.scenario.controller.qp.max_iter
+    c.rti.solver.hard.qp.settings.max_iter = 3
     u_cmd = c.step(plant.x, t)
     assert c.prediction.status is SolveStatus.SOLVED
     assert c.diagnostics.consecutive_failures == 0 and c.diagnostics.solver_failures == 2
