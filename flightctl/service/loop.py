@@ -7,10 +7,15 @@ t_k = t_0 + k * period (no drift; missed deadlines are skipped, not caught up):
 
 1. poll the link (non-blocking), pass ODOMETRY through the estimate tracker (only accepted
    estimates reach the controller), handle COMPONENT_ARM_DISARM;
+   ATTITUDE_QUATERNION / VFR_HUD into the degraded mode's freshest-state (`degraded`), the
+   vehicle's HEARTBEAT (its armed flag: touchdown after our descent);
 2. failsafe decision for the estimate (see `flightctl.service.failsafe`);
-3. feedback phase (QP) on the newest estimate, if the mode runs the controller;
-4. command out (`flightctl.service.output`: checked and clipped once, never non-finite);
-5. heartbeat from the loop itself (a hung loop stops it);
+3. feedback phase (QP) on the newest estimate, if the mode runs the controller, or the
+   level-and-descend regulator (`flightctl.service.degraded`) in LEVEL/DESCEND;
+4. a STATUSTEXT per failsafe transition (MAV_CMD_NAV_LAND on a hand-over), then the command
+   out (`flightctl.service.output`: checked and clipped once, never non-finite; none in
+   HANDOVER);
+5. heartbeat from the loop itself (a hung loop stops it; system_status from the mode);
 6. preparation phase for the next deadline;
 7. per-cycle record to the sinks, systemd watchdog, garbage collection in the slack.
 
@@ -32,6 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from flightctl import load_scenario, make_controller
+from flightctl.cli_common import INTERRUPTED_EXIT
 from flightctl.config import ConfigError
 from flightctl.controllers import Controller
 from flightctl.model import hover_state
@@ -42,12 +48,14 @@ from flightctl.service import rt
 from flightctl.service.clock import MonotonicClock, VirtualClock
 from flightctl.service.commands import CommandHandler, Request, heartbeat_fields
 from flightctl.service.config import ServiceConfig
+from flightctl.service.degraded import DegradedMode
 from flightctl.service.estimate import EstimateState, EstimateTracker, plausibility_from
-from flightctl.service.failsafe import Failsafe, Mode
+from flightctl.service.failsafe import Failsafe, Mode, announcement
 from flightctl.service.notify import Notifier
 from flightctl.service.output import CommandOutput
 from flightctl.service.sinks import CycleLogSink
 from flightctl.service.stats import CycleRecord, LoopStats, format_summary
+from hw_interface._mavlink import mavlink
 from hw_interface.actuators import ActuatorOutput
 from hw_interface.link import MavlinkLink
 from hw_interface.odometry import OdometryFilter
@@ -61,8 +69,14 @@ IN_FLIGHT_INIT_ITERATIONS = 5
 LOCKSTEP_WAIT_S = 1.0
 """Lockstep: wall time to wait for the next estimate before the cycle runs without one."""
 
+LOCKSTEP_STEP_GAP_S = 0.002
+"""Lockstep: a vehicle step's messages go out back to back; a gap this long ends the step."""
+
 POLL_MAX_MESSAGES = 256
 """Messages read per poll: a flood cannot stall the loop; the rest waits a cycle."""
+
+NEWEST_ONLY = frozenset({mavlink.MAVLINK_MSG_ID_ODOMETRY})
+"""Only the newest ODOMETRY per sender and cycle is decoded (the older ones are counted)."""
 
 
 @dataclass
@@ -83,6 +97,7 @@ class ServiceParts:
     gc: rt.GcPolicy = field(default_factory=lambda: rt.GcPolicy(False))
     initial_state: np.ndarray | None = None   # where the controller is first initialised
     scenario_name: str = ""
+    degraded: DegradedMode | None = None      # None: no regulator, LEVEL hands over at once
 
 
 class Service:
@@ -104,6 +119,7 @@ class Service:
         self.sinks = list(parts.sinks)
         self.notifier = parts.notifier
         self.gc = parts.gc
+        self.degraded = parts.degraded
         self.period_s = cfg.period_s
         self.lockstep = lockstep
         self.duration_s = duration_s
@@ -111,7 +127,12 @@ class Service:
         self._rt_apply = rt_apply
         self._arm_requested = arm
         self._disarm_requested = False
+        self._stop_requested = False
+        self._vehicle_disarmed = False
+        self._lockstep_step_t = -math.inf
+        self._lockstep_unstamped = False
         self._running = True
+        self.interrupted = False   # stopped by SIGINT (Ctrl-C): the command exits 130
         self._print_stats = False
         self._arm_tick_s = 0.0
         self._watchdog_last = -math.inf
@@ -136,75 +157,148 @@ class Service:
 
     def install_signal_handlers(self) -> None:
         signal.signal(signal.SIGTERM, lambda *_: self.stop())
-        signal.signal(signal.SIGINT, lambda *_: self.stop())
+        signal.signal(signal.SIGINT, lambda *_: self.stop(interrupted=True))
         signal.signal(signal.SIGUSR1, lambda *_: setattr(self, "_print_stats", True))
 
-    def stop(self) -> None:
-        self._running = False
+    def stop(self, interrupted: bool = False) -> None:
+        """SIGTERM/SIGINT: while armed and commanding, level and land first (the loop
+        ends once DISARMED or handed over); a second signal, or disarmed: stop now.
+        `interrupted` (SIGINT, Ctrl-C): the command exits 130."""
+        self.interrupted |= interrupted
+        fs = self.failsafe
+        if fs.armed and fs.commanding and not self._stop_requested and not fs.stopping:
+            self._stop_requested = True
+        else:
+            self._running = False
 
     # -- receiving ----------------------------------------------------------------------
     def _handle(self, msgs, read_s: float, read_perf_s: float) -> bool:
         """Process received messages; return whether any vehicle ODOMETRY was among them."""
         got_odometry = False
+        vehicle = self.cfg.link.vehicle_system_id
         for msg in msgs:
             kind = msg.get_type()
             if kind == "ODOMETRY":
+                accepted = self.tracker.gate.accepted_count
                 got_odometry |= self.tracker.on_odometry(msg, read_s, read_perf_s)
+                if (self.degraded is not None and self.tracker.gate.accepted_count > accepted
+                        and not self.tracker.frozen):
+                    self.degraded.odometry_valid(self.tracker.estimate.x, read_s)
             elif kind in ("COMMAND_LONG", "COMMAND_INT"):
                 request = self.commands.handle(msg, self.tracker.estimate is not None)
                 if request is Request.ARM:
                     self._arm_requested = True
                 elif request is Request.DISARM:
                     self._disarm_requested = True
+            elif msg.get_srcSystem() != vehicle:
+                continue
+            elif kind == "HEARTBEAT":
+                if (msg.get_srcComponent() == self.cfg.link.vehicle_component_id
+                        and not msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED):
+                    self._vehicle_disarmed = True
+            elif self.degraded is not None:
+                self.degraded.on_message(msg, read_s)
         return got_odometry
 
     def _announce_transitions(self) -> None:
-        """A STATUSTEXT for every failsafe transition since the last cycle."""
+        """A STATUSTEXT for every failsafe transition since the last announcement (sent
+        before the cycle's command); a hand-over also asks the autopilot to land
+        (MAV_CMD_NAV_LAND), so that its failsafe does not wait for its command timeout."""
         fs = self.failsafe
         new = fs.transition_count - self._announced
         if new:
             for tr in list(fs.transitions)[-min(new, len(fs.transitions)):]:
                 self.commands.announce(tr)
+                log.warning("failsafe: %s", tr)
+                if tr.new is Mode.HANDOVER:
+                    self._hand_over()
             self._announced = fs.transition_count
 
     def _wait_lockstep(self) -> None:
-        """Lockstep: read until the vehicle's next ODOMETRY arrives (or a wall timeout)."""
+        """Lockstep: read until the vehicle's next step arrives, then whatever else that
+        step sent, or until a wall timeout.
+
+        A step is a vehicle time stamp (ODOMETRY time_usec, ATTITUDE_QUATERNION
+        time_boot_ms) newer than the last one; with neither flowing (both stopped), a
+        VFR_HUD, once a wait has ended without a stamped message."""
         end = time.monotonic() + LOCKSTEP_WAIT_S
         fd = self.link.fileno()
         while self._running:
-            msgs = self.link.poll(POLL_MAX_MESSAGES)
-            if msgs and self._handle(msgs, self.clock.now_s(), self.clock.perf_s()):
+            msgs = self.link.poll(POLL_MAX_MESSAGES, NEWEST_ONLY)
+            if msgs:
+                self._handle(msgs, self.clock.now_s(), self.clock.perf_s())
+            if self._lockstep_stepped(msgs):
+                while select.select([fd], [], [], LOCKSTEP_STEP_GAP_S)[0]:
+                    more = self.link.poll(POLL_MAX_MESSAGES, NEWEST_ONLY)
+                    if not more:
+                        break
+                    self._handle(more, self.clock.now_s(), self.clock.perf_s())
+                    self._lockstep_stepped(more)
                 return
             remaining = end - time.monotonic()
             if remaining <= 0:
+                self._lockstep_unstamped = True
                 return
             select.select([fd], [], [], remaining)
+
+    def _lockstep_stepped(self, msgs) -> bool:
+        vehicle = self.cfg.link.vehicle_system_id
+        stamped = unstamped = False
+        for m in msgs:
+            if m.get_srcSystem() != vehicle:
+                continue
+            kind = m.get_type()
+            if kind in ("ODOMETRY", "ATTITUDE_QUATERNION"):
+                t = m.time_usec * 1e-6 if kind == "ODOMETRY" else m.time_boot_ms * 1e-3
+                if t > self._lockstep_step_t + 5e-4:
+                    self._lockstep_step_t = t
+                    stamped = True
+            elif kind == "VFR_HUD":
+                unstamped = True
+        if stamped:
+            self._lockstep_unstamped = False
+            return True
+        return unstamped and self._lockstep_unstamped
 
     # -- one cycle ------------------------------------------------------------------------
     def cycle(self, k: int, tick_s: float, deadline_s: float) -> CycleRecord:
         clock = self.clock
         start_perf = clock.perf_s()
         if not self.lockstep:
-            self._handle(self.link.poll(POLL_MAX_MESSAGES), tick_s, start_perf)
+            self._handle(self.link.poll(POLL_MAX_MESSAGES, NEWEST_ONLY), tick_s, start_perf)
         fs, tracker = self.failsafe, self.tracker
         estimate, age_s = tracker.state(tick_s)
         est_ok = estimate is EstimateState.VALID
+        transitions_before = fs.transition_count
         if self._disarm_requested:
             self._disarm_requested = False
             fs.disarm(tick_s)
+        if self._vehicle_disarmed:
+            self._vehicle_disarmed = False
+            fs.vehicle_disarmed(tick_s)
+        if self._stop_requested and not fs.stopping:
+            fs.stop_requested(tick_s)
+        if not fs.armed:
+            tracker.watch_freeze(False)
             self.gc.leave_flight()
         arming = recover = False
+        climb_ref = None
+        deg = self.degraded
+        attitude_ok = deg is not None and deg.attitude_ok(tick_s, est_ok)
+        was_regulated = fs.mode.regulated
         if self._arm_requested and not fs.armed and est_ok:
             self._arm_requested = False
             self._arm_tick_s = deadline_s
             arming = True
             fs.arm(tick_s)
+            tracker.watch_freeze(True)
             self.gc.enter_flight()
             decision_run = True
         else:
-            decision = fs.begin_cycle(tick_s, estimate, tracker.new)
+            decision = fs.begin_cycle(tick_s, estimate, tracker.new, attitude_ok)
             decision_run = decision.run_controller
             recover = decision.reinitialise
+            climb_ref = decision.climb_ref_m_s
         flight_t = deadline_s - self._arm_tick_s
         ctrl = self.controller
         u_ctrl, status, ran = None, None, False
@@ -222,27 +316,39 @@ class Service:
             status = ctrl.last_status
             ran = True
             fs.after_feedback(tick_s, status.ok)
-        u_model, armed = fs.command(u_ctrl)
+        climb_ref = self._entered_regulation(tick_s, climb_ref, attitude_ok)
+        u_reg = self._regulate(tick_s, climb_ref, est_ok, was_regulated)
+        out = fs.command(u_ctrl, u_reg)
+        msg = None
         try:
-            msg = self.output.encode(self.link.mav, u_model, armed, tick_s)
+            if out is not None:
+                msg = self.output.encode(self.link.mav, *out, tick_s)
         except NonFiniteCommand as exc:
             log.error("command rejected (%s): failsafe", exc)
             fs.command_rejected(tick_s)
-            u_model, armed = fs.command(None)
-            msg = self.output.encode(self.link.mav, u_model, armed, tick_s)
-        if armed:
-            fs.sent(u_model)
-        self.link.send(msg)
-        sent_perf = clock.perf_s()
+            climb_ref = self._entered_regulation(tick_s, None, attitude_ok)
+            out = fs.command(None, self._regulate(tick_s, climb_ref, est_ok, False))
+            msg = None if out is None else self.output.encode(self.link.mav, *out, tick_s)
         self._announce_transitions()
-        self.link.send_heartbeat_if_due(tick_s, *heartbeat_fields(fs.mode))
+        u_model, armed = out if out is not None else (None, fs.armed)
+        if msg is not None:
+            self.link.send(msg)
+            if armed:
+                fs.sent(u_model)
+                if deg is not None:
+                    deg.sent(tick_s, u_model, est_ok)
+        else:
+            self.output.last_speeds_rad_s = np.zeros(4)
+        sent_perf = clock.perf_s()
+        self.link.send_heartbeat_if_due(tick_s, *heartbeat_fields(fs.mode),
+                                        force=fs.transition_count != transitions_before)
         rec = CycleRecord(k=k, tick_s=tick_s, deadline_s=deadline_s,
                           flight_t_s=flight_t if ran else None, mode=fs.mode.value,
                           estimate=estimate.value,
                           estimate_age_ms=None if age_s is None else age_s * 1e3,
                           latency_ms=((sent_perf - tracker.read_perf_s) * 1e3
                                       if ran and tracker.new else None),
-                          work_ms=0.0, feedback_ms=fb_ms, armed=armed,
+                          work_ms=0.0, feedback_ms=fb_ms, armed=bool(armed),
                           reinitialised=arming or recover or reset_reinit,
                           command_rad_s=self.output.last_speeds_rad_s.tolist())
         tracker.consumed()
@@ -273,6 +379,31 @@ class Service:
             sink.cycle(rec, x_now, u_model, ctrl)
         self._watchdog(rec.overrun)
         return rec
+
+    def _entered_regulation(self, tick_s: float, climb_ref, attitude_ok: bool):
+        """LEVEL entered after the decision (the QP failed N times, a non-finite command):
+        the regulator flies this very cycle, or, without a fresh attitude, hand over."""
+        fs = self.failsafe
+        if not fs.mode.regulated or climb_ref is not None:
+            return climb_ref
+        if attitude_ok:
+            return 0.0
+        fs.hand_over(tick_s)
+        return None
+
+    def _regulate(self, tick_s: float, climb_ref, est_ok: bool, was_regulated: bool):
+        """The level-and-descend command of this cycle (None when it does not fly)."""
+        if climb_ref is None or self.degraded is None:
+            return None
+        if not was_regulated:
+            self.degraded.take_over()
+        return self.degraded.command(tick_s, climb_ref, est_ok)
+
+    def _hand_over(self) -> None:
+        lc = self.cfg.link
+        self.link.send(self.link.mav.command_long_encode(
+            lc.vehicle_system_id, lc.vehicle_component_id, mavlink.MAV_CMD_NAV_LAND, 0,
+            0, 0, 0, 0, 0, 0, 0))
 
     def _watchdog(self, overrun: bool) -> None:
         if not self.notifier.enabled:
@@ -320,9 +451,13 @@ class Service:
                 if self._print_stats:
                     self._print_stats = False
                     self._report()
-                if (self.duration_s is not None and self.failsafe.transition_count
+                fs = self.failsafe
+                if fs.stopping and not (fs.armed and fs.commanding):
+                    break                        # stop requested: landed or handed over
+                if (self.duration_s is not None and fs.transition_count
+                        and not fs.mode.regulated
                         and deadline - self._arm_tick_s >= self.duration_s - 1e-9):
-                    break                        # flown for duration_s since arming
+                    break                        # flown for duration_s (a descent ends first)
         finally:
             self.shutdown()
         return 0
@@ -334,6 +469,7 @@ class Service:
             "odometry new time bases": gate.new_time_bases,
             "odometry rejected": {r.value: n for r, n in gate.reject_counts.items() if n},
             "link dropped": {r.value: n for r, n in self.link.drop_counts.items() if n},
+            "odometry superseded": self.link.superseded_count,
             "failsafe transitions": self.failsafe.transition_count,
             "commands": {k: n for k, n in self.commands.counts.items() if n},
             "skipped periods": self.skipped_periods,
@@ -353,9 +489,14 @@ class Service:
 
     def shutdown(self) -> None:
         self.notifier.stopping()
-        if self.failsafe.armed:
-            log.warning("stopping while armed (%s): no further commands; the vehicle "
-                        "side's command-loss failsafe takes over", self.failsafe.mode.value)
+        fs = self.failsafe
+        if fs.armed and fs.commanding:
+            log.warning("stopping while armed (%s): handing over to the vehicle "
+                        "(MAV_CMD_NAV_LAND); its command-loss failsafe lands it",
+                        fs.mode.value)
+            self.commands.status_text(mavlink.MAV_SEVERITY_EMERGENCY,
+                                      announcement(Mode.HANDOVER, "service stopping"))
+            self._hand_over()
         self.gc.leave_flight()
         print("flightctl serve: stopped", flush=True)
         self._report()
@@ -400,9 +541,12 @@ def build_service(cfg: ServiceConfig, *, arm: bool = False, lockstep: bool = Fal
     except OSError as exc:      # a taken port (PortInUse), an address we cannot bind, ...
         raise ConfigError(f"link.device {lc.device}: {exc.strerror or exc}") from None
     vehicle = scenario.vehicle
+    fc = cfg.failsafe
     gate = OdometryFilter(lc.vehicle_system_id, lc.quaternion_tolerance,
                           plausibility_from(cfg.estimate))
-    tracker = EstimateTracker(gate, cfg.failsafe.stale_after_s, clock.now_s)
+    tracker = EstimateTracker(gate, fc.stale_after_s, clock.now_s, fc.freeze_repeats)
+    degraded = DegradedMode(vehicle, cfg.period_s, fc.attitude_fresh_s, fc.height_fresh_s,
+                            fc.velocity_young_s, lc.quaternion_tolerance)
     failsafe = Failsafe(cfg.failsafe, controller.N, vehicle.hover_input)
     output = CommandOutput(RotorUnits.of(vehicle),
                            ActuatorOutput(tuple(lc.rotor_order), lc.actuator_message,
@@ -418,7 +562,7 @@ def build_service(cfg: ServiceConfig, *, arm: bool = False, lockstep: bool = Fal
                          sinks=all_sinks,
                          notifier=Notifier(), gc=rt.GcPolicy(cfg.realtime.gc_freeze),
                          initial_state=hover_state(scenario.start),
-                         scenario_name=scenario.name)
+                         scenario_name=scenario.name, degraded=degraded)
     return Service(cfg, parts, arm=arm, lockstep=lockstep, duration_s=duration_s)
 
 
@@ -428,7 +572,8 @@ def serve(cfg: ServiceConfig, *, arm: bool = False, lockstep: bool = False,
     service = build_service(cfg, arm=arm, lockstep=lockstep, duration_s=duration_s,
                             scenario=scenario, sinks=sinks)
     service.install_signal_handlers()
-    return service.run()
+    rc = service.run()
+    return INTERRUPTED_EXIT if service.interrupted else rc
 
 
 __all__ = ["Mode", "Service", "ServiceParts", "build_service", "serve"]

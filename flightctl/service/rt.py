@@ -105,3 +105,4 @@ def apply(cfg: RealtimeConfig) -> dict:
             "cpu_affinity": set_affinity(cfg.cpu_affinity),
             "mlockall": lock_memory(cfg.mlockall),
             "gc_freeze": cfg.gc_freeze}
+
