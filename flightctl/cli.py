@@ -37,6 +37,8 @@ def _add_sim(sub) -> None:
     p.add_argument("--dp-at", type=NON_NEGATIVE, default=0.0, metavar="SECONDS",
                    help="apply --dp from this flight time on (default 0)")
     p.add_argument("--horizon", type=HORIZON, help="override the OCP horizon N")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="controller setting, e.g. tube_gains=infinite-tail (repeatable)")
     add_json_option(p, "the run record (with its provenance)")
     p.add_argument("--log-tubes", action="store_true",
                    help="with --json: add rho_u and u_pred (K, N, 4) per cycle")
@@ -53,6 +55,9 @@ def _add_bench(sub) -> None:
     p.add_argument("--horizon", type=HORIZON, default=25, help="OCP horizon N (default 25)")
     p.add_argument("--repeat", type=inputs.number(1, integer=True), default=3,
                    help="flights per controller")
+    p.add_argument("--tube-gains", metavar="LIST",
+                   help="st-mpc and st-mpc-lqr once per tube_gains value, e.g. "
+                        "paper,infinite-tail,receding (same run)")
     add_json_option(p, "the timing report (with its provenance)")
     p.add_argument("--timer-probe", type=inputs.number(0.0, 100_000.0, lo_open=True),
                    metavar="RATE_HZ",
@@ -67,7 +72,12 @@ def _add_bench(sub) -> None:
 
 
 def _overrides(args) -> dict:
-    return {"horizon": args.horizon} if getattr(args, "horizon", None) is not None else {}
+    from flightctl.campaign.command import parse_sets
+
+    out = parse_sets(getattr(args, "set", None))
+    if getattr(args, "horizon", None) is not None:
+        out["horizon"] = args.horizon
+    return out
 
 
 def _cmd_sim(args) -> int:
@@ -149,11 +159,73 @@ def _cmd_bench(args) -> int:
         if kind not in CONTROLLER_KINDS:
             raise ConfigError(f"--controllers: unknown '{kind}' (one of "
                               f"{', '.join(CONTROLLER_KINDS)})")
-    report = run_benchmark(args.scenario, kinds, args.horizon, args.repeat)
+    tube_gains = None
+    if args.tube_gains:
+        from flightctl.gains import TubeGains
+
+        allowed = [t.value for t in TubeGains]
+        tube_gains = [t.strip() for t in args.tube_gains.split(",") if t.strip()]
+        for tg in tube_gains:
+            if tg not in allowed:
+                raise ConfigError(f"--tube-gains: unknown '{tg}' (one of {', '.join(allowed)})")
+    report = run_benchmark(args.scenario, kinds, args.horizon, args.repeat, tube_gains)
     print(format_table(report), file=out)
     if args.json:
         report["provenance"] = provenance(report["_meta"].pop("settings", None))
         write_json(args.json, report, indent=1)
+        if args.json != "-":
+            print(f"wrote {args.json}", file=out)
+    return 0
+
+
+def _add_coverage(sub) -> None:
+    p = sub.add_parser("coverage", help="Monte Carlo coverage of the input tubes, per stage",
+                       description="Monte Carlo coverage of one cycle's input tubes by the "
+                       "real input deviations (per stage).")
+    p.add_argument("--scenario", required=True, help="built-in name or scenario YAML path")
+    p.add_argument("--at", nargs="+", type=NON_NEGATIVE, required=True, metavar="SECONDS",
+                   help="flight time(s) of the cycle whose tubes are checked")
+    p.add_argument("--samples", type=inputs.number(1, integer=True), default=50,
+                   help="dp in E_p, a third on its boundary (default 50)")
+    p.add_argument("--controller", default="st-mpc",
+                   choices=[k for k in CONTROLLER_KINDS if k != "mpc"],
+                   help="controller kind with tubes (default st-mpc)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="controller setting, e.g. tube_gains=receding (repeatable)")
+    p.add_argument("--seed", type=inputs.number(0, integer=True), default=0,
+                   help="sample seed (default 0)")
+    p.add_argument("--brief", action="store_true", help="only the summary line per time")
+    add_json_option(p, "the results (with their provenance)")
+    p.set_defaults(func=_cmd_coverage)
+
+
+def _cmd_coverage(args) -> int:
+    from flightctl import load_scenario
+    from flightctl.campaign.command import parse_sets
+    from flightctl.coverage import format_coverage, measure_coverage
+    from flightctl.provenance import provenance
+
+    if args.samples < 1:
+        raise ConfigError(f"--samples: expected an integer >= 1, got {args.samples}")
+    scenario = load_scenario(args.scenario)
+    overrides = parse_sets(args.set)
+    out = human_stream(args)
+    results = []
+    for at_s in args.at:
+        try:
+            r = measure_coverage(scenario, args.controller, at_s, args.samples, args.seed,
+                                 **overrides)
+        except ValueError as exc:
+            if isinstance(exc, ConfigError):
+                raise
+            raise ConfigError(str(exc)) from None
+        print(format_coverage(r, per_stage=not args.brief), file=out, flush=True)
+        results.append(r.summary())
+    if args.json:
+        settings = {"scenario": args.scenario, "controller": args.controller,
+                    "set": overrides, "samples": args.samples, "seed": args.seed}
+        write_json(args.json, {"coverage": results, "provenance": provenance(settings)},
+                   indent=1)
         if args.json != "-":
             print(f"wrote {args.json}", file=out)
     return 0
@@ -226,7 +298,8 @@ def _add_sitl(sub) -> None:
     p.add_argument("--latency-ms", type=NON_NEGATIVE, default=0.0,
                    help="delay every odometry message by this much, ms (default 0)")
     p.add_argument("--fault", action="append", default=[], metavar="KIND:AT:DUR[:VALUE]",
-                   help="stop|delay|nan|corrupt from flight time AT for DUR s (delay: VALUE ms)")
+                   help="stop|freeze|attitude-stop|blackout|delay|nan|corrupt from flight time AT "
+                        "for DUR s (delay: VALUE ms)")
     p.add_argument("--velocity-frame", choices=("body", "local"), default="body",
                    help="frame of ODOMETRY's velocity: body FRD (default) or local NED")
     p.add_argument("--send-arm", action="store_true",
@@ -241,6 +314,22 @@ def _add_sitl(sub) -> None:
     p.add_argument("--serve-config", default="config/flightctl.yaml",
                    help="with --with-serve: the service YAML (default config/flightctl.yaml)")
     p.add_argument("--serve-log", metavar="OUT", help="with --with-serve: its cycle log")
+    p.add_argument("--serve-controller", choices=CONTROLLER_KINDS,
+                   help="with --with-serve: the service's controller (default: its config)")
+    p.add_argument("--kill-serve-at", type=float, metavar="T",
+                   help="with --with-serve: SIGKILL the service at flight time T s")
+    p.add_argument("--json", metavar="OUT", help="outcome judged from the plant's true state")
+    p.add_argument("--command-timeout", type=float, default=0.1, metavar="S",
+                   help="command-loss failsafe after S s without a valid armed command")
+    p.add_argument("--imu-noise", nargs=2, type=float, metavar=("ATT_DEG", "GYRO_RAD_S"),
+                   help="autopilot IMU noise std (default 0.29 deg, 0.02 rad/s)")
+    p.add_argument("--imu-bias", nargs=2, type=float, metavar=("ATT_DEG", "GYRO_RAD_S"),
+                   help="IMU bias, random direction (default 0.52 deg, 0.01 rad/s)")
+    p.add_argument("--baro-noise", nargs=2, type=float, metavar=("ALT_M", "CLIMB_M_S"),
+                   help="barometer height/climb noise std (default 0.1 m, 0.05 m/s)")
+    p.add_argument("--baro-bias", nargs=1, type=float, metavar="ALT_M",
+                   help="barometer height bias, random sign (default 0.2 m)")
+    p.add_argument("--seed", type=int, default=0, help="noise and bias seed")
     add_rerun_option(p)  # forwarded to the service started by --with-serve
     p.set_defaults(func=_cmd_sitl)
 
@@ -251,9 +340,37 @@ def _cmd_sitl(args) -> int:
     return main_from_args(args)
 
 
+def _add_faults(sub) -> None:
+    p = sub.add_parser("faults", help="fault campaign: two-process SITL, judged by the plant",
+                       description="Two-process SITL flights, one per fault kind and time, "
+                       "judged from the plant's truth (resumable).")
+    p.add_argument("--scenario", required=True, help="built-in name or scenario YAML path")
+    p.add_argument("--controller", default="st-mpc", choices=CONTROLLER_KINDS,
+                   help="the service's controller (default st-mpc)")
+    p.add_argument("--faults", default="stop,freeze,attitude-stop,blackout,kill",
+                   help="comma-separated: stop, freeze, attitude-stop, blackout, kill")
+    p.add_argument("--times", required=True, help="comma-separated fault times, flight s")
+    p.add_argument("--dp", nargs=4, type=float, metavar=("GX", "GY", "GZ", "MP"),
+                   help="true parameter perturbation: CoM offset m, m, m; payload kg")
+    p.add_argument("--serve-config", default="config/flightctl.yaml",
+                   help="the service YAML (default config/flightctl.yaml)")
+    p.add_argument("--lockstep", action="store_true",
+                   help="one plant step per command (a loaded machine cannot starve a flight)")
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="results: DIR/runs/, runs.csv, summary.md/.csv")
+    p.set_defaults(func=_cmd_faults)
+
+
+def _cmd_faults(args) -> int:
+    from sitl.faults import main_from_args
+
+    return main_from_args(args)
+
+
 def _add_campaign(sub) -> None:
-    p = sub.add_parser("campaign", help="Monte Carlo campaign over the parameter grid "
-                                         "(Tables V and VI), resumable")
+    p = sub.add_parser("campaign", help="resumable Monte Carlo campaign (Tables V, VI)",
+                       description="Monte Carlo campaign over the parameter grid (Tables V "
+                                   "and VI), resumable: a re-run flies only what is missing")
     p.add_argument("--scenario", help="built-in name or scenario YAML path")
     p.add_argument("--controllers", default="mpc,st-mpc,zoro",
                    help="comma-separated controller kinds (default mpc,st-mpc,zoro)")
@@ -307,8 +424,10 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     _add_sim(sub)
     _add_bench(sub)
+    _add_coverage(sub)
     _add_serve(sub)
     _add_sitl(sub)
+    _add_faults(sub)
     add_replay(sub)
     _add_campaign(sub)
     add_config(sub)

@@ -298,7 +298,7 @@ class MavlinkLink:
 
     def send_heartbeat_if_due(self, now_s: float,
                               system_status: int = mavlink.MAV_STATE_ACTIVE,
-                              base_mode: int = 0) -> bool:
+                              base_mode: int = 0, force: bool = False) -> bool:
         """Send our HEARTBEAT if ``heartbeat_period_s`` has passed since the last.
 
         Call it from the control loop, so that a stalled loop stops the
@@ -312,6 +312,8 @@ class MavlinkLink:
             MAV_STATE of the sender (the service's failsafe mode).
         base_mode : int
             MAV_MODE_FLAG bits (SAFETY_ARMED while armed).
+        force : bool
+            Send now (a change of state), whatever the period.
 
         Returns
         -------
@@ -319,7 +321,7 @@ class MavlinkLink:
             Whether a heartbeat was sent.
         """
         last = self._last_heartbeat_sent_s
-        if last is not None and now_s - last < self.heartbeat_period_s:
+        if not force and last is not None and now_s - last < self.heartbeat_period_s:
             return False
         self.send(
             self._conn.mav.heartbeat_encode(

@@ -6,6 +6,7 @@ import argparse
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -17,6 +18,12 @@ import flightctl
 from flightctl.cli import build_parser, main
 
 REPO = Path(__file__).resolve().parents[1]
+
+
+def _ctrl_c_able():
+    """A child whose SIGINT is at its default, as under a terminal. A shell starts background
+    jobs (`cmd &`, CI wrappers) with SIGINT ignored, and Python keeps an ignored SIGINT."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def _subparsers(parser):
@@ -58,6 +65,7 @@ def test_top_level_help_lists_every_subcommand_with_a_line():
     assert set(helped) == set(sub.choices)
     for name, line in helped.items():
         assert line, name
+        assert len(line) <= 54, (name, "help wraps in an 80-column `flightctl --help`")
         assert name in text
 
 
@@ -113,7 +121,7 @@ def test_ctrl_c_ends_a_command_with_one_line_and_130(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "flightctl.cli", "bench", "-v",
                              "--timer-probe", "50", "--probe-s", "60"], cwd=tmp_path,
                             env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, start_new_session=True)
+                            text=True, start_new_session=True, preexec_fn=_ctrl_c_able)
     try:
         deadline = time.monotonic() + 120
         line = ""
@@ -127,3 +135,72 @@ def test_ctrl_c_ends_a_command_with_one_line_and_130(tmp_path):
             proc.kill()
     assert proc.returncode == 130
     assert err.strip().splitlines() == ["flightctl bench: interrupted"], err
+
+
+@pytest.mark.slow
+def test_ctrl_c_on_a_campaign_one_line_no_worker_tracebacks(tmp_path):
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    out = tmp_path / "camp"
+    proc = subprocess.Popen([sys.executable, "-m", "flightctl.cli", "campaign", "--scenario",
+                             "aperture", "--controllers", "mpc", "--grid", "3x3x1x3",
+                             "--workers", "1", "--out", str(out), "--progress-interval", "0"],
+                            cwd=tmp_path, env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            preexec_fn=_ctrl_c_able)
+    try:
+        deadline = time.monotonic() + 300
+        runs = out / "runs.csv"
+        while time.monotonic() < deadline and proc.poll() is None:
+            if runs.exists() and runs.read_text().count("\n") >= 3:
+                break
+            time.sleep(0.05)
+        assert proc.poll() is None, "the campaign ended before it was interrupted"
+        os.killpg(proc.pid, signal.SIGINT)        # the CLI and its pool worker, as Ctrl-C
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130
+    lines = [ln for ln in err.splitlines() if not ln.startswith("campaign: ")]  # progress
+    assert lines == ["flightctl campaign: interrupted; finished runs are kept, re-run the "
+                     "command to resume"], err
+
+
+@pytest.mark.slow
+def test_ctrl_c_on_serve_and_sitl_stops_them_cleanly_with_130(tmp_path):
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    sitl_log = tmp_path / "sitl.jsonl"
+    proc = subprocess.Popen([sys.executable, "-m", "flightctl.cli", "sitl", "--scenario",
+                             "track-A", "--with-serve", "--duration", "60", "--connect",
+                             f"udpout:127.0.0.1:{port}", "--log", str(sitl_log)],
+                            cwd=tmp_path, env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, start_new_session=True,
+                            preexec_fn=_ctrl_c_able)
+    try:
+        deadline = time.monotonic() + 300    # a first run compiles the model and the plant
+        while time.monotonic() < deadline and proc.poll() is None:
+            if sitl_log.exists() and sitl_log.read_text().count("\n") >= 20:
+                break                        # flying: both have their handlers installed
+            time.sleep(0.1)
+        assert proc.poll() is None, "sitl ended before it was interrupted"
+        os.killpg(proc.pid, signal.SIGINT)        # Ctrl-C reaches sitl and its serve
+        out, _ = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, out
+    assert "flightctl serve: stopped" in out and "flightctl sitl: flew" in out
+    assert "Traceback" not in out
+
+
+def test_bench_json_dash_carries_provenance(capsys):
+    assert main(["bench", "--timer-probe", "200", "--probe-s", "0.2", "--json", "-"]) == 0
+    out, err = capsys.readouterr()
+    record = json.loads(out)
+    assert set(record["timer_probe"]) == {"sleep", "spin"}
+    assert record["provenance"]["settings"] == {"probe_s": 0.2}
+    assert record["provenance"]["dependencies"]["numpy"]
+    assert "loop at 200 Hz" in err
