@@ -440,7 +440,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as exc:   # a bad option (its one line is printed), --help, --version
+        return exc.code if isinstance(exc.code, int) else 2
     configure_logging(args.log_level)
     try:
         return args.func(args)

@@ -75,5 +75,5 @@ def test_coverage_command_rejects_bad_input_with_one_line(capsys):
     assert main(["coverage", "--scenario", "track-A", "--at", "2",
                  "--set", "tube_gains=forever"]) == 2
     assert "tube_gains" in capsys.readouterr().err
-    with pytest.raises(SystemExit):
-        main(["coverage", "--scenario", "track-A", "--at", "2", "--controller", "mpc"])
+    # an argument error is exit 2 with one line too (main returns the code)
+    assert main(["coverage", "--scenario", "track-A", "--at", "2", "--controller", "mpc"]) == 2
