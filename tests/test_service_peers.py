@@ -75,7 +75,6 @@ def test_strays_and_spoofs_do_not_take_over_a_flying_vehicle(tmp_path):
             send(command_bytes(77, arm=True))
             time.sleep(0.05)
             send(odometry_bytes(time_s=2**62 / 1e6, component_id=2))  # probe 3
-            injected_s = time.monotonic()
         sitl_out, _ = sitl.communicate(timeout=60)
         serve_out, _ = service.communicate(timeout=60)
     finally:
@@ -102,10 +101,9 @@ def test_strays_and_spoofs_do_not_take_over_a_flying_vehicle(tmp_path):
     assert extra["commands"].get("denied", 0) == 2, extra
     for c in cycles:
         assert all(math.isfinite(w) and 0 <= w <= 1100.0 for w in c["command_rad_s"]), c
-    # the real estimates keep flowing after the far-future stamp (no lockout: a locked-out
-    # service sees only rejected, "invalid" estimates and falls down the ladder)
-    after = [c for c in cycles if injected_s + 0.3 <= c["tick_s"] <= injected_s + 1.2]
-    assert after and any(c["estimate"] == "valid" for c in after), after
+    # no lockout: had the far-future stamp moved the time reference, every real estimate
+    # after it would be rejected as time_backwards
+    assert extra["odometry rejected"].get("time_backwards", 0) == 0, extra
 
 
 def test_estimator_restart_heartbeat_status_and_status_texts(tmp_path):
