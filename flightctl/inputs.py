@@ -14,8 +14,9 @@ from flightctl.config import ConfigError, VehicleConfig
 
 def output_file(path: str | None, option: str) -> None:
     """`path` can be created or overwritten as a file: its folder exists and is writable,
-    and it is not a folder itself. None or "" passes (no output)."""
-    if not path:
+    and it is not a folder itself. None or "" passes (no output), and so does "-" (standard
+    output, `--json -`)."""
+    if not path or path == "-":
         return
     p = Path(path)
     if p.is_dir():

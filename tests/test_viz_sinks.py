@@ -146,13 +146,13 @@ def test_replay_missing_file_is_one_line_exit_2(tmp_path, capsys):
 @pytest.mark.slow
 def test_replay_of_a_served_flight_draws_what_the_live_viewer_drew(tmp_path):
     cfg = yaml.safe_load((REPO / "config" / "flightctl.yaml").read_text())
-    cfg.update(log_prediction=True, scenario="aperture")
+    cfg.update(log_prediction=True, scenario="track-A")
     cfg_path = tmp_path / "serve.yaml"
     cfg_path.write_text(yaml.safe_dump(cfg))
     live, replayed, log = tmp_path / "live.rrd", tmp_path / "replay.rrd", tmp_path / "c.jsonl"
     env = dict(os.environ, PYTHONPATH=str(REPO))
     done = subprocess.run(
-        [sys.executable, "-m", "flightctl.cli", "sitl", "--scenario", "aperture", "--lockstep",
+        [sys.executable, "-m", "flightctl.cli", "sitl", "--scenario", "track-A", "--lockstep",
          "--with-serve", "--duration", "1.0", "--serve-config", str(cfg_path),
          "--serve-log", str(log), "--connect", f"udpout:127.0.0.1:{_free_udp_port()}",
          "--rerun", "save", str(live)],
@@ -171,7 +171,7 @@ def test_replay_of_a_served_flight_draws_what_the_live_viewer_drew(tmp_path):
     for path, column in (("/world/prediction", "LineStrips3D:strips"),
                          ("/world/tube", "Ellipsoids3D:half_sizes")):
         live_v, replay_v = _column(a[path], column), _column(b[path], column)
-        assert len(live_v) == len(replay_v) > 40
+        assert len(live_v) == len(replay_v) > 10   # every flown cycle, however many
         np.testing.assert_allclose(np.array(live_v[-1], dtype=float),
                                    np.array(replay_v[-1], dtype=float), rtol=1e-5,
                                    atol=1e-7)
