@@ -37,6 +37,8 @@ def _add_sim(sub) -> None:
     p.add_argument("--dp-at", type=NON_NEGATIVE, default=0.0, metavar="SECONDS",
                    help="apply --dp from this flight time on (default 0)")
     p.add_argument("--horizon", type=HORIZON, help="override the OCP horizon N")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="controller setting, e.g. tube_gains=infinite-tail (repeatable)")
     add_json_option(p, "the run record (with its provenance)")
     p.add_argument("--log-tubes", action="store_true",
                    help="with --json: add rho_u and u_pred (K, N, 4) per cycle")
@@ -53,6 +55,9 @@ def _add_bench(sub) -> None:
     p.add_argument("--horizon", type=HORIZON, default=25, help="OCP horizon N (default 25)")
     p.add_argument("--repeat", type=inputs.number(1, integer=True), default=3,
                    help="flights per controller")
+    p.add_argument("--tube-gains", metavar="LIST",
+                   help="st-mpc and st-mpc-lqr once per tube_gains value, e.g. "
+                        "paper,infinite-tail,receding (same run)")
     add_json_option(p, "the timing report (with its provenance)")
     p.add_argument("--timer-probe", type=inputs.number(0.0, 100_000.0, lo_open=True),
                    metavar="RATE_HZ",
@@ -67,7 +72,12 @@ def _add_bench(sub) -> None:
 
 
 def _overrides(args) -> dict:
-    return {"horizon": args.horizon} if getattr(args, "horizon", None) is not None else {}
+    from flightctl.campaign.command import parse_sets
+
+    out = parse_sets(getattr(args, "set", None))
+    if getattr(args, "horizon", None) is not None:
+        out["horizon"] = args.horizon
+    return out
 
 
 def _cmd_sim(args) -> int:
@@ -104,6 +114,11 @@ def _cmd_sim(args) -> int:
         f"state cost {result.state_cost:.1f}, input cost {result.input_cost:.2f}, "
         f"saturated {100 * result.saturated_fraction:.1f} % of rotor samples")
     say(f"  QP failures: {result.solver_failures}, capped tube radii: {result.capped_radii}")
+    env = result.envelope
+    broken = ", ".join(f"{k} {n}" for k, n in env["envelope_violations"].items() if n) or "none"
+    say(f"  envelope: min height {env['min_height_m']:.3f} m, max tilt "
+        f"{env['max_tilt_deg']:.1f} deg, max speed {env['max_speed_m_s']:.2f} m/s; samples "
+        f"outside: {broken}; max slack {result.max_slack:.2g}")
     say(f"  feedback ms: median {t['feedback']['median']:.3f} p99 {t['feedback']['p99']:.3f}"
         f"; preparation ms: median {t['preparation']['median']:.3f} "
         f"p99 {t['preparation']['p99']:.3f}")
@@ -119,8 +134,8 @@ def _cmd_bench(args) -> int:
     from flightctl.bench import format_table, run_benchmark
     from flightctl.provenance import provenance
 
-    out = human_stream(args)
     inputs.output_file(args.json, "--json")
+    out = human_stream(args)
     if args.service_overhead is not None:
         from flightctl.service.bench import format_overhead, service_overhead
 
@@ -146,14 +161,76 @@ def _cmd_bench(args) -> int:
         return 0
     kinds = [k.strip() for k in args.controllers.split(",") if k.strip()]
     for kind in kinds:
-        if kind not in CONTROLLER_KINDS:
+        if kind.removesuffix("/no-envelope") not in CONTROLLER_KINDS:
             raise ConfigError(f"--controllers: unknown '{kind}' (one of "
                               f"{', '.join(CONTROLLER_KINDS)})")
-    report = run_benchmark(args.scenario, kinds, args.horizon, args.repeat)
+    tube_gains = None
+    if args.tube_gains:
+        from flightctl.gains import TubeGains
+
+        allowed = [t.value for t in TubeGains]
+        tube_gains = [t.strip() for t in args.tube_gains.split(",") if t.strip()]
+        for tg in tube_gains:
+            if tg not in allowed:
+                raise ConfigError(f"--tube-gains: unknown '{tg}' (one of {', '.join(allowed)})")
+    report = run_benchmark(args.scenario, kinds, args.horizon, args.repeat, tube_gains)
     print(format_table(report), file=out)
     if args.json:
         report["provenance"] = provenance(report["_meta"].pop("settings", None))
         write_json(args.json, report, indent=1)
+        if args.json != "-":
+            print(f"wrote {args.json}", file=out)
+    return 0
+
+
+def _add_coverage(sub) -> None:
+    p = sub.add_parser("coverage", help="Monte Carlo coverage of the input tubes, per stage",
+                       description="Monte Carlo coverage of one cycle's input tubes by the "
+                       "real input deviations (per stage).")
+    p.add_argument("--scenario", required=True, help="built-in name or scenario YAML path")
+    p.add_argument("--at", nargs="+", type=NON_NEGATIVE, required=True, metavar="SECONDS",
+                   help="flight time(s) of the cycle whose tubes are checked")
+    p.add_argument("--samples", type=inputs.number(1, integer=True), default=50,
+                   help="dp in E_p, a third on its boundary (default 50)")
+    p.add_argument("--controller", default="st-mpc",
+                   choices=[k for k in CONTROLLER_KINDS if k != "mpc"],
+                   help="controller kind with tubes (default st-mpc)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="controller setting, e.g. tube_gains=receding (repeatable)")
+    p.add_argument("--seed", type=inputs.number(0, integer=True), default=0,
+                   help="sample seed (default 0)")
+    p.add_argument("--brief", action="store_true", help="only the summary line per time")
+    add_json_option(p, "the results (with their provenance)")
+    p.set_defaults(func=_cmd_coverage)
+
+
+def _cmd_coverage(args) -> int:
+    from flightctl import load_scenario
+    from flightctl.campaign.command import parse_sets
+    from flightctl.coverage import format_coverage, measure_coverage
+    from flightctl.provenance import provenance
+
+    if args.samples < 1:
+        raise ConfigError(f"--samples: expected an integer >= 1, got {args.samples}")
+    scenario = load_scenario(args.scenario)
+    overrides = parse_sets(args.set)
+    out = human_stream(args)
+    results = []
+    for at_s in args.at:
+        try:
+            r = measure_coverage(scenario, args.controller, at_s, args.samples, args.seed,
+                                 **overrides)
+        except ValueError as exc:
+            if isinstance(exc, ConfigError):
+                raise
+            raise ConfigError(str(exc)) from None
+        print(format_coverage(r, per_stage=not args.brief), file=out, flush=True)
+        results.append(r.summary())
+    if args.json:
+        settings = {"scenario": args.scenario, "controller": args.controller,
+                    "set": overrides, "samples": args.samples, "seed": args.seed}
+        write_json(args.json, {"coverage": results, "provenance": provenance(settings)},
+                   indent=1)
         if args.json != "-":
             print(f"wrote {args.json}", file=out)
     return 0
@@ -352,6 +429,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     _add_sim(sub)
     _add_bench(sub)
+    _add_coverage(sub)
     _add_serve(sub)
     _add_sitl(sub)
     _add_faults(sub)

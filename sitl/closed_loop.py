@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from flightctl.controllers import Controller
+from flightctl.envelope import TERMINAL, envelope_metrics, first_violation
 from flightctl.model import hover_state
 from flightctl.ocp import TrackingCost
 from flightctl.scenario import Scenario
@@ -37,6 +38,10 @@ class FlightResult:
     r: np.ndarray           # (K, 3) m, world ENU
     u: np.ndarray           # (K, 4) model units, commanded
     x: np.ndarray           # (K, 13)
+    envelope: dict = field(default_factory=dict)  # envelope_metrics of the true states
+    max_slack: float = 0.0             # largest slack of the soft path rows in the flight
+    slack: np.ndarray | None = None    # (K, R) per cycle, the limits' worst violations in
+    slack_labels: tuple = ()           # the plan (prediction.slack); labels (R,)
     rho_u: np.ndarray | None = None    # (K, N, 4) with log_tubes
     u_pred: np.ndarray | None = None   # (K, N, 4) with log_tubes
     extra: dict = field(default_factory=dict)
@@ -46,7 +51,11 @@ class FlightResult:
         out = {k: getattr(self, k) for k in (
             "scenario", "controller", "dp", "dp_at_s", "success", "failure_reason", "t_pass",
             "rmse_to_reference_m", "state_cost", "input_cost", "saturated_fraction",
-            "solver_failures", "capped_radii", "timing_ms")}
+            "solver_failures", "capped_radii", "timing_ms", "max_slack")}
+        out.update(self.envelope)
+        if self.slack is not None:
+            out["slack"] = self.slack.tolist()
+            out["slack_labels"] = list(self.slack_labels)
         for k in ("t", "r", "u"):
             out[k] = getattr(self, k).tolist()
         if self.rho_u is not None:
@@ -73,17 +82,21 @@ def fly(scenario: Scenario, controller: Controller, dp=None, dp_at_s: float = 0.
         log_tubes: bool = False, on_cycle=None) -> FlightResult:
     """Fly `scenario` for its duration; stop early on a plant event or solver failure.
 
-    The run fails on an aperture violation, a ground collision or divergence; on a QP
-    failure in the aperture scenario (footnote 8: the MPC became infeasible); elsewhere
+    The run fails when the plant's true state leaves the envelope (flightctl.envelope:
+    ground contact or a keep-out box end the flight; tilt, speed, ceiling and geofence are
+    counted and the flight goes on; `failure_reason` names the first), on an aperture
+    violation or divergence; with `strict`, on a QP failure in the aperture scenario
+    (footnote 8: the MPC became infeasible); elsewhere
     after N - 1 consecutive QP failures (the shifted fallback is used up); and in the
     aperture scenario if the drone never passes the aperture.
     """
     period = controller.period_s
     dp = np.zeros(4) if dp is None else np.asarray(dp, dtype=float)
     x0 = hover_state(scenario.start)
-    plant = Plant(scenario.vehicle, period, x0, dp, dp_at_s, aperture=scenario.aperture)
+    plant = Plant(scenario.vehicle, period, x0, dp, dp_at_s, aperture=scenario.aperture,
+                  floor_z_m=scenario.envelope.floor_z_m)
     steps = int(round(scenario.duration_s / period))
-    ts, xs, us, rhos, upreds = [], [], [], [], []
+    ts, xs, us, rhos, upreds, slacks = [], [], [], [], [], []
     fb_ms, prep_ms = [], []
     failure = None
     x = x0
@@ -98,21 +111,33 @@ def fly(scenario: Scenario, controller: Controller, dp=None, dp_at_s: float = 0.
         ts.append(t)
         xs.append(x)
         us.append(u)
+        pred = controller.prediction
+        slacks.append(pred.slack if pred.slack is not None else np.zeros(len(pred.row_labels)))
         if log_tubes:
             rhos.append(controller.prediction.rho_u)
             upreds.append(controller.prediction.u)
         if on_cycle is not None:
             on_cycle(t, x, u, controller)
-        if not status.ok and (scenario.kind == "aperture" or controller.diagnostics
+        # strict (the paper, footnote 8): a failed QP in the aperture scene is a failure;
+        # otherwise the plant judges, and only a used-up fallback ends the flight
+        strict_aperture = scenario.kind == "aperture" and controller.rti.strict
+        if not status.ok and (strict_aperture or controller.diagnostics
                               .consecutive_failures >= controller.N - 1):
             failure = f"solver_failed:{status.value}"
             break
         step = plant.step(u)
         x = step.x
         if step.event is not None:
-            failure = step.event.value
+            failure = failure or step.event.value
+            break
+        broken = first_violation(scenario.envelope, x)
+        if broken is not None and failure is None:
+            failure = f"envelope_{broken.value}"
+        if broken in TERMINAL:
             break
     t_arr, x_arr, u_arr = np.array(ts), np.array(xs), np.array(us)
+    # the judgement covers the state the flight ended in (a crash is its last sample)
+    env = envelope_metrics(scenario.envelope, np.vstack([x_arr, x[None]]))
     r = x_arr[:, 0:3]
     ref = scenario.reference(t_arr)
     rmse = float(np.sqrt(np.mean(np.sum((r - ref[0]) ** 2, axis=1))))
@@ -136,6 +161,8 @@ def fly(scenario: Scenario, controller: Controller, dp=None, dp_at_s: float = 0.
         solver_failures=controller.diagnostics.solver_failures,
         capped_radii=controller.diagnostics.capped_radii,
         timing_ms={"feedback": _stats(fb_ms), "preparation": _stats(prep_ms)},
+        envelope=env, max_slack=controller.diagnostics.max_slack,
+        slack=np.array(slacks), slack_labels=controller.prediction.row_labels,
         t=t_arr, r=r, u=u_arr, x=x_arr,
         rho_u=np.array(rhos) if log_tubes else None,
         u_pred=np.array(upreds) if log_tubes else None)
