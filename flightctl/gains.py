@@ -257,7 +257,11 @@ def _riccati_step(n_x: int = NX) -> ca.Function:
 def _riccati_function(horizon: int, receding: bool = False) -> ca.Function:
     """The backward recursion as one compiled loop: (P_N, reversed stage data) -> (P, K);
     with `receding`, also the `receding_gains` of every stage against P_1."""
-    loop = _riccati_step().mapaccum("riccati", horizon)
+    acc = _riccati_step().mapaccum("riccati", horizon)
+    # CasADi names some accumulations after the step instead (N = 10 gives "s_acc10"), and
+    # the compiled loop is looked up by name: wrap it so that it is always "riccati".
+    acc_in = acc.mx_in()
+    loop = ca.Function("riccati", acc_in, acc.call(acc_in), acc.name_in(), acc.name_out())
     if not receding:
         return codegen.compile_functions([loop], f"riccati_N{horizon}",
                                          f"the Riccati gain recursion for N = {horizon}"
