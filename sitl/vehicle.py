@@ -67,7 +67,6 @@ from flightctl.rotors import RotorUnits
 from flightctl.scenario import Scenario
 from flightctl.service.degraded import DeadReckoning, LevelRegulator, RegulatorInput, tilt_rad
 from flightctl.service.failsafe import parse_announcement
-from hw_interface import frames
 from hw_interface._mavlink import mavlink
 from hw_interface.actuators import CommandRejected, decode_actuator_command
 from hw_interface.autopilot import (
@@ -232,6 +231,15 @@ class VehicleSummary:
     vehicle_reaction_ms: float | None = None
 
 
+def hamilton(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a (x) b of two scalar-first quaternions (one pair; `frames.quat_multiply` takes
+    stacks and costs ten times more at the plant's 200 Hz)."""
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return np.array([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw])
+
+
 def small_rotation(theta: np.ndarray) -> np.ndarray:
     """Unit quaternion of the rotation vector theta (rad)."""
     angle = float(np.linalg.norm(theta))
@@ -311,6 +319,7 @@ class SimulatedVehicle:
         self._service_mode: str | None = None
         self._killed = False
         self._hb_last = -math.inf
+        self._imu_sample: tuple[np.ndarray, np.ndarray] | None = None
 
     def _random_direction(self, magnitude: float) -> np.ndarray:
         d = self.rng.normal(size=3)
@@ -465,7 +474,7 @@ class SimulatedVehicle:
         """(q_enu_flu, omega_flu): true attitude and rates with the IMU's noise and bias."""
         s, x = self.sensors, self.plant.x
         theta = self._attitude_bias + self.rng.normal(0.0, 1.0, 3) * s.attitude_noise_rad
-        q = frames.quat_multiply(x[6:10], small_rotation(theta))
+        q = hamilton(x[6:10], small_rotation(theta))
         omega = x[10:13] + self._gyro_bias + self.rng.normal(0.0, 1.0, 3) * s.gyro_noise_rad_s
         return q / np.linalg.norm(q), omega
 
@@ -485,7 +494,7 @@ class SimulatedVehicle:
         if check_command_timeout:
             self._check_command_timeout()
         ft = self.flight_t()
-        q, omega = self.imu()
+        q, omega = self._imu_sample = self.imu()     # this step's IMU, also sent below
         if ft is not None:
             if self._active & AIDING_LOSS:
                 self.ekf_velocity.propagate(ft, q, self.u)
@@ -573,7 +582,7 @@ class SimulatedVehicle:
             return
         self._odometry(now_s, faults)       # first: in lockstep the service cycles on it
         if FaultKind.ATTITUDE_STOP not in faults:
-            q, omega = self.imu()
+            q, omega = self._imu_sample if self._imu_sample is not None else self.imu()
             self.link.send(encode_attitude_quaternion(self.link.mav, self.t_est_s, q, omega))
         if self.summary.steps % HEIGHT_SOURCE_DIVIDER == 0 or self.lockstep:
             height, climb = self.baro()
