@@ -102,8 +102,8 @@ EKF_DEAD_RECKONING_S = 1.0
 STREAM_COMMANDS = 5
 ARMING_COMMAND_TIMEOUT_S = 1.0
 """Until 5 armed commands have come (the stream is established, as PX4 wants a setpoint
-stream before offboard), the command timeout is 1 s (PX4's COM_OF_LOSS_T default): the
-service's arming cycle initialises its controller and may take a few hundred ms."""
+stream before offboard), the command timeout is 1 s: the service's arming cycle
+initialises its controller and may take a few hundred ms on a loaded machine."""
 KILL = "kill"
 """Fault-window name of `--kill-serve-at`."""
 
