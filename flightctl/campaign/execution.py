@@ -53,7 +53,6 @@ def _die_with_parent() -> None:
     parent = os.getppid()
     try:
         import ctypes
-        import signal
 
         PR_SET_PDEATHSIG = 1
         ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
@@ -71,10 +70,10 @@ def _die_with_parent() -> None:
 
 
 def _init_worker() -> None:
+    _die_with_parent()
     # Ctrl-C reaches the whole process group: the parent alone handles it (one line, exit
     # 130, finished runs kept); a worker finishes its flight instead of printing a traceback.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    _die_with_parent()
     for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ[var] = "1"
     import flightctl  # noqa: F401
