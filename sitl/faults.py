@@ -15,6 +15,8 @@ from __future__ import annotations
 import csv
 import json
 import logging
+import os
+import signal
 import socket
 import subprocess
 import sys
@@ -100,11 +102,21 @@ def fly(run: FaultRun, out_dir: Path, scenario: str, controller: str, dp,
     cmd = sitl_command(run, scenario, controller, dp, path.with_suffix(".tmp"), serve_config,
                        lockstep=lockstep)
     t0 = time.monotonic()
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=RUN_TIMEOUT_S)
+    # its own session, so that a run that hangs is ended with the service it started
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    try:
+        out, err = proc.communicate(timeout=RUN_TIMEOUT_S)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.communicate()
+        log.warning("%s: no outcome within %.0f s (wall); not recorded, the same command "
+                    "flies it again", run.name, RUN_TIMEOUT_S)
+        return None
     tmp = path.with_suffix(".tmp")
     if not tmp.exists():
         raise RuntimeError(f"{run.name}: sitl wrote no outcome (exit {proc.returncode}):\n"
-                           f"{proc.stdout[-2000:]}\n{proc.stderr[-2000:]}")
+                           f"{out[-2000:]}\n{err[-2000:]}")
     record = json.loads(tmp.read_text())
     record["run"] = {"kind": run.kind, "at_s": run.at_s, "wall_s": time.monotonic() - t0,
                      "command": " ".join(cmd[2:])}
@@ -217,6 +229,8 @@ def main_from_args(args) -> int:
     for i, run in enumerate(runs):
         record = fly(run, out_dir, args.scenario, args.controller, args.dp, args.serve_config,
                      args.lockstep)
+        if record is None:
+            continue
         rows.append(row(record))
         r = rows[-1]
         print(f"[{i + 1}/{len(runs)}] {run.name}: {r['outcome']} reaction "
