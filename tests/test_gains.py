@@ -348,3 +348,13 @@ def test_warm_started_dare_tracks_the_cold_solution_in_flight():
     qp_x_bar = c.prediction.x
     cold = DareKernel()(A[-1], B[-1], Hx[N - 1], Hu[-1], qp_x_bar[N - 1], terminal=None)
     assert np.abs(Hx[N] - cold).max() / np.abs(cold).max() < 2e-2
+
+
+def test_compiled_riccati_at_a_horizon_casadi_names_otherwise():
+    """N = 10: CasADi names that accumulation after its step ('s_acc10'), which crashed the
+    compiled kernel's look-up; it must equal KKT-LU there as at any other horizon."""
+    c, _, _ = fly_until("track-A", "st-mpc", lambda k, c: k >= 5, horizon=10)
+    qp, active = c.rti.prepared, ActiveSet.empty(c.N)
+    kkt = kkt_lu_gains(*gain_problem(qp, active), 1e-2)
+    compiled = np.array(RiccatiKernel(c.N)(*gain_problem(qp, active), 1e-2))
+    assert np.abs(compiled - kkt.gains).max() / np.abs(kkt.gains).max() < 1e-6
