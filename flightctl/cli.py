@@ -38,7 +38,7 @@ def _add_sim(sub) -> None:
                    help="apply --dp from this flight time on (default 0)")
     p.add_argument("--horizon", type=HORIZON, help="override the OCP horizon N")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="controller setting, e.g. tube_gains=receding (repeatable)")
+                   help="controller setting, e.g. tube_gains=infinite-tail (repeatable)")
     add_json_option(p, "the run record (with its provenance)")
     p.add_argument("--log-tubes", action="store_true",
                    help="with --json: add rho_u and u_pred (K, N, 4) per cycle")
@@ -114,6 +114,11 @@ def _cmd_sim(args) -> int:
         f"state cost {result.state_cost:.1f}, input cost {result.input_cost:.2f}, "
         f"saturated {100 * result.saturated_fraction:.1f} % of rotor samples")
     say(f"  QP failures: {result.solver_failures}, capped tube radii: {result.capped_radii}")
+    env = result.envelope
+    broken = ", ".join(f"{k} {n}" for k, n in env["envelope_violations"].items() if n) or "none"
+    say(f"  envelope: min height {env['min_height_m']:.3f} m, max tilt "
+        f"{env['max_tilt_deg']:.1f} deg, max speed {env['max_speed_m_s']:.2f} m/s; samples "
+        f"outside: {broken}; max slack {result.max_slack:.2g}")
     say(f"  feedback ms: median {t['feedback']['median']:.3f} p99 {t['feedback']['p99']:.3f}"
         f"; preparation ms: median {t['preparation']['median']:.3f} "
         f"p99 {t['preparation']['p99']:.3f}")
@@ -156,7 +161,7 @@ def _cmd_bench(args) -> int:
         return 0
     kinds = [k.strip() for k in args.controllers.split(",") if k.strip()]
     for kind in kinds:
-        if kind not in CONTROLLER_KINDS:
+        if kind.removesuffix("/no-envelope") not in CONTROLLER_KINDS:
             raise ConfigError(f"--controllers: unknown '{kind}' (one of "
                               f"{', '.join(CONTROLLER_KINDS)})")
     tube_gains = None
@@ -179,11 +184,11 @@ def _cmd_bench(args) -> int:
 
 
 def _add_coverage(sub) -> None:
-    p = sub.add_parser("coverage", help="how often real input deviations stay in the tubes",
+    p = sub.add_parser("coverage", help="Monte Carlo coverage of the input tubes, per stage",
                        description="Monte Carlo coverage of one cycle's input tubes by the "
-                                   "real closed-loop input deviations, per stage")
+                       "real input deviations (per stage).")
     p.add_argument("--scenario", required=True, help="built-in name or scenario YAML path")
-    p.add_argument("--at", nargs="+", type=POSITIVE, required=True, metavar="SECONDS",
+    p.add_argument("--at", nargs="+", type=NON_NEGATIVE, required=True, metavar="SECONDS",
                    help="flight time(s) of the cycle whose tubes are checked")
     p.add_argument("--samples", type=inputs.number(1, integer=True), default=50,
                    help="dp in E_p, a third on its boundary (default 50)")
@@ -439,7 +444,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as exc:   # a bad option (its one line is printed), --help, --version
+        return exc.code if isinstance(exc.code, int) else 2
     configure_logging(args.log_level)
     try:
         return args.func(args)

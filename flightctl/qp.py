@@ -9,6 +9,7 @@ on the state estimate is prepared ahead; the feedback phase adds only the dx_0 t
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 from dataclasses import dataclass
 
@@ -16,10 +17,17 @@ import numpy as np
 import proxsuite
 
 from flightctl.config import QPSettings
+from flightctl.envelope import PathRows
 from flightctl.model import NU, NX
-from flightctl.ocp import PathConstraintRows, StageCosts
+from flightctl.ocp import StageCosts
 
 INFINITY = 1e20
+# Z of the slack penalty c s + Z/2 s^2 (acados' z and Z): ProxQP converges poorly on
+# variables without curvature (48 ms per solve with Z = 0, 1.3 ms with Z = 1e4 on the
+# aperture). Z leaves the penalty exact: its slope at s = 0 is zero.
+SLACK_HESSIAN = 1e4
+SLACK_MAX = 1e3  # finite: with +inf ProxQP reported feasible soft QPs primal infeasible
+HARD_FIRST_MAX_ITER = 3  # outer iterations of the hard attempt (feasible ones need 1-2)
 _PROXQP = proxsuite.proxqp.QPSolverOutput
 
 
@@ -51,7 +59,8 @@ _STATUS = {
 @dataclass
 class CondensedQP:
     """min 1/2 du' H du + (g + G_x0 dx0)' du  s.t.  box_lower <= du <= box_upper,
-    row_lower - C_x0 dx0 <= C du <= row_upper - C_x0 dx0 (one row per stage, z_{i+1}).
+    row_lower - C_x0 dx0 <= C du <= row_upper - C_x0 dx0 (the path rows of stage i on
+    x_{i+1}, stage-major: row i * R + r; inert rows are zero with infinite bounds).
 
     A, B, defects are kept to recover the predicted states from (dx0, du).
     """
@@ -82,9 +91,9 @@ class CondensedQP:
 
 def condense(A: np.ndarray, B: np.ndarray, defects: np.ndarray, costs: StageCosts,
              box_lower: np.ndarray, box_upper: np.ndarray,
-             rows: PathConstraintRows | None, z_bar: np.ndarray | None) -> CondensedQP:
+             rows: PathRows | None, x_bar_next: np.ndarray | None) -> CondensedQP:
     """Build the condensed QP from A (N,13,13), B (N,13,4), defects (N,13), the stage costs,
-    input bounds on du (N*4,) and optional stage rows on z_{i+1} with z_bar (N,) the guess.
+    input bounds on du (N*4,) and optional path rows on x_{i+1}, x_bar_next (N, 13) the guess.
 
     O(N^2) condensing by backward recursions (no dense Gamma' Q Gamma product):
     P_m = Q_m + A_m' P_{m+1} A_m gives H[i, j] = B_i' A_{i+1}' .. A_j' P_{j+1} B_j (i <= j).
@@ -125,24 +134,22 @@ def condense(A: np.ndarray, B: np.ndarray, defects: np.ndarray, costs: StageCost
         C, C_x0 = np.zeros((0, n_u)), np.zeros((0, NX))
         lo = hi = np.zeros(0)
     else:
-        # z-row of Gamma_{i+1} by the forward recursion Gamma_{i+1} = A_i Gamma_i + [B_i]
-        zi = ApertureRowIndex
+        R = rows.n_rows
+        inert = (rows.lower <= -INFINITY / 2) & (rows.upper >= INFINITY / 2)   # (N, R)
+        grad = np.where(inert[:, :, None], 0.0, rows.gradient)               # (N, R, 13)
+        # rows of Gamma_{i+1} by the forward recursion Gamma_{i+1} = A_i Gamma_i + [B_i]
         Gamma = np.zeros((NX, n_u))
-        zrow = np.zeros((N, n_u))
+        C = np.zeros((N, R, n_u))
         for i in range(N):
             Gamma[:, :NU * i] = A[i] @ Gamma[:, :NU * i]
             Gamma[:, NU * i:NU * (i + 1)] = B[i]
-            zrow[i] = Gamma[zi]
-        act = rows.active_stage
-        C = np.where(act[:, None], zrow, 0.0)
-        C_x0 = np.where(act[:, None], Phi[1:, zi, :], 0.0)
-        offset = z_bar + c[1:, zi]
-        lo = np.where(act, rows.lower - offset, -INFINITY)
-        hi = np.where(act, rows.upper - offset, INFINITY)
+            C[i, :, :NU * (i + 1)] = grad[i] @ Gamma[:, :NU * (i + 1)]
+        C_x0 = np.matmul(grad, Phi[1:])                                     # (N, R, 13)
+        offset = np.matmul(grad, (x_bar_next + c[1:])[:, :, None])[:, :, 0]    # (N, R)
+        lo = np.where(rows.lower > -INFINITY / 2, rows.lower - offset, -INFINITY)
+        hi = np.where(rows.upper < INFINITY / 2, rows.upper - offset, INFINITY)
+        C, C_x0, lo, hi = C.reshape(N * R, n_u), C_x0.reshape(N * R, NX), lo.ravel(), hi.ravel()
     return CondensedQP(H, g, G_x0, box_lower, box_upper, C, C_x0, lo, hi, A, B, defects)
-
-
-ApertureRowIndex = 2  # the path constraint rows act on z
 
 
 @dataclass
@@ -150,30 +157,111 @@ class QPSolution:
     status: SolveStatus
     du: np.ndarray          # (N*4,)
     box_multipliers: np.ndarray  # (N, 4), > 0 upper bound active, < 0 lower bound active
-    row_multipliers: np.ndarray  # (N,), same sign convention
+    row_multipliers: np.ndarray  # (N*R,) of the path rows, same sign convention
     iterations: int
+    slack: np.ndarray | None = None  # (groups,) >= 0 of the soft rows; None for hard rows
 
 
 class ProxQPSolver:
-    """ProxQP dense with box constraints; iterations bounded, every status checked."""
+    """ProxQP dense with box constraints; iterations bounded, every status checked.
 
-    def __init__(self, horizon: int, n_rows: int, settings: QPSettings):
+    Soft rows (`slack_penalty` c given): each path row j becomes l_j - s_k <= C_j du <= u_j + s_k
+    with the slack s_k >= 0 of its group k = slack_group[j] (one group per kind of limit, all
+    stages: s_k is the worst violation of limit k over the horizon), and c * sum_k s_k joins
+    the cost: an exact penalty (an L-infinity penalty per limit, Nocedal & Wright Thm. 17.3).
+    Exactness rule: whenever the hard QP is feasible and, for every group k, c > sum over
+    its rows of |mu_j| (the dual norm of the max over stages), the soft QP's minimiser has
+    s = 0 and is the hard QP's minimiser. Few slacks keep ProxQP's dense solve cheap (one
+    slack per row, 100+ more variables, made it 20-60x slower). The variables are (du, s),
+    the rows [C, S] >= l and [C, -S] <= u (only the sides a row can have), and s >= 0 joins
+    the box; inputs stay hard.
+
+    Hard first: the soft QP costs 8 ProxQP iterations where the hard one needs 2, so each
+    cycle first solves the hard QP with at most HARD_FIRST_MAX_ITER outer iterations; only
+    if that does not end SOLVED is the soft QP loaded and solved. Both give the same
+    solution whenever the hard QP is feasible (the penalty is exact), so this changes the
+    cost, not the result.
+    """
+
+    def __init__(self, horizon: int, n_rows: int, settings: QPSettings,
+                 slack_penalty: float | None = None, slack_group: np.ndarray | None = None,
+                 row_sides: tuple[np.ndarray, np.ndarray] | None = None):
+        """`row_sides` (has_lower, has_upper) (n_rows,): which sides a soft row can have;
+        each needs its own solver row. Default: both."""
         self.n_u = horizon * NU
         self.n_rows = n_rows
-        self.qp = proxsuite.proxqp.dense.QP(self.n_u, 0, n_rows, True)
+        self.soft = slack_penalty is not None and n_rows > 0
+        group = np.zeros(n_rows, int) if slack_group is None else np.asarray(slack_group)
+        self.n_s = int(group.max()) + 1 if self.soft else 0
+        self._group_matrix = np.zeros((n_rows, self.n_s))
+        if self.soft:
+            self._group_matrix[np.arange(n_rows), group] = 1.0
+        both = np.ones(n_rows, bool)
+        self._lower, self._upper = (both, both) if row_sides is None else row_sides
+        self.slack_penalty = slack_penalty
+        n = self.n_u + self.n_s
+        n_in = int(self._lower.sum() + self._upper.sum()) if self.soft else n_rows
+        self.qp = proxsuite.proxqp.dense.QP(n, 0, n_in, True)
         self.qp.settings.eps_abs = settings.eps_abs
         self.qp.settings.eps_rel = 0.0
         self.qp.settings.max_iter = settings.max_iter
         self.qp.settings.max_iter_in = settings.max_iter_in
         self.qp.settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START
+        if self.soft:
+            # A soft QP is feasible by construction; with the default 1e-4 ProxQP declared
+            # feasible ones (an LP checks them) primal infeasible.
+            self.qp.settings.eps_primal_inf = 1e-12
         self._initialised = False
-        self._zero = np.zeros(self.n_u)
+        self._zero = np.zeros(n)
         self.problem: CondensedQP | None = None
+        self._soft_stale = True
+        self.hard = (ProxQPSolver(horizon, n_rows, dataclasses.replace(
+            settings, max_iter=min(settings.max_iter, HARD_FIRST_MAX_ITER)))
+            if self.soft else None)
+
+    def _extended(self, problem: CondensedQP) -> dict:
+        """The QP in the solver's variables: (du) hard, or (du, s) soft."""
+        if not self.soft:
+            return dict(H=problem.H, g=problem.g, C=problem.C, l=problem.row_lower,
+                        u=problem.row_upper, l_box=problem.box_lower, u_box=problem.box_upper)
+        n_u, n_s = self.n_u, self.n_s
+        H = np.zeros((n_u + n_s, n_u + n_s))
+        H[:n_u, :n_u] = problem.H
+        H[n_u:, n_u:] = SLACK_HESSIAN * np.eye(n_s)
+        inert = ~np.any(problem.C != 0.0, axis=1)
+        S = np.where(inert[:, None], 0.0, self._group_matrix)
+        lo, up = self._lower, self._upper
+        C = np.block([[problem.C[lo], S[lo]], [problem.C[up], -S[up]]])
+        return dict(H=H, g=self._g(problem.g), C=C, l=self._rows_l(problem.row_lower),
+                    u=self._rows_u(problem.row_upper),
+                    l_box=np.concatenate([problem.box_lower, np.zeros(n_s)]),
+                    u_box=np.concatenate([problem.box_upper, np.full(n_s, SLACK_MAX)]))
+
+    def _g(self, g: np.ndarray) -> np.ndarray:
+        return np.concatenate([g, np.full(self.n_s, self.slack_penalty)]) if self.soft else g
+
+    def _rows_l(self, lower: np.ndarray) -> np.ndarray:
+        if not self.soft:
+            return lower
+        return np.concatenate([lower[self._lower], np.full(self._upper.sum(), -INFINITY)])
+
+    def _rows_u(self, upper: np.ndarray) -> np.ndarray:
+        if not self.soft:
+            return upper
+        return np.concatenate([np.full(self._lower.sum(), INFINITY), upper[self._upper]])
 
     def load(self, problem: CondensedQP) -> None:
-        """Preparation phase: hand the state-independent part to the solver."""
-        args = dict(H=problem.H, g=problem.g, C=problem.C, l=problem.row_lower,
-                    u=problem.row_upper, l_box=problem.box_lower, u_box=problem.box_upper)
+        """Preparation phase: hand the state-independent part to the solver (soft: to the
+        hard-first solver; the soft QP is built only in a cycle that needs it)."""
+        self.problem = problem
+        if self.hard is not None:
+            self.hard.load(problem)
+            self._soft_stale = True
+            return
+        self._load_own(problem)
+
+    def _load_own(self, problem: CondensedQP) -> None:
+        args = self._extended(problem)
         if self._initialised:
             # Successive QPs are alike: the first QP's equilibration serves them all (same
             # closed loop to 1e-6 m, same iterations) and recomputing it costs 0.5 ms.
@@ -181,32 +269,62 @@ class ProxQPSolver:
         else:
             self.qp.init(**args, A=None, b=None)
             self._initialised = True
-        self.problem = problem
+        self._soft_stale = False
 
     def update_box(self, box_lower: np.ndarray, box_upper: np.ndarray) -> None:
         """Replace the input bounds of the loaded QP (the rest stays)."""
+        if self.hard is not None:
+            self.hard.update_box(box_lower, box_upper)
+            if self._soft_stale:
+                return
+        if self.soft:
+            box_lower = np.concatenate([box_lower, np.zeros(self.n_s)])
+            box_upper = np.concatenate([box_upper, np.full(self.n_s, SLACK_MAX)])
         self.qp.update(l_box=box_lower, u_box=box_upper, update_preconditioner=False)
 
     def solve(self, dx0: np.ndarray) -> QPSolution:
         """Feedback phase: add the dx0 terms, solve warm-started at du = 0 (the shifted guess)."""
         p = self.problem
-        N = self.n_u // NU
-        failed = QPSolution(SolveStatus.NON_FINITE, self._zero, np.zeros((N, NU)),
-                            np.zeros(self.n_rows), 0)
+        N, m, n_u = self.n_u // NU, self.n_rows, self.n_u
+        failed = QPSolution(SolveStatus.NON_FINITE, self._zero[:n_u], np.zeros((N, NU)),
+                            np.zeros(m), 0, np.zeros(self.n_s) if self.soft else None)
         if not np.all(np.isfinite(dx0)):
             return failed
-        g = p.g + p.G_x0 @ dx0
-        if self.n_rows:
+        hard_iterations = 0
+        if self.hard is not None:
+            first = self.hard.solve(dx0)
+            if first.status.ok:
+                first.slack = np.zeros(self.n_s)
+                return first
+            hard_iterations = first.iterations
+            if self._soft_stale:
+                self._load_own(p)
+        g = self._g(p.g + p.G_x0 @ dx0)
+        if m:
             shift = p.C_x0 @ dx0
-            self.qp.update(g=g, l=p.row_lower - shift, u=p.row_upper - shift)
+            self.qp.update(g=g, l=self._rows_l(p.row_lower - shift),
+                           u=self._rows_u(p.row_upper - shift))
         else:
             self.qp.update(g=g)
+        # Cold duals every cycle. Warm duals (ProxQP's WARM_START_WITH_PREVIOUS_RESULT,
+        # which also keeps its penalty parameters) took 2 iterations instead of 8 when no
+        # slack was needed, but up to 900 instead of at most 71 when the hard QP turned
+        # infeasible: the slowest cycles would be the ones that matter.
         self.qp.solve(self._zero, None, None)
         res = self.qp.results
         status = _STATUS.get(res.info.status, SolveStatus.NOT_RUN)
-        du = np.array(res.x)
-        if status.ok and not np.all(np.isfinite(du)):
+        x = np.array(res.x)
+        if status.ok and not np.all(np.isfinite(x)):
             status = SolveStatus.NON_FINITE
         z = np.array(res.z)
-        return QPSolution(status, du, z[self.n_rows:].reshape(N, NU), z[:self.n_rows],
-                          int(res.info.iter))
+        if self.soft:
+            n_lo = int(self._lower.sum())
+            m_rows = n_lo + int(self._upper.sum())
+            rows = np.zeros(m)
+            rows[self._lower] += z[:n_lo]
+            rows[self._upper] += z[n_lo:m_rows]
+        else:
+            m_rows, rows = m, z[:m]
+        slack = np.maximum(x[n_u:], 0.0) if self.soft else None
+        return QPSolution(status, x[:n_u], z[m_rows:m_rows + n_u].reshape(N, NU), rows,
+                          hard_iterations + int(res.info.iter), slack)
