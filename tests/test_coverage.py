@@ -71,9 +71,7 @@ def test_coverage_command_rejects_bad_input_with_one_line(capsys):
     assert main(["coverage", "--scenario", "track-A", "--at", "11.9", "--samples", "1"]) == 2
     err = capsys.readouterr().err
     assert "--at" in err and "allowed" in err
-    with pytest.raises(SystemExit) as exc:
-        main(["coverage", "--scenario", "track-A", "--at", "2", "--samples", "0"])
-    assert exc.value.code == 2
+    assert main(["coverage", "--scenario", "track-A", "--at", "2", "--samples", "0"]) == 2
     assert main(["coverage", "--scenario", "track-A", "--at", "2",
                  "--set", "tube_gains=forever"]) == 2
     assert "tube_gains" in capsys.readouterr().err
