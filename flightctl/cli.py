@@ -37,6 +37,9 @@ def _add_sim(sub) -> None:
     p.add_argument("--dp-at", type=NON_NEGATIVE, default=0.0, metavar="SECONDS",
                    help="apply --dp from this flight time on (default 0)")
     p.add_argument("--horizon", type=HORIZON, help="override the OCP horizon N")
+    p.add_argument("--estimate", action="store_true",
+                   help="estimate p = (gx, gy, gz, m_p) in flight (controller config "
+                        "`estimation`); the record gains p_hat, its std and its error")
     add_json_option(p, "the run record (with its provenance)")
     p.add_argument("--log-tubes", action="store_true",
                    help="with --json: add rho_u and u_pred (K, N, 4) per cycle")
@@ -67,7 +70,10 @@ def _add_bench(sub) -> None:
 
 
 def _overrides(args) -> dict:
-    return {"horizon": args.horizon} if getattr(args, "horizon", None) is not None else {}
+    out = {"horizon": args.horizon} if getattr(args, "horizon", None) is not None else {}
+    if getattr(args, "estimate", False):
+        out["estimation.enabled"] = True
+    return out
 
 
 def _cmd_sim(args) -> int:
@@ -104,6 +110,12 @@ def _cmd_sim(args) -> int:
         f"state cost {result.state_cost:.1f}, input cost {result.input_cost:.2f}, "
         f"saturated {100 * result.saturated_fraction:.1f} % of rotor samples")
     say(f"  QP failures: {result.solver_failures}, capped tube radii: {result.capped_radii}")
+    if result.estimation is not None:
+        e = result.estimation
+        say("  p_hat (gx, gy, gz m; m_p kg): " + " ".join(f"{v:+.4f}" for v in e["p_hat"])
+            + "  error " + " ".join(f"{v:+.4f}" for v in e["p_error"])
+            + "  std " + " ".join(f"{v:.4f}" for v in e["p_std"])
+            + f"  payload changes detected: {e['jumps']}")
     say(f"  feedback ms: median {t['feedback']['median']:.3f} p99 {t['feedback']['p99']:.3f}"
         f"; preparation ms: median {t['preparation']['median']:.3f} "
         f"p99 {t['preparation']['p99']:.3f}")

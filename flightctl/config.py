@@ -273,6 +273,38 @@ class QPSettings:
 
 
 @dataclass(frozen=True)
+class EstimationConfig:
+    """Online estimation of p = (gx, gy, gz, m_p) (`flightctl.estimation`)."""
+
+    enabled: bool = spec(default=False, doc="estimate p in flight; the prediction uses p_hat")
+    confidence: float = spec(0.5, 0.999999, "", "probability that the tube ellipsoid "
+                             "contains the true p (chi^2, 4 dof)", default=0.99)
+    innovation_std: tuple[float, ...] = spec(
+        1e-9, 10, "m, m/s, 1, rad/s", "one-step prediction error std of (r, v, q, w) per "
+        "component: state-estimate noise plus model error", length=4,
+        default=[1e-4, 2e-3, 1e-4, 1e-2])
+    random_walk: tuple[float, ...] = spec(
+        0, 10, "m/s^0.5, m/s^0.5, m/s^0.5, kg/s^0.5", "how fast p may drift (random walk "
+        "std per sqrt(s))", length=4, default=[1e-4, 1e-4, 1e-4, 1e-3])
+    prior_std_factor: float = spec(0.1, 100, "", "prior std of p = factor * Delta p_max",
+                                   default=1.0)
+    com_bound_m: tuple[float, ...] = spec(0, 1, "m", "|g_i| <= bound: the CoM stays within "
+                                          "the airframe", length=3, default=[0.1, 0.1, 0.1])
+    payload_mass_range_kg: tuple[float, ...] = spec(0, 20, "kg", "physical m_p interval",
+                                                    length=2, default=[0.0, 1.0])
+    jump_window: int = spec(1, 1000, "cycles", "samples of the payload-change test",
+                            default=10)
+    jump_false_alarm: float = spec(1e-12, 0.1, "", "probability that one test fires with no "
+                                   "change (sets the chi^2 threshold)", default=1e-6)
+
+    def __post_init__(self):
+        lo, hi = self.payload_mass_range_kg
+        if hi <= lo:
+            raise ConfigError(f"estimation.payload_mass_range_kg: expected [lo, hi] with "
+                              f"hi > lo (kg), got {[lo, hi]}")
+
+
+@dataclass(frozen=True)
 class ControllerConfig:
     name: str = spec(doc="settings name")
     dt_s: float = spec(1e-3, 1.0, "s", "OCP step delta_t")
@@ -288,6 +320,8 @@ class ControllerConfig:
     tube_cap_fraction: float = spec(0, 1, "", "rho <= fraction * min(u_h - u_min, u_max - u_h)",
                                     default=0.75)
     qp: QPSettings = spec(default=QPSettings(), doc="feedback QP solver settings")
+    estimation: EstimationConfig = spec(default=EstimationConfig(),
+                                        doc="online estimation of p (off by default)")
 
 
 def load_vehicle(name_or_path: str | Path) -> VehicleConfig:

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from flightctl.config import replace_path
+from flightctl.estimation import ParameterEstimator, hover_input, make_estimator
 from flightctl.gains import ActiveSet, RiccatiKernel, kkt_lu_gains, riccati_gains
 from flightctl.model import NU, NX, hover_state
 from flightctl.qp import QPSolution, SolveStatus
@@ -47,6 +48,8 @@ class Prediction:
     position_tube: np.ndarray
     qp_iterations: int = 0
     capped_radii: int = 0
+    p_hat: np.ndarray | None = None         # (4,) parameters of the prediction model
+    param_weight: np.ndarray | None = None  # (4, 4) W of the tubes
 
 
 @dataclass
@@ -60,6 +63,7 @@ class PhaseTimes:
     tubes: float = 0.0
     linearise: float = 0.0
     qp_build: float = 0.0
+    estimation: float = 0.0
 
 
 @dataclass
@@ -101,6 +105,12 @@ class Controller:
         self.zoro_gain = self._hover_gain() if kind == "zoro" else None
         # (A, B, Hx, Hu, active set, varrho) of the last gain computation, for checks
         self.last_gain_problem: tuple | None = None
+        # Online estimation of p (beside the tube policy, set by `use_estimator`): the
+        # samples (x_k, u_k) of the last two feedback phases, and the factor L of W = L L'.
+        self.estimator: ParameterEstimator | None = None
+        self.param_factor: np.ndarray | None = None
+        self._fed: tuple[np.ndarray, np.ndarray] | None = None
+        self._last_sample: tuple[np.ndarray, np.ndarray] | None = None
 
     # -- Alg. 1, L1-L4 ---------------------------------------------------------------------
     def initialize(self, x0: np.ndarray, t0: float, max_iter: int = 50) -> None:
@@ -113,6 +123,7 @@ class Controller:
         """
         self.rti.reset_guess(x0)
         self.diagnostics.consecutive_failures = 0
+        self._fed = self._last_sample = None   # an estimate survives, its samples do not
         sol, x, u = self.rti.solve_to_convergence(x0, t0, max_iter=max_iter)
         self._solution = (sol, x, u)
         self._t_next = t0
@@ -152,6 +163,7 @@ class Controller:
             d.failure_statuses[sol.status.value] = d.failure_statuses.get(sol.status.value, 0) + 1
         u0 = np.clip(u_pred[0], self.rti.u_min, self.rti.u_max)
         self._solution = (sol, None, u_pred)  # states filled in by the preparation
+        self._fed = (np.array(x, dtype=float), u0)
         self._t_next = t + self.period_s
         self.times.feedback = (time.perf_counter() - start) * 1e3
         return u0
@@ -167,6 +179,7 @@ class Controller:
         After a failed solve the tubes of the last successful cycle are kept.
         """
         t0 = time.perf_counter()
+        self._estimate()
         sol, x_pred, u_pred = self._solution
         solved_qp = self.rti.prepared
         if x_pred is None:
@@ -180,7 +193,7 @@ class Controller:
             tubes = self._tubes(solved_qp, gains)
             self._rho_u, capped = cap_radii(tubes.rho_u, self.rho_cap)
             if self.scenario.controller.task_tubes and self.rti.constraint is not None:
-                rho_h = task_tube_radii(tubes.state_sensitivity, self.param_weight,
+                rho_h = task_tube_radii(tubes.state_sensitivity, self._tube_weight,
                                         self.rti.constraint.state_index)
                 self._rho_h, _ = cap_radii(rho_h, self.scenario.controller.tube_cap_fraction
                                            * self.scenario.aperture.half_height)
@@ -189,7 +202,7 @@ class Controller:
         position_tube = (tubes.position_tube if tubes is not None
                          else np.zeros((self.N + 1, 3, 3)))
         self.prediction = Prediction(x_pred, u_pred, sol.status, self._rho_u.copy(), gains,
-                                     position_tube, sol.iterations, capped)
+                                     position_tube, sol.iterations, capped, *self._model_params())
         self.rti.shift(x_pred, u_pred, shift_stages)
         self.rti.prepare(self._t_next, self._rho_u, self._rho_h)
         t3 = time.perf_counter()
@@ -221,9 +234,49 @@ class Controller:
         return self.riccati(*args)
 
     def _tubes(self, qp: PreparedQP, gains: np.ndarray) -> Tubes:
+        # A full W = L L' enters as M L with unit weights (Pi, Theta, Sigma are linear in M).
+        M = qp.M if self.param_factor is None else qp.M @ self.param_factor
         if self.kind == "zoro":
-            return zoro_tubes(qp.A, qp.B, qp.M, self.zoro_gain, self.param_weight)
-        return sensitivity_tubes(qp.A, qp.B, qp.M, gains, self.param_weight)
+            return zoro_tubes(qp.A, qp.B, M, self.zoro_gain, self._tube_weight)
+        return sensitivity_tubes(qp.A, qp.B, M, gains, self._tube_weight)
+
+    @property
+    def _tube_weight(self) -> np.ndarray:
+        return self.param_weight if self.param_factor is None else np.ones(len(self.param_weight))
+
+    # -- online estimation -----------------------------------------------------------------
+    def use_estimator(self, estimator: ParameterEstimator | None) -> None:
+        """Estimate p in flight: each preparation updates `estimator` with the last two
+        (state estimate, command sent) samples, then linearises the next QP at p_hat (and
+        its hover feedforward u_h at m_hat) and sizes the tubes by `param_weight()`."""
+        self.estimator = estimator
+        self.param_factor = None
+        self._fed = self._last_sample = None
+        if estimator is not None:
+            self._apply_estimate()
+
+    def _estimate(self) -> None:
+        est = self.estimator
+        if est is None or self._fed is None:
+            return
+        start = time.perf_counter()
+        if self._last_sample is not None:
+            est.update(*self._last_sample, self._fed[0])
+        self._last_sample, self._fed = self._fed, None
+        self._apply_estimate()
+        self.times.estimation = (time.perf_counter() - start) * 1e3
+
+    def _apply_estimate(self) -> None:
+        est = self.estimator
+        self.rti.linearisation.p_in[:] = est.p_hat
+        self.rti.cost.u_ref[:] = hover_input(self.scenario.vehicle, est.p_hat[3])
+        self.param_factor = est.param_factor()
+
+    def _model_params(self) -> tuple[np.ndarray, np.ndarray]:
+        """(p of the prediction model (4,), W of the tubes (4, 4))."""
+        if self.estimator is None:
+            return np.array(self.scenario.vehicle.nominal_params), np.diag(self.param_weight)
+        return self.estimator.p_hat.copy(), self.param_factor @ self.param_factor.T
 
     def _hover_gain(self) -> np.ndarray:
         """F_{0|0} of the MPC regulating hover at the start, no active constraints."""
@@ -245,4 +298,7 @@ def make_controller(kind: str, scenario: Scenario, period_s: float | None = None
         cfg = replace_path(cfg, key, value)
     if cfg is not scenario.controller:
         scenario = dataclasses.replace(scenario, controller=cfg)
-    return Controller(kind, scenario, period_s)
+    controller = Controller(kind, scenario, period_s)
+    controller.use_estimator(make_estimator(scenario.vehicle, controller.period_s,
+                                            cfg.param_deviation_max, cfg.estimation))
+    return controller

@@ -40,6 +40,7 @@ class FlightResult:
     rho_u: np.ndarray | None = None    # (K, N, 4) with log_tubes
     u_pred: np.ndarray | None = None   # (K, N, 4) with log_tubes
     extra: dict = field(default_factory=dict)
+    estimation: dict | None = None     # with an estimator: `estimation_record`
 
     def summary(self) -> dict:
         """The JSON record of `flightctl sim --json` (time series as lists)."""
@@ -52,7 +53,23 @@ class FlightResult:
         if self.rho_u is not None:
             out["rho_u"] = self.rho_u.tolist()
             out["u_pred"] = self.u_pred.tolist()
+        if self.estimation is not None:
+            out["estimation"] = self.estimation
         return out
+
+
+def estimation_record(t, p_hat, p_std, p_true, weights, jumps: int) -> dict:
+    """The estimate against the plant's true p: final values and series (K samples).
+
+    p_hat, p_std, p_true (K, 4) = (gx, gy, gz, m_p) in m, m, m, kg; weights (K, 4, 4) the
+    tube W used; error = p_hat - p_true."""
+    p_hat, p_true = np.asarray(p_hat), np.asarray(p_true)
+    error = p_hat - p_true
+    return {"p_hat": p_hat[-1].tolist(), "p_std": np.asarray(p_std)[-1].tolist(),
+            "p_true": p_true[-1].tolist(), "p_error": error[-1].tolist(), "jumps": jumps,
+            "series": {"t": np.asarray(t).tolist(), "p_hat": p_hat.tolist(),
+                       "p_std": np.asarray(p_std).tolist(), "p_error": error.tolist(),
+                       "param_weight": np.asarray(weights).tolist()}}
 
 
 def _stats(ms: list[float]) -> dict:
@@ -84,6 +101,8 @@ def fly(scenario: Scenario, controller: Controller, dp=None, dp_at_s: float = 0.
     plant = Plant(scenario.vehicle, period, x0, dp, dp_at_s, aperture=scenario.aperture)
     steps = int(round(scenario.duration_s / period))
     ts, xs, us, rhos, upreds = [], [], [], [], []
+    est = controller.estimator
+    p_hats, p_stds, p_trues, weights = [], [], [], []
     fb_ms, prep_ms = [], []
     failure = None
     x = x0
@@ -98,6 +117,11 @@ def fly(scenario: Scenario, controller: Controller, dp=None, dp_at_s: float = 0.
         ts.append(t)
         xs.append(x)
         us.append(u)
+        if est is not None:  # the estimate the next QP uses, from samples up to time t
+            p_hats.append(est.p_hat.copy())
+            p_stds.append(est.std)
+            p_trues.append(plant.params(max(t - period, 0.0)))
+            weights.append(controller.prediction.param_weight)
         if log_tubes:
             rhos.append(controller.prediction.rho_u)
             upreds.append(controller.prediction.u)
@@ -138,4 +162,6 @@ def fly(scenario: Scenario, controller: Controller, dp=None, dp_at_s: float = 0.
         timing_ms={"feedback": _stats(fb_ms), "preparation": _stats(prep_ms)},
         t=t_arr, r=r, u=u_arr, x=x_arr,
         rho_u=np.array(rhos) if log_tubes else None,
-        u_pred=np.array(upreds) if log_tubes else None)
+        u_pred=np.array(upreds) if log_tubes else None,
+        estimation=None if est is None else estimation_record(ts, p_hats, p_stds, p_trues,
+                                                              weights, est.jumps))
