@@ -288,6 +288,9 @@ class EstimationConfig:
         "std per sqrt(s))", length=4, default=[1e-4, 1e-4, 1e-4, 1e-3])
     prior_std_factor: float = spec(0.1, 100, "", "prior std of p = factor * Delta p_max",
                                    default=1.0)
+    iterations: int = spec(1, 20, "", "Gauss-Newton iterations per update (1: the plain "
+                           "EKF; more: the iterated EKF, which stops once a step is below 1 % "
+                           "of the posterior std, typically after 2)", default=8)
     com_bound_m: tuple[float, ...] = spec(0, 1, "m", "|g_i| <= bound: the CoM stays within "
                                           "the airframe", length=3, default=[0.1, 0.1, 0.1])
     payload_mass_range_kg: tuple[float, ...] = spec(0, 20, "kg", "physical m_p interval",

@@ -53,6 +53,9 @@ from flightctl.config import ConfigError, EstimationConfig, VehicleConfig
 from flightctl.model import NP, NX, QUAT, continuous_dynamics, rk4
 
 BLOCKS = (slice(0, 3), slice(3, 6), slice(6, 10), slice(10, 13))  # r, v, q, w
+MAX_HALVINGS = 4      # step halvings per Gauss-Newton iteration before giving up
+STEP_TOL_STD = 1e-2   # a Gauss-Newton step below this many posterior std has converged
+RIDGE = 1e-9          # relative ridge of the jump test's Fisher information
 
 
 @functools.lru_cache(maxsize=8)
@@ -145,6 +148,7 @@ class ParameterEstimator:
     def _reset_test(self) -> None:
         W = self.config.jump_window
         self._scores, self._infos = np.zeros((W, NP)), np.zeros((W, NP, NP))
+        self._score_sum, self._info_sum = np.zeros(NP), np.zeros((NP, NP))
         self._slot = 0
 
     @property
@@ -156,21 +160,45 @@ class ParameterEstimator:
         following period and the next state estimate x_next (13,)."""
         P = self.covariance + self.process_noise             # random walk over the period
         info_prior = np.linalg.inv(P)
-        self.model(x, u, self.p_hat)
-        M = self.model.M
-        nu = innovation(x_next, self.model.x_next)
-        MtRi = M.T * self.inv_noise                            # M' R^-1 (4, 13)
-        J = MtRi @ M
-        P_new = np.linalg.inv(info_prior + J)
+        p_prior = self.p_hat
+        p_i, nu, M, cost = self._evaluate(x, u, x_next, p_prior, p_prior, info_prior)
+        innovation_prior = nu
+        for iteration in range(self.config.iterations):
+            # Iterated EKF: Gauss-Newton on the MAP cost of prior + this sample, each step
+            # halved until the cost decreases. A single linearisation at p_c misreads the
+            # nonlinear CoM terms (the inertia about the CoM changes by m |g_C|^2).
+            MtRi = M.T * self.inv_noise                        # M' R^-1 (4, 13)
+            J = MtRi @ M
+            P_new = np.linalg.inv(info_prior + J)
+            delta = p_prior + P_new @ (MtRi @ (nu + M @ (p_i - p_prior))) - p_i
+            small = np.all(np.abs(delta) <= STEP_TOL_STD * np.sqrt(np.diag(P_new)))
+            if small or iteration == self.config.iterations - 1:
+                p_i = p_i + delta          # negligible against the uncertainty: no check
+                break
+            for _halving in range(MAX_HALVINGS):
+                trial = self._evaluate(x, u, x_next, p_i + delta, p_prior, info_prior)
+                if trial[3] <= cost:
+                    break
+                delta = 0.5 * delta
+            else:
+                break                      # no descent along the step: p_i is the minimum
+            p_i, nu, M, cost = trial
         P_new = 0.5 * (P_new + P_new.T)
-        step = P_new @ (MtRi @ nu)
-        # The GLR sums: g = M' S^-1 nu = P^-1 step, I = M' S^-1 M = P^-1 P+ J.
-        self._scores[self._slot] = info_prior @ step
-        info = info_prior @ P_new @ J
-        self._infos[self._slot] = 0.5 * (info + info.T)
-        self._slot = (self._slot + 1) % len(self._scores)
-        g, fisher = self._scores.sum(axis=0), self._infos.sum(axis=0)
-        statistic = float(g @ np.linalg.lstsq(fisher, g, rcond=1e-12)[0])
+        step = p_i - p_prior
+        # The GLR sums: g = M' S^-1 nu = P^-1 step, I = M' S^-1 M = P^-1 P+ J, kept as
+        # running sums over the window (the slot's old term leaves as the new one enters).
+        score, info = info_prior @ step, info_prior @ P_new @ J
+        info = 0.5 * (info + info.T)
+        slot = self._slot
+        self._score_sum += score - self._scores[slot]
+        self._info_sum += info - self._infos[slot]
+        self._scores[slot], self._infos[slot] = score, info
+        self._slot = (slot + 1) % len(self._scores)
+        g, fisher = self._score_sum, self._info_sum
+        # A parameter the window did not excite (gz at hover) has a zero row: the ridge
+        # keeps the solve defined without adding evidence.
+        ridge = RIDGE * (np.trace(fisher) + 1e-300) * np.eye(NP)
+        statistic = float(g @ np.linalg.solve(fisher + ridge, g))
         self.p_hat, self.covariance = self.project(self.p_hat + step, P_new), P_new
         detected = statistic > self.jump_threshold
         if detected:
@@ -179,7 +207,15 @@ class ParameterEstimator:
             self.covariance = self.prior_covariance.copy()
             self.jumps += 1
             self._reset_test()
-        return EstimatorUpdate(nu, statistic, detected)
+        return EstimatorUpdate(innovation_prior, statistic, detected)
+
+    def _evaluate(self, x, u, x_next, p, p_prior, info_prior):
+        """(p, innovation at p, M at p, MAP cost of p): one model call."""
+        self.model(x, u, p)
+        nu = innovation(x_next, self.model.x_next)
+        d = p - p_prior
+        cost = float(nu @ (self.inv_noise * nu) + d @ info_prior @ d)
+        return p, nu, self.model.M.copy(), cost
 
     def project(self, p: np.ndarray, P: np.ndarray) -> np.ndarray:
         """The estimate in the physical set: the P^-1-metric projection onto the box,
