@@ -34,9 +34,11 @@ Three things beyond the textbook filter:
 
 Identifiability (tests/test_estimation.py shows it with the Fisher information): at a
 level hover gx, gy act through the gravity torque and m_p through the vertical
-acceleration, but df/dgz = 0 exactly; gz needs a tilt (horizontal acceleration), which
-moves gravity off the body z axis. A pure yaw rotation adds the centripetal term
-w x (w x g_C), again in gx, gy only.
+acceleration, but df/dgz = 0 exactly. gz stays invisible at any attitude held with w = 0
+(thrust and gravity both act along the body z axis through the CoM), under a pure yaw
+rotation (w parallel to g_C) and under a vertical acceleration: it shows only in roll and
+pitch rates or angular accelerations, i.e. while the attitude changes, as at the corners
+of a trajectory.
 """
 
 from __future__ import annotations
