@@ -16,7 +16,9 @@ import numpy as np
 
 log = logging.getLogger(__name__)
 
-PHASES = ("cycle", "feedback", "preparation", "linearise", "gains", "tubes", "qp_build")
+PHASES = ("cycle", "feedback", "preparation", "linearise", "gains", "tubes", "qp_build",
+          "estimation")
+ESTIMATE_SUFFIX = "+estimate"
 
 
 def _stats(values) -> dict:
@@ -25,7 +27,10 @@ def _stats(values) -> dict:
             "samples": int(a.size)}
 
 
-def run_benchmark(scenario_name: str, kinds: list[str], horizon: int, repeat: int) -> dict:
+def run_benchmark(scenario_name: str, kinds: list[str], horizon: int, repeat: int,
+                  estimate: bool = False) -> dict:
+    """Times per controller kind; with `estimate` each kind also flies with the estimator
+    on (entry "<kind>+estimate", its update timed as the `estimation` phase)."""
     from flightctl import load_scenario, make_controller
     from flightctl.gains import kkt_lu_gains
     from flightctl.provenance import scenario_settings
@@ -38,8 +43,9 @@ def run_benchmark(scenario_name: str, kinds: list[str], horizon: int, repeat: in
                               "date": time.strftime("%Y-%m-%d %H:%M:%S"),
                               "settings": scenario_settings(
                                   scenario, horizon_override=horizon, controllers=kinds,
-                                  repeat=repeat)}}
-    for kind in kinds:
+                                  repeat=repeat, estimate=estimate)}}
+    variants = [(k, on) for k in kinds for on in ((False, True) if estimate else (False,))]
+    for kind, on in variants:
         samples: dict[str, list] = {p: [] for p in PHASES}
         kkt_ms: list[float] = []
 
@@ -54,15 +60,16 @@ def run_benchmark(scenario_name: str, kinds: list[str], horizon: int, repeat: in
                 kkt_ms.append((time.perf_counter() - start) * 1e3)
 
         for _ in range(repeat):
-            controller = make_controller(kind, scenario, horizon=horizon)
+            controller = make_controller(kind, scenario, horizon=horizon,
+                                         **{"estimation.enabled": on})
             fly(scenario, controller, on_cycle=record)
         entry = {p: _stats(v) for p, v in samples.items()}
         if kkt_ms:
             entry["gains_kkt_lu"] = _stats(kkt_ms)
-        report[kind] = entry
+        report[kind + (ESTIMATE_SUFFIX if on else "")] = entry
     if "mpc" in report:
         base = report["mpc"]["cycle"]
-        for kind in kinds:
+        for kind in [k for k in report if not k.startswith("_")]:
             c = report[kind]["cycle"]
             report[kind]["ratio_to_mpc"] = {"median": c["median_ms"] / base["median_ms"],
                                             "p99": c["p99_ms"] / base["p99_ms"]}
@@ -75,11 +82,15 @@ def format_table(report: dict) -> str:
              f"per controller; median / p99 in ms"]
     cols = ["cycle", "feedback", "preparation", "linearise", "gains", "tubes", "qp_build",
             "gains_kkt_lu"]
-    lines.append(f"{'controller':<11}" + "".join(f"{c:>16}" for c in cols) + f"{'/mpc':>12}")
+    if any(k.endswith(ESTIMATE_SUFFIX) for k in report):
+        cols.append("estimation")
+    width = max(11, *(len(k) + 1 for k in report if not k.startswith("_")))
+    lines.append(f"{'controller':<{width}}" + "".join(f"{c:>16}" for c in cols)
+                 + f"{'/mpc':>12}")
     for kind, entry in report.items():
         if kind.startswith("_"):
             continue
-        row = f"{kind:<11}"
+        row = f"{kind:<{width}}"
         for c in cols:
             s = entry.get(c)
             row += f"{s['median_ms']:>8.3f}/{s['p99_ms']:<7.3f}" if s else f"{'-':>16}"

@@ -56,6 +56,9 @@ def _add_bench(sub) -> None:
     p.add_argument("--horizon", type=HORIZON, default=25, help="OCP horizon N (default 25)")
     p.add_argument("--repeat", type=inputs.number(1, integer=True), default=3,
                    help="flights per controller")
+    p.add_argument("--estimate", action="store_true",
+                   help="also fly each controller with the parameter estimator on "
+                        "(rows <kind>+estimate, its update as the estimation column)")
     add_json_option(p, "the timing report (with its provenance)")
     p.add_argument("--timer-probe", type=inputs.number(0.0, 100_000.0, lo_open=True),
                    metavar="RATE_HZ",
@@ -161,7 +164,7 @@ def _cmd_bench(args) -> int:
         if kind not in CONTROLLER_KINDS:
             raise ConfigError(f"--controllers: unknown '{kind}' (one of "
                               f"{', '.join(CONTROLLER_KINDS)})")
-    report = run_benchmark(args.scenario, kinds, args.horizon, args.repeat)
+    report = run_benchmark(args.scenario, kinds, args.horizon, args.repeat, args.estimate)
     print(format_table(report), file=out)
     if args.json:
         report["provenance"] = provenance(report["_meta"].pop("settings", None))

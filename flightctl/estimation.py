@@ -60,15 +60,19 @@ STEP_TOL_STD = 1e-2   # a Gauss-Newton step below this many posterior std has co
 RIDGE = 1e-9          # relative ridge of the jump test's Fisher information
 
 
-@functools.lru_cache(maxsize=8)
-def _compiled_step(vehicle: VehicleConfig, period_s: float) -> ca.Function:
+def param_step(vehicle: VehicleConfig, period_s: float) -> ca.Function:
     """(x, u, p) -> (f(x, u, p), df/dp): the controller's RK4 model over one period."""
     step = rk4(continuous_dynamics(vehicle), period_s, 1, "F")
     x, u, p = ca.SX.sym("x", NX), ca.SX.sym("u", 4), ca.SX.sym("p", NP)
     xn = step(x, u, p)
-    fn = ca.Function("param_step", [x, u, p], [xn, ca.densify(ca.jacobian(xn, p))],
-                     ["x", "u", "p"], ["x_next", "M"])
-    return codegen.compile_functions([fn], f"estimator_{vehicle.name}",
+    return ca.Function("param_step", [x, u, p], [xn, ca.densify(ca.jacobian(xn, p))],
+                       ["x", "u", "p"], ["x_next", "M"])
+
+
+@functools.lru_cache(maxsize=8)
+def _compiled_step(vehicle: VehicleConfig, period_s: float) -> ca.Function:
+    return codegen.compile_functions([param_step(vehicle, period_s)],
+                                     f"estimator_{vehicle.name}",
                                      f"the {vehicle.name} estimator model")["param_step"]
 
 

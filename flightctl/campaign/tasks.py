@@ -78,12 +78,13 @@ def run_flight(scenario, spec: RunSpec, r_nom: np.ndarray | None = None) -> dict
     """Fly one run; return {"row": CSV fields, "series": {t, r, u, e}}; the nominal run's
     series adds rd (reference), the example run's rho_stage1 (K, 4)."""
     import flightctl  # noqa: F401  (BLAS thread setting, before numpy work)
-    from flightctl.controllers import Controller
+    from flightctl.controllers import make_controller
     from sitl.closed_loop import fly
 
     with _FLIGHT_LOCK:
         start, cpu_start = time.perf_counter(), time.process_time()
-        controller = Controller(spec.controller, scenario)
+        # make_controller, not Controller: it attaches the estimator `estimation` asks for
+        controller = make_controller(spec.controller, scenario)
         res = fly(scenario, controller, dp=np.array(spec.dp, dtype=float),
                   log_tubes=spec.index == EXAMPLE_INDEX)
         wall = time.perf_counter() - start
