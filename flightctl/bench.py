@@ -28,9 +28,11 @@ def _stats(values) -> dict:
 
 
 def run_benchmark(scenario_name: str, kinds: list[str], horizon: int, repeat: int,
-                  estimate: bool = False) -> dict:
-    """Times per controller kind; with `estimate` each kind also flies with the estimator
-    on (entry "<kind>+estimate", its update timed as the `estimation` phase)."""
+                  tube_gains: list[str] | None = None, estimate: bool = False) -> dict:
+    """Per-phase times of each controller of `kinds`; with `tube_gains`, the tube
+    controllers (st-mpc, st-mpc-lqr) once per value, as `st-mpc/<value>` (the paper's
+    route included), in the same run; with `estimate`, every variant also with the
+    parameter estimator on (`<label>+estimate`, its update as the `estimation` phase)."""
     from flightctl import load_scenario, make_controller
     from flightctl.gains import kkt_lu_gains
     from flightctl.provenance import scenario_settings
@@ -43,9 +45,18 @@ def run_benchmark(scenario_name: str, kinds: list[str], horizon: int, repeat: in
                               "date": time.strftime("%Y-%m-%d %H:%M:%S"),
                               "settings": scenario_settings(
                                   scenario, horizon_override=horizon, controllers=kinds,
-                                  repeat=repeat, estimate=estimate)}}
-    variants = [(k, on) for k in kinds for on in ((False, True) if estimate else (False,))]
-    for kind, on in variants:
+                                  repeat=repeat, tube_gains=tube_gains,
+                                  estimate=estimate)}}
+    variants = []
+    for kind in kinds:
+        if tube_gains and kind in ("st-mpc", "st-mpc-lqr"):
+            variants += [(f"{kind}/{tg}", kind, {"tube_gains": tg}) for tg in tube_gains]
+        else:
+            variants.append((kind, kind, {}))
+    if estimate:
+        variants = [v for label, kind, o in variants for v in (
+            (label, kind, o), (label + ESTIMATE_SUFFIX, kind, {**o, "estimation.enabled": True}))]
+    for label, kind, overrides in variants:
         samples: dict[str, list] = {p: [] for p in PHASES}
         kkt_ms: list[float] = []
 
@@ -54,25 +65,29 @@ def run_benchmark(scenario_name: str, kinds: list[str], horizon: int, repeat: in
             samples["cycle"].append(tm.feedback + tm.preparation)
             for phase in PHASES[1:]:
                 samples[phase].append(getattr(tm, phase))
-            if kind == "st-mpc" and controller.last_gain_problem is not None:
+            if kind.startswith("st-mpc") and controller.last_gain_problem is not None:
                 start = time.perf_counter()
                 kkt_lu_gains(*controller.last_gain_problem)
                 kkt_ms.append((time.perf_counter() - start) * 1e3)
 
+        # "<kind>/no-envelope": the same controller with the OCP's envelope rows off (the
+        # baseline of issue 11's cost figure, measured in the same run)
+        base_kind, _, variant = kind.partition("/")
+        settings = {**overrides, **({"envelope": False} if variant == "no-envelope" else {})}
         for _ in range(repeat):
-            controller = make_controller(kind, scenario, horizon=horizon,
-                                         **{"estimation.enabled": on})
+            controller = make_controller(base_kind, scenario, horizon=horizon, **settings)
             fly(scenario, controller, on_cycle=record)
         entry = {p: _stats(v) for p, v in samples.items()}
+        entry["gains_tubes"] = _stats(np.add(samples["gains"], samples["tubes"]))
         if kkt_ms:
             entry["gains_kkt_lu"] = _stats(kkt_ms)
-        report[kind + (ESTIMATE_SUFFIX if on else "")] = entry
+        report[label] = entry
     if "mpc" in report:
         base = report["mpc"]["cycle"]
-        for kind in [k for k in report if not k.startswith("_")]:
-            c = report[kind]["cycle"]
-            report[kind]["ratio_to_mpc"] = {"median": c["median_ms"] / base["median_ms"],
-                                            "p99": c["p99_ms"] / base["p99_ms"]}
+        for label, _, _ in variants:
+            c = report[label]["cycle"]
+            report[label]["ratio_to_mpc"] = {"median": c["median_ms"] / base["median_ms"],
+                                             "p99": c["p99_ms"] / base["p99_ms"]}
     return report
 
 
@@ -80,11 +95,11 @@ def format_table(report: dict) -> str:
     meta = report["_meta"]
     lines = [f"scenario {meta['scenario']}, N = {meta['horizon']}, {meta['repeat']} flights "
              f"per controller; median / p99 in ms"]
-    cols = ["cycle", "feedback", "preparation", "linearise", "gains", "tubes", "qp_build",
-            "gains_kkt_lu"]
+    cols = ["cycle", "feedback", "preparation", "linearise", "gains", "tubes", "gains_tubes",
+            "qp_build", "gains_kkt_lu"]
     if any(k.endswith(ESTIMATE_SUFFIX) for k in report):
         cols.append("estimation")
-    width = max(11, *(len(k) + 1 for k in report if not k.startswith("_")))
+    width = max([11] + [len(k) + 1 for k in report if not k.startswith("_")])
     lines.append(f"{'controller':<{width}}" + "".join(f"{c:>16}" for c in cols)
                  + f"{'/mpc':>12}")
     for kind, entry in report.items():

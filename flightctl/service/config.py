@@ -104,10 +104,6 @@ class RealtimeConfig:
     overrun_fraction: float = spec(1.0, 10.0, "", "a cycle longer than this x period is an "
                                    "overrun", default=1.2)
     watchdog_ping_s: float = spec(0.05, 60.0, "s", "WATCHDOG=1 interval", default=0.5)
-    feedback_budget_fraction: float = spec(0.05, 1.0, "", "the feedback QP's iterations "
-                                           "are bounded so that a solve ends within this "
-                                           "fraction of the period (else it failed: "
-                                           "FALLBACK)", default=0.6)
 
 
 @dataclass(frozen=True)

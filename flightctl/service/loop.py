@@ -98,7 +98,6 @@ class ServiceParts:
     initial_state: np.ndarray | None = None   # where the controller is first initialised
     scenario_name: str = ""
     degraded: DegradedMode | None = None      # None: no regulator, LEVEL hands over at once
-    budget: rt.IterationBudget | None = None  # bounds the feedback QP; None: its own bound
 
 
 class Service:
@@ -125,7 +124,6 @@ class Service:
         self.lockstep = lockstep
         self.duration_s = duration_s
         self.stats = LoopStats(self.period_s, cfg.realtime.overrun_fraction)
-        self.budget = parts.budget
         self._rt_apply = rt_apply
         self._arm_requested = arm
         self._disarm_requested = False
@@ -318,6 +316,7 @@ class Service:
             status = ctrl.last_status
             ran = True
             fs.after_feedback(tick_s, status.ok)
+        climb_ref = self._entered_regulation(tick_s, climb_ref, attitude_ok)
         u_reg = self._regulate(tick_s, climb_ref, est_ok, was_regulated)
         out = fs.command(u_ctrl, u_reg)
         msg = None
@@ -327,9 +326,7 @@ class Service:
         except NonFiniteCommand as exc:
             log.error("command rejected (%s): failsafe", exc)
             fs.command_rejected(tick_s)
-            if not attitude_ok:
-                fs.begin_cycle(tick_s, estimate, False, False)     # -> HANDOVER
-            climb_ref = 0.0 if fs.mode.regulated else None
+            climb_ref = self._entered_regulation(tick_s, None, attitude_ok)
             out = fs.command(None, self._regulate(tick_s, climb_ref, est_ok, False))
             msg = None if out is None else self.output.encode(self.link.mav, *out, tick_s)
         self._announce_transitions()
@@ -371,8 +368,6 @@ class Service:
             rec.qp_status = status.value
             rec.qp_relaxed = ctrl.rti.last_solve_relaxed
             rec.qp_iterations = int(p.qp_iterations)
-            if self.budget is not None and not (arming or reset_reinit):
-                self.budget.after_feedback(fb_ms, rec.qp_iterations)
             rec.rho_u_max = float(np.max(p.rho_u))
             rec.position = [float(v) for v in tracker.estimate.x[0:3]]
         rec.work_ms = (clock.perf_s() - start_perf) * 1e3
@@ -384,6 +379,17 @@ class Service:
             sink.cycle(rec, x_now, u_model, ctrl)
         self._watchdog(rec.overrun)
         return rec
+
+    def _entered_regulation(self, tick_s: float, climb_ref, attitude_ok: bool):
+        """LEVEL entered after the decision (the QP failed N times, a non-finite command):
+        the regulator flies this very cycle, or, without a fresh attitude, hand over."""
+        fs = self.failsafe
+        if not fs.mode.regulated or climb_ref is not None:
+            return climb_ref
+        if attitude_ok:
+            return 0.0
+        fs.hand_over(tick_s)
+        return None
 
     def _regulate(self, tick_s: float, climb_ref, est_ok: bool, was_regulated: bool):
         """The level-and-descend command of this cycle (None when it does not fly)."""
@@ -469,7 +475,6 @@ class Service:
             "skipped periods": self.skipped_periods,
             "controller solver failures": self.controller.diagnostics.solver_failures,
             "controller relaxed solves": self.controller.diagnostics.relaxed_solves,
-            "qp iteration cap": None if self.budget is None else self.budget.cap,
             "peer alive": self.link.peer_alive(self.clock.now_s(),
                                                self.cfg.link.peer_timeout_s),
             "realtime": self.rt_status,
@@ -557,10 +562,7 @@ def build_service(cfg: ServiceConfig, *, arm: bool = False, lockstep: bool = Fal
                          sinks=all_sinks,
                          notifier=Notifier(), gc=rt.GcPolicy(cfg.realtime.gc_freeze),
                          initial_state=hover_state(scenario.start),
-                         scenario_name=scenario.name, degraded=degraded,
-                         budget=rt.IterationBudget(cfg.realtime.feedback_budget_fraction
-                                                   * cfg.period_s * 1e3,
-                                                   controller.rti.solver))
+                         scenario_name=scenario.name, degraded=degraded)
     return Service(cfg, parts, arm=arm, lockstep=lockstep, duration_s=duration_s)
 
 
