@@ -48,6 +48,7 @@ from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
+from scipy.linalg.lapack import dsyevd
 from scipy.stats import chi2
 
 from flightctl import codegen
@@ -69,11 +70,66 @@ def param_step(vehicle: VehicleConfig, period_s: float) -> ca.Function:
                        ["x", "u", "p"], ["x_next", "M"])
 
 
+def _spd_inverse(H):
+    """Inverse of a small symmetric positive definite SX matrix through its Cholesky
+    factor, unrolled (stable where the cofactor formula is not: P spans 1e-8..1e-2)."""
+    n = H.shape[0]
+    L = [[0.0] * n for _ in range(n)]
+    for j in range(n):
+        L[j][j] = ca.sqrt(H[j, j] - sum(L[j][k] ** 2 for k in range(j)))
+        for i in range(j + 1, n):
+            L[i][j] = (H[i, j] - sum(L[i][k] * L[j][k] for k in range(j))) / L[j][j]
+    Li = [[0.0] * n for _ in range(n)]
+    for i in range(n):
+        Li[i][i] = 1 / L[i][i]
+        for j in range(i):
+            Li[i][j] = -sum(L[i][k] * Li[k][j] for k in range(j, i)) / L[i][i]
+    Li = ca.vertcat(*[ca.horzcat(*row) for row in Li])
+    return ca.mtimes(Li.T, Li)
+
+
+def gauss_newton_step(vehicle: VehicleConfig, period_s: float) -> ca.Function:
+    """One Gauss-Newton step of the MAP cost |x+ - f(x, u, p)|^2_R^-1 + |p - p0|^2_P^-1
+    at p_i: (x, u, x+, p_i, p0, P, R^-1 diagonal) -> (delta, P+, cost at p_i, J = M'R^-1M,
+    P^-1, innovation at p_i), with x+'s quaternion aligned to the prediction's."""
+    x, u, xn = ca.SX.sym("x", NX), ca.SX.sym("u", 4), ca.SX.sym("x_next", NX)
+    p_i, p0, rinv = ca.SX.sym("p_i", NP), ca.SX.sym("p0", NP), ca.SX.sym("rinv", NX)
+    P = ca.SX.sym("P", NP, NP)
+    pred, M = param_step(vehicle, period_s)(x, u, p_i)
+    sign = ca.if_else(ca.dot(xn[QUAT], pred[QUAT]) < 0, -1, 1)
+    nu = ca.vertcat(xn[0:6] - pred[0:6], sign * xn[QUAT] - pred[QUAT], xn[10:13] - pred[10:13])
+    info_prior = _spd_inverse(0.5 * (P + P.T))
+    MtRi = ca.mtimes(M.T, ca.diag(rinv))
+    J = ca.mtimes(MtRi, M)
+    P_new = _spd_inverse(info_prior + J)
+    d = p_i - p0
+    delta = p0 + ca.mtimes(P_new, ca.mtimes(MtRi, nu + ca.mtimes(M, d))) - p_i
+    cost = ca.dot(nu, rinv * nu) + ca.dot(d, ca.mtimes(info_prior, d))
+    return ca.Function("gn_step", [x, u, xn, p_i, p0, P, rinv],
+                       [delta, P_new, cost, J, info_prior, nu],
+                       ["x", "u", "x_next", "p_i", "p0", "P", "rinv"],
+                       ["delta", "P_new", "cost", "J", "P_inv", "nu"])
+
+
+def glr_statistic() -> ca.Function:
+    """(g, I) -> g' (I + ridge)^-1 g, the ridge RIDGE * trace(I) keeping I invertible."""
+    g, info = ca.SX.sym("g", NP), ca.SX.sym("I", NP, NP)
+    sym = 0.5 * (info + info.T)
+    ridge = RIDGE * (ca.trace(sym) + 1e-300) * ca.SX.eye(NP)
+    return ca.Function("glr", [g, info], [ca.dot(g, ca.mtimes(_spd_inverse(sym + ridge), g))],
+                       ["g", "I"], ["statistic"])
+
+
 @functools.lru_cache(maxsize=8)
-def _compiled_step(vehicle: VehicleConfig, period_s: float) -> ca.Function:
-    return codegen.compile_functions([param_step(vehicle, period_s)],
+def _compiled(vehicle: VehicleConfig, period_s: float) -> dict[str, ca.Function]:
+    return codegen.compile_functions([param_step(vehicle, period_s),
+                                      gauss_newton_step(vehicle, period_s), glr_statistic()],
                                      f"estimator_{vehicle.name}",
-                                     f"the {vehicle.name} estimator model")["param_step"]
+                                     f"the {vehicle.name} estimator model")
+
+
+def _compiled_step(vehicle: VehicleConfig, period_s: float) -> ca.Function:
+    return _compiled(vehicle, period_s)["param_step"]
 
 
 class OneStepModel:
@@ -90,6 +146,23 @@ class OneStepModel:
         self.u_in[:] = u
         self.p_in[:] = p
         self.call()
+
+
+class _Buffers:
+    """A compiled function's inputs and outputs as named flat numpy views (square matrix
+    outputs are symmetric here, so CasADi's column-major order does not matter)."""
+
+    def __init__(self, function: ca.Function):
+        self._call = codegen.BufferedCall(function)
+        for i in range(function.n_in()):
+            arr = self._call.inputs[i]
+            setattr(self, function.name_in(i), arr.reshape(-1) if arr.shape[0] == 1 else arr)
+        for i in range(function.n_out()):
+            arr = self._call.outputs[i]
+            setattr(self, function.name_out(i), arr.reshape(-1) if arr.shape[0] == 1 else arr)
+
+    def __call__(self) -> None:
+        self._call()
 
 
 def innovation(x_next: np.ndarray, x_pred: np.ndarray) -> np.ndarray:
@@ -132,15 +205,20 @@ class ParameterEstimator:
             raise ConfigError(f"estimation: the nominal p {self.p_nominal.tolist()} lies "
                               f"outside com_bound_m / payload_mass_range_kg")
         self.prior_weight = np.diag(delta**2)                # W_0 of (12)
-        self._prior_sqrt, self._prior_isqrt = np.diag(delta), np.diag(1 / delta)
         self.prior_covariance = np.diag((config.prior_std_factor * delta) ** 2)
         self.process_noise = np.diag(np.square(config.random_walk)) * period_s
         std = np.concatenate([np.full(BLOCKS[i].stop - BLOCKS[i].start, s)
                               for i, s in enumerate(config.innovation_std)])
         self.inv_noise = 1.0 / std**2                       # R^-1 diagonal (13,)
         self.confidence_scale = float(chi2.ppf(config.confidence, NP))
+        self._scaled_outer = self.confidence_scale * np.outer(1 / delta, 1 / delta)
+        self._prior_scale_col = delta[:, None]
         self.jump_threshold = float(chi2.isf(config.jump_false_alarm, NP))
         self.model = OneStepModel(vehicle, period_s)
+        functions = _compiled(vehicle, period_s)
+        self._gn = _Buffers(functions["gn_step"])
+        self._gn.rinv[:] = self.inv_noise
+        self._glr = _Buffers(functions["glr"])
         self.reset()
 
     def reset(self, p_hat: np.ndarray | None = None) -> None:
@@ -164,47 +242,47 @@ class ParameterEstimator:
     def update(self, x: np.ndarray, u: np.ndarray, x_next: np.ndarray) -> EstimatorUpdate:
         """One EKF step from the state estimate x (13,), the command u (4,) sent for the
         following period and the next state estimate x_next (13,)."""
-        P = self.covariance + self.process_noise             # random walk over the period
-        info_prior = np.linalg.inv(P)
+        gn = self._gn
+        gn.P[:] = self.covariance + self.process_noise        # random walk over the period
         p_prior = self.p_hat
-        p_i, nu, M, cost = self._evaluate(x, u, x_next, p_prior, p_prior, info_prior)
-        innovation_prior = nu
+        gn.x[:], gn.u[:], gn.x_next[:], gn.p0[:], gn.p_i[:] = x, u, x_next, p_prior, p_prior
+        gn()
+        innovation_prior = gn.nu.copy()
+        p_i, cost = p_prior.copy(), float(gn.cost[0])
+        delta, P_new, J, info_prior = gn.delta.copy(), gn.P_new.copy(), gn.J.copy(), gn.P_inv.copy()
         for iteration in range(self.config.iterations):
             # Iterated EKF: Gauss-Newton on the MAP cost of prior + this sample, each step
             # halved until the cost decreases. A single linearisation at p_c misreads the
             # nonlinear CoM terms (the inertia about the CoM changes by m |g_C|^2).
-            MtRi = M.T * self.inv_noise                        # M' R^-1 (4, 13)
-            J = MtRi @ M
-            P_new = np.linalg.inv(info_prior + J)
-            delta = p_prior + P_new @ (MtRi @ (nu + M @ (p_i - p_prior))) - p_i
             small = np.all(np.abs(delta) <= STEP_TOL_STD * np.sqrt(np.diag(P_new)))
             if small or iteration == self.config.iterations - 1:
-                p_i = p_i + delta          # negligible against the uncertainty: no check
+                p_i += delta               # negligible against the uncertainty: no check
                 break
             for _halving in range(MAX_HALVINGS):
-                trial = self._evaluate(x, u, x_next, p_i + delta, p_prior, info_prior)
-                if trial[3] <= cost:
+                gn.p_i[:] = p_i + delta
+                gn()
+                if gn.cost[0] <= cost:
                     break
-                delta = 0.5 * delta
+                delta *= 0.5
             else:
                 break                      # no descent along the step: p_i is the minimum
-            p_i, nu, M, cost = trial
-        P_new = 0.5 * (P_new + P_new.T)
+            p_i += delta
+            cost = float(gn.cost[0])
+            delta, P_new, J = gn.delta.copy(), gn.P_new.copy(), gn.J.copy()
         step = p_i - p_prior
         # The GLR sums: g = M' S^-1 nu = P^-1 step, I = M' S^-1 M = P^-1 P+ J, kept as
         # running sums over the window (the slot's old term leaves as the new one enters).
         score, info = info_prior @ step, info_prior @ P_new @ J
-        info = 0.5 * (info + info.T)
         slot = self._slot
         self._score_sum += score - self._scores[slot]
         self._info_sum += info - self._infos[slot]
         self._scores[slot], self._infos[slot] = score, info
         self._slot = (slot + 1) % len(self._scores)
-        g, fisher = self._score_sum, self._info_sum
         # A parameter the window did not excite (gz at hover) has a zero row: the ridge
-        # keeps the solve defined without adding evidence.
-        ridge = RIDGE * (np.trace(fisher) + 1e-300) * np.eye(NP)
-        statistic = float(g @ np.linalg.solve(fisher + ridge, g))
+        # in `glr_statistic` keeps the solve defined without adding evidence.
+        self._glr.g[:], self._glr.I[:] = self._score_sum, self._info_sum
+        self._glr()
+        statistic = float(self._glr.statistic[0])
         self.p_hat, self.covariance = self.project(self.p_hat + step, P_new), P_new
         detected = statistic > self.jump_threshold
         if detected:
@@ -214,14 +292,6 @@ class ParameterEstimator:
             self.jumps += 1
             self._reset_test()
         return EstimatorUpdate(innovation_prior, statistic, detected)
-
-    def _evaluate(self, x, u, x_next, p, p_prior, info_prior):
-        """(p, innovation at p, M at p, MAP cost of p): one model call."""
-        self.model(x, u, p)
-        nu = innovation(x_next, self.model.x_next)
-        d = p - p_prior
-        cost = float(nu @ (self.inv_noise * nu) + d @ info_prior @ d)
-        return p, nu, self.model.M.copy(), cost
 
     def project(self, p: np.ndarray, P: np.ndarray) -> np.ndarray:
         """The estimate in the physical set: the P^-1-metric projection onto the box,
@@ -240,19 +310,19 @@ class ParameterEstimator:
             q[fixed] = bound[fixed]
         return np.clip(q, self.lower, self.upper)
 
-    def param_weight(self) -> np.ndarray:
-        """W (4, 4) for the tubes: c P with its axes capped at the prior ellipsoid's."""
-        Y = self._prior_isqrt @ (self.confidence_scale * self.covariance) @ self._prior_isqrt
-        lam, V = np.linalg.eigh(0.5 * (Y + Y.T))
-        Y = (V * np.minimum(lam, 1.0)) @ V.T
-        return self._prior_sqrt @ Y @ self._prior_sqrt
-
     def param_factor(self) -> np.ndarray:
-        """L (4, 4) with L L' = param_weight(): tubes built from M L with unit weights are
-        the tubes of the full matrix W (Pi and Theta are linear in M)."""
-        W = self.param_weight()
-        lam, V = np.linalg.eigh(W)
-        return V * np.sqrt(np.maximum(lam, 0.0))
+        """L (4, 4) with L L' = W, W = c P with its axes capped at the prior ellipsoid's:
+        in the frame where W_0 is the unit ball, eigenvalues of c P above 1 become 1.
+        Tubes built from M L with unit weights are the tubes of the full matrix W (Pi and
+        Theta are linear in M)."""
+        Y = self._scaled_outer * self.covariance                # c S^-1 P S^-1, S = W_0^1/2
+        lam, V, _ = dsyevd(Y)                 # LAPACK directly: eigh's wrappers cost more
+        return self._prior_scale_col * (V * np.sqrt(np.minimum(np.maximum(lam, 0.0), 1.0)))
+
+    def param_weight(self) -> np.ndarray:
+        """W (4, 4) for the tubes: W <= W_0 and W <= c P (Loewner order)."""
+        L = self.param_factor()
+        return L @ L.T
 
 
 def hover_input(vehicle: VehicleConfig, payload_mass_kg: float) -> float:
