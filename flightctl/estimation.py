@@ -11,8 +11,12 @@ diagonal (`innovation_std`), which makes the update a 4 x 4 information-form ste
 
     P+ = (P^-1 + M' R^-1 M)^-1,   p_hat+ = p_hat + P+ M' R^-1 nu.
 
-Why this design and not recursive or moving-horizon least squares: see
-docs/results/estimation/ (accuracy, consistency and cost of the three, same data).
+It is iterated (Gauss-Newton on the MAP cost of prior + sample, steps halved until the
+cost decreases; usually 1-2 model calls a cycle). Why this design and not the plain EKF,
+recursive least squares with forgetting or moving-horizon least squares: see
+docs/results/estimation/compare.py (accuracy, NEES consistency and cost, same data). The
+Gauss-Newton step and the jump statistic are generated C like the model (Python only
+sequences a few calls): about 0.04 ms a cycle, a fifth of the N = 25 linearisation.
 
 Three things beyond the textbook filter:
 
@@ -128,15 +132,11 @@ def _compiled(vehicle: VehicleConfig, period_s: float) -> dict[str, ca.Function]
                                      f"the {vehicle.name} estimator model")
 
 
-def _compiled_step(vehicle: VehicleConfig, period_s: float) -> ca.Function:
-    return _compiled(vehicle, period_s)["param_step"]
-
-
 class OneStepModel:
     """f(x, u, p) and M = df/dp at one sample, through the compiled model (no conversions)."""
 
     def __init__(self, vehicle: VehicleConfig, period_s: float):
-        self.call = codegen.BufferedCall(_compiled_step(vehicle, period_s))
+        self.call = codegen.BufferedCall(_compiled(vehicle, period_s)["param_step"])
         self.x_in, self.u_in, self.p_in = (a[0] for a in self.call.inputs)
         self.x_next = self.call.outputs[0][0]
         self.M = self.call.outputs[1].T           # (13, 4) view of the column-major output
@@ -214,7 +214,6 @@ class ParameterEstimator:
         self._scaled_outer = self.confidence_scale * np.outer(1 / delta, 1 / delta)
         self._prior_scale_col = delta[:, None]
         self.jump_threshold = float(chi2.isf(config.jump_false_alarm, NP))
-        self.model = OneStepModel(vehicle, period_s)
         functions = _compiled(vehicle, period_s)
         self._gn = _Buffers(functions["gn_step"])
         self._gn.rinv[:] = self.inv_noise
