@@ -16,7 +16,9 @@ import numpy as np
 
 log = logging.getLogger(__name__)
 
-PHASES = ("cycle", "feedback", "preparation", "linearise", "gains", "tubes", "qp_build")
+PHASES = ("cycle", "feedback", "preparation", "linearise", "gains", "tubes", "qp_build",
+          "estimation")
+ESTIMATE_SUFFIX = "+estimate"
 
 
 def _stats(values) -> dict:
@@ -26,10 +28,11 @@ def _stats(values) -> dict:
 
 
 def run_benchmark(scenario_name: str, kinds: list[str], horizon: int, repeat: int,
-                  tube_gains: list[str] | None = None) -> dict:
+                  tube_gains: list[str] | None = None, estimate: bool = False) -> dict:
     """Per-phase times of each controller of `kinds`; with `tube_gains`, the tube
     controllers (st-mpc, st-mpc-lqr) once per value, as `st-mpc/<value>` (the paper's
-    route included), in the same run."""
+    route included), in the same run; with `estimate`, every variant also with the
+    parameter estimator on (`<label>+estimate`, its update as the `estimation` phase)."""
     from flightctl import load_scenario, make_controller
     from flightctl.gains import kkt_lu_gains
     from flightctl.provenance import scenario_settings
@@ -42,13 +45,17 @@ def run_benchmark(scenario_name: str, kinds: list[str], horizon: int, repeat: in
                               "date": time.strftime("%Y-%m-%d %H:%M:%S"),
                               "settings": scenario_settings(
                                   scenario, horizon_override=horizon, controllers=kinds,
-                                  repeat=repeat, tube_gains=tube_gains)}}
+                                  repeat=repeat, tube_gains=tube_gains,
+                                  estimate=estimate)}}
     variants = []
     for kind in kinds:
         if tube_gains and kind in ("st-mpc", "st-mpc-lqr"):
             variants += [(f"{kind}/{tg}", kind, {"tube_gains": tg}) for tg in tube_gains]
         else:
             variants.append((kind, kind, {}))
+    if estimate:
+        variants = [v for label, kind, o in variants for v in (
+            (label, kind, o), (label + ESTIMATE_SUFFIX, kind, {**o, "estimation.enabled": True}))]
     for label, kind, overrides in variants:
         samples: dict[str, list] = {p: [] for p in PHASES}
         kkt_ms: list[float] = []
@@ -90,6 +97,8 @@ def format_table(report: dict) -> str:
              f"per controller; median / p99 in ms"]
     cols = ["cycle", "feedback", "preparation", "linearise", "gains", "tubes", "gains_tubes",
             "qp_build", "gains_kkt_lu"]
+    if any(k.endswith(ESTIMATE_SUFFIX) for k in report):
+        cols.append("estimation")
     width = max([11] + [len(k) + 1 for k in report if not k.startswith("_")])
     lines.append(f"{'controller':<{width}}" + "".join(f"{c:>16}" for c in cols)
                  + f"{'/mpc':>12}")

@@ -37,6 +37,9 @@ def _add_sim(sub) -> None:
     p.add_argument("--dp-at", type=NON_NEGATIVE, default=0.0, metavar="SECONDS",
                    help="apply --dp from this flight time on (default 0)")
     p.add_argument("--horizon", type=HORIZON, help="override the OCP horizon N")
+    p.add_argument("--estimate", action="store_true",
+                   help="estimate p = (gx, gy, gz, m_p) in flight (controller config "
+                        "`estimation`); the record gains p_hat, its std and its error")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="controller setting, e.g. tube_gains=infinite-tail (repeatable)")
     add_json_option(p, "the run record (with its provenance)")
@@ -55,6 +58,9 @@ def _add_bench(sub) -> None:
     p.add_argument("--horizon", type=HORIZON, default=25, help="OCP horizon N (default 25)")
     p.add_argument("--repeat", type=inputs.number(1, integer=True), default=3,
                    help="flights per controller")
+    p.add_argument("--estimate", action="store_true",
+                   help="also fly each controller with the parameter estimator on "
+                        "(rows <kind>+estimate, its update as the estimation column)")
     p.add_argument("--tube-gains", metavar="LIST",
                    help="st-mpc and st-mpc-lqr once per tube_gains value, e.g. "
                         "paper,infinite-tail,receding (same run)")
@@ -77,6 +83,8 @@ def _overrides(args) -> dict:
     out = parse_sets(getattr(args, "set", None))
     if getattr(args, "horizon", None) is not None:
         out["horizon"] = args.horizon
+    if getattr(args, "estimate", False):
+        out["estimation.enabled"] = True
     return out
 
 
@@ -114,6 +122,12 @@ def _cmd_sim(args) -> int:
         f"state cost {result.state_cost:.1f}, input cost {result.input_cost:.2f}, "
         f"saturated {100 * result.saturated_fraction:.1f} % of rotor samples")
     say(f"  QP failures: {result.solver_failures}, capped tube radii: {result.capped_radii}")
+    if result.estimation is not None:
+        e = result.estimation
+        say("  p_hat (gx, gy, gz m; m_p kg): " + " ".join(f"{v:+.4f}" for v in e["p_hat"])
+            + "  error " + " ".join(f"{v:+.4f}" for v in e["p_error"])
+            + "  std " + " ".join(f"{v:.4f}" for v in e["p_std"])
+            + f"  payload changes detected: {e['jumps']}")
     env = result.envelope
     broken = ", ".join(f"{k} {n}" for k, n in env["envelope_violations"].items() if n) or "none"
     say(f"  envelope: min height {env['min_height_m']:.3f} m, max tilt "
@@ -173,7 +187,8 @@ def _cmd_bench(args) -> int:
         for tg in tube_gains:
             if tg not in allowed:
                 raise ConfigError(f"--tube-gains: unknown '{tg}' (one of {', '.join(allowed)})")
-    report = run_benchmark(args.scenario, kinds, args.horizon, args.repeat, tube_gains)
+    report = run_benchmark(args.scenario, kinds, args.horizon, args.repeat, tube_gains,
+                           args.estimate)
     print(format_table(report), file=out)
     if args.json:
         report["provenance"] = provenance(report["_meta"].pop("settings", None))

@@ -1,0 +1,339 @@
+"""Online estimation of the uncertain parameters p = (gx, gy, gz, m_p) (issue 13).
+
+An extended Kalman filter on p as a random walk, driven by the one-step prediction error of
+the state estimates and the commands actually sent:
+
+    nu_k = x_{k+1} - f(x_k, u_k, p_hat),   M_k = df/dp (x_k, u_k, p_hat),
+
+with f the controller's own discrete model (RK4 over one control period), so the estimator
+and the prediction can never disagree about the dynamics. The measurement noise R is
+diagonal (`innovation_std`), which makes the update a 4 x 4 information-form step:
+
+    P+ = (P^-1 + M' R^-1 M)^-1,   p_hat+ = p_hat + P+ M' R^-1 nu.
+
+It is iterated (Gauss-Newton on the MAP cost of prior + sample, steps halved until the
+cost decreases; usually 1-2 model calls a cycle). Why this design and not the plain EKF,
+recursive least squares with forgetting or moving-horizon least squares: see
+docs/results/estimation/compare.py (accuracy, NEES consistency and cost, same data). The
+Gauss-Newton step and the jump statistic are generated C like the model (Python only
+sequences a few calls): about 0.04 ms a cycle, a fifth of the N = 25 linearisation.
+
+Three things beyond the textbook filter:
+
+* **Physical set.** The estimate is projected onto m_p in `payload_mass_range_kg` and
+  |g_i| <= `com_bound_m` in the metric of P^-1 (the constrained estimate of Simon & Chia
+  2002): clipped coordinates are fixed at the bound and the free ones take the Gaussian
+  conditional mean given them, repeated until no coordinate violates its bound.
+* **Payload change.** A generalised likelihood ratio test for a jump of p within the last
+  `jump_window` cycles: with g_k = M' S^-1 nu and I_k = M' S^-1 M (S the innovation
+  covariance), T = (sum g)' (sum I)^-1 (sum g) is chi^2 with 4 dof while the filter's model
+  holds. Above the (1 - `jump_false_alarm`) quantile the covariance re-opens to the prior,
+  so the estimate re-converges in a few cycles instead of at the random-walk rate.
+  Both sums come for free: g_k = P^-1 (p_hat+ - p_hat), I_k = P^-1 P+ M' R^-1 M.
+* **Tube weight.** `param_weight()` is W = c P, c the `confidence` quantile of chi^2(4),
+  with its axes capped at the prior ellipsoid's: in the frame where the prior W_0 =
+  diag(Delta p_max^2) is the unit ball, the eigenvalues of c P above 1 become 1. So W <= W_0
+  and W <= c P (Loewner order): the first cycles (P = P_0 >= W_0 / c) are today's ST-MPC,
+  and once no axis is capped the ellipsoid contains p with probability `confidence`.
+
+Identifiability (tests/test_estimation.py shows it with the Fisher information): at a
+level hover gx, gy act through the gravity torque and m_p through the vertical
+acceleration, but df/dgz = 0 exactly. gz stays invisible at any attitude held with w = 0
+(thrust and gravity both act along the body z axis through the CoM), under a pure yaw
+rotation (w parallel to g_C) and under a vertical acceleration: it shows only in roll and
+pitch rates or angular accelerations, i.e. while the attitude changes, as at the corners
+of a trajectory.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+from scipy.linalg.lapack import dsyevd
+from scipy.stats import chi2
+
+from flightctl import codegen
+from flightctl.config import ConfigError, EstimationConfig, VehicleConfig
+from flightctl.model import NP, NX, QUAT, continuous_dynamics, rk4
+
+BLOCKS = (slice(0, 3), slice(3, 6), slice(6, 10), slice(10, 13))  # r, v, q, w
+MAX_HALVINGS = 4      # step halvings per Gauss-Newton iteration before giving up
+STEP_TOL_STD = 1e-2   # a Gauss-Newton step below this many posterior std has converged
+RIDGE = 1e-9          # relative ridge of the jump test's Fisher information
+
+
+def param_step(vehicle: VehicleConfig, period_s: float) -> ca.Function:
+    """(x, u, p) -> (f(x, u, p), df/dp): the controller's RK4 model over one period."""
+    step = rk4(continuous_dynamics(vehicle), period_s, 1, "F")
+    x, u, p = ca.SX.sym("x", NX), ca.SX.sym("u", 4), ca.SX.sym("p", NP)
+    xn = step(x, u, p)
+    return ca.Function("param_step", [x, u, p], [xn, ca.densify(ca.jacobian(xn, p))],
+                       ["x", "u", "p"], ["x_next", "M"])
+
+
+def _spd_inverse(H):
+    """Inverse of a small symmetric positive definite SX matrix through its Cholesky
+    factor, unrolled (stable where the cofactor formula is not: P spans 1e-8..1e-2)."""
+    n = H.shape[0]
+    L = [[0.0] * n for _ in range(n)]
+    for j in range(n):
+        L[j][j] = ca.sqrt(H[j, j] - sum(L[j][k] ** 2 for k in range(j)))
+        for i in range(j + 1, n):
+            L[i][j] = (H[i, j] - sum(L[i][k] * L[j][k] for k in range(j))) / L[j][j]
+    Li = [[0.0] * n for _ in range(n)]
+    for i in range(n):
+        Li[i][i] = 1 / L[i][i]
+        for j in range(i):
+            Li[i][j] = -sum(L[i][k] * Li[k][j] for k in range(j, i)) / L[i][i]
+    Li = ca.vertcat(*[ca.horzcat(*row) for row in Li])
+    return ca.mtimes(Li.T, Li)
+
+
+def gauss_newton_step(vehicle: VehicleConfig, period_s: float) -> ca.Function:
+    """One Gauss-Newton step of the MAP cost |x+ - f(x, u, p)|^2_R^-1 + |p - p0|^2_P^-1
+    at p_i: (x, u, x+, p_i, p0, P, R^-1 diagonal) -> (delta, P+, cost at p_i, J = M'R^-1M,
+    P^-1, innovation at p_i), with x+'s quaternion aligned to the prediction's."""
+    x, u, xn = ca.SX.sym("x", NX), ca.SX.sym("u", 4), ca.SX.sym("x_next", NX)
+    p_i, p0, rinv = ca.SX.sym("p_i", NP), ca.SX.sym("p0", NP), ca.SX.sym("rinv", NX)
+    P = ca.SX.sym("P", NP, NP)
+    pred, M = param_step(vehicle, period_s)(x, u, p_i)
+    sign = ca.if_else(ca.dot(xn[QUAT], pred[QUAT]) < 0, -1, 1)
+    nu = ca.vertcat(xn[0:6] - pred[0:6], sign * xn[QUAT] - pred[QUAT], xn[10:13] - pred[10:13])
+    info_prior = _spd_inverse(0.5 * (P + P.T))
+    MtRi = ca.mtimes(M.T, ca.diag(rinv))
+    J = ca.mtimes(MtRi, M)
+    P_new = _spd_inverse(info_prior + J)
+    d = p_i - p0
+    delta = p0 + ca.mtimes(P_new, ca.mtimes(MtRi, nu + ca.mtimes(M, d))) - p_i
+    cost = ca.dot(nu, rinv * nu) + ca.dot(d, ca.mtimes(info_prior, d))
+    return ca.Function("gn_step", [x, u, xn, p_i, p0, P, rinv],
+                       [delta, P_new, cost, J, info_prior, nu],
+                       ["x", "u", "x_next", "p_i", "p0", "P", "rinv"],
+                       ["delta", "P_new", "cost", "J", "P_inv", "nu"])
+
+
+def glr_statistic() -> ca.Function:
+    """(g, I) -> g' (I + ridge)^-1 g, the ridge RIDGE * trace(I) keeping I invertible."""
+    g, info = ca.SX.sym("g", NP), ca.SX.sym("I", NP, NP)
+    sym = 0.5 * (info + info.T)
+    ridge = RIDGE * (ca.trace(sym) + 1e-300) * ca.SX.eye(NP)
+    return ca.Function("glr", [g, info], [ca.dot(g, ca.mtimes(_spd_inverse(sym + ridge), g))],
+                       ["g", "I"], ["statistic"])
+
+
+@functools.lru_cache(maxsize=8)
+def _compiled(vehicle: VehicleConfig, period_s: float) -> dict[str, ca.Function]:
+    return codegen.compile_functions([param_step(vehicle, period_s),
+                                      gauss_newton_step(vehicle, period_s), glr_statistic()],
+                                     f"estimator_{vehicle.name}",
+                                     f"the {vehicle.name} estimator model")
+
+
+class OneStepModel:
+    """f(x, u, p) and M = df/dp at one sample, through the compiled model (no conversions)."""
+
+    def __init__(self, vehicle: VehicleConfig, period_s: float):
+        self.call = codegen.BufferedCall(_compiled(vehicle, period_s)["param_step"])
+        self.x_in, self.u_in, self.p_in = (a[0] for a in self.call.inputs)
+        self.x_next = self.call.outputs[0][0]
+        self.M = self.call.outputs[1].T           # (13, 4) view of the column-major output
+
+    def __call__(self, x: np.ndarray, u: np.ndarray, p: np.ndarray) -> None:
+        self.x_in[:] = x
+        self.u_in[:] = u
+        self.p_in[:] = p
+        self.call()
+
+
+class _Buffers:
+    """A compiled function's inputs and outputs as named flat numpy views (square matrix
+    outputs are symmetric here, so CasADi's column-major order does not matter)."""
+
+    def __init__(self, function: ca.Function):
+        self._call = codegen.BufferedCall(function)
+        for i in range(function.n_in()):
+            arr = self._call.inputs[i]
+            setattr(self, function.name_in(i), arr.reshape(-1) if arr.shape[0] == 1 else arr)
+        for i in range(function.n_out()):
+            arr = self._call.outputs[i]
+            setattr(self, function.name_out(i), arr.reshape(-1) if arr.shape[0] == 1 else arr)
+
+    def __call__(self) -> None:
+        self._call()
+
+
+def innovation(x_next: np.ndarray, x_pred: np.ndarray) -> np.ndarray:
+    """x_next - x_pred with x_next's quaternion in x_pred's hemisphere (q ~ -q)."""
+    nu = x_next - x_pred
+    if np.dot(x_next[QUAT], x_pred[QUAT]) < 0:
+        nu[QUAT] = -x_next[QUAT] - x_pred[QUAT]
+    return nu
+
+
+@dataclass
+class EstimatorUpdate:
+    """What one update found: the innovation, the test statistic, whether it fired."""
+
+    innovation: np.ndarray   # (13,)
+    jump_statistic: float
+    jump_detected: bool
+
+
+class ParameterEstimator:
+    """EKF on p (random walk) from consecutive state estimates and the commands sent.
+
+    `update(x_k, u_k, x_{k+1})` once per cycle (off the feedback path); `p_hat` (4,),
+    `covariance` (4, 4), `param_weight()` (4, 4) for the tubes.
+    """
+
+    def __init__(self, vehicle: VehicleConfig, period_s: float, deviation_max,
+                 config: EstimationConfig):
+        self.config = config
+        self.period_s = period_s
+        self.p_nominal = np.array(vehicle.nominal_params, dtype=float)
+        delta = np.asarray(deviation_max, dtype=float)
+        if np.any(delta <= 0):
+            raise ConfigError(f"param_deviation_max: estimation needs every Delta p_max > 0 "
+                              f"(m, m, m, kg), got {delta.tolist()}")
+        self.lower = np.array([*(-np.asarray(config.com_bound_m)),
+                               config.payload_mass_range_kg[0]])
+        self.upper = np.array([*config.com_bound_m, config.payload_mass_range_kg[1]])
+        if np.any(self.p_nominal < self.lower) or np.any(self.p_nominal > self.upper):
+            raise ConfigError(f"estimation: the nominal p {self.p_nominal.tolist()} lies "
+                              f"outside com_bound_m / payload_mass_range_kg")
+        self.prior_weight = np.diag(delta**2)                # W_0 of (12)
+        self.prior_covariance = np.diag((config.prior_std_factor * delta) ** 2)
+        self.process_noise = np.diag(np.square(config.random_walk)) * period_s
+        std = np.concatenate([np.full(BLOCKS[i].stop - BLOCKS[i].start, s)
+                              for i, s in enumerate(config.innovation_std)])
+        self.inv_noise = 1.0 / std**2                       # R^-1 diagonal (13,)
+        self.confidence_scale = float(chi2.ppf(config.confidence, NP))
+        self._scaled_outer = self.confidence_scale * np.outer(1 / delta, 1 / delta)
+        self._prior_scale_col = delta[:, None]
+        self.jump_threshold = float(chi2.isf(config.jump_false_alarm, NP))
+        functions = _compiled(vehicle, period_s)
+        self._gn = _Buffers(functions["gn_step"])
+        self._gn.rinv[:] = self.inv_noise
+        self._glr = _Buffers(functions["glr"])
+        self.reset()
+
+    def reset(self, p_hat: np.ndarray | None = None) -> None:
+        """Back to the prior (centred at `p_hat`, default the nominal p_c)."""
+        self.p_hat = self.p_nominal.copy() if p_hat is None else np.asarray(p_hat, float).copy()
+        self.covariance = self.prior_covariance.copy()
+        self._information = np.linalg.inv(self.covariance)
+        self.jumps = 0
+        self._reset_test()
+
+    def _reset_test(self) -> None:
+        W = self.config.jump_window
+        self._scores, self._infos = np.zeros((W, NP)), np.zeros((W, NP, NP))
+        self._score_sum, self._info_sum = np.zeros(NP), np.zeros((NP, NP))
+        self._slot = 0
+
+    @property
+    def std(self) -> np.ndarray:
+        return np.sqrt(np.diag(self.covariance))
+
+    def update(self, x: np.ndarray, u: np.ndarray, x_next: np.ndarray) -> EstimatorUpdate:
+        """One EKF step from the state estimate x (13,), the command u (4,) sent for the
+        following period and the next state estimate x_next (13,)."""
+        gn = self._gn
+        gn.P[:] = self.covariance + self.process_noise        # random walk over the period
+        p_prior = self.p_hat
+        gn.x[:], gn.u[:], gn.x_next[:], gn.p0[:], gn.p_i[:] = x, u, x_next, p_prior, p_prior
+        gn()
+        innovation_prior = gn.nu.copy()
+        p_i, cost = p_prior.copy(), float(gn.cost[0])
+        delta, P_new, J, info_prior = gn.delta.copy(), gn.P_new.copy(), gn.J.copy(), gn.P_inv.copy()
+        for iteration in range(self.config.iterations):
+            # Iterated EKF: Gauss-Newton on the MAP cost of prior + this sample, each step
+            # halved until the cost decreases. A single linearisation at p_c misreads the
+            # nonlinear CoM terms (the inertia about the CoM changes by m |g_C|^2).
+            small = np.all(np.abs(delta) <= STEP_TOL_STD * np.sqrt(np.diag(P_new)))
+            if small or iteration == self.config.iterations - 1:
+                p_i += delta               # negligible against the uncertainty: no check
+                break
+            for _halving in range(MAX_HALVINGS):
+                gn.p_i[:] = p_i + delta
+                gn()
+                if gn.cost[0] <= cost:
+                    break
+                delta *= 0.5
+            else:
+                break                      # no descent along the step: p_i is the minimum
+            p_i += delta
+            cost = float(gn.cost[0])
+            delta, P_new, J = gn.delta.copy(), gn.P_new.copy(), gn.J.copy()
+        step = p_i - p_prior
+        # The GLR sums: g = M' S^-1 nu = P^-1 step, I = M' S^-1 M = P^-1 P+ J, kept as
+        # running sums over the window (the slot's old term leaves as the new one enters).
+        score, info = info_prior @ step, info_prior @ P_new @ J
+        slot = self._slot
+        self._score_sum += score - self._scores[slot]
+        self._info_sum += info - self._infos[slot]
+        self._scores[slot], self._infos[slot] = score, info
+        self._slot = (slot + 1) % len(self._scores)
+        # A parameter the window did not excite (gz at hover) has a zero row: the ridge
+        # in `glr_statistic` keeps the solve defined without adding evidence.
+        self._glr.g[:], self._glr.I[:] = self._score_sum, self._info_sum
+        self._glr()
+        statistic = float(self._glr.statistic[0])
+        self.p_hat, self.covariance = self.project(self.p_hat + step, P_new), P_new
+        detected = statistic > self.jump_threshold
+        if detected:
+            # The innovations no longer fit a slowly varying p: forget what was learned
+            # about p (not the estimate itself, the best guess there is) and re-converge.
+            self.covariance = self.prior_covariance.copy()
+            self.jumps += 1
+            self._reset_test()
+        return EstimatorUpdate(innovation_prior, statistic, detected)
+
+    def project(self, p: np.ndarray, P: np.ndarray) -> np.ndarray:
+        """The estimate in the physical set: the P^-1-metric projection onto the box,
+        fixing violated coordinates at their bound and conditioning the others on them."""
+        q, bound = p.copy(), np.zeros(NP)
+        fixed = np.zeros(NP, dtype=bool)
+        for _ in range(NP):
+            out = (q < self.lower) | (q > self.upper)
+            if not out.any():
+                break
+            bound[out] = np.clip(q[out], self.lower[out], self.upper[out])
+            fixed |= out
+            free = ~fixed
+            gain = P[np.ix_(free, fixed)] @ np.linalg.inv(P[np.ix_(fixed, fixed)])
+            q[free] = p[free] + gain @ (bound[fixed] - p[fixed])
+            q[fixed] = bound[fixed]
+        return np.clip(q, self.lower, self.upper)
+
+    def param_factor(self) -> np.ndarray:
+        """L (4, 4) with L L' = W, W = c P with its axes capped at the prior ellipsoid's:
+        in the frame where W_0 is the unit ball, eigenvalues of c P above 1 become 1.
+        Tubes built from M L with unit weights are the tubes of the full matrix W (Pi and
+        Theta are linear in M)."""
+        Y = self._scaled_outer * self.covariance                # c S^-1 P S^-1, S = W_0^1/2
+        lam, V, _ = dsyevd(Y)                 # LAPACK directly: eigh's wrappers cost more
+        return self._prior_scale_col * (V * np.sqrt(np.minimum(np.maximum(lam, 0.0), 1.0)))
+
+    def param_weight(self) -> np.ndarray:
+        """W (4, 4) for the tubes: W <= W_0 and W <= c P (Loewner order)."""
+        L = self.param_factor()
+        return L @ L.T
+
+
+def hover_input(vehicle: VehicleConfig, payload_mass_kg: float) -> float:
+    """u_h = m g / (4 k_f) per rotor, in input units, for the payload `payload_mass_kg`."""
+    mass = vehicle.mass_robot_kg + payload_mass_kg
+    return mass * vehicle.gravity_m_s2 / (4 * vehicle.thrust_coefficient
+                                         * vehicle.input_scale_rad2_s2)
+
+
+def make_estimator(vehicle: VehicleConfig, period_s: float, deviation_max,
+                   config: EstimationConfig) -> ParameterEstimator | None:
+    """The estimator that `config` asks for, or None when estimation is off."""
+    if not config.enabled:
+        return None
+    return ParameterEstimator(vehicle, period_s, deviation_max, config)
