@@ -24,7 +24,7 @@ import numpy as np
 
 from hw_interface import frames
 from hw_interface._mavlink import mavlink
-from hw_interface.odometry import DEFAULT_QUATERNION_TOLERANCE, Rejected
+from hw_interface.odometry import DEFAULT_QUATERNION_TOLERANCE, Plausibility, Rejected
 from hw_interface.reject import RejectReason
 
 __all__ = [
@@ -58,6 +58,10 @@ class HeightSample:
     climb_m_s: float
 
 
+NO_LIMITS = Plausibility()
+"""Limits that check nothing (finiteness and |q| are still checked)."""
+
+
 def encode_attitude_quaternion(mav, time_s: float, q_enu_flu, omega_flu_rad_s):
     q = frames.q_enu_flu_to_q_ned_frd(np.asarray(q_enu_flu, dtype=float))
     w = frames.flu_to_frd(np.asarray(omega_flu_rad_s, dtype=float))
@@ -65,7 +69,8 @@ def encode_attitude_quaternion(mav, time_s: float, q_enu_flu, omega_flu_rad_s):
                                           *(float(c) for c in q), *(float(c) for c in w))
 
 
-def decode_attitude_quaternion(msg, quaternion_tolerance: float = DEFAULT_QUATERNION_TOLERANCE
+def decode_attitude_quaternion(msg, quaternion_tolerance: float = DEFAULT_QUATERNION_TOLERANCE,
+                               limits: Plausibility = NO_LIMITS
                                ) -> AttitudeSample | Rejected:
     q = np.array([msg.q1, msg.q2, msg.q3, msg.q4], dtype=float)
     w = np.array([msg.rollspeed, msg.pitchspeed, msg.yawspeed], dtype=float)
@@ -75,6 +80,9 @@ def decode_attitude_quaternion(msg, quaternion_tolerance: float = DEFAULT_QUATER
     norm = float(np.linalg.norm(q))
     if abs(norm - 1.0) > quaternion_tolerance:
         return Rejected(RejectReason.BAD_QUATERNION, f"ATTITUDE_QUATERNION |q| = {norm:.6g}")
+    if np.any(np.abs(w) > limits.angular_rate_max_rad_s):
+        return Rejected(RejectReason.IMPLAUSIBLE, f"ATTITUDE_QUATERNION rates={w.tolist()} "
+                        f"beyond {limits.angular_rate_max_rad_s} rad/s")
     return AttitudeSample(msg.time_boot_ms * 1e-3, frames.q_ned_frd_to_q_enu_flu(q / norm),
                           frames.frd_to_flu(w))
 
@@ -85,9 +93,15 @@ def encode_vfr_hud(mav, height_m: float, climb_m_s: float, heading_deg: int = 0,
                               float(height_m), float(climb_m_s))
 
 
-def decode_vfr_hud(msg) -> HeightSample | Rejected:
+def decode_vfr_hud(msg, limits: Plausibility = NO_LIMITS) -> HeightSample | Rejected:
+    """Height (ENU z, m) and climb rate (m/s); finite, with the height inside the flight
+    volume's z range and |climb| within the speed limit of `limits`."""
     if not (np.isfinite(msg.alt) and np.isfinite(msg.climb)):
         return Rejected(RejectReason.NON_FINITE, f"VFR_HUD alt={msg.alt} climb={msg.climb}")
+    if (not limits.position_min_enu_m[2] <= msg.alt <= limits.position_max_enu_m[2]
+            or abs(msg.climb) > limits.speed_max_m_s):
+        return Rejected(RejectReason.IMPLAUSIBLE, f"VFR_HUD alt={msg.alt} climb={msg.climb} "
+                        "outside the flight volume or speed limit")
     return HeightSample(float(msg.alt), float(msg.climb))
 
 

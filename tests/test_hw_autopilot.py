@@ -16,7 +16,7 @@ from hw_interface.autopilot import (
     encode_vfr_hud,
     statustext_of,
 )
-from hw_interface.odometry import Rejected
+from hw_interface.odometry import Plausibility, Rejected
 from hw_interface.reject import RejectReason
 
 
@@ -63,3 +63,23 @@ def test_vfr_hud_height_and_climb():
 def test_statustext_is_bounded_and_decodes():
     msg = roundtrip(encode_statustext(MAV, "flightctl level: " + "x" * 80))
     assert statustext_of(msg) == ("flightctl level: " + "x" * 80)[:50]
+
+
+def test_finite_but_absurd_telemetry_is_rejected_as_implausible():
+    """A spoofed VFR_HUD climbing at 1e30 m/s or an ATTITUDE_QUATERNION turning at 1e6
+    rad/s is finite: only the physical limits keep it out of the level-and-descend
+    regulator (which would otherwise cut the thrust on it)."""
+    limits = Plausibility((-60.0, -60.0, -11.0), (60.0, 60.0, 60.0), 25.0, 35.0)
+    q = np.array([1.0, 0.0, 0.0, 0.0])
+    for w in ([1e6, 0.0, 0.0], [0.0, 0.0, -36.0]):
+        got = decode_attitude_quaternion(roundtrip(encode_attitude_quaternion(MAV, 1.0, q, w)),
+                                         limits=limits)
+        assert isinstance(got, Rejected) and got.reason is RejectReason.IMPLAUSIBLE, w
+    ok = decode_attitude_quaternion(roundtrip(encode_attitude_quaternion(
+        MAV, 1.0, q, [0.0, 0.0, 34.0])), limits=limits)
+    assert isinstance(ok, AttitudeSample)
+    for height, climb in ((1.0, 1e30), (1.0, -26.0), (1e30, 0.0), (-12.0, 0.0)):
+        got = decode_vfr_hud(roundtrip(encode_vfr_hud(MAV, height, climb)), limits)
+        assert isinstance(got, Rejected) and got.reason is RejectReason.IMPLAUSIBLE
+    assert isinstance(decode_vfr_hud(roundtrip(encode_vfr_hud(MAV, -0.3, -0.5)), limits),
+                      HeightSample)

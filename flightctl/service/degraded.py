@@ -52,11 +52,13 @@ from flightctl.model import (
     rotation_matrix,
 )
 from hw_interface.autopilot import (
+    NO_LIMITS,
     AttitudeSample,
     HeightSample,
     decode_attitude_quaternion,
     decode_vfr_hud,
 )
+from hw_interface.odometry import Plausibility
 
 REGULATED_STATE = (3, 4, 5, 7, 8, 10, 11, 12)
 """Indices into x of z: velocity, tilt quaternion x/y, body rates."""
@@ -365,29 +367,33 @@ class DegradedMode:
         See `FailsafeConfig`.
     quaternion_tolerance : float
         ATTITUDE_QUATERNION with | |q| - 1 | beyond this is dropped (and counted).
+    limits : Plausibility
+        The estimate gate's physical limits, applied to the autopilot's telemetry too (a
+        finite but absurd climb rate or body rate must not fly the regulator).
     """
 
     def __init__(self, vehicle: VehicleConfig, period_s: float, attitude_fresh_s: float,
                  height_fresh_s: float, velocity_young_s: float,
-                 quaternion_tolerance: float = 1e-2):
+                 quaternion_tolerance: float = 1e-2, limits: Plausibility = NO_LIMITS):
         self.regulator = LevelRegulator(vehicle, period_s)
         self.state = FreshestState(vehicle, attitude_fresh_s, velocity_young_s,
                                    height_fresh_s)
         self.quaternion_tolerance = quaternion_tolerance
+        self.limits = limits
         self.rejected = 0
 
     def on_message(self, msg, read_s: float) -> bool:
         """ATTITUDE_QUATERNION or VFR_HUD from the vehicle; return whether it was one."""
         kind = msg.get_type()
         if kind == "ATTITUDE_QUATERNION":
-            sample = decode_attitude_quaternion(msg, self.quaternion_tolerance)
+            sample = decode_attitude_quaternion(msg, self.quaternion_tolerance, self.limits)
             if isinstance(sample, AttitudeSample):
                 self.state.attitude_received(sample.q_enu_flu, sample.omega_flu_rad_s, read_s)
             else:
                 self.rejected += 1
             return True
         if kind == "VFR_HUD":
-            sample = decode_vfr_hud(msg)
+            sample = decode_vfr_hud(msg, self.limits)
             if isinstance(sample, HeightSample):
                 self.state.height_received(sample.height_m, sample.climb_m_s, read_s)
             else:

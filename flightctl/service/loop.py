@@ -542,11 +542,11 @@ def build_service(cfg: ServiceConfig, *, arm: bool = False, lockstep: bool = Fal
         raise ConfigError(f"link.device {lc.device}: {exc.strerror or exc}") from None
     vehicle = scenario.vehicle
     fc = cfg.failsafe
-    gate = OdometryFilter(lc.vehicle_system_id, lc.quaternion_tolerance,
-                          plausibility_from(cfg.estimate))
+    limits = plausibility_from(cfg.estimate)
+    gate = OdometryFilter(lc.vehicle_system_id, lc.quaternion_tolerance, limits)
     tracker = EstimateTracker(gate, fc.stale_after_s, clock.now_s, fc.freeze_repeats)
     degraded = DegradedMode(vehicle, cfg.period_s, fc.attitude_fresh_s, fc.height_fresh_s,
-                            fc.velocity_young_s, lc.quaternion_tolerance)
+                            fc.velocity_young_s, lc.quaternion_tolerance, limits)
     failsafe = Failsafe(cfg.failsafe, controller.N, vehicle.hover_input)
     output = CommandOutput(RotorUnits.of(vehicle),
                            ActuatorOutput(tuple(lc.rotor_order), lc.actuator_message,
