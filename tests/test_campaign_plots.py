@@ -10,21 +10,13 @@ import pytest
 
 pytest.importorskip("matplotlib")
 
+from test_campaign import SHORT_APERTURE  # noqa: E402
+
 from flightctl import load_scenario, make_controller  # noqa: E402
 from flightctl.campaign.plots import write_plots  # noqa: E402
 from flightctl.campaign.store import CampaignStore  # noqa: E402
 from flightctl.cli import main  # noqa: E402
 from sitl.closed_loop import fly  # noqa: E402
-
-SHORT_APERTURE = """\
-kind: aperture
-vehicle: iris_sim
-controller: aperture
-start: [0.0, 0.0, 2.0]
-goal: [2.0, 0.0, 2.0]
-aperture: {x_range: [0.9, 1.1], y_range: [-1.0, 1.0], center_z: 1.6, half_height: 0.1}
-duration_s: 1.0
-"""
 
 PNG = b"\x89PNG\r\n\x1a\n"
 
