@@ -494,7 +494,9 @@ class SimulatedVehicle:
         if check_command_timeout:
             self._check_command_timeout()
         ft = self.flight_t()
-        q, omega = self._imu_sample = self.imu()     # this step's IMU, also sent below
+        # the IMU sample of the state this step starts from (taken at the end of the last
+        # step, when it was also sent): the failsafe flies on it
+        q, omega = self._imu_sample if self._imu_sample is not None else self.imu()
         if ft is not None:
             if self._active & AIDING_LOSS:
                 self.ekf_velocity.propagate(ft, q, self.u)
@@ -517,6 +519,10 @@ class SimulatedVehicle:
                 self.summary.max_tilt_deg_after_fault = tilt if prev is None else max(prev,
                                                                                       tilt)
         self.t_est_s += self.step_s
+        # sampled after the step, so that ATTITUDE_QUATERNION carries the attitude at its
+        # own time stamp (a sample one step old flew the service's regulator 20 ms late in
+        # lockstep: its rate loop chattered and the descent sank at 1 m/s)
+        self._imu_sample = self.imu()
         self.summary.steps += 1
         self._sample()
 

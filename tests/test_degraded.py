@@ -165,3 +165,36 @@ def test_freshest_state_prefers_odometry_then_attitude_then_nothing():
     np.testing.assert_allclose(fs.regulator_input(0.08).q_enu_flu, q_ap)   # odometry stale
     assert fs.regulator_input(0.2) is None             # nothing fresh: no command at all
     assert fs.attitude_source(0.2) is None
+
+
+def fly_delayed(delay_s, period_s=0.02, plant_step_s=0.005, seconds=8.0, seed=0):
+    """The 50 Hz regulator on a 5 ms plant, its command acting `delay_s` after the sample it
+    was computed from, on IMU- and baro-like noise (as the service flies it on the
+    autopilot's ATTITUDE_QUATERNION and VFR_HUD); the plant's truth at touchdown."""
+    rng = np.random.default_rng(seed)
+    plant = Plant(VEHICLE, plant_step_s, tilted_state(0, 0, height_m=2.0))
+    reg = LevelRegulator(VEHICLE, period_s)
+    per, lag = round(period_s / plant_step_s), round(delay_s / plant_step_s)
+    pending, u = [], reg.u_eq.copy()
+    for n in range(round(seconds / plant_step_s)):
+        if n % per == 0:
+            x = plant.x
+            q = x[6:10] + rng.normal(0, 0.0025, 4)
+            inp = RegulatorInput(q / np.linalg.norm(q), x[10:13] + rng.normal(0, 0.02, 3),
+                                 None, x[5] + rng.normal(0, 0.05))
+            pending.append((n + lag, reg.command(inp, -0.5)))
+        while pending and pending[0][0] <= n:
+            u = pending.pop(0)[1]
+        if plant.step(u).event is not None:
+            return plant.x
+    raise AssertionError("no touchdown")
+
+
+@pytest.mark.parametrize("delay_ms", [0, 10, 20, 35])
+def test_descends_at_the_set_rate_with_up_to_35_ms_of_command_delay(delay_ms):
+    # the service's command acts 5-25 ms after the autopilot sampled the attitude; with
+    # the first gains (R = I) one period (20 ms) made the rate loop chatter between the
+    # rotor limits and the descent sink at 1 m/s (aperture touchdowns at 1.01-1.06 m/s)
+    x = fly_delayed(delay_ms * 1e-3)
+    assert -x[5] == pytest.approx(0.5, abs=0.1), x[3:6]
+    assert math.degrees(tilt_rad(x[6:10])) < 5.0 and np.hypot(x[3], x[4]) < 0.2

@@ -10,7 +10,10 @@ import shutil
 import socket
 import subprocess
 import sys
+import time
 from pathlib import Path
+
+import numpy as np
 
 import flightctl
 from sitl.closed_loop import fly
@@ -67,3 +70,60 @@ def test_lockstep_flight_matches_in_process_and_tlog_decodes(tmp_path):
     for kind in ("HEARTBEAT", "HIL_ACTUATOR_CONTROLS", "ODOMETRY"):
         assert kind in dump.stdout, kind
     assert dump.stdout.count("HIL_ACTUATOR_CONTROLS") >= int(FLIGHT_S / 0.02)
+
+
+def test_attitude_quaternion_carries_the_attitude_at_its_own_time_stamp():
+    """Lockstep, noise-free IMU: each step's ATTITUDE_QUATERNION is the attitude of the
+    ODOMETRY with the same time stamp (the plant's state after the step), not the one a
+    step before (that flew the service's regulator one period late)."""
+    from flightctl.rotors import RotorUnits
+    from hw_interface.actuators import encode_hil_actuator_controls
+    from hw_interface.autopilot import decode_attitude_quaternion
+    from hw_interface.link import MavlinkLink
+    from hw_interface.odometry import decode_odometry
+    from sitl.vehicle import ImuBaroNoise, SimulatedVehicle
+
+    port = free_port()
+    scenario = flightctl.load_scenario("track-A")
+    quiet = ImuBaroNoise(0, 0, 0, 0, 0, 0, 0)
+    onboard = MavlinkLink(f"udpin:127.0.0.1:{port}", system_id=1, component_id=191)
+    vehicle = SimulatedVehicle(scenario, device=f"udpout:127.0.0.1:{port}", lockstep=True,
+                               sensors=quiet)
+    try:
+        vehicle._telemetry(0.0)                 # the onboard side learns the vehicle's address
+        _poll(onboard)
+        units = RotorUnits.of(scenario.vehicle)
+        # asymmetric: the vehicle rolls, so the attitude changes every step
+        u = np.array([0.70, 0.80, 0.70, 0.65]) * scenario.vehicle.hover_input / 0.7
+        controls = units.controls_from_speeds(units.speeds_from_input(u))
+        for k in range(5):
+            onboard.send(encode_hil_actuator_controls(onboard.mav, 1000 * (k + 1), controls,
+                                                      True))
+            deadline = time.monotonic() + 2.0
+            while not vehicle._receive(lambda: (vehicle._step_plant(), vehicle._telemetry(0.0))):
+                assert time.monotonic() < deadline
+            msgs = _poll(onboard)
+            odo = next(m for m in msgs if m.get_type() == "ODOMETRY")
+            att = next(m for m in msgs if m.get_type() == "ATTITUDE_QUATERNION")
+            assert att.time_boot_ms == round(odo.time_usec / 1000)
+            q_odo = decode_odometry(odo).x[6:10]
+            q_att = decode_attitude_quaternion(att).q_enu_flu
+            np.testing.assert_allclose(np.sign(q_att[0]) * q_att, np.sign(q_odo[0]) * q_odo,
+                                       atol=1e-5)
+            np.testing.assert_allclose(q_odo, vehicle.plant.x[6:10], atol=1e-5)
+        assert vehicle.plant.x[10] != 0.0          # it did turn
+    finally:
+        vehicle.close()
+        onboard.close()
+
+
+def _poll(link, wait_s=1.0):
+    import select
+    msgs = []
+    end = time.monotonic() + wait_s
+    while time.monotonic() < end:
+        if select.select([link.fileno()], [], [], 0.05)[0]:
+            msgs += link.poll(256)
+        elif msgs:
+            return msgs
+    return msgs

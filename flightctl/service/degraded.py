@@ -63,11 +63,22 @@ from hw_interface.odometry import Plausibility
 REGULATED_STATE = (3, 4, 5, 7, 8, 10, 11, 12)
 """Indices into x of z: velocity, tilt quaternion x/y, body rates."""
 
-STATE_WEIGHTS = (2.0, 2.0, 4.0, 400.0, 400.0, 2.0, 2.0, 1.0, 0.5, 0.5)
-"""Diagonal of Q for (z, d): levelling first (tilt), then rates, climb rate, drift last."""
+STATE_WEIGHTS = (8.0, 8.0, 16.0, 400.0, 400.0, 0.5, 0.5, 1.0, 2.0, 2.0)
+"""Diagonal of Q for (z, d): levelling first (tilt), then climb rate, velocity and drift,
+body rates last."""
 
-INPUT_WEIGHT = 1.0
-"""R = INPUT_WEIGHT * I on u in model units (u_h ~ 0.7 on the Iris)."""
+INPUT_WEIGHT = 10.0
+"""R = INPUT_WEIGHT * I on u in model units (u_h ~ 0.7 on the Iris).
+
+Chosen for delay margin: the gain is designed as if the command acted at once, but in the
+service it acts 5-25 ms after the attitude was sampled (the autopilot's sample age, the
+link, the plant's next step). With R = I the roll/pitch-rate loop was unstable at one
+period (20 ms) of delay: the rotors chattered between their limits, and the torque-first
+saturation took the collective away (touchdowns at 1.0-1.06 m/s on the aperture). With
+R = 10 I and a lighter rate weight the plant flown by the 50 Hz regulator with IMU and
+baro noise descends at the set rate with 0-35 ms of delay (at 40 ms: 0.8 m/s), still
+levels from 60 deg at 3 rad/s in about 0.3 s, and passes less sensor noise to the
+rotors (`tests/test_degraded.py`)."""
 
 
 
