@@ -65,7 +65,14 @@ from flightctl.config import ConfigError
 from flightctl.model import hover_state
 from flightctl.rotors import RotorUnits
 from flightctl.scenario import Scenario
-from flightctl.service.degraded import DeadReckoning, LevelRegulator, RegulatorInput, tilt_rad
+from flightctl.service.clearance import Clearance
+from flightctl.service.degraded import (
+    DeadReckoning,
+    GuidedDescent,
+    LevelRegulator,
+    RegulatorInput,
+    tilt_rad,
+)
 from flightctl.service.failsafe import parse_announcement
 from hw_interface._mavlink import mavlink
 from hw_interface.actuators import CommandRejected, decode_actuator_command
@@ -97,8 +104,10 @@ NO_ODOMETRY = {FaultKind.STOP, FaultKind.ATTITUDE_STOP, FaultKind.BLACKOUT}
 AIDING_LOSS = {FaultKind.STOP, FaultKind.FREEZE, FaultKind.ATTITUDE_STOP, FaultKind.BLACKOUT}
 """Faults that take the external estimate away from the autopilot's own EKF as well."""
 EKF_VELOCITY_NOISE_M_S = 0.03
+EKF_POSITION_NOISE_M = 0.01
 EKF_DEAD_RECKONING_S = 1.0
-"""The autopilot's EKF velocity: truth + noise while aided, dead-reckoned for 1 s after."""
+"""The autopilot's EKF velocity and position: truth + noise while aided, dead-reckoned
+(the velocity believed for 1 s) after."""
 STREAM_COMMANDS = 5
 ARMING_COMMAND_TIMEOUT_S = 1.0
 """Until 5 armed commands have come (the stream is established, as PX4 wants a setpoint
@@ -292,6 +301,9 @@ class SimulatedVehicle:
         self.command_timeout_s = command_timeout_s
         self.failsafe_descent_m_s = failsafe_descent_m_s
         self.regulator = LevelRegulator(v, self.step_s)
+        # its fence: the scene's aperture wall and keep-out boxes (as an autopilot's
+        # exclusion zones), kept clear of by its failsafe as by the service's
+        self.guide = GuidedDescent(self.regulator, Clearance.of_scenario(scenario))
         self.ekf_velocity = DeadReckoning(v, EKF_DEAD_RECKONING_S)
         self.kill_serve = kill_serve
         self.mode = VehicleMode.STAND
@@ -346,7 +358,7 @@ class SimulatedVehicle:
         self.mode = mode
         if mode is VehicleMode.FAILSAFE:
             self.armed = True
-            self.ekf_velocity.hold_here()
+            self.guide.take_over(self.ekf_velocity)
             if self._last_command_t is not None and ft is not None:
                 self.summary.vehicle_reaction_ms = (ft - self._last_command_t) * 1e3
             self._note_reaction("vehicle")
@@ -501,14 +513,17 @@ class SimulatedVehicle:
             if self._active & AIDING_LOSS:
                 self.ekf_velocity.propagate(ft, q, self.u)
             else:
+                x = self.plant.x
                 self.ekf_velocity.measured(
-                    self.plant.x[3:5] + self.rng.normal(0.0, EKF_VELOCITY_NOISE_M_S, 2), ft)
+                    x[3:5] + self.rng.normal(0.0, EKF_VELOCITY_NOISE_M_S, 2), ft,
+                    x[0:2] + self.rng.normal(0.0, EKF_POSITION_NOISE_M, 2))
+                self.guide.height_fixed(x[2] + self.rng.normal(0.0, EKF_POSITION_NOISE_M), ft)
         if self.mode is VehicleMode.FAILSAFE:
             _, climb = self.baro()
             ekf = self.ekf_velocity
-            self.u = self.regulator.command(
+            self.u = self.guide.command(
                 RegulatorInput(q, omega, ekf.velocity_enu, climb, ekf.displacement_enu),
-                -self.failsafe_descent_m_s)
+                -self.failsafe_descent_m_s, ft, ekf)
         if self.armed_once and self.summary.event is None:
             step = self.plant.step(self.u)
             if step.event is not None:

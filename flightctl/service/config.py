@@ -84,6 +84,9 @@ class FailsafeConfig:
                                    "believed this long after the last estimate", default=1.0)
     level_s: float = spec(0.0, 10.0, "s", "LEVEL holds the height this long, then DESCEND",
                           default=0.5)
+    obstacle_margin_m: float = spec(0.0, 5.0, "m", "LEVEL/DESCEND hold this far from the "
+                                    "scenario's aperture wall and keep-out boxes",
+                                    default=0.1)
     descent_m_s: float = spec(0.1, 3.0, "m/s", "DESCEND's sink rate", default=0.5)
     descent_timeout_s: float = spec(0.0, 120.0, "s", "then hand over to the autopilot",
                                     default=20.0)

@@ -51,6 +51,7 @@ from flightctl.model import (
     hover_state,
     rotation_matrix,
 )
+from flightctl.service.clearance import Clearance, HoldPlan, Plan
 from hw_interface.autopilot import (
     NO_LIMITS,
     AttitudeSample,
@@ -66,6 +67,19 @@ REGULATED_STATE = (3, 4, 5, 7, 8, 10, 11, 12)
 STATE_WEIGHTS = (8.0, 8.0, 16.0, 400.0, 400.0, 0.5, 0.5, 1.0, 2.0, 2.0)
 """Diagonal of Q for (z, d): levelling first (tilt), then climb rate, velocity and drift,
 body rates last."""
+
+BRAKE_STATE_WEIGHTS = (60.0, 60.0, 16.0, 400.0, 400.0, 0.5, 0.5, 1.0, 2.0, 2.0)
+"""Q of the brake gain: the horizontal velocity weighs 7.5 times more. Flown while the
+believed horizontal speed is above `BRAKE_OFF_M_S` after taking over (`GuidedDescent`):
+from 1.5 m/s at 29 deg tilt (pitching back) it stops in about 0.47 m instead of 0.66 m,
+tilting to about 50 deg (the aperture's wall is 0.6-0.7 m ahead of a fault at 0.25 s)."""
+
+BRAKE_ON_M_S = 0.5
+BRAKE_OFF_M_S = 0.2
+"""The brake engages at take-over above 0.5 m/s and is left below 0.2 m/s."""
+
+BRAKE_SPEED_CLIP_M_S = 2.0
+"""The brake's velocity error is clipped to this norm: it bounds the braking tilt."""
 
 INPUT_WEIGHT = 10.0
 """R = INPUT_WEIGHT * I on u in model units (u_h ~ 0.7 on the Iris).
@@ -165,7 +179,8 @@ class LevelRegulator:
     """
 
     def __init__(self, vehicle: VehicleConfig, period_s: float,
-                 state_weights=STATE_WEIGHTS, input_weight: float = INPUT_WEIGHT):
+                 state_weights=STATE_WEIGHTS, input_weight: float = INPUT_WEIGHT,
+                 brake_weights=BRAKE_STATE_WEIGHTS):
         self.vehicle = vehicle
         self.period_s = period_s
         self.u_eq, a_full, b_full = hover_linearisation(vehicle)
@@ -183,11 +198,15 @@ class LevelRegulator:
         block[:n + 2, :n + 2], block[:n + 2, n + 2:] = a_aug, b_aug
         phi = scipy.linalg.expm(block * period_s)
         self.a_d, self.b_d = phi[:n + 2, :n + 2], phi[:n + 2, n + 2:]
-        q = np.diag(state_weights)
-        r = input_weight * np.eye(m)
-        p = discrete_riccati(self.a_d, self.b_d, q, r)
-        self.gain = np.linalg.solve(r + self.b_d.T @ p @ self.b_d, self.b_d.T @ p @ self.a_d)
+        self.gain = self._lqr_gain(state_weights, input_weight)
+        self.brake_gain = self._lqr_gain(brake_weights, input_weight)
         self.u_min, self.u_max = vehicle.input_min, vehicle.input_max
+
+    def _lqr_gain(self, state_weights, input_weight: float) -> np.ndarray:
+        q = np.diag(state_weights)
+        r = input_weight * np.eye(self.b_d.shape[1])
+        p = discrete_riccati(self.a_d, self.b_d, q, r)
+        return np.linalg.solve(r + self.b_d.T @ p @ self.b_d, self.b_d.T @ p @ self.a_d)
 
     def regulated_state(self, inp: RegulatorInput, climb_ref_m_s: float) -> np.ndarray:
         """z - z_ref (10,), with zero error where no estimate is given."""
@@ -206,9 +225,17 @@ class LevelRegulator:
             err[8:10] = (c * dx + s * dy, -s * dx + c * dy)
         return err
 
-    def command(self, inp: RegulatorInput, climb_ref_m_s: float = 0.0) -> np.ndarray:
-        """Rotor command in model units (4,), inside [u_min, u_max]."""
-        return self.saturate(self.u_eq - self.gain @ self.regulated_state(inp, climb_ref_m_s))
+    def command(self, inp: RegulatorInput, climb_ref_m_s: float = 0.0,
+                brake: bool = False) -> np.ndarray:
+        """Rotor command in model units (4,), inside [u_min, u_max]; `brake`: the brake
+        gain, on a velocity error clipped to `BRAKE_SPEED_CLIP_M_S`."""
+        err = self.regulated_state(inp, climb_ref_m_s)
+        if not brake:
+            return self.saturate(self.u_eq - self.gain @ err)
+        speed = float(np.hypot(err[0], err[1]))
+        if speed > BRAKE_SPEED_CLIP_M_S:
+            err[0:2] *= BRAKE_SPEED_CLIP_M_S / speed
+        return self.saturate(self.u_eq - self.brake_gain @ err)
 
     def saturate(self, u: np.ndarray) -> np.ndarray:
         """Clip the collective into what the differential part leaves; scale the
@@ -225,13 +252,16 @@ class LevelRegulator:
 
 
 class DeadReckoning:
-    """Horizontal velocity and displacement from the last known velocity, propagated with
-    the nominal model: thrust (from the commands sent) along the measured attitude.
+    """Horizontal velocity and position from the last known ones, propagated with the
+    nominal model: thrust (from the commands sent) along the measured attitude.
 
     While younger than `young_s` since the last measurement the velocity is the
     propagated absolute value; after that its absolute value is no longer believed and is
     taken as zero at that moment, and only changes from then on are propagated (so the
-    regulator still holds against a drift it can see in the attitude).
+    regulator still holds against a drift it can see in the attitude). The position is the
+    last fix (`measured(..., position_enu_m=...)`; without one, relative to the first
+    measurement) integrated on; the regulator's displacement is its offset from the hold
+    point (`hold_here`, `hold_at`).
     """
 
     def __init__(self, vehicle: VehicleConfig, young_s: float):
@@ -239,22 +269,38 @@ class DeadReckoning:
         self.mass_kg = vehicle.mass_kg
         self.thrust_per_u_n = vehicle.thrust_coefficient * vehicle.input_scale_rad2_s2
         self.velocity_enu = np.zeros(2)
-        self.displacement_enu = np.zeros(2)
+        self.position_enu = np.zeros(2)
+        self.hold_enu = np.zeros(2)
         self._t = None
         self._measured_t = -math.inf
         self.known = False                   # ever measured
 
-    def measured(self, velocity_enu_m_s, t_s: float) -> None:
-        """A measured velocity (the displacement integrates on, see `hold_here`)."""
-        if self._t is not None and t_s > self._t:
-            self.displacement_enu += self.velocity_enu * (t_s - self._t)
+    @property
+    def displacement_enu(self) -> np.ndarray:
+        """Position minus hold point (2,)."""
+        return self.position_enu - self.hold_enu
+
+    @property
+    def believed(self) -> bool:
+        """Whether the velocity is still the propagated measured one (young)."""
+        return self.known and math.isfinite(self._measured_t)
+
+    def measured(self, velocity_enu_m_s, t_s: float, position_enu_m=None) -> None:
+        """A measured velocity, and position if known (else the position integrates on)."""
+        if position_enu_m is not None:
+            self.position_enu = np.array(position_enu_m[0:2], dtype=float)
+        elif self._t is not None and t_s > self._t:
+            self.position_enu = self.position_enu + self.velocity_enu * (t_s - self._t)
         self.velocity_enu = np.array(velocity_enu_m_s[0:2], dtype=float)
         self._t = self._measured_t = t_s
         self.known = True
 
     def hold_here(self) -> None:
-        """Zero the displacement: the regulator holds the position it has now."""
-        self.displacement_enu = np.zeros(2)
+        """The regulator holds the position it has now."""
+        self.hold_enu = self.position_enu.copy()
+
+    def hold_at(self, xy_m) -> None:
+        self.hold_enu = np.array(xy_m[0:2], dtype=float)
 
     def propagate(self, t_s: float, q_enu_flu, u_model) -> None:
         if not self.known or self._t is None or t_s <= self._t:
@@ -265,9 +311,62 @@ class DeadReckoning:
         dt = t_s - self._t
         thrust_n = self.thrust_per_u_n * float(np.sum(u_model))
         acc = rotation_matrix(np.asarray(q_enu_flu, float))[0:2, 2] * thrust_n / self.mass_kg
-        self.displacement_enu += self.velocity_enu * dt + 0.5 * acc * dt * dt
-        self.velocity_enu += acc * dt
+        self.position_enu = self.position_enu + self.velocity_enu * dt + 0.5 * acc * dt * dt
+        self.velocity_enu = self.velocity_enu + acc * dt
         self._t = t_s
+
+
+class GuidedDescent:
+    """The regulator as both sides fly it after taking over: the brake first, then the
+    hold; the hold point and the climb rate kept clear of the scene's obstacles
+    (`clearance.Clearance`); the height dead-reckoned on the climb rate from the last fix.
+
+    Parameters
+    ----------
+    regulator : LevelRegulator
+    clearance : Clearance or None
+        None: no obstacles (stop where the braking ends, descend anywhere).
+    """
+
+    def __init__(self, regulator: LevelRegulator, clearance: Clearance | None = None):
+        self.regulator = regulator
+        self.clearance = clearance if clearance is not None else Clearance()
+        self.plan: HoldPlan | None = None
+        self.braking = False
+        self.height_m: float | None = None
+        self._height_t: float | None = None
+
+    def height_fixed(self, height_m: float, t_s: float) -> None:
+        """A measured height (the external estimate's z)."""
+        self.height_m, self._height_t = float(height_m), t_s
+
+    def take_over(self, dr: DeadReckoning) -> HoldPlan:
+        """Choose where to hold (from the dead-reckoned position and believed velocity)."""
+        v = dr.velocity_enu if dr.believed else np.zeros(2)
+        z = self.height_m if self.height_m is not None else math.inf
+        self.plan = self.clearance.plan([*dr.position_enu, z], v)
+        dr.hold_at(self.plan.hold_xy_m)
+        self.braking = (self.plan.kind is not Plan.PASS
+                        and float(np.hypot(*v)) > BRAKE_ON_M_S)
+        return self.plan
+
+    def command(self, inp: RegulatorInput, climb_ref_m_s: float, t_s: float,
+                dr: DeadReckoning) -> np.ndarray:
+        if (self.height_m is not None and inp.climb_m_s is not None
+                and self._height_t is not None and t_s > self._height_t):
+            self.height_m += inp.climb_m_s * (t_s - self._height_t)
+        self._height_t = t_s
+        position = [*dr.position_enu, self.height_m if self.height_m is not None else math.inf]
+        if self.clearance.past(self.plan, position):
+            self.take_over(dr)               # through the gap: brake and hold from here
+        if self.height_m is not None:
+            climb_ref_m_s = self.clearance.climb_ref(
+                self.plan, [*dr.position_enu, self.height_m], climb_ref_m_s)
+        v = inp.velocity_enu_m_s
+        if self.braking and (v is None or not dr.believed
+                             or float(np.hypot(v[0], v[1])) < BRAKE_OFF_M_S):
+            self.braking = False
+        return self.regulator.command(inp, climb_ref_m_s, brake=self.braking)
 
 
 # -- the freshest estimate of each part of the state -------------------------------------------
@@ -307,7 +406,7 @@ class FreshestState:
 
     def odometry_valid(self, x: np.ndarray, read_s: float) -> None:
         self.odometry = _Stamped(np.asarray(x, dtype=float), read_s)
-        self.velocity.measured(x[VEL], read_s)
+        self.velocity.measured(x[VEL], read_s, x[0:2])
 
     def attitude_received(self, q_enu_flu, omega_flu_rad_s, read_s: float) -> None:
         self.attitude = _Stamped((np.asarray(q_enu_flu, float),
@@ -385,8 +484,10 @@ class DegradedMode:
 
     def __init__(self, vehicle: VehicleConfig, period_s: float, attitude_fresh_s: float,
                  height_fresh_s: float, velocity_young_s: float,
-                 quaternion_tolerance: float = 1e-2, limits: Plausibility = NO_LIMITS):
+                 quaternion_tolerance: float = 1e-2, limits: Plausibility = NO_LIMITS,
+                 clearance: Clearance | None = None):
         self.regulator = LevelRegulator(vehicle, period_s)
+        self.guide = GuidedDescent(self.regulator, clearance)
         self.state = FreshestState(vehicle, attitude_fresh_s, velocity_young_s,
                                    height_fresh_s)
         self.quaternion_tolerance = quaternion_tolerance
@@ -414,18 +515,21 @@ class DegradedMode:
 
     def odometry_valid(self, x, read_s: float) -> None:
         self.state.odometry_valid(x, read_s)
+        self.guide.height_fixed(float(x[2]), read_s)
 
     def attitude_ok(self, now_s: float, odometry_ok: bool) -> bool:
         return self.state.attitude_source(now_s, odometry_ok) is not None
 
-    def take_over(self) -> None:
-        """The regulator starts flying: hold the position it has now."""
-        self.state.velocity.hold_here()
+    def take_over(self) -> HoldPlan:
+        """The regulator starts flying: where it holds (`GuidedDescent.take_over`)."""
+        return self.guide.take_over(self.state.velocity)
 
     def command(self, now_s: float, climb_ref_m_s: float, odometry_ok: bool):
         """The regulator's command (4,) on the freshest sources, None without an attitude."""
         inp = self.state.regulator_input(now_s, odometry_ok)
-        return None if inp is None else self.regulator.command(inp, climb_ref_m_s)
+        if inp is None:
+            return None
+        return self.guide.command(inp, climb_ref_m_s, now_s, self.state.velocity)
 
     def sent(self, now_s: float, u_model, odometry_ok: bool) -> None:
         """Dead-reckon under the command that went out."""

@@ -115,6 +115,12 @@ class EstimateTracker:
         return EstimateState.VALID, age_s
 
     @property
+    def repeated(self) -> bool:
+        """The newest accepted estimate repeats the one before (a freeze, maybe not yet
+        confirmed): not a new fix for the dead reckoning."""
+        return self._repeats > 0
+
+    @property
     def frozen(self) -> bool:
         return self._watch_freeze and self._repeats >= self.freeze_repeats
 

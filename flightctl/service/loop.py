@@ -45,6 +45,7 @@ from flightctl.provenance import provenance
 from flightctl.rotors import NonFiniteCommand, RotorUnits
 from flightctl.scenario import Scenario
 from flightctl.service import rt
+from flightctl.service.clearance import Clearance
 from flightctl.service.clock import MonotonicClock, VirtualClock
 from flightctl.service.commands import CommandHandler, Request, heartbeat_fields
 from flightctl.service.config import ServiceConfig
@@ -182,7 +183,7 @@ class Service:
                 accepted = self.tracker.gate.accepted_count
                 got_odometry |= self.tracker.on_odometry(msg, read_s, read_perf_s)
                 if (self.degraded is not None and self.tracker.gate.accepted_count > accepted
-                        and not self.tracker.frozen):
+                        and not self.tracker.repeated):
                     self.degraded.odometry_valid(self.tracker.estimate.x, read_s)
             elif kind in ("COMMAND_LONG", "COMMAND_INT"):
                 request = self.commands.handle(msg, self.tracker.estimate is not None)
@@ -546,7 +547,8 @@ def build_service(cfg: ServiceConfig, *, arm: bool = False, lockstep: bool = Fal
     gate = OdometryFilter(lc.vehicle_system_id, lc.quaternion_tolerance, limits)
     tracker = EstimateTracker(gate, fc.stale_after_s, clock.now_s, fc.freeze_repeats)
     degraded = DegradedMode(vehicle, cfg.period_s, fc.attitude_fresh_s, fc.height_fresh_s,
-                            fc.velocity_young_s, lc.quaternion_tolerance, limits)
+                            fc.velocity_young_s, lc.quaternion_tolerance, limits,
+                            Clearance.of_scenario(scenario, fc.obstacle_margin_m))
     failsafe = Failsafe(cfg.failsafe, controller.N, vehicle.hover_input)
     output = CommandOutput(RotorUnits.of(vehicle),
                            ActuatorOutput(tuple(lc.rotor_order), lc.actuator_message,

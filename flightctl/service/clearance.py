@@ -1,0 +1,198 @@
+"""Known obstacles for the level-and-descend regulator: where to stop, and when to descend.
+
+The regulator flies without a position fix, on the last one dead-reckoned (`degraded.
+DeadReckoning`). It does know the scene the flight was planned in: the aperture's wall (the
+footprint slab above and below the gap of (37)) and the envelope's keep-out boxes. A flight
+engineer's failsafe uses them, as an autopilot's exclusion fence does:
+
+* **Where to stop** (`Clearance.plan`, once, when the regulator takes over): on the ray
+  along the horizontal velocity at the current height, the vehicle stops about
+  ``speed * REACTION_S + speed^2 / (2 BRAKE_M_S2)`` ahead. If no obstacle (inflated by the
+  margin) lies within twice that, it holds there (HOLD; not back where it took over, which
+  would re-cross what it just flew over). If one does:
+  - PASS: it is the aperture's wall, nearer than the stopping distance (the brake cannot
+    stop in front of it), and the ray at the gap's height goes through the gap: hold
+    beyond the wall, steering to the gap's height until past it (`HoldPlan.pass_z_m`),
+    then brake and HOLD as above (the velocity must be down before the dead reckoning
+    stops believing it);
+  - otherwise STOP_SHORT: brake, and hold where it took over (known to be clear: it was
+    there), so that whatever the brake overshoots it flies back from the obstacle.
+* **When to descend** (`Clearance.climb_ref`, every cycle): never onto an obstacle. Over an
+  inflated footprint with the obstacle below, the sink rate is limited to 0 (hold the
+  height); while a PASS is not past the wall, the climb rate steers to the gap's height.
+
+Boxes are axis-aligned, world ENU (z up); the margin inflates every face (the wall's only
+horizontally: its gap stays as high as it is).
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+BRAKE_M_S2 = 4.0
+"""Mean horizontal deceleration the regulator's brake reaches (it levels first)."""
+REACTION_S = 0.2
+"""Time at the old speed before the braking attitude is reached."""
+PASS_CLIMB_MAX_M_S = 1.5
+"""Largest climb rate a PASS asks for to reach the gap's height."""
+PASS_HEIGHT_GAIN_PER_S = 4.0
+"""Climb rate per metre of height error towards the gap."""
+CLEAR_FACTOR = 2.0
+"""An obstacle further ahead than this many stopping distances is not in the way."""
+FAR_M = 1e3
+
+
+class Plan(enum.Enum):
+    HOLD = "hold"              # nothing in the way: stop where the braking ends
+    STOP_SHORT = "stop short"  # an obstacle near: brake, hold where it took over
+    PASS = "pass"              # too close to stop, lined up with the gap: go through
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    lower_m: tuple[float, float, float]
+    upper_m: tuple[float, float, float]
+    wall: bool = False         # part of the aperture's wall (PASS may go through its gap)
+
+    def inflated(self, margin_m: float) -> Obstacle:
+        """Every face out by `margin_m`; the wall only horizontally (its gap is a gap)."""
+        m = np.array([margin_m, margin_m, 0.0 if self.wall else margin_m])
+        return Obstacle(tuple((np.asarray(self.lower_m) - m).tolist()),
+                        tuple((np.asarray(self.upper_m) + m).tolist()), self.wall)
+
+    def over_footprint(self, xy) -> bool:
+        return (self.lower_m[0] <= xy[0] <= self.upper_m[0]
+                and self.lower_m[1] <= xy[1] <= self.upper_m[1])
+
+    def ray_entry_m(self, origin, direction_xy) -> float | None:
+        """Distance along the horizontal unit ray from `origin` (x, y, z) at which it enters
+        the box (0 if it starts inside), None if it misses."""
+        if not self.lower_m[2] <= origin[2] <= self.upper_m[2]:
+            return None
+        t_in, t_out = 0.0, math.inf
+        for i in (0, 1):
+            o, d = float(origin[i]), float(direction_xy[i])
+            lo, hi = self.lower_m[i], self.upper_m[i]
+            if abs(d) < 1e-12:
+                if not lo <= o <= hi:
+                    return None
+                continue
+            a, b = (lo - o) / d, (hi - o) / d
+            t_in, t_out = max(t_in, min(a, b)), min(t_out, max(a, b))
+        return t_in if t_in <= t_out else None
+
+    def ray_exit_m(self, origin, direction_xy) -> float:
+        """Distance along the ray at which its footprint is left (the ray meets it)."""
+        t_out = math.inf
+        for i in (0, 1):
+            d = float(direction_xy[i])
+            if abs(d) >= 1e-12:
+                a = (self.lower_m[i] - float(origin[i])) / d
+                b = (self.upper_m[i] - float(origin[i])) / d
+                t_out = min(t_out, max(a, b))
+        return t_out
+
+
+@dataclass(frozen=True)
+class HoldPlan:
+    kind: Plan
+    hold_xy_m: np.ndarray                 # (2,) where the regulator holds
+    pass_z_m: float | None = None         # PASS: the gap's height until past the wall
+    pass_origin_xy_m: np.ndarray | None = None
+    pass_direction_xy: np.ndarray | None = None
+    pass_exit_m: float = 0.0              # PASS: past the wall beyond this distance
+
+
+class Clearance:
+    """The scene's obstacles, inflated by `margin_m`, and the stop/descend rules above."""
+
+    def __init__(self, obstacles: tuple[Obstacle, ...] = (), margin_m: float = 0.1,
+                 gap_z_m: float | None = None, gap_half_height_m: float = 0.0):
+        self.obstacles = tuple(o.inflated(margin_m) for o in obstacles)
+        self.margin_m = margin_m
+        self.gap_z_m = gap_z_m
+        self.gap_half_height_m = gap_half_height_m
+
+    @classmethod
+    def of_scenario(cls, scenario, margin_m: float = 0.1) -> Clearance:
+        """The aperture's wall (inflated by `margin_m`) and the envelope's keep-out boxes
+        (inflated by the larger of `margin_m` and the envelope's own keep-out margin)."""
+        obstacles = []
+        a = scenario.aperture
+        if a is not None:
+            lo_z, hi_z = a.center_z - a.half_height, a.center_z + a.half_height
+            for z0, z1 in ((-FAR_M, lo_z), (hi_z, FAR_M)):
+                obstacles.append(Obstacle((a.x_range[0], a.y_range[0], z0),
+                                          (a.x_range[1], a.y_range[1], z1), wall=True))
+        env = scenario.envelope
+        extra = max(0.0, env.keep_out_margin_m - margin_m)
+        for box in env.keep_out:
+            obstacles.append(Obstacle(tuple(v - extra for v in box.lower),
+                                      tuple(v + extra for v in box.upper)))
+        return cls(tuple(obstacles), margin_m, None if a is None else a.center_z,
+                   0.0 if a is None else a.half_height)
+
+    @staticmethod
+    def stopping_distance_m(speed_m_s: float) -> float:
+        return speed_m_s * REACTION_S + speed_m_s ** 2 / (2.0 * BRAKE_M_S2)
+
+    def plan(self, position_m, velocity_xy_m_s) -> HoldPlan:
+        """Where to hold, from the position (x, y, z) and horizontal velocity at take-over."""
+        r = np.asarray(position_m, dtype=float)
+        v = np.asarray(velocity_xy_m_s, dtype=float)[0:2]
+        speed = float(np.hypot(*v))
+        if speed < 1e-3:
+            return HoldPlan(Plan.HOLD, self._off_obstacles(r[0:2], r[2]))
+        d = v / speed
+        stop = self.stopping_distance_m(speed)
+        hits = [(t, o) for o in self.obstacles
+                if (t := o.ray_entry_m(r, d)) is not None and t < CLEAR_FACTOR * stop]
+        if not hits:
+            return HoldPlan(Plan.HOLD, self._off_obstacles(r[0:2] + d * stop, r[2]))
+        t_hit, first = min(hits, key=lambda h: h[0])
+        if first.wall and self.gap_z_m is not None and 0.0 < t_hit < stop:
+            exit_m = first.ray_exit_m(r, d)
+            through = np.array([r[0], r[1], self.gap_z_m])
+            if all(o.ray_entry_m(through, d) is None
+                   or o.ray_entry_m(through, d) > exit_m + stop for o in self.obstacles):
+                return HoldPlan(Plan.PASS, r[0:2] + d * (exit_m + stop), self.gap_z_m,
+                                r[0:2].copy(), d, exit_m)
+        return HoldPlan(Plan.STOP_SHORT, r[0:2].copy())
+
+    def _off_obstacles(self, xy: np.ndarray, z_m: float) -> np.ndarray:
+        """Move a hold point out of the footprint of an obstacle below it (the descent
+        would land on it): to the nearest face of the inflated footprint."""
+        xy = np.array(xy, dtype=float)
+        for o in self.obstacles:
+            if o.lower_m[2] <= z_m and o.over_footprint(xy):
+                faces = [(xy[0] - o.lower_m[0], 0, o.lower_m[0] - 1e-3),
+                         (o.upper_m[0] - xy[0], 0, o.upper_m[0] + 1e-3),
+                         (xy[1] - o.lower_m[1], 1, o.lower_m[1] - 1e-3),
+                         (o.upper_m[1] - xy[1], 1, o.upper_m[1] + 1e-3)]
+                _, axis, value = min(faces)
+                xy[axis] = value
+        return xy
+
+    def past(self, plan: HoldPlan | None, position_m) -> bool:
+        """Whether a PASS has left the wall's footprint behind."""
+        if plan is None or plan.kind is not Plan.PASS:
+            return False
+        r = np.asarray(position_m, dtype=float)
+        return float(np.dot(r[0:2] - plan.pass_origin_xy_m, plan.pass_direction_xy)) \
+            > plan.pass_exit_m
+
+    def climb_ref(self, plan: HoldPlan | None, position_m, climb_ref_m_s: float) -> float:
+        """This cycle's climb rate: the regulator's, towards the gap's height during a PASS,
+        and never down onto an obstacle below."""
+        r = np.asarray(position_m, dtype=float)
+        if plan is not None and plan.kind is Plan.PASS and not self.past(plan, r):
+            return float(np.clip(PASS_HEIGHT_GAIN_PER_S * (plan.pass_z_m - r[2]),
+                                 -PASS_CLIMB_MAX_M_S, PASS_CLIMB_MAX_M_S))
+        if climb_ref_m_s < 0.0 and any(o.lower_m[2] <= r[2] and o.over_footprint(r[0:2])
+                                       for o in self.obstacles):
+            return 0.0
+        return climb_ref_m_s
