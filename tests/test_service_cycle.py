@@ -259,6 +259,9 @@ def test_frozen_estimate_is_detected_within_three_messages(scenario, shared_cont
     assert [r.estimate for r in recs[:3]] == ["valid"] * 3
     assert recs[4].estimate == "frozen" and recs[4].mode == "level"
     assert service.failsafe.transitions[-1].cause is Cause.ESTIMATE_FROZEN
+    # the regulator's dead reckoning keeps the last estimate that changed (i = 2, read in
+    # the cycle at 3 periods): a repeat, frozen or not yet, is no new fix
+    assert service.degraded.state.odometry.read_s == pytest.approx(3 * PERIOD_S)
 
 
 def test_recovers_after_n_valid_estimates_and_reinitialises(scenario, shared_controller):

@@ -1,0 +1,141 @@
+"""The failsafe's obstacle rules (flightctl/service/clearance.py), and the guided descent
+flown on an independent RK4 plant whose own aperture and ground checks judge it."""
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from flightctl import load_scenario
+from flightctl.config import Box
+from flightctl.service.clearance import Clearance, Obstacle, Plan
+from flightctl.service.degraded import (
+    STATE_WEIGHTS,
+    DeadReckoning,
+    GuidedDescent,
+    LevelRegulator,
+    RegulatorInput,
+    tilt_rad,
+)
+from sitl.plant import Plant, PlantEvent
+
+APERTURE = load_scenario("aperture")            # wall x in [0.9, 1.1], gap z 2.3 .. 2.5
+VEHICLE = APERTURE.vehicle
+# the plant's state 50-60 ms after an estimate was lost in flights of the aperture with
+# ST-MPC (sitl lockstep logs): before the wall at 1.5 m/s, tilted 35 deg still speeding
+# up (odometry frozen at 0.25 s); and at 3.1 m/s 0.12 m before the wall, 4 cm below the
+# gap and climbing at 1.1 m/s (odometry stopped at 0.5 s)
+BEFORE_WALL = [0.1496, -0.0019, 2.0499, 1.5055, -0.0297, 0.4452, 0.9527, 0.0281, 0.2992,
+               0.0447, 0.1439, -0.2364, 0.8061]
+AT_THE_GAP = [0.7831, -0.0274, 2.2658, 3.08, -0.1295, 1.0817, 0.9819, 0.0002, 0.1039,
+              0.1586, -1.6178, -3.1845, 0.7051]
+
+
+def test_the_aperture_wall_is_two_boxes_around_the_gap_inflated_only_horizontally():
+    c = Clearance.of_scenario(APERTURE, margin_m=0.1)
+    below, above = c.obstacles
+    assert below.lower_m[0:2] == pytest.approx((0.8, -1.1)) and below.upper_m[2] == 2.3
+    assert above.lower_m[2] == 2.5 and below.wall and above.wall
+    assert Obstacle((0, 0, 0), (1, 1, 1)).inflated(0.2).lower_m == pytest.approx(
+        (-0.2, -0.2, -0.2))
+
+
+def test_plans_on_the_aperture():
+    c = Clearance.of_scenario(APERTURE)
+    # far from the wall: hold where the braking ends, ahead (not back at the take-over)
+    p = c.plan([-3.0, 0.0, 2.0], [1.0, 0.0])
+    assert p.kind is Plan.HOLD
+    assert p.hold_xy_m == pytest.approx([-3.0 + Clearance.stopping_distance_m(1.0), 0.0])
+    # the wall within reach of the brake: brake, hold where it took over
+    p = c.plan(BEFORE_WALL[0:3], BEFORE_WALL[3:5])
+    assert p.kind is Plan.STOP_SHORT and p.hold_xy_m == pytest.approx(BEFORE_WALL[0:2])
+    # too close to stop, lined up with the gap: through it at the gap's height, then hold
+    p = c.plan(AT_THE_GAP[0:3], AT_THE_GAP[3:5])
+    assert p.kind is Plan.PASS and p.pass_z_m == 2.4 and p.hold_xy_m[0] > 1.2
+    # past the wall, going away from it: hold ahead
+    assert c.plan([1.4, 0.0, 2.4], [2.0, 0.0]).kind is Plan.HOLD
+    # at rest over the wall's footprint: moved off it, to the nearer face
+    p = c.plan([1.05, 0.0, 1.5], [0.0, 0.0])
+    assert p.kind is Plan.HOLD and p.hold_xy_m[0] == pytest.approx(1.2 + 1e-3)
+
+
+def test_never_descends_onto_an_obstacle_and_steers_a_pass_to_the_gap():
+    c = Clearance.of_scenario(APERTURE)
+    assert c.climb_ref(None, [1.0, 0.0, 1.5], -0.5) == 0.0      # over the wall: hold
+    assert c.climb_ref(None, [1.0, 0.0, 1.5], 0.3) == 0.3       # climbing is fine
+    assert c.climb_ref(None, [0.5, 0.0, 1.5], -0.5) == -0.5     # clear: descend
+    p = c.plan(AT_THE_GAP[0:3], AT_THE_GAP[3:5])
+    assert c.climb_ref(p, [0.85, 0.0, 2.2], -0.5) > 0.5         # below the gap: up
+    assert c.climb_ref(p, [0.95, 0.0, 2.45], 0.0) < 0.0         # above its centre: down
+    assert c.past(p, [1.25, 0.0, 2.4]) and not c.past(p, [1.0, 0.0, 2.4])
+    # a keep-out box on the ground under the hold point: the hold moves off it and the
+    # descent waits until clear of its (inflated) footprint
+    box = Box((0.0, 1.0), (-0.5, 0.5), (0.0, 0.8))
+    scene = dataclasses.replace(APERTURE, aperture=None, envelope=dataclasses.replace(
+        APERTURE.envelope, keep_out=(box,), keep_out_margin_m=0.3))
+    c = Clearance.of_scenario(scene, margin_m=0.1)
+    p = c.plan([0.4, 0.3, 2.0], [0.0, 0.0])
+    np.testing.assert_allclose(p.hold_xy_m, [0.4, 0.8 + 1e-3])  # the nearest face: +y
+    assert c.climb_ref(None, [0.4, 0.3, 2.0], -0.5) == 0.0
+    assert c.climb_ref(None, [0.4, 0.9, 2.0], -0.5) == -0.5
+
+
+def fly_guided(x0, clearance, seconds=8.0, period_s=0.02, brake_weights=None):
+    """The service's side after it lost the estimate at x0: attitude, rates and climb from
+    the truth (the autopilot's), the horizontal velocity and position dead-reckoned from
+    x0 on the nominal model. Returns the plant's states and its first event."""
+    plant = Plant(VEHICLE, period_s, np.asarray(x0, float), aperture=APERTURE.aperture)
+    kw = {} if brake_weights is None else {"brake_weights": brake_weights}
+    guide = GuidedDescent(LevelRegulator(VEHICLE, period_s, **kw), clearance)
+    dr = DeadReckoning(VEHICLE, young_s=1.0)
+    dr.measured(plant.x[3:5], 0.0, plant.x[0:2])
+    guide.height_fixed(plant.x[2], 0.0)
+    guide.take_over(dr)
+    xs, t = [plant.x.copy()], 0.0
+    for _ in range(round(seconds / period_s)):
+        x = plant.x
+        inp = RegulatorInput(x[6:10], x[10:13], dr.velocity_enu, x[5], dr.displacement_enu)
+        u = guide.command(inp, -0.5 if t >= 0.5 else 0.0, t, dr)
+        step = plant.step(u)
+        t += period_s
+        dr.propagate(t, step.x[6:10], u)
+        xs.append(step.x.copy())
+        if step.event is not None:
+            return np.array(xs), step.event
+    return np.array(xs), None
+
+
+@pytest.mark.parametrize("x0", [BEFORE_WALL, AT_THE_GAP], ids=["stop-short", "pass"])
+def test_the_guided_descent_keeps_off_the_wall_and_lands_upright(x0):
+    xs, event = fly_guided(x0, Clearance.of_scenario(APERTURE))
+    assert event is PlantEvent.GROUND_COLLISION, event      # not the aperture's wall
+    x = xs[-1]
+    assert math.degrees(tilt_rad(x[6:10])) < 5.0 and -x[5] <= 0.6
+    assert np.hypot(x[3], x[4]) < 0.5
+    if x0 is BEFORE_WALL:
+        assert xs[:, 0].max() < 0.9                          # stopped in front of it
+    else:
+        assert xs[-1, 0] > 1.1                               # through the gap, beyond
+
+
+def test_the_brake_stops_shorter_than_the_hold_gain():
+    # the hold gain's weights as the brake's: as far as the regulator gets without braking
+    soft = fly_guided(BEFORE_WALL, Clearance.of_scenario(APERTURE), seconds=1.5,
+                      brake_weights=STATE_WEIGHTS)[0]
+    hard = fly_guided(BEFORE_WALL, Clearance.of_scenario(APERTURE), seconds=1.5)[0]
+    assert hard[:, 0].max() < soft[:, 0].max() - 0.1, (hard[:, 0].max(), soft[:, 0].max())
+
+
+def test_dead_reckoning_keeps_the_fix_and_the_hold_point():
+    dr = DeadReckoning(VEHICLE, young_s=1.0)
+    dr.measured([1.0, 0.0, 0.0], 0.0, [2.0, 3.0])
+    np.testing.assert_allclose(dr.position_enu, [2.0, 3.0])
+    dr.hold_at([2.5, 3.0])
+    np.testing.assert_allclose(dr.displacement_enu, [-0.5, 0.0])
+    dr.measured([1.0, 0.0, 0.0], 0.1)              # no position: integrated on
+    np.testing.assert_allclose(dr.position_enu, [2.1, 3.0])
+    assert dr.believed
+    level, u = np.array([1.0, 0, 0, 0]), np.full(4, VEHICLE.hover_input)
+    dr.propagate(1.2, level, u)                     # past young_s: no longer believed
+    assert not dr.believed
