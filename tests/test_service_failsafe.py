@@ -301,12 +301,12 @@ def test_odometry_stop_and_nan_two_processes(tmp_path):
     # landings from the plant's truth.
 
 
-def fly_fault(tmp_path, fault_args, duration_s=2.5, timeout=240):
+def fly_fault(tmp_path, fault_args, duration_s=2.5, timeout=240, scenario="track-A"):
     """`flightctl sitl --with-serve --lockstep` with one fault; its `--json` outcome."""
     out = tmp_path / "outcome.json"
     env = dict(os.environ, PYTHONPATH=str(REPO))
     proc = subprocess.run(
-        [sys.executable, "-m", "flightctl.cli", "sitl", "--scenario", "track-A", "--lockstep",
+        [sys.executable, "-m", "flightctl.cli", "sitl", "--scenario", scenario, "--lockstep",
          "--with-serve", "--duration", str(duration_s),
          "--connect", f"udpout:127.0.0.1:{free_port()}", "--json", str(out), *fault_args],
         env=env, capture_output=True, text=True, timeout=timeout, cwd=tmp_path)
@@ -347,3 +347,18 @@ def test_link_loss_or_a_killed_service_the_vehicle_lands_itself(tmp_path, fault)
     assert rec["touchdown"]["mode"] == "failsafe"
     # its command timeout (0.1 s) after the last command, on the 20 ms lockstep grid
     assert 100.0 <= rec["vehicle_reaction_ms"] <= 100.0 + 20.0 + 1e-6
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("fault, at_s", [
+    (["--fault", "stop:0.25:100"], 0.25),       # the service brakes short of it
+    (["--kill-serve-at", "0.5"], 0.5),           # the vehicle's own failsafe goes through
+], ids=["stop-before-the-wall", "kill-at-the-gap"])
+def test_aperture_the_failsafe_keeps_off_the_wall(tmp_path, fault, at_s):
+    """Faults 0.35 s and 0.1 s before the aperture's wall (two processes, lockstep): the
+    first failsafe flew both into it. Judged on the plant's truth: its aperture check
+    never fired, the flight ended on the ground, upright and slow."""
+    rc, rec = fly_fault(tmp_path, fault, duration_s=3.0, scenario="aperture")
+    assert rec["event"] == "ground_collision", rec
+    assert_landed_upright(rec, at_s)
+    assert rc == 0
