@@ -8,6 +8,10 @@ with one fault that lasts for the rest of the flight (`stop`, `freeze`, `attitud
 DIR/runs/ and not flown again, so the same command resumes. DIR/runs.csv has one row per
 run, DIR/summary.md/.csv one row per fault kind: landed / crashed / timeout / completed %,
 reaction median and max, touchdown speeds median and max, the largest tilt after the fault.
+A flight that ends before its fault (a machine starved so long that the lockstep vehicle
+stepped on alone, or a scenario the controller fails without a fault) says nothing about
+the failsafe: it is flown again (`REFLIGHTS`), and if it still ends early it is counted as
+"not judged" and left out of the percentages.
 """
 
 from __future__ import annotations
@@ -92,13 +96,43 @@ def sitl_command(run: FaultRun, scenario: str, controller: str, dp, out_json: Pa
     return cmd
 
 
+REFLIGHTS = 2
+"""A flight that ended before its fault is flown again up to this many times."""
+
+
+def before_fault(record: dict) -> bool:
+    """The flight ended before its fault began (a starved machine, or a scenario the
+    nominal controller fails): it says nothing about the failsafe."""
+    return not record.get("fault_windows") and record.get("outcome") in (
+        "crashed", "landed")
+
+
 def fly(run: FaultRun, out_dir: Path, scenario: str, controller: str, dp,
         serve_config: str, lockstep: bool = False) -> dict:
+    """One run (its kept record if there is one), flown again up to `REFLIGHTS` times
+    while it ends before its fault."""
+    path = out_dir / "runs" / f"{run.name}.json"
+    record = json.loads(path.read_text()) if path.exists() else None
+    attempts = 0 if record is None else record["run"].get("attempts", 1)
+    while record is None or (before_fault(record) and attempts <= REFLIGHTS):
+        if record is not None:
+            log.warning("%s ended at %.2f s (%s), before its fault: flown again", run.name,
+                        record.get("flight_time_s") or 0.0, record.get("event"))
+        new = _fly_once(run, out_dir, scenario, controller, dp, serve_config, lockstep)
+        if new is None:
+            return record
+        attempts += 1
+        new["run"]["attempts"] = attempts
+        path.write_text(json.dumps(new, indent=1))
+        record = new
+    return record
+
+
+def _fly_once(run: FaultRun, out_dir: Path, scenario: str, controller: str, dp,
+              serve_config: str, lockstep: bool = False) -> dict | None:
     runs_dir = out_dir / "runs"
     runs_dir.mkdir(parents=True, exist_ok=True)
     path = runs_dir / f"{run.name}.json"
-    if path.exists():
-        return json.loads(path.read_text())
     cmd = sitl_command(run, scenario, controller, dp, path.with_suffix(".tmp"), serve_config,
                        lockstep=lockstep)
     t0 = time.monotonic()
@@ -121,19 +155,20 @@ def fly(run: FaultRun, out_dir: Path, scenario: str, controller: str, dp,
     record["run"] = {"kind": run.kind, "at_s": run.at_s, "wall_s": time.monotonic() - t0,
                      "command": " ".join(cmd[2:])}
     tmp.unlink()
-    path.write_text(json.dumps(record, indent=1))
     return record
 
 
-ROW_FIELDS = ("kind", "at_s", "outcome", "reaction_ms", "reacted_by", "vehicle_reaction_ms",
-              "touchdown_t_s", "touchdown_vertical_m_s", "touchdown_horizontal_m_s",
-              "touchdown_tilt_deg", "max_tilt_deg_after_fault", "service_modes")
+ROW_FIELDS = ("kind", "at_s", "outcome", "judged", "reaction_ms", "reacted_by",
+              "vehicle_reaction_ms", "touchdown_t_s", "touchdown_vertical_m_s",
+              "touchdown_horizontal_m_s", "touchdown_tilt_deg", "max_tilt_deg_after_fault",
+              "service_modes")
 
 
 def row(record: dict) -> dict:
     td = record.get("touchdown") or {}
     return {"kind": record["run"]["kind"], "at_s": record["run"]["at_s"],
-            "outcome": record["outcome"], "reaction_ms": record.get("reaction_ms"),
+            "outcome": record["outcome"], "judged": not before_fault(record),
+            "reaction_ms": record.get("reaction_ms"),
             "reacted_by": record.get("reacted_by"),
             "vehicle_reaction_ms": record.get("vehicle_reaction_ms"),
             "touchdown_t_s": td.get("t_s"), "touchdown_vertical_m_s": td.get("vertical_speed_m_s"),
@@ -149,7 +184,7 @@ def _stats(values) -> tuple[float | None, float | None]:
     return (float(np.median(v)), float(np.max(v))) if v else (None, None)
 
 
-SUMMARY_FIELDS = ("fault", "runs", "landed_pct", "crashed_pct", "timeout_pct",
+SUMMARY_FIELDS = ("fault", "runs", "not_judged", "landed_pct", "crashed_pct", "timeout_pct",
                   "completed_pct", "reaction_median_ms", "reaction_max_ms",
                   "vertical_median_m_s", "vertical_max_m_s", "horizontal_median_m_s",
                   "horizontal_max_m_s", "tilt_max_deg")
@@ -158,7 +193,8 @@ SUMMARY_FIELDS = ("fault", "runs", "landed_pct", "crashed_pct", "timeout_pct",
 def summarise(rows: list[dict], kinds: list[str]) -> list[dict]:
     out = []
     for kind in kinds:
-        rs = [r for r in rows if r["kind"] == kind]
+        every = [r for r in rows if r["kind"] == kind]
+        rs = [r for r in every if r.get("judged", True)]   # the rest ended before the fault
         if not rs:
             continue
         n = len(rs)
@@ -167,7 +203,8 @@ def summarise(rows: list[dict], kinds: list[str]) -> list[dict]:
         react = _stats(r["reaction_ms"] for r in rs)
         vert = _stats(r["touchdown_vertical_m_s"] for r in rs)
         horiz = _stats(r["touchdown_horizontal_m_s"] for r in rs)
-        out.append({"fault": kind, "runs": n, "landed_pct": pct["landed"],
+        out.append({"fault": kind, "runs": n, "not_judged": len(every) - n,
+                    "landed_pct": pct["landed"],
                     "crashed_pct": pct["crashed"], "timeout_pct": pct["timeout"],
                     "completed_pct": pct["completed"], "reaction_median_ms": react[0],
                     "reaction_max_ms": react[1], "vertical_median_m_s": vert[0],
@@ -194,13 +231,14 @@ def write_tables(out_dir: Path, rows: list[dict], summary: list[dict], header: s
         w.writeheader()
         w.writerows(summary)
     lines = [header, "",
-             "| fault | runs | landed % | crashed % | timeout % | completed % | reaction "
-             "median / max ms | touchdown down median / max m/s | across median / max m/s "
-             "| tilt max deg |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+             "| fault | runs | not judged | landed % | crashed % | timeout % | completed % | "
+             "reaction median / max ms | touchdown down median / max m/s | across median / "
+             "max m/s | tilt max deg |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for s in summary:
         lines.append(
-            f"| {s['fault']} | {s['runs']} | {s['landed_pct']:.0f} | {s['crashed_pct']:.0f}"
+            f"| {s['fault']} | {s['runs']} | {s['not_judged']} | {s['landed_pct']:.0f} | "
+            f"{s['crashed_pct']:.0f}"
             f" | {s['timeout_pct']:.0f} | {s['completed_pct']:.0f} | "
             f"{_fmt(s['reaction_median_ms'])} / {_fmt(s['reaction_max_ms'])} | "
             f"{_fmt(s['vertical_median_m_s'])} / {_fmt(s['vertical_max_m_s'])} | "

@@ -40,3 +40,40 @@ def test_summary_per_kind():
     assert s["reaction_median_ms"] == 80 and s["reaction_max_ms"] == 100
     assert s["vertical_median_m_s"] == 0.6 and s["vertical_max_m_s"] == 3.0
     assert s["tilt_max_deg"] == 120
+
+
+def test_a_flight_that_ends_before_its_fault_is_flown_again_then_not_judged(tmp_path,
+                                                                          monkeypatch):
+    import sitl.faults as faults
+    early = {"outcome": "crashed", "fault_windows": [], "flight_time_s": 0.58,
+             "event": "aperture_violation"}
+    judged = {"outcome": "landed", "fault_windows": [{"kind": "stop", "on": True}]}
+    assert faults.before_fault(early) and not faults.before_fault(judged)
+    flown = []
+
+    def fake(run, *args):
+        flown.append(run.name)
+        return dict(early if len(flown) < 3 else judged, run={"kind": run.kind,
+                                                               "at_s": run.at_s})
+    monkeypatch.setattr(faults, "_fly_once", fake)
+    (tmp_path / "runs").mkdir()
+    rec = faults.fly(FaultRun("stop", 2.25), tmp_path, "aperture", "st-mpc", None, "c.yaml")
+    assert flown == ["stop-2.25"] * 3 and rec["outcome"] == "landed"
+    assert rec["run"]["attempts"] == 3
+    # a kept record is not flown again; one still ending early after the re-flights is kept
+    # as it is, and left out of the percentages
+    assert faults.fly(FaultRun("stop", 2.25), tmp_path, "aperture", "st-mpc", None,
+                      "c.yaml")["outcome"] == "landed" and len(flown) == 3
+    flown.clear()
+    monkeypatch.setattr(faults, "_fly_once", lambda run, *a: dict(early, run={}))
+    rec = faults.fly(FaultRun("kill", 1.0), tmp_path, "aperture", "st-mpc", None, "c.yaml")
+    assert rec["run"]["attempts"] == 1 + faults.REFLIGHTS
+    rows = [dict(kind="kill", outcome="landed", judged=True, reaction_ms=100,
+                 touchdown_vertical_m_s=0.5, touchdown_horizontal_m_s=0.1,
+                 max_tilt_deg_after_fault=10), dict(kind="kill", outcome="crashed",
+                                                    judged=False, reaction_ms=None,
+                                                    touchdown_vertical_m_s=None,
+                                                    touchdown_horizontal_m_s=None,
+                                                    max_tilt_deg_after_fault=None)]
+    (s,) = summarise(rows, ["kill"])
+    assert s["runs"] == 1 and s["not_judged"] == 1 and s["landed_pct"] == 100
