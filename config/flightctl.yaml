@@ -36,6 +36,7 @@ failsafe:
   height_fresh_s: 0.3        # VFR_HUD (height, climb rate) fresher than this is used
   velocity_young_s: 1.0      # dead-reckoned horizontal velocity believed this long
   level_s: 0.5               # LEVEL holds the height this long, then DESCEND
+  obstacle_margin_m: 0.1     # LEVEL/DESCEND keep this far from the aperture wall, boxes
   descent_m_s: 0.5           # DESCEND's sink rate
   descent_timeout_s: 20.0    # then hand over to the autopilot (MAV_CMD_NAV_LAND)
   recovery_valid_estimates: 5    # fresh valid estimates in a row to re-initialise, NOMINAL
