@@ -1,0 +1,45 @@
+"""Print one markdown table of several `flightctl faults` sets (their summary.csv).
+
+    python docs/results/faults/combined_table.py docs/results/faults [SET ...]
+
+Each SET is a folder name under the first argument (default: the lockstep sets in the order
+of the README); rows are per set and fault kind, as in each summary.md.
+"""
+
+import csv
+import sys
+from pathlib import Path
+
+SETS = ("track-A-nominal", "track-A-fig5dp", "track-B-nominal", "track-B-fig5dp",
+        "aperture-nominal", "aperture-fig5dp")
+
+
+def fmt(v: str) -> str:
+    if v in ("", "None"):
+        return "-"
+    x = float(v)
+    return f"{x:.0f}" if abs(x) >= 10 else f"{x:.2f}"
+
+
+def main(root: str, sets) -> None:
+    print("| scenario | dp | fault | runs | not judged | landed % | crashed % | reaction "
+          "median / max ms | touchdown down median / max m/s | across median / max m/s | "
+          "tilt max after fault deg |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    for name in sets:
+        path = Path(root) / name / "summary.csv"
+        if not path.exists():
+            continue
+        scenario, _, dp = name.rpartition("-")
+        dp = "Fig. 5 dp" if dp == "fig5dp" else dp
+        for r in csv.DictReader(path.open()):
+            print(f"| {scenario} | {dp} | {r['fault']} | {r['runs']} | "
+                  f"{r.get('not_judged') or 0} | {float(r['landed_pct']):.0f} | "
+                  f"{float(r['crashed_pct']):.0f} | {fmt(r['reaction_median_ms'])} / "
+                  f"{fmt(r['reaction_max_ms'])} | {fmt(r['vertical_median_m_s'])} / "
+                  f"{fmt(r['vertical_max_m_s'])} | {fmt(r['horizontal_median_m_s'])} / "
+                  f"{fmt(r['horizontal_max_m_s'])} | {fmt(r['tilt_max_deg'])} |")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1] if len(sys.argv) > 1 else "docs/results/faults", sys.argv[2:] or SETS)
