@@ -154,13 +154,15 @@ def test_dead_reckoning_integrates_the_tilted_thrust_then_forgets_the_absolute_v
 def test_freshest_state_prefers_odometry_then_attitude_then_nothing():
     fs = FreshestState(VEHICLE, fresh_s=0.05, velocity_young_s=1.0)
     x = tilted_state(10, 0.2)
-    fs.odometry_valid(x, 0.0)
     q_ap = tilted_state(20, 0.0)[6:10]
-    fs.attitude_received(q_ap, np.zeros(3), 0.04)
-    fs.height_received(1.2, -0.3, 0.04)
+    fs.odometry_valid(x, 0.03)
+    fs.attitude_received(q_ap, np.zeros(3), 0.03)       # read in the same poll
+    fs.height_received(1.2, -0.3, 0.03)
     inp = fs.regulator_input(0.045)
-    np.testing.assert_allclose(inp.q_enu_flu, x[6:10])
+    np.testing.assert_allclose(inp.q_enu_flu, x[6:10])  # the odometry's, while it comes
     assert inp.climb_m_s == -0.3                       # the autopilot's climb rate first
+    fs.attitude_received(q_ap, np.zeros(3), 0.04)       # the odometry did not come again:
+    np.testing.assert_allclose(fs.regulator_input(0.045).q_enu_flu, q_ap)  # the newer one
     assert fs.regulator_input(0.045, odometry_ok=False).q_enu_flu is not None
     np.testing.assert_allclose(fs.regulator_input(0.08).q_enu_flu, q_ap)   # odometry stale
     assert fs.regulator_input(0.2) is None             # nothing fresh: no command at all

@@ -76,7 +76,7 @@ tilting to about 50 deg (the aperture's wall is 0.6-0.7 m ahead of a fault at 0.
 
 BRAKE_ON_M_S = 0.5
 BRAKE_OFF_M_S = 0.2
-"""The brake engages at take-over above 0.5 m/s and is left below 0.2 m/s."""
+"""The brake engages above 0.5 m/s (believed) and is left below 0.2 m/s."""
 
 BRAKE_SPEED_CLIP_M_S = 2.0
 """The brake's velocity error is clipped to this norm: it bounds the braking tilt."""
@@ -363,9 +363,12 @@ class GuidedDescent:
             climb_ref_m_s = self.clearance.climb_ref(
                 self.plan, [*dr.position_enu, self.height_m], climb_ref_m_s)
         v = inp.velocity_enu_m_s
-        if self.braking and (v is None or not dr.believed
-                             or float(np.hypot(v[0], v[1])) < BRAKE_OFF_M_S):
+        speed = float(np.hypot(v[0], v[1])) if v is not None and dr.believed else 0.0
+        if speed < BRAKE_OFF_M_S:
             self.braking = False
+        elif speed > BRAKE_ON_M_S and not (self.plan is not None
+                                           and self.plan.kind is Plan.PASS):
+            self.braking = True        # also when it speeds up after taking over
         return self.regulator.command(inp, climb_ref_m_s, brake=self.braking)
 
 
@@ -375,6 +378,10 @@ class GuidedDescent:
 class _Stamped:
     value: object
     read_s: float                          # loop clock when it was received
+
+
+SAME_READ_S = 1e-3
+"""Messages read within this of each other came in the same poll."""
 
 
 class FreshestState:
@@ -420,8 +427,14 @@ class FreshestState:
         return src is not None and now_s - src.read_s <= limit
 
     def attitude_source(self, now_s: float, odometry_ok: bool = True) -> str | None:
-        """'odometry', 'attitude' or None: where this cycle's attitude comes from."""
-        if odometry_ok and self._fresh(self.odometry, now_s):
+        """'odometry', 'attitude' or None: where this cycle's attitude comes from.
+
+        ODOMETRY while it is valid, fresh and not older than the autopilot's attitude (both
+        come every step: an odometry that stopped coming is a stale attitude for the
+        dead reckoning, 40 ms of a pitch-up missed)."""
+        if (odometry_ok and self._fresh(self.odometry, now_s)
+                and (self.attitude is None
+                     or self.odometry.read_s >= self.attitude.read_s - SAME_READ_S)):
             return "odometry"
         if self._fresh(self.attitude, now_s):
             return "attitude"
