@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from flightctl.config import replace_path
+from flightctl.deadline import Deadline
 from flightctl.estimation import ParameterEstimator, hover_input, make_estimator
 from flightctl.gains import (
     ActiveSet,
@@ -137,20 +138,23 @@ class Controller:
         self._last_sample: tuple[np.ndarray, np.ndarray] | None = None
 
     # -- Alg. 1, L1-L4 ---------------------------------------------------------------------
-    def initialize(self, x0: np.ndarray, t0: float, max_iter: int = 50) -> None:
+    def initialize(self, x0: np.ndarray, t0: float, max_iter: int = 50,
+                   deadline: Deadline | None = None) -> None:
         """Solve the OCP at x0 without tubes (Gauss-Newton, at most `max_iter` iterations),
         compute the tubes, and prepare the first QP around that solution for x0, t0.
 
         Each iteration costs about one cycle (~1.5 ms at N = 25): in flight (re-arming,
         failsafe recovery) a small `max_iter` keeps the loop on time; the RTI converges over
-        the next cycles anyway.
+        the next cycles anyway. A `deadline` (`flightctl.deadline`) ends the iterations
+        early, after the first.
         """
         self.rti.reset_guess(x0)
         if self.dare is not None:
             self.dare.reset()   # re-initialisation is deterministic: a cold DARE
         self.diagnostics.consecutive_failures = 0
         self._fed = self._last_sample = None   # an estimate survives, its samples do not
-        sol, x, u = self.rti.solve_to_convergence(x0, t0, max_iter=max_iter)
+        sol, x, u = self.rti.solve_to_convergence(x0, t0, max_iter=max_iter,
+                                                  deadline=deadline)
         self._solution = (sol, x, u)
         self._t_next = t0
         self._prepare(shift_stages=0.0)
@@ -173,11 +177,12 @@ class Controller:
         self.prepare()
         return u0
 
-    def feedback(self, x: np.ndarray, t: float) -> np.ndarray:
-        """Feedback phase: solve the prepared QP. A failed solve is reported in
-        `prediction.status`; its command is the shifted previous solution's first input."""
+    def feedback(self, x: np.ndarray, t: float, deadline: Deadline | None = None) -> np.ndarray:
+        """Feedback phase: solve the prepared QP (before `deadline`, else the solve fails as
+        SolveStatus.DEADLINE). A failed solve is reported in `prediction.status`; its
+        command is the shifted previous solution's first input."""
         start = time.perf_counter()
-        sol, u_pred, self._dx0 = self.rti.solve(np.asarray(x, dtype=float))
+        sol, u_pred, self._dx0 = self.rti.solve(np.asarray(x, dtype=float), deadline)
         d = self.diagnostics
         d.cycles += 1
         d.relaxed_solves += self.rti.last_solve_relaxed

@@ -11,12 +11,14 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import time
 from dataclasses import dataclass
 
 import numpy as np
 import proxsuite
 
 from flightctl.config import QPSettings
+from flightctl.deadline import Deadline, WorkCost
 from flightctl.envelope import PathRows
 from flightctl.model import NU, NX
 from flightctl.ocp import StageCosts
@@ -40,6 +42,7 @@ class SolveStatus(enum.Enum):
     DUAL_INFEASIBLE = "dual_infeasible"
     NOT_RUN = "not_run"
     NON_FINITE = "non_finite"  # the solver returned NaN/inf, or its input held one
+    DEADLINE = "deadline"      # would have run past the cycle's budget (flightctl.deadline)
 
     @property
     def ok(self) -> bool:
@@ -213,6 +216,7 @@ class ProxQPSolver:
             self.qp.settings.eps_primal_inf = 1e-12
         self._initialised = False
         self._zero = np.zeros(n)
+        self.outer_cost = WorkCost()   # s per outer iteration of this QP, recent worst
         self.problem: CondensedQP | None = None
         self._soft_stale = True
         self.hard = (ProxQPSolver(horizon, n_rows, dataclasses.replace(
@@ -282,23 +286,40 @@ class ProxQPSolver:
             box_upper = np.concatenate([box_upper, np.full(self.n_s, SLACK_MAX)])
         self.qp.update(l_box=box_lower, u_box=box_upper, update_preconditioner=False)
 
-    def solve(self, dx0: np.ndarray) -> QPSolution:
-        """Feedback phase: add the dx0 terms, solve warm-started at du = 0 (the shifted guess)."""
+    def _failed(self, status: SolveStatus) -> QPSolution:
+        N, m = self.n_u // NU, self.n_rows
+        return QPSolution(status, self._zero[:self.n_u], np.zeros((N, NU)), np.zeros(m), 0,
+                          np.zeros(self.n_s) if self.soft else None)
+
+    def solve(self, dx0: np.ndarray, deadline: Deadline | None = None) -> QPSolution:
+        """Feedback phase: add the dx0 terms, solve warm-started at du = 0 (the shifted guess).
+
+        With a `deadline`, each solve's outer iterations are capped at what fits before it
+        (`WorkCost.steps_within`); a solve cut by the cap, or one with no room to start,
+        is SolveStatus.DEADLINE. A solve that converges within its cap is the uncapped one.
+        """
         p = self.problem
         N, m, n_u = self.n_u // NU, self.n_rows, self.n_u
-        failed = QPSolution(SolveStatus.NON_FINITE, self._zero[:n_u], np.zeros((N, NU)),
-                            np.zeros(m), 0, np.zeros(self.n_s) if self.soft else None)
         if not np.all(np.isfinite(dx0)):
-            return failed
+            return self._failed(SolveStatus.NON_FINITE)
         hard_iterations = 0
         if self.hard is not None:
-            first = self.hard.solve(dx0)
+            first = self.hard.solve(dx0, deadline)
             if first.status.ok:
                 first.slack = np.zeros(self.n_s)
                 return first
+            if first.status is SolveStatus.DEADLINE:
+                return self._failed(SolveStatus.DEADLINE)
             hard_iterations = first.iterations
             if self._soft_stale:
                 self._load_own(p)
+        limit = self.qp.settings.max_iter
+        # the soft QP's first solve in flight: the hard one's measured cost stands in
+        cost = (self.outer_cost if self.outer_cost.known or self.hard is None
+                else self.hard.outer_cost)
+        cap = limit if deadline is None else cost.steps_within(deadline, limit)
+        if cap < 1:
+            return self._failed(SolveStatus.DEADLINE)
         g = self._g(p.g + p.G_x0 @ dx0)
         if m:
             shift = p.C_x0 @ dx0
@@ -310,9 +331,16 @@ class ProxQPSolver:
         # which also keeps its penalty parameters) took 2 iterations instead of 8 when no
         # slack was needed, but up to 900 instead of at most 71 when the hard QP turned
         # infeasible: the slowest cycles would be the ones that matter.
+        self.qp.settings.max_iter = cap
+        clock = time.perf_counter if deadline is None else deadline.clock
+        start = clock()
         self.qp.solve(self._zero, None, None)
+        self.qp.settings.max_iter = limit
         res = self.qp.results
+        self.outer_cost.add((clock() - start) / max(1, res.info.iter_ext))
         status = _STATUS.get(res.info.status, SolveStatus.NOT_RUN)
+        if status is SolveStatus.MAX_ITER and cap < limit:
+            status = SolveStatus.DEADLINE
         x = np.array(res.x)
         if status.ok and not np.all(np.isfinite(x)):
             status = SolveStatus.NON_FINITE

@@ -16,6 +16,7 @@ import numpy as np
 
 from flightctl import codegen
 from flightctl.config import VehicleConfig
+from flightctl.deadline import Deadline
 from flightctl.envelope import Limit, PathConstraints, PathRows
 from flightctl.model import NU, NX, QUAT, continuous_dynamics, linearised_step, rk4
 from flightctl.ocp import StageCosts, TrackingCost
@@ -149,8 +150,10 @@ class RTI:
         return self.prepared
 
     # -- feedback -------------------------------------------------------------------------
-    def solve(self, x_hat: np.ndarray) -> tuple[QPSolution, np.ndarray, np.ndarray]:
-        """Feedback phase proper: solve the prepared QP for x_hat.
+    def solve(self, x_hat: np.ndarray, deadline: Deadline | None = None
+              ) -> tuple[QPSolution, np.ndarray, np.ndarray]:
+        """Feedback phase proper: solve the prepared QP for x_hat (before `deadline`, see
+        `flightctl.deadline`: the untightened re-solve only if its QP build fits too).
 
         Returns the QP result, the predicted inputs u (N, 4) and dx0 = x_hat - x_bar_0. A
         tightened QP that fails is solved again untightened (`_solve_untightened`), except
@@ -159,7 +162,7 @@ class RTI:
         """
         p = self.prepared
         dx0 = align_quaternion(x_hat, p.x_bar[0]) - p.x_bar[0]
-        sol = self.solver.solve(dx0)
+        sol = self.solver.solve(dx0, deadline)
         self.last_solve_relaxed = False
         tightened = np.any(p.rho_u > 0.0) or np.any(p.rows.rho > 0.0)
         # Soft rows: a slack > 0 says the hard tightened QP is infeasible; as for a failed
@@ -169,12 +172,18 @@ class RTI:
         relaxed_rows = (sol.status.ok and sol.slack is not None
                         and float(sol.slack.max(initial=0.0)) > SLACK_TOL)
         if (not sol.status.ok or relaxed_rows) and not self.strict and tightened:
-            sol = self._solve_untightened(dx0)
+            if sol.status is SolveStatus.DEADLINE:
+                pass
+            elif deadline is not None and not deadline.allows(self.qp_build_ms * 1e-3):
+                sol = self.solver._failed(SolveStatus.DEADLINE)
+            else:
+                sol = self._solve_untightened(dx0, deadline)
         if not sol.status.ok:
             return sol, p.u_bar.copy(), dx0
         return sol, p.u_bar + sol.du.reshape(self.N, NU), dx0
 
-    def _solve_untightened(self, dx0: np.ndarray) -> QPSolution:
+    def _solve_untightened(self, dx0: np.ndarray, deadline: Deadline | None = None
+                           ) -> QPSolution:
         """The tightening (39) must never make the QP infeasible by itself (with the
         aperture rows it can: the tightened thrust may not reach the gap in time). So a
         failed tightened QP is solved again with the nominal bounds, as standard MPC would
@@ -192,7 +201,7 @@ class RTI:
             self.solver.load(q)
         else:
             self.solver.update_box(q.box_lower, q.box_upper)
-        sol = self.solver.solve(dx0)
+        sol = self.solver.solve(dx0, deadline)
         self.last_solve_relaxed = sol.status.ok
         return sol
 
@@ -204,21 +213,36 @@ class RTI:
             return p.x_bar.copy()
         return p.x_bar + p.condensed.states(dx0, sol.du)
 
-    def feedback(self, x_hat: np.ndarray) -> tuple[QPSolution, np.ndarray, np.ndarray]:
+    def feedback(self, x_hat: np.ndarray, deadline: Deadline | None = None
+                 ) -> tuple[QPSolution, np.ndarray, np.ndarray]:
         """`solve` and `predicted_states` together: (QP result, x (N+1, 13), u (N, 4))."""
-        sol, u, dx0 = self.solve(x_hat)
+        sol, u, dx0 = self.solve(x_hat, deadline)
         return sol, self.predicted_states(sol, dx0), u
 
     def solve_to_convergence(self, x_hat: np.ndarray, t_s: float, max_iter: int = 50,
-                             tol: float = 1e-8) -> tuple[QPSolution, np.ndarray, np.ndarray]:
+                             tol: float = 1e-8, deadline: Deadline | None = None
+                             ) -> tuple[QPSolution, np.ndarray, np.ndarray]:
         """Iterate the RTI at a fixed state and time (no shift) until the step is below tol:
-        the full Gauss-Newton SQP (Alg. 1, L1 and the RTI-vs-NLP check)."""
+        the full Gauss-Newton SQP (Alg. 1, L1 and the RTI-vs-NLP check). With a `deadline`,
+        after the first iteration only those predicted to fit run (the RTI converges over
+        the next cycles anyway); the result is the last iterate that solved."""
         self.x_bar[0] = x_hat
-        for _ in range(max_iter):
+        done, iteration_s = None, 0.0
+        clock = time.perf_counter if deadline is None else deadline.clock
+        for k in range(max_iter):
+            start = clock()
+            if k and deadline is not None and not deadline.allows(2.0 * iteration_s):
+                return done
+            solved_qp = self.prepared
             self.prepare(t_s)
-            sol, x, u = self.feedback(x_hat)
+            sol, x, u = self.feedback(x_hat, deadline if k else None)
+            iteration_s = clock() - start
+            if sol.status is SolveStatus.DEADLINE and done is not None:
+                self.prepared = solved_qp   # the QP `done` solved (gains, predictions)
+                return done
             if not sol.status.ok:
                 return sol, x, u
+            done = (sol, x, u)
             step = max(np.max(np.abs(x - self.x_bar)), np.max(np.abs(u - self.u_bar)))
             self.x_bar[:], self.u_bar[:] = x, u
             self.x_bar[:, QUAT] /= np.linalg.norm(self.x_bar[:, QUAT], axis=1, keepdims=True)

@@ -195,7 +195,8 @@ class _FaultyQP:
         if self.nan:
             x[:] = np.nan
         return SimpleNamespace(x=x, z=np.array(res.z),
-                               info=SimpleNamespace(status=self.status, iter=res.info.iter))
+                               info=SimpleNamespace(status=self.status, iter=res.info.iter,
+                                                    iter_ext=res.info.iter_ext))
 
 
 def _fly_a_little(cycles=10):

@@ -74,8 +74,8 @@ class NanController:
     def __init__(self, inner, from_call):
         self._inner, self._from, self._calls = inner, from_call, 0
 
-    def feedback(self, x, t):
-        u = self._inner.feedback(x, t)
+    def feedback(self, x, t, deadline=None):
+        u = self._inner.feedback(x, t, deadline)
         self._calls += 1
         return np.full(4, math.nan) if self._calls >= self._from else u
 
@@ -110,6 +110,7 @@ def make_service(scenario, controller, arm=True):
         degraded=DegradedMode(v, PERIOD_S, fc.attitude_fresh_s, fc.height_fresh_s,
                               fc.velocity_young_s))
     service = Service(cfg, parts, arm=arm, rt_apply=lambda _cfg: {})
+    service.budget_s = None   # independent of this machine's speed; the budget's own tests
     controller.initialize(hover_state(scenario.start), 0.0)
     return service, link, clock
 
@@ -470,9 +471,9 @@ def test_qp_failures_hand_the_same_cycle_to_the_regulator(scenario, shared_contr
         def __init__(self, inner):
             self._inner, self.calls = inner, 0
 
-        def feedback(self, x, t):
+        def feedback(self, x, t, deadline=None):
             self.calls += 1
-            return self._inner.feedback(x, t)
+            return self._inner.feedback(x, t, deadline)
 
         @property
         def last_status(self):
@@ -494,3 +495,30 @@ def test_qp_failures_hand_the_same_cycle_to_the_regulator(scenario, shared_contr
     # the cycle whose QP failed the N-th time already sends the regulator's command
     assert first_level.qp_status == "max_iter_reached"
     assert all(w > 0 for w in first_level.command_rad_s)
+
+
+def test_a_qp_too_slow_for_the_cycle_budget_ends_as_a_counted_fallback(scenario):
+    """The soft QP made endless on purpose (a tolerance it cannot reach, 10^6 outer
+    iterations, its hard-first attempt cut to one): with the budget the cycle's solve ends
+    as DEADLINE, FALLBACK flies the shifted solution, and the failure is counted."""
+    controller = make_controller("st-mpc", scenario, period_s=PERIOD_S)
+    service, link, clock = make_service(scenario, controller)
+    t, k = 0.0, 0
+    for _ in range(5):                           # armed, nominal, costs measured
+        odometry(link, scenario, 1.0 + t)
+        rec = run(service, clock, k, t)
+        t, k = t + PERIOD_S, k + 1
+    assert rec.mode == "nominal" and rec.qp_status == "solved"
+    solver = controller.rti.solver
+    solver.hard.qp.settings.max_iter = 1
+    solver.qp.settings.eps_abs = 1e-300
+    solver.qp.settings.max_iter = 10**6
+    service.budget_s = service.cfg.cycle_budget_s          # the default: half the period
+    odometry(link, scenario, 1.0 + t, x=hover_state(scenario.start) + np.r_[
+        np.zeros(3), 0.4, -0.3, 0.2, np.zeros(7)])
+    rec = run(service, clock, k, t)
+    assert rec.qp_status == "deadline" and rec.mode == "fallback"
+    assert rec.qp_iterations < 10**6     # cut by its cap (or not started: no room left)
+    assert service.extra_summary()["qp over budget"] == 1
+    w = wire_speeds(link.of_type("HIL_ACTUATOR_CONTROLS")[-1], scenario.vehicle)
+    assert np.all(np.isfinite(w)) and np.all(w > 0)

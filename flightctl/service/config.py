@@ -21,6 +21,8 @@ from flightctl.controllers import CONTROLLER_KINDS
 from hw_interface.link import parse_udp_device
 
 DEFAULT_CONFIG = CONFIG_DIR / "flightctl.yaml"
+DEFAULT_BUDGET_FRACTION = 0.5
+"""Default cycle budget, of the period: room for the scheduler's lateness after it."""
 
 
 @dataclass(frozen=True)
@@ -104,6 +106,9 @@ class RealtimeConfig:
     overrun_fraction: float = spec(1.0, 10.0, "", "a cycle longer than this x period is an "
                                    "overrun", default=1.2)
     watchdog_ping_s: float = spec(0.05, 60.0, "s", "WATCHDOG=1 interval", default=0.5)
+    cycle_budget_ms: float = spec(0.0, 10000.0, "ms", "most a cycle's work may take: a QP "
+                                  "solve that would run past it fails (FALLBACK); 0: half "
+                                  "the period (see flightctl/deadline.py)", default=0.0)
 
 
 @dataclass(frozen=True)
@@ -144,6 +149,11 @@ class ServiceConfig:
     def period_s(self) -> float:
         return 1.0 / self.rate_hz
 
+    @property
+    def cycle_budget_s(self) -> float:
+        ms = self.realtime.cycle_budget_ms
+        return ms * 1e-3 if ms > 0 else DEFAULT_BUDGET_FRACTION * self.period_s
+
 
 def load_service_config(path: str | Path = DEFAULT_CONFIG, **overrides) -> ServiceConfig:
     """Read and validate a service YAML; `overrides` ("rate_hz", "link.device", ...) replace
@@ -180,6 +190,10 @@ def load_service_config(path: str | Path = DEFAULT_CONFIG, **overrides) -> Servi
         parse_udp_device(cfg.link.device)
     except ValueError as exc:
         raise ConfigError(f"{path}: link.device: {exc}") from None
+    if cfg.realtime.cycle_budget_ms * 1e-3 > cfg.period_s:
+        raise ConfigError(f"{path}: realtime.cycle_budget_ms: expected at most the period "
+                          f"{cfg.period_s * 1e3:g} ms (rate_hz {cfg.rate_hz:g}), or 0 for half "
+                          f"of it, got {cfg.realtime.cycle_budget_ms:g}")
     if sorted(cfg.link.rotor_order) != [0, 1, 2, 3]:
         raise ConfigError(f"{path}: link.rotor_order: expected a permutation of 0..3, "
                           f"got {list(cfg.link.rotor_order)}")

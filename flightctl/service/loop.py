@@ -40,8 +40,10 @@ from flightctl import load_scenario, make_controller
 from flightctl.cli_common import INTERRUPTED_EXIT
 from flightctl.config import ConfigError
 from flightctl.controllers import Controller
+from flightctl.deadline import Deadline, WorkCost
 from flightctl.model import hover_state
 from flightctl.provenance import provenance
+from flightctl.qp import SolveStatus
 from flightctl.rotors import NonFiniteCommand, RotorUnits
 from flightctl.scenario import Scenario
 from flightctl.service import rt
@@ -139,6 +141,12 @@ class Service:
         self._watchdog_clean = True
         self.rt_status: dict = {}
         self.skipped_periods = 0
+        # the cycle budget (real time only: lockstep cycles are not on the wall's clock);
+        # the feedback must end early enough for the rest of the cycle, measured
+        self.budget_s = None if lockstep else cfg.cycle_budget_s
+        self._after_feedback = WorkCost()
+        self._feedback = WorkCost()
+        self.deadline_failures = 0
 
     # -- setup --------------------------------------------------------------------------
     def start(self) -> None:
@@ -304,17 +312,26 @@ class Service:
         u_ctrl, status, ran = None, None, False
         fb_ms = 0.0
         reset_reinit = False
+        deadline = None
+        if self.budget_s is not None:
+            deadline = Deadline(start_perf + self.budget_s - self._after_feedback.worst_s(
+                self.budget_s / 4), clock.perf_s)
+        fb_end_perf = None
         if decision_run:
             x = np.array(tracker.estimate.x)
             # as `flightctl sim`: initialise, then feedback; after an estimator reset the
             # state jumped, so the prepared QP is for another state
             if arming or tracker.reinitialise:
                 reset_reinit, tracker.reinitialise = tracker.reinitialise, False
-                ctrl.initialize(x, flight_t, max_iter=IN_FLIGHT_INIT_ITERATIONS)
-            u_ctrl = ctrl.feedback(x, flight_t)
+                ctrl.initialize(x, flight_t, max_iter=IN_FLIGHT_INIT_ITERATIONS,
+                                deadline=self._leaving_room_for_feedback(deadline))
+            u_ctrl = ctrl.feedback(x, flight_t, deadline)
+            fb_end_perf = clock.perf_s()
             fb_ms = ctrl.times.feedback
+            self._feedback.add(fb_ms * 1e-3)
             status = ctrl.last_status
             ran = True
+            self.deadline_failures += status is SolveStatus.DEADLINE
             fs.after_feedback(tick_s, status.ok)
         climb_ref = self._entered_regulation(tick_s, climb_ref, attitude_ok)
         u_reg = self._regulate(tick_s, climb_ref, est_ok, was_regulated)
@@ -356,7 +373,7 @@ class Service:
             # after the ladder command went out: the slow re-initialisation, for the next
             # cycle's flight time
             ctrl.initialize(np.array(tracker.estimate.x), flight_t + self.period_s,
-                            max_iter=IN_FLIGHT_INIT_ITERATIONS)
+                            max_iter=IN_FLIGHT_INIT_ITERATIONS, deadline=deadline)
             tracker.reinitialise = False
             fs.recovered(tick_s)
             self._announce_transitions()
@@ -370,7 +387,10 @@ class Service:
             rec.qp_iterations = int(p.qp_iterations)
             rec.rho_u_max = float(np.max(p.rho_u))
             rec.position = [float(v) for v in tracker.estimate.x[0:3]]
-        rec.work_ms = (clock.perf_s() - start_perf) * 1e3
+        end_perf = clock.perf_s()
+        rec.work_ms = (end_perf - start_perf) * 1e3
+        if fb_end_perf is not None and not recover:
+            self._after_feedback.add(end_perf - fb_end_perf)
         rec.overrun = (not self.lockstep) and self.stats.is_overrun(tick_s, deadline_s,
                                                                      rec.work_ms)
         self.stats.add(rec)
@@ -379,6 +399,12 @@ class Service:
             sink.cycle(rec, x_now, u_model, ctrl)
         self._watchdog(rec.overrun)
         return rec
+
+    def _leaving_room_for_feedback(self, deadline: Deadline | None) -> Deadline | None:
+        """The deadline of an initialisation in a cycle: the cycle's feedback still fits."""
+        if deadline is None:
+            return None
+        return Deadline(deadline.at_s - self._feedback.worst_s(), deadline.clock)
 
     def _entered_regulation(self, tick_s: float, climb_ref, attitude_ok: bool):
         """LEVEL entered after the decision (the QP failed N times, a non-finite command):
@@ -475,6 +501,8 @@ class Service:
             "skipped periods": self.skipped_periods,
             "controller solver failures": self.controller.diagnostics.solver_failures,
             "controller relaxed solves": self.controller.diagnostics.relaxed_solves,
+            "qp over budget": self.deadline_failures,
+            "cycle budget ms": None if self.budget_s is None else self.budget_s * 1e3,
             "peer alive": self.link.peer_alive(self.clock.now_s(),
                                                self.cfg.link.peer_timeout_s),
             "realtime": self.rt_status,

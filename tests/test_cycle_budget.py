@@ -1,0 +1,168 @@
+"""The cycle budget (flightctl/deadline.py): a solve that would run past its deadline ends as
+SolveStatus.DEADLINE, a solve that fits is the uncapped solve bit for bit, and nominal
+flights are unchanged by it.
+
+Timing-independent: the deadlines here run on a fixed clock and the cost per outer
+iteration is set, so that each solve's cap is known exactly; the flights compare a budgeted
+controller with an unbudgeted one on a clock slowed 20x (room for a loaded machine), with
+the number of deadline failures checked to be zero rather than assumed.
+"""
+
+import time
+
+import numpy as np
+import pytest
+
+from flightctl import load_scenario, make_controller
+from flightctl.deadline import COST_SAFETY, COST_WINDOW, Deadline
+from flightctl.model import hover_state
+from flightctl.qp import SolveStatus
+from sitl.closed_loop import fly
+
+PER_OUTER_S = 1.0   # set cost of one outer iteration: the cap is (remaining / (3 * 1 s))
+
+
+def set_cost(solver, per_outer_s):
+    for _ in range(COST_WINDOW):
+        solver.outer_cost.add(per_outer_s)
+
+
+def fixed_deadline(outer_iterations: float) -> Deadline:
+    """A deadline on a clock that stands still, room for exactly this many outer
+    iterations at PER_OUTER_S (plus half of one)."""
+    return Deadline((outer_iterations + 0.5) * COST_SAFETY * PER_OUTER_S, lambda: 0.0)
+
+
+@pytest.fixture(scope="module")
+def flown():
+    """An ST-MPC controller on the aperture after 1 s: its QP loaded, and a state off the
+    prediction (so that the QP has work to do)."""
+    sc = load_scenario("aperture")
+    c = make_controller("st-mpc", sc)
+    x = hover_state(sc.start)
+    c.initialize(x, 0.0)
+    t = 0.0
+    for _ in range(50):
+        c.feedback(x, t)
+        c.prepare()
+        x = c.prediction.x[1].copy()
+        t += c.period_s
+    x[3:6] += [0.3, -0.2, 0.1]
+    return c, x
+
+
+def solve_soft(c, x, deadline):
+    """The prepared soft QP solved for x (its hard-first attempt cut at 1 outer iteration,
+    which fails on this state, so the soft QP runs); the same prepared QP every call
+    (cold duals, warm start at du = 0: deterministic)."""
+    solver = c.rti.solver
+    solver.hard.qp.settings.max_iter = 1
+    try:
+        dx0 = x - c.rti.prepared.x_bar[0]
+        return solver.solve(dx0, deadline)
+    finally:
+        solver.hard.qp.settings.max_iter = 3
+
+
+def test_a_solve_within_its_cap_is_the_uncapped_solve_and_one_past_it_fails(flown):
+    c, x = flown
+    solver = c.rti.solver
+    free = solve_soft(c, x, None)
+    outer = solver.qp.results.info.iter_ext
+    assert free.status is SolveStatus.SOLVED and outer >= 3, outer   # soft, several outer
+    set_cost(solver.hard, 1e-9)                                     # the hard try: no cap
+    set_cost(solver, PER_OUTER_S)
+    capped = solve_soft(c, x, fixed_deadline(outer))
+    assert capped.status is SolveStatus.SOLVED
+    np.testing.assert_array_equal(capped.du, free.du)               # bit for bit
+    np.testing.assert_array_equal(capped.slack, free.slack)
+    assert solver.qp.settings.max_iter == c.scenario.controller.qp.max_iter  # restored
+    set_cost(solver, PER_OUTER_S)
+    short = solve_soft(c, x, fixed_deadline(outer - 1))
+    assert short.status is SolveStatus.DEADLINE
+    assert solver.qp.results.info.iter_ext == outer - 1              # it ran up to its cap
+
+
+def test_no_room_for_a_stage_fails_it_without_solving(flown):
+    c, x = flown
+    solver = c.rti.solver
+    set_cost(solver.hard, PER_OUTER_S)
+    before = solver.hard.qp.results.info.iter_ext
+    sol = solver.solve(x - c.rti.prepared.x_bar[0], fixed_deadline(0.0))  # < one iteration
+    assert sol.status is SolveStatus.DEADLINE and sol.iterations == 0
+    assert np.all(sol.du == 0.0)
+    assert solver.hard.qp.results.info.iter_ext == before            # the hard QP never ran
+    set_cost(solver.hard, 1e-9)
+    set_cost(solver, 1e-9)
+
+
+def test_the_controller_reports_a_deadline_failure_and_flies_its_fallback(flown):
+    c, x = flown
+    set_cost(c.rti.solver.hard, PER_OUTER_S)
+    u_guess = c.rti.prepared.u_bar[0].copy()      # the shifted previous solution
+    failures = c.diagnostics.solver_failures
+    u = c.feedback(x, 1.0, fixed_deadline(0.0))
+    assert c.last_status is SolveStatus.DEADLINE
+    assert c.diagnostics.solver_failures == failures + 1
+    assert c.diagnostics.failure_statuses.get("deadline", 0) >= 1
+    np.testing.assert_allclose(u, np.clip(u_guess, c.rti.u_min, c.rti.u_max))
+    c.prepare()
+    set_cost(c.rti.solver.hard, 1e-9)
+    set_cost(c.rti.solver, 1e-9)
+
+
+def test_an_initialisation_stops_at_its_deadline_after_its_first_iteration():
+    sc = load_scenario("track-A")
+    x = hover_state(sc.start)
+    counts = []
+    for deadline in (None, Deadline(0.0, lambda: 1.0)):                # past already
+        c = make_controller("st-mpc", sc)
+        calls = []
+        prepare = c.rti.prepare
+        c.rti.prepare = lambda *a, _p=prepare, _c=calls, **k: (_c.append(1), _p(*a, **k))[1]
+        c.initialize(x, 0.0, max_iter=20, deadline=deadline)
+        counts.append(len(calls))
+        assert c.last_status is SolveStatus.SOLVED and c.initialized
+        assert np.all(np.isfinite(c.prediction.u))
+    assert counts[1] == 2 < counts[0]    # one Gauss-Newton iteration + the first QP
+
+
+class SlowClock:
+    """perf_counter slowed `factor` times: a budget on it is `factor` times longer in real
+    time, so that a loaded test machine does not fire it."""
+
+    def __init__(self, factor):
+        self.factor, self.t0 = factor, time.perf_counter()
+
+    def __call__(self):
+        return self.t0 + (time.perf_counter() - self.t0) / self.factor
+
+
+class Budgeted:
+    """A controller whose every feedback gets a deadline `budget_s` after it starts."""
+
+    def __init__(self, inner, budget_s, clock):
+        self._inner, self.budget_s, self.clock = inner, budget_s, clock
+
+    def feedback(self, x, t):
+        return self._inner.feedback(x, t, Deadline.after(self.budget_s, self.clock))
+
+    def __getattr__(self, name):
+        return getattr(self._inner, name)
+
+
+@pytest.mark.parametrize("scenario", ["track-A", "aperture"])
+def test_nominal_flights_are_unchanged_by_the_budget(scenario):
+    sc = load_scenario(scenario)
+    # A flight in this process after another controller's initialisation differs from one
+    # after a whole flight by ~2e-14 (found here, before any budget: state shared between
+    # controllers); so both flights below follow a whole flight.
+    fly(sc, make_controller("st-mpc", sc))
+    free = fly(sc, make_controller("st-mpc", sc))
+    inner = make_controller("st-mpc", sc)
+    budgeted = fly(sc, Budgeted(inner, 0.5 * 0.02, SlowClock(20.0)))
+    assert inner.diagnostics.failure_statuses.get("deadline", 0) == 0
+    assert budgeted.success == free.success and free.success
+    np.testing.assert_array_equal(budgeted.x, free.x)
+    np.testing.assert_array_equal(budgeted.u, free.u)
+    assert budgeted.rmse_to_reference_m == free.rmse_to_reference_m
