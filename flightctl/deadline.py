@@ -72,17 +72,18 @@ class WorkCost:
         return bool(self._ring.max() > -math.inf)
 
     def worst_s(self, default_s: float = 0.0) -> float:
-        """The worst recent cost: for steps of fixed work (a preparation), where a
-        preempted one is what the budget must leave room for."""
         w = float(self._ring.max())
         return default_s if w == -math.inf else w
+
+    def median_s(self, default_s: float = 0.0) -> float:
+        known = self._ring[self._ring > -math.inf]
+        return float(np.median(known)) if known.size else default_s
 
     def predicted_s(self) -> float:
         """COST_SAFETY x the median recent cost: for QP iterations, whose median is robust
         to a preempted solve (one preemption in a window would otherwise cap every solve
         of the next 64 cycles: measured at load 7, 10 ms per outer iteration)."""
-        known = self._ring[self._ring > -math.inf]
-        return COST_SAFETY * float(np.median(known)) if known.size else 0.0
+        return COST_SAFETY * self.median_s()
 
     def steps_within(self, deadline: Deadline, limit: int) -> int:
         """How many steps of this cost fit before `deadline`, at most `limit` (all of

@@ -77,6 +77,10 @@ LOCKSTEP_STEP_GAP_S = 0.002
 POLL_MAX_MESSAGES = 256
 """Messages read per poll: a flood cannot stall the loop; the rest waits a cycle."""
 
+RESERVE_FACTOR = 1.5
+"""Room left after the feedback (or an initialisation) for the rest of the cycle, as a
+multiple of that rest's recent median: its work is fixed, its spread small."""
+
 NEWEST_ONLY = frozenset({mavlink.MAVLINK_MSG_ID_ODOMETRY})
 """Only the newest ODOMETRY per sender and cycle is decoded (the older ones are counted)."""
 
@@ -314,8 +318,7 @@ class Service:
         reset_reinit = False
         deadline = None
         if self.budget_s is not None:
-            deadline = Deadline(start_perf + self.budget_s - self._after_feedback.worst_s(
-                self.budget_s / 4), clock.perf_s)
+            deadline = Deadline(start_perf + self.budget_s - self._reserve_s(), clock.perf_s)
         fb_end_perf = None
         if decision_run:
             x = np.array(tracker.estimate.x)
@@ -400,11 +403,19 @@ class Service:
         self._watchdog(rec.overrun)
         return rec
 
+    def _reserve_s(self) -> float:
+        """Of the budget, what the cycle's work after the feedback (the preparation, the
+        record) takes: RESERVE_FACTOR x its recent median (a median, so that one preempted
+        cycle does not shrink the feedback's share for the next 64), at most half."""
+        return min(RESERVE_FACTOR * self._after_feedback.median_s(self.budget_s / 4),
+                   self.budget_s / 2)
+
     def _leaving_room_for_feedback(self, deadline: Deadline | None) -> Deadline | None:
         """The deadline of an initialisation in a cycle: the cycle's feedback still fits."""
         if deadline is None:
             return None
-        return Deadline(deadline.at_s - self._feedback.worst_s(), deadline.clock)
+        return Deadline(deadline.at_s - RESERVE_FACTOR * self._feedback.median_s(),
+                        deadline.clock)
 
     def _entered_regulation(self, tick_s: float, climb_ref, attitude_ok: bool):
         """LEVEL entered after the decision (the QP failed N times, a non-finite command):
