@@ -26,8 +26,18 @@ estimate:                    # plausibility of an estimate; outside: rejected (i
   flight_volume_min_enu_m: [-50, -50, -1]   # m, world ENU
   flight_volume_max_enu_m: [50, 50, 50]
   flight_volume_margin_m: 10   # accepted beyond the volume
-  speed_max_m_s: 25
-  angular_rate_max_rad_s: 35   # per body axis; gyro full scale 2000 deg/s
+  # null: the vehicle's physical limit (thrust-to-weight, rotor torques, inertia, envelope;
+  # flightctl/service/plausibility.py); a value may only narrow it
+  speed_max_m_s: null          # m/s, |v|
+  angular_rate_max_rad_s: null # rad/s per body axis, at most gyro_full_scale_rad_s
+  acceleration_max_m_s2: null  # m/s^2, |dv/dt| between two estimates
+  angular_acceleration_max_rad_s2: null   # rad/s^2 per axis, plus the gyroscopic part
+  overshoot_s: 1.0             # s at the acceleration limit beyond the envelope's speed
+  gyro_full_scale_rad_s: 34.9  # 2000 deg/s
+  position_noise_m: 0.5        # two estimates may differ by this beyond limit x time
+  velocity_noise_m_s: 0.5
+  attitude_noise_rad: 0.2
+  angular_rate_noise_rad_s: 2.0
   time_jump_tolerance_s: 0.5   # estimator time ahead of the local time elapsed
 failsafe:
   stale_after_s: 0.06        # estimate older than this -> LEVEL (closed loop, see README)

@@ -192,6 +192,12 @@ class Plausibility:
     time_jump_tolerance_s : float
         ``time_usec`` may run ahead of the local clock by at most this much more than any
         accepted message did [s] (see :class:`OdometryFilter`).
+    acceleration_max_m_s2, angular_acceleration_max_rad_s2 : float
+        Largest |dv/dt| and per-axis |domega/dt| between two estimates of one time base;
+        `gyroscopic_factor` x |omega|^2 (of the earlier one) joins the latter.
+    position_noise_m, velocity_noise_m_s, attitude_noise_rad, angular_rate_noise_rad_s
+        What two estimates may differ by beyond the limits x the time between them (their
+        noise, one estimator correction).
     """
 
     position_min_enu_m: tuple[float, float, float] = (-math.inf,) * 3
@@ -199,6 +205,13 @@ class Plausibility:
     speed_max_m_s: float = math.inf
     angular_rate_max_rad_s: float = math.inf
     time_jump_tolerance_s: float = math.inf
+    acceleration_max_m_s2: float = math.inf
+    angular_acceleration_max_rad_s2: float = math.inf
+    gyroscopic_factor: float = 0.0
+    position_noise_m: float = 0.0
+    velocity_noise_m_s: float = 0.0
+    attitude_noise_rad: float = 0.0
+    angular_rate_noise_rad_s: float = 0.0
 
     def violation(self, x: np.ndarray) -> str | None:
         """Why the state `x` (13,) is implausible, or None."""
@@ -214,6 +227,29 @@ class Plausibility:
             return f"angular rate {rate:.4g} rad/s > {self.angular_rate_max_rad_s:g}"
         return None
 
+    def step_violation(self, x_prev: np.ndarray, x: np.ndarray, dt_s: float) -> str | None:
+        """Why `x` cannot follow `x_prev` (both (13,), one time base) `dt_s` later, or
+        None: each part may change by at most its rate limit x dt_s plus its noise."""
+        moved = float(np.linalg.norm(x[0:3] - x_prev[0:3]))
+        if moved > self.speed_max_m_s * dt_s + self.position_noise_m:
+            return f"moved {moved:.4g} m in {dt_s:.4g} s at most {self.speed_max_m_s:g} m/s"
+        dv = float(np.linalg.norm(x[3:6] - x_prev[3:6]))
+        if dv > self.acceleration_max_m_s2 * dt_s + self.velocity_noise_m_s:
+            return (f"velocity changed {dv:.4g} m/s in {dt_s:.4g} s, at most "
+                    f"{self.acceleration_max_m_s2:.4g} m/s^2")
+        w_prev = x_prev[10:13]
+        alpha = (self.angular_acceleration_max_rad_s2
+                 + self.gyroscopic_factor * float(w_prev @ w_prev))
+        dw = float(np.max(np.abs(x[10:13] - w_prev)))
+        if dw > alpha * dt_s + self.angular_rate_noise_rad_s:
+            return (f"angular rate changed {dw:.4g} rad/s in {dt_s:.4g} s, at most "
+                    f"{alpha:.4g} rad/s^2")
+        turned = 2.0 * math.acos(min(1.0, abs(float(x[6:10] @ x_prev[6:10]))))
+        if turned > self.angular_rate_max_rad_s * dt_s + self.attitude_noise_rad:
+            return (f"attitude turned {turned:.4g} rad in {dt_s:.4g} s, at most "
+                    f"{self.angular_rate_max_rad_s:g} rad/s")
+        return None
+
 
 @dataclass
 class OdometryFilter:
@@ -224,7 +260,7 @@ class OdometryFilter:
 
     1. the sender must be ``vehicle_system_id`` (WRONG_SYSTEM);
     2. :func:`decode_odometry` (WRONG_FRAME, NON_FINITE, BAD_QUATERNION);
-    3. ``plausibility`` (IMPLAUSIBLE);
+    3. ``plausibility``: within the flight volume, speed and rate limits (IMPLAUSIBLE);
     4. a change of ``reset_counter`` is an estimator reset: recognised *before* the time
        checks, it is accepted as a new time base (``new_time_base``), whatever its time;
     5. ``time_usec`` must strictly increase over the last accepted message
@@ -232,7 +268,9 @@ class OdometryFilter:
        the local clock by more than the most any accepted message did, plus a tolerance
        (TIME_JUMP). "The most any did" (max of time_usec - local read time) is the
        offset of the least delayed message, so a genuine message, however late the
-       previous ones were read, is within it; a forged far-future stamp is not;
+       previous ones were read, is within it; a forged far-future stamp is not; and
+       the change since the last accepted one must be physical
+       (``Plausibility.step_violation``, IMPLAUSIBLE);
     6. a stream rejected only by 5. but consistent in itself for ``REANCHOR_SPAN_S`` of
        local time becomes the new time base (``new_time_base``), so no stamp, however
        far in the future, can lock the vehicle out for good.
@@ -256,6 +294,7 @@ class OdometryFilter:
     _last_time_usec: int | None = field(default=None, init=False, repr=False)
     _max_offset_s: float | None = field(default=None, init=False, repr=False)
     _reset_counter: int | None = field(default=None, init=False, repr=False)
+    _last_x: np.ndarray | None = field(default=None, init=False, repr=False)
     # the time-rejected stream that may become the new time base: (first local s,
     # last time_usec, last local s, messages)
     _candidate: tuple[float, int, float, int] | None = field(default=None, init=False,
@@ -306,6 +345,7 @@ class OdometryFilter:
                 new_time_base: bool) -> StateEstimate:
         self._reset_counter = msg.reset_counter
         self._last_time_usec = msg.time_usec
+        self._last_x = decoded.x
         if now_s is not None:
             offset_s = msg.time_usec * 1e-6 - now_s
             self._max_offset_s = (offset_s if new_time_base or self._max_offset_s is None
@@ -334,6 +374,10 @@ class OdometryFilter:
             return self._accept(msg, decoded, now_s, True)
         rejected = self._time_rejection(msg.time_usec, now_s)
         if rejected is None:
+            why = self.plausibility.step_violation(
+                self._last_x, decoded.x, (msg.time_usec - self._last_time_usec) * 1e-6)
+            if why is not None:
+                return Rejected(RejectReason.IMPLAUSIBLE, why)
             return self._accept(msg, decoded, now_s, False)
         if self._reanchors(msg.time_usec, now_s):
             return self._accept(msg, decoded, now_s, True)

@@ -101,7 +101,8 @@ def make_service(scenario, controller, arm=True):
     fc = cfg.failsafe
     parts = ServiceParts(
         controller=controller, link=link,
-        tracker=EstimateTracker(OdometryFilter(1, plausibility=plausibility_from(cfg.estimate)),
+        tracker=EstimateTracker(OdometryFilter(1, plausibility=plausibility_from(
+                                    cfg.estimate, v)),
                                 fc.stale_after_s, clock.now_s, fc.freeze_repeats),
         failsafe=Failsafe(cfg.failsafe, controller.N, v.hover_input),
         output=CommandOutput(RotorUnits.of(v), ActuatorOutput()), clock=clock,
@@ -522,3 +523,26 @@ def test_a_qp_too_slow_for_the_cycle_budget_ends_as_a_counted_fallback(scenario)
     assert service.extra_summary()["qp over budget"] == 1
     w = wire_speeds(link.of_type("HIL_ACTUATOR_CONTROLS")[-1], scenario.vehicle)
     assert np.all(np.isfinite(w)) and np.all(w > 0)
+
+
+def test_bad_odometry_from_another_component_does_not_invalidate_the_estimate(
+        scenario, shared_controller):
+    """A spoofed NaN ODOMETRY from component 2 of the vehicle's system is rejected and
+    counted; the vehicle's own stream (component 1) stays valid and flies; the same from
+    component 1 makes the estimate invalid (LEVEL)."""
+    service, link, clock = make_service(scenario, shared_controller)
+    odometry(link, scenario, 1.0)
+    run(service, clock, 0, 0.0)
+    bad = encode_odometry(link.mav, 1.03, hover_state(scenario.start))
+    bad.x = math.nan
+    odometry(link, scenario, 1.02)
+    link.deliver(bad, src_system=1, src_component=2)
+    autopilot(link, PERIOD_S)
+    rec = run(service, clock, 1, PERIOD_S)
+    assert rec.estimate == "valid" and rec.mode == "nominal" and rec.qp_status == "solved"
+    assert service.tracker.gate.reject_counts[RejectReason.NON_FINITE] == 1
+    odometry(link, scenario, 1.04)
+    link.deliver(bad, src_system=1, src_component=1)
+    autopilot(link, 2 * PERIOD_S)
+    rec = run(service, clock, 2, 2 * PERIOD_S)
+    assert rec.estimate == "invalid" and rec.mode == "level"

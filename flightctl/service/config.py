@@ -64,10 +64,29 @@ class EstimateConfig:
                                                       length=3, default=[50.0, 50.0, 50.0])
     flight_volume_margin_m: float = spec(0.0, 1e4, "m", "accepted beyond the volume",
                                          default=10.0)
-    speed_max_m_s: float = spec(0.1, 340.0, "m/s", "largest plausible |v|", default=25.0)
-    angular_rate_max_rad_s: float = spec(0.1, 100.0, "rad/s", "largest plausible body "
-                                         "rate per axis (gyro full scale 2000 deg/s = 34.9)",
-                                         default=35.0)
+    # limits: null is the vehicle's physical limit (flightctl/service/plausibility.py); a
+    # value may only narrow it
+    speed_max_m_s: float | None = spec(0.1, 340.0, "m/s", "largest plausible |v|",
+                                       default=None)
+    angular_rate_max_rad_s: float | None = spec(0.1, 100.0, "rad/s", "largest plausible "
+                                                "body rate per axis", default=None)
+    acceleration_max_m_s2: float | None = spec(0.1, 1000.0, "m/s^2", "largest plausible "
+                                               "|dv/dt| between two estimates", default=None)
+    angular_acceleration_max_rad_s2: float | None = spec(
+        0.1, 1e5, "rad/s^2", "largest plausible per-axis |domega/dt| from the rotors",
+        default=None)
+    overshoot_s: float = spec(0.0, 10.0, "s", "the speed limit is the envelope's plus what "
+                              "the vehicle gains in this time at its acceleration limit; the "
+                              "rate limit what its angular acceleration reaches", default=1.0)
+    gyro_full_scale_rad_s: float = spec(0.1, 100.0, "rad/s", "no estimate of a rate above "
+                                        "the gyro's range (2000 deg/s = 34.9)", default=34.9)
+    position_noise_m: float = spec(0.0, 100.0, "m", "two estimates may differ by this "
+                                   "beyond speed x time", default=0.5)
+    velocity_noise_m_s: float = spec(0.0, 100.0, "m/s", "... beyond acceleration x time",
+                                     default=0.5)
+    attitude_noise_rad: float = spec(0.0, 3.2, "rad", "... beyond rate x time", default=0.2)
+    angular_rate_noise_rad_s: float = spec(0.0, 100.0, "rad/s", "... beyond angular "
+                                           "acceleration x time", default=2.0)
     time_jump_tolerance_s: float = spec(0.01, 10.0, "s", "estimator time may run ahead of "
                                         "the local time elapsed by this much", default=0.5)
 

@@ -13,10 +13,13 @@ whether it is usable in this cycle.
 * STALE    the newest accepted one was read more than `stale_after_s` before the cycle;
 * VALID    otherwise.
 
-Messages from other systems are counted but do not change the validity (a stranger on the
-bus cannot make our estimate invalid). An estimator reset (or a re-anchored time base, see
-`OdometryFilter`) is accepted and sets `reinitialise`: the loop re-initialises the
-controller at that estimate before it next runs it.
+Messages from other systems, and from other components of the vehicle's system than the
+one whose estimates were accepted, are counted but do not change the validity (a stranger
+on the bus cannot make our estimate invalid: a flood of bad ODOMETRY spoofed from another
+component flew LEVEL and DESCEND while the genuine stream was fine; if the estimator
+itself stops, its estimate goes STALE after `stale_after_s`). An estimator reset (or a
+re-anchored time base, see `OdometryFilter`) is accepted and sets `reinitialise`: the
+loop re-initialises the controller at that estimate before it next runs it.
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from flightctl.service.plausibility import plausibility_for
 from hw_interface.odometry import OdometryFilter, Plausibility, Rejected, StateEstimate
 from hw_interface.reject import RejectReason
 
@@ -72,6 +76,7 @@ class EstimateTracker:
         self.new = False                 # accepted since the last `consumed()`
         self.reinitialise = False        # a new time base: re-initialise the controller
         self._vehicle_ok = True
+        self._component: int | None = None   # of the accepted estimates' stream
         self.last_reject: RejectReason | None = None
         self._reject_logged_s: dict[RejectReason, float] = {}
 
@@ -92,11 +97,14 @@ class EstimateTracker:
             self.read_s, self.read_perf_s = read_s, read_perf_s
             self.new = True
             self._vehicle_ok = True
+            self._component = msg.get_srcComponent()
             return True
         assert isinstance(result, Rejected)
         self._warn(result)
         if result.reason is RejectReason.WRONG_SYSTEM:
             return False
+        if self._component is not None and msg.get_srcComponent() != self._component:
+            return True
         self._vehicle_ok = False
         self.last_reject = result.reason
         return True
@@ -136,10 +144,7 @@ class EstimateTracker:
                         self.gate.reject_counts[rej.reason])
 
 
-def plausibility_from(cfg) -> Plausibility:
-    """The gate's limits from the service's `estimate` section (`EstimateConfig`)."""
-    m = cfg.flight_volume_margin_m
-    return Plausibility(tuple(v - m for v in cfg.flight_volume_min_enu_m),
-                        tuple(v + m for v in cfg.flight_volume_max_enu_m),
-                        cfg.speed_max_m_s, cfg.angular_rate_max_rad_s,
-                        cfg.time_jump_tolerance_s)
+def plausibility_from(cfg, vehicle) -> Plausibility:
+    """The gate's limits from the service's `estimate` section (`EstimateConfig`) and the
+    vehicle's physics (`flightctl.service.plausibility`)."""
+    return plausibility_for(cfg, vehicle)

@@ -581,7 +581,7 @@ def build_service(cfg: ServiceConfig, *, arm: bool = False, lockstep: bool = Fal
         raise ConfigError(f"link.device {lc.device}: {exc.strerror or exc}") from None
     vehicle = scenario.vehicle
     fc = cfg.failsafe
-    limits = plausibility_from(cfg.estimate)
+    limits = plausibility_from(cfg.estimate, vehicle)
     gate = OdometryFilter(lc.vehicle_system_id, lc.quaternion_tolerance, limits)
     tracker = EstimateTracker(gate, fc.stale_after_s, clock.now_s, fc.freeze_repeats)
     degraded = DegradedMode(vehicle, cfg.period_s, fc.attitude_fresh_s, fc.height_fresh_s,
