@@ -38,6 +38,7 @@ from pathlib import Path
 from typing import BinaryIO
 
 from hw_interface._mavlink import mavlink, mavutil
+from hw_interface.odometry import OdometryMessage
 from hw_interface.reject import RejectReason
 from hw_interface.signing import (
     SigningConfig,
@@ -200,6 +201,9 @@ class MavlinkLink:
         self._last_heartbeat_sent_s: float | None = None
         self._last_peer_heartbeat_s: float | None = None
         self._superseded = 0
+        # one receive buffer for the link's life: recvfrom(65535) allocated 64 kB a datagram
+        self._rx = bytearray(UDP_MAX_DATAGRAM_BYTES)
+        self._rx_view = memoryview(self._rx)
 
         # Load the key first so a bad key file fails before a socket exists.
         self._signing_key: bytes | None = None
@@ -398,8 +402,9 @@ class MavlinkLink:
         count = min(max_messages, len(self._pending))
         return [self._pending.popleft() for _ in range(count)]
 
-    def _receive_datagram(self) -> tuple[bytes, tuple[str, int]] | None:
-        """One datagram and its sender, or None when nothing is waiting.
+    def _receive_datagram(self) -> tuple[memoryview, tuple[str, int]] | None:
+        """One datagram (a view of the receive buffer, valid until the next call) and its
+        sender, or None when nothing is waiting.
 
         Replaces ``mavudp.recv``, which would register every sender as a reply
         address; the socket is non-blocking (set by mavutil).
@@ -408,9 +413,10 @@ class MavlinkLink:
         # mavutil connects none of the udpin/udpout sockets, so "nothing
         # waiting" is the only expected error.
         try:
-            return self._conn.port.recvfrom(UDP_MAX_DATAGRAM_BYTES)
+            n, sender = self._conn.port.recvfrom_into(self._rx)
         except BlockingIOError:
             return None
+        return self._rx_view[:n], sender
 
     def _drop(self, reason: RejectReason) -> None:
         self._drop_counts[reason] += 1
@@ -431,7 +437,7 @@ class MavlinkLink:
                 # Packet boundaries are lost; the rest of the datagram goes too.
                 self._drop(packet_len)
                 break
-            packet = datagram[offset : offset + packet_len]
+            packet = bytes(datagram[offset : offset + packet_len])   # the buffer is reused
             offset += packet_len
             verified = self._verify(packet)
             if isinstance(verified, RejectReason):
@@ -515,10 +521,15 @@ class MavlinkLink:
         return stream, timestamp
 
     def _decode(self, packet: bytes, stream, timestamp: int
-                ) -> mavlink.MAVLink_message | RejectReason:
+                ) -> mavlink.MAVLink_message | OdometryMessage | RejectReason:
+        """The message of a checked packet: ODOMETRY by `OdometryMessage` (one struct
+        unpack), the rest by pymavlink."""
         try:
-            msg = self._decoder.decode(bytearray(packet))
-        except mavlink.MAVError:
+            if packet[7] | packet[8] << 8 | packet[9] << 16 == mavlink.MAVLINK_MSG_ID_ODOMETRY:
+                msg = OdometryMessage.from_packet(packet)
+            else:
+                msg = self._decoder.decode(bytearray(packet))
+        except (mavlink.MAVError, struct.error):
             return RejectReason.MALFORMED
         if stream is not None:
             self._streams.accept(stream, timestamp)

@@ -13,6 +13,7 @@ service should use.
 """
 
 import math
+import struct
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -25,6 +26,7 @@ from hw_interface.reject import RejectReason
 __all__ = [
     "DEFAULT_QUATERNION_TOLERANCE",
     "OdometryFilter",
+    "OdometryMessage",
     "Plausibility",
     "RejectReason",
     "Rejected",
@@ -32,6 +34,8 @@ __all__ = [
     "decode_odometry",
     "encode_odometry",
 ]
+
+_SQRT_HALF = math.sqrt(0.5)
 
 DEFAULT_QUATERNION_TOLERANCE = 1e-2
 """Maximum accepted | |q| - 1 |. ODOMETRY floats are float32, so a correct
@@ -104,6 +108,57 @@ class Rejected:
     detail: str
 
 
+_PAYLOAD = struct.Struct("<Q3f4f3f3f21f21fBBBBb")
+assert _PAYLOAD.format == mavlink.MAVLink_odometry_message.unpacker.format.replace(
+    "fff4fffffff", "3f4f3f3f")
+_HEADER_LEN = mavlink.HEADER_LEN_V2
+
+
+class OdometryMessage:
+    """An ODOMETRY decoded straight from a checked packet's payload with one
+    `struct.unpack_from`, instead of a pymavlink message object (most of the receive
+    cost: the service reads 200 of them a second). It has the fields and methods of
+    pymavlink's MAVLink_odometry_message that the gate and the loop use.
+
+    `from_packet` trusts the packet's framing, CRC and signature: `MavlinkLink` checks
+    them first.
+    """
+
+    __slots__ = ("_src_system", "_src_component", "_signed", "_link_id", "time_usec", "x",
+                 "y", "z", "q", "vx", "vy", "vz", "rollspeed", "pitchspeed", "yawspeed",
+                 "frame_id", "child_frame_id", "reset_counter", "estimator_type", "quality")
+    id = mavlink.MAVLINK_MSG_ID_ODOMETRY
+
+    @classmethod
+    def from_packet(cls, packet: bytes) -> "OdometryMessage":
+        payload_len = packet[1]
+        payload = packet[_HEADER_LEN:_HEADER_LEN + payload_len]
+        if payload_len < _PAYLOAD.size:        # MAVLink 2 drops trailing zero bytes
+            payload = payload + bytes(_PAYLOAD.size - payload_len)
+        f = _PAYLOAD.unpack_from(payload)
+        m = cls.__new__(cls)
+        m._src_system, m._src_component = packet[5], packet[6]
+        m._signed, m._link_id = False, 0
+        (m.time_usec, m.x, m.y, m.z) = f[0:4]
+        m.q = f[4:8]
+        (m.vx, m.vy, m.vz, m.rollspeed, m.pitchspeed, m.yawspeed) = f[8:14]
+        (m.frame_id, m.child_frame_id, m.reset_counter, m.estimator_type,
+         m.quality) = f[56:61]
+        return m
+
+    def get_type(self) -> str:
+        return "ODOMETRY"
+
+    def get_msgId(self) -> int:  # noqa: N802  (pymavlink's name)
+        return self.id
+
+    def get_srcSystem(self) -> int:  # noqa: N802
+        return self._src_system
+
+    def get_srcComponent(self) -> int:  # noqa: N802
+        return self._src_component
+
+
 def _require_odometry(msg: mavlink.MAVLink_message) -> None:
     if msg.get_type() != "ODOMETRY":
         raise TypeError(f"expected an ODOMETRY message, got {msg.get_type()}")
@@ -145,35 +200,40 @@ def decode_odometry(
             f"frame_id=MAV_FRAME_LOCAL_NED and child_frame_id MAV_FRAME_BODY_FRD or LOCAL_NED",
         )
 
-    pos_ned_m = np.array([msg.x, msg.y, msg.z], dtype=float)
-    q_ned_frd = np.array(msg.q, dtype=float)
-    vel_child_m_s = np.array([msg.vx, msg.vy, msg.vz], dtype=float)
-    omega_frd_rad_s = np.array([msg.rollspeed, msg.pitchspeed, msg.yawspeed], dtype=float)
-    values = np.concatenate([pos_ned_m, q_ned_frd, vel_child_m_s, omega_frd_rad_s])
-    if not np.all(np.isfinite(values)):
-        return Rejected(RejectReason.NON_FINITE, f"non-finite field in {values.tolist()}")
+    # Scalar arithmetic on the message's floats: one small array at the end instead of
+    # the general (stacked) routines of `frames`, which cost ten times more per message.
+    # The conversions are those of `frames` (tests/test_hw_odometry.py compares them).
+    x_n, y_n, z_n = msg.x, msg.y, msg.z
+    qw, qx, qy, qz = msg.q
+    vx, vy, vz = msg.vx, msg.vy, msg.vz
+    p, q_rate, r = msg.rollspeed, msg.pitchspeed, msg.yawspeed
+    if not all(map(math.isfinite, (x_n, y_n, z_n, qw, qx, qy, qz, vx, vy, vz, p, q_rate, r))):
+        values = [x_n, y_n, z_n, qw, qx, qy, qz, vx, vy, vz, p, q_rate, r]
+        return Rejected(RejectReason.NON_FINITE, f"non-finite field in {values}")
 
-    q_norm = float(np.linalg.norm(q_ned_frd))
+    q_norm = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
     if abs(q_norm - 1.0) > quaternion_tolerance:
         return Rejected(
             RejectReason.BAD_QUATERNION,
             f"|q| = {q_norm:.6g}, tolerance {quaternion_tolerance:g}",
         )
-    q_ned_frd = q_ned_frd / q_norm
+    qw, qx, qy, qz = qw / q_norm, qx / q_norm, qy / q_norm, qz / q_norm
 
-    if msg.child_frame_id == mavlink.MAV_FRAME_BODY_FRD:
-        vel_ned_m_s = frames.quat_rotate(q_ned_frd, vel_child_m_s)
-    else:
-        vel_ned_m_s = vel_child_m_s
-
-    x = np.concatenate(
-        [
-            frames.ned_to_enu(pos_ned_m),
-            frames.ned_to_enu(vel_ned_m_s),
-            frames.q_ned_frd_to_q_enu_flu(q_ned_frd),
-            frames.frd_to_flu(omega_frd_rad_s),
-        ]
-    )
+    if msg.child_frame_id == mavlink.MAV_FRAME_BODY_FRD:   # v_ned = R(q_ned_frd) v_frd
+        vx, vy, vz = (
+            (1 - 2 * (qy * qy + qz * qz)) * vx + 2 * (qx * qy - qw * qz) * vy
+            + 2 * (qx * qz + qw * qy) * vz,
+            2 * (qx * qy + qw * qz) * vx + (1 - 2 * (qx * qx + qz * qz)) * vy
+            + 2 * (qy * qz - qw * qx) * vz,
+            2 * (qx * qz - qw * qy) * vx + 2 * (qy * qz + qw * qx) * vy
+            + (1 - 2 * (qx * qx + qy * qy)) * vz,
+        )
+    # NED -> ENU: (n, e, d) -> (e, n, -d); q_enu_flu = q_enu_ned (x) q_ned_frd (x) q_frd_flu
+    # with q_enu_ned = (0, s, s, 0), q_frd_flu = (0, 1, 0, 0); FRD -> FLU: (x, -y, -z)
+    s2 = _SQRT_HALF
+    x = np.array([y_n, x_n, -z_n, vy, vx, -vz,
+                  -s2 * (qw + qz), -s2 * (qx + qy), s2 * (qy - qx), -s2 * (qw - qz),
+                  p, -q_rate, -r])
     return StateEstimate(time_s=msg.time_usec * 1e-6, x=x, reset_counter=msg.reset_counter)
 
 
@@ -215,14 +275,16 @@ class Plausibility:
 
     def violation(self, x: np.ndarray) -> str | None:
         """Why the state `x` (13,) is implausible, or None."""
-        r, v, w = x[0:3], x[3:6], x[10:13]
-        if np.any(r < self.position_min_enu_m) or np.any(r > self.position_max_enu_m):
-            return (f"position {r.tolist()} m outside the flight volume "
-                    f"{list(self.position_min_enu_m)}..{list(self.position_max_enu_m)}")
-        speed = float(np.linalg.norm(v))
+        # on Python floats: numpy's per-call cost on 3-vectors was most of the gate's
+        r0, r1, r2, v0, v1, v2, *_, w0, w1, w2 = x.tolist()
+        lo, hi = self.position_min_enu_m, self.position_max_enu_m
+        if not (lo[0] <= r0 <= hi[0] and lo[1] <= r1 <= hi[1] and lo[2] <= r2 <= hi[2]):
+            return (f"position {[r0, r1, r2]} m outside the flight volume "
+                    f"{list(lo)}..{list(hi)}")
+        speed = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
         if speed > self.speed_max_m_s:
             return f"speed {speed:.4g} m/s > {self.speed_max_m_s:g}"
-        rate = float(np.max(np.abs(w)))
+        rate = max(abs(w0), abs(w1), abs(w2))
         if rate > self.angular_rate_max_rad_s:
             return f"angular rate {rate:.4g} rad/s > {self.angular_rate_max_rad_s:g}"
         return None
@@ -230,21 +292,23 @@ class Plausibility:
     def step_violation(self, x_prev: np.ndarray, x: np.ndarray, dt_s: float) -> str | None:
         """Why `x` cannot follow `x_prev` (both (13,), one time base) `dt_s` later, or
         None: each part may change by at most its rate limit x dt_s plus its noise."""
-        moved = float(np.linalg.norm(x[0:3] - x_prev[0:3]))
+        a, b = x_prev.tolist(), x.tolist()
+        d = [bi - ai for ai, bi in zip(a, b, strict=True)]
+        moved = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
         if moved > self.speed_max_m_s * dt_s + self.position_noise_m:
             return f"moved {moved:.4g} m in {dt_s:.4g} s at most {self.speed_max_m_s:g} m/s"
-        dv = float(np.linalg.norm(x[3:6] - x_prev[3:6]))
+        dv = math.sqrt(d[3] * d[3] + d[4] * d[4] + d[5] * d[5])
         if dv > self.acceleration_max_m_s2 * dt_s + self.velocity_noise_m_s:
             return (f"velocity changed {dv:.4g} m/s in {dt_s:.4g} s, at most "
                     f"{self.acceleration_max_m_s2:.4g} m/s^2")
-        w_prev = x_prev[10:13]
         alpha = (self.angular_acceleration_max_rad_s2
-                 + self.gyroscopic_factor * float(w_prev @ w_prev))
-        dw = float(np.max(np.abs(x[10:13] - w_prev)))
+                 + self.gyroscopic_factor * (a[10] * a[10] + a[11] * a[11] + a[12] * a[12]))
+        dw = max(abs(d[10]), abs(d[11]), abs(d[12]))
         if dw > alpha * dt_s + self.angular_rate_noise_rad_s:
             return (f"angular rate changed {dw:.4g} rad/s in {dt_s:.4g} s, at most "
                     f"{alpha:.4g} rad/s^2")
-        turned = 2.0 * math.acos(min(1.0, abs(float(x[6:10] @ x_prev[6:10]))))
+        dot = abs(a[6] * b[6] + a[7] * b[7] + a[8] * b[8] + a[9] * b[9])
+        turned = 2.0 * math.acos(min(1.0, dot))
         if turned > self.angular_rate_max_rad_s * dt_s + self.attitude_noise_rad:
             return (f"attitude turned {turned:.4g} rad in {dt_s:.4g} s, at most "
                     f"{self.angular_rate_max_rad_s:g} rad/s")

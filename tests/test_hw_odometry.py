@@ -319,3 +319,48 @@ def test_a_message_read_late_does_not_make_the_next_prompt_one_a_time_jump():
     # while a stamp 0.6 s ahead of any accepted one is not
     jump = gate.process(_odometry(time_usec=2_470_000), 10.87)
     assert isinstance(jump, Rejected) and jump.reason is RejectReason.TIME_JUMP
+
+
+def _frames_route(msg):
+    """The state of an ODOMETRY by the general routines of `frames` (the second route)."""
+    from hw_interface import frames
+    q = np.array(msg.q, dtype=float)
+    q /= np.linalg.norm(q)
+    v = np.array([msg.vx, msg.vy, msg.vz], dtype=float)
+    if msg.child_frame_id == mavlink.MAV_FRAME_BODY_FRD:
+        v = frames.quat_rotate(q, v)
+    return np.concatenate([frames.ned_to_enu(np.array([msg.x, msg.y, msg.z], dtype=float)),
+                           frames.ned_to_enu(v), frames.q_ned_frd_to_q_enu_flu(q),
+                           frames.frd_to_flu(np.array([msg.rollspeed, msg.pitchspeed,
+                                                       msg.yawspeed], dtype=float))])
+
+
+@pytest.mark.parametrize("child", [mavlink.MAV_FRAME_BODY_FRD, mavlink.MAV_FRAME_LOCAL_NED])
+def test_the_light_decode_equals_pymavlink_and_the_frames_route(child):
+    """`OdometryMessage.from_packet` gives pymavlink's fields (also for payloads whose
+    trailing zeros MAVLink 2 dropped), and `decode_odometry` the state of `frames`."""
+    from hw_interface.odometry import OdometryMessage
+    rng = np.random.default_rng(7)
+    sender = mavlink.MAVLink(None, srcSystem=3, srcComponent=9)
+    for k in range(50):
+        q = rng.normal(size=4)
+        q /= np.linalg.norm(q)
+        zeros_tail = k % 2 == 0          # reset_counter etc. 0: the payload is truncated
+        msg = mavlink.MAVLink_odometry_message(
+            int(rng.integers(0, 2**63)), mavlink.MAV_FRAME_LOCAL_NED, child,
+            *rng.normal(scale=30, size=3), list(q), *rng.normal(scale=5, size=3),
+            *rng.normal(scale=3, size=3), UNKNOWN_COV, UNKNOWN_COV,
+            0 if zeros_tail else int(rng.integers(1, 256)),
+            0 if zeros_tail else mavlink.MAV_ESTIMATOR_TYPE_VIO, 0)
+        packet = bytes(msg.pack(sender))
+        ref = mavlink.MAVLink(None).decode(bytearray(packet))
+        light = OdometryMessage.from_packet(packet)
+        assert (light.get_srcSystem(), light.get_srcComponent()) == (3, 9)
+        for name in ("time_usec", "x", "y", "z", "vx", "vy", "vz", "rollspeed", "pitchspeed",
+                     "yawspeed", "frame_id", "child_frame_id", "reset_counter",
+                     "estimator_type", "quality"):
+            assert getattr(light, name) == getattr(ref, name), name
+        assert list(light.q) == list(ref.q)
+        est = decode_odometry(light)
+        np.testing.assert_allclose(est.x, _frames_route(ref), rtol=0, atol=1e-12)
+        assert est.time_s == ref.time_usec * 1e-6 and est.reset_counter == ref.reset_counter
