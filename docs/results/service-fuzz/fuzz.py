@@ -1,6 +1,6 @@
 """Fuzz a flying `flightctl serve` (not part of the test suite; issue 10, section 1).
 
-    nice -n 19 python docs/results/service-fuzz/fuzz.py 60 OUT_DIR [RATE_PER_S]
+    nice -n 19 python docs/results/service-fuzz/fuzz.py 60 OUT_DIR [RATE_PER_S [BUDGET_MS]]
 
 serve (real time, 50 Hz, config/flightctl.yaml) against `flightctl sitl` on track-A; once
 armed, a third process sends RATE_PER_S datagrams a second (default 500) cycling through
@@ -22,6 +22,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 REPO = Path(__file__).resolve().parents[3]
 sys.path.insert(0, str(REPO))
@@ -111,14 +112,20 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def main(duration_s: float, out: Path, rate_per_s: float = 500.0) -> dict:
+def main(duration_s: float, out: Path, rate_per_s: float = 500.0,
+         budget_ms: float = 0.0) -> dict:
+    """`budget_ms` replaces realtime.cycle_budget_ms (0: the config's, half the period)."""
     out.mkdir(parents=True, exist_ok=True)
     port = free_port()
+    config = out / "serve.yaml"
+    cfg = yaml.safe_load((REPO / "config" / "flightctl.yaml").read_text())
+    cfg["realtime"]["cycle_budget_ms"] = budget_ms
+    config.write_text(yaml.safe_dump(cfg))
     cli = [sys.executable, "-m", "flightctl.cli"]
     env = dict(os.environ, PYTHONPATH=str(REPO))
     log = out / "serve.jsonl"
     serve = subprocess.Popen(
-        cli + ["serve", "--config", str(REPO / "config" / "flightctl.yaml"), "--arm",
+        cli + ["serve", "--config", str(config), "--arm",
                "--duration", str(duration_s), "--device", f"udpin:127.0.0.1:{port}",
                "--log", str(log)],
         env=env, stdout=open(out / "serve.out", "w"), stderr=subprocess.STDOUT)
@@ -180,4 +187,5 @@ def main(duration_s: float, out: Path, rate_per_s: float = 500.0) -> dict:
 if __name__ == "__main__":
     args = sys.argv[1:]
     print(json.dumps(main(float(args[0]), Path(args[1]),
-                          float(args[2]) if len(args) > 2 else 500.0), indent=1))
+                          float(args[2]) if len(args) > 2 else 500.0,
+                          float(args[3]) if len(args) > 3 else 0.0), indent=1))
