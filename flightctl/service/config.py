@@ -21,6 +21,8 @@ from flightctl.controllers import CONTROLLER_KINDS
 from hw_interface.link import parse_udp_device
 
 DEFAULT_CONFIG = CONFIG_DIR / "flightctl.yaml"
+DEFAULT_BUDGET_FRACTION = 0.5
+"""Default cycle budget, of the period: room for the scheduler's lateness after it."""
 
 
 @dataclass(frozen=True)
@@ -62,10 +64,29 @@ class EstimateConfig:
                                                       length=3, default=[50.0, 50.0, 50.0])
     flight_volume_margin_m: float = spec(0.0, 1e4, "m", "accepted beyond the volume",
                                          default=10.0)
-    speed_max_m_s: float = spec(0.1, 340.0, "m/s", "largest plausible |v|", default=25.0)
-    angular_rate_max_rad_s: float = spec(0.1, 100.0, "rad/s", "largest plausible body "
-                                         "rate per axis (gyro full scale 2000 deg/s = 34.9)",
-                                         default=35.0)
+    # limits: null is the vehicle's physical limit (flightctl/service/plausibility.py); a
+    # value may only narrow it
+    speed_max_m_s: float | None = spec(0.1, 340.0, "m/s", "largest plausible |v|",
+                                       default=None)
+    angular_rate_max_rad_s: float | None = spec(0.1, 100.0, "rad/s", "largest plausible "
+                                                "body rate per axis", default=None)
+    acceleration_max_m_s2: float | None = spec(0.1, 1000.0, "m/s^2", "largest plausible "
+                                               "|dv/dt| between two estimates", default=None)
+    angular_acceleration_max_rad_s2: float | None = spec(
+        0.1, 1e5, "rad/s^2", "largest plausible per-axis |domega/dt| from the rotors",
+        default=None)
+    overshoot_s: float = spec(0.0, 10.0, "s", "the speed limit is the envelope's plus what "
+                              "the vehicle gains in this time at its acceleration limit; the "
+                              "rate limit what its angular acceleration reaches", default=1.0)
+    gyro_full_scale_rad_s: float = spec(0.1, 100.0, "rad/s", "no estimate of a rate above "
+                                        "the gyro's range (2000 deg/s = 34.9)", default=34.9)
+    position_noise_m: float = spec(0.0, 100.0, "m", "two estimates may differ by this "
+                                   "beyond speed x time", default=0.5)
+    velocity_noise_m_s: float = spec(0.0, 100.0, "m/s", "... beyond acceleration x time",
+                                     default=0.5)
+    attitude_noise_rad: float = spec(0.0, 3.2, "rad", "... beyond rate x time", default=0.2)
+    angular_rate_noise_rad_s: float = spec(0.0, 100.0, "rad/s", "... beyond angular "
+                                           "acceleration x time", default=2.0)
     time_jump_tolerance_s: float = spec(0.01, 10.0, "s", "estimator time may run ahead of "
                                         "the local time elapsed by this much", default=0.5)
 
@@ -107,6 +128,9 @@ class RealtimeConfig:
     overrun_fraction: float = spec(1.0, 10.0, "", "a cycle longer than this x period is an "
                                    "overrun", default=1.2)
     watchdog_ping_s: float = spec(0.05, 60.0, "s", "WATCHDOG=1 interval", default=0.5)
+    cycle_budget_ms: float = spec(0.0, 10000.0, "ms", "most a cycle's work may take: a QP "
+                                  "solve that would run past it fails (FALLBACK); 0: half "
+                                  "the period (see flightctl/deadline.py)", default=0.0)
 
 
 @dataclass(frozen=True)
@@ -147,6 +171,11 @@ class ServiceConfig:
     def period_s(self) -> float:
         return 1.0 / self.rate_hz
 
+    @property
+    def cycle_budget_s(self) -> float:
+        ms = self.realtime.cycle_budget_ms
+        return ms * 1e-3 if ms > 0 else DEFAULT_BUDGET_FRACTION * self.period_s
+
 
 def load_service_config(path: str | Path = DEFAULT_CONFIG, **overrides) -> ServiceConfig:
     """Read and validate a service YAML; `overrides` ("rate_hz", "link.device", ...) replace
@@ -183,6 +212,10 @@ def load_service_config(path: str | Path = DEFAULT_CONFIG, **overrides) -> Servi
         parse_udp_device(cfg.link.device)
     except ValueError as exc:
         raise ConfigError(f"{path}: link.device: {exc}") from None
+    if cfg.realtime.cycle_budget_ms * 1e-3 > cfg.period_s:
+        raise ConfigError(f"{path}: realtime.cycle_budget_ms: expected at most the period "
+                          f"{cfg.period_s * 1e3:g} ms (rate_hz {cfg.rate_hz:g}), or 0 for half "
+                          f"of it, got {cfg.realtime.cycle_budget_ms:g}")
     if sorted(cfg.link.rotor_order) != [0, 1, 2, 3]:
         raise ConfigError(f"{path}: link.rotor_order: expected a permutation of 0..3, "
                           f"got {list(cfg.link.rotor_order)}")
