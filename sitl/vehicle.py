@@ -110,9 +110,10 @@ EKF_DEAD_RECKONING_S = 1.0
 (the velocity believed for 1 s) after."""
 STREAM_COMMANDS = 5
 ARMING_COMMAND_TIMEOUT_S = 1.0
-"""Until 5 armed commands have come (the stream is established, as PX4 wants a setpoint
-stream before offboard), the command timeout is 1 s: the service's arming cycle
-initialises its controller and may take a few hundred ms on a loaded machine."""
+"""In real time, until 5 armed commands have come (the stream is established, as PX4 wants
+a setpoint stream before offboard), the command timeout is 1 s: the service's arming cycle
+initialises its controller and may take a few hundred ms on a loaded machine. Lockstep
+needs no such grace."""
 KILL = "kill"
 """Fault-window name of `--kill-serve-at`."""
 
@@ -382,8 +383,11 @@ class SimulatedVehicle:
 
     def _check_command_timeout(self) -> None:
         ft = self.flight_t()
-        timeout = (self.command_timeout_s if self.summary.armed_commands >= STREAM_COMMANDS
-                   else ARMING_COMMAND_TIMEOUT_S)
+        # lockstep: plant time only moves with the commands, so a slow arming cycle cannot
+        # look like a command loss and the timeout holds from the first command (a kill
+        # 0.05 s after arming held the controller's first, full-pitch command for 1 s)
+        stream = self.lockstep or self.summary.armed_commands >= STREAM_COMMANDS
+        timeout = self.command_timeout_s if stream else ARMING_COMMAND_TIMEOUT_S
         if (self.mode is VehicleMode.OFFBOARD and self.armed and ft is not None
                 and self._last_command_t is not None
                 and ft - self._last_command_t >= timeout - 1e-9):

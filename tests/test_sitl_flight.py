@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 import flightctl
 from sitl.closed_loop import fly
@@ -127,3 +128,38 @@ def _poll(link, wait_s=1.0):
         elif msgs:
             return msgs
     return msgs
+
+
+def test_lockstep_command_timeout_holds_from_the_first_armed_command():
+    """Lockstep: one armed command, then none; the vehicle's failsafe engages once 0.1 s of
+    plant time has passed, not after the real-time arming grace of 1 s."""
+    from flightctl.rotors import RotorUnits
+    from hw_interface.actuators import encode_hil_actuator_controls
+    from hw_interface.link import MavlinkLink
+    from sitl.vehicle import SimulatedVehicle, VehicleMode
+
+    port = free_port()
+    scenario = flightctl.load_scenario("track-A")
+    onboard = MavlinkLink(f"udpin:127.0.0.1:{port}", system_id=1, component_id=191)
+    vehicle = SimulatedVehicle(scenario, device=f"udpout:127.0.0.1:{port}", lockstep=True)
+    try:
+        vehicle._telemetry(0.0)
+        _poll(onboard)
+        units = RotorUnits.of(scenario.vehicle)
+        hover = units.controls_from_speeds(units.speeds_from_input(
+            np.full(4, scenario.vehicle.hover_input)))
+        onboard.send(encode_hil_actuator_controls(onboard.mav, 1000, hover, True))
+        deadline = time.monotonic() + 2.0
+        while not vehicle._receive(lambda: (vehicle._step_plant(), vehicle._telemetry(0.0))):
+            assert time.monotonic() < deadline
+        assert vehicle.mode is VehicleMode.OFFBOARD
+        steps = 0
+        while vehicle.mode is VehicleMode.OFFBOARD:     # the service is gone: steps alone
+            vehicle._step_plant()
+            steps += 1
+            assert steps < 20
+        assert vehicle.mode is VehicleMode.FAILSAFE
+        assert vehicle.summary.vehicle_reaction_ms == pytest.approx(100.0)
+    finally:
+        vehicle.close()
+        onboard.close()
