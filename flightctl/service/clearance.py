@@ -8,8 +8,9 @@ engineer's failsafe uses them, as an autopilot's exclusion fence does:
 * **Where to stop** (`Clearance.plan`, once, when the regulator takes over): on the ray
   along the horizontal velocity at the current height, the vehicle stops about
   ``speed * REACTION_S + speed^2 / (2 BRAKE_M_S2)`` ahead. If no obstacle (inflated by the
-  margin) lies within twice that, it holds there (HOLD; not back where it took over, which
-  would re-cross what it just flew over). If one does:
+  margin) lies within twice that plus a drift allowance (`DRIFT_ALLOWANCE_M`), it holds
+  there (HOLD; not back where it took over, which would re-cross what it just flew over).
+  If one does:
   - PASS: it is the aperture's wall, nearer than the stopping distance (the brake cannot
     stop in front of it), and the ray at the gap's height goes through the gap: hold
     beyond the wall, steering to the gap's height until past it (`HoldPlan.pass_z_m`),
@@ -42,7 +43,11 @@ PASS_CLIMB_MAX_M_S = 1.5
 PASS_HEIGHT_GAIN_PER_S = 4.0
 """Climb rate per metre of height error towards the gap."""
 CLEAR_FACTOR = 2.0
-"""An obstacle further ahead than this many stopping distances is not in the way."""
+DRIFT_ALLOWANCE_M = 0.8
+"""An obstacle further ahead than CLEAR_FACTOR stopping distances + DRIFT_ALLOWANCE_M is
+not in the way. The allowance is the dead reckoning's drift over a descent: about 0.2 m/s
+for 4 s from a 0.5 deg IMU attitude bias and a 2 cm CoM offset (a Fig. 5 dp flight of
+the aperture that stopped 0.25 m short of the wall drifted into it)."""
 FAR_M = 1e3
 
 
@@ -149,8 +154,9 @@ class Clearance:
             return HoldPlan(Plan.HOLD, self._off_obstacles(r[0:2], r[2]))
         d = v / speed
         stop = self.stopping_distance_m(speed)
+        reach = CLEAR_FACTOR * stop + DRIFT_ALLOWANCE_M
         hits = [(t, o) for o in self.obstacles
-                if (t := o.ray_entry_m(r, d)) is not None and t < CLEAR_FACTOR * stop]
+                if (t := o.ray_entry_m(r, d)) is not None and t < reach]
         if not hits:
             return HoldPlan(Plan.HOLD, self._off_obstacles(r[0:2] + d * stop, r[2]))
         t_hit, first = min(hits, key=lambda h: h[0])
