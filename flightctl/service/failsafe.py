@@ -14,10 +14,16 @@ States (``Mode``) and transitions, evaluated once per control cycle::
       estimate stale/invalid/frozen         --> LEVEL
     LEVEL     closed loop, `LevelRegulator` on the freshest estimate of each part of the
               state (`FreshestState`: attitude and rates from ODOMETRY while valid, else
-              ATTITUDE_QUATERNION; climb rate from VFR_HUD; horizontal velocity dead-
-              reckoned from the last valid estimate), climb rate 0, for `level_s` (0.5 s).
+              ATTITUDE_QUATERNION; climb rate from VFR_HUD; horizontal velocity and
+              position dead-reckoned from the last valid estimate), climb rate 0, for
+              `level_s` (0.5 s): the brake gain while the believed speed is above 0.5 m/s,
+              then a hold at a point kept clear of the scenario's aperture wall and
+              keep-out boxes (`clearance.py`: where the brake ends; the take-over point
+              when an obstacle is near; beyond the wall at the gap's height when too close
+              to stop).
       --> DESCEND
-    DESCEND   the same regulator, sinking at `descent_m_s` (0.5 m/s).
+    DESCEND   the same regulator, sinking at `descent_m_s` (0.5 m/s), but not over the
+              footprint of an obstacle (there it holds the height).
       the vehicle reports itself disarmed (its land detector) --> DISARMED
       `descent_timeout_s` (20 s)            --> HANDOVER
     LEVEL/DESCEND without a fresh attitude from either source (never an asymmetric
