@@ -68,7 +68,8 @@ class PathRows:
     """The linearised rows of one QP: lower <= G x_{i+1} <= upper for stage i.
 
     gradient (N, R, 13); lower, upper (N, R) absolute, +-INFINITY where a row is inert;
-    rho (N, R) the tightening already applied; labels (R,) row names ("keep_out_0", ...).
+    rho (N, R) the tightening already applied; labels (R,) row names ("keep_out_0", ...);
+    nominal (lower, upper) before the tightening (None: rho is zero).
     """
 
     gradient: np.ndarray
@@ -76,6 +77,15 @@ class PathRows:
     upper: np.ndarray
     rho: np.ndarray
     labels: tuple[str, ...]
+    nominal: tuple[np.ndarray, np.ndarray] | None = None
+
+    def untightened(self) -> PathRows:
+        """The same rows with rho = 0: only the bounds differ (the gradients do not depend
+        on the tubes), so a condensed QP of these rows keeps its matrices."""
+        if self.nominal is None:
+            return self
+        lower, upper = self.nominal
+        return PathRows(self.gradient, lower, upper, np.zeros_like(self.rho), self.labels)
 
     @property
     def n_rows(self) -> int:
@@ -194,12 +204,14 @@ class PathConstraints:
             lo[:, r] = np.where(over, ap.center_z - ap.half_height, -INFINITY)
             hi[:, r] = np.where(over, ap.center_z + ap.half_height, INFINITY)
         rho = np.zeros((N, R))
+        nominal = None
         if covariance is not None and tube_rows is not None and np.any(tube_rows):
             rho = np.sqrt(np.maximum(np.einsum("nri,nij,nrj->nr", G, covariance, G), 0.0))
             rho = np.where(tube_rows[None, :], np.minimum(rho, self.rho_cap[None, :]), 0.0)
+            nominal = (lo, hi)
             lo = np.where(lo > -INFINITY / 2, lo + rho, lo)
             hi = np.where(hi < INFINITY / 2, hi - rho, hi)
-        return PathRows(G, lo, hi, rho, self.labels)
+        return PathRows(G, lo, hi, rho, self.labels, nominal)
 
     def _envelope_rows(self, xs: np.ndarray, G, lo, hi) -> None:
         """Fill the guess-dependent envelope rows of x_{1..N} = xs (N, 13) in place."""

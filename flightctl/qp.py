@@ -62,7 +62,8 @@ class CondensedQP:
     row_lower - C_x0 dx0 <= C du <= row_upper - C_x0 dx0 (the path rows of stage i on
     x_{i+1}, stage-major: row i * R + r; inert rows are zero with infinite bounds).
 
-    A, B, defects are kept to recover the predicted states from (dx0, du).
+    A, B, defects are kept to recover the predicted states from (dx0, du); row_offset
+    (N*R,) = G_i (x_bar_{i+1} + c_{i+1}) turns absolute row bounds into bounds on C du.
     """
 
     H: np.ndarray
@@ -77,6 +78,11 @@ class CondensedQP:
     A: np.ndarray
     B: np.ndarray
     defects: np.ndarray
+    row_offset: np.ndarray
+
+    def set_row_bounds(self, lower: np.ndarray, upper: np.ndarray) -> None:
+        """Replace the absolute row bounds (N, R) (+-INFINITY: no bound); C stays."""
+        self.row_lower, self.row_upper = _row_bounds(lower, upper, self.row_offset)
 
     def states(self, dx0: np.ndarray, du: np.ndarray) -> np.ndarray:
         """dx (N+1, 13) of the linearised dynamics for the initial deviation and inputs."""
@@ -132,7 +138,7 @@ def condense(A: np.ndarray, B: np.ndarray, defects: np.ndarray, costs: StageCost
     G_x0 = np.matmul(Y.transpose(0, 2, 1), Phi[1:]).reshape(n_u, NX)
     if rows is None:
         C, C_x0 = np.zeros((0, n_u)), np.zeros((0, NX))
-        lo = hi = np.zeros(0)
+        lo = hi = offset = np.zeros(0)
     else:
         R = rows.n_rows
         inert = (rows.lower <= -INFINITY / 2) & (rows.upper >= INFINITY / 2)   # (N, R)
@@ -145,11 +151,17 @@ def condense(A: np.ndarray, B: np.ndarray, defects: np.ndarray, costs: StageCost
             Gamma[:, NU * i:NU * (i + 1)] = B[i]
             C[i, :, :NU * (i + 1)] = grad[i] @ Gamma[:, :NU * (i + 1)]
         C_x0 = np.matmul(grad, Phi[1:])                                     # (N, R, 13)
-        offset = np.matmul(grad, (x_bar_next + c[1:])[:, :, None])[:, :, 0]    # (N, R)
-        lo = np.where(rows.lower > -INFINITY / 2, rows.lower - offset, -INFINITY)
-        hi = np.where(rows.upper < INFINITY / 2, rows.upper - offset, INFINITY)
-        C, C_x0, lo, hi = C.reshape(N * R, n_u), C_x0.reshape(N * R, NX), lo.ravel(), hi.ravel()
-    return CondensedQP(H, g, G_x0, box_lower, box_upper, C, C_x0, lo, hi, A, B, defects)
+        offset = np.matmul(grad, (x_bar_next + c[1:])[:, :, None])[:, :, 0].ravel()
+        lo, hi = _row_bounds(rows.lower, rows.upper, offset)
+        C, C_x0 = C.reshape(N * R, n_u), C_x0.reshape(N * R, NX)
+    return CondensedQP(H, g, G_x0, box_lower, box_upper, C, C_x0, lo, hi, A, B, defects,
+                       offset)
+
+
+def _row_bounds(lower: np.ndarray, upper: np.ndarray, offset: np.ndarray):
+    lower, upper = lower.ravel(), upper.ravel()
+    return (np.where(lower > -INFINITY / 2, lower - offset, -INFINITY),
+            np.where(upper < INFINITY / 2, upper - offset, INFINITY))
 
 
 @dataclass
@@ -215,6 +227,7 @@ class ProxQPSolver:
         self._zero = np.zeros(n)
         self.problem: CondensedQP | None = None
         self._soft_stale = True
+        self.soft_solves = 0  # how many times the soft QP itself was solved (diagnostics)
         self.hard = (ProxQPSolver(horizon, n_rows, dataclasses.replace(
             settings, max_iter=min(settings.max_iter, HARD_FIRST_MAX_ITER)))
             if self.soft else None)
@@ -282,8 +295,13 @@ class ProxQPSolver:
             box_upper = np.concatenate([box_upper, np.full(self.n_s, SLACK_MAX)])
         self.qp.update(l_box=box_lower, u_box=box_upper, update_preconditioner=False)
 
-    def solve(self, dx0: np.ndarray) -> QPSolution:
-        """Feedback phase: add the dx0 terms, solve warm-started at du = 0 (the shifted guess)."""
+    def solve(self, dx0: np.ndarray, hard_first: bool = True) -> QPSolution:
+        """Feedback phase: add the dx0 terms, solve warm-started at du = 0 (the shifted guess).
+
+        `hard_first` False (soft rows only): go to the soft QP at once. The result is the
+        same either way (the penalty is exact); the caller skips the hard attempt when it
+        expects it to fail (the QP of the previous cycle needed a slack), which saves the
+        attempt's iterations in exactly the cycles that cost most."""
         p = self.problem
         N, m, n_u = self.n_u // NU, self.n_rows, self.n_u
         failed = QPSolution(SolveStatus.NON_FINITE, self._zero[:n_u], np.zeros((N, NU)),
@@ -291,14 +309,14 @@ class ProxQPSolver:
         if not np.all(np.isfinite(dx0)):
             return failed
         hard_iterations = 0
-        if self.hard is not None:
+        if self.hard is not None and hard_first:
             first = self.hard.solve(dx0)
             if first.status.ok:
                 first.slack = np.zeros(self.n_s)
                 return first
             hard_iterations = first.iterations
-            if self._soft_stale:
-                self._load_own(p)
+        if self.hard is not None and self._soft_stale:
+            self._load_own(p)
         g = self._g(p.g + p.G_x0 @ dx0)
         if m:
             shift = p.C_x0 @ dx0
@@ -311,6 +329,7 @@ class ProxQPSolver:
         # slack was needed, but up to 900 instead of at most 71 when the hard QP turned
         # infeasible: the slowest cycles would be the ones that matter.
         self.qp.solve(self._zero, None, None)
+        self.soft_solves += self.soft
         res = self.qp.results
         status = _STATUS.get(res.info.status, SolveStatus.NOT_RUN)
         x = np.array(res.x)

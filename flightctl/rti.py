@@ -102,6 +102,9 @@ class RTI:
         self.u_bar = np.full((self.N, NU), self.u_hover)
         self.prepared: PreparedQP | None = None
         self.last_solve_relaxed = False  # the last `solve` needed the nominal bounds
+        # per solve of a cycle (the first; the untightened re-solve): its last QP needed a
+        # slack, so this cycle's goes to the soft QP at once (qp.ProxQPSolver.solve)
+        self._needed_slack = [False, False]
         self.linearise_ms = 0.0  # wall time of the last preparation's two parts
         self.qp_build_ms = 0.0
 
@@ -159,17 +162,18 @@ class RTI:
         """
         p = self.prepared
         dx0 = align_quaternion(x_hat, p.x_bar[0]) - p.x_bar[0]
-        sol = self.solver.solve(dx0)
+        sol = self._solve_soft_aware(dx0, 0)
         self.last_solve_relaxed = False
         tightened = np.any(p.rho_u > 0.0) or np.any(p.rows.rho > 0.0)
         # Soft rows: a slack > 0 says the hard tightened QP is infeasible; as for a failed
         # QP, the tightening must not be what breaks a state constraint (tried: keeping the
         # slacked plan flew ST-MPC into the aperture's wall where the untightened plan
         # passes), so that QP is solved untightened too.
-        relaxed_rows = (sol.status.ok and sol.slack is not None
-                        and float(sol.slack.max(initial=0.0)) > SLACK_TOL)
+        relaxed_rows = self._needed_slack[0]
         if (not sol.status.ok or relaxed_rows) and not self.strict and tightened:
             sol = self._solve_untightened(dx0)
+        else:
+            self._needed_slack[1] = False  # a later re-solve starts from the hard QP again
         if not sol.status.ok:
             return sol, p.u_bar.copy(), dx0
         return sol, p.u_bar + sol.du.reshape(self.N, NU), dx0
@@ -185,15 +189,18 @@ class RTI:
         p.rho_u = np.zeros_like(p.rho_u)
         q.box_lower = (self.u_min - p.u_bar).reshape(-1)
         q.box_upper = (self.u_max - p.u_bar).reshape(-1)
-        if np.any(p.rows.rho > 0.0):  # the rows' own tubes go too: rebuild them untightened
-            p.rows = self.constraint.linearise(p.x_bar)
-            p.condensed = q = condense(p.A, p.B, q.defects, p.costs, q.box_lower, q.box_upper,
-                                       p.rows, p.x_bar[1:])
-            self.solver.load(q)
-        else:
-            self.solver.update_box(q.box_lower, q.box_upper)
-        sol = self.solver.solve(dx0)
+        if np.any(p.rows.rho > 0.0):  # the rows' own tubes go too: only their bounds change
+            p.rows = p.rows.untightened()
+            q.set_row_bounds(p.rows.lower, p.rows.upper)
+        self.solver.update_box(q.box_lower, q.box_upper)
+        sol = self._solve_soft_aware(dx0, 1)
         self.last_solve_relaxed = sol.status.ok
+        return sol
+
+    def _solve_soft_aware(self, dx0: np.ndarray, which: int) -> QPSolution:
+        sol = self.solver.solve(dx0, hard_first=not self._needed_slack[which])
+        self._needed_slack[which] = (sol.status.ok and sol.slack is not None
+                                     and float(sol.slack.max(initial=0.0)) > SLACK_TOL)
         return sol
 
     def predicted_states(self, sol: QPSolution, dx0: np.ndarray) -> np.ndarray:
