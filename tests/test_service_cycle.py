@@ -6,6 +6,7 @@ from the wire (the normalised controls the vehicle would decode), against rotor 
 computed here from the vehicle's parameters.
 """
 
+import json
 import math
 
 import numpy as np
@@ -494,3 +495,24 @@ def test_qp_failures_hand_the_same_cycle_to_the_regulator(scenario, shared_contr
     # the cycle whose QP failed the N-th time already sends the regulator's command
     assert first_level.qp_status == "max_iter_reached"
     assert all(w > 0 for w in first_level.command_rad_s)
+
+
+def test_the_cycle_log_has_the_slack_of_each_limit(scenario, shared_controller):
+    """An estimate below the floor margin (0.3 m): no plan can hold the height row at the
+    first stage, so its slack is at least what one step can climb short of the margin; every
+    other limit holds (slack 0). The record carries it per limit into the JSON line."""
+    service, link, clock = make_service(scenario, shared_controller)
+    low = np.array(scenario.start, dtype=float)
+    low[2] = 0.05
+    odometry(link, scenario, 1.0, position=low)
+    rec = run(service, clock, 1, PERIOD_S)
+    assert rec.qp_status == "solved"
+    env = scenario.envelope
+    assert set(rec.slack) == set(shared_controller.rti.constraint.labels)
+    # one stage at most climbs v_max * dt: the height row of x_1 is short by the rest
+    dt = scenario.controller.dt_s
+    short_m = env.floor_z_m + env.floor_margin_m - low[2] - env.max_speed_vertical_m_s * dt
+    assert rec.slack["height"] >= short_m - 1e-6
+    assert all(v <= 1e-6 for k, v in rec.slack.items() if k != "height"), rec.slack
+    logged = json.loads(rec.to_json())
+    assert logged["slack"] == pytest.approx(rec.slack)

@@ -369,6 +369,8 @@ class Service:
             rec.qp_relaxed = ctrl.rti.last_solve_relaxed
             rec.qp_iterations = int(p.qp_iterations)
             rec.rho_u_max = float(np.max(p.rho_u))
+            if p.slack is not None:
+                rec.slack = dict(zip(p.row_labels, p.slack.tolist(), strict=True))
             rec.position = [float(v) for v in tracker.estimate.x[0:3]]
         rec.work_ms = (clock.perf_s() - start_perf) * 1e3
         rec.overrun = (not self.lockstep) and self.stats.is_overrun(tick_s, deadline_s,

@@ -36,6 +36,9 @@ class CycleRecord:
     qp_relaxed: bool = False  # solved only with the nominal bounds (RTI._solve_untightened)
     qp_iterations: int | None = None
     rho_u_max: float | None = None
+    # per limit (flightctl.envelope row label), the slack of the soft rows of the QP that
+    # was solved: > 0 where the plan had to break that limit; None with hard rows (strict)
+    slack: dict | None = None
     command_rad_s: list = field(default_factory=list)
     armed: bool = False
     overrun: bool = False
