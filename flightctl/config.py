@@ -379,6 +379,10 @@ class ControllerConfig:
                                "(31); the same with the infinite-horizon cost-to-go of the "
                                "last stage as terminal cost of the gain problem; or a "
                                "receding full-horizon gain per stage")
+    remark3: str = spec(choices=("all-stages", "own-stage"), default="all-stages",
+                        doc="where an input bound active only because of the tightening is "
+                            "left out of the tube gains: at every stage (the paper's Remark "
+                            "3) or only at its own stage (kept in the cost-to-go behind it)")
     task_tubes: bool = spec(default=False, doc="tighten h(x,u) by its tube rho^h too")
     tube_cap_fraction: float = spec(0, 1, "", "rho <= fraction * min(u_h - u_min, u_max - u_h)",
                                     default=0.75)

@@ -26,8 +26,10 @@ from flightctl.estimation import ParameterEstimator, hover_input, make_estimator
 from flightctl.gains import (
     ActiveSet,
     DareKernel,
+    Remark3,
     RiccatiKernel,
     TubeGains,
+    own_stage_gains,
     riccati_gains,
     stage_gains,
     tube_gain_problem,
@@ -114,6 +116,7 @@ class Controller:
                                                    v.input_max - v.hover_input)
         self.gain_route = cfg.gains
         self.tube_gains = TubeGains(cfg.tube_gains)
+        self.remark3 = Remark3(cfg.remark3)
         self.riccati = (RiccatiKernel(self.N, receding=self.tube_gains is TubeGains.RECEDING)
                         if kind != "mpc" and cfg.gains == "riccati" else None)
         self.dare = (DareKernel() if kind in ("st-mpc", "st-mpc-lqr")
@@ -248,13 +251,14 @@ class Controller:
         self.times.qp_build = self.rti.qp_build_ms
         self.times.preparation = (t3 - t0) * 1e3
 
-    def active_set(self, qp: PreparedQP, sol: QPSolution) -> ActiveSet:
+    def active_set(self, qp: PreparedQP, sol: QPSolution,
+                   tightened_too: bool = False) -> ActiveSet:
         """Remark 3: keep active constraints except input bounds active only because of the
-        tightening (rho > 0); ST-MPC-LQR keeps none."""
+        tightening (rho > 0), unless `tightened_too`; ST-MPC-LQR keeps none."""
         if self.kind == "st-mpc-lqr":
             return ActiveSet.empty(self.N)
         mu_u = np.abs(sol.box_multipliers)
-        keep = (mu_u > MULTIPLIER_TOL) & (qp.rho_u <= TIGHTENED_TOL)
+        keep = (mu_u > MULTIPLIER_TOL) & (tightened_too | (qp.rho_u <= TIGHTENED_TOL))
         R = qp.rows.n_rows
         mu_x = np.abs(sol.row_multipliers).reshape(self.N, R)
         held = mu_x > MULTIPLIER_TOL
@@ -266,11 +270,15 @@ class Controller:
     def _gains(self, qp: PreparedQP, sol: QPSolution) -> np.ndarray:
         if self.kind == "zoro":
             return np.broadcast_to(self.zoro_gain, (self.N, NU, NX)).copy()
-        active = self.active_set(qp, sol)
+        own_stage = self.remark3 is Remark3.OWN_STAGE and self.kind == "st-mpc"
+        active = self.active_set(qp, sol, tightened_too=own_stage)
         varrho = self.scenario.controller.prox_regularisation
         problem = tube_gain_problem(self.tube_gains, qp.A, qp.B, qp.costs.Hx, qp.costs.Hu,
                                     active, varrho, qp.x_bar, self.dare)
         self.last_gain_problem = problem
+        if own_stage:
+            return own_stage_gains(self.tube_gains, self.gain_route, problem,
+                                   self.active_set(qp, sol), self.riccati)
         return stage_gains(self.tube_gains, self.gain_route, problem, self.riccati)
 
     def _tubes(self, qp: PreparedQP, gains: np.ndarray) -> Tubes:

@@ -50,6 +50,21 @@ class TubeGains(enum.Enum):
     RECEDING = "receding"
 
 
+class Remark3(enum.Enum):
+    """Where an input bound active only because of the tightening is left out of the gains.
+
+    ``all-stages`` (the paper's Remark 3): at every stage. ``own-stage``: only at its own
+    stage; the cost-to-go behind it keeps it active. Why: the gain that flies at t_{k+i} is
+    F_{0|0} of the QP solved there, whose first input has the nominal bounds (rho_0 = 0)
+    but whose later stages are tightened; where a tightened bound is active there, the
+    first input does the work the later ones cannot, and its gain is larger than that of a
+    problem without those bounds (track-B: stage 1 of the tubes 81-90 % covered with
+    all-stages, docs/results/tube_gains.md)."""
+
+    ALL_STAGES = "all-stages"
+    OWN_STAGE = "own-stage"
+
+
 @dataclass
 class ActiveSet:
     """Active inequalities and their multipliers |mu| (> 0 where active, 0 elsewhere).
@@ -114,14 +129,35 @@ def riccati_gains(A, B, Hx, Hu, active: ActiveSet, varrho: float,
     return (K, P_1) if with_cost_to_go else K
 
 
+def riccati_cost_to_go(A, B, Hx, Hu, active: ActiveSet, varrho: float) -> np.ndarray:
+    """P_1 .. P_N (N, 13, 13) of the backward Riccati recursion (P_{i+1} behind stage i)."""
+    Q, R = regularised_stage_hessians(Hx, Hu, active, varrho)
+    N = A.shape[0]
+    P_next = np.empty((N, NX, NX))
+    P = Q[N]
+    for i in range(N - 1, -1, -1):
+        P_next[i] = P
+        BtP = B[i].T @ P
+        K = -np.linalg.solve(R[i] + BtP @ B[i], BtP @ A[i])
+        P = Q[i] + A[i].T @ P @ (A[i] + B[i] @ K)
+        P = 0.5 * (P + P.T)
+    return P_next
+
+
+def one_step_gains(A, B, Hu, own: ActiveSet, varrho: float, P_next) -> np.ndarray:
+    """F_i = -(R~_i + B_i' P B_i)^-1 B_i' P A_i (N, 4, 13) per stage, R~_i regularised by
+    the stage's own active inputs `own`, P = P_next (N, 13, 13) or one (13, 13) for all."""
+    R = Hu.copy()
+    idx = np.arange(NU)
+    R[:, idx, idx] += own.input_multiplier / varrho
+    BtP = np.matmul(B.transpose(0, 2, 1), P_next)
+    return -np.linalg.solve(R + BtP @ B, BtP @ A)
+
+
 def receding_gains(A, B, Hu, active: ActiveSet, varrho: float, cost_to_go_1) -> np.ndarray:
     """`receding`: F_i = -(R~_i + B_i' P_1 B_i)^-1 B_i' P_1 A_i per stage, R~ regularised
     by the stage's own active inputs (Remark 4). Stage 0 gives F_{k|k} exactly."""
-    R = Hu.copy()
-    idx = np.arange(NU)
-    R[:, idx, idx] += active.input_multiplier / varrho
-    BtP = np.matmul(B.transpose(0, 2, 1), cost_to_go_1)
-    return -np.linalg.solve(R + BtP @ B, BtP @ A)
+    return one_step_gains(A, B, Hu, active, varrho, cost_to_go_1)
 
 
 def with_terminal_hessian(Hx: np.ndarray, terminal: np.ndarray) -> np.ndarray:
@@ -320,6 +356,11 @@ class RiccatiKernel:
         """P_1 (13, 13) of the last call."""
         return self.P[self.N - 2].T.copy()
 
+    @property
+    def cost_to_go_sequence(self) -> np.ndarray:
+        """P_1 .. P_{N-1} (N-1, 13, 13) of the last call."""
+        return self.P[self.N - 2::-1].transpose(0, 2, 1).copy()
+
     def __call__(self, A, B, Hx, Hu, active: ActiveSet, varrho: float) -> np.ndarray:
         Q, R = regularised_stage_hessians(Hx, Hu, active, varrho)
         self.P_N[:] = Q[self.N]
@@ -412,6 +453,50 @@ def kkt_lu_gains(A, B, Hx, Hu, active: ActiveSet, varrho: float) -> KKTSensitivi
     dlam = dy[row:row + NX]
     cost_to_go = -np.linalg.solve(P[1].T, dlam.T).T
     return KKTSensitivity(F, P, gains, 0.5 * (cost_to_go + cost_to_go.T))
+
+
+def tail_kkt_gains(A, B, Hx, Hu, active: ActiveSet, own: ActiveSet,
+                   varrho: float) -> np.ndarray:
+    """`own-stage` by the paper's route: the gain of stage i is F_{0|0} of the tail problem
+    from x_i (stages i..N), whose stage i has the active set `own` and whose later stages
+    `active`; one KKT-LU per stage (a check of the Riccati route, not for flight)."""
+    N = A.shape[0]
+    gains = np.empty((N, NU, NX))
+    for i in range(N):
+        mu_u = active.input_multiplier[i:].copy()
+        mu_u[0] = own.input_multiplier[i]
+        tail = ActiveSet(mu_u, active.state_multiplier[i:],
+                         None if active.state_gradient is None else active.state_gradient[i:])
+        gains[i] = kkt_lu_gains(A[i:], B[i:], Hx[i:], Hu[i:], tail, varrho).gains[0]
+    return gains
+
+
+def own_stage_gains(setting: TubeGains, route: str, problem: tuple, own: ActiveSet,
+                    kernel: RiccatiKernel | None = None) -> np.ndarray:
+    """`Remark3.OWN_STAGE`: `problem` (from `tube_gain_problem`) holds every active bound
+    (tightened-only ones included) and gives the cost-to-go; stage i's gain leaves out only
+    its own tightened-only bounds (`own`, the Remark 3 set). For `receding`, the cost-to-go
+    P_1 of that problem and each stage's `own` inputs."""
+    A, B, Hx, Hu, active, varrho = problem
+    if setting is TubeGains.RECEDING:
+        if route == "kkt-lu":
+            cost_to_go = kkt_lu_gains(*problem).cost_to_go_1
+        elif kernel is not None:
+            kernel(*problem)
+            cost_to_go = kernel.cost_to_go_1
+        else:
+            cost_to_go = riccati_cost_to_go(*problem)[0]
+        return one_step_gains(A, B, Hu, own, varrho, cost_to_go)
+    if route == "kkt-lu":
+        return tail_kkt_gains(A, B, Hx, Hu, active, own, varrho)
+    if kernel is not None:
+        kernel(*problem)
+        P_next = np.empty((A.shape[0], NX, NX))
+        P_next[:-1] = kernel.cost_to_go_sequence
+        P_next[-1] = regularised_stage_hessians(Hx, Hu, active, varrho)[0][-1]
+    else:
+        P_next = riccati_cost_to_go(*problem)
+    return one_step_gains(A, B, Hu, own, varrho, P_next)
 
 
 def tube_gain_problem(setting: TubeGains, A, B, Hx, Hu, active: ActiveSet, varrho: float,

@@ -25,6 +25,7 @@ from flightctl.gains import (
     RiccatiKernel,
     TubeGains,
     kkt_lu_gains,
+    own_stage_gains,
     riccati_gains,
     stage_gains,
     tangent_basis,
@@ -310,6 +311,46 @@ def test_tube_gain_settings_agree_across_routes(cycle, setting):
     np.testing.assert_allclose(kkt[0], paper[0], rtol=0, atol=1e-9 * scale)
     if setting is TubeGains.PAPER:
         np.testing.assert_array_equal(problem[2], qp.costs.Hx)
+
+
+@pytest.mark.parametrize("setting", list(TubeGains), ids=[s.value for s in TubeGains])
+def test_remark3_own_stage_agrees_across_routes(setting):
+    """remark3: own-stage. KKT-LU (one tail KKT per stage: stage i with its Remark 3 set,
+    the later stages with every active bound) against the Riccati routes (numpy, and the
+    compiled kernels), on a cycle where bounds active only because of the tightening exist
+    at later stages. The controller flies these gains. Where no such bound exists, the
+    gains are the paper's Remark 3 gains."""
+    c, x_hat, k = fly_until("track-B", "st-mpc", _tightened_only_at_later_stages,
+                            remark3="own-stage", tube_gains=setting.value)
+    qp, sol = c.rti.prepared, c._solution[0]
+    varrho = c.scenario.controller.prox_regularisation
+    own = c.active_set(qp, sol)
+    problem = tube_gain_problem(setting, qp.A, qp.B, qp.costs.Hx, qp.costs.Hu,
+                                c.active_set(qp, sol, tightened_too=True), varrho, qp.x_bar,
+                                DareKernel())
+    kkt = own_stage_gains(setting, "kkt-lu", problem, own)
+    scale = np.abs(kkt).max()
+    ric = own_stage_gains(setting, "riccati", problem, own)
+    assert np.abs(ric - kkt).max() / scale < 1e-6, (setting, k)
+    for kernel in (RiccatiKernel(c.N), RiccatiKernel(c.N, receding=True)):
+        compiled = own_stage_gains(setting, "riccati", problem, own, kernel)
+        assert np.abs(compiled - kkt).max() / scale < 1e-6, (setting, k, kernel.receding)
+    r3 = stage_gains(setting, "kkt-lu", problem[:4] + (own, varrho))
+    assert np.abs(kkt - r3).max() / scale > 1e-3    # the later stages' bounds matter
+    # with no tightened-only bound anywhere, own-stage is the paper's Remark 3
+    same = own_stage_gains(setting, "kkt-lu", problem[:4] + (own, varrho), own)
+    assert np.abs(same - r3).max() / scale < 1e-6
+    c.prepare()     # the controller's own gains of that QP (its tube_gains, own-stage)
+    A, B, Hx, Hu, used, _ = c.last_gain_problem
+    flown = own_stage_gains(setting, "kkt-lu", (A, B, Hx, Hu, used, varrho), own)
+    assert np.abs(c.prediction.gains - flown).max() / scale < 1e-6
+
+
+def _tightened_only_at_later_stages(k, c) -> bool:
+    sol = c._solution[0]
+    qp = c.rti.prepared
+    tight_only = (np.abs(sol.box_multipliers) > ACTIVE_TOL) & (qp.rho_u > 0)
+    return k >= 5 and bool(np.any(tight_only[1:]))
 
 
 def test_cost_to_go_from_the_multipliers_equals_riccati():
