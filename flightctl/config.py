@@ -391,6 +391,9 @@ class ControllerConfig:
                           "ignores it, as before issue 11; the plant still judges it)")
     envelope_tubes: bool = spec(default=True, doc="tighten the envelope rows by their task "
                                 "tubes rho^h (10); standard MPC has none")
+    task_tube_curvature: bool = spec(default=False, doc="add to the task tubes of the curved "
+                                     "envelope rows (tilt, horizontal speed) the second-order "
+                                     "remainder of h over the tube (flightctl.envelope)")
     strict: bool = spec(default=False, doc="the paper's semantics: hard state constraints, an "
                         "infeasible QP is a failure and is not re-solved untightened")
     slack_penalty: float = spec(1e-3, 1e9, "", "weight c of the exact L1 penalty c * sum(s) on "

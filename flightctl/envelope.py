@@ -28,7 +28,12 @@ row does. The rows, one per stage each:
 * aperture    (37)-(38) as before, on the stages whose guess lies over the footprint.
 
 Task tubes (10): with Cov_i = Pi_i W Pi_i' (ST-MPC, ST-MPC-LQR) or Sigma_i (zoRO) of x_i,
-rho^h_i = sqrt(G Cov_i G') tightens each bound inwards.
+rho^h_i = sqrt(G Cov_i G') tightens each bound inwards. With `curvature` (controller
+setting `task_tube_curvature`, off by default) the two curved rows also get the second-order
+remainder of h over the tube's ellipsoid dx' Cov^-1 dx <= 1, which the first-order tube
+misses and the plant does not: tilt, h = 2 (qx^2 + qy^2) exactly quadratic, remainder
+2 |dq_xy|^2 <= 2 lambda_max(Cov_qxy); horizontal speed, |v| <= |v_bar| + n.dv +
+|dv_perp|^2 / (2 |v_bar|), remainder <= lambda_max(Cov_vxy) / (2 |v_bar|).
 """
 
 from __future__ import annotations
@@ -109,9 +114,10 @@ class PathConstraints:
     """All path rows of a scenario: the envelope's and, in the aperture scene, (38)."""
 
     def __init__(self, envelope: EnvelopeConfig | None, horizon: int, aperture=None,
-                 tube_cap_fraction: float = 0.75):
+                 tube_cap_fraction: float = 0.75, curvature: bool = False):
         """`envelope` None: the aperture's rows only (or none)."""
         self.envelope = envelope
+        self.curvature = curvature and envelope is not None
         self.N = horizon
         self.aperture = aperture
         if envelope is None:
@@ -207,6 +213,9 @@ class PathConstraints:
         nominal = None
         if covariance is not None and tube_rows is not None and np.any(tube_rows):
             rho = np.sqrt(np.maximum(np.einsum("nri,nij,nrj->nr", G, covariance, G), 0.0))
+            if self.curvature:
+                rho[:, 1] += curvature_remainder(Limit.TILT, xs, covariance)
+                rho[:, 2] += curvature_remainder(Limit.SPEED_HORIZONTAL, xs, covariance)
             rho = np.where(tube_rows[None, :], np.minimum(rho, self.rho_cap[None, :]), 0.0)
             nominal = (lo, hi)
             lo = np.where(lo > -INFINITY / 2, lo + rho, lo)
@@ -248,6 +257,27 @@ class PathConstraints:
         G[n, axis] = np.where(beyond_upper, -1.0, 1.0)
         lo[:] = -INFINITY
         hi[:] = np.where(beyond_upper, -up[axis], low[axis])
+
+
+def _lambda_max_2x2(C: np.ndarray) -> np.ndarray:
+    """Largest eigenvalue of symmetric (..., 2, 2), closed form."""
+    a, b, c = C[..., 0, 0], C[..., 0, 1], C[..., 1, 1]
+    return 0.5 * (a + c) + np.sqrt(0.25 * (a - c) ** 2 + b * b)
+
+
+def curvature_remainder(limit: Limit, xs: np.ndarray, covariance: np.ndarray) -> np.ndarray:
+    """(N,) bound on |h(x_bar + dx) - h(x_bar) - G dx| over dx' Cov^-1 dx <= 1, for the
+    curved rows (tilt, horizontal speed; zero where the speed row is inert) at the guess
+    xs (N, 13) with Cov (N, 13, 13)."""
+    if limit is Limit.TILT:
+        q = slice(QUAT.start + 1, QUAT.start + 3)
+        return 2.0 * np.maximum(_lambda_max_2x2(covariance[:, q, q]), 0.0)
+    if limit is Limit.SPEED_HORIZONTAL:
+        speed = np.linalg.norm(xs[:, 3:5], axis=1)
+        lam = np.maximum(_lambda_max_2x2(covariance[:, 3:5, 3:5]), 0.0)
+        return np.where(speed >= SPEED_DIRECTION_MIN_M_S,
+                        lam / (2.0 * np.maximum(speed, SPEED_DIRECTION_MIN_M_S)), 0.0)
+    raise ValueError(f"{limit} is linear in x")
 
 
 # ---------------------------------------------------------------------------------------------

@@ -27,7 +27,12 @@ INFINITY = 1e20
 # aperture). Z leaves the penalty exact: its slope at s = 0 is zero.
 SLACK_HESSIAN = 1e4
 SLACK_MAX = 1e3  # finite: with +inf ProxQP reported feasible soft QPs primal infeasible
-HARD_FIRST_MAX_ITER = 3  # outer iterations of the hard attempt (feasible ones need 1-2)
+# Outer iterations of the hard attempt. Most feasible hard QPs need 1-2, but on the
+# aperture approach a fifth of them need 4-20: with a cap of 3 those went to the soft QP
+# (8+ iterations and its load), 30-45 of 150 cycles of a nominal aperture flight; with 20,
+# 0-2 (feedback CPU per flight -25 %, p99 -35 %, the same flights). An infeasible QP pays
+# the cap once per run of infeasible cycles (`RTI`: the next cycle goes soft at once).
+HARD_FIRST_MAX_ITER = 20
 _PROXQP = proxsuite.proxqp.QPSolverOutput
 
 
@@ -188,9 +193,10 @@ class ProxQPSolver:
     the rows [C, S] >= l and [C, -S] <= u (only the sides a row can have), and s >= 0 joins
     the box; inputs stay hard.
 
-    Hard first: the soft QP costs 8 ProxQP iterations where the hard one needs 2, so each
+    Hard first: the soft QP costs 8 ProxQP iterations where the hard one needs 2, so a
     cycle first solves the hard QP with at most HARD_FIRST_MAX_ITER outer iterations; only
-    if that does not end SOLVED is the soft QP loaded and solved. Both give the same
+    if that does not end SOLVED is the soft QP loaded and solved (or at once, `hard_first`
+    False, when the caller expects the hard QP to be infeasible). Both give the same
     solution whenever the hard QP is feasible (the penalty is exact), so this changes the
     cost, not the result.
     """

@@ -14,8 +14,10 @@ import flightctl
 from flightctl.config import Box, ConfigError, EnvelopeConfig, QPSettings
 from flightctl.envelope import (
     INFINITY,
+    Limit,
     PathConstraints,
     Violation,
+    curvature_remainder,
     envelope_metrics,
     tilt_deg,
     violations,
@@ -247,16 +249,25 @@ SAMPLES = 50
 MIN_COVERAGE = 0.90
 
 
-@pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason=(
+FIRST_ORDER_SHORT = (
     "measured 2026-12-15: stages 1..N/2 covered in 0.895-1.0 (mean over the 4 rows) at this "
     "corner, 0.83-0.97 at a cruise cycle (k0 = 60); height and vz rows lowest (0.78-0.84). "
     "Cause: z responds to a CoM offset at second order (thrust x offset -> torque -> "
     "angular acceleration x offset), which a first-order tube (10) cannot hold: for "
     "dp = (-0.85, -0.08, -0.45, -0.27) dp_max the first step's |dz| is 1.63 rho, for "
-    "gx = +dp_max alone 0.15 rho"))
-def test_task_tubes_cover_monte_carlo_deviations_of_h():
+    "gx = +dp_max alone 0.15 rho")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("curvature", [
+    pytest.param(False, marks=pytest.mark.xfail(strict=True, reason=FIRST_ORDER_SHORT)),
+    True], ids=["first-order", "curvature"])
+def test_task_tubes_cover_monte_carlo_deviations_of_h(curvature):
+    """Predicted rho^h of the envelope rows at a cycle against the true deviations of h
+    over 50 dp in E_p; `curvature` (task_tube_curvature): the tubes with the second-order
+    remainder of the curved rows, as the controller then applies them."""
     sc = load_scenario("track-low")
+    settings = {"task_tube_curvature": curvature}
     N, dt = sc.controller.horizon, sc.controller.dt_s
     dp_max = np.array(sc.controller.param_deviation_max)
     short = dataclasses.replace(sc, duration_s=(K0 + N + 1) * dt)
@@ -268,11 +279,15 @@ def test_task_tubes_cover_monte_carlo_deviations_of_h():
             logged["cov"] = c._state_covariance.copy()     # (N, 13, 13) of x_{1..N} at k0
             logged["x"] = c.prediction.x.copy()
 
-    nominal = fly(short, flightctl.make_controller("st-mpc", sc), dp_at_s=dp_at_s, on_cycle=log)
+    nominal = fly(short, flightctl.make_controller("st-mpc", sc, **settings), dp_at_s=dp_at_s,
+                  on_cycle=log)
     assert nominal.success and len(nominal.x) >= K0 + N
     pc = PathConstraints(sc.envelope, N)
     G = pc.linearise(logged["x"]).gradient[:, :4]           # height, tilt, speed_h, speed_v
     rho = np.sqrt(np.einsum("nri,nij,nrj->nr", G, logged["cov"], G))   # (N, 4)
+    if curvature:
+        for r, limit in ((1, Limit.TILT), (2, Limit.SPEED_HORIZONTAL)):
+            rho[:, r] += curvature_remainder(limit, logged["x"][1:], logged["cov"])
     assert np.all(rho[:, [0, 3]] > 0)
 
     def h(x):
@@ -283,7 +298,8 @@ def test_task_tubes_cover_monte_carlo_deviations_of_h():
     h_nom = h(nominal.x[K0 + 1:K0 + N + 1])
     deviation = np.empty((SAMPLES, N, 4))
     for s, dp in enumerate(parameter_samples(dp_max, SAMPLES)):
-        run = fly(short, flightctl.make_controller("st-mpc", sc), dp=dp, dp_at_s=dp_at_s)
+        run = fly(short, flightctl.make_controller("st-mpc", sc, **settings), dp=dp,
+                  dp_at_s=dp_at_s)
         assert run.success, (dp, run.failure_reason)
         np.testing.assert_allclose(run.x[:K0 + 1], nominal.x[:K0 + 1], rtol=0, atol=1e-10)
         deviation[s] = np.abs(h(run.x[K0 + 1:K0 + N + 1]) - h_nom)
@@ -293,3 +309,43 @@ def test_task_tubes_cover_monte_carlo_deviations_of_h():
     for i in range(N):
         print(f"{i + 1:5d}  {per_stage[i]:.2f}  {inside[:, i].mean(axis=0)}")
     assert np.all(per_stage[:N // 2] >= MIN_COVERAGE), per_stage[:N // 2]
+
+
+def test_the_curvature_remainder_bounds_the_true_h_over_the_tube():
+    """For the curved rows, h(x_bar + dx) - h(x_bar) - G dx against the remainder bound, on
+    the tube's ellipsoid boundary dx' Cov^-1 dx = 1 (random Cov and directions): never
+    above it; for the tilt (exactly quadratic) reached at the worst direction."""
+    rng = np.random.default_rng(3)
+    N = 6
+    x = np.tile(hover_state([0.0, 0.0, 1.0]), (N + 1, 1))
+    x[1:, 3:6] = rng.normal(0.0, 1.5, (N, 3))
+    q = rng.normal(0.0, 0.2, (N, 4))
+    q[:, 0] = 1.0
+    x[1:, QUAT] = q / np.linalg.norm(q, axis=1, keepdims=True)
+    L = rng.normal(0.0, 0.05, (N, 13, 13))
+    cov = L @ L.transpose(0, 2, 1)
+    pc = PathConstraints(EnvelopeConfig(), N)
+    G = pc.linearise(x).gradient
+
+    def h(xi):
+        qq = xi[..., QUAT]
+        return {Limit.TILT: 2 * (qq[..., 1] ** 2 + qq[..., 2] ** 2),
+                Limit.SPEED_HORIZONTAL: np.hypot(xi[..., 3], xi[..., 4])}
+
+    for r, limit in ((1, Limit.TILT), (2, Limit.SPEED_HORIZONTAL)):
+        bound = curvature_remainder(limit, x[1:], cov)
+        for i in range(N):
+            z = rng.normal(size=(20000, 13))
+            z /= np.linalg.norm(z, axis=1, keepdims=True)
+            dx = z @ np.linalg.cholesky(cov[i]).T          # dx' cov^-1 dx = 1
+            remainder = np.abs(h(x[i + 1] + dx)[limit] - h(x[i + 1])[limit] - dx @ G[i, r])
+            assert remainder.max() <= bound[i] * (1 + 1e-9), (limit, i)
+            if limit is Limit.TILT:     # exactly quadratic: the bound is reached, along
+                qs = slice(QUAT.start + 1, QUAT.start + 3)   # the top eigenvector of Cov_qq
+                lam, vec = np.linalg.eigh(cov[i][qs, qs])
+                e = np.zeros(13)
+                e[qs] = vec[:, -1]
+                worst = cov[i] @ e / np.sqrt(lam[-1])
+                np.testing.assert_allclose(worst @ np.linalg.solve(cov[i], worst), 1.0)
+                top = abs(h(x[i + 1] + worst)[limit] - h(x[i + 1])[limit] - worst @ G[i, r])
+                np.testing.assert_allclose(top, bound[i], rtol=1e-9)

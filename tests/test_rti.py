@@ -11,7 +11,7 @@ import pytest
 from flightctl import make_controller
 from flightctl.config import replace_path
 from flightctl.model import continuous_dynamics, hover_state, rk4
-from flightctl.qp import SolveStatus
+from flightctl.qp import HARD_FIRST_MAX_ITER, SolveStatus
 from flightctl.rti import RTI
 from flightctl.scenario import load_scenario
 from sitl.plant import Plant
@@ -249,7 +249,7 @@ def test_solver_failure_falls_back_to_shifted_solution(inject, expected):
     # Recovery.
     c.rti.solver.qp = real
     real.settings.max_iter = c.scenario.controller.qp.max_iter
-    c.rti.solver.hard.qp.settings.max_iter = 3
+    c.rti.solver.hard.qp.settings.max_iter = HARD_FIRST_MAX_ITER
     u_cmd = c.step(plant.x, t)
     assert c.prediction.status is SolveStatus.SOLVED
     assert c.diagnostics.consecutive_failures == 0 and c.diagnostics.solver_failures == 2
