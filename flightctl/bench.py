@@ -4,6 +4,11 @@ Every controller flies the scenario in-process `repeat` times; each cycle's phas
 timed by the controller itself (feedback QP; preparation = gains + tubes + linearisation +
 QP build + shift). The initialisation cycle is left out. For ST-MPC the paper's KKT-LU
 route is timed on the same QPs beside the Riccati route the controller uses.
+
+`cycle_cpu` is the same cycle in CPU time of the controller's thread: on a machine shared
+with other jobs the wall time of a cycle also measures them (at a load average of 13 the
+wall median was 5x the CPU median), the CPU time only the work. Variants are flown in
+turns (one flight of each per repeat), so that all see the same conditions.
 """
 
 from __future__ import annotations
@@ -56,13 +61,15 @@ def run_benchmark(scenario_name: str, kinds: list[str], horizon: int, repeat: in
     if estimate:
         variants = [v for label, kind, o in variants for v in (
             (label, kind, o), (label + ESTIMATE_SUFFIX, kind, {**o, "estimation.enabled": True}))]
-    for label, kind, overrides in variants:
-        samples: dict[str, list] = {p: [] for p in PHASES}
-        kkt_ms: list[float] = []
+    samples = {label: {p: [] for p in PHASES + ("cycle_cpu",)} for label, _, _ in variants}
+    kkt_ms: dict[str, list] = {label: [] for label, _, _ in variants}
+    for _, (label, kind, overrides) in ((r, v) for r in range(repeat) for v in variants):
 
-        def record(t, x, u, controller, samples=samples, kkt_ms=kkt_ms, kind=kind):
+        def record(t, x, u, controller, samples=samples[label], kkt_ms=kkt_ms[label],
+                   kind=kind):
             tm = controller.times
             samples["cycle"].append(tm.feedback + tm.preparation)
+            samples["cycle_cpu"].append(controller.cycle_cpu_ms)
             for phase in PHASES[1:]:
                 samples[phase].append(getattr(tm, phase))
             if kind.startswith("st-mpc") and controller.last_gain_problem is not None:
@@ -74,34 +81,63 @@ def run_benchmark(scenario_name: str, kinds: list[str], horizon: int, repeat: in
         # baseline of issue 11's cost figure, measured in the same run)
         base_kind, _, variant = kind.partition("/")
         settings = {**overrides, **({"envelope": False} if variant == "no-envelope" else {})}
-        for _ in range(repeat):
-            controller = make_controller(base_kind, scenario, horizon=horizon, **settings)
-            fly(scenario, controller, on_cycle=record)
-        entry = {p: _stats(v) for p, v in samples.items()}
-        entry["gains_tubes"] = _stats(np.add(samples["gains"], samples["tubes"]))
-        if kkt_ms:
-            entry["gains_kkt_lu"] = _stats(kkt_ms)
+        controller = _cpu_timed(make_controller(base_kind, scenario, horizon=horizon,
+                                                **settings))
+        fly(scenario, controller, on_cycle=record)
+    for label, _, _ in variants:
+        s = samples[label]
+        entry = {p: _stats(v) for p, v in s.items()}
+        entry["gains_tubes"] = _stats(np.add(s["gains"], s["tubes"]))
+        if kkt_ms[label]:
+            entry["gains_kkt_lu"] = _stats(kkt_ms[label])
         report[label] = entry
-    if "mpc" in report:
-        base = report["mpc"]["cycle"]
-        for label, _, _ in variants:
-            c = report[label]["cycle"]
-            report[label]["ratio_to_mpc"] = {"median": c["median_ms"] / base["median_ms"],
-                                             "p99": c["p99_ms"] / base["p99_ms"]}
+    for label, _, _ in variants:
+        # against standard MPC, and "<kind>/no-envelope" against its "<kind>"
+        if label.endswith("/no-envelope"):
+            continue
+        for key, ref in (("ratio_to_mpc", "mpc"), ("ratio_to_no_envelope",
+                                                   label.split("/")[0] + "/no-envelope")):
+            if ref in report:
+                report[label][key] = {
+                    f"{stat}{suffix}": report[label][phase][f"{stat}_ms"]
+                    / report[ref][phase][f"{stat}_ms"]
+                    for phase, suffix in (("cycle", ""), ("cycle_cpu", "_cpu"))
+                    for stat in ("median", "p99")}
     return report
+
+
+def _cpu_timed(controller):
+    """The controller with `cycle_cpu_ms`: the thread CPU time of its last feedback and
+    preparation (instance wrappers: the controller's own code is unchanged)."""
+    feedback, prepare = controller.feedback, controller.prepare
+    controller.cycle_cpu_ms = 0.0
+
+    def timed_feedback(x, t):
+        start = time.thread_time()
+        u = feedback(x, t)
+        controller.cycle_cpu_ms = (time.thread_time() - start) * 1e3
+        return u
+
+    def timed_prepare():
+        start = time.thread_time()
+        prepare()
+        controller.cycle_cpu_ms += (time.thread_time() - start) * 1e3
+
+    controller.feedback, controller.prepare = timed_feedback, timed_prepare
+    return controller
 
 
 def format_table(report: dict) -> str:
     meta = report["_meta"]
     lines = [f"scenario {meta['scenario']}, N = {meta['horizon']}, {meta['repeat']} flights "
              f"per controller; median / p99 in ms"]
-    cols = ["cycle", "feedback", "preparation", "linearise", "gains", "tubes", "gains_tubes",
-            "qp_build", "gains_kkt_lu"]
+    cols = ["cycle", "cycle_cpu", "feedback", "preparation", "linearise", "gains", "tubes",
+            "gains_tubes", "qp_build", "gains_kkt_lu"]
     if any(k.endswith(ESTIMATE_SUFFIX) for k in report):
         cols.append("estimation")
     width = max([11] + [len(k) + 1 for k in report if not k.startswith("_")])
     lines.append(f"{'controller':<{width}}" + "".join(f"{c:>16}" for c in cols)
-                 + f"{'/mpc':>12}")
+                 + f"{'/mpc':>12}{'/no-envelope (cpu)':>22}")
     for kind, entry in report.items():
         if kind.startswith("_"):
             continue
@@ -110,7 +146,11 @@ def format_table(report: dict) -> str:
             s = entry.get(c)
             row += f"{s['median_ms']:>8.3f}/{s['p99_ms']:<7.3f}" if s else f"{'-':>16}"
         ratio = entry.get("ratio_to_mpc")
-        row += f"{ratio['median']:>6.2f}/{ratio['p99']:<5.2f}" if ratio else ""
+        row += f"{ratio['median']:>6.2f}/{ratio['p99']:<5.2f}" if ratio else f"{'':12}"
+        ratio = entry.get("ratio_to_no_envelope")
+        if ratio:
+            row += (f"{ratio['median']:>6.2f}/{ratio['p99']:<5.2f}"
+                    f"({ratio['median_cpu']:.2f}/{ratio['p99_cpu']:.2f})")
         lines.append(row)
     return "\n".join(lines)
 
