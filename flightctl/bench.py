@@ -24,6 +24,10 @@ log = logging.getLogger(__name__)
 PHASES = ("cycle", "feedback", "preparation", "linearise", "gains", "tubes", "qp_build",
           "estimation")
 ESTIMATE_SUFFIX = "+estimate"
+# "<kind>/<variant>" in --controllers: the same controller with these settings, in the same
+# run: "no-envelope" (the OCP's envelope rows off: the baseline of issue 11's cost figure),
+# "own-stage" (remark3: own-stage, issue 14)
+KIND_VARIANTS = {"no-envelope": {"envelope": False}, "own-stage": {"remark3": "own-stage"}}
 
 
 def _stats(values) -> dict:
@@ -77,10 +81,8 @@ def run_benchmark(scenario_name: str, kinds: list[str], horizon: int, repeat: in
                 kkt_lu_gains(*controller.last_gain_problem)
                 kkt_ms.append((time.perf_counter() - start) * 1e3)
 
-        # "<kind>/no-envelope": the same controller with the OCP's envelope rows off (the
-        # baseline of issue 11's cost figure, measured in the same run)
         base_kind, _, variant = kind.partition("/")
-        settings = {**overrides, **({"envelope": False} if variant == "no-envelope" else {})}
+        settings = {**overrides, **KIND_VARIANTS.get(variant, {})}
         controller = _cpu_timed(make_controller(base_kind, scenario, horizon=horizon,
                                                 **settings))
         fly(scenario, controller, on_cycle=record)

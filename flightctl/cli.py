@@ -54,7 +54,8 @@ def _add_bench(sub) -> None:
     p.add_argument("--scenario", default="aperture",
                    help="built-in name or scenario YAML path (default aperture)")
     p.add_argument("--controllers", default=",".join(CONTROLLER_KINDS),
-                   help="comma-separated controller kinds (default: all)")
+                   help="comma-separated controller kinds (default: all); KIND/no-envelope "
+                        "or KIND/own-stage: the same with envelope false or remark3 own-stage")
     p.add_argument("--horizon", type=HORIZON, default=25, help="OCP horizon N (default 25)")
     p.add_argument("--repeat", type=inputs.number(1, integer=True), default=3,
                    help="flights per controller")
@@ -174,10 +175,14 @@ def _cmd_bench(args) -> int:
                        indent=1)
         return 0
     kinds = [k.strip() for k in args.controllers.split(",") if k.strip()]
+    from flightctl.bench import KIND_VARIANTS
+
     for kind in kinds:
-        if kind.removesuffix("/no-envelope") not in CONTROLLER_KINDS:
+        base, _, variant = kind.partition("/")
+        if base not in CONTROLLER_KINDS or (variant and variant not in KIND_VARIANTS):
             raise ConfigError(f"--controllers: unknown '{kind}' (one of "
-                              f"{', '.join(CONTROLLER_KINDS)})")
+                              f"{', '.join(CONTROLLER_KINDS)}, each optionally "
+                              f"/{' or /'.join(KIND_VARIANTS)})")
     tube_gains = None
     if args.tube_gains:
         from flightctl.gains import TubeGains
