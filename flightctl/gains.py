@@ -493,7 +493,7 @@ def own_stage_gains(setting: TubeGains, route: str, problem: tuple, own: ActiveS
         kernel(*problem)
         P_next = np.empty((A.shape[0], NX, NX))
         P_next[:-1] = kernel.cost_to_go_sequence
-        P_next[-1] = regularised_stage_hessians(Hx, Hu, active, varrho)[0][-1]
+        P_next[-1] = kernel.P_N                 # the regularised terminal Hessian
     else:
         P_next = riccati_cost_to_go(*problem)
     return one_step_gains(A, B, Hu, own, varrho, P_next)
