@@ -250,12 +250,13 @@ MIN_COVERAGE = 0.90
 
 
 FIRST_ORDER_SHORT = (
-    "measured 2026-12-15: stages 1..N/2 covered in 0.895-1.0 (mean over the 4 rows) at this "
-    "corner, 0.83-0.97 at a cruise cycle (k0 = 60); height and vz rows lowest (0.78-0.84). "
-    "Cause: z responds to a CoM offset at second order (thrust x offset -> torque -> "
-    "angular acceleration x offset), which a first-order tube (10) cannot hold: for "
-    "dp = (-0.85, -0.08, -0.45, -0.27) dp_max the first step's |dz| is 1.63 rho, for "
-    "gx = +dp_max alone 0.15 rho")
+    "re-measured 2026-12-15 (infinite-tail): stages 1..N/2 covered in 0.895-1.0 (mean over "
+    "the 4 rows) at this corner, 0.895 at stages 10-11; tilt 0.84 and vz 0.86 lowest there "
+    "(first session: 0.83-0.97 at a cruise cycle, k0 = 60, height and vz lowest). Causes: "
+    "z responds to a CoM offset at second order (thrust x offset -> torque -> angular "
+    "acceleration x offset), which a first-order tube (10) cannot hold (for dp = (-0.85, "
+    "-0.08, -0.45, -0.27) dp_max the first step's |dz| is 1.63 rho), and the tilt and "
+    "speed rows are curved (task_tube_curvature: the curvature variant below)")
 
 
 @pytest.mark.slow
