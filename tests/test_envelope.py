@@ -170,11 +170,14 @@ def test_soft_qp_equals_the_hard_qp_when_that_is_feasible(name, labels):
     soft = ProxQPSolver(c.N, len(p.condensed.C), QPSettings(eps_abs=1e-10, max_iter=1000),
                         c.scenario.controller.slack_penalty, groups, sides)
     soft.load(p.condensed)
-    sol = soft.solve(dx0)
-    assert sol.status.ok
+    sol = soft.solve(dx0, hard_first=False)    # the soft QP itself, not the hard attempt
+    assert sol.status.ok and soft.soft_solves == 1
     reference = _hard_by_quadprog(p.condensed, dx0)
     np.testing.assert_allclose(sol.du, reference, atol=1e-6)
     assert sol.slack.max() < 1e-7
+    first = soft.solve(dx0)                    # the default path: the hard attempt solves it
+    assert first.status.ok and soft.soft_solves == 1
+    np.testing.assert_allclose(first.du, reference, atol=1e-6)
     # the exactness rule holds here: per limit, sum_i |mu_i| < c
     mu = np.abs(sol.row_multipliers).reshape(c.N, -1).sum(axis=0)
     assert mu.max() < c.scenario.controller.slack_penalty
@@ -183,7 +186,7 @@ def test_soft_qp_equals_the_hard_qp_when_that_is_feasible(name, labels):
     low = ProxQPSolver(c.N, len(p.condensed.C), QPSettings(eps_abs=1e-10, max_iter=1000),
                        0.5 * mu[worst], groups, sides)
     low.load(p.condensed)
-    relaxed = low.solve(dx0)
+    relaxed = low.solve(dx0, hard_first=False)
     assert relaxed.status.ok and relaxed.slack[worst] > 1e-6
 
 
