@@ -185,6 +185,9 @@ class _FaultyQP:
     def update(self, **kwargs):
         self.real.update(**kwargs)
 
+    def init(self, **kwargs):      # the soft QP's first load (no earlier cycle needed it)
+        self.real.init(**kwargs)
+
     def solve(self, *args):
         self.real.solve(*args)
 
