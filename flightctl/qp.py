@@ -286,7 +286,8 @@ class ProxQPSolver:
             box_upper = np.concatenate([box_upper, np.full(self.n_s, SLACK_MAX)])
         self.qp.update(l_box=box_lower, u_box=box_upper, update_preconditioner=False)
 
-    def _failed(self, status: SolveStatus) -> QPSolution:
+    def failed(self, status: SolveStatus) -> QPSolution:
+        """A solve that did not run or ended with `status`: zero step, zero multipliers."""
         N, m = self.n_u // NU, self.n_rows
         return QPSolution(status, self._zero[:self.n_u], np.zeros((N, NU)), np.zeros(m), 0,
                           np.zeros(self.n_s) if self.soft else None)
@@ -301,7 +302,7 @@ class ProxQPSolver:
         p = self.problem
         N, m, n_u = self.n_u // NU, self.n_rows, self.n_u
         if not np.all(np.isfinite(dx0)):
-            return self._failed(SolveStatus.NON_FINITE)
+            return self.failed(SolveStatus.NON_FINITE)
         hard_iterations = 0
         if self.hard is not None:
             first = self.hard.solve(dx0, deadline)
@@ -309,7 +310,7 @@ class ProxQPSolver:
                 first.slack = np.zeros(self.n_s)
                 return first
             if first.status is SolveStatus.DEADLINE:
-                return self._failed(SolveStatus.DEADLINE)
+                return self.failed(SolveStatus.DEADLINE)
             hard_iterations = first.iterations
             if self._soft_stale:
                 self._load_own(p)
@@ -319,7 +320,7 @@ class ProxQPSolver:
                 else self.hard.outer_cost)
         cap = limit if deadline is None else cost.steps_within(deadline, limit)
         if cap < 1:
-            return self._failed(SolveStatus.DEADLINE)
+            return self.failed(SolveStatus.DEADLINE)
         g = self._g(p.g + p.G_x0 @ dx0)
         if m:
             shift = p.C_x0 @ dx0

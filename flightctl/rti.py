@@ -175,7 +175,7 @@ class RTI:
             if sol.status is SolveStatus.DEADLINE:
                 pass
             elif deadline is not None and not deadline.allows(self.qp_build_ms * 1e-3):
-                sol = self.solver._failed(SolveStatus.DEADLINE)
+                sol = self.solver.failed(SolveStatus.DEADLINE)
             else:
                 sol = self._solve_untightened(dx0, deadline)
         if not sol.status.ok:
