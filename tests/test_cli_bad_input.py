@@ -33,6 +33,7 @@ def bad(tmp_path_factory):
     (d / "key").write_bytes(bytes(32))
     (d / "key").chmod(0o600)
     (d / "corrupt.ts").write_text("garbage")
+    (d / "too-fast.yaml").write_text("scenario: track-A\nestimate: {speed_max_m_s: 300}\n")
     for name, signing in (("sign-0644.yaml", f"key_path: {d}/key-0644"),
                           ("sign-missing.yaml", f"key_path: {d}/no-key"),
                           ("sign-corrupt.yaml", f"key_path: {d}/key")):
@@ -48,6 +49,8 @@ CASES = [
     (["serve", "--config", "{d}/folder"], ["folder", "is a directory"]),
     (["serve", "--config", "{d}/nope.yaml"], ["nope.yaml", "not found"]),
     (["serve", "--config", "{d}/sign-0644.yaml"], ["signing.key_path", "0644"]),
+    (["serve", "--config", "{d}/too-fast.yaml"],
+     ["estimate.speed_max_m_s", "at most the vehicle's physical limit"]),
     (["serve", "--config", "{d}/sign-missing.yaml"], ["signing.key_path", "no-key"]),
     (["serve", "--config", "{d}/sign-corrupt.yaml"], ["signing.timestamp_path", "corrupt"]),
     (["serve", "--log", "{d}/no-folder/x.jsonl"], ["log_path", "does not exist"]),

@@ -558,6 +558,7 @@ def build_service(cfg: ServiceConfig, *, arm: bool = False, lockstep: bool = Fal
     `flightctl.service.sinks.RerunSink`); the cycle log (`log_path`) is added here.
     """
     scenario = scenario if scenario is not None else load_scenario(cfg.scenario)
+    limits = plausibility_from(cfg.estimate, scenario.vehicle)   # a bad limit: before all
     overrides = {"horizon": cfg.horizon} if cfg.horizon else {}
     controller = make_controller(cfg.controller, scenario, period_s=cfg.period_s, **overrides)
     clock = VirtualClock() if lockstep else MonotonicClock()
@@ -582,7 +583,6 @@ def build_service(cfg: ServiceConfig, *, arm: bool = False, lockstep: bool = Fal
         raise ConfigError(f"link.device {lc.device}: {exc.strerror or exc}") from None
     vehicle = scenario.vehicle
     fc = cfg.failsafe
-    limits = plausibility_from(cfg.estimate, vehicle)
     gate = OdometryFilter(lc.vehicle_system_id, lc.quaternion_tolerance, limits)
     tracker = EstimateTracker(gate, fc.stale_after_s, clock.now_s, fc.freeze_repeats)
     degraded = DegradedMode(vehicle, cfg.period_s, fc.attitude_fresh_s, fc.height_fresh_s,
