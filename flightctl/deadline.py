@@ -14,8 +14,10 @@ outer-iteration cap set from the time left and the cost per outer iteration meas
 the recent solves of that QP (`WorkCost.predicted_s`). A stage that cannot fit ends the feedback
 as SolveStatus.DEADLINE: a failed solve (FALLBACK in the service), never a late cycle.
 
-Limit: (b) predicts from measured costs; an outer iteration of a pathological QP may cost
-more than the safety factor allows, and a preempted process is late whatever it does
+Limit: (b) predicts from measured costs. The outer iterations of a QP that does not
+converge cost 7-11x a normal one's (ProxQP refactorises each), more than COST_SAFETY allows:
+the first such solve overruns the time left by up to that ratio / 3; after it, the cap
+counts with its cost (`WorkCost.add_cut`). A preempted process is late whatever it does
 (`flightctl bench --timer-probe` shows how often).
 """
 
@@ -31,8 +33,8 @@ COST_WINDOW = 64
 """Recent measurements a cost estimate keeps (the worst of them is the estimate)."""
 
 COST_SAFETY = 3.0
-"""A QP's predicted cost per outer iteration = this x the median of its recent ones: room
-for outer iterations that run their inner loop to its limit (measured 2-5x the median)."""
+"""A QP's predicted cost per outer iteration = this x the median of its recent ones (room
+for a slower solve than the typical; see `WorkCost.add_cut` for a non-converging one)."""
 
 
 class Deadline:
@@ -62,10 +64,26 @@ class WorkCost:
     def __init__(self, window: int = COST_WINDOW):
         self._ring = np.full(window, -math.inf)
         self._i = 0
+        self._cut_s = 0.0         # the worst cost of a step of a solve cut by its cap ...
+        self._cut_fresh = 0       # ... remembered for this many more measurements
 
     def add(self, cost_s: float) -> None:
         self._ring[self._i] = cost_s
         self._i = (self._i + 1) % len(self._ring)
+        if self._cut_fresh:
+            self._cut_fresh -= 1
+            if not self._cut_fresh:
+                self._cut_s = 0.0
+
+    def add_cut(self, cost_s: float) -> None:
+        """A solve ended at its cap: its steps cost `cost_s` each. A QP that does not
+        converge refactorises every outer iteration (measured 7-11x the median cost of a
+        normal one on track-A and the aperture), more than COST_SAFETY covers; so for the
+        next window of solves the cap counts with this cost, and such a QP overruns its
+        share once, not every cycle."""
+        self.add(cost_s)
+        self._cut_s = max(self._cut_s, cost_s)
+        self._cut_fresh = len(self._ring)
 
     @property
     def known(self) -> bool:
@@ -83,7 +101,7 @@ class WorkCost:
         """COST_SAFETY x the median recent cost: for QP iterations, whose median is robust
         to a preempted solve (one preemption in a window would otherwise cap every solve
         of the next 64 cycles: measured at load 7, 10 ms per outer iteration)."""
-        return COST_SAFETY * self.median_s()
+        return max(COST_SAFETY * self.median_s(), self._cut_s)
 
     def steps_within(self, deadline: Deadline, limit: int) -> int:
         """How many steps of this cost fit before `deadline`, at most `limit` (all of

@@ -338,10 +338,13 @@ class ProxQPSolver:
         self.qp.solve(self._zero, None, None)
         self.qp.settings.max_iter = limit
         res = self.qp.results
-        self.outer_cost.add((clock() - start) / max(1, res.info.iter_ext))
+        per_outer_s = (clock() - start) / max(1, res.info.iter_ext)
         status = _STATUS.get(res.info.status, SolveStatus.NOT_RUN)
         if status is SolveStatus.MAX_ITER and cap < limit:
             status = SolveStatus.DEADLINE
+            self.outer_cost.add_cut(per_outer_s)
+        else:
+            self.outer_cost.add(per_outer_s)
         x = np.array(res.x)
         if status.ok and not np.all(np.isfinite(x)):
             status = SolveStatus.NON_FINITE

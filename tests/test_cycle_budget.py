@@ -4,11 +4,9 @@ flights are unchanged by it.
 
 Timing-independent: the deadlines here run on a fixed clock and the cost per outer
 iteration is set, so that each solve's cap is known exactly; the flights compare a budgeted
-controller with an unbudgeted one on a clock slowed 20x (room for a loaded machine), with
-the number of deadline failures checked to be zero rather than assumed.
+controller with an unbudgeted one at 20x the service's budget (room for a loaded machine),
+with the number of deadline failures checked to be zero rather than assumed.
 """
-
-import time
 
 import numpy as np
 import pytest
@@ -127,25 +125,14 @@ def test_an_initialisation_stops_at_its_deadline_after_its_first_iteration():
     assert counts[1] == 2 < counts[0]    # one Gauss-Newton iteration + the first QP
 
 
-class SlowClock:
-    """perf_counter slowed `factor` times: a budget on it is `factor` times longer in real
-    time, so that a loaded test machine does not fire it."""
-
-    def __init__(self, factor):
-        self.factor, self.t0 = factor, time.perf_counter()
-
-    def __call__(self):
-        return self.t0 + (time.perf_counter() - self.t0) / self.factor
-
-
 class Budgeted:
     """A controller whose every feedback gets a deadline `budget_s` after it starts."""
 
-    def __init__(self, inner, budget_s, clock):
-        self._inner, self.budget_s, self.clock = inner, budget_s, clock
+    def __init__(self, inner, budget_s):
+        self._inner, self.budget_s = inner, budget_s
 
     def feedback(self, x, t):
-        return self._inner.feedback(x, t, Deadline.after(self.budget_s, self.clock))
+        return self._inner.feedback(x, t, Deadline.after(self.budget_s))
 
     def __getattr__(self, name):
         return getattr(self._inner, name)
@@ -160,9 +147,29 @@ def test_nominal_flights_are_unchanged_by_the_budget(scenario):
     fly(sc, make_controller("st-mpc", sc))
     free = fly(sc, make_controller("st-mpc", sc))
     inner = make_controller("st-mpc", sc)
-    budgeted = fly(sc, Budgeted(inner, 0.5 * 0.02, SlowClock(20.0)))
+    # 20x the service's budget at 50 Hz (10 ms): room for a loaded test machine
+    budgeted = fly(sc, Budgeted(inner, 20 * 0.5 * 0.02))
     assert inner.diagnostics.failure_statuses.get("deadline", 0) == 0
     assert budgeted.success == free.success and free.success
     np.testing.assert_array_equal(budgeted.x, free.x)
     np.testing.assert_array_equal(budgeted.u, free.u)
     assert budgeted.rmse_to_reference_m == free.rmse_to_reference_m
+
+
+def test_a_cut_solve_s_cost_caps_the_next_solves_for_a_window():
+    """One solve cut at its cap with 10x the usual cost per outer iteration: for the next
+    window of solves the cap counts with that cost (such a QP overruns once, not every
+    cycle), then the median's multiple again."""
+    from flightctl.deadline import WorkCost
+    cost = WorkCost()
+    for _ in range(COST_WINDOW):
+        cost.add(1e-4)
+    assert cost.predicted_s() == pytest.approx(COST_SAFETY * 1e-4)
+    cost.add_cut(1e-3)
+    room = Deadline(1e-2, lambda: 0.0)                    # 10 ms left
+    assert cost.steps_within(room, 50) == 10               # not 33
+    for _ in range(COST_WINDOW - 1):
+        cost.add(1e-4)
+    assert cost.steps_within(room, 50) == 10
+    cost.add(1e-4)
+    assert cost.steps_within(room, 50) == 33
