@@ -128,6 +128,12 @@ def _cmd_sim(args) -> int:
             + "  error " + " ".join(f"{v:+.4f}" for v in e["p_error"])
             + "  std " + " ".join(f"{v:.4f}" for v in e["p_std"])
             + f"  payload changes detected: {e['jumps']}")
+        c = e["convergence"]
+        say("  converged (|gx|, |gy| <= 5 mm, |m_p| <= 0.02 kg, and stayed): "
+            + ", ".join(f"{label} {'never' if c[k] is None else f'{c[k]:.2f} s'}"
+                        for label, k in (("in", "t_converged_s"),
+                                         ("after the change", "t_reconverged_s"))
+                        if k == "t_converged_s" or args.dp_at > 0))
     env = result.envelope
     broken = ", ".join(f"{k} {n}" for k, n in env["envelope_violations"].items() if n) or "none"
     say(f"  envelope: min height {env['min_height_m']:.3f} m, max tilt "

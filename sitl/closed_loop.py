@@ -67,17 +67,55 @@ class FlightResult:
         return out
 
 
+CONVERGENCE_TOL = np.array([0.005, 0.005, np.inf, 0.02])
+"""|error| bounds of (gx, gy, gz, m_p) in m, m, m, kg that count as converged (issue 13's
+targets; gz is not held to one: it is identifiable only while the attitude changes)."""
+
+
+def convergence_times(t, error, p_true, tol=CONVERGENCE_TOL) -> dict:
+    """When the estimate entered the `tol` box and stayed there, judged on the plant's
+    true p: `t_converged_s` over the flight up to a change of the true p (a payload
+    change, `--dp-at`) or the whole flight, `t_reconverged_s` the time from the change
+    (None without one); None where the error never settled in its segment."""
+    t, inside = np.asarray(t), np.all(np.abs(np.asarray(error)) <= tol, axis=1)
+    p_true = np.asarray(p_true)
+    changed = np.flatnonzero(np.any(p_true != p_true[0], axis=1))
+    split = changed[0] if len(changed) else len(t)
+
+    def settled(lo, hi):
+        if hi <= lo or not inside[hi - 1]:
+            return None
+        out = np.flatnonzero(~inside[lo:hi])
+        first = lo if len(out) == 0 else lo + out[-1] + 1
+        return float(t[first] - t[lo])
+
+    return {"tolerance": [None if not np.isfinite(v) else float(v) for v in tol],
+            "t_converged_s": settled(0, split),
+            "t_reconverged_s": settled(split, len(t)) if split < len(t) else None}
+
+
+def param_halfwidth(weights) -> np.ndarray:
+    """(K, 4) half-widths sqrt(W_ii) of the tube ellipsoid along each parameter (m, m, m,
+    kg): the box that just contains the ellipsoid p' W^-1 p <= 1."""
+    return np.sqrt(np.maximum(np.diagonal(np.asarray(weights), axis1=1, axis2=2), 0.0))
+
+
 def estimation_record(t, p_hat, p_std, p_true, weights, jumps: int) -> dict:
-    """The estimate against the plant's true p: final values and series (K samples).
+    """The estimate against the plant's true p: final values, convergence times and series
+    (K samples).
 
     p_hat, p_std, p_true (K, 4) = (gx, gy, gz, m_p) in m, m, m, kg; weights (K, 4, 4) the
-    tube W used; error = p_hat - p_true."""
+    tube W used, also as its half-widths sqrt(W_ii) per cycle; error = p_hat - p_true."""
     p_hat, p_true = np.asarray(p_hat), np.asarray(p_true)
     error = p_hat - p_true
+    half = param_halfwidth(weights)
     return {"p_hat": p_hat[-1].tolist(), "p_std": np.asarray(p_std)[-1].tolist(),
             "p_true": p_true[-1].tolist(), "p_error": error[-1].tolist(), "jumps": jumps,
+            "param_halfwidth": half[-1].tolist(),
+            "convergence": convergence_times(t, error, p_true),
             "series": {"t": np.asarray(t).tolist(), "p_hat": p_hat.tolist(),
                        "p_std": np.asarray(p_std).tolist(), "p_error": error.tolist(),
+                       "param_halfwidth": half.tolist(),
                        "param_weight": np.asarray(weights).tolist()}}
 
 

@@ -14,12 +14,14 @@ from scipy.optimize import minimize
 from scipy.stats import chi2
 
 from flightctl import make_controller
+from flightctl.campaign.store import LAYOUTS, CampaignStore
+from flightctl.campaign.tasks import RunSpec, run_flight
 from flightctl.cli import main
 from flightctl.config import ConfigError, EstimationConfig, replace_path
 from flightctl.estimation import OneStepModel, ParameterEstimator, hover_input
 from flightctl.model import allocation_matrix, hover_state
 from flightctl.scenario import load_scenario
-from sitl.closed_loop import fly
+from sitl.closed_loop import convergence_times, fly
 
 SCENARIO = load_scenario("track-A")
 VEHICLE = SCENARIO.vehicle
@@ -269,3 +271,53 @@ def test_sim_estimate_json(tmp_path, monkeypatch):
     assert len(e["p_std"]) == 4 and np.asarray(e["series"]["param_weight"]).shape == (50, 4, 4)
     assert abs(e["p_error"][3]) < 0.01
     assert record["provenance"]["settings"]["scenario"]["controller"]["estimation"]["enabled"]
+
+
+def test_convergence_times_on_a_known_error_series():
+    t = np.arange(10) * 0.1
+    err = np.zeros((10, 4))
+    err[:3, 3] = 0.05                      # m_p off until t = 0.3 s
+    err[5, 0] = 0.01                       # gx leaves the box once, at 0.5 s
+    err[:, 2] = 1.0                        # gz is not judged
+    p_true = np.zeros((10, 4))
+    c = convergence_times(t, err, p_true)
+    assert c["t_converged_s"] == pytest.approx(0.6) and c["t_reconverged_s"] is None
+    p_true[7:, 3] = 0.1                    # a pick-up: the segment after it is timed apart
+    err[7:9, 3] = 0.1
+    c = convergence_times(t, err, p_true)
+    assert c["t_converged_s"] == pytest.approx(0.6)
+    assert c["t_reconverged_s"] == pytest.approx(0.2)
+    err[-1, 1] = 0.006                     # not settled at the end: never converged
+    assert convergence_times(t, err, p_true)["t_reconverged_s"] is None
+
+
+def test_campaign_row_carries_the_estimate(tmp_path):
+    sc = dataclasses.replace(SCENARIO, duration_s=1.0)
+    sc = dataclasses.replace(sc, controller=replace_path(sc.controller,
+                                                         "estimation.enabled", True))
+    dp = (0.02, -0.02, 0.0, 0.05)
+    out = run_flight(sc, RunSpec("st-mpc", "g0000", 0, dp, True))
+    row = out["row"]
+    p_true = np.array(VEHICLE.nominal_params) + dp
+    p_hat = np.array([row[f"p_hat_{n}"] for n in ("gx", "gy", "gz", "mp")])
+    err = np.array([row[f"p_error_{n}"] for n in ("gx", "gy", "gz", "mp")])
+    assert np.allclose(err, p_hat - p_true)
+    assert abs(err[3]) <= 0.02 and np.all(np.abs(err[:2]) <= 0.005)
+    assert 0 <= row["t_converged_s"] < 1.0 and row["estimator_jumps"] == 0
+    half = np.array([row[f"w_half_{n}"] for n in ("gx", "gy", "gz", "mp")])
+    assert np.all(half <= DELTA + 1e-12) and np.all(half[[0, 1, 3]] < 0.5 * DELTA[[0, 1, 3]])
+    store = CampaignStore(tmp_path)
+    store.append(row)
+    back = store.rows()[0]
+    assert back["p_hat_mp"] == row["p_hat_mp"] and back["t_converged_s"] == row["t_converged_s"]
+    # without an estimator the columns are empty; a table begun before them goes on as it was
+    off = dataclasses.replace(sc, controller=replace_path(sc.controller,
+                                                          "estimation.enabled", False))
+    plain = run_flight(off, RunSpec("mpc", "g0001", 1, dp, True))["row"]
+    assert np.isnan(plain["p_hat_mp"]) and np.isnan(plain["t_converged_s"])
+    old = CampaignStore(tmp_path / "old")
+    old.root.mkdir()
+    old.runs_path.write_text(",".join(LAYOUTS[1]) + "\n")
+    old.append(row)
+    assert old.runs_path.read_text().splitlines()[0] == ",".join(LAYOUTS[1])
+    assert np.isnan(old.rows()[0]["p_hat_mp"])

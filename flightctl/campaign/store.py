@@ -28,12 +28,28 @@ COLUMNS = ("controller", "run", "index", "gx", "gy", "gz", "mp", "inside", "succ
            "failure_reason", "t_pass", "samples", "rmse_to_reference_m", "rmse_deviation_m",
            "max_deviation_m", "state_cost", "input_cost", "saturated_fraction",
            "solver_failures", "capped_radii", "wall_s", "worker",
-           "min_height_m", "max_tilt_deg", "max_speed_m_s", "envelope_violations", "max_slack")
+           "min_height_m", "max_tilt_deg", "max_speed_m_s", "envelope_violations", "max_slack",
+           *(f"{q}_{name}" for q in ("p_hat", "p_std", "p_error", "w_half")
+             for name in ("gx", "gy", "gz", "mp")),
+           "t_converged_s", "estimator_jumps")
 # envelope_violations: "kind:samples;..." of the kinds with samples (flightctl.envelope), or ""
+# p_hat/p_std/p_error/w_half_*: the final estimate (m, m, m, kg), its std, its error against
+# the plant's true p and the tube ellipsoid's half-widths sqrt(W_ii); t_converged_s: when the
+# error settled within sitl.closed_loop.CONVERGENCE_TOL (nan: never, or no estimator)
 ENVELOPE_COLUMNS = COLUMNS[COLUMNS.index("min_height_m"):]
+ESTIMATION_COLUMNS = COLUMNS[COLUMNS.index("p_hat_gx"):]
+LAYOUTS = (COLUMNS, COLUMNS[:-len(ESTIMATION_COLUMNS)],
+           COLUMNS[:-len(ESTIMATION_COLUMNS) - len(ENVELOPE_COLUMNS)])
+"""The table layouts a runs.csv may have: today's, before the estimation columns, before
+the envelope columns (older tables are read with the missing columns empty)."""
 _INT = {"index", "samples", "solver_failures", "capped_radii"}
 _BOOL = {"inside", "success"}
 _STR = {"controller", "run", "failure_reason", "worker", "envelope_violations"}
+
+
+def _blank(name: str):
+    """The value of a column a row or an older table does not have."""
+    return "" if name in _STR else math.nan
 
 
 class IdentityMismatch(RuntimeError):
@@ -128,10 +144,10 @@ class CampaignStore:
         if header is None:
             return []
         header = tuple(header)
-        # a table from before the envelope columns is read with them empty (nan, "")
-        if header != COLUMNS and header != COLUMNS[:len(COLUMNS) - len(ENVELOPE_COLUMNS)]:
+        # a table from before the envelope or estimation columns: read with them empty
+        if header not in LAYOUTS:
             raise IdentityMismatch(f"{self.runs_path}: unexpected columns {list(header)}")
-        missing = {k: _parse(k, "" if k in _STR else "nan") for k in COLUMNS[len(header):]}
+        missing = {k: _blank(k) for k in COLUMNS[len(header):]}
         out, seen = [], set()
         for fields in reader:
             if len(fields) != len(header):
@@ -145,20 +161,23 @@ class CampaignStore:
         return out
 
     def append(self, row: dict, series: dict | None = None) -> None:
+        columns = COLUMNS
         if self.runs_path.exists() and self.runs_path.stat().st_size:
             with open(self.runs_path) as fh:
-                if tuple(next(csv.reader(fh))) != COLUMNS:
-                    raise IdentityMismatch(f"{self.runs_path}: written before the envelope "
-                                           "columns; use another --out directory")
+                columns = tuple(next(csv.reader(fh)))
+            # a table begun before the estimation columns goes on in its own layout (the
+            # same campaign, resumed); one from before the envelope columns is refused
+            if columns not in LAYOUTS[:2]:
+                raise IdentityMismatch(f"{self.runs_path}: written before the envelope "
+                                       "columns; use another --out directory")
         if series is not None:
             self.write_series(row["controller"], row["run"], series)
         new = not self.runs_path.exists() or self.runs_path.stat().st_size == 0
         buf = io.StringIO()
         writer = csv.writer(buf, lineterminator="\n")
         if new:
-            writer.writerow(COLUMNS)
-        blank = {k: "" if k in _STR else math.nan for k in ENVELOPE_COLUMNS}
-        writer.writerow([_fmt(row[k] if k in row else blank[k]) for k in COLUMNS])
+            writer.writerow(columns)
+        writer.writerow([_fmt(row[k] if k in row else _blank(k)) for k in columns])
         with open(self.runs_path, "a") as fh:
             fh.write(buf.getvalue())
             fh.flush()

@@ -74,6 +74,20 @@ def flight_costs(scenario, x: np.ndarray, u: np.ndarray, t: np.ndarray) -> tuple
     return state, inputs
 
 
+def estimation_columns(record: dict | None) -> dict:
+    """The runs.csv fields of a flight's `estimation` record (nan without an estimator)."""
+    out = {}
+    names = ("gx", "gy", "gz", "mp")
+    for column, key in (("p_hat", "p_hat"), ("p_std", "p_std"), ("p_error", "p_error"),
+                        ("w_half", "param_halfwidth")):
+        values = record[key] if record is not None else [math.nan] * 4
+        out.update({f"{column}_{n}": float(v) for n, v in zip(names, values, strict=True)})
+    t_conv = None if record is None else record["convergence"]["t_converged_s"]
+    out["t_converged_s"] = math.nan if t_conv is None else t_conv
+    out["estimator_jumps"] = math.nan if record is None else float(record["jumps"])
+    return out
+
+
 def run_flight(scenario, spec: RunSpec, r_nom: np.ndarray | None = None) -> dict:
     """Fly one run; return {"row": CSV fields, "series": {t, r, u, e}}; the nominal run's
     series adds rd (reference), the example run's rho_stage1 (K, 4)."""
@@ -116,6 +130,7 @@ def run_flight(scenario, spec: RunSpec, r_nom: np.ndarray | None = None) -> dict
         "envelope_violations": ";".join(f"{k}:{n}" for k, n in
                                         res.envelope["envelope_violations"].items() if n),
         "max_slack": res.max_slack,
+        **estimation_columns(res.estimation),
     }
     series = {"t": res.t, "r": res.r, "u": res.u, "e": e}
     if spec.index == -1:
