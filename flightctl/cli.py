@@ -276,6 +276,14 @@ def _add_serve(sub) -> None:
     p.add_argument("--log-prediction", action="store_true", default=None,
                    help="set `log_prediction`: the cycle log also carries the prediction and "
                         "tubes, so that `flightctl replay` draws them")
+    p.add_argument("--estimate", action="store_true", default=None,
+                   help="set `estimation`: estimate p = (gx, gy, gz, m_p) in flight")
+    p.add_argument("--odometry-noise", nargs=4, type=NON_NEGATIVE, metavar=("POS", "VEL",
+                                                                           "QUAT", "RATE"),
+                   help="override `estimate.noise_std`: the odometry's noise std, m, m/s, "
+                        "quaternion components, rad/s (what the estimator assumes)")
+    p.add_argument("--odometry-latency-ms", type=NON_NEGATIVE, metavar="MS",
+                   help="override `estimate.latency_s` (in ms): the odometry's latency")
     add_rerun_option(p)
     p.set_defaults(func=_cmd_serve)
 
@@ -291,7 +299,10 @@ def _cmd_serve(args) -> int:
         "scenario": args.scenario, "controller": args.controller, "horizon": args.horizon,
         "rate_hz": args.rate, "log_path": args.log, "log_prediction": args.log_prediction,
         "link.device": args.device,
-        "link.tlog_path": args.tlog})
+        "link.tlog_path": args.tlog, "estimation": args.estimate,
+        "estimate.noise_std": None if args.odometry_noise is None else list(args.odometry_noise),
+        "estimate.latency_s": (None if args.odometry_latency_ms is None
+                               else args.odometry_latency_ms * 1e-3)})
     inputs.output_file(cfg.log_path, f"{args.config}: log_path")
     inputs.output_file(cfg.link.tlog_path, f"{args.config}: link.tlog_path")
     scenario = load_scenario(cfg.scenario)
@@ -343,6 +354,9 @@ def _add_sitl(sub) -> None:
                    help="with --with-serve: the service's controller (default: its config)")
     p.add_argument("--kill-serve-at", type=float, metavar="T",
                    help="with --with-serve: SIGKILL the service at flight time T s")
+    p.add_argument("--estimate", action="store_true",
+                   help="with --with-serve: the service estimates p in flight, told this "
+                        "command's --noise and --latency-ms as its odometry's")
     p.add_argument("--json", metavar="OUT", help="outcome judged from the plant's true state")
     p.add_argument("--command-timeout", type=float, default=0.1, metavar="S",
                    help="command-loss failsafe after S s without a valid armed command")
@@ -410,6 +424,9 @@ def _add_campaign(sub) -> None:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="controller setting for the whole campaign, e.g. horizon=35 "
                         "or weights.velocity=0.05 (repeatable)")
+    p.add_argument("--estimate", action="store_true",
+                   help="estimate p in flight: the same campaign as --set "
+                        "estimation.enabled=true")
     p.add_argument("--out", required=True, metavar="DIR", help="campaign directory")
     p.add_argument("--show-run", metavar="INDEX",
                    help="print the stored record of one run (grid index or run name); "
@@ -428,6 +445,8 @@ def _add_campaign(sub) -> None:
 def _cmd_campaign(args) -> int:
     from flightctl.campaign.command import main_from_args
 
+    if args.estimate:
+        args.set = [*args.set, "estimation.enabled=true"]
     return main_from_args(args)
 
 

@@ -22,7 +22,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from flightctl.config import replace_path
-from flightctl.estimation import ParameterEstimator, hover_input, make_estimator
+from flightctl.estimation import (
+    CommandTimeline,
+    ParameterEstimator,
+    hover_input,
+    make_estimator,
+)
 from flightctl.gains import (
     ActiveSet,
     DareKernel,
@@ -41,6 +46,7 @@ from flightctl.tubes import Tubes, cap_radii, sensitivity_tubes, zoro_tubes
 CONTROLLER_KINDS = ("mpc", "st-mpc", "st-mpc-lqr", "zoro")
 MULTIPLIER_TOL = 1e-7   # |mu| above this counts as active
 TIGHTENED_TOL = 1e-9    # an input bound with rho above this is a tightened bound
+MAX_SAMPLE_PERIODS = 2.5  # estimator samples span at most this many periods (one RK4 step)
 
 
 @dataclass
@@ -130,11 +136,12 @@ class Controller:
         # (A, B, Hx, Hu, active set, varrho) of the last gain computation, for checks
         self.last_gain_problem: tuple | None = None
         # Online estimation of p (beside the tube policy, set by `use_estimator`): the
-        # samples (x_k, u_k) of the last two feedback phases, and the factor L of W = L L'.
+        # last feedback's (x, u, measured at, u effective from), the commands in effect
+        # between estimates, and the factor L of W = L L'.
         self.estimator: ParameterEstimator | None = None
         self.param_factor: np.ndarray | None = None
-        self._fed: tuple[np.ndarray, np.ndarray] | None = None
-        self._last_sample: tuple[np.ndarray, np.ndarray] | None = None
+        self._fed: tuple[np.ndarray, np.ndarray, float, float] | None = None
+        self.timeline = CommandTimeline(MAX_SAMPLE_PERIODS * self.period_s)
 
     # -- Alg. 1, L1-L4 ---------------------------------------------------------------------
     def initialize(self, x0: np.ndarray, t0: float, max_iter: int = 50) -> None:
@@ -149,7 +156,7 @@ class Controller:
         if self.dare is not None:
             self.dare.reset()   # re-initialisation is deterministic: a cold DARE
         self.diagnostics.consecutive_failures = 0
-        self._fed = self._last_sample = None   # an estimate survives, its samples do not
+        self.estimation_gap()                  # an estimate survives, its samples do not
         sol, x, u = self.rti.solve_to_convergence(x0, t0, max_iter=max_iter)
         self._solution = (sol, x, u)
         self._t_next = t0
@@ -197,7 +204,7 @@ class Controller:
             d.failure_statuses[sol.status.value] = d.failure_statuses.get(sol.status.value, 0) + 1
         u0 = np.clip(u_pred[0], self.rti.u_min, self.rti.u_max)
         self._solution = (sol, None, u_pred)  # states filled in by the preparation
-        self._fed = (np.array(x, dtype=float), u0)
+        self._fed = (np.array(x, dtype=float), u0, t, t)
         self._t_next = t + self.period_s
         self.times.feedback = (time.perf_counter() - start) * 1e3
         return u0
@@ -291,18 +298,41 @@ class Controller:
         its hover feedforward u_h at m_hat) and sizes the tubes by `param_weight()`."""
         self.estimator = estimator
         self.param_factor = None
-        self._fed = self._last_sample = None
+        self.estimation_gap()
         if estimator is not None:
             self._apply_estimate()
+
+    def observed(self, measured_s: float, u_sent: np.ndarray, effective_s: float) -> None:
+        """What really happened to the last feedback (between it and `prepare`; the
+        service's loop): its state estimate was measured at `measured_s` and the command
+        `u_sent` went out, in effect on the vehicle from `effective_s` (both on the
+        estimates' clock). Without it the estimator takes the feedback's own time and
+        command, in effect at once (`flightctl sim`)."""
+        if self._fed is not None:
+            self._fed = (self._fed[0], np.array(u_sent, dtype=float), measured_s, effective_s)
+
+    def estimation_gap(self) -> None:
+        """A command the controller did not compute went out (the failsafe's), or the
+        controller restarts: the estimator pauses (p_hat and its covariance are kept; the
+        samples start again at the next feedback)."""
+        self._fed = None
+        self.timeline.reset()
 
     def _estimate(self) -> None:
         est = self.estimator
         if est is None or self._fed is None:
             return
         start = time.perf_counter()
-        if self._last_sample is not None:
-            est.update(*self._last_sample, self._fed[0])
-        self._last_sample, self._fed = self._fed, None
+        x, u, measured_s, effective_s = self._fed
+        sample = self.timeline.estimate(x, measured_s)
+        self.timeline.command(u, effective_s)
+        self._fed = None
+        if sample is not None:
+            # exactly one period (the sim): the estimator's own step, bit for bit
+            interval = (None if abs(sample.interval_s - self.period_s) <= 1e-9
+                        else sample.interval_s)
+            est.update(sample.x, sample.u, sample.x_next, interval, sample.u_prev,
+                       sample.switch_s)
         self._apply_estimate()
         self.times.estimation = (time.perf_counter() - start) * 1e3
 

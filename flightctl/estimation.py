@@ -60,6 +60,8 @@ from flightctl.config import ConfigError, EstimationConfig, VehicleConfig
 from flightctl.model import NP, NX, QUAT, continuous_dynamics, rk4
 
 BLOCKS = (slice(0, 3), slice(3, 6), slice(6, 10), slice(10, 13))  # r, v, q, w
+ODOMETRY_NOISE_GAIN = 2.0
+"""Innovation variance per unit variance of the state estimates' noise (see update)."""
 MAX_HALVINGS = 4      # step halvings per Gauss-Newton iteration before giving up
 STEP_TOL_STD = 1e-2   # a Gauss-Newton step below this many posterior std has converged
 RIDGE = 1e-9          # relative ridge of the jump test's Fisher information
@@ -92,14 +94,37 @@ def _spd_inverse(H):
     return ca.mtimes(Li.T, Li)
 
 
-def gauss_newton_step(vehicle: VehicleConfig, period_s: float) -> ca.Function:
+def _rk4_step(f_c: ca.Function, x, u, p, h):
+    """One RK4 step of length h (symbolic) with u held, as `flightctl.model.rk4`."""
+    k1 = f_c(x, u, p)
+    k2 = f_c(x + h / 2 * k1, u, p)
+    k3 = f_c(x + h / 2 * k2, u, p)
+    k4 = f_c(x + h * k3, u, p)
+    return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+def gauss_newton_step(vehicle: VehicleConfig, switched: bool = False) -> ca.Function:
     """One Gauss-Newton step of the MAP cost |x+ - f(x, u, p)|^2_R^-1 + |p - p0|^2_P^-1
-    at p_i: (x, u, x+, p_i, p0, P, R^-1 diagonal) -> (delta, P+, cost at p_i, J = M'R^-1M,
-    P^-1, innovation at p_i), with x+'s quaternion aligned to the prediction's."""
+    at p_i: (x, u, x+, p_i, p0, P, R^-1 diagonal, h) -> (delta, P+, cost at p_i, J =
+    M'R^-1M, P^-1, innovation at p_i), with x+'s quaternion aligned to the prediction's.
+
+    f is one RK4 step of length h with u held. `switched`: two inputs more, u_prev and
+    h_prev: u_prev is held for h_prev, then u for h (the command sent after x was measured
+    took effect h_prev into the interval: latency; `CommandTimeline`)."""
     x, u, xn = ca.SX.sym("x", NX), ca.SX.sym("u", 4), ca.SX.sym("x_next", NX)
     p_i, p0, rinv = ca.SX.sym("p_i", NP), ca.SX.sym("p0", NP), ca.SX.sym("rinv", NX)
     P = ca.SX.sym("P", NP, NP)
-    pred, M = param_step(vehicle, period_s)(x, u, p_i)
+    h = ca.SX.sym("h")
+    f_c = continuous_dynamics(vehicle)
+    inputs, names = [x, u, xn, p_i, p0, P, rinv, h], ["x", "u", "x_next", "p_i", "p0", "P",
+                                                      "rinv", "h"]
+    start = x
+    if switched:
+        u_prev, h_prev = ca.SX.sym("u_prev", 4), ca.SX.sym("h_prev")
+        start = _rk4_step(f_c, x, u_prev, p_i, h_prev)
+        inputs, names = inputs + [u_prev, h_prev], names + ["u_prev", "h_prev"]
+    pred = _rk4_step(f_c, start, u, p_i, h)
+    M = ca.densify(ca.jacobian(pred, p_i))
     sign = ca.if_else(ca.dot(xn[QUAT], pred[QUAT]) < 0, -1, 1)
     nu = ca.vertcat(xn[0:6] - pred[0:6], sign * xn[QUAT] - pred[QUAT], xn[10:13] - pred[10:13])
     info_prior = _spd_inverse(0.5 * (P + P.T))
@@ -109,9 +134,8 @@ def gauss_newton_step(vehicle: VehicleConfig, period_s: float) -> ca.Function:
     d = p_i - p0
     delta = p0 + ca.mtimes(P_new, ca.mtimes(MtRi, nu + ca.mtimes(M, d))) - p_i
     cost = ca.dot(nu, rinv * nu) + ca.dot(d, ca.mtimes(info_prior, d))
-    return ca.Function("gn_step", [x, u, xn, p_i, p0, P, rinv],
-                       [delta, P_new, cost, J, info_prior, nu],
-                       ["x", "u", "x_next", "p_i", "p0", "P", "rinv"],
+    return ca.Function("gn_step2" if switched else "gn_step", inputs,
+                       [delta, P_new, cost, J, info_prior, nu], names,
                        ["delta", "P_new", "cost", "J", "P_inv", "nu"])
 
 
@@ -127,7 +151,9 @@ def glr_statistic() -> ca.Function:
 @functools.lru_cache(maxsize=8)
 def _compiled(vehicle: VehicleConfig, period_s: float) -> dict[str, ca.Function]:
     return codegen.compile_functions([param_step(vehicle, period_s),
-                                      gauss_newton_step(vehicle, period_s), glr_statistic()],
+                                      gauss_newton_step(vehicle),
+                                      gauss_newton_step(vehicle, switched=True),
+                                      glr_statistic()],
                                      f"estimator_{vehicle.name}",
                                      f"the {vehicle.name} estimator model")
 
@@ -165,6 +191,12 @@ class _Buffers:
         self._call()
 
 
+def _per_component(block_values) -> np.ndarray:
+    """(13,) from one value per block (r, v, q, w)."""
+    return np.concatenate([np.full(b.stop - b.start, float(v))
+                           for b, v in zip(BLOCKS, block_values, strict=True)])
+
+
 def innovation(x_next: np.ndarray, x_pred: np.ndarray) -> np.ndarray:
     """x_next - x_pred with x_next's quaternion in x_pred's hemisphere (q ~ -q)."""
     nu = x_next - x_pred
@@ -190,7 +222,7 @@ class ParameterEstimator:
     """
 
     def __init__(self, vehicle: VehicleConfig, period_s: float, deviation_max,
-                 config: EstimationConfig):
+                 config: EstimationConfig, odometry_noise_std=None):
         self.config = config
         self.period_s = period_s
         self.p_nominal = np.array(vehicle.nominal_params, dtype=float)
@@ -206,17 +238,29 @@ class ParameterEstimator:
                               f"outside com_bound_m / payload_mass_range_kg")
         self.prior_weight = np.diag(delta**2)                # W_0 of (12)
         self.prior_covariance = np.diag((config.prior_std_factor * delta) ** 2)
-        self.process_noise = np.diag(np.square(config.random_walk)) * period_s
-        std = np.concatenate([np.full(BLOCKS[i].stop - BLOCKS[i].start, s)
-                              for i, s in enumerate(config.innovation_std)])
-        self.inv_noise = 1.0 / std**2                       # R^-1 diagonal (13,)
+        self.random_walk_rate = np.diag(np.square(config.random_walk))   # per second
+        self.process_noise = self.random_walk_rate * period_s
+        std = _per_component(config.innovation_std)
+        # The state estimates' own noise n (std per block of r, v, q, w): it enters the
+        # innovation x_{k+1} + n_{k+1} - f(x_k + n_k) twice, n_{k+1} - A n_k with A ~ I
+        # over one period, hence ODOMETRY_NOISE_GAIN * var(n) (docs/results/estimation/
+        # noise_consistency.py checks the NEES with it).
+        self.odometry_noise_std = (np.zeros(4) if odometry_noise_std is None
+                                   else np.asarray(odometry_noise_std, dtype=float))
+        if self.odometry_noise_std.shape != (4,) or np.any(self.odometry_noise_std < 0):
+            raise ConfigError(f"estimate.noise_std: expected 4 values >= 0 (m, m/s, 1, "
+                              f"rad/s), got {self.odometry_noise_std.tolist()}")
+        var = std**2 + ODOMETRY_NOISE_GAIN * _per_component(self.odometry_noise_std) ** 2
+        self.inv_noise = 1.0 / var                          # R^-1 diagonal (13,)
         self.confidence_scale = float(chi2.ppf(config.confidence, NP))
         self._scaled_outer = self.confidence_scale * np.outer(1 / delta, 1 / delta)
         self._prior_scale_col = delta[:, None]
         self.jump_threshold = float(chi2.isf(config.jump_false_alarm, NP))
         functions = _compiled(vehicle, period_s)
-        self._gn = _Buffers(functions["gn_step"])
-        self._gn.rinv[:] = self.inv_noise
+        self._gn_held = _Buffers(functions["gn_step"])
+        self._gn_switched = _Buffers(functions["gn_step2"])
+        for gn in (self._gn_held, self._gn_switched):
+            gn.rinv[:] = self.inv_noise
         self._glr = _Buffers(functions["glr"])
         self.reset()
 
@@ -238,11 +282,23 @@ class ParameterEstimator:
     def std(self) -> np.ndarray:
         return np.sqrt(np.diag(self.covariance))
 
-    def update(self, x: np.ndarray, u: np.ndarray, x_next: np.ndarray) -> EstimatorUpdate:
-        """One EKF step from the state estimate x (13,), the command u (4,) sent for the
-        following period and the next state estimate x_next (13,)."""
-        gn = self._gn
-        gn.P[:] = self.covariance + self.process_noise        # random walk over the period
+    def update(self, x: np.ndarray, u: np.ndarray, x_next: np.ndarray,
+               interval_s: float | None = None, u_prev: np.ndarray | None = None,
+               switch_s: float = 0.0) -> EstimatorUpdate:
+        """One EKF step from the state estimate x (13,), the command u (4,) in effect until
+        the next state estimate x_next (13,), `interval_s` later (default: one period).
+        With `u_prev`, the command before u held for the first `switch_s` of the interval
+        (the vehicle received u late: latency)."""
+        dt = self.period_s if interval_s is None else interval_s
+        switched = u_prev is not None and switch_s > 0.0
+        gn = self._gn_switched if switched else self._gn_held
+        if switched:
+            gn.u_prev[:], gn.h_prev[0], gn.h[0] = u_prev, switch_s, dt - switch_s
+        else:
+            gn.h[0] = dt
+        process = (self.process_noise if interval_s is None
+                   else self.random_walk_rate * interval_s)
+        gn.P[:] = self.covariance + process                  # random walk over the interval
         p_prior = self.p_hat
         gn.x[:], gn.u[:], gn.x_next[:], gn.p0[:], gn.p_i[:] = x, u, x_next, p_prior, p_prior
         gn()
@@ -324,6 +380,73 @@ class ParameterEstimator:
         return L @ L.T
 
 
+TIME_TOL_S = 1e-9   # two times closer than this are the same instant
+
+
+@dataclass
+class Sample:
+    """One estimator sample: x, then `x_next` `interval_s` later, with `u` in effect
+    (after `u_prev` for the first `switch_s` of the interval, when u_prev is given)."""
+
+    x: np.ndarray
+    u: np.ndarray
+    x_next: np.ndarray
+    interval_s: float
+    u_prev: np.ndarray | None = None
+    switch_s: float = 0.0
+
+
+class CommandTimeline:
+    """Which commands were in effect between two consecutive state estimates, on the
+    estimates' clock (the vehicle's).
+
+    `command(u, effective_s)` says that u takes effect at `effective_s` (the measurement
+    time plus the latency until the vehicle has it); `estimate(x, t_s)` returns the
+    `Sample` from the previous estimate to this one, or None where the one-step model
+    cannot take the interval: the first estimate, time not advancing, an interval longer
+    than `max_interval_s`, no command known at its start, or more than one change of
+    command inside it. `reset()` forgets everything (a command it was not told of went
+    out, or the controller restarts): the estimate is kept, only the chain of samples
+    starts again.
+    """
+
+    def __init__(self, max_interval_s: float):
+        self.max_interval_s = max_interval_s
+        self._commands: list[tuple[float, np.ndarray]] = []   # (effective_s, u), in order
+        self._last: tuple[np.ndarray, float] | None = None
+        self.skipped = 0          # estimates that could not be paired into a sample
+
+    def reset(self) -> None:
+        self._commands.clear()
+        self._last = None
+
+    def command(self, u: np.ndarray, effective_s: float) -> None:
+        self._commands.append((effective_s, np.array(u, dtype=float)))
+        if len(self._commands) > 8:            # far more than one interval needs
+            del self._commands[0]
+
+    def estimate(self, x: np.ndarray, t_s: float) -> Sample | None:
+        last, self._last = self._last, (np.array(x, dtype=float), t_s)
+        if last is None:
+            return None
+        x0, t0 = last
+        interval = t_s - t0
+        at_start, changes = None, []
+        for effective, u in self._commands:
+            if effective <= t0 + TIME_TOL_S:
+                at_start = u
+            elif effective < t_s - TIME_TOL_S:
+                changes.append((effective, u))
+        if (not TIME_TOL_S < interval <= self.max_interval_s or at_start is None
+                or len(changes) > 1):
+            self.skipped += 1
+            return None
+        if not changes:
+            return Sample(x0, at_start, self._last[0], interval)
+        effective, u = changes[0]
+        return Sample(x0, u, self._last[0], interval, at_start, effective - t0)
+
+
 def hover_input(vehicle: VehicleConfig, payload_mass_kg: float) -> float:
     """u_h = m g / (4 k_f) per rotor, in input units, for the payload `payload_mass_kg`."""
     mass = vehicle.mass_robot_kg + payload_mass_kg
@@ -332,8 +455,10 @@ def hover_input(vehicle: VehicleConfig, payload_mass_kg: float) -> float:
 
 
 def make_estimator(vehicle: VehicleConfig, period_s: float, deviation_max,
-                   config: EstimationConfig) -> ParameterEstimator | None:
-    """The estimator that `config` asks for, or None when estimation is off."""
+                   config: EstimationConfig, odometry_noise_std=None
+                   ) -> ParameterEstimator | None:
+    """The estimator that `config` asks for, or None when estimation is off;
+    `odometry_noise_std` (r, v, q, w) the state estimates' noise (default none)."""
     if not config.enabled:
         return None
-    return ParameterEstimator(vehicle, period_s, deviation_max, config)
+    return ParameterEstimator(vehicle, period_s, deviation_max, config, odometry_noise_std)

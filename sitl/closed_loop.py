@@ -134,7 +134,7 @@ def passed_aperture(scenario: Scenario, r: np.ndarray) -> np.ndarray:
 
 
 def fly(scenario: Scenario, controller: Controller, dp=None, dp_at_s: float = 0.0,
-        log_tubes: bool = False, on_cycle=None) -> FlightResult:
+        log_tubes: bool = False, on_cycle=None, measure=None) -> FlightResult:
     """Fly `scenario` for its duration; stop early on a plant event or solver failure.
 
     The run fails when the plant's true state leaves the envelope (flightctl.envelope:
@@ -144,6 +144,9 @@ def fly(scenario: Scenario, controller: Controller, dp=None, dp_at_s: float = 0.
     (footnote 8: the MPC became infeasible); elsewhere
     after N - 1 consecutive QP failures (the shifted fallback is used up); and in the
     aperture scenario if the drone never passes the aperture.
+
+    `measure(x)` -> the state estimate the controller gets for the true state x (default:
+    x itself; e.g. the SITL's odometry noise); the record and the judgement use the truth.
     """
     period = controller.period_s
     dp = np.zeros(4) if dp is None else np.asarray(dp, dtype=float)
@@ -160,7 +163,7 @@ def fly(scenario: Scenario, controller: Controller, dp=None, dp_at_s: float = 0.
     controller.initialize(x0, 0.0)
     for k in range(steps):
         t = k * period
-        u = controller.feedback(x, t)
+        u = controller.feedback(x if measure is None else measure(x), t)
         status = controller.last_status
         controller.prepare()
         fb_ms.append(controller.times.feedback)

@@ -797,6 +797,9 @@ def _start_service(args, duration: float):
         cmd += ["--lockstep", "--rate", str(args.control_rate)]
     if args.serve_log:
         cmd += ["--log", args.serve_log]
+    if getattr(args, "estimate", False):   # the service knows its estimate source
+        cmd += ["--estimate", "--odometry-noise", *map(str, args.noise),
+                "--odometry-latency-ms", str(args.latency_ms)]
     for words in args.rerun or ():
         cmd += ["--rerun", *words]
     serve = subprocess.Popen(cmd)

@@ -68,6 +68,13 @@ class EstimateConfig:
                                          default=35.0)
     time_jump_tolerance_s: float = spec(0.01, 10.0, "s", "estimator time may run ahead of "
                                         "the local time elapsed by this much", default=0.5)
+    noise_std: tuple[float, ...] = spec(0.0, 10.0, "m, m/s, 1, rad/s", "the estimate "
+                                        "source's noise std of (r, v, q, w) per component "
+                                        "(what parameter estimation, `estimation`, assumes)",
+                                        length=4, default=[0.0, 0.0, 0.0, 0.0])
+    latency_s: float = spec(0.0, 1.0, "s", "the estimate source's latency, measured to "
+                            "received (as PX4's EKF2_EV_DELAY; for `estimation`)",
+                            default=0.0)
 
 
 @dataclass(frozen=True)
@@ -125,6 +132,9 @@ class ServiceConfig:
     controller: str = spec(choices=CONTROLLER_KINDS, default="st-mpc")
     horizon: int | None = spec(2, 200, doc="override the OCP horizon N", default=None)
     rate_hz: float = spec(1.0, 1000.0, "Hz", "control loop rate", default=50.0)
+    estimation: bool = spec(doc="estimate p = (gx, gy, gz, m_p) in flight with the "
+                            "controller's `estimation` settings (`serve --estimate`)",
+                            default=False)
     log_path: str = spec(doc="per-cycle JSON lines; empty for none", default="")
     log_prediction: bool = spec(doc="with log_path: also log the state, command, prediction "
                                 "and tubes of each cycle (about 17 kB and 0.7 ms of JSON a "

@@ -40,11 +40,13 @@ from flightctl import load_scenario, make_controller
 from flightctl.cli_common import INTERRUPTED_EXIT
 from flightctl.config import ConfigError
 from flightctl.controllers import Controller
+from flightctl.estimation import make_estimator
 from flightctl.model import hover_state
 from flightctl.provenance import provenance
 from flightctl.rotors import NonFiniteCommand, RotorUnits
 from flightctl.scenario import Scenario
 from flightctl.service import rt
+from flightctl.service.adaptive import EstimatorFeed
 from flightctl.service.clock import MonotonicClock, VirtualClock
 from flightctl.service.commands import CommandHandler, Request, heartbeat_fields
 from flightctl.service.config import ServiceConfig
@@ -98,6 +100,7 @@ class ServiceParts:
     initial_state: np.ndarray | None = None   # where the controller is first initialised
     scenario_name: str = ""
     degraded: DegradedMode | None = None      # None: no regulator, LEVEL hands over at once
+    estimator_feed: EstimatorFeed | None = None   # with the controller's estimator
 
 
 class Service:
@@ -340,6 +343,11 @@ class Service:
         else:
             self.output.last_speeds_rad_s = np.zeros(4)
         sent_perf = clock.perf_s()
+        if self.parts.estimator_feed is not None:
+            self.parts.estimator_feed.after_send(
+                ctrl, ran, tracker.estimate, tracker.read_s, clock.now_s(),
+                u_model if msg is not None else None,
+                failsafe_flew=msg is not None and armed and fs.mode.regulated)
         self.link.send_heartbeat_if_due(tick_s, *heartbeat_fields(fs.mode),
                                         force=fs.transition_count != transitions_before)
         rec = CycleRecord(k=k, tick_s=tick_s, deadline_s=deadline_s,
@@ -370,6 +378,9 @@ class Service:
             rec.qp_iterations = int(p.qp_iterations)
             rec.rho_u_max = float(np.max(p.rho_u))
             rec.position = [float(v) for v in tracker.estimate.x[0:3]]
+            if ctrl.estimator is not None:
+                rec.p_hat, rec.p_std = ctrl.estimator.p_hat.tolist(), ctrl.estimator.std.tolist()
+                rec.estimation_ms = t.estimation
         rec.work_ms = (clock.perf_s() - start_perf) * 1e3
         rec.overrun = (not self.lockstep) and self.stats.is_overrun(tick_s, deadline_s,
                                                                      rec.work_ms)
@@ -478,7 +489,18 @@ class Service:
             "peer alive": self.link.peer_alive(self.clock.now_s(),
                                                self.cfg.link.peer_timeout_s),
             "realtime": self.rt_status,
+            **self._estimation_summary(),
         }
+
+    def _estimation_summary(self) -> dict:
+        est, feed = self.controller.estimator, self.parts.estimator_feed
+        if est is None or feed is None:
+            return {}
+        return {"estimation": {"p_hat": [round(v, 5) for v in est.p_hat.tolist()],
+                               "p_std": [float(f"{v:.3g}") for v in est.std.tolist()],
+                               "payload changes detected": est.jumps,
+                               "paused cycles (failsafe)": feed.paused_cycles,
+                               "unpaired estimates": self.controller.timeline.skipped}}
 
     def _report(self) -> None:
         summary = self.stats.summary()
@@ -519,7 +541,16 @@ def build_service(cfg: ServiceConfig, *, arm: bool = False, lockstep: bool = Fal
     """
     scenario = scenario if scenario is not None else load_scenario(cfg.scenario)
     overrides = {"horizon": cfg.horizon} if cfg.horizon else {}
+    if cfg.estimation:
+        overrides["estimation.enabled"] = True
     controller = make_controller(cfg.controller, scenario, period_s=cfg.period_s, **overrides)
+    feed = None
+    if controller.estimator is not None:     # told the estimate source's noise
+        cc = controller.scenario.controller
+        controller.use_estimator(make_estimator(scenario.vehicle, controller.period_s,
+                                                cc.param_deviation_max, cc.estimation,
+                                                cfg.estimate.noise_std))
+        feed = EstimatorFeed(cfg.estimate.latency_s)
     clock = VirtualClock() if lockstep else MonotonicClock()
     lc = cfg.link
     signing = None
@@ -562,7 +593,8 @@ def build_service(cfg: ServiceConfig, *, arm: bool = False, lockstep: bool = Fal
                          sinks=all_sinks,
                          notifier=Notifier(), gc=rt.GcPolicy(cfg.realtime.gc_freeze),
                          initial_state=hover_state(scenario.start),
-                         scenario_name=scenario.name, degraded=degraded)
+                         scenario_name=scenario.name, degraded=degraded,
+                         estimator_feed=feed)
     return Service(cfg, parts, arm=arm, lockstep=lockstep, duration_s=duration_s)
 
 

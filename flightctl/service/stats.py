@@ -42,6 +42,9 @@ class CycleRecord:
     reinitialised: bool = False
     position: list | None = None
     prediction: dict | None = None   # with log_prediction: x, u, x_pred, u_pred, rho_u, tube
+    p_hat: list | None = None        # with estimation: (gx, gy, gz m, m_p kg) after this
+    p_std: list | None = None        # cycle's update, and its std
+    estimation_ms: float | None = None
 
     def to_json(self) -> str:
         return json.dumps(asdict(self), allow_nan=False, default=_default)

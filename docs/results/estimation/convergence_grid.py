@@ -1,0 +1,132 @@
+"""Convergence of the estimate over the track-A grid (issue 13, Sect. 3), not a campaign.
+
+For each point dp of the campaign's track-A grid (5x5x3x6 over P, 450 points) and each
+controller: a 3 s flight with p = p_c + dp from the start (convergence time: |m_p error|
+<= 0.02 kg and |gx|, |gy| errors <= 5 mm from then on, `sitl.closed_loop.convergence_times`)
+and a 6 s flight whose payload/CoM change p_c -> p_c + dp happens at 4 s (`--dp-at 4`; the
+re-convergence time after it). Optionally with the SITL's odometry noise on the state the
+controller gets (`--noise POS VEL QUAT RATE`, as `flightctl sitl --noise`; the estimator is
+told the same noise, as the service is by its `estimate.noise_std`). In process, no latency.
+
+One JSON line per flight into `OUT.jsonl` as it finishes (resumable: finished flights are
+skipped), then `OUT.md` with median and worst over the grid.
+
+Run:  nice -n 19 python docs/results/estimation/convergence_grid.py --out NAME [--noise ...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parents[2]))
+
+from flightctl import make_controller  # noqa: E402
+from flightctl.campaign.grid import make_points  # noqa: E402
+from flightctl.estimation import ParameterEstimator  # noqa: E402
+from flightctl.scenario import load_scenario  # noqa: E402
+from sitl.closed_loop import fly  # noqa: E402
+
+SCENARIO = load_scenario("track-A")
+CONVERGE_WITHIN_S, RECONVERGE_WITHIN_S = 3.0, 2.0
+CHANGE_AT_S = 4.0
+
+
+def odometry_noise(sigma, rng):
+    """As `flightctl sitl --noise`: Gaussian per component, the quaternion renormalised."""
+    scale = np.repeat(np.asarray(sigma, dtype=float), [3, 3, 4, 3])
+
+    def measure(x):
+        y = x + rng.normal(0.0, 1.0, 13) * scale
+        y[6:10] /= np.linalg.norm(y[6:10])
+        return y
+    return measure
+
+
+def flight(kind, dp, duration_s, dp_at_s, noise, seed):
+    sc = dataclasses.replace(SCENARIO, duration_s=duration_s)
+    ctrl = make_controller(kind, sc, **{"estimation.enabled": True})
+    measure = None
+    if noise is not None:
+        ctrl.use_estimator(ParameterEstimator(sc.vehicle, ctrl.period_s,
+                                              sc.controller.param_deviation_max,
+                                              sc.controller.estimation,
+                                              odometry_noise_std=noise))
+        measure = odometry_noise(noise, np.random.default_rng(seed))
+    res = fly(sc, ctrl, dp=np.array(dp, dtype=float), dp_at_s=dp_at_s, measure=measure)
+    e = res.estimation
+    return {"success": res.success, "p_error": e["p_error"], "jumps": e["jumps"],
+            **e["convergence"]}
+
+
+def _stat(values, limit):
+    v = np.array([math.inf if x is None else x for x in values])
+
+    def fmt(x):
+        return "never" if not np.isfinite(x) else f"{x:.2f}"
+    return f"{fmt(np.median(v))} | {fmt(v.max())} | {int((v <= limit).sum())}/{len(v)}"
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--controllers", default="st-mpc")
+    ap.add_argument("--noise", nargs=4, type=float)
+    ap.add_argument("--grid", default="5x5x3x6")
+    args = ap.parse_args()
+    grid = tuple(int(v) for v in args.grid.split("x"))
+    points = make_points(SCENARIO.controller.param_deviation_max, grid)
+    path = HERE / f"{args.out}.jsonl"
+    done = set()
+    if path.exists():
+        for line in path.read_text().splitlines():
+            r = json.loads(line)
+            done.add((r["controller"], r["index"], r["case"]))
+    kinds = args.controllers.split(",")
+    with open(path, "a") as fh:
+        for kind in kinds:
+            for i, dp in enumerate(points):
+                for case, duration, at in (("from-start", CONVERGE_WITHIN_S, 0.0),
+                                           ("change-at-4s", CHANGE_AT_S + 2.0, CHANGE_AT_S)):
+                    if (kind, i, case) in done:
+                        continue
+                    t0 = time.perf_counter()
+                    r = flight(kind, dp, duration, at, args.noise, seed=i)
+                    r.update(controller=kind, index=i, case=case, dp=dp.tolist(),
+                             wall_s=time.perf_counter() - t0, load=os.getloadavg()[0])
+                    fh.write(json.dumps(r) + "\n")
+                    fh.flush()
+    rows = [json.loads(line) for line in path.read_text().splitlines()]
+    lines = [f"# Convergence over the track-A grid {args.grid} ({len(points)} points)", "",
+             f"Noise: {args.noise or 'none'} (POS m, VEL m/s, QUAT, RATE rad/s, as "
+             "`flightctl sitl --noise`), in process, no latency. Command: "
+             f"`nice -n 19 python docs/results/estimation/convergence_grid.py "
+             f"--out {args.out}{' --noise ' + ' '.join(map(str, args.noise)) if args.noise else ''}`.",
+             f"Load average while flying: {min(r['load'] for r in rows):.1f}-"
+             f"{max(r['load'] for r in rows):.1f}.", "",
+             "Converged: |m_p error| <= 0.02 kg and |gx|, |gy| errors <= 5 mm from then on "
+             "(plant's true p). Times in s: median | worst | within the target (3 s from "
+             "the start, 2 s after the change at 4 s) / flights.", "",
+             "| controller | from the start | after a change at 4 s | failed flights |",
+             "| --- | --- | --- | --- |"]
+    for kind in kinds:
+        a = [r for r in rows if r["controller"] == kind and r["case"] == "from-start"]
+        b = [r for r in rows if r["controller"] == kind and r["case"] == "change-at-4s"]
+        failed = sum(not r["success"] for r in a + b)
+        lines.append(f"| {kind} | {_stat([r['t_converged_s'] for r in a], 3.0)} | "
+                     f"{_stat([r['t_reconverged_s'] for r in b], 2.0)} | {failed} |")
+    (HERE / f"{args.out}.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
