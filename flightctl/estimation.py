@@ -60,6 +60,7 @@ from flightctl.config import ConfigError, EstimationConfig, VehicleConfig
 from flightctl.model import NP, NX, QUAT, continuous_dynamics, rk4
 
 BLOCKS = (slice(0, 3), slice(3, 6), slice(6, 10), slice(10, 13))  # r, v, q, w
+OUTLIER_RUN = 3         # consecutive innovation-gate outliers that count as a change of p
 ODOMETRY_NOISE_GAIN = 2.0
 """Innovation variance per unit variance of the state estimates' noise (see update)."""
 MAX_HALVINGS = 4      # step halvings per Gauss-Newton iteration before giving up
@@ -108,9 +109,10 @@ def gauss_newton_step(vehicle: VehicleConfig, switched: bool = False) -> ca.Func
     at p_i: (x, u, x+, p_i, p0, P, R^-1 diagonal, h) -> (delta, P+, cost at p_i, J =
     M'R^-1M, P^-1, innovation at p_i), with x+'s quaternion aligned to the prediction's.
 
-    f is one RK4 step of length h with u held. `switched`: two inputs more, u_prev and
-    h_prev: u_prev is held for h_prev, then u for h (the command sent after x was measured
-    took effect h_prev into the interval: latency; `CommandTimeline`)."""
+    f is one RK4 step of length h with u held. `switched`: three inputs more, u_prev,
+    h_prev and timing_var: u_prev is held for h_prev, then u for h (the command sent after
+    x was measured took effect h_prev into the interval: latency; `CommandTimeline`), the
+    switch time known to a variance timing_var (s^2)."""
     x, u, xn = ca.SX.sym("x", NX), ca.SX.sym("u", 4), ca.SX.sym("x_next", NX)
     p_i, p0, rinv = ca.SX.sym("p_i", NP), ca.SX.sym("p0", NP), ca.SX.sym("rinv", NX)
     P = ca.SX.sym("P", NP, NP)
@@ -121,8 +123,14 @@ def gauss_newton_step(vehicle: VehicleConfig, switched: bool = False) -> ca.Func
     start = x
     if switched:
         u_prev, h_prev = ca.SX.sym("u_prev", 4), ca.SX.sym("h_prev")
+        timing_var = ca.SX.sym("timing_var")
         start = _rk4_step(f_c, x, u_prev, p_i, h_prev)
-        inputs, names = inputs + [u_prev, h_prev], names + ["u_prev", "h_prev"]
+        inputs += [u_prev, h_prev, timing_var]
+        names += ["u_prev", "h_prev", "timing_var"]
+        # An error dt in the switch time moves x+ by about (f(u_prev) - f(u)) dt: its
+        # variance joins R per component (the jitter of when the vehicle applied u)
+        jump = f_c(start, u_prev, p_i) - f_c(start, u, p_i)
+        rinv = 1 / (1 / rinv + timing_var * jump**2)
     pred = _rk4_step(f_c, start, u, p_i, h)
     M = ca.densify(ca.jacobian(pred, p_i))
     sign = ca.if_else(ca.dot(xn[QUAT], pred[QUAT]) < 0, -1, 1)
@@ -222,7 +230,8 @@ class ParameterEstimator:
     """
 
     def __init__(self, vehicle: VehicleConfig, period_s: float, deviation_max,
-                 config: EstimationConfig, odometry_noise_std=None):
+                 config: EstimationConfig, odometry_noise_std=None,
+                 command_timing_std_s: float = 0.0, outlier_probability: float = 0.0):
         self.config = config
         self.period_s = period_s
         self.p_nominal = np.array(vehicle.nominal_params, dtype=float)
@@ -256,11 +265,18 @@ class ParameterEstimator:
         self._scaled_outer = self.confidence_scale * np.outer(1 / delta, 1 / delta)
         self._prior_scale_col = delta[:, None]
         self.jump_threshold = float(chi2.isf(config.jump_false_alarm, NP))
+        # innovation gate: nu' S^-1 nu above the (1 - outlier_probability) chi^2(13)
+        # quantile is an outlier (0: no gate, as in the noise-free sim)
+        self.outlier_threshold = (float(chi2.isf(outlier_probability, NX))
+                                  if outlier_probability > 0 else None)
+        self.outliers = 0
+        self._outlier_run = 0
         functions = _compiled(vehicle, period_s)
         self._gn_held = _Buffers(functions["gn_step"])
         self._gn_switched = _Buffers(functions["gn_step2"])
         for gn in (self._gn_held, self._gn_switched):
             gn.rinv[:] = self.inv_noise
+        self._gn_switched.timing_var[0] = command_timing_std_s**2
         self._glr = _Buffers(functions["glr"])
         self.reset()
 
@@ -270,6 +286,7 @@ class ParameterEstimator:
         self.covariance = self.prior_covariance.copy()
         self._information = np.linalg.inv(self.covariance)
         self.jumps = 0
+        self._outlier_run = 0
         self._reset_test()
 
     def _reset_test(self) -> None:
@@ -305,6 +322,12 @@ class ParameterEstimator:
         innovation_prior = gn.nu.copy()
         p_i, cost = p_prior.copy(), float(gn.cost[0])
         delta, P_new, J, info_prior = gn.delta.copy(), gn.P_new.copy(), gn.J.copy(), gn.P_inv.copy()
+        if self.outlier_threshold is not None:
+            # nu' S^-1 nu with S = R + M P M' (Woodbury: M'R^-1 nu = (P^-1 + J) delta at p0)
+            normalised = cost - float(delta @ (info_prior + J) @ delta)
+            if normalised > self.outlier_threshold:
+                return self._outlier(innovation_prior, normalised, gn.P)
+            self._outlier_run = 0
         for iteration in range(self.config.iterations):
             # Iterated EKF: Gauss-Newton on the MAP cost of prior + this sample, each step
             # halved until the cost decreases. A single linearisation at p_c misreads the
@@ -347,6 +370,21 @@ class ParameterEstimator:
             self.jumps += 1
             self._reset_test()
         return EstimatorUpdate(innovation_prior, statistic, detected)
+
+    def _outlier(self, innovation: np.ndarray, normalised: float, P) -> EstimatorUpdate:
+        """A sample the filter's model cannot explain (a timing glitch of the link or the
+        vehicle) is not learned from; `OUTLIER_RUN` in a row are a change of p instead
+        (a payload change makes every sample an outlier until the covariance re-opens)."""
+        self.outliers += 1
+        self._outlier_run += 1
+        self.covariance = np.array(P)             # the random walk still happened
+        if self._outlier_run < OUTLIER_RUN:
+            return EstimatorUpdate(innovation, normalised, False)
+        self.covariance = self.prior_covariance.copy()
+        self.jumps += 1
+        self._outlier_run = 0
+        self._reset_test()
+        return EstimatorUpdate(innovation, normalised, True)
 
     def project(self, p: np.ndarray, P: np.ndarray) -> np.ndarray:
         """The estimate in the physical set: the P^-1-metric projection onto the box,
@@ -455,10 +493,14 @@ def hover_input(vehicle: VehicleConfig, payload_mass_kg: float) -> float:
 
 
 def make_estimator(vehicle: VehicleConfig, period_s: float, deviation_max,
-                   config: EstimationConfig, odometry_noise_std=None
+                   config: EstimationConfig, odometry_noise_std=None,
+                   command_timing_std_s: float = 0.0, outlier_probability: float = 0.0
                    ) -> ParameterEstimator | None:
     """The estimator that `config` asks for, or None when estimation is off;
-    `odometry_noise_std` (r, v, q, w) the state estimates' noise (default none)."""
+    `odometry_noise_std` (r, v, q, w) the state estimates' noise, `command_timing_std_s`
+    how well the time a command took effect is known, `outlier_probability` the innovation
+    gate's false-alarm rate (defaults: none, exactly, no gate: the in-process sim)."""
     if not config.enabled:
         return None
-    return ParameterEstimator(vehicle, period_s, deviation_max, config, odometry_noise_std)
+    return ParameterEstimator(vehicle, period_s, deviation_max, config, odometry_noise_std,
+                              command_timing_std_s, outlier_probability)

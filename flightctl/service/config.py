@@ -75,6 +75,14 @@ class EstimateConfig:
     latency_s: float = spec(0.0, 1.0, "s", "the estimate source's latency, measured to "
                             "received (as PX4's EKF2_EV_DELAY; for `estimation`)",
                             default=0.0)
+    command_timing_std_s: float = spec(0.0, 0.1, "s", "how well `estimation` knows when "
+                                       "a command took effect on the vehicle (its actuator "
+                                       "update period / sqrt(12), plus jitter)",
+                                       default=0.002)
+    outlier_probability: float = spec(0.0, 0.1, "", "`estimation` ignores a sample whose "
+                                      "innovation is this improbable (chi^2, 13 dof; 0: "
+                                      "none), 3 in a row re-open its covariance",
+                                      default=1e-6)
 
 
 @dataclass(frozen=True)

@@ -499,6 +499,7 @@ class Service:
         return {"estimation": {"p_hat": [round(v, 5) for v in est.p_hat.tolist()],
                                "p_std": [float(f"{v:.3g}") for v in est.std.tolist()],
                                "payload changes detected": est.jumps,
+                               "outliers ignored": est.outliers,
                                "paused cycles (failsafe)": feed.paused_cycles,
                                "unpaired estimates": self.controller.timeline.skipped}}
 
@@ -549,7 +550,9 @@ def build_service(cfg: ServiceConfig, *, arm: bool = False, lockstep: bool = Fal
         cc = controller.scenario.controller
         controller.use_estimator(make_estimator(scenario.vehicle, controller.period_s,
                                                 cc.param_deviation_max, cc.estimation,
-                                                cfg.estimate.noise_std))
+                                                cfg.estimate.noise_std,
+                                                cfg.estimate.command_timing_std_s,
+                                                cfg.estimate.outlier_probability))
         feed = EstimatorFeed(cfg.estimate.latency_s)
     clock = VirtualClock() if lockstep else MonotonicClock()
     lc = cfg.link
