@@ -104,6 +104,13 @@ def _cmd_sim(args) -> int:
     viz = make_logger(args, controller.scenario, settings=settings,
                       queue_size=int(scenario.duration_s / controller.period_s) + 2,
                       name=f"{scenario.name}-{controller.kind}")
+    if viz is not None and controller.estimator is not None:
+        # the plant's p over the interval each estimate was learned from (the record's p_true)
+        import numpy as np
+
+        nominal, dp = np.array(scenario.vehicle.nominal_params), np.array(args.dp or [0.0] * 4)
+        viz.true_params = lambda t: nominal + (dp if max(t - controller.period_s, 0.0)
+                                               >= args.dp_at else 0.0)
     try:
         result = fly(scenario, controller, dp=args.dp, dp_at_s=args.dp_at,
                      log_tubes=args.log_tubes, on_cycle=None if viz is None else viz.on_cycle)

@@ -19,6 +19,7 @@ from flightctl.viz import Frame, TubeLogger, parse_sinks  # noqa: E402
 from flightctl.viz.layout import (  # noqa: E402
     ENTITIES_3D,
     ENTITIES_APERTURE,
+    ENTITIES_ESTIMATION,
     ENTITIES_PLOTS,
     matrix_to_quat_xyzw,
     tube_ellipsoids,
@@ -279,3 +280,36 @@ def test_replay_of_a_service_log(tmp_path, capsys):
     np.testing.assert_allclose(np.sort(np.array(half[0][1]), axis=1),
                                np.sqrt(np.linalg.eigvalsh(ctrl.prediction.position_tube)),
                                rtol=1e-5)
+
+
+def test_estimate_band_and_shrinking_tubes_in_the_recording(tmp_path):
+    path = tmp_path / "est.rrd"
+    dp = [0.03, -0.02, 0.0, 0.08]
+    rc = main(["sim", "--scenario", "aperture", "--controller", "st-mpc", "--estimate",
+               "--dp", *map(str, dp), "--json", str(tmp_path / "est.json"),
+               "--rerun", "save", str(path)])
+    assert rc in (0, 1)                    # the flight's own outcome is not under test
+    record = json.loads((tmp_path / "est.json").read_text())["estimation"]["series"]
+    data = read_rrd(path)
+    for entity in ENTITIES_ESTIMATION:
+        assert "/" + entity in data, entity
+    scenario = load_scenario("aperture")
+    delta = np.array(scenario.controller.param_deviation_max)
+    p_true = np.array(scenario.vehicle.nominal_params) + dp
+    p_hat, half = np.array(record["p_hat"]), np.array(record["param_halfwidth"])
+    for i, name in enumerate(("gx", "gy", "gz", "mp")):
+        rows = temporal_rows(data[f"/plots/estimate/{name}"], "Scalars:scalars")
+        vals = np.array([v for _, v in rows])
+        assert len(rows) == len(p_hat)
+        # p_hat -+ sqrt(W_ii) and the plant's p, as the JSON record (a second route) has them
+        np.testing.assert_allclose(vals[:, 0], p_hat[:, i], atol=1e-12)
+        np.testing.assert_allclose(vals[:, 2] - vals[:, 0], half[:, i], atol=1e-12)
+        np.testing.assert_allclose(vals[:, 3], p_true[i])
+    shrink = np.array([v for _, v in temporal_rows(data["/plots/param_halfwidth"],
+                                                   "Scalars:scalars")])
+    np.testing.assert_allclose(shrink[0], 1.0)           # the first cycle: the prior box
+    assert np.all(shrink[-1][[0, 1, 3]] < 0.2)           # the tubes' W has shrunk
+    np.testing.assert_allclose(shrink, half / delta, atol=1e-12)
+    # and the position tubes drawn shrink with it (same flight, same recording)
+    tube = [np.max(v) for _, v in temporal_rows(data["/world/tube"], "Ellipsoids3D:half_sizes")]
+    assert tube[-1] < 0.5 * max(tube[:5])

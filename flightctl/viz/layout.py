@@ -29,6 +29,9 @@ Entity layout (timeline ``time``: flight time in seconds)::
     plots/qp_iterations        Scalars
     plots/cycle_ms             Scalars: feedback, preparation, gains, tubes[, cycle work]
     plots/dropped_frames       Scalars: frames the loop dropped so far (queue full)
+    plots/estimate/{gx,gy,gz,mp}  with an estimator: p_hat, its band p_hat -+ sqrt(W_ii)
+                               (the tubes' W), and the plant's p when known (m, kg)
+    plots/param_halfwidth      sqrt(W_ii) / Delta p_max: the tubes' W against the prior box
     status                     TextLog: QP status / service mode when it changes
 
 Series names and colours (SeriesLines) are logged once, static.
@@ -59,6 +62,9 @@ ENTITIES_ENVELOPE = ("world/envelope/floor", "world/envelope/keep_out",
 ENTITIES_PLOTS = tuple(f"plots/rotor{i}" for i in range(4)) + (
     "plots/tube_radius", "plots/position_error", "plots/qp_iterations", "plots/cycle_ms",
     "plots/dropped_frames", "plots/tilt_deg", "plots/speed_m_s")
+PARAM_NAMES = ("gx", "gy", "gz", "mp")
+ENTITIES_ESTIMATION = tuple(f"plots/estimate/{n}" for n in PARAM_NAMES) + (
+    "plots/param_halfwidth",)
 FLOOR_HALF_M = 6.0   # the floor plane is drawn this far around the start
 CYCLE_MS_SERIES = ("feedback", "preparation", "gains", "tubes", "cycle work")
 
@@ -141,8 +147,14 @@ def blueprint(scenario=None) -> rrb.Blueprint:
                 rrb.Horizontal(
                     rrb.TimeSeriesView(origin="plots/position_error", name="position error m"),
                     rrb.TimeSeriesView(origin="plots/tube_radius", name="tube radius rho"),
+                    rrb.TimeSeriesView(origin="plots/param_halfwidth",
+                                       name="W half-widths / prior"),
                 ),
-                row_shares=[3, 1],
+                rrb.Grid(*[rrb.TimeSeriesView(origin=f"plots/estimate/{n}",
+                                              name=f"estimate {n}",
+                                              plot_legend=rrb.PlotLegend(visible=i == 0))
+                           for i, n in enumerate(PARAM_NAMES)], grid_columns=4),
+                row_shares=[3, 1, 1],
             ),
             rrb.Vertical(
                 rrb.Grid(*rotor_views, grid_columns=2),
@@ -221,6 +233,13 @@ def log_static(rec: rr.RecordingStream, scenario, tight_stages=TIGHT_STAGES) -> 
     rec.log("plots/cycle_ms", rr.SeriesLines(
         names=list(CYCLE_MS_SERIES), colors=[(31, 119, 180), (255, 127, 14), (44, 160, 44),
                                              (214, 39, 40), (0, 0, 0)]), static=True)
+    for n in PARAM_NAMES:
+        unit = "kg" if n == "mp" else "m"
+        rec.log(f"plots/estimate/{n}", rr.SeriesLines(
+            names=[f"p_hat {n} {unit}", "- sqrt(W_ii)", "+ sqrt(W_ii)", "true"],
+            colors=[(31, 119, 180), (160, 190, 230), (160, 190, 230), (0, 0, 0)]),
+            static=True)
+    rec.log("plots/param_halfwidth", rr.SeriesLines(names=list(PARAM_NAMES)), static=True)
     rec.log("plots/dropped_frames", rr.SeriesLines(names=["dropped"], colors=[(214, 39, 40)]),
             static=True)
 
@@ -268,7 +287,10 @@ class FrameWriter:
             self.u_min = np.asarray(v.input_min, dtype=float) * np.ones(4)
             self.u_max = np.asarray(v.input_max, dtype=float) * np.ones(4)
             self.input_scale = float(v.input_scale_rad2_s2)
+            self.prior_halfwidth = np.asarray(scenario.controller.param_deviation_max,
+                                              dtype=float)
         else:
+            self.prior_halfwidth = None
             self.u_min = self.u_max = None
             self.input_scale = None
 
@@ -342,6 +364,15 @@ class FrameWriter:
                 vals.append(f.cycle_ms)
             rec.log("plots/cycle_ms", rr.Scalars(vals))
         rec.log("plots/dropped_frames", rr.Scalars([dropped]))
+        if f.p_hat is not None:
+            half = f.param_halfwidth
+            for i, n in enumerate(PARAM_NAMES):
+                vals = [f.p_hat[i], f.p_hat[i] - half[i], f.p_hat[i] + half[i]]
+                if f.p_true is not None:
+                    vals.append(f.p_true[i])
+                rec.log(f"plots/estimate/{n}", rr.Scalars(vals))
+            if self.prior_halfwidth is not None:
+                rec.log("plots/param_halfwidth", rr.Scalars(half / self.prior_halfwidth))
         status = f.status if f.mode is None else f"{f.mode} / {f.status}"
         if status != self._last_status:
             self._last_status = status

@@ -64,6 +64,9 @@ class Frame:
     position: np.ndarray | None = None       # (3,) when x is unknown (replay)
     command_rad_s: np.ndarray | None = None  # (4,) when u is unknown (replay)
     rho_u_max: float | None = None           # when rho_u is unknown (replay)
+    p_hat: np.ndarray | None = None          # (4,) with an estimator: the prediction's p
+    param_halfwidth: np.ndarray | None = None  # (4,) sqrt(W_ii) of the tubes' W
+    p_true: np.ndarray | None = None         # (4,) the plant's p, when known (sim)
 
     @classmethod
     def from_controller(cls, t_s: float, x, u, controller, cycle_ms: float | None = None,
@@ -73,11 +76,15 @@ class Frame:
         if p is None:                            # not prepared yet: the state only
             return cls(float(t_s), np.array(x, dtype=float), np.array(u, dtype=float),
                        cycle_ms=cycle_ms, mode=mode)
+        estimated = getattr(controller, "estimator", None) is not None
         return cls(float(t_s), np.array(x, dtype=float), np.array(u, dtype=float),
                    p.x.copy(), p.u.copy(), p.rho_u.copy(),
                    None if controller.kind == "mpc" else p.position_tube.copy(),
                    p.status.value, int(p.qp_iterations),
-                   (tm.feedback, tm.preparation, tm.gains, tm.tubes), cycle_ms, mode)
+                   (tm.feedback, tm.preparation, tm.gains, tm.tubes), cycle_ms, mode,
+                   p_hat=p.p_hat.copy() if estimated else None,
+                   param_halfwidth=(np.sqrt(np.maximum(np.diag(p.param_weight), 0.0))
+                                    if estimated else None))
 
     def to_record(self) -> dict:
         """JSON-ready fields (the optional per-cycle fields `flightctl replay` accepts)."""
@@ -286,6 +293,7 @@ class TubeLogger:
         self.every = max(1, int(every))          # log every k-th cycle (the rest: skipped)
         self.skipped = 0
         self._cycles = 0
+        self.true_params = None     # t_s -> the plant's p (4,), when the caller knows it
         self.enqueued = 0
         self.dropped = 0
         self.logged = 0
@@ -322,7 +330,10 @@ class TubeLogger:
         if len(self._queue) >= self.queue_size:
             self.dropped += 1
             return False
-        self._queue.append(Frame.from_controller(t_s, x, u, controller, cycle_ms, mode))
+        frame = Frame.from_controller(t_s, x, u, controller, cycle_ms, mode)
+        if self.true_params is not None and frame.p_hat is not None:
+            frame.p_true = np.asarray(self.true_params(t_s), dtype=float)
+        self._queue.append(frame)
         self.enqueued += 1
         self._wake.set()
         return True

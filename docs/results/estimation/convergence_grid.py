@@ -106,11 +106,12 @@ def main():
                     fh.write(json.dumps(r) + "\n")
                     fh.flush()
     rows = [json.loads(line) for line in path.read_text().splitlines()]
+    noise_args = " --noise " + " ".join(map(str, args.noise)) if args.noise else ""
     lines = [f"# Convergence over the track-A grid {args.grid} ({len(points)} points)", "",
              f"Noise: {args.noise or 'none'} (POS m, VEL m/s, QUAT, RATE rad/s, as "
              "`flightctl sitl --noise`), in process, no latency. Command: "
              f"`nice -n 19 python docs/results/estimation/convergence_grid.py "
-             f"--out {args.out}{' --noise ' + ' '.join(map(str, args.noise)) if args.noise else ''}`.",
+             f"--out {args.out} --controllers {args.controllers}{noise_args}`.",
              f"Load average while flying: {min(r['load'] for r in rows):.1f}-"
              f"{max(r['load'] for r in rows):.1f}.", "",
              "Converged: |m_p error| <= 0.02 kg and |gx|, |gy| errors <= 5 mm from then on "
