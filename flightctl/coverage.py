@@ -140,3 +140,57 @@ def format_coverage(r: CoverageResult, per_stage: bool = True) -> str:
                  f"{r.rho_max[min(6, N - 1)]:.3f} / {r.rho_max[-1]:.3f}; "
                  f"RMSE nominal {r.rmse_nominal_m:.4f} m")
     return "\n".join(lines)
+
+
+def measure_coverage_estimated(scenario, kind: str, at_s: float, samples: int,
+                               seed: int = 0, **overrides) -> CoverageResult:
+    """`measure_coverage` with the parameter estimator on (issue 13): the tubes of the plan
+    at k0 are sized by the estimator's W(k0) (shrunk from the prior box by the flight so
+    far, nominal parameters), so the samples are the deviations dp from the estimate that
+    W claims: dp uniform in {dp' W(k0)^-1 dp <= 1} (a third on its boundary), and the
+    plant switches at (k0 - 1/2) period to p_hat(k0) + dp. The reference is the flight
+    whose plant switches to p_hat(k0) itself. Every flight keeps its estimator running."""
+    from flightctl import make_controller
+    from sitl.closed_loop import fly
+
+    overrides = {**overrides, "estimation.enabled": True}
+    probe = make_controller(kind, scenario, **overrides)
+    scenario = probe.scenario
+    N, period = probe.N, probe.period_s
+    k0 = int(round(at_s / period))
+    if k0 < 1 or (k0 + N) * period > scenario.duration_s + 1e-9:
+        raise ValueError(f"--at: {at_s} s leaves no full horizon inside the flight")
+    short = dataclasses.replace(scenario, duration_s=(k0 + N + 1) * period)
+    dp_at_s = (k0 - 0.5) * period
+    history = fly(short, probe, log_tubes=True).estimation["series"]
+    p_hat = np.array(history["p_hat"][k0])
+    W = np.array(history["param_weight"][k0])
+    lam, V = np.linalg.eigh(0.5 * (W + W.T))
+    factor = V * np.sqrt(np.maximum(lam, 0.0))                     # L L' = W
+    dps = parameter_samples(np.ones(len(p_hat)), samples, seed) @ factor.T
+    shift = p_hat - np.array(scenario.vehicle.nominal_params)
+    nominal = fly(short, make_controller(kind, scenario), dp=shift, dp_at_s=dp_at_s,
+                  log_tubes=True)
+    if len(nominal.u) < k0 + N:
+        raise RuntimeError(f"the nominal flight ended at {nominal.t[-1]:.2f} s "
+                           f"({nominal.failure_reason}), before {at_s} s + the horizon")
+    rho, u_nom = nominal.rho_u[k0], nominal.u[k0:k0 + N]
+    deviation = []
+    for dp in dps:
+        run = fly(short, make_controller(kind, scenario), dp=shift + dp, dp_at_s=dp_at_s)
+        if len(run.u) < k0 + N:
+            continue
+        if np.abs(run.u[:k0 + 1] - nominal.u[:k0 + 1]).max() > HISTORY_ATOL:
+            raise RuntimeError("the flights do not share their history up to k0")
+        deviation.append(np.abs(run.u[k0:k0 + N] - u_nom))
+    dev = np.array(deviation)
+    inside = dev <= rho[None] + 1e-12
+    half = N // 2
+    return CoverageResult(
+        scenario=scenario.name, controller=f"{kind}+estimate",
+        tube_gains=scenario.controller.tube_gains, at_s=k0 * period, k0=k0,
+        samples=len(dev), failed=samples - len(dev),
+        per_stage=inside.mean(axis=(0, 2)), rho_max=rho.max(axis=1),
+        deviation_max=dev.max(axis=(0, 2)), overall=float(inside[:, 1:].mean()),
+        head=float(inside[:, 1:half + 1].mean()), tail=float(inside[:, half + 1:].mean()),
+        rmse_nominal_m=float("nan"))

@@ -77,3 +77,35 @@ def test_coverage_command_rejects_bad_input_with_one_line(capsys):
     assert "tube_gains" in capsys.readouterr().err
     # an argument error is exit 2 with one line too (main returns the code)
     assert main(["coverage", "--scenario", "track-A", "--at", "2", "--controller", "mpc"]) == 2
+
+
+def _check_estimated(result, min_head_stage):
+    N = len(result.per_stage)
+    assert result.failed == 0
+    assert result.per_stage[0] == 1.0 and result.rho_max[0] == 0.0
+    assert result.per_stage[1:N // 2 + 1].min() >= min_head_stage, result.per_stage
+    assert result.head >= MIN_STAGE, result.head
+    ratio = result.deviation_max[1:] / result.rho_max[1:]
+    assert ratio[:N // 2].max() >= 0.5, ratio     # not vacuous
+
+
+def test_shrunk_tubes_cover_the_deviations_the_estimate_allows_fast():
+    # issue 13: with the estimator on, the tubes are sized by its W(k0), far smaller than
+    # the prior box; they must still cover the closed-loop deviations of p inside W(k0)
+    from flightctl.coverage import measure_coverage_estimated
+
+    sc = flightctl.load_scenario("track-A")
+    r = measure_coverage_estimated(sc, "st-mpc", AT_S, samples=9)
+    prior = measure_coverage(sc, "st-mpc", AT_S, samples=1, nominal_rmse=False)
+    assert r.rho_max[1:].max() < 0.5 * prior.rho_max[1:].max()    # the tubes did shrink
+    _check_estimated(r, MIN_STAGE_FAST)
+
+
+@pytest.mark.slow
+def test_shrunk_tubes_cover_monte_carlo_deviations():
+    from flightctl.coverage import format_coverage, measure_coverage_estimated
+
+    sc = flightctl.load_scenario("track-A")
+    r = measure_coverage_estimated(sc, "st-mpc", AT_S, samples=50)
+    print("\n" + format_coverage(r))
+    _check_estimated(r, MIN_STAGE)
