@@ -61,8 +61,13 @@ from flightctl.model import NP, NX, QUAT, continuous_dynamics, rk4
 
 BLOCKS = (slice(0, 3), slice(3, 6), slice(6, 10), slice(10, 13))  # r, v, q, w
 OUTLIER_RUN = 3         # consecutive innovation-gate outliers that count as a change of p
-ODOMETRY_NOISE_GAIN = 2.0
-"""Innovation variance per unit variance of the state estimates' noise (see update)."""
+ODOMETRY_NOISE_GAIN = 1.0
+"""Innovation variance per unit variance of the state estimates' noise. The innovation's
+noise n_{k+1} - A n_k has twice the variance, but consecutive innovations share n_{k+1}
+with opposite signs (correlation about -1/2), so it averages out faster than white noise
+of that variance: the filter, which assumes white innovations, is consistent with 1 (mean
+NEES 2.91 in the band [2.89, 5.25]) and over-cautious with 2 (1.29); measured in closed
+loop by docs/results/estimation/noise_consistency.py."""
 MAX_HALVINGS = 4      # step halvings per Gauss-Newton iteration before giving up
 STEP_TOL_STD = 1e-2   # a Gauss-Newton step below this many posterior std has converged
 RIDGE = 1e-9          # relative ridge of the jump test's Fisher information
@@ -250,10 +255,9 @@ class ParameterEstimator:
         self.random_walk_rate = np.diag(np.square(config.random_walk))   # per second
         self.process_noise = self.random_walk_rate * period_s
         std = _per_component(config.innovation_std)
-        # The state estimates' own noise n (std per block of r, v, q, w): it enters the
-        # innovation x_{k+1} + n_{k+1} - f(x_k + n_k) twice, n_{k+1} - A n_k with A ~ I
-        # over one period, hence ODOMETRY_NOISE_GAIN * var(n) (docs/results/estimation/
-        # noise_consistency.py checks the NEES with it).
+        # The state estimates' own noise n (std per block of r, v, q, w) enters the
+        # innovation x_{k+1} + n_{k+1} - f(x_k + n_k) as n_{k+1} - A n_k: R gains
+        # ODOMETRY_NOISE_GAIN * var(n) (see there).
         self.odometry_noise_std = (np.zeros(4) if odometry_noise_std is None
                                    else np.asarray(odometry_noise_std, dtype=float))
         if self.odometry_noise_std.shape != (4,) or np.any(self.odometry_noise_std < 0):

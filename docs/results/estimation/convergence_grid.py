@@ -82,6 +82,9 @@ def main():
     ap.add_argument("--controllers", default="st-mpc")
     ap.add_argument("--noise", nargs=4, type=float)
     ap.add_argument("--grid", default="5x5x3x6")
+    ap.add_argument("--cases", default="from-start,change-at-4s")
+    ap.add_argument("--stride", type=int, default=1,
+                    help="fly every STRIDE-th grid point only (a sub-grid, stated as such)")
     args = ap.parse_args()
     grid = tuple(int(v) for v in args.grid.split("x"))
     points = make_points(SCENARIO.controller.param_deviation_max, grid)
@@ -92,12 +95,14 @@ def main():
             r = json.loads(line)
             done.add((r["controller"], r["index"], r["case"]))
     kinds = args.controllers.split(",")
+    cases = [c for c in (("from-start", CONVERGE_WITHIN_S, 0.0),
+                         ("change-at-4s", CHANGE_AT_S + 2.0, CHANGE_AT_S))
+             if c[0] in args.cases.split(",")]
     with open(path, "a") as fh:
         for kind in kinds:
-            for i, dp in enumerate(points):
-                for case, duration, at in (("from-start", CONVERGE_WITHIN_S, 0.0),
-                                           ("change-at-4s", CHANGE_AT_S + 2.0, CHANGE_AT_S)):
-                    if (kind, i, case) in done:
+            for case, duration, at in cases:
+                for i, dp in enumerate(points):
+                    if (kind, i, case) in done or i % args.stride:
                         continue
                     t0 = time.perf_counter()
                     r = flight(kind, dp, duration, at, args.noise, seed=i)
@@ -117,6 +122,8 @@ def main():
              "Converged: |m_p error| <= 0.02 kg and |gx|, |gy| errors <= 5 mm from then on "
              "(plant's true p). Times in s: median | worst | within the target (3 s from "
              "the start, 2 s after the change at 4 s) / flights.", "",
+             "Flights with a change at 4 s: the grid points flown (sub-grid where fewer "
+             "than all, every k-th point in grid order).", "",
              "| controller | from the start | after a change at 4 s | failed flights |",
              "| --- | --- | --- | --- |"]
     for kind in kinds:
