@@ -196,3 +196,31 @@ def test_two_processes_lockstep_with_noise(tmp_path):
     std = np.array(est[-1]["p_std"])
     assert np.all(err[[0, 1]] <= 0.005) and err[3] <= 0.02, err    # the targets
     assert np.all(err[[0, 1, 3]] <= 4 * std[[0, 1, 3]] + 1e-9), (err, std)
+
+
+def test_the_vehicles_own_failsafe_pauses_the_estimator():
+    from hw_interface._mavlink import mavlink
+
+    service, link, clock, ctrl = _service()
+    plant = Plant(VEHICLE, PERIOD_S, hover_state(SCENARIO.start), DP, 0.0)
+    units = RotorUnits.of(VEHICLE)
+
+    def heartbeat(status):
+        link.deliver(link.mav.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR,
+                                               mavlink.MAV_AUTOPILOT_GENERIC,
+                                               mavlink.MAV_MODE_FLAG_SAFETY_ARMED, 0, status))
+    p_hats = []
+    for k in range(40):
+        t = k * PERIOD_S
+        clock.set(t)
+        if k in (15, 25):
+            heartbeat(mavlink.MAV_STATE_CRITICAL if k == 15 else mavlink.MAV_STATE_ACTIVE)
+        link.deliver(encode_odometry(link.mav, t, plant.x))
+        rec = service.cycle(k, t, t)
+        p_hats.append(ctrl.estimator.p_hat.copy())
+        u = units.input_from_speeds(wire_speeds(link.of_type("HIL_ACTUATOR_CONTROLS")[-1],
+                                                VEHICLE))
+        plant.step(u if rec.armed else np.full(4, VEHICLE.hover_input))
+    assert service.parts.estimator_feed.paused_cycles == 10
+    assert all(np.array_equal(p_hats[k], p_hats[15]) for k in range(15, 26))
+    assert not np.array_equal(p_hats[-1], p_hats[25])      # learning again after it

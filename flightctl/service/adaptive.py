@@ -22,7 +22,9 @@ command at once); in the service it is what the loop really had:
   and its covariance and starts a new chain of samples at the next feedback (a payload
   change during the failsafe is then found by its jump test). It is paused, not reset:
   a failsafe tells nothing about the payload, and a reset would re-open the tubes to the
-  prior box for the cycles right after a recovery.
+  prior box for the cycles right after a recovery. The same while the vehicle says its
+  own failsafe flies (HEARTBEAT system_status CRITICAL or worse: PX4's offboard loss,
+  `flightctl sitl`'s command timeout): it ignores our commands then.
 * **Noise.** The estimate source's `estimate.noise_std` (r, v, q, w) enters the
   estimator's innovation covariance (`ParameterEstimator`, odometry_noise_std).
 """

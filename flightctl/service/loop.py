@@ -132,6 +132,7 @@ class Service:
         self._disarm_requested = False
         self._stop_requested = False
         self._vehicle_disarmed = False
+        self._vehicle_failsafe = False
         self._lockstep_step_t = -math.inf
         self._lockstep_unstamped = False
         self._running = True
@@ -196,9 +197,11 @@ class Service:
             elif msg.get_srcSystem() != vehicle:
                 continue
             elif kind == "HEARTBEAT":
-                if (msg.get_srcComponent() == self.cfg.link.vehicle_component_id
-                        and not msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED):
-                    self._vehicle_disarmed = True
+                if msg.get_srcComponent() == self.cfg.link.vehicle_component_id:
+                    if not msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED:
+                        self._vehicle_disarmed = True
+                    # its own failsafe flies (not our commands): estimation pauses
+                    self._vehicle_failsafe = msg.system_status >= mavlink.MAV_STATE_CRITICAL
             elif self.degraded is not None:
                 self.degraded.on_message(msg, read_s)
         return got_odometry
@@ -347,7 +350,8 @@ class Service:
             self.parts.estimator_feed.after_send(
                 ctrl, ran, tracker.estimate, tracker.read_s, clock.now_s(),
                 u_model if msg is not None else None,
-                failsafe_flew=msg is not None and armed and fs.mode.regulated)
+                failsafe_flew=(msg is not None and armed and fs.mode.regulated)
+                or self._vehicle_failsafe)
         self.link.send_heartbeat_if_due(tick_s, *heartbeat_fields(fs.mode),
                                         force=fs.transition_count != transitions_before)
         rec = CycleRecord(k=k, tick_s=tick_s, deadline_s=deadline_s,
