@@ -84,7 +84,9 @@ def main():
     ap.add_argument("--grid", default="5x5x3x6")
     ap.add_argument("--cases", default="from-start,change-at-4s")
     ap.add_argument("--stride", type=int, default=1,
-                    help="fly every STRIDE-th grid point only (a sub-grid, stated as such)")
+                    help="from the start: every STRIDE-th grid point only (a sub-grid)")
+    ap.add_argument("--change-stride", type=int, default=1,
+                    help="change at 4 s: every CHANGE_STRIDE-th grid point only")
     args = ap.parse_args()
     grid = tuple(int(v) for v in args.grid.split("x"))
     points = make_points(SCENARIO.controller.param_deviation_max, grid)
@@ -95,6 +97,7 @@ def main():
             r = json.loads(line)
             done.add((r["controller"], r["index"], r["case"]))
     kinds = args.controllers.split(",")
+    stride = {"from-start": args.stride, "change-at-4s": args.change_stride}
     cases = [c for c in (("from-start", CONVERGE_WITHIN_S, 0.0),
                          ("change-at-4s", CHANGE_AT_S + 2.0, CHANGE_AT_S))
              if c[0] in args.cases.split(",")]
@@ -102,7 +105,7 @@ def main():
         for kind in kinds:
             for case, duration, at in cases:
                 for i, dp in enumerate(points):
-                    if (kind, i, case) in done or i % args.stride:
+                    if (kind, i, case) in done or i % stride[case]:
                         continue
                     t0 = time.perf_counter()
                     r = flight(kind, dp, duration, at, args.noise, seed=i)
@@ -110,7 +113,8 @@ def main():
                              wall_s=time.perf_counter() - t0, load=os.getloadavg()[0])
                     fh.write(json.dumps(r) + "\n")
                     fh.flush()
-    rows = [json.loads(line) for line in path.read_text().splitlines()]
+    rows = [r for r in (json.loads(line) for line in path.read_text().splitlines())
+            if r["index"] % stride[r["case"]] == 0]
     noise_args = " --noise " + " ".join(map(str, args.noise)) if args.noise else ""
     lines = [f"# Convergence over the track-A grid {args.grid} ({len(points)} points)", "",
              f"Noise: {args.noise or 'none'} (POS m, VEL m/s, QUAT, RATE rad/s, as "
@@ -122,8 +126,8 @@ def main():
              "Converged: |m_p error| <= 0.02 kg and |gx|, |gy| errors <= 5 mm from then on "
              "(plant's true p). Times in s: median | worst | within the target (3 s from "
              "the start, 2 s after the change at 4 s) / flights.", "",
-             "Flights with a change at 4 s: the grid points flown (sub-grid where fewer "
-             "than all, every k-th point in grid order).", "",
+             f"Sub-grids in grid order: every {args.stride}-th point from the start, every "
+             f"{args.change_stride}-th with the change at 4 s (1 = the whole grid).", "",
              "| controller | from the start | after a change at 4 s | failed flights |",
              "| --- | --- | --- | --- |"]
     for kind in kinds:
