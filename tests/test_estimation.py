@@ -321,3 +321,14 @@ def test_campaign_row_carries_the_estimate(tmp_path):
     old.append(row)
     assert old.runs_path.read_text().splitlines()[0] == ",".join(LAYOUTS[1])
     assert np.isnan(old.rows()[0]["p_hat_mp"])
+
+
+def test_campaign_estimate_is_the_same_campaign_as_the_set(monkeypatch):
+    import flightctl.campaign.command as command
+
+    seen = []
+    monkeypatch.setattr(command, "main_from_args", lambda args: seen.append(args.set) or 0)
+    assert main(["campaign", "--scenario", "track-A", "--estimate", "--out", "x"]) == 0
+    assert main(["campaign", "--scenario", "track-A", "--set", "estimation.enabled=true",
+                 "--out", "x"]) == 0
+    assert [command.parse_sets(s) for s in seen] == [{"estimation.enabled": True}] * 2
