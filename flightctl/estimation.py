@@ -52,7 +52,6 @@ from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
-from scipy.linalg.lapack import dsyevd
 from scipy.stats import chi2
 
 from flightctl import codegen
@@ -161,12 +160,42 @@ def glr_statistic() -> ca.Function:
                        ["g", "I"], ["statistic"])
 
 
+JACOBI_SWEEPS = 6   # cyclic Jacobi sweeps of a 4 x 4 symmetric matrix: to round-off
+
+
+def capped_factor() -> ca.Function:
+    """(P, delta, c) -> L with L L' = W, W = c P with its axes capped at the prior
+    ellipsoid's: Y = c S^-1 P S^-1 (S = diag(delta), the prior W_0 = S^2 the unit ball),
+    Y = V diag(lam) V' by cyclic Jacobi rotations, L = S V diag(sqrt(min(max(lam, 0), 1))).
+    Generated C, like the model: one call instead of a LAPACK call and its numpy glue."""
+    P, delta, c = ca.SX.sym("P", NP, NP), ca.SX.sym("delta", NP), ca.SX.sym("c")
+    A = c * ca.mtimes(ca.mtimes(ca.diag(1 / delta), 0.5 * (P + P.T)), ca.diag(1 / delta))
+    V = ca.SX.eye(NP)
+    for _sweep in range(JACOBI_SWEEPS):
+        for p in range(NP - 1):
+            for q in range(p + 1, NP):
+                apq, app, aqq = A[p, q], A[p, p], A[q, q]
+                zero = apq == 0
+                tau = (aqq - app) / (2 * ca.if_else(zero, 1, apq))
+                t = ca.if_else(tau >= 0, 1, -1) / (ca.fabs(tau) + ca.sqrt(1 + tau**2))
+                t = ca.if_else(zero, 0, t)
+                cs = 1 / ca.sqrt(1 + t**2)
+                sn = t * cs
+                J = ca.SX.eye(NP)
+                J[p, p], J[q, q], J[p, q], J[q, p] = cs, cs, sn, -sn
+                A = ca.mtimes(ca.mtimes(J.T, A), J)
+                V = ca.mtimes(V, J)
+    lam = ca.diag(A)
+    L = ca.mtimes(ca.diag(delta), ca.mtimes(V, ca.diag(ca.sqrt(ca.fmin(ca.fmax(lam, 0), 1)))))
+    return ca.Function("capped_factor", [P, delta, c], [L], ["P", "delta", "c"], ["L"])
+
+
 @functools.lru_cache(maxsize=8)
 def _compiled(vehicle: VehicleConfig, period_s: float) -> dict[str, ca.Function]:
     return codegen.compile_functions([param_step(vehicle, period_s),
                                       gauss_newton_step(vehicle),
                                       gauss_newton_step(vehicle, switched=True),
-                                      glr_statistic()],
+                                      glr_statistic(), capped_factor()],
                                      f"estimator_{vehicle.name}",
                                      f"the {vehicle.name} estimator model")
 
@@ -266,8 +295,6 @@ class ParameterEstimator:
         var = std**2 + ODOMETRY_NOISE_GAIN * _per_component(self.odometry_noise_std) ** 2
         self.inv_noise = 1.0 / var                          # R^-1 diagonal (13,)
         self.confidence_scale = float(chi2.ppf(config.confidence, NP))
-        self._scaled_outer = self.confidence_scale * np.outer(1 / delta, 1 / delta)
-        self._prior_scale_col = delta[:, None]
         self.jump_threshold = float(chi2.isf(config.jump_false_alarm, NP))
         # innovation gate: nu' S^-1 nu above the (1 - outlier_probability) chi^2(13)
         # quantile is an outlier (0: no gate, as in the noise-free sim)
@@ -282,6 +309,8 @@ class ParameterEstimator:
             gn.rinv[:] = self.inv_noise
         self._gn_switched.timing_var[0] = command_timing_std_s**2
         self._glr = _Buffers(functions["glr"])
+        self._factor = _Buffers(functions["capped_factor"])
+        self._factor.delta[:], self._factor.c[0] = delta, self.confidence_scale
         self.reset()
 
     def reset(self, p_hat: np.ndarray | None = None) -> None:
@@ -412,9 +441,10 @@ class ParameterEstimator:
         in the frame where W_0 is the unit ball, eigenvalues of c P above 1 become 1.
         Tubes built from M L with unit weights are the tubes of the full matrix W (Pi and
         Theta are linear in M)."""
-        Y = self._scaled_outer * self.covariance                # c S^-1 P S^-1, S = W_0^1/2
-        lam, V, _ = dsyevd(Y)                 # LAPACK directly: eigh's wrappers cost more
-        return self._prior_scale_col * (V * np.sqrt(np.minimum(np.maximum(lam, 0.0), 1.0)))
+        f = self._factor
+        f.P[:] = self.covariance
+        f()
+        return f.L.T.copy()                   # CasADi's column-major (4, 4) output
 
     def param_weight(self) -> np.ndarray:
         """W (4, 4) for the tubes: W <= W_0 and W <= c P (Loewner order)."""

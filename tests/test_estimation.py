@@ -332,3 +332,24 @@ def test_campaign_estimate_is_the_same_campaign_as_the_set(monkeypatch):
     assert main(["campaign", "--scenario", "track-A", "--set", "estimation.enabled=true",
                  "--out", "x"]) == 0
     assert [command.parse_sets(s) for s in seen] == [{"estimation.enabled": True}] * 2
+
+
+def test_tube_factor_against_lapack():
+    """The compiled Jacobi factor L (L L' = W) against LAPACK's eigendecomposition of the
+    scaled covariance, capped at the prior box, over random covariances of every scale."""
+    from scipy.linalg import eigh
+
+    est = _estimator()
+    c = chi2.ppf(est.config.confidence, 4)
+    rng = np.random.default_rng(4)
+    for trial in range(200):
+        A = rng.normal(size=(4, 4))
+        scale = DELTA * 10 ** rng.uniform(-5, 0.5, 4)
+        P = (A @ A.T) * np.outer(scale, scale)
+        if trial % 3 == 0:
+            P = np.diag(np.diag(P))
+        est.covariance = P
+        L = est.param_factor()
+        lam, V = eigh(c * P / np.outer(DELTA, DELTA))
+        W_ref = (DELTA[:, None] * V * np.minimum(np.maximum(lam, 0), 1)) @ (V.T * DELTA)
+        np.testing.assert_allclose(L @ L.T, W_ref, atol=1e-12 * np.abs(W_ref).max())
