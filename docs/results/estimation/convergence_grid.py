@@ -120,7 +120,8 @@ def main():
              f"Noise: {args.noise or 'none'} (POS m, VEL m/s, QUAT, RATE rad/s, as "
              "`flightctl sitl --noise`), in process, no latency. Command: "
              f"`nice -n 19 python docs/results/estimation/convergence_grid.py "
-             f"--out {args.out} --controllers {args.controllers}{noise_args}`.",
+             f"--out {args.out} --controllers {args.controllers}{noise_args} --cases "
+             f"{args.cases} --stride {args.stride} --change-stride {args.change_stride}`.",
              f"Load average while flying: {min(r['load'] for r in rows):.1f}-"
              f"{max(r['load'] for r in rows):.1f}.", "",
              "Converged: |m_p error| <= 0.02 kg and |gx|, |gy| errors <= 5 mm from then on "
@@ -128,8 +129,9 @@ def main():
              "the start, 2 s after the change at 4 s) / flights.", "",
              f"Sub-grids in grid order: every {args.stride}-th point from the start, every "
              f"{args.change_stride}-th with the change at 4 s (1 = the whole grid).", "",
-             "| controller | from the start | after a change at 4 s | failed flights |",
-             "| --- | --- | --- | --- |"]
+             "| controller | from the start: median s | worst s | within 3 s | after the "
+             "change: median s | worst s | within 2 s | failed flights |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     for kind in kinds:
         a = [r for r in rows if r["controller"] == kind and r["case"] == "from-start"]
         b = [r for r in rows if r["controller"] == kind and r["case"] == "change-at-4s"]
