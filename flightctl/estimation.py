@@ -65,7 +65,7 @@ ODOMETRY_NOISE_GAIN = 1.0
 noise n_{k+1} - A n_k has twice the variance, but consecutive innovations share n_{k+1}
 with opposite signs (correlation about -1/2), so it averages out faster than white noise
 of that variance: the filter, which assumes white innovations, is consistent with 1 (mean
-NEES 2.91 in the band [2.89, 5.25]) and over-cautious with 2 (1.29); measured in closed
+NEES 2.91 in the band [2.86, 5.33]) and over-cautious with 2 (1.29); measured in closed
 loop by docs/results/estimation/noise_consistency.py."""
 MAX_HALVINGS = 4      # step halvings per Gauss-Newton iteration before giving up
 STEP_TOL_STD = 1e-2   # a Gauss-Newton step below this many posterior std has converged
