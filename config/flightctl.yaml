@@ -4,6 +4,7 @@ scenario: track-A            # reference, vehicle (Table II) and OCP (Table III)
 controller: st-mpc           # mpc | st-mpc | st-mpc-lqr | zoro
 horizon: 25                  # N; null keeps the scenario controller's
 rate_hz: 50                  # control loop, independent of the OCP dt
+estimation: false            # estimate p in flight (serve --estimate; controller `estimation`)
 log_path: ""                 # per-cycle JSON lines (+ summaries); "" for none
 log_max_bytes: 50000000     # rotate the cycle log at 50 MB (about 25 min at 50 Hz)
 log_backups: 3              # keep log_path.1 .. log_path.3
@@ -29,6 +30,10 @@ estimate:                    # plausibility of an estimate; outside: rejected (i
   speed_max_m_s: 25
   angular_rate_max_rad_s: 35   # per body axis; gyro full scale 2000 deg/s
   time_jump_tolerance_s: 0.5   # estimator time ahead of the local time elapsed
+  noise_std: [0, 0, 0, 0]      # the odometry's noise (r m, v m/s, q, w rad/s): for estimation
+  latency_s: 0.0               # the odometry's latency, measured to received
+  command_timing_std_s: 0.002  # how well estimation knows when a command took effect
+  outlier_probability: 1.0e-6  # estimation ignores samples this improbable (chi^2, 13 dof)
 failsafe:
   stale_after_s: 0.06        # estimate older than this -> LEVEL (closed loop, see README)
   freeze_repeats: 2          # identical accepted ODOMETRY in a row -> frozen -> LEVEL
