@@ -224,3 +224,17 @@ def test_the_vehicles_own_failsafe_pauses_the_estimator():
     assert service.parts.estimator_feed.paused_cycles == 10
     assert all(np.array_equal(p_hats[k], p_hats[15]) for k in range(15, 26))
     assert not np.array_equal(p_hats[-1], p_hats[25])      # learning again after it
+
+
+def test_estimation_settings_are_checked(capsys):
+    from flightctl.cli import main
+    from flightctl.config import ConfigError
+    from flightctl.service.config import load_service_config
+
+    cfg = REPO / "config" / "flightctl.yaml"
+    with pytest.raises(ConfigError, match="estimate.latency_s"):
+        load_service_config(cfg, **{"estimate.latency_s": 5.0})
+    with pytest.raises(ConfigError, match="estimate.noise_std"):
+        load_service_config(cfg, **{"estimate.noise_std": [0.0, 0.0, 0.0]})
+    assert main(["serve", "--estimate", "--odometry-noise", "0", "-1", "0", "0"]) == 2
+    assert "--odometry-noise" in capsys.readouterr().err
