@@ -296,6 +296,12 @@ class ParameterEstimator:
         self.inv_noise = 1.0 / var                          # R^-1 diagonal (13,)
         self.confidence_scale = float(chi2.ppf(config.confidence, NP))
         self.jump_threshold = float(chi2.isf(config.jump_false_alarm, NP))
+        if np.any(self.odometry_noise_std > 0):
+            # White odometry noise gives each innovation about twice the variance R
+            # assumes (see ODOMETRY_NOISE_GAIN): the estimate, over many samples, does not
+            # see it, but the jump test's few-sample sums do (its statistic's tail was
+            # twice chi^2(4)'s in closed loop), so its threshold scales with it
+            self.jump_threshold *= 2.0 / ODOMETRY_NOISE_GAIN
         # innovation gate: nu' S^-1 nu above the (1 - outlier_probability) chi^2(13)
         # quantile is an outlier (0: no gate, as in the noise-free sim)
         self.outlier_threshold = (float(chi2.isf(outlier_probability, NX))

@@ -353,3 +353,20 @@ def test_tube_factor_against_lapack():
         lam, V = eigh(c * P / np.outer(DELTA, DELTA))
         W_ref = (DELTA[:, None] * V * np.minimum(np.maximum(lam, 0), 1)) @ (V.T * DELTA)
         np.testing.assert_allclose(L @ L.T, W_ref, atol=1e-12 * np.abs(W_ref).max())
+
+
+def test_odometry_noise_enters_R_and_the_jump_threshold():
+    from flightctl import estimation
+
+    noise = np.array([0.002, 0.01, 0.001, 0.01])
+    plain = _estimator()
+    noisy = ParameterEstimator(VEHICLE, DT, DELTA, EstimationConfig(enabled=True),
+                               odometry_noise_std=noise)
+    per_component = np.repeat(noise, [3, 3, 4, 3])
+    np.testing.assert_allclose(1 / noisy.inv_noise, 1 / plain.inv_noise
+                               + estimation.ODOMETRY_NOISE_GAIN * per_component**2)
+    assert noisy.jump_threshold == pytest.approx(
+        plain.jump_threshold * 2 / estimation.ODOMETRY_NOISE_GAIN)
+    with pytest.raises(ConfigError, match="noise_std"):
+        ParameterEstimator(VEHICLE, DT, DELTA, EstimationConfig(enabled=True),
+                           odometry_noise_std=[-1, 0, 0, 0])

@@ -69,6 +69,8 @@ def flight(kind, dp, duration_s, dp_at_s, noise, seed):
 
 
 def _stat(values, limit):
+    if not values:
+        return "- | - | 0/0"
     v = np.array([math.inf if x is None else x for x in values])
 
     def fmt(x):
