@@ -27,8 +27,18 @@ estimate:                    # plausibility of an estimate; outside: rejected (i
   flight_volume_min_enu_m: [-50, -50, -1]   # m, world ENU
   flight_volume_max_enu_m: [50, 50, 50]
   flight_volume_margin_m: 10   # accepted beyond the volume
-  speed_max_m_s: 25
-  angular_rate_max_rad_s: 35   # per body axis; gyro full scale 2000 deg/s
+  # null: the vehicle's physical limit (thrust-to-weight, rotor torques, inertia, envelope;
+  # flightctl/service/plausibility.py); a value may only narrow it
+  speed_max_m_s: null          # m/s, |v|
+  angular_rate_max_rad_s: null # rad/s per body axis, at most gyro_full_scale_rad_s
+  acceleration_max_m_s2: null  # m/s^2, |dv/dt| between two estimates
+  angular_acceleration_max_rad_s2: null   # rad/s^2 per axis, plus the gyroscopic part
+  overshoot_s: 1.0             # s at the acceleration limit beyond the envelope's speed
+  gyro_full_scale_rad_s: 34.9  # 2000 deg/s
+  position_noise_m: 0.5        # two estimates may differ by this beyond limit x time
+  velocity_noise_m_s: 0.5
+  attitude_noise_rad: 0.2
+  angular_rate_noise_rad_s: 2.0
   time_jump_tolerance_s: 0.5   # estimator time ahead of the local time elapsed
   noise_std: [0, 0, 0, 0]      # the odometry's noise (r m, v m/s, q, w rad/s): for estimation
   latency_s: 0.0               # the odometry's latency, measured to received
@@ -41,6 +51,7 @@ failsafe:
   height_fresh_s: 0.3        # VFR_HUD (height, climb rate) fresher than this is used
   velocity_young_s: 1.0      # dead-reckoned horizontal velocity believed this long
   level_s: 0.5               # LEVEL holds the height this long, then DESCEND
+  obstacle_margin_m: 0.1     # LEVEL/DESCEND keep this far from the aperture wall, boxes
   descent_m_s: 0.5           # DESCEND's sink rate
   descent_timeout_s: 20.0    # then hand over to the autopilot (MAV_CMD_NAV_LAND)
   recovery_valid_estimates: 5    # fresh valid estimates in a row to re-initialise, NOMINAL
@@ -51,6 +62,8 @@ realtime:
   gc_freeze: true
   overrun_fraction: 1.2
   watchdog_ping_s: 0.5
+  cycle_budget_ms: 0         # most a cycle may take; a QP that would run past it fails
+                             # (FALLBACK, counted); 0: half the period
 signing:
   enabled: false
   key_path: ""
