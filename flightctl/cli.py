@@ -54,7 +54,8 @@ def _add_bench(sub) -> None:
     p.add_argument("--scenario", default="aperture",
                    help="built-in name or scenario YAML path (default aperture)")
     p.add_argument("--controllers", default=",".join(CONTROLLER_KINDS),
-                   help="comma-separated controller kinds (default: all)")
+                   help="comma-separated controller kinds (default: all); KIND/no-envelope "
+                        "or KIND/own-stage: the same with envelope false or remark3 own-stage")
     p.add_argument("--horizon", type=HORIZON, default=25, help="OCP horizon N (default 25)")
     p.add_argument("--repeat", type=inputs.number(1, integer=True), default=3,
                    help="flights per controller")
@@ -104,6 +105,13 @@ def _cmd_sim(args) -> int:
     viz = make_logger(args, controller.scenario, settings=settings,
                       queue_size=int(scenario.duration_s / controller.period_s) + 2,
                       name=f"{scenario.name}-{controller.kind}")
+    if viz is not None and controller.estimator is not None:
+        # the plant's p over the interval each estimate was learned from (the record's p_true)
+        import numpy as np
+
+        nominal, dp = np.array(scenario.vehicle.nominal_params), np.array(args.dp or [0.0] * 4)
+        viz.true_params = lambda t: nominal + (dp if max(t - controller.period_s, 0.0)
+                                               >= args.dp_at else 0.0)
     try:
         result = fly(scenario, controller, dp=args.dp, dp_at_s=args.dp_at,
                      log_tubes=args.log_tubes, on_cycle=None if viz is None else viz.on_cycle)
@@ -128,6 +136,12 @@ def _cmd_sim(args) -> int:
             + "  error " + " ".join(f"{v:+.4f}" for v in e["p_error"])
             + "  std " + " ".join(f"{v:.4f}" for v in e["p_std"])
             + f"  payload changes detected: {e['jumps']}")
+        c = e["convergence"]
+        say("  converged (|gx|, |gy| <= 5 mm, |m_p| <= 0.02 kg, and stayed): "
+            + ", ".join(f"{label} {'never' if c[k] is None else f'{c[k]:.2f} s'}"
+                        for label, k in (("in", "t_converged_s"),
+                                         ("after the change", "t_reconverged_s"))
+                        if k == "t_converged_s" or args.dp_at > 0))
     env = result.envelope
     broken = ", ".join(f"{k} {n}" for k, n in env["envelope_violations"].items() if n) or "none"
     say(f"  envelope: min height {env['min_height_m']:.3f} m, max tilt "
@@ -174,10 +188,14 @@ def _cmd_bench(args) -> int:
                        indent=1)
         return 0
     kinds = [k.strip() for k in args.controllers.split(",") if k.strip()]
+    from flightctl.bench import KIND_VARIANTS
+
     for kind in kinds:
-        if kind.removesuffix("/no-envelope") not in CONTROLLER_KINDS:
+        base, _, variant = kind.partition("/")
+        if base not in CONTROLLER_KINDS or (variant and variant not in KIND_VARIANTS):
             raise ConfigError(f"--controllers: unknown '{kind}' (one of "
-                              f"{', '.join(CONTROLLER_KINDS)})")
+                              f"{', '.join(CONTROLLER_KINDS)}, each optionally "
+                              f"/{' or /'.join(KIND_VARIANTS)})")
     tube_gains = None
     if args.tube_gains:
         from flightctl.gains import TubeGains
@@ -270,6 +288,14 @@ def _add_serve(sub) -> None:
     p.add_argument("--log-prediction", action="store_true", default=None,
                    help="set `log_prediction`: the cycle log also carries the prediction and "
                         "tubes, so that `flightctl replay` draws them")
+    p.add_argument("--estimate", action="store_true", default=None,
+                   help="set `estimation`: estimate p = (gx, gy, gz, m_p) in flight")
+    p.add_argument("--odometry-noise", nargs=4, type=NON_NEGATIVE, metavar=("POS", "VEL",
+                                                                           "QUAT", "RATE"),
+                   help="override `estimate.noise_std`: the odometry's noise std, m, m/s, "
+                        "quaternion components, rad/s (what the estimator assumes)")
+    p.add_argument("--odometry-latency-ms", type=NON_NEGATIVE, metavar="MS",
+                   help="override `estimate.latency_s` (in ms): the odometry's latency")
     add_rerun_option(p)
     p.set_defaults(func=_cmd_serve)
 
@@ -285,7 +311,10 @@ def _cmd_serve(args) -> int:
         "scenario": args.scenario, "controller": args.controller, "horizon": args.horizon,
         "rate_hz": args.rate, "log_path": args.log, "log_prediction": args.log_prediction,
         "link.device": args.device,
-        "link.tlog_path": args.tlog})
+        "link.tlog_path": args.tlog, "estimation": args.estimate,
+        "estimate.noise_std": None if args.odometry_noise is None else list(args.odometry_noise),
+        "estimate.latency_s": (None if args.odometry_latency_ms is None
+                               else args.odometry_latency_ms * 1e-3)})
     inputs.output_file(cfg.log_path, f"{args.config}: log_path")
     inputs.output_file(cfg.link.tlog_path, f"{args.config}: link.tlog_path")
     scenario = load_scenario(cfg.scenario)
@@ -337,6 +366,9 @@ def _add_sitl(sub) -> None:
                    help="with --with-serve: the service's controller (default: its config)")
     p.add_argument("--kill-serve-at", type=float, metavar="T",
                    help="with --with-serve: SIGKILL the service at flight time T s")
+    p.add_argument("--estimate", action="store_true",
+                   help="with --with-serve: the service estimates p in flight, told this "
+                        "command's --noise and --latency-ms as its odometry's")
     p.add_argument("--json", metavar="OUT", help="outcome judged from the plant's true state")
     p.add_argument("--command-timeout", type=float, default=0.1, metavar="S",
                    help="command-loss failsafe after S s without a valid armed command")
@@ -404,6 +436,9 @@ def _add_campaign(sub) -> None:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="controller setting for the whole campaign, e.g. horizon=35 "
                         "or weights.velocity=0.05 (repeatable)")
+    p.add_argument("--estimate", action="store_true",
+                   help="estimate p in flight: the same campaign as --set "
+                        "estimation.enabled=true")
     p.add_argument("--out", required=True, metavar="DIR", help="campaign directory")
     p.add_argument("--show-run", metavar="INDEX",
                    help="print the stored record of one run (grid index or run name); "
@@ -422,6 +457,8 @@ def _add_campaign(sub) -> None:
 def _cmd_campaign(args) -> int:
     from flightctl.campaign.command import main_from_args
 
+    if args.estimate:
+        args.set = [*args.set, "estimation.enabled=true"]
     return main_from_args(args)
 
 

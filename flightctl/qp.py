@@ -29,7 +29,12 @@ INFINITY = 1e20
 # aperture). Z leaves the penalty exact: its slope at s = 0 is zero.
 SLACK_HESSIAN = 1e4
 SLACK_MAX = 1e3  # finite: with +inf ProxQP reported feasible soft QPs primal infeasible
-HARD_FIRST_MAX_ITER = 3  # outer iterations of the hard attempt (feasible ones need 1-2)
+# Outer iterations of the hard attempt. Most feasible hard QPs need 1-2, but on the
+# aperture approach a fifth of them need 4-20: with a cap of 3 those went to the soft QP
+# (8+ iterations and its load), 30-45 of 150 cycles of a nominal aperture flight; with 20,
+# 0-2 (feedback CPU per flight -25 %, p99 -35 %, the same flights). An infeasible QP pays
+# the cap once per run of infeasible cycles (`RTI`: the next cycle goes soft at once).
+HARD_FIRST_MAX_ITER = 20
 _PROXQP = proxsuite.proxqp.QPSolverOutput
 
 
@@ -65,7 +70,8 @@ class CondensedQP:
     row_lower - C_x0 dx0 <= C du <= row_upper - C_x0 dx0 (the path rows of stage i on
     x_{i+1}, stage-major: row i * R + r; inert rows are zero with infinite bounds).
 
-    A, B, defects are kept to recover the predicted states from (dx0, du).
+    A, B, defects are kept to recover the predicted states from (dx0, du); row_offset
+    (N*R,) = G_i (x_bar_{i+1} + c_{i+1}) turns absolute row bounds into bounds on C du.
     """
 
     H: np.ndarray
@@ -80,6 +86,11 @@ class CondensedQP:
     A: np.ndarray
     B: np.ndarray
     defects: np.ndarray
+    row_offset: np.ndarray
+
+    def set_row_bounds(self, lower: np.ndarray, upper: np.ndarray) -> None:
+        """Replace the absolute row bounds (N, R) (+-INFINITY: no bound); C stays."""
+        self.row_lower, self.row_upper = _row_bounds(lower, upper, self.row_offset)
 
     def states(self, dx0: np.ndarray, du: np.ndarray) -> np.ndarray:
         """dx (N+1, 13) of the linearised dynamics for the initial deviation and inputs."""
@@ -135,7 +146,7 @@ def condense(A: np.ndarray, B: np.ndarray, defects: np.ndarray, costs: StageCost
     G_x0 = np.matmul(Y.transpose(0, 2, 1), Phi[1:]).reshape(n_u, NX)
     if rows is None:
         C, C_x0 = np.zeros((0, n_u)), np.zeros((0, NX))
-        lo = hi = np.zeros(0)
+        lo = hi = offset = np.zeros(0)
     else:
         R = rows.n_rows
         inert = (rows.lower <= -INFINITY / 2) & (rows.upper >= INFINITY / 2)   # (N, R)
@@ -148,11 +159,17 @@ def condense(A: np.ndarray, B: np.ndarray, defects: np.ndarray, costs: StageCost
             Gamma[:, NU * i:NU * (i + 1)] = B[i]
             C[i, :, :NU * (i + 1)] = grad[i] @ Gamma[:, :NU * (i + 1)]
         C_x0 = np.matmul(grad, Phi[1:])                                     # (N, R, 13)
-        offset = np.matmul(grad, (x_bar_next + c[1:])[:, :, None])[:, :, 0]    # (N, R)
-        lo = np.where(rows.lower > -INFINITY / 2, rows.lower - offset, -INFINITY)
-        hi = np.where(rows.upper < INFINITY / 2, rows.upper - offset, INFINITY)
-        C, C_x0, lo, hi = C.reshape(N * R, n_u), C_x0.reshape(N * R, NX), lo.ravel(), hi.ravel()
-    return CondensedQP(H, g, G_x0, box_lower, box_upper, C, C_x0, lo, hi, A, B, defects)
+        offset = np.matmul(grad, (x_bar_next + c[1:])[:, :, None])[:, :, 0].ravel()
+        lo, hi = _row_bounds(rows.lower, rows.upper, offset)
+        C, C_x0 = C.reshape(N * R, n_u), C_x0.reshape(N * R, NX)
+    return CondensedQP(H, g, G_x0, box_lower, box_upper, C, C_x0, lo, hi, A, B, defects,
+                       offset)
+
+
+def _row_bounds(lower: np.ndarray, upper: np.ndarray, offset: np.ndarray):
+    lower, upper = lower.ravel(), upper.ravel()
+    return (np.where(lower > -INFINITY / 2, lower - offset, -INFINITY),
+            np.where(upper < INFINITY / 2, upper - offset, INFINITY))
 
 
 @dataclass
@@ -179,9 +196,10 @@ class ProxQPSolver:
     the rows [C, S] >= l and [C, -S] <= u (only the sides a row can have), and s >= 0 joins
     the box; inputs stay hard.
 
-    Hard first: the soft QP costs 8 ProxQP iterations where the hard one needs 2, so each
+    Hard first: the soft QP costs 8 ProxQP iterations where the hard one needs 2, so a
     cycle first solves the hard QP with at most HARD_FIRST_MAX_ITER outer iterations; only
-    if that does not end SOLVED is the soft QP loaded and solved. Both give the same
+    if that does not end SOLVED is the soft QP loaded and solved (or at once, `hard_first`
+    False, when the caller expects the hard QP to be infeasible). Both give the same
     solution whenever the hard QP is feasible (the penalty is exact), so this changes the
     cost, not the result.
     """
@@ -219,6 +237,7 @@ class ProxQPSolver:
         self.outer_cost = WorkCost()   # s per outer iteration of this QP, recent worst
         self.problem: CondensedQP | None = None
         self._soft_stale = True
+        self.soft_solves = 0  # how many times the soft QP itself was solved (diagnostics)
         self.hard = (ProxQPSolver(horizon, n_rows, dataclasses.replace(
             settings, max_iter=min(settings.max_iter, HARD_FIRST_MAX_ITER)))
             if self.soft else None)
@@ -286,40 +305,47 @@ class ProxQPSolver:
             box_upper = np.concatenate([box_upper, np.full(self.n_s, SLACK_MAX)])
         self.qp.update(l_box=box_lower, u_box=box_upper, update_preconditioner=False)
 
-    def _failed(self, status: SolveStatus) -> QPSolution:
+    def failed(self, status: SolveStatus) -> QPSolution:
+        """A solve that did not run or ended with `status`: zero step, zero multipliers."""
         N, m = self.n_u // NU, self.n_rows
         return QPSolution(status, self._zero[:self.n_u], np.zeros((N, NU)), np.zeros(m), 0,
                           np.zeros(self.n_s) if self.soft else None)
 
-    def solve(self, dx0: np.ndarray, deadline: Deadline | None = None) -> QPSolution:
+    def solve(self, dx0: np.ndarray, deadline: Deadline | None = None,
+              hard_first: bool = True) -> QPSolution:
         """Feedback phase: add the dx0 terms, solve warm-started at du = 0 (the shifted guess).
 
         With a `deadline`, each solve's outer iterations are capped at what fits before it
         (`WorkCost.steps_within`); a solve cut by the cap, or one with no room to start,
         is SolveStatus.DEADLINE. A solve that converges within its cap is the uncapped one.
+
+        `hard_first` False (soft rows only): go to the soft QP at once. The result is the
+        same either way (the penalty is exact); the caller skips the hard attempt when it
+        expects it to fail (the QP of the previous cycle needed a slack), which saves the
+        attempt's iterations in exactly the cycles that cost most.
         """
         p = self.problem
         N, m, n_u = self.n_u // NU, self.n_rows, self.n_u
         if not np.all(np.isfinite(dx0)):
-            return self._failed(SolveStatus.NON_FINITE)
+            return self.failed(SolveStatus.NON_FINITE)
         hard_iterations = 0
-        if self.hard is not None:
+        if self.hard is not None and hard_first:
             first = self.hard.solve(dx0, deadline)
             if first.status.ok:
                 first.slack = np.zeros(self.n_s)
                 return first
             if first.status is SolveStatus.DEADLINE:
-                return self._failed(SolveStatus.DEADLINE)
+                return self.failed(SolveStatus.DEADLINE)
             hard_iterations = first.iterations
-            if self._soft_stale:
-                self._load_own(p)
+        if self.hard is not None and self._soft_stale:
+            self._load_own(p)
         limit = self.qp.settings.max_iter
         # the soft QP's first solve in flight: the hard one's measured cost stands in
         cost = (self.outer_cost if self.outer_cost.known or self.hard is None
                 else self.hard.outer_cost)
         cap = limit if deadline is None else cost.steps_within(deadline, limit)
         if cap < 1:
-            return self._failed(SolveStatus.DEADLINE)
+            return self.failed(SolveStatus.DEADLINE)
         g = self._g(p.g + p.G_x0 @ dx0)
         if m:
             shift = p.C_x0 @ dx0
@@ -336,11 +362,15 @@ class ProxQPSolver:
         start = clock()
         self.qp.solve(self._zero, None, None)
         self.qp.settings.max_iter = limit
+        self.soft_solves += self.soft
         res = self.qp.results
-        self.outer_cost.add((clock() - start) / max(1, res.info.iter_ext))
+        per_outer_s = (clock() - start) / max(1, res.info.iter_ext)
         status = _STATUS.get(res.info.status, SolveStatus.NOT_RUN)
         if status is SolveStatus.MAX_ITER and cap < limit:
             status = SolveStatus.DEADLINE
+            self.outer_cost.add_cut(per_outer_s)
+        else:
+            self.outer_cost.add(per_outer_s)
         x = np.array(res.x)
         if status.ok and not np.all(np.isfinite(x)):
             status = SolveStatus.NON_FINITE
