@@ -253,10 +253,11 @@ def test_odometry_stop_and_nan_two_processes(tmp_path):
     armed = [r for r in cycles if r["armed"] and r["k"] > 0]
     # the controller never runs on an estimate that is not valid
     assert not [r for r in armed if r["mode"] == "nominal" and r["estimate"] != "valid"]
-    # the failsafe never acts without cause: each non-nominal episode starts at a cycle that
-    # saw a stale or invalid estimate
+    # the failsafe never acts without cause: each episode of the regulator starts at a cycle
+    # that saw a stale or invalid estimate (FALLBACK has its own cause, a failed QP: under
+    # load the real-time cycle budget ends a solve at its deadline)
     for prev, r in itertools.pairwise(armed):
-        if r["mode"] != "nominal" and prev["mode"] == "nominal":
+        if r["mode"] in ("level", "descend") and prev["mode"] == "nominal":
             assert r["estimate"] != "valid", (prev, r)
     first_i = next(i for i, r in enumerate(cycles)
                    if r["tick_s"] > stop_on and r["estimate"] == "stale")
