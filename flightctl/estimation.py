@@ -64,9 +64,9 @@ ODOMETRY_NOISE_GAIN = 1.0
 """Innovation variance per unit variance of the state estimates' noise. The innovation's
 noise n_{k+1} - A n_k has twice the variance, but consecutive innovations share n_{k+1}
 with opposite signs (correlation about -1/2), so it averages out faster than white noise
-of that variance: the filter, which assumes white innovations, is consistent with 1 (mean
-NEES 2.91 in the band [2.86, 5.33]) and over-cautious with 2 (1.29); measured in closed
-loop by docs/results/estimation/noise_consistency.py."""
+of that variance. In closed loop (docs/results/estimation/noise_consistency.py, 20 flights)
+the mean NEES is 2.23 with 1 and 1.29 with 2, against the band [2.86, 5.33]: both are
+cautious (the std overstates the error), 1 the less so."""
 MAX_HALVINGS = 4      # step halvings per Gauss-Newton iteration before giving up
 STEP_TOL_STD = 1e-2   # a Gauss-Newton step below this many posterior std has converged
 RIDGE = 1e-9          # relative ridge of the jump test's Fisher information
