@@ -125,7 +125,7 @@ def _service():
     fc = cfg.failsafe
     parts = ServiceParts(
         controller=ctrl, link=link,
-        tracker=EstimateTracker(OdometryFilter(1, plausibility=plausibility_from(ec)),
+        tracker=EstimateTracker(OdometryFilter(1, plausibility=plausibility_from(ec, VEHICLE)),
                                 fc.stale_after_s, clock.now_s, fc.freeze_repeats),
         failsafe=Failsafe(fc, ctrl.N, VEHICLE.hover_input),
         output=CommandOutput(RotorUnits.of(VEHICLE), ActuatorOutput()), clock=clock,
