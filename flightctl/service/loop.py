@@ -402,6 +402,8 @@ class Service:
             rec.qp_relaxed = ctrl.rti.last_solve_relaxed
             rec.qp_iterations = int(p.qp_iterations)
             rec.rho_u_max = float(np.max(p.rho_u))
+            if p.slack is not None:
+                rec.slack = dict(zip(p.row_labels, p.slack.tolist(), strict=True))
             rec.position = [float(v) for v in tracker.estimate.x[0:3]]
             if ctrl.estimator is not None:
                 rec.p_hat, rec.p_std = ctrl.estimator.p_hat.tolist(), ctrl.estimator.std.tolist()
