@@ -45,6 +45,9 @@ def _add_sim(sub) -> None:
     add_json_option(p, "the run record (with its provenance)")
     p.add_argument("--log-tubes", action="store_true",
                    help="with --json: add rho_u and u_pred (K, N, 4) per cycle")
+    p.add_argument("--ground-start", action="store_true",
+                   help="a whole sortie from the ground below the start: take off, hold, "
+                        "the mission, hold, land, disarm (judged by the plant's truth)")
     add_rerun_option(p)
     p.set_defaults(func=_cmd_sim)
 
@@ -99,6 +102,10 @@ def _cmd_sim(args) -> int:
     scenario = load_scenario(args.scenario)
     inputs.parameter_deviation(args.dp, scenario.vehicle)
     controller = make_controller(args.controller, scenario, **_overrides(args))
+    if args.ground_start:
+        from sitl.sortie import main_from_args as sortie
+
+        return sortie(args, scenario, controller)
     settings = scenario_settings(controller.scenario, controller_kind=controller.kind,
                                  dp=args.dp, dp_at_s=args.dp_at, log_tubes=args.log_tubes)
     viz = make_logger(args, controller.scenario, settings=settings,
@@ -270,6 +277,11 @@ def _add_serve(sub) -> None:
     p.add_argument("--log-prediction", action="store_true", default=None,
                    help="set `log_prediction`: the cycle log also carries the prediction and "
                         "tubes, so that `flightctl replay` draws them")
+    p.add_argument("--sortie", action="store_true", default=None,
+                   help="set `phases.auto_sortie`: armed on the ground, take off, fly the "
+                        "mission and land without commands")
+    p.add_argument("--gcs", metavar="DEVICE", help="override `link.gcs_device` (a ground "
+                   "station's endpoint, e.g. udpin:0.0.0.0:14550)")
     add_rerun_option(p)
     p.set_defaults(func=_cmd_serve)
 
@@ -284,8 +296,8 @@ def _cmd_serve(args) -> int:
     cfg = load_service_config(args.config, **{
         "scenario": args.scenario, "controller": args.controller, "horizon": args.horizon,
         "rate_hz": args.rate, "log_path": args.log, "log_prediction": args.log_prediction,
-        "link.device": args.device,
-        "link.tlog_path": args.tlog})
+        "link.device": args.device, "phases.auto_sortie": args.sortie,
+        "link.gcs_device": args.gcs, "link.tlog_path": args.tlog})
     inputs.output_file(cfg.log_path, f"{args.config}: log_path")
     inputs.output_file(cfg.link.tlog_path, f"{args.config}: link.tlog_path")
     scenario = load_scenario(cfg.scenario)
@@ -349,6 +361,10 @@ def _add_sitl(sub) -> None:
     p.add_argument("--baro-bias", nargs=1, type=float, metavar="ALT_M",
                    help="barometer height bias, random sign (default 0.2 m)")
     p.add_argument("--seed", type=int, default=0, help="noise and bias seed")
+    p.add_argument("--ground-start", action="store_true",
+                   help="rest on the ground below the start; with --with-serve the service "
+                        "flies a whole sortie (serve --sortie) and the flight ends once it "
+                        "has landed and disarmed")
     add_rerun_option(p)  # forwarded to the service started by --with-serve
     p.set_defaults(func=_cmd_sitl)
 

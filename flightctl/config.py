@@ -249,6 +249,22 @@ class EnvelopeConfig:
 
 
 @dataclass(frozen=True)
+class GroundConfig:
+    """The landing gear on the ground (the SITL plant's contact, `sitl.ground`): a
+    touchdown within every limit is a landing, any other a crash (the defaults are the
+    fault campaigns' `landed` limits)."""
+
+    crash_vertical_speed_m_s: float = spec(0.05, 20, "m/s", "touchdown faster: a crash",
+                                           default=1.0)
+    crash_horizontal_speed_m_s: float = spec(0.05, 20, "m/s", "touchdown faster: a crash",
+                                             default=1.0)
+    crash_tilt_deg: float = spec(1, 90, "deg", "touchdown more tilted: a crash",
+                                 default=20.0)
+    friction: float = spec(0, 5, "", "Coulomb friction coefficient of the gear on the ground",
+                           default=0.5)
+
+
+@dataclass(frozen=True)
 class VehicleConfig:
     """Quadrotor physical parameters: nominal values p_c and the fixed ones."""
 
@@ -270,6 +286,7 @@ class VehicleConfig:
     gravity_m_s2: float = spec(9, 10.5, "m/s^2", default=9.81)
     envelope: EnvelopeConfig = spec(default=EnvelopeConfig(),
                                     doc="physical flight envelope; scenarios may narrow it")
+    ground: GroundConfig = spec(default=GroundConfig(), doc="touchdown limits, friction")
 
     def __post_init__(self):
         if self.rotor_speed_max_rad_s <= self.rotor_speed_min_rad_s:

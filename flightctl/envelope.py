@@ -103,6 +103,8 @@ class PathConstraints:
         """`envelope` None: the aperture's rows only (or none)."""
         self.envelope = envelope
         self.N = horizon
+        self.stage_floor_m: np.ndarray | None = None  # (N,) lowers the floor row per stage
+        #                                               (takeoff, landing: service.phases)
         self.aperture = aperture
         if envelope is None:
             self._aperture_only(tube_cap_fraction)
@@ -186,6 +188,8 @@ class PathConstraints:
         hi = np.broadcast_to(hi0, (N, R)).copy()
         if self.envelope is not None:
             self._envelope_rows(xs, G, lo, hi)
+            if self.stage_floor_m is not None:
+                lo[:, 0] = np.minimum(lo[:, 0], self.stage_floor_m)
         if self.aperture_row is not None:
             ap = self.aperture
             over = ap.over_footprint(xs[:, :2])

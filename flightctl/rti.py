@@ -98,6 +98,10 @@ class RTI:
                                    slack_group=np.tile(np.arange(R), self.N) if R else None,
                                    row_sides=tuple(np.tile(side, self.N)
                                                    for side in self.constraint.sides()))
+        # what the plan tracks and the floor it keeps: the scenario's by default; the
+        # service's flight phases swap them (flightctl.service.phases)
+        self.reference = scenario.reference
+        self.stage_floor = None    # t (N,) of x_1..x_N -> floor z (N,) or None
         self.x_bar = np.zeros((self.N + 1, NX))
         self.u_bar = np.full((self.N, NU), self.u_hover)
         self.prepared: PreparedQP | None = None
@@ -133,7 +137,10 @@ class RTI:
         lin = self.linearisation
         linearised = time.perf_counter()
         defects = lin.x_next - self.x_bar[1:]
-        ref = self.scenario.reference(t_s + self.dt_s * np.arange(N + 1))
+        times = t_s + self.dt_s * np.arange(N + 1)
+        ref = self.reference(times)
+        self.constraint.stage_floor_m = (None if self.stage_floor is None
+                                         else self.stage_floor(times[1:]))
         costs = self.cost.quadratic_model(self.x_bar, self.u_bar, ref)
         rho_u = np.zeros((N, NU)) if rho_u is None else rho_u
         box_lower = (self.u_min + rho_u - self.u_bar).reshape(-1)

@@ -227,3 +227,14 @@ def q_enu_flu_to_q_ned_frd(q_enu_flu: np.ndarray) -> np.ndarray:
     """
     q = _as_quaternions(q_enu_flu, "q_enu_flu")
     return quat_multiply(quat_multiply(quat_conjugate(Q_ENU_NED), q), quat_conjugate(Q_FRD_FLU))
+
+
+def yaw_ned_to_enu(yaw_ned_rad: float) -> float:
+    """Heading from north, clockwise (MAVLink yaw) -> from east, counter-clockwise (ENU),
+    wrapped to [-pi, pi). A yaw rate changes sign only (z down -> z up)."""
+    return float((np.pi / 2 - yaw_ned_rad + np.pi) % (2 * np.pi) - np.pi)
+
+
+def yaw_enu_to_ned(yaw_enu_rad: float) -> float:
+    """The inverse of :func:`yaw_ned_to_enu` (the map is its own inverse)."""
+    return yaw_ned_to_enu(yaw_enu_rad)

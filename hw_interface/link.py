@@ -298,7 +298,8 @@ class MavlinkLink:
 
     def send_heartbeat_if_due(self, now_s: float,
                               system_status: int = mavlink.MAV_STATE_ACTIVE,
-                              base_mode: int = 0, force: bool = False) -> bool:
+                              base_mode: int = 0, force: bool = False,
+                              custom_mode: int = 0) -> bool:
         """Send our HEARTBEAT if ``heartbeat_period_s`` has passed since the last.
 
         Call it from the control loop, so that a stalled loop stops the
@@ -314,6 +315,8 @@ class MavlinkLink:
             MAV_MODE_FLAG bits (SAFETY_ARMED while armed).
         force : bool
             Send now (a change of state), whatever the period.
+        custom_mode : int
+            The sender's own mode number (the service's flight phase).
 
         Returns
         -------
@@ -328,7 +331,7 @@ class MavlinkLink:
                 type=mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
                 autopilot=mavlink.MAV_AUTOPILOT_INVALID,
                 base_mode=base_mode,
-                custom_mode=0,
+                custom_mode=custom_mode,
                 system_status=system_status,
             )
         )

@@ -3,6 +3,10 @@
 Differences from the prediction model, on purpose: a finer integrator (RK4 substeps), rotor
 speed saturation, quaternion renormalisation. Safety is checked at every control sample,
 where the discrete-time constraint (37) of the OCP is defined.
+
+With a `ground` (`sitl.ground`), the floor is a contact the vehicle rests on, takes off
+from and touches down on (TOUCHDOWN, or GROUND_COLLISION for a crash); without one, any
+ground contact is a GROUND_COLLISION (an airborne flight has no business there).
 """
 
 from __future__ import annotations
@@ -14,9 +18,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from flightctl import codegen
-from flightctl.config import VehicleConfig
+from flightctl.config import GroundConfig, VehicleConfig
 from flightctl.model import NP, continuous_dynamics, rk4
 from flightctl.scenario import Aperture
+from sitl.ground import GroundContact, Touchdown
 
 DIVERGENCE_RADIUS_M = 100.0
 GROUND_Z_M = 0.0
@@ -24,7 +29,8 @@ GROUND_Z_M = 0.0
 
 class PlantEvent(enum.Enum):
     APERTURE_VIOLATION = "aperture_violation"
-    GROUND_COLLISION = "ground_collision"
+    GROUND_COLLISION = "ground_collision"   # without a ground, any contact; with one, a crash
+    TOUCHDOWN = "touchdown"                 # with a ground: a landing within its limits
     DIVERGED = "diverged"
 
 
@@ -48,7 +54,8 @@ class Plant:
 
     def __init__(self, vehicle: VehicleConfig, period_s: float, x0: np.ndarray,
                  dp: np.ndarray | None = None, dp_at_s: float = 0.0, substeps: int = 8,
-                 aperture: Aperture | None = None, floor_z_m: float = GROUND_Z_M):
+                 aperture: Aperture | None = None, floor_z_m: float = GROUND_Z_M,
+                 ground: GroundConfig | None = None):
         self.vehicle = vehicle
         self.period_s = period_s
         self.nominal = np.array(vehicle.nominal_params)
@@ -59,6 +66,9 @@ class Plant:
         self.dp_at_s = dp_at_s
         self.aperture = aperture
         self.floor_z_m = floor_z_m
+        self.ground = (None if ground is None
+                       else GroundContact(ground, floor_z_m, vehicle.gravity_m_s2))
+        self.touchdowns: list[Touchdown] = []
         self.u_min, self.u_max = vehicle.input_min, vehicle.input_max
         self.call = codegen.BufferedCall(_plant_function(vehicle, period_s, substeps))
         self.x_in, self.u_in, self.p_in = self.call.inputs
@@ -75,15 +85,25 @@ class Plant:
         self.u_in[0] = np.clip(u, self.u_min, self.u_max)
         self.p_in[0] = self.params(self.t_s)
         self.call()
-        self.x = self.call.outputs[0][0].copy()
+        x_before, self.x = self.x, self.call.outputs[0][0].copy()
         self.t_s += self.period_s
+        if self.ground is not None:
+            self.x, touchdown = self.ground.apply(x_before, self.x, self.period_s, self.t_s)
+            if touchdown is not None:
+                self.touchdowns.append(touchdown)
+                return PlantStep(self.x, PlantEvent.TOUCHDOWN if touchdown.landed
+                                 else PlantEvent.GROUND_COLLISION)
         return PlantStep(self.x, self.check(self.x))
+
+    @property
+    def on_ground(self) -> bool:
+        return self.ground is not None and not self.ground.airborne(self.x)
 
     def check(self, x: np.ndarray) -> PlantEvent | None:
         r = x[0:3]
         if not np.all(np.isfinite(x)) or np.any(np.abs(r) > DIVERGENCE_RADIUS_M):
             return PlantEvent.DIVERGED
-        if r[2] < self.floor_z_m:
+        if r[2] < self.floor_z_m and self.ground is None:
             return PlantEvent.GROUND_COLLISION
         if self.aperture is not None and self.aperture.violated(r):
             return PlantEvent.APERTURE_VIOLATION

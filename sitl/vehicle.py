@@ -18,13 +18,20 @@ CRITICAL, STATUSTEXT) and disarms on touchdown (LANDED). Commands back within th
 are simply followed; after FAILSAFE only an explicit re-arm (COMPONENT_ARM_DISARM to the
 vehicle) returns to OFFBOARD. Without a position fix it drifts, as a real one does.
 
-The outcome is judged from the plant's true state (`FlightOutcome`, `--json OUT`): a
-touchdown with tilt <= 20 deg and vertical and horizontal speed <= 1 m/s is `landed`, any
-other ground contact `crashed`; a flight that reaches its duration in the air and in
-nominal control is `completed`; one still airborne `FAILSAFE_GRACE_S` after it is `timeout`.
+The outcome is judged from the plant's true state (`FlightOutcome`, `--json OUT`): the
+plant has a ground (`sitl.ground`); a touchdown within the vehicle's `ground` limits
+(default tilt <= 20 deg and vertical and horizontal speed <= 1 m/s) is `landed`, any
+other `crashed`; a flight that reaches its duration in the air and in nominal control is
+`completed`; one still airborne `FAILSAFE_GRACE_S` after it is `timeout`. A touchdown in
+OFFBOARD (the service landing it) keeps the vehicle on the ground, following the
+commands, until the service disarms it; a touchdown in the vehicle's own failsafe
+disarms it at once.
 
 Before the first armed command the vehicle is held at the scenario's start pose (on a
-stand): the plant does not move and its time does not count as flight time.
+stand): the plant does not move and its time does not count as flight time. With
+`ground_start` (`--ground-start`) it rests on the ground below the start instead, and a
+sortie (arm, take off, fly, land, disarm; `flightctl.service.phases`) ends once it is
+disarmed on the ground.
 
 Real time (default): the plant integrates at the odometry rate (200 Hz), holding the last
 command; odometry may get noise and latency. Lockstep (tests): the plant advances one
@@ -67,6 +74,7 @@ from flightctl.rotors import RotorUnits
 from flightctl.scenario import Scenario
 from flightctl.service.degraded import DeadReckoning, LevelRegulator, RegulatorInput, tilt_rad
 from flightctl.service.failsafe import parse_announcement
+from flightctl.service.phases import MISSION_ANNOUNCEMENT, ground_state
 from hw_interface._mavlink import mavlink
 from hw_interface.actuators import CommandRejected, decode_actuator_command
 from hw_interface.autopilot import (
@@ -116,10 +124,6 @@ runs in plant time. Long enough that a service starved by a loaded machine is no
 
 HEIGHT_SOURCE_DIVIDER = 4
 """VFR_HUD goes out every 4th plant step (50 Hz at the 200 Hz odometry rate)."""
-
-LANDED_MAX_TILT_DEG = 20.0
-LANDED_MAX_SPEED_M_S = 1.0
-"""Touchdown limits of a `landed` outcome (vertical and horizontal speed each)."""
 
 FAILSAFE_GRACE_S = 15.0
 """After the scenario's duration a vehicle still in a failsafe gets this long to land."""
@@ -191,21 +195,6 @@ class Fault:
 
 
 @dataclass
-class Touchdown:
-    t_s: float
-    vertical_speed_m_s: float
-    horizontal_speed_m_s: float
-    tilt_deg: float
-    mode: str
-
-    @property
-    def upright(self) -> bool:
-        return (self.tilt_deg <= LANDED_MAX_TILT_DEG
-                and self.vertical_speed_m_s <= LANDED_MAX_SPEED_M_S
-                and self.horizontal_speed_m_s <= LANDED_MAX_SPEED_M_S)
-
-
-@dataclass
 class VehicleSummary:
     steps: int = 0
     commands: int = 0
@@ -259,16 +248,21 @@ class SimulatedVehicle:
                  service_component_id: int = 191, signing=None, seed: int = 0,
                  sensors: ImuBaroNoise = ImuBaroNoise(), command_timeout_s: float = 0.1,
                  failsafe_descent_m_s: float = 0.5,
-                 kill_serve: tuple[float, Callable[[], None]] | None = None):
+                 kill_serve: tuple[float, Callable[[], None]] | None = None,
+                 ground_start: bool = False):
         self.scenario = scenario
         v = scenario.vehicle
         self.vehicle = v
         self.units = RotorUnits.of(v)
         self.lockstep = lockstep
         self.step_s = 1.0 / (control_rate_hz if lockstep else odometry_rate_hz)
-        self.x0 = hover_state(scenario.start)
+        self.ground_start = ground_start
+        self.x0 = ground_state(scenario) if ground_start else hover_state(scenario.start)
         self.plant = Plant(v, self.step_s, self.x0, None if dp is None else np.asarray(dp),
-                           dp_at_s, aperture=scenario.aperture)
+                           dp_at_s, aperture=scenario.aperture,
+                           floor_z_m=scenario.envelope.floor_z_m, ground=v.ground)
+        self.mission_start_t: float | None = None   # flight time of the service's MISSION
+        self._max_height_m = float(self.x0[2])
         self.link = MavlinkLink(device, system_id=system_id, component_id=component_id,
                                 peer_system_id=system_id, signing=signing)
         self.noise = np.asarray(noise, dtype=float)
@@ -404,6 +398,8 @@ class SimulatedVehicle:
                 if self.mode in (VehicleMode.FAILSAFE, VehicleMode.LANDED):
                     continue               # only an explicit re-arm gives control back
                 self.armed = bool(armed)
+                if not armed and self.armed_once:
+                    self._disarmed_on_the_ground()
                 if armed:
                     self.summary.armed_commands += 1
                     self._last_command_t = self.flight_t() if self.armed_once else 0.0
@@ -429,6 +425,9 @@ class SimulatedVehicle:
         return n
 
     def _service_text(self, text: str) -> None:
+        if (text.startswith(MISSION_ANNOUNCEMENT) and self.mission_start_t is None
+                and self.flight_t() is not None):
+            self.mission_start_t = self.flight_t()
         parsed = parse_announcement(text)
         if parsed is None:
             return
@@ -521,28 +520,40 @@ class SimulatedVehicle:
         self._sample()
 
     def _plant_event(self, event: PlantEvent) -> None:
-        self.summary.event = event.value
         ft = self.flight_t() or 0.0
-        x = self.plant.x
         log.warning("plant event at flight t=%.3f s: %s", ft, event.value)
-        if event is PlantEvent.GROUND_COLLISION:
-            td = Touchdown(ft, float(-x[5]), float(np.hypot(x[3], x[4])),
-                           math.degrees(tilt_rad(x[6:10])), self.mode.value)
-            self.summary.touchdown = asdict(td)
-            self.summary.outcome = (Outcome.LANDED if td.upright else Outcome.CRASHED).value
-            self._set_mode(VehicleMode.LANDED, f"touchdown at {td.vertical_speed_m_s:.2f} "
-                           f"m/s, tilt {td.tilt_deg:.0f} deg")
-        else:
+        if event not in (PlantEvent.TOUCHDOWN, PlantEvent.GROUND_COLLISION):
+            self.summary.event = event.value
             self.summary.outcome = Outcome.CRASHED.value
+            return
+        td = self.plant.touchdowns[-1]
+        td.t_s, td.mode = ft, self.mode.value
+        first = self.summary.touchdown
+        if first is None or not td.landed:   # the first contact (a hop after it is slower)
+            self.summary.touchdown = asdict(td)
+        if first is None or not td.landed:
+            self.summary.outcome = (Outcome.LANDED if td.landed else Outcome.CRASHED).value
+        if td.landed and self.mode is VehicleMode.OFFBOARD:
+            return      # the service lands it: on the ground, following it until disarmed
+        self.summary.event = event.value
+        self._set_mode(VehicleMode.LANDED, f"touchdown at {td.vertical_speed_m_s:.2f} "
+                       f"m/s, tilt {td.tilt_deg:.0f} deg")
+
+    def _disarmed_on_the_ground(self) -> None:
+        """The service disarmed the vehicle after landing it: the sortie is over."""
+        if self.summary.touchdown is not None and self.plant.on_ground:
+            self.summary.event = PlantEvent.TOUCHDOWN.value
+            self._set_mode(VehicleMode.LANDED, "disarmed on the ground")
 
     def _sample(self) -> None:
         ft = self.flight_t()
         if ft is None:
             return
-        if ft < self.scenario.duration_s - 1e-9:
+        if ft < self.scenario.duration_s - 1e-9 or self.ground_start:
             self._samples_t.append(ft)
             self._samples_r.append(self.plant.x[0:3].copy())
         self.summary.flight_time_s = ft
+        self._max_height_m = max(self._max_height_m, float(self.plant.x[2]))
         if self._log is not None:
             self._log.write(json.dumps({"t": round(ft, 6), "wall": time.monotonic(),
                                         "x": self.plant.x.tolist(), "u": self.u.tolist(),
@@ -724,11 +735,18 @@ class SimulatedVehicle:
     def close(self) -> None:
         s = self.summary
         if s.outcome is None and self.armed_once:
-            timed_out = self._in_failsafe() and (self.faults or self.kill_serve)
+            timed_out = (self._in_failsafe() and (self.faults or self.kill_serve)
+                         or self.ground_start)    # a sortie ends landed and disarmed
             s.outcome = (Outcome.TIMEOUT if timed_out else Outcome.COMPLETED).value
-        if self._samples_t:
-            ref = self.scenario.reference(np.asarray(self._samples_t))[0]
-            err = np.asarray(self._samples_r) - ref
+        t, r = np.asarray(self._samples_t), np.asarray(self._samples_r)
+        if self.ground_start:   # the mission part of a sortie, in time from its start
+            t0 = self.mission_start_t
+            inside = (np.zeros(len(t), bool) if t0 is None
+                      else (t >= t0) & (t < t0 + self.scenario.duration_s - 1e-9))
+            t, r = t[inside] - (t0 or 0.0), r[inside]
+        if len(t):
+            ref = self.scenario.reference(t)[0]
+            err = r - ref
             s.rmse_to_reference_m = float(np.sqrt(np.mean(np.sum(err ** 2, axis=1))))
         s.link_dropped = {r.value: n for r, n in self.link.drop_counts.items() if n}
         if self._log is not None:
@@ -751,6 +769,9 @@ class SimulatedVehicle:
                 "vehicle_reaction_ms": s.vehicle_reaction_ms,
                 "flight_time_s": s.flight_time_s, "event": s.event,
                 "rmse_to_reference_m": s.rmse_to_reference_m, "scenario": self.scenario.name,
+                "ground_start": self.ground_start, "mission_start_t_s": self.mission_start_t,
+                "touchdowns": [asdict(td) for td in self.plant.touchdowns],
+                "max_height_m": self._max_height_m,
                 "dp": self.plant.dp.tolist()}
 
 
@@ -789,8 +810,11 @@ def _start_service(args, duration: float):
                                                     "log_path": args.serve_log})
     inputs.output_file(cfg.log_path, "--serve-log")
     cmd = [sys.executable, "-m", "flightctl.cli", "serve", "--config", args.serve_config,
-           "--arm", "--scenario", args.scenario, "--device", device,
-           "--duration", str(duration)]
+           "--arm", "--scenario", args.scenario, "--device", device]
+    if getattr(args, "ground_start", False):
+        cmd += ["--sortie"] + (["--duration", str(duration)] if duration else [])
+    else:
+        cmd += ["--duration", str(duration)]
     if getattr(args, "serve_controller", None):
         cmd += ["--controller", args.serve_controller]
     if args.lockstep:
@@ -840,7 +864,9 @@ def main_from_args(args) -> int:
     inputs.output_file(getattr(args, "json", None), "--json")
     scenario = load_scenario(args.scenario)
     inputs.parameter_deviation(args.dp, scenario.vehicle)
-    duration = args.duration if args.duration is not None else scenario.duration_s
+    ground_start = getattr(args, "ground_start", False)
+    duration = (args.duration if args.duration is not None
+                else None if ground_start else scenario.duration_s)
     if getattr(args, "rerun", None) and not args.with_serve:
         raise ConfigError("--rerun on sitl goes with --with-serve: the service logs the "
                           "prediction and tubes")
@@ -864,7 +890,7 @@ def main_from_args(args) -> int:
             faults=faults, velocity_frame=args.velocity_frame, log_path=args.log,
             send_arm=args.send_arm, signing=signing, sensors=sensors,
             command_timeout_s=getattr(args, "command_timeout", 0.1), kill_serve=kill,
-            seed=getattr(args, "seed", 0))
+            seed=getattr(args, "seed", 0), ground_start=ground_start)
     except KeyFileError as exc:
         _end(serve)
         raise ConfigError(f"--signing-key: {exc}") from None

@@ -40,6 +40,7 @@ class FakeLink:
         self.sent: list = []
         self.drop_counts: dict = {}
         self.heartbeats: list = []
+        self.custom_modes: list = []
 
     def deliver(self, msg, src_system=1, src_component=1):
         sender = mavlink.MAVLink(None, srcSystem=src_system, srcComponent=src_component)
@@ -54,8 +55,10 @@ class FakeLink:
     def send(self, msg):
         self.sent.append(msg)
 
-    def send_heartbeat_if_due(self, now_s, system_status, base_mode, force=False):
+    def send_heartbeat_if_due(self, now_s, system_status, base_mode, force=False,
+                              custom_mode=0):
         self.heartbeats.append((system_status, base_mode))
+        self.custom_modes.append(custom_mode)
         return True
 
     def peer_alive(self, now_s, timeout_s):

@@ -4,9 +4,17 @@ acknowledgements, status texts and the heartbeat's system status.
 * Commands (COMMAND_LONG, COMMAND_INT) addressed to our system and component are taken only
   from the configured command sources (`link.command_sources`, system/component pairs;
   component 0 means any component of that system). Every one of them is answered with a
-  COMMAND_ACK: ACCEPTED, DENIED (not a command source), UNSUPPORTED (a command we do not
-  implement) or TEMPORARILY_REJECTED (arming without an estimate). Every rejection is also
-  a STATUSTEXT, so a ground station shows why.
+  COMMAND_ACK: ACCEPTED, DENIED (not a command source, or invalid parameters: a takeoff
+  height outside the envelope), UNSUPPORTED (a command we do not implement) or
+  TEMPORARILY_REJECTED (arming without an estimate, a phase command the flight phase does
+  not allow now). Every rejection is also a STATUSTEXT, so a ground station shows why.
+  Phase commands (`PHASE_COMMANDS`: NAV_TAKEOFF with the height above the floor in
+  param7, NaN for the default; NAV_LAND; MISSION_START; NAV_LOITER_UNLIM to hold) are
+  judged and applied by the flight phases (`phase_judge`, `flightctl.service.phases`).
+* SET_POSITION_TARGET_LOCAL_NED (`setpoint_source_ok`): only from a command source and
+  addressed to us; a refused one gets a STATUSTEXT (a setpoint has no ACK in MAVLink).
+* The ACK goes back on the link the command came in on (the vehicle's or the ground
+  station's); status texts go out on every link.
 * Every failsafe transition is a STATUSTEXT (severity by the mode entered).
 * HEARTBEAT system_status follows the failsafe mode: STANDBY disarmed, ACTIVE nominal,
   CRITICAL while the command is degraded (fallback, level, descend), EMERGENCY once handed
@@ -23,6 +31,7 @@ import logging
 from dataclasses import dataclass
 
 from flightctl.service.failsafe import Mode, Transition, announcement
+from flightctl.service.phases import PhaseRequest, Refusal
 from hw_interface._mavlink import mavlink
 
 log = logging.getLogger("flightctl.serve")
@@ -54,6 +63,15 @@ class Request(enum.Enum):
 
     ARM = "arm"
     DISARM = "disarm"
+    PHASE = "phase"        # applied by the flight phases already
+
+
+PHASE_COMMANDS = {
+    mavlink.MAV_CMD_NAV_TAKEOFF: PhaseRequest.TAKEOFF,
+    mavlink.MAV_CMD_NAV_LAND: PhaseRequest.LAND,
+    mavlink.MAV_CMD_MISSION_START: PhaseRequest.MISSION,
+    mavlink.MAV_CMD_NAV_LOITER_UNLIM: PhaseRequest.HOLD,
+}
 
 
 @dataclass(frozen=True)
@@ -82,18 +100,22 @@ class CommandHandler:
         self.sources = frozenset((int(s), int(c)) for s, c in sources)
         self.counts = {"accepted": 0, "denied": 0, "unsupported": 0,
                        "temporarily_rejected": 0}
+        self.extra_links: list = []      # also get status texts (a ground station's link)
+        # (PhaseRequest, height_m or None) -> Refusal | None; None: phase commands unsupported
+        self.phase_judge = None
 
     def allowed(self, system: int, component: int) -> bool:
         return (system, component) in self.sources or (system, 0) in self.sources
 
-    def handle(self, msg, estimate_available: bool) -> Request | None:
-        """Answer one COMMAND_LONG/COMMAND_INT; return what the loop should do."""
+    def handle(self, msg, estimate_available: bool, link=None) -> Request | None:
+        """Answer one COMMAND_LONG/COMMAND_INT (on `link`, where it came from; default the
+        vehicle's); return what the loop should do."""
         if msg.target_system != self.system_id or msg.target_component != self.component_id:
             return None
+        link = self.link if link is None else link
         src = (msg.get_srcSystem(), msg.get_srcComponent())
         outcome = self._decide(msg, src, estimate_available)
-        self.link.send(self.link.mav.command_ack_encode(msg.command, outcome.result, 0, 0,
-                                                        *src))
+        link.send(link.mav.command_ack_encode(msg.command, outcome.result, 0, 0, *src))
         name = _command_name(msg.command)
         if outcome.result == mavlink.MAV_RESULT_ACCEPTED:
             self.counts["accepted"] += 1
@@ -112,6 +134,15 @@ class CommandHandler:
         if not self.allowed(*src):
             return CommandResult(None, mavlink.MAV_RESULT_DENIED,
                                  f"{src[0]}/{src[1]} not a command source")
+        phase_request = PHASE_COMMANDS.get(msg.command)
+        if phase_request is not None and self.phase_judge is not None:
+            height = float(msg.param7) if phase_request is PhaseRequest.TAKEOFF else None
+            refusal: Refusal | None = self.phase_judge(
+                phase_request, None if height is None or height != height else height)
+            if refusal is None:
+                return CommandResult(Request.PHASE, mavlink.MAV_RESULT_ACCEPTED)
+            return CommandResult(None, mavlink.MAV_RESULT_DENIED if refusal.invalid
+                                 else mavlink.MAV_RESULT_TEMPORARILY_REJECTED, refusal.reason)
         if msg.command != mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
             return CommandResult(None, mavlink.MAV_RESULT_UNSUPPORTED, "not implemented")
         if msg.param1 >= 0.5:
@@ -121,9 +152,16 @@ class CommandHandler:
             return CommandResult(Request.ARM, mavlink.MAV_RESULT_ACCEPTED)
         return CommandResult(Request.DISARM, mavlink.MAV_RESULT_ACCEPTED)
 
+    def setpoint_source_ok(self, msg) -> bool:
+        """A SET_POSITION_TARGET_LOCAL_NED addressed to us from a command source."""
+        return (msg.target_system == self.system_id
+                and msg.target_component == self.component_id
+                and self.allowed(msg.get_srcSystem(), msg.get_srcComponent()))
+
     def status_text(self, severity: int, text: str) -> None:
         data = text.encode("ascii", "replace")[:STATUSTEXT_MAX_CHARS]
-        self.link.send(self.link.mav.statustext_encode(severity, data))
+        for link in [self.link, *self.extra_links]:
+            link.send(link.mav.statustext_encode(severity, data))
 
     def announce(self, transition: Transition) -> None:
         """A STATUSTEXT for one failsafe transition."""

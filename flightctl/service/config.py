@@ -48,6 +48,9 @@ class LinkConfig:
     quaternion_tolerance: float = spec(1e-6, 0.5, doc="max | |q| - 1 |", default=0.01)
     max_datagram_bytes: int = spec(280, 65535, "bytes", default=4096)
     tlog_path: str = spec(doc="telemetry log (.tlog); empty for none", default="")
+    gcs_device: str = spec(doc="udpin:HOST:PORT where a ground station may connect (its "
+                           "commands, setpoints; it gets heartbeats, texts, acks, never "
+                           "the actuator stream); empty for none", default="")
 
 
 @dataclass(frozen=True)
@@ -120,6 +123,44 @@ class SigningSection:
 
 
 @dataclass(frozen=True)
+class PhaseConfig:
+    """Flight phases (`flightctl.service.phases`): takeoff, hold, mission, offboard, land."""
+
+    on_ground_height_m: float = spec(0.0, 2.0, "m", "armed this close above the floor: on "
+                                     "the ground (IDLE), else in the air (MISSION at once)",
+                                     default=0.1)
+    idle_input_fraction: float = spec(0.0, 0.5, "", "rotor input on the ground while armed, "
+                                      "as a fraction of hover", default=0.1)
+    takeoff_height_m: float | None = spec(0.1, 100.0, "m", "height above the floor of a "
+                                          "takeoff without one; null: the scenario's start",
+                                          default=None)
+    climb_m_s: float = spec(0.05, 3.0, "m/s", "takeoff reference climb rate", default=0.5)
+    descent_m_s: float = spec(0.05, 2.0, "m/s", "landing reference sink rate", default=0.3)
+    acceleration_m_s2: float = spec(0.1, 10.0, "m/s^2", "of the takeoff, landing and "
+                                    "transfer references", default=1.0)
+    takeoff_tolerance_m: float = spec(0.01, 1.0, "m", "TAKEOFF -> HOLD once the reference "
+                                      "is up and the height this close", default=0.05)
+    land_sink_m: float = spec(0.0, 1.0, "m", "the landing reference ends this far below the "
+                              "floor (the thrust drops on contact)", default=0.2)
+    touchdown_height_m: float = spec(0.0, 1.0, "m", "touchdown: estimate this close above "
+                                     "the floor", default=0.1)
+    touchdown_speed_m_s: float = spec(0.01, 2.0, "m/s", "touchdown: |vz| below this",
+                                      default=0.2)
+    touchdown_thrust_fraction: float = spec(0.05, 1.0, "", "touchdown: collective command "
+                                            "below this fraction of hover", default=0.7)
+    touchdown_s: float = spec(0.0, 5.0, "s", "touchdown: all three for this long, then "
+                              "disarm", default=0.3)
+    setpoint_timeout_s: float = spec(0.05, 10.0, "s", "OFFBOARD without a new setpoint for "
+                                     "this long: HOLD at the last point", default=0.5)
+    mission_start_tolerance_m: float = spec(0.01, 10.0, "m", "MISSION_START only this close "
+                                            "to the scenario's start", default=0.3)
+    auto_sortie: bool = spec(doc="after arming on the ground: take off, hold, fly the "
+                             "mission, hold, land, disarm, without commands", default=False)
+    auto_hold_s: float = spec(0.0, 60.0, "s", "auto_sortie: idle and hold this long between "
+                              "steps", default=1.0)
+
+
+@dataclass(frozen=True)
 class ServiceConfig:
     scenario: str = spec(doc="built-in scenario name or YAML path: reference, vehicle, OCP")
     controller: str = spec(choices=CONTROLLER_KINDS, default="st-mpc")
@@ -139,6 +180,7 @@ class ServiceConfig:
     failsafe: FailsafeConfig = spec(default=FailsafeConfig())
     realtime: RealtimeConfig = spec(default=RealtimeConfig())
     signing: SigningSection = spec(default=SigningSection())
+    phases: PhaseConfig = spec(default=PhaseConfig())
 
     @property
     def period_s(self) -> float:
@@ -180,6 +222,11 @@ def load_service_config(path: str | Path = DEFAULT_CONFIG, **overrides) -> Servi
         parse_udp_device(cfg.link.device)
     except ValueError as exc:
         raise ConfigError(f"{path}: link.device: {exc}") from None
+    if cfg.link.gcs_device:
+        try:
+            parse_udp_device(cfg.link.gcs_device)
+        except ValueError as exc:
+            raise ConfigError(f"{path}: link.gcs_device: {exc}") from None
     if sorted(cfg.link.rotor_order) != [0, 1, 2, 3]:
         raise ConfigError(f"{path}: link.rotor_order: expected a permutation of 0..3, "
                           f"got {list(cfg.link.rotor_order)}")

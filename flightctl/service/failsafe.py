@@ -106,6 +106,7 @@ class Cause(enum.Enum):
     VEHICLE_DISARMED = "vehicle disarmed (touchdown)"
     DESCENT_TIMEOUT = "descent timeout"
     STOP_REQUESTED = "stop requested"
+    LANDED = "on the ground"       # touchdown after a landing, or a loss while idling
 
     @classmethod
     def of_estimate(cls, state: EstimateState) -> Cause:

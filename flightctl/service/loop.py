@@ -19,6 +19,13 @@ t_k = t_0 + k * period (no drift; missed deadlines are skipped, not caught up):
 6. preparation phase for the next deadline;
 7. per-cycle record to the sinks, systemd watchdog, garbage collection in the slack.
 
+Flight phases (`flightctl.service.phases`, beside the failsafe) choose what the controller
+tracks: `Service` installs their reference and floor into the RTI, judges phase commands
+and SET_POSITION_TARGET_LOCAL_NED with them, sends idle rotors on the ground (no QP),
+disarms on touchdown, and puts the phase in the heartbeat's custom_mode. A ground
+station's link (`link.gcs_device`) is polled each cycle for commands and setpoints only;
+it gets heartbeats, status texts and its own acks, never the actuator stream.
+
 In lockstep mode (tests) the loop does not follow the wall clock: a cycle starts when the
 next estimate arrives and its time is virtual, k * period (`VirtualClock`).
 """
@@ -50,15 +57,17 @@ from flightctl.service.commands import CommandHandler, Request, heartbeat_fields
 from flightctl.service.config import ServiceConfig
 from flightctl.service.degraded import DegradedMode
 from flightctl.service.estimate import EstimateState, EstimateTracker, plausibility_from
-from flightctl.service.failsafe import Failsafe, Mode, announcement
+from flightctl.service.failsafe import Cause, Failsafe, Mode, announcement
 from flightctl.service.notify import Notifier
 from flightctl.service.output import CommandOutput
+from flightctl.service.phases import FlightPhases, Phase
 from flightctl.service.sinks import CycleLogSink
 from flightctl.service.stats import CycleRecord, LoopStats, format_summary
 from hw_interface._mavlink import mavlink
 from hw_interface.actuators import ActuatorOutput
 from hw_interface.link import MavlinkLink
 from hw_interface.odometry import OdometryFilter
+from hw_interface.setpoint import SetpointRejected, decode_setpoint
 from hw_interface.signing import KeyFileError, SigningConfig, TimestampFileError
 
 log = logging.getLogger("flightctl.serve")
@@ -77,6 +86,12 @@ POLL_MAX_MESSAGES = 256
 
 NEWEST_ONLY = frozenset({mavlink.MAVLINK_MSG_ID_ODOMETRY})
 """Only the newest ODOMETRY per sender and cycle is decoded (the older ones are counted)."""
+
+GCS_MESSAGES = frozenset({"COMMAND_LONG", "COMMAND_INT", "SET_POSITION_TARGET_LOCAL_NED"})
+"""What the loop takes from a ground station's link (no estimates, no vehicle state)."""
+
+REFUSED_SETPOINT_TEXT_S = 1.0
+"""A STATUSTEXT per refused setpoint at most this often (a stream must not flood it)."""
 
 
 @dataclass
@@ -98,6 +113,8 @@ class ServiceParts:
     initial_state: np.ndarray | None = None   # where the controller is first initialised
     scenario_name: str = ""
     degraded: DegradedMode | None = None      # None: no regulator, LEVEL hands over at once
+    phases: FlightPhases | None = None        # None: the scenario from arming, no commands
+    gcs_link: MavlinkLink | None = None       # a ground station's own endpoint
 
 
 class Service:
@@ -139,6 +156,18 @@ class Service:
         self._watchdog_clean = True
         self.rt_status: dict = {}
         self.skipped_periods = 0
+        self.phases = parts.phases
+        self.gcs_link = parts.gcs_link
+        self._phases_announced = 0
+        self._last_u: list[float] | None = None      # the last armed command sent
+        self.setpoint_counts = {"accepted": 0, "refused": 0, "not ours": 0}
+        self._refused_text = ("", -math.inf)
+        if self.phases is not None:
+            self.controller.rti.reference = self.phases.reference
+            self.controller.rti.stage_floor = self.phases.stage_floor
+            self.commands.phase_judge = self._phase_request
+        if self.gcs_link is not None:
+            self.commands.extra_links.append(self.gcs_link)
 
     # -- setup --------------------------------------------------------------------------
     def start(self) -> None:
@@ -172,20 +201,26 @@ class Service:
             self._running = False
 
     # -- receiving ----------------------------------------------------------------------
-    def _handle(self, msgs, read_s: float, read_perf_s: float) -> bool:
-        """Process received messages; return whether any vehicle ODOMETRY was among them."""
+    def _handle(self, msgs, read_s: float, read_perf_s: float, origin=None) -> bool:
+        """Process received messages (from the ground station's link if `origin` is it);
+        return whether any vehicle ODOMETRY was among them."""
         got_odometry = False
         vehicle = self.cfg.link.vehicle_system_id
         for msg in msgs:
             kind = msg.get_type()
-            if kind == "ODOMETRY":
+            if origin is not None and kind not in GCS_MESSAGES:
+                continue
+            if kind == "SET_POSITION_TARGET_LOCAL_NED":
+                self._on_setpoint(msg, read_s)
+            elif kind == "ODOMETRY":
                 accepted = self.tracker.gate.accepted_count
                 got_odometry |= self.tracker.on_odometry(msg, read_s, read_perf_s)
                 if (self.degraded is not None and self.tracker.gate.accepted_count > accepted
                         and not self.tracker.frozen):
                     self.degraded.odometry_valid(self.tracker.estimate.x, read_s)
             elif kind in ("COMMAND_LONG", "COMMAND_INT"):
-                request = self.commands.handle(msg, self.tracker.estimate is not None)
+                request = self.commands.handle(msg, self.tracker.estimate is not None,
+                                               link=origin)
                 if request is Request.ARM:
                     self._arm_requested = True
                 elif request is Request.DISARM:
@@ -199,6 +234,69 @@ class Service:
             elif self.degraded is not None:
                 self.degraded.on_message(msg, read_s)
         return got_odometry
+
+    # -- flight phases ------------------------------------------------------------------
+    def _phase_request(self, request, height_m):
+        """A phase command, judged and applied at this moment's flight time."""
+        est = self.tracker.estimate
+        return self.phases.request(request, self.clock.now_s() - self._arm_tick_s,
+                                   None if est is None else np.array(est.x), height_m)
+
+    def _on_setpoint(self, msg, read_s: float) -> None:
+        if self.phases is None or not self.commands.setpoint_source_ok(msg):
+            self.setpoint_counts["not ours"] += 1
+            return
+        try:
+            refusal = self.phases.setpoint(decode_setpoint(msg), read_s - self._arm_tick_s)
+            reason = None if refusal is None else refusal.reason
+        except SetpointRejected as exc:
+            reason = str(exc)
+        if reason is None:
+            self.setpoint_counts["accepted"] += 1
+            return
+        self.setpoint_counts["refused"] += 1
+        last_reason, last_s = self._refused_text
+        if reason != last_reason or read_s - last_s >= REFUSED_SETPOINT_TEXT_S:
+            self._refused_text = (reason, read_s)
+            log.warning("setpoint from %d/%d refused: %s", msg.get_srcSystem(),
+                        msg.get_srcComponent(), reason)
+            self.commands.status_text(mavlink.MAV_SEVERITY_WARNING,
+                                      f"setpoint refused: {reason}")
+
+    def _phase_cycle(self, tick_s: float, flight_t: float, arming: bool, est_ok: bool):
+        """The phases' part of a cycle: (whether the QP may run, an idle command or None,
+        whether to initialise the controller first)."""
+        ph, fs = self.phases, self.failsafe
+        if not fs.armed:
+            if ph.phase is not Phase.DISARMED:
+                ph.disarmed(flight_t)
+            return True, None, False
+        x = np.array(self.tracker.estimate.x)
+        if arming:
+            ph.arm(x, flight_t)
+        elif est_ok and fs.mode in (Mode.NOMINAL, Mode.FALLBACK):
+            ph.advance(flight_t, x, self._last_u)
+        # at rest on the ground a perfect estimate repeats itself: not a frozen estimator
+        self.tracker.watch_freeze(not ph.near_ground(x))
+        if ph.disarm_requested:           # touchdown, or a land command on the ground
+            ph.disarm_requested = False
+            fs.disarm(tick_s, Cause.LANDED)
+            return False, None, False
+        if ph.phase is Phase.IDLE:
+            if fs.mode.failsafe:          # on the ground there is nothing to level: disarm
+                fs.disarm(tick_s, Cause.LANDED)
+            return False, ph.idle_input, False
+        init, ph.reinitialise = ph.reinitialise, False
+        return True, None, init
+
+    def _announce_phases(self) -> None:
+        ph = self.phases
+        new = ph.transition_count - self._phases_announced
+        if new:
+            for tr in list(ph.transitions)[-min(new, len(ph.transitions)):]:
+                log.info("phase: %s", tr)
+                self.commands.status_text(mavlink.MAV_SEVERITY_INFO, tr.text)
+            self._phases_announced = ph.transition_count
 
     def _announce_transitions(self) -> None:
         """A STATUSTEXT for every failsafe transition since the last announcement (sent
@@ -266,6 +364,9 @@ class Service:
         start_perf = clock.perf_s()
         if not self.lockstep:
             self._handle(self.link.poll(POLL_MAX_MESSAGES, NEWEST_ONLY), tick_s, start_perf)
+        if self.gcs_link is not None:
+            self._handle(self.gcs_link.poll(POLL_MAX_MESSAGES), tick_s, start_perf,
+                         origin=self.gcs_link)
         fs, tracker = self.failsafe, self.tracker
         estimate, age_s = tracker.state(tick_s)
         est_ok = estimate is EstimateState.VALID
@@ -300,6 +401,11 @@ class Service:
             recover = decision.reinitialise
             climb_ref = decision.climb_ref_m_s
         flight_t = deadline_s - self._arm_tick_s
+        phases_before = self.phases.transition_count if self.phases is not None else 0
+        idle_u, phase_init = None, False
+        if self.phases is not None:
+            may_run, idle_u, phase_init = self._phase_cycle(tick_s, flight_t, arming, est_ok)
+            decision_run &= may_run
         ctrl = self.controller
         u_ctrl, status, ran = None, None, False
         fb_ms = 0.0
@@ -308,7 +414,7 @@ class Service:
             x = np.array(tracker.estimate.x)
             # as `flightctl sim`: initialise, then feedback; after an estimator reset the
             # state jumped, so the prepared QP is for another state
-            if arming or tracker.reinitialise:
+            if arming or tracker.reinitialise or phase_init:
                 reset_reinit, tracker.reinitialise = tracker.reinitialise, False
                 ctrl.initialize(x, flight_t, max_iter=IN_FLIGHT_INIT_ITERATIONS)
             u_ctrl = ctrl.feedback(x, flight_t)
@@ -318,7 +424,7 @@ class Service:
             fs.after_feedback(tick_s, status.ok)
         climb_ref = self._entered_regulation(tick_s, climb_ref, attitude_ok)
         u_reg = self._regulate(tick_s, climb_ref, est_ok, was_regulated)
-        out = fs.command(u_ctrl, u_reg)
+        out = fs.command(u_ctrl if idle_u is None else idle_u, u_reg)
         msg = None
         try:
             if out is not None:
@@ -330,18 +436,27 @@ class Service:
             out = fs.command(None, self._regulate(tick_s, climb_ref, est_ok, False))
             msg = None if out is None else self.output.encode(self.link.mav, *out, tick_s)
         self._announce_transitions()
+        if self.phases is not None:
+            self._announce_phases()
         u_model, armed = out if out is not None else (None, fs.armed)
         if msg is not None:
             self.link.send(msg)
             if armed:
                 fs.sent(u_model)
+                self._last_u = u_model
                 if deg is not None:
                     deg.sent(tick_s, u_model, est_ok)
         else:
             self.output.last_speeds_rad_s = np.zeros(4)
         sent_perf = clock.perf_s()
-        self.link.send_heartbeat_if_due(tick_s, *heartbeat_fields(fs.mode),
-                                        force=fs.transition_count != transitions_before)
+        changed = (fs.transition_count != transitions_before
+                   or (self.phases is not None
+                       and self.phases.transition_count != phases_before))
+        custom_mode = self.phases.phase.custom_mode if self.phases is not None else 0
+        for link in (self.link, self.gcs_link):
+            if link is not None:
+                link.send_heartbeat_if_due(tick_s, *heartbeat_fields(fs.mode), force=changed,
+                                           custom_mode=custom_mode)
         rec = CycleRecord(k=k, tick_s=tick_s, deadline_s=deadline_s,
                           flight_t_s=flight_t if ran else None, mode=fs.mode.value,
                           estimate=estimate.value,
@@ -472,6 +587,9 @@ class Service:
             "odometry superseded": self.link.superseded_count,
             "failsafe transitions": self.failsafe.transition_count,
             "commands": {k: n for k, n in self.commands.counts.items() if n},
+            "setpoints": {k: n for k, n in self.setpoint_counts.items() if n},
+            "phase transitions": (self.phases.transition_count
+                                  if self.phases is not None else 0),
             "skipped periods": self.skipped_periods,
             "controller solver failures": self.controller.diagnostics.solver_failures,
             "controller relaxed solves": self.controller.diagnostics.relaxed_solves,
@@ -506,6 +624,8 @@ class Service:
             sink.close()
         self.sinks = []
         self.link.close()
+        if self.gcs_link is not None:
+            self.gcs_link.close()
         self.notifier.close()
 
 
@@ -540,6 +660,18 @@ def build_service(cfg: ServiceConfig, *, arm: bool = False, lockstep: bool = Fal
         raise ConfigError(f"signing.timestamp_path: {exc}") from None
     except OSError as exc:      # a taken port (PortInUse), an address we cannot bind, ...
         raise ConfigError(f"link.device {lc.device}: {exc.strerror or exc}") from None
+    gcs_link = None
+    if lc.gcs_device:
+        try:
+            gcs_link = MavlinkLink(lc.gcs_device, system_id=lc.system_id,
+                                   component_id=lc.component_id,
+                                   heartbeat_period_s=lc.heartbeat_period_s, signing=None,
+                                   max_datagram_bytes=lc.max_datagram_bytes,
+                                   clock=clock.now_s)
+        except OSError as exc:
+            link.close()
+            raise ConfigError(f"link.gcs_device {lc.gcs_device}: "
+                              f"{exc.strerror or exc}") from None
     vehicle = scenario.vehicle
     fc = cfg.failsafe
     limits = plausibility_from(cfg.estimate)
@@ -562,7 +694,9 @@ def build_service(cfg: ServiceConfig, *, arm: bool = False, lockstep: bool = Fal
                          sinks=all_sinks,
                          notifier=Notifier(), gc=rt.GcPolicy(cfg.realtime.gc_freeze),
                          initial_state=hover_state(scenario.start),
-                         scenario_name=scenario.name, degraded=degraded)
+                         scenario_name=scenario.name, degraded=degraded,
+                         phases=FlightPhases(cfg.phases, scenario, vehicle.hover_input),
+                         gcs_link=gcs_link)
     return Service(cfg, parts, arm=arm, lockstep=lockstep, duration_s=duration_s)
 
 
