@@ -375,6 +375,28 @@ def _cmd_sitl(args) -> int:
     return main_from_args(args)
 
 
+def _add_gcs(sub) -> None:
+    p = sub.add_parser("gcs", help="a scriptable ground station: arm, take off, fly, land",
+                       description="Steps in order (quote each): arm, disarm, 'takeoff [H]', "
+                       "mission, hold, land, 'setpoint X Y Z YAW_DEG [S]' (ENU, streamed "
+                       "S s), 'wait PHASE [S]', 'sleep S'. Exit 0 when every command was "
+                       "accepted, 1 at the first refusal or time-out.")
+    p.add_argument("steps", nargs="+", metavar="STEP")
+    p.add_argument("--connect", default="udpout:127.0.0.1:14550",
+                   help="the service's ground-station endpoint (serve --gcs; default "
+                        "udpout:127.0.0.1:14550)")
+    p.add_argument("--target-system", type=inputs.number(1, 255, integer=True), default=1)
+    p.add_argument("--target-component", type=inputs.number(1, 255, integer=True),
+                   default=191)
+    p.set_defaults(func=_cmd_gcs)
+
+
+def _cmd_gcs(args) -> int:
+    from hw_interface.gcs import main_from_args
+
+    return main_from_args(args)
+
+
 def _add_faults(sub) -> None:
     p = sub.add_parser("faults", help="fault campaign: two-process SITL, judged by the plant",
                        description="Two-process SITL flights, one per fault kind and time, "
@@ -462,6 +484,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_coverage(sub)
     _add_serve(sub)
     _add_sitl(sub)
+    _add_gcs(sub)
     _add_faults(sub)
     add_replay(sub)
     _add_campaign(sub)

@@ -42,6 +42,7 @@ class SortieResult:
     flight_time_s: float
     solver_failures: int
     phases: list = field(default_factory=list)     # transitions (t, from, to, cause)
+    refusals: list = field(default_factory=list)   # scripted commands refused (t, reason)
     t: np.ndarray | None = None
     x: np.ndarray | None = None
     u: np.ndarray | None = None
@@ -55,9 +56,17 @@ class SortieResult:
 
 
 def fly_sortie(scenario: Scenario, controller: Controller, dp=None,
-               phases_cfg: PhaseConfig | None = None) -> SortieResult:
-    """Fly a whole sortie of `scenario` from the ground with `controller`."""
-    cfg = dataclasses.replace(phases_cfg or PhaseConfig(), auto_sortie=True)
+               phases_cfg: PhaseConfig | None = None, script=None,
+               duration_s: float | None = None) -> SortieResult:
+    """Fly a whole sortie of `scenario` from the ground with `controller`.
+
+    Without a `script`, the phases fly it on their own (`auto_sortie`). A `script` is a
+    list of (flight time s, action) with action(phases, t, x) -> Refusal | None, applied
+    in order as the commands of a ground station would be (refusals are kept in
+    `SortieResult.refusals`); the flight then lasts `duration_s` or until disarmed."""
+    cfg = dataclasses.replace(phases_cfg or PhaseConfig(), auto_sortie=script is None)
+    script = sorted(script or [], key=lambda e: e[0])
+    refusals = []
     period = controller.period_s
     dp = np.zeros(4) if dp is None else np.asarray(dp, dtype=float)
     v = scenario.vehicle
@@ -70,13 +79,17 @@ def fly_sortie(scenario: Scenario, controller: Controller, dp=None,
     phases.arm(x, 0.0)
     controller.initialize(x, 0.0)
     climb = float(scenario.start[2]) - scenario.envelope.floor_z_m
-    budget = (4 * cfg.auto_hold_s + 2 * climb / cfg.climb_m_s + climb / cfg.descent_m_s
-              + scenario.duration_s + SORTIE_MARGIN_S)
+    budget = duration_s or (4 * cfg.auto_hold_s + 2 * climb / cfg.climb_m_s
+                            + climb / cfg.descent_m_s + scenario.duration_s + SORTIE_MARGIN_S)
     ts, xs, us = [], [], []
     u_last = None
     failure = "timeout"
     for k in range(int(round(budget / period))):
         t = k * period
+        while script and script[0][0] <= t + 1e-9:
+            refusal = script.pop(0)[1](phases, t, x)
+            if refusal is not None:
+                refusals.append({"t": t, "reason": refusal.reason})
         phases.advance(t, x, u_last)
         if phases.disarm_requested:
             failure = None
@@ -102,8 +115,10 @@ def fly_sortie(scenario: Scenario, controller: Controller, dp=None,
         if step.event not in (None, PlantEvent.TOUCHDOWN):
             failure = step.event.value
             break
-    return _judge(scenario, controller, dp, phases, plant, failure, np.array(ts),
-                  np.array(xs), np.array(us))
+    result = _judge(scenario, controller, dp, phases, plant, failure, np.array(ts),
+                    np.array(xs), np.array(us))
+    result.refusals = refusals
+    return result
 
 
 def _judge(scenario, controller, dp, phases, plant, failure, t, x, u) -> SortieResult:

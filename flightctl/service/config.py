@@ -222,6 +222,9 @@ def load_service_config(path: str | Path = DEFAULT_CONFIG, **overrides) -> Servi
         parse_udp_device(cfg.link.device)
     except ValueError as exc:
         raise ConfigError(f"{path}: link.device: {exc}") from None
+    if cfg.link.gcs_device and cfg.signing.enabled:
+        raise ConfigError(f"{path}: link.gcs_device: not supported with signing.enabled "
+                          f"(the ground station link would be unsigned)")
     if cfg.link.gcs_device:
         try:
             parse_udp_device(cfg.link.gcs_device)

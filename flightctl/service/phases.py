@@ -334,9 +334,12 @@ class FlightPhases:
         self.disarm_requested = self.reinitialise = False
         self._enter(Phase.DISARMED, t_s, PhaseCause.DISARMED)
 
-    def hold_here(self, t_s: float, cause: PhaseCause) -> None:
-        """HOLD where the reference is now (no jump in the reference)."""
+    def hold_here(self, t_s: float, cause: PhaseCause, x: np.ndarray | None = None) -> None:
+        """HOLD where the reference is now (no jump in the reference), or (a hold command)
+        where the estimate x is."""
         pos, _, q = self.profile(np.array([t_s]))
+        if x is not None:
+            pos = np.array([x[0:3]])
         self._enter(Phase.HOLD, t_s, cause, Hold(pos[0], yaw_of(q[0])))
 
     def _takeoff(self, x: np.ndarray, t_s: float, height_m: float | None,
@@ -351,8 +354,12 @@ class FlightPhases:
                          self.cfg.acceleration_m_s2, yaw_of(x[6:10])))
         self.reinitialise = True
 
-    def _land(self, t_s: float, cause: PhaseCause) -> None:
+    def _land(self, t_s: float, cause: PhaseCause, x: np.ndarray | None = None) -> None:
+        """Down from where the reference is, or (a land command) from the estimate x: a
+        vehicle far from its reference lands where it is."""
         pos, _, q = self.profile(np.array([t_s]))
+        if x is not None:
+            pos = np.array([x[0:3]])
         end = [pos[0, 0], pos[0, 1], self.floor_z_m - self.cfg.land_sink_m]
         self._enter(Phase.LAND, t_s, cause,
                     Move(pos[0], end, t_s, self.cfg.descent_m_s, self.cfg.acceleration_m_s2,
@@ -455,11 +462,11 @@ class FlightPhases:
                 self.disarm_requested = True
                 self._enter(Phase.DISARMED, t_s, PhaseCause.LAND_COMMAND)
             elif ph is not Phase.LAND:
-                self._land(t_s, PhaseCause.LAND_COMMAND)
+                self._land(t_s, PhaseCause.LAND_COMMAND, x)
         elif request is PhaseRequest.HOLD:
             if ph is Phase.IDLE:
                 return Refusal("on the ground")
-            self.hold_here(t_s, PhaseCause.HOLD_COMMAND)
+            self.hold_here(t_s, PhaseCause.HOLD_COMMAND, x)
         elif request is PhaseRequest.MISSION:
             if ph not in (Phase.HOLD, Phase.OFFBOARD):
                 return Refusal(f"not holding ({ph.value})")
