@@ -452,6 +452,10 @@ def _add_campaign(sub) -> None:
     p.add_argument("--report-only", action="store_true",
                    help="only rewrite summary and plots from the stored runs")
     p.add_argument("--no-plots", action="store_true", help="write no PNG plots")
+    p.add_argument("--ground-start", action="store_true",
+                   help="whole sorties from the ground (sim --ground-start) per grid point: "
+                        "landing success and touchdown figures in DIR/runs.csv, summary.md "
+                        "(local workers only, default 1)")
     p.add_argument("--progress-interval", type=NON_NEGATIVE, default=30.0, metavar="S",
                    help="seconds between progress lines when not on a terminal")
     p.set_defaults(func=_cmd_campaign, argv=None)

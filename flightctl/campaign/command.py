@@ -176,6 +176,10 @@ def _main(args) -> int:
         raise ConfigError(str(exc)) from None
     overrides = parse_sets(args.set)
     scenario = apply_sets(load_scenario(args.scenario), overrides)
+    if getattr(args, "ground_start", False):
+        from sitl.sortie_campaign import run as run_sorties  # whole sorties (issue 15)
+
+        return run_sorties(scenario, kinds, grid, args.out, args.workers or 1)
     command = "flightctl " + shlex.join(sys.argv[1:] if args.argv is None else args.argv)
 
     if not args.report_only:
