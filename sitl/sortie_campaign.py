@@ -67,7 +67,9 @@ def run(scenario, kinds, grid, out_dir: str, workers: int) -> int:
     if os.path.exists(path):
         with open(path) as fh:
             done = {(r["controller"], r["run"]) for r in csv.DictReader(fh)}
-    todo = [t for t in tasks(scenario, kinds, grid) if (t[1], t[2]) not in done]
+    # point by point, each controller in turn: a campaign cut short has all of them
+    todo = sorted((t for t in tasks(scenario, kinds, grid) if (t[1], t[2]) not in done),
+                  key=lambda t: (t[3], kinds.index(t[1])))
     print(f"flightctl campaign --ground-start: {len(todo)} sorties to fly "
           f"({len(done)} in {path}), {describe_grid(grid)}", flush=True)
     new = not os.path.exists(path)

@@ -464,7 +464,7 @@ class Service:
                           latency_ms=((sent_perf - tracker.read_perf_s) * 1e3
                                       if ran and tracker.new else None),
                           work_ms=0.0, feedback_ms=fb_ms, armed=bool(armed),
-                          reinitialised=arming or recover or reset_reinit,
+                          reinitialised=arming or recover or reset_reinit or phase_init,
                           command_rad_s=self.output.last_speeds_rad_s.tolist())
         tracker.consumed()
         if recover:
