@@ -22,6 +22,8 @@ link:
   quaternion_tolerance: 0.01
   max_datagram_bytes: 4096
   tlog_path: ""              # .tlog of every packet sent and accepted; "" for none
+  gcs_device: ""             # a ground station's endpoint, e.g. udpin:0.0.0.0:14550 (commands,
+                             # setpoints; never the actuator stream); "" for none
 estimate:                    # plausibility of an estimate; outside: rejected (implausible)
   flight_volume_min_enu_m: [-50, -50, -1]   # m, world ENU
   flight_volume_max_enu_m: [50, 50, 50]
@@ -53,3 +55,20 @@ signing:
   link_id: 0
   future_tolerance_s: 1.0    # received stamps further ahead of our clock: rejected
   new_stream_window_s: 1.0   # a stream's first packet after start: at most this old
+phases:                      # flight phases (README: A whole sortie)
+  on_ground_height_m: 0.1    # armed this close above the floor: IDLE, else MISSION at once
+  idle_input_fraction: 0.1   # rotor input on the ground while armed, of hover
+  takeoff_height_m: null     # NAV_TAKEOFF without a height; null: the scenario's start
+  climb_m_s: 0.5             # takeoff reference climb rate
+  descent_m_s: 0.3           # landing reference sink rate
+  acceleration_m_s2: 1.0     # of the takeoff and landing references
+  takeoff_tolerance_m: 0.05  # TAKEOFF -> HOLD this close to the height
+  land_sink_m: 0.2           # the landing reference ends this far below the floor
+  touchdown_height_m: 0.1    # touchdown: estimate this close above the floor,
+  touchdown_speed_m_s: 0.2   #   |vz| below this,
+  touchdown_thrust_fraction: 0.7   # collective below this of hover,
+  touchdown_s: 0.3           #   all for this long: disarm
+  setpoint_timeout_s: 0.5    # OFFBOARD without a setpoint this long: HOLD
+  mission_start_tolerance_m: 0.3   # MISSION_START only this close to the scenario's start
+  auto_sortie: false         # serve --sortie: take off, mission, land without commands
+  auto_hold_s: 1.0           # auto_sortie: idle and hold this long between steps
