@@ -74,7 +74,7 @@ from flightctl.rotors import RotorUnits
 from flightctl.scenario import Scenario
 from flightctl.service.degraded import DeadReckoning, LevelRegulator, RegulatorInput, tilt_rad
 from flightctl.service.failsafe import parse_announcement
-from flightctl.service.phases import MISSION_ANNOUNCEMENT, ground_state
+from flightctl.service.phases import MISSION_ANNOUNCEMENT, PHASE_ANNOUNCEMENT, ground_state
 from hw_interface._mavlink import mavlink
 from hw_interface.actuators import CommandRejected, decode_actuator_command
 from hw_interface.autopilot import (
@@ -262,6 +262,7 @@ class SimulatedVehicle:
                            dp_at_s, aperture=scenario.aperture,
                            floor_z_m=scenario.envelope.floor_z_m, ground=v.ground)
         self.mission_start_t: float | None = None   # flight time of the service's MISSION
+        self._service_phase: str | None = None      # its last phase announcement
         self._max_height_m = float(self.x0[2])
         self.link = MavlinkLink(device, system_id=system_id, component_id=component_id,
                                 peer_system_id=system_id, signing=signing)
@@ -425,6 +426,8 @@ class SimulatedVehicle:
         return n
 
     def _service_text(self, text: str) -> None:
+        if text.startswith(PHASE_ANNOUNCEMENT):
+            self._service_phase = text[len(PHASE_ANNOUNCEMENT):].split(":", 1)[0]
         if (text.startswith(MISSION_ANNOUNCEMENT) and self.mission_start_t is None
                 and self.flight_t() is not None):
             self.mission_start_t = self.flight_t()
@@ -533,11 +536,16 @@ class SimulatedVehicle:
             self.summary.touchdown = asdict(td)
         if first is None or not td.landed:
             self.summary.outcome = (Outcome.LANDED if td.landed else Outcome.CRASHED).value
-        if td.landed and self.mode is VehicleMode.OFFBOARD:
+        if td.landed and self.mode is VehicleMode.OFFBOARD and self._service_landing():
             return      # the service lands it: on the ground, following it until disarmed
         self.summary.event = event.value
         self._set_mode(VehicleMode.LANDED, f"touchdown at {td.vertical_speed_m_s:.2f} "
                        f"m/s, tilt {td.tilt_deg:.0f} deg")
+
+    def _service_landing(self) -> bool:
+        """The service announced its LAND phase and no failsafe since (its own DESCEND
+        expects the vehicle's land detector to disarm, as before phases)."""
+        return self._service_phase == "land" and not self._in_failsafe()
 
     def _disarmed_on_the_ground(self) -> None:
         """The service disarmed the vehicle after landing it: the sortie is over."""
