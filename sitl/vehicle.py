@@ -264,6 +264,7 @@ class SimulatedVehicle:
         self.mission_start_t: float | None = None   # flight time of the service's MISSION
         self._service_phase: str | None = None      # its last phase announcement
         self._max_height_m = float(self.x0[2])
+        self._takeoff_max_m: float | None = None   # highest in TAKEOFF and the HOLD after
         self.link = MavlinkLink(device, system_id=system_id, component_id=component_id,
                                 peer_system_id=system_id, signing=signing)
         self.noise = np.asarray(noise, dtype=float)
@@ -562,6 +563,8 @@ class SimulatedVehicle:
             self._samples_r.append(self.plant.x[0:3].copy())
         self.summary.flight_time_s = ft
         self._max_height_m = max(self._max_height_m, float(self.plant.x[2]))
+        if self._service_phase in ("takeoff", "hold") and self.mission_start_t is None:
+            self._takeoff_max_m = max(self._takeoff_max_m or -math.inf, float(self.plant.x[2]))
         if self._log is not None:
             self._log.write(json.dumps({"t": round(ft, 6), "wall": time.monotonic(),
                                         "x": self.plant.x.tolist(), "u": self.u.tolist(),
@@ -780,6 +783,7 @@ class SimulatedVehicle:
                 "ground_start": self.ground_start, "mission_start_t_s": self.mission_start_t,
                 "touchdowns": [asdict(td) for td in self.plant.touchdowns],
                 "max_height_m": self._max_height_m,
+                "takeoff_max_height_m": self._takeoff_max_m,
                 "dp": self.plant.dp.tolist()}
 
 
