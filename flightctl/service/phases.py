@@ -327,6 +327,7 @@ class FlightPhases:
             self._enter(Phase.IDLE, t_s, PhaseCause.ARMED_ON_GROUND,
                         Hold(x[0:3], yaw_of(x[6:10])))
         else:   # airborne (held on a stand): fly the mission from now, as before phases
+            self._mission_flown = True
             self._enter(Phase.MISSION, t_s, PhaseCause.ARMED_AIRBORNE,
                         Mission(self.scenario, t_s))
 
