@@ -63,7 +63,7 @@ phases:                      # flight phases (README: A whole sortie)
   descent_m_s: 0.3           # landing reference sink rate
   acceleration_m_s2: 1.0     # of the takeoff and landing references
   takeoff_tolerance_m: 0.05  # TAKEOFF -> HOLD this close to the height
-  land_sink_m: 0.2           # the landing reference ends this far below the floor
+  land_sink_m: 0.5           # the landing reference ends this far below the floor
   touchdown_height_m: 0.1    # touchdown: estimate this close above the floor,
   touchdown_speed_m_s: 0.2   #   |vz| below this,
   touchdown_thrust_fraction: 0.7   # collective below this of hover,

@@ -184,7 +184,7 @@ def test_touchdown_needs_low_height_speed_and_thrust_for_its_time(scenario):
     _airborne(scenario, ph)
     assert ph.request(PhaseRequest.LAND, 1.0, None) is None and ph.phase is Phase.LAND
     pos = ph.reference(np.arange(1.0, 30.0, 0.5))[0]
-    assert pos[-1, 2] == pytest.approx(-0.2)         # ends below the floor
+    assert pos[-1, 2] == pytest.approx(-0.5)         # ends below the floor
     ground = _at(0.0)
     hover = [scenario.vehicle.hover_input] * 4
     low = [0.3 * scenario.vehicle.hover_input] * 4

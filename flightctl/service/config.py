@@ -141,7 +141,7 @@ class PhaseConfig:
     takeoff_tolerance_m: float = spec(0.01, 1.0, "m", "TAKEOFF -> HOLD once the reference "
                                       "is up and the height this close", default=0.05)
     land_sink_m: float = spec(0.0, 1.0, "m", "the landing reference ends this far below the "
-                              "floor (the thrust drops on contact)", default=0.2)
+                              "floor (the thrust drops on contact)", default=0.5)
     touchdown_height_m: float = spec(0.0, 1.0, "m", "touchdown: estimate this close above "
                                      "the floor", default=0.1)
     touchdown_speed_m_s: float = spec(0.01, 2.0, "m/s", "touchdown: |vz| below this",
