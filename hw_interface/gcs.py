@@ -205,9 +205,12 @@ def main_from_args(args) -> int:
 
     try:
         parse_udp_device(args.connect)
+    except ValueError as exc:
+        raise ConfigError(f"--connect: {exc}") from None
+    try:
         steps = [parse_step(s) for s in args.steps]
-    except (ValueError, ScriptError) as exc:
-        raise ConfigError(f"{'--connect' if 'udp' in str(exc) else 'gcs'}: {exc}") from None
+    except ScriptError as exc:
+        raise ConfigError(f"gcs: {exc}") from None
     try:
         gcs = GroundStation(args.connect, args.target_system, args.target_component)
     except OSError as exc:

@@ -134,7 +134,7 @@ def _judge(scenario, controller, dp, phases, plant, failure, t, x, u) -> SortieR
         failure = "crash" if touchdown is not None else "no_touchdown"
     overshoot = height = None
     if takeoff_s is not None:
-        height = phases._takeoff_height_z
+        height = phases.takeoff_height_z
         end = mission_s if mission_s is not None else t_of.get(Phase.LAND, np.inf)
         window = (t >= takeoff_s) & (t < end)
         if np.any(window):

@@ -113,3 +113,33 @@ def test_an_offboard_square_by_setpoints_and_a_setpoint_outside_the_fence(tmp_pa
     assert outcome["touchdown"]["vertical_speed_m_s"] <= 0.5
     received = _received(gcs)
     assert "HIL_ACTUATOR_CONTROLS" not in received and received.get("STATUSTEXT", 0) >= 5
+
+
+@pytest.mark.slow
+def test_sim_and_campaign_fly_sorties_from_the_ground(tmp_path):
+    out = tmp_path / "sortie.json"
+    sim = subprocess.run(CLI + ["sim", "--scenario", "track-A", "--controller", "mpc",
+                                "--ground-start", "--json", str(out)],
+                         env=ENV, capture_output=True, text=True, timeout=WALL_LIMIT_S)
+    assert sim.returncode == 0, sim.stdout + sim.stderr
+    record = json.loads(out.read_text())
+    assert record["success"] and record["touchdown"]["landed"]
+    z = np.array(record["x"])[:, 2]
+    assert z[0] == 0.0 and z.max() >= 1.5                 # from the ground, up the track
+    assert [p["to"] for p in record["phases"]] == ["idle", "takeoff", "hold", "mission",
+                                                   "hold", "land", "disarmed"]
+    camp = subprocess.run(CLI + ["campaign", "--scenario", "track-A", "--controllers", "mpc",
+                                 "--grid", "1x1x1x2", "--workers", "1", "--ground-start",
+                                 "--out", str(tmp_path / "camp")],
+                          env=ENV, capture_output=True, text=True, timeout=WALL_LIMIT_S)
+    assert camp.returncode == 0, camp.stdout + camp.stderr
+    assert "| mpc | 3 | 3 (100 %) |" in (tmp_path / "camp" / "summary.md").read_text()
+
+
+def test_gcs_script_errors_name_the_step(tmp_path):
+    bad = subprocess.run(CLI + ["gcs", "arm", "takeoff x"], env=ENV, capture_output=True,
+                         text=True, timeout=60)
+    assert bad.returncode == 2 and "takeoff x" in bad.stderr and "numbers" in bad.stderr
+    bad = subprocess.run(CLI + ["gcs", "wait flying"], env=ENV, capture_output=True,
+                         text=True, timeout=60)
+    assert bad.returncode == 2 and "PHASE one of disarmed, idle" in bad.stderr

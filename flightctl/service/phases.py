@@ -299,7 +299,7 @@ class FlightPhases:
         self.phase = Phase.DISARMED
         self.profile: Callable = Hold(scenario.start, 0.0)
         self._entered_s = 0.0
-        self._takeoff_height_z = float(scenario.start[2])
+        self.takeoff_height_z = float(scenario.start[2])
         self._touchdown_since: float | None = None
         self._last_setpoint_s = -math.inf
         self._mission_flown = False
@@ -348,7 +348,7 @@ class FlightPhases:
         z = self.floor_z_m + (height_m if height_m is not None else
                               self.cfg.takeoff_height_m if self.cfg.takeoff_height_m
                               is not None else float(self.scenario.start[2]) - self.floor_z_m)
-        self._takeoff_height_z = z
+        self.takeoff_height_z = z
         start = np.array(x[0:3], dtype=float)
         self._enter(Phase.TAKEOFF, t_s, cause,
                     Move(start, [start[0], start[1], z], t_s, self.cfg.climb_m_s,
@@ -380,7 +380,7 @@ class FlightPhases:
             self._takeoff(x, t_s, None, PhaseCause.AUTO)
         elif ph is Phase.TAKEOFF:
             if (self.profile.done(t_s)
-                    and abs(float(x[2]) - self._takeoff_height_z) <= c.takeoff_tolerance_m):
+                    and abs(float(x[2]) - self.takeoff_height_z) <= c.takeoff_tolerance_m):
                 self.hold_here(t_s, PhaseCause.HEIGHT_REACHED)
         elif ph is Phase.MISSION and self.profile.done(t_s):
             self.hold_here(t_s, PhaseCause.MISSION_DONE)
