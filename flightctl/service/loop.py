@@ -466,6 +466,8 @@ class Service:
                           work_ms=0.0, feedback_ms=fb_ms, armed=bool(armed),
                           reinitialised=arming or recover or reset_reinit or phase_init,
                           command_rad_s=self.output.last_speeds_rad_s.tolist())
+        if self.phases is not None:
+            rec.phase = self.phases.phase.value
         tracker.consumed()
         if recover:
             # after the ladder command went out: the slow re-initialisation, for the next

@@ -42,6 +42,7 @@ class CycleRecord:
     reinitialised: bool = False
     position: list | None = None
     prediction: dict | None = None   # with log_prediction: x, u, x_pred, u_pred, rho_u, tube
+    phase: str | None = None         # flight phase after this cycle (service.phases)
 
     def to_json(self) -> str:
         return json.dumps(asdict(self), allow_nan=False, default=_default)
