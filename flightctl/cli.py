@@ -379,7 +379,8 @@ def _add_gcs(sub) -> None:
     p = sub.add_parser("gcs", help="a scriptable ground station: arm, take off, fly, land",
                        description="Steps in order (quote each): arm, disarm, 'takeoff [H]', "
                        "mission, hold, land, 'setpoint X Y Z YAW_DEG [S]' (ENU, streamed "
-                       "S s), 'wait PHASE [S]', 'sleep S'. Exit 0 when every command was "
+                       "S s), 'waypoints SPEED X Y Z ...' (up to 5 points), 'wait PHASE "
+                       "[S]', 'sleep S'. Exit 0 when every command was "
                        "accepted, 1 at the first refusal or time-out.")
     p.add_argument("steps", nargs="+", metavar="STEP")
     p.add_argument("--connect", default="udpout:127.0.0.1:14550",

@@ -13,9 +13,12 @@ receives, and runs steps in order, each a word with its arguments:
         SET_POSITION_TARGET_LOCAL_NED (position and yaw; velocity, acceleration and yaw rate
         masked) for the ENU point, streamed at 20 Hz for S s (default 2; when the stream
         stops the service holds there after its timeout)
+    waypoints SPEED X1 Y1 Z1 [X2 Y2 Z2 ...]
+        TRAJECTORY_REPRESENTATION_WAYPOINTS: up to 5 ENU points flown in order at SPEED m/s
+        (0: the service's default), then a hold at the last
     wait PHASE [S]
         until the service's HEARTBEAT custom_mode says PHASE (disarmed, idle, takeoff, hold,
-        mission, offboard, land), at most S s (default 60)
+        mission, offboard, land, trajectory), at most S s (default 60)
     sleep S
 
 Positions are given in the controller's ENU frame (x east, y north, z up) and converted to
@@ -33,7 +36,7 @@ from flightctl.service.phases import Phase
 from hw_interface._mavlink import mavlink
 from hw_interface.autopilot import statustext_of
 from hw_interface.link import MavlinkLink
-from hw_interface.setpoint import encode_setpoint
+from hw_interface.setpoint import encode_setpoint, encode_waypoints
 
 M = mavlink
 GCS_SYSTEM_ID, GCS_COMPONENT_ID = 255, 190
@@ -72,13 +75,15 @@ def parse_step(text: str) -> Step:
                               f"{', '.join(p.value for p in Phase)}")
         return Step(word, (float(Phase(rest[0]).custom_mode),
                            *_numbers(text, rest[1:])))
-    counts = {"setpoint": (4, 5), "takeoff": (0, 1), "sleep": (1, 1)}
+    counts = {"setpoint": (4, 5), "takeoff": (0, 1), "sleep": (1, 1), "waypoints": (4, 16)}
     lo, hi = counts.get(word, (0, 0))
     if word not in COMMANDS and word not in counts:
         raise ScriptError(f"step {text!r}: unknown (arm, disarm, takeoff [H], mission, hold, "
-                          f"land, setpoint X Y Z YAW_DEG [S], wait PHASE [S], sleep S)")
-    if not lo <= len(rest) <= hi:
-        raise ScriptError(f"step {text!r}: expected {lo}..{hi} numbers")
+                          f"land, setpoint X Y Z YAW_DEG [S], waypoints SPEED X Y Z ..., "
+                          f"wait PHASE [S], sleep S)")
+    if not lo <= len(rest) <= hi or (word == "waypoints" and (len(rest) - 1) % 3):
+        raise ScriptError(f"step {text!r}: expected {lo}..{hi} numbers"
+                          + (" (SPEED, then X Y Z per point)" if word == "waypoints" else ""))
     return Step(word, _numbers(text, rest))
 
 
@@ -168,6 +173,14 @@ class GroundStation:
             ok = self._wait(a[1] if len(a) > 1 else 60.0, lambda: self.phase is phase)
             self.say(f"wait {phase.value}: {'ok' if ok else 'timed out'}")
             return ok
+        if w == "waypoints":
+            points = [a[i:i + 3] for i in range(1, len(a), 3)]
+            self.say(f"waypoints at {a[0]:g} m/s: {points}")
+            self.phase = None
+            self.link.send(encode_waypoints(self.link.mav,
+                                            int((time.monotonic() - self._t0) * 1e6),
+                                            points, a[0] or None))
+            return True
         if w == "setpoint":
             self.say(f"setpoint {' '.join(f'{v:g}' for v in a)} from monotonic "
                      f"{time.monotonic():.3f}")

@@ -7,13 +7,19 @@ vector is used only as a whole: position, velocity and acceleration are each tak
 none of their three bits is set, ignored when all three are, and a partly masked vector is
 refused, as is any frame but MAV_FRAME_LOCAL_NED. NED -> ENU goes through
 `hw_interface.frames` (the one place that knows both).
+
+TRAJECTORY_REPRESENTATION_WAYPOINTS (a trajectory sent as a whole, MAV_FRAME_LOCAL_NED
+by definition): the first `valid_points` (1..5) points, each needing a finite position;
+a point's speed is |vel| when its three velocity fields are finite (else the default),
+its yaw pos_yaw when finite. Accelerations, yaw rates and per-point commands are not
+used (a point with a command other than UINT16_MAX is refused: we would not do it).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from flightctl.service.phases import Setpoint
+from flightctl.service.phases import Setpoint, Waypoint
 from hw_interface._mavlink import mavlink
 from hw_interface.frames import enu_to_ned, ned_to_enu, yaw_enu_to_ned, yaw_ned_to_enu
 
@@ -88,3 +94,42 @@ def encode_setpoint(mav, target_system: int, target_component: int, time_boot_ms
     return mav.set_position_target_local_ned_encode(
         int(time_boot_ms) & 0xFFFFFFFF, target_system, target_component,
         M.MAV_FRAME_LOCAL_NED, mask, *fields[0], *fields[1], *fields[2], yaw, rate)
+
+
+NO_COMMAND = 0xFFFF
+
+
+def decode_waypoints(msg) -> list[Waypoint]:
+    """The ENU points of one TRAJECTORY_REPRESENTATION_WAYPOINTS; raises SetpointRejected."""
+    n = int(msg.valid_points)
+    if not 1 <= n <= 5:
+        raise SetpointRejected(f"valid_points {n}: expected 1..5")
+    points = []
+    for k in range(n):
+        pos = np.array([msg.pos_x[k], msg.pos_y[k], msg.pos_z[k]], dtype=float)
+        if not np.all(np.isfinite(pos)):
+            raise SetpointRejected(f"point {k}: position not finite")
+        if msg.command[k] != NO_COMMAND:
+            raise SetpointRejected(f"point {k}: command {msg.command[k]} not supported")
+        vel = np.array([msg.vel_x[k], msg.vel_y[k], msg.vel_z[k]], dtype=float)
+        speed = float(np.linalg.norm(vel)) if np.all(np.isfinite(vel)) else None
+        yaw = float(msg.pos_yaw[k])
+        points.append(Waypoint(ned_to_enu(pos), speed,
+                               yaw_ned_to_enu(yaw) if np.isfinite(yaw) else None))
+    return points
+
+
+def encode_waypoints(mav, time_usec: int, positions_enu_m, speed_m_s: float | None = None):
+    """A TRAJECTORY_REPRESENTATION_WAYPOINTS through ENU points (1..5) at one speed
+    (None: the receiver's default), yaw held; for ground stations and tests."""
+    nan = float("nan")
+    pts = [enu_to_ned(np.asarray(p, float)) for p in positions_enu_m]
+    n = len(pts)
+    pad = [nan] * (5 - n)
+    cols = [[float(p[i]) for p in pts] + pad for i in range(3)]
+    vel = [[nan] * 5 for _ in range(3)]
+    if speed_m_s is not None:     # the speed rides on vx (the receiver takes |vel|)
+        vel = [[float(speed_m_s)] * n + pad, [0.0] * n + pad, [0.0] * n + pad]
+    return mav.trajectory_representation_waypoints_encode(
+        int(time_usec), n, *cols, *vel, *([[nan] * 5] * 3), [nan] * 5, [nan] * 5,
+        [NO_COMMAND] * 5)

@@ -20,6 +20,7 @@ from flightctl.service.phases import (
     PhaseCause,
     PhaseRequest,
     Setpoint,
+    Waypoint,
     ground_state,
     yaw_of,
 )
@@ -251,3 +252,70 @@ def test_setpoint_type_mask_and_ned_to_enu():
 def test_setpoints_we_cannot_fly_as_sent_are_refused(mask, frame, words):
     with pytest.raises(SetpointRejected, match=words):
         decode_setpoint(_msg(mask, frame))
+
+
+# -- a trajectory sent as a whole -----------------------------------------------------------
+def test_a_trajectory_passes_its_points_in_order_at_bounded_speed_then_holds(scenario):
+    ph = _phases(scenario, acceleration_m_s2=1.0)
+    _airborne(scenario, ph)
+    ph.hold_here(0.0, PhaseCause.HOLD_COMMAND, hover_state(np.array([0.0, 0.0, 1.0])))
+    pts = [Waypoint(np.array([1.0, 0.0, 1.0]), 0.5), Waypoint(np.array([1.0, 1.0, 1.5])),
+           Waypoint(np.array([0.0, 0.0, 1.0]), 1.0, math.pi / 2)]
+    assert ph.trajectory(pts, 1.0) is None and ph.phase is Phase.TRAJECTORY
+    t = np.arange(1.0, 12.0, 0.001)
+    pos, vel, q = ph.reference(t)
+    for axis in range(3):
+        np.testing.assert_allclose(np.gradient(pos[:, axis], t), vel[:, axis], atol=2e-3)
+    speed = np.linalg.norm(vel, axis=1)
+    assert speed.max() <= 1.0 + 1e-9
+    k = 0
+    for wp in pts:                           # each point reached, in order
+        hit = np.nonzero(np.linalg.norm(pos[k:] - wp.position_enu_m, axis=1) < 1e-5)[0]
+        assert len(hit), wp
+        k += int(hit[0])
+    assert yaw_of(q[-1]) == pytest.approx(math.pi / 2)
+    end = float(t[k])
+    ph.advance(end - 0.01, hover_state(scenario.start), None)
+    assert ph.phase is Phase.TRAJECTORY
+    ph.advance(end + 0.01, hover_state(scenario.start), None)
+    assert ph.phase is Phase.HOLD and ph.transitions[-1].cause is PhaseCause.TRAJECTORY_DONE
+
+
+def test_a_trajectory_leaving_the_fence_anywhere_is_refused_whole(scenario):
+    env = dataclasses.replace(scenario.envelope,
+                              geofence=Box((-1.0, 3.0), (-1.0, 3.0), (-1.0, 3.0)))
+    fenced = dataclasses.replace(scenario, envelope=env)
+    ph = _phases(fenced)
+    _airborne(fenced, ph)
+    ph.hold_here(0.0, PhaseCause.HOLD_COMMAND, hover_state(np.array([0.0, 0.0, 1.0])))
+    pts = [Waypoint(np.array([1.0, 0.0, 1.0])), Waypoint(np.array([5.0, 0.0, 1.0]))]
+    refusal = ph.trajectory(pts, 1.0)
+    assert refusal.invalid and refusal.reason == "point 1: outside the geofence"
+    assert ph.phase is Phase.HOLD
+    # a straight leg between two points inside, through the floor margin: refused too
+    pts = [Waypoint(np.array([2.0, 0.0, 0.2]))]
+    assert "floor" in ph.trajectory(pts, 1.0).reason
+
+
+def test_trajectory_message_decoding():
+    from hw_interface.setpoint import NO_COMMAND, decode_waypoints, encode_waypoints
+
+    mav = M.MAVLink(None, srcSystem=255, srcComponent=190)
+    nan = float("nan")
+    msg = mav.trajectory_representation_waypoints_encode(
+        0, 2, [1.0, 2.0, nan, nan, nan], [0.5, 0.0, nan, nan, nan], [-1.0, -2.0, nan, nan, nan],
+        [0.3, nan, nan, nan, nan], [0.4, nan, nan, nan, nan], [0.0, nan, nan, nan, nan],
+        *([[nan] * 5] * 3), [0.0, nan, nan, nan, nan], [nan] * 5, [NO_COMMAND] * 5)
+    pts = decode_waypoints(M.MAVLink(None).decode(bytearray(msg.pack(mav))))
+    np.testing.assert_allclose(pts[0].position_enu_m, [0.5, 1.0, 1.0])   # N 1, E 0.5, D -1
+    assert pts[0].speed_m_s == pytest.approx(0.5) and pts[1].speed_m_s is None
+    assert pts[0].yaw_enu_rad == pytest.approx(math.pi / 2) and pts[1].yaw_enu_rad is None
+    back = decode_waypoints(M.MAVLink(None).decode(bytearray(
+        encode_waypoints(mav, 0, [(1, 2, 3)], 0.7).pack(mav))))
+    np.testing.assert_allclose(back[0].position_enu_m, [1, 2, 3], atol=1e-6)
+    assert back[0].speed_m_s == pytest.approx(0.7)
+    bad = mav.trajectory_representation_waypoints_encode(
+        0, 1, [1.0] + [nan] * 4, [0.0] + [nan] * 4, [-1.0] + [nan] * 4,
+        *([[nan] * 5] * 8), [M.MAV_CMD_NAV_LAND] + [NO_COMMAND] * 4)
+    with pytest.raises(SetpointRejected, match="command 21 not supported"):
+        decode_waypoints(M.MAVLink(None).decode(bytearray(bad.pack(mav))))

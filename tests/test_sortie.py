@@ -97,16 +97,25 @@ def test_an_offboard_square_by_setpoints_and_a_setpoint_outside_the_fence(tmp_pa
     corners = [(1, 0, 1), (1, 1, 1), (0, 1, 1), (0, 0, 1)]
     steps = ["arm", "takeoff 1", "wait hold 120"]
     steps += [f"setpoint {x} {y} {z} 0 5" for x, y, z in corners]
-    steps += ["setpoint 5 0 1 0 1", "wait hold 60", "land", "wait disarmed 120"]
+    steps += ["setpoint 5 0 1 0 1", "wait hold 60",
+              "waypoints 0.5 5 0 1", "sleep 1",                  # refused: leaves the fence
+              "waypoints 0.5 1 1 1.5 0 0 1", "wait trajectory 30", "wait hold 120",
+              "land", "wait disarmed 120"]
     outcome, gcs, traj, serve = _fly(tmp_path, steps, str(fenced))
     assert outcome["outcome"] == "landed", (outcome, gcs, serve)
     assert "setpoint refused: outside the geofence" in gcs
+    assert "trajectory refused: point 0: outside the geofence" in gcs
+    assert "flightctl phase trajectory: trajectory" in gcs
     x = np.array([s["x"][0:3] for s in traj])
     # every corner reached, in order, within 0.1 m (the plant's truth)
     k = 0
     for corner in corners:
         near = np.nonzero(np.linalg.norm(x[k:] - corner, axis=1) <= 0.1)[0]
         assert len(near), (corner, x[k:][-1])
+        k += int(near[0])
+    for point in [(1, 1, 1.5), (0, 0, 1)]:              # then the trajectory, in order
+        near = np.nonzero(np.linalg.norm(x[k:] - point, axis=1) <= 0.1)[0]
+        assert len(near), (point, x[k:][-1])
         k += int(near[0])
     # the refused setpoint moved nothing: the vehicle never left the fence (x <= 3)
     assert np.max(x[:, 0]) <= 1.2

@@ -152,6 +152,8 @@ class PhaseConfig:
                               "disarm", default=0.3)
     setpoint_timeout_s: float = spec(0.05, 10.0, "s", "OFFBOARD without a new setpoint for "
                                      "this long: HOLD at the last point", default=0.5)
+    trajectory_speed_m_s: float = spec(0.05, 5.0, "m/s", "speed of a trajectory point "
+                                       "sent without one", default=0.5)
     mission_start_tolerance_m: float = spec(0.01, 10.0, "m", "MISSION_START only this close "
                                             "to the scenario's start", default=0.3)
     auto_sortie: bool = spec(doc="after arming on the ground: take off, hold, fly the "

@@ -67,7 +67,7 @@ from hw_interface._mavlink import mavlink
 from hw_interface.actuators import ActuatorOutput
 from hw_interface.link import MavlinkLink
 from hw_interface.odometry import OdometryFilter
-from hw_interface.setpoint import SetpointRejected, decode_setpoint
+from hw_interface.setpoint import SetpointRejected, decode_setpoint, decode_waypoints
 from hw_interface.signing import KeyFileError, SigningConfig, TimestampFileError
 
 log = logging.getLogger("flightctl.serve")
@@ -87,7 +87,8 @@ POLL_MAX_MESSAGES = 256
 NEWEST_ONLY = frozenset({mavlink.MAVLINK_MSG_ID_ODOMETRY})
 """Only the newest ODOMETRY per sender and cycle is decoded (the older ones are counted)."""
 
-GCS_MESSAGES = frozenset({"COMMAND_LONG", "COMMAND_INT", "SET_POSITION_TARGET_LOCAL_NED"})
+GCS_MESSAGES = frozenset({"COMMAND_LONG", "COMMAND_INT", "SET_POSITION_TARGET_LOCAL_NED",
+                          "TRAJECTORY_REPRESENTATION_WAYPOINTS"})
 """What the loop takes from a ground station's link (no estimates, no vehicle state)."""
 
 REFUSED_SETPOINT_TEXT_S = 1.0
@@ -210,7 +211,8 @@ class Service:
             kind = msg.get_type()
             if origin is not None and kind not in GCS_MESSAGES:
                 continue
-            if kind == "SET_POSITION_TARGET_LOCAL_NED":
+            if kind in ("SET_POSITION_TARGET_LOCAL_NED",
+                        "TRAJECTORY_REPRESENTATION_WAYPOINTS"):
                 self._on_setpoint(msg, read_s)
             elif kind == "ODOMETRY":
                 accepted = self.tracker.gate.accepted_count
@@ -243,11 +245,18 @@ class Service:
                                    None if est is None else np.array(est.x), height_m)
 
     def _on_setpoint(self, msg, read_s: float) -> None:
-        if self.phases is None or not self.commands.setpoint_source_ok(msg):
+        """A SET_POSITION_TARGET_LOCAL_NED or a TRAJECTORY_REPRESENTATION_WAYPOINTS (which
+        names no target: it is ours when it comes from a command source)."""
+        whole = msg.get_type() == "TRAJECTORY_REPRESENTATION_WAYPOINTS"
+        ours = (self.commands.allowed(msg.get_srcSystem(), msg.get_srcComponent()) if whole
+                else self.commands.setpoint_source_ok(msg))
+        if self.phases is None or not ours:
             self.setpoint_counts["not ours"] += 1
             return
+        t = read_s - self._arm_tick_s
         try:
-            refusal = self.phases.setpoint(decode_setpoint(msg), read_s - self._arm_tick_s)
+            refusal = (self.phases.trajectory(decode_waypoints(msg), t) if whole
+                       else self.phases.setpoint(decode_setpoint(msg), t))
             reason = None if refusal is None else refusal.reason
         except SetpointRejected as exc:
             reason = str(exc)
@@ -258,10 +267,11 @@ class Service:
         last_reason, last_s = self._refused_text
         if reason != last_reason or read_s - last_s >= REFUSED_SETPOINT_TEXT_S:
             self._refused_text = (reason, read_s)
-            log.warning("setpoint from %d/%d refused: %s", msg.get_srcSystem(),
+            what = "trajectory" if whole else "setpoint"
+            log.warning("%s from %d/%d refused: %s", what, msg.get_srcSystem(),
                         msg.get_srcComponent(), reason)
             self.commands.status_text(mavlink.MAV_SEVERITY_WARNING,
-                                      f"setpoint refused: {reason}")
+                                      f"{what} refused: {reason}")
 
     def _phase_cycle(self, tick_s: float, flight_t: float, arming: bool, est_ok: bool):
         """The phases' part of a cycle: (whether the QP may run, an idle command or None,

@@ -17,7 +17,11 @@ controller's command is flown at all; this module decides what the controller tr
     OFFBOARD  the newest setpoint, extrapolated over the horizon (p + v tau + a tau^2 / 2,
               yaw + yaw_rate tau), tau at most setpoint_timeout_s
       no new setpoint for setpoint_timeout_s      --> HOLD at the last reference point
-    TAKEOFF/HOLD/MISSION/OFFBOARD --NAV_LOITER_UNLIM--> HOLD;  --NAV_LAND--> LAND
+    HOLD/MISSION/OFFBOARD --TRAJECTORY_REPRESENTATION_WAYPOINTS (accepted)--> TRAJECTORY
+    TRAJECTORY through up to 5 points in order, one acceleration-limited move per leg at
+              the point's speed (|vel|, or trajectory_speed_m_s), stopping at each
+      the last point reached                      --> HOLD there
+    TAKEOFF/HOLD/MISSION/OFFBOARD/TRAJECTORY --NAV_LOITER_UNLIM--> HOLD; --NAV_LAND--> LAND
     LAND      a vertical move to land_sink_m below the floor at descent_m_s
       touchdown (estimate within touchdown_height_m of the floor, |vz| below
       touchdown_speed_m_s, collective command below touchdown_thrust_fraction of hover,
@@ -70,10 +74,11 @@ class Phase(enum.Enum):
     MISSION = "mission"
     OFFBOARD = "offboard"
     LAND = "land"
+    TRAJECTORY = "trajectory"   # waypoints sent as a whole (TRAJECTORY_REPRESENTATION_...)
 
     @property
     def custom_mode(self) -> int:
-        """HEARTBEAT custom_mode: the phase's index (0 DISARMED .. 6 LAND)."""
+        """HEARTBEAT custom_mode: the phase's index (0 DISARMED .. 6 LAND, 7 TRAJECTORY)."""
         return list(Phase).index(self)
 
     @property
@@ -96,6 +101,8 @@ class PhaseCause(enum.Enum):
     AUTO = "sortie"
     TOUCHDOWN = "touchdown"
     DISARMED = "disarmed"
+    TRAJECTORY = "trajectory"
+    TRAJECTORY_DONE = "trajectory done"
 
 
 class PhaseRequest(enum.Enum):
@@ -129,6 +136,16 @@ class PhaseTransition:
     @property
     def text(self) -> str:
         return f"{PHASE_ANNOUNCEMENT}{self.new.value}: {self.cause.value}"
+
+
+@dataclass(frozen=True)
+class Waypoint:
+    """One point of a trajectory sent as a whole (ENU); speed and yaw None: the defaults
+    (`trajectory_speed_m_s`, the yaw held)."""
+
+    position_enu_m: np.ndarray
+    speed_m_s: float | None = None
+    yaw_enu_rad: float | None = None
 
 
 @dataclass(frozen=True)
@@ -220,6 +237,27 @@ class Move:
 
     def done(self, t_s: float) -> bool:
         return t_s >= self.t0_s + self.duration_s - 1e-9
+
+
+class Chain:
+    """Moves one after the other (each starts where and when the one before ends)."""
+
+    def __init__(self, moves: list[Move]):
+        self.moves = moves
+        self.starts = np.array([m.t0_s for m in moves])
+
+    def __call__(self, t_s: np.ndarray) -> Reference:
+        t_s = np.asarray(t_s, dtype=float)
+        which = np.clip(np.searchsorted(self.starts, t_s, side="right") - 1, 0,
+                        len(self.moves) - 1)
+        pos, vel, q = np.zeros((len(t_s), 3)), np.zeros((len(t_s), 3)), np.zeros((len(t_s), 4))
+        for i in np.unique(which):
+            sel = which == i
+            pos[sel], vel[sel], q[sel] = self.moves[i](t_s[sel])
+        return pos, vel, q
+
+    def done(self, t_s: float) -> bool:
+        return self.moves[-1].done(t_s)
 
 
 class Mission:
@@ -386,6 +424,8 @@ class FlightPhases:
             self.hold_here(t_s, PhaseCause.MISSION_DONE)
         elif ph is Phase.OFFBOARD and t_s - self._last_setpoint_s >= c.setpoint_timeout_s:
             self.hold_here(t_s, PhaseCause.SETPOINT_TIMEOUT)
+        elif ph is Phase.TRAJECTORY and self.profile.done(t_s):
+            self.hold_here(t_s, PhaseCause.TRAJECTORY_DONE)
         elif ph is Phase.HOLD and c.auto_sortie and in_phase_s >= c.auto_hold_s:
             if not self._mission_flown and self.mission_reason(t_s) is None:
                 self._mission(t_s, PhaseCause.AUTO)
@@ -469,7 +509,7 @@ class FlightPhases:
                 return Refusal("on the ground")
             self.hold_here(t_s, PhaseCause.HOLD_COMMAND, x)
         elif request is PhaseRequest.MISSION:
-            if ph not in (Phase.HOLD, Phase.OFFBOARD):
+            if ph not in (Phase.HOLD, Phase.OFFBOARD, Phase.TRAJECTORY):
                 return Refusal(f"not holding ({ph.value})")
             reason = self.mission_reason(t_s)
             if reason is not None:
@@ -477,10 +517,40 @@ class FlightPhases:
             self._mission(t_s, PhaseCause.MISSION_COMMAND)
         return None
 
+    def trajectory(self, points: list[Waypoint], t_s: float) -> Refusal | None:
+        """Fly through `points` in order from where the reference is now, one
+        acceleration-limited move per leg (stopping at each point), then HOLD at the last.
+        Checked whole against the envelope (every leg sampled every 5 cm, its speed)
+        before it is accepted; a `Refusal` changes nothing."""
+        ph = self.phase
+        if ph not in (Phase.HOLD, Phase.MISSION, Phase.OFFBOARD, Phase.TRAJECTORY):
+            return Refusal(f"trajectories only in the air ({ph.value})")
+        if not 1 <= len(points) <= 5:
+            return Refusal(f"{len(points)} points: expected 1..5", invalid=True)
+        pos_now, _, q_now = self.profile(np.array([t_s]))
+        start, yaw, t0 = pos_now[0], yaw_of(q_now[0]), t_s
+        moves = []
+        for k, wp in enumerate(points):
+            speed = self.cfg.trajectory_speed_m_s if wp.speed_m_s is None else wp.speed_m_s
+            yaw = yaw if wp.yaw_enu_rad is None else wp.yaw_enu_rad
+            if not (np.all(np.isfinite(wp.position_enu_m)) and math.isfinite(speed)
+                    and speed > 0 and math.isfinite(yaw)):
+                return Refusal(f"point {k}: non-finite or speed <= 0", invalid=True)
+            move = Move(start, wp.position_enu_m, t0, speed, self.cfg.acceleration_m_s2, yaw)
+            samples = max(2, int(move.length_m / 0.05) + 2)
+            along = move.start + np.linspace(0, 1, samples)[:, None] * (move.end - move.start)
+            reason = envelope_reason(self.envelope, along, (move.v * move.unit)[None])
+            if reason is not None:
+                return Refusal(f"point {k}: {reason}", invalid=True)
+            moves.append(move)
+            start, t0 = move.end, t0 + move.duration_s
+        self._enter(Phase.TRAJECTORY, t_s, PhaseCause.TRAJECTORY, Chain(moves))
+        return None
+
     def setpoint(self, sp: Setpoint, t_s: float) -> Refusal | None:
         """An OFFBOARD setpoint at flight time t_s; a `Refusal` refuses it."""
         ph = self.phase
-        if ph not in (Phase.HOLD, Phase.MISSION, Phase.OFFBOARD):
+        if ph not in (Phase.HOLD, Phase.MISSION, Phase.OFFBOARD, Phase.TRAJECTORY):
             return Refusal(f"setpoints only in the air ({ph.value})")
         pos_now, _, q_now = self.profile(np.array([t_s]))
         p = pos_now[0] if sp.position_enu_m is None else sp.position_enu_m
