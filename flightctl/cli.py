@@ -382,13 +382,15 @@ def _add_gcs(sub) -> None:
                        "S s), 'waypoints SPEED X Y Z ...' (up to 5 points), 'wait PHASE "
                        "[S]', 'sleep S'. Exit 0 when every command was "
                        "accepted, 1 at the first refusal or time-out.")
-    p.add_argument("steps", nargs="+", metavar="STEP")
+    p.add_argument("steps", nargs="+", metavar="STEP",
+                   help="one step, quoted with its arguments, e.g. 'takeoff 1.5'")
     p.add_argument("--connect", default="udpout:127.0.0.1:14550",
                    help="the service's ground-station endpoint (serve --gcs; default "
                         "udpout:127.0.0.1:14550)")
-    p.add_argument("--target-system", type=inputs.number(1, 255, integer=True), default=1)
+    p.add_argument("--target-system", type=inputs.number(1, 255, integer=True), default=1,
+                   help="the service's system id (default 1)")
     p.add_argument("--target-component", type=inputs.number(1, 255, integer=True),
-                   default=191)
+                   default=191, help="the service's component id (default 191)")
     p.set_defaults(func=_cmd_gcs)
 
 
