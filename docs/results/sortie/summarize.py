@@ -6,6 +6,8 @@ step_responses.json (python -m sitl.step_response) -> summary.md."""
 import json
 from pathlib import Path
 
+from flightctl import load_scenario
+
 HERE = Path(__file__).resolve().parent
 
 
@@ -26,7 +28,7 @@ def sorties() -> list[str]:
         air = json.loads(air_path.read_text()) if air_path.exists() else {}
         td = g.get("touchdown") or {}
         top = g.get("takeoff_max_height_m")
-        start_z = 1.0 if scenario == "track-A" else None
+        start_z = float(load_scenario(scenario).start[2])   # the takeoff height
         over = "-" if top is None or start_z is None else f"{max(top - start_z, 0):.3f}"
         rm, ra = g.get("rmse_to_reference_m"), air.get("rmse_to_reference_m")
         ratio = f"{rm / ra:.3f}" if rm and ra else "-"
