@@ -187,6 +187,10 @@ def main_from_args(args, scenario: Scenario, controller: Controller) -> int:
     if args.dp_at:
         raise ConfigError("--dp-at: goes with an airborne start (a sortie flies --dp "
                           "throughout)")
+    for given, option in ((getattr(args, "rerun", None), "--rerun"),
+                          (args.log_tubes, "--log-tubes")):
+        if given:
+            raise ConfigError(f"{option}: not with --ground-start (not built for sorties)")
     result = fly_sortie(scenario, controller, dp=args.dp)
     out = human_stream(args)
     for line in format_summary(result):
