@@ -77,8 +77,8 @@ class NanController:
     def __init__(self, inner, from_call):
         self._inner, self._from, self._calls = inner, from_call, 0
 
-    def feedback(self, x, t):
-        u = self._inner.feedback(x, t)
+    def feedback(self, x, t, deadline=None):
+        u = self._inner.feedback(x, t, deadline)
         self._calls += 1
         return np.full(4, math.nan) if self._calls >= self._from else u
 
@@ -104,7 +104,8 @@ def make_service(scenario, controller, arm=True):
     fc = cfg.failsafe
     parts = ServiceParts(
         controller=controller, link=link,
-        tracker=EstimateTracker(OdometryFilter(1, plausibility=plausibility_from(cfg.estimate)),
+        tracker=EstimateTracker(OdometryFilter(1, plausibility=plausibility_from(
+                                    cfg.estimate, v)),
                                 fc.stale_after_s, clock.now_s, fc.freeze_repeats),
         failsafe=Failsafe(cfg.failsafe, controller.N, v.hover_input),
         output=CommandOutput(RotorUnits.of(v), ActuatorOutput()), clock=clock,
@@ -113,6 +114,7 @@ def make_service(scenario, controller, arm=True):
         degraded=DegradedMode(v, PERIOD_S, fc.attitude_fresh_s, fc.height_fresh_s,
                               fc.velocity_young_s))
     service = Service(cfg, parts, arm=arm, rt_apply=lambda _cfg: {})
+    service.budget_s = None   # independent of this machine's speed; the budget's own tests
     controller.initialize(hover_state(scenario.start), 0.0)
     return service, link, clock
 
@@ -262,6 +264,9 @@ def test_frozen_estimate_is_detected_within_three_messages(scenario, shared_cont
     assert [r.estimate for r in recs[:3]] == ["valid"] * 3
     assert recs[4].estimate == "frozen" and recs[4].mode == "level"
     assert service.failsafe.transitions[-1].cause is Cause.ESTIMATE_FROZEN
+    # the regulator's dead reckoning keeps the last estimate that changed (i = 2, read in
+    # the cycle at 3 periods): a repeat, frozen or not yet, is no new fix
+    assert service.degraded.state.odometry.read_s == pytest.approx(3 * PERIOD_S)
 
 
 def test_recovers_after_n_valid_estimates_and_reinitialises(scenario, shared_controller):
@@ -473,9 +478,9 @@ def test_qp_failures_hand_the_same_cycle_to_the_regulator(scenario, shared_contr
         def __init__(self, inner):
             self._inner, self.calls = inner, 0
 
-        def feedback(self, x, t):
+        def feedback(self, x, t, deadline=None):
             self.calls += 1
-            return self._inner.feedback(x, t)
+            return self._inner.feedback(x, t, deadline)
 
         @property
         def last_status(self):
@@ -497,3 +502,53 @@ def test_qp_failures_hand_the_same_cycle_to_the_regulator(scenario, shared_contr
     # the cycle whose QP failed the N-th time already sends the regulator's command
     assert first_level.qp_status == "max_iter_reached"
     assert all(w > 0 for w in first_level.command_rad_s)
+
+
+def test_a_qp_too_slow_for_the_cycle_budget_ends_as_a_counted_fallback(scenario):
+    """The soft QP made endless on purpose (a tolerance it cannot reach, 10^6 outer
+    iterations, its hard-first attempt cut to one): with the budget the cycle's solve ends
+    as DEADLINE, FALLBACK flies the shifted solution, and the failure is counted."""
+    controller = make_controller("st-mpc", scenario, period_s=PERIOD_S)
+    service, link, clock = make_service(scenario, controller)
+    t, k = 0.0, 0
+    for _ in range(5):                           # armed, nominal, costs measured
+        odometry(link, scenario, 1.0 + t)
+        rec = run(service, clock, k, t)
+        t, k = t + PERIOD_S, k + 1
+    assert rec.mode == "nominal" and rec.qp_status == "solved"
+    solver = controller.rti.solver
+    solver.hard.qp.settings.max_iter = 1
+    solver.qp.settings.eps_abs = 1e-300
+    solver.qp.settings.max_iter = 10**6
+    service.budget_s = service.cfg.cycle_budget_s          # the default: half the period
+    odometry(link, scenario, 1.0 + t, x=hover_state(scenario.start) + np.r_[
+        np.zeros(3), 0.4, -0.3, 0.2, np.zeros(7)])
+    rec = run(service, clock, k, t)
+    assert rec.qp_status == "deadline" and rec.mode == "fallback"
+    assert rec.qp_iterations < 10**6     # cut by its cap (or not started: no room left)
+    assert service.extra_summary()["qp over budget"] == 1
+    w = wire_speeds(link.of_type("HIL_ACTUATOR_CONTROLS")[-1], scenario.vehicle)
+    assert np.all(np.isfinite(w)) and np.all(w > 0)
+
+
+def test_bad_odometry_from_another_component_does_not_invalidate_the_estimate(
+        scenario, shared_controller):
+    """A spoofed NaN ODOMETRY from component 2 of the vehicle's system is rejected and
+    counted; the vehicle's own stream (component 1) stays valid and flies; the same from
+    component 1 makes the estimate invalid (LEVEL)."""
+    service, link, clock = make_service(scenario, shared_controller)
+    odometry(link, scenario, 1.0)
+    run(service, clock, 0, 0.0)
+    bad = encode_odometry(link.mav, 1.03, hover_state(scenario.start))
+    bad.x = math.nan
+    odometry(link, scenario, 1.02)
+    link.deliver(bad, src_system=1, src_component=2)
+    autopilot(link, PERIOD_S)
+    rec = run(service, clock, 1, PERIOD_S)
+    assert rec.estimate == "valid" and rec.mode == "nominal" and rec.qp_status == "solved"
+    assert service.tracker.gate.reject_counts[RejectReason.NON_FINITE] == 1
+    odometry(link, scenario, 1.04)
+    link.deliver(bad, src_system=1, src_component=1)
+    autopilot(link, 2 * PERIOD_S)
+    rec = run(service, clock, 2, 2 * PERIOD_S)
+    assert rec.estimate == "invalid" and rec.mode == "level"

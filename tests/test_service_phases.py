@@ -37,7 +37,7 @@ def make(scenario):
     fc = cfg.failsafe
     parts = ServiceParts(
         controller=controller, link=link,
-        tracker=EstimateTracker(OdometryFilter_(cfg), fc.stale_after_s, clock.now_s,
+        tracker=EstimateTracker(OdometryFilter_(cfg, v), fc.stale_after_s, clock.now_s,
                                 fc.freeze_repeats),
         failsafe=Failsafe(cfg.failsafe, controller.N, v.hover_input),
         output=CommandOutput(RotorUnits.of(v), ActuatorOutput()), clock=clock,
@@ -45,14 +45,15 @@ def make(scenario):
         initial_state=hover_state(scenario.start),
         phases=FlightPhases(cfg.phases, scenario, v.hover_input), gcs_link=gcs)
     service = Service(cfg, parts, rt_apply=lambda _cfg: {})
+    service.budget_s = None   # independent of this machine's speed (as test_service_cycle)
     controller.initialize(hover_state(scenario.start), 0.0)
     return service, link, gcs, clock
 
 
-def OdometryFilter_(cfg):
+def OdometryFilter_(cfg, vehicle):
     from hw_interface.odometry import OdometryFilter
 
-    return OdometryFilter(1, plausibility=plausibility_from(cfg.estimate))
+    return OdometryFilter(1, plausibility=plausibility_from(cfg.estimate, vehicle))
 
 
 def command(gcs, cmd, *params, src=(255, 190)):
