@@ -359,6 +359,8 @@ def test_aperture_the_failsafe_keeps_off_the_wall(tmp_path, fault, at_s):
     first failsafe flew both into it. Judged on the plant's truth: its aperture check
     never fired, the flight ended on the ground, upright and slow."""
     rc, rec = fly_fault(tmp_path, fault, duration_s=3.0, scenario="aperture")
-    assert rec["event"] == "ground_collision", rec
+    # on the ground (the plant's ground: a landing is `touchdown`, a crash
+    # `ground_collision`), not through the aperture's wall
+    assert rec["event"] == "touchdown", rec
     assert_landed_upright(rec, at_s)
     assert rc == 0
