@@ -48,12 +48,14 @@ from flightctl.cli_common import INTERRUPTED_EXIT
 from flightctl.config import ConfigError
 from flightctl.controllers import Controller
 from flightctl.deadline import Deadline, WorkCost
+from flightctl.estimation import make_estimator
 from flightctl.model import hover_state
 from flightctl.provenance import provenance
 from flightctl.qp import SolveStatus
 from flightctl.rotors import NonFiniteCommand, RotorUnits
 from flightctl.scenario import Scenario
 from flightctl.service import rt
+from flightctl.service.adaptive import EstimatorFeed
 from flightctl.service.clearance import Clearance
 from flightctl.service.clock import MonotonicClock, VirtualClock
 from flightctl.service.commands import CommandHandler, Request, heartbeat_fields
@@ -123,6 +125,7 @@ class ServiceParts:
     degraded: DegradedMode | None = None      # None: no regulator, LEVEL hands over at once
     phases: FlightPhases | None = None        # None: the scenario from arming, no commands
     gcs_link: MavlinkLink | None = None       # a ground station's own endpoint
+    estimator_feed: EstimatorFeed | None = None   # with the controller's estimator
 
 
 class Service:
@@ -154,6 +157,7 @@ class Service:
         self._disarm_requested = False
         self._stop_requested = False
         self._vehicle_disarmed = False
+        self._vehicle_failsafe = False
         self._lockstep_step_t = -math.inf
         self._lockstep_unstamped = False
         self._running = True
@@ -243,9 +247,11 @@ class Service:
             elif msg.get_srcSystem() != vehicle:
                 continue
             elif kind == "HEARTBEAT":
-                if (msg.get_srcComponent() == self.cfg.link.vehicle_component_id
-                        and not msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED):
-                    self._vehicle_disarmed = True
+                if msg.get_srcComponent() == self.cfg.link.vehicle_component_id:
+                    if not msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED:
+                        self._vehicle_disarmed = True
+                    # its own failsafe flies (not our commands): estimation pauses
+                    self._vehicle_failsafe = msg.system_status >= mavlink.MAV_STATE_CRITICAL
             elif self.degraded is not None:
                 self.degraded.on_message(msg, read_s)
         return got_odometry
@@ -480,6 +486,12 @@ class Service:
         else:
             self.output.last_speeds_rad_s = np.zeros(4)
         sent_perf = clock.perf_s()
+        if self.parts.estimator_feed is not None:
+            self.parts.estimator_feed.after_send(
+                ctrl, ran, tracker.estimate, tracker.read_s, clock.now_s(),
+                u_model if msg is not None else None,
+                failsafe_flew=(msg is not None and armed and fs.mode.regulated)
+                or self._vehicle_failsafe)
         changed = (fs.transition_count != transitions_before
                    or (self.phases is not None
                        and self.phases.transition_count != phases_before))
@@ -517,7 +529,12 @@ class Service:
             rec.qp_relaxed = ctrl.rti.last_solve_relaxed
             rec.qp_iterations = int(p.qp_iterations)
             rec.rho_u_max = float(np.max(p.rho_u))
+            if p.slack is not None:
+                rec.slack = dict(zip(p.row_labels, p.slack.tolist(), strict=True))
             rec.position = [float(v) for v in tracker.estimate.x[0:3]]
+            if ctrl.estimator is not None:
+                rec.p_hat, rec.p_std = ctrl.estimator.p_hat.tolist(), ctrl.estimator.std.tolist()
+                rec.estimation_ms = t.estimation
         end_perf = clock.perf_s()
         rec.work_ms = (end_perf - start_perf) * 1e3
         if fb_end_perf is not None and not recover:
@@ -648,7 +665,19 @@ class Service:
             "peer alive": self.link.peer_alive(self.clock.now_s(),
                                                self.cfg.link.peer_timeout_s),
             "realtime": self.rt_status,
+            **self._estimation_summary(),
         }
+
+    def _estimation_summary(self) -> dict:
+        est, feed = self.controller.estimator, self.parts.estimator_feed
+        if est is None or feed is None:
+            return {}
+        return {"estimation": {"p_hat": [round(v, 5) for v in est.p_hat.tolist()],
+                               "p_std": [float(f"{v:.3g}") for v in est.std.tolist()],
+                               "payload changes detected": est.jumps,
+                               "outliers ignored": est.outliers,
+                               "paused cycles (failsafe)": feed.paused_cycles,
+                               "unpaired estimates": self.controller.timeline.skipped}}
 
     def _report(self) -> None:
         summary = self.stats.summary()
@@ -692,7 +721,18 @@ def build_service(cfg: ServiceConfig, *, arm: bool = False, lockstep: bool = Fal
     scenario = scenario if scenario is not None else load_scenario(cfg.scenario)
     limits = plausibility_from(cfg.estimate, scenario.vehicle)   # a bad limit: before all
     overrides = {"horizon": cfg.horizon} if cfg.horizon else {}
+    if cfg.estimation:
+        overrides["estimation.enabled"] = True
     controller = make_controller(cfg.controller, scenario, period_s=cfg.period_s, **overrides)
+    feed = None
+    if controller.estimator is not None:     # told the estimate source's noise
+        cc = controller.scenario.controller
+        controller.use_estimator(make_estimator(scenario.vehicle, controller.period_s,
+                                                cc.param_deviation_max, cc.estimation,
+                                                cfg.estimate.noise_std,
+                                                cfg.estimate.command_timing_std_s,
+                                                cfg.estimate.outlier_probability))
+        feed = EstimatorFeed(cfg.estimate.latency_s)
     clock = VirtualClock() if lockstep else MonotonicClock()
     lc = cfg.link
     signing = None
@@ -749,7 +789,8 @@ def build_service(cfg: ServiceConfig, *, arm: bool = False, lockstep: bool = Fal
                          initial_state=hover_state(scenario.start),
                          scenario_name=scenario.name, degraded=degraded,
                          phases=FlightPhases(cfg.phases, scenario, vehicle.hover_input),
-                         gcs_link=gcs_link)
+                         gcs_link=gcs_link,
+                         estimator_feed=feed)
     return Service(cfg, parts, arm=arm, lockstep=lockstep, duration_s=duration_s)
 
 
