@@ -82,6 +82,9 @@ RESERVE_FACTOR = 1.5
 """Room left after the feedback (or an initialisation) for the rest of the cycle, as a
 multiple of that rest's recent median: its work is fixed, its spread small."""
 
+SOLVE_SHARE = 2.0
+"""A feedback always gets this x its median time, even in a cycle already past its budget."""
+
 NEWEST_ONLY = frozenset({mavlink.MAVLINK_MSG_ID_ODOMETRY})
 """Only the newest ODOMETRY per sender and cycle is decoded (the older ones are counted)."""
 
@@ -329,11 +332,12 @@ class Service:
                 reset_reinit, tracker.reinitialise = tracker.reinitialise, False
                 ctrl.initialize(x, flight_t, max_iter=IN_FLIGHT_INIT_ITERATIONS,
                                 deadline=self._leaving_room_for_feedback(deadline))
-            u_ctrl = ctrl.feedback(x, flight_t, deadline)
+            u_ctrl = ctrl.feedback(x, flight_t, self._with_a_solve_s_share(deadline))
             fb_end_perf = clock.perf_s()
             fb_ms = ctrl.times.feedback
-            self._feedback.add(fb_ms * 1e-3)
             status = ctrl.last_status
+            if status.ok:
+                self._feedback.add(fb_ms * 1e-3)
             ran = True
             self.deadline_failures += status is SolveStatus.DEADLINE
             fs.after_feedback(tick_s, status.ok)
@@ -410,6 +414,20 @@ class Service:
         cycle does not shrink the feedback's share for the next 64), at most half."""
         return min(RESERVE_FACTOR * self._after_feedback.median_s(self.budget_s / 4),
                    self.budget_s / 2)
+
+    def _with_a_solve_s_share(self, deadline: Deadline | None) -> Deadline | None:
+        """The feedback's deadline: the cycle's, but never less than SOLVE_SHARE x the
+        median time of a successful feedback from now. A cycle that started late (the
+        process was preempted, or the receive or an initialisation took the time) still
+        gets its normal solve: the budget cuts a runaway solve, it does not fail a cheap
+        one for time lost before it (measured at load 12: every cycle after arming
+        failed with no room, 13 in a row, then stale estimates and a hand-over)."""
+        if deadline is None:
+            return None
+        share_s = (SOLVE_SHARE * self._feedback.median_s() if self._feedback.known
+                   else self.budget_s / 2)              # the first feedback in flight
+        floor_s = deadline.clock() + share_s
+        return deadline if deadline.at_s >= floor_s else Deadline(floor_s, deadline.clock)
 
     def _leaving_room_for_feedback(self, deadline: Deadline | None) -> Deadline | None:
         """The deadline of an initialisation in a cycle: the cycle's feedback still fits."""
