@@ -4,7 +4,7 @@ flights are unchanged by it.
 
 Timing-independent: the deadlines here run on a fixed clock and the cost per outer
 iteration is set, so that each solve's cap is known exactly; the flights compare a budgeted
-controller with an unbudgeted one at 20x the service's budget (room for a loaded machine),
+controller with an unbudgeted one under a budget that no stall of a loaded machine reaches,
 with the number of deadline failures checked to be zero rather than assumed.
 """
 
@@ -147,8 +147,9 @@ def test_nominal_flights_are_unchanged_by_the_budget(scenario):
     fly(sc, make_controller("st-mpc", sc))
     free = fly(sc, make_controller("st-mpc", sc))
     inner = make_controller("st-mpc", sc)
-    # 20x the service's budget at 50 Hz (10 ms): room for a loaded test machine
-    budgeted = fly(sc, Budgeted(inner, 20 * 0.5 * 0.02))
+    # 5 s, not the service's 10 ms: at load 13 a 200 ms budget was once missed (the
+    # process stalled); that a cap which binds but is met changes nothing is shown above
+    budgeted = fly(sc, Budgeted(inner, 5.0))
     assert inner.diagnostics.failure_statuses.get("deadline", 0) == 0
     assert budgeted.success == free.success and free.success
     np.testing.assert_array_equal(budgeted.x, free.x)
