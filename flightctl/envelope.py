@@ -28,7 +28,12 @@ row does. The rows, one per stage each:
 * aperture    (37)-(38) as before, on the stages whose guess lies over the footprint.
 
 Task tubes (10): with Cov_i = Pi_i W Pi_i' (ST-MPC, ST-MPC-LQR) or Sigma_i (zoRO) of x_i,
-rho^h_i = sqrt(G Cov_i G') tightens each bound inwards.
+rho^h_i = sqrt(G Cov_i G') tightens each bound inwards. With `curvature` (controller
+setting `task_tube_curvature`, off by default) the two curved rows also get the second-order
+remainder of h over the tube's ellipsoid dx' Cov^-1 dx <= 1, which the first-order tube
+misses and the plant does not: tilt, h = 2 (qx^2 + qy^2) exactly quadratic, remainder
+2 |dq_xy|^2 <= 2 lambda_max(Cov_qxy); horizontal speed, |v| <= |v_bar| + n.dv +
+|dv_perp|^2 / (2 |v_bar|), remainder <= lambda_max(Cov_vxy) / (2 |v_bar|).
 """
 
 from __future__ import annotations
@@ -68,7 +73,8 @@ class PathRows:
     """The linearised rows of one QP: lower <= G x_{i+1} <= upper for stage i.
 
     gradient (N, R, 13); lower, upper (N, R) absolute, +-INFINITY where a row is inert;
-    rho (N, R) the tightening already applied; labels (R,) row names ("keep_out_0", ...).
+    rho (N, R) the tightening already applied; labels (R,) row names ("keep_out_0", ...);
+    nominal (lower, upper) before the tightening (None: rho is zero).
     """
 
     gradient: np.ndarray
@@ -76,6 +82,15 @@ class PathRows:
     upper: np.ndarray
     rho: np.ndarray
     labels: tuple[str, ...]
+    nominal: tuple[np.ndarray, np.ndarray] | None = None
+
+    def untightened(self) -> PathRows:
+        """The same rows with rho = 0: only the bounds differ (the gradients do not depend
+        on the tubes), so a condensed QP of these rows keeps its matrices."""
+        if self.nominal is None:
+            return self
+        lower, upper = self.nominal
+        return PathRows(self.gradient, lower, upper, np.zeros_like(self.rho), self.labels)
 
     @property
     def n_rows(self) -> int:
@@ -99,9 +114,10 @@ class PathConstraints:
     """All path rows of a scenario: the envelope's and, in the aperture scene, (38)."""
 
     def __init__(self, envelope: EnvelopeConfig | None, horizon: int, aperture=None,
-                 tube_cap_fraction: float = 0.75):
+                 tube_cap_fraction: float = 0.75, curvature: bool = False):
         """`envelope` None: the aperture's rows only (or none)."""
         self.envelope = envelope
+        self.curvature = curvature and envelope is not None
         self.N = horizon
         self.aperture = aperture
         if envelope is None:
@@ -194,12 +210,17 @@ class PathConstraints:
             lo[:, r] = np.where(over, ap.center_z - ap.half_height, -INFINITY)
             hi[:, r] = np.where(over, ap.center_z + ap.half_height, INFINITY)
         rho = np.zeros((N, R))
+        nominal = None
         if covariance is not None and tube_rows is not None and np.any(tube_rows):
             rho = np.sqrt(np.maximum(np.einsum("nri,nij,nrj->nr", G, covariance, G), 0.0))
+            if self.curvature:
+                rho[:, 1] += curvature_remainder(Limit.TILT, xs, covariance)
+                rho[:, 2] += curvature_remainder(Limit.SPEED_HORIZONTAL, xs, covariance)
             rho = np.where(tube_rows[None, :], np.minimum(rho, self.rho_cap[None, :]), 0.0)
+            nominal = (lo, hi)
             lo = np.where(lo > -INFINITY / 2, lo + rho, lo)
             hi = np.where(hi < INFINITY / 2, hi - rho, hi)
-        return PathRows(G, lo, hi, rho, self.labels)
+        return PathRows(G, lo, hi, rho, self.labels, nominal)
 
     def _envelope_rows(self, xs: np.ndarray, G, lo, hi) -> None:
         """Fill the guess-dependent envelope rows of x_{1..N} = xs (N, 13) in place."""
@@ -236,6 +257,27 @@ class PathConstraints:
         G[n, axis] = np.where(beyond_upper, -1.0, 1.0)
         lo[:] = -INFINITY
         hi[:] = np.where(beyond_upper, -up[axis], low[axis])
+
+
+def _lambda_max_2x2(C: np.ndarray) -> np.ndarray:
+    """Largest eigenvalue of symmetric (..., 2, 2), closed form."""
+    a, b, c = C[..., 0, 0], C[..., 0, 1], C[..., 1, 1]
+    return 0.5 * (a + c) + np.sqrt(0.25 * (a - c) ** 2 + b * b)
+
+
+def curvature_remainder(limit: Limit, xs: np.ndarray, covariance: np.ndarray) -> np.ndarray:
+    """(N,) bound on |h(x_bar + dx) - h(x_bar) - G dx| over dx' Cov^-1 dx <= 1, for the
+    curved rows (tilt, horizontal speed; zero where the speed row is inert) at the guess
+    xs (N, 13) with Cov (N, 13, 13)."""
+    if limit is Limit.TILT:
+        q = slice(QUAT.start + 1, QUAT.start + 3)
+        return 2.0 * np.maximum(_lambda_max_2x2(covariance[:, q, q]), 0.0)
+    if limit is Limit.SPEED_HORIZONTAL:
+        speed = np.linalg.norm(xs[:, 3:5], axis=1)
+        lam = np.maximum(_lambda_max_2x2(covariance[:, 3:5, 3:5]), 0.0)
+        return np.where(speed >= SPEED_DIRECTION_MIN_M_S,
+                        lam / (2.0 * np.maximum(speed, SPEED_DIRECTION_MIN_M_S)), 0.0)
+    raise ValueError(f"{limit} is linear in x")
 
 
 # ---------------------------------------------------------------------------------------------

@@ -36,12 +36,18 @@ class CycleRecord:
     qp_relaxed: bool = False  # solved only with the nominal bounds (RTI._solve_untightened)
     qp_iterations: int | None = None
     rho_u_max: float | None = None
+    # per limit (flightctl.envelope row label), the slack of the soft rows of the QP that
+    # was solved: > 0 where the plan had to break that limit; None with hard rows (strict)
+    slack: dict | None = None
     command_rad_s: list = field(default_factory=list)
     armed: bool = False
     overrun: bool = False
     reinitialised: bool = False
     position: list | None = None
     prediction: dict | None = None   # with log_prediction: x, u, x_pred, u_pred, rho_u, tube
+    p_hat: list | None = None        # with estimation: (gx, gy, gz m, m_p kg) after this
+    p_std: list | None = None        # cycle's update, and its std
+    estimation_ms: float | None = None
 
     def to_json(self) -> str:
         return json.dumps(asdict(self), allow_nan=False, default=_default)
