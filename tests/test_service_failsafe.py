@@ -254,10 +254,12 @@ def test_odometry_stop_and_nan_two_processes(tmp_path):
     # the controller never runs on an estimate that is not valid
     assert not [r for r in armed if r["mode"] == "nominal" and r["estimate"] != "valid"]
     # the failsafe never acts without cause: each non-nominal episode starts at a cycle that
-    # saw a stale or invalid estimate
+    # saw a stale or invalid estimate, or whose QP failed (FALLBACK; on a loaded machine a
+    # solve over the cycle budget, `deadline`)
     for prev, r in itertools.pairwise(armed):
         if r["mode"] != "nominal" and prev["mode"] == "nominal":
-            assert r["estimate"] != "valid", (prev, r)
+            assert r["estimate"] != "valid" or (
+                r["mode"] == "fallback" and r["qp_status"] not in (None, "solved")), (prev, r)
     first_i = next(i for i, r in enumerate(cycles)
                    if r["tick_s"] > stop_on and r["estimate"] == "stale")
     first_stale, before = cycles[first_i], cycles[first_i - 1]
