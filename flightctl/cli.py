@@ -45,6 +45,9 @@ def _add_sim(sub) -> None:
     add_json_option(p, "the run record (with its provenance)")
     p.add_argument("--log-tubes", action="store_true",
                    help="with --json: add rho_u and u_pred (K, N, 4) per cycle")
+    p.add_argument("--ground-start", action="store_true",
+                   help="a whole sortie from the ground below the start: take off, hold, "
+                        "the mission, hold, land, disarm (judged by the plant's truth)")
     add_rerun_option(p)
     p.set_defaults(func=_cmd_sim)
 
@@ -100,6 +103,10 @@ def _cmd_sim(args) -> int:
     scenario = load_scenario(args.scenario)
     inputs.parameter_deviation(args.dp, scenario.vehicle)
     controller = make_controller(args.controller, scenario, **_overrides(args))
+    if args.ground_start:
+        from sitl.sortie import main_from_args as sortie
+
+        return sortie(args, scenario, controller)
     settings = scenario_settings(controller.scenario, controller_kind=controller.kind,
                                  dp=args.dp, dp_at_s=args.dp_at, log_tubes=args.log_tubes)
     viz = make_logger(args, controller.scenario, settings=settings,
@@ -288,6 +295,11 @@ def _add_serve(sub) -> None:
     p.add_argument("--log-prediction", action="store_true", default=None,
                    help="set `log_prediction`: the cycle log also carries the prediction and "
                         "tubes, so that `flightctl replay` draws them")
+    p.add_argument("--sortie", action="store_true", default=None,
+                   help="set `phases.auto_sortie`: armed on the ground, take off, fly the "
+                        "mission and land without commands")
+    p.add_argument("--gcs", metavar="DEVICE", help="override `link.gcs_device` (a ground "
+                   "station's endpoint, e.g. udpin:0.0.0.0:14550)")
     p.add_argument("--estimate", action="store_true", default=None,
                    help="set `estimation`: estimate p = (gx, gy, gz, m_p) in flight")
     p.add_argument("--odometry-noise", nargs=4, type=NON_NEGATIVE, metavar=("POS", "VEL",
@@ -310,7 +322,8 @@ def _cmd_serve(args) -> int:
     cfg = load_service_config(args.config, **{
         "scenario": args.scenario, "controller": args.controller, "horizon": args.horizon,
         "rate_hz": args.rate, "log_path": args.log, "log_prediction": args.log_prediction,
-        "link.device": args.device,
+        "link.device": args.device, "phases.auto_sortie": args.sortie,
+        "link.gcs_device": args.gcs,
         "link.tlog_path": args.tlog, "estimation": args.estimate,
         "estimate.noise_std": None if args.odometry_noise is None else list(args.odometry_noise),
         "estimate.latency_s": (None if args.odometry_latency_ms is None
@@ -381,12 +394,41 @@ def _add_sitl(sub) -> None:
     p.add_argument("--baro-bias", nargs=1, type=float, metavar="ALT_M",
                    help="barometer height bias, random sign (default 0.2 m)")
     p.add_argument("--seed", type=int, default=0, help="noise and bias seed")
+    p.add_argument("--ground-start", action="store_true",
+                   help="rest on the ground below the start; with --with-serve the service "
+                        "flies a whole sortie (serve --sortie) and the flight ends once it "
+                        "has landed and disarmed")
     add_rerun_option(p)  # forwarded to the service started by --with-serve
     p.set_defaults(func=_cmd_sitl)
 
 
 def _cmd_sitl(args) -> int:
     from sitl.vehicle import main_from_args
+
+    return main_from_args(args)
+
+
+def _add_gcs(sub) -> None:
+    p = sub.add_parser("gcs", help="a scriptable ground station: arm, take off, fly, land",
+                       description="Steps in order (quote each): arm, disarm, 'takeoff [H]', "
+                       "mission, hold, land, 'setpoint X Y Z YAW_DEG [S]' (ENU, streamed "
+                       "S s), 'waypoints SPEED X Y Z ...' (up to 5 points), 'wait PHASE "
+                       "[S]', 'sleep S'. Exit 0 when every command was "
+                       "accepted, 1 at the first refusal or time-out.")
+    p.add_argument("steps", nargs="+", metavar="STEP",
+                   help="one step, quoted with its arguments, e.g. 'takeoff 1.5'")
+    p.add_argument("--connect", default="udpout:127.0.0.1:14550",
+                   help="the service's ground-station endpoint (serve --gcs; default "
+                        "udpout:127.0.0.1:14550)")
+    p.add_argument("--target-system", type=inputs.number(1, 255, integer=True), default=1,
+                   help="the service's system id (default 1)")
+    p.add_argument("--target-component", type=inputs.number(1, 255, integer=True),
+                   default=191, help="the service's component id (default 191)")
+    p.set_defaults(func=_cmd_gcs)
+
+
+def _cmd_gcs(args) -> int:
+    from hw_interface.gcs import main_from_args
 
     return main_from_args(args)
 
@@ -449,6 +491,10 @@ def _add_campaign(sub) -> None:
     p.add_argument("--report-only", action="store_true",
                    help="only rewrite summary and plots from the stored runs")
     p.add_argument("--no-plots", action="store_true", help="write no PNG plots")
+    p.add_argument("--ground-start", action="store_true",
+                   help="whole sorties from the ground (sim --ground-start) per grid point: "
+                        "landing success and touchdown figures in DIR/runs.csv, summary.md "
+                        "(local workers only, default 1)")
     p.add_argument("--progress-interval", type=NON_NEGATIVE, default=30.0, metavar="S",
                    help="seconds between progress lines when not on a terminal")
     p.set_defaults(func=_cmd_campaign, argv=None)
@@ -483,6 +529,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_coverage(sub)
     _add_serve(sub)
     _add_sitl(sub)
+    _add_gcs(sub)
     _add_faults(sub)
     add_replay(sub)
     _add_campaign(sub)

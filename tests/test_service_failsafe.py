@@ -253,12 +253,13 @@ def test_odometry_stop_and_nan_two_processes(tmp_path):
     armed = [r for r in cycles if r["armed"] and r["k"] > 0]
     # the controller never runs on an estimate that is not valid
     assert not [r for r in armed if r["mode"] == "nominal" and r["estimate"] != "valid"]
-    # the failsafe never acts without cause: each episode of the regulator starts at a cycle
-    # that saw a stale or invalid estimate (FALLBACK has its own cause, a failed QP: under
-    # load the real-time cycle budget ends a solve at its deadline)
+    # the failsafe never acts without cause: each non-nominal episode starts at a cycle that
+    # saw a stale or invalid estimate, or whose QP failed (FALLBACK; on a loaded machine a
+    # solve over the cycle budget, `deadline`)
     for prev, r in itertools.pairwise(armed):
-        if r["mode"] in ("level", "descend") and prev["mode"] == "nominal":
-            assert r["estimate"] != "valid", (prev, r)
+        if r["mode"] != "nominal" and prev["mode"] == "nominal":
+            assert r["estimate"] != "valid" or (
+                r["mode"] == "fallback" and r["qp_status"] not in (None, "solved")), (prev, r)
     first_i = next(i for i, r in enumerate(cycles)
                    if r["tick_s"] > stop_on and r["estimate"] == "stale")
     first_stale, before = cycles[first_i], cycles[first_i - 1]
@@ -360,6 +361,8 @@ def test_aperture_the_failsafe_keeps_off_the_wall(tmp_path, fault, at_s):
     first failsafe flew both into it. Judged on the plant's truth: its aperture check
     never fired, the flight ended on the ground, upright and slow."""
     rc, rec = fly_fault(tmp_path, fault, duration_s=3.0, scenario="aperture")
-    assert rec["event"] == "ground_collision", rec
+    # on the ground (the plant's ground: a landing is `touchdown`, a crash
+    # `ground_collision`), not through the aperture's wall
+    assert rec["event"] == "touchdown", rec
     assert_landed_upright(rec, at_s)
     assert rc == 0

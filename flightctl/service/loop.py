@@ -19,6 +19,13 @@ t_k = t_0 + k * period (no drift; missed deadlines are skipped, not caught up):
 6. preparation phase for the next deadline;
 7. per-cycle record to the sinks, systemd watchdog, garbage collection in the slack.
 
+Flight phases (`flightctl.service.phases`, beside the failsafe) choose what the controller
+tracks: `Service` installs their reference and floor into the RTI, judges phase commands
+and SET_POSITION_TARGET_LOCAL_NED with them, sends idle rotors on the ground (no QP),
+disarms on touchdown, and puts the phase in the heartbeat's custom_mode. A ground
+station's link (`link.gcs_device`) is polled each cycle for commands and setpoints only;
+it gets heartbeats, status texts and its own acks, never the actuator stream.
+
 In lockstep mode (tests) the loop does not follow the wall clock: a cycle starts when the
 next estimate arrives and its time is virtual, k * period (`VirtualClock`).
 """
@@ -55,15 +62,17 @@ from flightctl.service.commands import CommandHandler, Request, heartbeat_fields
 from flightctl.service.config import ServiceConfig
 from flightctl.service.degraded import DegradedMode
 from flightctl.service.estimate import EstimateState, EstimateTracker, plausibility_from
-from flightctl.service.failsafe import Failsafe, Mode, announcement
+from flightctl.service.failsafe import Cause, Failsafe, Mode, announcement
 from flightctl.service.notify import Notifier
 from flightctl.service.output import CommandOutput
+from flightctl.service.phases import FlightPhases, Phase
 from flightctl.service.sinks import CycleLogSink
 from flightctl.service.stats import CycleRecord, LoopStats, format_summary
 from hw_interface._mavlink import mavlink
 from hw_interface.actuators import ActuatorOutput
 from hw_interface.link import MavlinkLink
 from hw_interface.odometry import OdometryFilter
+from hw_interface.setpoint import SetpointRejected, decode_setpoint, decode_waypoints
 from hw_interface.signing import KeyFileError, SigningConfig, TimestampFileError
 
 log = logging.getLogger("flightctl.serve")
@@ -84,8 +93,18 @@ RESERVE_FACTOR = 1.5
 """Room left after the feedback (or an initialisation) for the rest of the cycle, as a
 multiple of that rest's recent median: its work is fixed, its spread small."""
 
+SOLVE_SHARE = 2.0
+"""A feedback always gets this x its median time, even in a cycle already past its budget."""
+
 NEWEST_ONLY = frozenset({mavlink.MAVLINK_MSG_ID_ODOMETRY})
 """Only the newest ODOMETRY per sender and cycle is decoded (the older ones are counted)."""
+
+GCS_MESSAGES = frozenset({"COMMAND_LONG", "COMMAND_INT", "SET_POSITION_TARGET_LOCAL_NED",
+                          "TRAJECTORY_REPRESENTATION_WAYPOINTS"})
+"""What the loop takes from a ground station's link (no estimates, no vehicle state)."""
+
+REFUSED_SETPOINT_TEXT_S = 1.0
+"""A STATUSTEXT per refused setpoint at most this often (a stream must not flood it)."""
 
 
 @dataclass
@@ -107,6 +126,8 @@ class ServiceParts:
     initial_state: np.ndarray | None = None   # where the controller is first initialised
     scenario_name: str = ""
     degraded: DegradedMode | None = None      # None: no regulator, LEVEL hands over at once
+    phases: FlightPhases | None = None        # None: the scenario from arming, no commands
+    gcs_link: MavlinkLink | None = None       # a ground station's own endpoint
     estimator_feed: EstimatorFeed | None = None   # with the controller's estimator
 
 
@@ -150,6 +171,18 @@ class Service:
         self._watchdog_clean = True
         self.rt_status: dict = {}
         self.skipped_periods = 0
+        self.phases = parts.phases
+        self.gcs_link = parts.gcs_link
+        self._phases_announced = 0
+        self._last_u: list[float] | None = None      # the last armed command sent
+        self.setpoint_counts = {"accepted": 0, "refused": 0, "not ours": 0}
+        self._refused_text = ("", -math.inf)
+        if self.phases is not None:
+            self.controller.rti.reference = self.phases.reference
+            self.controller.rti.stage_floor = self.phases.stage_floor
+            self.commands.phase_judge = self._phase_request
+        if self.gcs_link is not None:
+            self.commands.extra_links.append(self.gcs_link)
         # the cycle budget (real time only: lockstep cycles are not on the wall's clock);
         # the feedback must end early enough for the rest of the cycle, measured
         self.budget_s = None if lockstep else cfg.cycle_budget_s
@@ -189,20 +222,27 @@ class Service:
             self._running = False
 
     # -- receiving ----------------------------------------------------------------------
-    def _handle(self, msgs, read_s: float, read_perf_s: float) -> bool:
-        """Process received messages; return whether any vehicle ODOMETRY was among them."""
+    def _handle(self, msgs, read_s: float, read_perf_s: float, origin=None) -> bool:
+        """Process received messages (from the ground station's link if `origin` is it);
+        return whether any vehicle ODOMETRY was among them."""
         got_odometry = False
         vehicle = self.cfg.link.vehicle_system_id
         for msg in msgs:
             kind = msg.get_type()
-            if kind == "ODOMETRY":
+            if origin is not None and kind not in GCS_MESSAGES:
+                continue
+            if kind in ("SET_POSITION_TARGET_LOCAL_NED",
+                        "TRAJECTORY_REPRESENTATION_WAYPOINTS"):
+                self._on_setpoint(msg, read_s)
+            elif kind == "ODOMETRY":
                 accepted = self.tracker.gate.accepted_count
                 got_odometry |= self.tracker.on_odometry(msg, read_s, read_perf_s)
                 if (self.degraded is not None and self.tracker.gate.accepted_count > accepted
                         and not self.tracker.repeated):
                     self.degraded.odometry_valid(self.tracker.estimate.x, read_s)
             elif kind in ("COMMAND_LONG", "COMMAND_INT"):
-                request = self.commands.handle(msg, self.tracker.estimate is not None)
+                request = self.commands.handle(msg, self.tracker.estimate is not None,
+                                               link=origin)
                 if request is Request.ARM:
                     self._arm_requested = True
                 elif request is Request.DISARM:
@@ -218,6 +258,77 @@ class Service:
             elif self.degraded is not None:
                 self.degraded.on_message(msg, read_s)
         return got_odometry
+
+    # -- flight phases ------------------------------------------------------------------
+    def _phase_request(self, request, height_m):
+        """A phase command, judged and applied at this moment's flight time."""
+        est = self.tracker.estimate
+        return self.phases.request(request, self.clock.now_s() - self._arm_tick_s,
+                                   None if est is None else np.array(est.x), height_m)
+
+    def _on_setpoint(self, msg, read_s: float) -> None:
+        """A SET_POSITION_TARGET_LOCAL_NED or a TRAJECTORY_REPRESENTATION_WAYPOINTS (which
+        names no target: it is ours when it comes from a command source)."""
+        whole = msg.get_type() == "TRAJECTORY_REPRESENTATION_WAYPOINTS"
+        ours = (self.commands.allowed(msg.get_srcSystem(), msg.get_srcComponent()) if whole
+                else self.commands.setpoint_source_ok(msg))
+        if self.phases is None or not ours:
+            self.setpoint_counts["not ours"] += 1
+            return
+        t = read_s - self._arm_tick_s
+        try:
+            refusal = (self.phases.trajectory(decode_waypoints(msg), t) if whole
+                       else self.phases.setpoint(decode_setpoint(msg), t))
+            reason = None if refusal is None else refusal.reason
+        except SetpointRejected as exc:
+            reason = str(exc)
+        if reason is None:
+            self.setpoint_counts["accepted"] += 1
+            return
+        self.setpoint_counts["refused"] += 1
+        last_reason, last_s = self._refused_text
+        if reason != last_reason or read_s - last_s >= REFUSED_SETPOINT_TEXT_S:
+            self._refused_text = (reason, read_s)
+            what = "trajectory" if whole else "setpoint"
+            log.warning("%s from %d/%d refused: %s", what, msg.get_srcSystem(),
+                        msg.get_srcComponent(), reason)
+            self.commands.status_text(mavlink.MAV_SEVERITY_WARNING,
+                                      f"{what} refused: {reason}")
+
+    def _phase_cycle(self, tick_s: float, flight_t: float, arming: bool, est_ok: bool):
+        """The phases' part of a cycle: (whether the QP may run, an idle command or None,
+        whether to initialise the controller first)."""
+        ph, fs = self.phases, self.failsafe
+        if not fs.armed:
+            if ph.phase is not Phase.DISARMED:
+                ph.disarmed(flight_t)
+            return True, None, False
+        x = np.array(self.tracker.estimate.x)
+        if arming:
+            ph.arm(x, flight_t)
+        elif est_ok and fs.mode in (Mode.NOMINAL, Mode.FALLBACK):
+            ph.advance(flight_t, x, self._last_u)
+        # at rest on the ground a perfect estimate repeats itself: not a frozen estimator
+        self.tracker.watch_freeze(not ph.near_ground(x))
+        if ph.disarm_requested:           # touchdown, or a land command on the ground
+            ph.disarm_requested = False
+            fs.disarm(tick_s, Cause.LANDED)
+            return False, None, False
+        if ph.phase is Phase.IDLE:
+            if fs.mode.failsafe:          # on the ground there is nothing to level: disarm
+                fs.disarm(tick_s, Cause.LANDED)
+            return False, ph.idle_input, False
+        init, ph.reinitialise = ph.reinitialise, False
+        return True, None, init
+
+    def _announce_phases(self) -> None:
+        ph = self.phases
+        new = ph.transition_count - self._phases_announced
+        if new:
+            for tr in list(ph.transitions)[-min(new, len(ph.transitions)):]:
+                log.info("phase: %s", tr)
+                self.commands.status_text(mavlink.MAV_SEVERITY_INFO, tr.text)
+            self._phases_announced = ph.transition_count
 
     def _announce_transitions(self) -> None:
         """A STATUSTEXT for every failsafe transition since the last announcement (sent
@@ -285,6 +396,9 @@ class Service:
         start_perf = clock.perf_s()
         if not self.lockstep:
             self._handle(self.link.poll(POLL_MAX_MESSAGES, NEWEST_ONLY), tick_s, start_perf)
+        if self.gcs_link is not None:
+            self._handle(self.gcs_link.poll(POLL_MAX_MESSAGES), tick_s, start_perf,
+                         origin=self.gcs_link)
         fs, tracker = self.failsafe, self.tracker
         estimate, age_s = tracker.state(tick_s)
         est_ok = estimate is EstimateState.VALID
@@ -319,6 +433,11 @@ class Service:
             recover = decision.reinitialise
             climb_ref = decision.climb_ref_m_s
         flight_t = deadline_s - self._arm_tick_s
+        phases_before = self.phases.transition_count if self.phases is not None else 0
+        idle_u, phase_init = None, False
+        if self.phases is not None:
+            may_run, idle_u, phase_init = self._phase_cycle(tick_s, flight_t, arming, est_ok)
+            decision_run &= may_run
         ctrl = self.controller
         u_ctrl, status, ran = None, None, False
         fb_ms = 0.0
@@ -331,21 +450,22 @@ class Service:
             x = np.array(tracker.estimate.x)
             # as `flightctl sim`: initialise, then feedback; after an estimator reset the
             # state jumped, so the prepared QP is for another state
-            if arming or tracker.reinitialise:
+            if arming or tracker.reinitialise or phase_init:
                 reset_reinit, tracker.reinitialise = tracker.reinitialise, False
                 ctrl.initialize(x, flight_t, max_iter=IN_FLIGHT_INIT_ITERATIONS,
                                 deadline=self._leaving_room_for_feedback(deadline))
-            u_ctrl = ctrl.feedback(x, flight_t, deadline)
+            u_ctrl = ctrl.feedback(x, flight_t, self._with_a_solve_s_share(deadline))
             fb_end_perf = clock.perf_s()
             fb_ms = ctrl.times.feedback
-            self._feedback.add(fb_ms * 1e-3)
             status = ctrl.last_status
+            if status.ok:
+                self._feedback.add(fb_ms * 1e-3)
             ran = True
             self.deadline_failures += status is SolveStatus.DEADLINE
             fs.after_feedback(tick_s, status.ok)
         climb_ref = self._entered_regulation(tick_s, climb_ref, attitude_ok)
         u_reg = self._regulate(tick_s, climb_ref, est_ok, was_regulated)
-        out = fs.command(u_ctrl, u_reg)
+        out = fs.command(u_ctrl if idle_u is None else idle_u, u_reg)
         msg = None
         try:
             if out is not None:
@@ -357,11 +477,14 @@ class Service:
             out = fs.command(None, self._regulate(tick_s, climb_ref, est_ok, False))
             msg = None if out is None else self.output.encode(self.link.mav, *out, tick_s)
         self._announce_transitions()
+        if self.phases is not None:
+            self._announce_phases()
         u_model, armed = out if out is not None else (None, fs.armed)
         if msg is not None:
             self.link.send(msg)
             if armed:
                 fs.sent(u_model)
+                self._last_u = u_model
                 if deg is not None:
                     deg.sent(tick_s, u_model, est_ok)
         else:
@@ -373,8 +496,14 @@ class Service:
                 u_model if msg is not None else None,
                 failsafe_flew=(msg is not None and armed and fs.mode.regulated)
                 or self._vehicle_failsafe)
-        self.link.send_heartbeat_if_due(tick_s, *heartbeat_fields(fs.mode),
-                                        force=fs.transition_count != transitions_before)
+        changed = (fs.transition_count != transitions_before
+                   or (self.phases is not None
+                       and self.phases.transition_count != phases_before))
+        custom_mode = self.phases.phase.custom_mode if self.phases is not None else 0
+        for link in (self.link, self.gcs_link):
+            if link is not None:
+                link.send_heartbeat_if_due(tick_s, *heartbeat_fields(fs.mode), force=changed,
+                                           custom_mode=custom_mode)
         rec = CycleRecord(k=k, tick_s=tick_s, deadline_s=deadline_s,
                           flight_t_s=flight_t if ran else None, mode=fs.mode.value,
                           estimate=estimate.value,
@@ -382,8 +511,10 @@ class Service:
                           latency_ms=((sent_perf - tracker.read_perf_s) * 1e3
                                       if ran and tracker.new else None),
                           work_ms=0.0, feedback_ms=fb_ms, armed=bool(armed),
-                          reinitialised=arming or recover or reset_reinit,
+                          reinitialised=arming or recover or reset_reinit or phase_init,
                           command_rad_s=self.output.last_speeds_rad_s.tolist())
+        if self.phases is not None:
+            rec.phase = self.phases.phase.value
         tracker.consumed()
         if recover:
             # after the ladder command went out: the slow re-initialisation, for the next
@@ -427,6 +558,20 @@ class Service:
         cycle does not shrink the feedback's share for the next 64), at most half."""
         return min(RESERVE_FACTOR * self._after_feedback.median_s(self.budget_s / 4),
                    self.budget_s / 2)
+
+    def _with_a_solve_s_share(self, deadline: Deadline | None) -> Deadline | None:
+        """The feedback's deadline: the cycle's, but never less than SOLVE_SHARE x the
+        median time of a successful feedback from now. A cycle that started late (the
+        process was preempted, or the receive or an initialisation took the time) still
+        gets its normal solve: the budget cuts a runaway solve, it does not fail a cheap
+        one for time lost before it (measured at load 12: every cycle after arming
+        failed with no room, 13 in a row, then stale estimates and a hand-over)."""
+        if deadline is None:
+            return None
+        share_s = (SOLVE_SHARE * self._feedback.median_s() if self._feedback.known
+                   else self.budget_s / 2)              # the first feedback in flight
+        floor_s = deadline.clock() + share_s
+        return deadline if deadline.at_s >= floor_s else Deadline(floor_s, deadline.clock)
 
     def _leaving_room_for_feedback(self, deadline: Deadline | None) -> Deadline | None:
         """The deadline of an initialisation in a cycle: the cycle's feedback still fits."""
@@ -527,6 +672,9 @@ class Service:
             "odometry superseded": self.link.superseded_count,
             "failsafe transitions": self.failsafe.transition_count,
             "commands": {k: n for k, n in self.commands.counts.items() if n},
+            "setpoints": {k: n for k, n in self.setpoint_counts.items() if n},
+            "phase transitions": (self.phases.transition_count
+                                  if self.phases is not None else 0),
             "skipped periods": self.skipped_periods,
             "controller solver failures": self.controller.diagnostics.solver_failures,
             "controller relaxed solves": self.controller.diagnostics.relaxed_solves,
@@ -575,6 +723,8 @@ class Service:
             sink.close()
         self.sinks = []
         self.link.close()
+        if self.gcs_link is not None:
+            self.gcs_link.close()
         self.notifier.close()
 
 
@@ -621,6 +771,18 @@ def build_service(cfg: ServiceConfig, *, arm: bool = False, lockstep: bool = Fal
         raise ConfigError(f"signing.timestamp_path: {exc}") from None
     except OSError as exc:      # a taken port (PortInUse), an address we cannot bind, ...
         raise ConfigError(f"link.device {lc.device}: {exc.strerror or exc}") from None
+    gcs_link = None
+    if lc.gcs_device:
+        try:
+            gcs_link = MavlinkLink(lc.gcs_device, system_id=lc.system_id,
+                                   component_id=lc.component_id,
+                                   heartbeat_period_s=lc.heartbeat_period_s, signing=None,
+                                   max_datagram_bytes=lc.max_datagram_bytes,
+                                   clock=clock.now_s)
+        except OSError as exc:
+            link.close()
+            raise ConfigError(f"link.gcs_device {lc.gcs_device}: "
+                              f"{exc.strerror or exc}") from None
     vehicle = scenario.vehicle
     fc = cfg.failsafe
     gate = OdometryFilter(lc.vehicle_system_id, lc.quaternion_tolerance, limits)
@@ -644,6 +806,8 @@ def build_service(cfg: ServiceConfig, *, arm: bool = False, lockstep: bool = Fal
                          notifier=Notifier(), gc=rt.GcPolicy(cfg.realtime.gc_freeze),
                          initial_state=hover_state(scenario.start),
                          scenario_name=scenario.name, degraded=degraded,
+                         phases=FlightPhases(cfg.phases, scenario, vehicle.hover_input),
+                         gcs_link=gcs_link,
                          estimator_feed=feed)
     return Service(cfg, parts, arm=arm, lockstep=lockstep, duration_s=duration_s)
 

@@ -45,6 +45,7 @@ class CycleRecord:
     reinitialised: bool = False
     position: list | None = None
     prediction: dict | None = None   # with log_prediction: x, u, x_pred, u_pred, rho_u, tube
+    phase: str | None = None         # flight phase after this cycle (service.phases)
     p_hat: list | None = None        # with estimation: (gx, gy, gz m, m_p kg) after this
     p_std: list | None = None        # cycle's update, and its std
     estimation_ms: float | None = None
