@@ -5,7 +5,8 @@ z (1, 2, 4), vx, vy, vz (8, 16, 32), afx, afy, afz (64, 128, 256), FORCE_SET (51
 the acceleration fields are a force; not supported), yaw (1024), yaw_rate (2048). A
 vector is used only as a whole: position, velocity and acceleration are each taken when
 none of their three bits is set, ignored when all three are, and a partly masked vector is
-refused, as is any frame but MAV_FRAME_LOCAL_NED. NED -> ENU goes through
+refused, as is any frame but MAV_FRAME_LOCAL_NED and any used field that is not finite
+(an unsigned link may carry NaN or inf; masked fields may hold anything). NED -> ENU goes through
 `hw_interface.frames` (the one place that knows both).
 
 TRAJECTORY_REPRESENTATION_WAYPOINTS (a trajectory sent as a whole, MAV_FRAME_LOCAL_NED
@@ -46,7 +47,19 @@ def _vector(mask: int, bits: int, values, name: str) -> np.ndarray | None:
         return None
     if ignored:
         raise SetpointRejected(f"{name} partly masked (type_mask {mask:#06x})")
-    return ned_to_enu(np.array(values, dtype=float))
+    vector = np.array(values, dtype=float)
+    if not np.all(np.isfinite(vector)):
+        raise SetpointRejected(f"{name} not finite: {vector.tolist()}")
+    return ned_to_enu(vector)
+
+
+def _scalar(mask: int, bit: int, value, name: str) -> float | None:
+    if mask & bit:
+        return None
+    value = float(value)
+    if not np.isfinite(value):
+        raise SetpointRejected(f"{name} not finite: {value}")
+    return value
 
 
 def decode_setpoint(msg) -> Setpoint:
@@ -60,10 +73,11 @@ def decode_setpoint(msg) -> Setpoint:
     velocity = _vector(mask, VELOCITY_BITS, (msg.vx, msg.vy, msg.vz), "velocity")
     acceleration = _vector(mask, ACCELERATION_BITS, (msg.afx, msg.afy, msg.afz),
                            "acceleration")
-    yaw = (None if mask & M.POSITION_TARGET_TYPEMASK_YAW_IGNORE
-           else yaw_ned_to_enu(float(msg.yaw)))
-    yaw_rate = (None if mask & M.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
-                else -float(msg.yaw_rate))
+    yaw_ned = _scalar(mask, M.POSITION_TARGET_TYPEMASK_YAW_IGNORE, msg.yaw, "yaw")
+    yaw_rate_ned = _scalar(mask, M.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE, msg.yaw_rate,
+                           "yaw_rate")
+    yaw = None if yaw_ned is None else yaw_ned_to_enu(yaw_ned)
+    yaw_rate = None if yaw_rate_ned is None else -yaw_rate_ned
     if position is None and velocity is None and acceleration is None:
         raise SetpointRejected("no position, velocity or acceleration (type_mask "
                                f"{mask:#06x})")

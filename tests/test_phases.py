@@ -254,6 +254,24 @@ def test_setpoints_we_cannot_fly_as_sent_are_refused(mask, frame, words):
         decode_setpoint(_msg(mask, frame))
 
 
+@pytest.mark.parametrize("field, bad", [
+    ("pos", (float("nan"), 2.0, -3.0)), ("pos", (1.0, float("inf"), -3.0)),
+    ("vel", (0.1, float("-inf"), 0.3)), ("yaw", float("nan")), ("yaw_rate", float("inf")),
+])
+def test_setpoints_with_non_finite_used_fields_are_refused(field, bad):
+    with pytest.raises(SetpointRejected, match="not finite"):
+        decode_setpoint(_msg(ACC, **{field: bad}))
+
+
+def test_non_finite_values_in_masked_fields_are_ignored():
+    nan3 = (float("nan"),) * 3
+    sp = decode_setpoint(_msg(ACC | VEL | M.POSITION_TARGET_TYPEMASK_YAW_IGNORE
+                              | M.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE,
+                              vel=nan3, acc=nan3, yaw=float("nan"), yaw_rate=float("inf")))
+    np.testing.assert_allclose(sp.position_enu_m, [2.0, 1.0, 3.0])
+    assert sp.velocity_enu_m_s is None and sp.yaw_enu_rad is None
+
+
 # -- a trajectory sent as a whole -----------------------------------------------------------
 def test_a_trajectory_passes_its_points_in_order_at_bounded_speed_then_holds(scenario):
     ph = _phases(scenario, acceleration_m_s2=1.0)
