@@ -139,3 +139,26 @@ def test_dead_reckoning_keeps_the_fix_and_the_hold_point():
     level, u = np.array([1.0, 0, 0, 0]), np.full(4, VEHICLE.hover_input)
     dr.propagate(1.2, level, u)                     # past young_s: no longer believed
     assert not dr.believed
+
+
+def test_dead_reckoning_follows_the_plant_through_the_brake():
+    # the brake swings the thrust axis by 4-6 deg a step: the dead reckoning (on the true
+    # attitude and the commands that acted, nominal parameters) must stay on the plant's
+    # truth; with the end-of-step axis it lagged 0.09 m/s behind after 0.2 s
+    period_s = 0.02
+    plant = Plant(VEHICLE, period_s, np.asarray(BEFORE_WALL, float))
+    guide = GuidedDescent(LevelRegulator(VEHICLE, period_s), Clearance.of_scenario(APERTURE))
+    dr = DeadReckoning(VEHICLE, young_s=1.0)
+    dr.measured(plant.x[3:5], 0.0, plant.x[0:2], plant.x[6:10])
+    guide.height_fixed(plant.x[2], 0.0)
+    guide.take_over(dr)
+    worst_v = worst_r = 0.0
+    for k in range(1, 41):                         # 0.8 s: the brake and the stop
+        x = plant.x
+        u = guide.command(RegulatorInput(x[6:10], x[10:13], dr.velocity_enu, x[5],
+                                         dr.displacement_enu), 0.0, (k - 1) * period_s, dr)
+        step = plant.step(u)
+        dr.propagate(k * period_s, step.x[6:10], u)
+        worst_v = max(worst_v, float(np.hypot(*(dr.velocity_enu - step.x[3:5]))))
+        worst_r = max(worst_r, float(np.hypot(*(dr.position_enu - step.x[0:2]))))
+    assert worst_v < 0.01 and worst_r < 0.005, (worst_v, worst_r)

@@ -147,8 +147,9 @@ def test_dead_reckoning_integrates_the_tilted_thrust_then_forgets_the_absolute_v
     for k in range(26, 31):
         dr.propagate(0.02 * k, pitched, u)
     # past young_s the absolute velocity is dropped, then only the change is integrated
-    # (the step that crosses it starts from zero): hover thrust tilted by 5 deg for 0.1 s
-    assert dr.velocity_enu[0] == pytest.approx(9.81 * math.sin(th) * 0.1, rel=1e-6)
+    # (the step that crosses it starts from zero): hover thrust tilted by 5 deg for 0.1 s,
+    # less half a step (the step the attitude changed in takes the mean thrust axis)
+    assert dr.velocity_enu[0] == pytest.approx(9.81 * math.sin(th) * 0.09, rel=1e-6)
 
 
 def test_freshest_state_prefers_odometry_then_attitude_then_nothing():
@@ -167,6 +168,23 @@ def test_freshest_state_prefers_odometry_then_attitude_then_nothing():
     np.testing.assert_allclose(fs.regulator_input(0.08).q_enu_flu, q_ap)   # odometry stale
     assert fs.regulator_input(0.2) is None             # nothing fresh: no command at all
     assert fs.attitude_source(0.2) is None
+
+
+def test_the_dead_reckoning_integrates_each_period_under_the_command_that_acted_in_it():
+    fs = FreshestState(VEHICLE, fresh_s=0.05, velocity_young_s=1.0)
+    x = tilted_state(20, 0.0)
+    fs.odometry_valid(x, 0.0)
+    off, full = np.zeros(4), np.full(4, VEHICLE.input_max)
+    fs.propagate(0.0, off, odometry_ok=False)          # sent at 0: rotors off until 0.02
+    fs.attitude_received(x[6:10], np.zeros(3), 0.02)
+    fs.propagate(0.02, full, odometry_ok=False)        # sent at 0.02: acts from then on
+    np.testing.assert_allclose(fs.velocity.velocity_enu, x[3:5], atol=1e-12)
+    fs.attitude_received(x[6:10], np.zeros(3), 0.04)
+    fs.propagate(0.04, off, odometry_ok=False)
+    thrust_n = VEHICLE.thrust_coefficient * VEHICLE.input_scale_rad2_s2 * 4 * VEHICLE.input_max
+    dv = np.linalg.norm(fs.velocity.velocity_enu - x[3:5])
+    assert dv == pytest.approx(thrust_n / VEHICLE.mass_kg * math.sin(math.radians(20)) * 0.02,
+                               rel=1e-9)
 
 
 def fly_delayed(delay_s, period_s=0.02, plant_step_s=0.005, seconds=8.0, seed=0):

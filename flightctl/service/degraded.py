@@ -273,6 +273,7 @@ class DeadReckoning:
         self.hold_enu = np.zeros(2)
         self._t = None
         self._measured_t = -math.inf
+        self._axis: np.ndarray | None = None  # thrust axis (x, y) at _t, when known
         self.known = False                   # ever measured
 
     @property
@@ -285,14 +286,18 @@ class DeadReckoning:
         """Whether the velocity is still the propagated measured one (young)."""
         return self.known and math.isfinite(self._measured_t)
 
-    def measured(self, velocity_enu_m_s, t_s: float, position_enu_m=None) -> None:
-        """A measured velocity, and position if known (else the position integrates on)."""
+    def measured(self, velocity_enu_m_s, t_s: float, position_enu_m=None,
+                 q_enu_flu=None) -> None:
+        """A measured velocity, and position and attitude if known (else the position
+        integrates on)."""
         if position_enu_m is not None:
             self.position_enu = np.array(position_enu_m[0:2], dtype=float)
         elif self._t is not None and t_s > self._t:
             self.position_enu = self.position_enu + self.velocity_enu * (t_s - self._t)
         self.velocity_enu = np.array(velocity_enu_m_s[0:2], dtype=float)
         self._t = self._measured_t = t_s
+        self._axis = (None if q_enu_flu is None
+                      else rotation_matrix(np.asarray(q_enu_flu, float))[0:2, 2])
         self.known = True
 
     def hold_here(self) -> None:
@@ -310,10 +315,15 @@ class DeadReckoning:
             self._measured_t = math.inf
         dt = t_s - self._t
         thrust_n = self.thrust_per_u_n * float(np.sum(u_model))
-        acc = rotation_matrix(np.asarray(q_enu_flu, float))[0:2, 2] * thrust_n / self.mass_kg
+        axis = rotation_matrix(np.asarray(q_enu_flu, float))[0:2, 2]
+        # the thrust axis turned over the interval (4-6 deg a step while braking): its mean,
+        # not its end, tilts the thrust (the end alone lagged 0.09 m/s behind the truth
+        # after 0.2 s of braking)
+        mean_axis = axis if self._axis is None else 0.5 * (axis + self._axis)
+        acc = mean_axis * thrust_n / self.mass_kg
         self.position_enu = self.position_enu + self.velocity_enu * dt + 0.5 * acc * dt * dt
         self.velocity_enu = self.velocity_enu + acc * dt
-        self._t = t_s
+        self._t, self._axis = t_s, axis
 
 
 class GuidedDescent:
@@ -410,10 +420,11 @@ class FreshestState:
         self.attitude: _Stamped | None = None      # (q (4,), omega (3,))
         self.height: _Stamped | None = None        # (height_m, climb_m_s)
         self.velocity = DeadReckoning(vehicle, velocity_young_s)
+        self._u_acting: np.ndarray | None = None   # the command sent last (model units)
 
     def odometry_valid(self, x: np.ndarray, read_s: float) -> None:
         self.odometry = _Stamped(np.asarray(x, dtype=float), read_s)
-        self.velocity.measured(x[VEL], read_s, x[0:2])
+        self.velocity.measured(x[VEL], read_s, x[0:2], x[QUAT])
 
     def attitude_received(self, q_enu_flu, omega_flu_rad_s, read_s: float) -> None:
         self.attitude = _Stamped((np.asarray(q_enu_flu, float),
@@ -468,13 +479,18 @@ class FreshestState:
                               v.displacement_enu if v.known else None)
 
     def propagate(self, now_s: float, u_sent: np.ndarray, odometry_ok: bool = True) -> None:
-        """Dead-reckon the horizontal velocity to now_s under the command just sent, on the
-        freshest attitude (none fresh: no propagation)."""
+        """Dead-reckon the horizontal velocity to now_s, on the freshest attitude (none
+        fresh: no propagation), under the command that acted since the last call: the one
+        sent then. `u_sent`, just sent, acts from now on (integrating the interval under it
+        put the thrust of a braking command one period early: the brake's commands swing
+        between the rotor limits from one period to the next)."""
+        u_acted = u_sent if self._u_acting is None else self._u_acting
+        self._u_acting = np.array(u_sent, dtype=float)
         src = self.attitude_source(now_s, odometry_ok)
         if src == "attitude":
-            self.velocity.propagate(now_s, self.attitude.value[0], u_sent)
+            self.velocity.propagate(now_s, self.attitude.value[0], u_acted)
         elif src == "odometry":
-            self.velocity.propagate(now_s, self.odometry.value[QUAT], u_sent)
+            self.velocity.propagate(now_s, self.odometry.value[QUAT], u_acted)
 
 
 class DegradedMode:
