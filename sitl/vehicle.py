@@ -138,6 +138,20 @@ HEIGHT_SOURCE_DIVIDER = 4
 FAILSAFE_GRACE_S = 15.0
 """After the scenario's duration a vehicle still in a failsafe gets this long to land."""
 
+COMMAND_HOLD_S = 0.03
+HOLD_TILT_DEG = 30.0
+HOLD_RATE_RAD_S = 3.0
+"""The last actuator command is held (until `command_timeout_s`) only while the vehicle is
+calm: once it is older than COMMAND_HOLD_S (a command period and a half at 50 Hz) with
+the tilt above HOLD_TILT_DEG or a roll/pitch rate above HOLD_RATE_RAD_S, the autopilot's
+own attitude loop flies (level, hold the height) until a fresh command comes back or the
+timeout engages the failsafe proper. A rotor command, unlike an attitude setpoint, is open
+loop: held for the 0.1 s timeout in the middle of the aperture's pitch-up (blackout or kill
+at 0.05-0.1 s) it tilted the vehicle past 90 deg. PX4's offboard loss holds the last
+setpoint for COM_OF_LOSS_T but its attitude and rate loops keep flying underneath, and its
+failure detector flags roll/pitch beyond FD_FAIL_R/FD_FAIL_P (60 deg); ArduCopter's guided
+mode levels the vehicle when no attitude target came within its timeout."""
+
 
 class VehicleMode(enum.Enum):
     STAND = "stand"          # never armed: held at the start pose
@@ -257,7 +271,7 @@ class SimulatedVehicle:
                  log_path: str | None = None, send_arm: bool = False,
                  service_component_id: int = 191, signing=None, seed: int = 0,
                  sensors: ImuBaroNoise = ImuBaroNoise(), command_timeout_s: float = 0.1,
-                 failsafe_descent_m_s: float = 0.5,
+                 failsafe_descent_m_s: float = 0.5, command_hold_s: float = COMMAND_HOLD_S,
                  kill_serve: tuple[float, Callable[[], None]] | None = None,
                  ground_start: bool = False):
         self.scenario = scenario
@@ -295,8 +309,13 @@ class SimulatedVehicle:
         if not 0.1 <= failsafe_descent_m_s <= 3.0:
             raise ConfigError(f"failsafe_descent_m_s: expected a number in [0.1, 3] (m/s), "
                               f"got {failsafe_descent_m_s}")
+        if not 0.0 < command_hold_s <= command_timeout_s:
+            raise ConfigError(f"command_hold_s: expected a number in (0, command_timeout_s = "
+                              f"{command_timeout_s:g}] (s), got {command_hold_s}")
         self.command_timeout_s = command_timeout_s
+        self.command_hold_s = command_hold_s
         self.failsafe_descent_m_s = failsafe_descent_m_s
+        self._bridging = False       # OFFBOARD, command stale and vehicle not calm: own loop
         self.regulator = LevelRegulator(v, self.step_s)
         # its fence: the scene's aperture wall and keep-out boxes (as an autopilot's
         # exclusion zones), kept clear of by its failsafe as by the service's
@@ -355,10 +374,10 @@ class SimulatedVehicle:
         self.mode = mode
         if mode is VehicleMode.FAILSAFE:
             self.armed = True
-            self.guide.take_over(self.ekf_velocity)
-            if self._last_command_t is not None and ft is not None:
-                self.summary.vehicle_reaction_ms = (ft - self._last_command_t) * 1e3
-            self._note_reaction("vehicle")
+            if not self._bridging:   # else the plan made when the own loop took over holds
+                self.guide.take_over(self.ekf_velocity)
+            self._bridging = False
+            self._vehicle_reacted(ft)
         if mode is VehicleMode.LANDED:
             self.armed = False
             self.u = np.zeros(4)
@@ -388,6 +407,35 @@ class SimulatedVehicle:
                 and self._last_command_t is not None
                 and ft - self._last_command_t >= timeout - 1e-9):
             self._set_mode(VehicleMode.FAILSAFE, "command loss")
+
+    def _check_command_hold(self, ft: float | None, q: np.ndarray, omega: np.ndarray) -> None:
+        """Stop holding a stale command when the vehicle is not calm (`COMMAND_HOLD_S`)."""
+        if (self._bridging or self.mode is not VehicleMode.OFFBOARD or not self.armed
+                or ft is None or self._last_command_t is None
+                or ft - self._last_command_t <= self.command_hold_s + 1e-9):
+            return
+        tilt_deg = math.degrees(tilt_rad(q))
+        rate = float(np.hypot(omega[0], omega[1]))
+        if tilt_deg <= HOLD_TILT_DEG and rate <= HOLD_RATE_RAD_S:
+            return
+        self._bridging = True
+        self.guide.take_over(self.ekf_velocity)
+        why = (f"command {1e3 * (ft - self._last_command_t):.0f} ms old at tilt "
+               f"{tilt_deg:.0f} deg, rate {rate:.1f} rad/s: own attitude loop")
+        log.warning("vehicle at flight t=%.3f s: %s", ft, why)
+        self.summary.vehicle_modes.append({"t": ft, "wall": time.monotonic(),
+                                           "from": self.mode.value, "to": "own-loop",
+                                           "why": why})
+        self._vehicle_reacted(ft)
+        if not self._blackout():
+            self.link.send(encode_statustext(self.link.mav, f"vehicle own-loop: {why}"))
+
+    def _vehicle_reacted(self, ft: float | None) -> None:
+        """Its own loop flies from now on: the first time, its reaction to the command loss."""
+        if (self.summary.vehicle_reaction_ms is None and self._last_command_t is not None
+                and ft is not None):
+            self.summary.vehicle_reaction_ms = (ft - self._last_command_t) * 1e3
+        self._note_reaction("vehicle")
 
     # -- receiving -----------------------------------------------------------------------
     def _blackout(self) -> bool:
@@ -421,6 +469,10 @@ class SimulatedVehicle:
                 if armed:
                     self.summary.armed_commands += 1
                     self._last_command_t = self.flight_t() if self.armed_once else 0.0
+                    if self._bridging:
+                        self._bridging = False
+                        log.warning("vehicle: command back at flight t=%.3f s, following it",
+                                    self._last_command_t)
                     if not self.armed_once:
                         self.armed_once = True
                         self.arm_t_est_s = self.t_est_s
@@ -523,14 +575,17 @@ class SimulatedVehicle:
                 x = self.plant.x
                 self.ekf_velocity.measured(
                     x[3:5] + self.rng.normal(0.0, EKF_VELOCITY_NOISE_M_S, 2), ft,
-                    x[0:2] + self.rng.normal(0.0, EKF_POSITION_NOISE_M, 2))
-                self.guide.height_fixed(x[2] + self.rng.normal(0.0, EKF_POSITION_NOISE_M), ft)
-        if self.mode is VehicleMode.FAILSAFE:
+                    x[0:2] + self.rng.normal(0.0, EKF_POSITION_NOISE_M, 2), q)
+                self.guide.height_fixed(x[2] + self.rng.normal(0.0, EKF_POSITION_NOISE_M), ft,
+                                        x[5] + self.rng.normal(0.0, EKF_VELOCITY_NOISE_M_S))
+        self._check_command_hold(ft, q, omega)
+        if self.mode is VehicleMode.FAILSAFE or self._bridging:
             _, climb = self.baro()
             ekf = self.ekf_velocity
             self.u = self.guide.command(
                 RegulatorInput(q, omega, ekf.velocity_enu, climb, ekf.displacement_enu),
-                -self.failsafe_descent_m_s, ft, ekf)
+                -self.failsafe_descent_m_s if self.mode is VehicleMode.FAILSAFE else 0.0,
+                ft, ekf)
         if self.armed_once and self.summary.event is None:
             step = self.plant.step(self.u)
             if step.event is not None:

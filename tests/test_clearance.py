@@ -51,7 +51,7 @@ def test_plans_on_the_aperture():
     p = c.plan(BEFORE_WALL[0:3], BEFORE_WALL[3:5])
     assert p.kind is Plan.STOP_SHORT and p.hold_xy_m == pytest.approx(BEFORE_WALL[0:2])
     # too close to stop, lined up with the gap: through it at the gap's height, then hold
-    p = c.plan(AT_THE_GAP[0:3], AT_THE_GAP[3:5])
+    p = c.plan(AT_THE_GAP[0:3], AT_THE_GAP[3:5], climb_m_s=AT_THE_GAP[5])
     assert p.kind is Plan.PASS and p.pass_z_m == 2.4 and p.hold_xy_m[0] > 1.2
     # past the wall, going away from it: hold ahead
     assert c.plan([1.4, 0.0, 2.4], [2.0, 0.0]).kind is Plan.HOLD
@@ -65,7 +65,7 @@ def test_never_descends_onto_an_obstacle_and_steers_a_pass_to_the_gap():
     assert c.climb_ref(None, [1.0, 0.0, 1.5], -0.5) == 0.0      # over the wall: hold
     assert c.climb_ref(None, [1.0, 0.0, 1.5], 0.3) == 0.3       # climbing is fine
     assert c.climb_ref(None, [0.5, 0.0, 1.5], -0.5) == -0.5     # clear: descend
-    p = c.plan(AT_THE_GAP[0:3], AT_THE_GAP[3:5])
+    p = c.plan(AT_THE_GAP[0:3], AT_THE_GAP[3:5], climb_m_s=AT_THE_GAP[5])
     assert c.climb_ref(p, [0.85, 0.0, 2.2], -0.5) > 0.5         # below the gap: up
     assert c.climb_ref(p, [0.95, 0.0, 2.45], 0.0) < 0.0         # above its centre: down
     assert c.past(p, [1.25, 0.0, 2.4]) and not c.past(p, [1.0, 0.0, 2.4])
@@ -89,8 +89,8 @@ def fly_guided(x0, clearance, seconds=8.0, period_s=0.02, brake_weights=None):
     kw = {} if brake_weights is None else {"brake_weights": brake_weights}
     guide = GuidedDescent(LevelRegulator(VEHICLE, period_s, **kw), clearance)
     dr = DeadReckoning(VEHICLE, young_s=1.0)
-    dr.measured(plant.x[3:5], 0.0, plant.x[0:2])
-    guide.height_fixed(plant.x[2], 0.0)
+    dr.measured(plant.x[3:5], 0.0, plant.x[0:2], plant.x[6:10])
+    guide.height_fixed(plant.x[2], 0.0, plant.x[5])
     guide.take_over(dr)
     xs, t = [plant.x.copy()], 0.0
     for _ in range(round(seconds / period_s)):

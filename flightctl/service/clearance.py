@@ -38,6 +38,20 @@ BRAKE_M_S2 = 4.0
 """Mean horizontal deceleration the regulator's brake reaches (it levels first)."""
 REACTION_S = 0.2
 """Time at the old speed before the braking attitude is reached."""
+TILT_REVERSAL_S = 0.26
+"""A vehicle tilted along its velocity keeps accelerating while the brake turns it round:
+for about this long at the forward acceleration it had (g tan(tilt), its component along
+the velocity). Fitted to the brake flown on the plant from the aperture's pitch-up (Fig. 5
+dp and nominal, 0.16-2.2 m/s at 18-38 deg): the brake took 0.26-0.92 m where
+speed * REACTION_S + speed^2 / (2 BRAKE_M_S2) alone said 0.04-1.05 m; with this term the
+estimate is above the flown distance from 0.9 m/s on (0.14 m short of it at 0.16 m/s and
+5 rad/s of pitch rate, where the rate rather than the tilt carries it on)."""
+PASS_CLIMB_ACCELERATION_M_S2 = 1.5
+"""Vertical acceleration a PASS is counted on to reach the gap's height. The rotors have
+about 6.5 m/s^2 over hover at full thrust, but the regulator's climb loop (climb rate
+steered at PASS_HEIGHT_GAIN_PER_S) and the tilt it holds leave much less: from 0.35 m
+before the wall at 1.5 m/s, 0.25 m below the gap and climbing at 0.45 m/s, a PASS flew
+into the wall (3 m/s^2 had counted it reachable) and the brake stopped short of it."""
 PASS_CLIMB_MAX_M_S = 1.5
 """Largest climb rate a PASS asks for to reach the gap's height."""
 PASS_HEIGHT_GAIN_PER_S = 4.0
@@ -49,6 +63,14 @@ not in the way. The allowance is the dead reckoning's drift over a descent: abou
 for 4 s from a 0.5 deg IMU attitude bias and a 2 cm CoM offset (a Fig. 5 dp flight of
 the aperture that stopped 0.25 m short of the wall drifted into it)."""
 FAR_M = 1e3
+
+
+def time_to_travel_s(distance_m: float, speed_m_s: float, acceleration_m_s2: float) -> float:
+    """Time to cover `distance_m` from `speed_m_s` at a constant `acceleration_m_s2` >= 0."""
+    if acceleration_m_s2 < 1e-9:
+        return distance_m / speed_m_s
+    return (math.sqrt(speed_m_s ** 2 + 2.0 * acceleration_m_s2 * distance_m) - speed_m_s) \
+        / acceleration_m_s2
 
 
 class Plan(enum.Enum):
@@ -142,25 +164,34 @@ class Clearance:
                    0.0 if a is None else a.half_height)
 
     @staticmethod
-    def stopping_distance_m(speed_m_s: float) -> float:
-        return speed_m_s * REACTION_S + speed_m_s ** 2 / (2.0 * BRAKE_M_S2)
+    def stopping_distance_m(speed_m_s: float, forward_acceleration_m_s2: float = 0.0) -> float:
+        """Distance to a stop: at the old speed for REACTION_S, the forward acceleration
+        of the tilt for TILT_REVERSAL_S, then BRAKE_M_S2."""
+        a = max(0.0, forward_acceleration_m_s2)
+        return (speed_m_s * REACTION_S + speed_m_s ** 2 / (2.0 * BRAKE_M_S2)
+                + 0.5 * a * TILT_REVERSAL_S ** 2)
 
-    def plan(self, position_m, velocity_xy_m_s) -> HoldPlan:
-        """Where to hold, from the position (x, y, z) and horizontal velocity at take-over."""
+    def plan(self, position_m, velocity_xy_m_s, acceleration_xy_m_s2=(0.0, 0.0),
+             climb_m_s: float = 0.0) -> HoldPlan:
+        """Where to hold, from the position (x, y, z), horizontal velocity, the horizontal
+        acceleration of the current tilt and the climb rate at take-over."""
         r = np.asarray(position_m, dtype=float)
         v = np.asarray(velocity_xy_m_s, dtype=float)[0:2]
         speed = float(np.hypot(*v))
         if speed < 1e-3:
             return HoldPlan(Plan.HOLD, self._off_obstacles(r[0:2], r[2]))
         d = v / speed
-        stop = self.stopping_distance_m(speed)
+        forward_m_s2 = max(0.0, float(np.dot(np.asarray(acceleration_xy_m_s2, float)[0:2], d)))
+        stop = self.stopping_distance_m(speed, forward_m_s2)
         reach = CLEAR_FACTOR * stop + DRIFT_ALLOWANCE_M
         hits = [(t, o) for o in self.obstacles
                 if (t := o.ray_entry_m(r, d)) is not None and t < reach]
         if not hits:
             return HoldPlan(Plan.HOLD, self._off_obstacles(r[0:2] + d * stop, r[2]))
         t_hit, first = min(hits, key=lambda h: h[0])
-        if first.wall and self.gap_z_m is not None and 0.0 < t_hit < stop:
+        if (first.wall and self.gap_z_m is not None and 0.0 < t_hit < stop
+                and self._gap_reachable(r[2], climb_m_s, time_to_travel_s(
+                    t_hit + self.margin_m, speed, forward_m_s2))):
             exit_m = first.ray_exit_m(r, d)
             through = np.array([r[0], r[1], self.gap_z_m])
             if all(o.ray_entry_m(through, d) is None
@@ -168,6 +199,27 @@ class Clearance:
                 return HoldPlan(Plan.PASS, r[0:2] + d * (exit_m + stop), self.gap_z_m,
                                 r[0:2].copy(), d, exit_m)
         return HoldPlan(Plan.STOP_SHORT, r[0:2].copy())
+
+    def _gap_reachable(self, z_m: float, climb_m_s: float, time_s: float) -> bool:
+        """Whether the height can be inside the gap (|z - gap_z| <= half height) when the
+        wall is reached in `time_s` (the present speed and tilt kept, the margin not
+        counted): at
+        most PASS_CLIMB_ACCELERATION_M_S2 towards it, at most PASS_CLIMB_MAX_M_S. A vehicle
+        below a gap it cannot climb to in time brakes instead (STOP_SHORT): a PASS flies it
+        into the wall at full speed, the brake at least tries."""
+        error = self.gap_z_m - z_m
+        if abs(error) <= self.gap_half_height_m:
+            return True
+        need = abs(error) - self.gap_half_height_m
+        rate = climb_m_s if error > 0 else -climb_m_s       # towards the gap
+        a, vmax = PASS_CLIMB_ACCELERATION_M_S2, PASS_CLIMB_MAX_M_S
+        rate = min(rate, vmax)
+        t_cap = max(0.0, (vmax - rate) / a)               # until the climb rate is capped
+        if time_s <= t_cap:
+            reach = rate * time_s + 0.5 * a * time_s ** 2
+        else:
+            reach = rate * t_cap + 0.5 * a * t_cap ** 2 + vmax * (time_s - t_cap)
+        return reach >= need
 
     def _off_obstacles(self, xy: np.ndarray, z_m: float) -> np.ndarray:
         """Move a hold point out of the footprint of an obstacle below it (the descent

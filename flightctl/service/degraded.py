@@ -68,11 +68,15 @@ STATE_WEIGHTS = (8.0, 8.0, 16.0, 400.0, 400.0, 0.5, 0.5, 1.0, 2.0, 2.0)
 """Diagonal of Q for (z, d): levelling first (tilt), then climb rate, velocity and drift,
 body rates last."""
 
-BRAKE_STATE_WEIGHTS = (60.0, 60.0, 16.0, 400.0, 400.0, 0.5, 0.5, 1.0, 2.0, 2.0)
-"""Q of the brake gain: the horizontal velocity weighs 7.5 times more. Flown while the
-believed horizontal speed is above `BRAKE_OFF_M_S` after taking over (`GuidedDescent`):
-from 1.5 m/s at 29 deg tilt (pitching back) it stops in about 0.47 m instead of 0.66 m,
-tilting to about 50 deg (the aperture's wall is 0.6-0.7 m ahead of a fault at 0.25 s)."""
+BRAKE_STATE_WEIGHTS = (60.0, 60.0, 16.0, 200.0, 200.0, 0.5, 0.5, 1.0, 2.0, 2.0)
+"""Q of the brake gain: the horizontal velocity weighs 7.5 times more, the tilt half as
+much. Flown while the believed horizontal speed is above `BRAKE_OFF_M_S` after taking
+over (`GuidedDescent`): from 1.5 m/s at 29 deg tilt (pitching back) it stops in about
+0.47 m instead of 0.66 m, tilting to about 50 deg (the aperture's wall is 0.6-0.7 m ahead
+of a fault at 0.25 s). The tilt weight 400 of the hold gain held the braking tilt to
+47 deg: from the aperture's pitch-up with the Fig. 5 dp at 1.7 m/s (taken over at
+0.34 s) it stopped 1 mm short of the wall and crept into it; at 200 it stops 3 cm
+shorter, at 51 deg."""
 
 BRAKE_ON_M_S = 0.5
 BRAKE_OFF_M_S = 0.2
@@ -268,12 +272,14 @@ class DeadReckoning:
         self.young_s = young_s
         self.mass_kg = vehicle.mass_kg
         self.thrust_per_u_n = vehicle.thrust_coefficient * vehicle.input_scale_rad2_s2
+        self.gravity_m_s2 = vehicle.gravity_m_s2
         self.velocity_enu = np.zeros(2)
         self.position_enu = np.zeros(2)
         self.hold_enu = np.zeros(2)
         self._t = None
         self._measured_t = -math.inf
         self._axis: np.ndarray | None = None  # thrust axis (x, y) at _t, when known
+        self._axis_z = 1.0
         self.known = False                   # ever measured
 
     @property
@@ -296,9 +302,19 @@ class DeadReckoning:
             self.position_enu = self.position_enu + self.velocity_enu * (t_s - self._t)
         self.velocity_enu = np.array(velocity_enu_m_s[0:2], dtype=float)
         self._t = self._measured_t = t_s
-        self._axis = (None if q_enu_flu is None
-                      else rotation_matrix(np.asarray(q_enu_flu, float))[0:2, 2])
+        self._axis = None
+        if q_enu_flu is not None:
+            axis = rotation_matrix(np.asarray(q_enu_flu, float))[:, 2]
+            self._axis, self._axis_z = axis[0:2], float(axis[2])
         self.known = True
+
+    @property
+    def tilt_acceleration_enu(self) -> np.ndarray:
+        """Horizontal acceleration (2,) of the last known tilt at the thrust that holds the
+        height: g tan(tilt) along the tilt (zero before an attitude is known)."""
+        if self._axis is None:
+            return np.zeros(2)
+        return self.gravity_m_s2 * self._axis / max(self._axis_z, 0.2)
 
     def hold_here(self) -> None:
         """The regulator holds the position it has now."""
@@ -315,7 +331,8 @@ class DeadReckoning:
             self._measured_t = math.inf
         dt = t_s - self._t
         thrust_n = self.thrust_per_u_n * float(np.sum(u_model))
-        axis = rotation_matrix(np.asarray(q_enu_flu, float))[0:2, 2]
+        axis3 = rotation_matrix(np.asarray(q_enu_flu, float))[:, 2]
+        axis, self._axis_z = axis3[0:2], float(axis3[2])
         # the thrust axis turned over the interval (4-6 deg a step while braking): its mean,
         # not its end, tilts the thrust (the end alone lagged 0.09 m/s behind the truth
         # after 0.2 s of braking)
@@ -344,17 +361,21 @@ class GuidedDescent:
         self.plan: HoldPlan | None = None
         self.braking = False
         self.height_m: float | None = None
+        self.climb_m_s = 0.0
         self._height_t: float | None = None
 
-    def height_fixed(self, height_m: float, t_s: float) -> None:
-        """A measured height (the external estimate's z)."""
+    def height_fixed(self, height_m: float, t_s: float, climb_m_s: float | None = None) -> None:
+        """A measured height (the external estimate's z) and climb rate, if known."""
         self.height_m, self._height_t = float(height_m), t_s
+        if climb_m_s is not None:
+            self.climb_m_s = float(climb_m_s)
 
     def take_over(self, dr: DeadReckoning) -> HoldPlan:
         """Choose where to hold (from the dead-reckoned position and believed velocity)."""
         v = dr.velocity_enu if dr.believed else np.zeros(2)
         z = self.height_m if self.height_m is not None else math.inf
-        self.plan = self.clearance.plan([*dr.position_enu, z], v)
+        a = dr.tilt_acceleration_enu if dr.believed else np.zeros(2)
+        self.plan = self.clearance.plan([*dr.position_enu, z], v, a, self.climb_m_s)
         dr.hold_at(self.plan.hold_xy_m)
         self.braking = (self.plan.kind is not Plan.PASS
                         and float(np.hypot(*v)) > BRAKE_ON_M_S)
@@ -366,6 +387,8 @@ class GuidedDescent:
                 and self._height_t is not None and t_s > self._height_t):
             self.height_m += inp.climb_m_s * (t_s - self._height_t)
         self._height_t = t_s
+        if inp.climb_m_s is not None:
+            self.climb_m_s = float(inp.climb_m_s)
         position = [*dr.position_enu, self.height_m if self.height_m is not None else math.inf]
         if self.clearance.past(self.plan, position):
             self.take_over(dr)               # through the gap: brake and hold from here
@@ -544,7 +567,7 @@ class DegradedMode:
 
     def odometry_valid(self, x, read_s: float) -> None:
         self.state.odometry_valid(x, read_s)
-        self.guide.height_fixed(float(x[2]), read_s)
+        self.guide.height_fixed(float(x[2]), read_s, float(x[5]))
 
     def attitude_ok(self, now_s: float, odometry_ok: bool) -> bool:
         return self.state.attitude_source(now_s, odometry_ok) is not None
