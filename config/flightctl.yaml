@@ -2,7 +2,7 @@
 # Every key is checked on load (unit, range); see flightctl/service/config.py.
 scenario: track-A            # reference, vehicle (Table II) and OCP (Table III) to fly
 controller: st-mpc           # mpc | st-mpc | st-mpc-lqr | zoro
-horizon: 25                  # N; null keeps the scenario controller's
+horizon: null                # N; null: the scenario controller's (Table III/IV: 25), as `sim` flies it
 rate_hz: 50                  # control loop, independent of the OCP dt
 estimation: false            # estimate p in flight (serve --estimate; controller `estimation`)
 log_path: ""                 # per-cycle JSON lines (+ summaries); "" for none
