@@ -90,9 +90,11 @@ def main() -> int:
         can_pass = best_z is not None and best_z >= gap_low
         if can_stop or can_pass:
             last_ok = nominal.t[i]
+        stop_txt = "-" if stop_x is None else f"{stop_x:.3f}"
+        pass_txt = "-" if best_z is None else f"{best_z:.3f}"
         print(f"{nominal.t[i]:.2f}  {x0[0]:.3f}  {x0[3]:.2f}    {x0[2]:.3f}  | "
-              f"{'-' if stop_x is None else f'{stop_x:.3f}':>6} {'ok' if can_stop else 'NO':>3}     | "
-              f"{'-' if best_z is None else f'{best_z:.3f}':>6} {'ok' if can_pass else 'NO':>3}")
+              f"{stop_txt:>6} {'ok' if can_stop else 'NO':>3}     | "
+              f"{pass_txt:>6} {'ok' if can_pass else 'NO':>3}")
     print(f"last moment with a way out: {last_ok}")
     return 0
 
