@@ -191,7 +191,8 @@ def test_the_service_flies_the_scenarios_controller_like_sim_on_the_aperture_wit
     sim = fly(scenario, flightctl.make_controller("st-mpc", scenario, period_s=0.02),
               dp=np.asarray(dp))
     assert len(sim.t) >= 25
-    worst = max(float(np.linalg.norm(flown[round(t, 3)] - r)) for t, r in zip(sim.t, sim.r, strict=True))
+    worst = max(float(np.linalg.norm(flown[round(t, 3)] - r))
+                for t, r in zip(sim.t, sim.r, strict=True))
     assert worst < 0.01, worst
     assert summary["event"] == sim.failure_reason == "aperture_violation"
     assert abs(rows[-2]["t"] - (sim.t[-1] + 0.02)) < 0.03
