@@ -16,7 +16,11 @@ level-and-descend regulator as the service) on its own IMU attitude and barometr
 rate, levels and descends at `failsafe_descent_m_s`, says so (HEARTBEAT system_status
 CRITICAL, STATUSTEXT) and disarms on touchdown (LANDED). Commands back within the timeout
 are simply followed; after FAILSAFE only an explicit re-arm (COMPONENT_ARM_DISARM to the
-vehicle) returns to OFFBOARD. Without a position fix it drifts, as a real one does.
+vehicle) returns to OFFBOARD. Before the timeout, a stale command is held only while the
+vehicle is calm (`COMMAND_HOLD_S`, `HOLD_TILT_DEG`, `HOLD_RATE_RAD_S`): a command older than
+30 ms on a vehicle tilted beyond 30 deg or turning faster than 3 rad/s gives way to the
+same regulator at climb rate 0 ("own-loop", listed with the vehicle's modes), until a fresh
+command comes back (followed again) or the timeout engages FAILSAFE on the same plan. Without a position fix it drifts, as a real one does.
 
 The outcome is judged from the plant's true state (`FlightOutcome`, `--json OUT`): the
 plant has a ground (`sitl.ground`); a touchdown within the vehicle's `ground` limits

@@ -165,6 +165,99 @@ def test_lockstep_command_timeout_holds_from_the_first_armed_command():
         onboard.close()
 
 
+def test_a_stale_command_is_held_only_while_the_vehicle_is_calm():
+    """Lockstep: one full-pitch command, then none. The vehicle does not hold it for its
+    0.1 s command timeout (that tilted the aperture flight past 90 deg): once it is older
+    than 30 ms with the vehicle pitching faster than 3 rad/s, its own loop flies (level,
+    hold height), judged on the plant's truth; a fresh command is followed again."""
+    import math
+
+    from flightctl.rotors import RotorUnits
+    from flightctl.service.degraded import tilt_rad
+    from hw_interface.actuators import encode_hil_actuator_controls
+    from hw_interface.link import MavlinkLink
+    from sitl.vehicle import SimulatedVehicle, VehicleMode
+
+    port = free_port()
+    scenario = flightctl.load_scenario("aperture")
+    v = scenario.vehicle
+    onboard = MavlinkLink(f"udpin:127.0.0.1:{port}", system_id=1, component_id=191)
+    vehicle = SimulatedVehicle(scenario, device=f"udpout:127.0.0.1:{port}", lockstep=True)
+    units = RotorUnits.of(v)
+
+    def send(u_model):
+        onboard.send(encode_hil_actuator_controls(
+            onboard.mav, 1000, units.controls_from_speeds(units.speeds_from_input(
+                np.asarray(u_model, float))), True))
+        deadline = time.monotonic() + 2.0
+        while not vehicle._receive(lambda: (vehicle._step_plant(), vehicle._telemetry(0.0))):
+            assert time.monotonic() < deadline
+
+    try:
+        vehicle._telemetry(0.0)
+        _poll(onboard)
+        pitch = [v.input_max, v.input_max, 0.0, v.input_max]    # the aperture's first one
+        send(pitch)
+        for _ in range(5):                                      # 0.1 s: the timeout
+            vehicle._step_plant()
+        assert vehicle.mode is VehicleMode.FAILSAFE
+        modes = [(m["to"], m["t"]) for m in vehicle.summary.vehicle_modes]
+        # from rest the pitch rate passes 3 rad/s in the third step: 60 ms, not 100 ms
+        assert modes == [("offboard", 0.0), ("own-loop", pytest.approx(0.06)),
+                         ("failsafe", pytest.approx(0.1))], modes
+        assert vehicle.summary.vehicle_reaction_ms == pytest.approx(60.0)
+        worst = 0.0
+        for _ in range(40):                                     # levels (plant's truth)
+            vehicle._step_plant()
+            worst = max(worst, math.degrees(tilt_rad(vehicle.plant.x[6:10])))
+        assert worst < 45.0 and math.degrees(tilt_rad(vehicle.plant.x[6:10])) < 5.0
+    finally:
+        vehicle.close()
+        onboard.close()
+
+    # a fresh command within the timeout is followed again
+    port = free_port()
+    onboard = MavlinkLink(f"udpin:127.0.0.1:{port}", system_id=1, component_id=191)
+    vehicle = SimulatedVehicle(scenario, device=f"udpout:127.0.0.1:{port}", lockstep=True)
+    try:
+        vehicle._telemetry(0.0)
+        _poll(onboard)
+        send(pitch)
+        for _ in range(3):
+            vehicle._step_plant()
+        assert vehicle._bridging and vehicle.mode is VehicleMode.OFFBOARD
+        hover = np.full(4, v.hover_input)
+        send(hover)
+        assert not vehicle._bridging and vehicle.mode is VehicleMode.OFFBOARD
+        np.testing.assert_allclose(vehicle.u, hover, atol=1e-9)
+    finally:
+        vehicle.close()
+        onboard.close()
+
+
+@pytest.mark.slow
+def test_blackout_at_the_start_of_the_aperture_pitch_up_with_the_fig5_dp_lands(tmp_path):
+    """A blackout 0.05 s into the aperture flight with the Fig. 5 dp: the vehicle used to
+    hold the controller's full-pitch command for its 0.1 s timeout, past 90 deg of tilt,
+    into the wall. Judged on the plant's truth: landed upright, tilt bounded."""
+    out = tmp_path / "outcome.json"
+    proc = subprocess.run(
+        [sys.executable, "-m", "flightctl.cli", "sitl", "--scenario", "aperture",
+         "--with-serve", "--lockstep", "--dp", "0.02", "-0.02", "0", "0.05",
+         "--fault", "blackout:0.05:100", "--connect", f"udpout:127.0.0.1:{free_port()}",
+         "--json", str(out)],
+        env=dict(os.environ, PYTHONPATH=str(REPO)), capture_output=True, text=True,
+        timeout=240, cwd=REPO)
+    assert out.exists(), proc.stdout[-3000:] + proc.stderr[-3000:]
+    rec = json.loads(out.read_text())
+    assert rec["outcome"] == "landed", rec
+    td = rec["touchdown"]
+    assert td["tilt_deg"] <= 20.0 and td["vertical_speed_m_s"] <= 1.0
+    assert td["horizontal_speed_m_s"] <= 1.0 and rec["max_tilt_deg_after_fault"] < 45.0
+    assert [m["to"] for m in rec["vehicle_modes"]][1:3] == ["own-loop", "failsafe"]
+    assert proc.returncode == 0
+
+
 @pytest.mark.slow
 def test_the_service_flies_the_scenarios_controller_like_sim_on_the_aperture_with_the_fig5_dp(
         tmp_path):

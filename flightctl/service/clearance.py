@@ -7,17 +7,22 @@ engineer's failsafe uses them, as an autopilot's exclusion fence does:
 
 * **Where to stop** (`Clearance.plan`, once, when the regulator takes over): on the ray
   along the horizontal velocity at the current height, the vehicle stops about
-  ``speed * REACTION_S + speed^2 / (2 BRAKE_M_S2)`` ahead. If no obstacle (inflated by the
-  margin) lies within twice that plus a drift allowance (`DRIFT_ALLOWANCE_M`), it holds
+  ``speed * REACTION_S + speed^2 / (2 BRAKE_M_S2) + a_fwd * TILT_REVERSAL_S^2 / 2`` ahead,
+  a_fwd the forward acceleration of its tilt along the velocity (a vehicle pitched towards
+  the wall keeps speeding up while the brake turns it round). If no obstacle (inflated by
+  the margin) lies within twice that plus a drift allowance (`DRIFT_ALLOWANCE_M`), it holds
   there (HOLD; not back where it took over, which would re-cross what it just flew over).
   If one does:
   - PASS: it is the aperture's wall, nearer than the stopping distance (the brake cannot
-    stop in front of it), and the ray at the gap's height goes through the gap: hold
-    beyond the wall, steering to the gap's height until past it (`HoldPlan.pass_z_m`),
-    then brake and HOLD as above (the velocity must be down before the dead reckoning
-    stops believing it);
+    stop in front of it), the ray at the gap's height goes through the gap, and the gap's
+    height can be reached before the wall (`Clearance._gap_reachable`: at most
+    PASS_CLIMB_ACCELERATION_M_S2 from the present climb rate, within the time to the wall
+    at the present speed and forward acceleration): hold beyond the wall, steering to the
+    gap's height until past it (`HoldPlan.pass_z_m`), then brake and HOLD as above (the
+    velocity must be down before the dead reckoning stops believing it);
   - otherwise STOP_SHORT: brake, and hold where it took over (known to be clear: it was
-    there), so that whatever the brake overshoots it flies back from the obstacle.
+    there), so that whatever the brake overshoots it flies back from the obstacle. Below
+    a gap it cannot climb to in time, the brake is the only chance.
 * **When to descend** (`Clearance.climb_ref`, every cycle): never onto an obstacle. Over an
   inflated footprint with the obstacle below, the sink rate is limited to 0 (hold the
   height); while a PASS is not past the wall, the climb rate steers to the gap's height.

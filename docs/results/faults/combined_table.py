@@ -10,8 +10,11 @@ import csv
 import sys
 from pathlib import Path
 
-SETS = ("track-A-nominal", "track-A-fig5dp", "track-B-nominal", "track-B-fig5dp",
-        "aperture-nominal", "aperture-fig5dp")
+SETS = ("track-A-nominal-s4", "track-A-fig5dp-s4", "track-B-nominal-s4", "track-B-fig5dp-s4",
+        "aperture-nominal-s4", "aperture-fig5dp-s4")
+"""The sets flown on the final code of the session that made them (suffix -s4: session 4;
+the sets without a suffix are the previous session's)."""
+SUFFIXES = ("-s4", "-a596ff1")
 
 
 def fmt(v: str) -> str:
@@ -30,7 +33,8 @@ def main(root: str, sets) -> None:
         path = Path(root) / name / "summary.csv"
         if not path.exists():
             continue
-        scenario, _, dp = name.rpartition("-")
+        base = next((name[:-len(x)] for x in SUFFIXES if name.endswith(x)), name)
+        scenario, _, dp = base.rpartition("-")
         dp = "Fig. 5 dp" if dp == "fig5dp" else dp
         for r in csv.DictReader(path.open()):
             print(f"| {scenario} | {dp} | {r['fault']} | {r['runs']} | "

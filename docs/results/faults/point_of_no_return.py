@@ -52,7 +52,7 @@ def solve(x0, p, vehicle, aperture, dt, steps, mode, cross_step=None):
         opti.minimize(-X[2, cross_step])
     opti.set_initial(U, vehicle.hover_input)
     opti.set_initial(X, np.tile(np.asarray(x0)[:, None], (1, steps + 1)))
-    opti.solver("ipopt", {"print_time": False}, {"print_level": 0, "max_iter": 400,
+    opti.solver("ipopt", {"print_time": False}, {"print_level": 0, "max_iter": 200,
                                                  "sb": "yes"})
     try:
         sol = opti.solve()
@@ -65,6 +65,9 @@ def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--dp", nargs=4, type=float, default=[0.02, -0.02, 0.0, 0.05])
     ap.add_argument("--every", type=int, default=2, help="every k-th 20 ms sample")
+    ap.add_argument("--from-s", type=float, default=0.0, help="first moment, s")
+    ap.add_argument("--crossings", type=int, default=12,
+                    help="crossing steps tried for PASS from the earliest reachable one")
     args = ap.parse_args()
     scenario = flightctl.load_scenario("aperture")
     v, a = scenario.vehicle, scenario.aperture
@@ -78,11 +81,18 @@ def main() -> int:
           f"wall face x = {a.x_range[0]}, gap z >= {gap_low}")
     print("t0_s  x_m    vx_m_s  z_m    | least x (stop)  | most z at the face (pass)")
     last_ok = None
-    for i in range(0, len(nominal.t), args.every):
+    first_i = int(round(args.from_s / dt))
+    for i in range(first_i, len(nominal.t), args.every):
         x0 = nominal.x[i]
         stop_x = solve(x0, p, v, a, dt, steps, "stop")
         best_z = None
-        for j in range(1, steps + 1):
+        # the crossing steps the rotors can reach at all: from the present speed, at most
+        # the thrust-to-weight's horizontal acceleration (full thrust, any tilt)
+        a_max = 4 * v.input_max * v.thrust_coefficient * v.input_scale_rad2_s2 / v.mass_kg
+        gap = a.x_range[0] - x0[0]
+        first = next(j for j in range(1, steps + 1)
+                     if x0[3] * j * dt + 0.5 * a_max * (j * dt) ** 2 >= gap)
+        for j in range(first, min(steps, first + args.crossings - 1) + 1):
             z = solve(x0, p, v, a, dt, steps, "pass", cross_step=j)
             if z is not None and (best_z is None or z > best_z):
                 best_z = z
