@@ -20,7 +20,8 @@ vehicle) returns to OFFBOARD. Before the timeout, a stale command is held only w
 vehicle is calm (`COMMAND_HOLD_S`, `HOLD_TILT_DEG`, `HOLD_RATE_RAD_S`): a command older than
 30 ms on a vehicle tilted beyond 30 deg or turning faster than 3 rad/s gives way to the
 same regulator at climb rate 0 ("own-loop", listed with the vehicle's modes), until a fresh
-command comes back (followed again) or the timeout engages FAILSAFE on the same plan. Without a position fix it drifts, as a real one does.
+command comes back (followed again) or the timeout engages FAILSAFE on the same plan.
+Without a position fix it drifts, as a real one does.
 
 The outcome is judged from the plant's true state (`FlightOutcome`, `--json OUT`): the
 plant has a ground (`sitl.ground`); a touchdown within the vehicle's `ground` limits
