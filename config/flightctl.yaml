@@ -47,7 +47,9 @@ estimate:                    # plausibility of an estimate; outside: rejected (i
   command_timing_std_s: 0.002  # how well estimation knows when a command took effect
   outlier_probability: 1.0e-6  # estimation ignores samples this improbable (chi^2, 13 dof)
 failsafe:
-  stale_after_s: 0.06        # estimate older than this -> LEVEL (closed loop, see README)
+  stale_after_s: 0.05        # estimate older than this -> LEVEL (closed loop, see README);
+                             # at 50 Hz: after 3 missed estimates, clear of the rounding of
+                             # a 0.06 s limit (which took 3 or 4 periods, 60 or 80 ms)
   freeze_repeats: 2          # identical accepted ODOMETRY in a row -> frozen -> LEVEL
   attitude_fresh_s: 0.05     # ATTITUDE_QUATERNION fresher than this flies LEVEL/DESCEND
   height_fresh_s: 0.3        # VFR_HUD (height, climb rate) fresher than this is used

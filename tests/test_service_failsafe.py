@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import yaml
 
 from flightctl.service.config import FailsafeConfig
 from flightctl.service.estimate import EstimateState
@@ -263,8 +264,11 @@ def test_odometry_stop_and_nan_two_processes(tmp_path):
     first_i = next(i for i, r in enumerate(cycles)
                    if r["tick_s"] > stop_on and r["estimate"] == "stale")
     first_stale, before = cycles[first_i], cycles[first_i - 1]
-    # stale means older than stale_after_s (0.06 s), and the ladder starts with LEVEL
-    assert first_stale["estimate_age_ms"] > 60.0 and before["estimate_age_ms"] <= 60.0
+    # stale means older than stale_after_s (config/flightctl.yaml), and the ladder starts
+    # with LEVEL
+    limit_ms = 1e3 * yaml.safe_load((REPO / "config" / "flightctl.yaml").read_text())[
+        "failsafe"]["stale_after_s"]
+    assert first_stale["estimate_age_ms"] > limit_ms and before["estimate_age_ms"] <= limit_ms
     # in failsafe within 100 ms of the last odometry the service read, plus however late
     # the OS woke the loop for that tick (the loop's own jitter, measured elsewhere)
     late_ms = (first_stale["tick_s"] - first_stale["deadline_s"]) * 1e3
