@@ -54,8 +54,8 @@ An estimate is *fresh and valid* in a cycle when the last ODOMETRY from the vehi
 system was accepted (not NaN/inf, |q| within tolerance of 1, time strictly increasing, no
 estimator reset), is not frozen (`freeze_repeats` identical accepted messages in a row
 while armed) and the newest accepted one was read at most `stale_after_s`
-(config/flightctl.yaml: 0.05 s) before the cycle started. Messages from other systems and link-level garbage are dropped and
-counted but do not change the estimate's validity.
+(config/flightctl.yaml: 0.05 s) before the cycle started. Messages from other systems and
+link-level garbage are dropped and counted but do not change the estimate's validity.
 
 The failsafe only selects the command (model input units); the service converts it once
 (`flightctl.rotors.RotorUnits.speeds_from_input`: the one finiteness check and the one clip
