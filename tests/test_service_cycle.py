@@ -15,6 +15,7 @@ import pytest
 from flightctl import load_scenario, make_controller
 from flightctl.model import hover_state
 from flightctl.rotors import RotorUnits
+from flightctl.service.clearance import Clearance
 from flightctl.service.clock import VirtualClock
 from flightctl.service.commands import CommandHandler
 from flightctl.service.config import ServiceConfig
@@ -203,13 +204,26 @@ def test_stale_estimate_levels_on_the_autopilot_attitude(scenario, shared_contro
     assert link.sent[i_text + 1].get_type() == "HIL_ACTUATOR_CONTROLS"
     assert "flightctl level: estimate stale" in statustexts(link)
     # second route: the regulator itself on the autopilot's attitude and climb rate, with the
-    # velocity of the last estimate (zero; dead-reckoned on a level attitude until then) and
-    # no displacement yet
-    reg = LevelRegulator(scenario.vehicle, PERIOD_S)
-    u = reg.command(RegulatorInput(TILTED_Q, TILTED_RATES, np.zeros(3), -0.2, np.zeros(2)))
+    # velocity of the last estimate (zero; dead-reckoned on a level attitude until then),
+    # brought to this cycle: one period under the previous command, on the mean of the
+    # level and the tilted thrust axis (the take-over sees the state of now)
+    v = scenario.vehicle
+    prev = next(m for m in reversed(link.sent[:i_text]) if m.get_type() == "HIL_ACTUATOR_CONTROLS")
+    u_prev = wire_speeds(prev, v) ** 2 / v.input_scale_rad2_s2
+    roll = 2 * math.atan2(TILTED_Q[1], TILTED_Q[0])
+    axis = 0.5 * np.array([0.0, -math.sin(roll)])             # mean of level and tilted
+    acc = axis * v.thrust_coefficient * v.input_scale_rad2_s2 * float(np.sum(u_prev)) / v.mass_kg
+    vel = acc * PERIOD_S
+    # and held where the brake would stop it (no obstacles on track-A): ahead along that
+    # velocity by the stopping distance, the forward acceleration of the tilt included
+    speed = float(np.linalg.norm(vel))
+    stop = Clearance.stopping_distance_m(speed, v.gravity_m_s2 * math.tan(abs(roll)))
+    disp = 0.5 * acc * PERIOD_S ** 2 - vel / speed * stop
+    reg = LevelRegulator(v, PERIOD_S)
+    u = reg.command(RegulatorInput(TILTED_Q, TILTED_RATES, np.array([*vel, 0.0]), -0.2, disp))
     w = wire_speeds(link.sent[i_text + 1], scenario.vehicle)
     np.testing.assert_allclose(w, np.sqrt(u * scenario.vehicle.input_scale_rad2_s2),
-                               rtol=1e-4, atol=1e-2)
+                               rtol=5e-3, atol=1e-2)
     assert np.ptp(w) > 1.0                 # it corrects the roll: not a symmetric command
     # after level_s (0.5 s) it descends
     while t < 0.75:

@@ -33,6 +33,7 @@ while its external aiding lasts, dead-reckoned after), as an autopilot's descent
 
 from __future__ import annotations
 
+import logging
 import math
 from dataclasses import dataclass
 
@@ -60,6 +61,8 @@ from hw_interface.autopilot import (
     decode_vfr_hud,
 )
 from hw_interface.odometry import Plausibility
+
+log = logging.getLogger("flightctl.failsafe")
 
 REGULATED_STATE = (3, 4, 5, 7, 8, 10, 11, 12)
 """Indices into x of z: velocity, tilt quaternion x/y, body rates."""
@@ -376,6 +379,10 @@ class GuidedDescent:
         z = self.height_m if self.height_m is not None else math.inf
         a = dr.tilt_acceleration_enu if dr.believed else np.zeros(2)
         self.plan = self.clearance.plan([*dr.position_enu, z], v, a, self.climb_m_s)
+        log.warning("failsafe plan %s: from (%.2f, %.2f, %.2f) m at (%.2f, %.2f) m/s, tilt "
+                    "acceleration (%.1f, %.1f) m/s^2, climb %.2f m/s; hold at (%.2f, %.2f) m",
+                    self.plan.kind.value, *dr.position_enu, z, *v, *a, self.climb_m_s,
+                    *self.plan.hold_xy_m)
         dr.hold_at(self.plan.hold_xy_m)
         self.braking = (self.plan.kind is not Plan.PASS
                         and float(np.hypot(*v)) > BRAKE_ON_M_S)
@@ -502,13 +509,24 @@ class FreshestState:
                               v.displacement_enu if v.known else None)
 
     def propagate(self, now_s: float, u_sent: np.ndarray, odometry_ok: bool = True) -> None:
+        """Dead-reckon to now_s (`advance`); `u_sent`, just sent, acts from now on."""
+        if self._u_acting is None:
+            self._u_acting = np.array(u_sent, dtype=float)
+        self.advance(now_s, odometry_ok)
+        self._u_acting = np.array(u_sent, dtype=float)
+
+    def advance(self, now_s: float, odometry_ok: bool = True) -> None:
         """Dead-reckon the horizontal velocity to now_s, on the freshest attitude (none
         fresh: no propagation), under the command that acted since the last call: the one
-        sent then. `u_sent`, just sent, acts from now on (integrating the interval under it
-        put the thrust of a braking command one period early: the brake's commands swing
-        between the rotor limits from one period to the next)."""
-        u_acted = u_sent if self._u_acting is None else self._u_acting
-        self._u_acting = np.array(u_sent, dtype=float)
+        sent then (integrating the interval under the command sent at its end put the
+        thrust of a braking command one period early: the brake's commands swing between
+        the rotor limits from one period to the next). Called before a cycle's command as
+        well as after it: the take-over and the regulator then see the state of now, not
+        of the last cycle (one period behind, 0.19 m/s and 3 cm on the aperture's
+        pitch-up)."""
+        if self._u_acting is None:
+            return
+        u_acted = self._u_acting
         src = self.attitude_source(now_s, odometry_ok)
         if src == "attitude":
             self.velocity.propagate(now_s, self.attitude.value[0], u_acted)
@@ -572,12 +590,15 @@ class DegradedMode:
     def attitude_ok(self, now_s: float, odometry_ok: bool) -> bool:
         return self.state.attitude_source(now_s, odometry_ok) is not None
 
-    def take_over(self) -> HoldPlan:
-        """The regulator starts flying: where it holds (`GuidedDescent.take_over`)."""
+    def take_over(self, now_s: float, odometry_ok: bool) -> HoldPlan:
+        """The regulator starts flying: where it holds (`GuidedDescent.take_over`), from
+        the dead reckoning brought to now."""
+        self.state.advance(now_s, odometry_ok)
         return self.guide.take_over(self.state.velocity)
 
     def command(self, now_s: float, climb_ref_m_s: float, odometry_ok: bool):
         """The regulator's command (4,) on the freshest sources, None without an attitude."""
+        self.state.advance(now_s, odometry_ok)
         inp = self.state.regulator_input(now_s, odometry_ok)
         if inp is None:
             return None

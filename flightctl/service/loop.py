@@ -596,7 +596,7 @@ class Service:
         if climb_ref is None or self.degraded is None:
             return None
         if not was_regulated:
-            self.degraded.take_over()
+            self.degraded.take_over(tick_s, est_ok)
         return self.degraded.command(tick_s, climb_ref, est_ok)
 
     def _hand_over(self) -> None:
