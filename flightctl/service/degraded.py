@@ -388,14 +388,20 @@ class GuidedDescent:
                         and float(np.hypot(*v)) > BRAKE_ON_M_S)
         return self.plan
 
+    def advance_height(self, t_s: float, climb_m_s: float | None) -> None:
+        """Dead-reckon the height to t_s on the climb rate (the last fix's, then the
+        autopilot's): the take-over plan and each command see the height of now (the plan
+        once judged a vehicle 0.1 m below the gap that had climbed into it since)."""
+        if (self.height_m is not None and climb_m_s is not None
+                and self._height_t is not None and t_s > self._height_t):
+            self.height_m += climb_m_s * (t_s - self._height_t)
+        self._height_t = t_s
+        if climb_m_s is not None:
+            self.climb_m_s = float(climb_m_s)
+
     def command(self, inp: RegulatorInput, climb_ref_m_s: float, t_s: float,
                 dr: DeadReckoning) -> np.ndarray:
-        if (self.height_m is not None and inp.climb_m_s is not None
-                and self._height_t is not None and t_s > self._height_t):
-            self.height_m += inp.climb_m_s * (t_s - self._height_t)
-        self._height_t = t_s
-        if inp.climb_m_s is not None:
-            self.climb_m_s = float(inp.climb_m_s)
+        self.advance_height(t_s, inp.climb_m_s)
         position = [*dr.position_enu, self.height_m if self.height_m is not None else math.inf]
         if self.clearance.past(self.plan, position):
             self.take_over(dr)               # through the gap: brake and hold from here
@@ -594,6 +600,8 @@ class DegradedMode:
         """The regulator starts flying: where it holds (`GuidedDescent.take_over`), from
         the dead reckoning brought to now."""
         self.state.advance(now_s, odometry_ok)
+        inp = self.state.regulator_input(now_s, odometry_ok)
+        self.guide.advance_height(now_s, None if inp is None else inp.climb_m_s)
         return self.guide.take_over(self.state.velocity)
 
     def command(self, now_s: float, climb_ref_m_s: float, odometry_ok: bool):
