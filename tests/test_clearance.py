@@ -162,3 +162,21 @@ def test_dead_reckoning_follows_the_plant_through_the_brake():
         worst_v = max(worst_v, float(np.hypot(*(dr.velocity_enu - step.x[3:5]))))
         worst_r = max(worst_r, float(np.hypot(*(dr.position_enu - step.x[0:2]))))
     assert worst_v < 0.01 and worst_r < 0.005, (worst_v, worst_r)
+
+
+def test_the_take_over_plans_on_the_height_of_now():
+    # aperture, nominal, estimate lost at 0.5 s: the last fix 2.20 m, 0.06 s later the
+    # vehicle has climbed at 1.08 m/s into the gap's band (2.26 m); planned on the fix's
+    # height the gap looked out of reach (STOP_SHORT: it went through and flew back into
+    # the wall), on the height of now it is a PASS
+    c = Clearance.of_scenario(APERTURE)
+    dr = DeadReckoning(VEHICLE, young_s=1.0)
+    dr.measured([3.04, -0.14, 0.0], 0.06, [0.72, -0.02])
+    stale = GuidedDescent(LevelRegulator(VEHICLE, 0.02), c)
+    stale.height_fixed(2.20, 0.0, 1.08)
+    assert stale.take_over(dr).kind is Plan.STOP_SHORT
+    now = GuidedDescent(LevelRegulator(VEHICLE, 0.02), c)
+    now.height_fixed(2.20, 0.0, 1.08)
+    now.advance_height(0.06, 1.08)
+    assert now.height_m == pytest.approx(2.2648)
+    assert now.take_over(dr).kind is Plan.PASS
