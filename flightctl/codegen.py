@@ -79,5 +79,15 @@ class BufferedCall:
         for i, arr in enumerate(self.outputs):
             self._buffer.set_res(i, memoryview(arr))
 
+    def bind_input(self, i: int, array: np.ndarray) -> None:
+        """Read input i from `array` (float64, C-contiguous, of its size) from now on:
+        state that lives outside, shared by several functions, without a copy per call."""
+        if (array.dtype != np.float64 or not array.flags.c_contiguous
+                or array.size != self.inputs[i].size):
+            raise ValueError(f"input {i}: expected a contiguous float64 array of "
+                             f"{self.inputs[i].size} values")
+        self.inputs[i] = array
+        self._buffer.set_arg(i, memoryview(array))
+
     def __call__(self) -> None:
         self._eval()

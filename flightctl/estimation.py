@@ -56,7 +56,7 @@ from scipy.stats import chi2
 
 from flightctl import codegen
 from flightctl.config import ConfigError, EstimationConfig, VehicleConfig
-from flightctl.model import NP, NX, QUAT, continuous_dynamics, rk4
+from flightctl.model import NP, NX, QUAT, continuous_dynamics
 
 BLOCKS = (slice(0, 3), slice(3, 6), slice(6, 10), slice(10, 13))  # r, v, q, w
 OUTLIER_RUN = 3         # consecutive innovation-gate outliers that count as a change of p
@@ -72,13 +72,38 @@ STEP_TOL_STD = 1e-2   # a Gauss-Newton step below this many posterior std has co
 RIDGE = 1e-9          # relative ridge of the jump test's Fisher information
 
 
+def sensitivity_stage(vehicle: VehicleConfig) -> ca.Function:
+    """(x, u, p, X) -> (f_c(x, u, p), df_c/dx X + df_c/dp): one RK4 stage carrying the
+    forward sensitivity X = dx/dp (13 x 4). An RK4 step and its Jacobian call this one
+    function four times instead of inlining four copies of it: a quarter of the machine
+    code, and in flight, where each update finds its code evicted by the controller's
+    linearisation and QP, the update's cost is mostly fetching its code."""
+    f_c = continuous_dynamics(vehicle)
+    x, u, p = ca.SX.sym("x", NX), ca.SX.sym("u", 4), ca.SX.sym("p", NP)
+    X = ca.SX.sym("X", NX, NP)
+    f = f_c(x, u, p)
+    return ca.Function("sens_stage", [x, u, p, X],
+                       [f, ca.jtimes(f, ca.vertcat(x, p), ca.vertcat(X, ca.SX.eye(NP)))],
+                       ["x", "u", "p", "X"], ["f", "dfdp"])
+
+
+def _rk4_sensitivity(stage: ca.Function, x, u, p, h, X=None):
+    """One RK4 step of length h with u held and its sensitivity, (x+, dx+/dp), from x and
+    X = dx/dp (None: x does not depend on p), as `flightctl.model.rk4`."""
+    X0 = ca.MX.zeros(NX, NP) if X is None else X
+    k1, d1 = stage(x, u, p, X0)
+    k2, d2 = stage(x + h / 2 * k1, u, p, X0 + h / 2 * d1)
+    k3, d3 = stage(x + h / 2 * k2, u, p, X0 + h / 2 * d2)
+    k4, d4 = stage(x + h * k3, u, p, X0 + h * d3)
+    return (x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4),
+            X0 + h / 6 * (d1 + 2 * d2 + 2 * d3 + d4))
+
+
 def param_step(vehicle: VehicleConfig, period_s: float) -> ca.Function:
     """(x, u, p) -> (f(x, u, p), df/dp): the controller's RK4 model over one period."""
-    step = rk4(continuous_dynamics(vehicle), period_s, 1, "F")
-    x, u, p = ca.SX.sym("x", NX), ca.SX.sym("u", 4), ca.SX.sym("p", NP)
-    xn = step(x, u, p)
-    return ca.Function("param_step", [x, u, p], [xn, ca.densify(ca.jacobian(xn, p))],
-                       ["x", "u", "p"], ["x_next", "M"])
+    x, u, p = ca.MX.sym("x", NX), ca.MX.sym("u", 4), ca.MX.sym("p", NP)
+    xn, M = _rk4_sensitivity(sensitivity_stage(vehicle), x, u, p, period_s)
+    return ca.Function("param_step", [x, u, p], [xn, M], ["x", "u", "p"], ["x_next", "M"])
 
 
 def _spd_inverse(H):
@@ -99,13 +124,25 @@ def _spd_inverse(H):
     return ca.mtimes(Li.T, Li)
 
 
-def _rk4_step(f_c: ca.Function, x, u, p, h):
-    """One RK4 step of length h (symbolic) with u held, as `flightctl.model.rk4`."""
-    k1 = f_c(x, u, p)
-    k2 = f_c(x + h / 2 * k1, u, p)
-    k3 = f_c(x + h / 2 * k2, u, p)
-    k4 = f_c(x + h * k3, u, p)
-    return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+def _map_step() -> ca.Function:
+    """The Gauss-Newton step of the MAP cost from the prediction and its sensitivity:
+    (pred, M, x+, p_i, p0, P, R^-1) -> (delta, P+, cost at p_i, J = M'R^-1M, P^-1, nu)."""
+    pred, M, xn = ca.SX.sym("pred", NX), ca.SX.sym("M", NX, NP), ca.SX.sym("x_next", NX)
+    p_i, p0, rinv = ca.SX.sym("p_i", NP), ca.SX.sym("p0", NP), ca.SX.sym("rinv", NX)
+    P = ca.SX.sym("P", NP, NP)
+    sign = ca.if_else(ca.dot(xn[QUAT], pred[QUAT]) < 0, -1, 1)
+    nu = ca.vertcat(xn[0:6] - pred[0:6], sign * xn[QUAT] - pred[QUAT], xn[10:13] - pred[10:13])
+    info_prior = _spd_inverse(0.5 * (P + P.T))
+    MtRi = ca.mtimes(M.T, ca.diag(rinv))
+    J = ca.mtimes(MtRi, M)
+    P_new = _spd_inverse(info_prior + J)
+    d = p_i - p0
+    delta = p0 + ca.mtimes(P_new, ca.mtimes(MtRi, nu + ca.mtimes(M, d))) - p_i
+    cost = ca.dot(nu, rinv * nu) + ca.dot(d, ca.mtimes(info_prior, d))
+    return ca.Function("map_step", [pred, M, xn, p_i, p0, P, rinv],
+                       [delta, P_new, cost, J, info_prior, nu],
+                       ["pred", "M", "x_next", "p_i", "p0", "P", "rinv"],
+                       ["delta", "P_new", "cost", "J", "P_inv", "nu"])
 
 
 def gauss_newton_step(vehicle: VehicleConfig, switched: bool = False) -> ca.Function:
@@ -117,37 +154,25 @@ def gauss_newton_step(vehicle: VehicleConfig, switched: bool = False) -> ca.Func
     h_prev and timing_var: u_prev is held for h_prev, then u for h (the command sent after
     x was measured took effect h_prev into the interval: latency; `CommandTimeline`), the
     switch time known to a variance timing_var (s^2)."""
-    x, u, xn = ca.SX.sym("x", NX), ca.SX.sym("u", 4), ca.SX.sym("x_next", NX)
-    p_i, p0, rinv = ca.SX.sym("p_i", NP), ca.SX.sym("p0", NP), ca.SX.sym("rinv", NX)
-    P = ca.SX.sym("P", NP, NP)
-    h = ca.SX.sym("h")
-    f_c = continuous_dynamics(vehicle)
-    inputs, names = [x, u, xn, p_i, p0, P, rinv, h], ["x", "u", "x_next", "p_i", "p0", "P",
-                                                      "rinv", "h"]
-    start = x
+    stage, f_c = sensitivity_stage(vehicle), continuous_dynamics(vehicle)
+    x, u, xn = ca.MX.sym("x", NX), ca.MX.sym("u", 4), ca.MX.sym("x_next", NX)
+    p_i, p0, rinv = ca.MX.sym("p_i", NP), ca.MX.sym("p0", NP), ca.MX.sym("rinv", NX)
+    P, h = ca.MX.sym("P", NP, NP), ca.MX.sym("h")
+    inputs = [x, u, xn, p_i, p0, P, rinv, h]
+    start, X = x, None
     if switched:
-        u_prev, h_prev = ca.SX.sym("u_prev", 4), ca.SX.sym("h_prev")
-        timing_var = ca.SX.sym("timing_var")
-        start = _rk4_step(f_c, x, u_prev, p_i, h_prev)
+        u_prev, h_prev = ca.MX.sym("u_prev", 4), ca.MX.sym("h_prev")
+        timing_var = ca.MX.sym("timing_var")
+        start, X = _rk4_sensitivity(stage, x, u_prev, p_i, h_prev)
         inputs += [u_prev, h_prev, timing_var]
-        names += ["u_prev", "h_prev", "timing_var"]
         # An error dt in the switch time moves x+ by about (f(u_prev) - f(u)) dt: its
         # variance joins R per component (the jitter of when the vehicle applied u)
         jump = f_c(start, u_prev, p_i) - f_c(start, u, p_i)
         rinv = 1 / (1 / rinv + timing_var * jump**2)
-    pred = _rk4_step(f_c, start, u, p_i, h)
-    M = ca.densify(ca.jacobian(pred, p_i))
-    sign = ca.if_else(ca.dot(xn[QUAT], pred[QUAT]) < 0, -1, 1)
-    nu = ca.vertcat(xn[0:6] - pred[0:6], sign * xn[QUAT] - pred[QUAT], xn[10:13] - pred[10:13])
-    info_prior = _spd_inverse(0.5 * (P + P.T))
-    MtRi = ca.mtimes(M.T, ca.diag(rinv))
-    J = ca.mtimes(MtRi, M)
-    P_new = _spd_inverse(info_prior + J)
-    d = p_i - p0
-    delta = p0 + ca.mtimes(P_new, ca.mtimes(MtRi, nu + ca.mtimes(M, d))) - p_i
-    cost = ca.dot(nu, rinv * nu) + ca.dot(d, ca.mtimes(info_prior, d))
-    return ca.Function("gn_step2" if switched else "gn_step", inputs,
-                       [delta, P_new, cost, J, info_prior, nu], names,
+    pred, M = _rk4_sensitivity(stage, start, u, p_i, h, X)
+    outputs = _map_step()(pred, M, xn, p_i, p0, P, rinv)
+    return ca.Function("gn_step2" if switched else "gn_step", inputs, list(outputs),
+                       [str(s.name()) for s in inputs],
                        ["delta", "P_new", "cost", "J", "P_inv", "nu"])
 
 
@@ -163,39 +188,186 @@ def glr_statistic() -> ca.Function:
 JACOBI_SWEEPS = 6   # cyclic Jacobi sweeps of a 4 x 4 symmetric matrix: to round-off
 
 
+def _jacobi_rotation(p: int, q: int) -> ca.Function:
+    """(A, V) -> (J' A J, V J): the Jacobi rotation zeroing A[p, q] (symmetric A)."""
+    A, V = ca.SX.sym("A", NP, NP), ca.SX.sym("V", NP, NP)
+    apq, app, aqq = A[p, q], A[p, p], A[q, q]
+    zero = apq == 0
+    tau = (aqq - app) / (2 * ca.if_else(zero, 1, apq))
+    t = ca.if_else(tau >= 0, 1, -1) / (ca.fabs(tau) + ca.sqrt(1 + tau**2))
+    t = ca.if_else(zero, 0, t)
+    cs = 1 / ca.sqrt(1 + t**2)
+    sn = t * cs
+    J = ca.SX.eye(NP)
+    J[p, p], J[q, q], J[p, q], J[q, p] = cs, cs, sn, -sn
+    return ca.Function(f"jacobi_{p}{q}", [A, V], [ca.mtimes(ca.mtimes(J.T, A), J),
+                                                  ca.mtimes(V, J)])
+
+
 def capped_factor() -> ca.Function:
     """(P, delta, c) -> L with L L' = W, W = c P with its axes capped at the prior
     ellipsoid's: Y = c S^-1 P S^-1 (S = diag(delta), the prior W_0 = S^2 the unit ball),
     Y = V diag(lam) V' by cyclic Jacobi rotations, L = S V diag(sqrt(min(max(lam, 0), 1))).
-    Generated C, like the model: one call instead of a LAPACK call and its numpy glue."""
-    P, delta, c = ca.SX.sym("P", NP, NP), ca.SX.sym("delta", NP), ca.SX.sym("c")
+    Generated C, like the model: one call instead of a LAPACK call and its numpy glue
+    (each rotation one small function called every sweep, not 36 inlined copies)."""
+    P, delta, c = ca.MX.sym("P", NP, NP), ca.MX.sym("delta", NP), ca.MX.sym("c")
     A = c * ca.mtimes(ca.mtimes(ca.diag(1 / delta), 0.5 * (P + P.T)), ca.diag(1 / delta))
-    V = ca.SX.eye(NP)
+    V = ca.MX.eye(NP)
+    rotations = [_jacobi_rotation(p, q) for p in range(NP - 1) for q in range(p + 1, NP)]
     for _sweep in range(JACOBI_SWEEPS):
-        for p in range(NP - 1):
-            for q in range(p + 1, NP):
-                apq, app, aqq = A[p, q], A[p, p], A[q, q]
-                zero = apq == 0
-                tau = (aqq - app) / (2 * ca.if_else(zero, 1, apq))
-                t = ca.if_else(tau >= 0, 1, -1) / (ca.fabs(tau) + ca.sqrt(1 + tau**2))
-                t = ca.if_else(zero, 0, t)
-                cs = 1 / ca.sqrt(1 + t**2)
-                sn = t * cs
-                J = ca.SX.eye(NP)
-                J[p, p], J[q, q], J[p, q], J[q, p] = cs, cs, sn, -sn
-                A = ca.mtimes(ca.mtimes(J.T, A), J)
-                V = ca.mtimes(V, J)
+        for rotation in rotations:
+            A, V = rotation(A, V)
     lam = ca.diag(A)
     L = ca.mtimes(ca.diag(delta), ca.mtimes(V, ca.diag(ca.sqrt(ca.fmin(ca.fmax(lam, 0), 1)))))
     return ca.Function("capped_factor", [P, delta, c], [L], ["P", "delta", "c"], ["L"])
 
 
+def projection() -> ca.Function:
+    """(p, P, lower, upper) -> the P^-1-metric projection of p onto the box, as
+    `ParameterEstimator.project` (its reference): violated coordinates are fixed at their
+    bound and the free ones conditioned on them, NP passes. The conditioning on a varying
+    subset F is one inverse of the masked D P D + (I - D) (D = diag of F's indicator),
+    whose F-block is P_FF^-1 and whose rest is the identity."""
+    p, P = ca.SX.sym("p", NP), ca.SX.sym("P", NP, NP)
+    lower, upper = ca.SX.sym("lower", NP), ca.SX.sym("upper", NP)
+    q, bound, fixed = p, ca.SX.zeros(NP), ca.SX.zeros(NP)
+    for _ in range(NP):
+        out = ca.logic_or(q < lower, q > upper)
+        bound = ca.if_else(out, ca.fmin(ca.fmax(q, lower), upper), bound)
+        fixed = ca.logic_or(fixed, out)
+        D, F = ca.diag(fixed), ca.diag(1 - fixed)
+        conditional = ca.mtimes(ca.mtimes(ca.mtimes(F, P), D),
+                                ca.mtimes(_spd_inverse(ca.mtimes(ca.mtimes(D, P), D) + F),
+                                          ca.mtimes(D, bound - p)))
+        moved = ca.if_else(fixed, bound, p + conditional)
+        q = ca.if_else(ca.sum1(out) > 0, moved, q)
+    return ca.Function("projection", [p, P, lower, upper],
+                       [ca.fmin(ca.fmax(q, lower), upper)], ["p", "P", "lower", "upper"], ["q"])
+
+
+def state_size(window: int) -> int:
+    """Length of `ekf_update`'s state: p_hat, P, the jump test's sums and its window."""
+    return (NP + NP * NP) * (2 + window)
+
+
+def _unpack_state(state, window: int):
+    """(p_hat, P, score_sum, info_sum, scores (NP x W), infos (NP^2 x W)) of the state
+    vector (matrices column-major; the oldest sample of the window first)."""
+    n, m = NP, NP * NP
+    at = np.cumsum([0, n, m, n, m, n * window, m * window])
+    return (state[at[0]:at[1]], ca.reshape(state[at[1]:at[2]], n, n), state[at[2]:at[3]],
+            ca.reshape(state[at[3]:at[4]], n, n), ca.reshape(state[at[4]:at[5]], n, window),
+            ca.reshape(state[at[5]:at[6]], m, window))
+
+
+def ekf_update(vehicle: VehicleConfig, iterations: int, window: int,
+               switched: bool = False) -> ca.Function:
+    """One whole update of `ParameterEstimator` as one function: the iterated Gauss-Newton
+    steps with step halving (each model evaluation a conditional call, so only the steps
+    taken run), the jump test's window and statistic, the projection onto the physical
+    set, the covariance re-opened on a detected change, and the tube factor of the result.
+
+    (x, u, x_next, h, [u_prev, h_prev, timing_var,] interval, state, rinv, walk_rate,
+    lower, upper, prior, delta_max, c, threshold) -> (state_next, gate = nu' S^-1 nu at
+    the prior, nu at the prior, jump statistic, detected, L, P of the random walk)."""
+    gn = gauss_newton_step(vehicle, switched)
+    at_p = gn.name_in().index("p_i")
+    sample = [ca.MX.sym(gn.name_in(i), gn.sparsity_in(i)) for i in range(gn.n_in())
+              if i != at_p]
+
+    def model_at(p_i, args):
+        return gn(*args[:at_p], p_i, *args[at_p:])
+
+    def syms(*shapes):
+        return [ca.MX.sym(f"s{i}", *shape) for i, shape in enumerate(shapes)]
+
+    vec, mat = (NP, 1), (NP, NP)
+    # a halving trial: (found, d, candidate delta, P+, J, cost; p_i, cost at p_i; sample)
+    trial_in = syms((1, 1), vec, vec, mat, mat, (1, 1), vec, (1, 1)) + sample
+    found, d, _, _, _, _, p_i, cost = trial_in[:8]
+    c_delta, c_P, c_cost, c_J, _, _ = model_at(p_i + d, sample)
+    ok = c_cost <= cost
+    trial = ca.Function("gn_trial", trial_in, [ok, ca.if_else(ok, d, 0.5 * d), c_delta, c_P,
+                                               c_J, c_cost])
+    keep = ca.Function("gn_trial_keep", trial_in, trial_in[:6])
+    trial_if = ca.Function.if_else("gn_trial_if", keep, trial)
+    # the step search of one iteration: (p_i, delta, cost, P+, J; sample) -> (p_i, delta,
+    # cost, P+, J, done); halving until the cost decreases, done when it never does
+    search_in = syms(vec, vec, (1, 1), mat, mat) + sample
+    p_i, delta, cost, P_new, J = search_in[:5]
+    T = [ca.MX(0), delta, delta, P_new, J, cost]
+    for _halving in range(MAX_HALVINGS):
+        T = trial_if(T[0], *T, p_i, cost, *sample)
+    found = T[0]
+    search = ca.Function("gn_search", search_in, [
+        ca.if_else(found, p_i + T[1], p_i), ca.if_else(found, T[2], delta),
+        ca.if_else(found, T[5], cost), ca.if_else(found, T[3], P_new),
+        ca.if_else(found, T[4], J), ca.logic_not(found)])
+    finish = ca.Function("gn_finish", search_in, [p_i + delta, delta, cost, P_new, J,
+                                                  ca.MX(1)])
+    advance = ca.Function.if_else("gn_advance", finish, search)
+    # one iteration, skipped once done: (p_i, delta, cost, P+, J, done, stop; sample)
+    iter_in = syms(vec, vec, (1, 1), mat, mat, (1, 1), (1, 1)) + sample
+    p_i, delta, cost, P_new, J, done, stop = iter_in[:7]
+    iteration = ca.Function("gn_iteration", iter_in,
+                            advance(stop, p_i, delta, cost, P_new, J, *sample))
+    hold = ca.Function("gn_hold", iter_in, iter_in[:6])
+    iteration_if = ca.Function.if_else("gn_iteration_if", hold, iteration)
+
+    # the update itself
+    h, interval = ca.MX.sym("h"), ca.MX.sym("interval")
+    state = ca.MX.sym("state", state_size(window))
+    rinv, walk_rate = ca.MX.sym("rinv", NX), ca.MX.sym("walk_rate", NP)
+    lower, upper = ca.MX.sym("lower", NP), ca.MX.sym("upper", NP)
+    prior, delta_max = ca.MX.sym("prior", NP, NP), ca.MX.sym("delta_max", NP)
+    c, threshold = ca.MX.sym("c"), ca.MX.sym("threshold")
+    p0, cov, score_sum, info_sum, scores, infos = _unpack_state(state, window)
+    P_walk = cov + ca.diag(walk_rate * interval)          # random walk over the interval
+    given = {s.name(): s for s in sample}
+    given.update(h=h, p0=p0, P=P_walk, rinv=rinv)
+    args = [given[s.name()] for s in sample]
+    delta, P_new, cost, J, P_inv, nu = model_at(p0, args)
+    gate = cost - ca.dot(delta, ca.mtimes(P_inv + J, delta))   # nu' S^-1 nu (Woodbury)
+    p_i, done = p0, ca.MX(0)
+    for it in range(iterations):
+        small = ca.mmin(ca.fabs(delta) <= STEP_TOL_STD * ca.sqrt(ca.diag(P_new)))
+        stop = ca.MX(1) if it == iterations - 1 else small
+        p_i, delta, cost, P_new, J, done = iteration_if(done, p_i, delta, cost, P_new, J,
+                                                        done, stop, *args)
+    step = p_i - p0
+    score, info = ca.mtimes(P_inv, step), ca.mtimes(ca.mtimes(P_inv, P_new), J)
+    score_sum = score_sum + (score - scores[:, 0])
+    info_sum = info_sum + (info - ca.reshape(infos[:, 0], NP, NP))
+    statistic = glr_statistic()(score_sum, info_sum)
+    p_next = projection()(p0 + step, P_new, lower, upper)
+    detected = statistic > threshold
+    cov_next = ca.if_else(detected, prior, P_new)
+    tail = ca.vertcat(score_sum, ca.vec(info_sum), ca.vec(ca.horzcat(scores[:, 1:], score)),
+                      ca.vec(ca.horzcat(infos[:, 1:], ca.vec(info))))
+    state_next = ca.vertcat(p_next, ca.vec(cov_next), ca.if_else(detected, 0 * tail, tail))
+    L = capped_factor()(cov_next, delta_max, c)
+    names = (["x", "u", "x_next", "h"] + (["u_prev", "h_prev", "timing_var"] if switched
+                                           else []) + ["interval", "state", "rinv",
+                                                       "walk_rate", "lower", "upper",
+                                                       "prior", "delta_max", "c",
+                                                       "threshold"])
+    inputs = [given[n] if n in given else {"interval": interval, "state": state,
+                                           "walk_rate": walk_rate, "lower": lower,
+                                           "upper": upper, "prior": prior,
+                                           "delta_max": delta_max, "c": c,
+                                           "threshold": threshold}[n] for n in names]
+    return ca.Function("ekf_update2" if switched else "ekf_update", inputs,
+                       [state_next, gate, nu, statistic, detected, L, P_walk], names,
+                       ["state_next", "gate", "nu", "statistic", "detected", "L", "P_walk"])
+
+
 @functools.lru_cache(maxsize=8)
-def _compiled(vehicle: VehicleConfig, period_s: float) -> dict[str, ca.Function]:
+def _compiled(vehicle: VehicleConfig, period_s: float, iterations: int = 8,
+              window: int = 10) -> dict[str, ca.Function]:
     return codegen.compile_functions([param_step(vehicle, period_s),
-                                      gauss_newton_step(vehicle),
-                                      gauss_newton_step(vehicle, switched=True),
-                                      glr_statistic(), capped_factor()],
+                                      ekf_update(vehicle, iterations, window),
+                                      ekf_update(vehicle, iterations, window, switched=True),
+                                      capped_factor()],
                                      f"estimator_{vehicle.name}",
                                      f"the {vehicle.name} estimator model")
 
@@ -220,8 +392,10 @@ class _Buffers:
     """A compiled function's inputs and outputs as named flat numpy views (square matrix
     outputs are symmetric here, so CasADi's column-major order does not matter)."""
 
-    def __init__(self, function: ca.Function):
+    def __init__(self, function: ca.Function, **bound: np.ndarray):
         self._call = codegen.BufferedCall(function)
+        for name, array in bound.items():
+            self._call.bind_input(function.index_in(name), array)
         for i in range(function.n_in()):
             arr = self._call.inputs[i]
             setattr(self, function.name_in(i), arr.reshape(-1) if arr.shape[0] == 1 else arr)
@@ -308,31 +482,63 @@ class ParameterEstimator:
                                   if outlier_probability > 0 else None)
         self.outliers = 0
         self._outlier_run = 0
-        functions = _compiled(vehicle, period_s)
-        self._gn_held = _Buffers(functions["gn_step"])
-        self._gn_switched = _Buffers(functions["gn_step2"])
-        for gn in (self._gn_held, self._gn_switched):
-            gn.rinv[:] = self.inv_noise
-        self._gn_switched.timing_var[0] = command_timing_std_s**2
-        self._glr = _Buffers(functions["glr"])
+        functions = _compiled(vehicle, period_s, config.iterations, config.jump_window)
+        # The whole filter state (p_hat, P, the jump test's window) is one vector that both
+        # compiled updates read in place; an update returns the next one.
+        self._state = np.zeros(state_size(config.jump_window))
+        self._p_view = self._state[:NP]
+        self._p_view.flags.writeable = False
+        self._cov_view = self._state[NP:NP + NP * NP].reshape(NP, NP)   # symmetric
+        self._cov_view.flags.writeable = False
+        self._held = _Buffers(functions["ekf_update"], state=self._state)
+        self._switched = _Buffers(functions["ekf_update2"], state=self._state)
+        for b in (self._held, self._switched):
+            b.rinv[:], b.walk_rate[:] = self.inv_noise, np.diag(self.random_walk_rate)
+            b.lower[:], b.upper[:], b.prior[:] = self.lower, self.upper, self.prior_covariance
+            b.delta_max[:], b.c[0] = delta, self.confidence_scale
+        self.jump_threshold = self.jump_threshold            # into both updates
+        self._switched.timing_var[0] = command_timing_std_s**2
         self._factor = _Buffers(functions["capped_factor"])
         self._factor.delta[:], self._factor.c[0] = delta, self.confidence_scale
+        self._factor_out: np.ndarray | None = None   # the last update's L, while current
         self.reset()
+
+    @property
+    def jump_threshold(self) -> float:
+        return self._jump_threshold
+
+    @jump_threshold.setter
+    def jump_threshold(self, value: float) -> None:
+        self._jump_threshold = float(value)
+        for b in getattr(self, "_held", None), getattr(self, "_switched", None):
+            if b is not None:
+                b.threshold[0] = self._jump_threshold
+
+    @property
+    def p_hat(self) -> np.ndarray:
+        """The estimate (4,): a read-only view of the filter state (copy it to keep it)."""
+        return self._p_view
+
+    @property
+    def covariance(self) -> np.ndarray:
+        """Its covariance (4, 4): a read-only view of the filter state."""
+        return self._cov_view
+
+    @covariance.setter
+    def covariance(self, P: np.ndarray) -> None:
+        self._state[NP:NP + NP * NP] = np.asarray(P, dtype=float).T.reshape(-1)
+        self._factor_out = None
 
     def reset(self, p_hat: np.ndarray | None = None) -> None:
         """Back to the prior (centred at `p_hat`, default the nominal p_c)."""
-        self.p_hat = self.p_nominal.copy() if p_hat is None else np.asarray(p_hat, float).copy()
-        self.covariance = self.prior_covariance.copy()
-        self._information = np.linalg.inv(self.covariance)
+        self._state[:NP] = self.p_nominal if p_hat is None else np.asarray(p_hat, float)
+        self.covariance = self.prior_covariance
         self.jumps = 0
         self._outlier_run = 0
         self._reset_test()
 
     def _reset_test(self) -> None:
-        W = self.config.jump_window
-        self._scores, self._infos = np.zeros((W, NP)), np.zeros((W, NP, NP))
-        self._score_sum, self._info_sum = np.zeros(NP), np.zeros((NP, NP))
-        self._slot = 0
+        self._state[NP + NP * NP:] = 0.0
 
     @property
     def std(self) -> np.ndarray:
@@ -344,71 +550,30 @@ class ParameterEstimator:
         """One EKF step from the state estimate x (13,), the command u (4,) in effect until
         the next state estimate x_next (13,), `interval_s` later (default: one period).
         With `u_prev`, the command before u held for the first `switch_s` of the interval
-        (the vehicle received u late: latency)."""
+        (the vehicle received u late: latency). One call of the compiled `ekf_update`."""
         dt = self.period_s if interval_s is None else interval_s
         switched = u_prev is not None and switch_s > 0.0
-        gn = self._gn_switched if switched else self._gn_held
+        b = self._switched if switched else self._held
         if switched:
-            gn.u_prev[:], gn.h_prev[0], gn.h[0] = u_prev, switch_s, dt - switch_s
+            b.u_prev[:], b.h_prev[0], b.h[0] = u_prev, switch_s, dt - switch_s
         else:
-            gn.h[0] = dt
-        process = (self.process_noise if interval_s is None
-                   else self.random_walk_rate * interval_s)
-        gn.P[:] = self.covariance + process                  # random walk over the interval
-        p_prior = self.p_hat
-        gn.x[:], gn.u[:], gn.x_next[:], gn.p0[:], gn.p_i[:] = x, u, x_next, p_prior, p_prior
-        gn()
-        innovation_prior = gn.nu.copy()
-        p_i, cost = p_prior.copy(), float(gn.cost[0])
-        delta, P_new, J, info_prior = gn.delta.copy(), gn.P_new.copy(), gn.J.copy(), gn.P_inv.copy()
+            b.h[0] = dt
+        b.interval[0] = dt
+        b.x[:], b.u[:], b.x_next[:] = x, u, x_next
+        b()
         if self.outlier_threshold is not None:
-            # nu' S^-1 nu with S = R + M P M' (Woodbury: M'R^-1 nu = (P^-1 + J) delta at p0)
-            normalised = cost - float(delta @ (info_prior + J) @ delta)
+            normalised = float(b.gate[0])
             if normalised > self.outlier_threshold:
-                return self._outlier(innovation_prior, normalised, gn.P)
+                return self._outlier(b.nu.copy(), normalised, b.P_walk)
             self._outlier_run = 0
-        for iteration in range(self.config.iterations):
-            # Iterated EKF: Gauss-Newton on the MAP cost of prior + this sample, each step
-            # halved until the cost decreases. A single linearisation at p_c misreads the
-            # nonlinear CoM terms (the inertia about the CoM changes by m |g_C|^2).
-            small = np.all(np.abs(delta) <= STEP_TOL_STD * np.sqrt(np.diag(P_new)))
-            if small or iteration == self.config.iterations - 1:
-                p_i += delta               # negligible against the uncertainty: no check
-                break
-            for _halving in range(MAX_HALVINGS):
-                gn.p_i[:] = p_i + delta
-                gn()
-                if gn.cost[0] <= cost:
-                    break
-                delta *= 0.5
-            else:
-                break                      # no descent along the step: p_i is the minimum
-            p_i += delta
-            cost = float(gn.cost[0])
-            delta, P_new, J = gn.delta.copy(), gn.P_new.copy(), gn.J.copy()
-        step = p_i - p_prior
-        # The GLR sums: g = M' S^-1 nu = P^-1 step, I = M' S^-1 M = P^-1 P+ J, kept as
-        # running sums over the window (the slot's old term leaves as the new one enters).
-        score, info = info_prior @ step, info_prior @ P_new @ J
-        slot = self._slot
-        self._score_sum += score - self._scores[slot]
-        self._info_sum += info - self._infos[slot]
-        self._scores[slot], self._infos[slot] = score, info
-        self._slot = (slot + 1) % len(self._scores)
-        # A parameter the window did not excite (gz at hover) has a zero row: the ridge
-        # in `glr_statistic` keeps the solve defined without adding evidence.
-        self._glr.g[:], self._glr.I[:] = self._score_sum, self._info_sum
-        self._glr()
-        statistic = float(self._glr.statistic[0])
-        self.p_hat, self.covariance = self.project(self.p_hat + step, P_new), P_new
-        detected = statistic > self.jump_threshold
+        self._state[:] = b.state_next
+        self._factor_out = b.L
+        detected = bool(b.detected[0])
         if detected:
-            # The innovations no longer fit a slowly varying p: forget what was learned
-            # about p (not the estimate itself, the best guess there is) and re-converge.
-            self.covariance = self.prior_covariance.copy()
+            # The innovations no longer fit a slowly varying p: the update forgot what
+            # was learned about p (not the estimate itself, the best guess there is).
             self.jumps += 1
-            self._reset_test()
-        return EstimatorUpdate(innovation_prior, statistic, detected)
+        return EstimatorUpdate(b.nu.copy(), float(b.statistic[0]), detected)
 
     def _outlier(self, innovation: np.ndarray, normalised: float, P) -> EstimatorUpdate:
         """A sample the filter's model cannot explain (a timing glitch of the link or the
@@ -416,10 +581,10 @@ class ParameterEstimator:
         (a payload change makes every sample an outlier until the covariance re-opens)."""
         self.outliers += 1
         self._outlier_run += 1
-        self.covariance = np.array(P)             # the random walk still happened
+        self.covariance = P                       # the random walk still happened
         if self._outlier_run < OUTLIER_RUN:
             return EstimatorUpdate(innovation, normalised, False)
-        self.covariance = self.prior_covariance.copy()
+        self.covariance = self.prior_covariance
         self.jumps += 1
         self._outlier_run = 0
         self._reset_test()
@@ -446,11 +611,13 @@ class ParameterEstimator:
         """L (4, 4) with L L' = W, W = c P with its axes capped at the prior ellipsoid's:
         in the frame where W_0 is the unit ball, eigenvalues of c P above 1 become 1.
         Tubes built from M L with unit weights are the tubes of the full matrix W (Pi and
-        Theta are linear in M)."""
-        f = self._factor
-        f.P[:] = self.covariance
-        f()
-        return f.L.T.copy()                   # CasADi's column-major (4, 4) output
+        Theta are linear in M). After an update, the one that update computed."""
+        if self._factor_out is None:
+            f = self._factor
+            f.P[:] = self.covariance
+            f()
+            self._factor_out = f.L
+        return self._factor_out.T.copy()      # CasADi's column-major (4, 4) output
 
     def param_weight(self) -> np.ndarray:
         """W (4, 4) for the tubes: W <= W_0 and W <= c P (Loewner order)."""

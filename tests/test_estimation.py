@@ -370,3 +370,100 @@ def test_odometry_noise_enters_R_and_the_jump_threshold():
     with pytest.raises(ConfigError, match="noise_std"):
         ParameterEstimator(VEHICLE, DT, DELTA, EstimationConfig(enabled=True),
                            odometry_noise_std=[-1, 0, 0, 0])
+
+
+def _stepwise_update(est, gn, glr, window, x, u, x_next, dt, u_prev=None, switch_s=0.0):
+    """The update as a sequence of separate steps in Python (the route the compiled
+    `ekf_update` replaces): Gauss-Newton with step halving on `gauss_newton_step`, the
+    jump test's window, the numpy projection. Returns (p_hat, P, statistic)."""
+    from flightctl.estimation import MAX_HALVINGS, STEP_TOL_STD
+
+    extra = [] if u_prev is None else [u_prev, switch_s, est._switched.timing_var[0]]
+    h = dt - switch_s
+    P = est.covariance + np.diag(np.diag(est.random_walk_rate) * dt)
+    p0 = est.p_hat.copy()
+
+    def call(p_i):
+        out = gn(x, u, x_next, p_i, p0, P, est.inv_noise, h, *extra)
+        return [np.array(o, dtype=float).squeeze() for o in out]
+
+    delta, P_new, cost, J, P_inv, _nu = call(p0)
+    p_i = p0.copy()
+    for iteration in range(est.config.iterations):
+        small = np.all(np.abs(delta) <= STEP_TOL_STD * np.sqrt(np.diag(P_new)))
+        if small or iteration == est.config.iterations - 1:
+            p_i = p_i + delta
+            break
+        for _ in range(MAX_HALVINGS):
+            cand = call(p_i + delta)
+            if cand[2] <= cost:
+                break
+            delta = 0.5 * delta
+        else:
+            break
+        p_i, cost = p_i + delta, cand[2]
+        delta, P_new, J = cand[0], cand[1], cand[3]
+    step = p_i - p0
+    window.append((P_inv @ step, P_inv @ P_new @ J))
+    del window[:-est.config.jump_window]
+    g = sum(w[0] for w in window)
+    info = sum(w[1] for w in window)
+    statistic = float(glr(g, info))
+    P_next = P_new
+    if statistic > est.jump_threshold:
+        P_next = est.prior_covariance
+        window.clear()
+    return est.project(p0 + step, P_new), P_next, statistic
+
+
+def test_compiled_update_matches_the_stepwise_filter():
+    """One compiled call per update against the same filter run step by step in Python
+    (CasADi's virtual machine, numpy projection and window), on held and delayed-command
+    samples with a payload change, and against projections that bind."""
+    from flightctl.estimation import gauss_newton_step, glr_statistic
+
+    est = _estimator(payload_mass_range_kg=(0.0, 0.32), com_bound_m=(0.04, 0.1, 0.1))
+    held, switched = gauss_newton_step(VEHICLE), gauss_newton_step(VEHICLE, switched=True)
+    glr = glr_statistic()
+    rng = np.random.default_rng(11)
+    window, x = [], hover_state([0.0, 0.0, 1.0])
+    u_last = _stabiliser(x, P_TRUE, rng)
+    plant = OneStepModel(VEHICLE, DT)
+    std = 1 / np.sqrt(est.inv_noise)
+    jumps = 0
+    for k in range(80):
+        p = P_TRUE if k < 40 else P_TRUE + np.array([0.02, 0.0, 0.0, 0.12])
+        u = _stabiliser(x, p, rng, tilt_rad=_rocking(k))
+        plant(x, u, p)
+        x_next = plant.x_next + 0.3 * std * rng.normal(size=13)
+        if k % 3 == 2:      # the command arrived 6 ms late, the sample is 25 ms
+            expected = _stepwise_update(est, switched, glr, window, x, u, x_next, 0.025,
+                                        u_last, 0.006)
+            result = est.update(x, u, x_next, 0.025, u_last, 0.006)
+        else:
+            expected = _stepwise_update(est, held, glr, window, x, u, x_next, DT)
+            result = est.update(x, u, x_next)
+        jumps += result.jump_detected
+        np.testing.assert_allclose(est.p_hat, expected[0], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(est.covariance, expected[1], rtol=1e-9, atol=1e-18)
+        assert result.jump_statistic == pytest.approx(expected[2], rel=1e-8, abs=1e-9)
+        x, u_last = x_next, u
+    assert jumps >= 1 and np.isclose(est.p_hat[3], 0.32)   # the change fired, the bound held
+
+
+def test_compiled_projection_against_the_numpy_one():
+    from flightctl.estimation import projection
+
+    est = _estimator()
+    project = projection()
+    rng = np.random.default_rng(12)
+    bound = 0
+    for _ in range(300):
+        A = rng.normal(size=(4, 4))
+        P = A @ A.T * np.diag([0.05, 0.05, 0.05, 0.3]) ** 2 + 1e-6 * np.eye(4)
+        p = est.p_nominal + rng.normal(size=4) * np.array([0.15, 0.15, 0.15, 0.8])
+        q = np.array(project(p, P, est.lower, est.upper)).ravel()
+        ref = est.project(p, P)
+        bound += not np.allclose(ref, p)
+        np.testing.assert_allclose(q, ref, rtol=0, atol=1e-12)
+    assert bound > 100          # most cases bind one coordinate or more
