@@ -30,9 +30,11 @@ def cache_dir() -> Path:
 
 
 def compile_functions(functions: list[ca.Function], name: str,
-                      description: str = "") -> dict[str, ca.Function]:
+                      description: str = "", optimisation: str = "-O2"
+                      ) -> dict[str, ca.Function]:
     """Return the functions by name, backed by a compiled library when a compiler exists.
-    `description` ("the model for N = 35") names the work in the progress log line."""
+    `description` ("the model for N = 35") names the work in the progress log line;
+    `optimisation` the compiler's -O level (portable code either way)."""
     compiler = shutil.which(os.environ.get("CC", "gcc")) or shutil.which("cc")
     if compiler is None or os.environ.get("FLIGHTCTL_NO_CODEGEN"):
         log.warning("no C compiler (or FLIGHTCTL_NO_CODEGEN set): running %s in the CasADi "
@@ -44,14 +46,15 @@ def compile_functions(functions: list[ca.Function], name: str,
             gen.add(f)
         source_path = Path(gen.generate(tmp + os.sep))
         source = source_path.read_bytes()
-        digest = hashlib.sha256(source + compiler.encode()).hexdigest()[:16]
+        flags = "" if optimisation == "-O2" else optimisation   # -O2 libraries keep their hash
+        digest = hashlib.sha256(source + compiler.encode() + flags.encode()).hexdigest()[:16]
         library = cache_dir() / f"{name}_{digest}.so"
         if not library.exists():
             log.info("compiling %s to C: once per machine per setting, about 5-20 s "
                      "(cached in %s)", description or name, library)
             start = time.monotonic()
             partial = library.with_suffix(f".{os.getpid()}.tmp")
-            subprocess.run([compiler, "-O2", "-fPIC", "-shared", "-o", str(partial),
+            subprocess.run([compiler, optimisation, "-fPIC", "-shared", "-o", str(partial),
                             str(source_path), "-lm"], check=True, capture_output=True)
             os.replace(partial, library)  # atomic: parallel workers never load a partial file
             log.info("compiled %s in %.1f s", description or name, time.monotonic() - start)

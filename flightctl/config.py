@@ -351,12 +351,20 @@ class EstimationConfig:
     confidence: float = spec(0.5, 0.999999, "", "probability that the tube ellipsoid "
                              "contains the true p (chi^2, 4 dof)", default=0.99)
     innovation_std: tuple[float, ...] = spec(
-        1e-9, 10, "m, m/s, 1, rad/s", "one-step prediction error std of (r, v, q, w) per "
-        "component: state-estimate noise plus model error", length=4,
+        1e-9, 10, "m, m/s, 1, rad/s", "R of the filter on p alone (exact state estimates): "
+        "one-step prediction error std of (r, v, q, w) per component, a loose bound on the "
+        "model error that also covers the service's timing", length=4,
         default=[1e-4, 2e-3, 1e-4, 1e-2])
+    model_error_std: tuple[float, ...] = spec(
+        1e-9, 10, "m, m/s, 1, rad/s", "Q of the joint filter on (x, p) (noisy state "
+        "estimates): the model's own one-step error std of (r, v, q, w) per component, the "
+        "state-estimate noise not included (that is `estimate.noise_std`); the default is "
+        "about twice the largest error of the in-process sim (RK4 against the plant's "
+        "substeps, on track-A and the aperture)", length=4, default=[1e-7, 3e-6, 5e-8, 2e-7])
     random_walk: tuple[float, ...] = spec(
-        0, 10, "m/s^0.5, m/s^0.5, m/s^0.5, kg/s^0.5", "how fast p may drift (random walk "
-        "std per sqrt(s))", length=4, default=[1e-4, 1e-4, 1e-4, 1e-3])
+        0, 10, "m/s^0.5, m/s^0.5, m/s^0.5, kg/s^0.5", "how fast p may drift between "
+        "payload changes (random walk std per sqrt(s); a change itself is the jump test's)",
+        length=4, default=[1e-6, 1e-6, 1e-6, 1e-5])
     prior_std_factor: float = spec(0.1, 100, "", "prior std of p = factor * Delta p_max",
                                    default=1.0)
     iterations: int = spec(1, 20, "", "Gauss-Newton iterations per update (1: the plain "

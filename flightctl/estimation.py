@@ -706,8 +706,16 @@ def make_estimator(vehicle: VehicleConfig, period_s: float, deviation_max,
     """The estimator that `config` asks for, or None when estimation is off;
     `odometry_noise_std` (r, v, q, w) the state estimates' noise, `command_timing_std_s`
     how well the time a command took effect is known, `outlier_probability` the innovation
-    gate's false-alarm rate (defaults: none, exactly, no gate: the in-process sim)."""
+    gate's false-alarm rate (defaults: none, exactly, no gate: the in-process sim). With
+    noise, the joint filter on (x, p) (`flightctl.joint_estimation`): the state estimates
+    are then measurements of x, not x itself."""
     if not config.enabled:
         return None
+    if odometry_noise_std is not None and np.any(np.asarray(odometry_noise_std) > 0):
+        from flightctl.joint_estimation import JointParameterEstimator
+
+        return JointParameterEstimator(vehicle, period_s, deviation_max, config,
+                                       odometry_noise_std, command_timing_std_s,
+                                       outlier_probability)
     return ParameterEstimator(vehicle, period_s, deviation_max, config, odometry_noise_std,
                               command_timing_std_s, outlier_probability)

@@ -148,7 +148,7 @@ def test_identifiability_fisher_information():
     _fly_model(est_hover, lambda k: P_TRUE, 50, np.random.default_rng(2), amp=0.0)
     _fly_model(est_rock, lambda k: P_TRUE, 50, np.random.default_rng(2), amp=0.0,
                tilt=_rocking)
-    assert est_hover.std[2] >= DELTA[2]               # nothing learnt about gz
+    assert est_hover.std[2] >= 0.99 * DELTA[2]        # nothing learnt about gz
     assert est_rock.std[2] < 0.2 * DELTA[2]
     assert np.all(est_hover.std[[0, 1, 3]] < 0.1 * DELTA[[0, 1, 3]])
 

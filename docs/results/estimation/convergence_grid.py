@@ -32,7 +32,7 @@ sys.path.insert(0, str(HERE.parents[2]))
 
 from flightctl import make_controller  # noqa: E402
 from flightctl.campaign.grid import make_points  # noqa: E402
-from flightctl.estimation import ParameterEstimator  # noqa: E402
+from flightctl.estimation import make_estimator  # noqa: E402
 from flightctl.scenario import load_scenario  # noqa: E402
 from sitl.closed_loop import fly  # noqa: E402
 
@@ -57,10 +57,9 @@ def flight(kind, dp, duration_s, dp_at_s, noise, seed):
     ctrl = make_controller(kind, sc, **{"estimation.enabled": True})
     measure = None
     if noise is not None:
-        ctrl.use_estimator(ParameterEstimator(sc.vehicle, ctrl.period_s,
-                                              sc.controller.param_deviation_max,
-                                              sc.controller.estimation,
-                                              odometry_noise_std=noise))
+        ctrl.use_estimator(make_estimator(sc.vehicle, ctrl.period_s,
+                                          sc.controller.param_deviation_max,
+                                          sc.controller.estimation, odometry_noise_std=noise))
         measure = odometry_noise(noise, np.random.default_rng(seed))
     res = fly(sc, ctrl, dp=np.array(dp, dtype=float), dp_at_s=dp_at_s, measure=measure)
     e = res.estimation

@@ -1,0 +1,128 @@
+"""Where adaptive track-A's maximum deviation arises (issue 13, Sect. 3: the lowest maximum
+deviation of the eight variants), on the grid points where it is largest.
+
+The full-grid campaign (docs/results/wave2/track-A-estimate) has every adaptive
+controller's maximum deviation at grid point 377, dp = (0.04, -0.04, 0.02, 0.1) (the box
+corner), then 371, 365, 376, 449, 370, 443. This flies those points with each controller
+kind with estimation on (ST-MPC-LQR, not flown in the campaign, included), ST-MPC-LQR
+without, and three ST-MPC variants that separate the causes:
+
+* `oracle`: the estimator starts at the true p with a tiny covariance (the best any
+  estimator could do: what is left is the plant with that payload);
+* `model-R`: `innovation_std` at the in-process sim's real one-step prediction error
+  (1e-7 m, 1e-6 m/s, 1e-7, 1e-6 rad/s: about 3x the largest measured RMS), so the
+  estimate is exact after its first sample;
+* `fixed-W`: adaptive prediction model but the tubes kept at the prior box W_0.
+
+All with `random_walk` (1e-4, 1e-4, 1e-4, 1e-3), the default when they were flown.
+The deviation is measured against each variant's own nominal flight (dp = 0), as the
+campaign does, with the time of the maximum. One JSON line per flight into
+maxdev_points.jsonl (resumable), then maxdev_points.md.
+
+Run:  nice -n 19 python docs/results/estimation/maxdev_points.py
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parents[2]))
+
+from flightctl import make_controller  # noqa: E402
+from flightctl.campaign.grid import make_grid  # noqa: E402
+from flightctl.scenario import load_scenario  # noqa: E402
+from sitl.closed_loop import fly  # noqa: E402
+
+SCENARIO = load_scenario("track-A")
+POINTS = (377, 371, 365, 376, 449, 370, 443)
+OUT = HERE / "maxdev_points.jsonl"
+MODEL_R = (1e-7, 1e-6, 1e-7, 1e-6)
+# flown with the drift allowance that was the default until the joint filter came
+RANDOM_WALK = (1e-4, 1e-4, 1e-4, 1e-3)
+VARIANTS = {   # label: (kind, estimation on, overrides, how)
+    "MPC": ("mpc", True, {}, None), "ST-MPC": ("st-mpc", True, {}, None),
+    "zoRO": ("zoro", True, {}, None), "ST-MPC-LQR": ("st-mpc-lqr", True, {}, None),
+    "ST-MPC-LQR non-adaptive": ("st-mpc-lqr", False, {}, None),
+    "ST-MPC oracle": ("st-mpc", True, {}, "oracle"),
+    "ST-MPC model-R": ("st-mpc", True, {"estimation.innovation_std": MODEL_R}, None),
+    "ST-MPC fixed-W": ("st-mpc", True, {}, "fixed-W"),
+}
+
+
+def controller(label, dp):
+    kind, on, overrides, how = VARIANTS[label]
+    ctrl = make_controller(kind, SCENARIO, **{"estimation.enabled": on,
+                                              "estimation.random_walk": RANDOM_WALK,
+                                              **overrides})
+    if how == "oracle" and dp is not None:
+        est = ctrl.estimator
+        est.reset(np.array(SCENARIO.vehicle.nominal_params) + dp)
+        est.covariance = np.diag((1e-3 * np.array(SCENARIO.controller.param_deviation_max))**2)
+        ctrl.use_estimator(est)
+    if how == "fixed-W":
+        apply, prior_factor = ctrl._apply_estimate, np.diag(ctrl.param_weight) ** 0.5
+
+        def model_only(apply=apply, ctrl=ctrl):
+            apply()
+            ctrl.param_factor = prior_factor.copy()   # W = W_0: the tubes of the prior box
+        ctrl._apply_estimate = model_only
+        model_only()
+    return ctrl
+
+
+def deviation(nominal, run):
+    n = min(len(nominal.r), len(run.r))
+    dev = np.linalg.norm(np.asarray(run.r)[:n] - np.asarray(nominal.r)[:n], axis=1)
+    t = np.asarray(run.t)[:n]
+    k = int(np.argmax(dev))
+    return float(dev.max()), float(t[k]), float(np.sqrt(np.mean(dev**2)))
+
+
+def main():
+    done = set()
+    if OUT.exists():
+        done = {(r["variant"], r["point"]) for r in map(json.loads, OUT.read_text().splitlines())}
+    grid = make_grid(SCENARIO.controller.param_deviation_max)
+    nominal = {}
+    for label in VARIANTS:
+        for index in POINTS:
+            if (label, index) in done:
+                continue
+            if label not in nominal:
+                nominal[label] = fly(SCENARIO, controller(label, None))
+            dp = grid[index]
+            run = fly(SCENARIO, controller(label, dp), dp=dp)
+            worst, at, rmse = deviation(nominal[label], run)
+            row = {"variant": label, "point": index, "dp": dp.tolist(), "max_deviation_m": worst,
+                   "t_max_s": at, "rmse_deviation_m": rmse, "success": bool(run.success),
+                   "max_tilt_deg": run.envelope.get("max_tilt_deg"),
+                   "load": os.getloadavg()[0]}
+            with OUT.open("a") as f:
+                f.write(json.dumps(row) + "\n")
+            print(row, flush=True)
+    rows = [json.loads(line) for line in OUT.read_text().splitlines()]
+    lines = ["# Maximum deviation on the worst track-A grid points (adaptive)", "",
+             "Command: `nice -n 19 python docs/results/estimation/maxdev_points.py` (see its "
+             "docstring). Deviation against each variant's own nominal flight; the time of "
+             "the maximum in brackets.", "",
+             "| variant | " + " | ".join(f"g{p:04d}" for p in POINTS) + " | worst |",
+             "| --- " * (len(POINTS) + 2) + "|"]
+    for label in VARIANTS:
+        by = {r["point"]: r for r in rows if r["variant"] == label}
+        if not by:
+            continue
+        cells = [f"{by[p]['max_deviation_m']:.4f} ({by[p]['t_max_s']:.2f} s)" if p in by else "-"
+                 for p in POINTS]
+        lines.append(f"| {label} | " + " | ".join(cells)
+                     + f" | {max(r['max_deviation_m'] for r in by.values()):.4f} |")
+    (HERE / "maxdev_points.md").write_text("\n".join(lines) + "\n")
+
+
+if __name__ == "__main__":
+    main()

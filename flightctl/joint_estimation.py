@@ -1,0 +1,373 @@
+"""The parameter estimator for noisy state estimates: a joint filter on (x, p).
+
+`ParameterEstimator` takes each state estimate as the exact start of its one-step
+prediction. With the odometry noise n of `flightctl sitl --noise` that is wrong twice
+over (docs/results/estimation/noise_consistency.md):
+
+* the innovation y_{k+1} - f(y_k, u_k, p) = n_{k+1} - A n_k + M dp shares n_{k+1} with
+  the next one (correlation about -1/2): where M changes slowly (gx, gy at hover) the
+  noise telescopes and the filter's std overstates the error 5-10 times;
+* M is evaluated at the noisy y_k: regressors driven by the noise (gz shows only in
+  roll/pitch rates and accelerations) look like information that is not there, and gz
+  and m_p end up 1.7-2.3 times overconfident.
+
+Both are the same omission: the true state x_k is unknown. This filter estimates it
+with p. Its state is (x, p), 17-dimensional; the vehicle state follows the controller's
+own model x_{k+1} = f(x_k, u_k, p) + w (w the model's one-step error, `model_error_std`),
+p a random walk, and the state estimates are measurements y_k = x_k + n_k (n the
+odometry noise, `estimate.noise_std`). Per sample:
+
+1. Iterated linearisation in p (Gauss-Newton at the measured start, as the p-only
+   filter does, for the CoM terms' curvature), the x part held at the start (its
+   correction is of the order of the noise): pred, G = [A M] = d f / d(x, p).
+2. The predicted joint of (x_{k+1}, p), linearised there: mean (pred + M (p0 - p_i),
+   p0), covariance C = [[G Pi G' + Q, (G Pi)_p'], [(G Pi)_p, Pi_pp]]; the linear update
+   with y_{k+1}: S = C_xx + Sigma, K = C_{:,x} S^-1.
+3. The jump test of the p-only filter on the white innovations of this one: g = M' S^-1 nu,
+   I = M' S^-1 M, summed over the window; the gate nu' S^-1 nu (chi^2, 13 dof).
+4. The projection of p onto the physical set in the metric of its covariance, x moved by
+   its conditional mean given that p.
+
+With zero odometry noise the filter is the p-only one (x known exactly), which is what
+`make_estimator` then builds. A sample whose start is not the previous sample's end (a
+pause, a skipped estimate) starts the chain again from its measurement.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import casadi as ca
+import numpy as np
+
+from flightctl import codegen
+from flightctl.config import VehicleConfig
+from flightctl.estimation import (
+    NP,
+    NX,
+    QUAT,
+    EstimatorUpdate,
+    ParameterEstimator,
+    _Buffers,
+    _per_component,
+    _spd_inverse,
+    capped_factor,
+    glr_statistic,
+    projection,
+)
+from flightctl.model import continuous_dynamics
+
+NZ = NX + NP      # the joint state (x, p)
+RELINEARISE_BOX = 1e-3   # another Gauss-Newton step after a step above this * Delta p_max
+
+
+NQ = NX - 3       # the state's directions the model depends on: (v, q, w); r enters nothing
+
+
+def joint_stage(vehicle: VehicleConfig) -> ca.Function:
+    """(x, u, p, X) -> (f_c, df_c/dx X + df_c/dp [0 I]): an RK4 stage carrying the
+    sensitivity X = dx/d(v0, q0, w0, p) (13 x 14). The sensitivity to the initial
+    position is not carried: f_c does not depend on r, so dx+/dr0 = [I; 0] exactly."""
+    f_c = continuous_dynamics(vehicle)
+    x, u, p = ca.SX.sym("x", NX), ca.SX.sym("u", 4), ca.SX.sym("p", NP)
+    X = ca.SX.sym("X", NX, NQ + NP)
+    f = f_c(x, u, p)
+    seed_p = ca.horzcat(ca.SX.zeros(NP, NQ), ca.SX.eye(NP))
+    return ca.Function("joint_stage", [x, u, p, X],
+                       [f, ca.jtimes(f, ca.vertcat(x, p), ca.vertcat(X, seed_p))])
+
+
+def _rk4(stage, x, u, p, h, X):
+    k1, d1 = stage(x, u, p, X)
+    k2, d2 = stage(x + h / 2 * k1, u, p, X + h / 2 * d1)
+    k3, d3 = stage(x + h / 2 * k2, u, p, X + h / 2 * d2)
+    k4, d4 = stage(x + h * k3, u, p, X + h * d3)
+    return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4), X + h / 6 * (d1 + 2 * d2 + 2 * d3 + d4)
+
+
+def joint_model(vehicle: VehicleConfig, switched: bool) -> ca.Function:
+    """(x, u, p, h[, u_prev, h_prev, timing_var]) -> (f, df/d(v, q, w, p) (13 x 14),
+    extra variance of the switch time per component); f one RK4 step of h with u held
+    (after u_prev for h_prev), as `estimation.gauss_newton_step`."""
+    stage, f_c = joint_stage(vehicle), continuous_dynamics(vehicle)
+    x, u, p, h = ca.MX.sym("x", NX), ca.MX.sym("u", 4), ca.MX.sym("p", NP), ca.MX.sym("h")
+    inputs = [x, u, p, h]
+    X = ca.vertcat(ca.MX.zeros(3, NQ + NP),
+                   ca.horzcat(ca.MX.eye(NQ), ca.MX.zeros(NQ, NP)))
+    start, extra = x, ca.MX.zeros(NX)
+    if switched:
+        u_prev, h_prev, timing_var = ca.MX.sym("u_prev", 4), ca.MX.sym("h_prev"), ca.MX.sym("tv")
+        inputs += [u_prev, h_prev, timing_var]
+        start, X = _rk4(stage, x, u_prev, p, h_prev, X)
+        extra = timing_var * (f_c(start, u_prev, p) - f_c(start, u, p)) ** 2
+    pred, G = _rk4(stage, start, u, p, h, X)
+    return ca.Function("joint_model_switched" if switched else "joint_model", inputs,
+                       [pred, G, extra])
+
+
+def _cholesky(H):
+    """Lower Cholesky factor of a small SPD SX matrix, unrolled, as nested lists."""
+    n = H.shape[0]
+    L = [[0.0] * n for _ in range(n)]
+    for j in range(n):
+        L[j][j] = ca.sqrt(H[j, j] - sum(L[j][k] ** 2 for k in range(j)))
+        for i in range(j + 1, n):
+            L[i][j] = (H[i, j] - sum(L[i][k] * L[j][k] for k in range(j))) / L[j][j]
+    return L
+
+
+def _forward_solve(L, B):
+    """L^-1 B for the lower factor L (nested lists) and an SX matrix B."""
+    n, rows = len(L), []
+    for i in range(n):
+        row = B[i, :]
+        for k in range(i):
+            row = row - L[i][k] * rows[k]
+        rows.append(row / L[i][i])
+    return ca.vertcat(*rows)
+
+
+def _symmetric_product(A, B):
+    """A B' for a product known to be symmetric: each entry of the upper triangle once."""
+    n = A.shape[0]
+    out = ca.SX.zeros(n, n)
+    for i in range(n):
+        for j in range(i, n):
+            out[i, j] = out[j, i] = ca.dot(A[i, :].T, B[j, :].T)
+    return out
+
+
+def joint_gain() -> ca.Function:
+    """(pred, G_vqwp, y, p_i, p0, Pi, Q + Sigma (13), Sigma (13)) -> the update of step 2
+    and the test quantities of step 3: (p+, x+, C+ (17 x 17), nu, g, I, gate). S is used
+    through its Cholesky factor L: with W = L^-1 C_{x,:}, K S K' = W'W."""
+    pred, G_vqwp, y = ca.SX.sym("pred", NX), ca.SX.sym("G", NX, NQ + NP), ca.SX.sym("y", NX)
+    p_i, p0 = ca.SX.sym("p_i", NP), ca.SX.sym("p0", NP)
+    Pi_in, rt, sigma = ca.SX.sym("Pi", NZ, NZ), ca.SX.sym("rt", NX), ca.SX.sym("sigma", NX)
+    Pi = 0.5 * (Pi_in + Pi_in.T)
+    G = ca.horzcat(ca.vertcat(ca.SX.eye(3), ca.SX.zeros(NQ, 3)), G_vqwp)   # d x+/d(x, p)
+    M = G_vqwp[:, NQ:]
+    sign = ca.if_else(ca.dot(y[QUAT], pred[QUAT]) < 0, -1, 1)
+    y_aligned = ca.vertcat(y[0:6], sign * y[QUAT], y[10:13])
+    mean_x = pred + ca.mtimes(M, p0 - p_i)               # E[x_{k+1}] linearised at p_i
+    nu = y_aligned - mean_x
+    GPi = ca.mtimes(G, Pi)                               # (13, 17) = Cov(x_{k+1}, z)
+    C_xx = _symmetric_product(GPi, G) + ca.diag(rt - sigma)   # G Pi G' + Q
+    C_x = ca.horzcat(C_xx, GPi[:, NX:])                  # Cov(x_{k+1}, (x_{k+1}, p))
+    C = ca.vertcat(C_x, ca.horzcat(GPi[:, NX:].T, Pi[NX:, NX:]))
+    L = _cholesky(C_xx + ca.diag(sigma))
+    W = _forward_solve(L, C_x)                           # (13, 17)
+    e = _forward_solve(L, nu)                            # whitened innovation
+    LM = _forward_solve(L, M)
+    C_new = C - _symmetric_product(W.T, W.T)
+    z_new = ca.vertcat(mean_x, p0) + ca.mtimes(W.T, e)
+    return ca.Function("joint_gain", [pred, G_vqwp, y, p_i, p0, Pi_in, rt, sigma],
+                       [z_new[NX:], z_new[:NX], C_new, nu,
+                        ca.mtimes(LM.T, e), ca.mtimes(LM.T, LM), ca.dot(e, e)])
+
+
+def _conditional_shift() -> ca.Function:
+    """(C_xp, C_pp, dp) -> C_xp C_pp^-1 dp: how x moves when p is moved by dp."""
+    C_xp, C_pp, dp = ca.SX.sym("C_xp", NX, NP), ca.SX.sym("C_pp", NP, NP), ca.SX.sym("dp", NP)
+    return ca.Function("conditional_shift", [C_xp, C_pp, dp],
+                       [ca.mtimes(C_xp, ca.mtimes(_spd_inverse(0.5 * (C_pp + C_pp.T)), dp))])
+
+
+def joint_state_size(window: int) -> int:
+    return NZ + NZ * NZ + (NP + NP * NP) * (1 + window)
+
+
+def joint_update(vehicle: VehicleConfig, iterations: int, window: int,
+                 switched: bool = False) -> ca.Function:
+    """One whole update of `JointParameterEstimator` as one compiled function (see the
+    module docstring for the steps)."""
+    model, gain = joint_model(vehicle, switched), joint_gain()
+    x, u, y, h = ca.MX.sym("x", NX), ca.MX.sym("u", 4), ca.MX.sym("x_next", NX), ca.MX.sym("h")
+    extra_in = ([ca.MX.sym("u_prev", 4), ca.MX.sym("h_prev"), ca.MX.sym("timing_var")]
+                if switched else [])
+    interval, chain = ca.MX.sym("interval"), ca.MX.sym("chain")
+    state = ca.MX.sym("state", joint_state_size(window))
+    model_var, noise_var = ca.MX.sym("model_var", NX), ca.MX.sym("noise_var", NX)
+    walk_rate, lower, upper = (ca.MX.sym(n, NP) for n in ("walk_rate", "lower", "upper"))
+    prior, delta_max = ca.MX.sym("prior", NP, NP), ca.MX.sym("delta_max", NP)
+    c, threshold = ca.MX.sym("c"), ca.MX.sym("threshold")
+
+    at = np.cumsum([0, NX, NP, NZ * NZ, NP, NP * NP, NP * window, NP * NP * window])
+    x_hat, p0 = state[at[0]:at[1]], state[at[1]:at[2]]
+    Pi = ca.reshape(state[at[2]:at[3]], NZ, NZ)
+    score_sum, info_sum = state[at[3]:at[4]], ca.reshape(state[at[4]:at[5]], NP, NP)
+    scores = ca.reshape(state[at[5]:at[6]], NP, window)
+    infos = ca.reshape(state[at[6]:at[7]], NP * NP, window)
+
+    # the start: the chain's estimate of x_k, or (a new chain) the measurement
+    fresh = ca.densify(ca.vertcat(ca.horzcat(ca.diag(noise_var), ca.MX.zeros(NX, NP)),
+                                  ca.horzcat(ca.MX.zeros(NP, NX), Pi[NX:, NX:])))
+    start = ca.if_else(chain, x_hat, x)
+    Pi = ca.if_else(chain, Pi, fresh)
+    Pi_walk = Pi + ca.diag(ca.vertcat(ca.MX.zeros(NX), walk_rate * interval))
+
+    # step 1: iterate the linearisation in p; each iteration a conditional call
+    free = [start, u, y, h, *extra_in, p0, Pi_walk, model_var, noise_var, delta_max]
+    a = [ca.MX.sym(f"a{i}", e.sparsity()) for i, e in enumerate(free)]
+    a_start, a_u, a_y, a_h, *a_extra = a[:4 + len(extra_in)]
+    a_p0, a_Pi, a_mv, a_nv, a_box = a[4 + len(extra_in):]
+    p_sym, d_sym = ca.MX.sym("p_i", NP), ca.MX.sym("done")
+    pred, G, extra = model(a_start, a_u, p_sym, a_h, *a_extra)
+    out = gain(pred, G, a_y, p_sym, a_p0, a_Pi, a_mv + a_nv + extra, a_nv)
+    # Relinearise only after a step that is large on the scale of the model's curvature in
+    # p (the prior box): converged, each sample moves p by far less than RELINEARISE_BOX
+    # of it, so one model evaluation per sample (the p-only filter's rule, a step below 1 %
+    # of the posterior std, would take two: noisy samples move p by about std / sqrt(k)).
+    small = ca.mmin(ca.fabs(out[0] - p_sym) <= RELINEARISE_BOX * a_box)
+    iterate = ca.Function("joint_iterate", [p_sym, d_sym, *a], [*out, small])
+    hold = ca.Function("joint_hold", [p_sym, d_sym, *a],
+                       [p_sym] + [ca.MX.zeros(iterate.sparsity_out(i))
+                                  for i in range(1, iterate.n_out())])
+    step_if = ca.Function.if_else("joint_iterate_if", hold, iterate)
+    p_i, done, result = p0, ca.MX(0), None
+    for it in range(iterations):
+        o = step_if(done, p_i, done, *free)
+        result = o if result is None else [ca.if_else(done, r, n) for r, n in zip(result, o,
+                                                                                  strict=True)]
+        # the next iterate: the update's p (a converged or last one ends the loop)
+        p_i = ca.if_else(done, p_i, o[0])
+        done = ca.logic_or(done, o[7]) if it < iterations - 1 else ca.MX(1)
+    p_new, x_new, C_new, nu, g, info, gate, _ = result
+
+    # step 3: the jump test
+    score_sum = score_sum + (g - scores[:, 0])
+    info_sum = info_sum + (info - ca.reshape(infos[:, 0], NP, NP))
+    statistic = glr_statistic()(score_sum, info_sum)
+    detected = statistic > threshold
+    # step 4: the physical set; x follows p through their correlation
+    C_pp, C_xp = C_new[NX:, NX:], C_new[:NX, NX:]
+    p_proj = projection()(p_new, C_pp, lower, upper)
+    x_new = x_new + _conditional_shift()(C_xp, C_pp, p_proj - p_new)
+    # A detected change forgets what was learnt about p and restarts x from the
+    # measurement: the filtered x followed the wrong model over the window.
+    C_next = ca.if_else(detected, ca.densify(ca.diagcat(ca.diag(noise_var), prior)), C_new)
+    x_new = ca.if_else(detected, y, x_new)
+    tail = ca.vertcat(score_sum, ca.vec(info_sum), ca.vec(ca.horzcat(scores[:, 1:], g)),
+                      ca.vec(ca.horzcat(infos[:, 1:], ca.vec(info))))
+    state_next = ca.vertcat(x_new, p_proj, ca.vec(C_next),
+                            ca.if_else(detected, 0 * tail, tail))
+    L = capped_factor()(C_next[NX:, NX:], delta_max, c)
+    names = (["x", "u", "x_next", "h"] + (["u_prev", "h_prev", "timing_var"] if switched
+                                           else [])
+             + ["interval", "chain", "state", "model_var", "noise_var", "walk_rate", "lower",
+                "upper", "prior", "delta_max", "c", "threshold"])
+    inputs = [x, u, y, h, *extra_in, interval, chain, state, model_var, noise_var,
+              walk_rate, lower, upper, prior, delta_max, c, threshold]
+    return ca.Function("joint_update_switched" if switched else "joint_update", inputs,
+                       [state_next, gate, nu, statistic, detected, L,
+                        Pi_walk[NX:, NX:]], names,
+                       ["state_next", "gate", "nu", "statistic", "detected", "L", "P_walk"])
+
+
+@functools.lru_cache(maxsize=8)
+def _compiled(vehicle: VehicleConfig, iterations: int, window: int) -> dict[str, ca.Function]:
+    return codegen.compile_functions([joint_update(vehicle, iterations, window),
+                                      joint_update(vehicle, iterations, window, True)],
+                                     f"joint_estimator_{vehicle.name}",
+                                     f"the {vehicle.name} joint (x, p) estimator",
+                                     optimisation="-O3")   # dense algebra: 1.35x faster
+
+
+class JointParameterEstimator(ParameterEstimator):
+    """`ParameterEstimator` for noisy state estimates: the filter on (x, p) of the module
+    docstring, with the same interface (p_hat, covariance of p, param_weight, update)."""
+
+    def __init__(self, vehicle: VehicleConfig, period_s: float, deviation_max, config,
+                 odometry_noise_std, command_timing_std_s: float = 0.0,
+                 outlier_probability: float = 0.0):
+        super().__init__(vehicle, period_s, deviation_max, config, odometry_noise_std,
+                         command_timing_std_s, outlier_probability)
+        noise_var = _per_component(self.odometry_noise_std) ** 2
+        model_var = _per_component(config.model_error_std) ** 2
+        # the jump test sums white innovations now: no allowance for their correlation
+        self.jump_threshold = self.jump_threshold * _odometry_gain() / 2.0
+        functions = _compiled(vehicle, config.iterations, config.jump_window)
+        self._jstate = np.zeros(joint_state_size(config.jump_window))
+        self._p_view = self._jstate[NX:NZ]
+        self._p_view.flags.writeable = False
+        self._Pi = self._jstate[NZ:NZ + NZ * NZ].reshape(NZ, NZ)     # symmetric
+        self._held = _Buffers(functions["joint_update"], state=self._jstate)
+        self._switched = _Buffers(functions["joint_update_switched"], state=self._jstate)
+        for b in (self._held, self._switched):
+            b.model_var[:], b.noise_var[:] = model_var, noise_var
+            b.walk_rate[:] = np.diag(self.random_walk_rate)
+            b.lower[:], b.upper[:], b.prior[:] = self.lower, self.upper, self.prior_covariance
+            b.delta_max[:], b.c[0] = self._factor.delta, self.confidence_scale
+            b.threshold[0] = self.jump_threshold
+        self._switched.timing_var[0] = command_timing_std_s**2
+        self._last_next: np.ndarray | None = None
+        self.reset()
+
+    @property
+    def covariance(self) -> np.ndarray:
+        if not hasattr(self, "_Pi"):
+            return super().covariance
+        return self._Pi[NX:, NX:].copy()
+
+    @covariance.setter
+    def covariance(self, P: np.ndarray) -> None:
+        if not hasattr(self, "_Pi"):
+            ParameterEstimator.covariance.fset(self, P)
+            return
+        Pi = self._jstate[NZ:NZ + NZ * NZ].reshape(NZ, NZ)
+        Pi[NX:, NX:] = P
+        Pi[:NX, NX:] = 0.0
+        Pi[NX:, :NX] = 0.0
+        self._factor_out = None
+
+    def reset(self, p_hat: np.ndarray | None = None) -> None:
+        if not hasattr(self, "_jstate"):
+            super().reset(p_hat)
+            return
+        self._jstate[NX:NZ] = self.p_nominal if p_hat is None else np.asarray(p_hat, float)
+        self.covariance = self.prior_covariance
+        self._jstate[NZ + NZ * NZ:] = 0.0
+        self._last_next = None
+        self.jumps = 0
+        self._outlier_run = 0
+
+    def _reset_test(self) -> None:
+        if hasattr(self, "_jstate"):
+            self._jstate[NZ + NZ * NZ:] = 0.0
+        else:
+            super()._reset_test()
+
+    def update(self, x: np.ndarray, u: np.ndarray, x_next: np.ndarray,
+               interval_s: float | None = None, u_prev: np.ndarray | None = None,
+               switch_s: float = 0.0) -> EstimatorUpdate:
+        dt = self.period_s if interval_s is None else interval_s
+        switched = u_prev is not None and switch_s > 0.0
+        b = self._switched if switched else self._held
+        if switched:
+            b.u_prev[:], b.h_prev[0], b.h[0] = u_prev, switch_s, dt - switch_s
+        else:
+            b.h[0] = dt
+        b.interval[0] = dt
+        last = self._last_next
+        b.chain[0] = last is not None and (x is last or np.array_equal(x, last))
+        b.x[:], b.u[:], b.x_next[:] = x, u, x_next
+        self._last_next = x_next       # the next sample's start, if it chains on
+        b()
+        if self.outlier_threshold is not None:
+            normalised = float(b.gate[0])
+            if normalised > self.outlier_threshold:
+                self._last_next = None          # x_{k+1} is not known: a new chain
+                return self._outlier(b.nu.copy(), normalised, b.P_walk)
+            self._outlier_run = 0
+        self._jstate[:] = b.state_next
+        self._factor_out = b.L
+        detected = bool(b.detected[0])
+        if detected:
+            self.jumps += 1
+        return EstimatorUpdate(b.nu.copy(), float(b.statistic[0]), detected)
+
+
+def _odometry_gain() -> float:
+    from flightctl import estimation
+
+    return estimation.ODOMETRY_NOISE_GAIN
