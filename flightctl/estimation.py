@@ -15,8 +15,12 @@ It is iterated (Gauss-Newton on the MAP cost of prior + sample, steps halved unt
 cost decreases; usually 1-2 model calls a cycle). Why this design and not the plain EKF,
 recursive least squares with forgetting or moving-horizon least squares: see
 docs/results/estimation/compare.py (accuracy, NEES consistency and cost, same data). The
-Gauss-Newton step and the jump statistic are generated C like the model (Python only
-sequences a few calls): about 0.04 ms a cycle, a fifth of the N = 25 linearisation.
+whole update is one call of generated C (`ekf_update`: the model calls of the iteration
+are conditional, so only the steps taken run): 0.05-0.09 ms a cycle in flight.
+
+This filter takes the state estimates as exact, which the in-process sim's are. For
+noisy ones (the service's odometry) `make_estimator` builds the joint filter on (x, p)
+of `flightctl.joint_estimation` instead, with the same interface.
 
 Three things beyond the textbook filter:
 
@@ -65,8 +69,9 @@ ODOMETRY_NOISE_GAIN = 1.0
 noise n_{k+1} - A n_k has twice the variance, but consecutive innovations share n_{k+1}
 with opposite signs (correlation about -1/2), so it averages out faster than white noise
 of that variance. In closed loop (docs/results/estimation/noise_consistency.py, 20 flights)
-the mean NEES is 2.23 with 1 and 1.29 with 2, against the band [2.86, 5.33]: both are
-cautious (the std overstates the error), 1 the less so."""
+the mean NEES was 2.23 with 1 and 1.29 with 2, against the band [2.86, 5.33]: no gain
+makes this filter consistent (gx, gy cautious, gz and m_p overconfident), which is why
+noisy state estimates get the joint filter (`flightctl.joint_estimation`)."""
 MAX_HALVINGS = 4      # step halvings per Gauss-Newton iteration before giving up
 STEP_TOL_STD = 1e-2   # a Gauss-Newton step below this many posterior std has converged
 RIDGE = 1e-9          # relative ridge of the jump test's Fisher information

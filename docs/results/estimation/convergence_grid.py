@@ -57,9 +57,9 @@ def flight(kind, dp, duration_s, dp_at_s, noise, seed):
     ctrl = make_controller(kind, sc, **{"estimation.enabled": True})
     measure = None
     if noise is not None:
-        ctrl.use_estimator(make_estimator(sc.vehicle, ctrl.period_s,
-                                          sc.controller.param_deviation_max,
-                                          sc.controller.estimation, odometry_noise_std=noise))
+        cc = ctrl.scenario.controller
+        ctrl.use_estimator(make_estimator(sc.vehicle, ctrl.period_s, cc.param_deviation_max,
+                                          cc.estimation, odometry_noise_std=noise))
         measure = odometry_noise(noise, np.random.default_rng(seed))
     res = fly(sc, ctrl, dp=np.array(dp, dtype=float), dp_at_s=dp_at_s, measure=measure)
     e = res.estimation
