@@ -19,7 +19,7 @@ The deviation is measured against each variant's own nominal flight (dp = 0), as
 campaign does, with the time of the maximum. One JSON line per flight into
 maxdev_points.jsonl (resumable), then maxdev_points.md.
 
-Run:  nice -n 19 python docs/results/estimation/maxdev_points.py
+Run:  nice -n 19 python docs/results/estimation/maxdev_points.py  [--table: only the table]
 """
 
 from __future__ import annotations
@@ -85,6 +85,12 @@ def deviation(nominal, run):
 
 
 def main():
+    if "--table" not in sys.argv:
+        fly_all()
+    table()
+
+
+def fly_all():
     done = set()
     if OUT.exists():
         done = {(r["variant"], r["point"]) for r in map(json.loads, OUT.read_text().splitlines())}
@@ -106,6 +112,10 @@ def main():
             with OUT.open("a") as f:
                 f.write(json.dumps(row) + "\n")
             print(row, flush=True)
+
+
+def table():
+    """maxdev_points.md from the flights in maxdev_points.jsonl (`--table`: only this)."""
     rows = [json.loads(line) for line in OUT.read_text().splitlines()]
     lines = ["# Maximum deviation on the worst track-A grid points (adaptive)", "",
              "Command: `nice -n 19 python docs/results/estimation/maxdev_points.py` (see its "
