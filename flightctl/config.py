@@ -295,6 +295,11 @@ class VehicleConfig:
         if self.hover_input >= self.input_max:
             raise ConfigError(f"vehicle {self.name}: hover needs {self.hover_input:.3f} per "
                               f"rotor, above the maximum {self.input_max:.3f}")
+        if self.envelope.max_tilt_deg > self.altitude_holding_tilt_deg:
+            raise ConfigError(f"vehicle {self.name}: envelope.max_tilt_deg: expected at most "
+                              f"{self.altitude_holding_tilt_deg:.1f} deg, the largest tilt at "
+                              f"which the maximum thrust holds altitude (thrust-to-weight "
+                              f"{self.thrust_to_weight:.2f}), got {self.envelope.max_tilt_deg:g}")
 
     @property
     def mass_kg(self) -> float:
@@ -304,6 +309,18 @@ class VehicleConfig:
     def nominal_params(self) -> tuple[float, float, float, float]:
         """p_c = (gx, gy, gz, m_p)."""
         return (*self.com_offset_m, self.payload_mass_kg)
+
+    @property
+    def thrust_to_weight(self) -> float:
+        """All rotors at full speed against the weight, nominal payload."""
+        max_thrust_n = 4 * self.thrust_coefficient * self.rotor_speed_max_rad_s**2
+        return max_thrust_n / (self.mass_kg * self.gravity_m_s2)
+
+    @property
+    def altitude_holding_tilt_deg(self) -> float:
+        """The largest tilt at which full thrust still holds altitude: arccos(W / T_max)
+        (the physical limit of `envelope.max_tilt_deg`, before any margin)."""
+        return math.degrees(math.acos(min(1.0, 1.0 / self.thrust_to_weight)))
 
     @property
     def input_min(self) -> float:

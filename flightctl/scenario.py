@@ -73,12 +73,18 @@ class EnvelopeNarrowing:
     keep_out_margin_m: float | None = spec(0, 10, "m", default=None)
 
 
+# What a scenario flies when it says nothing about tilt: a cautious operating limit below
+# the vehicle's physical one (a scenario that needs more, the paper's aperture, says so).
+DEFAULT_MAX_TILT_DEG = 45.0
+
+
 def narrow_envelope(vehicle: EnvelopeConfig, narrowing: EnvelopeNarrowing | None,
                     where: str) -> EnvelopeConfig:
-    """The vehicle's envelope narrowed by a scenario; widening any limit is an error."""
-    if narrowing is None:
-        return vehicle
-    changes: dict = {}
+    """The vehicle's (physical) envelope narrowed by a scenario; widening any limit is an
+    error. Without a `max_tilt_deg` the tilt is DEFAULT_MAX_TILT_DEG (or the vehicle's, if
+    lower)."""
+    narrowing = narrowing or EnvelopeNarrowing()
+    changes: dict = {"max_tilt_deg": min(DEFAULT_MAX_TILT_DEG, vehicle.max_tilt_deg)}
     lower_is_narrower = ("max_tilt_deg", "max_speed_horizontal_m_s", "max_speed_vertical_m_s")
     for name in ("floor_z_m", "floor_margin_m", "keep_out_margin_m", *lower_is_narrower):
         value, limit = getattr(narrowing, name), getattr(vehicle, name)

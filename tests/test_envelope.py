@@ -4,16 +4,26 @@ independent hard solve (quadprog), the plant's judgement, the issue's scene, tas
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
 import quadprog
+import yaml
 from test_coverage import parameter_samples
 
 import flightctl
-from flightctl.config import Box, ConfigError, EnvelopeConfig, QPSettings
+from flightctl.config import (
+    CONFIG_DIR,
+    Box,
+    ConfigError,
+    EnvelopeConfig,
+    QPSettings,
+    load_vehicle,
+)
 from flightctl.envelope import (
     INFINITY,
+    TILT_TOLERANCE_DEG,
     Limit,
     PathConstraints,
     Violation,
@@ -41,10 +51,31 @@ def _scenario_file(tmp_path, envelope: str) -> str:
 
 
 def test_defaults_without_an_envelope_section():
-    env = load_scenario("aperture").envelope
+    env = load_scenario("track-A").envelope
     assert env == EnvelopeConfig()
     assert (env.floor_z_m, env.floor_margin_m, env.max_tilt_deg) == (0.0, 0.3, 45.0)
     assert (env.max_speed_horizontal_m_s, env.max_speed_vertical_m_s) == (5.0, 3.0)
+
+
+def test_the_vehicle_holds_its_physical_tilt_limit_and_the_aperture_flies_it(tmp_path):
+    """iris_sim's limit against the thrust-to-weight ratio computed here from its YAML
+    numbers (not the config's properties): full thrust must hold altitude at the limit
+    plus the judge's tolerance; the paper's aperture flies that limit, other scenes 45."""
+    v = load_scenario("aperture").vehicle
+    raw = yaml.safe_load(open(CONFIG_DIR / "vehicles" / "iris_sim.yaml"))
+    max_thrust_n = 4 * raw["thrust_coefficient"] * raw["rotor_speed_max_rad_s"] ** 2
+    weight_n = (raw["mass_robot_kg"] + raw["payload_mass_kg"]) * raw["gravity_m_s2"]
+    limit = v.envelope.max_tilt_deg
+    assert limit == raw["envelope"]["max_tilt_deg"] > 45.0
+    assert max_thrust_n * math.cos(math.radians(limit + TILT_TOLERANCE_DEG)) >= weight_n
+    assert max_thrust_n * math.cos(math.radians(limit + TILT_TOLERANCE_DEG + 1)) < weight_n
+    assert load_scenario("aperture").envelope.max_tilt_deg == limit
+    assert load_scenario("aperture-low").envelope.max_tilt_deg == 45.0
+    raw["envelope"]["max_tilt_deg"] = 54.0          # beyond arccos(W / T_max) = 53.1 deg
+    path = tmp_path / "heavy.yaml"
+    path.write_text(yaml.safe_dump(raw))
+    with pytest.raises(ConfigError, match=r"envelope.max_tilt_deg: expected at most 53.1 deg"):
+        load_vehicle(str(path))
 
 
 def test_a_scenario_narrows_and_may_not_widen(tmp_path):
@@ -53,8 +84,11 @@ def test_a_scenario_narrows_and_may_not_widen(tmp_path):
                                       " z_range_m: [0, 2]}]}"))
     assert sc.envelope.max_tilt_deg == 30 and sc.envelope.floor_z_m == 0.1
     assert len(sc.envelope.keep_out) == 1 and sc.envelope.max_speed_vertical_m_s == 3.0
-    with pytest.raises(ConfigError, match=r"envelope.max_tilt_deg: 60.0 widens"):
-        load_scenario(_scenario_file(tmp_path, "envelope: {max_tilt_deg: 60}"))
+    with pytest.raises(ConfigError, match=r"envelope.max_tilt_deg: 52.0 widens the "
+                       r"vehicle's 51.0"):
+        load_scenario(_scenario_file(tmp_path, "envelope: {max_tilt_deg: 52}"))
+    assert load_scenario(_scenario_file(tmp_path, "envelope: {max_tilt_deg: 51}")
+                         ).envelope.max_tilt_deg == 51.0
     with pytest.raises(ConfigError, match=r"envelope.max_tilt_deg: expected a number in \[1, 89"):
         load_scenario(_scenario_file(tmp_path, "envelope: {max_tilt_deg: 95}"))
     with pytest.raises(ConfigError, match=r"keep_out\[0\].*x_range_m: expected min < max"):

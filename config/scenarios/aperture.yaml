@@ -18,3 +18,7 @@ start: [0.0, 0.0, 2.0]
 goal: [2.0, 0.0, 2.0]
 aperture: {x_range: [0.9, 1.1], y_range: [-1.0, 1.0], center_z: 2.4, half_height: 0.1}
 duration_s: 3.0
+# The paper's manoeuvre flies at the vehicle's physical tilt limit (iris_sim.yaml: 51 deg),
+# not the 45 deg default: under a payload error it needs up to about 50 deg, and at 45 the
+# plan cannot make the gap (docs/results/wave2/README.md, "Why").
+envelope: {max_tilt_deg: 51.0}

@@ -18,3 +18,11 @@ rotors:
   - {angle_deg: 180, spin: ccw}
   - {angle_deg: 270, spin: cw}
 gravity_m_s2: 9.81
+# Physical flight envelope (scenarios may only narrow it; one that says nothing about tilt
+# flies the 45 degree default, flightctl/scenario.py). Tilt: full thrust 4 k_f w_max^2 =
+# 28.36 N against the weight (1.535 + 0.2) kg * 9.81 = 17.02 N, thrust-to-weight 1.67, holds
+# altitude up to arccos(17.02 / 28.36) = 53.1 deg. The limit keeps the plant judge's 2 deg
+# tolerance (flightctl/envelope.py) as margin: at 51 + 2 = 53 deg full thrust still holds
+# altitude (at 51 deg with 5 % to spare). The speeds are the defaults (5 m/s, 3 m/s).
+envelope:
+  max_tilt_deg: 51.0

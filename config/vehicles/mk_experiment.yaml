@@ -20,3 +20,8 @@ rotors:
   - {angle_deg: 180, spin: ccw}
   - {angle_deg: 270, spin: cw}
 gravity_m_s2: 9.81
+# Physical flight envelope (see iris_sim.yaml): full thrust 4 k_f w_max^2 = 28.54 N against
+# (1.420 + 0.2) kg * 9.81 = 15.89 N, thrust-to-weight 1.80, holds altitude up to
+# arccos(15.89 / 28.54) = 56.2 deg; with the judge's 2 deg tolerance as margin, 54 deg.
+envelope:
+  max_tilt_deg: 54.0

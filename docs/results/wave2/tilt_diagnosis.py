@@ -1,14 +1,22 @@
-"""Why Table VI (aperture, N = 25, Q_v = 0.02) lost success with the wave-2 defaults.
+"""Why Table VI (aperture, N = 25) lost success with the wave-2 defaults.
 
-Re-flies, for MPC and ST-MPC, every grid point that succeeded in the pre-wave campaign
-(docs/results/aperture-N25-Qv0.02) and fails in the wave-2 one (docs/results/wave2/...),
-under variants of the flown controller, and counts successes judged by the plant:
-  default         the wave-2 defaults (envelope on, tube_gains infinite-tail)
-  tilt60          the envelope's max_tilt_deg 60 instead of 45 (plant judged at 60 too)
-  no-envelope     envelope: false in the OCP (plant still judged at 45 degrees)
+Re-flies, per controller, the grid points that succeeded in the pre-wave campaign
+(docs/results/aperture-N25-Qv<Q>) and fail in the wave-2 one (docs/results/wave2/...),
+under variants of the flown controller, and counts successes judged by the plant.
+A variant is tokens joined by '+':
+  default         the flown defaults (envelope on, tube_gains infinite-tail)
+  tiltNN          the envelope's max_tilt_deg NN instead of the scenario's (plant judged at
+                  NN too)
+  no-envelope     envelope: false in the OCP (plant still judged by the envelope)
+  no-tubes        envelope_tubes: false (the envelope rows untightened)
   paper-gains     tube_gains: paper
+  own-stage       remark3: own-stage (issue 14)
+  curvature       task_tube_curvature: true
+  speedNN         max_speed_horizontal_m_s NN
+  vspeedNN        max_speed_vertical_m_s NN
   pre-wave        envelope: false and tube_gains: paper (the pre-wave controller)
-Run from the repository root:  python docs/results/wave2/tilt_diagnosis.py [--limit K]
+e.g. --variants default,tilt53,tilt53+own-stage. Run from the repository root:
+  python docs/results/wave2/tilt_diagnosis.py [--limit K] [--qv 0.02]
 """
 import argparse
 import csv
@@ -18,32 +26,57 @@ import sys
 from collections import Counter
 from pathlib import Path
 
-VARIANTS = {
-    "default": ({}, None),
-    "tilt60": ({}, 60.0),
-    "no-envelope": ({"envelope": False}, None),
-    "paper-gains": ({"tube_gains": "paper"}, None),
-    "pre-wave": ({"envelope": False, "tube_gains": "paper"}, None),
+TOKENS = {
+    "default": {},
+    "no-envelope": {"envelope": False},
+    "no-tubes": {"envelope_tubes": False},
+    "paper-gains": {"tube_gains": "paper"},
+    "own-stage": {"remark3": "own-stage"},
+    "curvature": {"task_tube_curvature": True},
+    "pre-wave": {"envelope": False, "tube_gains": "paper"},
 }
+
+
+def variant(base, name: str):
+    """The scenario `base` under the variant `name` (tokens joined by '+')."""
+    from flightctl.campaign.command import apply_sets
+
+    sc = base
+    for token in name.split("+"):
+        if token.startswith("tilt"):
+            env = dataclasses.replace(sc.envelope, max_tilt_deg=float(token[4:]))
+            sc = dataclasses.replace(sc, envelope=env)
+        elif token.startswith("speed"):
+            env = dataclasses.replace(sc.envelope, max_speed_horizontal_m_s=float(token[5:]))
+            sc = dataclasses.replace(sc, envelope=env)
+        elif token.startswith("vspeed"):
+            env = dataclasses.replace(sc.envelope, max_speed_vertical_m_s=float(token[6:]))
+            sc = dataclasses.replace(sc, envelope=env)
+        else:
+            sc = apply_sets(sc, TOKENS[token])
+    return sc
 
 
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--limit", type=int, default=0, help="points per controller (0: all)")
     ap.add_argument("--controllers", default="mpc,st-mpc")
-    ap.add_argument("--variants", default=",".join(VARIANTS))
+    ap.add_argument("--variants", default="default,tilt60,no-envelope,paper-gains,pre-wave")
+    ap.add_argument("--qv", default="0.02")
+    ap.add_argument("--base", default="", help="campaign.json to take the scenario from "
+                    "(default: the wave-2 campaign's)")
     ap.add_argument("--out", default="docs/results/wave2/tilt_diagnosis.jsonl")
     args = ap.parse_args()
-    from flightctl.campaign.command import apply_sets, scenario_from_identity
+    from flightctl.campaign.command import scenario_from_identity
     from flightctl.campaign.tasks import RunSpec, run_flight
 
-    old_dir = Path("docs/results/aperture-N25-Qv0.02")
-    new_dir = Path("docs/results/wave2/aperture-N25-Qv0.02")
+    old_dir = Path(f"docs/results/aperture-N25-Qv{args.qv}")
+    new_dir = Path(f"docs/results/wave2/aperture-N25-Qv{args.qv}")
     old = {(r["controller"], r["index"]): r for r in csv.DictReader(open(old_dir / "runs.csv"))}
-    new = [r for r in csv.DictReader(open(new_dir / "runs.csv"))]
-    base = scenario_from_identity(json.load(open(new_dir / "campaign.json")))
+    new = list(csv.DictReader(open(new_dir / "runs.csv")))
+    base = scenario_from_identity(json.load(open(args.base or new_dir / "campaign.json")))
     changed = {c: [] for c in args.controllers.split(",")}
-    variants = {k: VARIANTS[k] for k in args.variants.split(",")}
+    names = args.variants.split(",")
     for r in new:
         o = old.get((r["controller"], r["index"]))
         if r["controller"] in changed and o and o["success"] == "1" and r["success"] == "0":
@@ -54,23 +87,21 @@ def main() -> int:
             rows = rows[:args.limit] if args.limit else rows
             for r in rows:
                 dp = tuple(float(r[k]) for k in ("gx", "gy", "gz", "mp"))
-                for name, (sets, tilt) in variants.items():
-                    sc = apply_sets(base, sets)
-                    if tilt is not None:
-                        sc = dataclasses.replace(
-                            sc, envelope=dataclasses.replace(sc.envelope, max_tilt_deg=tilt))
-                    row = run_flight(sc, RunSpec(kind, r["run"], int(r["index"]), dp,
-                                                 r["inside"] == "1"))["row"]
+                for name in names:
+                    row = run_flight(variant(base, name), RunSpec(
+                        kind, r["run"], int(r["index"]), dp, r["inside"] == "1"))["row"]
                     ok = bool(row["success"])
                     counts[(kind, name, ok)] += 1
-                    log.write(json.dumps({"controller": kind, "index": r["index"],
-                                          "variant": name, "success": ok,
+                    log.write(json.dumps({"qv": args.qv, "controller": kind,
+                                          "index": r["index"], "variant": name,
+                                          "success": ok,
                                           "failure_reason": row["failure_reason"],
-                                          "max_tilt_deg": row.get("max_tilt_deg")}) + "\n")
+                                          "max_tilt_deg": row.get("max_tilt_deg"),
+                                          "t_pass": row.get("t_pass")}) + "\n")
                     log.flush()
             n = len(rows)
-            for name in variants:
-                print(f"{kind:7s} {name:12s} {counts[(kind, name, True)]:4d} of {n} succeed",
+            for name in names:
+                print(f"{kind:10s} {name:24s} {counts[(kind, name, True)]:4d} of {n} succeed",
                       flush=True)
     return 0
 
