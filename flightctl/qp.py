@@ -233,6 +233,8 @@ class ProxQPSolver:
             # feasible ones (an LP checks them) primal infeasible.
             self.qp.settings.eps_primal_inf = 1e-12
         self._initialised = False
+        self._row_pattern: np.ndarray | None = None  # rows not zero at the equilibration
+        self.preconditioner_updates = 0   # diagnostics
         self._zero = np.zeros(n)
         self.outer_cost = WorkCost()   # s per outer iteration of this QP, recent worst
         self.problem: CondensedQP | None = None
@@ -285,13 +287,25 @@ class ProxQPSolver:
 
     def _load_own(self, problem: CondensedQP) -> None:
         args = self._extended(problem)
+        # Successive QPs are alike: one equilibration serves many (same closed loop to
+        # 1e-6 m, same iterations) and recomputing it costs 0.5 ms. But not a row that was
+        # zero when it was computed (inert: the aperture's footprint not yet entered, the
+        # speed row at hover): its scale is meaningless once the row is on, and ProxQP ran
+        # such QPs to the hard-first cap (1.3 ms, then the soft QP, 4.8 ms) where a fresh
+        # equilibration solves them in 2 iterations (0.4 ms); the aperture approach's
+        # feasible QPs took 30-64 iterations instead of 11-31. So a row that is on now and
+        # was zero at the last equilibration makes a new one (about 30 of 150 cycles of
+        # an aperture flight; refreshing on every change of the zero rows: 50-80).
+        pattern = np.any(args["C"] != 0.0, axis=1)
+        stale = self._row_pattern is None or bool(np.any(pattern & ~self._row_pattern))
         if self._initialised:
-            # Successive QPs are alike: the first QP's equilibration serves them all (same
-            # closed loop to 1e-6 m, same iterations) and recomputing it costs 0.5 ms.
-            self.qp.update(**args, update_preconditioner=False)
+            self.qp.update(**args, update_preconditioner=stale)
+            self.preconditioner_updates += stale
         else:
             self.qp.init(**args, A=None, b=None)
             self._initialised = True
+        if stale:
+            self._row_pattern = pattern
         self._soft_stale = False
 
     def update_box(self, box_lower: np.ndarray, box_upper: np.ndarray) -> None:
@@ -312,7 +326,7 @@ class ProxQPSolver:
                           np.zeros(self.n_s) if self.soft else None)
 
     def solve(self, dx0: np.ndarray, deadline: Deadline | None = None,
-              hard_first: bool = True) -> QPSolution:
+              hard_first: bool = True, soft_fallback: bool = True) -> QPSolution:
         """Feedback phase: add the dx0 terms, solve warm-started at du = 0 (the shifted guess).
 
         With a `deadline`, each solve's outer iterations are capped at what fits before it
@@ -323,6 +337,10 @@ class ProxQPSolver:
         same either way (the penalty is exact); the caller skips the hard attempt when it
         expects it to fail (the QP of the previous cycle needed a slack), which saves the
         attempt's iterations in exactly the cycles that cost most.
+
+        `soft_fallback` False (soft rows only): the hard attempt alone; its failure is
+        returned as it is (the caller has a fallback of its own: `RTI` re-solves a
+        tightened QP untightened, which is all the soft QP's answer would have led to).
         """
         p = self.problem
         N, m, n_u = self.n_u // NU, self.n_rows, self.n_u
@@ -336,6 +354,8 @@ class ProxQPSolver:
                 return first
             if first.status is SolveStatus.DEADLINE:
                 return self.failed(SolveStatus.DEADLINE)
+            if not soft_fallback:
+                return first
             hard_iterations = first.iterations
         if self.hard is not None and self._soft_stale:
             self._load_own(p)

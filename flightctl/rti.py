@@ -173,15 +173,21 @@ class RTI:
         """
         p = self.prepared
         dx0 = align_quaternion(x_hat, p.x_bar[0]) - p.x_bar[0]
-        sol = self._solve_soft_aware(dx0, 0, deadline)
         self.last_solve_relaxed = False
         tightened = np.any(p.rho_u > 0.0) or np.any(p.rows.rho > 0.0)
+        fallback = tightened and not self.strict
         # Soft rows: a slack > 0 says the hard tightened QP is infeasible; as for a failed
         # QP, the tightening must not be what breaks a state constraint (tried: keeping the
         # slacked plan flew ST-MPC into the aperture's wall where the untightened plan
-        # passes), so that QP is solved untightened too.
+        # passes), so that QP is solved untightened too. So a tightened QP is tried hard
+        # only: whatever its soft QP said, a failed attempt ends in the untightened QP
+        # (an infeasible cycle paid for the capped attempt, the soft tightened QP - 50-110
+        # ProxQP iterations, discarded - and the re-solve). A feasible tightened QP that
+        # needs more than HARD_FIRST_MAX_ITER outer iterations (rare: 0-1 per aperture
+        # flight) is treated as infeasible.
+        sol = self._solve_soft_aware(dx0, 0, deadline, soft_fallback=not fallback)
         relaxed_rows = self._needed_slack[0]
-        if (not sol.status.ok or relaxed_rows) and not self.strict and tightened:
+        if (not sol.status.ok or relaxed_rows) and fallback:
             if sol.status is not SolveStatus.DEADLINE:
                 # nothing to build (only bounds change): the solver's deadline cap decides
                 sol = self._solve_untightened(dx0, deadline)
@@ -211,9 +217,10 @@ class RTI:
         self.last_solve_relaxed = sol.status.ok
         return sol
 
-    def _solve_soft_aware(self, dx0: np.ndarray, which: int,
-                          deadline: Deadline | None) -> QPSolution:
-        sol = self.solver.solve(dx0, deadline, hard_first=not self._needed_slack[which])
+    def _solve_soft_aware(self, dx0: np.ndarray, which: int, deadline: Deadline | None,
+                          soft_fallback: bool = True) -> QPSolution:
+        sol = self.solver.solve(dx0, deadline, hard_first=not self._needed_slack[which]
+                                or not soft_fallback, soft_fallback=soft_fallback)
         self._needed_slack[which] = (sol.status.ok and sol.slack is not None
                                      and float(sol.slack.max(initial=0.0)) > SLACK_TOL)
         return sol

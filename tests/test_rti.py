@@ -337,6 +337,9 @@ def test_a_qp_infeasible_only_by_the_tightening():
     _approaching_the_gap(soft, rho)
     sol, u, _ = soft.solve(x0)
     assert sol.status is SolveStatus.SOLVED and soft.last_solve_relaxed
+    # the cycle paid for the hard attempt and the untightened QP only: the soft tightened
+    # QP (whose slack could only lead to the untightened QP) was never solved
+    assert soft.solver.soft_solves == 0
     np.testing.assert_array_equal(soft.prepared.rho_u, 0.0)
     assert sol.slack.max() < 1e-7
     np.testing.assert_allclose(u, ref_u, atol=1e-6)

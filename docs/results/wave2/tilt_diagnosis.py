@@ -15,6 +15,7 @@ A variant is tokens joined by '+':
   speedNN         max_speed_horizontal_m_s NN
   vspeedNN        max_speed_vertical_m_s NN
   pre-wave        envelope: false and tube_gains: paper (the pre-wave controller)
+  strict          strict: true (hard state rows; an infeasible QP is a failure)
 e.g. --variants default,tilt53,tilt53+own-stage. Run from the repository root:
   python docs/results/wave2/tilt_diagnosis.py [--limit K] [--qv 0.02]
 """
@@ -34,6 +35,7 @@ TOKENS = {
     "own-stage": {"remark3": "own-stage"},
     "curvature": {"task_tube_curvature": True},
     "pre-wave": {"envelope": False, "tube_gains": "paper"},
+    "strict": {"strict": True},
 }
 
 
