@@ -67,8 +67,10 @@ def test_aperture_with_a_large_payload_change_fails_with_the_plant_event():
     assert max_thrust < (v.mass_kg + dp[3]) * v.gravity_m_s2
     res = fly(sc, make_controller("mpc", sc), dp=dp, dp_at_s=0.56)
     assert not res.success
-    # the first envelope violation is the fall's vertical speed; the ground contact ends it
-    assert res.failure_reason == "envelope_speed_vertical"
+    # the ground contact ends it; the fall's vertical speed reaches about the limit (3 m/s +
+    # 0.2 tolerance) just before (at the aperture's 51 deg tilt 3.17 m/s, at 45 deg 3.3)
+    assert res.failure_reason in ("ground_collision", "envelope_speed_vertical")
+    assert res.x[-1, 5] < -3.0
     assert res.envelope["envelope_violations"]["ground"] == 1
     assert res.envelope["min_height_m"] < 0.0
     assert len(res.t) < int(round(sc.duration_s / sc.controller.dt_s))  # stopped early

@@ -16,8 +16,14 @@ A variant is tokens joined by '+':
   vspeedNN        max_speed_vertical_m_s NN
   pre-wave        envelope: false and tube_gains: paper (the pre-wave controller)
   strict          strict: true (hard state rows; an infeasible QP is a failure)
+  N35             horizon 35
 e.g. --variants default,tilt53,tilt53+own-stage. Run from the repository root:
   python docs/results/wave2/tilt_diagnosis.py [--limit K] [--qv 0.02]
+The third session's table (points lost on the sub-grid at the physical 51 deg limit, flown
+from the built-in scenario of this checkout):
+  python docs/results/wave2/tilt_diagnosis.py --controllers st-mpc --base builtin \
+      --now docs/results/wave2/subgrid/tilt51-Qv0.02.csv \
+      --variants default,no-envelope,tilt89,no-tubes,own-stage,paper-gains,pre-wave,N35
 """
 import argparse
 import csv
@@ -36,6 +42,7 @@ TOKENS = {
     "curvature": {"task_tube_curvature": True},
     "pre-wave": {"envelope": False, "tube_gains": "paper"},
     "strict": {"strict": True},
+    "N35": {"horizon": 35},
 }
 
 
@@ -65,23 +72,32 @@ def main() -> int:
     ap.add_argument("--controllers", default="mpc,st-mpc")
     ap.add_argument("--variants", default="default,tilt60,no-envelope,paper-gains,pre-wave")
     ap.add_argument("--qv", default="0.02")
-    ap.add_argument("--base", default="", help="campaign.json to take the scenario from "
+    ap.add_argument("--base", default="", help="campaign.json to take the scenario from, "
+                    "or 'builtin' (this checkout's aperture at N = 25 and --qv; default: the "
+                    "wave-2 campaign's)")
+    ap.add_argument("--now", default="", help="runs.csv whose failures are re-flown "
                     "(default: the wave-2 campaign's)")
     ap.add_argument("--out", default="docs/results/wave2/tilt_diagnosis.jsonl")
     args = ap.parse_args()
-    from flightctl.campaign.command import scenario_from_identity
+    from flightctl.campaign.command import apply_sets, scenario_from_identity
     from flightctl.campaign.tasks import RunSpec, run_flight
+    from flightctl.scenario import load_scenario
 
     old_dir = Path(f"docs/results/aperture-N25-Qv{args.qv}")
     new_dir = Path(f"docs/results/wave2/aperture-N25-Qv{args.qv}")
     old = {(r["controller"], r["index"]): r for r in csv.DictReader(open(old_dir / "runs.csv"))}
-    new = list(csv.DictReader(open(new_dir / "runs.csv")))
-    base = scenario_from_identity(json.load(open(args.base or new_dir / "campaign.json")))
+    new = list(csv.DictReader(open(args.now or new_dir / "runs.csv")))
+    if args.base == "builtin":
+        base = apply_sets(load_scenario("aperture"),
+                          {"horizon": 25, "weights.velocity": float(args.qv)})
+    else:
+        base = scenario_from_identity(json.load(open(args.base or new_dir / "campaign.json")))
     changed = {c: [] for c in args.controllers.split(",")}
     names = args.variants.split(",")
     for r in new:
         o = old.get((r["controller"], r["index"]))
         if r["controller"] in changed and o and o["success"] == "1" and r["success"] == "0":
+            r = {**o, "success": r["success"]}   # the grid point as the pre-wave table has it
             changed[r["controller"]].append(r)
     counts = Counter()
     with open(args.out, "a") as log:
