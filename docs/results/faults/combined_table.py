@@ -11,7 +11,8 @@ import sys
 from pathlib import Path
 
 SETS = ("track-A-nominal-s4", "track-A-fig5dp-s4", "track-B-nominal-s4", "track-B-fig5dp-s4",
-        "aperture-nominal-s4", "aperture-fig5dp-s4")
+        "aperture-nominal-s4", "aperture-fig5dp-s4", "aperture51-nominal-s4",
+        "aperture51-fig5dp-s4")
 """The sets flown on the final code of the session that made them (suffix -s4: session 4;
 the sets without a suffix are the previous session's)."""
 SUFFIXES = ("-s4", "-a596ff1", "-70d2bec", "-c1817ea")
