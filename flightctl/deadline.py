@@ -11,7 +11,7 @@ uninterrupted solve, so a solve that converges within c ends bit-identical. Henc
 budget is kept by (a) a clock check before each stage (hard QP, soft QP, the untightened
 re-solve, each Gauss-Newton iteration of an in-flight initialisation) and (b) each solve's
 outer-iteration cap set from the time left and the cost per outer iteration measured over
-the recent solves of that QP (`WorkCost.predicted_s`). A stage that cannot fit ends the feedback
+the recent solves of that QP, in thread CPU time (`WorkCost.predicted_s`). A stage that cannot fit ends the feedback
 as SolveStatus.DEADLINE: a failed solve (FALLBACK in the service), never a late cycle.
 
 Limit: (b) predicts from measured costs. The outer iterations of a QP that does not
@@ -23,11 +23,8 @@ counts with its cost (`WorkCost.add_cut`). A preempted process is late whatever 
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Callable
-
-import numpy as np
 
 COST_WINDOW = 64
 """Recent measurements a cost estimate keeps (the worst of them is the estimate)."""
@@ -59,56 +56,81 @@ class Deadline:
 
 class WorkCost:
     """Cost of one step (an outer QP iteration, a preparation) over the last
-    `COST_WINDOW` measurements, in a preallocated ring."""
+    `COST_WINDOW` measurements, in a preallocated ring (a list: its median is a sort of 64
+    floats, ~3 us, where numpy's median of a masked array took ~30 us, three times a cycle).
+
+    QP iterations are measured in thread CPU time (`time.thread_time`), not wall time: a
+    preempted solve says nothing about what the next solve will cost, and measured in wall
+    time one preemption used to cap every following solve below what it needs (measured at
+    start-up on a loaded machine: 16 ms for 3 outer iterations, then no solve could start,
+    so none was measured and the cap never relaxed; the vehicle flew its fallback to the
+    ground).
+    """
 
     def __init__(self, window: int = COST_WINDOW):
-        self._ring = np.full(window, -math.inf)
+        self._ring: list[float] = []
+        self._window = window
         self._i = 0
-        self._cut_s = 0.0         # the worst cost of a step of a solve cut by its cap ...
-        self._cut_fresh = 0       # ... remembered for this many more measurements
+        self._expensive_s = 0.0   # a recent step far above the median's multiple ...
+        self._attempts_left = 0   # ... remembered for at most this many more attempts
 
     def add(self, cost_s: float) -> None:
-        self._ring[self._i] = cost_s
-        self._i = (self._i + 1) % len(self._ring)
-        if self._cut_fresh:
-            self._cut_fresh -= 1
-            if not self._cut_fresh:
-                self._cut_s = 0.0
+        """A measured step. One within COST_SAFETY x the median ends the memory of an
+        expensive one (`add_cut`): this QP's iterations are back to their usual cost."""
+        if self._expensive_s and cost_s <= COST_SAFETY * self.median_s(cost_s):
+            self._expensive_s, self._attempts_left = 0.0, 0
+        if len(self._ring) < self._window:
+            self._ring.append(cost_s)
+        else:
+            self._ring[self._i] = cost_s
+            self._i = (self._i + 1) % self._window
 
     def add_cut(self, cost_s: float) -> None:
         """A solve ended at its cap: its steps cost `cost_s` each. A QP that does not
         converge refactorises every outer iteration (measured 7-11x the median cost of a
-        normal one on track-A and the aperture), more than COST_SAFETY covers; so for the
-        next window of solves the cap counts with this cost, and such a QP overruns its
-        share once, not every cycle."""
+        normal one on track-A and the aperture), more than COST_SAFETY covers; so while
+        such QPs go on (until a solve's steps cost their usual again, at most a window of
+        attempts) the cap counts with this cost, and such a QP overruns its share once,
+        not every cycle."""
+        expensive = cost_s > COST_SAFETY * self.median_s(cost_s)
         self.add(cost_s)
-        self._cut_s = max(self._cut_s, cost_s)
-        self._cut_fresh = len(self._ring)
+        if expensive:
+            self._expensive_s = max(self._expensive_s, cost_s)
+            self._attempts_left = self._window
 
     @property
     def known(self) -> bool:
-        return bool(self._ring.max() > -math.inf)
+        return bool(self._ring)
 
     def worst_s(self, default_s: float = 0.0) -> float:
-        w = float(self._ring.max())
-        return default_s if w == -math.inf else w
+        return max(self._ring) if self._ring else default_s
 
     def median_s(self, default_s: float = 0.0) -> float:
-        known = self._ring[self._ring > -math.inf]
-        return float(np.median(known)) if known.size else default_s
+        ring = self._ring
+        if not ring:
+            return default_s
+        s = sorted(ring)
+        n = len(s)
+        return s[n // 2] if n % 2 else 0.5 * (s[n // 2 - 1] + s[n // 2])
 
     def predicted_s(self) -> float:
         """COST_SAFETY x the median recent cost: for QP iterations, whose median is robust
-        to a preempted solve (one preemption in a window would otherwise cap every solve
-        of the next 64 cycles: measured at load 7, 10 ms per outer iteration)."""
-        return max(COST_SAFETY * self.median_s(), self._cut_s)
+        to a solve that happened to be slow (a worst-of-window estimate would cap every
+        solve of the next 64 cycles after one such)."""
+        return max(COST_SAFETY * self.median_s(), self._expensive_s)
 
     def steps_within(self, deadline: Deadline, limit: int) -> int:
         """How many steps of this cost fit before `deadline`, at most `limit` (all of
-        them while nothing is measured yet)."""
+        them while nothing is measured yet). Each call is an attempt: the memory of an
+        expensive step lasts a window of attempts, whether or not a solve could start, so
+        no state can hold every later solve off."""
         if not self.known:
             return limit
         per_step = self.predicted_s()
+        if self._attempts_left:
+            self._attempts_left -= 1
+            if not self._attempts_left:
+                self._expensive_s = 0.0
         if per_step <= 0.0:
             return limit
         return max(0, min(limit, int(deadline.remaining_s() // per_step)))

@@ -358,16 +358,16 @@ class ProxQPSolver:
         # slack was needed, but up to 900 instead of at most 71 when the hard QP turned
         # infeasible: the slowest cycles would be the ones that matter.
         self.qp.settings.max_iter = cap
-        clock = time.perf_counter if deadline is None else deadline.clock
-        start = clock()
+        start_cpu_s = time.thread_time()       # the solve's own cost (flightctl.deadline)
         self.qp.solve(self._zero, None, None)
         self.qp.settings.max_iter = limit
         self.soft_solves += self.soft
         res = self.qp.results
-        per_outer_s = (clock() - start) / max(1, res.info.iter_ext)
+        per_outer_s = (time.thread_time() - start_cpu_s) / max(1, res.info.iter_ext)
         status = _STATUS.get(res.info.status, SolveStatus.NOT_RUN)
-        if status is SolveStatus.MAX_ITER and cap < limit:
-            status = SolveStatus.DEADLINE
+        if status is SolveStatus.MAX_ITER:
+            if cap < limit:
+                status = SolveStatus.DEADLINE
             self.outer_cost.add_cut(per_outer_s)
         else:
             self.outer_cost.add(per_outer_s)

@@ -18,6 +18,8 @@ Decoders check one message on their own (finite values, |q| near 1) and return
 
 from __future__ import annotations
 
+import math
+import struct
 from dataclasses import dataclass
 
 import numpy as np
@@ -28,6 +30,7 @@ from hw_interface.odometry import DEFAULT_QUATERNION_TOLERANCE, Plausibility, Re
 from hw_interface.reject import RejectReason
 
 __all__ = [
+    "AttitudeQuaternionMessage",
     "AttitudeSample",
     "HeightSample",
     "decode_attitude_quaternion",
@@ -72,19 +75,68 @@ def encode_attitude_quaternion(mav, time_s: float, q_enu_flu, omega_flu_rad_s):
 def decode_attitude_quaternion(msg, quaternion_tolerance: float = DEFAULT_QUATERNION_TOLERANCE,
                                limits: Plausibility = NO_LIMITS
                                ) -> AttitudeSample | Rejected:
-    q = np.array([msg.q1, msg.q2, msg.q3, msg.q4], dtype=float)
-    w = np.array([msg.rollspeed, msg.pitchspeed, msg.yawspeed], dtype=float)
-    if not (np.all(np.isfinite(q)) and np.all(np.isfinite(w))):
-        return Rejected(RejectReason.NON_FINITE, f"ATTITUDE_QUATERNION q={q.tolist()} "
-                        f"rates={w.tolist()}")
-    norm = float(np.linalg.norm(q))
+    # checks on Python floats: numpy's per-call cost on 4- and 3-vectors was ~60 us of a
+    # message (the service reads 200 a second); the conversions stay those of `frames`
+    q = (msg.q1, msg.q2, msg.q3, msg.q4)
+    w = (msg.rollspeed, msg.pitchspeed, msg.yawspeed)
+    if not all(map(math.isfinite, q + w)):
+        return Rejected(RejectReason.NON_FINITE, f"ATTITUDE_QUATERNION q={list(q)} "
+                        f"rates={list(w)}")
+    norm = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
     if abs(norm - 1.0) > quaternion_tolerance:
         return Rejected(RejectReason.BAD_QUATERNION, f"ATTITUDE_QUATERNION |q| = {norm:.6g}")
-    if np.any(np.abs(w) > limits.angular_rate_max_rad_s):
-        return Rejected(RejectReason.IMPLAUSIBLE, f"ATTITUDE_QUATERNION rates={w.tolist()} "
+    if max(abs(w[0]), abs(w[1]), abs(w[2])) > limits.angular_rate_max_rad_s:
+        return Rejected(RejectReason.IMPLAUSIBLE, f"ATTITUDE_QUATERNION rates={list(w)} "
                         f"beyond {limits.angular_rate_max_rad_s} rad/s")
-    return AttitudeSample(msg.time_boot_ms * 1e-3, frames.q_ned_frd_to_q_enu_flu(q / norm),
-                          frames.frd_to_flu(w))
+    return AttitudeSample(msg.time_boot_ms * 1e-3,
+                          frames.q_ned_frd_to_q_enu_flu(np.array(q) / norm),
+                          frames.frd_to_flu(np.array(w)))
+
+
+class AttitudeQuaternionMessage:
+    """An ATTITUDE_QUATERNION decoded straight from a checked packet's payload with one
+    `struct.unpack_from` (as `hw_interface.odometry.OdometryMessage`; pymavlink's decode
+    cost ~20 us a message). The fields and methods of pymavlink's message that the
+    service uses; `from_packet` trusts the framing, CRC and signature (`MavlinkLink`
+    checks them first)."""
+
+    __slots__ = ("_src_system", "_src_component", "_signed", "_link_id", "time_boot_ms",
+                 "q1", "q2", "q3", "q4", "rollspeed", "pitchspeed", "yawspeed",
+                 "repr_offset_q")
+    id = mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION
+
+    @classmethod
+    def from_packet(cls, packet: bytes) -> AttitudeQuaternionMessage:
+        payload_len = packet[1]
+        payload = packet[_HEADER_LEN:_HEADER_LEN + payload_len]
+        if payload_len < _ATTITUDE_PAYLOAD.size:    # MAVLink 2 drops trailing zero bytes
+            payload = payload + bytes(_ATTITUDE_PAYLOAD.size - payload_len)
+        f = _ATTITUDE_PAYLOAD.unpack_from(payload)
+        m = cls.__new__(cls)
+        m._src_system, m._src_component = packet[5], packet[6]
+        m._signed, m._link_id = False, 0
+        (m.time_boot_ms, m.q1, m.q2, m.q3, m.q4, m.rollspeed, m.pitchspeed,
+         m.yawspeed) = f[0:8]
+        m.repr_offset_q = list(f[8:12])
+        return m
+
+    def get_type(self) -> str:
+        return "ATTITUDE_QUATERNION"
+
+    def get_msgId(self) -> int:  # noqa: N802  (pymavlink's name)
+        return self.id
+
+    def get_srcSystem(self) -> int:  # noqa: N802
+        return self._src_system
+
+    def get_srcComponent(self) -> int:  # noqa: N802
+        return self._src_component
+
+
+_ATTITUDE_PAYLOAD = struct.Struct("<I7f4f")
+assert _ATTITUDE_PAYLOAD.format == mavlink.MAVLink_attitude_quaternion_message.unpacker.format \
+    .replace("Ifffffff", "I7f")
+_HEADER_LEN = mavlink.HEADER_LEN_V2
 
 
 def encode_vfr_hud(mav, height_m: float, climb_m_s: float, heading_deg: int = 0,

@@ -125,6 +125,15 @@ def quat_multiply(q_a_b: np.ndarray, q_b_c: np.ndarray) -> np.ndarray:
     """
     a = _as_quaternions(q_a_b, "q_a_b")
     b = _as_quaternions(q_b_c, "q_b_c")
+    if a.ndim == 1 and b.ndim == 1:
+        # one message's quaternion: the same products on Python floats (bit for bit),
+        # without numpy's per-call cost on 4-vectors (moveaxis + stack: ~15 us of ~16)
+        aw, ax, ay, az = a.tolist()
+        bw, bx, by, bz = b.tolist()
+        return np.array([aw * bw - ax * bx - ay * by - az * bz,
+                         aw * bx + ax * bw + ay * bz - az * by,
+                         aw * by - ax * bz + ay * bw + az * bx,
+                         aw * bz + ax * by - ay * bx + az * bw])
     aw, ax, ay, az = np.moveaxis(a, -1, 0)
     bw, bx, by, bz = np.moveaxis(b, -1, 0)
     return np.stack(

@@ -38,6 +38,7 @@ from pathlib import Path
 from typing import BinaryIO
 
 from hw_interface._mavlink import mavlink, mavutil
+from hw_interface.autopilot import AttitudeQuaternionMessage
 from hw_interface.odometry import OdometryMessage
 from hw_interface.reject import RejectReason
 from hw_interface.signing import (
@@ -85,6 +86,24 @@ _MAX_PACKET_LEN = _HEADER_LEN + 255 + _CRC_LEN + _SIGNATURE_BLOCK_LEN
 _CRC_FORMAT = struct.Struct("<H")
 _TLOG_TIME_FORMAT = struct.Struct(">Q")
 _SIGNATURE_TIME_FORMAT = struct.Struct("<IH")
+_STRUCT_DECODERS = {mavlink.MAVLINK_MSG_ID_ODOMETRY: OdometryMessage.from_packet,
+                    mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
+                        AttitudeQuaternionMessage.from_packet}
+
+
+def _crc(packet: bytes, crc_end: int, crc_extra: int) -> int:
+    """MAVLink's X.25 CRC of ``packet[1:crc_end]`` and the message's CRC_EXTRA: by
+    pymavlink's C routine (fastcrc) when it has one, without building its ``x25crc``
+    object per packet, else by that object."""
+    if _MCRF4XX is None:
+        crc = mavlink.x25crc(packet[1:crc_end])
+        crc.accumulate(bytes([crc_extra]))
+        return crc.crc
+    return _MCRF4XX(_EXTRA_BYTE[crc_extra], _MCRF4XX(packet[1:crc_end], 0xFFFF))
+
+
+_MCRF4XX = getattr(mavlink, "mcrf4xx", None)
+_EXTRA_BYTE = [bytes([i]) for i in range(256)]
 
 
 class PortInUse(OSError):
@@ -200,7 +219,7 @@ class MavlinkLink:
         self._pending: deque[mavlink.MAVLink_message] = deque()
         self._last_heartbeat_sent_s: float | None = None
         self._last_peer_heartbeat_s: float | None = None
-        self._superseded = 0
+        self._superseded: dict[int, int] = {}   # per message id
         # one receive buffer for the link's life: recvfrom(65535) allocated 64 kB a datagram
         self._rx = bytearray(UDP_MAX_DATAGRAM_BYTES)
         self._rx_view = memoryview(self._rx)
@@ -353,7 +372,11 @@ class MavlinkLink:
     def superseded_count(self) -> int:
         """Checked packets not decoded because a newer one of the same kind and sender
         arrived in the same poll (see ``newest_only``)."""
-        return self._superseded
+        return sum(self._superseded.values())
+
+    def superseded(self, msg_id: int) -> int:
+        """:attr:`superseded_count` of one message id."""
+        return self._superseded.get(msg_id, 0)
 
     def poll(self, max_messages: int = 64,
              newest_only: frozenset[int] = frozenset()) -> list[mavlink.MAVLink_message]:
@@ -451,7 +474,7 @@ class MavlinkLink:
             if msg_id in newest_only:
                 key = (msg_id, packet[5], packet[6])
                 if key in newest:
-                    self._superseded += 1
+                    self._superseded[msg_id] = self._superseded.get(msg_id, 0) + 1
                 newest[key] = (packet, *verified)
                 continue
             msg = self._decode(packet, *verified)
@@ -503,9 +526,8 @@ class MavlinkLink:
             # pymavlink would silently cut the payload to size and accept it.
             return RejectReason.PAYLOAD_TOO_LONG
         crc_end = _HEADER_LEN + payload_len
-        crc = mavlink.x25crc(packet[1:crc_end])
-        crc.accumulate(bytes([msg_type.crc_extra]))
-        if crc.crc != _CRC_FORMAT.unpack_from(packet, crc_end)[0]:
+        if _crc(packet, crc_end, msg_type.crc_extra) != _CRC_FORMAT.unpack_from(packet,
+                                                                               crc_end)[0]:
             return RejectReason.BAD_CRC
         if self._signing_key is None:
             return None, 0
@@ -525,11 +547,12 @@ class MavlinkLink:
 
     def _decode(self, packet: bytes, stream, timestamp: int
                 ) -> mavlink.MAVLink_message | OdometryMessage | RejectReason:
-        """The message of a checked packet: ODOMETRY by `OdometryMessage` (one struct
-        unpack), the rest by pymavlink."""
+        """The message of a checked packet: the two the autopilot streams at 200 Hz by
+        one struct unpack each (`_STRUCT_DECODERS`), the rest by pymavlink."""
         try:
-            if packet[7] | packet[8] << 8 | packet[9] << 16 == mavlink.MAVLINK_MSG_ID_ODOMETRY:
-                msg = OdometryMessage.from_packet(packet)
+            struct_decode = _STRUCT_DECODERS.get(packet[7] | packet[8] << 8 | packet[9] << 16)
+            if struct_decode is not None:
+                msg = struct_decode(packet)
             else:
                 msg = self._decoder.decode(bytearray(packet))
         except (mavlink.MAVError, struct.error):

@@ -156,20 +156,57 @@ def test_nominal_flights_are_unchanged_by_the_budget(scenario):
     assert budgeted.rmse_to_reference_m == pytest.approx(free.rmse_to_reference_m, abs=1e-9)
 
 
-def test_a_cut_solve_s_cost_caps_the_next_solves_for_a_window():
-    """One solve cut at its cap with 10x the usual cost per outer iteration: for the next
-    window of solves the cap counts with that cost (such a QP overruns once, not every
-    cycle), then the median's multiple again."""
+def test_an_expensive_cut_solve_caps_the_next_solves_until_one_costs_its_usual():
+    """One solve cut at its cap with 10x the usual cost per outer iteration: the next
+    solves' caps count with that cost (such a QP overruns once, not every cycle) until a
+    solve's iterations cost their usual again; then the median's multiple again."""
     from flightctl.deadline import WorkCost
     cost = WorkCost()
     for _ in range(COST_WINDOW):
         cost.add(1e-4)
     assert cost.predicted_s() == pytest.approx(COST_SAFETY * 1e-4)
-    cost.add_cut(1e-3)
     room = Deadline(1e-2, lambda: 0.0)                    # 10 ms left
-    assert cost.steps_within(room, 50) == 10               # not 33
-    for _ in range(COST_WINDOW - 1):
-        cost.add(1e-4)
-    assert cost.steps_within(room, 50) == 10
-    cost.add(1e-4)
     assert cost.steps_within(room, 50) == 33
+    cost.add_cut(1e-3)
+    assert cost.steps_within(room, 50) == 10               # not 33
+    cost.add_cut(9e-4)                                     # still expensive: still capped
+    assert cost.steps_within(room, 50) == 10
+    cost.add(1e-4)                                         # back to its usual cost
+    assert cost.steps_within(room, 50) == 33
+
+
+def test_a_cut_at_the_usual_cost_leaves_the_cap_alone():
+    """A solve cut only because the time was short (its iterations cost what they always
+    do) says nothing about the next QP."""
+    from flightctl.deadline import WorkCost
+    cost = WorkCost()
+    for _ in range(COST_WINDOW):
+        cost.add(1e-4)
+    cost.add_cut(1.5e-4)
+    assert cost.steps_within(Deadline(1e-2, lambda: 0.0), 50) == 33
+
+
+def test_the_memory_of_an_expensive_solve_ends_even_if_no_solve_can_start():
+    """Refused attempts count: with the cap at 0 no solve runs and none is measured, and
+    the memory must still end (it once held every solve off until the vehicle fell)."""
+    from flightctl.deadline import WorkCost
+    cost = WorkCost()
+    for _ in range(COST_WINDOW):
+        cost.add(1e-4)
+    cost.add_cut(2e-2)                                     # 200x: nothing fits in 10 ms
+    room = Deadline(1e-2, lambda: 0.0)
+    assert [cost.steps_within(room, 50) for _ in range(COST_WINDOW)] == [0] * COST_WINDOW
+    assert cost.steps_within(room, 50) == 33
+
+
+def test_the_median_is_that_of_the_recent_window():
+    from flightctl.deadline import WorkCost
+    cost = WorkCost(window=4)
+    assert not cost.known and cost.median_s(7.0) == 7.0
+    for v in (5.0, 1.0, 3.0):
+        cost.add(v)
+    assert cost.median_s() == 3.0 and cost.worst_s() == 5.0
+    for v in (2.0, 8.0, 9.0):                              # 5, 1 fall out of the window
+        cost.add(v)
+    assert cost.median_s() == pytest.approx(np.median([3.0, 2.0, 8.0, 9.0]))
+    assert cost.worst_s() == 9.0

@@ -49,6 +49,9 @@ class FakeLink:
 
     superseded_count = 0
 
+    def superseded(self, msg_id):
+        return 0
+
     def poll(self, max_messages, newest_only=frozenset()):
         out, self.inbox = self.inbox[:max_messages], self.inbox[max_messages:]
         return out

@@ -96,8 +96,11 @@ multiple of that rest's recent median: its work is fixed, its spread small."""
 SOLVE_SHARE = 2.0
 """A feedback always gets this x its median time, even in a cycle already past its budget."""
 
-NEWEST_ONLY = frozenset({mavlink.MAVLINK_MSG_ID_ODOMETRY})
-"""Only the newest ODOMETRY per sender and cycle is decoded (the older ones are counted)."""
+NEWEST_ONLY = frozenset({mavlink.MAVLINK_MSG_ID_ODOMETRY,
+                         mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION})
+"""Only the newest ODOMETRY and ATTITUDE_QUATERNION per sender and cycle are decoded (the
+older ones are counted): a cycle uses only the newest of each (the estimate, the degraded
+mode's attitude), and the autopilot sends both at 200 Hz, 4 a cycle."""
 
 GCS_MESSAGES = frozenset({"COMMAND_LONG", "COMMAND_INT", "SET_POSITION_TARGET_LOCAL_NED",
                           "TRAJECTORY_REPRESENTATION_WAYPOINTS"})
@@ -200,6 +203,7 @@ class Service:
         log.info("controller %s N=%d initialised in %.1f ms; at %.0f Hz on %s",
                  self.controller.kind, self.controller.N, (time.perf_counter() - t0) * 1e3,
                  self.cfg.rate_hz, self.cfg.link.device)
+        self.gc.settle()       # the one full collection: here, not inside the arming cycle
         self.notifier.ready(f"ready, {self.controller.kind} at {self.cfg.rate_hz:g} Hz")
         print(f"flightctl serve: READY {self.controller.kind} N={self.controller.N} "
               f"{self.cfg.rate_hz:g} Hz {self.parts.scenario_name} on {self.cfg.link.device}"
@@ -669,7 +673,9 @@ class Service:
             "odometry new time bases": gate.new_time_bases,
             "odometry rejected": {r.value: n for r, n in gate.reject_counts.items() if n},
             "link dropped": {r.value: n for r, n in self.link.drop_counts.items() if n},
-            "odometry superseded": self.link.superseded_count,
+            "odometry superseded": self.link.superseded(mavlink.MAVLINK_MSG_ID_ODOMETRY),
+            "attitude superseded": self.link.superseded(
+                mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION),
             "failsafe transitions": self.failsafe.transition_count,
             "commands": {k: n for k, n in self.commands.counts.items() if n},
             "setpoints": {k: n for k, n in self.setpoint_counts.items() if n},
@@ -714,7 +720,7 @@ class Service:
             self.commands.status_text(mavlink.MAV_SEVERITY_EMERGENCY,
                                       announcement(Mode.HANDOVER, "service stopping"))
             self._hand_over()
-        self.gc.leave_flight()
+        self.gc.release()
         print("flightctl serve: stopped", flush=True)
         self._report()
         for tr in self.failsafe.transitions:

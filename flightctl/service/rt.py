@@ -8,6 +8,7 @@ import ctypes.util
 import gc
 import logging
 import os
+import time
 
 from flightctl.service.config import RealtimeConfig
 
@@ -63,30 +64,57 @@ def lock_memory(enabled: bool) -> bool:
 class GcPolicy:
     """Garbage collector frozen and disabled in flight; young generations collected in slack.
 
-    `enter_flight` moves everything alive to the permanent generation (gc.freeze) and
-    disables automatic collection, so no collection can start inside a cycle;
-    `collect_in_slack` runs a generation-0/1 collection only when there is time left.
+    `settle` (before the loop) collects once and moves everything alive to the permanent
+    generation (gc.freeze): the start-up's ~100 000 objects (casadi, scipy, the controller)
+    are never walked again. That full collection took 107 ms on a loaded two-core machine,
+    and counting the frozen objects for the log (gc.get_freeze_count walks them) another
+    ~35 ms; both used to run at arming, inside the first cycle, whose feedback then came
+    ~130 ms late and whose solve the cycle budget refused. `enter_flight` (at arming) collects
+    only what was made since, freezes it and disables automatic collection, so no
+    collection can start inside a cycle; `collect_in_slack` runs a generation-0/1
+    collection only when there is time left. `leave_flight` re-enables the collector;
+    what was frozen stays frozen (unfreezing it would make the next arming's collection
+    the slow one again) until `release` (the end of the process's use of it).
     """
 
     def __init__(self, enabled: bool):
         self.enabled = enabled
         self.in_flight = False
+        self.settled = False
         self.collections = 0
+
+    def settle(self) -> None:
+        if not self.enabled:
+            return
+        gc.collect()
+        gc.freeze()
+        self.settled = True
+        # not in flight: counting the frozen objects walks all of them (~40 ms)
+        log.info("rt: gc collected and %d objects frozen", gc.get_freeze_count())
 
     def enter_flight(self) -> None:
         if not self.enabled or self.in_flight:
             return
-        gc.collect()
+        if not self.settled:
+            self.settle()
+        start_s = time.perf_counter()
+        gc.collect()          # only what is not frozen: the objects made since `settle`
         gc.freeze()
         gc.disable()
         self.in_flight = True
-        log.info("rt: gc frozen (%d objects) and disabled in flight", gc.get_freeze_count())
+        log.info("rt: gc disabled in flight (%.2f ms)", (time.perf_counter() - start_s) * 1e3)
 
     def leave_flight(self) -> None:
         if self.in_flight:
             gc.enable()
-            gc.unfreeze()
             self.in_flight = False
+
+    def release(self) -> None:
+        """Out of flight for good: the frozen objects are the collector's again."""
+        self.leave_flight()
+        if self.settled:
+            gc.unfreeze()
+            self.settled = False
 
     def collect_in_slack(self, slack_s: float, period_s: float) -> bool:
         if not self.in_flight or slack_s < 0.5 * period_s:

@@ -34,12 +34,17 @@ class CycleLogSink:
 
     def _open(self) -> None:
         self._fh = open(self.path, "w")
+        self._bytes = 0
         if self._header is not None:
-            self._fh.write(json.dumps({"provenance": self._header}, default=str) + "\n")
+            self._write(json.dumps({"provenance": self._header}, default=str) + "\n",
+                        rotate=False)
 
-    def _write(self, line: str) -> None:
+    def _write(self, line: str, rotate: bool = True) -> None:
         self._fh.write(line)
-        if self.max_bytes and self._fh.tell() >= self.max_bytes:
+        # counted, not asked: a text file's tell() took ~150 us (more than the record);
+        # json.dumps writes ASCII only, so characters are bytes
+        self._bytes += len(line)
+        if rotate and self.max_bytes and self._bytes >= self.max_bytes:
             self._rotate()
 
     def _rotate(self) -> None:

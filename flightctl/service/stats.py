@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
@@ -51,7 +51,13 @@ class CycleRecord:
     estimation_ms: float | None = None
 
     def to_json(self) -> str:
-        return json.dumps(asdict(self), allow_nan=False, default=_default)
+        # a shallow dict: dataclasses.asdict deep-copies every list and dict first (~80 us
+        # of the ~120 us a record took; the values are only read here)
+        return json.dumps({name: getattr(self, name) for name in _RECORD_FIELDS},
+                          allow_nan=False, default=_default)
+
+
+_RECORD_FIELDS = tuple(f.name for f in fields(CycleRecord))
 
 
 def _default(obj):

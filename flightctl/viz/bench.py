@@ -81,7 +81,7 @@ def run(scenario_name: str, kind: str, horizon: int, rate_hz: float | None,
         fly(scenario, controller, on_cycle=on_cycle)
     finally:
         if gc_policy is not None:
-            gc_policy.leave_flight()
+            gc_policy.release()
     res = {"cycles": len(fb_ms), "rate_hz": rate_hz, "feedback_ms": _stats(fb_ms),
            "preparation_ms": _stats(prep_ms), "call_ms": _stats(call_ms),
            "call_cpu_ms": _stats(cpu_ms)}
