@@ -11,8 +11,9 @@ uninterrupted solve, so a solve that converges within c ends bit-identical. Henc
 budget is kept by (a) a clock check before each stage (hard QP, soft QP, the untightened
 re-solve, each Gauss-Newton iteration of an in-flight initialisation) and (b) each solve's
 outer-iteration cap set from the time left and the cost per outer iteration measured over
-the recent solves of that QP, in thread CPU time (`WorkCost.predicted_s`). A stage that cannot fit ends the feedback
-as SolveStatus.DEADLINE: a failed solve (FALLBACK in the service), never a late cycle.
+the recent solves of that QP, in thread CPU time (`WorkCost.predicted_s`). A stage that
+cannot fit ends the feedback as SolveStatus.DEADLINE: a failed solve (FALLBACK in the
+service), never a late cycle.
 
 Limit: (b) predicts from measured costs. The outer iterations of a QP that does not
 converge cost 7-11x a normal one's (ProxQP refactorises each), more than COST_SAFETY allows:
