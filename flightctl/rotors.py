@@ -15,6 +15,7 @@ check and the one clip are in `speeds_from_input`.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -57,10 +58,13 @@ class RotorUnits:
         the command (failsafe), it never clips a NaN into range.
         """
         u = np.asarray(u, dtype=float)
-        if u.shape != (NUM_ROTORS,) or not np.all(np.isfinite(u)):
-            raise NonFiniteCommand(f"rotor command u = {u.tolist()}")
-        w = np.sqrt(np.maximum(u, 0.0) * self.input_scale_rad2_s2)
-        return np.clip(w, self.speed_min_rad_s, self.speed_max_rad_s)
+        values = u.tolist()
+        if u.shape != (NUM_ROTORS,) or not all(map(math.isfinite, values)):
+            raise NonFiniteCommand(f"rotor command u = {values}")
+        # on Python floats, the same operations as numpy's (bit for bit) at a fifth of
+        # the cost on a 4-vector (the command path runs this every cycle)
+        lo, hi, scale = self.speed_min_rad_s, self.speed_max_rad_s, self.input_scale_rad2_s2
+        return np.array([min(max(math.sqrt(max(v, 0.0) * scale), lo), hi) for v in values])
 
     def controls_from_speeds(self, w_rad_s) -> np.ndarray:
         """Wire controls c in [0, 1] (rotor order) for speeds in the range."""

@@ -8,7 +8,9 @@ it, ``mavutil`` loads the ``dialects.v10`` package and every packet starts with
 regardless of who imported pymavlink first.
 """
 
+import hashlib
 import os
+import struct
 
 os.environ["MAVLINK20"] = "1"
 
@@ -20,4 +22,45 @@ mavutil.set_dialect("common")
 if mavutil.mavlink is not mavlink or mavlink.WIRE_PROTOCOL_VERSION != "2.0":
     raise ImportError("pymavlink did not select the MAVLink 2 'common' dialect")
 
-__all__ = ["mavlink", "mavutil"]
+_MCRF4XX = getattr(mavlink, "mcrf4xx", None)   # pymavlink's C routine (fastcrc), if any
+_EXTRA_BYTE = [bytes([i]) for i in range(256)]
+_HEADER = struct.Struct("<BBBBBBBHB")
+_CRC = struct.Struct("<H")
+_SIGNATURE_LINK_TIME = struct.Struct("<BQ")
+
+
+def frame_crc(frame, crc_end: int, crc_extra: int) -> int:
+    """MAVLink's X.25 CRC of ``frame[1:crc_end]`` (header after the marker, payload) and
+    the message's CRC_EXTRA: by pymavlink's C routine when it has one, without building
+    its ``x25crc`` object per packet, else by that object."""
+    if _MCRF4XX is None:
+        crc = mavlink.x25crc(frame[1:crc_end])
+        crc.accumulate(_EXTRA_BYTE[crc_extra])
+        return crc.crc
+    return _MCRF4XX(_EXTRA_BYTE[crc_extra], _MCRF4XX(frame[1:crc_end], 0xFFFF))
+
+
+def pack_frame(mav: mavlink.MAVLink, msg_id: int, crc_extra: int, payload: bytes) -> bytes:
+    """A MAVLink 2 packet of `payload` from `mav`'s system, component and sequence number,
+    signed as `mav` signs (the bytes pymavlink's ``MAVLink_message.pack`` makes: trailing
+    zeros of the payload dropped, the signing timestamp advanced by one). Like pymavlink's
+    pack it does not advance ``mav.seq``: ``mav.send`` does."""
+    n = len(payload)
+    while n > 1 and payload[n - 1] == 0:
+        n -= 1
+    signing = mav.signing
+    signed = signing.sign_outgoing
+    frame = bytearray(_HEADER.pack(mavlink.PROTOCOL_MARKER_V2, n,
+                                   mavlink.MAVLINK_IFLAG_SIGNED if signed else 0, 0,
+                                   mav.seq, mav.srcSystem, mav.srcComponent,
+                                   msg_id & 0xFFFF, msg_id >> 16))
+    frame += payload[:n]
+    frame += _CRC.pack(frame_crc(frame, len(frame), crc_extra))
+    if signed:
+        frame += _SIGNATURE_LINK_TIME.pack(signing.link_id, signing.timestamp)[:7]
+        frame += hashlib.sha256(signing.secret_key + frame).digest()[:6]
+        signing.timestamp += 1
+    return bytes(frame)
+
+
+__all__ = ["frame_crc", "mavlink", "mavutil", "pack_frame"]

@@ -30,16 +30,18 @@ SET_ACTUATOR_CONTROL_TARGET (#139), group_mlx 0
     mixer or our own SITL plant.
 """
 
+import struct
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
 
-from hw_interface._mavlink import mavlink
+from hw_interface._mavlink import mavlink, pack_frame
 
 __all__ = [
     "ARM_FLAG_CHANNEL",
+    "ActuatorCommand",
     "ActuatorOutput",
     "CommandRejected",
     "DEFAULT_ROTOR_ORDER",
@@ -72,30 +74,85 @@ def _check_order(order: Sequence[int]) -> tuple[int, ...]:
     return order
 
 
-def _rotor_values(values: Sequence[float]) -> np.ndarray:
-    arr = np.asarray(values, dtype=float)
-    if arr.shape != (NUM_ROTORS,):
-        raise CommandRejected(f"expected {NUM_ROTORS} actuator controls, got shape {arr.shape}")
-    return arr
+def _rotor_values(values: Sequence[float]) -> list[float]:
+    try:
+        floats = [float(v) for v in values]
+    except (TypeError, ValueError):
+        floats = None
+    if floats is None or len(floats) != NUM_ROTORS:
+        raise CommandRejected(f"expected {NUM_ROTORS} actuator controls, got "
+                              f"shape {np.shape(values)}")
+    return floats
 
 
-def _checked_controls(controls: Sequence[float]) -> np.ndarray:
+def _checked_controls(controls: Sequence[float]) -> list[float]:
     """Sender side: every control finite and in [0, 1] (NaN fails the comparison)."""
-    arr = _rotor_values(controls)
-    if not np.all((arr >= 0.0) & (arr <= 1.0)):
-        raise CommandRejected(f"actuator controls {arr.tolist()} not finite in [0, 1]")
-    return arr
+    values = _rotor_values(controls)
+    if not all(0.0 <= c <= 1.0 for c in values):
+        raise CommandRejected(f"actuator controls {values} not finite in [0, 1]")
+    return values
+
+
+class ActuatorCommand:
+    """HIL_ACTUATOR_CONTROLS or SET_ACTUATOR_CONTROL_TARGET, packed by one preallocated
+    `struct.Struct` (`hw_interface._mavlink.pack_frame`) instead of pymavlink's message
+    objects: the same bytes (tests/test_hw_actuators.py compares them, signed and
+    unsigned), at a fraction of the cost on the service's 50 Hz command path. It has the
+    fields of pymavlink's message and what ``MAVLink.send`` and the link use of it
+    (``pack``, ``get_msgbuf``, ``get_type``, ``get_msgId``)."""
+
+    __slots__ = ("_kind", "time_usec", "controls", "mode", "flags", "group_mlx",
+                 "target_system", "target_component", "_msgbuf")
+
+    def __init__(self, kind: type, time_usec: int, controls: list[float], *, mode: int = 0,
+                 target_system: int = 0, target_component: int = 0):
+        self._kind = kind
+        self.time_usec = time_usec
+        self.controls = controls
+        self.mode = mode
+        self.flags = 0
+        self.group_mlx = 0
+        self.target_system = target_system
+        self.target_component = target_component
+        self._msgbuf = b""
+
+    def pack(self, mav: mavlink.MAVLink, force_mavlink1: bool = False) -> bytes:
+        if force_mavlink1:
+            raise ValueError("actuator commands are MAVLink 2 only")
+        kind = self._kind
+        if kind is _HIL:
+            payload = _HIL_PAYLOAD.pack(self.time_usec, self.flags, *self.controls, self.mode)
+        else:
+            payload = _SET_TARGET_PAYLOAD.pack(self.time_usec, *self.controls, self.group_mlx,
+                                               self.target_system, self.target_component)
+        self._msgbuf = pack_frame(mav, kind.id, kind.crc_extra, payload)
+        return self._msgbuf
+
+    def get_msgbuf(self) -> bytes:
+        return self._msgbuf
+
+    def get_type(self) -> str:
+        return self._kind.msgname
+
+    def get_msgId(self) -> int:  # noqa: N802  (pymavlink's name)
+        return self._kind.id
+
+
+_HIL = mavlink.MAVLink_hil_actuator_controls_message
+_SET_TARGET = mavlink.MAVLink_set_actuator_control_target_message
+_HIL_PAYLOAD = struct.Struct(_HIL.unpacker.format)
+_SET_TARGET_PAYLOAD = struct.Struct(_SET_TARGET.unpacker.format)
 
 
 def encode_hil_actuator_controls(
     mav: mavlink.MAVLink, time_usec: int, controls: Sequence[float], armed: bool
-) -> mavlink.MAVLink_hil_actuator_controls_message:
+) -> ActuatorCommand:
     """Build HIL_ACTUATOR_CONTROLS from output-channel controls.
 
     Parameters
     ----------
     mav : pymavlink MAVLink
-        Protocol object of the sending link.
+        Protocol object of the sending link (unused: the message is packed when sent).
     time_usec : int
         Command time [us]; the caller keeps it strictly increasing
         (:class:`ActuatorOutput` does).
@@ -110,15 +167,8 @@ def encode_hil_actuator_controls(
         On a control not finite in [0, 1] (checked even when disarmed: a bug upstream).
     """
     checked = _checked_controls(controls)
-    wire = np.zeros(_HIL_CONTROLS_LEN)
-    if armed:
-        wire[:NUM_ROTORS] = checked
-    return mav.hil_actuator_controls_encode(
-        time_usec=int(time_usec),
-        controls=wire.tolist(),
-        mode=_ARMED_MODE if armed else 0,
-        flags=0,
-    )
+    wire = (checked if armed else [0.0] * NUM_ROTORS) + [0.0] * (_HIL_CONTROLS_LEN - NUM_ROTORS)
+    return ActuatorCommand(_HIL, int(time_usec), wire, mode=_ARMED_MODE if armed else 0)
 
 
 def encode_set_actuator_control_target(
@@ -128,7 +178,7 @@ def encode_set_actuator_control_target(
     armed: bool,
     target_system: int,
     target_component: int,
-) -> mavlink.MAVLink_set_actuator_control_target_message:
+) -> ActuatorCommand:
     """Build SET_ACTUATOR_CONTROL_TARGET (group 0) from output-channel controls.
 
     Same ``controls`` / ``armed`` semantics as :func:`encode_hil_actuator_controls`;
@@ -145,17 +195,12 @@ def encode_set_actuator_control_target(
         On a control not finite in [0, 1].
     """
     checked = _checked_controls(controls)
-    wire = np.zeros(_SET_TARGET_CONTROLS_LEN)
+    wire = [0.0] * _SET_TARGET_CONTROLS_LEN
     if armed:
         wire[:NUM_ROTORS] = checked
         wire[ARM_FLAG_CHANNEL] = 1.0
-    return mav.set_actuator_control_target_encode(
-        time_usec=int(time_usec),
-        group_mlx=0,
-        target_system=target_system,
-        target_component=target_component,
-        controls=wire.tolist(),
-    )
+    return ActuatorCommand(_SET_TARGET, int(time_usec), wire, target_system=target_system,
+                           target_component=target_component)
 
 
 def decode_actuator_command(
@@ -193,7 +238,7 @@ def decode_actuator_command(
         armed = bool(msg.controls[ARM_FLAG_CHANNEL] >= 0.5)
     else:
         raise TypeError(f"not an actuator command: {msg_type}")
-    channels = _rotor_values(msg.controls[:NUM_ROTORS])
+    channels = np.array(_rotor_values(msg.controls[:NUM_ROTORS]))
     if not np.all(np.isfinite(channels)):
         raise CommandRejected(f"non-finite actuator control {channels.tolist()}")
     return np.clip(channels[list(_check_order(order))], 0.0, 1.0), armed
@@ -235,7 +280,7 @@ class ActuatorOutput:
         time_usec: int,
         controls: Sequence[float],
         armed: bool,
-    ) -> mavlink.MAVLink_message:
+    ) -> ActuatorCommand:
         """Build the actuator message for one control step.
 
         Parameters
@@ -255,8 +300,9 @@ class ActuatorOutput:
             consumed.
         """
         rotor = _rotor_values(controls)
-        channels = np.empty(NUM_ROTORS)
-        channels[self._channels] = rotor
+        channels = [0.0] * NUM_ROTORS
+        for value, channel in zip(rotor, self._channels, strict=True):
+            channels[channel] = value
         time_usec = int(time_usec)
         if self._last_time_usec is not None and time_usec <= self._last_time_usec:
             time_usec = self._last_time_usec + 1

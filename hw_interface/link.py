@@ -37,7 +37,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import BinaryIO
 
-from hw_interface._mavlink import mavlink, mavutil
+from hw_interface._mavlink import frame_crc, mavlink, mavutil
 from hw_interface.autopilot import AttitudeQuaternionMessage
 from hw_interface.odometry import OdometryMessage
 from hw_interface.reject import RejectReason
@@ -89,21 +89,6 @@ _SIGNATURE_TIME_FORMAT = struct.Struct("<IH")
 _STRUCT_DECODERS = {mavlink.MAVLINK_MSG_ID_ODOMETRY: OdometryMessage.from_packet,
                     mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
                         AttitudeQuaternionMessage.from_packet}
-
-
-def _crc(packet: bytes, crc_end: int, crc_extra: int) -> int:
-    """MAVLink's X.25 CRC of ``packet[1:crc_end]`` and the message's CRC_EXTRA: by
-    pymavlink's C routine (fastcrc) when it has one, without building its ``x25crc``
-    object per packet, else by that object."""
-    if _MCRF4XX is None:
-        crc = mavlink.x25crc(packet[1:crc_end])
-        crc.accumulate(bytes([crc_extra]))
-        return crc.crc
-    return _MCRF4XX(_EXTRA_BYTE[crc_extra], _MCRF4XX(packet[1:crc_end], 0xFFFF))
-
-
-_MCRF4XX = getattr(mavlink, "mcrf4xx", None)
-_EXTRA_BYTE = [bytes([i]) for i in range(256)]
 
 
 class PortInUse(OSError):
@@ -526,8 +511,8 @@ class MavlinkLink:
             # pymavlink would silently cut the payload to size and accept it.
             return RejectReason.PAYLOAD_TOO_LONG
         crc_end = _HEADER_LEN + payload_len
-        if _crc(packet, crc_end, msg_type.crc_extra) != _CRC_FORMAT.unpack_from(packet,
-                                                                               crc_end)[0]:
+        if frame_crc(packet, crc_end, msg_type.crc_extra) != _CRC_FORMAT.unpack_from(
+                packet, crc_end)[0]:
             return RejectReason.BAD_CRC
         if self._signing_key is None:
             return None, 0

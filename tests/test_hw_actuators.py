@@ -134,3 +134,74 @@ def test_decoder_rejects_garbage_commands():
         decode_actuator_command(_over_the_wire(other_group))
     with pytest.raises(TypeError):
         decode_actuator_command(mavlink.MAVLink_heartbeat_message(0, 0, 0, 0, 0, 3))
+
+
+# -- the struct packer against pymavlink --------------------------------------------------
+
+
+def _protocol(signed: bool, seq: int = 17):
+    """A sender as the service's link has one: its ids, a sequence number and (signed) a
+    key, link id and timestamp."""
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=191)
+    mav.seq = seq
+    if signed:
+        mav.signing.secret_key = bytes(range(32))
+        mav.signing.link_id = 3
+        mav.signing.timestamp = 123_456_789_012
+        mav.signing.sign_outgoing = True
+    return mav
+
+
+def _pymavlink_twin(msg):
+    """The same message built by pymavlink's own encoder."""
+    if msg.get_type() == "HIL_ACTUATOR_CONTROLS":
+        return mavlink.MAVLink_hil_actuator_controls_message(msg.time_usec, list(msg.controls),
+                                                           msg.mode, msg.flags)
+    return mavlink.MAVLink_set_actuator_control_target_message(
+        msg.time_usec, msg.group_mlx, msg.target_system, msg.target_component,
+        list(msg.controls))
+
+
+@pytest.mark.parametrize("signed", [False, True])
+@pytest.mark.parametrize("message", ["hil_actuator_controls", "set_actuator_control_target"])
+@pytest.mark.parametrize("armed", [True, False])
+def test_the_struct_packer_makes_pymavlink_s_bytes_and_pymavlink_decodes_them(signed, message,
+                                                                             armed):
+    controls = [0.0, 0.123456789, 1.0, 0.75]         # a zero, a float32 rounding, the ends
+    msg = ActuatorOutput(message=message, target_system=7).encode(None, 1_234_567_890_123,
+                                                                  controls, armed)
+    ours, theirs = _protocol(signed), _protocol(signed)
+    packed = msg.pack(ours)
+    assert packed == _pymavlink_twin(msg).pack(theirs)             # byte for byte
+    assert ours.signing.timestamp == theirs.signing.timestamp     # advanced alike
+    assert msg.get_msgbuf() == packed
+    receiver = mavlink.MAVLink(None)
+    if signed:     # a receiver with the key checks the signature
+        receiver.signing.secret_key = bytes(range(32))
+        receiver.signing.allow_unsigned_callback = lambda *_: False
+    decoded = receiver.decode(bytearray(packed))
+    assert decoded.get_type() == msg.get_type() and decoded.get_srcComponent() == 191
+    assert decoded.get_seq() == 17 and decoded.time_usec == 1_234_567_890_123
+    assert getattr(decoded, "_signed", False) is signed
+    n = 16 if message == "hil_actuator_controls" else 8
+    expected = [float(np.float32(c)) for c in controls] if armed else [0.0] * 4
+    assert decoded.controls[:4] == expected and len(decoded.controls) == n
+    got, armed_back = decode_actuator_command(decoded)
+    assert armed_back is armed
+
+
+def test_the_struct_packed_command_goes_out_through_the_link_with_its_sequence():
+    """Sent twice by pymavlink's `MAVLink.send` (as `MavlinkLink.send` does): the sequence
+    number advances as for pymavlink's own messages."""
+    class Capture:
+        def __init__(self):
+            self.frames = []
+
+        def write(self, data):
+            self.frames.append(bytes(data))
+    mav = mavlink.MAVLink(Capture(), srcSystem=1, srcComponent=191)
+    out = ActuatorOutput()
+    for k in range(2):
+        mav.send(out.encode(mav, 1000 + k, [0.5] * 4, True))
+    seqs = [mavlink.MAVLink(None).decode(bytearray(f)).get_seq() for f in mav.file.frames]
+    assert seqs == [0, 1]

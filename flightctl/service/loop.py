@@ -403,6 +403,7 @@ class Service:
         if self.gcs_link is not None:
             self._handle(self.gcs_link.poll(POLL_MAX_MESSAGES), tick_s, start_perf,
                          origin=self.gcs_link)
+        received_perf = clock.perf_s()
         fs, tracker = self.failsafe, self.tracker
         estimate, age_s = tracker.state(tick_s)
         est_ok = estimate is EstimateState.VALID
@@ -514,7 +515,8 @@ class Service:
                           estimate_age_ms=None if age_s is None else age_s * 1e3,
                           latency_ms=((sent_perf - tracker.read_perf_s) * 1e3
                                       if ran and tracker.new else None),
-                          work_ms=0.0, feedback_ms=fb_ms, armed=bool(armed),
+                          work_ms=0.0, receive_ms=(received_perf - start_perf) * 1e3,
+                          feedback_ms=fb_ms, armed=bool(armed),
                           reinitialised=arming or recover or reset_reinit or phase_init,
                           command_rad_s=self.output.last_speeds_rad_s.tolist())
         if self.phases is not None:

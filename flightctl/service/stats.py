@@ -28,6 +28,7 @@ class CycleRecord:
     estimate_age_ms: float | None
     latency_ms: float | None  # estimate read -> command sent
     work_ms: float           # cycle start -> end of preparation
+    receive_ms: float = 0.0  # of it: polling the link(s), decoding, gating, handling
     feedback_ms: float = 0.0
     preparation_ms: float = 0.0
     gains_ms: float = 0.0
