@@ -33,6 +33,7 @@ __all__ = [
     "AttitudeQuaternionMessage",
     "AttitudeSample",
     "HeightSample",
+    "VfrHudMessage",
     "decode_attitude_quaternion",
     "decode_vfr_hud",
     "encode_attitude_quaternion",
@@ -93,35 +94,31 @@ def decode_attitude_quaternion(msg, quaternion_tolerance: float = DEFAULT_QUATER
                           frames.frd_to_flu(np.array(w)))
 
 
-class AttitudeQuaternionMessage:
-    """An ATTITUDE_QUATERNION decoded straight from a checked packet's payload with one
+class _StructMessage:
+    """A message decoded straight from a checked packet's payload with one
     `struct.unpack_from` (as `hw_interface.odometry.OdometryMessage`; pymavlink's decode
-    cost ~20 us a message). The fields and methods of pymavlink's message that the
-    service uses; `from_packet` trusts the framing, CRC and signature (`MavlinkLink`
-    checks them first)."""
+    cost ~20 us a message, and the autopilot streams these at up to 200 Hz): the fields
+    and methods of pymavlink's message that the service uses. `from_packet` trusts the
+    framing, CRC and signature (`MavlinkLink` checks them first)."""
 
-    __slots__ = ("_src_system", "_src_component", "_signed", "_link_id", "time_boot_ms",
-                 "q1", "q2", "q3", "q4", "rollspeed", "pitchspeed", "yawspeed",
-                 "repr_offset_q")
-    id = mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION
+    __slots__ = ("_src_system", "_src_component", "_signed", "_link_id")
+    NAME = ""
+    id = -1
+    _PAYLOAD: struct.Struct
 
     @classmethod
-    def from_packet(cls, packet: bytes) -> AttitudeQuaternionMessage:
+    def _unpack(cls, packet: bytes):
         payload_len = packet[1]
         payload = packet[_HEADER_LEN:_HEADER_LEN + payload_len]
-        if payload_len < _ATTITUDE_PAYLOAD.size:    # MAVLink 2 drops trailing zero bytes
-            payload = payload + bytes(_ATTITUDE_PAYLOAD.size - payload_len)
-        f = _ATTITUDE_PAYLOAD.unpack_from(payload)
+        if payload_len < cls._PAYLOAD.size:      # MAVLink 2 drops trailing zero bytes
+            payload = payload + bytes(cls._PAYLOAD.size - payload_len)
         m = cls.__new__(cls)
         m._src_system, m._src_component = packet[5], packet[6]
         m._signed, m._link_id = False, 0
-        (m.time_boot_ms, m.q1, m.q2, m.q3, m.q4, m.rollspeed, m.pitchspeed,
-         m.yawspeed) = f[0:8]
-        m.repr_offset_q = list(f[8:12])
-        return m
+        return m, cls._PAYLOAD.unpack_from(payload)
 
     def get_type(self) -> str:
-        return "ATTITUDE_QUATERNION"
+        return self.NAME
 
     def get_msgId(self) -> int:  # noqa: N802  (pymavlink's name)
         return self.id
@@ -133,9 +130,42 @@ class AttitudeQuaternionMessage:
         return self._src_component
 
 
-_ATTITUDE_PAYLOAD = struct.Struct("<I7f4f")
-assert _ATTITUDE_PAYLOAD.format == mavlink.MAVLink_attitude_quaternion_message.unpacker.format \
-    .replace("Ifffffff", "I7f")
+class AttitudeQuaternionMessage(_StructMessage):
+    """ATTITUDE_QUATERNION (#61), see `_StructMessage`."""
+
+    __slots__ = ("time_boot_ms", "q1", "q2", "q3", "q4", "rollspeed", "pitchspeed",
+                 "yawspeed", "repr_offset_q")
+    NAME = "ATTITUDE_QUATERNION"
+    id = mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION
+    _PAYLOAD = struct.Struct("<I7f4f")
+
+    @classmethod
+    def from_packet(cls, packet: bytes) -> AttitudeQuaternionMessage:
+        m, f = cls._unpack(packet)
+        (m.time_boot_ms, m.q1, m.q2, m.q3, m.q4, m.rollspeed, m.pitchspeed,
+         m.yawspeed) = f[0:8]
+        m.repr_offset_q = list(f[8:12])
+        return m
+
+
+class VfrHudMessage(_StructMessage):
+    """VFR_HUD (#74), see `_StructMessage`."""
+
+    __slots__ = ("airspeed", "groundspeed", "alt", "climb", "heading", "throttle")
+    NAME = "VFR_HUD"
+    id = mavlink.MAVLINK_MSG_ID_VFR_HUD
+    _PAYLOAD = struct.Struct("<ffffhH")
+
+    @classmethod
+    def from_packet(cls, packet: bytes) -> VfrHudMessage:
+        m, f = cls._unpack(packet)
+        m.airspeed, m.groundspeed, m.alt, m.climb, m.heading, m.throttle = f
+        return m
+
+
+assert AttitudeQuaternionMessage._PAYLOAD.format == \
+    mavlink.MAVLink_attitude_quaternion_message.unpacker.format.replace("Ifffffff", "I7f")
+assert VfrHudMessage._PAYLOAD.format == mavlink.MAVLink_vfr_hud_message.unpacker.format
 _HEADER_LEN = mavlink.HEADER_LEN_V2
 
 

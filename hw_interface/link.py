@@ -38,7 +38,7 @@ from pathlib import Path
 from typing import BinaryIO
 
 from hw_interface._mavlink import frame_crc, mavlink, mavutil
-from hw_interface.autopilot import AttitudeQuaternionMessage
+from hw_interface.autopilot import AttitudeQuaternionMessage, VfrHudMessage
 from hw_interface.odometry import OdometryMessage
 from hw_interface.reject import RejectReason
 from hw_interface.signing import (
@@ -88,7 +88,8 @@ _TLOG_TIME_FORMAT = struct.Struct(">Q")
 _SIGNATURE_TIME_FORMAT = struct.Struct("<IH")
 _STRUCT_DECODERS = {mavlink.MAVLINK_MSG_ID_ODOMETRY: OdometryMessage.from_packet,
                     mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
-                        AttitudeQuaternionMessage.from_packet}
+                        AttitudeQuaternionMessage.from_packet,
+                    mavlink.MAVLINK_MSG_ID_VFR_HUD: VfrHudMessage.from_packet}
 
 
 class PortInUse(OSError):
@@ -391,18 +392,27 @@ class MavlinkLink:
         if max_messages < 1:
             raise ValueError(f"max_messages must be >= 1, got {max_messages}")
         newest: dict[tuple[int, int, int], tuple] = {}
+        pending, conn, rx, view = self._pending, self._conn, self._rx, self._rx_view
+        # our own read (mavudp.recv would register every sender as a reply address) into
+        # the one receive buffer; a view of it is valid until the next read
+        receive_into = conn.port.recvfrom_into
+        heard_s = None
         for _ in range(max_messages):
-            if len(self._pending) >= max_messages:
+            if len(pending) >= max_messages:
                 break
-            received = self._receive_datagram()
-            if received is None:
+            try:
+                n, sender_address = receive_into(rx)
+            except BlockingIOError:
+                # Linux reports ICMP port-unreachable only on connected sockets, and
+                # mavutil connects none of the udpin/udpout sockets, so "nothing
+                # waiting" is the only expected error.
                 break
-            datagram, sender_address = received
-            accepted, any_valid = self._parse_datagram(datagram, newest_only, newest)
-            if any_valid and self._conn.udp_server:
-                self._conn.clients.add(sender_address)
-                self._conn.clients_last_alive[sender_address] = time.time()
-            self._pending.extend(accepted)
+            accepted, any_valid = self._parse_datagram(view[:n], newest_only, newest)
+            if any_valid and conn.udp_server:
+                conn.clients.add(sender_address)
+                heard_s = time.time() if heard_s is None else heard_s
+                conn.clients_last_alive[sender_address] = heard_s
+            pending.extend(accepted)
         for packet, stream, timestamp in newest.values():
             msg = self._decode(packet, stream, timestamp)
             if isinstance(msg, RejectReason):
@@ -412,22 +422,6 @@ class MavlinkLink:
                 self._pending.append(msg)
         count = min(max_messages, len(self._pending))
         return [self._pending.popleft() for _ in range(count)]
-
-    def _receive_datagram(self) -> tuple[memoryview, tuple[str, int]] | None:
-        """One datagram (a view of the receive buffer, valid until the next call) and its
-        sender, or None when nothing is waiting.
-
-        Replaces ``mavudp.recv``, which would register every sender as a reply
-        address; the socket is non-blocking (set by mavutil).
-        """
-        # Linux reports ICMP port-unreachable only on connected sockets, and
-        # mavutil connects none of the udpin/udpout sockets, so "nothing
-        # waiting" is the only expected error.
-        try:
-            n, sender = self._conn.port.recvfrom_into(self._rx)
-        except BlockingIOError:
-            return None
-        return self._rx_view[:n], sender
 
     def _drop(self, reason: RejectReason) -> None:
         self._drop_counts[reason] += 1
@@ -532,8 +526,9 @@ class MavlinkLink:
 
     def _decode(self, packet: bytes, stream, timestamp: int
                 ) -> mavlink.MAVLink_message | OdometryMessage | RejectReason:
-        """The message of a checked packet: the two the autopilot streams at 200 Hz by
-        one struct unpack each (`_STRUCT_DECODERS`), the rest by pymavlink."""
+        """The message of a checked packet: those the autopilot streams (ODOMETRY,
+        ATTITUDE_QUATERNION, VFR_HUD) by one struct unpack each (`_STRUCT_DECODERS`), the
+        rest by pymavlink."""
         try:
             struct_decode = _STRUCT_DECODERS.get(packet[7] | packet[8] << 8 | packet[9] << 16)
             if struct_decode is not None:

@@ -83,3 +83,41 @@ def test_finite_but_absurd_telemetry_is_rejected_as_implausible():
         assert isinstance(got, Rejected) and got.reason is RejectReason.IMPLAUSIBLE
     assert isinstance(decode_vfr_hud(roundtrip(encode_vfr_hud(MAV, -0.3, -0.5)), limits),
                       HeightSample)
+
+
+def test_the_struct_decoders_give_pymavlink_s_fields_and_the_same_samples():
+    """`AttitudeQuaternionMessage` and `VfrHudMessage` (the link's decoders of the two
+    messages the autopilot streams) against pymavlink's decode of the same packets, also
+    for payloads whose trailing zeros MAVLink 2 dropped; the samples decoded from both
+    agree to the bit."""
+    from hw_interface.autopilot import AttitudeQuaternionMessage, VfrHudMessage
+    rng = np.random.default_rng(11)
+    sender = mavlink.MAVLink(None, srcSystem=4, srcComponent=6)
+    for k in range(40):
+        q = rng.normal(size=4)
+        q /= np.linalg.norm(q)
+        offset = [0.0] * 4 if k % 2 else list(rng.normal(size=4))   # tail zeros: cut
+        att = mavlink.MAVLink_attitude_quaternion_message(
+            int(rng.integers(0, 2**32)), *q, *rng.normal(size=3), offset)
+        airspeed, groundspeed, alt, climb = rng.normal(scale=5, size=4)
+        vfr = mavlink.MAVLink_vfr_hud_message(
+            airspeed=airspeed, groundspeed=groundspeed, alt=alt, climb=climb,
+            heading=int(rng.integers(0, 360)), throttle=0 if k % 2 else int(rng.integers(1, 100)))
+        for msg, light_type, names in (
+                (att, AttitudeQuaternionMessage,
+                 ("time_boot_ms", "q1", "q2", "q3", "q4", "rollspeed", "pitchspeed",
+                  "yawspeed", "repr_offset_q")),
+                (vfr, VfrHudMessage,
+                 ("airspeed", "groundspeed", "alt", "climb", "heading", "throttle"))):
+            packet = bytes(msg.pack(sender))
+            ref = mavlink.MAVLink(None).decode(bytearray(packet))
+            light = light_type.from_packet(packet)
+            assert light.get_type() == ref.get_type() and light.get_msgId() == ref.get_msgId()
+            assert (light.get_srcSystem(), light.get_srcComponent()) == (4, 6)
+            for name in names:
+                assert getattr(light, name) == getattr(ref, name), name
+        packet = bytes(att.pack(sender))
+        a = decode_attitude_quaternion(mavlink.MAVLink(None).decode(bytearray(packet)))
+        b = decode_attitude_quaternion(AttitudeQuaternionMessage.from_packet(packet))
+        np.testing.assert_array_equal(a.q_enu_flu, b.q_enu_flu)
+        np.testing.assert_array_equal(a.omega_flu_rad_s, b.omega_flu_rad_s)

@@ -487,6 +487,7 @@ class Service:
         u_model, armed = out if out is not None else (None, fs.armed)
         if msg is not None:
             self.link.send(msg)
+            sent_perf = clock.perf_s()            # the command is on the wire
             if armed:
                 fs.sent(u_model)
                 self._last_u = u_model
@@ -494,7 +495,7 @@ class Service:
                     deg.sent(tick_s, u_model, est_ok)
         else:
             self.output.last_speeds_rad_s = np.zeros(4)
-        sent_perf = clock.perf_s()
+            sent_perf = clock.perf_s()
         if self.parts.estimator_feed is not None:
             self.parts.estimator_feed.after_send(
                 ctrl, ran, tracker.estimate, tracker.read_s, clock.now_s(),
