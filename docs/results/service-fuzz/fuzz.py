@@ -167,6 +167,11 @@ def main(duration_s: float, out: Path, rate_per_s: float = 500.0,
         "work_ms": {"median": float(np.median(work)), "p99": float(np.percentile(work, 99)),
                     "max": float(work.max())},
         "worst_over_median": float(work.max() / np.median(work)),
+        # what the five longest cycles spent their time on (the cause, not only the ratio)
+        "worst_cycles": [{key: armed[i].get(key) for key in (
+            "k", "work_ms", "receive_ms", "feedback_ms", "preparation_ms", "qp_status",
+            "qp_iterations", "reinitialised", "mode")}
+            for i in np.argsort(work)[::-1][:5]],
         "cycles_over_3x_median": int(np.count_nonzero(work > 3 * np.median(work))),
         "skipped_periods": extra["skipped periods"],
         "qp_over_budget": extra.get("qp over budget"),
