@@ -91,6 +91,7 @@ def service_overhead(duration_s: float, config: str | None = None) -> dict:
     return {
         "duration_s": duration_s, "cycles": len(cycles),
         "cycles_expected": int(round(duration_s / period_s)), "sitl_rc": sitl.returncode,
+        "last_flight_t_s": cycles[-1]["flight_t_s"] if cycles else None,
         "sitl_outcome": outcome,
         "modes": summary["summary"]["modes"],
         "cycle_work_ms": _stats(work), "controller_ms": _stats(ctrl),
@@ -109,10 +110,13 @@ def format_overhead(r: dict) -> str:
     def f(s):
         return "-" if s["median"] is None else f"median {s['median']:.3f} p99 {s['p99']:.3f}"
     sleep = r["timer_probe"]["sleep"]
-    short = r["cycles"] < 0.95 * r["cycles_expected"]
+    last = r["last_flight_t_s"]
+    short = last is None or last < r["duration_s"] - 1.0
     return "\n".join([
         f"service on loopback, {r['cycles']} controller cycles of {r['cycles_expected']} "
-        f"periods in {r['duration_s']:g} s{' (THE FLIGHT ENDED EARLY)' if short else ''} "
+        f"periods in {r['duration_s']:g} s, the last at flight t = "
+        f"{'-' if last is None else f'{last:.2f}'} s"
+        f"{' (THE FLIGHT ENDED EARLY)' if short else ''} "
         f"(load average {', '.join(f'{v:.2f}' for v in r['load_average'])})",
         f"  vehicle: {r['sitl_outcome']}; cycles per mode {r['modes']}",
         f"  cycle work ms:          {f(r['cycle_work_ms'])}",
