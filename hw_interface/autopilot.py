@@ -178,7 +178,7 @@ def encode_vfr_hud(mav, height_m: float, climb_m_s: float, heading_deg: int = 0,
 def decode_vfr_hud(msg, limits: Plausibility = NO_LIMITS) -> HeightSample | Rejected:
     """Height (ENU z, m) and climb rate (m/s); finite, with the height inside the flight
     volume's z range and |climb| within the speed limit of `limits`."""
-    if not (np.isfinite(msg.alt) and np.isfinite(msg.climb)):
+    if not (math.isfinite(msg.alt) and math.isfinite(msg.climb)):
         return Rejected(RejectReason.NON_FINITE, f"VFR_HUD alt={msg.alt} climb={msg.climb}")
     if (not limits.position_min_enu_m[2] <= msg.alt <= limits.position_max_enu_m[2]
             or abs(msg.climb) > limits.speed_max_m_s):

@@ -93,7 +93,10 @@ def frd_to_flu(vec_frd: np.ndarray) -> np.ndarray:
     numpy.ndarray, same shape
         ``(forward, -right, -down)``.
     """
-    return _as_vectors(vec_frd, "vec_frd") @ _R_FLU_FRD.T
+    v = _as_vectors(vec_frd, "vec_frd")
+    if v.ndim == 1:     # one message's vector: the axis flips without a matrix product
+        return np.array([v[0], -v[1], -v[2]])
+    return v @ _R_FLU_FRD.T
 
 
 def flu_to_frd(vec_flu: np.ndarray) -> np.ndarray:

@@ -29,8 +29,6 @@ import logging
 import math
 from collections.abc import Callable
 
-import numpy as np
-
 from flightctl.service.plausibility import plausibility_for
 from hw_interface.odometry import OdometryFilter, Plausibility, Rejected, StateEstimate
 from hw_interface.reject import RejectReason
@@ -84,7 +82,8 @@ class EstimateTracker:
         """Pass one ODOMETRY through the gate; return whether it came from the vehicle."""
         result = self.gate.process(msg, read_s)
         if isinstance(result, StateEstimate):
-            if self.estimate is not None and np.array_equal(result.x, self.estimate.x):
+            # on lists: np.array_equal cost ~10x as much for 13 values (NaN cannot be here)
+            if self.estimate is not None and result.x.tolist() == self.estimate.x.tolist():
                 self._repeats += 1
             else:
                 self._repeats = 0
