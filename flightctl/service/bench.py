@@ -78,7 +78,21 @@ def service_overhead(duration_s: float, config: str | None = None) -> dict:
                                      str(duration_s + 1.0), "--connect",
                                      f"udpout:127.0.0.1:{port}"],
                               capture_output=True, text=True, timeout=duration_s + 120)
-        serve.wait(timeout=60)
+        try:
+            serve.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            # still flying its failsafe after the vehicle ended (a starved flight): SIGTERM
+            # lands or hands over, a second one stops it; its summary is written either way
+            for _ in range(2):
+                serve.terminate()
+                try:
+                    serve.wait(timeout=30)
+                    break
+                except subprocess.TimeoutExpired:
+                    continue
+            else:
+                serve.kill()
+                serve.wait()
         lines = [json.loads(line) for line in log.read_text().splitlines()]
     cycles = [r for r in lines if "k" in r and r["flight_t_s"] is not None]
     summary = lines[-1]
