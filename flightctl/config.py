@@ -295,6 +295,11 @@ class VehicleConfig:
         if self.hover_input >= self.input_max:
             raise ConfigError(f"vehicle {self.name}: hover needs {self.hover_input:.3f} per "
                               f"rotor, above the maximum {self.input_max:.3f}")
+        if self.envelope.max_tilt_deg > self.altitude_holding_tilt_deg:
+            raise ConfigError(f"vehicle {self.name}: envelope.max_tilt_deg: expected at most "
+                              f"{self.altitude_holding_tilt_deg:.1f} deg, the largest tilt at "
+                              f"which the maximum thrust holds altitude (thrust-to-weight "
+                              f"{self.thrust_to_weight:.2f}), got {self.envelope.max_tilt_deg:g}")
 
     @property
     def mass_kg(self) -> float:
@@ -304,6 +309,18 @@ class VehicleConfig:
     def nominal_params(self) -> tuple[float, float, float, float]:
         """p_c = (gx, gy, gz, m_p)."""
         return (*self.com_offset_m, self.payload_mass_kg)
+
+    @property
+    def thrust_to_weight(self) -> float:
+        """All rotors at full speed against the weight, nominal payload."""
+        max_thrust_n = 4 * self.thrust_coefficient * self.rotor_speed_max_rad_s**2
+        return max_thrust_n / (self.mass_kg * self.gravity_m_s2)
+
+    @property
+    def altitude_holding_tilt_deg(self) -> float:
+        """The largest tilt at which full thrust still holds altitude: arccos(W / T_max)
+        (the physical limit of `envelope.max_tilt_deg`, before any margin)."""
+        return math.degrees(math.acos(min(1.0, 1.0 / self.thrust_to_weight)))
 
     @property
     def input_min(self) -> float:
@@ -351,12 +368,20 @@ class EstimationConfig:
     confidence: float = spec(0.5, 0.999999, "", "probability that the tube ellipsoid "
                              "contains the true p (chi^2, 4 dof)", default=0.99)
     innovation_std: tuple[float, ...] = spec(
-        1e-9, 10, "m, m/s, 1, rad/s", "one-step prediction error std of (r, v, q, w) per "
-        "component: state-estimate noise plus model error", length=4,
+        1e-9, 10, "m, m/s, 1, rad/s", "R of the filter on p alone (exact state estimates): "
+        "one-step prediction error std of (r, v, q, w) per component, a loose bound on the "
+        "model error that also covers the service's timing", length=4,
         default=[1e-4, 2e-3, 1e-4, 1e-2])
+    model_error_std: tuple[float, ...] = spec(
+        1e-9, 10, "m, m/s, 1, rad/s", "Q of the joint filter on (x, p) (noisy state "
+        "estimates): the model's own one-step error std of (r, v, q, w) per component, the "
+        "state-estimate noise not included (that is `estimate.noise_std`); the default is "
+        "about twice the largest error of the in-process sim (RK4 against the plant's "
+        "substeps, on track-A and the aperture)", length=4, default=[1e-7, 3e-6, 5e-8, 2e-7])
     random_walk: tuple[float, ...] = spec(
-        0, 10, "m/s^0.5, m/s^0.5, m/s^0.5, kg/s^0.5", "how fast p may drift (random walk "
-        "std per sqrt(s))", length=4, default=[1e-4, 1e-4, 1e-4, 1e-3])
+        0, 10, "m/s^0.5, m/s^0.5, m/s^0.5, kg/s^0.5", "how fast p may drift between "
+        "payload changes (random walk std per sqrt(s); a change itself is the jump test's)",
+        length=4, default=[1e-6, 1e-6, 1e-6, 1e-5])
     prior_std_factor: float = spec(0.1, 100, "", "prior std of p = factor * Delta p_max",
                                    default=1.0)
     iterations: int = spec(1, 20, "", "Gauss-Newton iterations per update (1: the plain "
