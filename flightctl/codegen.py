@@ -3,13 +3,20 @@
 The C source is generated on every start (milliseconds) and hashed; the library is built
 only when no library of that hash is cached yet. Without a C compiler the CasADi virtual
 machine runs the same functions (about ten times slower), and a log line says so.
+
+Small dense kernels (the gain recursion, the DARE, the tubes: `native=True`) are built with
+`-O3 -march=native`: fused multiply-adds and vector registers halve their time. Such a
+library only runs on the CPU it was built for, so its cache key includes this CPU's
+identity; if the compiler refuses the flags, the portable `-O2` build is used.
 """
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import logging
 import os
+import platform
 import shutil
 import subprocess
 import tempfile
@@ -29,10 +36,26 @@ def cache_dir() -> Path:
     return path
 
 
+PORTABLE_FLAGS = ("-O2",)
+NATIVE_FLAGS = ("-O3", "-march=native")
+
+
+@functools.lru_cache(maxsize=1)
+def cpu_identity() -> str:
+    """What a `-march=native` build depends on: the CPU model and its feature flags."""
+    try:
+        info = Path("/proc/cpuinfo").read_text().split("\n\n")[0]
+    except OSError:
+        return platform.machine() + platform.processor()
+    return "\n".join(line for line in info.splitlines()
+                     if line.split(":")[0].strip() in ("model name", "flags", "Features"))
+
+
 def compile_functions(functions: list[ca.Function], name: str,
-                      description: str = "") -> dict[str, ca.Function]:
+                      description: str = "", native: bool = False) -> dict[str, ca.Function]:
     """Return the functions by name, backed by a compiled library when a compiler exists.
-    `description` ("the model for N = 35") names the work in the progress log line."""
+    `description` ("the model for N = 35") names the work in the progress log line;
+    `native` builds for this CPU (NATIVE_FLAGS)."""
     compiler = shutil.which(os.environ.get("CC", "gcc")) or shutil.which("cc")
     if compiler is None or os.environ.get("FLIGHTCTL_NO_CODEGEN"):
         log.warning("no C compiler (or FLIGHTCTL_NO_CODEGEN set): running %s in the CasADi "
@@ -44,15 +67,28 @@ def compile_functions(functions: list[ca.Function], name: str,
             gen.add(f)
         source_path = Path(gen.generate(tmp + os.sep))
         source = source_path.read_bytes()
-        digest = hashlib.sha256(source + compiler.encode()).hexdigest()[:16]
+        key = source + compiler.encode()
+        if native:
+            key += " ".join(NATIVE_FLAGS).encode() + cpu_identity().encode()
+        digest = hashlib.sha256(key).hexdigest()[:16]
         library = cache_dir() / f"{name}_{digest}.so"
         if not library.exists():
             log.info("compiling %s to C: once per machine per setting, about 5-20 s "
                      "(cached in %s)", description or name, library)
             start = time.monotonic()
             partial = library.with_suffix(f".{os.getpid()}.tmp")
-            subprocess.run([compiler, "-O2", "-fPIC", "-shared", "-o", str(partial),
-                            str(source_path), "-lm"], check=True, capture_output=True)
+            command = [compiler, "-fPIC", "-shared", "-o", str(partial), str(source_path),
+                       "-lm"]
+            try:
+                subprocess.run(command + list(NATIVE_FLAGS if native else PORTABLE_FLAGS),
+                               check=True, capture_output=True)
+            except subprocess.CalledProcessError:
+                if not native:
+                    raise
+                log.warning("%s refused %s: building %s portably", compiler,
+                            " ".join(NATIVE_FLAGS), name)
+                subprocess.run(command + list(PORTABLE_FLAGS), check=True,
+                               capture_output=True)
             os.replace(partial, library)  # atomic: parallel workers never load a partial file
             log.info("compiled %s in %.1f s", description or name, time.monotonic() - start)
     return {f.name(): ca.external(f.name(), str(library)) for f in functions}

@@ -44,7 +44,7 @@ from flightctl.model import NU, NX, hover_state
 from flightctl.qp import QPSolution, SolveStatus
 from flightctl.rti import RTI, SLACK_TOL, PreparedQP
 from flightctl.scenario import Scenario
-from flightctl.tubes import Tubes, cap_radii, sensitivity_tubes, zoro_tubes
+from flightctl.tubes import TubeKernel, Tubes, cap_radii, zoro_tubes
 
 CONTROLLER_KINDS = ("mpc", "st-mpc", "st-mpc-lqr", "zoro")
 MULTIPLIER_TOL = 1e-7   # |mu| above this counts as active
@@ -124,10 +124,17 @@ class Controller:
         self.gain_route = cfg.gains
         self.tube_gains = TubeGains(cfg.tube_gains)
         self.remark3 = Remark3(cfg.remark3)
-        self.riccati = (RiccatiKernel(self.N, receding=self.tube_gains is TubeGains.RECEDING)
+        pattern = self.rti.linearisation.state_pattern
+        self.riccati = (RiccatiKernel(self.N, receding=self.tube_gains is TubeGains.RECEDING,
+                                      state_pattern=pattern,
+                                      own_stage=self.remark3 is Remark3.OWN_STAGE
+                                      and kind == "st-mpc")
                         if kind != "mpc" and cfg.gains == "riccati" else None)
-        self.dare = (DareKernel() if kind in ("st-mpc", "st-mpc-lqr")
+        sensitivity = kind in ("st-mpc", "st-mpc-lqr")
+        self.dare = (DareKernel(state_pattern=pattern) if sensitivity
                      and self.tube_gains is TubeGains.INFINITE_TAIL else None)
+        self.tube_kernel = (TubeKernel(self.N, state_pattern=pattern) if sensitivity
+                            else None)
         self.diagnostics = Diagnostics()
         self.times = PhaseTimes()
         self.prediction: Prediction | None = None
@@ -298,7 +305,7 @@ class Controller:
         M = qp.M if self.param_factor is None else qp.M @ self.param_factor
         if self.kind == "zoro":
             return zoro_tubes(qp.A, qp.B, M, self.zoro_gain, self._tube_weight)
-        return sensitivity_tubes(qp.A, qp.B, M, gains, self._tube_weight)
+        return self.tube_kernel(qp.A, qp.B, M, gains, self._tube_weight)
 
     @property
     def _tube_weight(self) -> np.ndarray:

@@ -98,15 +98,17 @@ STATE_ROW_INDEX = 2  # the aperture row constrains z
 
 
 def regularised_stage_hessians(Hx, Hu, active: ActiveSet, varrho: float):
-    """Hx (N+1,13,13), Hu (N,4,4) plus G_A' (Lambda / varrho) G_A, stage by stage."""
-    Hx, Hu = Hx.copy(), Hu.copy()
-    idx = np.arange(NU)
-    Hu[:, idx, idx] += active.input_multiplier / varrho
+    """Hx (N+1,13,13), Hu (N,4,4) plus G_A' (Lambda / varrho) G_A, stage by stage (only
+    where something is active: adding zeros would change nothing)."""
+    Hx, Hu = Hx.copy(), regularised_input_hessians(Hu, active, varrho)
     if active.state_gradient is None:
         Hx[1:, STATE_ROW_INDEX, STATE_ROW_INDEX] += active.state_multiplier / varrho
-    else:
-        Hx[1:] += np.einsum("nr,nri,nrj->nij", active.state_multiplier / varrho,
-                            active.state_gradient, active.state_gradient)
+        return Hx, Hu
+    held = np.nonzero(active.state_multiplier.any(axis=1))[0]
+    if held.size:
+        grad = active.state_gradient[held]
+        weighted = grad * (active.state_multiplier[held] / varrho)[:, :, None]
+        Hx[held + 1] += np.matmul(weighted.transpose(0, 2, 1), grad)
     return Hx, Hu
 
 
@@ -144,12 +146,18 @@ def riccati_cost_to_go(A, B, Hx, Hu, active: ActiveSet, varrho: float) -> np.nda
     return P_next
 
 
+def regularised_input_hessians(Hu, active: ActiveSet, varrho: float) -> np.ndarray:
+    """Hu (N, 4, 4) plus the active input bounds' Lambda / varrho (`active` inputs only)."""
+    R = Hu.copy()
+    stage, j = np.nonzero(active.input_multiplier)
+    R[stage, j, j] += active.input_multiplier[stage, j] / varrho
+    return R
+
+
 def one_step_gains(A, B, Hu, own: ActiveSet, varrho: float, P_next) -> np.ndarray:
     """F_i = -(R~_i + B_i' P B_i)^-1 B_i' P A_i (N, 4, 13) per stage, R~_i regularised by
     the stage's own active inputs `own`, P = P_next (N, 13, 13) or one (13, 13) for all."""
-    R = Hu.copy()
-    idx = np.arange(NU)
-    R[:, idx, idx] += own.input_multiplier / varrho
+    R = regularised_input_hessians(Hu, own, varrho)
     BtP = np.matmul(B.transpose(0, 2, 1), P_next)
     return -np.linalg.solve(R + BtP @ B, BtP @ A)
 
@@ -172,17 +180,18 @@ DARE_TOL = 1e-6             # cold start: converged when K changes less over one
 DARE_MAX_CHUNKS_COLD = 500  # cold start: at most 4000 steps
 
 
-@functools.lru_cache(maxsize=2)
-def _dare_function(steps: int) -> ca.Function:
+@functools.lru_cache(maxsize=4)
+def _dare_function(steps: int, pattern: Pattern = None) -> ca.Function:
     """(P_start, q, A, B, Q, R) -> (P, change): `steps` Riccati steps
     P <- Q + A'P(A + BK), K = -(R + B'PB)^-1 B'PA on one stage's data in the 12 error-state
     coordinates T' x (`tangent_basis`, T built from q here too), P returned as T P_12 T',
-    and the relative change of the gain K over the steps."""
+    and the relative change of the gain K over the steps. `pattern`: where A can be
+    nonzero (T mixes only the quaternion's rows, so T'AT keeps that pattern there)."""
     P0, A, Q = (ca.MX.sym(n, NX, NX) for n in ("P", "A", "Q"))
     B, R, q = ca.MX.sym("B", NX, NU), ca.MX.sym("R", NU, NU), ca.MX.sym("q", 4)
     T = _tangent_basis_sx()(q)
     Ar, Br, Qr = T.T @ A @ T, T.T @ B, T.T @ Q @ T
-    step = _riccati_step(NX - 1)
+    step = _riccati_step(NX - 1, _tangent_pattern(pattern))
     Pr, K_first = step(T.T @ P0 @ T, Ar, Br, Qr, R)
     K = K_first
     for _ in range(steps - 1):
@@ -190,6 +199,28 @@ def _dare_function(steps: int) -> ca.Function:
     change = ca.mmax(ca.fabs(K - K_first)) / ca.mmax(ca.fabs(K))
     P = T @ Pr @ T.T
     return ca.Function("dare_steps", [P0, q, A, B, Q, R], [0.5 * (P + P.T), change])
+
+
+# where a stage's A can be nonzero: a flattened (13, 13) bool tuple (hashable, for the
+# compiled-function caches), or None for dense
+Pattern = tuple | None
+
+
+def pattern_key(pattern: np.ndarray | None) -> Pattern:
+    return None if pattern is None else tuple(bool(v) for v in np.ravel(pattern))
+
+
+def _tangent_pattern(pattern: Pattern) -> Pattern:
+    """The pattern of T'AT (12, 12): T (`tangent_basis`) is the identity outside the
+    quaternion block, where it is a dense 4 x 3 block."""
+    if pattern is None:
+        return None
+    T = np.zeros((NX, NX - 1), dtype=int)
+    T[:6, :6] = np.eye(6, dtype=int)
+    T[QUAT, 6:9] = 1
+    T[10:, 9:] = np.eye(3, dtype=int)
+    S = np.reshape(pattern, (NX, NX)).astype(int)
+    return pattern_key((T.T @ S @ T) > 0)
 
 
 def _tangent_basis_sx() -> ca.Function:
@@ -237,11 +268,12 @@ class DareKernel:
     `last_change` is the relative change of the gain over the last chunk.
     """
 
-    def __init__(self, chunk_steps: int = DARE_CHUNK_STEPS):
+    def __init__(self, chunk_steps: int = DARE_CHUNK_STEPS,
+                 state_pattern: np.ndarray | None = None):
         self.chunk_steps = chunk_steps
-        self.call = codegen.BufferedCall(
-            codegen.compile_functions([_dare_function(chunk_steps)], f"dare_{chunk_steps}",
-                                      "the infinite-horizon cost-to-go (DARE)")["dare_steps"])
+        self.call = codegen.BufferedCall(codegen.compile_functions(
+            [_dare_function(chunk_steps, pattern_key(state_pattern))], f"dare_{chunk_steps}",
+            "the infinite-horizon cost-to-go (DARE)", native=True)["dare_steps"])
         self.P0, self.q, self.A, self.B, self.Q, self.R = self.call.inputs  # col-major
         self.P, self._change = self.call.outputs
         self.warm = False
@@ -284,38 +316,70 @@ class DareKernel:
         return self.P.copy()   # symmetric
 
 
-def _riccati_step(n_x: int = NX) -> ca.Function:
-    """One backward Riccati step (P, A, B, Q, R) -> (P_prev, K), in SX."""
+def _symmetric(entry, n: int) -> ca.SX:
+    """The symmetric n x n SX matrix whose upper triangle is entry(a, b), a <= b."""
+    S = ca.SX.zeros(n, n)
+    for a in range(n):
+        for b in range(a, n):
+            S[a, b] = entry(a, b)
+            S[b, a] = S[a, b]
+    return S
+
+
+def _riccati_step(n_x: int = NX, pattern: Pattern = None,
+                  own_stage: bool = False) -> ca.Function:
+    """One backward Riccati step (P, A, B, Q, R) -> (P_prev, K), in SX:
+    K = -(R + B'PB)^-1 B'PA, P_prev = Q + A'PA + (B'PA)'K = Q + A'P(A + BK), each
+    symmetric matrix built from its upper triangle (Q and R symmetrised); with `pattern`,
+    A's entries outside it are left out of every product. With `own_stage`, a sixth input
+    R_own and a third output, the stage's own gain against the same P:
+    -(R_own + B'PB)^-1 B'PA (`one_step_gains`)."""
     P, A, Q = (ca.SX.sym(n, n_x, n_x) for n in ("P", "A", "Q"))
     B, R = ca.SX.sym("B", n_x, NU), ca.SX.sym("R", NU, NU)
-    BtP = ca.mtimes(B.T, P)
-    K = -ca.solve(R + ca.mtimes(BtP, B), ca.mtimes(BtP, A))
-    P_prev = Q + ca.mtimes(ca.mtimes(A.T, P), A + ca.mtimes(B, K))
-    return ca.Function("riccati_step", [P, A, B, Q, R], [0.5 * (P_prev + P_prev.T), K])
+    if pattern is not None:
+        rows, cols = np.nonzero(np.reshape(pattern, (n_x, n_x)))
+        A_s = ca.project(A, ca.Sparsity.triplet(n_x, n_x, rows.tolist(), cols.tolist()))
+    else:
+        A_s = A
+    PA, PB = ca.mtimes(P, A_s), ca.mtimes(P, B)
+    BtPA = ca.mtimes(PB.T, A_s)
+    BtPB = _symmetric(lambda a, b: ca.dot(B[:, a], PB[:, b]), NU)
+    K = -ca.solve(BtPB + _symmetric(lambda a, b: 0.5 * (R[a, b] + R[b, a]), NU), BtPA)
+    P_prev = _symmetric(lambda a, b: 0.5 * (Q[a, b] + Q[b, a]) + ca.dot(A_s[:, a], PA[:, b])
+                        + ca.dot(BtPA[:, a], K[:, b]), n_x)
+    if not own_stage:
+        return ca.Function("riccati_step", [P, A, B, Q, R], [P_prev, K])
+    R_own = ca.SX.sym("R_own", NU, NU)
+    K_own = -ca.solve(BtPB + _symmetric(lambda a, b: 0.5 * (R_own[a, b] + R_own[b, a]), NU),
+                      BtPA)
+    return ca.Function("riccati_step", [P, A, B, Q, R, R_own], [P_prev, K, K_own])
 
 
 @functools.lru_cache(maxsize=8)
-def _riccati_function(horizon: int, receding: bool = False) -> ca.Function:
+def _riccati_function(horizon: int, receding: bool = False, pattern: Pattern = None,
+                      own_stage: bool = False) -> ca.Function:
     """The backward recursion as one compiled loop: (P_N, reversed stage data) -> (P, K);
-    with `receding`, also the `receding_gains` of every stage against P_1."""
-    acc = _riccati_step().mapaccum("riccati", horizon)
+    with `own_stage`, also R_own in and every stage's own gain out; with `receding`, also
+    the `receding_gains` of every stage against P_1 (with R_own if `own_stage`)."""
+    acc = _riccati_step(NX, pattern, own_stage).mapaccum("riccati", horizon)
     # CasADi names some accumulations after the step instead (N = 10 gives "s_acc10"), and
     # the compiled loop is looked up by name: wrap it so that it is always "riccati".
     acc_in = acc.mx_in()
     loop = ca.Function("riccati", acc_in, acc.call(acc_in), acc.name_in(), acc.name_out())
+    name = "riccati" + "_receding" * receding + "_own" * own_stage
+    name += "" if pattern is None else "_sparse"
+    what = f"the Riccati {'and receding ' * receding}gains for N = {horizon}"
     if not receding:
-        return codegen.compile_functions([loop], f"riccati_N{horizon}",
-                                         f"the Riccati gain recursion for N = {horizon}"
-                                         )["riccati"]
+        return codegen.compile_functions([loop], f"{name}_N{horizon}", what,
+                                         native=True)["riccati"]
     args = loop.mx_in()
-    P_seq, K = loop(*args)
+    P_seq, K, *own = loop(*args)
     P_1 = P_seq[:, (horizon - 2) * NX:(horizon - 1) * NX]
-    _, A, B, _, R = args
+    A, B, R = args[1], args[2], args[5 if own_stage else 4]
     one_step = _one_step_gain().map("receding", "serial", horizon, [0], [])
-    f = ca.Function("riccati_receding", args, [P_seq, K, one_step(P_1, A, B, R)])
-    return codegen.compile_functions([f], f"riccati_receding_N{horizon}",
-                                     f"the Riccati and receding gains for N = {horizon}"
-                                     )["riccati_receding"]
+    f = ca.Function("riccati_receding", args, [P_seq, K, *own, one_step(P_1, A, B, R)])
+    return codegen.compile_functions([f], f"{name}_N{horizon}", what,
+                                     native=True)["riccati_receding"]
 
 
 def _one_step_gain() -> ca.Function:
@@ -329,27 +393,40 @@ def _one_step_gain() -> ca.Function:
 
 class RiccatiKernel:
     """`riccati_gains` as generated C: the same recursion, about 20x faster than numpy.
-    With `receding`, the same call also gives the `receding_gains` (`receding_gains_out`)."""
+    With `receding`, the same call also gives the `receding_gains` (`receding_gains_out`);
+    with `own_stage`, the `Remark3.OWN_STAGE` gains of `own_stage_gains` (`own_gains_out`;
+    for `receding` in `receding_gains_out`). `state_pattern` (13, 13) bool: where the
+    stages' A can be nonzero (`flightctl.model.state_jacobian_pattern`); the products
+    skip the rest."""
 
-    def __init__(self, horizon: int, receding: bool = False):
-        self.N = horizon
-        self.receding = receding
-        self.call = codegen.BufferedCall(_riccati_function(horizon, receding))
-        P_N, A, B, Q, R = self.call.inputs
-        N = horizon
+    def __init__(self, horizon: int, receding: bool = False,
+                 state_pattern: np.ndarray | None = None, own_stage: bool = False):
+        self.N = N = horizon
+        self.receding, self.own_stage = receding, own_stage
+        self.call = codegen.BufferedCall(_riccati_function(
+            horizon, receding, pattern_key(state_pattern), own_stage))
+        P_N, A, B, Q, R, *R_own = self.call.inputs
         self.P_N = P_N                                  # (13, 13), symmetric
         self.A = A.reshape(N, NX, NX)                   # stage N-1-i, transposed
         self.B = B.reshape(N, NU, NX)
         self.Q = Q.reshape(N, NX, NX)
         self.R = R.reshape(N, NU, NU)
-        self.K = self.call.outputs[1].reshape(N, NX, NU)
-        self.P = self.call.outputs[0].reshape(N, NX, NX)  # P_{N-1}, ..., P_0, transposed
-        self.K_receding = self.call.outputs[2].reshape(N, NX, NU) if receding else None
+        self.R_own = R_own[0].reshape(N, NU, NU) if own_stage else None
+        outputs = self.call.outputs
+        self.P = outputs[0].reshape(N, NX, NX)  # P_{N-1}, ..., P_0, transposed
+        self.K = outputs[1].reshape(N, NX, NU)
+        self.K_own = outputs[2].reshape(N, NX, NU) if own_stage else None
+        self.K_receding = outputs[-1].reshape(N, NX, NU) if receding else None
 
     @property
     def receding_gains_out(self) -> np.ndarray:
         """`receding_gains` (N, 4, 13) of the last call."""
         return self.K_receding[::-1].transpose(0, 2, 1).copy()
+
+    @property
+    def own_gains_out(self) -> np.ndarray:
+        """The own-stage gains (N, 4, 13) of the last call (`own_stage`)."""
+        return self.K_own[::-1].transpose(0, 2, 1).copy()
 
     @property
     def cost_to_go_1(self) -> np.ndarray:
@@ -361,13 +438,17 @@ class RiccatiKernel:
         """P_1 .. P_{N-1} (N-1, 13, 13) of the last call."""
         return self.P[self.N - 2::-1].transpose(0, 2, 1).copy()
 
-    def __call__(self, A, B, Hx, Hu, active: ActiveSet, varrho: float) -> np.ndarray:
+    def __call__(self, A, B, Hx, Hu, active: ActiveSet, varrho: float,
+                 own: ActiveSet | None = None) -> np.ndarray:
+        """The gains F~ of the recursion; with `own_stage`, `own` regularises R_own."""
         Q, R = regularised_stage_hessians(Hx, Hu, active, varrho)
         self.P_N[:] = Q[self.N]
         self.A[:] = A[::-1].transpose(0, 2, 1)
         self.B[:] = B[::-1].transpose(0, 2, 1)
         self.Q[:] = Q[self.N - 1::-1]
         self.R[:] = R[::-1]
+        if self.own_stage:
+            self.R_own[:] = regularised_input_hessians(Hu, own, varrho)[::-1]
         self.call()
         return self.K[::-1].transpose(0, 2, 1).copy()
 
@@ -478,6 +559,10 @@ def own_stage_gains(setting: TubeGains, route: str, problem: tuple, own: ActiveS
     its own tightened-only bounds (`own`, the Remark 3 set). For `receding`, the cost-to-go
     P_1 of that problem and each stage's `own` inputs."""
     A, B, Hx, Hu, active, varrho = problem
+    if route == "riccati" and kernel is not None and kernel.own_stage:
+        kernel(*problem, own=own)
+        return (kernel.receding_gains_out if setting is TubeGains.RECEDING
+                else kernel.own_gains_out)
     if setting is TubeGains.RECEDING:
         if route == "kkt-lu":
             cost_to_go = kkt_lu_gains(*problem).cost_to_go_1

@@ -108,6 +108,17 @@ def linearised_step(step: ca.Function) -> ca.Function:
     return ca.Function("F_lin", [x, u, p], [xn, *jac], ["x", "u", "p"], ["x_next", "A", "B", "M"])
 
 
+def state_jacobian_pattern(step: ca.Function) -> np.ndarray:
+    """(13, 13) bool: where df/dx of `step` can be nonzero (its structural sparsity; the
+    densified A of `linearised_step` is exactly 0.0 elsewhere). The gain kernels skip
+    those products."""
+    x, u, p = ca.SX.sym("x", NX), ca.SX.sym("u", NU), ca.SX.sym("p", NP)
+    pattern = np.zeros((NX, NX), dtype=bool)
+    rows, cols = ca.jacobian(step(x, u, p), x).sparsity().get_triplet()
+    pattern[rows, cols] = True
+    return pattern
+
+
 def hover_state(position_m) -> np.ndarray:
     """Level hover at `position_m`: zero velocity and rate, identity attitude."""
     x = np.zeros(NX)

@@ -18,7 +18,15 @@ from flightctl import codegen
 from flightctl.config import VehicleConfig
 from flightctl.deadline import Deadline
 from flightctl.envelope import Limit, PathConstraints, PathRows
-from flightctl.model import NU, NX, QUAT, continuous_dynamics, linearised_step, rk4
+from flightctl.model import (
+    NU,
+    NX,
+    QUAT,
+    continuous_dynamics,
+    linearised_step,
+    rk4,
+    state_jacobian_pattern,
+)
 from flightctl.ocp import StageCosts, TrackingCost
 from flightctl.qp import CondensedQP, ProxQPSolver, QPSolution, SolveStatus, condense
 from flightctl.scenario import Scenario
@@ -39,11 +47,20 @@ def _compiled_model(vehicle: VehicleConfig, dt_s: float, horizon: int) -> dict:
                                     f"the {vehicle.name} model for N = {horizon}")
 
 
+@functools.lru_cache(maxsize=8)
+def _state_pattern(vehicle: VehicleConfig, dt_s: float) -> np.ndarray:
+    pattern = state_jacobian_pattern(rk4(continuous_dynamics(vehicle), dt_s, 1, "F"))
+    pattern.setflags(write=False)
+    return pattern
+
+
 class HorizonLinearisation:
-    """x+, A, B, M of the discrete model at every stage of a guess, in one compiled call."""
+    """x+, A, B, M of the discrete model at every stage of a guess, in one compiled call.
+    `state_pattern` (13, 13) bool: where A can be nonzero (`state_jacobian_pattern`)."""
 
     def __init__(self, vehicle: VehicleConfig, dt_s: float, horizon: int):
         functions = _compiled_model(vehicle, dt_s, horizon)
+        self.state_pattern = _state_pattern(vehicle, dt_s)
         self.call = codegen.BufferedCall(functions["F_lin_horizon"])
         self.x_in, self.u_in, self.p_in = self.call.inputs  # (N, 13), (N, 4), (N, 4)
         self.p_in[:] = np.array(vehicle.nominal_params)
