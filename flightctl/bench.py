@@ -39,8 +39,9 @@ def _stats(values) -> dict:
 def run_benchmark(scenario_name: str, kinds: list[str], horizon: int, repeat: int,
                   tube_gains: list[str] | None = None, estimate: bool = False) -> dict:
     """Per-phase times of each controller of `kinds`; with `tube_gains`, the tube
-    controllers (st-mpc, st-mpc-lqr) once per value, as `st-mpc/<value>` (the paper's
-    route included), in the same run; with `estimate`, every variant also with the
+    controllers (st-mpc, st-mpc-lqr and their variants) once per value, as
+    `st-mpc/<value>` (`st-mpc/own-stage/<value>`; the paper's route included), in the
+    same run; with `estimate`, every variant also with the
     parameter estimator on (`<label>+estimate`, its update as the `estimation` phase)."""
     from flightctl import load_scenario, make_controller
     from flightctl.gains import kkt_lu_gains
@@ -58,7 +59,7 @@ def run_benchmark(scenario_name: str, kinds: list[str], horizon: int, repeat: in
                                   estimate=estimate)}}
     variants = []
     for kind in kinds:
-        if tube_gains and kind in ("st-mpc", "st-mpc-lqr"):
+        if tube_gains and kind.partition("/")[0] in ("st-mpc", "st-mpc-lqr"):
             variants += [(f"{kind}/{tg}", kind, {"tube_gains": tg}) for tg in tube_gains]
         else:
             variants.append((kind, kind, {}))

@@ -62,6 +62,7 @@ class CoverageResult:
     head: float             # stages 1..N/2
     tail: float             # stages N/2+1..N-1
     rmse_nominal_m: float   # the whole nominal flight, to the reference
+    remark3: str = "all-stages"   # the controller's remark3 setting (flightctl.gains.Remark3)
 
     def summary(self) -> dict:
         out = dataclasses.asdict(self)
@@ -119,13 +120,15 @@ def measure_coverage(scenario, kind: str, at_s: float, samples: int, seed: int =
         per_stage=inside.mean(axis=(0, 2)), rho_max=rho.max(axis=1),
         deviation_max=dev.max(axis=(0, 2)), overall=float(inside[:, 1:].mean()),
         head=float(inside[:, 1:half + 1].mean()), tail=float(inside[:, half + 1:].mean()),
-        rmse_nominal_m=rmse)
+        rmse_nominal_m=rmse, remark3=scenario.controller.remark3)
 
 
 def format_coverage(r: CoverageResult, per_stage: bool = True) -> str:
     N = len(r.per_stage)
     half = N // 2
-    lines = [f"{r.scenario} / {r.controller} tube_gains={r.tube_gains}, t = {r.at_s:.2f} s "
+    remark3 = "" if r.remark3 == "all-stages" else f" remark3={r.remark3}"
+    lines = [f"{r.scenario} / {r.controller} tube_gains={r.tube_gains}{remark3}, "
+             f"t = {r.at_s:.2f} s "
              f"(k0 = {r.k0}), {r.samples} samples in E_p"
              + (f" ({r.failed} flights failed, left out)" if r.failed else "")]
     if per_stage:
@@ -193,4 +196,4 @@ def measure_coverage_estimated(scenario, kind: str, at_s: float, samples: int,
         per_stage=inside.mean(axis=(0, 2)), rho_max=rho.max(axis=1),
         deviation_max=dev.max(axis=(0, 2)), overall=float(inside[:, 1:].mean()),
         head=float(inside[:, 1:half + 1].mean()), tail=float(inside[:, half + 1:].mean()),
-        rmse_nominal_m=float("nan"))
+        rmse_nominal_m=float("nan"), remark3=scenario.controller.remark3)

@@ -47,20 +47,27 @@ def _check(result, min_stage):
     assert ratio[:N // 2].max() >= 0.5 and ratio[N // 2:].max() >= 0.5, ratio
 
 
-def test_default_tubes_cover_the_whole_horizon_fast():
+# the default settings, and remark3: own-stage (issue 14's candidate default)
+SETTINGS = pytest.mark.parametrize("overrides", [{}, {"remark3": "own-stage"}],
+                                   ids=["default", "own-stage"])
+
+
+@SETTINGS
+def test_tubes_cover_the_whole_horizon_fast(overrides):
     sc = flightctl.load_scenario("track-A")
-    r = measure_coverage(sc, "st-mpc", AT_S, samples=9, nominal_rmse=False)
-    print(f"\n{r.tube_gains}: whole horizon {r.overall:.3f}, worst stage "
+    r = measure_coverage(sc, "st-mpc", AT_S, samples=9, nominal_rmse=False, **overrides)
+    print(f"\n{r.tube_gains} {overrides}: whole horizon {r.overall:.3f}, worst stage "
           f"{r.per_stage[1:].min():.3f}")
     _check(r, MIN_STAGE_FAST)
 
 
 @pytest.mark.slow
-def test_input_tubes_cover_monte_carlo_deviations():
+@SETTINGS
+def test_input_tubes_cover_monte_carlo_deviations(overrides):
     from flightctl.coverage import format_coverage
 
     sc = flightctl.load_scenario("track-A")
-    r = measure_coverage(sc, "st-mpc", AT_S, samples=50, nominal_rmse=False)
+    r = measure_coverage(sc, "st-mpc", AT_S, samples=50, nominal_rmse=False, **overrides)
     print("\n" + format_coverage(r))
     _check(r, MIN_STAGE)
 
