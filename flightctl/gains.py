@@ -447,8 +447,9 @@ class RiccatiKernel:
         self.B[:] = B[::-1].transpose(0, 2, 1)
         self.Q[:] = Q[self.N - 1::-1]
         self.R[:] = R[::-1]
-        if self.own_stage:
-            self.R_own[:] = regularised_input_hessians(Hu, own, varrho)[::-1]
+        if self.own_stage:   # without `own`, the own gains are the plain ones
+            self.R_own[:] = (R if own is None
+                             else regularised_input_hessians(Hu, own, varrho))[::-1]
         self.call()
         return self.K[::-1].transpose(0, 2, 1).copy()
 
@@ -559,7 +560,8 @@ def own_stage_gains(setting: TubeGains, route: str, problem: tuple, own: ActiveS
     its own tightened-only bounds (`own`, the Remark 3 set). For `receding`, the cost-to-go
     P_1 of that problem and each stage's `own` inputs."""
     A, B, Hx, Hu, active, varrho = problem
-    if route == "riccati" and kernel is not None and kernel.own_stage:
+    if (route == "riccati" and kernel is not None and kernel.own_stage
+            and (kernel.receding or setting is not TubeGains.RECEDING)):
         kernel(*problem, own=own)
         return (kernel.receding_gains_out if setting is TubeGains.RECEDING
                 else kernel.own_gains_out)

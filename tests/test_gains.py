@@ -245,16 +245,18 @@ def test_riccati_equals_kkt_lu(cycle, varrho):
         assert np.any(remark3.input_multiplier[0] > 0), "expected saturated stage-0 inputs"
     if cycle is aperture_cycle:
         assert np.any(remark3.state_multiplier > 0), "expected the aperture row kept"
-    kernel = RiccatiKernel(c.N)
+    kernels = (RiccatiKernel(c.N), c.riccati)   # dense, and the controller's (A's pattern)
+    assert c.riccati.call is not kernels[0].call
     for active in (remark3, ActiveSet.empty(c.N), all_active(sol, qp)):
         kkt = kkt_lu_gains(*gain_problem(qp, active), varrho)
         ric = riccati_gains(*gain_problem(qp, active), varrho)
         scale = np.abs(kkt.gains).max()
         err = np.abs(ric - kkt.gains).max() / scale
         assert err < 1e-6, (k, varrho, err)
-        compiled = np.array(kernel(*gain_problem(qp, active), varrho))  # the controller's
-        err = np.abs(compiled - kkt.gains).max() / scale
-        assert err < 1e-6, (k, varrho, "compiled Riccati", err)
+        for kernel in kernels:
+            compiled = np.array(kernel(*gain_problem(qp, active), varrho))
+            err = np.abs(compiled - kkt.gains).max() / scale
+            assert err < 1e-6, (k, varrho, "compiled Riccati", err)
         # F~_0 is F_{k|k} by definition
         np.testing.assert_array_equal(kkt.gains[0], kkt.input_sensitivity[0])
 
@@ -303,7 +305,7 @@ def test_tube_gain_settings_agree_across_routes(cycle, setting):
     ric = stage_gains(setting, "riccati", problem)
     scale = np.abs(kkt).max()
     assert np.abs(ric - kkt).max() / scale < 1e-6, (setting, k)
-    for kernel in (RiccatiKernel(c.N), RiccatiKernel(c.N, receding=True)):
+    for kernel in compiled_kernels(c):
         compiled = stage_gains(setting, "riccati", problem, kernel)
         assert np.abs(compiled - kkt).max() / scale < 1e-6, (setting, k, kernel.receding)
     paper = stage_gains(TubeGains.PAPER, "kkt-lu", problem)
@@ -332,9 +334,10 @@ def test_remark3_own_stage_agrees_across_routes(setting):
     scale = np.abs(kkt).max()
     ric = own_stage_gains(setting, "riccati", problem, own)
     assert np.abs(ric - kkt).max() / scale < 1e-6, (setting, k)
-    for kernel in (RiccatiKernel(c.N), RiccatiKernel(c.N, receding=True)):
+    for kernel in compiled_kernels(c, own_stage=(False, True)):
         compiled = own_stage_gains(setting, "riccati", problem, own, kernel)
-        assert np.abs(compiled - kkt).max() / scale < 1e-6, (setting, k, kernel.receding)
+        assert np.abs(compiled - kkt).max() / scale < 1e-6, (setting, k, kernel.receding,
+                                                             kernel.own_stage)
     r3 = stage_gains(setting, "kkt-lu", problem[:4] + (own, varrho))
     assert np.abs(kkt - r3).max() / scale > 1e-3    # the later stages' bounds matter
     # with no tightened-only bound anywhere, own-stage is the paper's Remark 3
@@ -344,6 +347,14 @@ def test_remark3_own_stage_agrees_across_routes(setting):
     A, B, Hx, Hu, used, _ = c.last_gain_problem
     flown = own_stage_gains(setting, "kkt-lu", (A, B, Hx, Hu, used, varrho), own)
     assert np.abs(c.prediction.gains - flown).max() / scale < 1e-6
+
+
+def compiled_kernels(c, own_stage=(False,)):
+    """Every compiled Riccati variant: dense, and with the controller's pattern of A (what
+    flies), each plain and receding (and own-stage if asked)."""
+    pattern = c.rti.linearisation.state_pattern
+    return [RiccatiKernel(c.N, receding=r, state_pattern=p, own_stage=o)
+            for r in (False, True) for p in (None, pattern) for o in own_stage]
 
 
 def _tightened_only_at_later_stages(k, c) -> bool:
@@ -376,14 +387,15 @@ def test_infinite_tail_is_the_lqr_of_the_last_stage():
     qp = c.rti.prepared
     N = c.N
     A, B, Q, R = qp.A[-1], qp.B[-1], qp.costs.Hx[N - 1], qp.costs.Hu[-1]
-    dare = DareKernel()
-    P = dare(A, B, Q, R, qp.x_bar[N - 1], terminal=qp.costs.Hx[N])
-    assert dare.last_change < 1e-6
     T = tangent_basis(qp.x_bar[N - 1])
     np.testing.assert_allclose(T.T @ T, np.eye(NX - 1), atol=1e-12)
     assert np.abs(T.T @ np.r_[np.zeros(6), qp.x_bar[N - 1, 6:10], np.zeros(3)]).max() < 1e-12
     X = T @ sl.solve_discrete_are(T.T @ A @ T, T.T @ B, T.T @ Q @ T, R) @ T.T
-    assert np.abs(P - X).max() / np.abs(X).max() < 1e-5
+    # dense, and with A's pattern (the controller's kernel)
+    for dare in (DareKernel(), DareKernel(state_pattern=c.rti.linearisation.state_pattern)):
+        P = dare(A, B, Q, R, qp.x_bar[N - 1], terminal=qp.costs.Hx[N])
+        assert dare.last_change < 1e-6
+        assert np.abs(P - X).max() / np.abs(X).max() < 1e-5
     lqr = -np.linalg.solve(R + B.T @ X @ B, B.T @ X @ A)
     problem = tube_gain_problem(TubeGains.INFINITE_TAIL, qp.A, qp.B, qp.costs.Hx,
                                 qp.costs.Hu, ActiveSet.empty(N), 1e-2, qp.x_bar, DareKernel())
@@ -422,6 +434,16 @@ def test_dare_falls_back_to_the_terminal_hessian_on_a_non_finite_stage():
     np.testing.assert_array_equal(out, qp.costs.Hx[N])
     assert dare.failures == 1 and not dare.warm
     np.testing.assert_allclose(dare(*args, terminal=qp.costs.Hx[N]), good, rtol=1e-9)
+
+
+def test_the_pattern_of_a_holds_every_nonzero_of_the_linearisation():
+    """The kernels skip A's entries outside `state_pattern`: in flight (a saturated
+    start, the aperture) they are exactly zero, and the pattern does leave work out."""
+    for cycle in (saturated_cycle, aperture_cycle):
+        c, _, _ = cycle()
+        pattern = c.rti.linearisation.state_pattern
+        assert np.all(c.rti.prepared.A[:, ~pattern] == 0.0)
+        assert 0.4 * NX * NX < np.count_nonzero(pattern) < 0.7 * NX * NX
 
 
 def test_compiled_riccati_at_a_horizon_casadi_names_otherwise():

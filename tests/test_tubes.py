@@ -10,7 +10,13 @@ import pytest
 import flightctl
 from flightctl.model import NU, POS, hover_state
 from flightctl.qp import SolveStatus
-from flightctl.tubes import cap_radii, sensitivity_tubes, task_tube_radii, zoro_tubes
+from flightctl.tubes import (
+    TubeKernel,
+    cap_radii,
+    sensitivity_tubes,
+    task_tube_radii,
+    zoro_tubes,
+)
 from sitl.closed_loop import fly
 from sitl.plant import Plant
 
@@ -135,14 +141,25 @@ def test_sensitivity_tubes_match_plain_loops(k_stop):
     sc, c, qp = _real_qp_and_gains("st-mpc", k_stop)
     W = np.square(sc.controller.param_deviation_max)
     F = c.prediction.gains
-    tubes = sensitivity_tubes(qp.A, qp.B, qp.M, F, W)
     Pi, Theta, rho, tube = reference_sensitivity_tubes(qp.A, qp.B, qp.M, F, W)
     scale = np.abs(Pi).max()
-    np.testing.assert_allclose(tubes.state_sensitivity, Pi, rtol=1e-12, atol=1e-14 * scale)
-    np.testing.assert_allclose(tubes.input_sensitivity, Theta, rtol=1e-12, atol=1e-14)
-    np.testing.assert_allclose(tubes.rho_u, rho, rtol=1e-12, atol=1e-15)
-    np.testing.assert_allclose(tubes.position_tube, tube, rtol=1e-12, atol=1e-18)
+    # numpy, and the generated C (dense; with A's pattern: the controller's, what flies)
+    for tubes in (sensitivity_tubes(qp.A, qp.B, qp.M, F, W),
+                  TubeKernel(c.N)(qp.A, qp.B, qp.M, F, W),
+                  c.tube_kernel(qp.A, qp.B, qp.M, F, W)):
+        np.testing.assert_allclose(tubes.state_sensitivity, Pi, rtol=1e-12,
+                                   atol=1e-14 * scale)
+        np.testing.assert_allclose(tubes.input_sensitivity, Theta, rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(tubes.rho_u, rho, rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(tubes.position_tube, tube, rtol=1e-12, atol=1e-18)
+        cov = [Pi[i] @ np.diag(W) @ Pi[i].T for i in range(c.N + 1)]
+        np.testing.assert_allclose(tubes.state_covariance, cov, rtol=1e-12,
+                                   atol=1e-14 * scale**2)
     assert np.all(Pi[0] == 0) and np.all(rho[0] == 0)
+    # a second call with other data overwrites nothing the first returned
+    first = c.tube_kernel(qp.A, qp.B, qp.M, F, W)
+    c.tube_kernel(qp.A, qp.B, 2 * qp.M, F, W)
+    np.testing.assert_allclose(first.rho_u, rho, rtol=1e-12, atol=1e-15)
     # the controller applied exactly these radii, capped
     np.testing.assert_allclose(c.prediction.rho_u, np.minimum(rho, c.rho_cap), rtol=1e-12)
     # task tube of z_{i+1} by (10): sqrt(e_z' Pi_{i+1} W Pi_{i+1}' e_z)
