@@ -47,15 +47,19 @@ def _check(result, min_stage):
     assert ratio[:N // 2].max() >= 0.5 and ratio[N // 2:].max() >= 0.5, ratio
 
 
-# the default settings, and remark3: own-stage (issue 14's candidate default)
-SETTINGS = pytest.mark.parametrize("overrides", [{}, {"remark3": "own-stage"}],
-                                   ids=["default", "own-stage"])
+# The default settings at AT_S on track-A; remark3: own-stage (issue 14's candidate
+# default) on track-B at 3 s, where it differs from the default: there the default's
+# stage 1 is covered in 78 % of the fast entries (81 % of 50 samples,
+# docs/results/tube_gains.md), own-stage's in 92 %.
+SETTINGS = pytest.mark.parametrize("case, at_s, overrides", [
+    ("track-A", AT_S, {}), ("track-B", 3.0, {"remark3": "own-stage"})],
+    ids=["default", "own-stage"])
 
 
 @SETTINGS
-def test_tubes_cover_the_whole_horizon_fast(overrides):
-    sc = flightctl.load_scenario("track-A")
-    r = measure_coverage(sc, "st-mpc", AT_S, samples=9, nominal_rmse=False, **overrides)
+def test_tubes_cover_the_whole_horizon_fast(case, at_s, overrides):
+    sc = flightctl.load_scenario(case)
+    r = measure_coverage(sc, "st-mpc", at_s, samples=9, nominal_rmse=False, **overrides)
     print(f"\n{r.tube_gains} {overrides}: whole horizon {r.overall:.3f}, worst stage "
           f"{r.per_stage[1:].min():.3f}")
     _check(r, MIN_STAGE_FAST)
@@ -63,11 +67,11 @@ def test_tubes_cover_the_whole_horizon_fast(overrides):
 
 @pytest.mark.slow
 @SETTINGS
-def test_input_tubes_cover_monte_carlo_deviations(overrides):
+def test_input_tubes_cover_monte_carlo_deviations(case, at_s, overrides):
     from flightctl.coverage import format_coverage
 
-    sc = flightctl.load_scenario("track-A")
-    r = measure_coverage(sc, "st-mpc", AT_S, samples=50, nominal_rmse=False, **overrides)
+    sc = flightctl.load_scenario(case)
+    r = measure_coverage(sc, "st-mpc", at_s, samples=50, nominal_rmse=False, **overrides)
     print("\n" + format_coverage(r))
     _check(r, MIN_STAGE)
 
