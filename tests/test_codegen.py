@@ -61,3 +61,24 @@ def test_without_a_compiler_the_virtual_machine_runs_and_says_so(monkeypatch, ca
         functions = codegen.compile_functions([vm], "test_fallback")
     assert functions[vm.name()] is vm
     assert "virtual machine" in caplog.text
+
+
+def test_native_build_is_cached_apart_and_falls_back_to_portable(tmp_path, monkeypatch, caplog):
+    """A `native` library is keyed on this CPU too (it may not run elsewhere), so it never
+    shares a cache entry with the portable one; a compiler that refuses the native flags
+    gets the portable build, with a warning, and the same numbers."""
+    monkeypatch.setenv("FLIGHTCTL_CACHE_DIR", str(tmp_path))
+    vm = _vm_function()
+    codegen.compile_functions([vm], "test_native", native=True)
+    codegen.compile_functions([vm], "test_native")
+    assert len(list(tmp_path.glob("test_native_*.so"))) == 2
+    assert codegen.cpu_identity()
+    monkeypatch.setattr(codegen, "NATIVE_FLAGS", ("-O3", "-mno-such-flag-anywhere"))
+    with caplog.at_level(logging.WARNING, logger="flightctl.codegen"):
+        library = codegen.compile_functions([vm], "test_native", native=True)[vm.name()]
+    assert "portably" in caplog.text
+    assert len(list(tmp_path.glob("test_native_*.so"))) == 3
+    x = np.tile(np.array([0, 0, 1, 0.5, 0, 0, 1, 0, 0, 0, 0.1, 0, 0.0])[:, None], (1, 2))
+    u, p = np.full((4, 2), 0.6), np.zeros(4)
+    for a, b in zip(vm(x, u, p), library(x, u, p), strict=True):
+        np.testing.assert_allclose(np.array(a), np.array(b), rtol=1e-12, atol=1e-12)
