@@ -403,3 +403,16 @@ def test_resume_after_kill_reruns_nothing_that_finished(tmp_path):
     proc = _cli([a if a != "3x1x1x3" else "2x1x1x2" for a in args])
     output, _ = proc.communicate(timeout=120)
     assert proc.returncode == 2 and "different campaign" in output and "grid" in output
+
+
+def test_tables_written_before_the_envelope_columns_are_read():
+    """The stored campaigns of the paper's tables (docs/results/track-B, written before the
+    envelope and estimation columns) are read with those columns empty."""
+    from flightctl.campaign.store import COLUMNS, ENVELOPE_COLUMNS
+
+    store = CampaignStore(Path(__file__).resolve().parents[1] / "docs/results/track-B")
+    header = store.runs_path.read_text().splitlines()[0].split(",")
+    assert tuple(header) == COLUMNS[:-len(ENVELOPE_COLUMNS)]
+    rows = store.rows()
+    assert len(rows) >= 450 and all(set(r) == set(COLUMNS) for r in rows)
+    assert all(math.isnan(r["max_tilt_deg"]) for r in rows[:10])

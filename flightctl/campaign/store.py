@@ -39,7 +39,7 @@ COLUMNS = ("controller", "run", "index", "gx", "gy", "gz", "mp", "inside", "succ
 ENVELOPE_COLUMNS = COLUMNS[COLUMNS.index("min_height_m"):]
 ESTIMATION_COLUMNS = COLUMNS[COLUMNS.index("p_hat_gx"):]
 LAYOUTS = (COLUMNS, COLUMNS[:-len(ESTIMATION_COLUMNS)],
-           COLUMNS[:-len(ESTIMATION_COLUMNS) - len(ENVELOPE_COLUMNS)])
+           COLUMNS[:-len(ENVELOPE_COLUMNS)])   # ENVELOPE_COLUMNS holds the estimation's
 """The table layouts a runs.csv may have: today's, before the estimation columns, before
 the envelope columns (older tables are read with the missing columns empty)."""
 _INT = {"index", "samples", "solver_failures", "capped_radii"}
