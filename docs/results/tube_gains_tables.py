@@ -159,13 +159,17 @@ def zoro_rows():
     return head, body
 
 
-BENCH_PHASES = (("gains_tubes", "gains + tubes"), ("cycle", "whole cycle"))
+BENCH_PHASES = (("gains_tubes", "gains + tubes"), ("cycle", "cycle"),
+                ("cycle_cpu", "cycle CPU"))
+# before's bench flew remark3 own-stage only at the default tube_gains (infinite-tail)
+BEFORE_LABELS = {"st-mpc/own-stage": "st-mpc/own-stage/infinite-tail"}
 
 
 def bench_rows():
     """`tube_gains_bench/<scenario>-<before|after>-<round>.json` (run_bench.sh): per
-    scenario and variant, the median over rounds of each round's median and p99, with the
-    rounds' range; the load average (1 min) at the start and end of every run."""
+    scenario and variant, the median over rounds of each round's median and p99 (with the
+    rounds' range), before -> after and the ratio of the medians; the load average (1 min)
+    at the start and end of every run."""
     import statistics
 
     runs_by = {}
@@ -175,38 +179,36 @@ def bench_rows():
         report = json.loads(path.read_text())
         for label, entry in report.items():
             if label.startswith("st-mpc"):
+                label = BEFORE_LABELS.get(label, label) if tree == "before" else label
                 runs_by.setdefault((scenario, label), {}).setdefault(tree, []).append(entry)
         text = path.with_suffix(".txt").read_text().splitlines()
         load = [line.split("load average:")[1].split(",")[0].strip()
                 for line in (text[0], text[-1]) if "load average:" in line]
         loads.append(f"{scenario} {tree} {rnd}: {' -> '.join(load)}")
 
-    def cell(entries, phase, stat):
+    def value(entries, phase, stat):
         if not entries:
-            return "-"
+            return None, ""
         v = [e[phase][f"{stat}_ms"] for e in entries]
-        return f"{statistics.median(v):.3f} ({min(v):.3f}-{max(v):.3f})"
-
-    def ratio(entries_a, entries_b, phase, stat):
-        if not entries_a or not entries_b:
-            return "-"
-        med = [statistics.median(e[phase][f"{stat}_ms"] for e in entries)
-               for entries in (entries_a, entries_b)]
-        return f"{med[1] / med[0]:.2f}"
+        spread = f" [{min(v):.2f}-{max(v):.2f}]" if len(v) > 1 else ""
+        return statistics.median(v), spread
 
     body = []
     for (scenario, label), trees in sorted(runs_by.items()):
         b, a = trees.get("before", []), trees.get("after", [])
-        row = [scenario, label, f"{len(b)} / {len(a)}"]
+        row = [scenario, label.removeprefix("st-mpc/"), f"{len(b)} / {len(a)}"]
         for phase, _ in BENCH_PHASES:
             for stat in ("median", "p99"):
-                row += [cell(b, phase, stat), cell(a, phase, stat)]
-            row.append(ratio(b, a, phase, "median"))
+                (vb, sb), (va, sa) = value(b, phase, stat), value(a, phase, stat)
+                cell = f"{vb:.3f}{sb}" if vb is not None else "-"
+                cell += f" -> {va:.3f}{sa}" if va is not None else " -> -"
+                if vb and va and stat == "median":
+                    cell += f" (**{va / vb:.2f}**)"
+                row.append(cell)
         body.append(row)
-    head = ["scenario", "controller / tube_gains", "rounds before / after"]
+    head = ["scenario", "st-mpc, tube_gains", "rounds before / after"]
     for _, name in BENCH_PHASES:
-        head += [f"{name} median before", "after", f"{name} p99 before", "after",
-                 "after / before (median)"]
+        head += [f"{name} median before -> after (ratio)", f"{name} p99"]
     return head, body, loads
 
 
@@ -232,9 +234,11 @@ def main():
         print("`sh docs/results/tube_gains_bench/run_bench.sh BEFORE 3 AFTER` (each round: "
               "`flightctl bench --scenario S --controllers st-mpc,st-mpc/own-stage --horizon "
               "25 --repeat 3 --tube-gains paper,infinite-tail,receding`, before then after, "
-              "track-A then aperture); ms, median over the rounds of each round's figure "
-              "(range over the rounds). Wall time on a shared 2-core VM: the load average "
-              "beside each run is below.\n")
+              "track-A then aperture); ms, the median over the rounds of each round's figure "
+              "[range over the rounds]. Wall time on a shared 2-core VM (its p99 is the "
+              "scheduler's: other jobs take the CPU mid-cycle), the load average of each "
+              "run below; `cycle CPU` is the cycle's thread CPU time. Before flew "
+              "own-stage only at the default tube_gains (infinite-tail).\n")
         print(table(head, body))
         print("\nLoad average (1 min) at the start -> end of each run: " + "; ".join(loads)
               + ".")
