@@ -15,6 +15,7 @@ import casadi as ca
 import numpy as np
 
 from flightctl import codegen
+from flightctl.gains import pattern_key
 from flightctl.model import NU, NX, POS
 
 
@@ -100,8 +101,8 @@ class TubeKernel:
     def __init__(self, horizon: int, n_params: int = 4,
                  state_pattern: np.ndarray | None = None):
         self.N = N = horizon
-        key = None if state_pattern is None else tuple(bool(v) for v in np.ravel(state_pattern))
-        self.call = codegen.BufferedCall(_sensitivity_function(horizon, n_params, key))
+        self.call = codegen.BufferedCall(_sensitivity_function(horizon, n_params,
+                                                               pattern_key(state_pattern)))
         A, B, K, M, self.w = self.call.inputs
         self.A = A.reshape(N, NX, NX)
         self.B = B.reshape(N, NX, NU)
