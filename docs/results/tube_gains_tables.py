@@ -225,7 +225,9 @@ def main():
               "does and the paper's future gains do not (`sh "
               "docs/results/run_zoro_coverage.sh`: `flightctl coverage --controller zoro "
               "--samples 50`); its head is under-covered instead, since a hover gain "
-              "ignores the active bounds and the trajectory's own linearisation.\n")
+              "ignores the active bounds and the trajectory's own linearisation. The "
+              "track-B row is the previous session's (30 samples); its 50-sample re-run and "
+              "the aperture's did not finish on the loaded machine.\n")
         print(table(head, body))
     if list((ROOT / "tube_gains_bench").glob("*.json")):
         head, body, loads = bench_rows()
