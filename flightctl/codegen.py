@@ -52,10 +52,12 @@ def cpu_identity() -> str:
 
 
 def compile_functions(functions: list[ca.Function], name: str,
-                      description: str = "", native: bool = False) -> dict[str, ca.Function]:
+                      description: str = "", optimisation: str = "-O2",
+                      native: bool = False) -> dict[str, ca.Function]:
     """Return the functions by name, backed by a compiled library when a compiler exists.
     `description` ("the model for N = 35") names the work in the progress log line;
-    `native` builds for this CPU (NATIVE_FLAGS)."""
+    `optimisation` the compiler's -O level (portable code either way); `native` builds
+    for this CPU instead (NATIVE_FLAGS)."""
     compiler = shutil.which(os.environ.get("CC", "gcc")) or shutil.which("cc")
     if compiler is None or os.environ.get("FLIGHTCTL_NO_CODEGEN"):
         log.warning("no C compiler (or FLIGHTCTL_NO_CODEGEN set): running %s in the CasADi "
@@ -67,7 +69,8 @@ def compile_functions(functions: list[ca.Function], name: str,
             gen.add(f)
         source_path = Path(gen.generate(tmp + os.sep))
         source = source_path.read_bytes()
-        key = source + compiler.encode()
+        flags = "" if optimisation == "-O2" else optimisation   # -O2 libraries keep their hash
+        key = source + compiler.encode() + flags.encode()
         if native:
             key += " ".join(NATIVE_FLAGS).encode() + cpu_identity().encode()
         digest = hashlib.sha256(key).hexdigest()[:16]
@@ -80,7 +83,7 @@ def compile_functions(functions: list[ca.Function], name: str,
             command = [compiler, "-fPIC", "-shared", "-o", str(partial), str(source_path),
                        "-lm"]
             try:
-                subprocess.run(command + list(NATIVE_FLAGS if native else PORTABLE_FLAGS),
+                subprocess.run(command + (list(NATIVE_FLAGS) if native else [optimisation]),
                                check=True, capture_output=True)
             except subprocess.CalledProcessError:
                 if not native:
@@ -114,6 +117,16 @@ class BufferedCall:
             self._buffer.set_arg(i, memoryview(arr))
         for i, arr in enumerate(self.outputs):
             self._buffer.set_res(i, memoryview(arr))
+
+    def bind_input(self, i: int, array: np.ndarray) -> None:
+        """Read input i from `array` (float64, C-contiguous, of its size) from now on:
+        state that lives outside, shared by several functions, without a copy per call."""
+        if (array.dtype != np.float64 or not array.flags.c_contiguous
+                or array.size != self.inputs[i].size):
+            raise ValueError(f"input {i}: expected a contiguous float64 array of "
+                             f"{self.inputs[i].size} values")
+        self.inputs[i] = array
+        self._buffer.set_arg(i, memoryview(array))
 
     def __call__(self) -> None:
         self._eval()
