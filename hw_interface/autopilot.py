@@ -18,6 +18,8 @@ Decoders check one message on their own (finite values, |q| near 1) and return
 
 from __future__ import annotations
 
+import math
+import struct
 from dataclasses import dataclass
 
 import numpy as np
@@ -28,8 +30,10 @@ from hw_interface.odometry import DEFAULT_QUATERNION_TOLERANCE, Plausibility, Re
 from hw_interface.reject import RejectReason
 
 __all__ = [
+    "AttitudeQuaternionMessage",
     "AttitudeSample",
     "HeightSample",
+    "VfrHudMessage",
     "decode_attitude_quaternion",
     "decode_vfr_hud",
     "encode_attitude_quaternion",
@@ -72,19 +76,97 @@ def encode_attitude_quaternion(mav, time_s: float, q_enu_flu, omega_flu_rad_s):
 def decode_attitude_quaternion(msg, quaternion_tolerance: float = DEFAULT_QUATERNION_TOLERANCE,
                                limits: Plausibility = NO_LIMITS
                                ) -> AttitudeSample | Rejected:
-    q = np.array([msg.q1, msg.q2, msg.q3, msg.q4], dtype=float)
-    w = np.array([msg.rollspeed, msg.pitchspeed, msg.yawspeed], dtype=float)
-    if not (np.all(np.isfinite(q)) and np.all(np.isfinite(w))):
-        return Rejected(RejectReason.NON_FINITE, f"ATTITUDE_QUATERNION q={q.tolist()} "
-                        f"rates={w.tolist()}")
-    norm = float(np.linalg.norm(q))
+    # checks on Python floats: numpy's per-call cost on 4- and 3-vectors was ~60 us of a
+    # message (the service reads 200 a second); the conversions stay those of `frames`
+    q = (msg.q1, msg.q2, msg.q3, msg.q4)
+    w = (msg.rollspeed, msg.pitchspeed, msg.yawspeed)
+    if not all(map(math.isfinite, q + w)):
+        return Rejected(RejectReason.NON_FINITE, f"ATTITUDE_QUATERNION q={list(q)} "
+                        f"rates={list(w)}")
+    norm = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
     if abs(norm - 1.0) > quaternion_tolerance:
         return Rejected(RejectReason.BAD_QUATERNION, f"ATTITUDE_QUATERNION |q| = {norm:.6g}")
-    if np.any(np.abs(w) > limits.angular_rate_max_rad_s):
-        return Rejected(RejectReason.IMPLAUSIBLE, f"ATTITUDE_QUATERNION rates={w.tolist()} "
+    if max(abs(w[0]), abs(w[1]), abs(w[2])) > limits.angular_rate_max_rad_s:
+        return Rejected(RejectReason.IMPLAUSIBLE, f"ATTITUDE_QUATERNION rates={list(w)} "
                         f"beyond {limits.angular_rate_max_rad_s} rad/s")
-    return AttitudeSample(msg.time_boot_ms * 1e-3, frames.q_ned_frd_to_q_enu_flu(q / norm),
-                          frames.frd_to_flu(w))
+    return AttitudeSample(msg.time_boot_ms * 1e-3,
+                          frames.q_ned_frd_to_q_enu_flu(np.array(q) / norm),
+                          frames.frd_to_flu(np.array(w)))
+
+
+class _StructMessage:
+    """A message decoded straight from a checked packet's payload with one
+    `struct.unpack_from` (as `hw_interface.odometry.OdometryMessage`; pymavlink's decode
+    cost ~20 us a message, and the autopilot streams these at up to 200 Hz): the fields
+    and methods of pymavlink's message that the service uses. `from_packet` trusts the
+    framing, CRC and signature (`MavlinkLink` checks them first)."""
+
+    __slots__ = ("_src_system", "_src_component", "_signed", "_link_id")
+    NAME = ""
+    id = -1
+    _PAYLOAD: struct.Struct
+
+    @classmethod
+    def _unpack(cls, packet: bytes):
+        payload_len = packet[1]
+        payload = packet[_HEADER_LEN:_HEADER_LEN + payload_len]
+        if payload_len < cls._PAYLOAD.size:      # MAVLink 2 drops trailing zero bytes
+            payload = payload + bytes(cls._PAYLOAD.size - payload_len)
+        m = cls.__new__(cls)
+        m._src_system, m._src_component = packet[5], packet[6]
+        m._signed, m._link_id = False, 0
+        return m, cls._PAYLOAD.unpack_from(payload)
+
+    def get_type(self) -> str:
+        return self.NAME
+
+    def get_msgId(self) -> int:  # noqa: N802  (pymavlink's name)
+        return self.id
+
+    def get_srcSystem(self) -> int:  # noqa: N802
+        return self._src_system
+
+    def get_srcComponent(self) -> int:  # noqa: N802
+        return self._src_component
+
+
+class AttitudeQuaternionMessage(_StructMessage):
+    """ATTITUDE_QUATERNION (#61), see `_StructMessage`."""
+
+    __slots__ = ("time_boot_ms", "q1", "q2", "q3", "q4", "rollspeed", "pitchspeed",
+                 "yawspeed", "repr_offset_q")
+    NAME = "ATTITUDE_QUATERNION"
+    id = mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION
+    _PAYLOAD = struct.Struct("<I7f4f")
+
+    @classmethod
+    def from_packet(cls, packet: bytes) -> AttitudeQuaternionMessage:
+        m, f = cls._unpack(packet)
+        (m.time_boot_ms, m.q1, m.q2, m.q3, m.q4, m.rollspeed, m.pitchspeed,
+         m.yawspeed) = f[0:8]
+        m.repr_offset_q = list(f[8:12])
+        return m
+
+
+class VfrHudMessage(_StructMessage):
+    """VFR_HUD (#74), see `_StructMessage`."""
+
+    __slots__ = ("airspeed", "groundspeed", "alt", "climb", "heading", "throttle")
+    NAME = "VFR_HUD"
+    id = mavlink.MAVLINK_MSG_ID_VFR_HUD
+    _PAYLOAD = struct.Struct("<ffffhH")
+
+    @classmethod
+    def from_packet(cls, packet: bytes) -> VfrHudMessage:
+        m, f = cls._unpack(packet)
+        m.airspeed, m.groundspeed, m.alt, m.climb, m.heading, m.throttle = f
+        return m
+
+
+assert AttitudeQuaternionMessage._PAYLOAD.format == \
+    mavlink.MAVLink_attitude_quaternion_message.unpacker.format.replace("Ifffffff", "I7f")
+assert VfrHudMessage._PAYLOAD.format == mavlink.MAVLink_vfr_hud_message.unpacker.format
+_HEADER_LEN = mavlink.HEADER_LEN_V2
 
 
 def encode_vfr_hud(mav, height_m: float, climb_m_s: float, heading_deg: int = 0,
@@ -96,7 +178,7 @@ def encode_vfr_hud(mav, height_m: float, climb_m_s: float, heading_deg: int = 0,
 def decode_vfr_hud(msg, limits: Plausibility = NO_LIMITS) -> HeightSample | Rejected:
     """Height (ENU z, m) and climb rate (m/s); finite, with the height inside the flight
     volume's z range and |climb| within the speed limit of `limits`."""
-    if not (np.isfinite(msg.alt) and np.isfinite(msg.climb)):
+    if not (math.isfinite(msg.alt) and math.isfinite(msg.climb)):
         return Rejected(RejectReason.NON_FINITE, f"VFR_HUD alt={msg.alt} climb={msg.climb}")
     if (not limits.position_min_enu_m[2] <= msg.alt <= limits.position_max_enu_m[2]
             or abs(msg.climb) > limits.speed_max_m_s):

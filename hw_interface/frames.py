@@ -93,7 +93,10 @@ def frd_to_flu(vec_frd: np.ndarray) -> np.ndarray:
     numpy.ndarray, same shape
         ``(forward, -right, -down)``.
     """
-    return _as_vectors(vec_frd, "vec_frd") @ _R_FLU_FRD.T
+    v = _as_vectors(vec_frd, "vec_frd")
+    if v.ndim == 1:     # one message's vector: the axis flips without a matrix product
+        return np.array([v[0], -v[1], -v[2]])
+    return v @ _R_FLU_FRD.T
 
 
 def flu_to_frd(vec_flu: np.ndarray) -> np.ndarray:
@@ -125,6 +128,15 @@ def quat_multiply(q_a_b: np.ndarray, q_b_c: np.ndarray) -> np.ndarray:
     """
     a = _as_quaternions(q_a_b, "q_a_b")
     b = _as_quaternions(q_b_c, "q_b_c")
+    if a.ndim == 1 and b.ndim == 1:
+        # one message's quaternion: the same products on Python floats (bit for bit),
+        # without numpy's per-call cost on 4-vectors (moveaxis + stack: ~15 us of ~16)
+        aw, ax, ay, az = a.tolist()
+        bw, bx, by, bz = b.tolist()
+        return np.array([aw * bw - ax * bx - ay * by - az * bz,
+                         aw * bx + ax * bw + ay * bz - az * by,
+                         aw * by - ax * bz + ay * bw + az * bx,
+                         aw * bz + ax * by - ay * bx + az * bw])
     aw, ax, ay, az = np.moveaxis(a, -1, 0)
     bw, bx, by, bz = np.moveaxis(b, -1, 0)
     return np.stack(

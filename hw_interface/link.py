@@ -37,7 +37,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import BinaryIO
 
-from hw_interface._mavlink import mavlink, mavutil
+from hw_interface._mavlink import frame_crc, mavlink, mavutil
+from hw_interface.autopilot import AttitudeQuaternionMessage, VfrHudMessage
 from hw_interface.odometry import OdometryMessage
 from hw_interface.reject import RejectReason
 from hw_interface.signing import (
@@ -85,6 +86,10 @@ _MAX_PACKET_LEN = _HEADER_LEN + 255 + _CRC_LEN + _SIGNATURE_BLOCK_LEN
 _CRC_FORMAT = struct.Struct("<H")
 _TLOG_TIME_FORMAT = struct.Struct(">Q")
 _SIGNATURE_TIME_FORMAT = struct.Struct("<IH")
+_STRUCT_DECODERS = {mavlink.MAVLINK_MSG_ID_ODOMETRY: OdometryMessage.from_packet,
+                    mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
+                        AttitudeQuaternionMessage.from_packet,
+                    mavlink.MAVLINK_MSG_ID_VFR_HUD: VfrHudMessage.from_packet}
 
 
 class PortInUse(OSError):
@@ -200,7 +205,7 @@ class MavlinkLink:
         self._pending: deque[mavlink.MAVLink_message] = deque()
         self._last_heartbeat_sent_s: float | None = None
         self._last_peer_heartbeat_s: float | None = None
-        self._superseded = 0
+        self._superseded: dict[int, int] = {}   # per message id
         # one receive buffer for the link's life: recvfrom(65535) allocated 64 kB a datagram
         self._rx = bytearray(UDP_MAX_DATAGRAM_BYTES)
         self._rx_view = memoryview(self._rx)
@@ -353,7 +358,11 @@ class MavlinkLink:
     def superseded_count(self) -> int:
         """Checked packets not decoded because a newer one of the same kind and sender
         arrived in the same poll (see ``newest_only``)."""
-        return self._superseded
+        return sum(self._superseded.values())
+
+    def superseded(self, msg_id: int) -> int:
+        """:attr:`superseded_count` of one message id."""
+        return self._superseded.get(msg_id, 0)
 
     def poll(self, max_messages: int = 64,
              newest_only: frozenset[int] = frozenset()) -> list[mavlink.MAVLink_message]:
@@ -383,18 +392,27 @@ class MavlinkLink:
         if max_messages < 1:
             raise ValueError(f"max_messages must be >= 1, got {max_messages}")
         newest: dict[tuple[int, int, int], tuple] = {}
+        pending, conn, rx, view = self._pending, self._conn, self._rx, self._rx_view
+        # our own read (mavudp.recv would register every sender as a reply address) into
+        # the one receive buffer; a view of it is valid until the next read
+        receive_into = conn.port.recvfrom_into
+        heard_s = None
         for _ in range(max_messages):
-            if len(self._pending) >= max_messages:
+            if len(pending) >= max_messages:
                 break
-            received = self._receive_datagram()
-            if received is None:
+            try:
+                n, sender_address = receive_into(rx)
+            except BlockingIOError:
+                # Linux reports ICMP port-unreachable only on connected sockets, and
+                # mavutil connects none of the udpin/udpout sockets, so "nothing
+                # waiting" is the only expected error.
                 break
-            datagram, sender_address = received
-            accepted, any_valid = self._parse_datagram(datagram, newest_only, newest)
-            if any_valid and self._conn.udp_server:
-                self._conn.clients.add(sender_address)
-                self._conn.clients_last_alive[sender_address] = time.time()
-            self._pending.extend(accepted)
+            accepted, any_valid = self._parse_datagram(view[:n], newest_only, newest)
+            if any_valid and conn.udp_server:
+                conn.clients.add(sender_address)
+                heard_s = time.time() if heard_s is None else heard_s
+                conn.clients_last_alive[sender_address] = heard_s
+            pending.extend(accepted)
         for packet, stream, timestamp in newest.values():
             msg = self._decode(packet, stream, timestamp)
             if isinstance(msg, RejectReason):
@@ -404,22 +422,6 @@ class MavlinkLink:
                 self._pending.append(msg)
         count = min(max_messages, len(self._pending))
         return [self._pending.popleft() for _ in range(count)]
-
-    def _receive_datagram(self) -> tuple[memoryview, tuple[str, int]] | None:
-        """One datagram (a view of the receive buffer, valid until the next call) and its
-        sender, or None when nothing is waiting.
-
-        Replaces ``mavudp.recv``, which would register every sender as a reply
-        address; the socket is non-blocking (set by mavutil).
-        """
-        # Linux reports ICMP port-unreachable only on connected sockets, and
-        # mavutil connects none of the udpin/udpout sockets, so "nothing
-        # waiting" is the only expected error.
-        try:
-            n, sender = self._conn.port.recvfrom_into(self._rx)
-        except BlockingIOError:
-            return None
-        return self._rx_view[:n], sender
 
     def _drop(self, reason: RejectReason) -> None:
         self._drop_counts[reason] += 1
@@ -451,7 +453,7 @@ class MavlinkLink:
             if msg_id in newest_only:
                 key = (msg_id, packet[5], packet[6])
                 if key in newest:
-                    self._superseded += 1
+                    self._superseded[msg_id] = self._superseded.get(msg_id, 0) + 1
                 newest[key] = (packet, *verified)
                 continue
             msg = self._decode(packet, *verified)
@@ -503,9 +505,8 @@ class MavlinkLink:
             # pymavlink would silently cut the payload to size and accept it.
             return RejectReason.PAYLOAD_TOO_LONG
         crc_end = _HEADER_LEN + payload_len
-        crc = mavlink.x25crc(packet[1:crc_end])
-        crc.accumulate(bytes([msg_type.crc_extra]))
-        if crc.crc != _CRC_FORMAT.unpack_from(packet, crc_end)[0]:
+        if frame_crc(packet, crc_end, msg_type.crc_extra) != _CRC_FORMAT.unpack_from(
+                packet, crc_end)[0]:
             return RejectReason.BAD_CRC
         if self._signing_key is None:
             return None, 0
@@ -525,11 +526,13 @@ class MavlinkLink:
 
     def _decode(self, packet: bytes, stream, timestamp: int
                 ) -> mavlink.MAVLink_message | OdometryMessage | RejectReason:
-        """The message of a checked packet: ODOMETRY by `OdometryMessage` (one struct
-        unpack), the rest by pymavlink."""
+        """The message of a checked packet: those the autopilot streams (ODOMETRY,
+        ATTITUDE_QUATERNION, VFR_HUD) by one struct unpack each (`_STRUCT_DECODERS`), the
+        rest by pymavlink."""
         try:
-            if packet[7] | packet[8] << 8 | packet[9] << 16 == mavlink.MAVLINK_MSG_ID_ODOMETRY:
-                msg = OdometryMessage.from_packet(packet)
+            struct_decode = _STRUCT_DECODERS.get(packet[7] | packet[8] << 8 | packet[9] << 16)
+            if struct_decode is not None:
+                msg = struct_decode(packet)
             else:
                 msg = self._decoder.decode(bytearray(packet))
         except (mavlink.MAVError, struct.error):

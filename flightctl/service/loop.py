@@ -96,8 +96,11 @@ multiple of that rest's recent median: its work is fixed, its spread small."""
 SOLVE_SHARE = 2.0
 """A feedback always gets this x its median time, even in a cycle already past its budget."""
 
-NEWEST_ONLY = frozenset({mavlink.MAVLINK_MSG_ID_ODOMETRY})
-"""Only the newest ODOMETRY per sender and cycle is decoded (the older ones are counted)."""
+NEWEST_ONLY = frozenset({mavlink.MAVLINK_MSG_ID_ODOMETRY,
+                         mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION})
+"""Only the newest ODOMETRY and ATTITUDE_QUATERNION per sender and cycle are decoded (the
+older ones are counted): a cycle uses only the newest of each (the estimate, the degraded
+mode's attitude), and the autopilot sends both at 200 Hz, 4 a cycle."""
 
 GCS_MESSAGES = frozenset({"COMMAND_LONG", "COMMAND_INT", "SET_POSITION_TARGET_LOCAL_NED",
                           "TRAJECTORY_REPRESENTATION_WAYPOINTS"})
@@ -200,6 +203,7 @@ class Service:
         log.info("controller %s N=%d initialised in %.1f ms; at %.0f Hz on %s",
                  self.controller.kind, self.controller.N, (time.perf_counter() - t0) * 1e3,
                  self.cfg.rate_hz, self.cfg.link.device)
+        self.gc.settle()       # the one full collection: here, not inside the arming cycle
         self.notifier.ready(f"ready, {self.controller.kind} at {self.cfg.rate_hz:g} Hz")
         print(f"flightctl serve: READY {self.controller.kind} N={self.controller.N} "
               f"{self.cfg.rate_hz:g} Hz {self.parts.scenario_name} on {self.cfg.link.device}"
@@ -399,6 +403,7 @@ class Service:
         if self.gcs_link is not None:
             self._handle(self.gcs_link.poll(POLL_MAX_MESSAGES), tick_s, start_perf,
                          origin=self.gcs_link)
+        received_perf = clock.perf_s()
         fs, tracker = self.failsafe, self.tracker
         estimate, age_s = tracker.state(tick_s)
         est_ok = estimate is EstimateState.VALID
@@ -482,6 +487,7 @@ class Service:
         u_model, armed = out if out is not None else (None, fs.armed)
         if msg is not None:
             self.link.send(msg)
+            sent_perf = clock.perf_s()            # the command is on the wire
             if armed:
                 fs.sent(u_model)
                 self._last_u = u_model
@@ -489,7 +495,7 @@ class Service:
                     deg.sent(tick_s, u_model, est_ok)
         else:
             self.output.last_speeds_rad_s = np.zeros(4)
-        sent_perf = clock.perf_s()
+            sent_perf = clock.perf_s()
         if self.parts.estimator_feed is not None:
             self.parts.estimator_feed.after_send(
                 ctrl, ran, tracker.estimate, tracker.read_s, clock.now_s(),
@@ -510,7 +516,8 @@ class Service:
                           estimate_age_ms=None if age_s is None else age_s * 1e3,
                           latency_ms=((sent_perf - tracker.read_perf_s) * 1e3
                                       if ran and tracker.new else None),
-                          work_ms=0.0, feedback_ms=fb_ms, armed=bool(armed),
+                          work_ms=0.0, receive_ms=(received_perf - start_perf) * 1e3,
+                          feedback_ms=fb_ms, armed=bool(armed),
                           reinitialised=arming or recover or reset_reinit or phase_init,
                           command_rad_s=self.output.last_speeds_rad_s.tolist())
         if self.phases is not None:
@@ -669,7 +676,9 @@ class Service:
             "odometry new time bases": gate.new_time_bases,
             "odometry rejected": {r.value: n for r, n in gate.reject_counts.items() if n},
             "link dropped": {r.value: n for r, n in self.link.drop_counts.items() if n},
-            "odometry superseded": self.link.superseded_count,
+            "odometry superseded": self.link.superseded(mavlink.MAVLINK_MSG_ID_ODOMETRY),
+            "attitude superseded": self.link.superseded(
+                mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION),
             "failsafe transitions": self.failsafe.transition_count,
             "commands": {k: n for k, n in self.commands.counts.items() if n},
             "setpoints": {k: n for k, n in self.setpoint_counts.items() if n},
@@ -714,7 +723,7 @@ class Service:
             self.commands.status_text(mavlink.MAV_SEVERITY_EMERGENCY,
                                       announcement(Mode.HANDOVER, "service stopping"))
             self._hand_over()
-        self.gc.leave_flight()
+        self.gc.release()
         print("flightctl serve: stopped", flush=True)
         self._report()
         for tr in self.failsafe.transitions:

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
@@ -28,6 +28,7 @@ class CycleRecord:
     estimate_age_ms: float | None
     latency_ms: float | None  # estimate read -> command sent
     work_ms: float           # cycle start -> end of preparation
+    receive_ms: float = 0.0  # of it: polling the link(s), decoding, gating, handling
     feedback_ms: float = 0.0
     preparation_ms: float = 0.0
     gains_ms: float = 0.0
@@ -51,7 +52,13 @@ class CycleRecord:
     estimation_ms: float | None = None
 
     def to_json(self) -> str:
-        return json.dumps(asdict(self), allow_nan=False, default=_default)
+        # a shallow dict: dataclasses.asdict deep-copies every list and dict first (~80 us
+        # of the ~120 us a record took; the values are only read here)
+        return json.dumps({name: getattr(self, name) for name in _RECORD_FIELDS},
+                          allow_nan=False, default=_default)
+
+
+_RECORD_FIELDS = tuple(f.name for f in fields(CycleRecord))
 
 
 def _default(obj):
