@@ -8,12 +8,12 @@ state estimate with additive white noise, as the service's odometry has.
 import numpy as np
 import pytest
 from scipy.stats import chi2
+from test_estimation import DELTA, DT, P_TRUE, VEHICLE, _rocking, _stabiliser
 
 from flightctl.config import EstimationConfig
 from flightctl.estimation import OneStepModel, ParameterEstimator, make_estimator
 from flightctl.joint_estimation import JointParameterEstimator
 from flightctl.model import hover_state
-from tests.test_estimation import DELTA, DT, P_TRUE, VEHICLE, _rocking, _stabiliser
 
 NOISE = np.array([0.002, 0.01, 0.001, 0.01])      # r m, v m/s, q, w rad/s (sitl --noise)
 PER_COMPONENT = np.repeat(NOISE, [3, 3, 4, 3])
