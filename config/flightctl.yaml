@@ -67,7 +67,7 @@ realtime:
   overrun_fraction: 1.2
   watchdog_ping_s: 0.5
   cycle_budget_ms: 0         # most a cycle may take; a QP that would run past it fails
-                             # (FALLBACK, counted); 0: half the period
+                             # (FALLBACK, counted); 0: 0.9 of the period
 signing:
   enabled: false
   key_path: ""

@@ -559,7 +559,7 @@ def test_a_qp_too_slow_for_the_cycle_budget_ends_as_a_counted_fallback(scenario)
     solver.hard.qp.settings.max_iter = 1
     solver.qp.settings.eps_abs = 1e-300
     solver.qp.settings.max_iter = 10**6
-    service.budget_s = service.cfg.cycle_budget_s          # the default: half the period
+    service.budget_s = service.cfg.cycle_budget_s          # the default: 0.9 of the period
     odometry(link, scenario, 1.0 + t, x=hover_state(scenario.start) + np.r_[
         np.zeros(3), 0.4, -0.3, 0.2, np.zeros(7)])
     rec = run(service, clock, k, t)

@@ -21,8 +21,12 @@ from flightctl.controllers import CONTROLLER_KINDS
 from hw_interface.link import parse_udp_device
 
 DEFAULT_CONFIG = CONFIG_DIR / "flightctl.yaml"
-DEFAULT_BUDGET_FRACTION = 0.5
-"""Default cycle budget, of the period: room for the scheduler's lateness after it."""
+DEFAULT_BUDGET_FRACTION = 0.9
+"""Default cycle budget, of the period: room for the scheduler's lateness after it. Half the
+period was too little once the envelope rows made each ProxQP iteration ~0.25-0.3 ms: with
+the preparation's reserve and COST_SAFETY, a normal hard-first solve (~14 iterations) was
+capped at 5-7 and the service flew FALLBACK after arming and after every recovery, on a
+quiet machine (tests/test_service_failsafe.py, test_service_peers.py)."""
 
 
 @dataclass(frozen=True)
@@ -147,8 +151,8 @@ class RealtimeConfig:
                                    "overrun", default=1.2)
     watchdog_ping_s: float = spec(0.05, 60.0, "s", "WATCHDOG=1 interval", default=0.5)
     cycle_budget_ms: float = spec(0.0, 10000.0, "ms", "most a cycle's work may take: a QP "
-                                  "solve that would run past it fails (FALLBACK); 0: half "
-                                  "the period (see flightctl/deadline.py)", default=0.0)
+                                  "solve that would run past it fails (FALLBACK); 0: 0.9 "
+                                  "of the period (see flightctl/deadline.py)", default=0.0)
 
 
 @dataclass(frozen=True)
