@@ -549,13 +549,10 @@ class ParameterEstimator:
     def std(self) -> np.ndarray:
         return np.sqrt(np.diag(self.covariance))
 
-    def update(self, x: np.ndarray, u: np.ndarray, x_next: np.ndarray,
-               interval_s: float | None = None, u_prev: np.ndarray | None = None,
-               switch_s: float = 0.0) -> EstimatorUpdate:
-        """One EKF step from the state estimate x (13,), the command u (4,) in effect until
-        the next state estimate x_next (13,), `interval_s` later (default: one period).
-        With `u_prev`, the command before u held for the first `switch_s` of the interval
-        (the vehicle received u late: latency). One call of the compiled `ekf_update`."""
+    def _bound_call(self, interval_s: float | None, u_prev: np.ndarray | None,
+                    switch_s: float):
+        """The compiled call for this interval (held command, or switched after
+        `switch_s`), its interval inputs written."""
         dt = self.period_s if interval_s is None else interval_s
         switched = u_prev is not None and switch_s > 0.0
         b = self._switched if switched else self._held
@@ -564,6 +561,16 @@ class ParameterEstimator:
         else:
             b.h[0] = dt
         b.interval[0] = dt
+        return b
+
+    def update(self, x: np.ndarray, u: np.ndarray, x_next: np.ndarray,
+               interval_s: float | None = None, u_prev: np.ndarray | None = None,
+               switch_s: float = 0.0) -> EstimatorUpdate:
+        """One EKF step from the state estimate x (13,), the command u (4,) in effect until
+        the next state estimate x_next (13,), `interval_s` later (default: one period).
+        With `u_prev`, the command before u held for the first `switch_s` of the interval
+        (the vehicle received u late: latency). One call of the compiled `ekf_update`."""
+        b = self._bound_call(interval_s, u_prev, switch_s)
         b.x[:], b.u[:], b.x_next[:] = x, u, x_next
         b()
         if self.outlier_threshold is not None:

@@ -340,14 +340,7 @@ class JointParameterEstimator(ParameterEstimator):
     def update(self, x: np.ndarray, u: np.ndarray, x_next: np.ndarray,
                interval_s: float | None = None, u_prev: np.ndarray | None = None,
                switch_s: float = 0.0) -> EstimatorUpdate:
-        dt = self.period_s if interval_s is None else interval_s
-        switched = u_prev is not None and switch_s > 0.0
-        b = self._switched if switched else self._held
-        if switched:
-            b.u_prev[:], b.h_prev[0], b.h[0] = u_prev, switch_s, dt - switch_s
-        else:
-            b.h[0] = dt
-        b.interval[0] = dt
+        b = self._bound_call(interval_s, u_prev, switch_s)
         last = self._last_next
         b.chain[0] = last is not None and (x is last or np.array_equal(x, last))
         b.x[:], b.u[:], b.x_next[:] = x, u, x_next
