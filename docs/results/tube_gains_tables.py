@@ -10,6 +10,7 @@ campaign of the same setting, point by point on the same grid indices.
 
 import json
 import math
+import re
 from pathlib import Path
 
 from flightctl.campaign.metrics import aperture_metrics, tracking_metrics
@@ -24,25 +25,31 @@ def f(v, digits=1):
     return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:.{digits}f}"
 
 
-def coverage_rows():
-    out = []
+def coverage_records():
+    """Every result of coverage/*.json, with its remark3 (older files do not record it:
+    theirs is in the file name)."""
     for path in sorted((ROOT / "coverage").glob("*.json")):
         for r in json.loads(path.read_text())["coverage"]:
-            N = len(r["per_stage"])
-            worst = min(range(1, N), key=lambda i: r["per_stage"][i])
-            # older files do not record remark3: theirs is in the file name
-            remark3 = r.get("remark3") or ("own-stage" if "own-stage" in path.name
-                                           else "all-stages")
-            zoro = r["controller"] == "zoro"
-            out.append((r["scenario"], r["at_s"], r["controller"], r["tube_gains"], remark3, [
-                f"{r['scenario']}", f"{r['at_s']:.1f}", NAMES[r["controller"]],
-                r["tube_gains"] if not zoro else "(fixed K)", remark3 if not zoro else "-",
-                str(r["samples"]) + (f" ({r['failed']} failed)" if r["failed"] else ""),
-                f(100 * r["head"]), f(100 * r["tail"]), f"**{f(100 * r['overall'])}**",
-                f"{f(100 * r['per_stage'][worst])} (stage {worst})",
-                f(100 * r["per_stage"][-1]),
-                f"{r['rho_max'][6]:.3f} / {r['rho_max'][-1]:.3f}",
-                f(r["rmse_nominal_m"], 4)]))
+            yield r | {"remark3": r.get("remark3") or ("own-stage" if "own-stage" in path.name
+                                                       else "all-stages")}
+
+
+def coverage_rows():
+    out = []
+    for r in coverage_records():
+        N = len(r["per_stage"])
+        worst = min(range(1, N), key=lambda i: r["per_stage"][i])
+        remark3 = r["remark3"]
+        zoro = r["controller"] == "zoro"
+        out.append((r["scenario"], r["at_s"], r["controller"], r["tube_gains"], remark3, [
+            f"{r['scenario']}", f"{r['at_s']:.1f}", NAMES[r["controller"]],
+            r["tube_gains"] if not zoro else "(fixed K)", remark3 if not zoro else "-",
+            str(r["samples"]) + (f" ({r['failed']} failed)" if r["failed"] else ""),
+            f(100 * r["head"]), f(100 * r["tail"]), f"**{f(100 * r['overall'])}**",
+            f"{f(100 * r['per_stage'][worst])} (stage {worst})",
+            f(100 * r["per_stage"][-1]),
+            f"{r['rho_max'][6]:.3f} / {r['rho_max'][-1]:.3f}",
+            f(r["rmse_nominal_m"], 4)]))
     order = {s: i for i, s in enumerate(SETTINGS)}
     out.sort(key=lambda t: (t[0], t[1], t[2], order.get(t[3], 9), t[4]))
     head = ["scenario", "t [s]", "controller", "tube_gains", "remark3", "samples",
@@ -175,7 +182,11 @@ def bench_rows():
     runs_by = {}
     loads = []
     for path in sorted((ROOT / "tube_gains_bench").glob("*.json")):
-        scenario, tree, rnd = path.stem.rsplit("-", 2)
+        # <scenario>-<before|after>-<round>: a numbered round of run_bench.sh, or a named
+        # single run (quiet-end, ...) that is kept apart from the rounds' medians
+        scenario, tree, rnd = re.fullmatch(r"(.+)-(before|after)-(.+)", path.stem).groups()
+        if not rnd.isdigit():
+            scenario = f"{scenario} ({rnd})"
         report = json.loads(path.read_text())
         for label, entry in report.items():
             if label.startswith("st-mpc"):
