@@ -40,7 +40,10 @@ VARIANTS = (("paper", "st-mpc", "paper"),
             ("lqr-infinite-tail", "st-mpc-lqr", "infinite-tail (default)"),
             ("lqr-receding", "st-mpc-lqr", "receding"),
             ("baselines", "zoro", "(fixed K)"),
-            ("baselines", "mpc", "(no tubes)"))
+            ("baselines", "mpc", "(no tubes)"),
+            ("mpc", "mpc", "(no tubes)"))
+# `mpc`: standard MPC alone on the aperture (run_mpc_baselines.sh), the baseline of
+# P_nie,nbs and t_p until `baselines` (flown last by run_wave3.sh) has it
 COPIED = ("campaign.json", "runs.csv", "sessions.jsonl", "summary.md", "summary.csv")
 GRID_POINTS = 81
 
@@ -100,7 +103,7 @@ def _variant_ok(c: Campaign, folder: str, kind: str) -> bool:
     """What campaign.json says was flown is what the label says (no silent mislabel)."""
     if kind not in c.ident["controllers"]:
         return False
-    if folder == "baselines":
+    if folder in ("baselines", "mpc"):
         return True
     want_tg = folder.removeprefix("lqr-").replace("own-stage", "infinite-tail")
     want_r3 = "own-stage" if folder == "own-stage" else "all-stages"
@@ -127,10 +130,23 @@ def failures_cell(rows, kind) -> str:
     return ", ".join(f"{k} {v}" for k, v in sorted(reasons.items())) or "-"
 
 
-def tracking_rows(name: str, campaigns: dict[str, Campaign]):
-    body, summary = [], {}
+def variants(campaigns: dict[str, Campaign]):
+    """(folder, kind, label, campaign) of what landed; standard MPC once: from `baselines`
+    once complete there, else from `mpc`."""
+    base = campaigns.get("baselines")
+    mpc_in_base = base is not None and base.runs("mpc") >= GRID_POINTS
     for folder, kind, label in VARIANTS:
         c = campaigns.get(folder)
+        if c is None or not _variant_ok(c, folder, kind):
+            continue
+        if kind == "mpc" and (folder == "mpc") == mpc_in_base:
+            continue
+        yield folder, kind, label, c
+
+
+def tracking_rows(name: str, campaigns: dict[str, Campaign]):
+    body, summary = [], {}
+    for folder, kind, label, c in variants(campaigns):
         if c is None or not _variant_ok(c, folder, kind):
             continue
         m = tracking_metrics(c.rows, [kind])[kind]
@@ -150,14 +166,12 @@ def tracking_rows(name: str, campaigns: dict[str, Campaign]):
 
 def aperture_rows(name: str, campaigns: dict[str, Campaign]):
     body, summary = [], {}
-    base = campaigns.get("baselines")
-    mpc = [r for r in base.rows if r["controller"] == "mpc"] if base else []
-    complete_base = base is not None and base.runs("mpc") >= GRID_POINTS
-    for folder, kind, label in VARIANTS:
-        c = campaigns.get(folder)
-        if c is None or not _variant_ok(c, folder, kind):
-            continue
-        rows = c.rows if folder == "baselines" else c.rows + mpc
+    base = [c for folder, kind, _, c in variants(campaigns) if kind == "mpc"]
+    mpc = [r for r in base[0].rows if r["controller"] == "mpc"] if base else []
+    complete_base = bool(base) and base[0].runs("mpc") >= GRID_POINTS
+    for folder, kind, label, c in variants(campaigns):
+        rows = c.rows if kind == "mpc" else (
+            [r for r in c.rows if r["controller"] == kind] + mpc)
         m = aperture_metrics(rows, [kind])[kind]
         settings = c.ident["resolved_scenario"]["controller"]
         tp = f"{f(m['tp_mean'], 3)} (±{f(m['tp_std'], 3)})"
@@ -206,7 +220,9 @@ def coverage_side_by_side():
             worst = min(r["per_stage"][1:])
             met = r["overall"] >= 0.95 and worst >= 0.90
             cell = f"{f(100 * r['overall'])} / {f(100 * worst)}"
-            row.append(cell if met else f"{cell} (misses)")
+            cell += "" if met else " (misses)"
+            row.append(cell + (f"; {r['failed']} of {r['samples'] + r['failed']} sample "
+                               "flights failed" if r["failed"] else ""))
         body.append(row)
     head = ["scenario", "t [s]"] + [f"{label}: whole / worst stage [%]"
                                     for _, _, label in COVERAGE_SETTINGS]
@@ -221,7 +237,11 @@ def main(argv=None) -> int:
         copied = copy_from(args.copy_from)
         print(f"copied {len(copied)} folders from {args.copy_from}", file=sys.stderr)
     loaded = {name: load(name) for name in TRACKING + APERTURE}
-    grid, dp_max = check_same_grid([c for cs in loaded.values() for c in cs.values()])
+    grids = {kind: check_same_grid([c for n in names for c in loaded[n].values()])
+             for kind, names in (("tracking", TRACKING), ("aperture", APERTURE))}
+    grid = grids["tracking"][0] or grids["aperture"][0]
+    if {g for g, _ in grids.values() if g} != {tuple(grid)} if grid else set():
+        sys.exit(f"tracking and aperture tables on different grids: {grids}")
     commits = sorted({s["commit"][:12] for cs in loaded.values() for c in cs.values()
                       for s in c.sessions})
     lines = [
@@ -232,16 +252,21 @@ def main(argv=None) -> int:
         "docs/results/tube_gains_wave3.py --copy-from "
         "/work/wt/camp3/docs/results/wave3/tube-gains` (folders without `series/`; "
         "every campaign's command is in its `sessions.jsonl` and `summary.md`).", "",
-        f"**The grid is the coarse one**: {describe_grid(grid) if grid else '?'} with dp_max = "
-        f"{list(dp_max) if dp_max else '?'}, {GRID_POINTS} points, 9 inside E_p (P_ie), the "
-        "same points for every controller and variant. The full 450-point grid for 7 "
+        f"**The grid is the coarse one**: {describe_grid(grid) if grid else '?'}, dp_max = "
+        f"{list(grids['tracking'][1] or ['?'])} on the tracking tables, "
+        f"{list(grids['aperture'][1] or ['?'])} on the aperture (gx, gy, gz [m], m_p [kg]), "
+        f"{GRID_POINTS} points, 9 inside E_p (P_ie), the same points for every controller "
+        "and variant of a table. The full 450-point grid for 7 "
         "variants x 8 tables is about 6 h of this 2-core machine; the full-grid rows of "
         "today's default are in docs/results/wave2 and docs/results/tube_gains.md. With 9 "
         "points inside E_p one P_ie failure is 11 points.", "",
         "Variants: ST-MPC and ST-MPC-LQR with `--set tube_gains=paper | infinite-tail | "
         "receding`, ST-MPC with `--set tube_gains=infinite-tail --set remark3=own-stage`; "
-        "MPC and zoRO (fixed K: already a receding gain) once per table (`baselines`). Each "
-        "folder's campaign.json is checked to have flown what its label says.", ""]
+        "MPC and zoRO (fixed K: already a receding gain) once per table (`baselines`, flown "
+        "last). Standard MPC on the aperture also in `mpc` (`sh run_mpc_baselines.sh`, "
+        "this tree, whose flightctl/ and config/ are main 81f337b's: the same flights), the "
+        "baseline of P_nie,nbs and t_p until `baselines` has it. Each folder's "
+        "campaign.json is checked to have flown what its label says.", ""]
     if len(commits) > 1:
         lines += [f"NOTE: runs from several commits: {', '.join(commits)}", ""]
 
