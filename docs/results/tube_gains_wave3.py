@@ -8,9 +8,10 @@ docs/results/wave3/tube-gains/<table>/<variant>/ (flown by run_wave3.sh in that 
 (campaign.json, runs.csv, sessions.jsonl, summary.*; not series/, 3.3 MB a folder) into
 this tree, so a campaign still flying is read from a copy and never written to (reading a
 table may truncate a half-written last line). Then writes
-docs/results/wave3/tube-gains/README.md. The metrics are the campaign's own
-(flightctl.campaign.metrics, as in each folder's summary.md); P_nie,nbs and t_p of every
-variant are taken against the standard-MPC runs of the `baselines` folder of the same table,
+docs/results/wave3/tube-gains/README.md, with choice.md (hand-written) at its end. The
+metrics are the campaign's own (flightctl.campaign.metrics, as in each folder's
+summary.md); P_nie,nbs and t_p of every variant are taken against the standard-MPC runs of
+the `baselines` folder (or `mpc`) of the same table,
 point by point on the same grid indices (checked: same grid, same dp_max).
 """
 
@@ -303,6 +304,9 @@ def main(argv=None) -> int:
               "P_nie,nbs: points outside E_p where this controller or standard MPC (the "
               "`baselines` folder, same grid indices) fails; t_p over the grid points both "
               "pass.", ""]
+    notes = ROOT / "choice.md"   # hand-written: the choice of the default from these tables
+    if notes.exists():
+        lines += [notes.read_text()]
     out = ROOT / "README.md"
     out.write_text("\n".join(lines))
     print(f"wrote {out}", file=sys.stderr)
