@@ -269,7 +269,12 @@ def main(argv=None) -> int:
         "baseline of P_nie,nbs and t_p until `baselines` has it. Each folder's "
         "campaign.json is checked to have flown what its label says.", ""]
     if len(commits) > 1:
-        lines += [f"NOTE: runs from several commits: {', '.join(commits)}", ""]
+        where = {k: sorted({f"{n}/{c.path.name}" for n, cs in loaded.items()
+                            for c in cs.values() for s in c.sessions if s["commit"][:12] == k})
+                 for k in commits}
+        lines += ["NOTE: runs from several commits: " + "; ".join(
+            f"{k}: {', '.join(v) if len(v) <= 4 else f'{len(v)} folders'}"
+            for k, v in where.items()), ""]
 
     summaries, full = {}, []
     for name in TRACKING:
