@@ -1,6 +1,8 @@
 #!/bin/sh
 # Issue 14: Tables V and VI per tube_gains on the coarse 3x3x3x3 grid (81 points, 9 inside E_p),
-# from the frozen checkout /work/wt/camp3 (main 81f337b). Resumable.
+# from the frozen checkout /work/wt/camp3 (main 81f337b). Resumable. Kept as it was run;
+# to re-run elsewhere, change the cd below to a checkout of 81f337b (new config fields change
+# a campaign's identity) and the venv path to yours.
 cd /work/wt/camp3
 . /work/venv/bin/activate
 export PYTHONPATH=/work/wt/camp3 FLIGHTCTL_CACHE_DIR=/work/cache/camp3
