@@ -15,11 +15,22 @@ the recent solves of that QP, in thread CPU time (`WorkCost.predicted_s`). A sta
 cannot fit ends the feedback as SolveStatus.DEADLINE: a failed solve (FALLBACK in the
 service), never a late cycle.
 
+The rule, in numbers (the service, `flightctl.service.loop`): a cycle's work must end by
+its start + the budget (the period less a margin for the scheduler's lateness,
+`ServiceConfig.cycle_budget_s`). The feedback may use that budget less the reserve for what
+follows it (the preparation and the records: RESERVE_QUANTILE of their recent thread CPU
+times), and a QP's outer iterations are capped at the time left / its cost per outer
+iteration (ITERATION_QUANTILE of the recent measured CPU costs, `WorkCost.predicted_s`; a
+quantile of measured costs, no factor on top: a normal solve is never cut on a quiet
+machine, where the time left is ~3x what it needs).
+
 Limit: (b) predicts from measured costs. The outer iterations of a QP that does not
-converge cost 7-11x a normal one's (ProxQP refactorises each), more than COST_SAFETY allows:
-the first such solve overruns the time left by up to that ratio / 3; after it, the cap
-counts with its cost (`WorkCost.add_cut`). A preempted process is late whatever it does
-(`flightctl bench --timer-probe` shows how often).
+converge cost 7-11x a normal one's (ProxQP refactorises each): the first such solve can
+overrun the time left by up to that ratio; after it, the cap counts with its cost
+(`WorkCost.add_cut`) until a solve's iterations cost their usual again. The plausibility
+gate keeps the estimates that led there (|r| = 1e30, f32 max) from the controller. A
+preempted process is late whatever it does (`flightctl bench --timer-probe` shows how
+often).
 """
 
 from __future__ import annotations
@@ -28,11 +39,15 @@ import time
 from collections.abc import Callable
 
 COST_WINDOW = 64
-"""Recent measurements a cost estimate keeps (the worst of them is the estimate)."""
+"""Recent measurements a cost estimate keeps."""
 
-COST_SAFETY = 3.0
-"""A QP's predicted cost per outer iteration = this x the median of its recent ones (room
-for a slower solve than the typical; see `WorkCost.add_cut` for a non-converging one)."""
+ITERATION_QUANTILE = 0.9
+"""A QP's predicted cost per outer iteration: this quantile of its recent measured ones
+(thread CPU time; the slower tenth is the margin, no factor on top)."""
+
+EXPENSIVE_FACTOR = 3.0
+"""A cut solve whose outer iterations cost more than this x the median is a QP that does
+not converge (ProxQP refactorises each iteration): remembered, see `WorkCost.add_cut`."""
 
 
 class Deadline:
@@ -70,30 +85,32 @@ class WorkCost:
 
     def __init__(self, window: int = COST_WINDOW):
         self._ring: list[float] = []
+        self._sorted: list[float] | None = []   # the ring sorted, None until asked again
         self._window = window
         self._i = 0
         self._expensive_s = 0.0   # a recent step far above the median's multiple ...
         self._attempts_left = 0   # ... remembered for at most this many more attempts
 
     def add(self, cost_s: float) -> None:
-        """A measured step. One within COST_SAFETY x the median ends the memory of an
-        expensive one (`add_cut`): this QP's iterations are back to their usual cost."""
-        if self._expensive_s and cost_s <= COST_SAFETY * self.median_s(cost_s):
+        """A measured step. One within EXPENSIVE_FACTOR x the median ends the memory of
+        an expensive one (`add_cut`): this QP's iterations are back to their usual cost."""
+        if self._expensive_s and cost_s <= EXPENSIVE_FACTOR * self.median_s(cost_s):
             self._expensive_s, self._attempts_left = 0.0, 0
         if len(self._ring) < self._window:
             self._ring.append(cost_s)
         else:
             self._ring[self._i] = cost_s
             self._i = (self._i + 1) % self._window
+        self._sorted = None
 
     def add_cut(self, cost_s: float) -> None:
         """A solve ended at its cap: its steps cost `cost_s` each. A QP that does not
         converge refactorises every outer iteration (measured 7-11x the median cost of a
-        normal one on track-A and the aperture), more than COST_SAFETY covers; so while
-        such QPs go on (until a solve's steps cost their usual again, at most a window of
-        attempts) the cap counts with this cost, and such a QP overruns its share once,
-        not every cycle."""
-        expensive = cost_s > COST_SAFETY * self.median_s(cost_s)
+        normal one on track-A and the aperture), far above the quantile the cap counts
+        with; so while such QPs go on (until a solve's steps cost their usual again, at
+        most a window of attempts) the cap counts with this cost, and such a QP overruns
+        its share once, not every cycle."""
+        expensive = cost_s > EXPENSIVE_FACTOR * self.median_s(cost_s)
         self.add(cost_s)
         if expensive:
             self._expensive_s = max(self._expensive_s, cost_s)
@@ -103,22 +120,33 @@ class WorkCost:
     def known(self) -> bool:
         return bool(self._ring)
 
+    def _ordered(self) -> list[float]:
+        if self._sorted is None:
+            self._sorted = sorted(self._ring)   # once per measurement, however often asked
+        return self._sorted
+
     def worst_s(self, default_s: float = 0.0) -> float:
-        return max(self._ring) if self._ring else default_s
+        return self._ordered()[-1] if self._ring else default_s
 
     def median_s(self, default_s: float = 0.0) -> float:
-        ring = self._ring
-        if not ring:
+        if not self._ring:
             return default_s
-        s = sorted(ring)
+        s = self._ordered()
         n = len(s)
         return s[n // 2] if n % 2 else 0.5 * (s[n // 2 - 1] + s[n // 2])
 
+    def quantile_s(self, q: float, default_s: float = 0.0) -> float:
+        """The q-quantile (0..1) of the window: the measurement of that rank, rounded up
+        (no interpolation: a cost that was measured)."""
+        if not self._ring:
+            return default_s
+        s = self._ordered()
+        return s[min(len(s) - 1, int(-(-q * (len(s) - 1) // 1)))]
+
     def predicted_s(self) -> float:
-        """COST_SAFETY x the median recent cost: for QP iterations, whose median is robust
-        to a solve that happened to be slow (a worst-of-window estimate would cap every
-        solve of the next 64 cycles after one such)."""
-        return max(COST_SAFETY * self.median_s(), self._expensive_s)
+        """ITERATION_QUANTILE of the recent costs, or a remembered expensive step's cost
+        (`add_cut`): a quantile, so that one slow solve does not cap the next 64."""
+        return max(self.quantile_s(ITERATION_QUANTILE), self._expensive_s)
 
     def steps_within(self, deadline: Deadline, limit: int) -> int:
         """How many steps of this cost fit before `deadline`, at most `limit` (all of
@@ -137,4 +165,4 @@ class WorkCost:
         return max(0, min(limit, int(deadline.remaining_s() // per_step)))
 
 
-__all__ = ["COST_SAFETY", "Deadline", "WorkCost"]
+__all__ = ["EXPENSIVE_FACTOR", "ITERATION_QUANTILE", "Deadline", "WorkCost"]

@@ -377,11 +377,13 @@ class MavlinkLink:
         max_messages : int
             Upper bound on returned messages (and datagrams read).
         newest_only : frozenset of int
-            Message ids of which only the newest per sender (system, component) is
-            decoded and returned; the older ones of this poll are checked (CRC,
-            signature) but not decoded, and counted in :attr:`superseded_count`.
-            Decoding is most of the receive cost; a controller needs only the newest
-            state estimate.
+            Message ids of which only the newest valid one per sender (system,
+            component) is decoded and returned. Those of this poll are checked (CRC,
+            signature) newest first until one passes; the older ones behind it are
+            neither checked nor decoded, and are counted in :attr:`superseded_count`
+            (one that fails is dropped and counted by its reason, as any other).
+            Checking and decoding are most of the receive cost; a controller needs only
+            the newest state estimate.
 
         Returns
         -------
@@ -391,12 +393,12 @@ class MavlinkLink:
         """
         if max_messages < 1:
             raise ValueError(f"max_messages must be >= 1, got {max_messages}")
-        newest: dict[tuple[int, int, int], tuple] = {}
+        newest: dict[tuple[int, int, int], list] = {}
         pending, conn, rx, view = self._pending, self._conn, self._rx, self._rx_view
         # our own read (mavudp.recv would register every sender as a reply address) into
         # the one receive buffer; a view of it is valid until the next read
         receive_into = conn.port.recvfrom_into
-        heard_s = None
+        heard = set()
         for _ in range(max_messages):
             if len(pending) >= max_messages:
                 break
@@ -407,63 +409,82 @@ class MavlinkLink:
                 # mavutil connects none of the udpin/udpout sockets, so "nothing
                 # waiting" is the only expected error.
                 break
-            accepted, any_valid = self._parse_datagram(view[:n], newest_only, newest)
-            if any_valid and conn.udp_server:
+            if self._parse_datagram(view[:n], newest_only, newest, sender_address):
+                heard.add(sender_address)
+        for candidates in newest.values():
+            sender_address = self._take_newest(candidates)
+            if sender_address is not None:
+                heard.add(sender_address)
+        if heard and conn.udp_server:
+            heard_s = time.time()
+            for sender_address in heard:
                 conn.clients.add(sender_address)
-                heard_s = time.time() if heard_s is None else heard_s
                 conn.clients_last_alive[sender_address] = heard_s
-            pending.extend(accepted)
-        for packet, stream, timestamp in newest.values():
-            msg = self._decode(packet, stream, timestamp)
+        count = min(max_messages, len(pending))
+        return [pending.popleft() for _ in range(count)]
+
+    def _take_newest(self, candidates: list):
+        """Of one kind and sender's packets in this poll (oldest first), decode the newest
+        that passes the checks into the pending messages; return its sender's address
+        (None if none passed)."""
+        for i in range(len(candidates) - 1, -1, -1):
+            packet, sender_address = candidates[i]
+            verified = self._verify(packet)
+            msg = verified if isinstance(verified, RejectReason) else self._decode(
+                packet, *verified)
             if isinstance(msg, RejectReason):
                 self._drop(msg)
-            else:
-                self._log(packet)
-                self._pending.append(msg)
-        count = min(max_messages, len(self._pending))
-        return [self._pending.popleft() for _ in range(count)]
+                continue
+            if i:
+                msg_id = packet[7] | packet[8] << 8 | packet[9] << 16
+                self._superseded[msg_id] = self._superseded.get(msg_id, 0) + i
+            self._log(packet)
+            self._pending.append(msg)
+            return sender_address
+        return None
 
     def _drop(self, reason: RejectReason) -> None:
         self._drop_counts[reason] += 1
 
-    def _parse_datagram(self, datagram: bytes, newest_only: frozenset[int] = frozenset(),
-                        newest: dict | None = None) -> tuple[list, bool]:
-        """The datagram's decoded messages, and whether any packet in it passed the
-        checks; newest-only kinds go into `newest` (see :meth:`poll`)."""
-        if len(datagram) > self.max_datagram_bytes:
+    def _parse_datagram(self, datagram, newest_only: frozenset[int] = frozenset(),
+                        newest: dict | None = None, sender_address=None) -> bool:
+        """Check and decode the datagram's packets into the pending messages; newest-only
+        kinds go unchecked into `newest` (see :meth:`poll`). Whether any packet of it was
+        accepted."""
+        size = len(datagram)
+        if size > self.max_datagram_bytes:
             self._drop(RejectReason.OVERSIZED_DATAGRAM)
-            return [], False
-        accepted = []
+            return False
         any_valid = False
         offset = 0
-        while offset < len(datagram):
+        while offset < size:
             packet_len = self._frame_length(datagram, offset)
-            if isinstance(packet_len, RejectReason):
+            if packet_len.__class__ is RejectReason:
                 # Packet boundaries are lost; the rest of the datagram goes too.
                 self._drop(packet_len)
                 break
             packet = bytes(datagram[offset : offset + packet_len])   # the buffer is reused
             offset += packet_len
-            verified = self._verify(packet)
-            if isinstance(verified, RejectReason):
-                self._drop(verified)
-                continue
-            any_valid = True
             msg_id = packet[7] | packet[8] << 8 | packet[9] << 16
             if msg_id in newest_only:
                 key = (msg_id, packet[5], packet[6])
-                if key in newest:
-                    self._superseded[msg_id] = self._superseded.get(msg_id, 0) + 1
-                newest[key] = (packet, *verified)
+                candidates = newest.get(key)
+                if candidates is None:
+                    newest[key] = [(packet, sender_address)]
+                else:
+                    candidates.append((packet, sender_address))
                 continue
-            msg = self._decode(packet, *verified)
-            if isinstance(msg, RejectReason):
+            verified = self._verify(packet)
+            msg = verified if verified.__class__ is RejectReason else self._decode(
+                packet, *verified)
+            if msg.__class__ is RejectReason:
                 self._drop(msg)
                 continue
+            any_valid = True
             self._log(packet)
             self._note_heartbeat(msg)
-            accepted.append(msg)
-        return accepted, any_valid
+            self._pending.append(msg)
+        return any_valid
 
     @staticmethod
     def _frame_length(datagram: bytes, offset: int) -> int | RejectReason:

@@ -12,12 +12,12 @@ import numpy as np
 import pytest
 
 from flightctl import load_scenario, make_controller
-from flightctl.deadline import COST_SAFETY, COST_WINDOW, Deadline
+from flightctl.deadline import COST_WINDOW, Deadline
 from flightctl.model import hover_state
 from flightctl.qp import SolveStatus
 from sitl.closed_loop import fly
 
-PER_OUTER_S = 1.0   # set cost of one outer iteration: the cap is (remaining / (3 * 1 s))
+PER_OUTER_S = 1.0   # set cost of one outer iteration: the cap is (remaining / 1 s)
 
 
 def set_cost(solver, per_outer_s):
@@ -28,7 +28,7 @@ def set_cost(solver, per_outer_s):
 def fixed_deadline(outer_iterations: float) -> Deadline:
     """A deadline on a clock that stands still, room for exactly this many outer
     iterations at PER_OUTER_S (plus half of one)."""
-    return Deadline((outer_iterations + 0.5) * COST_SAFETY * PER_OUTER_S, lambda: 0.0)
+    return Deadline((outer_iterations + 0.5) * PER_OUTER_S, lambda: 0.0)
 
 
 @pytest.fixture(scope="module")
@@ -159,20 +159,20 @@ def test_nominal_flights_are_unchanged_by_the_budget(scenario):
 def test_an_expensive_cut_solve_caps_the_next_solves_until_one_costs_its_usual():
     """One solve cut at its cap with 10x the usual cost per outer iteration: the next
     solves' caps count with that cost (such a QP overruns once, not every cycle) until a
-    solve's iterations cost their usual again; then the median's multiple again."""
+    solve's iterations cost their usual again; then the measured quantile again."""
     from flightctl.deadline import WorkCost
     cost = WorkCost()
     for _ in range(COST_WINDOW):
         cost.add(1e-4)
-    assert cost.predicted_s() == pytest.approx(COST_SAFETY * 1e-4)
-    room = Deadline(1e-2, lambda: 0.0)                    # 10 ms left
-    assert cost.steps_within(room, 50) == 33
+    assert cost.predicted_s() == pytest.approx(1e-4)       # measured, no factor on top
+    room = Deadline(4.05e-3, lambda: 0.0)                    # 4 ms left
+    assert cost.steps_within(room, 50) == 40
     cost.add_cut(1e-3)
-    assert cost.steps_within(room, 50) == 10               # not 33
+    assert cost.steps_within(room, 50) == 4                # not 40
     cost.add_cut(9e-4)                                     # still expensive: still capped
-    assert cost.steps_within(room, 50) == 10
+    assert cost.steps_within(room, 50) == 4
     cost.add(1e-4)                                         # back to its usual cost
-    assert cost.steps_within(room, 50) == 33
+    assert cost.steps_within(room, 50) == 40
 
 
 def test_a_cut_at_the_usual_cost_leaves_the_cap_alone():
@@ -183,7 +183,23 @@ def test_a_cut_at_the_usual_cost_leaves_the_cap_alone():
     for _ in range(COST_WINDOW):
         cost.add(1e-4)
     cost.add_cut(1.5e-4)
-    assert cost.steps_within(Deadline(1e-2, lambda: 0.0), 50) == 33
+    assert cost.steps_within(Deadline(4.05e-3, lambda: 0.0), 50) == 40
+
+
+def test_the_cap_counts_with_the_slower_tenth_of_the_measured_costs():
+    """The predicted cost of an outer iteration is the 0.9 quantile of the window: six
+    slow solves in 64 (under 10 %) leave the cap alone, seven set it by their cost."""
+    from flightctl.deadline import ITERATION_QUANTILE, WorkCost
+    assert ITERATION_QUANTILE == 0.9
+    cost = WorkCost()
+    for _ in range(COST_WINDOW - 6):
+        cost.add(1e-4)
+    for _ in range(6):
+        cost.add(2e-4)                                     # 2x: not "expensive"
+    room = Deadline(4.05e-3, lambda: 0.0)
+    assert cost.steps_within(room, 50) == 40
+    cost.add(2e-4)                                         # 7 of 64 now: rank 57 of 0..63
+    assert cost.steps_within(room, 50) == 20
 
 
 def test_the_memory_of_an_expensive_solve_ends_even_if_no_solve_can_start():
@@ -193,10 +209,10 @@ def test_the_memory_of_an_expensive_solve_ends_even_if_no_solve_can_start():
     cost = WorkCost()
     for _ in range(COST_WINDOW):
         cost.add(1e-4)
-    cost.add_cut(2e-2)                                     # 200x: nothing fits in 10 ms
-    room = Deadline(1e-2, lambda: 0.0)
+    cost.add_cut(2e-2)                                     # 200x: nothing fits in 4 ms
+    room = Deadline(4.05e-3, lambda: 0.0)
     assert [cost.steps_within(room, 50) for _ in range(COST_WINDOW)] == [0] * COST_WINDOW
-    assert cost.steps_within(room, 50) == 33
+    assert cost.steps_within(room, 50) == 40
 
 
 def test_the_median_is_that_of_the_recent_window():

@@ -591,3 +591,59 @@ def test_bad_odometry_from_another_component_does_not_invalidate_the_estimate(
     autopilot(link, 2 * PERIOD_S)
     rec = run(service, clock, 2, 2 * PERIOD_S)
     assert rec.estimate == "invalid" and rec.mode == "level"
+
+
+class DeadlineSpy:
+    """Wraps a real controller; keeps the deadline of each feedback (None: none)."""
+
+    def __init__(self, inner):
+        self._inner, self.deadlines = inner, []
+
+    def feedback(self, x, t, deadline=None):
+        self.deadlines.append(None if deadline is None else deadline.at_s)
+        return self._inner.feedback(x, t, deadline)
+
+    def __getattr__(self, name):
+        return getattr(self._inner, name)
+
+
+def test_the_feedback_gets_the_budget_less_the_measured_reserve(scenario):
+    """The budget's rule on a perf clock that stands still (`flightctl.deadline`): the
+    first feedback after the arming initialisation may use the whole budget; later ones
+    the budget less the 0.98 quantile of the measured work after the feedback (one slow
+    cycle in 64 does not move it, two do)."""
+    from flightctl.deadline import COST_WINDOW, WorkCost
+
+    class Measured(WorkCost):        # what the cycles measure is set by the test
+        def add(self, cost_s):
+            pass
+
+    spy = DeadlineSpy(make_controller("st-mpc", scenario, period_s=PERIOD_S))
+    service, link, clock = make_service(scenario, spy)
+    clock.perf_s = lambda: 100.0
+    budget_s = 0.018
+    service.budget_s = budget_s
+    t, k = 0.0, 0
+
+    def cycle():
+        nonlocal t, k
+        odometry(link, scenario, 1.0 + t)
+        rec = run(service, clock, k, t)
+        t, k = t + PERIOD_S, k + 1
+        return rec
+
+    assert cycle().reinitialised                           # armed: initialised in the cycle
+    assert spy.deadlines[-1] == pytest.approx(100.0 + budget_s)
+    reserve = Measured()
+    for _ in range(COST_WINDOW - 1):
+        WorkCost.add(reserve, 2e-3)
+    WorkCost.add(reserve, 9e-3)
+    service._after_feedback = reserve
+    cycle()                                                # plans the next with it
+    rec = cycle()
+    assert rec.mode == "nominal" and rec.qp_status == "solved"
+    assert spy.deadlines[-1] == pytest.approx(100.0 + budget_s - 2e-3)
+    WorkCost.add(reserve, 9e-3)                            # 2 of 64: above the 0.98 quantile
+    cycle()
+    cycle()
+    assert spy.deadlines[-1] == pytest.approx(100.0 + budget_s - 9e-3)

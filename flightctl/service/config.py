@@ -22,11 +22,11 @@ from hw_interface.link import parse_udp_device
 
 DEFAULT_CONFIG = CONFIG_DIR / "flightctl.yaml"
 DEFAULT_BUDGET_FRACTION = 0.9
-"""Default cycle budget, of the period: room for the scheduler's lateness after it. Half the
-period was too little once the envelope rows made each ProxQP iteration ~0.25-0.3 ms: with
-the preparation's reserve and COST_SAFETY, a normal hard-first solve (~14 iterations) was
-capped at 5-7 and the service flew FALLBACK after arming and after every recovery, on a
-quiet machine (tests/test_service_failsafe.py, test_service_peers.py)."""
+"""Default cycle budget, of the period: the rest (2 ms at 50 Hz) is the margin for the
+scheduler's lateness after it. Within the budget, the rule of `flightctl.deadline`: the
+feedback gets the budget less the measured 0.98 quantile of the work after it, each QP's
+iterations are capped by the measured 0.9 quantile of their cost (half the period, with
+a factor 3 on the median cost, cut normal ~14-iteration solves on a quiet machine)."""
 
 
 @dataclass(frozen=True)

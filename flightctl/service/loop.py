@@ -89,9 +89,13 @@ LOCKSTEP_STEP_GAP_S = 0.002
 POLL_MAX_MESSAGES = 256
 """Messages read per poll: a flood cannot stall the loop; the rest waits a cycle."""
 
+RESERVE_QUANTILE = 0.98
+"""The feedback leaves room for the rest of the cycle (the preparation, the records): this
+quantile of that rest's recent thread CPU times (`flightctl.deadline`)."""
+
 RESERVE_FACTOR = 1.5
-"""Room left after the feedback (or an initialisation) for the rest of the cycle, as a
-multiple of that rest's recent median: its work is fixed, its spread small."""
+"""An initialisation inside a cycle leaves room for the cycle's feedback: this x the
+feedback's recent median."""
 
 SOLVE_SHARE = 2.0
 """A feedback always gets this x its median time, even in a cycle already past its budget."""
@@ -180,6 +184,7 @@ class Service:
         self._last_u: list[float] | None = None      # the last armed command sent
         self.setpoint_counts = {"accepted": 0, "refused": 0, "not ours": 0}
         self._refused_text = ("", -math.inf)
+        self._for_degraded: list[tuple] = []   # (msg or None, estimate x or None, read_s)
         if self.phases is not None:
             self.controller.rti.reference = self.phases.reference
             self.controller.rti.stage_floor = self.phases.stage_floor
@@ -188,10 +193,23 @@ class Service:
             self.commands.extra_links.append(self.gcs_link)
         # the cycle budget (real time only: lockstep cycles are not on the wall's clock);
         # the feedback must end early enough for the rest of the cycle, measured
+        self._after_feedback = WorkCost()    # thread CPU s of the cycle after its feedback
+        self._feedback = WorkCost()          # s of a successful feedback
+        self._room_s = self._share_s = 0.0   # the next feedback's (`_plan_budget`)
+        self._whole_budget = True            # the next feedback follows an initialisation
         self.budget_s = None if lockstep else cfg.cycle_budget_s
-        self._after_feedback = WorkCost()
-        self._feedback = WorkCost()
         self.deadline_failures = 0
+
+    @property
+    def budget_s(self) -> float | None:
+        """The cycle budget [s] (None: none, lockstep)."""
+        return self._budget_s
+
+    @budget_s.setter
+    def budget_s(self, value: float | None) -> None:
+        self._budget_s = value
+        if value is not None:
+            self._plan_budget()
 
     # -- setup --------------------------------------------------------------------------
     def start(self) -> None:
@@ -243,7 +261,7 @@ class Service:
                 got_odometry |= self.tracker.on_odometry(msg, read_s, read_perf_s)
                 if (self.degraded is not None and self.tracker.gate.accepted_count > accepted
                         and not self.tracker.repeated):
-                    self.degraded.odometry_valid(self.tracker.estimate.x, read_s)
+                    self._for_degraded.append((None, self.tracker.estimate.x, read_s))
             elif kind in ("COMMAND_LONG", "COMMAND_INT"):
                 request = self.commands.handle(msg, self.tracker.estimate is not None,
                                                link=origin)
@@ -260,8 +278,28 @@ class Service:
                     # its own failsafe flies (not our commands): estimation pauses
                     self._vehicle_failsafe = msg.system_status >= mavlink.MAV_STATE_CRITICAL
             elif self.degraded is not None:
-                self.degraded.on_message(msg, read_s)
+                self._for_degraded.append((msg, None, read_s))
         return got_odometry
+
+    def _degraded_mode(self) -> DegradedMode | None:
+        """The degraded mode, brought up to date with what was received for it. Its
+        inputs (the autopilot's attitude and height, each accepted estimate as a fix for
+        the dead reckoning) wait in arrival order until something reads its state: in a
+        nominal cycle that is after the command is sent, so that decoding them is not
+        between the estimate and the command. The state it then reads is the same."""
+        deg, pending = self.degraded, self._for_degraded
+        if pending:
+            for msg, x, read_s in pending:
+                if msg is None:
+                    deg.odometry_valid(x, read_s)
+                else:
+                    deg.on_message(msg, read_s)
+            pending.clear()
+        return deg
+
+    def _attitude_ok(self, tick_s: float, est_ok: bool) -> bool:
+        """A fresh attitude for the regulator (either source) at this cycle's tick."""
+        return self.degraded is not None and self._degraded_mode().attitude_ok(tick_s, est_ok)
 
     # -- flight phases ------------------------------------------------------------------
     def _phase_request(self, request, height_m):
@@ -421,9 +459,11 @@ class Service:
             self.gc.leave_flight()
         arming = recover = False
         climb_ref = None
-        deg = self.degraded
-        attitude_ok = deg is not None and deg.attitude_ok(tick_s, est_ok)
+        # only a cycle that may regulate needs the attitude before its command: a nominal
+        # one with a valid estimate asks after the feedback, and only if it failed over
         was_regulated = fs.mode.regulated
+        attitude_ok = (None if est_ok and fs.mode in (Mode.NOMINAL, Mode.FALLBACK)
+                       else self._attitude_ok(tick_s, est_ok))
         if self._arm_requested and not fs.armed and est_ok:
             self._arm_requested = False
             self._arm_tick_s = deadline_s
@@ -449,18 +489,27 @@ class Service:
         reset_reinit = False
         deadline = None
         if self.budget_s is not None:
-            deadline = Deadline(start_perf + self.budget_s - self._reserve_s(), clock.perf_s)
-        fb_end_perf = None
+            # the rule of `flightctl.deadline`, its figures planned after the last cycle
+            deadline = Deadline(start_perf + self._room_s, clock.perf_s)
+        fb_end_cpu = None
         if decision_run:
             x = np.array(tracker.estimate.x)
             # as `flightctl sim`: initialise, then feedback; after an estimator reset the
             # state jumped, so the prepared QP is for another state
             if arming or tracker.reinitialise or phase_init:
                 reset_reinit, tracker.reinitialise = tracker.reinitialise, False
+                if deadline is not None:
+                    # after an initialisation the QP is new (a fresh guess: more
+                    # iterations than in cruise), and its preparation was just done: the
+                    # feedback may use the whole budget
+                    deadline = Deadline(start_perf + self.budget_s, clock.perf_s)
                 ctrl.initialize(x, flight_t, max_iter=IN_FLIGHT_INIT_ITERATIONS,
                                 deadline=self._leaving_room_for_feedback(deadline))
+            elif deadline is not None and self._whole_budget:
+                deadline = Deadline(start_perf + self.budget_s, clock.perf_s)
+            self._whole_budget = False
             u_ctrl = ctrl.feedback(x, flight_t, self._with_a_solve_s_share(deadline))
-            fb_end_perf = clock.perf_s()
+            fb_end_cpu = time.thread_time()
             fb_ms = ctrl.times.feedback
             status = ctrl.last_status
             if status.ok:
@@ -468,7 +517,7 @@ class Service:
             ran = True
             self.deadline_failures += status is SolveStatus.DEADLINE
             fs.after_feedback(tick_s, status.ok)
-        climb_ref = self._entered_regulation(tick_s, climb_ref, attitude_ok)
+        climb_ref = self._entered_regulation(tick_s, climb_ref, attitude_ok, est_ok)
         u_reg = self._regulate(tick_s, climb_ref, est_ok, was_regulated)
         out = fs.command(u_ctrl if idle_u is None else idle_u, u_reg)
         msg = None
@@ -478,7 +527,7 @@ class Service:
         except NonFiniteCommand as exc:
             log.error("command rejected (%s): failsafe", exc)
             fs.command_rejected(tick_s)
-            climb_ref = self._entered_regulation(tick_s, None, attitude_ok)
+            climb_ref = self._entered_regulation(tick_s, None, attitude_ok, est_ok)
             out = fs.command(None, self._regulate(tick_s, climb_ref, est_ok, False))
             msg = None if out is None else self.output.encode(self.link.mav, *out, tick_s)
         self._announce_transitions()
@@ -491,11 +540,15 @@ class Service:
             if armed:
                 fs.sent(u_model)
                 self._last_u = u_model
-                if deg is not None:
-                    deg.sent(tick_s, u_model, est_ok)
+        else:
+            sent_perf = clock.perf_s()
+        # -- the command is out: what follows prepares the next cycle and records this one
+        deg = self._degraded_mode() if self.degraded is not None else None
+        if msg is not None:
+            if armed and deg is not None:
+                deg.sent(tick_s, u_model, est_ok)
         else:
             self.output.last_speeds_rad_s = np.zeros(4)
-            sent_perf = clock.perf_s()
         if self.parts.estimator_feed is not None:
             self.parts.estimator_feed.after_send(
                 ctrl, ran, tracker.estimate, tracker.read_s, clock.now_s(),
@@ -531,6 +584,7 @@ class Service:
             tracker.reinitialise = False
             fs.recovered(tick_s)
             self._announce_transitions()
+            self._whole_budget = True
         if ran:
             ctrl.prepare()
             t = ctrl.times
@@ -548,8 +602,10 @@ class Service:
                 rec.estimation_ms = t.estimation
         end_perf = clock.perf_s()
         rec.work_ms = (end_perf - start_perf) * 1e3
-        if fb_end_perf is not None and not recover:
-            self._after_feedback.add(end_perf - fb_end_perf)
+        if fb_end_cpu is not None and not recover:
+            self._after_feedback.add(time.thread_time() - fb_end_cpu)
+        if self.budget_s is not None:
+            self._plan_budget()
         rec.overrun = (not self.lockstep) and self.stats.is_overrun(tick_s, deadline_s,
                                                                      rec.work_ms)
         self.stats.add(rec)
@@ -559,12 +615,15 @@ class Service:
         self._watchdog(rec.overrun)
         return rec
 
-    def _reserve_s(self) -> float:
-        """Of the budget, what the cycle's work after the feedback (the preparation, the
-        record) takes: RESERVE_FACTOR x its recent median (a median, so that one preempted
-        cycle does not shrink the feedback's share for the next 64), at most half."""
-        return min(RESERVE_FACTOR * self._after_feedback.median_s(self.budget_s / 4),
-                   self.budget_s / 2)
+    def _plan_budget(self) -> None:
+        """After a cycle, the next feedback's figures (so that none is worked out between
+        its estimate and its command): its room, the cycle budget less RESERVE_QUANTILE of
+        the recent work after the feedback (at most half the budget), and its share."""
+        b = self.budget_s
+        reserve_s = min(self._after_feedback.quantile_s(RESERVE_QUANTILE, b / 4), b / 2)
+        self._room_s = b - reserve_s
+        self._share_s = (SOLVE_SHARE * self._feedback.median_s() if self._feedback.known
+                         else b / 2)              # the first feedback in flight
 
     def _with_a_solve_s_share(self, deadline: Deadline | None) -> Deadline | None:
         """The feedback's deadline: the cycle's, but never less than SOLVE_SHARE x the
@@ -575,9 +634,7 @@ class Service:
         failed with no room, 13 in a row, then stale estimates and a hand-over)."""
         if deadline is None:
             return None
-        share_s = (SOLVE_SHARE * self._feedback.median_s() if self._feedback.known
-                   else self.budget_s / 2)              # the first feedback in flight
-        floor_s = deadline.clock() + share_s
+        floor_s = deadline.clock() + self._share_s
         return deadline if deadline.at_s >= floor_s else Deadline(floor_s, deadline.clock)
 
     def _leaving_room_for_feedback(self, deadline: Deadline | None) -> Deadline | None:
@@ -587,12 +644,16 @@ class Service:
         return Deadline(deadline.at_s - RESERVE_FACTOR * self._feedback.median_s(),
                         deadline.clock)
 
-    def _entered_regulation(self, tick_s: float, climb_ref, attitude_ok: bool):
+    def _entered_regulation(self, tick_s: float, climb_ref, attitude_ok: bool | None,
+                            est_ok: bool):
         """LEVEL entered after the decision (the QP failed N times, a non-finite command):
-        the regulator flies this very cycle, or, without a fresh attitude, hand over."""
+        the regulator flies this very cycle, or, without a fresh attitude, hand over.
+        `attitude_ok` None: not asked yet (a nominal cycle)."""
         fs = self.failsafe
         if not fs.mode.regulated or climb_ref is not None:
             return climb_ref
+        if attitude_ok is None:
+            attitude_ok = self._attitude_ok(tick_s, est_ok)
         if attitude_ok:
             return 0.0
         fs.hand_over(tick_s)
@@ -602,9 +663,10 @@ class Service:
         """The level-and-descend command of this cycle (None when it does not fly)."""
         if climb_ref is None or self.degraded is None:
             return None
+        deg = self._degraded_mode()
         if not was_regulated:
-            self.degraded.take_over(tick_s, est_ok)
-        return self.degraded.command(tick_s, climb_ref, est_ok)
+            deg.take_over(tick_s, est_ok)
+        return deg.command(tick_s, climb_ref, est_ok)
 
     def _hand_over(self) -> None:
         lc = self.cfg.link
