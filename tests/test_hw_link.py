@@ -627,6 +627,30 @@ def test_only_the_newest_odometry_per_sender_is_decoded(listener, raw_socket):
     assert listener.peer_alive(listener._clock(), 1.0)
 
 
+def test_a_bad_newest_odometry_falls_back_to_the_newest_valid_one(listener, raw_socket):
+    """Only the newest of a kind is checked; when it fails (a corrupted CRC, a spoofed
+    header), the one before it is checked in its place, so that garbage sent after the
+    vehicle's stream cannot take an estimate away; the failure is counted by its reason
+    and the older ones behind the accepted one as superseded."""
+    from flightctl.model import hover_state
+    from hw_interface.odometry import encode_odometry
+    from hw_interface.reject import RejectReason
+
+    x = hover_state([0.0, 0.0, 1.0])
+    packets = [bytearray(_packet(encode_odometry(mavlink.MAVLink(None), 1.0 + 0.01 * i, x)))
+               for i in range(4)]
+    packets[3][-1] ^= 0xFF                            # the newest: bad CRC
+    packets[2][20] ^= 0x01                            # the one before: bad CRC too
+    for p in packets:
+        raw_socket.sendto(bytes(p), listener.local_address)
+    time.sleep(0.1)
+    got = listener.poll(64, newest_only=frozenset({mavlink.MAVLINK_MSG_ID_ODOMETRY}))
+    assert [m.time_usec for m in got] == [1_010_000]
+    assert listener.drop_counts[RejectReason.BAD_CRC] == 2
+    assert listener.superseded_count == 1
+    assert listener.peer_alive(listener._clock(), 1.0) is False   # no heartbeat came
+
+
 # -- telemetry log ---------------------------------------------------------------------
 
 
