@@ -83,6 +83,7 @@ _CRC_LEN = 2
 _SIGNED = mavlink.MAVLINK_IFLAG_SIGNED
 _SIGNATURE_BLOCK_LEN = mavlink.MAVLINK_SIGNATURE_BLOCK_LEN
 _MAX_PACKET_LEN = _HEADER_LEN + 255 + _CRC_LEN + _SIGNATURE_BLOCK_LEN
+_MIN_PACKET_LEN = _HEADER_LEN + _CRC_LEN
 _CRC_FORMAT = struct.Struct("<H")
 _TLOG_TIME_FORMAT = struct.Struct(">Q")
 _SIGNATURE_TIME_FORMAT = struct.Struct("<IH")
@@ -206,6 +207,10 @@ class MavlinkLink:
         self._last_heartbeat_sent_s: float | None = None
         self._last_peer_heartbeat_s: float | None = None
         self._superseded: dict[int, int] = {}   # per message id
+        # newest-only packets read but not checked yet, per (id, system, component), oldest
+        # first, with their sender's address; senders of accepted packets since the poll
+        self._held: dict[tuple[int, int, int], list] = {}
+        self._heard: set = set()
         # one receive buffer for the link's life: recvfrom(65535) allocated 64 kB a datagram
         self._rx = bytearray(UDP_MAX_DATAGRAM_BYTES)
         self._rx_view = memoryview(self._rx)
@@ -391,14 +396,45 @@ class MavlinkLink:
             Messages that passed every link check, in arrival order (the newest-only
             ones after the others).
         """
+        self._read(max_messages, newest_only)
+        held, self._held = self._held, {}
+        heard = self._heard
+        for candidates in held.values():
+            sender_address = self._take_newest(candidates)
+            if sender_address is not None:
+                heard.add(sender_address)
+        conn = self._conn
+        if heard and conn.udp_server:
+            heard_s = time.time()
+            for sender_address in heard:
+                conn.clients.add(sender_address)
+                conn.clients_last_alive[sender_address] = heard_s
+        heard.clear()
+        pending = self._pending
+        count = min(max_messages, len(pending))
+        return [pending.popleft() for _ in range(count)]
+
+    def prefetch(self, max_messages: int = 64,
+                 newest_only: frozenset[int] = frozenset()) -> None:
+        """Read what has arrived, without blocking and without returning it: the next
+        :meth:`poll` starts from it. The loop calls it in its slack shortly before a
+        cycle, so that the cycle's own read finds little left to do (the datagrams came
+        before the cycle either way). Packets are checked and decoded as by
+        :meth:`poll`; of the ``newest_only`` kinds nothing is checked yet (which one is
+        the newest, the poll decides)."""
+        self._read(max_messages, newest_only)
+
+    def _read(self, max_messages: int, newest_only: frozenset[int]) -> None:
+        """Read up to ``max_messages`` datagrams into the pending messages (checked and
+        decoded) and, of the newest-only kinds, into `_held` (unchecked)."""
         if max_messages < 1:
             raise ValueError(f"max_messages must be >= 1, got {max_messages}")
-        newest: dict[tuple[int, int, int], list] = {}
+        newest, heard = self._held, self._heard
         pending, conn, rx, view = self._pending, self._conn, self._rx, self._rx_view
         # our own read (mavudp.recv would register every sender as a reply address) into
         # the one receive buffer; a view of it is valid until the next read
         receive_into = conn.port.recvfrom_into
-        heard = set()
+        limit = self.max_datagram_bytes
         for _ in range(max_messages):
             if len(pending) >= max_messages:
                 break
@@ -409,19 +445,23 @@ class MavlinkLink:
                 # mavutil connects none of the udpin/udpout sockets, so "nothing
                 # waiting" is the only expected error.
                 break
+            if n <= limit and n >= _MIN_PACKET_LEN and rx[0] == _STX_V2:
+                # the usual datagram, one whole packet of a newest-only kind: put aside
+                # unchecked at the cost of a copy (`_parse_datagram` would do the same)
+                flags = rx[2]
+                msg_id = rx[7] | rx[8] << 8 | rx[9] << 16
+                if (msg_id in newest_only and not flags & ~_SIGNED
+                        and n == _MIN_PACKET_LEN + rx[1] + (_SIGNATURE_BLOCK_LEN
+                                                            if flags else 0)):
+                    key = (msg_id, rx[5], rx[6])
+                    candidates = newest.get(key)
+                    if candidates is None:
+                        newest[key] = [(bytes(view[:n]), sender_address)]
+                    else:
+                        candidates.append((bytes(view[:n]), sender_address))
+                    continue
             if self._parse_datagram(view[:n], newest_only, newest, sender_address):
                 heard.add(sender_address)
-        for candidates in newest.values():
-            sender_address = self._take_newest(candidates)
-            if sender_address is not None:
-                heard.add(sender_address)
-        if heard and conn.udp_server:
-            heard_s = time.time()
-            for sender_address in heard:
-                conn.clients.add(sender_address)
-                conn.clients_last_alive[sender_address] = heard_s
-        count = min(max_messages, len(pending))
-        return [pending.popleft() for _ in range(count)]
 
     def _take_newest(self, candidates: list):
         """Of one kind and sender's packets in this poll (oldest first), decode the newest

@@ -5,19 +5,25 @@ estimate tracker, failsafe, command output, clock, sinks); `build_service` is th
 factory that builds them from the configuration. One cycle, at absolute deadlines
 t_k = t_0 + k * period (no drift; missed deadlines are skipped, not caught up):
 
-1. poll the link (non-blocking), pass ODOMETRY through the estimate tracker (only accepted
-   estimates reach the controller), handle COMPONENT_ARM_DISARM;
-   ATTITUDE_QUATERNION / VFR_HUD into the degraded mode's freshest-state (`degraded`), the
-   vehicle's HEARTBEAT (its armed flag: touchdown after our descent);
+0. in the slack, PREFETCH_BEFORE_S before the deadline: read what has arrived
+   (`MavlinkLink.prefetch`; the newest-only kinds are put aside unchecked);
+1. poll the link (non-blocking; only the newest ODOMETRY and ATTITUDE_QUATERNION per sender
+   are checked and decoded), pass ODOMETRY through the estimate tracker (only accepted
+   estimates reach the controller), handle COMPONENT_ARM_DISARM, the vehicle's HEARTBEAT
+   (its armed flag: touchdown after our descent);
 2. failsafe decision for the estimate (see `flightctl.service.failsafe`);
 3. feedback phase (QP) on the newest estimate, if the mode runs the controller, or the
    level-and-descend regulator (`flightctl.service.degraded`) in LEVEL/DESCEND;
 4. a STATUSTEXT per failsafe transition (MAV_CMD_NAV_LAND on a hand-over), then the command
    out (`flightctl.service.output`: checked and clipped once, never non-finite; none in
    HANDOVER);
-5. heartbeat from the loop itself (a hung loop stops it; system_status from the mode);
+5. only then what the command did not need: ATTITUDE_QUATERNION / VFR_HUD and the accepted
+   estimate into the degraded mode's freshest-state (`_degraded_mode`: a cycle that may
+   regulate reads them before its command), its dead reckoning under the command sent;
+   heartbeat from the loop itself (a hung loop stops it; system_status from the mode);
 6. preparation phase for the next deadline;
-7. per-cycle record to the sinks, systemd watchdog, garbage collection in the slack.
+7. per-cycle record to the sinks, the next cycle's budget (`_plan_budget`), systemd
+   watchdog, garbage collection in the slack.
 
 Flight phases (`flightctl.service.phases`, beside the failsafe) choose what the controller
 tracks: `Service` installs their reference and floor into the RTI, judges phase commands
@@ -85,6 +91,12 @@ LOCKSTEP_WAIT_S = 1.0
 
 LOCKSTEP_STEP_GAP_S = 0.002
 """Lockstep: a vehicle step's messages go out back to back; a gap this long ends the step."""
+
+PREFETCH_BEFORE_S = 0.001
+"""The loop reads the link this long before a deadline (`MavlinkLink.prefetch`): what
+came during the period is read in the slack, and the cycle, which starts from it, reads
+only the rest (a cold read of a period's datagrams cost ~0.1-0.2 ms, between the estimate
+and the command)."""
 
 POLL_MAX_MESSAGES = 256
 """Messages read per poll: a flood cannot stall the loop; the rest waits a cycle."""
@@ -692,6 +704,7 @@ class Service:
         slot = 1                   # deadline index: deadline = t0 + slot * period
         period = self.period_s
         clock = self.clock
+        prefetch = getattr(self.link, "prefetch", None)   # a fake link in tests has none
         t0 = clock.now_s()
         try:
             while self._running:
@@ -702,6 +715,10 @@ class Service:
                 else:
                     deadline = t0 + slot * period
                     delay = deadline - clock.now_s()
+                    if delay > PREFETCH_BEFORE_S and prefetch is not None:
+                        time.sleep(delay - PREFETCH_BEFORE_S)
+                        prefetch(POLL_MAX_MESSAGES, NEWEST_ONLY)
+                        delay = deadline - clock.now_s()
                     if delay > 0:
                         time.sleep(delay)
                     tick = clock.now_s()
