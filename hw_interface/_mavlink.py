@@ -63,4 +63,43 @@ def pack_frame(mav: mavlink.MAVLink, msg_id: int, crc_extra: int, payload: bytes
     return bytes(frame)
 
 
-__all__ = ["frame_crc", "mavlink", "mavutil", "pack_frame"]
+class StructMessage:
+    """Base of the messages decoded straight from a checked packet's payload with one
+    `struct.unpack_from` instead of pymavlink's message objects (`hw_interface.odometry
+    .OdometryMessage`, `hw_interface.autopilot`'s ATTITUDE_QUATERNION and VFR_HUD; the
+    autopilot streams them at up to 200 Hz, pymavlink's decode cost ~20 us a message):
+    pymavlink's accessors that the service uses. A subclass sets NAME, id and _PAYLOAD
+    (its payload's `struct.Struct`) and fills its fields in `from_packet`, which trusts
+    the framing, CRC and signature (`MavlinkLink` checks them first)."""
+
+    __slots__ = ("_src_system", "_src_component", "_signed", "_link_id")
+    NAME = ""
+    id = -1
+    _PAYLOAD: struct.Struct
+
+    @classmethod
+    def _unpack(cls, packet: bytes):
+        """A new message with the packet's sender, and its payload's fields."""
+        payload_len = packet[1]
+        payload = packet[mavlink.HEADER_LEN_V2:mavlink.HEADER_LEN_V2 + payload_len]
+        if payload_len < cls._PAYLOAD.size:      # MAVLink 2 drops trailing zero bytes
+            payload = payload + bytes(cls._PAYLOAD.size - payload_len)
+        m = cls.__new__(cls)
+        m._src_system, m._src_component = packet[5], packet[6]
+        m._signed, m._link_id = False, 0
+        return m, cls._PAYLOAD.unpack_from(payload)
+
+    def get_type(self) -> str:
+        return self.NAME
+
+    def get_msgId(self) -> int:  # noqa: N802  (pymavlink's name)
+        return self.id
+
+    def get_srcSystem(self) -> int:  # noqa: N802
+        return self._src_system
+
+    def get_srcComponent(self) -> int:  # noqa: N802
+        return self._src_component
+
+
+__all__ = ["StructMessage", "frame_crc", "mavlink", "mavutil", "pack_frame"]

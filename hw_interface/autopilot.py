@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hw_interface import frames
-from hw_interface._mavlink import mavlink
+from hw_interface._mavlink import StructMessage, mavlink
 from hw_interface.odometry import DEFAULT_QUATERNION_TOLERANCE, Plausibility, Rejected
 from hw_interface.reject import RejectReason
 
@@ -94,44 +94,8 @@ def decode_attitude_quaternion(msg, quaternion_tolerance: float = DEFAULT_QUATER
                           frames.frd_to_flu(np.array(w)))
 
 
-class _StructMessage:
-    """A message decoded straight from a checked packet's payload with one
-    `struct.unpack_from` (as `hw_interface.odometry.OdometryMessage`; pymavlink's decode
-    cost ~20 us a message, and the autopilot streams these at up to 200 Hz): the fields
-    and methods of pymavlink's message that the service uses. `from_packet` trusts the
-    framing, CRC and signature (`MavlinkLink` checks them first)."""
-
-    __slots__ = ("_src_system", "_src_component", "_signed", "_link_id")
-    NAME = ""
-    id = -1
-    _PAYLOAD: struct.Struct
-
-    @classmethod
-    def _unpack(cls, packet: bytes):
-        payload_len = packet[1]
-        payload = packet[_HEADER_LEN:_HEADER_LEN + payload_len]
-        if payload_len < cls._PAYLOAD.size:      # MAVLink 2 drops trailing zero bytes
-            payload = payload + bytes(cls._PAYLOAD.size - payload_len)
-        m = cls.__new__(cls)
-        m._src_system, m._src_component = packet[5], packet[6]
-        m._signed, m._link_id = False, 0
-        return m, cls._PAYLOAD.unpack_from(payload)
-
-    def get_type(self) -> str:
-        return self.NAME
-
-    def get_msgId(self) -> int:  # noqa: N802  (pymavlink's name)
-        return self.id
-
-    def get_srcSystem(self) -> int:  # noqa: N802
-        return self._src_system
-
-    def get_srcComponent(self) -> int:  # noqa: N802
-        return self._src_component
-
-
-class AttitudeQuaternionMessage(_StructMessage):
-    """ATTITUDE_QUATERNION (#61), see `_StructMessage`."""
+class AttitudeQuaternionMessage(StructMessage):
+    """ATTITUDE_QUATERNION (#61), see `StructMessage`."""
 
     __slots__ = ("time_boot_ms", "q1", "q2", "q3", "q4", "rollspeed", "pitchspeed",
                  "yawspeed", "repr_offset_q")
@@ -148,8 +112,8 @@ class AttitudeQuaternionMessage(_StructMessage):
         return m
 
 
-class VfrHudMessage(_StructMessage):
-    """VFR_HUD (#74), see `_StructMessage`."""
+class VfrHudMessage(StructMessage):
+    """VFR_HUD (#74), see `StructMessage`."""
 
     __slots__ = ("airspeed", "groundspeed", "alt", "climb", "heading", "throttle")
     NAME = "VFR_HUD"
@@ -166,7 +130,6 @@ class VfrHudMessage(_StructMessage):
 assert AttitudeQuaternionMessage._PAYLOAD.format == \
     mavlink.MAVLink_attitude_quaternion_message.unpacker.format.replace("Ifffffff", "I7f")
 assert VfrHudMessage._PAYLOAD.format == mavlink.MAVLink_vfr_hud_message.unpacker.format
-_HEADER_LEN = mavlink.HEADER_LEN_V2
 
 
 def encode_vfr_hud(mav, height_m: float, climb_m_s: float, heading_deg: int = 0,

@@ -20,7 +20,7 @@ from typing import Literal
 import numpy as np
 
 from hw_interface import frames
-from hw_interface._mavlink import mavlink
+from hw_interface._mavlink import StructMessage, mavlink
 from hw_interface.reject import RejectReason
 
 __all__ = [
@@ -111,52 +111,29 @@ class Rejected:
 _PAYLOAD = struct.Struct("<Q3f4f3f3f21f21fBBBBb")
 assert _PAYLOAD.format == mavlink.MAVLink_odometry_message.unpacker.format.replace(
     "fff4fffffff", "3f4f3f3f")
-_HEADER_LEN = mavlink.HEADER_LEN_V2
 
 
-class OdometryMessage:
-    """An ODOMETRY decoded straight from a checked packet's payload with one
-    `struct.unpack_from`, instead of a pymavlink message object (most of the receive
-    cost: the service reads 200 of them a second). It has the fields and methods of
-    pymavlink's MAVLink_odometry_message that the gate and the loop use.
+class OdometryMessage(StructMessage):
+    """An ODOMETRY decoded straight from a checked packet's payload (see
+    `hw_interface._mavlink.StructMessage`): the fields of pymavlink's
+    MAVLink_odometry_message that the gate and the loop use."""
 
-    `from_packet` trusts the packet's framing, CRC and signature: `MavlinkLink` checks
-    them first.
-    """
-
-    __slots__ = ("_src_system", "_src_component", "_signed", "_link_id", "time_usec", "x",
-                 "y", "z", "q", "vx", "vy", "vz", "rollspeed", "pitchspeed", "yawspeed",
-                 "frame_id", "child_frame_id", "reset_counter", "estimator_type", "quality")
+    __slots__ = ("time_usec", "x", "y", "z", "q", "vx", "vy", "vz", "rollspeed",
+                 "pitchspeed", "yawspeed", "frame_id", "child_frame_id", "reset_counter",
+                 "estimator_type", "quality")
+    NAME = "ODOMETRY"
     id = mavlink.MAVLINK_MSG_ID_ODOMETRY
+    _PAYLOAD = _PAYLOAD
 
     @classmethod
     def from_packet(cls, packet: bytes) -> "OdometryMessage":
-        payload_len = packet[1]
-        payload = packet[_HEADER_LEN:_HEADER_LEN + payload_len]
-        if payload_len < _PAYLOAD.size:        # MAVLink 2 drops trailing zero bytes
-            payload = payload + bytes(_PAYLOAD.size - payload_len)
-        f = _PAYLOAD.unpack_from(payload)
-        m = cls.__new__(cls)
-        m._src_system, m._src_component = packet[5], packet[6]
-        m._signed, m._link_id = False, 0
+        m, f = cls._unpack(packet)
         (m.time_usec, m.x, m.y, m.z) = f[0:4]
         m.q = f[4:8]
         (m.vx, m.vy, m.vz, m.rollspeed, m.pitchspeed, m.yawspeed) = f[8:14]
         (m.frame_id, m.child_frame_id, m.reset_counter, m.estimator_type,
          m.quality) = f[56:61]
         return m
-
-    def get_type(self) -> str:
-        return "ODOMETRY"
-
-    def get_msgId(self) -> int:  # noqa: N802  (pymavlink's name)
-        return self.id
-
-    def get_srcSystem(self) -> int:  # noqa: N802
-        return self._src_system
-
-    def get_srcComponent(self) -> int:  # noqa: N802
-        return self._src_component
 
 
 def _require_odometry(msg: mavlink.MAVLink_message) -> None:
