@@ -207,8 +207,9 @@ class MavlinkLink:
         self._last_heartbeat_sent_s: float | None = None
         self._last_peer_heartbeat_s: float | None = None
         self._superseded: dict[int, int] = {}   # per message id
-        # newest-only packets read but not checked yet, per (id, system, component), oldest
-        # first, with their sender's address; senders of accepted packets since the poll
+        # newest-only packets checked but not decoded yet, per (id, system, component),
+        # oldest first, with their checks' result; senders of accepted packets since the
+        # last poll (registered as reply addresses by the poll)
         self._held: dict[tuple[int, int, int], list] = {}
         self._heard: set = set()
         # one receive buffer for the link's life: recvfrom(65535) allocated 64 kB a datagram
@@ -383,12 +384,11 @@ class MavlinkLink:
             Upper bound on returned messages (and datagrams read).
         newest_only : frozenset of int
             Message ids of which only the newest valid one per sender (system,
-            component) is decoded and returned. Those of this poll are checked (CRC,
-            signature) newest first until one passes; the older ones behind it are
-            neither checked nor decoded, and are counted in :attr:`superseded_count`
-            (one that fails is dropped and counted by its reason, as any other).
-            Checking and decoding are most of the receive cost; a controller needs only
-            the newest state estimate.
+            component) since the last poll is decoded and returned. All are checked
+            (CRC, signature; a failure is dropped and counted by its reason, as any
+            other); the older valid ones are not decoded and are counted in
+            :attr:`superseded_count`. Decoding is most of the receive cost; a controller
+            needs only the newest state estimate.
 
         Returns
         -------
@@ -400,9 +400,7 @@ class MavlinkLink:
         held, self._held = self._held, {}
         heard = self._heard
         for candidates in held.values():
-            sender_address = self._take_newest(candidates)
-            if sender_address is not None:
-                heard.add(sender_address)
+            self._take_newest(candidates)
         conn = self._conn
         if heard and conn.udp_server:
             heard_s = time.time()
@@ -420,16 +418,16 @@ class MavlinkLink:
         :meth:`poll` starts from it. The loop calls it in its slack shortly before a
         cycle, so that the cycle's own read finds little left to do (the datagrams came
         before the cycle either way). Packets are checked and decoded as by
-        :meth:`poll`; of the ``newest_only`` kinds nothing is checked yet (which one is
-        the newest, the poll decides)."""
+        :meth:`poll`; of the ``newest_only`` kinds none is decoded yet (which one is the
+        newest, the poll decides)."""
         self._read(max_messages, newest_only)
 
     def _read(self, max_messages: int, newest_only: frozenset[int]) -> None:
         """Read up to ``max_messages`` datagrams into the pending messages (checked and
-        decoded) and, of the newest-only kinds, into `_held` (unchecked)."""
+        decoded) and, of the newest-only kinds, into `_held` (checked)."""
         if max_messages < 1:
             raise ValueError(f"max_messages must be >= 1, got {max_messages}")
-        newest, heard = self._held, self._heard
+        heard = self._heard
         pending, conn, rx, view = self._pending, self._conn, self._rx, self._rx_view
         # our own read (mavudp.recv would register every sender as a reply address) into
         # the one receive buffer; a view of it is valid until the next read
@@ -446,33 +444,42 @@ class MavlinkLink:
                 # waiting" is the only expected error.
                 break
             if n <= limit and n >= _MIN_PACKET_LEN and rx[0] == _STX_V2:
-                # the usual datagram, one whole packet of a newest-only kind: put aside
-                # unchecked at the cost of a copy (`_parse_datagram` would do the same)
+                # the usual datagram, one whole packet of a newest-only kind: checked and
+                # held without the general framing path (`_parse_datagram` does the same)
                 flags = rx[2]
                 msg_id = rx[7] | rx[8] << 8 | rx[9] << 16
                 if (msg_id in newest_only and not flags & ~_SIGNED
                         and n == _MIN_PACKET_LEN + rx[1] + (_SIGNATURE_BLOCK_LEN
                                                             if flags else 0)):
-                    key = (msg_id, rx[5], rx[6])
-                    candidates = newest.get(key)
-                    if candidates is None:
-                        newest[key] = [(bytes(view[:n]), sender_address)]
-                    else:
-                        candidates.append((bytes(view[:n]), sender_address))
+                    self._hold(bytes(view[:n]), msg_id, sender_address)
                     continue
-            if self._parse_datagram(view[:n], newest_only, newest, sender_address):
+            if self._parse_datagram(view[:n], newest_only, sender_address):
                 heard.add(sender_address)
 
-    def _take_newest(self, candidates: list):
-        """Of one kind and sender's packets in this poll (oldest first), decode the newest
-        that passes the checks into the pending messages; return its sender's address
-        (None if none passed)."""
+    def _hold(self, packet: bytes, msg_id: int, sender_address) -> None:
+        """A packet of a newest-only kind: checked now (every bad packet is counted by its
+        reason), decoded only if it is still the newest of its kind and sender at the
+        poll (`_take_newest`)."""
+        verified = self._verify(packet)
+        if verified.__class__ is RejectReason:
+            self._drop(verified)
+            return
+        self._heard.add(sender_address)
+        key = (msg_id, packet[5], packet[6])
+        candidates = self._held.get(key)
+        if candidates is None:
+            self._held[key] = [(packet, verified)]
+        else:
+            candidates.append((packet, verified))
+
+    def _take_newest(self, candidates: list) -> None:
+        """Of one kind and sender's checked packets since the last poll (oldest first),
+        decode the newest into the pending messages (the one before it if it does not
+        decode); the older ones are counted as superseded."""
         for i in range(len(candidates) - 1, -1, -1):
-            packet, sender_address = candidates[i]
-            verified = self._verify(packet)
-            msg = verified if isinstance(verified, RejectReason) else self._decode(
-                packet, *verified)
-            if isinstance(msg, RejectReason):
+            packet, verified = candidates[i]
+            msg = self._decode(packet, *verified)
+            if msg.__class__ is RejectReason:
                 self._drop(msg)
                 continue
             if i:
@@ -480,16 +487,15 @@ class MavlinkLink:
                 self._superseded[msg_id] = self._superseded.get(msg_id, 0) + i
             self._log(packet)
             self._pending.append(msg)
-            return sender_address
-        return None
+            return
 
     def _drop(self, reason: RejectReason) -> None:
         self._drop_counts[reason] += 1
 
     def _parse_datagram(self, datagram, newest_only: frozenset[int] = frozenset(),
-                        newest: dict | None = None, sender_address=None) -> bool:
+                        sender_address=None) -> bool:
         """Check and decode the datagram's packets into the pending messages; newest-only
-        kinds go unchecked into `newest` (see :meth:`poll`). Whether any packet of it was
+        kinds are checked and held (see :meth:`poll`). Whether any other packet of it was
         accepted."""
         size = len(datagram)
         if size > self.max_datagram_bytes:
@@ -507,12 +513,7 @@ class MavlinkLink:
             offset += packet_len
             msg_id = packet[7] | packet[8] << 8 | packet[9] << 16
             if msg_id in newest_only:
-                key = (msg_id, packet[5], packet[6])
-                candidates = newest.get(key)
-                if candidates is None:
-                    newest[key] = [(packet, sender_address)]
-                else:
-                    candidates.append((packet, sender_address))
+                self._hold(packet, msg_id, sender_address)
                 continue
             verified = self._verify(packet)
             msg = verified if verified.__class__ is RejectReason else self._decode(

@@ -628,10 +628,9 @@ def test_only_the_newest_odometry_per_sender_is_decoded(listener, raw_socket):
 
 
 def test_a_bad_newest_odometry_falls_back_to_the_newest_valid_one(listener, raw_socket):
-    """Only the newest of a kind is checked; when it fails (a corrupted CRC, a spoofed
-    header), the one before it is checked in its place, so that garbage sent after the
-    vehicle's stream cannot take an estimate away; the failure is counted by its reason
-    and the older ones behind the accepted one as superseded."""
+    """Only the newest valid one of a kind is decoded: garbage sent after the vehicle's
+    stream (a corrupted CRC, a spoofed header) cannot take its estimate away; each
+    failure is counted by its reason, the older valid ones as superseded."""
     from flightctl.model import hover_state
     from hw_interface.odometry import encode_odometry
     from hw_interface.reject import RejectReason
