@@ -41,7 +41,7 @@ def odometry_bytes(system_id=1, time_s=1e3, mutate=None, sign_key=None,
     return bytes(msg.pack(mav))
 
 
-def wait_armed(log: Path, timeout_s=30.0) -> None:
+def wait_armed(log: Path, timeout_s=120.0) -> None:
     end = time.monotonic() + timeout_s
     while time.monotonic() < end:
         if log.exists() and '"armed": true' in log.read_text():
@@ -100,24 +100,25 @@ def test_bad_input_rejected_counted_and_loop_keeps_rate(tmp_path):
     def wrong_frame(m):
         m.frame_id = mavlink.MAV_FRAME_BODY_FRD
 
-    # From another component of the vehicle's system, more than a period apart: the
-    # service decodes only the newest ODOMETRY per sender and cycle, and the vehicle's own
-    # 200 Hz stream or the next injected message must not supersede these undecoded.
+    # Each bad ODOMETRY from a component of the vehicle's system of its own: the service
+    # decodes only the newest ODOMETRY per sender and cycle, and on a loaded machine
+    # (cycles late, several injections in one read) one injection must not supersede
+    # another undecoded.
     good = odometry_bytes()
-    kinds = [
-        odometry_bytes(mutate=nan, component_id=2),
-        odometry_bytes(mutate=bad_quat, component_id=2),
-        odometry_bytes(mutate=wrong_frame, component_id=2),
-        odometry_bytes(time_s=1e-6, component_id=2),                          # time backwards
-        odometry_bytes(system_id=7),                                          # wrong system
-        bytes(range(0, 200)),                                                 # random bytes
-        good[: len(good) // 2],                                               # truncated
-        good * 40,                                                            # oversized
-    ]
+    rounds = 3
+    mutations = [dict(mutate=nan), dict(mutate=bad_quat), dict(mutate=wrong_frame),
+                 dict(time_s=1e-6)]                                       # time backwards
+    kinds = [[odometry_bytes(component_id=2 + r * len(mutations) + i, **m)
+              for i, m in enumerate(mutations)] + [
+        odometry_bytes(system_id=7, component_id=1 + r),                  # wrong system
+        bytes(range(0, 200)),                                             # random bytes
+        good[: len(good) // 2],                                           # truncated
+        good * 40,                                                        # oversized
+    ] for r in range(rounds)]
 
     def inject(send):
-        for _ in range(3):
-            for data in kinds:
+        for round_kinds in kinds:
+            for data in round_kinds:
                 send(data)
                 time.sleep(0.03)
             time.sleep(0.1)
