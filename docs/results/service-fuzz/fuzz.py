@@ -167,6 +167,11 @@ def main(duration_s: float, out: Path, rate_per_s: float = 500.0,
         "work_ms": {"median": float(np.median(work)), "p99": float(np.percentile(work, 99)),
                     "max": float(work.max())},
         "worst_over_median": float(work.max() / np.median(work)),
+        # the same without the cycles that initialise the controller (arming, an estimator
+        # reset): Gauss-Newton iterations and a fresh QP by design, not the fuzz's doing
+        "worst_over_median_not_initialising": float(
+            max(r["work_ms"] for r in armed if not r.get("reinitialised"))
+            / np.median(work)),
         # what the five longest cycles spent their time on (the cause, not only the ratio)
         "worst_cycles": [{key: armed[i].get(key) for key in (
             "k", "work_ms", "receive_ms", "feedback_ms", "preparation_ms", "qp_status",

@@ -17,3 +17,24 @@ python "$here/docs/results/service-overhead/receive_path.py" 3000 | tee "$out/re
 flightctl bench --service-overhead 60 | tee "$out/service_overhead.txt"
 python "$here/docs/results/service-fuzz/fuzz.py" 60 "$out/fuzz" | tee "$out/fuzz.json"
 uptime | tee "$out/load_end.txt"
+# the figures the targets name, in one place
+python - "$out" <<'PY' | tee "$out/targets.txt"
+import json, re, sys
+out = sys.argv[1]
+text = open(f"{out}/service_overhead.txt").read()
+fuzz = json.load(open(f"{out}/fuzz.json"))
+def line(name):
+    return next((l.strip() for l in text.splitlines() if l.strip().startswith(name)), "?")
+print("targets (issue 10) against this run:")
+print("  overhead <= 0.3 ms beyond the controller:", line("service overhead ms"))
+print("  receive-to-send p99 <= 2 ms:            ", line("receive-to-send ms"))
+print("  timer probe:                             ", line("timer probe"))
+print("  skipped periods (bench):                 ", line("skipped periods"))
+probe = fuzz.get("timer_probe_50hz", {})
+print(f"  fuzz worst/median <= 3: {fuzz['worst_over_median']:.2f} "
+      f"(cycles that do not initialise the controller: "
+      f"{fuzz.get('worst_over_median_not_initialising', float('nan')):.2f}); "
+      f"skipped periods {fuzz['skipped_periods']} (timer probe: {probe.get('sleep', {}).get('over_20pct_period', '?')} periods late by > 20 %); "
+      f"qp over budget {fuzz['qp_over_budget']}; "
+      f"commands out of range {fuzz['commands_out_of_range']}")
+PY
