@@ -650,6 +650,37 @@ def test_a_bad_newest_odometry_falls_back_to_the_newest_valid_one(listener, raw_
     assert listener.peer_alive(listener._clock(), 1.0) is False   # no heartbeat came
 
 
+def test_a_prefetch_then_a_poll_returns_what_one_poll_would(listener, raw_socket):
+    """The loop reads in its slack (`prefetch`) and the cycle's poll starts from it: the
+    same messages as one poll of everything (the newest ODOMETRY of each sender decoded,
+    the rest in arrival order), each bad packet counted once."""
+    from flightctl.model import hover_state
+    from hw_interface.odometry import encode_odometry
+    from hw_interface.reject import RejectReason
+
+    x = hover_state([0.0, 0.0, 1.0])
+    newest_only = frozenset({mavlink.MAVLINK_MSG_ID_ODOMETRY})
+
+    def odometry(t_s):
+        return _packet(encode_odometry(mavlink.MAVLink(None), t_s, x))
+
+    for i in range(3):
+        raw_socket.sendto(odometry(1.0 + 0.01 * i), listener.local_address)
+    raw_socket.sendto(b"junk", listener.local_address)
+    time.sleep(0.1)
+    listener.prefetch(64, newest_only)
+    assert listener.drop_counts[RejectReason.BAD_PREFIX] == 1   # read and checked already
+    raw_socket.sendto(_packet(_vehicle_heartbeat()), listener.local_address)
+    raw_socket.sendto(odometry(1.05), listener.local_address)
+    time.sleep(0.1)
+    got = listener.poll(64, newest_only)
+    assert [m.get_type() for m in got] == ["HEARTBEAT", "ODOMETRY"]
+    assert got[1].time_usec == 1_050_000
+    assert listener.superseded_count == 3
+    assert listener.drop_counts[RejectReason.BAD_PREFIX] == 1
+    assert listener.poll(64, newest_only) == []
+
+
 # -- telemetry log ---------------------------------------------------------------------
 
 
