@@ -575,18 +575,9 @@ class Service:
             if link is not None:
                 link.send_heartbeat_if_due(tick_s, *heartbeat_fields(fs.mode), force=changed,
                                            custom_mode=custom_mode)
-        rec = CycleRecord(k=k, tick_s=tick_s, deadline_s=deadline_s,
-                          flight_t_s=flight_t if ran else None, mode=fs.mode.value,
-                          estimate=estimate.value,
-                          estimate_age_ms=None if age_s is None else age_s * 1e3,
-                          latency_ms=((sent_perf - tracker.read_perf_s) * 1e3
-                                      if ran and tracker.new else None),
-                          work_ms=0.0, receive_ms=(received_perf - start_perf) * 1e3,
-                          feedback_ms=fb_ms, armed=bool(armed),
-                          reinitialised=arming or recover or reset_reinit or phase_init,
-                          command_rad_s=self.output.last_speeds_rad_s.tolist())
-        if self.phases is not None:
-            rec.phase = self.phases.phase.value
+        mode = fs.mode                         # this cycle's (a recovery changes it)
+        latency_ms = ((sent_perf - tracker.read_perf_s) * 1e3 if ran and tracker.new
+                      else None)
         tracker.consumed()
         if recover:
             # after the ladder command went out: the slow re-initialisation, for the next
@@ -599,6 +590,21 @@ class Service:
             self._whole_budget = True
         if ran:
             ctrl.prepare()
+        end_perf = clock.perf_s()
+        # -- the records (bookkeeping, not the cycle's work)
+        work_ms = (end_perf - start_perf) * 1e3
+        rec = CycleRecord(k=k, tick_s=tick_s, deadline_s=deadline_s,
+                          flight_t_s=flight_t if ran else None, mode=mode.value,
+                          estimate=estimate.value,
+                          estimate_age_ms=None if age_s is None else age_s * 1e3,
+                          latency_ms=latency_ms,
+                          work_ms=work_ms, receive_ms=(received_perf - start_perf) * 1e3,
+                          feedback_ms=fb_ms, armed=bool(armed),
+                          reinitialised=arming or recover or reset_reinit or phase_init,
+                          command_rad_s=self.output.last_speeds_rad_s.tolist())
+        if self.phases is not None:
+            rec.phase = self.phases.phase.value
+        if ran:
             t = ctrl.times
             p = ctrl.prediction
             rec.preparation_ms, rec.gains_ms, rec.tubes_ms = t.preparation, t.gains, t.tubes
@@ -612,18 +618,17 @@ class Service:
             if ctrl.estimator is not None:
                 rec.p_hat, rec.p_std = ctrl.estimator.p_hat.tolist(), ctrl.estimator.std.tolist()
                 rec.estimation_ms = t.estimation
-        end_perf = clock.perf_s()
-        rec.work_ms = (end_perf - start_perf) * 1e3
-        if fb_end_cpu is not None and not recover:
-            self._after_feedback.add(time.thread_time() - fb_end_cpu)
-        if self.budget_s is not None:
-            self._plan_budget()
         rec.overrun = (not self.lockstep) and self.stats.is_overrun(tick_s, deadline_s,
                                                                      rec.work_ms)
         self.stats.add(rec)
         x_now = tracker.estimate.x if tracker.estimate is not None else None
         for sink in self.sinks:     # enqueue only: a slow sink has its own thread
             sink.cycle(rec, x_now, u_model, ctrl)
+        if fb_end_cpu is not None and not recover:
+            # the feedback's reserve covers what follows it up to here, the records too
+            self._after_feedback.add(time.thread_time() - fb_end_cpu)
+        if self.budget_s is not None:
+            self._plan_budget()
         self._watchdog(rec.overrun)
         return rec
 
