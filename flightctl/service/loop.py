@@ -5,10 +5,10 @@ estimate tracker, failsafe, command output, clock, sinks); `build_service` is th
 factory that builds them from the configuration. One cycle, at absolute deadlines
 t_k = t_0 + k * period (no drift; missed deadlines are skipped, not caught up):
 
-0. in the slack, PREFETCH_BEFORE_S before the deadline: read what has arrived
-   (`MavlinkLink.prefetch`; the newest-only kinds are put aside unchecked);
-1. poll the link (non-blocking; only the newest ODOMETRY and ATTITUDE_QUATERNION per sender
-   are checked and decoded), pass ODOMETRY through the estimate tracker (only accepted
+0. in the slack, PREFETCH_BEFORE_S before the deadline: read and check what has arrived
+   (`MavlinkLink.prefetch`; of the newest-only kinds none is decoded yet);
+1. poll the link (non-blocking; of ODOMETRY and ATTITUDE_QUATERNION only the newest valid
+   one per sender is decoded), pass ODOMETRY through the estimate tracker (only accepted
    estimates reach the controller), handle COMPONENT_ARM_DISARM, the vehicle's HEARTBEAT
    (its armed flag: touchdown after our descent);
 2. failsafe decision for the estimate (see `flightctl.service.failsafe`);
