@@ -639,6 +639,9 @@ def test_the_feedback_gets_the_budget_less_the_measured_reserve(scenario):
         WorkCost.add(reserve, 2e-3)
     WorkCost.add(reserve, 9e-3)
     service._after_feedback = reserve
+    solves = Measured()              # a feedback's median time: its share (2x) fits
+    WorkCost.add(solves, 1e-4)
+    service._feedback = solves
     cycle()                                                # plans the next with it
     rec = cycle()
     assert rec.mode == "nominal" and rec.qp_status == "solved"
