@@ -177,6 +177,15 @@ def test_a_repeated_estimate_repeats_the_last_command_sent():
     assert not d.run_controller and u == [0.8, 0.7, 0.8, 0.7]
 
 
+def test_the_shipped_failsafe_section_is_the_codes_default():
+    """One source of truth: a service YAML without a failsafe key flies what
+    config/flightctl.yaml says (stale_after_s was 0.06 in the code, 0.05 in the file)."""
+    shipped = yaml.safe_load((CONFIG_DIR / "flightctl.yaml").read_text())["failsafe"]
+    defaults = FailsafeConfig()
+    assert set(shipped) == set(vars(defaults))
+    assert {k: getattr(defaults, k) for k in shipped} == shipped
+
+
 def test_modes_announce_and_parse():
     text = announcement(Mode.LEVEL, Cause.ESTIMATE_STALE.value)
     assert text == "flightctl level: estimate stale"

@@ -115,8 +115,9 @@ class EstimateConfig:
 
 @dataclass(frozen=True)
 class FailsafeConfig:
-    stale_after_s: float = spec(0.001, 1.0, "s", "estimate older than this is stale",
-                                default=0.06)
+    stale_after_s: float = spec(0.001, 1.0, "s", "estimate older than this is stale (0.05: "
+                                "three missed estimates at 50 Hz; 0.06 took three or four "
+                                "periods by the rounding of 20 ms ages)", default=0.05)
     freeze_repeats: int = spec(1, 100, "messages", "accepted ODOMETRY identical to the one "
                                "before, in a row, that make the estimate frozen", default=2)
     attitude_fresh_s: float = spec(0.005, 1.0, "s", "ATTITUDE_QUATERNION older than this "
