@@ -17,6 +17,12 @@ The first contact after being airborne is a touchdown, classified by the vehicle
 `ground` limits (`flightctl.config.GroundConfig`): faster than the vertical or horizontal
 speed limit, or more tilted than the tilt limit, is a crash; anything gentler a landing.
 The figures are the plant's truth at the step that reached the floor, before projection.
+"Airborne" is a state with hysteresis: set once the body has been more than
+`AIRBORNE_CLEARANCE_M` above the floor, cleared by the touchdown. (It used to be the height
+of the step before the contact alone: a descent at 0.5 m/s moves 1 cm a 20 ms step, so in
+about 1 landing in 100 the last step before the floor ended within 0.1 mm above it, the
+contact was no touchdown, and the vehicle sat on the ground with no landing to disarm on:
+the fault tables' `timeout` outcomes, 4 of 250 flights in session 4.)
 """
 
 from __future__ import annotations
@@ -64,8 +70,10 @@ class GroundContact:
         self.cfg = cfg
         self.floor_z_m = floor_z_m
         self.gravity_m_s2 = gravity_m_s2
+        self.flying: bool | None = None    # airborne since the last contact; None: not yet seen
 
     def airborne(self, x: np.ndarray) -> bool:
+        """Clear of the floor by more than `AIRBORNE_CLEARANCE_M` (this state alone)."""
         return float(x[2]) > self.floor_z_m + AIRBORNE_CLEARANCE_M
 
     def classify(self, x: np.ndarray, t_s: float) -> Touchdown:
@@ -78,9 +86,13 @@ class GroundContact:
     def apply(self, x_before: np.ndarray, x: np.ndarray, dt_s: float,
               t_s: float) -> tuple[np.ndarray, Touchdown | None]:
         """(state after contact, the touchdown if this step made one)."""
+        if self.flying is None:
+            self.flying = self.airborne(x_before)
         if float(x[2]) > self.floor_z_m:
+            self.flying = self.flying or self.airborne(x)
             return x, None
-        touchdown = self.classify(x, t_s) if self.airborne(x_before) else None
+        touchdown = self.classify(x, t_s) if self.flying else None
+        self.flying = False
         x = x.copy()
         x[2] = self.floor_z_m
         x[5] = max(float(x[5]), 0.0)

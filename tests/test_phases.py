@@ -66,6 +66,26 @@ def test_a_drop_touches_down_at_the_free_fall_speed_and_is_judged_by_the_limit(
     assert plant.x[2] == 0.0 and plant.x[5] == 0.0      # restitution 0: no bounce
 
 
+def test_a_descent_touches_down_once_wherever_its_last_step_ends_above_the_floor(scenario):
+    """A steady 0.5 m/s descent started at 100 heights spread over one step's fall (2.5 mm):
+    the last airborne step ends anywhere from 0 to 2.5 mm above the floor, and every one
+    must be a touchdown. The contact used to count as one only if the step before it
+    ended more than 0.1 mm up: 1 landing in 25 here (1 in 100 at the service's 20 ms
+    step) sat on the ground with no touchdown to disarm on, airborne for ever to the
+    judge (the fault tables' `timeout`)."""
+    v = scenario.vehicle
+    fall_m = 0.5 * DT
+    for k in range(100):
+        x0 = _at(0.05 + fall_m * k / 100)
+        x0[5] = -0.5
+        plant = _plant(scenario, x0)
+        events = [plant.step(np.full(4, v.hover_input)).event for _ in range(60)]
+        assert plant.on_ground, k
+        assert events.count(PlantEvent.TOUCHDOWN) == 1 and len(plant.touchdowns) == 1, k
+        assert plant.touchdowns[0].landed
+        assert abs(plant.touchdowns[0].vertical_speed_m_s - 0.5) < 0.01
+
+
 def test_resting_stays_put_and_a_thrust_above_the_weight_lifts_off(scenario):
     v = scenario.vehicle
     plant = _plant(scenario, _at(0.0))
