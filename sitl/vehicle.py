@@ -321,6 +321,7 @@ class SimulatedVehicle:
         self.command_hold_s = command_hold_s
         self.failsafe_descent_m_s = failsafe_descent_m_s
         self._bridging = False       # OFFBOARD, command stale and vehicle not calm: own loop
+        self._take_over_due = False  # its own loop starts flying: plan at this step's state
         self.regulator = LevelRegulator(v, self.step_s)
         # its fence: the scene's aperture wall and keep-out boxes (as an autopilot's
         # exclusion zones), kept clear of by its failsafe as by the service's
@@ -380,7 +381,7 @@ class SimulatedVehicle:
         if mode is VehicleMode.FAILSAFE:
             self.armed = True
             if not self._bridging:   # else the plan made when the own loop took over holds
-                self.guide.take_over(self.ekf_velocity)
+                self._take_over_due = True
             self._bridging = False
             self._vehicle_reacted(ft)
         if mode is VehicleMode.LANDED:
@@ -424,7 +425,7 @@ class SimulatedVehicle:
         if tilt_deg <= HOLD_TILT_DEG and rate <= HOLD_RATE_RAD_S:
             return
         self._bridging = True
-        self.guide.take_over(self.ekf_velocity)
+        self._take_over_due = True
         why = (f"command {1e3 * (ft - self._last_command_t):.0f} ms old at tilt "
                f"{tilt_deg:.0f} deg, rate {rate:.1f} rad/s: own attitude loop")
         log.warning("vehicle at flight t=%.3f s: %s", ft, why)
@@ -587,6 +588,15 @@ class SimulatedVehicle:
         if self.mode is VehicleMode.FAILSAFE or self._bridging:
             _, climb = self.baro()
             ekf = self.ekf_velocity
+            if self._take_over_due:
+                # planned on this step's EKF state and the height brought to now on the
+                # climb rate (planned at the mode change, before this step's update and on
+                # the height of the last aided fix, the plan saw the aperture's pitch-up
+                # 0.06-0.13 m low and up to 0.06 m behind: STOP_SHORT below a gap the
+                # vehicle was already flying through)
+                self.guide.advance_height(ft, climb)
+                self.guide.take_over(ekf)
+                self._take_over_due = False
             self.u = self.guide.command(
                 RegulatorInput(q, omega, ekf.velocity_enu, climb, ekf.displacement_enu),
                 -self.failsafe_descent_m_s if self.mode is VehicleMode.FAILSAFE else 0.0,

@@ -180,3 +180,44 @@ def test_the_take_over_plans_on_the_height_of_now():
     now.advance_height(0.06, 1.08)
     assert now.height_m == pytest.approx(2.2648)
     assert now.take_over(dr).kind is Plan.PASS
+
+
+# aperture at 51 deg, nominal, ATTITUDE_QUATERNION and odometry lost at 0.5 s: the plant 40 ms
+# later (sitl lockstep log), 0.12 m before the wall's face at 3.5 m/s, climbing into the gap
+INTO_THE_GAP = [0.7786, -0.0402, 2.2471, 3.5092, -0.3133, 1.3703, 0.9674, 0.0895, 0.1778,
+                0.1563, 0.1338, -1.2934, 0.9985]
+
+
+def test_a_stop_short_carried_through_the_gap_does_not_fly_back_through_the_wall():
+    # planned on a fix 4 steps old (0.2 m behind, 0.08 m lower: the vehicle's own failsafe
+    # did so), the gap looks out of reach: STOP_SHORT, hold at the take-over point. The
+    # momentum carries the vehicle through the gap anyway; the way back to that point then
+    # goes through the wall, so it must hold beyond it instead (it flew back into the wall
+    # 2.2 s later)
+    c = Clearance.of_scenario(APERTURE)
+    stale = c.plan([0.64, -0.03, 2.196], [3.25, -0.3], climb_m_s=1.17)
+    assert stale.kind is Plan.STOP_SHORT
+    assert not c.blocked(stale, [0.7, 0.0, 2.2]) and not c.blocked(stale, [0.85, 0.0, 2.2])
+    assert not c.blocked(stale, [1.0, 0.0, 2.4])              # in the gap: the way is open
+    assert c.blocked(stale, [1.5, 0.0, 2.55]) and c.blocked(stale, [1.5, 0.0, 2.0])
+    period_s = 0.02
+    plant = Plant(VEHICLE, period_s, np.asarray(INTO_THE_GAP, float), aperture=APERTURE.aperture)
+    guide = GuidedDescent(LevelRegulator(VEHICLE, period_s), c)
+    dr = DeadReckoning(VEHICLE, young_s=1.0)
+    dr.measured(plant.x[3:5], 0.0, plant.x[0:2], plant.x[6:10])
+    guide.height_fixed(plant.x[2], 0.0, plant.x[5])
+    guide.plan, guide.braking = stale, True
+    dr.hold_at(stale.hold_xy_m)
+    t, event = 0.0, None
+    for _ in range(round(8.0 / period_s)):
+        x = plant.x
+        inp = RegulatorInput(x[6:10], x[10:13], dr.velocity_enu, x[5], dr.displacement_enu)
+        u = guide.command(inp, -0.5 if t >= 0.5 else 0.0, t, dr)
+        step = plant.step(u)
+        t += period_s
+        dr.propagate(t, step.x[6:10], u)
+        if step.event is not None:
+            event = step.event
+            break
+    assert event is PlantEvent.GROUND_COLLISION, event       # the ground, not the wall
+    assert plant.x[0] > 1.1 and -plant.x[5] <= 0.6           # beyond the wall, gently

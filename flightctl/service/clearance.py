@@ -203,7 +203,7 @@ class Clearance:
                    or o.ray_entry_m(through, d) > exit_m + stop for o in self.obstacles):
                 return HoldPlan(Plan.PASS, r[0:2] + d * (exit_m + stop), self.gap_z_m,
                                 r[0:2].copy(), d, exit_m)
-        return HoldPlan(Plan.STOP_SHORT, r[0:2].copy())
+        return HoldPlan(Plan.STOP_SHORT, self._off_obstacles(r[0:2], r[2]))
 
     def _gap_reachable(self, z_m: float, climb_m_s: float, time_s: float) -> bool:
         """Whether the height can be inside the gap (|z - gap_z| <= half height) when the
@@ -247,6 +247,32 @@ class Clearance:
         r = np.asarray(position_m, dtype=float)
         return float(np.dot(r[0:2] - plan.pass_origin_xy_m, plan.pass_direction_xy)) \
             > plan.pass_exit_m
+
+    def blocked(self, plan: HoldPlan | None, position_m) -> bool:
+        """Whether the way from the position to the plan's hold point, level at the
+        present height, goes through an obstacle (its footprint without the margin: a
+        vehicle in the margin band beside it is not inside it). A PASS before the wall is
+        the way through the gap, never blocked.
+
+        A vehicle that went on through the gap after a STOP_SHORT (it could not stop and
+        its momentum carried it through) must not fly back to its take-over point through
+        the wall (the aperture at 51 deg, faults at 0.5 s: back through it 2.2 s later)."""
+        if plan is None or (plan.kind is Plan.PASS and not self.past(plan, position_m)):
+            return False
+        r = np.asarray(position_m, dtype=float)
+        way = np.asarray(plan.hold_xy_m, dtype=float) - r[0:2]
+        length = float(np.hypot(*way))
+        if length < 1e-6:
+            return False
+        m = np.array([self.margin_m, self.margin_m, 0.0])
+        for o in self.obstacles:
+            pad = m if o.wall else np.array([self.margin_m] * 3)
+            core = Obstacle(tuple(np.asarray(o.lower_m) + pad), tuple(np.asarray(o.upper_m) - pad),
+                            o.wall)
+            t = core.ray_entry_m(r, way / length)
+            if t is not None and 0.0 < t < length:
+                return True
+        return False
 
     def climb_ref(self, plan: HoldPlan | None, position_m, climb_ref_m_s: float) -> float:
         """This cycle's climb rate: the regulator's, towards the gap's height during a PASS,

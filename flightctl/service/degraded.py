@@ -403,7 +403,8 @@ class GuidedDescent:
                 dr: DeadReckoning) -> np.ndarray:
         self.advance_height(t_s, inp.climb_m_s)
         position = [*dr.position_enu, self.height_m if self.height_m is not None else math.inf]
-        if self.clearance.past(self.plan, position):
+        if self.clearance.past(self.plan, position) or self.clearance.blocked(self.plan,
+                                                                               position):
             self.take_over(dr)               # through the gap: brake and hold from here
         if self.height_m is not None:
             climb_ref_m_s = self.clearance.climb_ref(
