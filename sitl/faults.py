@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from flightctl.config import ConfigError
+from sitl.lifetime import die_with_parent
 
 log = logging.getLogger("flightctl.faults")
 
@@ -38,6 +39,8 @@ FAULTS = ("stop", "freeze", "attitude-stop", "blackout", "kill")
 PERMANENT_S = 1000.0
 """Duration of a `--fault` that lasts for the rest of the flight."""
 RUN_TIMEOUT_S = 180.0
+END_GRACE_S = 3.0
+"""A run being ended gets this long after SIGTERM before SIGKILL."""
 
 
 @dataclass(frozen=True)
@@ -137,8 +140,10 @@ def _fly_once(run: FaultRun, out_dir: Path, scenario: str, controller: str, dp,
                        lockstep=lockstep)
     t0 = time.monotonic()
     # its own session, so that a run that hangs is ended with the service it started
+    # and it ends when this process ends, however (`sitl.lifetime`): a killed `faults` run
+    # once left its lockstep vehicle running alone for 1 h 50 min
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
+                            start_new_session=True, preexec_fn=die_with_parent(signal.SIGTERM))
     try:
         out, err = proc.communicate(timeout=RUN_TIMEOUT_S)
     except subprocess.TimeoutExpired:
@@ -147,6 +152,9 @@ def _fly_once(run: FaultRun, out_dir: Path, scenario: str, controller: str, dp,
         log.warning("%s: no outcome within %.0f s (wall); not recorded, the same command "
                     "flies it again", run.name, RUN_TIMEOUT_S)
         return None
+    except BaseException:                 # Ctrl-C, SIGTERM (see main_from_args): its group too
+        end_group(proc)
+        raise
     tmp = path.with_suffix(".tmp")
     if not tmp.exists():
         raise RuntimeError(f"{run.name}: sitl wrote no outcome (exit {proc.returncode}):\n"
@@ -156,6 +164,21 @@ def _fly_once(run: FaultRun, out_dir: Path, scenario: str, controller: str, dp,
                      "command": " ".join(cmd[2:])}
     tmp.unlink()
     return record
+
+
+def end_group(proc: subprocess.Popen, grace_s: float = END_GRACE_S) -> None:
+    """SIGTERM to the run's process group (the vehicle and its service), SIGKILL after
+    `grace_s`."""
+    for sig in (signal.SIGTERM, signal.SIGKILL):
+        try:
+            os.killpg(proc.pid, sig)
+        except ProcessLookupError:
+            return
+        try:
+            proc.wait(timeout=grace_s)
+            return
+        except subprocess.TimeoutExpired:
+            continue
 
 
 ROW_FIELDS = ("kind", "at_s", "outcome", "judged", "reaction_ms", "reacted_by",
@@ -247,7 +270,13 @@ def write_tables(out_dir: Path, rows: list[dict], summary: list[dict], header: s
     (out_dir / "summary.md").write_text("\n".join(lines) + "\n")
 
 
+def _terminated(signum, frame):
+    raise SystemExit(128 + signum)
+
+
 def main_from_args(args) -> int:
+    # SIGTERM unwinds like Ctrl-C, so that the flight under way is ended with its group
+    signal.signal(signal.SIGTERM, _terminated)
     kinds = parse_list(args.faults, "faults", FAULTS)
     times = parse_times(args.times)
     out_dir = Path(args.out)

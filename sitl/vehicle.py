@@ -97,6 +97,7 @@ from hw_interface.autopilot import (
 )
 from hw_interface.link import MavlinkLink
 from hw_interface.odometry import encode_odometry
+from sitl.lifetime import die_with_parent
 from sitl.plant import Plant, PlantEvent
 
 log = logging.getLogger("flightctl.sitl")
@@ -339,6 +340,7 @@ class SimulatedVehicle:
         self._log = open(log_path, "w") if log_path else None
         self._running = True
         self.interrupted = False   # stopped by SIGINT (Ctrl-C): the command exits 130
+        self.signalled = False     # stopped by SIGINT or SIGTERM: its service is ended at once
         self._fault_state: dict[str, bool] = {}
         self._active: set[FaultKind] = set()
         self._frozen_x: np.ndarray | None = None
@@ -363,9 +365,10 @@ class SimulatedVehicle:
     def flight_t(self) -> float | None:
         return None if self.arm_t_est_s is None else self.t_est_s - self.arm_t_est_s
 
-    def stop(self, interrupted: bool = False) -> None:
+    def stop(self, interrupted: bool = False, signalled: bool = False) -> None:
         self._running = False
         self.interrupted |= interrupted
+        self.signalled |= signalled or interrupted
 
     # -- modes ---------------------------------------------------------------------------
     def _set_mode(self, mode: VehicleMode, why: str) -> None:
@@ -883,7 +886,7 @@ class SimulatedVehicle:
 
 
 def install_signal_handlers(vehicle: SimulatedVehicle) -> None:
-    signal.signal(signal.SIGTERM, lambda *_: vehicle.stop())
+    signal.signal(signal.SIGTERM, lambda *_: vehicle.stop(signalled=True))
     signal.signal(signal.SIGINT, lambda *_: vehicle.stop(interrupted=True))
 
 
@@ -933,16 +936,19 @@ def _start_service(args, duration: float):
                 "--odometry-latency-ms", str(args.latency_ms)]
     for words in args.rerun or ():
         cmd += ["--rerun", *words]
-    serve = subprocess.Popen(cmd)
+    # the service ends with this vehicle, however it ends (`sitl.lifetime`)
+    serve = subprocess.Popen(cmd, preexec_fn=die_with_parent(signal.SIGTERM))
     print(f"flightctl sitl: started serve (pid {serve.pid}): {' '.join(cmd)}", flush=True)
     return serve
 
 
 def _stop_when_the_service_dies(serve, vehicle: SimulatedVehicle) -> threading.Thread:
-    """A watcher: the vehicle stops as soon as the service process fails (a service that
-    ends cleanly after its --duration leaves the vehicle to finish its own)."""
+    """A watcher: the vehicle stops as soon as the service process fails, or ends before it
+    armed the vehicle (nothing would ever arm it: a lockstep vehicle waited on its stand
+    for ever); a service that ends cleanly after its --duration leaves the vehicle to
+    finish its own."""
     def watch():
-        if serve.wait() != 0:
+        if serve.wait() != 0 or not vehicle.armed_once:
             vehicle.stop()
     thread = threading.Thread(target=watch, name="serve-watch", daemon=True)
     thread.start()
@@ -1017,8 +1023,10 @@ def main_from_args(args) -> int:
         summary = vehicle.run(duration)
     finally:
         if serve is not None:
+            if vehicle.signalled:     # stopped from outside: the service goes too, now
+                serve.terminate()
             try:
-                serve.wait(timeout=2 if summary_landed(vehicle) else 10)
+                serve.wait(timeout=2 if summary_landed(vehicle) or vehicle.signalled else 10)
             except subprocess.TimeoutExpired:
                 serve.terminate()
                 try:
@@ -1032,6 +1040,10 @@ def main_from_args(args) -> int:
             json.dump(vehicle.outcome_record(), fh, indent=1)
     if vehicle.interrupted:
         return INTERRUPTED_EXIT
+    if serve is not None and not vehicle.armed_once and not vehicle.signalled:
+        print(f"flightctl sitl: error: the service exited (code {serve.returncode}) before it "
+              f"armed the vehicle", file=sys.stderr, flush=True)
+        return serve.returncode if serve.returncode and serve.returncode > 0 else 1
     if serve is not None and kill_at is None and serve.returncode != 0:
         print(f"flightctl sitl: error: the service exited with code {serve.returncode} "
               f"after {summary.flight_time_s:.2f} s of flight", file=sys.stderr, flush=True)

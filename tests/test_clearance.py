@@ -9,7 +9,7 @@ import pytest
 
 from flightctl import load_scenario
 from flightctl.config import Box
-from flightctl.service.clearance import Clearance, Obstacle, Plan
+from flightctl.service.clearance import Clearance, HoldPlan, Obstacle, Plan
 from flightctl.service.degraded import (
     STATE_WEIGHTS,
     DeadReckoning,
@@ -172,9 +172,11 @@ def test_the_take_over_plans_on_the_height_of_now():
     c = Clearance.of_scenario(APERTURE)
     dr = DeadReckoning(VEHICLE, young_s=1.0)
     dr.measured([3.04, -0.14, 0.0], 0.06, [0.72, -0.02])
-    stale = GuidedDescent(LevelRegulator(VEHICLE, 0.02), c)
-    stale.height_fixed(2.20, 0.0, 1.08)
-    assert stale.take_over(dr).kind is Plan.STOP_SHORT
+    # (0.08 m before the wall's inflated face at 3 m/s nothing upright stops for it, so
+    # even the stale height now tries the gap: `HOPELESS_DECELERATION_M_S2`)
+    assert c.plan([0.72, -0.02, 2.20], [3.04, -0.14], climb_m_s=1.08).kind is Plan.PASS
+    assert c.plan([0.45, -0.02, 2.0], [3.04, -0.14], climb_m_s=1.08).kind \
+        is Plan.STOP_SHORT                  # 0.35 m, 0.3 m low: the rule of reach
     now = GuidedDescent(LevelRegulator(VEHICLE, 0.02), c)
     now.height_fixed(2.20, 0.0, 1.08)
     now.advance_height(0.06, 1.08)
@@ -182,26 +184,26 @@ def test_the_take_over_plans_on_the_height_of_now():
     assert now.take_over(dr).kind is Plan.PASS
 
 
-# aperture at 51 deg, nominal, ATTITUDE_QUATERNION and odometry lost at 0.5 s: the plant 40 ms
-# later (sitl lockstep log), 0.12 m before the wall's face at 3.5 m/s, climbing into the gap
-INTO_THE_GAP = [0.7786, -0.0402, 2.2471, 3.5092, -0.3133, 1.3703, 0.9674, 0.0895, 0.1778,
-                0.1563, 0.1338, -1.2934, 0.9985]
+# aperture at 51 deg, nominal, ATTITUDE_QUATERNION and odometry lost at 0.5 s: the plant
+# 0.1 s later (sitl lockstep log), in the gap at 3.7 m/s, carried through it
+IN_THE_GAP = [0.9941, -0.0608, 2.3254, 3.6572, -0.376, 1.2443, 0.9766, 0.0828, 0.0835,
+              0.1799, -1.9916, -4.6777, 0.9451]
 
 
 def test_a_stop_short_carried_through_the_gap_does_not_fly_back_through_the_wall():
-    # planned on a fix 4 steps old (0.2 m behind, 0.08 m lower: the vehicle's own failsafe
-    # did so), the gap looks out of reach: STOP_SHORT, hold at the take-over point. The
+    # planned on a fix 4 steps old (0.14 m behind, 0.05 m lower: the vehicle's own failsafe
+    # did so, before `HOPELESS_DECELERATION_M_S2`), the gap looked out of reach:
+    # STOP_SHORT, hold at the take-over point. The
     # momentum carries the vehicle through the gap anyway; the way back to that point then
     # goes through the wall, so it must hold beyond it instead (it flew back into the wall
     # 2.2 s later)
     c = Clearance.of_scenario(APERTURE)
-    stale = c.plan([0.64, -0.03, 2.196], [3.25, -0.3], climb_m_s=1.17)
-    assert stale.kind is Plan.STOP_SHORT
+    stale = HoldPlan(Plan.STOP_SHORT, np.array([0.64, -0.03]))   # as the vehicle planned
     assert not c.blocked(stale, [0.7, 0.0, 2.2]) and not c.blocked(stale, [0.85, 0.0, 2.2])
     assert not c.blocked(stale, [1.0, 0.0, 2.4])              # in the gap: the way is open
     assert c.blocked(stale, [1.5, 0.0, 2.55]) and c.blocked(stale, [1.5, 0.0, 2.0])
     period_s = 0.02
-    plant = Plant(VEHICLE, period_s, np.asarray(INTO_THE_GAP, float), aperture=APERTURE.aperture)
+    plant = Plant(VEHICLE, period_s, np.asarray(IN_THE_GAP, float), aperture=APERTURE.aperture)
     guide = GuidedDescent(LevelRegulator(VEHICLE, period_s), c)
     dr = DeadReckoning(VEHICLE, young_s=1.0)
     dr.measured(plant.x[3:5], 0.0, plant.x[0:2], plant.x[6:10])

@@ -17,7 +17,8 @@ engineer's failsafe uses them, as an autopilot's exclusion fence does:
     stop in front of it), the ray at the gap's height goes through the gap, and the gap's
     height can be reached before the wall (`Clearance._gap_reachable`: at most
     PASS_CLIMB_ACCELERATION_M_S2 from the present climb rate, within the time to the wall
-    at the present speed and forward acceleration): hold beyond the wall, steering to the
+    at the present speed and forward acceleration), or the wall is so near that nothing
+    upright could stop for it (`HOPELESS_DECELERATION_M_S2`): hold beyond the wall, steering to the
     gap's height until past it (`HoldPlan.pass_z_m`), then brake and HOLD as above (the
     velocity must be down before the dead reckoning stops believing it);
   - otherwise STOP_SHORT: brake, and hold where it took over (known to be clear: it was
@@ -61,6 +62,12 @@ PASS_CLIMB_MAX_M_S = 1.5
 """Largest climb rate a PASS asks for to reach the gap's height."""
 PASS_HEIGHT_GAIN_PER_S = 4.0
 """Climb rate per metre of height error towards the gap."""
+HOPELESS_DECELERATION_M_S2 = 15.0
+"""A wall nearer than speed^2 / (2 * this) cannot be stopped for by anything upright (an
+ideal controller, IPOPT, tilt <= 60 deg: about 15 m/s^2 at full thrust): there the gap is
+the only chance, reachable or not by `_gap_reachable`'s rule (0.12 m before the wall at
+3.5 m/s, 5 cm below the gap and climbing at 1.3 m/s: the brake's thrust cut flew it into
+the wall below the gap, which its momentum had carried it through)."""
 CLEAR_FACTOR = 2.0
 DRIFT_ALLOWANCE_M = 0.8
 """An obstacle further ahead than CLEAR_FACTOR stopping distances + DRIFT_ALLOWANCE_M is
@@ -195,8 +202,9 @@ class Clearance:
             return HoldPlan(Plan.HOLD, self._off_obstacles(r[0:2] + d * stop, r[2]))
         t_hit, first = min(hits, key=lambda h: h[0])
         if (first.wall and self.gap_z_m is not None and 0.0 < t_hit < stop
-                and self._gap_reachable(r[2], climb_m_s, time_to_travel_s(
-                    t_hit + self.margin_m, speed, forward_m_s2))):
+                and (t_hit < speed ** 2 / (2.0 * HOPELESS_DECELERATION_M_S2)
+                     or self._gap_reachable(r[2], climb_m_s, time_to_travel_s(
+                         t_hit + self.margin_m, speed, forward_m_s2)))):
             exit_m = first.ray_exit_m(r, d)
             through = np.array([r[0], r[1], self.gap_z_m])
             if all(o.ray_entry_m(through, d) is None

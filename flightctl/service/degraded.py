@@ -48,6 +48,7 @@ from flightctl.model import (
     QUAT,
     RATE,
     VEL,
+    allocation_matrix,
     continuous_dynamics,
     hover_state,
     rotation_matrix,
@@ -87,6 +88,20 @@ BRAKE_OFF_M_S = 0.2
 
 BRAKE_SPEED_CLIP_M_S = 2.0
 """The brake's velocity error is clipped to this norm: it bounds the braking tilt."""
+
+BRAKE_FORWARD_TILT_DEG = 10.0
+BRAKE_BACK_TILT_DEG = 20.0
+"""The brake's collective (`LevelRegulator.brake_collective`): while the thrust axis leans
+more than BRAKE_FORWARD_TILT_DEG towards the motion, the least collective that keeps the
+roll and pitch torque; while it leans more than BRAKE_BACK_TILT_DEG against it, the most.
+The LQR, linear at hover, holds the collective near hover and the yaw torque balanced: on
+the aperture at 51 deg taken over at 0.30 s (1.64 m/s, 41 deg towards the wall) it kept
+speeding up to 2.27 m/s while it turned round and braked at half the thrust the rotors
+have, into the wall (x 0.907 m). Shaped, it stops at 0.777 m; an ideal controller (IPOPT,
+tilt <= 60 deg, the true state) at 0.739 m. Its structure is the same: one rotor pair
+at its limits for the torque, the other pair at zero thrust while leaning forward and at
+full thrust once leaning back, the yaw torque left to the yaw-rate loop afterwards (the
+body turns at most ~1.2 rad/s in yaw)."""
 
 INPUT_WEIGHT = 10.0
 """R = INPUT_WEIGHT * I on u in model units (u_h ~ 0.7 on the Iris).
@@ -208,6 +223,17 @@ class LevelRegulator:
         self.gain = self._lqr_gain(state_weights, input_weight)
         self.brake_gain = self._lqr_gain(brake_weights, input_weight)
         self.u_min, self.u_max = vehicle.input_min, vehicle.input_max
+        # the collective's freedom at a fixed roll and pitch torque: u + N w, N (4, 2) the
+        # null space of the roll/pitch rows of the allocation; the box u_min <= u + N w <=
+        # u_max is G w <= h, and the extreme collectives are at vertices of that polygon
+        # (two active rows): each pair's inverse, computed once
+        torque_rp = allocation_matrix(vehicle)[1:3]
+        self._null = scipy.linalg.null_space(torque_rp)
+        self._g = np.vstack([self._null, -self._null])
+        pairs = [(i, j) for i in range(8) for j in range(i + 1, 8)
+                 if abs(np.linalg.det(self._g[[i, j]])) > 1e-9]
+        self._pairs = np.array(pairs)
+        self._pair_inv = np.array([np.linalg.inv(self._g[[i, j]]) for i, j in pairs])
 
     def _lqr_gain(self, state_weights, input_weight: float) -> np.ndarray:
         q = np.diag(state_weights)
@@ -242,7 +268,38 @@ class LevelRegulator:
         speed = float(np.hypot(err[0], err[1]))
         if speed > BRAKE_SPEED_CLIP_M_S:
             err[0:2] *= BRAKE_SPEED_CLIP_M_S / speed
-        return self.saturate(self.u_eq - self.brake_gain @ err)
+        u = self.saturate(self.u_eq - self.brake_gain @ err)
+        if inp.velocity_enu_m_s is None:
+            return u
+        return self.brake_collective(u, inp.q_enu_flu, inp.velocity_enu_m_s)
+
+    def brake_collective(self, u: np.ndarray, q_enu_flu, velocity_enu_m_s) -> np.ndarray:
+        """The brake's collective (see `BRAKE_FORWARD_TILT_DEG`): `u` with the same roll
+        and pitch torque and the least (leaning towards the motion) or most (leaning
+        against it) collective inside the rotor limits; else `u` as it is."""
+        v = np.asarray(velocity_enu_m_s, dtype=float)[0:2]
+        speed = float(np.hypot(*v))
+        if speed < 1e-6:
+            return u
+        axis = rotation_matrix(np.asarray(q_enu_flu, dtype=float))[:, 2]
+        lean = float(np.dot(axis[0:2], v / speed))       # sin of the tilt along the motion
+        if lean > math.sin(math.radians(BRAKE_FORWARD_TILT_DEG)):
+            sign = -1.0
+        elif lean < -math.sin(math.radians(BRAKE_BACK_TILT_DEG)):
+            sign = 1.0
+        else:
+            return u
+        h = np.concatenate([self.u_max - u, u - self.u_min])
+        w = np.einsum("pij,pj->pi", self._pair_inv, h[self._pairs])     # (P, 2) vertices
+        feasible = np.all(w @ self._g.T <= h + 1e-9, axis=1)
+        if not np.any(feasible):
+            return u
+        gain = sign * (w @ self._null.sum(axis=0))
+        gain[~feasible] = -np.inf
+        best = int(np.argmax(gain))
+        if gain[best] <= 0.0:
+            return u
+        return np.clip(u + self._null @ w[best], self.u_min, self.u_max)
 
     def saturate(self, u: np.ndarray) -> np.ndarray:
         """Clip the collective into what the differential part leaves; scale the
