@@ -191,7 +191,7 @@ class Clearance:
         v = np.asarray(velocity_xy_m_s, dtype=float)[0:2]
         speed = float(np.hypot(*v))
         if speed < 1e-3:
-            return HoldPlan(Plan.HOLD, self._off_obstacles(r[0:2], r[2]))
+            return HoldPlan(Plan.HOLD, self.off_obstacles(r[0:2], r[2]))
         d = v / speed
         forward_m_s2 = max(0.0, float(np.dot(np.asarray(acceleration_xy_m_s2, float)[0:2], d)))
         stop = self.stopping_distance_m(speed, forward_m_s2)
@@ -199,7 +199,7 @@ class Clearance:
         hits = [(t, o) for o in self.obstacles
                 if (t := o.ray_entry_m(r, d)) is not None and t < reach]
         if not hits:
-            return HoldPlan(Plan.HOLD, self._off_obstacles(r[0:2] + d * stop, r[2]))
+            return HoldPlan(Plan.HOLD, self.off_obstacles(r[0:2] + d * stop, r[2]))
         t_hit, first = min(hits, key=lambda h: h[0])
         if (first.wall and self.gap_z_m is not None and 0.0 < t_hit < stop
                 and (t_hit < speed ** 2 / (2.0 * HOPELESS_DECELERATION_M_S2)
@@ -211,7 +211,7 @@ class Clearance:
                    or o.ray_entry_m(through, d) > exit_m + stop for o in self.obstacles):
                 return HoldPlan(Plan.PASS, r[0:2] + d * (exit_m + stop), self.gap_z_m,
                                 r[0:2].copy(), d, exit_m)
-        return HoldPlan(Plan.STOP_SHORT, self._off_obstacles(r[0:2], r[2]))
+        return HoldPlan(Plan.STOP_SHORT, self.off_obstacles(r[0:2], r[2]))
 
     def _gap_reachable(self, z_m: float, climb_m_s: float, time_s: float) -> bool:
         """Whether the height can be inside the gap (|z - gap_z| <= half height) when the
@@ -234,7 +234,7 @@ class Clearance:
             reach = rate * t_cap + 0.5 * a * t_cap ** 2 + vmax * (time_s - t_cap)
         return reach >= need
 
-    def _off_obstacles(self, xy: np.ndarray, z_m: float) -> np.ndarray:
+    def off_obstacles(self, xy: np.ndarray, z_m: float) -> np.ndarray:
         """Move a hold point out of the footprint of an obstacle below it (the descent
         would land on it): to the nearest face of the inflated footprint."""
         xy = np.array(xy, dtype=float)

@@ -68,9 +68,19 @@ log = logging.getLogger("flightctl.failsafe")
 REGULATED_STATE = (3, 4, 5, 7, 8, 10, 11, 12)
 """Indices into x of z: velocity, tilt quaternion x/y, body rates."""
 
-STATE_WEIGHTS = (8.0, 8.0, 16.0, 400.0, 400.0, 0.5, 0.5, 1.0, 2.0, 2.0)
-"""Diagonal of Q for (z, d): levelling first (tilt), then climb rate, velocity and drift,
-body rates last."""
+STATE_WEIGHTS = (8.0, 8.0, 16.0, 400.0, 400.0, 0.5, 0.5, 1.0, 20.0, 20.0)
+"""Diagonal of Q for (z, d): levelling first (tilt), then the displacement from the hold
+point and the climb rate, velocity, body rates last. The displacement's weight was 2: with
+the Fig. 5 dp's 2 cm CoM offset the hold then stood about 0.5 m off its point to make the
+torque that balances the offset, and after a STOP_SHORT brake that overshot towards the
+aperture's wall it crept back only 4 cm before the IMU's attitude bias carried it into
+the wall in the descent (in-process, truth + 0.5 deg bias in four directions: two of four
+into the wall); at 20 it flies back towards the take-over point (none)."""
+
+DISPLACEMENT_CLIP_M = 0.6
+"""The displacement error is clipped to this norm: far from its hold point (a PASS's hold
+beyond the wall, overshot by the brake) the regulator comes back at a bounded speed
+(unclipped, the pass of `tests/test_clearance.py` touched down at 0.55 m/s across)."""
 
 BRAKE_STATE_WEIGHTS = (60.0, 60.0, 16.0, 200.0, 200.0, 0.5, 0.5, 1.0, 2.0, 2.0)
 """Q of the brake gain: the horizontal velocity weighs 7.5 times more, the tilt half as
@@ -256,6 +266,9 @@ class LevelRegulator:
         if inp.displacement_enu_m is not None:
             dx, dy = float(inp.displacement_enu_m[0]), float(inp.displacement_enu_m[1])
             err[8:10] = (c * dx + s * dy, -s * dx + c * dy)
+            far = float(np.hypot(err[8], err[9]))
+            if far > DISPLACEMENT_CLIP_M:
+                err[8:10] *= DISPLACEMENT_CLIP_M / far
         return err
 
     def command(self, inp: RegulatorInput, climb_ref_m_s: float = 0.0,
@@ -469,6 +482,12 @@ class GuidedDescent:
         v = inp.velocity_enu_m_s
         speed = float(np.hypot(v[0], v[1])) if v is not None and dr.believed else 0.0
         if speed < BRAKE_OFF_M_S:
+            if self.braking and self.plan is not None and self.plan.kind is Plan.HOLD:
+                # nothing in the way: hold where the brake ended, not where the plan's
+                # stopping estimate put it (up to 0.7 m further on: the hold's pull of
+                # 20 then flew it there and it touched down at 0.5-0.7 m/s across)
+                dr.hold_at(self.clearance.off_obstacles(dr.position_enu,
+                                                        self.height_m or math.inf))
             self.braking = False
         elif speed > BRAKE_ON_M_S and not (self.plan is not None
                                            and self.plan.kind is Plan.PASS):
