@@ -14,7 +14,11 @@ own dynamics (flightctl.model, RK4, 20 ms, true p = nominal + dp), solved with I
   (optimistic: the climb through the 0.2 m thick wall is not asked for).
 
 Run from the repository root:
-  python docs/results/faults/point_of_no_return.py [--dp 0.02 -0.02 0 0.05]
+  python docs/results/faults/point_of_no_return.py [--dp 0.02 -0.02 0 0.05] [--max-tilt-deg 60]
+
+`--max-tilt-deg` asks for an upright way out (a failsafe must land the vehicle upright:
+the unconstrained STOP flips it past 90 deg): the tilt stays below it at every step and
+STOP ends with the body rates below 1 rad/s.
 Prints one line per moment and the last moment from which STOP or PASS is feasible.
 """
 import argparse
@@ -29,7 +33,7 @@ from sitl.closed_loop import fly
 HORIZON_S = 0.8
 
 
-def solve(x0, p, vehicle, aperture, dt, steps, mode, cross_step=None):
+def solve(x0, p, vehicle, aperture, dt, steps, mode, cross_step=None, max_tilt_deg=None):
     f = rk4(continuous_dynamics(vehicle), dt, substeps=2)
     opti = ca.Opti()
     X = opti.variable(13, steps + 1)
@@ -38,12 +42,17 @@ def solve(x0, p, vehicle, aperture, dt, steps, mode, cross_step=None):
     for k in range(steps):
         opti.subject_to(X[:, k + 1] == f(X[:, k], U[:, k], p))
         opti.subject_to(opti.bounded(vehicle.input_min, U[:, k], vehicle.input_max))
+        if max_tilt_deg is not None:    # upright: cos(tilt) = 1 - 2 (qx^2 + qy^2)
+            opti.subject_to(1 - 2 * (X[7, k + 1] ** 2 + X[8, k + 1] ** 2)
+                            >= np.cos(np.radians(max_tilt_deg)))
     face = aperture.x_range[0]
     if mode == "stop":
         s = opti.variable()
         for k in range(1, steps + 1):
             opti.subject_to(X[0, k] <= s)
         opti.subject_to(X[3, steps] <= 0.0)
+        if max_tilt_deg is not None:    # and ends turning slowly (it can then level)
+            opti.subject_to(opti.bounded(-1.0, X[10:13, steps], 1.0))
         opti.minimize(s)
     else:
         for k in range(1, cross_step):
@@ -68,6 +77,10 @@ def main() -> int:
     ap.add_argument("--from-s", type=float, default=0.0, help="first moment, s")
     ap.add_argument("--crossings", type=int, default=12,
                     help="crossing steps tried for PASS from the earliest reachable one")
+    ap.add_argument("--max-tilt-deg", type=float, default=None,
+                    help="upright: the tilt stays below this (and STOP ends with body rates "
+                         "<= 1 rad/s); default: any attitude, as the first table")
+    ap.add_argument("--to-s", type=float, default=None, help="last moment, s")
     args = ap.parse_args()
     scenario = flightctl.load_scenario("aperture")
     v, a = scenario.vehicle, scenario.aperture
@@ -84,7 +97,9 @@ def main() -> int:
     first_i = int(round(args.from_s / dt))
     for i in range(first_i, len(nominal.t), args.every):
         x0 = nominal.x[i]
-        stop_x = solve(x0, p, v, a, dt, steps, "stop")
+        if args.to_s is not None and nominal.t[i] > args.to_s + 1e-9:
+            break
+        stop_x = solve(x0, p, v, a, dt, steps, "stop", max_tilt_deg=args.max_tilt_deg)
         best_z = None
         # the crossing steps the rotors can reach at all: from the present speed, at most
         # the thrust-to-weight's horizontal acceleration (full thrust, any tilt)
@@ -93,7 +108,8 @@ def main() -> int:
         first = next(j for j in range(1, steps + 1)
                      if x0[3] * j * dt + 0.5 * a_max * (j * dt) ** 2 >= gap)
         for j in range(first, min(steps, first + args.crossings - 1) + 1):
-            z = solve(x0, p, v, a, dt, steps, "pass", cross_step=j)
+            z = solve(x0, p, v, a, dt, steps, "pass", cross_step=j,
+                      max_tilt_deg=args.max_tilt_deg)
             if z is not None and (best_z is None or z > best_z):
                 best_z = z
         can_stop = stop_x is not None and stop_x < a.x_range[0]
@@ -104,7 +120,7 @@ def main() -> int:
         pass_txt = "-" if best_z is None else f"{best_z:.3f}"
         print(f"{nominal.t[i]:.2f}  {x0[0]:.3f}  {x0[3]:.2f}    {x0[2]:.3f}  | "
               f"{stop_txt:>6} {'ok' if can_stop else 'NO':>3}     | "
-              f"{pass_txt:>6} {'ok' if can_pass else 'NO':>3}")
+              f"{pass_txt:>6} {'ok' if can_pass else 'NO':>3}", flush=True)
     print(f"last moment with a way out: {last_ok}")
     return 0
 
