@@ -12,6 +12,10 @@ A flight that ends before its fault (a machine starved so long that the lockstep
 stepped on alone, or a scenario the controller fails without a fault) says nothing about
 the failsafe: it is flown again (`REFLIGHTS`), and if it still ends early it is counted as
 "not judged" and left out of the percentages.
+
+A killed run takes its flight with it: the flight's processes get SIGTERM when this process
+ends, however it ends (`sitl.lifetime`), and SIGTERM or Ctrl-C here ends the flight's process
+group first. Nothing of an unfinished flight is recorded; the same command flies it again.
 """
 
 from __future__ import annotations

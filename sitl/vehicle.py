@@ -50,6 +50,11 @@ and no ATTITUDE_QUATERNION), blackout (no traffic either way: radio or cable los
 (odometry VALUE ms late), nan (NaN position), corrupt (one payload byte flipped, so the CRC
 fails). With `--with-serve`, `--kill-serve-at T` sends SIGKILL to the service at flight
 time T.
+
+With `--with-serve` the service ends with the vehicle, however the vehicle ends
+(`sitl.lifetime`; SIGTERM/SIGINT end it at once), and a service that fails, or ends before it
+armed the vehicle, ends the vehicle with an error (a lockstep vehicle whose service was gone
+before arming once waited on its stand for 1 h 50 min).
 """
 
 from __future__ import annotations

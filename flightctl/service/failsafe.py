@@ -16,11 +16,13 @@ States (``Mode``) and transitions, evaluated once per control cycle::
               state (`FreshestState`: attitude and rates from ODOMETRY while valid, else
               ATTITUDE_QUATERNION; climb rate from VFR_HUD; horizontal velocity and
               position dead-reckoned from the last valid estimate), climb rate 0, for
-              `level_s` (0.5 s): the brake gain while the believed speed is above 0.5 m/s,
-              then a hold at a point kept clear of the scenario's aperture wall and
-              keep-out boxes (`clearance.py`: where the brake ends; the take-over point
-              when an obstacle is near; beyond the wall at the gap's height when too close
-              to stop).
+              `level_s` (0.5 s): the brake gain while the believed speed is above 0.5 m/s
+              (its collective shaped: least leaning towards the motion, most leaning
+              against it), then a hold at a point kept clear of the scenario's aperture
+              wall and keep-out boxes (`clearance.py`: where the brake ended; the take-over
+              point when an obstacle is near; beyond the wall at the gap's height when too
+              close to stop), planned again from where the vehicle is when the way back
+              to it goes through an obstacle.
       --> DESCEND
     DESCEND   the same regulator, sinking at `descent_m_s` (0.5 m/s), but not over the
               footprint of an obstacle (there it holds the height).
