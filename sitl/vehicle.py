@@ -1046,8 +1046,8 @@ def main_from_args(args) -> int:
     if vehicle.interrupted:
         return INTERRUPTED_EXIT
     if serve is not None and not vehicle.armed_once and not vehicle.signalled:
-        print(f"flightctl sitl: error: the service exited (code {serve.returncode}) before it "
-              f"armed the vehicle", file=sys.stderr, flush=True)
+        print(f"flightctl sitl: error: the service exited with code {serve.returncode} before "
+              f"it armed the vehicle", file=sys.stderr, flush=True)
         return serve.returncode if serve.returncode and serve.returncode > 0 else 1
     if serve is not None and kill_at is None and serve.returncode != 0:
         print(f"flightctl sitl: error: the service exited with code {serve.returncode} "

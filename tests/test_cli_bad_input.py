@@ -189,3 +189,65 @@ def test_a_campaign_folder_is_locked_and_a_killed_campaign_leaves_no_workers(tmp
                 os.kill(p, signal.SIGKILL)
             except OSError:
                 pass
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG, /proc")
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM], ids=["kill", "term"])
+def test_a_killed_faults_run_takes_its_flight_with_it(tmp_path, sig):
+    """The run's vehicle and service live in a session of their own (a hung run is ended as
+    a group): a faults run killed in flight must still take both with it (an orphaned
+    lockstep vehicle once ran alone for 1 h 50 min)."""
+    parent = subprocess.Popen(
+        CLI + ["faults", "--scenario", "track-A",
+         "--faults", "stop", "--times", "8", "--lockstep", "--out", str(tmp_path / "out")],
+        env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    flight: list[int] = []
+    try:
+        deadline = time.monotonic() + 120.0
+        while time.monotonic() < deadline and parent.poll() is None:
+            vehicles = _children(parent.pid)
+            services = [s for v in vehicles for s in _children(v)]
+            if vehicles and services:
+                flight = vehicles + services
+                break
+            time.sleep(0.2)
+        assert flight, "the flight's two processes never came up"
+        time.sleep(1.0)                       # in flight (an 8 s fault: well before it)
+        parent.send_signal(sig)
+        parent.wait(timeout=30)
+        deadline = time.monotonic() + 10.0
+        while time.monotonic() < deadline and any(_alive(p) for p in flight):
+            time.sleep(0.1)
+        assert not any(_alive(p) for p in flight), [p for p in flight if _alive(p)]
+        assert not (tmp_path / "out" / "runs" / "stop-8.json").exists()   # nothing recorded
+    finally:
+        for p in [parent.pid, *flight]:
+            if _alive(p):
+                os.kill(p, signal.SIGKILL)
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG, /proc")
+def test_a_child_that_dies_with_its_parent_ends_even_when_silent_and_in_its_own_session():
+    # the orphan of 1 h 50 min wrote nothing (a broken pipe would have ended it): a silent
+    # child in a session of its own must end once its parent is SIGKILLed
+    code = ("import subprocess, sys, time\n"
+            "from sitl.lifetime import die_with_parent\n"
+            "p = subprocess.Popen([sys.executable, '-c', 'import time; time.sleep(120)'],\n"
+            "                     start_new_session=True, preexec_fn=die_with_parent(),\n"
+            "                     stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)\n"
+            "print(p.pid, flush=True)\n"
+            "time.sleep(120)\n")
+    parent = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True,
+                              env=ENV)
+    child = int(parent.stdout.readline())
+    try:
+        assert _alive(child)
+        parent.kill()
+        parent.wait(timeout=10)
+        deadline = time.monotonic() + 5.0
+        while time.monotonic() < deadline and _alive(child):
+            time.sleep(0.05)
+        assert not _alive(child)
+    finally:
+        if _alive(child):
+            os.kill(child, signal.SIGKILL)

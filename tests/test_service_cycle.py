@@ -18,7 +18,7 @@ from flightctl.rotors import RotorUnits
 from flightctl.service.clearance import Clearance
 from flightctl.service.clock import VirtualClock
 from flightctl.service.commands import CommandHandler
-from flightctl.service.config import ServiceConfig
+from flightctl.service.config import FailsafeConfig, ServiceConfig
 from flightctl.service.degraded import DegradedMode, LevelRegulator, RegulatorInput
 from flightctl.service.estimate import EstimateTracker, plausibility_from
 from flightctl.service.failsafe import Cause, Failsafe, Mode
@@ -31,6 +31,9 @@ from hw_interface.odometry import OdometryFilter, encode_odometry
 from hw_interface.reject import RejectReason
 
 PERIOD_S = 0.02
+STALE_S = FailsafeConfig().stale_after_s
+LAST_VALID_S = math.floor(STALE_S / PERIOD_S + 1e-9) * PERIOD_S
+"""The last cycle (after an estimate at 0) whose estimate is still fresh: 0.04 s at 0.05 s."""
 
 
 class FakeLink:
@@ -190,16 +193,16 @@ def test_stale_estimate_levels_on_the_autopilot_attitude(scenario, shared_contro
     run(service, clock, 0, 0.0)
     t, k, modes = 0.0, 1, []
     level = np.array([1.0, 0.0, 0.0, 0.0])
-    while t < 0.2:       # no further odometry; the autopilot's attitude tilts after 0.06 s
+    while t < 0.2:       # no further odometry; the autopilot's attitude tilts once it is stale
         t += PERIOD_S
-        autopilot(link, t, q=level if t <= 0.06 + 1e-9 else TILTED_Q)
+        autopilot(link, t, q=level if t <= LAST_VALID_S + 1e-9 else TILTED_Q)
         modes.append(run(service, clock, k, t))
         k += 1
     stale = [r for r in modes if r.estimate == "stale"]
-    assert stale and all(r.estimate_age_ms > 60.0 for r in stale)
-    assert all(r.estimate == "valid" for r in modes if r.tick_s <= 0.06 + 1e-9)
+    assert stale and all(r.estimate_age_ms > STALE_S * 1e3 for r in stale)
+    assert all(r.estimate == "valid" for r in modes if r.tick_s <= LAST_VALID_S + 1e-9)
     first = stale[0]
-    assert first.mode == "level" and first.estimate_age_ms <= 60.0 + PERIOD_S * 1e3 + 1e-6
+    assert first.mode == "level" and first.estimate_age_ms <= (STALE_S + PERIOD_S) * 1e3
     assert service.failsafe.cause is Cause.ESTIMATE_STALE
     # the STATUSTEXT goes out before the first failsafe command
     i_text = next(i for i, m in enumerate(link.sent) if m.get_type() == "STATUSTEXT"
@@ -221,7 +224,10 @@ def test_stale_estimate_levels_on_the_autopilot_attitude(scenario, shared_contro
     # velocity by the stopping distance, the forward acceleration of the tilt included
     speed = float(np.linalg.norm(vel))
     stop = Clearance.stopping_distance_m(speed, v.gravity_m_s2 * math.tan(abs(roll)))
-    disp = 0.5 * acc * PERIOD_S ** 2 - vel / speed * stop
+    # (planned on the position brought to now: the displacement is the stop alone; the
+    # 0.5 a dt^2 this route once added was within the tolerance at the hold's old
+    # displacement weight of 2, not at 20)
+    disp = -vel / speed * stop
     reg = LevelRegulator(v, PERIOD_S)
     u = reg.command(RegulatorInput(TILTED_Q, TILTED_RATES, np.array([*vel, 0.0]), -0.2, disp))
     w = wire_speeds(link.sent[i_text + 1], scenario.vehicle)
@@ -251,7 +257,7 @@ def test_no_attitude_hands_over_and_stops_commanding(scenario, shared_controller
     # valid commands until the estimate went stale, then none at all: no command without a
     # fresh attitude (the last one went out while the estimate was still fresh)
     sent = link.of_type("HIL_ACTUATOR_CONTROLS")[n_commands:]
-    assert len(sent) == round(0.06 / PERIOD_S)
+    assert len(sent) == round(LAST_VALID_S / PERIOD_S)
     land = link.of_type("COMMAND_LONG")
     assert [m.command for m in land] == [mavlink.MAV_CMD_NAV_LAND]
     assert "flightctl handover: no fresh attitude" in statustexts(link)
