@@ -218,3 +218,33 @@ def test_descends_at_the_set_rate_with_up_to_35_ms_of_command_delay(delay_ms):
     x = fly_delayed(delay_ms * 1e-3)
     assert -x[5] == pytest.approx(0.5, abs=0.1), x[3:6]
     assert math.degrees(tilt_rad(x[6:10])) < 5.0 and np.hypot(x[3], x[4]) < 0.2
+
+
+@pytest.mark.parametrize("lean_deg, sign", [(41.0, -1.0), (-35.0, 1.0)],
+                         ids=["leaning-towards-the-motion", "leaning-against-it"])
+def test_the_brake_collective_is_the_lp_extreme_at_the_same_roll_and_pitch_torque(lean_deg,
+                                                                                  sign):
+    # second route: scipy's LP over the four rotor inputs, the roll and pitch torque of the
+    # LQR's command held, the collective minimised (leaning towards the motion) or
+    # maximised (leaning against it)
+    import scipy.optimize
+
+    from flightctl.model import allocation_matrix
+    reg = LevelRegulator(VEHICLE, 0.02)
+    a = math.radians(lean_deg)
+    q = np.array([math.cos(a / 2), 0.0, math.sin(a / 2), 0.0])  # pitched about y: along +x
+    u = np.array([1.0, 0.5, 0.2, 0.6]) * VEHICLE.input_max
+    shaped = reg.brake_collective(u, q, np.array([1.6, 0.0]))
+    t = allocation_matrix(VEHICLE)
+    lp = scipy.optimize.linprog(-sign * np.ones(4),
+                                A_eq=t[1:3], b_eq=t[1:3] @ u,
+                                bounds=[(VEHICLE.input_min, VEHICLE.input_max)] * 4)
+    assert lp.success
+    np.testing.assert_allclose(t[1:3] @ shaped, t[1:3] @ u, atol=1e-9)   # the torque kept
+    assert np.all(shaped >= VEHICLE.input_min) and np.all(shaped <= VEHICLE.input_max)
+    assert np.sum(shaped) == pytest.approx(np.sum(lp.x), abs=1e-9)
+    assert sign * (np.sum(shaped) - np.sum(u)) > 0.1                     # and it moved
+    # level, or with no velocity: the LQR's command as it is
+    np.testing.assert_array_equal(reg.brake_collective(u, np.array([1.0, 0, 0, 0]),
+                                                       np.array([1.6, 0.0])), u)
+    np.testing.assert_array_equal(reg.brake_collective(u, q, np.zeros(2)), u)
