@@ -50,6 +50,11 @@ and no ATTITUDE_QUATERNION), blackout (no traffic either way: radio or cable los
 (odometry VALUE ms late), nan (NaN position), corrupt (one payload byte flipped, so the CRC
 fails). With `--with-serve`, `--kill-serve-at T` sends SIGKILL to the service at flight
 time T.
+
+With `--with-serve` the service ends with the vehicle, however the vehicle ends
+(`sitl.lifetime`; SIGTERM/SIGINT end it at once), and a service that fails, or ends before it
+armed the vehicle, ends the vehicle with an error (a lockstep vehicle whose service was gone
+before arming once waited on its stand for 1 h 50 min).
 """
 
 from __future__ import annotations
@@ -97,6 +102,7 @@ from hw_interface.autopilot import (
 )
 from hw_interface.link import MavlinkLink
 from hw_interface.odometry import encode_odometry
+from sitl.lifetime import die_with_parent
 from sitl.plant import Plant, PlantEvent
 
 log = logging.getLogger("flightctl.sitl")
@@ -321,6 +327,7 @@ class SimulatedVehicle:
         self.command_hold_s = command_hold_s
         self.failsafe_descent_m_s = failsafe_descent_m_s
         self._bridging = False       # OFFBOARD, command stale and vehicle not calm: own loop
+        self._take_over_due = False  # its own loop starts flying: plan at this step's state
         self.regulator = LevelRegulator(v, self.step_s)
         # its fence: the scene's aperture wall and keep-out boxes (as an autopilot's
         # exclusion zones), kept clear of by its failsafe as by the service's
@@ -338,6 +345,7 @@ class SimulatedVehicle:
         self._log = open(log_path, "w") if log_path else None
         self._running = True
         self.interrupted = False   # stopped by SIGINT (Ctrl-C): the command exits 130
+        self.signalled = False     # stopped by SIGINT or SIGTERM: its service is ended at once
         self._fault_state: dict[str, bool] = {}
         self._active: set[FaultKind] = set()
         self._frozen_x: np.ndarray | None = None
@@ -362,9 +370,10 @@ class SimulatedVehicle:
     def flight_t(self) -> float | None:
         return None if self.arm_t_est_s is None else self.t_est_s - self.arm_t_est_s
 
-    def stop(self, interrupted: bool = False) -> None:
+    def stop(self, interrupted: bool = False, signalled: bool = False) -> None:
         self._running = False
         self.interrupted |= interrupted
+        self.signalled |= signalled or interrupted
 
     # -- modes ---------------------------------------------------------------------------
     def _set_mode(self, mode: VehicleMode, why: str) -> None:
@@ -380,7 +389,7 @@ class SimulatedVehicle:
         if mode is VehicleMode.FAILSAFE:
             self.armed = True
             if not self._bridging:   # else the plan made when the own loop took over holds
-                self.guide.take_over(self.ekf_velocity)
+                self._take_over_due = True
             self._bridging = False
             self._vehicle_reacted(ft)
         if mode is VehicleMode.LANDED:
@@ -424,7 +433,7 @@ class SimulatedVehicle:
         if tilt_deg <= HOLD_TILT_DEG and rate <= HOLD_RATE_RAD_S:
             return
         self._bridging = True
-        self.guide.take_over(self.ekf_velocity)
+        self._take_over_due = True
         why = (f"command {1e3 * (ft - self._last_command_t):.0f} ms old at tilt "
                f"{tilt_deg:.0f} deg, rate {rate:.1f} rad/s: own attitude loop")
         log.warning("vehicle at flight t=%.3f s: %s", ft, why)
@@ -587,6 +596,15 @@ class SimulatedVehicle:
         if self.mode is VehicleMode.FAILSAFE or self._bridging:
             _, climb = self.baro()
             ekf = self.ekf_velocity
+            if self._take_over_due:
+                # planned on this step's EKF state and the height brought to now on the
+                # climb rate (planned at the mode change, before this step's update and on
+                # the height of the last aided fix, the plan saw the aperture's pitch-up
+                # 0.06-0.13 m low and up to 0.06 m behind: STOP_SHORT below a gap the
+                # vehicle was already flying through)
+                self.guide.advance_height(ft, climb)
+                self.guide.take_over(ekf)
+                self._take_over_due = False
             self.u = self.guide.command(
                 RegulatorInput(q, omega, ekf.velocity_enu, climb, ekf.displacement_enu),
                 -self.failsafe_descent_m_s if self.mode is VehicleMode.FAILSAFE else 0.0,
@@ -873,7 +891,7 @@ class SimulatedVehicle:
 
 
 def install_signal_handlers(vehicle: SimulatedVehicle) -> None:
-    signal.signal(signal.SIGTERM, lambda *_: vehicle.stop())
+    signal.signal(signal.SIGTERM, lambda *_: vehicle.stop(signalled=True))
     signal.signal(signal.SIGINT, lambda *_: vehicle.stop(interrupted=True))
 
 
@@ -923,16 +941,19 @@ def _start_service(args, duration: float):
                 "--odometry-latency-ms", str(args.latency_ms)]
     for words in args.rerun or ():
         cmd += ["--rerun", *words]
-    serve = subprocess.Popen(cmd)
+    # the service ends with this vehicle, however it ends (`sitl.lifetime`)
+    serve = subprocess.Popen(cmd, preexec_fn=die_with_parent(signal.SIGTERM))
     print(f"flightctl sitl: started serve (pid {serve.pid}): {' '.join(cmd)}", flush=True)
     return serve
 
 
 def _stop_when_the_service_dies(serve, vehicle: SimulatedVehicle) -> threading.Thread:
-    """A watcher: the vehicle stops as soon as the service process fails (a service that
-    ends cleanly after its --duration leaves the vehicle to finish its own)."""
+    """A watcher: the vehicle stops as soon as the service process fails, or ends before it
+    armed the vehicle (nothing would ever arm it: a lockstep vehicle waited on its stand
+    for ever); a service that ends cleanly after its --duration leaves the vehicle to
+    finish its own."""
     def watch():
-        if serve.wait() != 0:
+        if serve.wait() != 0 or not vehicle.armed_once:
             vehicle.stop()
     thread = threading.Thread(target=watch, name="serve-watch", daemon=True)
     thread.start()
@@ -1007,8 +1028,10 @@ def main_from_args(args) -> int:
         summary = vehicle.run(duration)
     finally:
         if serve is not None:
+            if vehicle.signalled:     # stopped from outside: the service goes too, now
+                serve.terminate()
             try:
-                serve.wait(timeout=2 if summary_landed(vehicle) else 10)
+                serve.wait(timeout=2 if summary_landed(vehicle) or vehicle.signalled else 10)
             except subprocess.TimeoutExpired:
                 serve.terminate()
                 try:
@@ -1022,6 +1045,10 @@ def main_from_args(args) -> int:
             json.dump(vehicle.outcome_record(), fh, indent=1)
     if vehicle.interrupted:
         return INTERRUPTED_EXIT
+    if serve is not None and not vehicle.armed_once and not vehicle.signalled:
+        print(f"flightctl sitl: error: the service exited with code {serve.returncode} before "
+              f"it armed the vehicle", file=sys.stderr, flush=True)
+        return serve.returncode if serve.returncode and serve.returncode > 0 else 1
     if serve is not None and kill_at is None and serve.returncode != 0:
         print(f"flightctl sitl: error: the service exited with code {serve.returncode} "
               f"after {summary.flight_time_s:.2f} s of flight", file=sys.stderr, flush=True)

@@ -77,3 +77,4 @@ def test_a_flight_that_ends_before_its_fault_is_flown_again_then_not_judged(tmp_
                                                     max_tilt_deg_after_fault=None)]
     (s,) = summarise(rows, ["kill"])
     assert s["runs"] == 1 and s["not_judged"] == 1 and s["landed_pct"] == 100
+
