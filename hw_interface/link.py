@@ -83,6 +83,7 @@ _CRC_LEN = 2
 _SIGNED = mavlink.MAVLINK_IFLAG_SIGNED
 _SIGNATURE_BLOCK_LEN = mavlink.MAVLINK_SIGNATURE_BLOCK_LEN
 _MAX_PACKET_LEN = _HEADER_LEN + 255 + _CRC_LEN + _SIGNATURE_BLOCK_LEN
+_MIN_PACKET_LEN = _HEADER_LEN + _CRC_LEN
 _CRC_FORMAT = struct.Struct("<H")
 _TLOG_TIME_FORMAT = struct.Struct(">Q")
 _SIGNATURE_TIME_FORMAT = struct.Struct("<IH")
@@ -206,6 +207,11 @@ class MavlinkLink:
         self._last_heartbeat_sent_s: float | None = None
         self._last_peer_heartbeat_s: float | None = None
         self._superseded: dict[int, int] = {}   # per message id
+        # newest-only packets checked but not decoded yet, per (id, system, component),
+        # oldest first, with their checks' result; senders of accepted packets since the
+        # last poll (registered as reply addresses by the poll)
+        self._held: dict[tuple[int, int, int], list] = {}
+        self._heard: set = set()
         # one receive buffer for the link's life: recvfrom(65535) allocated 64 kB a datagram
         self._rx = bytearray(UDP_MAX_DATAGRAM_BYTES)
         self._rx_view = memoryview(self._rx)
@@ -377,11 +383,12 @@ class MavlinkLink:
         max_messages : int
             Upper bound on returned messages (and datagrams read).
         newest_only : frozenset of int
-            Message ids of which only the newest per sender (system, component) is
-            decoded and returned; the older ones of this poll are checked (CRC,
-            signature) but not decoded, and counted in :attr:`superseded_count`.
-            Decoding is most of the receive cost; a controller needs only the newest
-            state estimate.
+            Message ids of which only the newest valid one per sender (system,
+            component) since the last poll is decoded and returned. All are checked
+            (CRC, signature; a failure is dropped and counted by its reason, as any
+            other); the older valid ones are not decoded and are counted in
+            :attr:`superseded_count`. Decoding is most of the receive cost; a controller
+            needs only the newest state estimate.
 
         Returns
         -------
@@ -389,14 +396,43 @@ class MavlinkLink:
             Messages that passed every link check, in arrival order (the newest-only
             ones after the others).
         """
+        self._read(max_messages, newest_only)
+        held, self._held = self._held, {}
+        heard = self._heard
+        for candidates in held.values():
+            self._take_newest(candidates)
+        conn = self._conn
+        if heard and conn.udp_server:
+            heard_s = time.time()
+            for sender_address in heard:
+                conn.clients.add(sender_address)
+                conn.clients_last_alive[sender_address] = heard_s
+        heard.clear()
+        pending = self._pending
+        count = min(max_messages, len(pending))
+        return [pending.popleft() for _ in range(count)]
+
+    def prefetch(self, max_messages: int = 64,
+                 newest_only: frozenset[int] = frozenset()) -> None:
+        """Read what has arrived, without blocking and without returning it: the next
+        :meth:`poll` starts from it. The loop calls it in its slack shortly before a
+        cycle, so that the cycle's own read finds little left to do (the datagrams came
+        before the cycle either way). Packets are checked and decoded as by
+        :meth:`poll`; of the ``newest_only`` kinds none is decoded yet (which one is the
+        newest, the poll decides)."""
+        self._read(max_messages, newest_only)
+
+    def _read(self, max_messages: int, newest_only: frozenset[int]) -> None:
+        """Read up to ``max_messages`` datagrams into the pending messages (checked and
+        decoded) and, of the newest-only kinds, into `_held` (checked)."""
         if max_messages < 1:
             raise ValueError(f"max_messages must be >= 1, got {max_messages}")
-        newest: dict[tuple[int, int, int], tuple] = {}
+        heard = self._heard
         pending, conn, rx, view = self._pending, self._conn, self._rx, self._rx_view
         # our own read (mavudp.recv would register every sender as a reply address) into
         # the one receive buffer; a view of it is valid until the next read
         receive_into = conn.port.recvfrom_into
-        heard_s = None
+        limit = self.max_datagram_bytes
         for _ in range(max_messages):
             if len(pending) >= max_messages:
                 break
@@ -407,63 +443,89 @@ class MavlinkLink:
                 # mavutil connects none of the udpin/udpout sockets, so "nothing
                 # waiting" is the only expected error.
                 break
-            accepted, any_valid = self._parse_datagram(view[:n], newest_only, newest)
-            if any_valid and conn.udp_server:
-                conn.clients.add(sender_address)
-                heard_s = time.time() if heard_s is None else heard_s
-                conn.clients_last_alive[sender_address] = heard_s
-            pending.extend(accepted)
-        for packet, stream, timestamp in newest.values():
-            msg = self._decode(packet, stream, timestamp)
-            if isinstance(msg, RejectReason):
+            if n <= limit and n >= _MIN_PACKET_LEN and rx[0] == _STX_V2:
+                # the usual datagram, one whole packet of a newest-only kind: checked and
+                # held without the general framing path (`_parse_datagram` does the same)
+                flags = rx[2]
+                msg_id = rx[7] | rx[8] << 8 | rx[9] << 16
+                if (msg_id in newest_only and not flags & ~_SIGNED
+                        and n == _MIN_PACKET_LEN + rx[1] + (_SIGNATURE_BLOCK_LEN
+                                                            if flags else 0)):
+                    self._hold(bytes(view[:n]), msg_id, sender_address)
+                    continue
+            if self._parse_datagram(view[:n], newest_only, sender_address):
+                heard.add(sender_address)
+
+    def _hold(self, packet: bytes, msg_id: int, sender_address) -> None:
+        """A packet of a newest-only kind: checked now (every bad packet is counted by its
+        reason), decoded only if it is still the newest of its kind and sender at the
+        poll (`_take_newest`)."""
+        verified = self._verify(packet)
+        if verified.__class__ is RejectReason:
+            self._drop(verified)
+            return
+        self._heard.add(sender_address)
+        key = (msg_id, packet[5], packet[6])
+        candidates = self._held.get(key)
+        if candidates is None:
+            self._held[key] = [(packet, verified)]
+        else:
+            candidates.append((packet, verified))
+
+    def _take_newest(self, candidates: list) -> None:
+        """Of one kind and sender's checked packets since the last poll (oldest first),
+        decode the newest into the pending messages (the one before it if it does not
+        decode); the older ones are counted as superseded."""
+        for i in range(len(candidates) - 1, -1, -1):
+            packet, verified = candidates[i]
+            msg = self._decode(packet, *verified)
+            if msg.__class__ is RejectReason:
                 self._drop(msg)
-            else:
-                self._log(packet)
-                self._pending.append(msg)
-        count = min(max_messages, len(self._pending))
-        return [self._pending.popleft() for _ in range(count)]
+                continue
+            if i:
+                msg_id = packet[7] | packet[8] << 8 | packet[9] << 16
+                self._superseded[msg_id] = self._superseded.get(msg_id, 0) + i
+            self._log(packet)
+            self._pending.append(msg)
+            return
 
     def _drop(self, reason: RejectReason) -> None:
         self._drop_counts[reason] += 1
 
-    def _parse_datagram(self, datagram: bytes, newest_only: frozenset[int] = frozenset(),
-                        newest: dict | None = None) -> tuple[list, bool]:
-        """The datagram's decoded messages, and whether any packet in it passed the
-        checks; newest-only kinds go into `newest` (see :meth:`poll`)."""
-        if len(datagram) > self.max_datagram_bytes:
+    def _parse_datagram(self, datagram, newest_only: frozenset[int] = frozenset(),
+                        sender_address=None) -> bool:
+        """Check and decode the datagram's packets into the pending messages; newest-only
+        kinds are checked and held (see :meth:`poll`). Whether any other packet of it was
+        accepted."""
+        size = len(datagram)
+        if size > self.max_datagram_bytes:
             self._drop(RejectReason.OVERSIZED_DATAGRAM)
-            return [], False
-        accepted = []
+            return False
         any_valid = False
         offset = 0
-        while offset < len(datagram):
+        while offset < size:
             packet_len = self._frame_length(datagram, offset)
-            if isinstance(packet_len, RejectReason):
+            if packet_len.__class__ is RejectReason:
                 # Packet boundaries are lost; the rest of the datagram goes too.
                 self._drop(packet_len)
                 break
             packet = bytes(datagram[offset : offset + packet_len])   # the buffer is reused
             offset += packet_len
-            verified = self._verify(packet)
-            if isinstance(verified, RejectReason):
-                self._drop(verified)
-                continue
-            any_valid = True
             msg_id = packet[7] | packet[8] << 8 | packet[9] << 16
             if msg_id in newest_only:
-                key = (msg_id, packet[5], packet[6])
-                if key in newest:
-                    self._superseded[msg_id] = self._superseded.get(msg_id, 0) + 1
-                newest[key] = (packet, *verified)
+                self._hold(packet, msg_id, sender_address)
                 continue
-            msg = self._decode(packet, *verified)
-            if isinstance(msg, RejectReason):
+            verified = self._verify(packet)
+            msg = verified if verified.__class__ is RejectReason else self._decode(
+                packet, *verified)
+            if msg.__class__ is RejectReason:
                 self._drop(msg)
                 continue
+            any_valid = True
             self._log(packet)
             self._note_heartbeat(msg)
-            accepted.append(msg)
-        return accepted, any_valid
+            self._pending.append(msg)
+        return any_valid
 
     @staticmethod
     def _frame_length(datagram: bytes, offset: int) -> int | RejectReason:

@@ -627,6 +627,60 @@ def test_only_the_newest_odometry_per_sender_is_decoded(listener, raw_socket):
     assert listener.peer_alive(listener._clock(), 1.0)
 
 
+def test_a_bad_newest_odometry_falls_back_to_the_newest_valid_one(listener, raw_socket):
+    """Only the newest valid one of a kind is decoded: garbage sent after the vehicle's
+    stream (a corrupted CRC, a spoofed header) cannot take its estimate away; each
+    failure is counted by its reason, the older valid ones as superseded."""
+    from flightctl.model import hover_state
+    from hw_interface.odometry import encode_odometry
+    from hw_interface.reject import RejectReason
+
+    x = hover_state([0.0, 0.0, 1.0])
+    packets = [bytearray(_packet(encode_odometry(mavlink.MAVLink(None), 1.0 + 0.01 * i, x)))
+               for i in range(4)]
+    packets[3][-1] ^= 0xFF                            # the newest: bad CRC
+    packets[2][20] ^= 0x01                            # the one before: bad CRC too
+    for p in packets:
+        raw_socket.sendto(bytes(p), listener.local_address)
+    time.sleep(0.1)
+    got = listener.poll(64, newest_only=frozenset({mavlink.MAVLINK_MSG_ID_ODOMETRY}))
+    assert [m.time_usec for m in got] == [1_010_000]
+    assert listener.drop_counts[RejectReason.BAD_CRC] == 2
+    assert listener.superseded_count == 1
+    assert listener.peer_alive(listener._clock(), 1.0) is False   # no heartbeat came
+
+
+def test_a_prefetch_then_a_poll_returns_what_one_poll_would(listener, raw_socket):
+    """The loop reads in its slack (`prefetch`) and the cycle's poll starts from it: the
+    same messages as one poll of everything (the newest ODOMETRY of each sender decoded,
+    the rest in arrival order), each bad packet counted once."""
+    from flightctl.model import hover_state
+    from hw_interface.odometry import encode_odometry
+    from hw_interface.reject import RejectReason
+
+    x = hover_state([0.0, 0.0, 1.0])
+    newest_only = frozenset({mavlink.MAVLINK_MSG_ID_ODOMETRY})
+
+    def odometry(t_s):
+        return _packet(encode_odometry(mavlink.MAVLink(None), t_s, x))
+
+    for i in range(3):
+        raw_socket.sendto(odometry(1.0 + 0.01 * i), listener.local_address)
+    raw_socket.sendto(b"junk", listener.local_address)
+    time.sleep(0.1)
+    listener.prefetch(64, newest_only)
+    assert listener.drop_counts[RejectReason.BAD_PREFIX] == 1   # read and checked already
+    raw_socket.sendto(_packet(_vehicle_heartbeat()), listener.local_address)
+    raw_socket.sendto(odometry(1.05), listener.local_address)
+    time.sleep(0.1)
+    got = listener.poll(64, newest_only)
+    assert [m.get_type() for m in got] == ["HEARTBEAT", "ODOMETRY"]
+    assert got[1].time_usec == 1_050_000
+    assert listener.superseded_count == 3
+    assert listener.drop_counts[RejectReason.BAD_PREFIX] == 1
+    assert listener.poll(64, newest_only) == []
+
+
 # -- telemetry log ---------------------------------------------------------------------
 
 

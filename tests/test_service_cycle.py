@@ -18,7 +18,7 @@ from flightctl.rotors import RotorUnits
 from flightctl.service.clearance import Clearance
 from flightctl.service.clock import VirtualClock
 from flightctl.service.commands import CommandHandler
-from flightctl.service.config import ServiceConfig
+from flightctl.service.config import FailsafeConfig, ServiceConfig
 from flightctl.service.degraded import DegradedMode, LevelRegulator, RegulatorInput
 from flightctl.service.estimate import EstimateTracker, plausibility_from
 from flightctl.service.failsafe import Cause, Failsafe, Mode
@@ -31,6 +31,9 @@ from hw_interface.odometry import OdometryFilter, encode_odometry
 from hw_interface.reject import RejectReason
 
 PERIOD_S = 0.02
+STALE_S = FailsafeConfig().stale_after_s
+LAST_VALID_S = math.floor(STALE_S / PERIOD_S + 1e-9) * PERIOD_S
+"""The last cycle (after an estimate at 0) whose estimate is still fresh: 0.04 s at 0.05 s."""
 
 
 class FakeLink:
@@ -190,16 +193,16 @@ def test_stale_estimate_levels_on_the_autopilot_attitude(scenario, shared_contro
     run(service, clock, 0, 0.0)
     t, k, modes = 0.0, 1, []
     level = np.array([1.0, 0.0, 0.0, 0.0])
-    while t < 0.2:       # no further odometry; the autopilot's attitude tilts after 0.06 s
+    while t < 0.2:       # no further odometry; the autopilot's attitude tilts once it is stale
         t += PERIOD_S
-        autopilot(link, t, q=level if t <= 0.06 + 1e-9 else TILTED_Q)
+        autopilot(link, t, q=level if t <= LAST_VALID_S + 1e-9 else TILTED_Q)
         modes.append(run(service, clock, k, t))
         k += 1
     stale = [r for r in modes if r.estimate == "stale"]
-    assert stale and all(r.estimate_age_ms > 60.0 for r in stale)
-    assert all(r.estimate == "valid" for r in modes if r.tick_s <= 0.06 + 1e-9)
+    assert stale and all(r.estimate_age_ms > STALE_S * 1e3 for r in stale)
+    assert all(r.estimate == "valid" for r in modes if r.tick_s <= LAST_VALID_S + 1e-9)
     first = stale[0]
-    assert first.mode == "level" and first.estimate_age_ms <= 60.0 + PERIOD_S * 1e3 + 1e-6
+    assert first.mode == "level" and first.estimate_age_ms <= (STALE_S + PERIOD_S) * 1e3
     assert service.failsafe.cause is Cause.ESTIMATE_STALE
     # the STATUSTEXT goes out before the first failsafe command
     i_text = next(i for i, m in enumerate(link.sent) if m.get_type() == "STATUSTEXT"
@@ -221,7 +224,10 @@ def test_stale_estimate_levels_on_the_autopilot_attitude(scenario, shared_contro
     # velocity by the stopping distance, the forward acceleration of the tilt included
     speed = float(np.linalg.norm(vel))
     stop = Clearance.stopping_distance_m(speed, v.gravity_m_s2 * math.tan(abs(roll)))
-    disp = 0.5 * acc * PERIOD_S ** 2 - vel / speed * stop
+    # (planned on the position brought to now: the displacement is the stop alone; the
+    # 0.5 a dt^2 this route once added was within the tolerance at the hold's old
+    # displacement weight of 2, not at 20)
+    disp = -vel / speed * stop
     reg = LevelRegulator(v, PERIOD_S)
     u = reg.command(RegulatorInput(TILTED_Q, TILTED_RATES, np.array([*vel, 0.0]), -0.2, disp))
     w = wire_speeds(link.sent[i_text + 1], scenario.vehicle)
@@ -251,7 +257,7 @@ def test_no_attitude_hands_over_and_stops_commanding(scenario, shared_controller
     # valid commands until the estimate went stale, then none at all: no command without a
     # fresh attitude (the last one went out while the estimate was still fresh)
     sent = link.of_type("HIL_ACTUATOR_CONTROLS")[n_commands:]
-    assert len(sent) == round(0.06 / PERIOD_S)
+    assert len(sent) == round(LAST_VALID_S / PERIOD_S)
     land = link.of_type("COMMAND_LONG")
     assert [m.command for m in land] == [mavlink.MAV_CMD_NAV_LAND]
     assert "flightctl handover: no fresh attitude" in statustexts(link)
@@ -591,3 +597,62 @@ def test_bad_odometry_from_another_component_does_not_invalidate_the_estimate(
     autopilot(link, 2 * PERIOD_S)
     rec = run(service, clock, 2, 2 * PERIOD_S)
     assert rec.estimate == "invalid" and rec.mode == "level"
+
+
+class DeadlineSpy:
+    """Wraps a real controller; keeps the deadline of each feedback (None: none)."""
+
+    def __init__(self, inner):
+        self._inner, self.deadlines = inner, []
+
+    def feedback(self, x, t, deadline=None):
+        self.deadlines.append(None if deadline is None else deadline.at_s)
+        return self._inner.feedback(x, t, deadline)
+
+    def __getattr__(self, name):
+        return getattr(self._inner, name)
+
+
+def test_the_feedback_gets_the_budget_less_the_measured_reserve(scenario):
+    """The budget's rule on a perf clock that stands still (`flightctl.deadline`): the
+    first feedback after the arming initialisation may use the whole budget; later ones
+    the budget less the 0.98 quantile of the measured work after the feedback (one slow
+    cycle in 64 does not move it, two do)."""
+    from flightctl.deadline import COST_WINDOW, WorkCost
+
+    class Measured(WorkCost):        # what the cycles measure is set by the test
+        def add(self, cost_s):
+            pass
+
+    spy = DeadlineSpy(make_controller("st-mpc", scenario, period_s=PERIOD_S))
+    service, link, clock = make_service(scenario, spy)
+    clock.perf_s = lambda: 100.0
+    budget_s = 0.018
+    service.budget_s = budget_s
+    t, k = 0.0, 0
+
+    def cycle():
+        nonlocal t, k
+        odometry(link, scenario, 1.0 + t)
+        rec = run(service, clock, k, t)
+        t, k = t + PERIOD_S, k + 1
+        return rec
+
+    assert cycle().reinitialised                           # armed: initialised in the cycle
+    assert spy.deadlines[-1] == pytest.approx(100.0 + budget_s)
+    reserve = Measured()
+    for _ in range(COST_WINDOW - 1):
+        WorkCost.add(reserve, 2e-3)
+    WorkCost.add(reserve, 9e-3)
+    service._after_feedback = reserve
+    solves = Measured()              # a feedback's median time: its share (2x) fits
+    WorkCost.add(solves, 1e-4)
+    service._feedback = solves
+    cycle()                                                # plans the next with it
+    rec = cycle()
+    assert rec.mode == "nominal" and rec.qp_status == "solved"
+    assert spy.deadlines[-1] == pytest.approx(100.0 + budget_s - 2e-3)
+    WorkCost.add(reserve, 9e-3)                            # 2 of 64: above the 0.98 quantile
+    cycle()
+    cycle()
+    assert spy.deadlines[-1] == pytest.approx(100.0 + budget_s - 9e-3)

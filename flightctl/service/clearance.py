@@ -17,7 +17,8 @@ engineer's failsafe uses them, as an autopilot's exclusion fence does:
     stop in front of it), the ray at the gap's height goes through the gap, and the gap's
     height can be reached before the wall (`Clearance._gap_reachable`: at most
     PASS_CLIMB_ACCELERATION_M_S2 from the present climb rate, within the time to the wall
-    at the present speed and forward acceleration): hold beyond the wall, steering to the
+    at the present speed and forward acceleration), or the wall is so near that nothing
+    upright could stop for it (`HOPELESS_DECELERATION_M_S2`): hold beyond the wall, steering to the
     gap's height until past it (`HoldPlan.pass_z_m`), then brake and HOLD as above (the
     velocity must be down before the dead reckoning stops believing it);
   - otherwise STOP_SHORT: brake, and hold where it took over (known to be clear: it was
@@ -61,6 +62,12 @@ PASS_CLIMB_MAX_M_S = 1.5
 """Largest climb rate a PASS asks for to reach the gap's height."""
 PASS_HEIGHT_GAIN_PER_S = 4.0
 """Climb rate per metre of height error towards the gap."""
+HOPELESS_DECELERATION_M_S2 = 15.0
+"""A wall nearer than speed^2 / (2 * this) cannot be stopped for by anything upright (an
+ideal controller, IPOPT, tilt <= 60 deg: about 15 m/s^2 at full thrust): there the gap is
+the only chance, reachable or not by `_gap_reachable`'s rule (0.12 m before the wall at
+3.5 m/s, 5 cm below the gap and climbing at 1.3 m/s: the brake's thrust cut flew it into
+the wall below the gap, which its momentum had carried it through)."""
 CLEAR_FACTOR = 2.0
 DRIFT_ALLOWANCE_M = 0.8
 """An obstacle further ahead than CLEAR_FACTOR stopping distances + DRIFT_ALLOWANCE_M is
@@ -184,7 +191,7 @@ class Clearance:
         v = np.asarray(velocity_xy_m_s, dtype=float)[0:2]
         speed = float(np.hypot(*v))
         if speed < 1e-3:
-            return HoldPlan(Plan.HOLD, self._off_obstacles(r[0:2], r[2]))
+            return HoldPlan(Plan.HOLD, self.off_obstacles(r[0:2], r[2]))
         d = v / speed
         forward_m_s2 = max(0.0, float(np.dot(np.asarray(acceleration_xy_m_s2, float)[0:2], d)))
         stop = self.stopping_distance_m(speed, forward_m_s2)
@@ -192,18 +199,19 @@ class Clearance:
         hits = [(t, o) for o in self.obstacles
                 if (t := o.ray_entry_m(r, d)) is not None and t < reach]
         if not hits:
-            return HoldPlan(Plan.HOLD, self._off_obstacles(r[0:2] + d * stop, r[2]))
+            return HoldPlan(Plan.HOLD, self.off_obstacles(r[0:2] + d * stop, r[2]))
         t_hit, first = min(hits, key=lambda h: h[0])
         if (first.wall and self.gap_z_m is not None and 0.0 < t_hit < stop
-                and self._gap_reachable(r[2], climb_m_s, time_to_travel_s(
-                    t_hit + self.margin_m, speed, forward_m_s2))):
+                and (t_hit < speed ** 2 / (2.0 * HOPELESS_DECELERATION_M_S2)
+                     or self._gap_reachable(r[2], climb_m_s, time_to_travel_s(
+                         t_hit + self.margin_m, speed, forward_m_s2)))):
             exit_m = first.ray_exit_m(r, d)
             through = np.array([r[0], r[1], self.gap_z_m])
             if all(o.ray_entry_m(through, d) is None
                    or o.ray_entry_m(through, d) > exit_m + stop for o in self.obstacles):
                 return HoldPlan(Plan.PASS, r[0:2] + d * (exit_m + stop), self.gap_z_m,
                                 r[0:2].copy(), d, exit_m)
-        return HoldPlan(Plan.STOP_SHORT, r[0:2].copy())
+        return HoldPlan(Plan.STOP_SHORT, self.off_obstacles(r[0:2], r[2]))
 
     def _gap_reachable(self, z_m: float, climb_m_s: float, time_s: float) -> bool:
         """Whether the height can be inside the gap (|z - gap_z| <= half height) when the
@@ -226,7 +234,7 @@ class Clearance:
             reach = rate * t_cap + 0.5 * a * t_cap ** 2 + vmax * (time_s - t_cap)
         return reach >= need
 
-    def _off_obstacles(self, xy: np.ndarray, z_m: float) -> np.ndarray:
+    def off_obstacles(self, xy: np.ndarray, z_m: float) -> np.ndarray:
         """Move a hold point out of the footprint of an obstacle below it (the descent
         would land on it): to the nearest face of the inflated footprint."""
         xy = np.array(xy, dtype=float)
@@ -247,6 +255,32 @@ class Clearance:
         r = np.asarray(position_m, dtype=float)
         return float(np.dot(r[0:2] - plan.pass_origin_xy_m, plan.pass_direction_xy)) \
             > plan.pass_exit_m
+
+    def blocked(self, plan: HoldPlan | None, position_m) -> bool:
+        """Whether the way from the position to the plan's hold point, level at the
+        present height, goes through an obstacle (its footprint without the margin: a
+        vehicle in the margin band beside it is not inside it). A PASS before the wall is
+        the way through the gap, never blocked.
+
+        A vehicle that went on through the gap after a STOP_SHORT (it could not stop and
+        its momentum carried it through) must not fly back to its take-over point through
+        the wall (the aperture at 51 deg, faults at 0.5 s: back through it 2.2 s later)."""
+        if plan is None or (plan.kind is Plan.PASS and not self.past(plan, position_m)):
+            return False
+        r = np.asarray(position_m, dtype=float)
+        way = np.asarray(plan.hold_xy_m, dtype=float) - r[0:2]
+        length = float(np.hypot(*way))
+        if length < 1e-6:
+            return False
+        m = np.array([self.margin_m, self.margin_m, 0.0])
+        for o in self.obstacles:
+            pad = m if o.wall else np.array([self.margin_m] * 3)
+            core = Obstacle(tuple(np.asarray(o.lower_m) + pad), tuple(np.asarray(o.upper_m) - pad),
+                            o.wall)
+            t = core.ray_entry_m(r, way / length)
+            if t is not None and 0.0 < t < length:
+                return True
+        return False
 
     def climb_ref(self, plan: HoldPlan | None, position_m, climb_ref_m_s: float) -> float:
         """This cycle's climb rate: the regulator's, towards the gap's height during a PASS,

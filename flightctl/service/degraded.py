@@ -48,6 +48,7 @@ from flightctl.model import (
     QUAT,
     RATE,
     VEL,
+    allocation_matrix,
     continuous_dynamics,
     hover_state,
     rotation_matrix,
@@ -67,9 +68,19 @@ log = logging.getLogger("flightctl.failsafe")
 REGULATED_STATE = (3, 4, 5, 7, 8, 10, 11, 12)
 """Indices into x of z: velocity, tilt quaternion x/y, body rates."""
 
-STATE_WEIGHTS = (8.0, 8.0, 16.0, 400.0, 400.0, 0.5, 0.5, 1.0, 2.0, 2.0)
-"""Diagonal of Q for (z, d): levelling first (tilt), then climb rate, velocity and drift,
-body rates last."""
+STATE_WEIGHTS = (8.0, 8.0, 16.0, 400.0, 400.0, 0.5, 0.5, 1.0, 20.0, 20.0)
+"""Diagonal of Q for (z, d): levelling first (tilt), then the displacement from the hold
+point and the climb rate, velocity, body rates last. The displacement's weight was 2: with
+the Fig. 5 dp's 2 cm CoM offset the hold then stood about 0.5 m off its point to make the
+torque that balances the offset, and after a STOP_SHORT brake that overshot towards the
+aperture's wall it crept back only 4 cm before the IMU's attitude bias carried it into
+the wall in the descent (in-process, truth + 0.5 deg bias in four directions: two of four
+into the wall); at 20 it flies back towards the take-over point (none)."""
+
+DISPLACEMENT_CLIP_M = 0.6
+"""The displacement error is clipped to this norm: far from its hold point (a PASS's hold
+beyond the wall, overshot by the brake) the regulator comes back at a bounded speed
+(unclipped, the pass of `tests/test_clearance.py` touched down at 0.55 m/s across)."""
 
 BRAKE_STATE_WEIGHTS = (60.0, 60.0, 16.0, 200.0, 200.0, 0.5, 0.5, 1.0, 2.0, 2.0)
 """Q of the brake gain: the horizontal velocity weighs 7.5 times more, the tilt half as
@@ -87,6 +98,20 @@ BRAKE_OFF_M_S = 0.2
 
 BRAKE_SPEED_CLIP_M_S = 2.0
 """The brake's velocity error is clipped to this norm: it bounds the braking tilt."""
+
+BRAKE_FORWARD_TILT_DEG = 10.0
+BRAKE_BACK_TILT_DEG = 20.0
+"""The brake's collective (`LevelRegulator.brake_collective`): while the thrust axis leans
+more than BRAKE_FORWARD_TILT_DEG towards the motion, the least collective that keeps the
+roll and pitch torque; while it leans more than BRAKE_BACK_TILT_DEG against it, the most.
+The LQR, linear at hover, holds the collective near hover and the yaw torque balanced: on
+the aperture at 51 deg taken over at 0.30 s (1.64 m/s, 41 deg towards the wall) it kept
+speeding up to 2.27 m/s while it turned round and braked at half the thrust the rotors
+have, into the wall (x 0.907 m). Shaped, it stops at 0.777 m; an ideal controller (IPOPT,
+tilt <= 60 deg, the true state) at 0.739 m. Its structure is the same: one rotor pair
+at its limits for the torque, the other pair at zero thrust while leaning forward and at
+full thrust once leaning back, the yaw torque left to the yaw-rate loop afterwards (the
+body turns at most ~1.2 rad/s in yaw)."""
 
 INPUT_WEIGHT = 10.0
 """R = INPUT_WEIGHT * I on u in model units (u_h ~ 0.7 on the Iris).
@@ -208,6 +233,17 @@ class LevelRegulator:
         self.gain = self._lqr_gain(state_weights, input_weight)
         self.brake_gain = self._lqr_gain(brake_weights, input_weight)
         self.u_min, self.u_max = vehicle.input_min, vehicle.input_max
+        # the collective's freedom at a fixed roll and pitch torque: u + N w, N (4, 2) the
+        # null space of the roll/pitch rows of the allocation; the box u_min <= u + N w <=
+        # u_max is G w <= h, and the extreme collectives are at vertices of that polygon
+        # (two active rows): each pair's inverse, computed once
+        torque_rp = allocation_matrix(vehicle)[1:3]
+        self._null = scipy.linalg.null_space(torque_rp)
+        self._g = np.vstack([self._null, -self._null])
+        pairs = [(i, j) for i in range(8) for j in range(i + 1, 8)
+                 if abs(np.linalg.det(self._g[[i, j]])) > 1e-9]
+        self._pairs = np.array(pairs)
+        self._pair_inv = np.array([np.linalg.inv(self._g[[i, j]]) for i, j in pairs])
 
     def _lqr_gain(self, state_weights, input_weight: float) -> np.ndarray:
         q = np.diag(state_weights)
@@ -230,6 +266,9 @@ class LevelRegulator:
         if inp.displacement_enu_m is not None:
             dx, dy = float(inp.displacement_enu_m[0]), float(inp.displacement_enu_m[1])
             err[8:10] = (c * dx + s * dy, -s * dx + c * dy)
+            far = float(np.hypot(err[8], err[9]))
+            if far > DISPLACEMENT_CLIP_M:
+                err[8:10] *= DISPLACEMENT_CLIP_M / far
         return err
 
     def command(self, inp: RegulatorInput, climb_ref_m_s: float = 0.0,
@@ -242,7 +281,38 @@ class LevelRegulator:
         speed = float(np.hypot(err[0], err[1]))
         if speed > BRAKE_SPEED_CLIP_M_S:
             err[0:2] *= BRAKE_SPEED_CLIP_M_S / speed
-        return self.saturate(self.u_eq - self.brake_gain @ err)
+        u = self.saturate(self.u_eq - self.brake_gain @ err)
+        if inp.velocity_enu_m_s is None:
+            return u
+        return self.brake_collective(u, inp.q_enu_flu, inp.velocity_enu_m_s)
+
+    def brake_collective(self, u: np.ndarray, q_enu_flu, velocity_enu_m_s) -> np.ndarray:
+        """The brake's collective (see `BRAKE_FORWARD_TILT_DEG`): `u` with the same roll
+        and pitch torque and the least (leaning towards the motion) or most (leaning
+        against it) collective inside the rotor limits; else `u` as it is."""
+        v = np.asarray(velocity_enu_m_s, dtype=float)[0:2]
+        speed = float(np.hypot(*v))
+        if speed < 1e-6:
+            return u
+        axis = rotation_matrix(np.asarray(q_enu_flu, dtype=float))[:, 2]
+        lean = float(np.dot(axis[0:2], v / speed))       # sin of the tilt along the motion
+        if lean > math.sin(math.radians(BRAKE_FORWARD_TILT_DEG)):
+            sign = -1.0
+        elif lean < -math.sin(math.radians(BRAKE_BACK_TILT_DEG)):
+            sign = 1.0
+        else:
+            return u
+        h = np.concatenate([self.u_max - u, u - self.u_min])
+        w = np.einsum("pij,pj->pi", self._pair_inv, h[self._pairs])     # (P, 2) vertices
+        feasible = np.all(w @ self._g.T <= h + 1e-9, axis=1)
+        if not np.any(feasible):
+            return u
+        gain = sign * (w @ self._null.sum(axis=0))
+        gain[~feasible] = -np.inf
+        best = int(np.argmax(gain))
+        if gain[best] <= 0.0:
+            return u
+        return np.clip(u + self._null @ w[best], self.u_min, self.u_max)
 
     def saturate(self, u: np.ndarray) -> np.ndarray:
         """Clip the collective into what the differential part leaves; scale the
@@ -403,7 +473,8 @@ class GuidedDescent:
                 dr: DeadReckoning) -> np.ndarray:
         self.advance_height(t_s, inp.climb_m_s)
         position = [*dr.position_enu, self.height_m if self.height_m is not None else math.inf]
-        if self.clearance.past(self.plan, position):
+        if self.clearance.past(self.plan, position) or self.clearance.blocked(self.plan,
+                                                                               position):
             self.take_over(dr)               # through the gap: brake and hold from here
         if self.height_m is not None:
             climb_ref_m_s = self.clearance.climb_ref(
@@ -411,6 +482,12 @@ class GuidedDescent:
         v = inp.velocity_enu_m_s
         speed = float(np.hypot(v[0], v[1])) if v is not None and dr.believed else 0.0
         if speed < BRAKE_OFF_M_S:
+            if self.braking and self.plan is not None and self.plan.kind is Plan.HOLD:
+                # nothing in the way: hold where the brake ended, not where the plan's
+                # stopping estimate put it (up to 0.7 m further on: the hold's pull of
+                # 20 then flew it there and it touched down at 0.5-0.7 m/s across)
+                dr.hold_at(self.clearance.off_obstacles(dr.position_enu,
+                                                        self.height_m or math.inf))
             self.braking = False
         elif speed > BRAKE_ON_M_S and not (self.plan is not None
                                            and self.plan.kind is Plan.PASS):
