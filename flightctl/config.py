@@ -421,7 +421,7 @@ class ControllerConfig:
                                "(31); the same with the infinite-horizon cost-to-go of the "
                                "last stage as terminal cost of the gain problem; or a "
                                "receding full-horizon gain per stage")
-    remark3: str = spec(choices=("all-stages", "own-stage"), default="all-stages",
+    remark3: str = spec(choices=("all-stages", "own-stage"), default="own-stage",
                         doc="where an input bound active only because of the tightening is "
                             "left out of the tube gains: at every stage (the paper's Remark "
                             "3) or only at its own stage (kept in the cost-to-go behind it)")

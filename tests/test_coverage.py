@@ -52,8 +52,8 @@ def _check(result, min_stage):
 # stage 1 is covered in 78 % of the fast entries (81 % of 50 samples,
 # docs/results/tube_gains.md), own-stage's in 92 %.
 SETTINGS = pytest.mark.parametrize("case, at_s, overrides", [
-    ("track-A", AT_S, {}), ("track-B", 3.0, {"remark3": "own-stage"})],
-    ids=["default", "own-stage"])
+    ("track-A", AT_S, {}), ("track-B", 3.0, {})],
+    ids=["default-track-A", "default-track-B"])
 
 
 @SETTINGS

@@ -48,7 +48,8 @@ def fly_until(scenario_name: str, kind: str, stop, max_cycles: int = 200, **over
     where stop(k, controller) holds, right after the feedback phase: controller.rti.prepared
     is then the QP just solved and controller._solution its solution."""
     sc = flightctl.load_scenario(scenario_name)
-    c = flightctl.make_controller(kind, sc, **overrides)
+    # The Remark 3 gain problem of every stage (the paper's); own-stage has its own tests.
+    c = flightctl.make_controller(kind, sc, **{"remark3": "all-stages", **overrides})
     x = hover_state(sc.start)
     plant = Plant(sc.vehicle, c.period_s, x, aperture=sc.aperture)
     c.initialize(x, 0.0)

@@ -14,4 +14,5 @@ prox_regularisation: 0.01
 param_deviation_max: [0.02, 0.02, 0.01, 0.1]
 gains: riccati
 tube_gains: infinite-tail   # paper | infinite-tail | receding (README, issue 14)
+remark3: own-stage           # all-stages | own-stage (README, issue 14)
 tube_cap_fraction: 0.75

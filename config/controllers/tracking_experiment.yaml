@@ -13,4 +13,5 @@ prox_regularisation: 0.01
 param_deviation_max: [0.03, 0.03, 0.02, 0.05]
 gains: riccati
 tube_gains: infinite-tail   # paper | infinite-tail | receding (README, issue 14)
+remark3: own-stage           # all-stages | own-stage (README, issue 14)
 tube_cap_fraction: 0.75
