@@ -34,13 +34,13 @@ TRACKING = ("track-A", "track-B", "track-A-yaw", "track-B-yaw")
 APERTURE = tuple(f"aperture-N{n}-Qv{q}" for n in (25, 35) for q in ("0.02", "0.05"))
 # (folder, controller, label); the folder's campaign.json says what it flew
 VARIANTS = (("paper", "st-mpc", "paper"),
-            ("infinite-tail", "st-mpc", "infinite-tail (default)"),
+            ("infinite-tail", "st-mpc", "infinite-tail, all-stages (the default before)"),
             ("receding", "st-mpc", "receding"),
-            ("own-stage", "st-mpc", "infinite-tail + remark3 own-stage"),
+            ("own-stage", "st-mpc", "infinite-tail + remark3 own-stage (default)"),
             ("lqr-paper", "st-mpc-lqr", "paper"),
             ("lqr-infinite-tail", "st-mpc-lqr", "infinite-tail (default)"),
             ("lqr-receding", "st-mpc-lqr", "receding"),
-            ("baselines", "zoro", "(fixed K)"),
+            ("baselines-zoro", "zoro", "(fixed K)"),
             ("baselines", "mpc", "(no tubes)"),
             ("mpc", "mpc", "(no tubes)"))
 # `mpc`: standard MPC alone on the aperture (run_mpc_baselines.sh), the baseline of
@@ -104,7 +104,7 @@ def _variant_ok(c: Campaign, folder: str, kind: str) -> bool:
     """What campaign.json says was flown is what the label says (no silent mislabel)."""
     if kind not in c.ident["controllers"]:
         return False
-    if folder in ("baselines", "mpc"):
+    if folder in ("baselines", "baselines-zoro", "mpc"):
         return True
     want_tg = folder.removeprefix("lqr-").replace("own-stage", "infinite-tail")
     want_r3 = "own-stage" if folder == "own-stage" else "all-stages"
@@ -199,8 +199,8 @@ def side_by_side(names, summaries) -> tuple[list[str], list[list[str]]]:
     return ["Method", "tube_gains"] + list(names), body
 
 
-COVERAGE_SETTINGS = (("infinite-tail", "all-stages", "infinite-tail (default)"),
-                     ("infinite-tail", "own-stage", "infinite-tail + own-stage"),
+COVERAGE_SETTINGS = (("infinite-tail", "all-stages", "infinite-tail, all-stages"),
+                     ("infinite-tail", "own-stage", "infinite-tail + own-stage (default)"),
                      ("receding", "all-stages", "receding"), ("paper", "all-stages", "paper"))
 
 
@@ -265,10 +265,12 @@ def main(argv=None) -> int:
         "points inside E_p one P_ie failure is 11 points.", "",
         "Variants: ST-MPC and ST-MPC-LQR with `--set tube_gains=paper | infinite-tail | "
         "receding`, ST-MPC with `--set tube_gains=infinite-tail --set remark3=own-stage`; "
-        "MPC and zoRO (fixed K: already a receding gain) once per table (`baselines`, flown "
-        "last). Standard MPC on the aperture also in `mpc` (`sh run_mpc_baselines.sh`, "
-        "this tree, whose flightctl/ and config/ are main 81f337b's: the same flights), the "
-        "baseline of P_nie,nbs and t_p until `baselines` has it. Each folder's "
+        "zoRO (fixed K: already a receding gain) once per table (`baselines-zoro`), "
+        "standard MPC once per table (`mpc`: `sh run_mpc_baselines.sh` on the aperture, "
+        "from a tree whose flightctl/ and config/ are main 81f337b's, the same flights; the "
+        "tracks from 81f337b), the baseline of P_nie,nbs and t_p. The default named in the "
+        "labels is today's (remark3 own-stage since these tables, choice below); the "
+        "campaigns name every setting explicitly, so they stay what they are. Each folder's "
         "campaign.json is checked to have flown what its label says.", ""]
     if len(commits) > 1:
         where = {k: sorted({f"{n}/{c.path.name}" for n, cs in loaded.items()
@@ -309,7 +311,7 @@ def main(argv=None) -> int:
                      "P_nie (P_nie,nbs) [%]", "total [%]", "t_p [s] mean (± std)", "runs",
                      "failures"], ap_full), "",
               "P_nie,nbs: points outside E_p where this controller or standard MPC (the "
-              "`baselines` folder, same grid indices) fails; t_p over the grid points both "
+              "`mpc` folder, same grid indices) fails; t_p over the grid points both "
               "pass.", ""]
     notes = ROOT / "choice.md"   # hand-written: the choice of the default from these tables
     if notes.exists():
