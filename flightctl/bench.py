@@ -26,8 +26,9 @@ PHASES = ("cycle", "feedback", "preparation", "linearise", "gains", "tubes", "qp
 ESTIMATE_SUFFIX = "+estimate"
 # "<kind>/<variant>" in --controllers: the same controller with these settings, in the same
 # run: "no-envelope" (the OCP's envelope rows off: the baseline of issue 11's cost figure),
-# "own-stage" (remark3: own-stage, issue 14)
-KIND_VARIANTS = {"no-envelope": {"envelope": False}, "own-stage": {"remark3": "own-stage"}}
+# "own-stage" / "all-stages" (remark3, issue 14: own-stage is the default)
+KIND_VARIANTS = {"no-envelope": {"envelope": False}, "own-stage": {"remark3": "own-stage"},
+                 "all-stages": {"remark3": "all-stages"}}
 
 
 def _stats(values) -> dict:

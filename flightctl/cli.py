@@ -57,8 +57,9 @@ def _add_bench(sub) -> None:
     p.add_argument("--scenario", default="aperture",
                    help="built-in name or scenario YAML path (default aperture)")
     p.add_argument("--controllers", default=",".join(CONTROLLER_KINDS),
-                   help="comma-separated controller kinds (default: all); KIND/no-envelope "
-                        "or KIND/own-stage: the same with envelope false or remark3 own-stage")
+                   help="comma-separated controller kinds (default: all); KIND/no-envelope, "
+                        "KIND/own-stage or KIND/all-stages: the same with envelope false or "
+                        "that remark3")
     p.add_argument("--horizon", type=HORIZON, default=25, help="OCP horizon N (default 25)")
     p.add_argument("--repeat", type=inputs.number(1, integer=True), default=3,
                    help="flights per controller")

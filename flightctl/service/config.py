@@ -289,8 +289,9 @@ def load_service_config(path: str | Path = DEFAULT_CONFIG, **overrides) -> Servi
             raise ConfigError(f"{path}: link.gcs_device: {exc}") from None
     if cfg.realtime.cycle_budget_ms * 1e-3 > cfg.period_s:
         raise ConfigError(f"{path}: realtime.cycle_budget_ms: expected at most the period "
-                          f"{cfg.period_s * 1e3:g} ms (rate_hz {cfg.rate_hz:g}), or 0 for half "
-                          f"of it, got {cfg.realtime.cycle_budget_ms:g}")
+                          f"{cfg.period_s * 1e3:g} ms (rate_hz {cfg.rate_hz:g}), or 0 for "
+                          f"{DEFAULT_BUDGET_FRACTION:g} of it, "
+                          f"got {cfg.realtime.cycle_budget_ms:g}")
     if sorted(cfg.link.rotor_order) != [0, 1, 2, 3]:
         raise ConfigError(f"{path}: link.rotor_order: expected a permutation of 0..3, "
                           f"got {list(cfg.link.rotor_order)}")
