@@ -29,6 +29,7 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+@pytest.mark.slow
 def test_lockstep_flight_matches_in_process_and_tlog_decodes(tmp_path):
     port = free_port()
     env = dict(os.environ, PYTHONPATH=str(REPO))

@@ -58,6 +58,7 @@ def _column(chunks, name: str) -> list:
     return values
 
 
+@pytest.mark.slow
 def test_spawn_hands_rerun_the_recording_it_streams():
     calls = []
 
