@@ -222,7 +222,8 @@ class Fault:
         except ValueError:
             raise ValueError(f"--fault {text!r}: AT, DURATION, VALUE must be numbers") from None
         if not all(math.isfinite(n) for n in nums) or nums[0] < 0 or nums[1] <= 0:
-            raise ValueError(f"--fault {text!r}: need AT >= 0 and DURATION > 0 (s)")
+            raise ValueError(f"--fault {text!r}: AT and DURATION must be finite, "
+                             f"AT >= 0 and DURATION > 0 (s)")
         return cls(FaultKind(parts[0]), nums[0], nums[1], nums[2] if len(nums) == 4 else 0.0)
 
     def active(self, flight_t_s: float | None) -> bool:

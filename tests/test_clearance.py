@@ -92,6 +92,12 @@ def fly_guided(x0, clearance, seconds=8.0, period_s=0.02, brake_weights=None):
     dr.measured(plant.x[3:5], 0.0, plant.x[0:2], plant.x[6:10])
     guide.height_fixed(plant.x[2], 0.0, plant.x[5])
     guide.take_over(dr)
+    return descend(plant, guide, dr, seconds, period_s)
+
+
+def descend(plant, guide, dr, seconds, period_s):
+    """Step the plant under the guided descent (climb rate command -0.5 m/s from 0.5 s on)
+    until its first event or `seconds`. Returns the plant's states and that event."""
     xs, t = [plant.x.copy()], 0.0
     for _ in range(round(seconds / period_s)):
         x = plant.x
@@ -212,16 +218,6 @@ def test_a_stop_short_carried_through_the_gap_does_not_fly_back_through_the_wall
     guide.height_fixed(plant.x[2], 0.0, plant.x[5])
     guide.plan, guide.braking = stale, True
     dr.hold_at(stale.hold_xy_m)
-    t, event = 0.0, None
-    for _ in range(round(8.0 / period_s)):
-        x = plant.x
-        inp = RegulatorInput(x[6:10], x[10:13], dr.velocity_enu, x[5], dr.displacement_enu)
-        u = guide.command(inp, -0.5 if t >= 0.5 else 0.0, t, dr)
-        step = plant.step(u)
-        t += period_s
-        dr.propagate(t, step.x[6:10], u)
-        if step.event is not None:
-            event = step.event
-            break
+    _, event = descend(plant, guide, dr, 8.0, period_s)
     assert event is PlantEvent.GROUND_COLLISION, event       # the ground, not the wall
     assert plant.x[0] > 1.1 and -plant.x[5] <= 0.6           # beyond the wall, gently

@@ -92,6 +92,7 @@ CASES = [
     (["sitl", "--rate", "0"], ["--rate", "(0.0, 10000.0]"]),
     (["sitl", "--latency-ms", "-1"], ["--latency-ms", "[0.0, inf]"]),
     (["sitl", "--fault", "bogus"], ["--fault", "KIND:AT:DURATION"]),
+    (["sitl", "--fault", "blackout:inf:1"], ["--fault", "must be finite"]),
     (["bench", "--timer-probe", "0"], ["--timer-probe", "(0.0, 100000.0]"]),
     (["bench", "--repeat", "0"], ["--repeat", "[1, inf]"]),
     (["bench", "--json", "{d}/folder"], ["--json", "is a directory"]),

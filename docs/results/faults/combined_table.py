@@ -29,6 +29,14 @@ def fmt(v: str) -> str:
     return f"{x:.0f}" if abs(x) >= 10 else f"{x:.2f}"
 
 
+def measured(r: dict) -> str:
+    """The reaction, touchdown and tilt cells every table ends with."""
+    return (f"{fmt(r['reaction_median_ms'])} / {fmt(r['reaction_max_ms'])} | "
+            f"{fmt(r['vertical_median_m_s'])} / {fmt(r['vertical_max_m_s'])} | "
+            f"{fmt(r['horizontal_median_m_s'])} / {fmt(r['horizontal_max_m_s'])} | "
+            f"{fmt(r['tilt_max_deg'])} |")
+
+
 def main(root: str, sets) -> None:
     print("| scenario | dp | fault | runs | not judged | landed % | crashed % | reaction "
           "median / max ms | touchdown down median / max m/s | across median / max m/s | "
@@ -44,10 +52,7 @@ def main(root: str, sets) -> None:
         for r in csv.DictReader(path.open()):
             print(f"| {scenario} | {dp} | {r['fault']} | {r['runs']} | "
                   f"{r.get('not_judged') or 0} | {float(r['landed_pct']):.0f} | "
-                  f"{float(r['crashed_pct']):.0f} | {fmt(r['reaction_median_ms'])} / "
-                  f"{fmt(r['reaction_max_ms'])} | {fmt(r['vertical_median_m_s'])} / "
-                  f"{fmt(r['vertical_max_m_s'])} | {fmt(r['horizontal_median_m_s'])} / "
-                  f"{fmt(r['horizontal_max_m_s'])} | {fmt(r['tilt_max_deg'])} |")
+                  f"{float(r['crashed_pct']):.0f} | " + measured(r))
 
 
 def compare(root: str) -> None:
@@ -70,10 +75,7 @@ def compare(root: str) -> None:
             landed_s4 = "-" if was is None else f"{float(was['landed_pct']):.0f}"
             print(f"| {scenario} | {dp} | {r['fault']} | {r['runs']} | {landed_s4} | "
                   f"{float(r['landed_pct']):.0f} | {float(r['crashed_pct']):.0f} | "
-                  f"{float(r['timeout_pct']):.0f} | {fmt(r['reaction_median_ms'])} / "
-                  f"{fmt(r['reaction_max_ms'])} | {fmt(r['vertical_median_m_s'])} / "
-                  f"{fmt(r['vertical_max_m_s'])} | {fmt(r['horizontal_median_m_s'])} / "
-                  f"{fmt(r['horizontal_max_m_s'])} | {fmt(r['tilt_max_deg'])} |")
+                  f"{float(r['timeout_pct']):.0f} | " + measured(r))
 
 
 if __name__ == "__main__":
