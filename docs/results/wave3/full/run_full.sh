@@ -2,6 +2,8 @@
 # Wave 3 full-grid Tables V and VI with the current defaults (main 11709e1: infinite-tail,
 # remark3 own-stage, envelope on, 51 deg tilt on the aperture), each controller with and
 # without in-flight estimation. Frozen checkout /work/wt/camp6. Resumable.
+# Stopped by the integrator after the two N = 25 settings (the sixth session's branches move
+# every Table VI row and ST-MPC's Table V rows; run_full_baselines.sh took over the rest).
 cd /work/wt/camp6
 . /work/venv/bin/activate
 export PYTHONPATH=/work/wt/camp6 FLIGHTCTL_CACHE_DIR=/work/cache/camp6 OPENBLAS_NUM_THREADS=1
