@@ -79,6 +79,9 @@ def _add_bench(sub) -> None:
     p.add_argument("--service-overhead", type=POSITIVE, metavar="S",
                    help="instead: fly serve + sitl on loopback for S s and report the "
                         "service's cycle work beyond the controller's, with the timer probe")
+    p.add_argument("--service-config", metavar="YAML",
+                   help="with --service-overhead: the service's configuration (default "
+                        "config/flightctl.yaml), e.g. with realtime.sched_fifo_priority")
     p.set_defaults(func=_cmd_bench)
 
 
@@ -174,13 +177,18 @@ def _cmd_bench(args) -> int:
     out = human_stream(args)
     if args.service_overhead is not None:
         from flightctl.service.bench import format_overhead, service_overhead
+        from flightctl.service.config import load_service_config
 
-        result = service_overhead(args.service_overhead)
+        if args.service_config is not None:
+            load_service_config(args.service_config)   # a bad file: exit 2, before flying
+        result = service_overhead(args.service_overhead, args.service_config)
         print(format_overhead(result), file=out)
         if args.json:
             write_json(args.json, {**result, "provenance": provenance(
                 {"service_overhead_s": args.service_overhead})}, indent=1)
         return 0
+    if args.service_config is not None:
+        raise ConfigError("--service-config: only with --service-overhead")
     if args.timer_probe is not None:
         from flightctl.bench import timer_probe
 

@@ -70,6 +70,23 @@ class Deadline:
         return self.remaining_s() >= cost_s
 
 
+class ShareDeadline(Deadline):
+    """A deadline at `at_s` on `clock`, but never sooner than `share_s` of this thread's
+    CPU time (`cpu_clock`) from when it is made: the time a preempted process did not run
+    does not use up the share (measured: a feedback preempted for 22 ms after its share,
+    2x its ~0.5 ms median, was set on the wall clock found it spent and started no QP
+    iteration: the one FALLBACK of a 30 s bench, `qp over budget` 1)."""
+
+    def __init__(self, at_s: float, clock: Callable[[], float], share_s: float,
+                 cpu_clock: Callable[[], float] = time.thread_time):
+        super().__init__(at_s, clock)
+        self._cpu_clock = cpu_clock
+        self._cpu_end_s = cpu_clock() + share_s
+
+    def remaining_s(self) -> float:
+        return max(self.at_s - self.clock(), self._cpu_end_s - self._cpu_clock())
+
+
 class WorkCost:
     """Cost of one step (an outer QP iteration, a preparation) over the last
     `COST_WINDOW` measurements, in a preallocated ring (a list: its median is a sort of 64
@@ -165,4 +182,5 @@ class WorkCost:
         return max(0, min(limit, int(deadline.remaining_s() // per_step)))
 
 
-__all__ = ["EXPENSIVE_FACTOR", "ITERATION_QUANTILE", "Deadline", "WorkCost"]
+__all__ = ["EXPENSIVE_FACTOR", "ITERATION_QUANTILE", "Deadline", "ShareDeadline",
+           "WorkCost"]

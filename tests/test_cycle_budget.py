@@ -226,3 +226,18 @@ def test_the_median_is_that_of_the_recent_window():
         cost.add(v)
     assert cost.median_s() == pytest.approx(np.median([3.0, 2.0, 8.0, 9.0]))
     assert cost.worst_s() == 9.0
+
+
+def test_a_share_deadline_is_not_used_up_by_time_the_thread_did_not_run():
+    """`ShareDeadline`: past its wall deadline (a preempted process) it still leaves the
+    share of this thread's CPU time; once that CPU time is spent it is past."""
+    from flightctl.deadline import ShareDeadline
+
+    wall, cpu = [100.0], [5.0]
+    d = ShareDeadline(100.010, lambda: wall[0], 0.002, lambda: cpu[0])
+    assert d.remaining_s() == pytest.approx(0.010)       # the wall's, the larger
+    wall[0] = 100.040                                     # preempted 40 ms: no CPU time
+    assert d.remaining_s() == pytest.approx(0.002)        # the whole share is left
+    assert d.allows(0.0015) and not d.allows(0.0025)
+    cpu[0] = 5.0025                                       # the share spent
+    assert d.remaining_s() < 0 and not d.allows(0.0)

@@ -656,3 +656,35 @@ def test_the_feedback_gets_the_budget_less_the_measured_reserve(scenario):
     cycle()
     cycle()
     assert spy.deadlines[-1] == pytest.approx(100.0 + budget_s - 9e-3)
+
+
+class Preempted:
+    """Wraps a real controller; the perf clock jumps 40 ms the moment each feedback is
+    called (the process preempted after its deadline was made, before its QP started)."""
+
+    def __init__(self, inner):
+        self._inner, self.perf_s = inner, [100.0]
+
+    def feedback(self, x, t, deadline=None):
+        self.perf_s[0] += 0.040
+        return self._inner.feedback(x, t, deadline)
+
+    def __getattr__(self, name):
+        return getattr(self._inner, name)
+
+
+def test_a_feedback_preempted_before_its_solve_still_gets_its_share(scenario):
+    """The feedback's share of the budget is thread CPU time: a preemption that ends past
+    the cycle's budget (40 ms on an 18 ms budget) does not make the solve fail (it did on
+    a wall-clock share: the one FALLBACK of a 30 s bench, 0 QP iterations)."""
+    preempted = Preempted(make_controller("st-mpc", scenario, period_s=PERIOD_S))
+    service, link, clock = make_service(scenario, preempted)
+    clock.perf_s = lambda: preempted.perf_s[0]
+    service.budget_s = service.cfg.cycle_budget_s
+    t = 0.0
+    for k in range(6):
+        odometry(link, scenario, 1.0 + t)
+        rec = run(service, clock, k, t)
+        t += PERIOD_S
+        assert rec.mode == "nominal" and rec.qp_status == "solved", k
+    assert service.deadline_failures == 0

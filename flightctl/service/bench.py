@@ -116,6 +116,7 @@ def service_overhead(duration_s: float, config: str | None = None) -> dict:
         "skipped_periods": summary["extra"]["skipped periods"],
         "qp_over_budget": summary["extra"].get("qp over budget"),
         "odometry_superseded": summary["extra"].get("odometry superseded"),
+        "realtime": summary["extra"].get("realtime"), "config": config,
         "timer_probe": probe, "load_average": os.getloadavg(),
     }
 
@@ -133,6 +134,7 @@ def format_overhead(r: dict) -> str:
         f"{' (THE FLIGHT ENDED EARLY)' if short else ''} "
         f"(load average {', '.join(f'{v:.2f}' for v in r['load_average'])})",
         f"  vehicle: {r['sitl_outcome']}; cycles per mode {r['modes']}",
+        f"  service: {r.get('config')}; real-time measures in effect {r.get('realtime')}",
         f"  cycle work ms:          {f(r['cycle_work_ms'])}",
         f"  controller ms:          {f(r['controller_ms'])}  (feedback + preparation)",
         f"  service overhead ms:    {f(r['service_overhead_ms'])}",

@@ -1,7 +1,8 @@
 """The loop's clock: the wall's monotonic clock, or virtual time (lockstep, tests).
 
 `now_s()` is what deadlines, estimate ages, heartbeats and the failsafe's timers use;
-`perf_s()` only measures durations (cycle work, receive-to-send latency).
+`perf_s()` only measures durations (cycle work, receive-to-send latency); `cpu_s()` is this
+thread's CPU time (a feedback's share of the cycle budget, `flightctl.deadline`).
 """
 
 from __future__ import annotations
@@ -19,6 +20,10 @@ class MonotonicClock:
     @staticmethod
     def perf_s() -> float:
         return time.perf_counter()
+
+    @staticmethod
+    def cpu_s() -> float:
+        return time.thread_time()
 
 
 class VirtualClock:
@@ -38,3 +43,7 @@ class VirtualClock:
     @staticmethod
     def perf_s() -> float:
         return time.perf_counter()
+
+    @staticmethod
+    def cpu_s() -> float:
+        return time.thread_time()

@@ -154,6 +154,11 @@ class RealtimeConfig:
     cycle_budget_ms: float = spec(0.0, 10000.0, "ms", "most a cycle's work may take: a QP "
                                   "solve that would run past it fails (FALLBACK); 0: 0.9 "
                                   "of the period (see flightctl/deadline.py)", default=0.0)
+    prewarm_every_s: float = spec(0.0, 60.0, "s", "disarmed: initialise the controller for "
+                                  "arming in the air at the newest estimate, in the slack, "
+                                  "at most this often (an arming at that very estimate, a "
+                                  "vehicle on its stand, then does not initialise in its "
+                                  "cycle); 0: off", default=0.5)
 
 
 @dataclass(frozen=True)

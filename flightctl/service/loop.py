@@ -53,7 +53,7 @@ from flightctl import load_scenario, make_controller
 from flightctl.cli_common import INTERRUPTED_EXIT
 from flightctl.config import ConfigError
 from flightctl.controllers import Controller
-from flightctl.deadline import Deadline, WorkCost
+from flightctl.deadline import Deadline, ShareDeadline, WorkCost
 from flightctl.estimation import make_estimator
 from flightctl.model import hover_state
 from flightctl.provenance import provenance
@@ -71,7 +71,7 @@ from flightctl.service.estimate import EstimateState, EstimateTracker, plausibil
 from flightctl.service.failsafe import Cause, Failsafe, Mode, announcement
 from flightctl.service.notify import Notifier
 from flightctl.service.output import CommandOutput
-from flightctl.service.phases import FlightPhases, Phase
+from flightctl.service.phases import FlightPhases, Mission, Phase
 from flightctl.service.sinks import CycleLogSink
 from flightctl.service.stats import CycleRecord, LoopStats, format_summary
 from hw_interface._mavlink import mavlink
@@ -130,7 +130,7 @@ REFUSED_SETPOINT_TEXT_S = 1.0
 class ServiceParts:
     """What the loop works with; `build_service` makes them from the configuration, unit
     tests hand in fakes (a link with `poll`/`send`/`send_heartbeat_if_due`/`mav`, a clock
-    with `now_s`/`perf_s`)."""
+    with `now_s`/`perf_s`/`cpu_s`)."""
 
     controller: Controller
     link: MavlinkLink
@@ -209,6 +209,10 @@ class Service:
         self._feedback = WorkCost()          # s of a successful feedback
         self._room_s = self._share_s = 0.0   # the next feedback's (`_plan_budget`)
         self._whole_budget = True            # the next feedback follows an initialisation
+        # pre-warming (`_prewarm`): the estimate the controller is initialised for arming
+        # at, None once anything else used it
+        self._prewarmed_x: np.ndarray | None = None
+        self._prewarm_tick_s = -math.inf
         self.budget_s = None if lockstep else cfg.cycle_budget_s
         self.deadline_failures = 0
 
@@ -233,6 +237,8 @@ class Service:
         log.info("controller %s N=%d initialised in %.1f ms; at %.0f Hz on %s",
                  self.controller.kind, self.controller.N, (time.perf_counter() - t0) * 1e3,
                  self.cfg.rate_hz, self.cfg.link.device)
+        if self.cfg.realtime.prewarm_every_s > 0 and x0 is not None:
+            self._prewarm(np.asarray(x0, dtype=float))   # the stand is the start pose
         self.gc.settle()       # the one full collection: here, not inside the arming cycle
         self.notifier.ready(f"ready, {self.controller.kind} at {self.cfg.rate_hz:g} Hz")
         print(f"flightctl serve: READY {self.controller.kind} N={self.controller.N} "
@@ -312,6 +318,43 @@ class Service:
     def _attitude_ok(self, tick_s: float, est_ok: bool) -> bool:
         """A fresh attitude for the regulator (either source) at this cycle's tick."""
         return self.degraded is not None and self._degraded_mode().attitude_ok(tick_s, est_ok)
+
+    def _prewarm(self, x: np.ndarray) -> None:
+        """Initialise the controller as arming at the estimate x would (`cycle`: flight
+        time 0, the mission's reference from then, IN_FLIGHT_INIT_ITERATIONS), outside any
+        armed cycle: an arming at this very estimate (a vehicle on its stand repeats it)
+        then only solves, and its cycle has no initialisation in it (measured: the arming
+        cycle was the fuzz run's worst, 3.45x the median). The initialisation is
+        deterministic (`Controller.initialize`), so that arming's commands are the same as
+        with the initialisation in its cycle. Arming on the ground (IDLE) flies no QP:
+        nothing to prepare."""
+        ph = self.phases
+        if ph is not None and not ph.arms_airborne(x):
+            return
+        saved = None
+        if ph is not None:      # the reference `FlightPhases.arm` installs
+            saved, ph.profile = ph.profile, Mission(ph.scenario, 0.0)
+        try:
+            self.controller.initialize(x, 0.0, max_iter=IN_FLIGHT_INIT_ITERATIONS)
+        finally:
+            if ph is not None:
+                ph.profile = saved
+        self._prewarmed_x = np.array(x, dtype=float)
+
+    def _prewarm_in_slack(self, tick_s: float, deadline_s: float, est_ok: bool) -> None:
+        """A disarmed cycle: pre-warm at a valid estimate the controller is not prepared
+        for, at most every `realtime.prewarm_every_s` and only with half a period left."""
+        every_s = self.cfg.realtime.prewarm_every_s
+        est = self.tracker.estimate
+        if (every_s <= 0 or self.failsafe.armed or not est_ok
+                or tick_s - self._prewarm_tick_s < every_s
+                or (self._prewarmed_x is not None
+                    and np.array_equal(est.x, self._prewarmed_x))
+                or (not self.lockstep and deadline_s + 0.5 * self.period_s
+                    < self.clock.now_s())):
+            return
+        self._prewarm_tick_s = tick_s
+        self._prewarm(np.array(est.x, dtype=float))
 
     # -- flight phases ------------------------------------------------------------------
     def _phase_request(self, request, height_m):
@@ -476,8 +519,12 @@ class Service:
         was_regulated = fs.mode.regulated
         attitude_ok = (None if est_ok and fs.mode in (Mode.NOMINAL, Mode.FALLBACK)
                        else self._attitude_ok(tick_s, est_ok))
+        arming_warm = False
         if self._arm_requested and not fs.armed and est_ok:
             self._arm_requested = False
+            arming_warm = (self._prewarmed_x is not None
+                           and np.array_equal(tracker.estimate.x, self._prewarmed_x))
+            self._prewarmed_x = None         # from now on the flight uses the controller
             self._arm_tick_s = deadline_s
             arming = True
             fs.arm(tick_s)
@@ -508,7 +555,7 @@ class Service:
             x = np.array(tracker.estimate.x)
             # as `flightctl sim`: initialise, then feedback; after an estimator reset the
             # state jumped, so the prepared QP is for another state
-            if arming or tracker.reinitialise or phase_init:
+            if (arming and not arming_warm) or tracker.reinitialise or phase_init:
                 reset_reinit, tracker.reinitialise = tracker.reinitialise, False
                 if deadline is not None:
                     # after an initialisation the QP is new (a fresh guess: more
@@ -600,7 +647,8 @@ class Service:
                           latency_ms=latency_ms,
                           work_ms=work_ms, receive_ms=(received_perf - start_perf) * 1e3,
                           feedback_ms=fb_ms, armed=bool(armed),
-                          reinitialised=arming or recover or reset_reinit or phase_init,
+                          reinitialised=(arming and not arming_warm) or recover
+                          or reset_reinit or phase_init,
                           command_rad_s=self.output.last_speeds_rad_s.tolist())
         if self.phases is not None:
             rec.phase = self.phases.phase.value
@@ -630,6 +678,7 @@ class Service:
         if self.budget_s is not None:
             self._plan_budget()
         self._watchdog(rec.overrun)
+        self._prewarm_in_slack(tick_s, deadline_s, est_ok)
         return rec
 
     def _plan_budget(self) -> None:
@@ -644,15 +693,15 @@ class Service:
 
     def _with_a_solve_s_share(self, deadline: Deadline | None) -> Deadline | None:
         """The feedback's deadline: the cycle's, but never less than SOLVE_SHARE x the
-        median time of a successful feedback from now. A cycle that started late (the
-        process was preempted, or the receive or an initialisation took the time) still
-        gets its normal solve: the budget cuts a runaway solve, it does not fail a cheap
-        one for time lost before it (measured at load 12: every cycle after arming
-        failed with no room, 13 in a row, then stale estimates and a hand-over)."""
+        median time of a successful feedback of this thread's CPU time from now
+        (`ShareDeadline`). A cycle that started late (the process was preempted, or the
+        receive or an initialisation took the time) still gets its normal solve: the
+        budget cuts a runaway solve, it does not fail a cheap one for time lost before it
+        (measured at load 12: every cycle after arming failed with no room, 13 in a row,
+        then stale estimates and a hand-over), nor for a preemption inside its share."""
         if deadline is None:
             return None
-        floor_s = deadline.clock() + self._share_s
-        return deadline if deadline.at_s >= floor_s else Deadline(floor_s, deadline.clock)
+        return ShareDeadline(deadline.at_s, deadline.clock, self._share_s, self.clock.cpu_s)
 
     def _leaving_room_for_feedback(self, deadline: Deadline | None) -> Deadline | None:
         """The deadline of an initialisation in a cycle: the cycle's feedback still fits."""

@@ -357,11 +357,16 @@ class FlightPhases:
             self._entered_s = t_s
             self._touchdown_since = None
 
+    def arms_airborne(self, x: np.ndarray) -> bool:
+        """Whether arming at the estimate x (13,) flies the mission at once (held on a
+        stand), not IDLE on the ground."""
+        return float(x[2]) - self.floor_z_m > self.cfg.on_ground_height_m
+
     def arm(self, x: np.ndarray, t_s: float) -> None:
         """Armed at flight time t_s with the estimate x (13,)."""
         self.disarm_requested = self.reinitialise = False
         self._mission_flown = False
-        if float(x[2]) - self.floor_z_m <= self.cfg.on_ground_height_m:
+        if not self.arms_airborne(x):
             self._enter(Phase.IDLE, t_s, PhaseCause.ARMED_ON_GROUND,
                         Hold(x[0:3], yaw_of(x[6:10])))
         else:   # airborne (held on a stand): fly the mission from now, as before phases
