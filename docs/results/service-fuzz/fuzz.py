@@ -9,6 +9,8 @@ and commands from strangers) to the service's port. Then the timer probe at 50 H
 same time, for the skipped periods this machine's scheduler alone causes. Results (cycle
 work median / p99 / max and their ratio, skipped periods, rejections by reason, commands
 out of range) into OUT_DIR/result.json; the plant's own verdict (sitl's `event`) beside.
+FUZZ_REALTIME (JSON, e.g. '{"prewarm_every_s": 0}') overrides keys of the service's
+`realtime` section, for a before/after in one sitting.
 """
 
 import json
@@ -120,6 +122,8 @@ def main(duration_s: float, out: Path, rate_per_s: float = 500.0,
     config = out / "serve.yaml"
     cfg = yaml.safe_load((REPO / "config" / "flightctl.yaml").read_text())
     cfg["realtime"]["cycle_budget_ms"] = budget_ms
+    # FUZZ_REALTIME='{"prewarm_every_s": 0}': other realtime settings, for an A/B
+    cfg["realtime"].update(json.loads(os.environ.get("FUZZ_REALTIME", "{}")))
     config.write_text(yaml.safe_dump(cfg))
     cli = [sys.executable, "-m", "flightctl.cli"]
     env = dict(os.environ, PYTHONPATH=str(REPO))
