@@ -91,7 +91,9 @@ def test_arming_on_the_stand_at_the_start_pose_solves_without_initialising(scena
     for (rc, wc), (rw, ww) in zip(cold_out, warm_out, strict=True):
         assert rc.qp_status == rw.qp_status == "solved"
         np.testing.assert_allclose(ww, wc, rtol=0, atol=1e-6)   # rad/s
-        assert rw.command_rad_s == rc.command_rad_s     # bit-identical: the same history
+        # the same computation on the same history: equal up to numpy's and ProxQP's
+        # run-to-run alignment noise (7.2e-10 rad/s, commands_equal.py)
+        np.testing.assert_allclose(rw.command_rad_s, rc.command_rad_s, rtol=0, atol=1e-8)
 
 
 def test_disarmed_on_a_stand_elsewhere_prewarms_once_and_arms_warm(scenario):

@@ -12,6 +12,13 @@ are counted against the flight's periods: a flight that ended early (a crash, a
 hand-over) is reported as such, not averaged over. Then the timer probe at the same rate
 for the same time, so the figures can be read against what the machine's scheduler alone
 does.
+
+All figures are wall time: a cycle preempted by another process (on a two-core machine
+the SITL's 200 Hz plant, woken beside the service) counts in them. Without SCHED_FIFO the
+preparation, which follows the send, was preempted in 47-97 % of the cycles and the
+controller's median doubled (docs/results/service-overhead/README.md, sixth session);
+`config` (`flightctl bench --service-config`) benches another configuration, e.g. with
+`realtime.sched_fifo_priority`, and the report says which real-time measures took effect.
 """
 
 from __future__ import annotations

@@ -324,10 +324,12 @@ class Service:
         time 0, the mission's reference from then, IN_FLIGHT_INIT_ITERATIONS), outside any
         armed cycle: an arming at this very estimate (a vehicle on its stand repeats it)
         then only solves, and its cycle has no initialisation in it (measured: the arming
-        cycle was the fuzz run's worst, 3.45x the median). The initialisation is
-        deterministic (`Controller.initialize`), so that arming's commands are the same as
-        with the initialisation in its cycle. Arming on the ground (IDLE) flies no QP:
-        nothing to prepare."""
+        cycle was the fuzz run's worst, 3.45x the median). Nothing is solved between the
+        pre-warm and a warm arming, so its commands are those of the initialisation in the
+        arming cycle (to the run-to-run alignment noise); a pre-warm that is not used
+        changes the QP's equilibration history (`flightctl.qp`), so the arming's own
+        initialisation then agrees with main's only to the QP's tolerance (2.7e-9 rad/s,
+        `commands_equal.py`). Arming on the ground (IDLE) flies no QP: nothing to prepare."""
         ph = self.phases
         if ph is not None and not ph.arms_airborne(x):
             return
