@@ -81,10 +81,14 @@ class ShareDeadline(Deadline):
                  cpu_clock: Callable[[], float] = time.thread_time):
         super().__init__(at_s, clock)
         self._cpu_clock = cpu_clock
+        self._share_s = share_s
         self._cpu_end_s = cpu_clock() + share_s
 
     def remaining_s(self) -> float:
-        return max(self.at_s - self.clock(), self._cpu_end_s - self._cpu_clock())
+        wall_s = self.at_s - self.clock()
+        if wall_s >= self._share_s:     # the share's part is at most share_s: no CPU clock
+            return wall_s               # read (a system call) in a cycle on time
+        return max(wall_s, self._cpu_end_s - self._cpu_clock())
 
 
 class WorkCost:
