@@ -13,8 +13,9 @@ hand-over) is reported as such, not averaged over. Then the timer probe at the s
 for the same time, so the figures can be read against what the machine's scheduler alone
 does.
 
-All figures are wall time: a cycle preempted by another process (on a two-core machine
-the SITL's 200 Hz plant, woken beside the service) counts in them. Without SCHED_FIFO the
+All figures are wall time: a cycle preempted by another process counts in them (on the
+shared two-core VM: other jobs, the sandbox's tool backends, kernel threads; not the SITL,
+`perf sched` in docs/results/service-overhead/preemption/perf_sched.txt). Without SCHED_FIFO the
 preparation, which follows the send, was preempted in 47-97 % of the cycles and the
 controller's median doubled (docs/results/service-overhead/README.md, sixth session);
 `config` (`flightctl bench --service-config`) benches another configuration, e.g. with

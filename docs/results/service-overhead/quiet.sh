@@ -7,8 +7,8 @@
 # 3. the fuzz mix (docs/results/service-fuzz/fuzz.py, 60 s at 500 datagrams/s): worst cycle
 #    against the median, skipped periods against the timer probe, qp over budget.
 # 2b. the same bench with the service under SCHED_FIFO (priority 80, as on the NUC): the
-#    controller is not preempted by the SITL's 200 Hz plant (without it the preparation,
-#    which follows the send, was preempted in about half the cycles: README "session 6");
+#    controller is not preempted by other processes (without it the preparation, which
+#    follows the send, was preempted in half the cycles or more: README "sixth session");
 # Targets (issue 10): overhead <= 0.3 ms beyond the controller, receive-to-send p99 <= 2 ms,
 # under the fuzz mix worst cycle <= 3x median and no skipped periods beyond the probe's.
 # QUIET_S (default 60): seconds of each flight and of each timer probe.
