@@ -12,6 +12,14 @@ are counted against the flight's periods: a flight that ended early (a crash, a
 hand-over) is reported as such, not averaged over. Then the timer probe at the same rate
 for the same time, so the figures can be read against what the machine's scheduler alone
 does.
+
+All figures are wall time: a cycle preempted by another process counts in them (on the
+shared two-core VM: other jobs, the sandbox's tool backends, kernel threads; not the SITL,
+`perf sched` in docs/results/service-overhead/preemption/perf_sched.txt). Without SCHED_FIFO the
+preparation, which follows the send, was preempted in 47-97 % of the cycles and the
+controller's median doubled (docs/results/service-overhead/README.md, sixth session);
+`config` (`flightctl bench --service-config`) benches another configuration, e.g. with
+`realtime.sched_fifo_priority`, and the report says which real-time measures took effect.
 """
 
 from __future__ import annotations
@@ -116,6 +124,7 @@ def service_overhead(duration_s: float, config: str | None = None) -> dict:
         "skipped_periods": summary["extra"]["skipped periods"],
         "qp_over_budget": summary["extra"].get("qp over budget"),
         "odometry_superseded": summary["extra"].get("odometry superseded"),
+        "realtime": summary["extra"].get("realtime"), "config": config,
         "timer_probe": probe, "load_average": os.getloadavg(),
     }
 
@@ -133,6 +142,7 @@ def format_overhead(r: dict) -> str:
         f"{' (THE FLIGHT ENDED EARLY)' if short else ''} "
         f"(load average {', '.join(f'{v:.2f}' for v in r['load_average'])})",
         f"  vehicle: {r['sitl_outcome']}; cycles per mode {r['modes']}",
+        f"  service: {r.get('config')}; real-time measures in effect {r.get('realtime')}",
         f"  cycle work ms:          {f(r['cycle_work_ms'])}",
         f"  controller ms:          {f(r['controller_ms'])}  (feedback + preparation)",
         f"  service overhead ms:    {f(r['service_overhead_ms'])}",
