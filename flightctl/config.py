@@ -426,6 +426,13 @@ class ControllerConfig:
                             "left out of the tube gains: at every stage (the paper's Remark "
                             "3) or only at its own stage (kept in the cost-to-go behind it)")
     task_tubes: bool = spec(default=False, doc="tighten h(x,u) by its tube rho^h too")
+    initial_tube_iterations: int = spec(0, 20, "", "ST-MPC: after Alg. 1 L1-L4 (the OCP "
+                                        "solved without tubes, its tubes, the first QP), "
+                                        "solve the tightened QP at the same state and time "
+                                        "and recompute its gains and tubes this many times, "
+                                        "so that the first command's tubes come from the "
+                                        "active set of the problem they tighten (Remark 3); "
+                                        "0: L1-L4 only, as the paper", default=2)
     tube_cap_fraction: float = spec(0, 1, "", "rho <= fraction * min(u_h - u_min, u_max - u_h)",
                                     default=0.75)
     qp: QPSettings = spec(default=QPSettings(), doc="feedback QP solver settings")

@@ -175,6 +175,41 @@ class Controller:
         self._solution = (sol, x, u)
         self._t_next = t0
         self._prepare(shift_stages=0.0)
+        if self.kind == "st-mpc":
+            self._converge_tubes(x0, deadline)
+
+    def _converge_tubes(self, x0: np.ndarray, deadline: Deadline | None) -> None:
+        """ST-MPC, `initial_tube_iterations` times: solve the prepared (tightened) QP at
+        x0 and prepare again at the same time, gains and tubes from that solution.
+
+        Why: L1 converges the OCP without tubes (rho = 0) and L2 takes the gains from its
+        active set, in which no bound is active only because of the tightening, so Remark
+        3 (either setting) has nothing to leave out: every bound the plan saturates counts,
+        the gains of those stages are zero, and the tubes of the first QP are those of
+        another problem (at track-A's start, two rotors at their bounds for 0.5 s: 26
+        capped radii, 17 and 5 after one and two of these iterations). And that first QP
+        is the tightened problem one Gauss-Newton step from the untightened optimum. The
+        iterations give the first command a converged tightened problem and the tubes of
+        its own active set, as every later cycle has. Nothing is sent and no estimator
+        sample is taken; with a `deadline` only iterations predicted to fit run (as in
+        `solve_to_convergence`); a failed solve keeps the QP of L1-L4. ST-MPC-LQR's and
+        zoRO's gains use no active set: they keep L1-L4 as the paper has it
+        (docs/results/estimation/maxdev_points.md has their figures with the iterations)."""
+        x0 = np.asarray(x0, dtype=float)
+        clock = time.perf_counter if deadline is None else deadline.clock
+        iteration_s = 0.0
+        for _ in range(self.scenario.controller.initial_tube_iterations):
+            if deadline is not None and not deadline.allows(2.0 * iteration_s):
+                return
+            start = clock()
+            sol, u_pred, dx0 = self.rti.solve(x0, deadline)
+            if not sol.status.ok:   # keep the first QP as L1-L4 prepared it
+                return
+            self._solution, self._dx0 = (sol, None, u_pred), dx0
+            # the radii capped in the tubes this replaces never fly: not counted
+            self.diagnostics.capped_radii -= self.prediction.capped_radii
+            self._prepare(shift_stages=0.0)
+            iteration_s = clock() - start
 
     @property
     def last_status(self) -> SolveStatus:

@@ -225,3 +225,63 @@ def test_whole_track_b_with_large_dp_has_no_solver_failure():
     assert result.success, result.failure_reason
     assert result.solver_failures == 0
     assert result.capped_radii == c.diagnostics.capped_radii > 0
+
+
+# -- 7. the first QP of ST-MPC: tubes from the problem they tighten ------------------------
+
+def _first_qp(kind: str, iterations: int, deadline=None, **overrides):
+    sc = flightctl.load_scenario("track-A")     # starts with two rotors saturated
+    c = flightctl.make_controller(kind, sc, initial_tube_iterations=iterations, **overrides)
+    c.initialize(hover_state(sc.start), 0.0, deadline=deadline)
+    return c
+
+
+def test_initial_tube_iterations_converge_st_mpc_first_command():
+    # The reference is the fixed point, many iterations (L1-L4 alone is one Gauss-Newton step
+    # of the tightened problem from the untightened optimum, with tubes from an active set
+    # that has no tightened bound in it)
+    x0 = hover_state(flightctl.load_scenario("track-A").start)
+
+    def first_command(c):
+        sol, u, _ = c.rti.solve(x0)
+        assert sol.status.ok
+        return u[0]
+
+    fixed_point = first_command(_first_qp("st-mpc", 10))
+    paper, default = _first_qp("st-mpc", 0), _first_qp("st-mpc", 2)
+    far = np.abs(first_command(paper) - fixed_point).max()
+    near = np.abs(first_command(default) - fixed_point).max()
+    assert far > 0.05            # the start-up this is about (u in model units, 0..1.21)
+    assert near < 0.1 * far, (near, far)
+    # the tubes of the untightened solution are capped almost everywhere at this start
+    assert paper.prediction.capped_radii > 3 * default.prediction.capped_radii
+    # radii replaced before flying are not counted
+    assert default.diagnostics.capped_radii == default.prediction.capped_radii
+    assert default.diagnostics.cycles == 0 and default.diagnostics.solver_failures == 0
+    # every QP still starts from the nominal bounds (rho_0 = 0)
+    assert np.all(default.rti.prepared.rho_u[0] == 0.0)
+
+
+@pytest.mark.parametrize("kind", ["mpc", "st-mpc-lqr", "zoro"])
+def test_initial_tube_iterations_are_st_mpc_only(kind):
+    # their tube gains use no active set: L1-L4 as the paper (to the round-off of the
+    # multi-threaded BLAS; the iterations move the radii by up to 0.36)
+    a, b = _first_qp(kind, 0), _first_qp(kind, 5)
+    np.testing.assert_allclose(a.rti.prepared.rho_u, b.rti.prepared.rho_u, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(a.rti.prepared.u_bar, b.rti.prepared.u_bar, rtol=0, atol=1e-12)
+
+
+def test_initial_tube_iterations_take_no_estimator_sample_and_keep_the_deadline():
+    from flightctl.deadline import Deadline
+
+    c = _first_qp("st-mpc", 2, **{"estimation.enabled": True})
+    est, prior = c.estimator, _first_qp("st-mpc", 0, **{"estimation.enabled": True}).estimator
+    np.testing.assert_array_equal(est.p_hat, prior.p_hat)
+    np.testing.assert_array_equal(est.covariance, prior.covariance)
+    # no time left after L1's first iteration (a re-initialisation in flight): the first
+    # QP of L1-L4 under the same deadline
+    late = _first_qp("st-mpc", 2, deadline=Deadline(-1.0))
+    paper = _first_qp("st-mpc", 0, deadline=Deadline(-1.0))
+    np.testing.assert_allclose(late.rti.prepared.rho_u, paper.rti.prepared.rho_u,
+                               rtol=0, atol=1e-12)
+    assert np.abs(late.rti.prepared.rho_u - c.rti.prepared.rho_u).max() > 1e-3

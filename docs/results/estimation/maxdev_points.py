@@ -3,10 +3,18 @@ deviation of the eight variants), on the grid points where it is largest.
 
 The full-grid campaign (docs/results/wave2/track-A-estimate) has every adaptive
 controller's maximum deviation at grid point 377, dp = (0.04, -0.04, 0.02, 0.1) (the box
-corner), then 371, 365, 376, 449, 370, 443. This flies those points with each controller
-kind with estimation on (ST-MPC-LQR, not flown in the campaign, included), ST-MPC-LQR
-without, and three ST-MPC variants that separate the causes:
+corner), then 371, 365, 376, 449, 370, 443. This flies those points, at the current
+defaults, with each controller kind with estimation on, ST-MPC and ST-MPC-LQR without,
+and variants that separate the causes:
 
+* `L1-L4 only`: ST-MPC with `initial_tube_iterations: 0`, the first QP as the paper's
+  Alg. 1 prepares it (the default before this table);
+* `+ initial iterations`: ST-MPC-LQR and zoRO given ST-MPC's initial tube iterations
+  (`Controller._converge_tubes`, which only ST-MPC runs), to show what they would do;
+* `L1-L4, first gains without inequalities`: ST-MPC L1-L4 only, but the gains of L2
+  (the first QP's tubes) from the KKT system without inequalities, as ST-MPC-LQR's;
+  `later gains without inequalities` the other way round (every later cycle's): which
+  cycle's active set makes the difference;
 * `oracle`: the estimator starts at the true p with a tiny covariance (the best any
   estimator could do: what is left is the plant with that payload);
 * `model-R`: `innovation_std` at the in-process sim's real one-step prediction error
@@ -14,10 +22,11 @@ without, and three ST-MPC variants that separate the causes:
   estimate is exact after its first sample;
 * `fixed-W`: adaptive prediction model but the tubes kept at the prior box W_0.
 
-All with `random_walk` (1e-4, 1e-4, 1e-4, 1e-3), the default when they were flown.
 The deviation is measured against each variant's own nominal flight (dp = 0), as the
 campaign does, with the time of the maximum. One JSON line per flight into
-maxdev_points.jsonl (resumable), then maxdev_points.md.
+maxdev_points.jsonl (resumable), then maxdev_points.md. The figures of the defaults
+before own-stage (remark3 all-stages, random_walk 1e-4/1e-3, no initial iterations) are
+in maxdev_points_pre_ownstage.{jsonl,md}.
 
 Run:  nice -n 19 python docs/results/estimation/maxdev_points.py  [--table: only the table]
 """
@@ -36,6 +45,7 @@ sys.path.insert(0, str(HERE.parents[2]))
 
 from flightctl import make_controller  # noqa: E402
 from flightctl.campaign.grid import make_grid  # noqa: E402
+from flightctl.gains import ActiveSet  # noqa: E402
 from flightctl.scenario import load_scenario  # noqa: E402
 from sitl.closed_loop import fly  # noqa: E402
 
@@ -43,11 +53,17 @@ SCENARIO = load_scenario("track-A")
 POINTS = (377, 371, 365, 376, 449, 370, 443)
 OUT = HERE / "maxdev_points.jsonl"
 MODEL_R = (1e-7, 1e-6, 1e-7, 1e-6)
-# flown with the drift allowance that was the default until the joint filter came
-RANDOM_WALK = (1e-4, 1e-4, 1e-4, 1e-3)
 VARIANTS = {   # label: (kind, estimation on, overrides, how)
     "MPC": ("mpc", True, {}, None), "ST-MPC": ("st-mpc", True, {}, None),
     "zoRO": ("zoro", True, {}, None), "ST-MPC-LQR": ("st-mpc-lqr", True, {}, None),
+    "ST-MPC L1-L4 only": ("st-mpc", True, {"initial_tube_iterations": 0}, None),
+    "ST-MPC L1-L4, first gains without inequalities":
+        ("st-mpc", True, {"initial_tube_iterations": 0}, "lqr-first"),
+    "ST-MPC L1-L4, later gains without inequalities":
+        ("st-mpc", True, {"initial_tube_iterations": 0}, "lqr-later"),
+    "ST-MPC-LQR + initial iterations": ("st-mpc-lqr", True, {}, "iterations"),
+    "zoRO + initial iterations": ("zoro", True, {}, "iterations"),
+    "ST-MPC non-adaptive": ("st-mpc", False, {}, None),
     "ST-MPC-LQR non-adaptive": ("st-mpc-lqr", False, {}, None),
     "ST-MPC oracle": ("st-mpc", True, {}, "oracle"),
     "ST-MPC model-R": ("st-mpc", True, {"estimation.innovation_std": MODEL_R}, None),
@@ -57,14 +73,28 @@ VARIANTS = {   # label: (kind, estimation on, overrides, how)
 
 def controller(label, dp):
     kind, on, overrides, how = VARIANTS[label]
-    ctrl = make_controller(kind, SCENARIO, **{"estimation.enabled": on,
-                                              "estimation.random_walk": RANDOM_WALK,
-                                              **overrides})
+    ctrl = make_controller(kind, SCENARIO, **{"estimation.enabled": on, **overrides})
     if how == "oracle" and dp is not None:
         est = ctrl.estimator
         est.reset(np.array(SCENARIO.vehicle.nominal_params) + dp)
         est.covariance = np.diag((1e-3 * np.array(SCENARIO.controller.param_deviation_max))**2)
         ctrl.use_estimator(est)
+    if how in ("lqr-first", "lqr-later"):
+        active_set = ctrl.active_set
+
+        def some_without(qp, sol, tightened_too=False, ctrl=ctrl):
+            first = ctrl.diagnostics.cycles == 0      # L2: before the first feedback
+            if first == (how == "lqr-first"):
+                return ActiveSet.empty(ctrl.N)
+            return active_set(qp, sol, tightened_too)
+        ctrl.active_set = some_without
+    if how == "iterations":
+        initialize = ctrl.initialize
+
+        def with_iterations(x0, t0, max_iter=50, deadline=None, ctrl=ctrl):
+            initialize(x0, t0, max_iter, deadline)
+            ctrl._converge_tubes(x0, deadline)
+        ctrl.initialize = with_iterations
     if how == "fixed-W":
         apply, prior_factor = ctrl._apply_estimate, np.diag(ctrl.param_weight) ** 0.5
 
@@ -119,8 +149,10 @@ def table():
     rows = [json.loads(line) for line in OUT.read_text().splitlines()]
     lines = ["# Maximum deviation on the worst track-A grid points (adaptive)", "",
              "Command: `nice -n 19 python docs/results/estimation/maxdev_points.py` (see its "
-             "docstring). Deviation against each variant's own nominal flight; the time of "
-             "the maximum in brackets.", "",
+             "docstring). Current defaults (remark3 own-stage, initial_tube_iterations 2, "
+             "random_walk 1e-6/1e-5); deviation against each variant's own nominal flight; "
+             "the time of the maximum in brackets. Before own-stage: "
+             "`maxdev_points_pre_ownstage.md`.", "",
              "| variant | " + " | ".join(f"g{p:04d}" for p in POINTS) + " | worst |",
              "| --- " * (len(POINTS) + 2) + "|"]
     for label in VARIANTS:
