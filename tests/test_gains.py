@@ -49,7 +49,11 @@ def fly_until(scenario_name: str, kind: str, stop, max_cycles: int = 200, **over
     is then the QP just solved and controller._solution its solution."""
     sc = flightctl.load_scenario(scenario_name)
     # The Remark 3 gain problem of every stage (the paper's); own-stage has its own tests.
-    c = flightctl.make_controller(kind, sc, **{"remark3": "all-stages", **overrides})
+    # The paper's Alg. 1 start too (L1-L4, no initial tube iterations): the cases below
+    # are cycles of that flight (its stage 18 of the aperture case has an FD error of
+    # 1.0e-6 of the largest gain after the iterations, at the tolerance)
+    c = flightctl.make_controller(kind, sc, **{"remark3": "all-stages",
+                                               "initial_tube_iterations": 0, **overrides})
     x = hover_state(sc.start)
     plant = Plant(sc.vehicle, c.period_s, x, aperture=sc.aperture)
     c.initialize(x, 0.0)

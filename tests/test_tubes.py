@@ -115,7 +115,11 @@ def test_first_stage_radius_is_zero_and_tubes_start_from_zero(kind):
 def test_lqr_variant_equals_st_mpc_without_active_constraints():
     sc = flightctl.load_scenario("track-A")
     gentle = dataclasses.replace(sc, speed_m_s=0.05)   # hover regulation, slowly moving
-    runs = {kind: list((k, c.prediction, sol) for k, c, _, sol in cycles(gentle, kind, 30))
+    # both from the paper's start (L1-L4): the initial tube iterations are ST-MPC's own
+    # (with no bound active they still move the gains by up to 4e-6: one more
+    # Gauss-Newton iteration at x0)
+    runs = {kind: list((k, c.prediction, sol) for k, c, _, sol
+                       in cycles(gentle, kind, 30, initial_tube_iterations=0))
             for kind in ("st-mpc", "st-mpc-lqr")}
     for (k, p, sol), (_, p_lqr, sol_lqr) in zip(runs["st-mpc"], runs["st-mpc-lqr"],
                                                 strict=True):
