@@ -467,3 +467,24 @@ def test_compiled_projection_against_the_numpy_one():
         bound += not np.allclose(ref, p)
         np.testing.assert_allclose(q, ref, rtol=0, atol=1e-12)
     assert bound > 100          # most cases bind one coordinate or more
+
+
+@pytest.mark.slow
+def test_adaptive_st_mpc_has_the_lowest_peak_deviation_at_the_box_corner():
+    # issue 13 Sect. 3 on the worst grid point of track-A (the box corner; its peak is at
+    # the first corner, 0.46 s): deviation from each variant's own nominal flight, as
+    # Table V. ST-MPC's first QP from the tightened problem (initial_tube_iterations) is
+    # what puts it below ST-MPC-LQR and zoRO (docs/results/estimation/initial-tubes).
+    sc = dataclasses.replace(SCENARIO, duration_s=1.0)
+    dp = np.array([0.04, -0.04, 0.02, 0.1])
+
+    def peak(kind, **overrides):
+        runs = [fly(sc, make_controller(kind, sc, **{"estimation.enabled": True, **overrides}),
+                    dp=d) for d in (None, dp)]
+        assert all(r.success for r in runs)
+        return np.linalg.norm(np.asarray(runs[1].r) - np.asarray(runs[0].r), axis=1).max()
+
+    st_mpc = peak("st-mpc")
+    others = {kind: peak(kind) for kind in ("mpc", "st-mpc-lqr", "zoro")}
+    assert all(st_mpc < value for value in others.values()), (st_mpc, others)
+    assert st_mpc < peak("st-mpc", initial_tube_iterations=0) - 1e-3
