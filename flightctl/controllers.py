@@ -176,9 +176,10 @@ class Controller:
         self._t_next = t0
         self._prepare(shift_stages=0.0)
         if self.kind == "st-mpc":
-            self._converge_tubes(x0, deadline)
+            self._converge_tubes(x0, deadline, self.times.preparation * 1e-3)
 
-    def _converge_tubes(self, x0: np.ndarray, deadline: Deadline | None) -> None:
+    def _converge_tubes(self, x0: np.ndarray, deadline: Deadline | None,
+                        preparation_s: float = 0.0) -> None:
         """ST-MPC, `initial_tube_iterations` times: solve the prepared (tightened) QP at
         x0 and prepare again at the same time, gains and tubes from that solution.
 
@@ -192,12 +193,13 @@ class Controller:
         iterations give the first command a converged tightened problem and the tubes of
         its own active set, as every later cycle has. Nothing is sent and no estimator
         sample is taken; with a `deadline` only iterations predicted to fit run (as in
-        `solve_to_convergence`); a failed solve keeps the QP of L1-L4. ST-MPC-LQR's and
+        `solve_to_convergence`; the first predicted from `preparation_s`, L2-L4's time), and
+        a failed solve keeps the QP prepared last. ST-MPC-LQR's and
         zoRO's gains use no active set: they keep L1-L4 as the paper has it
         (docs/results/estimation/maxdev_points.md has their figures with the iterations)."""
         x0 = np.asarray(x0, dtype=float)
         clock = time.perf_counter if deadline is None else deadline.clock
-        iteration_s = 0.0
+        iteration_s = preparation_s
         for _ in range(self.scenario.controller.initial_tube_iterations):
             if deadline is not None and not deadline.allows(2.0 * iteration_s):
                 return
