@@ -1,7 +1,8 @@
 """Table V on the coarse track-A grid (3x3x3x3, 81 points) for the eight variants, ST-MPC
 with and without the initial tube iterations: README.md's table from the campaigns'
-runs.csv here, and as a cross-check the non-adaptive coarse-grid campaigns of
-docs/results/wave3/tube-gains/track-A (flown from 81f337b, own-stage named explicitly).
+runs.csv here; the non-adaptive MPC, ST-MPC-LQR and zoRO (which this change does not
+touch) from the coarse-grid campaigns of docs/results/wave3/tube-gains/track-A (flown
+from 81f337b; not re-flown at this commit), and that folder's ST-MPC own-stage row.
 
 Run:  python docs/results/estimation/initial-tubes/compare.py
 """
@@ -21,9 +22,6 @@ ROWS = [  # label, folder, controller
     ("adaptive MPC", HERE / "track-A-3x3x3x3-estimate", "mpc"),
     ("ST-MPC", HERE / "track-A-3x3x3x3", "st-mpc"),
     ("ST-MPC, L1-L4 only (before)", HERE / "track-A-3x3x3x3-iter0", "st-mpc"),
-    ("ST-MPC-LQR", HERE / "track-A-3x3x3x3-baselines", "st-mpc-lqr"),
-    ("zoRO", HERE / "track-A-3x3x3x3-baselines", "zoro"),
-    ("MPC", HERE / "track-A-3x3x3x3-baselines", "mpc"),
     ("ST-MPC (wave3, 81f337b)", WAVE3 / "own-stage", "st-mpc"),
     ("ST-MPC-LQR (wave3, 81f337b)", WAVE3 / "lqr-infinite-tail", "st-mpc-lqr"),
     ("zoRO (wave3, 81f337b)", WAVE3 / "baselines-zoro", "zoro"),
