@@ -426,6 +426,10 @@ class ControllerConfig:
                             "left out of the tube gains: at every stage (the paper's Remark "
                             "3) or only at its own stage (kept in the cost-to-go behind it)")
     task_tubes: bool = spec(default=False, doc="tighten h(x,u) by its tube rho^h too")
+    aperture_lookahead_s: float = spec(0, 10, "s", "a stage carries the aperture row (38) "
+                                       "when its guess's straight path at its own velocity "
+                                       "reaches the footprint within this time (0: only "
+                                       "over the footprint, the paper's (38))", default=0.0)
     tube_cap_fraction: float = spec(0, 1, "", "rho <= fraction * min(u_h - u_min, u_max - u_h)",
                                     default=0.75)
     qp: QPSettings = spec(default=QPSettings(), doc="feedback QP solver settings")

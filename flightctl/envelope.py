@@ -114,8 +114,12 @@ class PathConstraints:
     """All path rows of a scenario: the envelope's and, in the aperture scene, (38)."""
 
     def __init__(self, envelope: EnvelopeConfig | None, horizon: int, aperture=None,
-                 tube_cap_fraction: float = 0.75, curvature: bool = False):
-        """`envelope` None: the aperture's rows only (or none)."""
+                 tube_cap_fraction: float = 0.75, curvature: bool = False,
+                 aperture_lookahead_s: float = 0.0):
+        """`envelope` None: the aperture's rows only (or none). `aperture_lookahead_s`: the
+        aperture row also holds on stages whose guess would reach the footprint within
+        that time at its own velocity (controller setting of the same name)."""
+        self.aperture_lookahead_s = aperture_lookahead_s
         self.envelope = envelope
         self.curvature = curvature and envelope is not None
         self.N = horizon
@@ -208,7 +212,8 @@ class PathConstraints:
                 lo[:, 0] = np.minimum(lo[:, 0], self.stage_floor_m)
         if self.aperture_row is not None:
             ap = self.aperture
-            over = ap.over_footprint(xs[:, :2])
+            over = (ap.reached_within(xs[:, :2], xs[:, 3:5], self.aperture_lookahead_s)
+                    if self.aperture_lookahead_s > 0.0 else ap.over_footprint(xs[:, :2]))
             r = self.aperture_row
             G[:, r, 2] = 1.0
             lo[:, r] = np.where(over, ap.center_z - ap.half_height, -INFINITY)

@@ -105,7 +105,7 @@ class RTI:
         self.constraint = PathConstraints(
             scenario.envelope if c.envelope else None, self.N,
             scenario.aperture if scenario.kind == "aperture" else None, c.tube_cap_fraction,
-            c.task_tube_curvature)
+            c.task_tube_curvature, c.aperture_lookahead_s)
         # which rows the task tubes tighten: the envelope's by default, the aperture's on
         # `task_tubes` (measured against the untightened aperture in docs/results)
         self.tube_rows = np.array([c.task_tubes if lim is Limit.APERTURE else c.envelope_tubes

@@ -45,6 +45,25 @@ class Aperture:
         return ((xy[..., 0] >= self.x_range[0]) & (xy[..., 0] <= self.x_range[1])
                 & (xy[..., 1] >= self.y_range[0]) & (xy[..., 1] <= self.y_range[1]))
 
+    def reached_within(self, xy: np.ndarray, v_xy: np.ndarray, lookahead_s: float
+                       ) -> np.ndarray:
+        """Whether the straight path xy + tau v_xy, 0 <= tau <= lookahead_s, of each row
+        (..., 2) touches the footprint (slab test; lookahead 0: `over_footprint`)."""
+        xy, v = np.asarray(xy, float), np.asarray(v_xy, float)
+        t_in = np.zeros(xy.shape[:-1])
+        t_out = np.full(xy.shape[:-1], float(lookahead_s))
+        for axis, (lo, hi) in enumerate((self.x_range, self.y_range)):
+            p, d = xy[..., axis], v[..., axis]
+            still = np.abs(d) < 1e-12
+            with np.errstate(divide="ignore", invalid="ignore"):
+                t0, t1 = (lo - p) / d, (hi - p) / d
+            enter = np.where(still, np.where((p >= lo) & (p <= hi), -np.inf, np.inf),
+                             np.minimum(t0, t1))
+            leave = np.where(still, np.where((p >= lo) & (p <= hi), np.inf, -np.inf),
+                             np.maximum(t0, t1))
+            t_in, t_out = np.maximum(t_in, enter), np.minimum(t_out, leave)
+        return t_in <= t_out
+
     def violated(self, r: np.ndarray, tolerance_m: float = 1e-3) -> np.ndarray:
         """Whether positions r (..., 3) violate (37) by more than `tolerance_m`.
 

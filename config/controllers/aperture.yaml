@@ -16,3 +16,8 @@ gains: riccati
 tube_gains: infinite-tail   # paper | infinite-tail | receding (README, issue 14)
 remark3: own-stage           # all-stages | own-stage (README, issue 14)
 tube_cap_fraction: 0.75
+# The aperture row (38) holds on every stage whose guess would reach the gap's footprint
+# within 0.1 s at its own velocity, not only on those over it: at N = 25 (0.5 s) the plan
+# otherwise sees the gap only once its guess is over it and, until then, plans a dash that
+# starts the climb too late (issue 11; docs/results/envelope/README.md, "Look-ahead").
+aperture_lookahead_s: 0.1
