@@ -27,9 +27,11 @@ ESTIMATE_SUFFIX = "+estimate"
 # "<kind>/<variant>" in --controllers: the same controller with these settings, in the same
 # run: "no-envelope" (the OCP's envelope rows off: the baseline of issue 11's cost figure),
 # "own-stage" / "all-stages" (remark3, issue 14: own-stage is the default),
+# "input-tube-task-gains" (task tubes from the input tubes' gains, before task_tube_gains),
 # "no-lookahead" (aperture rows over the footprint only, before aperture_lookahead_s)
 KIND_VARIANTS = {"no-envelope": {"envelope": False}, "own-stage": {"remark3": "own-stage"},
                  "all-stages": {"remark3": "all-stages"},
+                 "input-tube-task-gains": {"task_tube_gains": "input-tubes"},
                  "no-lookahead": {"aperture_lookahead_s": 0.0}}
 
 

@@ -426,6 +426,12 @@ class ControllerConfig:
                             "left out of the tube gains: at every stage (the paper's Remark "
                             "3) or only at its own stage (kept in the cost-to-go behind it)")
     task_tubes: bool = spec(default=False, doc="tighten h(x,u) by its tube rho^h too")
+    task_tube_gains: str = spec(choices=("all-stages", "input-tubes"), default="all-stages",
+                                doc="gains the state tubes of the task tubes rho^h (10) are "
+                                    "propagated with (ST-MPC with remark3 own-stage; "
+                                    "elsewhere both are the input tubes' gains): the "
+                                    "all-stages Remark 3 gains of the same gain problem, or "
+                                    "the input tubes' own-stage gains")
     aperture_lookahead_s: float = spec(0, 10, "s", "a stage carries the aperture row (38) "
                                        "when its guess's straight path at its own velocity "
                                        "reaches the footprint within this time (0: only "

@@ -135,6 +135,9 @@ class Controller:
                      and self.tube_gains is TubeGains.INFINITE_TAIL else None)
         self.tube_kernel = (TubeKernel(self.N, state_pattern=pattern) if sensitivity
                             else None)
+        # the task tubes' own gains (`_task_covariance`): only own-stage ST-MPC differs
+        self._task_tubes_all_stages = (kind == "st-mpc" and self.remark3 is Remark3.OWN_STAGE
+                                       and cfg.task_tube_gains == "all-stages")
         self.diagnostics = Diagnostics()
         self.times = PhaseTimes()
         self.prediction: Prediction | None = None
@@ -250,7 +253,7 @@ class Controller:
             self._rho_u, capped = cap_radii(tubes.rho_u, self.rho_cap)
             # stage alignment as for rho_u (tubes.py): the rows on x_{i+1} of the next QP
             # take the tube of x_{i+1} here
-            self._state_covariance = tubes.state_covariance[1:]
+            self._state_covariance = self._task_covariance(solved_qp, tubes)
         t2 = time.perf_counter()
         self.diagnostics.capped_radii += capped
         position_tube = (tubes.position_tube if tubes is not None
@@ -299,6 +302,27 @@ class Controller:
             return own_stage_gains(self.tube_gains, self.gain_route, problem,
                                    self.active_set(qp, sol), self.riccati)
         return stage_gains(self.tube_gains, self.gain_route, problem, self.riccati)
+
+    def _task_covariance(self, qp: PreparedQP, tubes: Tubes) -> np.ndarray:
+        """Cov (N, 13, 13) of x_{1..N} for the task tubes of the next QP.
+
+        With remark3 own-stage the input tubes come from gains that leave a tightened-only
+        bound out of its own stage only; the state tubes those gains give fall short of
+        the flown deviations of h (track-low corner: stages 1-12 covered in 0.87-0.96
+        against 0.90-1.00 with the all-stages gains; tests/test_envelope.py). So with
+        `task_tube_gains: all-stages` the state tubes are propagated once more, with the
+        Remark 3 gains of the same gain problem (same cost-to-go, every tightened-only bound
+        left out at every stage). Where no bound is active only through the tightening,
+        both gains are the same and nothing is computed twice."""
+        if not (self._task_tubes_all_stages and np.any(self.rti.tube_rows)):
+            return tubes.state_covariance[1:]
+        A, B, Hx, Hu, active, varrho = self.last_gain_problem
+        remark3 = self.active_set(qp, self._solution[0])
+        if np.array_equal(remark3.input_multiplier, active.input_multiplier):
+            return tubes.state_covariance[1:]
+        gains = stage_gains(self.tube_gains, self.gain_route,
+                            (A, B, Hx, Hu, remark3, varrho), self.riccati)
+        return self._tubes(qp, gains).state_covariance[1:]
 
     def _tubes(self, qp: PreparedQP, gains: np.ndarray) -> Tubes:
         # A full W = L L' enters as M L with unit weights (Pi, Theta, Sigma are linear in M).

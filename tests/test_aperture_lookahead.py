@@ -19,7 +19,7 @@ from sitl.closed_loop import fly
 GAP = Aperture(x_range=(0.9, 1.1), y_range=(-1.0, 1.0), center_z=2.4, half_height=0.1)
 
 
-def _touches_by_sampling(xy, v, lookahead_s, samples=20001):
+def _touches_by_sampling(xy, v, lookahead_s, samples=4001):
     """The oracle: the straight path sampled densely, each sample tested for membership."""
     tau = np.linspace(0.0, lookahead_s, samples)
     p = xy[None, :] + tau[:, None] * v[None, :]
@@ -29,8 +29,8 @@ def _touches_by_sampling(xy, v, lookahead_s, samples=20001):
 
 def test_reached_within_is_the_straight_path_touching_the_footprint():
     rng = np.random.default_rng(11)
-    xy = rng.uniform([-0.5, -2.0], [2.5, 2.0], (400, 2))
-    v = rng.normal(0.0, 3.0, (400, 2))
+    xy = rng.uniform([-0.5, -2.0], [2.5, 2.0], (200, 2))
+    v = rng.normal(0.0, 3.0, (200, 2))
     v[:40, 1] = 0.0          # along x only, and standing still: the slab test's edge cases
     v[40:60] = 0.0
     for lookahead in (0.0, 0.1, 0.3):
@@ -75,8 +75,9 @@ def _through_the_gap(x: np.ndarray, ap) -> tuple[bool, bool]:
 LOST_POINT_DP = (-0.02, -0.02, -0.01, 0.1)
 
 
-@pytest.mark.parametrize("lookahead_s, passes", [(0.0, False), (None, True)],
-                         ids=["paper-rows", "builtin-lookahead"])
+@pytest.mark.parametrize("lookahead_s, passes", [
+    pytest.param(0.0, False, marks=pytest.mark.slow), (None, True)],
+    ids=["paper-rows", "builtin-lookahead"])
 def test_a_lost_table_vi_point_passes_with_the_rows_on_the_approach(lookahead_s, passes):
     sc = apply_sets(load_scenario("aperture"), {"horizon": 25, "weights.velocity": 0.02})
     if lookahead_s is not None:

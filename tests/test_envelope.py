@@ -297,28 +297,36 @@ FIRST_ORDER_SHORT = (
 
 
 OWN_STAGE_SHORT = (
-    "measured 2026-12-16 with remark3 own-stage (the default since issue 14): stages 1..N/2 "
-    "covered in 0.87-0.96, 0.87-0.88 at stages 9-12 (height and vz 0.86, tilt 0.84-0.86); "
-    "all-stages 0.90-1.00 at the same cycle. Own-stage leaves a bound active only through "
-    "the tightening out of its own stage's gain: the input tubes then cover (issue 14's "
-    "targets), the state tubes that the task tubes are made of come out smaller than the "
-    "flown deviations")
+    "measured 2026-12-16 with remark3 own-stage and the task tubes from the input tubes' "
+    "own-stage gains (the default until task_tube_gains): stages 1..N/2 covered in "
+    "0.87-0.96, 0.87-0.88 at stages 9-12 (height and vz 0.86, tilt 0.84-0.86). Own-stage "
+    "leaves a bound active only through the tightening out of its own stage's gain: the "
+    "input tubes then cover (issue 14's targets), the state tubes of those gains come out "
+    "smaller than the flown deviations; task_tube_gains all-stages (the default) covers "
+    "0.92-0.99 at the same cycle")
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("curvature, remark3", [
-    pytest.param(False, "all-stages",
+@pytest.mark.parametrize("curvature, remark3, task_tube_gains", [
+    pytest.param(False, "all-stages", "all-stages",
                  marks=pytest.mark.xfail(strict=True, reason=FIRST_ORDER_SHORT)),
-    (True, "all-stages"),
-    pytest.param(True, "own-stage",
+    (True, "all-stages", "all-stages"),
+    (False, "own-stage", "all-stages"),
+    (True, "own-stage", "all-stages"),
+    pytest.param(True, "own-stage", "input-tubes",
                  marks=pytest.mark.xfail(strict=True, reason=OWN_STAGE_SHORT))],
-    ids=["first-order", "curvature", "curvature-own-stage-default"])
-def test_task_tubes_cover_monte_carlo_deviations_of_h(curvature, remark3):
+    ids=["first-order", "curvature", "first-order-own-stage-default",
+         "curvature-own-stage-default",
+         "curvature-own-stage-input-tube-gains"])
+def test_task_tubes_cover_monte_carlo_deviations_of_h(curvature, remark3, task_tube_gains):
     """Predicted rho^h of the envelope rows at a cycle against the true deviations of h
     over 50 dp in E_p; `curvature` (task_tube_curvature): the tubes with the second-order
-    remainder of the curved rows, as the controller then applies them."""
+    remainder of the curved rows, as the controller then applies them; `task_tube_gains`:
+    the gains of their state tubes (own-stage ST-MPC: its Remark 3 gains, or the input
+    tubes' own-stage gains)."""
     sc = load_scenario("track-low")
-    settings = {"task_tube_curvature": curvature, "remark3": remark3}
+    settings = {"task_tube_curvature": curvature, "remark3": remark3,
+                "task_tube_gains": task_tube_gains}
     N, dt = sc.controller.horizon, sc.controller.dt_s
     dp_max = np.array(sc.controller.param_deviation_max)
     short = dataclasses.replace(sc, duration_s=(K0 + N + 1) * dt)
@@ -360,6 +368,45 @@ def test_task_tubes_cover_monte_carlo_deviations_of_h(curvature, remark3):
     for i in range(N):
         print(f"{i + 1:5d}  {per_stage[i]:.2f}  {inside[:, i].mean(axis=0)}")
     assert np.all(per_stage[:N // 2] >= MIN_COVERAGE), per_stage[:N // 2]
+
+
+def test_own_stage_task_tubes_are_the_state_tubes_of_the_remark3_gains():
+    """ST-MPC with remark3 own-stage: in a cycle where a bound is active only through the
+    tightening (the aperture's climb), the task tubes' covariance is Pi W Pi' of the gains
+    of the all-stages problem, here by the paper's KKT-LU route and the numpy recursion
+    (8), not the compiled Riccati and tube kernels the controller uses; and in many of
+    those cycles it differs from the input tubes' own (otherwise the check says nothing)."""
+    from flightctl.gains import kkt_lu_gains
+    from flightctl.tubes import sensitivity_tubes
+
+    sc = dataclasses.replace(load_scenario("aperture"), duration_s=0.5)
+    c = flightctl.make_controller("st-mpc", sc)
+    assert c.remark3.value == "own-stage" and sc.controller.task_tube_gains == "all-stages"
+    seen = []
+    task_covariance = c._task_covariance
+
+    def recorded(qp, tubes):
+        out = task_covariance(qp, tubes)
+        seen.append((qp, tubes, c._solution[0], c.last_gain_problem, out))
+        return out
+
+    c._task_covariance = recorded
+    fly(sc, c, dp=np.array([0.01, -0.01, 0.005, 0.05]))
+    checked = 0
+    for qp, tubes, sol, problem, out in seen:
+        A, B, Hx, Hu, active, varrho = problem
+        remark3 = c.active_set(qp, sol)
+        if np.array_equal(remark3.input_multiplier, active.input_multiplier):
+            np.testing.assert_array_equal(out, tubes.state_covariance[1:])
+            continue
+        gains = kkt_lu_gains(A, B, Hx, Hu, remark3, varrho).gains
+        want = sensitivity_tubes(qp.A, qp.B, qp.M, gains, c.param_weight).state_covariance[1:]
+        scale = np.max(np.abs(want))
+        np.testing.assert_allclose(out, want, rtol=0, atol=1e-6 * scale)
+        # a tightened-only bound at stage 1 alone changes no state tube (Pi_0 = 0, and
+        # stage 1's gain is the same in both problems): only count those that do
+        checked += np.max(np.abs(out - tubes.state_covariance[1:])) > 1e-3 * scale
+    assert checked >= 5, checked
 
 
 def test_the_curvature_remainder_bounds_the_true_h_over_the_tube():
