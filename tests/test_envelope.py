@@ -267,11 +267,14 @@ def test_the_aperture_near_the_floor_stays_out_of_the_ground(kind):
 
 def test_a_ground_contact_is_the_failure_reason(tmp_path):
     """Without the envelope rows (a floor 10 m below, tilt and speeds at their widest),
-    the same scene ends in the ground; the plant says so, not a QP status."""
+    the same scene ends in the ground; the plant says so, not a QP status. The aperture
+    rows as the issue flew them (over the footprint only): with the look-ahead of the
+    `aperture` controller MPC happens to stay 0.39 m above the floor here."""
     sc = load_scenario("aperture-low")
     wide = dataclasses.replace(sc.envelope, floor_z_m=-10.0, max_tilt_deg=89.0,
                                max_speed_horizontal_m_s=100.0, max_speed_vertical_m_s=100.0)
-    judged = dataclasses.replace(sc, envelope=wide)
+    judged = dataclasses.replace(sc, envelope=wide, controller=dataclasses.replace(
+        sc.controller, aperture_lookahead_s=0.0))
     res = fly(judged, flightctl.make_controller("mpc", judged))
     ground = res.r[:, 2].min()
     assert ground < 0.0            # it did go below the real floor (z = 0) ...

@@ -120,14 +120,17 @@ def hover_cycle():
 
 def aperture_cycle():
     """aperture: the first cycle where the prediction crosses the footprint with the row
-    multiplier nonzero and at least two stage-0 rotors free (so F_{k|k} is not zero)."""
+    multiplier nonzero and at least two stage-0 rotors free (so F_{k|k} is not zero). The
+    paper's rows (over the footprint only): with the `aperture` controller's look-ahead that
+    cycle is k = 2, its only active row at stage 23, where the F P^-1 route's P is singular
+    in z (2.3 off the finite differences; the Riccati route 1.7e-7)."""
     def stop(k, c):
         sol = c._solution[0]
         free0 = np.sum(np.abs(sol.box_multipliers[0]) <= ACTIVE_TOL)
         rows = c.rti.prepared.rows
         mu = np.abs(sol.row_multipliers).reshape(rows.gradient.shape[:2])
         return np.any(mu[:, rows.labels.index("aperture")] > 1e-6) and free0 >= 2
-    return fly_until("aperture", "st-mpc", stop, **TIGHT)
+    return fly_until("aperture", "st-mpc", stop, **TIGHT, aperture_lookahead_s=0.0)
 
 
 def saturated_cycle():

@@ -139,7 +139,8 @@ duration_s: 3.0
 def test_rti_converged_equals_ipopt_through_the_aperture(tmp_path):
     path = tmp_path / "gap.yaml"
     path.write_text(APERTURE_SCENARIO)
-    sc = _tight(load_scenario(path))
+    # the NLP below is the paper's (38): rows over the footprint only
+    sc = _paper_rows(_tight(load_scenario(path)))
     ap = sc.aperture
     x_hat = hover_state([1.0, 0.0, 0.62])
     x_hat[3] = 1.5  # flying towards the gap
@@ -313,11 +314,18 @@ def _strict(sc, strict=True):
     return sc.with_controller(replace_path(sc.controller, "strict", strict))
 
 
+def _paper_rows(sc):
+    """The aperture row (38) over the footprint only (aperture_lookahead_s 0): the scenes
+    below are laid out for it (with the `aperture` controller's 0.1 s look-ahead the stages
+    0.2 m before the footprint would need the gap's band at once, from 0.1 m below it)."""
+    return sc.with_controller(replace_path(sc.controller, "aperture_lookahead_s", 0.0))
+
+
 def test_a_qp_infeasible_only_by_the_tightening():
     """Strict (the paper): the cycle fails, no re-solve. Default: the soft rows would need a
     slack, so the QP is solved untightened, as standard MPC would solve it; the prepared QP
     becomes that QP, and its solution is the untightened QP's, with no slack."""
-    sc = load_scenario("aperture")
+    sc = _paper_rows(load_scenario("aperture"))
     rho = np.full((sc.controller.horizon, 4), 0.2)
     rho[0] = 0.0
     strict = RTI(_strict(sc))
