@@ -19,5 +19,5 @@ tube_cap_fraction: 0.75
 # The aperture row (38) holds on every stage whose guess would reach the gap's footprint
 # within 0.1 s at its own velocity, not only on those over it: at N = 25 (0.5 s) the plan
 # otherwise sees the gap only once its guess is over it and, until then, plans a dash that
-# starts the climb too late (issue 11; docs/results/envelope/README.md, "Look-ahead").
+# starts the climb too late (issue 11; docs/results/envelope/lookahead/README.md).
 aperture_lookahead_s: 0.1
