@@ -8,7 +8,8 @@ from pathlib import Path
 
 HERE = Path(__file__).parent
 VARIANTS = (("base", "main"), ("la0.1", "look-ahead 0.1 s"),
-            ("final0.1", "final (look-ahead + all-stages task tubes)"))
+            ("final0.1", "final (look-ahead + all-stages task tubes)"),
+            ("final0.05", "final with look-ahead 0.05 s"))
 
 
 def rows(path: Path) -> list[dict]:
