@@ -265,8 +265,9 @@ def test_the_service_flies_the_scenarios_controller_like_sim_on_the_aperture_wit
     # The two-process service flight (config/flightctl.yaml, `sitl --with-serve`) must fly
     # the scenario's own controller settings (Table IV weights, N, dt), as `flightctl sim`
     # does: the plant's true positions agree sample for sample, and so does the outcome.
-    # With this dp (outside E_p) both hit the aperture's wall below the gap at 0.58-0.6 s:
-    # the controller's limit, not the service's (docs/results/faults/README.md).
+    # With this dp (outside E_p) both hit the aperture's wall below the gap at 0.58-0.6 s
+    # before the aperture rows held on the approach (aperture_lookahead_s, issue 11); since,
+    # both pass the gap (docs/results/envelope/lookahead).
     dp = (0.02, -0.02, 0.0, 0.05)
     port = free_port()
     env = dict(os.environ, PYTHONPATH=str(REPO))
@@ -276,7 +277,7 @@ def test_the_service_flies_the_scenarios_controller_like_sim_on_the_aperture_wit
          "--with-serve", "--lockstep", "--dp", *map(str, dp),
          "--connect", f"udpout:127.0.0.1:{port}", "--log", str(log)],
         env=env, capture_output=True, text=True, timeout=180, cwd=REPO)
-    assert log.exists(), sitl.stdout + sitl.stderr        # (it exits 1: the plant crashed)
+    assert log.exists(), sitl.stdout + sitl.stderr
     rows = [json.loads(line) for line in log.read_text().splitlines()]
     flown = {round(r["t"], 3): np.asarray(r["x"][0:3]) for r in rows if "t" in r}
     summary = rows[-1]["summary"]
@@ -288,5 +289,5 @@ def test_the_service_flies_the_scenarios_controller_like_sim_on_the_aperture_wit
     worst = max(float(np.linalg.norm(flown[round(t, 3)] - r))
                 for t, r in zip(sim.t, sim.r, strict=True))
     assert worst < 0.01, worst
-    assert summary["event"] == sim.failure_reason == "aperture_violation"
+    assert sim.success and summary["event"] is None and sim.failure_reason is None
     assert abs(rows[-2]["t"] - (sim.t[-1] + 0.02)) < 0.03
