@@ -308,8 +308,8 @@ class Controller:
 
         With remark3 own-stage the input tubes come from gains that leave a tightened-only
         bound out of its own stage only; the state tubes those gains give fall short of
-        the flown deviations of h (track-low corner: stages 1-12 covered in 0.87-0.96
-        against 0.90-1.00 with the all-stages gains; tests/test_envelope.py). So with
+        the flown deviations of h (track-low corner: stages 1-12 covered in 0.87-0.96,
+        0.91-0.99 with the all-stages gains; tests/test_envelope.py). So with
         `task_tube_gains: all-stages` the state tubes are propagated once more, with the
         Remark 3 gains of the same gain problem (same cost-to-go, every tightened-only bound
         left out at every stage). Where no bound is active only through the tightening,

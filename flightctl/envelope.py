@@ -25,7 +25,10 @@ row does. The rows, one per stage each:
               solution; tried: choosing the face from the reference instead moves the
               face under the current state, whose violation the per-limit slack then
               spreads over the whole plan, and the plan cut through the box).
-* aperture    (37)-(38) as before, on the stages whose guess lies over the footprint.
+* aperture    (37)-(38) as before, on the stages whose guess lies over the footprint, or
+              with `aperture_lookahead_s` > 0 whose guess would reach it within that time
+              at its own horizontal velocity (`Aperture.reached_within`): a short horizon
+              then sees the gap before its guess is over it.
 
 Task tubes (10): with Cov_i = Pi_i W Pi_i' (ST-MPC, ST-MPC-LQR) or Sigma_i (zoRO) of x_i,
 rho^h_i = sqrt(G Cov_i G') tightens each bound inwards. With `curvature` (controller
