@@ -433,6 +433,16 @@ class ControllerConfig:
                                         "so that the first command's tubes come from the "
                                         "active set of the problem they tighten (Remark 3); "
                                         "0: L1-L4 only, as the paper", default=2)
+    task_tube_gains: str = spec(choices=("all-stages", "input-tubes"), default="all-stages",
+                                doc="gains the state tubes of the task tubes rho^h (10) are "
+                                    "propagated with (ST-MPC with remark3 own-stage; "
+                                    "elsewhere both are the input tubes' gains): the "
+                                    "all-stages Remark 3 gains of the same gain problem, or "
+                                    "the input tubes' own-stage gains")
+    aperture_lookahead_s: float = spec(0, 10, "s", "a stage carries the aperture row (38) "
+                                       "when its guess's straight path at its own velocity "
+                                       "reaches the footprint within this time (0: only "
+                                       "over the footprint, the paper's (38))", default=0.0)
     tube_cap_fraction: float = spec(0, 1, "", "rho <= fraction * min(u_h - u_min, u_max - u_h)",
                                     default=0.75)
     qp: QPSettings = spec(default=QPSettings(), doc="feedback QP solver settings")

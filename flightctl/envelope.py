@@ -25,7 +25,10 @@ row does. The rows, one per stage each:
               solution; tried: choosing the face from the reference instead moves the
               face under the current state, whose violation the per-limit slack then
               spreads over the whole plan, and the plan cut through the box).
-* aperture    (37)-(38) as before, on the stages whose guess lies over the footprint.
+* aperture    (37)-(38) as before, on the stages whose guess lies over the footprint, or
+              with `aperture_lookahead_s` > 0 whose guess would reach it within that time
+              at its own horizontal velocity (`Aperture.reached_within`): a short horizon
+              then sees the gap before its guess is over it.
 
 Task tubes (10): with Cov_i = Pi_i W Pi_i' (ST-MPC, ST-MPC-LQR) or Sigma_i (zoRO) of x_i,
 rho^h_i = sqrt(G Cov_i G') tightens each bound inwards. With `curvature` (controller
@@ -114,8 +117,12 @@ class PathConstraints:
     """All path rows of a scenario: the envelope's and, in the aperture scene, (38)."""
 
     def __init__(self, envelope: EnvelopeConfig | None, horizon: int, aperture=None,
-                 tube_cap_fraction: float = 0.75, curvature: bool = False):
-        """`envelope` None: the aperture's rows only (or none)."""
+                 tube_cap_fraction: float = 0.75, curvature: bool = False,
+                 aperture_lookahead_s: float = 0.0):
+        """`envelope` None: the aperture's rows only (or none). `aperture_lookahead_s`: the
+        aperture row also holds on stages whose guess would reach the footprint within
+        that time at its own velocity (controller setting of the same name)."""
+        self.aperture_lookahead_s = aperture_lookahead_s
         self.envelope = envelope
         self.curvature = curvature and envelope is not None
         self.N = horizon
@@ -208,7 +215,8 @@ class PathConstraints:
                 lo[:, 0] = np.minimum(lo[:, 0], self.stage_floor_m)
         if self.aperture_row is not None:
             ap = self.aperture
-            over = ap.over_footprint(xs[:, :2])
+            over = (ap.reached_within(xs[:, :2], xs[:, 3:5], self.aperture_lookahead_s)
+                    if self.aperture_lookahead_s > 0.0 else ap.over_footprint(xs[:, :2]))
             r = self.aperture_row
             G[:, r, 2] = 1.0
             lo[:, r] = np.where(over, ap.center_z - ap.half_height, -INFINITY)
