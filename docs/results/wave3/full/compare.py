@@ -1,18 +1,23 @@
-"""Tables VI and V, full grid, side by side across code versions, from each campaign's
-summary.csv (folders not flown yet print '-'):
-pre-wave (docs/results/<table>), wave 2 (docs/results/wave2/<table>, frozen 4ff822f:
-envelope on, remark3 all-stages, 45 deg), wave 3 (docs/results/wave3/full/<table>, frozen
-11709e1: the current defaults, 51 deg on the aperture, remark3 own-stage) and wave 3 with
-in-flight estimation (<table>-estimate).
-Run from the repository root:  python docs/results/wave3/full/compare.py > .../tables.md"""
+"""Tables VI and V, full grid (5x5x3x6), side by side across code versions, from each
+campaign's summary.csv (what is not flown yet prints '-'). Versions:
+- pre-wave: docs/results/<table> (no envelope);
+- wave 2: docs/results/wave2/<table> (frozen 4ff822f: envelope on, 45 deg, all-stages);
+- wave 3, 11709e1: docs/results/wave3/full/<table> (frozen 11709e1: 51 deg on the
+  aperture, remark3 own-stage; Table VI only, and Table V's MPC, ST-MPC-LQR, zoRO rows,
+  which the sixth session's changes do not move);
+- wave 3, sixth session: docs/results/wave3/full-s6/<table> (frozen e79260e: aperture
+  look-ahead 0.1 s, task_tube_gains all-stages, initial_tube_iterations 2), falling back to
+  wave3/full for the rows it did not re-fly because they did not move.
+<table>-estimate: the same with in-flight estimation (issue 13).
+Run from the repository root:  python docs/results/wave3/full/compare.py"""
 import csv
 from pathlib import Path
 
 RESULTS = Path("docs/results")
-VERSIONS = (("pre-wave", RESULTS, ""), ("wave 2", RESULTS / "wave2", ""),
-            ("wave 3", RESULTS / "wave3" / "full", ""),
-            ("wave 3 + estimation", RESULTS / "wave3" / "full", "-estimate"))
+FULL, S6 = RESULTS / "wave3" / "full", RESULTS / "wave3" / "full-s6"
 METHODS = ("MPC", "ST-MPC", "ST-MPC-LQR", "zoRO")
+APERTURE = tuple(f"aperture-N{n}-Qv{q}" for n in (25, 35) for q in ("0.02", "0.05"))
+TRACKS = ("track-A", "track-A-yaw", "track-B", "track-B-yaw")
 
 
 def rows(folder: Path) -> dict:
@@ -20,6 +25,11 @@ def rows(folder: Path) -> dict:
     if not f.exists():
         return {}
     return {r.get("method") or r.get("Method"): r for r in csv.DictReader(open(f))}
+
+
+def first(folders, method) -> dict:
+    """The method's row from the first of `folders` that has it."""
+    return next((t[method] for t in map(rows, folders) if method in t), {})
 
 
 def cell(r: dict, key: str, fmt: str) -> str:
@@ -31,43 +41,46 @@ def failures(r: dict) -> str:
 
 
 def table_vi() -> None:
-    names = [v[0] for v in VERSIONS]
-    print("## Table VI (aperture, full grid 5x5x3x6): P_ie / total success [%]\n")
-    print("| setting | method | " + " | ".join(names) + " | failures, wave 3 / + estimation |")
-    print("|---|---|" + "---|" * len(names) + "---|")
-    for n in (25, 35):
-        for qv in ("0.02", "0.05"):
-            name = f"aperture-N{n}-Qv{qv}"
-            found = [rows(root / (name + suffix)) for _, root, suffix in VERSIONS]
-            for m in METHODS:
-                if not any(m in t for t in found):
-                    continue
-                cells = [f"{cell(t.get(m), 'success_ie', '.1f')} / "
-                         f"{cell(t.get(m), 'success_total', '.1f')}" for t in found]
-                print(f"| N {n}, Q_v {qv} | {m} | " + " | ".join(cells)
-                      + f" | {failures(found[2].get(m))} / {failures(found[3].get(m))} |")
+    versions = (("pre-wave", lambda n: [RESULTS / n]),
+                ("wave 2 (45 deg)", lambda n: [RESULTS / "wave2" / n]),
+                ("wave 3, 11709e1", lambda n: [FULL / n]),
+                ("wave 3, sixth session", lambda n: [S6 / n]))
+    print("## Table VI (aperture): P_ie / total success [%]\n")
+    print("| setting | method | " + " | ".join(v for v, _ in versions)
+          + " | failures, sixth session |")
+    print("|---|---|" + "---|" * len(versions) + "---|")
+    for name in APERTURE:
+        for m in METHODS:
+            found = [first(where(name), m) for _, where in versions]
+            if not any(found):
+                continue
+            cells = [f"{cell(r, 'success_ie', '.1f')} / {cell(r, 'success_total', '.1f')}"
+                     for r in found]
+            setting = name.removeprefix("aperture-").replace("-", ", ")
+            print(f"| {setting} | {m} | " + " | ".join(cells) + f" | {failures(found[-1])} |")
     print()
 
 
 def table_v() -> None:
-    names = [v[0] for v in VERSIONS]
-    print("## Table V (tracking, full grid 5x5x3x6): RMSE deviation / max deviation [m]\n")
-    print("| case | method | " + " | ".join(names) + " | failures, wave 3 / + estimation |")
-    print("|---|---|" + "---|" * len(names) + "---|")
-    for case in ("track-A", "track-A-yaw", "track-B", "track-B-yaw"):
-        found = [rows(root / (case + suffix)) for _, root, suffix in VERSIONS]
-        found[1] = found[1] or {}
-        est2 = rows(RESULTS / "wave2" / (case + "-estimate"))
+    versions = (("pre-wave", lambda c: [RESULTS / c]),
+                ("wave 2", lambda c: [RESULTS / "wave2" / c]),
+                ("wave 3, sixth session", lambda c: [S6 / c, FULL / c]),
+                ("wave 3 + estimation",
+                 lambda c: [S6 / f"{c}-estimate", FULL / f"{c}-estimate"]))
+    print("## Table V (tracking): RMSE deviation / max deviation [m]\n")
+    print("| case | method | " + " | ".join(v for v, _ in versions)
+          + " | wave 2 + estimation | failures, wave 3 / + estimation |")
+    print("|---|---|" + "---|" * len(versions) + "---|---|")
+    for case in TRACKS:
         for m in METHODS:
-            if not any(m in t for t in found):
+            found = [first(where(case), m) for _, where in versions]
+            est2 = first([RESULTS / "wave2" / f"{case}-estimate"], m)
+            if not any(found):
                 continue
-            cells = [f"{cell(t.get(m), 'rmse_deviation_mean', '.4f')} / "
-                     f"{cell(t.get(m), 'max_deviation', '.4f')}" for t in found]
-            if est2.get(m):  # wave 2 flew track-A with estimation too: shown beside wave 3's
-                cells[3] += (f" (wave 2: {cell(est2[m], 'rmse_deviation_mean', '.4f')} / "
-                             f"{cell(est2[m], 'max_deviation', '.4f')})")
+            cells = [f"{cell(r, 'rmse_deviation_mean', '.4f')} / "
+                     f"{cell(r, 'max_deviation', '.4f')}" for r in found + [est2]]
             print(f"| {case} | {m} | " + " | ".join(cells)
-                  + f" | {failures(found[2].get(m))} / {failures(found[3].get(m))} |")
+                  + f" | {failures(found[2])} / {failures(found[3])} |")
     print()
 
 
