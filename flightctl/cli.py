@@ -419,7 +419,8 @@ def _cmd_sitl(args) -> int:
 
 def _add_gcs(sub) -> None:
     p = sub.add_parser("gcs", help="a scriptable ground station: arm, take off, fly, land",
-                       description="Steps in order (quote each): arm, disarm, 'takeoff [H]', "
+                       description="Steps in order (quote each): arm, disarm, kill (forced "
+                       "disarm: the only one taken in flight), 'takeoff [H]', "
                        "mission, hold, land, 'setpoint X Y Z YAW_DEG [S]' (ENU, streamed "
                        "S s), 'waypoints SPEED X Y Z ...' (up to 5 points), 'wait PHASE "
                        "[S]', 'sleep S'. Exit 0 when every command was "

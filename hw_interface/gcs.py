@@ -5,10 +5,12 @@ convention) to the service's ground-station endpoint (`link.gcs_device`, e.g. `s
 --gcs udpin:0.0.0.0:14550`), sends a HEARTBEAT every second, prints every STATUSTEXT it
 receives, and runs steps in order, each a word with its arguments:
 
-    arm | disarm | takeoff [H] | mission | hold | land
-        COMMAND_LONG to the service (MAV_CMD_COMPONENT_ARM_DISARM, NAV_TAKEOFF with param7
-        = H m above the floor (NaN: the default), MISSION_START, NAV_LOITER_UNLIM,
-        NAV_LAND), re-sent up to 3 times until its COMMAND_ACK; a refusal ends the script
+    arm | disarm | kill | takeoff [H] | mission | hold | land
+        COMMAND_LONG to the service (MAV_CMD_COMPONENT_ARM_DISARM; `kill` the forced disarm,
+        param2 21196, the only one the service takes in flight: the rotors stop; NAV_TAKEOFF
+        with param7 = H m above the floor (NaN: the default), MISSION_START,
+        NAV_LOITER_UNLIM, NAV_LAND), re-sent up to 3 times until its COMMAND_ACK; a refusal
+        ends the script
     setpoint X Y Z YAW_DEG [S]
         SET_POSITION_TARGET_LOCAL_NED (position and yaw; velocity, acceleration and yaw rate
         masked) for the ENU point, streamed at 20 Hz for S s (default 2; when the stream
@@ -32,6 +34,7 @@ import sys
 import time
 from dataclasses import dataclass
 
+from flightctl.service.commands import FORCE_DISARM
 from flightctl.service.phases import Phase
 from hw_interface._mavlink import mavlink
 from hw_interface.autopilot import statustext_of
@@ -46,11 +49,12 @@ SETPOINT_RATE_HZ = 20.0
 RESULT_NAMES = {v.name.removeprefix("MAV_RESULT_"): k for k, v in
                 M.enums["MAV_RESULT"].items() if k != M.MAV_RESULT_ENUM_END}
 RESULT_OF = {k: name for name, k in RESULT_NAMES.items()}
-COMMANDS = {"arm": (M.MAV_CMD_COMPONENT_ARM_DISARM, 1.0),
-            "disarm": (M.MAV_CMD_COMPONENT_ARM_DISARM, 0.0),
-            "takeoff": (M.MAV_CMD_NAV_TAKEOFF, None), "land": (M.MAV_CMD_NAV_LAND, None),
-            "mission": (M.MAV_CMD_MISSION_START, None),
-            "hold": (M.MAV_CMD_NAV_LOITER_UNLIM, None)}
+COMMANDS = {"arm": (M.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 0.0),       # (command, param1, 2)
+            "disarm": (M.MAV_CMD_COMPONENT_ARM_DISARM, 0.0, 0.0),
+            "kill": (M.MAV_CMD_COMPONENT_ARM_DISARM, 0.0, FORCE_DISARM),
+            "takeoff": (M.MAV_CMD_NAV_TAKEOFF, 0.0, 0.0), "land": (M.MAV_CMD_NAV_LAND, 0.0, 0.0),
+            "mission": (M.MAV_CMD_MISSION_START, 0.0, 0.0),
+            "hold": (M.MAV_CMD_NAV_LOITER_UNLIM, 0.0, 0.0)}
 PHASE_OF_MODE = {p.custom_mode: p for p in Phase}
 
 
@@ -78,8 +82,8 @@ def parse_step(text: str) -> Step:
     counts = {"setpoint": (4, 5), "takeoff": (0, 1), "sleep": (1, 1), "waypoints": (4, 16)}
     lo, hi = counts.get(word, (0, 0))
     if word not in COMMANDS and word not in counts:
-        raise ScriptError(f"step {text!r}: unknown (arm, disarm, takeoff [H], mission, hold, "
-                          f"land, setpoint X Y Z YAW_DEG [S], waypoints SPEED X Y Z ..., "
+        raise ScriptError(f"step {text!r}: unknown (arm, disarm, kill, takeoff [H], mission, "
+                          f"hold, land, setpoint X Y Z YAW_DEG [S], waypoints SPEED X Y Z ..., "
                           f"wait PHASE [S], sleep S)")
     if not lo <= len(rest) <= hi or (word == "waypoints" and (len(rest) - 1) % 3):
         raise ScriptError(f"step {text!r}: expected {lo}..{hi} numbers"
@@ -187,8 +191,8 @@ class GroundStation:
             self.phase = None               # unknown until the service's next heartbeat
             self.setpoint(*a[:4], a[4] if len(a) > 4 else 2.0)
             return True
-        command, param1 = COMMANDS[w]
-        params = [param1 or 0.0] + [0.0] * 5
+        command, param1, param2 = COMMANDS[w]
+        params = [param1, param2] + [0.0] * 4
         if w == "takeoff":
             params.append(a[0] if a else math.nan)
         result = self.command(command, *params)

@@ -136,9 +136,9 @@ def odometry(link, scenario, t_s, src_system=1, position=None, x=None, **kw):
     link.deliver(encode_odometry(link.mav, t_s, x, **kw), src_system=src_system)
 
 
-def arm_disarm(link, arm, src_system=255, src_component=190, target=(1, 191)):
+def arm_disarm(link, arm, src_system=255, src_component=190, target=(1, 191), param2=0.0):
     link.deliver(link.mav.command_long_encode(*target, mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
-                                              0, float(arm), 0, 0, 0, 0, 0, 0),
+                                              0, float(arm), param2, 0, 0, 0, 0, 0),
                  src_system=src_system, src_component=src_component)
 
 
@@ -370,8 +370,12 @@ def test_a_non_finite_controller_command_never_leaves(scenario, shared_controlle
     assert rec.mode == "level" and rec.armed
 
 
-def test_strangers_do_not_move_the_estimate_and_disarm_is_acknowledged(scenario,
-                                                                       shared_controller):
+def statustexts(link):
+    return [m.text for m in link.of_type("STATUSTEXT")]
+
+
+def test_strangers_do_not_move_the_estimate_and_disarm_in_flight_needs_force(
+        scenario, shared_controller):
     service, link, clock = make_service(scenario, shared_controller)
     odometry(link, scenario, 1.0)
     run(service, clock, 0, 0.0)
@@ -379,17 +383,23 @@ def test_strangers_do_not_move_the_estimate_and_disarm_is_acknowledged(scenario,
     odometry(link, scenario, 1.0 + PERIOD_S)
     rec = run(service, clock, 1, PERIOD_S)
     assert rec.estimate == "valid" and service.tracker.estimate.time_s == pytest.approx(1.02)
+    # a plain disarm from the ground station while flying (one unsigned packet with its id
+    # dropped the SITL vehicle from 1 m at 5.1 m/s): refused, as PX4 refuses it
     arm_disarm(link, False)
     odometry(link, scenario, 1.0 + 2 * PERIOD_S)
     rec = run(service, clock, 2, 2 * PERIOD_S)
+    assert rec.armed and rec.mode == "nominal" and rec.command_rad_s != [0.0] * 4
+    ack = link.of_type("COMMAND_ACK")[-1]
+    assert (ack.result, ack.target_system) == (mavlink.MAV_RESULT_DENIED, 255)
+    assert "COMPONENT_ARM_DISARM denied: flying (force 21196)" in statustexts(link)
+    # forced (param2 21196, the operator's emergency stop): the rotors stop
+    arm_disarm(link, False, param2=21196.0)
+    odometry(link, scenario, 1.0 + 3 * PERIOD_S)
+    rec = run(service, clock, 3, 3 * PERIOD_S)
     assert rec.mode == "disarmed" and not rec.armed and rec.command_rad_s == [0.0] * 4
     ack = link.of_type("COMMAND_ACK")[-1]
     assert ack.result == mavlink.MAV_RESULT_ACCEPTED and ack.target_system == 255
     assert service.failsafe.mode is Mode.DISARMED
-
-
-def statustexts(link):
-    return [m.text for m in link.of_type("STATUSTEXT")]
 
 
 def test_commands_only_from_command_sources_and_every_one_acknowledged(scenario,

@@ -37,8 +37,8 @@ def serve(port, log, *extra):
                             text=True)
 
 
-def command_bytes(src_system, arm):
-    mav = mavlink.MAVLink(None, srcSystem=src_system, srcComponent=1)
+def command_bytes(src_system, arm, src_component=1):
+    mav = mavlink.MAVLink(None, srcSystem=src_system, srcComponent=src_component)
     msg = mav.command_long_encode(1, 191, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0,
                                   float(arm), 0, 0, 0, 0, 0, 0)
     return bytes(msg.pack(mav))
@@ -74,6 +74,10 @@ def test_strays_and_spoofs_do_not_take_over_a_flying_vehicle(tmp_path):
             time.sleep(0.1)
             send(command_bytes(77, arm=True))
             time.sleep(0.05)
+            # a plain disarm with the ground station's id (a command source; spoofable on an
+            # unsigned link): refused in flight, only a forced one (param2 21196) would stop
+            send(command_bytes(255, arm=False, src_component=190))
+            time.sleep(0.05)
             send(odometry_bytes(time_s=2**62 / 1e6, component_id=2))  # probe 3
         sitl_out, _ = sitl.communicate(timeout=60)
         serve_out, _ = service.communicate(timeout=60)
@@ -98,7 +102,7 @@ def test_strays_and_spoofs_do_not_take_over_a_flying_vehicle(tmp_path):
     # another undecoded; those never reach the controller either)
     assert extra["odometry rejected"].get("implausible", 0) >= 1, extra
     assert extra["odometry rejected"].get("time_jump", 0) >= 1, extra
-    assert extra["commands"].get("denied", 0) == 2, extra
+    assert extra["commands"].get("denied", 0) == 3, extra
     for c in cycles:
         assert all(math.isfinite(w) and 0 <= w <= 1100.0 for w in c["command_rad_s"]), c
     # no lockout: had the far-future stamp moved the time reference, every real estimate

@@ -58,6 +58,13 @@ _TRANSITION_SEVERITY = {
 }
 
 
+FORCE_DISARM = 21196.0
+"""COMPONENT_ARM_DISARM param2 that forces a disarm in flight (PX4's and ArduPilot's magic
+number): an operator's emergency stop. Without it a disarm is refused while flying, as PX4
+refuses it ("Disarming denied: not landed"): on an unsigned link one packet from a command
+source's id would otherwise stop the rotors in the air."""
+
+
 class Request(enum.Enum):
     """What an accepted command asks of the loop."""
 
@@ -103,6 +110,8 @@ class CommandHandler:
         self.extra_links: list = []      # also get status texts (a ground station's link)
         # (PhaseRequest, height_m or None) -> Refusal | None; None: phase commands unsupported
         self.phase_judge = None
+        # () -> bool: the vehicle is in the air (a disarm then needs FORCE_DISARM)
+        self.in_flight = lambda: False
 
     def allowed(self, system: int, component: int) -> bool:
         return (system, component) in self.sources or (system, 0) in self.sources
@@ -150,6 +159,10 @@ class CommandHandler:
                 return CommandResult(None, mavlink.MAV_RESULT_TEMPORARILY_REJECTED,
                                      "no estimate")
             return CommandResult(Request.ARM, mavlink.MAV_RESULT_ACCEPTED)
+        if msg.param2 != FORCE_DISARM and self.in_flight():
+            # the reason fits STATUSTEXT's 50 characters after "COMPONENT_ARM_DISARM denied: "
+            return CommandResult(None, mavlink.MAV_RESULT_DENIED,
+                                 f"flying (force {FORCE_DISARM:.0f})")
         return CommandResult(Request.DISARM, mavlink.MAV_RESULT_ACCEPTED)
 
     def setpoint_source_ok(self, msg) -> bool:

@@ -201,6 +201,7 @@ class Service:
             self.controller.rti.reference = self.phases.reference
             self.controller.rti.stage_floor = self.phases.stage_floor
             self.commands.phase_judge = self._phase_request
+        self.commands.in_flight = self._in_flight
         if self.gcs_link is not None:
             self.commands.extra_links.append(self.gcs_link)
         # the cycle budget (real time only: lockstep cycles are not on the wall's clock);
@@ -357,6 +358,10 @@ class Service:
             return
         self._prewarm_tick_s = tick_s
         self._prewarm(np.array(est.x, dtype=float))
+
+    def _in_flight(self) -> bool:
+        """Armed and not resting on the ground (a sortie's IDLE): a disarm would drop it."""
+        return self.failsafe.armed and (self.phases is None or self.phases.phase.flies)
 
     # -- flight phases ------------------------------------------------------------------
     def _phase_request(self, request, height_m):
