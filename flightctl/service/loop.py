@@ -360,8 +360,11 @@ class Service:
         self._prewarm(np.array(est.x, dtype=float))
 
     def _in_flight(self) -> bool:
-        """Armed and not resting on the ground (a sortie's IDLE): a disarm would drop it."""
-        return self.failsafe.armed and (self.phases is None or self.phases.phase.flies)
+        """Our commands fly the vehicle (armed, not handed over to the autopilot, not a
+        sortie's IDLE on the ground): a disarm would stop its rotors in the air."""
+        fs = self.failsafe
+        return (fs.armed and fs.commanding
+                and (self.phases is None or self.phases.phase.flies))
 
     # -- flight phases ------------------------------------------------------------------
     def _phase_request(self, request, height_m):
