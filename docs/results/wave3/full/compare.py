@@ -40,15 +40,19 @@ def failures(r: dict) -> str:
     return (r.get("failures") or "0").replace(";", ", ") if r else "-"
 
 
+def header(title: str, columns) -> None:
+    print(f"## {title}\n")
+    print("| " + " | ".join(columns) + " |")
+    print("|" + "---|" * len(columns))
+
+
 def table_vi() -> None:
     versions = (("pre-wave", lambda n: [RESULTS / n]),
                 ("wave 2 (45 deg)", lambda n: [RESULTS / "wave2" / n]),
                 ("wave 3, 11709e1", lambda n: [FULL / n]),
                 ("wave 3, sixth session", lambda n: [S6 / n]))
-    print("## Table VI (aperture): P_ie / total success [%]\n")
-    print("| setting | method | " + " | ".join(v for v, _ in versions)
-          + " | failures, sixth session |")
-    print("|---|---|" + "---|" * len(versions) + "---|")
+    header("Table VI (aperture): P_ie / total success [%]",
+           ["setting", "method", *(v for v, _ in versions), "failures, sixth session"])
     for name in APERTURE:
         for m in METHODS:
             found = [first(where(name), m) for _, where in versions]
@@ -67,10 +71,9 @@ def table_v() -> None:
                 ("wave 3, sixth session", lambda c: [S6 / c, FULL / c]),
                 ("wave 3 + estimation",
                  lambda c: [S6 / f"{c}-estimate", FULL / f"{c}-estimate"]))
-    print("## Table V (tracking): RMSE deviation / max deviation [m]\n")
-    print("| case | method | " + " | ".join(v for v, _ in versions)
-          + " | wave 2 + estimation | failures, wave 3 / + estimation |")
-    print("|---|---|" + "---|" * len(versions) + "---|---|")
+    header("Table V (tracking): RMSE deviation / max deviation [m]",
+           ["case", "method", *(v for v, _ in versions), "wave 2 + estimation",
+            "failures, wave 3 / + estimation"])
     for case in TRACKS:
         for m in METHODS:
             found = [first(where(case), m) for _, where in versions]
