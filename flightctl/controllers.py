@@ -149,6 +149,7 @@ class Controller:
         self.zoro_gain = self._hover_gain() if kind == "zoro" else None
         # (A, B, Hx, Hu, active set, varrho) of the last gain computation, for checks
         self.last_gain_problem: tuple | None = None
+        self._remark3_active: ActiveSet | None = None   # own-stage ST-MPC (`_gains`)
         # Online estimation of p (beside the tube policy, set by `use_estimator`): the
         # last feedback's (x, u, measured at, u effective from), the commands in effect
         # between estimates, and the factor L of W = L L'.
@@ -336,8 +337,10 @@ class Controller:
                                     active, varrho, qp.x_bar, self.dare)
         self.last_gain_problem = problem
         if own_stage:
+            # the Remark 3 set: own-stage's other half, and the task tubes' gains
+            self._remark3_active = self.active_set(qp, sol)
             return own_stage_gains(self.tube_gains, self.gain_route, problem,
-                                   self.active_set(qp, sol), self.riccati)
+                                   self._remark3_active, self.riccati)
         return stage_gains(self.tube_gains, self.gain_route, problem, self.riccati)
 
     def _task_covariance(self, qp: PreparedQP, tubes: Tubes) -> np.ndarray:
@@ -354,7 +357,7 @@ class Controller:
         if not (self._task_tubes_all_stages and np.any(self.rti.tube_rows)):
             return tubes.state_covariance[1:]
         A, B, Hx, Hu, active, varrho = self.last_gain_problem
-        remark3 = self.active_set(qp, self._solution[0])
+        remark3 = self._remark3_active          # from `_gains` of this very solution
         if np.array_equal(remark3.input_multiplier, active.input_multiplier):
             return tubes.state_covariance[1:]
         gains = stage_gains(self.tube_gains, self.gain_route,
