@@ -402,6 +402,19 @@ def test_strangers_do_not_move_the_estimate_and_disarm_in_flight_needs_force(
     assert service.failsafe.mode is Mode.DISARMED
 
 
+def test_a_forced_disarm_from_a_stranger_is_denied_in_flight(scenario, shared_controller):
+    # the emergency stop (param2 21196) passes the in-flight refusal, never the source check
+    service, link, clock = make_service(scenario, shared_controller)
+    odometry(link, scenario, 1.0)
+    run(service, clock, 0, 0.0)
+    arm_disarm(link, False, src_system=77, src_component=190, param2=21196.0)
+    odometry(link, scenario, 1.02)
+    rec = run(service, clock, 1, PERIOD_S)
+    assert rec.armed and rec.mode == "nominal"
+    ack = link.of_type("COMMAND_ACK")[-1]
+    assert (ack.result, ack.target_system) == (mavlink.MAV_RESULT_DENIED, 77)
+
+
 def test_commands_only_from_command_sources_and_every_one_acknowledged(scenario,
                                                                        shared_controller):
     # probe 2: ARM_DISARM from system 77 disarmed the vehicle in flight
