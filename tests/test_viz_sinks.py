@@ -119,6 +119,8 @@ def test_serve_web_binds_loopback_only_unless_told():
     finally:
         proc.terminate()
         proc.wait(timeout=10)
+    # Ending the process we started ends the server: nothing keeps its ports.
+    assert _listeners(web) == set() and _listeners(grpc) == set()
     assert parse_sinks([["serve-web"]]) == [("serve-web", (9090, "127.0.0.1"))]
     assert parse_sinks([["serve-web", "8080", "0.0.0.0"]]) == [("serve-web",
                                                                  (8080, "0.0.0.0"))]

@@ -24,6 +24,7 @@ from __future__ import annotations
 import collections
 import json
 import logging
+import os
 import socket
 import subprocess
 import sys
@@ -167,6 +168,18 @@ class Recording:
             self.children = []
 
 
+def _rerun_cli() -> list[str]:
+    """The rerun CLI binary itself. `python -m rerun` runs it as a child of a Python wrapper,
+    so terminating that process left the server running (and its ports taken)."""
+    try:
+        import rerun_cli
+    except ImportError:
+        return [sys.executable, "-m", "rerun"]
+    binary = os.environ.get("RERUN_CLI_PATH") or os.path.join(
+        os.path.dirname(rerun_cli.__file__), "rerun" + (".exe" if os.name == "nt" else ""))
+    return [binary] if os.path.exists(binary) else [sys.executable, "-m", "rerun"]
+
+
 def start_web_viewer(web_port: int, bind: str, grpc_port: int = DEFAULT_GRPC_PORT,
                      wait_s: float = 20.0) -> subprocess.Popen:
     """The rerun CLI hosting the web viewer and its gRPC proxy, both bound to `bind`.
@@ -174,7 +187,7 @@ def start_web_viewer(web_port: int, bind: str, grpc_port: int = DEFAULT_GRPC_POR
     rerun's Python `serve_web_viewer` always listens on all interfaces; the CLI's `--bind`
     covers both servers, so a companion computer exposes nothing unless told to."""
     proc = subprocess.Popen(
-        [sys.executable, "-m", "rerun", "--serve-web", "--bind", bind,
+        [*_rerun_cli(), "--serve-web", "--bind", bind,
          "--web-viewer-port", str(web_port), "--port", str(grpc_port)],
         stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
         text=True)
