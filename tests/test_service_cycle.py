@@ -444,6 +444,28 @@ def test_commands_only_from_command_sources_and_every_one_acknowledged(scenario,
                                        "temporarily_rejected": 0}
 
 
+def test_commands_to_all_components_are_ours_to_all_systems_not(scenario, shared_controller):
+    # MAV_COMP_ID_ALL: every component of the system processes it (and answers); the
+    # in-flight disarm refusal and the source check hold for it as for a direct command
+    service, link, clock = make_service(scenario, shared_controller)
+    odometry(link, scenario, 1.0)
+    run(service, clock, 0, 0.0)
+    arm_disarm(link, False, target=(1, 0))
+    odometry(link, scenario, 1.02)
+    rec = run(service, clock, 1, PERIOD_S)
+    ack = link.of_type("COMMAND_ACK")[-1]
+    assert rec.armed and (ack.result, ack.target_system) == (mavlink.MAV_RESULT_DENIED, 255)
+    arm_disarm(link, False, target=(0, 0), param2=21196.0)      # every system: not us
+    odometry(link, scenario, 1.04)
+    rec = run(service, clock, 2, 2 * PERIOD_S)
+    assert rec.armed and len(link.of_type("COMMAND_ACK")) == 1
+    arm_disarm(link, False, target=(1, 0), param2=21196.0)      # forced, to all components
+    odometry(link, scenario, 1.06)
+    rec = run(service, clock, 3, 3 * PERIOD_S)
+    ack = link.of_type("COMMAND_ACK")[-1]
+    assert not rec.armed and ack.result == mavlink.MAV_RESULT_ACCEPTED
+
+
 def test_arming_without_an_estimate_is_temporarily_rejected(scenario, shared_controller):
     service, link, clock = make_service(scenario, shared_controller, arm=False)
     arm_disarm(link, True, src_system=1, src_component=1)      # the vehicle's autopilot

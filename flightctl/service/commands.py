@@ -113,13 +113,20 @@ class CommandHandler:
         # () -> bool: the vehicle is in the air (a disarm then needs FORCE_DISARM)
         self.in_flight = lambda: False
 
+    def addressed_to_us(self, msg) -> bool:
+        """Our system, and our component or all of them (MAV_COMP_ID_ALL, which the MAVLink
+        spec says every component processes; PX4's receiver does the same). A broadcast to
+        all systems (target_system 0) is not a command to this vehicle."""
+        return (msg.target_system == self.system_id
+                and msg.target_component in (self.component_id, mavlink.MAV_COMP_ID_ALL))
+
     def allowed(self, system: int, component: int) -> bool:
         return (system, component) in self.sources or (system, 0) in self.sources
 
     def handle(self, msg, estimate_available: bool, link=None) -> Request | None:
         """Answer one COMMAND_LONG/COMMAND_INT (on `link`, where it came from; default the
         vehicle's); return what the loop should do."""
-        if msg.target_system != self.system_id or msg.target_component != self.component_id:
+        if not self.addressed_to_us(msg):
             return None
         link = self.link if link is None else link
         src = (msg.get_srcSystem(), msg.get_srcComponent())
@@ -167,9 +174,8 @@ class CommandHandler:
 
     def setpoint_source_ok(self, msg) -> bool:
         """A SET_POSITION_TARGET_LOCAL_NED addressed to us from a command source."""
-        return (msg.target_system == self.system_id
-                and msg.target_component == self.component_id
-                and self.allowed(msg.get_srcSystem(), msg.get_srcComponent()))
+        return self.addressed_to_us(msg) and self.allowed(msg.get_srcSystem(),
+                                                           msg.get_srcComponent())
 
     def status_text(self, severity: int, text: str) -> None:
         data = text.encode("ascii", "replace")[:STATUSTEXT_MAX_CHARS]
