@@ -7,14 +7,17 @@ campaign's summary.csv (what is not flown yet prints '-'). Versions:
   which the sixth session's changes do not move);
 - wave 3, sixth session: docs/results/wave3/full-s6/<table> (frozen e79260e: aperture
   look-ahead 0.1 s, task_tube_gains all-stages, initial_tube_iterations 2), falling back to
-  wave3/full for the rows it did not re-fly because they did not move.
+  wave3/full for the rows it did not re-fly because they did not move;
+- wave 3, seventh session: docs/results/wave3/full-s7/<table> (frozen 0cc8074: the sixth
+  session's defaults; what it did not fly: Table VI at N = 35 and with estimation, Table V's
+  other tracks), read first where it has the table.
 <table>-estimate: the same with in-flight estimation (issue 13).
 Run from the repository root:  python docs/results/wave3/full/compare.py"""
 import csv
 from pathlib import Path
 
 RESULTS = Path("docs/results")
-FULL, S6 = RESULTS / "wave3" / "full", RESULTS / "wave3" / "full-s6"
+FULL, S6, S7 = (RESULTS / "wave3" / name for name in ("full", "full-s6", "full-s7"))
 METHODS = ("MPC", "ST-MPC", "ST-MPC-LQR", "zoRO")
 APERTURE = tuple(f"aperture-N{n}-Qv{q}" for n in (25, 35) for q in ("0.02", "0.05"))
 TRACKS = ("track-A", "track-A-yaw", "track-B", "track-B-yaw")
@@ -50,9 +53,12 @@ def table_vi() -> None:
     versions = (("pre-wave", lambda n: [RESULTS / n]),
                 ("wave 2 (45 deg)", lambda n: [RESULTS / "wave2" / n]),
                 ("wave 3, 11709e1", lambda n: [FULL / n]),
-                ("wave 3, sixth session", lambda n: [S6 / n]))
+                ("wave 3, sixth session's defaults", lambda n: [S7 / n, S6 / n]),
+                ("+ estimation", lambda n: [S7 / f"{n}-estimate"]))
     header("Table VI (aperture): P_ie / total success [%]",
-           ["setting", "method", *(v for v, _ in versions), "failures, sixth session"])
+           ["setting", "method", *(v for v, _ in versions),
+            "t_p mean [s], sixth session's defaults / + estimation",
+            "failures, sixth session's defaults / + estimation"])
     for name in APERTURE:
         for m in METHODS:
             found = [first(where(name), m) for _, where in versions]
@@ -61,16 +67,19 @@ def table_vi() -> None:
             cells = [f"{cell(r, 'success_ie', '.1f')} / {cell(r, 'success_total', '.1f')}"
                      for r in found]
             setting = name.removeprefix("aperture-").replace("-", ", ")
-            print(f"| {setting} | {m} | " + " | ".join(cells) + f" | {failures(found[-1])} |")
+            print(f"| {setting} | {m} | " + " | ".join(cells)
+                  + f" | {cell(found[-2], 'tp_mean', '.3f')} / {cell(found[-1], 'tp_mean', '.3f')}"
+                  + f" | {failures(found[-2])} / {failures(found[-1])} |")
     print()
 
 
 def table_v() -> None:
     versions = (("pre-wave", lambda c: [RESULTS / c]),
                 ("wave 2", lambda c: [RESULTS / "wave2" / c]),
-                ("wave 3, sixth session", lambda c: [S6 / c, FULL / c]),
+                ("wave 3, sixth session's defaults", lambda c: [S7 / c, S6 / c, FULL / c]),
                 ("wave 3 + estimation",
-                 lambda c: [S6 / f"{c}-estimate", FULL / f"{c}-estimate"]))
+                 lambda c: [S7 / f"{c}-estimate", S6 / f"{c}-estimate",
+                            FULL / f"{c}-estimate"]))
     header("Table V (tracking): RMSE deviation / max deviation [m]",
            ["case", "method", *(v for v, _ in versions), "wave 2 + estimation",
             "failures, wave 3 / + estimation"])
