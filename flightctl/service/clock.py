@@ -10,12 +10,8 @@ from __future__ import annotations
 import time
 
 
-class MonotonicClock:
-    virtual = False
-
-    @staticmethod
-    def now_s() -> float:
-        return time.monotonic()
+class _Durations:
+    """Durations are measured on the real clocks whatever `now_s` is."""
 
     @staticmethod
     def perf_s() -> float:
@@ -26,7 +22,15 @@ class MonotonicClock:
         return time.thread_time()
 
 
-class VirtualClock:
+class MonotonicClock(_Durations):
+    virtual = False
+
+    @staticmethod
+    def now_s() -> float:
+        return time.monotonic()
+
+
+class VirtualClock(_Durations):
     """Time that moves only when told (`set`): the lockstep loop and unit tests."""
 
     virtual = True
@@ -39,11 +43,3 @@ class VirtualClock:
 
     def set(self, now_s: float) -> None:
         self._now_s = now_s
-
-    @staticmethod
-    def perf_s() -> float:
-        return time.perf_counter()
-
-    @staticmethod
-    def cpu_s() -> float:
-        return time.thread_time()
