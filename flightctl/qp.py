@@ -35,6 +35,14 @@ SLACK_MAX = 1e3  # finite: with +inf ProxQP reported feasible soft QPs primal in
 # 0-2 (feedback CPU per flight -25 %, p99 -35 %, the same flights). An infeasible QP pays
 # the cap once per run of infeasible cycles (`RTI`: the next cycle goes soft at once).
 HARD_FIRST_MAX_ITER = 20
+# Initial proximal penalty mu_in of the soft QP (ProxQP's default_mu_in, default 1e-1). A
+# soft QP that needs a slack has row multipliers c + Z s ~ slack_penalty (1e4) where its
+# slacks are on; from cold duals the augmented Lagrangian raises them by about 1/mu_in per
+# iteration, so the default took 13-60 iterations on the aperture's infeasible QPs. With
+# 1e-2: 9-20 (median solve 1.1 -> 0.75 ms on 38 recorded infeasible QPs of MPC and zoRO;
+# 1e-3 and 1e-4 took more again, 18 and 22: docs/results/envelope/infeasible-cycles).
+# Only the soft QP's start: its solution (eps_abs) is the same.
+SOFT_MU_IN = 1e-2
 _PROXQP = proxsuite.proxqp.QPSolverOutput
 
 
@@ -232,6 +240,7 @@ class ProxQPSolver:
             # A soft QP is feasible by construction; with the default 1e-4 ProxQP declared
             # feasible ones (an LP checks them) primal infeasible.
             self.qp.settings.eps_primal_inf = 1e-12
+            self.qp.settings.default_mu_in = SOFT_MU_IN
         self._initialised = False
         self._row_pattern: np.ndarray | None = None  # rows not zero at the equilibration
         self.preconditioner_updates = 0   # diagnostics
@@ -239,6 +248,7 @@ class ProxQPSolver:
         self.outer_cost = WorkCost()   # s per outer iteration of this QP, recent worst
         self.problem: CondensedQP | None = None
         self._soft_stale = True
+        self._hard_stale = False
         self.soft_solves = 0  # how many times the soft QP itself was solved (diagnostics)
         self.hard = (ProxQPSolver(horizon, n_rows, dataclasses.replace(
             settings, max_iter=min(settings.max_iter, HARD_FIRST_MAX_ITER)))
@@ -275,13 +285,21 @@ class ProxQPSolver:
             return upper
         return np.concatenate([np.full(self._lower.sum(), INFINITY), upper[self._upper]])
 
-    def load(self, problem: CondensedQP) -> None:
+    def load(self, problem: CondensedQP, soft_next: bool = False) -> None:
         """Preparation phase: hand the state-independent part to the solver (soft: to the
-        hard-first solver; the soft QP is built only in a cycle that needs it)."""
+        hard-first solver; the soft QP is built only in a cycle that needs it).
+
+        `soft_next` (soft rows only): the caller will solve the soft QP at once
+        (`solve(hard_first=False)`), so the soft QP is loaded now, off the feedback path,
+        and the hard one only if a solve of this QP asks for it."""
         self.problem = problem
         if self.hard is not None:
-            self.hard.load(problem)
-            self._soft_stale = True
+            self._hard_stale = soft_next
+            if soft_next:
+                self._load_own(problem)
+            else:
+                self.hard.load(problem)
+                self._soft_stale = True
             return
         self._load_own(problem)
 
@@ -298,6 +316,10 @@ class ProxQPSolver:
         # an aperture flight; refreshing on every change of the zero rows: 50-80).
         pattern = np.any(args["C"] != 0.0, axis=1)
         stale = self._row_pattern is None or bool(np.any(pattern & ~self._row_pattern))
+        # The soft QP is loaded only in cycles that hit infeasibility, far apart: its last
+        # equilibration is of another QP (kept, 25-60 iterations on recorded infeasible QPs
+        # instead of 9-20 with a fresh one, which costs 0.3 ms).
+        stale = stale or self.soft
         if self._initialised:
             self.qp.update(**args, update_preconditioner=stale)
             self.preconditioner_updates += stale
@@ -311,7 +333,8 @@ class ProxQPSolver:
     def update_box(self, box_lower: np.ndarray, box_upper: np.ndarray) -> None:
         """Replace the input bounds of the loaded QP (the rest stays)."""
         if self.hard is not None:
-            self.hard.update_box(box_lower, box_upper)
+            if not self._hard_stale:
+                self.hard.update_box(box_lower, box_upper)
             if self._soft_stale:
                 return
         if self.soft:
@@ -348,6 +371,9 @@ class ProxQPSolver:
             return self.failed(SolveStatus.NON_FINITE)
         hard_iterations = 0
         if self.hard is not None and hard_first:
+            if self._hard_stale:    # prepared for the soft QP, asked for the hard one
+                self.hard.load(p)
+                self._hard_stale = False
             first = self.hard.solve(dx0, deadline)
             if first.status.ok:
                 first.slack = np.zeros(self.n_s)

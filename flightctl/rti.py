@@ -32,6 +32,14 @@ from flightctl.qp import CondensedQP, ProxQPSolver, QPSolution, SolveStatus, con
 from flightctl.scenario import Scenario
 
 SLACK_TOL = 1e-7  # a soft row's slack above this: the hard QP would have been infeasible
+# A solved QP whose largest path-row multiplier exceeds this fraction of the slack penalty c
+# is close to where the penalty binds (the exactness rule: c > sum |mu|): the next cycle
+# goes to the soft QP at once instead of risking the capped hard attempt (1.3-2.4 ms run to
+# its cap on an infeasible QP, ProxQP rarely detects it earlier). Harmless when wrong: the
+# penalty is exact, a feasible QP solved soft gives the hard QP's solution. On the
+# aperture the multipliers grow over the 4-6 cycles before the first infeasible one
+# (26 -> 115 -> 862 -> infeasible) and stay below 30 in cruise.
+NEAR_INFEASIBLE_MULTIPLIER = 1e-2
 
 
 @functools.lru_cache(maxsize=8)
@@ -125,9 +133,12 @@ class RTI:
         self.u_bar = np.full((self.N, NU), self.u_hover)
         self.prepared: PreparedQP | None = None
         self.last_solve_relaxed = False  # the last `solve` needed the nominal bounds
-        # per solve of a cycle (the first; the untightened re-solve): its last QP needed a
-        # slack, so this cycle's goes to the soft QP at once (qp.ProxQPSolver.solve)
-        self._needed_slack = [False, False]
+        # per solve of a cycle (the first; the untightened re-solve): its last QP hit
+        # infeasibility (needed a slack, its hard attempt failed, or it was close to:
+        # NEAR_INFEASIBLE_MULTIPLIER), so this cycle's goes to the soft QP at once
+        # (qp.ProxQPSolver.solve), prepared in the preparation phase
+        self._soft_next = [False, False]
+        self._needed_slack = [False, False]   # ... and the one of this cycle needed a slack
         self.linearise_ms = 0.0  # wall time of the last preparation's two parts
         self.qp_build_ms = 0.0
 
@@ -170,7 +181,7 @@ class RTI:
         rows = self.constraint.linearise(self.x_bar, state_covariance, self.tube_rows)
         condensed = condense(lin.A, lin.B, defects, costs, box_lower, box_upper, rows,
                              self.x_bar[1:])
-        self.solver.load(condensed)
+        self.solver.load(condensed, soft_next=self._soft_next[0])
         self.prepared = PreparedQP(t_s, self.x_bar.copy(), self.u_bar.copy(), lin.A.copy(),
                                    lin.B.copy(), lin.M.copy(), costs, rows, rho_u, condensed)
         self.linearise_ms = (linearised - start) * 1e3
@@ -202,14 +213,20 @@ class RTI:
         # ProxQP iterations, discarded - and the re-solve). A feasible tightened QP that
         # needs more than HARD_FIRST_MAX_ITER outer iterations (rare: 0-1 per aperture
         # flight) is treated as infeasible.
-        sol = self._solve_soft_aware(dx0, 0, deadline, soft_fallback=not fallback)
+        #   A tightened QP whose predecessor hit infeasibility is solved soft at once
+        # instead (prepared so): a slack of zero makes it the hard tightened QP's solution
+        # (the penalty is exact), a slack > 0 proves the hard one infeasible and sends the
+        # cycle to the untightened QP, which changes only the box of the soft QP loaded.
+        soft_at_once = self._soft_next[0]
+        sol = self._solve_soft_aware(dx0, 0, deadline,
+                                     soft_fallback=not fallback or soft_at_once)
         relaxed_rows = self._needed_slack[0]
         if (not sol.status.ok or relaxed_rows) and fallback:
             if sol.status is not SolveStatus.DEADLINE:
                 # nothing to build (only bounds change): the solver's deadline cap decides
                 sol = self._solve_untightened(dx0, deadline)
         else:
-            self._needed_slack[1] = False  # a later re-solve starts from the hard QP again
+            self._soft_next[1] = False  # a later re-solve starts from the hard QP again
         if not sol.status.ok:
             return sol, p.u_bar.copy(), dx0
         return sol, p.u_bar + sol.du.reshape(self.N, NU), dx0
@@ -236,10 +253,16 @@ class RTI:
 
     def _solve_soft_aware(self, dx0: np.ndarray, which: int, deadline: Deadline | None,
                           soft_fallback: bool = True) -> QPSolution:
-        sol = self.solver.solve(dx0, deadline, hard_first=not self._needed_slack[which]
+        sol = self.solver.solve(dx0, deadline, hard_first=not self._soft_next[which]
                                 or not soft_fallback, soft_fallback=soft_fallback)
-        self._needed_slack[which] = (sol.status.ok and sol.slack is not None
-                                     and float(sol.slack.max(initial=0.0)) > SLACK_TOL)
+        if not self.solver.soft:
+            return sol
+        needed = sol.status.ok and float(sol.slack.max(initial=0.0)) > SLACK_TOL
+        self._needed_slack[which] = needed
+        self._soft_next[which] = (
+            needed or (not sol.status.ok and sol.status is not SolveStatus.DEADLINE)
+            or float(np.abs(sol.row_multipliers).max(initial=0.0))
+            > NEAR_INFEASIBLE_MULTIPLIER * self.solver.slack_penalty)
         return sol
 
     def predicted_states(self, sol: QPSolution, dx0: np.ndarray) -> np.ndarray:
