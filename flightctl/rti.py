@@ -38,8 +38,12 @@ SLACK_TOL = 1e-7  # a soft row's slack above this: the hard QP would have been i
 # its cap on an infeasible QP, ProxQP rarely detects it earlier). Harmless when wrong: the
 # penalty is exact, a feasible QP solved soft gives the hard QP's solution. On the
 # aperture the multipliers grow over the 4-6 cycles before the first infeasible one
-# (26 -> 115 -> 862 -> infeasible) and stay below 30 in cruise.
+# (26 -> 115 -> 862 -> infeasible) and stay below 10 in cruise. Once on the soft QP, a
+# cycle stays there while its multipliers exceed the lower fraction: an infeasible
+# stretch alternates with feasible cycles at 50-100 (measured: a cycle at 76 between two
+# infeasible ones ran the next hard attempt to its cap, 3.7 ms).
 NEAR_INFEASIBLE_MULTIPLIER = 1e-2
+STAY_SOFT_MULTIPLIER = 1e-3
 
 
 @functools.lru_cache(maxsize=8)
@@ -253,16 +257,18 @@ class RTI:
 
     def _solve_soft_aware(self, dx0: np.ndarray, which: int, deadline: Deadline | None,
                           soft_fallback: bool = True) -> QPSolution:
+        soft_before = self.solver.soft_solves
         sol = self.solver.solve(dx0, deadline, hard_first=not self._soft_next[which]
                                 or not soft_fallback, soft_fallback=soft_fallback)
         if not self.solver.soft:
             return sol
         needed = sol.status.ok and float(sol.slack.max(initial=0.0)) > SLACK_TOL
         self._needed_slack[which] = needed
+        near = (STAY_SOFT_MULTIPLIER if self.solver.soft_solves > soft_before
+                else NEAR_INFEASIBLE_MULTIPLIER) * self.solver.slack_penalty
         self._soft_next[which] = (
             needed or (not sol.status.ok and sol.status is not SolveStatus.DEADLINE)
-            or float(np.abs(sol.row_multipliers).max(initial=0.0))
-            > NEAR_INFEASIBLE_MULTIPLIER * self.solver.slack_penalty)
+            or float(np.abs(sol.row_multipliers).max(initial=0.0)) > near)
         return sol
 
     def predicted_states(self, sol: QPSolution, dx0: np.ndarray) -> np.ndarray:

@@ -37,7 +37,6 @@ import numpy as np
 import flightctl
 from flightctl.campaign.command import apply_sets, parse_sets
 from flightctl.campaign.grid import make_points, parse_grid
-from flightctl.qp import SolveStatus
 from flightctl.rti import SLACK_TOL
 from sitl.closed_loop import fly
 
@@ -120,8 +119,10 @@ def summarise(cycles: list[dict]) -> dict:
     out = {"cycles": len(cycles), "median_cpu_ms": med, "median_solve_ms": med_solve,
            "worst_ratio": float(cpu.max() / med),
            "n_infeasible": int(infeasible.sum()),
-           "worst_infeasible_ratio": float(cpu[infeasible].max() / med) if infeasible.any() else None,
-           "worst_feasible_ratio": float(cpu[~infeasible].max() / med) if (~infeasible).any() else None,
+           "worst_infeasible_ratio": (float(cpu[infeasible].max() / med)
+                                      if infeasible.any() else None),
+           "worst_feasible_ratio": (float(cpu[~infeasible].max() / med)
+                                    if (~infeasible).any() else None),
            "worst_infeasibility_cost_ratio": float((med + extra.max()) / med),
            "n_hard_failed": int(sum(1 for c in cycles for s in c.get("solves", [])
                                     if s["hard"] is not None and s["hard"]["status"] != "solved")),
@@ -154,10 +155,11 @@ def main() -> None:
     done = set()
     if os.path.exists(args.out):
         with open(args.out) as fh:
-            done = {(r["tag"], r["controller"], r["index"]) for r in map(json.loads, fh)}
+            done = {(r["scenario"], r["tag"], r["controller"], r["index"])
+                    for r in map(json.loads, fh)}
     for kind in args.controllers.split(","):
         for i, dp in enumerate(points):
-            if (args.tag, kind, i) in done:
+            if (args.scenario, args.tag, kind, i) in done:
                 continue
             c = flightctl.make_controller(kind, sc)
             cycles = instrument(c)
@@ -168,8 +170,8 @@ def main() -> None:
                    **summarise(cycles)}
             if args.save_states:
                 os.makedirs(args.save_states, exist_ok=True)
-                np.save(os.path.join(args.save_states,
-                                     f"{args.scenario}-{args.tag}-{kind}-{i}.npy"), np.asarray(res.x))
+                name = f"{args.scenario}-{args.tag}-{kind}-{i}.npy"
+                np.save(os.path.join(args.save_states, name), np.asarray(res.x))
             with open(args.out, "a") as fh:
                 fh.write(json.dumps(row) + "\n")
 
