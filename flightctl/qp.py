@@ -240,7 +240,9 @@ class ProxQPSolver:
             # A soft QP is feasible by construction; with the default 1e-4 ProxQP declared
             # feasible ones (an LP checks them) primal infeasible.
             self.qp.settings.eps_primal_inf = 1e-12
-            self.qp.settings.default_mu_in = SOFT_MU_IN
+            if settings.predict_infeasibility:
+                self.qp.settings.default_mu_in = SOFT_MU_IN
+        self._fresh_soft_equilibration = self.soft and settings.predict_infeasibility
         self._initialised = False
         self._row_pattern: np.ndarray | None = None  # rows not zero at the equilibration
         self.preconditioner_updates = 0   # diagnostics
@@ -319,7 +321,7 @@ class ProxQPSolver:
         # The soft QP is loaded only in cycles that hit infeasibility, far apart: its last
         # equilibration is of another QP (kept, 25-60 iterations on recorded infeasible QPs
         # instead of 9-20 with a fresh one, which costs 0.3 ms).
-        stale = stale or self.soft
+        stale = stale or self._fresh_soft_equilibration
         if self._initialised:
             self.qp.update(**args, update_preconditioner=stale)
             self.preconditioner_updates += stale

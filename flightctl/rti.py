@@ -123,6 +123,7 @@ class RTI:
         self.tube_rows = np.array([c.task_tubes if lim is Limit.APERTURE else c.envelope_tubes
                                    for lim in self.constraint.limits])
         self.strict = c.strict
+        self.predict_infeasibility = c.qp.predict_infeasibility
         self.linearisation = HorizonLinearisation(v, c.dt_s, c.horizon)
         R = self.constraint.n_rows
         self.solver = ProxQPSolver(self.N, self.N * R, c.qp, None if c.strict else c.slack_penalty,
@@ -185,7 +186,8 @@ class RTI:
         rows = self.constraint.linearise(self.x_bar, state_covariance, self.tube_rows)
         condensed = condense(lin.A, lin.B, defects, costs, box_lower, box_upper, rows,
                              self.x_bar[1:])
-        self.solver.load(condensed, soft_next=self._soft_next[0])
+        self.solver.load(condensed,
+                         soft_next=self._soft_next[0] and self.predict_infeasibility)
         self.prepared = PreparedQP(t_s, self.x_bar.copy(), self.u_bar.copy(), lin.A.copy(),
                                    lin.B.copy(), lin.M.copy(), costs, rows, rho_u, condensed)
         self.linearise_ms = (linearised - start) * 1e3
@@ -221,7 +223,7 @@ class RTI:
         # instead (prepared so): a slack of zero makes it the hard tightened QP's solution
         # (the penalty is exact), a slack > 0 proves the hard one infeasible and sends the
         # cycle to the untightened QP, which changes only the box of the soft QP loaded.
-        soft_at_once = self._soft_next[0]
+        soft_at_once = self._soft_next[0] and self.predict_infeasibility
         sol = self._solve_soft_aware(dx0, 0, deadline,
                                      soft_fallback=not fallback or soft_at_once)
         relaxed_rows = self._needed_slack[0]
@@ -266,8 +268,8 @@ class RTI:
         self._needed_slack[which] = needed
         near = (STAY_SOFT_MULTIPLIER if self.solver.soft_solves > soft_before
                 else NEAR_INFEASIBLE_MULTIPLIER) * self.solver.slack_penalty
-        self._soft_next[which] = (
-            needed or (not sol.status.ok and sol.status is not SolveStatus.DEADLINE)
+        self._soft_next[which] = needed or self.predict_infeasibility and (
+            (not sol.status.ok and sol.status is not SolveStatus.DEADLINE)
             or float(np.abs(sol.row_multipliers).max(initial=0.0)) > near)
         return sol
 

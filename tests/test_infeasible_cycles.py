@@ -127,3 +127,13 @@ def test_every_qp_of_the_flight_against_quadprog(kind):
                                        atol=1e-6)
         checked["slack" if slack.max() >= SLACK_TOL else "no slack"] += 1
     assert checked["slack"] >= 10 and checked["no slack"] >= 1
+
+
+def test_without_the_prediction_the_hard_attempts_run_to_their_cap():
+    """`qp.predict_infeasibility: false` is the branch point's path (0cc8074, the same
+    flights to 1.5e-12 m): there the same flight runs hard attempts to their cap, which
+    is what the first test rules out."""
+    c, result, calls = _fly_recording("mpc", **{"qp.predict_infeasibility": False})
+    failed = [call for call in calls if call["hard"] not in (None, SolveStatus.SOLVED)]
+    assert result.success and len(failed) >= 1
+    assert all(call["hard"] is SolveStatus.MAX_ITER for call in failed)
