@@ -229,6 +229,11 @@ class RTI:
         relaxed_rows = self._needed_slack[0]
         if (not sol.status.ok or relaxed_rows) and fallback:
             if sol.status is not SolveStatus.DEADLINE:
+                # The tightened QP needed a slack: the untightened one, a little wider, is
+                # as good as infeasible too (measured on the aperture: zoRO's and ST-MPC's
+                # costliest cycles ran its hard attempt to the cap, then the soft QP).
+                if relaxed_rows and self.predict_infeasibility:
+                    self._soft_next[1] = True
                 # nothing to build (only bounds change): the solver's deadline cap decides
                 sol = self._solve_untightened(dx0, deadline)
         else:

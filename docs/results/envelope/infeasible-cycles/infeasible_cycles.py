@@ -21,6 +21,11 @@ the worst cycle) / median: the figure of "costs more because of infeasibility".
         --set horizon=25 --set weights.velocity=0.05 --out OUT.jsonl
 
 One JSON line per flight appended to --out (resumable: flights already there are skipped).
+--points I,J,..: only these grid indices. --repeat R: fly each flight R times with Python's
+garbage collector off during the flight (collected before it) and take per cycle and per
+solve the least CPU over the R flights (the flights are the same to 1e-12, so their cycles
+and solves align): what the cycle costs itself, without a collection or a page-fault
+burst of the process landing in it (single-run outliers of 20-50 ms were such).
 --save-states DIR: each flight's true states (DIR/<scenario>-<tag>-<kind>-<i>.npy), to compare
 two versions of the code flight by flight (compare_states.py).
 """
@@ -28,6 +33,7 @@ two versions of the code flight by flight (compare_states.py).
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import os
 import time
@@ -105,6 +111,20 @@ def hit_infeasibility(cycle: dict) -> bool:
                    for s in solves))
 
 
+def least_cpu(runs: list[list[dict]]) -> list[dict]:
+    """Per cycle and per solve the least CPU over repeated flights of the same flight."""
+    first = runs[0]
+    if any(len(r) != len(first) for r in runs):
+        return first                      # not the same flight: keep the first as it is
+    for i, cycle in enumerate(first):
+        for key in ("feedback_ms", "prepare_ms"):
+            cycle[key] = min(r[i].get(key, 0.0) for r in runs)
+        for j, solve in enumerate(cycle.get("solves", [])):
+            solve["cpu_ms"] = min(r[i]["solves"][j]["cpu_ms"] for r in runs
+                                  if len(r[i].get("solves", [])) == len(cycle["solves"]))
+    return first
+
+
 def summarise(cycles: list[dict]) -> dict:
     cpu = np.array([c.get("feedback_ms", 0.0) + c.get("prepare_ms", 0.0) for c in cycles])
     solve_cpu = np.array([c["solves"][-1]["cpu_ms"] for c in cycles if c.get("solves")])
@@ -148,6 +168,8 @@ def main() -> None:
     ap.add_argument("--tag", default="")
     ap.add_argument("--out", required=True)
     ap.add_argument("--save-states", default=None)
+    ap.add_argument("--points", default=None)
+    ap.add_argument("--repeat", type=int, default=1)
     args = ap.parse_args()
     sets = parse_sets(args.set)
     sc = apply_sets(flightctl.load_scenario(args.scenario), sets)
@@ -161,9 +183,19 @@ def main() -> None:
         for i, dp in enumerate(points):
             if (args.scenario, args.tag, kind, i) in done:
                 continue
-            c = flightctl.make_controller(kind, sc)
-            cycles = instrument(c)
-            res = fly(sc, c, dp=dp)
+            if args.points is not None and str(i) not in args.points.split(","):
+                continue
+            runs = []
+            for _ in range(args.repeat):
+                c = flightctl.make_controller(kind, sc)
+                cycles = instrument(c)
+                if args.repeat > 1:
+                    gc.collect()
+                    gc.disable()
+                res = fly(sc, c, dp=dp)
+                gc.enable()
+                runs.append(cycles)
+            cycles = least_cpu(runs)
             row = {"scenario": args.scenario, "tag": args.tag, "sets": sets, "controller": kind,
                    "index": i, "dp": [float(v) for v in dp], "success": bool(res.success),
                    "reason": res.failure_reason, "load": os.getloadavg()[0],
