@@ -359,11 +359,13 @@ class QPSettings:
     max_iter_in: int = spec(1, 100000, "", "ProxQP inner iterations per outer one; one solve "
                             "does at most max_iter * max_iter_in", default=20)
     predict_infeasibility: bool = spec(
-        default=True, doc="soft state rows: after a cycle that hit infeasibility (a slack, a "
+        default=False, doc="soft state rows: after a cycle that hit infeasibility (a slack, a "
         "failed hard attempt) or came close (a row multiplier above 1 % of slack_penalty), "
         "solve the soft QP at once, prepared in the preparation phase, with a fresh "
-        "equilibration and ProxQP's mu_in at 1e-2 (flightctl.rti, flightctl.qp); false: the "
-        "hard attempt first in every cycle, as at 0cc8074 (the same flights)")
+        "equilibration and ProxQP's mu_in at 1e-2 (flightctl.rti, flightctl.qp). Opt-in: "
+        "it cuts MPC's and ST-MPC's costliest infeasible cycles by about a quarter but not "
+        "zoRO's, and moves most aperture flights (docs/results/envelope/infeasible-cycles); "
+        "false: the hard attempt first in every cycle, the flights of 0cc8074")
 
 
 @dataclass(frozen=True)

@@ -27,10 +27,12 @@ DP_HARD = (0.02, 0.0, -0.01, 0.06)
 
 
 def _fly_recording(kind: str, **sets):
-    """Fly the hard point; per call of the solver: the QP as solved (a copy), dx0, the
-    result, whether the hard attempt ran and how it ended, and the cycle it belongs to."""
+    """Fly the hard point (with `qp.predict_infeasibility`, opt-in, unless `sets` say
+    otherwise); per call of the solver: the QP as solved (a copy), dx0, the result,
+    whether the hard attempt ran and how it ended, and the cycle it belongs to."""
     sc = apply_sets(flightctl.load_scenario("aperture"),
-                    {"horizon": 25, "weights.velocity": 0.05, **sets})
+                    {"horizon": 25, "weights.velocity": 0.05,
+                     "qp.predict_infeasibility": True, **sets})
     c = flightctl.make_controller(kind, sc)
     solver = c.rti.solver
     calls, cycle, hard = [], [0], {}
@@ -130,9 +132,9 @@ def test_every_qp_of_the_flight_against_quadprog(kind):
 
 
 def test_without_the_prediction_the_hard_attempts_run_to_their_cap():
-    """`qp.predict_infeasibility: false` is the branch point's path (0cc8074, the same
-    flights to 1.5e-12 m): there the same flight runs hard attempts to their cap, which
-    is what the first test rules out."""
+    """`qp.predict_infeasibility: false` (the default) is the branch point's path
+    (0cc8074, the same flights to 1.5e-12 m): there the same flight runs hard attempts to
+    their cap, which is what the first test rules out."""
     c, result, calls = _fly_recording("mpc", **{"qp.predict_infeasibility": False})
     failed = [call for call in calls if call["hard"] not in (None, SolveStatus.SOLVED)]
     assert result.success and len(failed) >= 1
