@@ -4,15 +4,16 @@ its flight's median (thread CPU), the worst infeasibility cost (median + the cos
 solves a feasible cycle would not have made) / median, the worst cycle that did not hit
 infeasibility, soft QPs, failed hard attempts, re-solves, success.
 
-    python docs/results/envelope/infeasible-cycles/summarise.py base.jsonl new.jsonl
+    python docs/results/envelope/infeasible-cycles/summarise.py base.jsonl.gz v4.jsonl.gz
 """
 import collections
+import gzip
 import json
 import sys
 
 
 def rows(path):
-    with open(path) as fh:
+    with (gzip.open(path, "rt") if path.endswith(".gz") else open(path)) as fh:
         return [json.loads(line) for line in fh]
 
 
