@@ -692,3 +692,112 @@ class DegradedMode:
     def sent(self, now_s: float, u_model, odometry_ok: bool) -> None:
         """Dead-reckon under the command that went out."""
         self.state.propagate(now_s, np.asarray(u_model, dtype=float), odometry_ok)
+
+
+# -- the inputs, kept until the state is read ------------------------------------------------
+
+_FIX, _MESSAGE, _SENT = 0, 1, 2
+
+
+class PendingInputs:
+    """The degraded mode's inputs in arrival order, applied only when its state is read
+    (`settle`): each accepted estimate (a fix), each ATTITUDE_QUATERNION and VFR_HUD, each
+    command sent. In nominal flight nothing reads that state, and applying every input as
+    it came (decoding the autopilot's messages, the fix, the dead reckoning under each
+    command: ~80 us of a cycle on a cold cache) was the largest part of the service's own
+    work after the send. `settle` leaves the degraded mode as applying each input when it
+    came does (`tests/test_degraded_pending.py` compares the two on random sequences);
+    what it does not apply cannot change the state:
+
+    * a fix replaces the dead reckoning, the odometry source and the fixed height whole
+      (`FreshestState.odometry_valid`: `DeadReckoning.measured` with position and
+      attitude; `GuidedDescent.height_fixed`), so the fixes and commands before the last
+      fix are dropped; of those commands only the last one's value is kept (it is the
+      command acting when the next one goes out, `FreshestState.propagate`);
+    * before the first command kept, the fix and the messages commute (none reads what
+      another writes) and only the newest valid message of each kind stays in the state:
+      those are decoded newest first until one is valid, the older ones never.
+
+    Every `COMPACT_AT` inputs the part before the first command kept is applied that way
+    (in nominal flight: the newest fix and one message of each kind, every ten cycles or
+    so), so memory stays bounded. The inputs dropped or never decoded are counted in
+    `superseded` (the degraded mode's `rejected` counts what it decoded and refused).
+    """
+
+    COMPACT_AT = 32
+
+    def __init__(self, mode: DegradedMode):
+        self.mode = mode
+        self.superseded = 0
+        self._log: list[tuple] = []      # (kind, value, time s, odometry_ok)
+
+    def fix(self, x, read_s: float) -> None:
+        """An accepted estimate (13,) read at `read_s` (not copied: estimates are
+        read-only)."""
+        self._add((_FIX, x, read_s, True))
+
+    def message(self, msg, read_s: float) -> None:
+        """A message from the vehicle; only ATTITUDE_QUATERNION and VFR_HUD are kept."""
+        if msg.get_type() in ("ATTITUDE_QUATERNION", "VFR_HUD"):
+            self._add((_MESSAGE, msg, read_s, True))
+
+    def sent(self, now_s: float, u_model, odometry_ok: bool) -> None:
+        """A command (4,) went out at `now_s` (copied: the dead reckoning flies it later)."""
+        self._add((_SENT, np.array(u_model, dtype=float), now_s, odometry_ok))
+
+    def _add(self, item: tuple) -> None:
+        log_ = self._log
+        log_.append(item)
+        if len(log_) >= self.COMPACT_AT:
+            self._apply_head()
+            if len(log_) >= self.COMPACT_AT // 2:     # commands without fixes: all of it
+                self.settle()
+
+    def _apply_head(self) -> None:
+        """Apply everything before the first command after the last fix (see the class);
+        the rest stays, in order."""
+        log_, mode = self._log, self.mode
+        last_fix = -1
+        for i in range(len(log_) - 1, -1, -1):
+            if log_[i][0] is _FIX:
+                last_fix = i
+                break
+        end = next((i for i in range(last_fix + 1, len(log_)) if log_[i][0] is _SENT),
+                   len(log_))
+        acting_u = None
+        done: set[str] = set()
+        for i in range(end - 1, -1, -1):
+            kind, value, t_s, _ = log_[i]
+            if kind is _MESSAGE:
+                name = value.get_type()
+                if name in done:
+                    self.superseded += 1
+                    continue
+                rejected = mode.rejected
+                mode.on_message(value, t_s)
+                if mode.rejected == rejected:
+                    done.add(name)
+            elif i == last_fix:
+                mode.odometry_valid(value, t_s)
+            else:
+                if kind is _SENT and acting_u is None:
+                    acting_u = value
+                self.superseded += 1
+        if acting_u is not None:
+            mode.state._u_acting = acting_u
+        del log_[:end]
+
+    def settle(self) -> DegradedMode:
+        """The degraded mode with every input so far applied (as if each had been applied
+        when it came)."""
+        log_ = self._log
+        if log_:
+            self._apply_head()
+            mode = self.mode
+            for kind, value, t_s, odometry_ok in log_:
+                if kind is _MESSAGE:
+                    mode.on_message(value, t_s)
+                else:                # no fix after the first command kept: all sent
+                    mode.sent(t_s, value, odometry_ok)
+            log_.clear()
+        return self.mode

@@ -17,10 +17,11 @@ t_k = t_0 + k * period (no drift; missed deadlines are skipped, not caught up):
 4. a STATUSTEXT per failsafe transition (MAV_CMD_NAV_LAND on a hand-over), then the command
    out (`flightctl.service.output`: checked and clipped once, never non-finite; none in
    HANDOVER);
-5. only then what the command did not need: ATTITUDE_QUATERNION / VFR_HUD and the accepted
-   estimate into the degraded mode's freshest-state (`_degraded_mode`: a cycle that may
-   regulate reads them before its command), its dead reckoning under the command sent;
-   heartbeat from the loop itself (a hung loop stops it; system_status from the mode);
+5. only then what the command did not need: the command sent joins the degraded mode's
+   inputs (ATTITUDE_QUATERNION / VFR_HUD, the accepted estimates), which are applied only
+   when its state is read (`_degraded_mode`: a cycle that may regulate, before its
+   command; `degraded.PendingInputs`); heartbeat from the loop itself (a hung loop stops
+   it; system_status from the mode);
 6. preparation phase for the next deadline;
 7. per-cycle record to the sinks, the next cycle's budget (`_plan_budget`), systemd
    watchdog, garbage collection in the slack.
@@ -66,7 +67,7 @@ from flightctl.service.clearance import Clearance
 from flightctl.service.clock import MonotonicClock, VirtualClock
 from flightctl.service.commands import CommandHandler, Request, heartbeat_fields
 from flightctl.service.config import ServiceConfig
-from flightctl.service.degraded import DegradedMode
+from flightctl.service.degraded import DegradedMode, PendingInputs
 from flightctl.service.estimate import EstimateState, EstimateTracker, plausibility_from
 from flightctl.service.failsafe import Cause, Failsafe, Mode, announcement
 from flightctl.service.notify import Notifier
@@ -196,7 +197,9 @@ class Service:
         self._last_u: list[float] | None = None      # the last armed command sent
         self.setpoint_counts = {"accepted": 0, "refused": 0, "not ours": 0}
         self._refused_text = ("", -math.inf)
-        self._for_degraded: list[tuple] = []   # (msg or None, estimate x or None, read_s)
+        # the degraded mode's inputs, applied when its state is read (`_degraded_mode`)
+        self._for_degraded = (PendingInputs(self.degraded) if self.degraded is not None
+                              else None)
         if self.phases is not None:
             self.controller.rti.reference = self.phases.reference
             self.controller.rti.stage_floor = self.phases.stage_floor
@@ -280,7 +283,7 @@ class Service:
                 got_odometry |= self.tracker.on_odometry(msg, read_s, read_perf_s)
                 if (self.degraded is not None and self.tracker.gate.accepted_count > accepted
                         and not self.tracker.repeated):
-                    self._for_degraded.append((None, self.tracker.estimate.x, read_s))
+                    self._for_degraded.fix(self.tracker.estimate.x, read_s)
             elif kind in ("COMMAND_LONG", "COMMAND_INT"):
                 request = self.commands.handle(msg, self.tracker.estimate is not None,
                                                link=origin)
@@ -297,24 +300,16 @@ class Service:
                     # its own failsafe flies (not our commands): estimation pauses
                     self._vehicle_failsafe = msg.system_status >= mavlink.MAV_STATE_CRITICAL
             elif self.degraded is not None:
-                self._for_degraded.append((msg, None, read_s))
+                self._for_degraded.message(msg, read_s)
         return got_odometry
 
     def _degraded_mode(self) -> DegradedMode | None:
-        """The degraded mode, brought up to date with what was received for it. Its
-        inputs (the autopilot's attitude and height, each accepted estimate as a fix for
-        the dead reckoning) wait in arrival order until something reads its state: in a
-        nominal cycle that is after the command is sent, so that decoding them is not
-        between the estimate and the command. The state it then reads is the same."""
-        deg, pending = self.degraded, self._for_degraded
-        if pending:
-            for msg, x, read_s in pending:
-                if msg is None:
-                    deg.odometry_valid(x, read_s)
-                else:
-                    deg.on_message(msg, read_s)
-            pending.clear()
-        return deg
+        """The degraded mode, brought up to date with what was received for it and the
+        commands sent (`PendingInputs`: in nominal flight nothing reads its state, so its
+        inputs wait, and those that cannot change what a read would see are dropped
+        unprocessed). A cycle that may regulate reads it before its command; the state it
+        reads is the one applying each input as it came would give."""
+        return self._for_degraded.settle()
 
     def _attitude_ok(self, tick_s: float, est_ok: bool) -> bool:
         """A fresh attitude for the regulator (either source) at this cycle's tick."""
@@ -612,10 +607,9 @@ class Service:
         else:
             sent_perf = clock.perf_s()
         # -- the command is out: what follows prepares the next cycle and records this one
-        deg = self._degraded_mode() if self.degraded is not None else None
         if msg is not None:
-            if armed and deg is not None:
-                deg.sent(tick_s, u_model, est_ok)
+            if armed and self.degraded is not None:
+                self._for_degraded.sent(tick_s, u_model, est_ok)
         else:
             self.output.last_speeds_rad_s = np.zeros(4)
         if self.parts.estimator_feed is not None:
