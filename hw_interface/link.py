@@ -294,14 +294,31 @@ class MavlinkLink:
         ``udpin`` link sends nothing until some peer has sent it a datagram
         (that is how it learns where to send).
         """
-        mav = self._conn.mav
+        conn = self._conn
+        mav = conn.mav
         if self._signing_key is not None:
             # pymavlink only adds 1 tick per packet; without following the wall
             # clock our timestamps fall behind real time, and a receiver that
             # restarts rejects any new stream more than a minute behind its own.
             mav.signing.timestamp = max(mav.signing.timestamp, signing_timestamp_now())
-        mav.send(msg)
-        self._log(msg.get_msgbuf())
+        if conn.udp_server and conn.timeout <= 0 and mav.send_callback is None:
+            # what `MAVLink.send` and `mavudp.write` do for a listening link without a
+            # client timeout (ours: `mavlink_connection` passes none), without their
+            # per-packet clock read and set arithmetic: every client gets the packet
+            buf = msg.pack(mav)
+            sendto = conn.port.sendto
+            try:
+                for address in conn.clients:
+                    sendto(buf, address)
+            except OSError:
+                pass                         # as pymavlink: UDP is best effort
+            mav.seq = (mav.seq + 1) % 256
+            mav.total_packets_sent += 1
+            mav.total_bytes_sent += len(buf)
+        else:
+            mav.send(msg)
+            buf = msg.get_msgbuf()
+        self._log(buf)
         if self._timestamp_store is not None:
             now_s = self._clock()
             self._timestamp_store.save_if_due(mav.signing.timestamp, now_s)

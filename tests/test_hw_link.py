@@ -192,6 +192,64 @@ def test_udpin_replies_only_to_senders_of_valid_packets(listener, raw_socket):
     assert mavlink.MAVLink(None).decode(bytearray(data)).get_type() == "HEARTBEAT"
 
 
+def test_udpin_send_gives_every_client_pymavlinks_bytes(tmp_path, key_file):
+    """The listening link's own send path: each client that sent an accepted packet gets
+    exactly the bytes pymavlink's `MAVLink.send` packs (unsigned and signed), the sequence
+    number advancing by one a packet."""
+    from hw_interface.actuators import encode_hil_actuator_controls
+    for signing in (None, _signing(tmp_path, key_file, "srv")):
+        link = MavlinkLink(f"udpin:{LOOPBACK}:0", system_id=2, component_id=191,
+                           signing=signing)
+        clients = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2)]
+        try:
+            for c in clients:
+                c.bind((LOOPBACK, 0))
+                c.settimeout(2.0)
+                hb = _vehicle_heartbeat()
+                if signing is None:
+                    c.sendto(_packet(hb), link.local_address)
+                else:
+                    signer = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+                    signer.signing.secret_key = KEY
+                    signer.signing.sign_outgoing = True
+                    signer.signing.timestamp = signing_timestamp_now()
+                    c.sendto(hb.pack(signer), link.local_address)
+            _poll_until(link, 2)
+            reference = mavlink.MAVLink(None, srcSystem=2, srcComponent=191)
+            if signing is not None:
+                reference.signing.secret_key = KEY
+                reference.signing.sign_outgoing = True
+                reference.signing.link_id = signing.link_id
+            for i in range(3):
+                msgs = [encode_hil_actuator_controls(link.mav, 1000 + i, [0.1, 0.2, 0.3, 0.4],
+                                                     True),
+                        link.mav.heartbeat_encode(mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
+                                                  mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+                                                  mavlink.MAV_STATE_ACTIVE)]
+                for msg in msgs:
+                    seq = link.mav.seq
+                    if signing is not None:   # ahead of the clock: the link keeps it
+                        link.mav.signing.timestamp = signing_timestamp_now() + 10**6
+                        reference.signing.timestamp = link.mav.signing.timestamp
+                    reference.seq = seq
+                    if msg.get_type() == "HIL_ACTUATOR_CONTROLS":
+                        ref_msg = mavlink.MAVLink_hil_actuator_controls_message(
+                            1000 + i, [0.1, 0.2, 0.3, 0.4] + [0.0] * 12, msg.mode, 0)
+                    else:
+                        ref_msg = mavlink.MAVLink_heartbeat_message(
+                            mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
+                            mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE, 3)
+                    expected = ref_msg.pack(reference)
+                    link.send(msg)
+                    assert link.mav.seq == (seq + 1) % 256
+                    for c in clients:
+                        assert c.recvfrom(1024)[0] == expected
+        finally:
+            for c in clients:
+                c.close()
+            link.close()
+
+
 def test_udpout_survives_an_absent_peer(raw_socket):
     port = raw_socket.getsockname()[1]
     raw_socket.close()  # nobody listens there any more

@@ -734,21 +734,24 @@ class PendingInputs:
     def fix(self, x, read_s: float) -> None:
         """An accepted estimate (13,) read at `read_s` (not copied: estimates are
         read-only)."""
-        self._add((_FIX, x, read_s, True))
+        self._add((_FIX, x, read_s, True), 4 * self.COMPACT_AT)
 
     def message(self, msg, read_s: float) -> None:
         """A message from the vehicle; only ATTITUDE_QUATERNION and VFR_HUD are kept."""
         if msg.get_type() in ("ATTITUDE_QUATERNION", "VFR_HUD"):
-            self._add((_MESSAGE, msg, read_s, True))
+            self._add((_MESSAGE, msg, read_s, True), 4 * self.COMPACT_AT)
 
     def sent(self, now_s: float, u_model, odometry_ok: bool) -> None:
-        """A command (4,) went out at `now_s` (copied: the dead reckoning flies it later)."""
-        self._add((_SENT, np.array(u_model, dtype=float), now_s, odometry_ok))
+        """A command (4,) went out at `now_s` (copied: the dead reckoning flies it later).
+        The log is compacted here, after a command went out, not while a cycle receives
+        (only without commands, on the ground, does a longer log compact on receipt)."""
+        self._add((_SENT, np.array(u_model, dtype=float), now_s, odometry_ok),
+                  self.COMPACT_AT)
 
-    def _add(self, item: tuple) -> None:
+    def _add(self, item: tuple, compact_at: int) -> None:
         log_ = self._log
         log_.append(item)
-        if len(log_) >= self.COMPACT_AT:
+        if len(log_) >= compact_at:
             self._apply_head()
             if len(log_) >= self.COMPACT_AT // 2:     # commands without fixes: all of it
                 self.settle()

@@ -28,7 +28,8 @@ TOP = ("link.poll", "_handle", "tracker.state", "_attitude_ok", "fs.begin_cycle"
        "_regulate", "fs.command", "output.encode", "_announce_transitions",
        "_announce_phases", "link.send", "fs.sent", "_degraded_mode", "deg.sent",
        "link.send_heartbeat_if_due", "tracker.consumed")
-NESTED = ("tracker.on_odometry", "gate.process", "deg.on_message", "deg.odometry_valid")
+NESTED = ("tracker.on_odometry", "gate.process", "deg.on_message", "deg.odometry_valid",
+          "sys.sendto", "sys.recvfrom_into")
 AFTER_WORK = ("stats.add", "sink0.cycle", "_plan_budget", "_watchdog", "_prewarm_in_slack")
 
 

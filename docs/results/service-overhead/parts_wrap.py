@@ -60,10 +60,35 @@ def instrumented(build):
         for name in ("feedback", "prepare", "initialize"):
             timed(svc.controller, name, "ctrl." + name)
         timed(svc.stats, "add", "stats.add")
+        svc.link._conn.port = _TimedSocket(svc.link._conn.port)
         for i, sink in enumerate(svc.sinks):
             timed(sink, "cycle", f"sink{i}.cycle")
         return svc
     return make
+
+
+class _TimedSocket:
+    """The link's socket with its system calls timed (`sendto`, `recvfrom_into`)."""
+
+    def __init__(self, sock):
+        self._sock = sock
+
+    def __getattr__(self, name):
+        return getattr(self._sock, name)
+
+    def sendto(self, *a):
+        t0 = perf()
+        try:
+            return self._sock.sendto(*a)
+        finally:
+            spent["sys.sendto"] = spent.get("sys.sendto", 0.0) + perf() - t0
+
+    def recvfrom_into(self, *a):
+        t0 = perf()
+        try:
+            return self._sock.recvfrom_into(*a)
+        finally:
+            spent["sys.recvfrom_into"] = spent.get("sys.recvfrom_into", 0.0) + perf() - t0
 
 
 _cycle = loop.Service.cycle
