@@ -99,6 +99,29 @@ class StateEstimate:
         x.setflags(write=False)
         object.__setattr__(self, "x", x)
 
+    @classmethod
+    def _of_values(cls, time_s: float, values: list[float], reset_counter: int,
+                   new_time_base: bool = False) -> "StateEstimate":
+        """The estimate of 13 Python floats, keeping them (`values`) beside the array: the
+        gate and the tracker compare them without converting the array back each time
+        (the array is built here, so the copy of `__post_init__` is not needed)."""
+        est = cls.__new__(cls)
+        x = np.array(values, dtype=float)
+        x.setflags(write=False)
+        set_ = object.__setattr__
+        set_(est, "time_s", time_s)
+        set_(est, "x", x)
+        set_(est, "reset_counter", reset_counter)
+        set_(est, "new_time_base", new_time_base)
+        set_(est, "_values", values)
+        return est
+
+    @property
+    def values(self) -> list[float]:
+        """x as a list of Python floats (the same numbers)."""
+        v = self.__dict__.get("_values")
+        return v if v is not None else self.x.tolist()
+
 
 @dataclass(frozen=True)
 class Rejected:
@@ -208,10 +231,10 @@ def decode_odometry(
     # NED -> ENU: (n, e, d) -> (e, n, -d); q_enu_flu = q_enu_ned (x) q_ned_frd (x) q_frd_flu
     # with q_enu_ned = (0, s, s, 0), q_frd_flu = (0, 1, 0, 0); FRD -> FLU: (x, -y, -z)
     s2 = _SQRT_HALF
-    x = np.array([y_n, x_n, -z_n, vy, vx, -vz,
-                  -s2 * (qw + qz), -s2 * (qx + qy), s2 * (qy - qx), -s2 * (qw - qz),
-                  p, -q_rate, -r])
-    return StateEstimate(time_s=msg.time_usec * 1e-6, x=x, reset_counter=msg.reset_counter)
+    values = [y_n, x_n, -z_n, vy, vx, -vz,
+              -s2 * (qw + qz), -s2 * (qx + qy), s2 * (qy - qx), -s2 * (qw - qz),
+              p, -q_rate, -r]
+    return StateEstimate._of_values(msg.time_usec * 1e-6, values, msg.reset_counter)
 
 
 @dataclass(frozen=True)
@@ -250,10 +273,10 @@ class Plausibility:
     attitude_noise_rad: float = 0.0
     angular_rate_noise_rad_s: float = 0.0
 
-    def violation(self, x: np.ndarray) -> str | None:
-        """Why the state `x` (13,) is implausible, or None."""
+    def violation(self, x) -> str | None:
+        """Why the state `x` (13,; an array or a list of floats) is implausible, or None."""
         # on Python floats: numpy's per-call cost on 3-vectors was most of the gate's
-        r0, r1, r2, v0, v1, v2, *_, w0, w1, w2 = x.tolist()
+        r0, r1, r2, v0, v1, v2, *_, w0, w1, w2 = x if x.__class__ is list else x.tolist()
         lo, hi = self.position_min_enu_m, self.position_max_enu_m
         if not (lo[0] <= r0 <= hi[0] and lo[1] <= r1 <= hi[1] and lo[2] <= r2 <= hi[2]):
             return (f"position {[r0, r1, r2]} m outside the flight volume "
@@ -266,10 +289,12 @@ class Plausibility:
             return f"angular rate {rate:.4g} rad/s > {self.angular_rate_max_rad_s:g}"
         return None
 
-    def step_violation(self, x_prev: np.ndarray, x: np.ndarray, dt_s: float) -> str | None:
-        """Why `x` cannot follow `x_prev` (both (13,), one time base) `dt_s` later, or
-        None: each part may change by at most its rate limit x dt_s plus its noise."""
-        a, b = x_prev.tolist(), x.tolist()
+    def step_violation(self, x_prev, x, dt_s: float) -> str | None:
+        """Why `x` cannot follow `x_prev` (both (13,), arrays or lists of floats, one time
+        base) `dt_s` later, or None: each part may change by at most its rate limit x dt_s
+        plus its noise."""
+        a = x_prev if x_prev.__class__ is list else x_prev.tolist()
+        b = x if x.__class__ is list else x.tolist()
         d = [bi - ai for ai, bi in zip(a, b, strict=True)]
         moved = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
         if moved > self.speed_max_m_s * dt_s + self.position_noise_m:
@@ -335,7 +360,7 @@ class OdometryFilter:
     _last_time_usec: int | None = field(default=None, init=False, repr=False)
     _max_offset_s: float | None = field(default=None, init=False, repr=False)
     _reset_counter: int | None = field(default=None, init=False, repr=False)
-    _last_x: np.ndarray | None = field(default=None, init=False, repr=False)
+    _last_x: list[float] | None = field(default=None, init=False, repr=False)
     # the time-rejected stream that may become the new time base: (first local s,
     # last time_usec, last local s, messages)
     _candidate: tuple[float, int, float, int] | None = field(default=None, init=False,
@@ -386,14 +411,15 @@ class OdometryFilter:
                 new_time_base: bool) -> StateEstimate:
         self._reset_counter = msg.reset_counter
         self._last_time_usec = msg.time_usec
-        self._last_x = decoded.x
+        self._last_x = decoded.values
         if now_s is not None:
             offset_s = msg.time_usec * 1e-6 - now_s
             self._max_offset_s = (offset_s if new_time_base or self._max_offset_s is None
                                   else max(self._max_offset_s, offset_s))
         self._candidate = None
         if new_time_base:
-            return StateEstimate(decoded.time_s, decoded.x, decoded.reset_counter, True)
+            return StateEstimate._of_values(decoded.time_s, decoded.values,
+                                            decoded.reset_counter, True)
         return decoded
 
     def _check(self, msg, now_s: float | None) -> StateEstimate | Rejected:
@@ -406,7 +432,7 @@ class OdometryFilter:
         decoded = decode_odometry(msg, self.quaternion_tolerance)
         if isinstance(decoded, Rejected):
             return decoded
-        why = self.plausibility.violation(decoded.x)
+        why = self.plausibility.violation(decoded.values)
         if why is not None:
             return Rejected(RejectReason.IMPLAUSIBLE, why)
         if self._last_time_usec is None:
@@ -416,7 +442,7 @@ class OdometryFilter:
         rejected = self._time_rejection(msg.time_usec, now_s)
         if rejected is None:
             why = self.plausibility.step_violation(
-                self._last_x, decoded.x, (msg.time_usec - self._last_time_usec) * 1e-6)
+                self._last_x, decoded.values, (msg.time_usec - self._last_time_usec) * 1e-6)
             if why is not None:
                 return Rejected(RejectReason.IMPLAUSIBLE, why)
             return self._accept(msg, decoded, now_s, False)

@@ -364,3 +364,7 @@ def test_the_light_decode_equals_pymavlink_and_the_frames_route(child):
         est = decode_odometry(light)
         np.testing.assert_allclose(est.x, _frames_route(ref), rtol=0, atol=1e-12)
         assert est.time_s == ref.time_usec * 1e-6 and est.reset_counter == ref.reset_counter
+        # the floats kept beside the array are its numbers; the array is a read-only float64
+        assert est.values == est.x.tolist() and est.x.dtype == np.float64
+        assert not est.x.flags.writeable
+        assert decode_odometry(ref).x.tolist() == est.x.tolist()

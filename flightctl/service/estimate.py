@@ -83,7 +83,7 @@ class EstimateTracker:
         result = self.gate.process(msg, read_s)
         if isinstance(result, StateEstimate):
             # on lists: np.array_equal cost ~10x as much for 13 values (NaN cannot be here)
-            if self.estimate is not None and result.x.tolist() == self.estimate.x.tolist():
+            if self.estimate is not None and result.values == self.estimate.values:
                 self._repeats += 1
             else:
                 self._repeats = 0
