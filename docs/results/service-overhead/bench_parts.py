@@ -29,7 +29,7 @@ TOP = ("link.poll", "_handle", "tracker.state", "_attitude_ok", "fs.begin_cycle"
        "_announce_phases", "link.send", "fs.sent", "_degraded_mode", "deg.sent",
        "link.send_heartbeat_if_due", "tracker.consumed")
 NESTED = ("tracker.on_odometry", "gate.process", "deg.on_message", "deg.odometry_valid",
-          "sys.sendto", "sys.recvfrom_into")
+          "sys.sendto", "sys.recvfrom_into", "pending.sent", "feedback_cost.add")
 AFTER_WORK = ("stats.add", "sink0.cycle", "_plan_budget", "_watchdog", "_prewarm_in_slack")
 
 

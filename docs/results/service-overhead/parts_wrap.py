@@ -60,6 +60,9 @@ def instrumented(build):
         for name in ("feedback", "prepare", "initialize"):
             timed(svc.controller, name, "ctrl." + name)
         timed(svc.stats, "add", "stats.add")
+        if getattr(svc, "_for_degraded", None).__class__.__name__ == "PendingInputs":
+            timed(svc._for_degraded, "sent", "pending.sent")
+        timed(svc._feedback, "add", "feedback_cost.add")
         svc.link._conn.port = _TimedSocket(svc.link._conn.port)
         for i, sink in enumerate(svc.sinks):
             timed(sink, "cycle", f"sink{i}.cycle")
