@@ -66,6 +66,21 @@ class RotorUnits:
         lo, hi, scale = self.speed_min_rad_s, self.speed_max_rad_s, self.input_scale_rad2_s2
         return np.array([min(max(math.sqrt(max(v, 0.0) * scale), lo), hi) for v in values])
 
+    def command_from_input(self, u) -> tuple[np.ndarray, list[float]]:
+        """`speeds_from_input` and `controls_from_speeds` in one pass on Python floats:
+        (rotor speeds [rad/s] (4,), wire controls as a list), the same numbers bit for
+        bit (the service's command path, every cycle; numpy's two array operations on a
+        4-vector cost more than the arithmetic). Raises NonFiniteCommand as
+        `speeds_from_input`."""
+        u = np.asarray(u, dtype=float)
+        values = u.tolist()
+        if u.shape != (NUM_ROTORS,) or not all(map(math.isfinite, values)):
+            raise NonFiniteCommand(f"rotor command u = {values}")
+        lo, hi, scale = self.speed_min_rad_s, self.speed_max_rad_s, self.input_scale_rad2_s2
+        speeds = [min(max(math.sqrt(max(v, 0.0) * scale), lo), hi) for v in values]
+        span = hi - lo
+        return np.array(speeds), [(w - lo) / span for w in speeds]
+
     def controls_from_speeds(self, w_rad_s) -> np.ndarray:
         """Wire controls c in [0, 1] (rotor order) for speeds in the range."""
         span = self.speed_max_rad_s - self.speed_min_rad_s

@@ -39,10 +39,24 @@ def test_speed_to_control_is_linear_and_inverted_by_the_vehicle_side():
     np.testing.assert_allclose(UNITS.speeds_from_controls([-0.5, 1.5]), [W_MIN, W_MAX])
 
 
+def test_the_one_pass_command_equals_the_two_conversions_bit_for_bit():
+    """`command_from_input` (the service's path) against numpy's `speeds_from_input` then
+    `controls_from_speeds`, on random inputs inside and outside the range."""
+    rng = np.random.default_rng(3)
+    for _ in range(500):
+        u = rng.uniform(-0.5, 2.0, 4)
+        speeds, controls = UNITS.command_from_input(u)
+        ref = UNITS.speeds_from_input(u)
+        assert speeds.tolist() == ref.tolist()
+        assert controls == UNITS.controls_from_speeds(ref).tolist()
+
+
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
 def test_non_finite_commands_are_rejected_not_clipped(bad):
     with pytest.raises(NonFiniteCommand):
         UNITS.speeds_from_input([0.5, bad, 0.5, 0.5])
+    with pytest.raises(NonFiniteCommand):
+        UNITS.command_from_input([0.5, bad, 0.5, 0.5])
     output = ActuatorOutput()
     with pytest.raises(CommandRejected):
         output.encode(mavlink.MAVLink(None), 1, [0.5, 0.5, 0.5, bad], armed=False)

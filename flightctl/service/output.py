@@ -26,8 +26,7 @@ class CommandOutput:
 
         Raises flightctl.rotors.NonFiniteCommand for a non-finite u (nothing is built).
         """
-        speeds = self.units.speeds_from_input(u_model)
-        msg = self.actuators.encode(mav, int(time_s * 1e6),
-                                    self.units.controls_from_speeds(speeds), armed)
+        speeds, controls = self.units.command_from_input(u_model)
+        msg = self.actuators.encode(mav, int(time_s * 1e6), controls, armed)
         self.last_speeds_rad_s = speeds if armed else np.zeros(4)
         return msg
