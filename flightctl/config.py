@@ -403,6 +403,22 @@ class EstimationConfig:
                             default=10)
     jump_false_alarm: float = spec(1e-12, 0.1, "", "probability that one test fires with no "
                                    "change (sets the chi^2 threshold)", default=1e-6)
+    model_change_iterations: int = spec(0, 20, "", "ST-MPC: when a preparation moves the "
+                                        "prediction model's p by more than "
+                                        "`model_change_threshold`, solve the new tightened QP "
+                                        "at its own predicted start state and recompute its "
+                                        "gains and tubes this many times (as "
+                                        "`initial_tube_iterations` at the start), so that the "
+                                        "next command's QP and tubes belong to the model it "
+                                        "flies; 0: one RTI step per cycle whatever the "
+                                        "estimate did (the flights before this setting)",
+                                        default=0)
+    model_change_threshold: float = spec(0, 100, "", "a change of p_hat counts as a model "
+                                         "change above this norm of "
+                                         "(p_hat - p_model) / Delta p_max (the prior box as "
+                                         "unit; about 1e-3 per cycle once converged, 1.4 and "
+                                         "0.8 in the first two updates of a 0.1 kg payload)",
+                                         default=0.1)
 
     def __post_init__(self):
         lo, hi = self.payload_mass_range_kg

@@ -102,6 +102,8 @@ class Diagnostics:
     max_slack: float = 0.0    # largest slack of any row in any cycle
     max_row_multiplier: float = 0.0  # largest sum over stages of |mu| of a limit held with
     #                                  zero slack: the exact penalty needs slack_penalty above
+    model_changes: int = 0    # preparations whose estimate moved the model enough to
+    #                           re-converge the tightened QP (estimation.model_change_*)
     failure_statuses: dict = field(default_factory=dict)
 
 
@@ -183,9 +185,10 @@ class Controller:
             self._converge_tubes(x0, deadline, self.times.preparation * 1e-3)
 
     def _converge_tubes(self, x0: np.ndarray, deadline: Deadline | None,
-                        preparation_s: float = 0.0) -> None:
-        """ST-MPC, `initial_tube_iterations` times: solve the prepared (tightened) QP at
-        x0 and prepare again at the same time, gains and tubes from that solution.
+                        preparation_s: float = 0.0, iterations: int | None = None) -> None:
+        """ST-MPC, `iterations` times (default `initial_tube_iterations`): solve the
+        prepared (tightened) QP at x0 and prepare again at the same time, gains and tubes
+        from that solution.
 
         Why: L1 converges the OCP without tubes (rho = 0) and L2 takes the gains from its
         active set, in which no bound is active only because of the tightening, so Remark
@@ -204,7 +207,9 @@ class Controller:
         x0 = np.asarray(x0, dtype=float)
         clock = time.perf_counter if deadline is None else deadline.clock
         iteration_s = preparation_s
-        for _ in range(self.scenario.controller.initial_tube_iterations):
+        if iterations is None:
+            iterations = self.scenario.controller.initial_tube_iterations
+        for _ in range(iterations):
             if deadline is not None and not deadline.allows(2.0 * iteration_s):
                 return
             start = clock()
@@ -266,8 +271,33 @@ class Controller:
         return u0
 
     def prepare(self) -> None:
-        """Preparation phase for the cycle at t + period."""
+        """Preparation phase for the cycle at t + period.
+
+        With `estimation.model_change_iterations` (ST-MPC), a preparation whose estimate
+        moved the prediction model by more than `model_change_threshold` then re-converges
+        the new QP at its predicted start state (`_converge_tubes`). Why: the QP just
+        prepared is one Gauss-Newton step from a plan of the old model, and its tubes come
+        from that plan's active set; at the aperture's saturated start, the estimate's
+        first two updates (m_p 0.2 -> 0.216 -> 0.292 kg for a 0.1 kg payload) left the
+        tightened QPs flipping their active sets cycle after cycle (rotors 0 <-> u_max),
+        then needing the aperture slack and the untightened re-solve, and the vehicle
+        reached the gap 0.13 m low (docs/results/estimation/heavy-aperture-st-mpc). The
+        tubes still come from the sensitivity with the estimator's W; only the plan they
+        are computed around is converged. Nothing is sent and no sample is taken."""
+        start = time.perf_counter()
+        model_before = self.rti.linearisation.p_in[0].copy()
         self._prepare(shift_stages=self.period_s / self.rti.dt_s)
+        est_cfg = self.scenario.controller.estimation
+        if (self.kind == "st-mpc" and self.estimator is not None
+                and est_cfg.model_change_iterations > 0):
+            scale = np.asarray(self.scenario.controller.param_deviation_max, dtype=float)
+            moved = (self.rti.linearisation.p_in[0] - model_before) / np.where(scale > 0,
+                                                                               scale, 1.0)
+            if float(np.linalg.norm(moved)) > est_cfg.model_change_threshold:
+                self.diagnostics.model_changes += 1
+                self._converge_tubes(self.rti.x_bar[0].copy(), None,
+                                     iterations=est_cfg.model_change_iterations)
+                self.times.preparation = (time.perf_counter() - start) * 1e3
 
     # -- internals -------------------------------------------------------------------------
     def _prepare(self, shift_stages: float) -> None:
