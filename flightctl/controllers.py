@@ -270,8 +270,8 @@ class Controller:
         self.times.feedback = (time.perf_counter() - start) * 1e3
         return u0
 
-    def prepare(self) -> None:
-        """Preparation phase for the cycle at t + period.
+    def prepare(self, deadline: Deadline | None = None) -> None:
+        """Preparation phase for the cycle at t + period (`deadline`: see below).
 
         With `estimation.model_change_iterations` (ST-MPC), a preparation whose estimate
         moved the prediction model by more than `model_change_threshold` then re-converges
@@ -281,9 +281,14 @@ class Controller:
         first two updates (m_p 0.2 -> 0.216 -> 0.292 kg for a 0.1 kg payload) left the
         tightened QPs flipping their active sets cycle after cycle (rotors 0 <-> u_max),
         then needing the aperture slack and the untightened re-solve, and the vehicle
-        reached the gap 0.13 m low (docs/results/estimation/heavy-aperture-st-mpc). The
+        reached the gap below its lower edge (docs/results/estimation/heavy-aperture-st-mpc,
+        3 of 450 points of the N = 25, Q_v = 0.02 grid; all pass with 2 iterations). The
         tubes still come from the sensitivity with the estimator's W; only the plan they
-        are computed around is converged. Nothing is sent and no sample is taken."""
+        are computed around is converged. Nothing is sent and no sample is taken. Each
+        iteration costs about a feedback and a preparation (2 iterations: a 23 ms
+        preparation median on the loaded bench, prep_time.md there): with a `deadline`, only
+        the iterations predicted to fit run (`_converge_tubes`); the service does not pass
+        one yet, so the setting is for the sim and campaigns."""
         start = time.perf_counter()
         model_before = self.rti.linearisation.p_in[0].copy()
         self._prepare(shift_stages=self.period_s / self.rti.dt_s)
@@ -295,7 +300,8 @@ class Controller:
                                                                                scale, 1.0)
             if float(np.linalg.norm(moved)) > est_cfg.model_change_threshold:
                 self.diagnostics.model_changes += 1
-                self._converge_tubes(self.rti.x_bar[0].copy(), None,
+                self._converge_tubes(self.rti.x_bar[0].copy(), deadline,
+                                     (time.perf_counter() - start),
                                      iterations=est_cfg.model_change_iterations)
                 self.times.preparation = (time.perf_counter() - start) * 1e3
 
