@@ -2,7 +2,7 @@
 estimation) with and without `estimation.model_change_iterations`.
 
 python docs/results/estimation/heavy-aperture-st-mpc/subgrid.py OUT.jsonl [--points a,b,...]
-    [--all] [--variants st-mpc-est,st-mpc-est-mc2,mpc-est]
+    [--all] [--variants st-mpc-est,st-mpc-est-mc2,mpc-est] [--campaign DIR]
 
 Points: every point of the frozen campaign with m_p = +0.1 kg (75) and as many of the
 others (every 5th in grid order), read from its runs.csv (read only). Variants per point:
@@ -46,8 +46,15 @@ def main() -> None:
     ap.add_argument("--points", help="comma-separated run names (default: the sub-grid)")
     ap.add_argument("--variants", default=",".join(VARIANTS))
     ap.add_argument("--all", action="store_true", help="every grid point of the campaign")
+    ap.add_argument("--campaign", type=Path, default=CAMPAIGN,
+                    help="the frozen campaign folder (read only) whose points and --set fly")
+    ap.add_argument("--heavy-only", action="store_true", help="only its m_p = +0.1 kg points")
     args = ap.parse_args()
+    global CAMPAIGN
+    CAMPAIGN = args.campaign
     sel = points()
+    if args.heavy_only:
+        sel = [r for r in sel if abs(float(r["mp"]) - 0.1) < 1e-9]
     if args.all:
         sel = sorted((r for r in csv.DictReader(open(CAMPAIGN / "runs.csv"))
                       if r["controller"] == "st-mpc" and r["run"].startswith("g")),
