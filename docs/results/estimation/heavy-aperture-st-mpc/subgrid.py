@@ -31,8 +31,8 @@ VARIANTS = {
 }
 
 
-def points() -> list[dict]:
-    rows = [r for r in csv.DictReader(open(CAMPAIGN / "runs.csv")) if r["controller"] == "st-mpc"
+def points(campaign: Path = CAMPAIGN) -> list[dict]:
+    rows = [r for r in csv.DictReader(open(campaign / "runs.csv")) if r["controller"] == "st-mpc"
             and r["run"].startswith("g")]
     rows.sort(key=lambda r: int(r["index"]))
     heavy = [r for r in rows if abs(float(r["mp"]) - 0.1) < 1e-9]
@@ -50,18 +50,17 @@ def main() -> None:
                     help="the frozen campaign folder (read only) whose points and --set fly")
     ap.add_argument("--heavy-only", action="store_true", help="only its m_p = +0.1 kg points")
     args = ap.parse_args()
-    global CAMPAIGN
-    CAMPAIGN = args.campaign
-    sel = points()
+    campaign = args.campaign
+    sel = points(campaign)
     if args.heavy_only:
         sel = [r for r in sel if abs(float(r["mp"]) - 0.1) < 1e-9]
     if args.all:
-        sel = sorted((r for r in csv.DictReader(open(CAMPAIGN / "runs.csv"))
+        sel = sorted((r for r in csv.DictReader(open(campaign / "runs.csv"))
                       if r["controller"] == "st-mpc" and r["run"].startswith("g")),
                      key=lambda r: int(r["index"]))
     if args.points:
         want = set(args.points.split(","))
-        sel = [r for r in csv.DictReader(open(CAMPAIGN / "runs.csv"))
+        sel = [r for r in csv.DictReader(open(campaign / "runs.csv"))
                if r["controller"] == "st-mpc" and r["run"] in want]
     out = Path(args.out)
     done = set()
@@ -71,7 +70,7 @@ def main() -> None:
             done.add((d["run"], d["variant"]))
     base = load_scenario("aperture")
     # the campaign's own --set (horizon, Q_v, estimation on)
-    overrides = json.load(open(CAMPAIGN / "campaign.json"))["set"]
+    overrides = json.load(open(campaign / "campaign.json"))["set"]
     for r in sel:
         dp = [float(r[k]) for k in ("gx", "gy", "gz", "mp")]
         for variant in args.variants.split(","):
