@@ -411,8 +411,10 @@ class EstimationConfig:
                                         "`initial_tube_iterations` at the start), so that the "
                                         "next command's QP and tubes belong to the model it "
                                         "flies; 0: one RTI step per cycle whatever the "
-                                        "estimate did (the flights before this setting)",
-                                        default=0)
+                                        "estimate did (the flights before this setting); "
+                                        "2 fixes the heavy aperture points at Q_v 0.02 but "
+                                        "breaks two at Q_v 0.05 (docs/results/estimation/"
+                                        "heavy-aperture-st-mpc)", default=0)
     model_change_threshold: float = spec(0, 100, "", "a change of p_hat counts as a model "
                                          "change above this norm of "
                                          "(p_hat - p_model) / Delta p_max (the prior box as "

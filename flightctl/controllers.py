@@ -282,7 +282,9 @@ class Controller:
         tightened QPs flipping their active sets cycle after cycle (rotors 0 <-> u_max),
         then needing the aperture slack and the untightened re-solve, and the vehicle
         reached the gap below its lower edge (docs/results/estimation/heavy-aperture-st-mpc,
-        3 of 450 points of the N = 25, Q_v = 0.02 grid; all pass with 2 iterations). The
+        3 of 450 points of the N = 25, Q_v = 0.02 grid; all pass with 2 iterations, but
+        on the Q_v = 0.05 grid 2 iterations break 2 points that pass without: the
+        active-set/tube iteration is not always contractive, so this is no general fix). The
         tubes still come from the sensitivity with the estimator's W; only the plan they
         are computed around is converged. Nothing is sent and no sample is taken. Each
         iteration costs about a feedback and a preparation (2 iterations: a 23 ms
