@@ -23,7 +23,7 @@ import numpy as np
 from flightctl import load_scenario, make_controller
 from sitl.closed_loop import fly
 
-CAMPAIGN = Path("/work/wt/camp8/docs/results/wave3/full-s7/aperture-N25-Qv0.02-estimate")
+CAMPAIGN = Path("docs/results/wave3/full-s7/aperture-N25-Qv0.02-estimate")
 VARIANTS = {
     "st-mpc-est": ("st-mpc", {}),
     "st-mpc-est-mc2": ("st-mpc", {"estimation.model_change_iterations": 2}),

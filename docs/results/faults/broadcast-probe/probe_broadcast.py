@@ -16,7 +16,8 @@ from pymavlink import mavutil  # noqa: E402
 port = int(sys.argv[1]) if len(sys.argv) > 1 else 14540
 M = mavutil.mavlink
 links = {src: mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=src[0],
-                                         source_component=src[1]) for src in ((77, 1), (255, 190))}
+                                         source_component=src[1])
+         for src in ((77, 1), (255, 190))}
 TYPE_POS = 0b0000_1111_1111_1000     # position only
 
 
@@ -33,10 +34,11 @@ for link in links.values():          # make the service learn our addresses
     link.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0)
 t0 = time.time()
 print("forced disarm from 77/1 to 1/0")
-links[(77, 1)].mav.command_long_send(1, 0, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, 21196, 0, 0, 0, 0, 0)
+ARM_DISARM = M.MAV_CMD_COMPONENT_ARM_DISARM
+links[(77, 1)].mav.command_long_send(1, 0, ARM_DISARM, 0, 0, 21196, 0, 0, 0, 0, 0)
 drain(t0 + 0.5)
 print("plain disarm from 255/190 to 1/0")
-links[(255, 190)].mav.command_long_send(1, 0, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, 0, 0, 0, 0, 0, 0)
+links[(255, 190)].mav.command_long_send(1, 0, ARM_DISARM, 0, 0, 0, 0, 0, 0, 0, 0)
 drain(t0 + 1.0)
 print("setpoint into the ground from 77/1 to 1/0")
 links[(77, 1)].mav.set_position_target_local_ned_send(0, 1, 0, M.MAV_FRAME_LOCAL_NED, TYPE_POS,
