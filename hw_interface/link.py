@@ -307,11 +307,11 @@ class MavlinkLink:
             # per-packet clock read and set arithmetic: every client gets the packet
             buf = msg.pack(mav)
             sendto = conn.port.sendto
-            try:
-                for address in conn.clients:
+            for address in conn.clients:
+                try:
                     sendto(buf, address)
-            except OSError:
-                pass                         # as pymavlink: UDP is best effort
+                except OSError:
+                    pass          # as pymavlink: best effort, and the other clients still get it
             mav.seq = (mav.seq + 1) % 256
             mav.total_packets_sent += 1
             mav.total_bytes_sent += len(buf)

@@ -250,6 +250,33 @@ def test_udpin_send_gives_every_client_pymavlinks_bytes(tmp_path, key_file):
             link.close()
 
 
+def test_udpin_send_reaches_the_other_clients_when_one_fails(raw_socket):
+    # UDP is best effort per client: a client the kernel refuses (unreachable, EPERM)
+    # must not cost the others the packet (the first fast send path stopped at it)
+    with MavlinkLink(f"udpin:{LOOPBACK}:0", peer_system_id=1) as link:
+        raw_socket.sendto(_packet(_vehicle_heartbeat()), link.local_address)
+        assert len(_poll_until(link, 1)) == 1
+        conn, refused = link._conn, ("192.0.2.1", 9)
+        real_port = conn.port
+
+        class RefusingPort:
+            def sendto(self, buf, address):
+                if address == refused:
+                    raise OSError("refused")
+                return real_port.sendto(buf, address)
+
+        conn.clients, conn.port = [refused, *conn.clients], RefusingPort()
+        try:
+            link.send(link.mav.heartbeat_encode(mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
+                                                mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+                                                mavlink.MAV_STATE_ACTIVE))
+        finally:
+            conn.port = real_port
+        raw_socket.settimeout(2.0)
+        data, _ = raw_socket.recvfrom(1024)
+        assert mavlink.MAVLink(None).decode(bytearray(data)).get_type() == "HEARTBEAT"
+
+
 def test_udpout_survives_an_absent_peer(raw_socket):
     port = raw_socket.getsockname()[1]
     raw_socket.close()  # nobody listens there any more
