@@ -57,14 +57,7 @@ class RotorUnits:
         Raises NonFiniteCommand for a non-finite u (or a wrong shape): the caller replaces
         the command (failsafe), it never clips a NaN into range.
         """
-        u = np.asarray(u, dtype=float)
-        values = u.tolist()
-        if u.shape != (NUM_ROTORS,) or not all(map(math.isfinite, values)):
-            raise NonFiniteCommand(f"rotor command u = {values}")
-        # on Python floats, the same operations as numpy's (bit for bit) at a fifth of
-        # the cost on a 4-vector (the command path runs this every cycle)
-        lo, hi, scale = self.speed_min_rad_s, self.speed_max_rad_s, self.input_scale_rad2_s2
-        return np.array([min(max(math.sqrt(max(v, 0.0) * scale), lo), hi) for v in values])
+        return np.array(self._clipped_speeds(u))
 
     def command_from_input(self, u) -> tuple[np.ndarray, list[float]]:
         """`speeds_from_input` and `controls_from_speeds` in one pass on Python floats:
@@ -72,14 +65,20 @@ class RotorUnits:
         bit (the service's command path, every cycle; numpy's two array operations on a
         4-vector cost more than the arithmetic). Raises NonFiniteCommand as
         `speeds_from_input`."""
+        speeds = self._clipped_speeds(u)
+        lo, span = self.speed_min_rad_s, self.speed_max_rad_s - self.speed_min_rad_s
+        return np.array(speeds), [(w - lo) / span for w in speeds]
+
+    def _clipped_speeds(self, u) -> list[float]:
+        """The command path's one finiteness check and one clip: speeds [rad/s] as floats."""
         u = np.asarray(u, dtype=float)
         values = u.tolist()
         if u.shape != (NUM_ROTORS,) or not all(map(math.isfinite, values)):
             raise NonFiniteCommand(f"rotor command u = {values}")
+        # on Python floats, the same operations as numpy's (bit for bit) at a fifth of
+        # the cost on a 4-vector (the command path runs this every cycle)
         lo, hi, scale = self.speed_min_rad_s, self.speed_max_rad_s, self.input_scale_rad2_s2
-        speeds = [min(max(math.sqrt(max(v, 0.0) * scale), lo), hi) for v in values]
-        span = hi - lo
-        return np.array(speeds), [(w - lo) / span for w in speeds]
+        return [min(max(math.sqrt(max(v, 0.0) * scale), lo), hi) for v in values]
 
     def controls_from_speeds(self, w_rad_s) -> np.ndarray:
         """Wire controls c in [0, 1] (rotor order) for speeds in the range."""

@@ -53,6 +53,11 @@ def test_plans_on_the_aperture():
     # too close to stop, lined up with the gap: through it at the gap's height, then hold
     p = c.plan(AT_THE_GAP[0:3], AT_THE_GAP[3:5], climb_m_s=AT_THE_GAP[5])
     assert p.kind is Plan.PASS and p.pass_z_m == 2.4 and p.hold_xy_m[0] > 1.2
+    # already in the wall's margin band at the gap's lower edge (a service killed 0.1 s
+    # before the wall, its plant 60 ms later, sitl lockstep): STOP_SHORT braked 1 cm into
+    # the band at 3.1 m/s and flew into the wall; only the gap is left
+    p = c.plan([0.81, -0.01, 2.30], [3.09, -0.02], climb_m_s=0.07)
+    assert p.kind is Plan.PASS and p.pass_z_m == 2.4 and p.hold_xy_m[0] > 1.2
     # past the wall, going away from it: hold ahead
     assert c.plan([1.4, 0.0, 2.4], [2.0, 0.0]).kind is Plan.HOLD
     # at rest over the wall's footprint: moved off it, to the nearer face

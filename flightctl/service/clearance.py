@@ -201,7 +201,8 @@ class Clearance:
         if not hits:
             return HoldPlan(Plan.HOLD, self.off_obstacles(r[0:2] + d * stop, r[2]))
         t_hit, first = min(hits, key=lambda h: h[0])
-        if (first.wall and self.gap_z_m is not None and 0.0 < t_hit < stop
+        # t_hit 0: already in the wall's margin band, where no brake stops in front of it
+        if (first.wall and self.gap_z_m is not None and 0.0 <= t_hit < stop
                 and (t_hit < speed ** 2 / (2.0 * HOPELESS_DECELERATION_M_S2)
                      or self._gap_reachable(r[2], climb_m_s, time_to_travel_s(
                          t_hit + self.margin_m, speed, forward_m_s2)))):
