@@ -291,21 +291,22 @@ class Controller:
         preparation median on the loaded bench, prep_time.md there): with a `deadline`, only
         the iterations predicted to fit run (`_converge_tubes`); the service does not pass
         one yet, so the setting is for the sim and campaigns."""
+        est_cfg = self.scenario.controller.estimation
+        if not (self.kind == "st-mpc" and self.estimator is not None
+                and est_cfg.model_change_iterations > 0):
+            self._prepare(shift_stages=self.period_s / self.rti.dt_s)
+            return
         start = time.perf_counter()
         model_before = self.rti.linearisation.p_in[0].copy()
         self._prepare(shift_stages=self.period_s / self.rti.dt_s)
-        est_cfg = self.scenario.controller.estimation
-        if (self.kind == "st-mpc" and self.estimator is not None
-                and est_cfg.model_change_iterations > 0):
-            scale = np.asarray(self.scenario.controller.param_deviation_max, dtype=float)
-            moved = (self.rti.linearisation.p_in[0] - model_before) / np.where(scale > 0,
-                                                                               scale, 1.0)
-            if float(np.linalg.norm(moved)) > est_cfg.model_change_threshold:
-                self.diagnostics.model_changes += 1
-                self._converge_tubes(self.rti.x_bar[0].copy(), deadline,
-                                     (time.perf_counter() - start),
-                                     iterations=est_cfg.model_change_iterations)
-                self.times.preparation = (time.perf_counter() - start) * 1e3
+        scale = np.asarray(self.scenario.controller.param_deviation_max, dtype=float)
+        moved = (self.rti.linearisation.p_in[0] - model_before) / np.where(scale > 0, scale, 1.0)
+        if float(np.linalg.norm(moved)) > est_cfg.model_change_threshold:
+            self.diagnostics.model_changes += 1
+            self._converge_tubes(self.rti.x_bar[0].copy(), deadline,
+                                 (time.perf_counter() - start),
+                                 iterations=est_cfg.model_change_iterations)
+            self.times.preparation = (time.perf_counter() - start) * 1e3
 
     # -- internals -------------------------------------------------------------------------
     def _prepare(self, shift_stages: float) -> None:

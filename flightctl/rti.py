@@ -270,12 +270,13 @@ class RTI:
         if not self.solver.soft:
             return sol
         needed = sol.status.ok and float(sol.slack.max(initial=0.0)) > SLACK_TOL
-        self._needed_slack[which] = needed
-        near = (STAY_SOFT_MULTIPLIER if self.solver.soft_solves > soft_before
-                else NEAR_INFEASIBLE_MULTIPLIER) * self.solver.slack_penalty
-        self._soft_next[which] = needed or self.predict_infeasibility and (
-            (not sol.status.ok and sol.status is not SolveStatus.DEADLINE)
-            or float(np.abs(sol.row_multipliers).max(initial=0.0)) > near)
+        self._needed_slack[which] = self._soft_next[which] = needed
+        if not needed and self.predict_infeasibility:
+            near = (STAY_SOFT_MULTIPLIER if self.solver.soft_solves > soft_before
+                    else NEAR_INFEASIBLE_MULTIPLIER) * self.solver.slack_penalty
+            self._soft_next[which] = (
+                (not sol.status.ok and sol.status is not SolveStatus.DEADLINE)
+                or float(np.abs(sol.row_multipliers).max(initial=0.0)) > near)
         return sol
 
     def predicted_states(self, sol: QPSolution, dx0: np.ndarray) -> np.ndarray:

@@ -274,9 +274,10 @@ class Plausibility:
     angular_rate_noise_rad_s: float = 0.0
 
     def violation(self, x) -> str | None:
-        """Why the state `x` (13,; an array or a list of floats) is implausible, or None."""
+        """Why the state `x` (13 floats: the gate passes `StateEstimate.values`) is
+        implausible, or None."""
         # on Python floats: numpy's per-call cost on 3-vectors was most of the gate's
-        r0, r1, r2, v0, v1, v2, *_, w0, w1, w2 = x if x.__class__ is list else x.tolist()
+        r0, r1, r2, v0, v1, v2, *_, w0, w1, w2 = x
         lo, hi = self.position_min_enu_m, self.position_max_enu_m
         if not (lo[0] <= r0 <= hi[0] and lo[1] <= r1 <= hi[1] and lo[2] <= r2 <= hi[2]):
             return (f"position {[r0, r1, r2]} m outside the flight volume "
@@ -290,11 +291,9 @@ class Plausibility:
         return None
 
     def step_violation(self, x_prev, x, dt_s: float) -> str | None:
-        """Why `x` cannot follow `x_prev` (both (13,), arrays or lists of floats, one time
-        base) `dt_s` later, or None: each part may change by at most its rate limit x dt_s
-        plus its noise."""
-        a = x_prev if x_prev.__class__ is list else x_prev.tolist()
-        b = x if x.__class__ is list else x.tolist()
+        """Why `x` cannot follow `x_prev` (both 13 floats, one time base) `dt_s` later, or
+        None: each part may change by at most its rate limit x dt_s plus its noise."""
+        a, b = x_prev, x
         d = [bi - ai for ai, bi in zip(a, b, strict=True)]
         moved = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
         if moved > self.speed_max_m_s * dt_s + self.position_noise_m:
