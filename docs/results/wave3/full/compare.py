@@ -10,7 +10,10 @@ campaign's summary.csv (what is not flown yet prints '-'). Versions:
   wave3/full for the rows it did not re-fly because they did not move;
 - wave 3, seventh session: docs/results/wave3/full-s7/<table> (frozen 0cc8074: the sixth
   session's defaults; what it did not fly: Table VI at N = 35 and with estimation, Table V's
-  other tracks), read first where it has the table.
+  other tracks), read first where it has the table; the eighth session flew the rest of its
+  queue from the same checkout (run_full_s8.sh), Table VI at N = 35 with estimation in two
+  folders per setting: <table>-estimate-st-mpc (flown first: it decides issue 13) and
+  <table>-estimate-others.
 <table>-estimate: the same with in-flight estimation (issue 13).
 Run from the repository root:  python docs/results/wave3/full/compare.py"""
 import csv
@@ -54,7 +57,8 @@ def table_vi() -> None:
                 ("wave 2 (45 deg)", lambda n: [RESULTS / "wave2" / n]),
                 ("wave 3, 11709e1", lambda n: [FULL / n]),
                 ("wave 3, sixth session's defaults", lambda n: [S7 / n, S6 / n]),
-                ("+ estimation", lambda n: [S7 / f"{n}-estimate"]))
+                ("+ estimation", lambda n: [S7 / f"{n}-estimate{part}"
+                                            for part in ("", "-st-mpc", "-others")]))
     header("Table VI (aperture): P_ie / total success [%]",
            ["setting", "method", *(v for v, _ in versions),
             "t_p mean [s], sixth session's defaults / + estimation",
