@@ -211,6 +211,9 @@ class MavlinkLink:
         # oldest first, with their checks' result; senders of accepted packets since the
         # last poll (registered as reply addresses by the poll)
         self._held: dict[tuple[int, int, int], list] = {}
+        # of those, the newest one's message decoded by a prefetch (pure: the struct decode
+        # of its bytes), per key: (how many were held then, the message or why it is none)
+        self._early: dict[tuple[int, int, int], tuple] = {}
         self._heard: set = set()
         # one receive buffer for the link's life: recvfrom(65535) allocated 64 kB a datagram
         self._rx = bytearray(UDP_MAX_DATAGRAM_BYTES)
@@ -415,9 +418,10 @@ class MavlinkLink:
         """
         self._read(max_messages, newest_only)
         held, self._held = self._held, {}
+        early, self._early = self._early, {}
         heard = self._heard
-        for candidates in held.values():
-            self._take_newest(candidates)
+        for key, candidates in held.items():
+            self._take_newest(candidates, early.get(key))
         conn = self._conn
         if heard and conn.udp_server:
             heard_s = time.time()
@@ -430,14 +434,37 @@ class MavlinkLink:
         return [pending.popleft() for _ in range(count)]
 
     def prefetch(self, max_messages: int = 64,
-                 newest_only: frozenset[int] = frozenset()) -> None:
+                 newest_only: frozenset[int] = frozenset()) -> list:
         """Read what has arrived, without blocking and without returning it: the next
         :meth:`poll` starts from it. The loop calls it in its slack shortly before a
         cycle, so that the cycle's own read finds little left to do (the datagrams came
         before the cycle either way). Packets are checked and decoded as by
-        :meth:`poll`; of the ``newest_only`` kinds none is decoded yet (which one is the
-        newest, the poll decides)."""
+        :meth:`poll`; of the ``newest_only`` kinds with a struct decoder (ODOMETRY,
+        ATTITUDE_QUATERNION) the newest held one per sender is decoded now, as the poll
+        would decode it (a pure function of its bytes): the poll returns that very
+        message if nothing newer of its kind and sender came since, and decodes the newer
+        one otherwise (what it returns, and every count, is the same either way; the
+        signing stream's timestamp is still accepted by the poll only).
+
+        Returns those early messages (for checks of their own in the slack, e.g.
+        `OdometryFilter.precheck`); nothing is delivered before the poll."""
         self._read(max_messages, newest_only)
+        early = self._early
+        got = []
+        for key, candidates in self._held.items():
+            n = len(candidates)
+            e = early.get(key)
+            if e is not None and e[0] == n:
+                msg = e[1]
+            else:
+                struct_decode = _STRUCT_DECODERS.get(key[0])
+                if struct_decode is None:
+                    continue
+                msg = self._decode_struct(struct_decode, candidates[-1][0])
+                early[key] = (n, msg)
+            if msg.__class__ is not RejectReason:
+                got.append(msg)
+        return got
 
     def _read(self, max_messages: int, newest_only: frozenset[int]) -> None:
         """Read up to ``max_messages`` datagrams into the pending messages (checked and
@@ -489,13 +516,20 @@ class MavlinkLink:
         else:
             candidates.append((packet, verified))
 
-    def _take_newest(self, candidates: list) -> None:
+    def _take_newest(self, candidates: list, early: tuple | None = None) -> None:
         """Of one kind and sender's checked packets since the last poll (oldest first),
         decode the newest into the pending messages (the one before it if it does not
-        decode); the older ones are counted as superseded."""
-        for i in range(len(candidates) - 1, -1, -1):
+        decode); the older ones are counted as superseded. `early`: (count, message) of
+        a prefetch's decode of candidate count - 1 (`prefetch`), used as its decode."""
+        newest = len(candidates) - 1
+        for i in range(newest, -1, -1):
             packet, verified = candidates[i]
-            msg = self._decode(packet, *verified)
+            if early is not None and i == newest and early[0] == newest + 1:
+                msg = early[1]
+                if msg.__class__ is not RejectReason:
+                    self._accept_stream(msg, *verified)
+            else:
+                msg = self._decode(packet, *verified)
             if msg.__class__ is RejectReason:
                 self._drop(msg)
                 continue
@@ -608,18 +642,34 @@ class MavlinkLink:
         """The message of a checked packet: those the autopilot streams (ODOMETRY,
         ATTITUDE_QUATERNION, VFR_HUD) by one struct unpack each (`_STRUCT_DECODERS`), the
         rest by pymavlink."""
-        try:
-            struct_decode = _STRUCT_DECODERS.get(packet[7] | packet[8] << 8 | packet[9] << 16)
-            if struct_decode is not None:
-                msg = struct_decode(packet)
-            else:
+        struct_decode = _STRUCT_DECODERS.get(packet[7] | packet[8] << 8 | packet[9] << 16)
+        if struct_decode is not None:
+            msg = self._decode_struct(struct_decode, packet)
+            if msg.__class__ is RejectReason:
+                return msg
+        else:
+            try:
                 msg = self._decoder.decode(bytearray(packet))
+            except (mavlink.MAVError, struct.error):
+                return RejectReason.MALFORMED
+        self._accept_stream(msg, stream, timestamp)
+        return msg
+
+    @staticmethod
+    def _decode_struct(struct_decode, packet: bytes):
+        """A struct decoder's message of a checked packet, or MALFORMED: a pure function
+        of the packet's bytes (a prefetch may do it early, `prefetch`)."""
+        try:
+            return struct_decode(packet)
         except (mavlink.MAVError, struct.error):
             return RejectReason.MALFORMED
+
+    def _accept_stream(self, msg, stream, timestamp: int) -> None:
+        """A decoded message of a signed link is accepted: its stream's timestamp moves
+        on (`StreamTimestamps.accept`) and the message says it was signed."""
         if stream is not None:
             self._streams.accept(stream, timestamp)
             msg._signed, msg._link_id = True, stream[0]   # verified here, not by pymavlink
-        return msg
 
     def _note_heartbeat(self, msg: mavlink.MAVLink_message) -> None:
         if msg.get_type() != "HEARTBEAT":

@@ -316,6 +316,10 @@ class Plausibility:
         return None
 
 
+_UNCHECKED = object()
+"""`OdometryFilter.precheck`: the step check was not made (it did not apply then)."""
+
+
 @dataclass
 class OdometryFilter:
     """Stateful ODOMETRY gate: nothing rejected ever reaches the controller, and nothing
@@ -355,6 +359,7 @@ class OdometryFilter:
     plausibility: Plausibility = field(default_factory=Plausibility)
     accepted_count: int = field(default=0, init=False)
     new_time_bases: int = field(default=0, init=False)
+    prechecks_used: int = field(default=0, init=False)   # messages `process` found prechecked
     _reject_counts: dict[RejectReason, int] = field(init=False, repr=False)
     _last_time_usec: int | None = field(default=None, init=False, repr=False)
     _max_offset_s: float | None = field(default=None, init=False, repr=False)
@@ -364,6 +369,8 @@ class OdometryFilter:
     # last time_usec, last local s, messages)
     _candidate: tuple[float, int, float, int] | None = field(default=None, init=False,
                                                             repr=False)
+    # `precheck`: (the message, the accepted count then, its static result, its step check)
+    _pre: tuple | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self) -> None:
         if not 1 <= self.vehicle_system_id <= 255:
@@ -421,26 +428,58 @@ class OdometryFilter:
                                             decoded.reset_counter, True)
         return decoded
 
-    def _check(self, msg, now_s: float | None) -> StateEstimate | Rejected:
+    def precheck(self, msg) -> None:
+        """Ahead of :meth:`process` (the service's slack before a cycle, on the message the
+        link decoded early): the checks that need no local time, which are functions of
+        the message and of the last accepted estimate only (the sender, the decode, the
+        plausibility, the step from the last accepted estimate). `process` uses them if
+        it is handed this very message while the gate accepted nothing since; otherwise it
+        checks from scratch. Counts nothing, moves nothing: the outcome of `process`, and
+        the gate's state after it, are the same with or without a precheck."""
         _require_odometry(msg)
+        static = self._static(msg)
+        step = _UNCHECKED
+        last = self._last_time_usec
+        if (static.__class__ is not Rejected and last is not None
+                and msg.reset_counter == self._reset_counter and msg.time_usec > last):
+            step = self.plausibility.step_violation(self._last_x, static.values,
+                                                    (msg.time_usec - last) * 1e-6)
+        self._pre = (msg, self.accepted_count, static, step, self.plausibility,
+                     self.quaternion_tolerance)
+
+    def _static(self, msg) -> StateEstimate | Rejected:
+        """The checks of one message on its own: the sender, the decode, the plausibility."""
         if msg.get_srcSystem() != self.vehicle_system_id:
             return Rejected(
                 RejectReason.WRONG_SYSTEM,
                 f"from system {msg.get_srcSystem()}, vehicle is {self.vehicle_system_id}",
             )
         decoded = decode_odometry(msg, self.quaternion_tolerance)
-        if isinstance(decoded, Rejected):
+        if decoded.__class__ is Rejected:
             return decoded
         why = self.plausibility.violation(decoded.values)
         if why is not None:
             return Rejected(RejectReason.IMPLAUSIBLE, why)
+        return decoded
+
+    def _check(self, msg, now_s: float | None) -> StateEstimate | Rejected:
+        _require_odometry(msg)
+        pre, self._pre = self._pre, None
+        if (pre is not None and pre[0] is msg and pre[1] == self.accepted_count
+                and pre[4] is self.plausibility and pre[5] == self.quaternion_tolerance):
+            decoded, step = pre[2], pre[3]     # `precheck` of this message, gate unchanged
+            self.prechecks_used += 1
+        else:
+            decoded, step = self._static(msg), _UNCHECKED
+        if decoded.__class__ is Rejected:
+            return decoded
         if self._last_time_usec is None:
             return self._accept(msg, decoded, now_s, False)
         if msg.reset_counter != self._reset_counter:
             return self._accept(msg, decoded, now_s, True)
         rejected = self._time_rejection(msg.time_usec, now_s)
         if rejected is None:
-            why = self.plausibility.step_violation(
+            why = step if step is not _UNCHECKED else self.plausibility.step_violation(
                 self._last_x, decoded.values, (msg.time_usec - self._last_time_usec) * 1e-6)
             if why is not None:
                 return Rejected(RejectReason.IMPLAUSIBLE, why)

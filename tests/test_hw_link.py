@@ -797,3 +797,68 @@ def test_tlog_is_readable_by_pymavlink(tmp_path, raw_socket):
     )
     assert result.returncode == 0, result.stderr
     assert result.stdout.count("HEARTBEAT") == 2
+
+
+def _odometry_fields(m):
+    return (m.get_srcSystem(), m.get_srcComponent(), m.time_usec, m.x, m.y, m.z, list(m.q),
+            m.vx, m.vy, m.vz, m.rollspeed, m.pitchspeed, m.yawspeed, m.frame_id,
+            m.child_frame_id, m.reset_counter, m.estimator_type, m.quality)
+
+
+def test_a_prefetch_decodes_the_newest_early_and_the_poll_returns_that_very_message(
+        listener, raw_socket):
+    """Nothing newer after the prefetch: the poll returns the message the prefetch decoded
+    (its fields those of pymavlink's decode of the same bytes), with the counts one poll
+    of everything gives; something newer: the newer one, decoded by the poll."""
+    from flightctl.model import hover_state
+    from hw_interface.odometry import encode_odometry
+    x = hover_state([0.0, 0.0, 1.0])
+    newest_only = frozenset({mavlink.MAVLINK_MSG_ID_ODOMETRY})
+    packets = [_packet(encode_odometry(mavlink.MAVLink(None), 1.0 + 0.01 * i, x), src_system=1,
+                       src_component=1 + i % 2) for i in range(4)]
+    for p in packets:
+        raw_socket.sendto(p, listener.local_address)
+    time.sleep(0.1)
+    early = listener.prefetch(64, newest_only)
+    assert sorted(m.time_usec for m in early) == [1_020_000, 1_030_000]
+    got = listener.poll(64, newest_only)
+    assert [id(m) for m in got] == [id(m) for m in early]      # no decode in the poll
+    reference = {m.get_srcComponent(): m for m in
+                 (mavlink.MAVLink(None).decode(bytearray(p)) for p in packets[2:])}
+    assert [_odometry_fields(m) for m in got] == [
+        _odometry_fields(reference[m.get_srcComponent()]) for m in got]
+    assert listener.superseded_count == 2
+    # a newer one after the prefetch: the poll decodes it, the early one is superseded
+    raw_socket.sendto(packets[0], listener.local_address)
+    time.sleep(0.05)
+    (early,) = listener.prefetch(64, newest_only)
+    raw_socket.sendto(_packet(encode_odometry(mavlink.MAVLink(None), 2.0, x)),
+                      listener.local_address)
+    time.sleep(0.05)
+    (msg,) = listener.poll(64, newest_only)
+    assert msg is not early and msg.time_usec == 2_000_000
+    assert listener.superseded_count == 3
+    assert not any(listener.drop_counts.values())
+
+
+def test_a_signed_links_early_decode_accepts_its_stream_at_the_poll(signed_pair):
+    """Signed: the prefetch's early decode leaves the stream's timestamp to the poll; the
+    message is then signed, and a replay of it is stale, as without a prefetch."""
+    from flightctl.model import hover_state
+    from hw_interface.odometry import encode_odometry
+    from hw_interface.reject import RejectReason
+
+    sender, receiver = signed_pair
+    newest_only = frozenset({mavlink.MAVLINK_MSG_ID_ODOMETRY})
+    msg = encode_odometry(sender.mav, 1.0, hover_state([0.0, 0.0, 1.0]))
+    sender.send(msg)
+    time.sleep(0.05)
+    (early,) = receiver.prefetch(64, newest_only)
+    assert early._signed is False                            # not accepted yet
+    (got,) = receiver.poll(64, newest_only)
+    assert got is early and got._signed and got._link_id == 3
+    sender.send_raw(msg.get_msgbuf())                        # a replay of the same packet
+    time.sleep(0.05)
+    assert receiver.prefetch(64, newest_only) == []
+    assert receiver.poll(64, newest_only) == []
+    assert receiver.drop_counts[RejectReason.STALE_SIGNATURE] == 1

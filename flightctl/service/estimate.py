@@ -30,10 +30,13 @@ import math
 from collections.abc import Callable
 
 from flightctl.service.plausibility import plausibility_for
+from hw_interface._mavlink import mavlink
 from hw_interface.odometry import OdometryFilter, Plausibility, Rejected, StateEstimate
 from hw_interface.reject import RejectReason
 
 log = logging.getLogger("flightctl.serve")
+
+_ODOMETRY_ID = mavlink.MAVLINK_MSG_ID_ODOMETRY
 
 REJECT_LOG_INTERVAL_S = 1.0
 """At most one warning per reject reason per interval (a flood must not flood the log)."""
@@ -107,6 +110,18 @@ class EstimateTracker:
         self._vehicle_ok = False
         self.last_reject = result.reason
         return True
+
+    def precheck(self, msgs) -> None:
+        """In the slack before a cycle: the gate's checks that need no local time
+        (`OdometryFilter.precheck`) of the newest early-decoded ODOMETRY of the vehicle's
+        system among `msgs` (`MavlinkLink.prefetch`); the cycle's `on_odometry` of that
+        very message then has only the time checks left."""
+        gate = self.gate
+        vehicle = gate.vehicle_system_id
+        for msg in reversed(msgs):
+            if msg.id == _ODOMETRY_ID and msg.get_srcSystem() == vehicle:
+                gate.precheck(msg)
+                return
 
     def state(self, now_s: float) -> tuple[EstimateState, float | None]:
         """This cycle's estimate state and its age [s] (None without an estimate)."""

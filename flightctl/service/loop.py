@@ -6,7 +6,9 @@ factory that builds them from the configuration. One cycle, at absolute deadline
 t_k = t_0 + k * period (no drift; missed deadlines are skipped, not caught up):
 
 0. in the slack, PREFETCH_BEFORE_S before the deadline: read and check what has arrived
-   (`MavlinkLink.prefetch`; of the newest-only kinds none is decoded yet);
+   (`MavlinkLink.prefetch`; of the newest-only kinds the newest so far per sender is
+   decoded, and the gate makes the checks of its ODOMETRY that need no local time,
+   `OdometryFilter.precheck`; the cycle uses both only if nothing newer came);
 1. poll the link (non-blocking; of ODOMETRY and ATTITUDE_QUATERNION only the newest valid
    one per sender is decoded), pass ODOMETRY through the estimate tracker (only accepted
    estimates reach the controller), handle COMPONENT_ARM_DISARM, the vehicle's HEARTBEAT
@@ -775,7 +777,9 @@ class Service:
                     delay = deadline - clock.now_s()
                     if delay > PREFETCH_BEFORE_S and prefetch is not None:
                         time.sleep(delay - PREFETCH_BEFORE_S)
-                        prefetch(POLL_MAX_MESSAGES, NEWEST_ONLY)
+                        early = prefetch(POLL_MAX_MESSAGES, NEWEST_ONLY)
+                        if early:
+                            self.tracker.precheck(early)
                         delay = deadline - clock.now_s()
                     if delay > 0:
                         time.sleep(delay)
@@ -811,6 +815,7 @@ class Service:
         return {
             "odometry accepted": gate.accepted_count,
             "odometry new time bases": gate.new_time_bases,
+            "odometry prechecked": gate.prechecks_used,
             "odometry rejected": {r.value: n for r, n in gate.reject_counts.items() if n},
             "link dropped": {r.value: n for r, n in self.link.drop_counts.items() if n},
             "odometry superseded": self.link.superseded(mavlink.MAVLINK_MSG_ID_ODOMETRY),
