@@ -124,6 +124,7 @@ def service_overhead(duration_s: float, config: str | None = None) -> dict:
         "skipped_periods": summary["extra"]["skipped periods"],
         "qp_over_budget": summary["extra"].get("qp over budget"),
         "odometry_superseded": summary["extra"].get("odometry superseded"),
+        "odometry_prechecked": summary["extra"].get("odometry prechecked"),
         "realtime": summary["extra"].get("realtime"), "config": config,
         "timer_probe": probe, "load_average": os.getloadavg(),
     }
