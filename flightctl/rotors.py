@@ -65,9 +65,15 @@ class RotorUnits:
         bit (the service's command path, every cycle; numpy's two array operations on a
         4-vector cost more than the arithmetic). Raises NonFiniteCommand as
         `speeds_from_input`."""
+        speeds, controls = self.speeds_and_controls(u)
+        return np.array(speeds), controls
+
+    def speeds_and_controls(self, u) -> tuple[list[float], list[float]]:
+        """`command_from_input` with both as lists of floats (the service's command path:
+        the record takes the speeds as floats)."""
         speeds = self._clipped_speeds(u)
         lo, span = self.speed_min_rad_s, self.speed_max_rad_s - self.speed_min_rad_s
-        return np.array(speeds), [(w - lo) / span for w in speeds]
+        return speeds, [(w - lo) / span for w in speeds]
 
     def _clipped_speeds(self, u) -> list[float]:
         """The command path's one finiteness check and one clip: speeds [rad/s] as floats."""

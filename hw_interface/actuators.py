@@ -141,6 +141,7 @@ class ActuatorCommand:
 _HIL = mavlink.MAVLink_hil_actuator_controls_message
 _SET_TARGET = mavlink.MAVLink_set_actuator_control_target_message
 _HIL_PAYLOAD = struct.Struct(_HIL.unpacker.format)
+_HIL_PADDING = [0.0] * (_HIL_CONTROLS_LEN - NUM_ROTORS)
 _SET_TARGET_PAYLOAD = struct.Struct(_SET_TARGET.unpacker.format)
 
 
@@ -273,6 +274,7 @@ class ActuatorOutput:
         self._channels = list(self.order)
         if self.message not in ("hil_actuator_controls", "set_actuator_control_target"):
             raise ValueError(f"unknown actuator message {self.message!r}")
+        self._hil = self.message == "hil_actuator_controls"
 
     def encode(
         self,
@@ -303,14 +305,25 @@ class ActuatorOutput:
         channels = [0.0] * NUM_ROTORS
         for value, channel in zip(rotor, self._channels, strict=True):
             channels[channel] = value
+        # the check of `encode_hil_actuator_controls` / `encode_set_actuator_control_target`
+        # (same message), made once on the floats above; their wire layout, built here
+        if not all(0.0 <= c <= 1.0 for c in channels):
+            raise CommandRejected(f"actuator controls {channels} not finite in [0, 1]")
         time_usec = int(time_usec)
-        if self._last_time_usec is not None and time_usec <= self._last_time_usec:
-            time_usec = self._last_time_usec + 1
-        if self.message == "hil_actuator_controls":
-            msg = encode_hil_actuator_controls(mav, time_usec, channels, armed)
+        last = self._last_time_usec
+        if last is not None and time_usec <= last:
+            time_usec = last + 1
+        if self._hil:
+            msg = ActuatorCommand(_HIL, time_usec,
+                                  (channels if armed else [0.0] * NUM_ROTORS) + _HIL_PADDING,
+                                  mode=_ARMED_MODE if armed else 0)
         else:
-            msg = encode_set_actuator_control_target(
-                mav, time_usec, channels, armed, self.target_system, self.target_component
-            )
+            wire = [0.0] * _SET_TARGET_CONTROLS_LEN
+            if armed:
+                wire[:NUM_ROTORS] = channels
+                wire[ARM_FLAG_CHANNEL] = 1.0
+            msg = ActuatorCommand(_SET_TARGET, time_usec, wire,
+                                  target_system=self.target_system,
+                                  target_component=self.target_component)
         self._last_time_usec = time_usec
         return msg

@@ -422,13 +422,8 @@ class MavlinkLink:
         heard = self._heard
         for key, candidates in held.items():
             self._take_newest(candidates, early.get(key))
-        conn = self._conn
-        if heard and conn.udp_server:
-            heard_s = time.time()
-            for sender_address in heard:
-                conn.clients.add(sender_address)
-                conn.clients_last_alive[sender_address] = heard_s
-        heard.clear()
+        if heard:
+            self._register_heard()
         pending = self._pending
         count = min(max_messages, len(pending))
         return [pending.popleft() for _ in range(count)]
@@ -447,8 +442,11 @@ class MavlinkLink:
         signing stream's timestamp is still accepted by the poll only).
 
         Returns those early messages (for checks of their own in the slack, e.g.
-        `OdometryFilter.precheck`); nothing is delivered before the poll."""
+        `OdometryFilter.precheck`); nothing is delivered before the poll (the senders of
+        accepted packets become reply addresses here already)."""
         self._read(max_messages, newest_only)
+        if self._heard:
+            self._register_heard()
         early = self._early
         got = []
         for key, candidates in self._held.items():
@@ -499,6 +497,16 @@ class MavlinkLink:
                     continue
             if self._parse_datagram(view[:n], newest_only, sender_address):
                 heard.add(sender_address)
+
+    def _register_heard(self) -> None:
+        """Senders of accepted packets become reply addresses (a listening link)."""
+        heard, conn = self._heard, self._conn
+        if conn.udp_server:
+            heard_s = time.time()
+            for sender_address in heard:
+                conn.clients.add(sender_address)
+                conn.clients_last_alive[sender_address] = heard_s
+        heard.clear()
 
     def _hold(self, packet: bytes, msg_id: int, sender_address) -> None:
         """A packet of a newest-only kind: checked now (every bad packet is counted by its

@@ -219,3 +219,35 @@ def test_the_struct_packed_command_goes_out_through_the_link_with_its_sequence()
         mav.send(out.encode(mav, 1000 + k, [0.5] * 4, True))
     seqs = [mavlink.MAVLink(None).decode(bytearray(f)).get_seq() for f in mav.file.frames]
     assert seqs == [0, 1]
+
+
+@pytest.mark.parametrize("message", ["hil_actuator_controls", "set_actuator_control_target"])
+def test_the_output_builds_what_the_encoders_build_and_refuses_alike(message):
+    """`ActuatorOutput.encode` checks and lays out the channels itself: the same fields as
+    the module's encoder of the permuted controls, the same refusal (time not consumed)."""
+    from hw_interface.actuators import encode_set_actuator_control_target
+
+    rng = np.random.default_rng(5)
+    order = (2, 0, 3, 1)
+    out = ActuatorOutput(order=order, message=message, target_system=7, target_component=3)
+    for k in range(200):
+        controls = rng.uniform(0.0, 1.0, 4).tolist()
+        armed = bool(k % 3)
+        channels = [0.0] * 4
+        for value, channel in zip(controls, order, strict=True):
+            channels[channel] = value
+        ours = out.encode(None, 1000 + k, controls, armed)
+        if message == "hil_actuator_controls":
+            theirs = encode_hil_actuator_controls(None, 1000 + k, channels, armed)
+        else:
+            theirs = encode_set_actuator_control_target(None, 1000 + k, channels, armed, 7, 3)
+        assert _pymavlink_twin(ours).pack(_protocol(False)) == _pymavlink_twin(theirs).pack(
+            _protocol(False))
+    for bad in (1.5, -0.1, math.nan):
+        with pytest.raises(CommandRejected) as ours_exc:
+            out.encode(None, 5000, [0.5, bad, 0.5, 0.5], True)
+        with pytest.raises(CommandRejected) as theirs_exc:
+            # rotor 1 is channel 0
+            encode_hil_actuator_controls(None, 5000, [bad, 0.5, 0.5, 0.5], True)
+        assert str(ours_exc.value) == str(theirs_exc.value)
+    assert out.encode(None, 1000, [0.5] * 4, True).time_usec == 1200   # last 1199, + 1

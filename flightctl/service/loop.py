@@ -407,7 +407,7 @@ class Service:
             if ph.phase is not Phase.DISARMED:
                 ph.disarmed(flight_t)
             return True, None, False
-        x = np.array(self.tracker.estimate.x)
+        x = self.tracker.estimate.x       # read-only: what the phases keep of it stays
         if arming:
             ph.arm(x, flight_t)
         elif est_ok and fs.mode in (Mode.NOMINAL, Mode.FALLBACK):
@@ -613,7 +613,7 @@ class Service:
             if armed and self.degraded is not None:
                 self._for_degraded.sent(tick_s, u_model, est_ok)
         else:
-            self.output.last_speeds_rad_s = np.zeros(4)
+            self.output.last_speeds_rad_s = [0.0] * 4
         if self.parts.estimator_feed is not None:
             self.parts.estimator_feed.after_send(
                 ctrl, ran, tracker.estimate, tracker.read_s, clock.now_s(),
@@ -624,10 +624,12 @@ class Service:
                    or (self.phases is not None
                        and self.phases.transition_count != phases_before))
         custom_mode = self.phases.phase.custom_mode if self.phases is not None else 0
-        for link in (self.link, self.gcs_link):
-            if link is not None:
-                link.send_heartbeat_if_due(tick_s, *heartbeat_fields(fs.mode), force=changed,
-                                           custom_mode=custom_mode)
+        hb_status, hb_mode = heartbeat_fields(fs.mode)
+        self.link.send_heartbeat_if_due(tick_s, hb_status, hb_mode, force=changed,
+                                        custom_mode=custom_mode)
+        if self.gcs_link is not None:
+            self.gcs_link.send_heartbeat_if_due(tick_s, hb_status, hb_mode, force=changed,
+                                                custom_mode=custom_mode)
         mode = fs.mode                         # this cycle's (a recovery changes it)
         latency_ms = ((sent_perf - tracker.read_perf_s) * 1e3 if ran and tracker.new
                       else None)
@@ -655,7 +657,7 @@ class Service:
                           feedback_ms=fb_ms, armed=bool(armed),
                           reinitialised=(arming and not arming_warm) or recover
                           or reset_reinit or phase_init,
-                          command_rad_s=self.output.last_speeds_rad_s.tolist())
+                          command_rad_s=list(self.output.last_speeds_rad_s))
         if self.phases is not None:
             rec.phase = self.phases.phase.value
         if ran:
