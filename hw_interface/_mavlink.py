@@ -45,11 +45,20 @@ def pack_frame(mav: mavlink.MAVLink, msg_id: int, crc_extra: int, payload: bytes
     signed as `mav` signs (the bytes pymavlink's ``MAVLink_message.pack`` makes: trailing
     zeros of the payload dropped, the signing timestamp advanced by one). Like pymavlink's
     pack it does not advance ``mav.seq``: ``mav.send`` does."""
+    signing = mav.signing
+    signed = signing.sign_outgoing
+    if not signed and _MCRF4XX is not None:
+        # the usual case in fewer steps (the same bytes): the CRC accumulated over the
+        # header after its marker, then the payload, then CRC_EXTRA
+        body = payload.rstrip(b"\0") or payload[:1]
+        header = _HEADER.pack(mavlink.PROTOCOL_MARKER_V2, len(body), 0, 0, mav.seq,
+                              mav.srcSystem, mav.srcComponent, msg_id & 0xFFFF, msg_id >> 16)
+        crc = _MCRF4XX(_EXTRA_BYTE[crc_extra],
+                       _MCRF4XX(body, _MCRF4XX(header[1:], 0xFFFF)))
+        return header + body + _CRC.pack(crc)
     n = len(payload)
     while n > 1 and payload[n - 1] == 0:
         n -= 1
-    signing = mav.signing
-    signed = signing.sign_outgoing
     frame = bytearray(_HEADER.pack(mavlink.PROTOCOL_MARKER_V2, n,
                                    mavlink.MAVLINK_IFLAG_SIGNED if signed else 0, 0,
                                    mav.seq, mav.srcSystem, mav.srcComponent,

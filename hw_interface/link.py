@@ -321,7 +321,8 @@ class MavlinkLink:
         else:
             mav.send(msg)
             buf = msg.get_msgbuf()
-        self._log(buf)
+        if self._tlog is not None:
+            self._log(buf)
         if self._timestamp_store is not None:
             now_s = self._clock()
             self._timestamp_store.save_if_due(mav.signing.timestamp, now_s)

@@ -251,3 +251,37 @@ def test_the_output_builds_what_the_encoders_build_and_refuses_alike(message):
             encode_hil_actuator_controls(None, 5000, [bad, 0.5, 0.5, 0.5], True)
         assert str(ours_exc.value) == str(theirs_exc.value)
     assert out.encode(None, 1000, [0.5] * 4, True).time_usec == 1200   # last 1199, + 1
+
+
+def test_the_unsigned_fast_packer_makes_pymavlink_s_bytes_on_random_commands():
+    """`pack_frame`'s unsigned path (the CRC accumulated over header and payload) against
+    pymavlink's own pack: random senders, sequence numbers, commands with zeros and ones at
+    the ends (MAVLink 2 drops trailing zero bytes), armed and not; an all-zero payload."""
+    import random
+
+    from hw_interface._mavlink import pack_frame
+    from hw_interface.actuators import ActuatorOutput
+
+    rng = random.Random(1)
+    outputs = (ActuatorOutput(), ActuatorOutput(message="set_actuator_control_target",
+                                                target_system=3))
+    for _ in range(500):
+        system, component, seq = rng.randint(1, 255), rng.randint(1, 255), rng.randint(0, 255)
+        controls = [rng.choice([0.0, rng.random(), 1.0]) for _ in range(4)]
+        armed = rng.random() < 0.7
+        for out in outputs:
+            ours, theirs = (mavlink.MAVLink(None, srcSystem=system, srcComponent=component)
+                            for _ in range(2))
+            ours.seq = theirs.seq = seq
+            msg = out.encode(ours, rng.randint(1, 2**50), controls, armed)
+            if msg.get_msgId() == mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS:
+                twin = mavlink.MAVLink_hil_actuator_controls_message(
+                    msg.time_usec, msg.controls, msg.mode, msg.flags)
+            else:
+                twin = mavlink.MAVLink_set_actuator_control_target_message(
+                    msg.time_usec, msg.group_mlx, msg.target_system, msg.target_component,
+                    msg.controls)
+            assert msg.pack(ours) == twin.pack(theirs)
+    heartbeat = mavlink.MAVLink_heartbeat_message(0, 0, 0, 0, 0, 0)
+    assert pack_frame(mavlink.MAVLink(None), 0, heartbeat.crc_extra, bytes(9)) == \
+        heartbeat.pack(mavlink.MAVLink(None))
