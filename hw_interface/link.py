@@ -418,16 +418,20 @@ class MavlinkLink:
             ones after the others).
         """
         self._read(max_messages, newest_only)
-        held, self._held = self._held, {}
-        early, self._early = self._early, {}
-        heard = self._heard
-        for key, candidates in held.items():
-            self._take_newest(candidates, early.get(key))
-        if heard:
+        held = self._held
+        if held:
+            self._held = {}
+            early, self._early = self._early, {}
+            for key, candidates in held.items():
+                self._take_newest(candidates, early.get(key))
+        if self._heard:
             self._register_heard()
         pending = self._pending
-        count = min(max_messages, len(pending))
-        return [pending.popleft() for _ in range(count)]
+        if len(pending) <= max_messages:
+            got = list(pending)
+            pending.clear()
+            return got
+        return [pending.popleft() for _ in range(max_messages)]
 
     def prefetch(self, max_messages: int = 64,
                  newest_only: frozenset[int] = frozenset()) -> list:
@@ -535,7 +539,7 @@ class MavlinkLink:
             packet, verified = candidates[i]
             if early is not None and i == newest and early[0] == newest + 1:
                 msg = early[1]
-                if msg.__class__ is not RejectReason:
+                if msg.__class__ is not RejectReason and verified[0] is not None:
                     self._accept_stream(msg, *verified)
             else:
                 msg = self._decode(packet, *verified)
@@ -545,7 +549,8 @@ class MavlinkLink:
             if i:
                 msg_id = packet[7] | packet[8] << 8 | packet[9] << 16
                 self._superseded[msg_id] = self._superseded.get(msg_id, 0) + i
-            self._log(packet)
+            if self._tlog is not None:
+                self._log(packet)
             self._pending.append(msg)
             return
 

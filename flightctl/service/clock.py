@@ -11,23 +11,18 @@ import time
 
 
 class _Durations:
-    """Durations are measured on the real clocks whatever `now_s` is."""
+    """Durations are measured on the real clocks whatever `now_s` is (the clocks
+    themselves, not Python functions around them: the loop reads them several times
+    between the estimate and the command)."""
 
-    @staticmethod
-    def perf_s() -> float:
-        return time.perf_counter()
-
-    @staticmethod
-    def cpu_s() -> float:
-        return time.thread_time()
+    perf_s = staticmethod(time.perf_counter)
+    cpu_s = staticmethod(time.thread_time)
 
 
 class MonotonicClock(_Durations):
     virtual = False
 
-    @staticmethod
-    def now_s() -> float:
-        return time.monotonic()
+    now_s = staticmethod(time.monotonic)
 
 
 class VirtualClock(_Durations):
