@@ -211,6 +211,9 @@ class MavlinkLink:
         # oldest first, with their checks' result; senders of accepted packets since the
         # last poll (registered as reply addresses by the poll)
         self._held: dict[tuple[int, int, int], list] = {}
+        # of those, the newest one's message decoded by a prefetch (pure: the struct decode
+        # of its bytes), per key: (how many were held then, the message or why it is none)
+        self._early: dict[tuple[int, int, int], tuple] = {}
         self._heard: set = set()
         # one receive buffer for the link's life: recvfrom(65535) allocated 64 kB a datagram
         self._rx = bytearray(UDP_MAX_DATAGRAM_BYTES)
@@ -318,7 +321,8 @@ class MavlinkLink:
         else:
             mav.send(msg)
             buf = msg.get_msgbuf()
-        self._log(buf)
+        if self._tlog is not None:
+            self._log(buf)
         if self._timestamp_store is not None:
             now_s = self._clock()
             self._timestamp_store.save_if_due(mav.signing.timestamp, now_s)
@@ -414,30 +418,56 @@ class MavlinkLink:
             ones after the others).
         """
         self._read(max_messages, newest_only)
-        held, self._held = self._held, {}
-        heard = self._heard
-        for candidates in held.values():
-            self._take_newest(candidates)
-        conn = self._conn
-        if heard and conn.udp_server:
-            heard_s = time.time()
-            for sender_address in heard:
-                conn.clients.add(sender_address)
-                conn.clients_last_alive[sender_address] = heard_s
-        heard.clear()
+        held = self._held
+        if held:
+            self._held = {}
+            early, self._early = self._early, {}
+            for key, candidates in held.items():
+                self._take_newest(candidates, early.get(key))
+        if self._heard:
+            self._register_heard()
         pending = self._pending
-        count = min(max_messages, len(pending))
-        return [pending.popleft() for _ in range(count)]
+        if len(pending) <= max_messages:
+            got = list(pending)
+            pending.clear()
+            return got
+        return [pending.popleft() for _ in range(max_messages)]
 
     def prefetch(self, max_messages: int = 64,
-                 newest_only: frozenset[int] = frozenset()) -> None:
+                 newest_only: frozenset[int] = frozenset()) -> list:
         """Read what has arrived, without blocking and without returning it: the next
         :meth:`poll` starts from it. The loop calls it in its slack shortly before a
         cycle, so that the cycle's own read finds little left to do (the datagrams came
         before the cycle either way). Packets are checked and decoded as by
-        :meth:`poll`; of the ``newest_only`` kinds none is decoded yet (which one is the
-        newest, the poll decides)."""
+        :meth:`poll`; of the ``newest_only`` kinds with a struct decoder (ODOMETRY,
+        ATTITUDE_QUATERNION) the newest held one per sender is decoded now, as the poll
+        would decode it (a pure function of its bytes): the poll returns that very
+        message if nothing newer of its kind and sender came since, and decodes the newer
+        one otherwise (what it returns, and every count, is the same either way; the
+        signing stream's timestamp is still accepted by the poll only).
+
+        Returns those early messages (for checks of their own in the slack, e.g.
+        `OdometryFilter.precheck`); nothing is delivered before the poll (the senders of
+        accepted packets become reply addresses here already)."""
         self._read(max_messages, newest_only)
+        if self._heard:
+            self._register_heard()
+        early = self._early
+        got = []
+        for key, candidates in self._held.items():
+            n = len(candidates)
+            e = early.get(key)
+            if e is not None and e[0] == n:
+                msg = e[1]
+            else:
+                struct_decode = _STRUCT_DECODERS.get(key[0])
+                if struct_decode is None:
+                    continue
+                msg = self._decode_struct(struct_decode, candidates[-1][0])
+                early[key] = (n, msg)
+            if msg.__class__ is not RejectReason:
+                got.append(msg)
+        return got
 
     def _read(self, max_messages: int, newest_only: frozenset[int]) -> None:
         """Read up to ``max_messages`` datagrams into the pending messages (checked and
@@ -473,6 +503,16 @@ class MavlinkLink:
             if self._parse_datagram(view[:n], newest_only, sender_address):
                 heard.add(sender_address)
 
+    def _register_heard(self) -> None:
+        """Senders of accepted packets become reply addresses (a listening link)."""
+        heard, conn = self._heard, self._conn
+        if conn.udp_server:
+            heard_s = time.time()
+            for sender_address in heard:
+                conn.clients.add(sender_address)
+                conn.clients_last_alive[sender_address] = heard_s
+        heard.clear()
+
     def _hold(self, packet: bytes, msg_id: int, sender_address) -> None:
         """A packet of a newest-only kind: checked now (every bad packet is counted by its
         reason), decoded only if it is still the newest of its kind and sender at the
@@ -489,20 +529,28 @@ class MavlinkLink:
         else:
             candidates.append((packet, verified))
 
-    def _take_newest(self, candidates: list) -> None:
+    def _take_newest(self, candidates: list, early: tuple | None = None) -> None:
         """Of one kind and sender's checked packets since the last poll (oldest first),
         decode the newest into the pending messages (the one before it if it does not
-        decode); the older ones are counted as superseded."""
-        for i in range(len(candidates) - 1, -1, -1):
+        decode); the older ones are counted as superseded. `early`: (count, message) of
+        a prefetch's decode of candidate count - 1 (`prefetch`), used as its decode."""
+        newest = len(candidates) - 1
+        for i in range(newest, -1, -1):
             packet, verified = candidates[i]
-            msg = self._decode(packet, *verified)
+            if early is not None and i == newest and early[0] == newest + 1:
+                msg = early[1]
+                if msg.__class__ is not RejectReason and verified[0] is not None:
+                    self._accept_stream(msg, *verified)
+            else:
+                msg = self._decode(packet, *verified)
             if msg.__class__ is RejectReason:
                 self._drop(msg)
                 continue
             if i:
                 msg_id = packet[7] | packet[8] << 8 | packet[9] << 16
                 self._superseded[msg_id] = self._superseded.get(msg_id, 0) + i
-            self._log(packet)
+            if self._tlog is not None:
+                self._log(packet)
             self._pending.append(msg)
             return
 
@@ -608,18 +656,34 @@ class MavlinkLink:
         """The message of a checked packet: those the autopilot streams (ODOMETRY,
         ATTITUDE_QUATERNION, VFR_HUD) by one struct unpack each (`_STRUCT_DECODERS`), the
         rest by pymavlink."""
-        try:
-            struct_decode = _STRUCT_DECODERS.get(packet[7] | packet[8] << 8 | packet[9] << 16)
-            if struct_decode is not None:
-                msg = struct_decode(packet)
-            else:
+        struct_decode = _STRUCT_DECODERS.get(packet[7] | packet[8] << 8 | packet[9] << 16)
+        if struct_decode is not None:
+            msg = self._decode_struct(struct_decode, packet)
+            if msg.__class__ is RejectReason:
+                return msg
+        else:
+            try:
                 msg = self._decoder.decode(bytearray(packet))
+            except (mavlink.MAVError, struct.error):
+                return RejectReason.MALFORMED
+        self._accept_stream(msg, stream, timestamp)
+        return msg
+
+    @staticmethod
+    def _decode_struct(struct_decode, packet: bytes):
+        """A struct decoder's message of a checked packet, or MALFORMED: a pure function
+        of the packet's bytes (a prefetch may do it early, `prefetch`)."""
+        try:
+            return struct_decode(packet)
         except (mavlink.MAVError, struct.error):
             return RejectReason.MALFORMED
+
+    def _accept_stream(self, msg, stream, timestamp: int) -> None:
+        """A decoded message of a signed link is accepted: its stream's timestamp moves
+        on (`StreamTimestamps.accept`) and the message says it was signed."""
         if stream is not None:
             self._streams.accept(stream, timestamp)
             msg._signed, msg._link_id = True, stream[0]   # verified here, not by pymavlink
-        return msg
 
     def _note_heartbeat(self, msg: mavlink.MAVLink_message) -> None:
         if msg.get_type() != "HEARTBEAT":

@@ -6,7 +6,9 @@ factory that builds them from the configuration. One cycle, at absolute deadline
 t_k = t_0 + k * period (no drift; missed deadlines are skipped, not caught up):
 
 0. in the slack, PREFETCH_BEFORE_S before the deadline: read and check what has arrived
-   (`MavlinkLink.prefetch`; of the newest-only kinds none is decoded yet);
+   (`MavlinkLink.prefetch`; of the newest-only kinds the newest so far per sender is
+   decoded, and the gate makes the checks of its ODOMETRY that need no local time,
+   `OdometryFilter.precheck`; the cycle uses both only if nothing newer came);
 1. poll the link (non-blocking; of ODOMETRY and ATTITUDE_QUATERNION only the newest valid
    one per sender is decoded), pass ODOMETRY through the estimate tracker (only accepted
    estimates reach the controller), handle COMPONENT_ARM_DISARM, the vehicle's HEARTBEAT
@@ -405,7 +407,7 @@ class Service:
             if ph.phase is not Phase.DISARMED:
                 ph.disarmed(flight_t)
             return True, None, False
-        x = np.array(self.tracker.estimate.x)
+        x = self.tracker.estimate.x       # read-only: what the phases keep of it stays
         if arming:
             ph.arm(x, flight_t)
         elif est_ok and fs.mode in (Mode.NOMINAL, Mode.FALLBACK):
@@ -611,7 +613,7 @@ class Service:
             if armed and self.degraded is not None:
                 self._for_degraded.sent(tick_s, u_model, est_ok)
         else:
-            self.output.last_speeds_rad_s = np.zeros(4)
+            self.output.last_speeds_rad_s = [0.0] * 4
         if self.parts.estimator_feed is not None:
             self.parts.estimator_feed.after_send(
                 ctrl, ran, tracker.estimate, tracker.read_s, clock.now_s(),
@@ -622,10 +624,12 @@ class Service:
                    or (self.phases is not None
                        and self.phases.transition_count != phases_before))
         custom_mode = self.phases.phase.custom_mode if self.phases is not None else 0
-        for link in (self.link, self.gcs_link):
-            if link is not None:
-                link.send_heartbeat_if_due(tick_s, *heartbeat_fields(fs.mode), force=changed,
-                                           custom_mode=custom_mode)
+        hb_status, hb_mode = heartbeat_fields(fs.mode)
+        self.link.send_heartbeat_if_due(tick_s, hb_status, hb_mode, force=changed,
+                                        custom_mode=custom_mode)
+        if self.gcs_link is not None:
+            self.gcs_link.send_heartbeat_if_due(tick_s, hb_status, hb_mode, force=changed,
+                                                custom_mode=custom_mode)
         mode = fs.mode                         # this cycle's (a recovery changes it)
         latency_ms = ((sent_perf - tracker.read_perf_s) * 1e3 if ran and tracker.new
                       else None)
@@ -653,7 +657,7 @@ class Service:
                           feedback_ms=fb_ms, armed=bool(armed),
                           reinitialised=(arming and not arming_warm) or recover
                           or reset_reinit or phase_init,
-                          command_rad_s=self.output.last_speeds_rad_s.tolist())
+                          command_rad_s=list(self.output.last_speeds_rad_s))
         if self.phases is not None:
             rec.phase = self.phases.phase.value
         if ran:
@@ -775,7 +779,9 @@ class Service:
                     delay = deadline - clock.now_s()
                     if delay > PREFETCH_BEFORE_S and prefetch is not None:
                         time.sleep(delay - PREFETCH_BEFORE_S)
-                        prefetch(POLL_MAX_MESSAGES, NEWEST_ONLY)
+                        early = prefetch(POLL_MAX_MESSAGES, NEWEST_ONLY)
+                        if early:
+                            self.tracker.precheck(early)
                         delay = deadline - clock.now_s()
                     if delay > 0:
                         time.sleep(delay)
@@ -811,6 +817,7 @@ class Service:
         return {
             "odometry accepted": gate.accepted_count,
             "odometry new time bases": gate.new_time_bases,
+            "odometry prechecked": gate.prechecks_used,
             "odometry rejected": {r.value: n for r, n in gate.reject_counts.items() if n},
             "link dropped": {r.value: n for r, n in self.link.drop_counts.items() if n},
             "odometry superseded": self.link.superseded(mavlink.MAVLINK_MSG_ID_ODOMETRY),
