@@ -213,19 +213,23 @@ class RTI:
         # Soft rows: a slack > 0 says the hard tightened QP is infeasible; as for a failed
         # QP, the tightening must not be what breaks a state constraint (tried: keeping the
         # slacked plan flew ST-MPC into the aperture's wall where the untightened plan
-        # passes), so that QP is solved untightened too. So a tightened QP is tried hard
-        # only: whatever its soft QP said, a failed attempt ends in the untightened QP
-        # (an infeasible cycle paid for the capped attempt, the soft tightened QP - 50-110
-        # ProxQP iterations, discarded - and the re-solve). A feasible tightened QP that
-        # needs more than HARD_FIRST_MAX_ITER outer iterations (rare: 0-1 per aperture
-        # flight) is treated as infeasible.
+        # passes), so that QP is solved untightened too. A tightened QP is tried hard
+        # first; an attempt that fails (not a deadline) proves nothing and the soft
+        # tightened QP decides: a slack of zero makes it the hard tightened QP's solution
+        # (the penalty is exact), kept with its tubes; a slack > 0 proves the hard one
+        # infeasible, and a failed soft solve decides nothing: both go to the untightened
+        # QP. Until 9c3599e any failed attempt went to the untightened QP, and failed
+        # attempts are not proofs: ProxQP's hard attempt ends max_iter_reached on some
+        # feasible QPs (0-1 per aperture flight) and declares feasible ones primal
+        # infeasible (eps_primal_inf 1e-4): 67 of the 94 tightened QPs of ST-MPC's nominal
+        # track-keep-out flight so declared are feasible (an LP says so), and those cycles
+        # flew without their tubes (docs/results/envelope/capped-tightened).
         #   A tightened QP whose predecessor hit infeasibility is solved soft at once
-        # instead (prepared so): a slack of zero makes it the hard tightened QP's solution
-        # (the penalty is exact), a slack > 0 proves the hard one infeasible and sends the
-        # cycle to the untightened QP, which changes only the box of the soft QP loaded.
+        # instead (`predict_infeasibility`, prepared so), with the same rule, and the
+        # untightened QP then changes only the box of the soft QP loaded.
         soft_at_once = self._soft_next[0] and self.predict_infeasibility
         sol = self._solve_soft_aware(dx0, 0, deadline,
-                                     soft_fallback=not fallback or soft_at_once)
+                                     hard_first=None if soft_at_once or not fallback else True)
         relaxed_rows = self._needed_slack[0]
         if (not sol.status.ok or relaxed_rows) and fallback:
             if sol.status is not SolveStatus.DEADLINE:
@@ -263,10 +267,12 @@ class RTI:
         return sol
 
     def _solve_soft_aware(self, dx0: np.ndarray, which: int, deadline: Deadline | None,
-                          soft_fallback: bool = True) -> QPSolution:
+                          hard_first: bool | None = None) -> QPSolution:
+        """`hard_first` None: hard first unless the last solve of this QP needed a slack."""
         soft_before = self.solver.soft_solves
-        sol = self.solver.solve(dx0, deadline, hard_first=not self._soft_next[which]
-                                or not soft_fallback, soft_fallback=soft_fallback)
+        if hard_first is None:
+            hard_first = not self._soft_next[which]
+        sol = self.solver.solve(dx0, deadline, hard_first=hard_first)
         if not self.solver.soft:
             return sol
         needed = sol.status.ok and float(sol.slack.max(initial=0.0)) > SLACK_TOL

@@ -7,6 +7,7 @@ import casadi as ca
 import numpy as np
 import proxsuite
 import pytest
+from test_envelope import _hard_by_quadprog
 
 from flightctl import make_controller
 from flightctl.config import replace_path
@@ -345,14 +346,124 @@ def test_a_qp_infeasible_only_by_the_tightening():
     _approaching_the_gap(soft, rho)
     sol, u, _ = soft.solve(x0)
     assert sol.status is SolveStatus.SOLVED and soft.last_solve_relaxed
-    # the cycle paid for the hard attempt and the untightened QP only: the soft tightened
-    # QP (whose slack could only lead to the untightened QP) was never solved
-    assert soft.solver.soft_solves == 0
+    # the hard attempt reaches its cap here (ProxQP does not detect this infeasibility):
+    # the soft tightened QP decides (it needs a slack: the hard one is infeasible), then
+    # the untightened QP is solved hard
+    assert soft.solver.soft_solves == 1
     np.testing.assert_array_equal(soft.prepared.rho_u, 0.0)
     assert sol.slack.max() < 1e-7
     np.testing.assert_allclose(u, ref_u, atol=1e-6)
     tol = 10 * sc.controller.qp.eps_abs                 # the QP tolerance, not more
     assert np.all(u >= sc.vehicle.input_min - tol) and np.all(u <= sc.vehicle.input_max + tol)
+
+
+def _capped_hard_attempts(rti):
+    """Cap the hard-first attempt at 1 outer iteration (it needs 2 here) and record how
+    each attempt ended."""
+    rti.solver.hard.qp.settings.max_iter = 1
+    statuses, solve = [], rti.solver.hard.solve
+
+    def recorded(dx0, deadline=None):
+        sol = solve(dx0, deadline)
+        statuses.append(sol.status)
+        return sol
+
+    rti.solver.hard.solve = recorded
+    return statuses
+
+
+@pytest.mark.parametrize("tube", [0.02, 0.05])
+def test_a_feasible_tightened_qp_whose_hard_attempt_reaches_its_cap_keeps_its_tubes(tube):
+    """A hard attempt that only reached its iteration cap proves nothing: the soft
+    tightened QP decides, and its zero slack is the hard tightened QP's solution (exact
+    penalty), kept tubes and all (until 9c3599e the cycle went to the untightened QP).
+    Against quadprog's hard tightened QP, to 1e-6; an LP (HiGHS) says it is feasible."""
+    sc = _paper_rows(load_scenario("aperture"))
+    sc = sc.with_controller(replace_path(sc.controller, "qp.eps_abs", 1e-10))
+    rho = np.full((sc.controller.horizon, 4), tube)
+    rho[0] = 0.0
+    rti = RTI(sc)
+    x0, p = _approaching_the_gap(rti, rho)
+    q = dataclasses.replace(p.condensed, box_lower=p.condensed.box_lower.copy(),
+                            box_upper=p.condensed.box_upper.copy())
+    assert _lp_feasible(q, np.zeros(13), _rows_on(p))
+    statuses = _capped_hard_attempts(rti)
+    sol, u, dx0 = rti.solve(x0)
+    assert statuses == [SolveStatus.MAX_ITER]          # one attempt, capped, no re-solve
+    assert sol.status is SolveStatus.SOLVED and not rti.last_solve_relaxed
+    assert rti.solver.soft_solves == 1 and sol.slack.max() <= 1e-7
+    np.testing.assert_array_equal(rti.prepared.rho_u, rho)      # the tubes are kept
+    assert rti.prepared.condensed is p.condensed
+    np.testing.assert_array_equal(p.condensed.box_upper, q.box_upper)
+    reference = _hard_by_quadprog(q, dx0)
+    np.testing.assert_allclose(sol.du, reference, atol=1e-6)
+    np.testing.assert_allclose(u, p.u_bar + reference.reshape(-1, 4), atol=1e-6)
+    assert np.abs(sol.row_multipliers).max() > 1.0       # the rows are active: not trivial
+
+
+def test_a_feasible_tightened_qp_declared_primal_infeasible_keeps_its_tubes():
+    """ProxQP's hard attempt declares feasible QPs primal infeasible (eps_primal_inf 1e-4):
+    from the 60th cycle of ST-MPC's nominal track-keep-out flight on, most tightened QPs
+    (an LP says they are feasible). Such an attempt proves nothing either: the soft
+    tightened QP's zero slack is kept, tubes and all, and equals quadprog's hard
+    tightened QP to 1e-6 (until 9c3599e the cycle went to the untightened QP)."""
+    sc = load_scenario("track-keep-out")
+    c = make_controller("st-mpc", sc)
+    rti = c.rti
+    plant = Plant(sc.vehicle, c.period_s, hover_state(sc.start),
+                  floor_z_m=sc.envelope.floor_z_m)
+    c.initialize(plant.x, 0.0)
+    statuses, solve, rti_solve, seen = [], rti.solver.hard.solve, rti.solve, {}
+
+    def recorded(dx0, deadline=None):
+        sol = solve(dx0, deadline)
+        statuses.append(sol.status)
+        return sol
+
+    def recorded_rti(x_hat, deadline=None):
+        q = rti.prepared.condensed
+        seen["qp"] = dataclasses.replace(q, box_lower=q.box_lower.copy(),
+                                         box_upper=q.box_upper.copy())
+        seen["rho"] = rti.prepared.rho_u.copy()
+        seen["out"] = rti_solve(x_hat, deadline)
+        return seen["out"]
+
+    rti.solver.hard.solve, rti.solve = recorded, recorded_rti
+    for k in range(150):
+        statuses.clear()
+        u = c.feedback(plant.x, k * c.period_s)
+        if statuses and statuses[0] is SolveStatus.PRIMAL_INFEASIBLE:
+            break
+        c.prepare()
+        plant.step(u)
+    else:
+        raise AssertionError("no tightened QP declared primal infeasible")
+    sol, u, dx0 = seen["out"]
+    q = seen["qp"]
+    assert np.any(seen["rho"] > 0.0) and _lp_feasible(q, dx0, _rows_on(rti.prepared))
+    assert statuses == [SolveStatus.PRIMAL_INFEASIBLE]     # no untightened re-solve
+    assert sol.status is SolveStatus.SOLVED and not rti.last_solve_relaxed
+    assert sol.slack.max() <= 1e-7
+    np.testing.assert_array_equal(rti.prepared.rho_u, seen["rho"])   # tubes kept
+    np.testing.assert_allclose(sol.du, _hard_by_quadprog(q, dx0), atol=1e-6)
+    assert c.diagnostics.relaxed_solves == 0
+
+
+def test_an_infeasible_tightened_qp_whose_hard_attempt_reaches_its_cap_drops_its_tubes():
+    """The same capped attempt on a tightened QP that is infeasible (an LP says so): the
+    soft tightened QP needs a slack, and the cycle goes to the untightened QP, as before."""
+    sc = _paper_rows(load_scenario("aperture"))
+    rho = np.full((sc.controller.horizon, 4), 0.15)
+    rho[0] = 0.0
+    rti = RTI(sc)
+    x0, p = _approaching_the_gap(rti, rho)
+    assert not _lp_feasible(p.condensed, np.zeros(13), _rows_on(p))
+    statuses = _capped_hard_attempts(rti)
+    sol, u, _ = rti.solve(x0)
+    assert statuses == [SolveStatus.MAX_ITER, SolveStatus.MAX_ITER]   # tightened, untightened
+    assert sol.status is SolveStatus.SOLVED and rti.last_solve_relaxed
+    np.testing.assert_array_equal(rti.prepared.rho_u, 0.0)
+    assert sol.slack.max() <= 1e-7
 
 
 def test_a_qp_infeasible_with_nominal_bounds_too():
