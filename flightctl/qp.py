@@ -174,6 +174,30 @@ def condense(A: np.ndarray, B: np.ndarray, defects: np.ndarray, costs: StageCost
                        offset)
 
 
+def infeasibility_margin(problem: CondensedQP, dx0: np.ndarray, y: np.ndarray,
+                         slack: float = 0.0) -> float:
+    """Farkas test of the hard QP's rows and box with row weights y (any y: ProxQP's row
+    multipliers of a failed attempt, which grow along a certificate): for every du in the
+    box, y_+'(C du) - y_-'(C du) >= min over the box of (C'y)'du, while the rows, each
+    widened by `slack`, allow at most sigma = y_+'(u + slack) - y_-'(l - slack). So
+    min_box (C'y)'du > sigma proves that no du in the box meets the rows widened by
+    `slack`: the soft QP needs a slack above it. Returns min_box - sigma less a roundoff
+    allowance (> 0: proved; components of y on an infinite side are dropped, which
+    keeps the test valid)."""
+    lo = problem.row_lower - problem.C_x0 @ dx0
+    hi = problem.row_upper - problem.C_x0 @ dx0
+    has_hi, has_lo = hi < INFINITY / 2, lo > -INFINITY / 2
+    yp = np.where(has_hi, np.maximum(y, 0.0), 0.0)
+    ym = np.where(has_lo, np.maximum(-y, 0.0), 0.0)
+    hi, lo = np.where(has_hi, hi, 0.0), np.where(has_lo, lo, 0.0)
+    sigma = yp @ hi - ym @ lo + slack * float(np.sum(yp + ym))
+    a = problem.C.T @ (yp - ym)
+    low = np.minimum(a * problem.box_lower, a * problem.box_upper)
+    scale = (yp @ np.abs(hi) + ym @ np.abs(lo)
+             + np.abs(a) @ (np.abs(problem.box_lower) + np.abs(problem.box_upper)))
+    return float(low.sum() - sigma - 1e-9 * scale)
+
+
 def _row_bounds(lower: np.ndarray, upper: np.ndarray, offset: np.ndarray):
     lower, upper = lower.ravel(), upper.ravel()
     return (np.where(lower > -INFINITY / 2, lower - offset, -INFINITY),
@@ -252,6 +276,7 @@ class ProxQPSolver:
         self._soft_stale = True
         self._hard_stale = False
         self.soft_solves = 0  # how many times the soft QP itself was solved (diagnostics)
+        self.certified_infeasible = 0  # failed hard attempts proved infeasible (diagnostics)
         self.hard = (ProxQPSolver(horizon, n_rows, dataclasses.replace(
             settings, max_iter=min(settings.max_iter, HARD_FIRST_MAX_ITER)))
             if self.soft else None)
@@ -351,7 +376,8 @@ class ProxQPSolver:
                           np.zeros(self.n_s) if self.soft else None)
 
     def solve(self, dx0: np.ndarray, deadline: Deadline | None = None,
-              hard_first: bool = True, soft_fallback: bool = True) -> QPSolution:
+              hard_first: bool = True, soft_fallback: bool = True,
+              certify_slack: float | None = None) -> QPSolution:
         """Feedback phase: add the dx0 terms, solve warm-started at du = 0 (the shifted guess).
 
         With a `deadline`, each solve's outer iterations are capped at what fits before it
@@ -364,8 +390,13 @@ class ProxQPSolver:
         attempt's iterations in exactly the cycles that cost most.
 
         `soft_fallback` False (soft rows only): the hard attempt alone; its failure is
-        returned as it is (the caller has a fallback of its own: `RTI` re-solves a
-        tightened QP untightened, which is all the soft QP's answer would have led to).
+        returned as it is. (`RTI` no longer asks for it: a failed attempt proves nothing,
+        ProxQP's hard attempt declares feasible QPs primal infeasible or runs them to its
+        cap, so the soft QP decides whether a tightened QP keeps its tubes.)
+        `certify_slack` s (soft rows only): a failed hard attempt whose row multipliers
+        prove (`infeasibility_margin` > 0) that the rows cannot be met even with every
+        slack at s is returned as it is, without the soft QP (whose slack would exceed s:
+        all the caller wanted to know).
         """
         p = self.problem
         N, m, n_u = self.n_u // NU, self.n_rows, self.n_u
@@ -383,6 +414,16 @@ class ProxQPSolver:
             if first.status is SolveStatus.DEADLINE:
                 return self.failed(SolveStatus.DEADLINE)
             if not soft_fallback:
+                return first
+            if (certify_slack is not None and np.all(np.isfinite(first.row_multipliers))
+                    and infeasibility_margin(p, dx0, first.row_multipliers,
+                                             certify_slack) > 0.0):
+                # the soft QP loaded as it would have been for its solve: its equilibration
+                # serves the soft QPs of the cycles after it (not loading it moved flights
+                # by up to 2 cm where this one stays within the run-to-run noise)
+                if self._soft_stale:
+                    self._load_own(p)
+                self.certified_infeasible += 1
                 return first
             hard_iterations = first.iterations
         if self.hard is not None and self._soft_stale:

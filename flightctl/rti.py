@@ -223,13 +223,19 @@ class RTI:
         # feasible QPs (0-1 per aperture flight) and declares feasible ones primal
         # infeasible (eps_primal_inf 1e-4): 67 of the 94 tightened QPs of ST-MPC's nominal
         # track-keep-out flight so declared are feasible (an LP says so), and those cycles
-        # flew without their tubes (docs/results/envelope/capped-tightened).
+        # flew without their tubes (docs/results/envelope/capped-tightened). But where
+        # the failed attempt's row multipliers prove the tightened QP infeasible by more
+        # than SLACK_TOL (a Farkas test, `infeasibility_margin`: 55-75 % of the truly
+        # infeasible tightened QPs of the aperture's costliest flights), the soft
+        # tightened QP could only say so again and is skipped: the same decision, one
+        # soft solve (3-6 ms) fewer.
         #   A tightened QP whose predecessor hit infeasibility is solved soft at once
         # instead (`predict_infeasibility`, prepared so), with the same rule, and the
         # untightened QP then changes only the box of the soft QP loaded.
         soft_at_once = self._soft_next[0] and self.predict_infeasibility
         sol = self._solve_soft_aware(dx0, 0, deadline,
-                                     hard_first=None if soft_at_once or not fallback else True)
+                                     hard_first=None if soft_at_once or not fallback else True,
+                                     certify=fallback)
         relaxed_rows = self._needed_slack[0]
         if (not sol.status.ok or relaxed_rows) and fallback:
             if sol.status is not SolveStatus.DEADLINE:
@@ -267,12 +273,16 @@ class RTI:
         return sol
 
     def _solve_soft_aware(self, dx0: np.ndarray, which: int, deadline: Deadline | None,
-                          hard_first: bool | None = None) -> QPSolution:
-        """`hard_first` None: hard first unless the last solve of this QP needed a slack."""
+                          hard_first: bool | None = None, certify: bool = False
+                          ) -> QPSolution:
+        """`hard_first` None: hard first unless the last solve of this QP needed a slack.
+        `certify`: a failed hard attempt whose multipliers prove that the soft QP would
+        need a slack above SLACK_TOL is returned as failed (the soft QP is skipped)."""
         soft_before = self.solver.soft_solves
         if hard_first is None:
             hard_first = not self._soft_next[which]
-        sol = self.solver.solve(dx0, deadline, hard_first=hard_first)
+        sol = self.solver.solve(dx0, deadline, hard_first=hard_first,
+                                certify_slack=SLACK_TOL if certify else None)
         if not self.solver.soft:
             return sol
         needed = sol.status.ok and float(sol.slack.max(initial=0.0)) > SLACK_TOL

@@ -12,7 +12,7 @@ from test_envelope import _hard_by_quadprog
 from flightctl import make_controller
 from flightctl.config import replace_path
 from flightctl.model import continuous_dynamics, hover_state, rk4
-from flightctl.qp import HARD_FIRST_MAX_ITER, SolveStatus
+from flightctl.qp import HARD_FIRST_MAX_ITER, SolveStatus, infeasibility_margin
 from flightctl.rti import RTI
 from flightctl.scenario import load_scenario
 from sitl.plant import Plant
@@ -346,10 +346,10 @@ def test_a_qp_infeasible_only_by_the_tightening():
     _approaching_the_gap(soft, rho)
     sol, u, _ = soft.solve(x0)
     assert sol.status is SolveStatus.SOLVED and soft.last_solve_relaxed
-    # the hard attempt reaches its cap here (ProxQP does not detect this infeasibility):
-    # the soft tightened QP decides (it needs a slack: the hard one is infeasible), then
-    # the untightened QP is solved hard
-    assert soft.solver.soft_solves == 1
+    # the hard attempt reaches its cap here (ProxQP does not detect this infeasibility),
+    # but its multipliers prove it (a Farkas test): the soft tightened QP, which could
+    # only say so again, is skipped, and the untightened QP is solved hard
+    assert soft.solver.certified_infeasible == 1 and soft.solver.soft_solves == 0
     np.testing.assert_array_equal(soft.prepared.rho_u, 0.0)
     assert sol.slack.max() < 1e-7
     np.testing.assert_allclose(u, ref_u, atol=1e-6)
@@ -447,6 +447,35 @@ def test_a_feasible_tightened_qp_declared_primal_infeasible_keeps_its_tubes():
     np.testing.assert_array_equal(rti.prepared.rho_u, seen["rho"])   # tubes kept
     np.testing.assert_allclose(sol.du, _hard_by_quadprog(q, dx0), atol=1e-6)
     assert c.diagnostics.relaxed_solves == 0
+
+
+def test_the_farkas_test_proves_infeasible_qps_only():
+    """`infeasibility_margin` > 0 only where an LP (HiGHS) says the QP is infeasible:
+    the tightened aperture QPs with tubes 0.15 and 0.2 (infeasible: proved by the capped
+    attempt's multipliers) and 0.02, 0.05 (feasible: no y proves them infeasible, tried
+    with the attempt's multipliers and 300 random y); and the widening by `slack` counts:
+    a proof of infeasibility by 1e-7 is no proof of infeasibility by 1e3."""
+    sc = _paper_rows(load_scenario("aperture"))
+    rng = np.random.default_rng(0)
+    for tube, infeasible in ((0.02, False), (0.05, False), (0.15, True), (0.2, True)):
+        rho = np.full((sc.controller.horizon, 4), tube)
+        rho[0] = 0.0
+        rti = RTI(sc)
+        rti.solver.hard.qp.settings.max_iter = 1000 if infeasible else 1   # both fail
+        x0, p = _approaching_the_gap(rti, rho)
+        q = p.condensed
+        dx0 = np.zeros(13)
+        assert _lp_feasible(q, dx0, _rows_on(p)) is not infeasible
+        attempt = rti.solver.hard.solve(dx0)
+        assert not attempt.status.ok
+        margin = infeasibility_margin(q, dx0, attempt.row_multipliers, 1e-7)
+        assert (margin > 0.0) is infeasible
+        if infeasible:
+            assert infeasibility_margin(q, dx0, attempt.row_multipliers, 1e3) < 0.0
+        else:
+            for _ in range(300):
+                y = rng.standard_normal(len(q.row_lower)) * rng.exponential(100.0)
+                assert infeasibility_margin(q, dx0, y) <= 0.0
 
 
 def test_an_infeasible_tightened_qp_whose_hard_attempt_reaches_its_cap_drops_its_tubes():
