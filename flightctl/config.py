@@ -365,7 +365,7 @@ class QPSettings:
         "equilibration and ProxQP's mu_in at 1e-2 (flightctl.rti, flightctl.qp). Opt-in: "
         "it cuts MPC's and ST-MPC's costliest infeasible cycles by about a quarter but not "
         "zoRO's, and moves most aperture flights (docs/results/envelope/infeasible-cycles); "
-        "false: the hard attempt first in every cycle, the flights of 0cc8074")
+        "false: the hard attempt first in every cycle")
 
 
 @dataclass(frozen=True)
