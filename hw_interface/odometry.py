@@ -50,6 +50,7 @@ _ODOMETRY_REASONS = (
     RejectReason.IMPLAUSIBLE,
     RejectReason.TIME_BACKWARDS,
     RejectReason.TIME_JUMP,
+    RejectReason.RESET_UNCONFIRMED,
     RejectReason.WRONG_SYSTEM,
 )
 
@@ -59,6 +60,21 @@ itself for this long (local time) becomes the new time base: a vehicle whose est
 restarted without counting a reset, or a real stream after one spoofed far-future stamp
 that arrived before any genuine one, is not locked out for good."""
 REANCHOR_MIN_MESSAGES = 5
+
+RESET_CONFIRM_S = 0.035
+"""An estimator reset (a new reset_counter) becomes the new time base once its stream has
+run for this long (local read time, at least RESET_MIN_MESSAGES messages, time increasing)
+with no message of the current counter accepted meanwhile. A genuine reset ends the old
+counter's stream; a spoofer's packets with another counter, on an unsigned link, are
+interleaved with the genuine stream, which keeps clearing them. Accepted at once, 100
+spoofed resets in 1 s crashed a two-process SITL flight within 0.7 s (each flipped the
+estimate and re-initialised the controller: docs/results/faults/reset-flood-probe).
+The span must exceed the gaps between genuine messages as the service reads them (one per
+cycle: 20 ms at 50 Hz, so odometry at >= 30 Hz is protected, slower is not; signing
+protects any rate) and stay below the failsafe's stale_after_s (0.05 s) less a cycle, so
+that a genuine reset is taken before the old estimate goes stale (at 50 Hz in the third
+cycle of the new stream, 40 ms after its first message)."""
+RESET_MIN_MESSAGES = 3
 
 _VELOCITY_FRAMES = {
     "body": mavlink.MAV_FRAME_BODY_FRD,
@@ -331,7 +347,9 @@ class OdometryFilter:
     2. :func:`decode_odometry` (WRONG_FRAME, NON_FINITE, BAD_QUATERNION);
     3. ``plausibility``: within the flight volume, speed and rate limits (IMPLAUSIBLE);
     4. a change of ``reset_counter`` is an estimator reset: recognised *before* the time
-       checks, it is accepted as a new time base (``new_time_base``), whatever its time;
+       checks, it becomes the new time base (``new_time_base``) whatever its time, once
+       its stream is confirmed (``RESET_CONFIRM_S``; until then RESET_UNCONFIRMED; at
+       once when the caller passes no local time);
     5. ``time_usec`` must strictly increase over the last accepted message
        (TIME_BACKWARDS) and, when the caller passes the local time, may not run ahead of
        the local clock by more than the most any accepted message did, plus a tolerance
@@ -369,6 +387,10 @@ class OdometryFilter:
     # last time_usec, last local s, messages)
     _candidate: tuple[float, int, float, int] | None = field(default=None, init=False,
                                                             repr=False)
+    # the new reset counter's stream being confirmed: (counter, first local s, last
+    # time_usec, messages)
+    _reset_candidate: tuple[int, float, int, int] | None = field(default=None, init=False,
+                                                                 repr=False)
     # `precheck`: (the message, the accepted count then, its static result, its step check)
     _pre: tuple | None = field(default=None, init=False, repr=False)
 
@@ -422,7 +444,7 @@ class OdometryFilter:
             offset_s = msg.time_usec * 1e-6 - now_s
             self._max_offset_s = (offset_s if new_time_base or self._max_offset_s is None
                                   else max(self._max_offset_s, offset_s))
-        self._candidate = None
+        self._candidate = self._reset_candidate = None
         if new_time_base:
             return StateEstimate._of_values(decoded.time_s, decoded.values,
                                             decoded.reset_counter, True)
@@ -476,7 +498,11 @@ class OdometryFilter:
         if self._last_time_usec is None:
             return self._accept(msg, decoded, now_s, False)
         if msg.reset_counter != self._reset_counter:
-            return self._accept(msg, decoded, now_s, True)
+            if self._confirms_reset(msg.reset_counter, msg.time_usec, now_s):
+                return self._accept(msg, decoded, now_s, True)
+            return Rejected(RejectReason.RESET_UNCONFIRMED,
+                            f"reset_counter {msg.reset_counter} (accepted "
+                            f"{self._reset_counter}): not yet {RESET_CONFIRM_S:g} s alone")
         rejected = self._time_rejection(msg.time_usec, now_s)
         if rejected is None:
             why = step if step is not _UNCHECKED else self.plausibility.step_violation(
@@ -502,6 +528,18 @@ class OdometryFilter:
                             f"local clock than any accepted estimate, "
                             f"{self.plausibility.time_jump_tolerance_s:g} s allowed")
         return None
+
+    def _confirms_reset(self, counter: int, time_usec: int, now_s: float | None) -> bool:
+        """Count a message of a new reset counter into its stream; whether that stream has
+        now run alone for RESET_CONFIRM_S (an accepted message clears it, `_accept`)."""
+        if now_s is None:
+            return True
+        c = self._reset_candidate
+        if c is None or c[0] != counter or time_usec <= c[2]:
+            self._reset_candidate = (counter, now_s, time_usec, 1)
+            return False
+        self._reset_candidate = (counter, c[1], time_usec, c[3] + 1)
+        return now_s - c[1] >= RESET_CONFIRM_S and c[3] + 1 >= RESET_MIN_MESSAGES
 
     def _reanchors(self, time_usec: int, now_s: float | None) -> bool:
         """Count a time-rejected message into the candidate stream; whether that stream

@@ -26,6 +26,9 @@ class RejectReason(Enum):
     TIME_JUMP = "time_jump"
     """time_usec ahead of the last accepted one by more than the local time elapsed since
     plus a tolerance (a spoofed or corrupt far-future stamp)."""
+    RESET_UNCONFIRMED = "reset_unconfirmed"
+    """A new reset_counter whose stream has not yet run alone for long enough to be taken
+    for an estimator reset (hw_interface.odometry.RESET_CONFIRM_S)."""
     WRONG_SYSTEM = "wrong_system"
     """Sender system id is not the configured vehicle."""
 

@@ -62,7 +62,7 @@ def _stream(seed, n=600):
             m = _message(rng, t_us + 10**rng.randint(6, 12), pos, reset)  # far future
         elif kind < 0.80:
             m = _message(rng, t_us, [pos[0] + rng.choice([0.5, 3.0, 1e3]), *pos[1:]], reset)
-        elif kind < 0.82:
+        elif kind < 0.805:
             reset = (reset + 1) % 256                 # estimator reset: its time restarts
             t_us = rng.randint(1000, 10**6)
             m = _message(rng, t_us, pos, reset)
@@ -91,7 +91,7 @@ def _outcome(r):
 
 def _state(g: OdometryFilter):
     return (g.accepted_count, g.new_time_bases, g.reject_counts, g._last_time_usec,
-            g._max_offset_s, g._reset_counter, g._last_x, g._candidate)
+            g._max_offset_s, g._reset_counter, g._last_x, g._candidate, g._reset_candidate)
 
 
 @pytest.mark.parametrize("seed", range(10))

@@ -212,6 +212,7 @@ def test_filter_triggers_and_counts_every_reason():
         RejectReason.IMPLAUSIBLE: 3,
         RejectReason.TIME_BACKWARDS: 2,
         RejectReason.TIME_JUMP: 0,
+        RejectReason.RESET_UNCONFIRMED: 0,
     }
     assert gate.new_time_bases == 1
 
@@ -285,16 +286,44 @@ def test_an_estimator_restart_is_a_new_time_base_not_a_lockout():
     for i in range(10):
         assert isinstance(gate.process(_odometry(time_usec=5_000_000 + i * 10_000),
                                        1.0 + 0.01 * i), StateEstimate)
-    restart = gate.process(_odometry(time_usec=1_000, reset_counter=1), 1.1)
-    assert isinstance(restart, StateEstimate) and restart.new_time_base
-    nxt = gate.process(_odometry(time_usec=11_000, reset_counter=1), 1.11)
-    assert isinstance(nxt, StateEstimate) and not nxt.new_time_base
+    # the new counter's stream, alone for RESET_CONFIRM_S (0.035 s, 3 messages), is the
+    # new time base: held until then, then taken from the confirming message on
+    results = [gate.process(_odometry(time_usec=1_000 + i * 10_000, reset_counter=1),
+                            1.1 + 0.0101 * i) for i in range(7)]
+    assert [isinstance(r, StateEstimate) for r in results] == [False] * 4 + [True] * 3
+    assert all(r.reason is RejectReason.RESET_UNCONFIRMED for r in results[:4])
+    assert results[4].new_time_base and not results[5].new_time_base
     gate.process(_odometry(time_usec=2_000_000, reset_counter=1), 3.1)
     # a restart that forgets to count its reset is re-anchored after REANCHOR_SPAN_S
     results = [gate.process(_odometry(time_usec=2_000 + i * 10_000, reset_counter=1),
                             3.2 + 0.01 * i) for i in range(70)]
     assert any(isinstance(r, StateEstimate) and r.new_time_base for r in results)
     assert isinstance(results[-1], StateEstimate)
+
+
+def test_spoofed_resets_between_genuine_messages_never_become_the_time_base():
+    # the reset-flood probe (docs/results/faults/reset-flood-probe): on an unsigned link a
+    # sender of system 1 with another reset_counter, 1 kHz between the vehicle's 100 Hz
+    # stream; accepted at once, each flip was a reset and the SITL flight crashed
+    gate = _gate()
+    spoofed = 0
+    for i in range(200):                            # 2 s
+        now = 1.0 + 0.01 * i
+        genuine = gate.process(_odometry(time_usec=5_000_000 + i * 10_000), now)
+        assert isinstance(genuine, StateEstimate) and not (i and genuine.new_time_base)
+        for j in range(1, 10):
+            r = gate.process(_odometry(time_usec=1_000 + (10 * i + j) * 1_000,
+                                       reset_counter=1, pos_ned=(3.0, 0, -1.0)),
+                             now + 0.001 * j)
+            assert r.reason is RejectReason.RESET_UNCONFIRMED, r
+            spoofed += 1
+    assert gate.new_time_bases == 0 and gate.last_accepted_time_s == pytest.approx(6.99)
+    assert gate.reject_counts[RejectReason.RESET_UNCONFIRMED] == spoofed
+    # the genuine stream stops (a real reset): the new counter is confirmed
+    results = [gate.process(_odometry(time_usec=10_000 + i * 10_000, reset_counter=1),
+                            3.0 + 0.0101 * i) for i in range(7)]
+    assert [isinstance(r, StateEstimate) for r in results] == [False] * 4 + [True] * 3
+    assert results[4].new_time_base and not results[5].new_time_base
 
 
 def test_an_implausible_reset_is_rejected_before_it_moves_the_time_base():

@@ -86,8 +86,13 @@ def test_an_estimate_that_cannot_follow_the_last_is_rejected_and_moves_nothing(
     assert gate.last_accepted_time_s == pytest.approx(1.010)            # nothing moved
     # the genuine stream goes on; the same state is fine once it could have got there
     assert not isinstance(gate.process(_odometry(1.020, x), 0.020), Rejected)
-    assert not isinstance(gate.process(_odometry(1.025, bad, reset_counter=1), 0.025),
-                          Rejected)                        # an estimator reset: new base
+    # an estimator reset (the old stream ends): the new base once confirmed
+    # (RESET_CONFIRM_S), whatever its step from the last estimate
+    reset = [gate.process(_odometry(1.025 + 0.005 * k, bad, reset_counter=1),
+                          0.025 + 0.00505 * k) for k in range(12)]
+    first = next(k for k, r in enumerate(reset) if not isinstance(r, Rejected))
+    assert all(r.reason is RejectReason.RESET_UNCONFIRMED for r in reset[:first])
+    assert reset[first].new_time_base and first == 7
 
 
 def test_within_the_limits_a_hard_manoeuvre_passes(iris):

@@ -513,15 +513,24 @@ def test_an_estimator_reset_reinitialises_the_controller_at_the_new_estimate(
         odometry(link, scenario, 5.0 + k * PERIOD_S)
         run(service, clock, k, k * PERIOD_S)
     moved = np.array(scenario.start) + [0.3, 0.0, 0.0]     # the reset moved the estimate
-    odometry(link, scenario, 0.001, position=moved, reset_counter=1)
-    rec = run(service, clock, 3, 3 * PERIOD_S)
+    # the new counter's stream is held until it has run alone for RESET_CONFIRM_S
+    # (0.035 s, 3 messages, one read per cycle): meanwhile the old estimate is still fresh
+    # and flown, and the confirming message (the third cycle) re-initialises the controller
+    recs = []
+    for k in range(3, 6):
+        odometry(link, scenario, 0.001 + (k - 3) * PERIOD_S, position=moved, reset_counter=1)
+        recs.append(run(service, clock, k, k * PERIOD_S))
+    assert [(r.estimate, r.mode, r.reinitialised) for r in recs[:2]] == [
+        ("valid", "nominal", False)] * 2
+    assert service.tracker.gate.reject_counts[RejectReason.RESET_UNCONFIRMED] == 2
+    rec = recs[2]
     assert rec.estimate == "valid" and rec.mode == "nominal" and rec.reinitialised
     assert rec.position == pytest.approx(list(moved), abs=1e-6)
     # the controller plans from there: its (shifted) linearisation starts near the new
     # estimate, not near the old one 0.3 m away
     assert abs(service.controller.rti.x_bar[0][0] - moved[0]) < 0.05
-    odometry(link, scenario, 0.021, position=moved, reset_counter=1)
-    rec = run(service, clock, 4, 4 * PERIOD_S)
+    odometry(link, scenario, 0.061, position=moved, reset_counter=1)
+    rec = run(service, clock, 6, 6 * PERIOD_S)
     assert rec.estimate == "valid" and rec.mode == "nominal" and not rec.reinitialised
 
 

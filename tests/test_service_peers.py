@@ -115,7 +115,9 @@ def test_estimator_restart_heartbeat_status_and_status_texts(tmp_path):
     its estimator restarts (time near 0, reset_counter + 1); it reads what the service says."""
     port = free_port()
     serve_log = tmp_path / "serve.jsonl"
-    service = serve(port, serve_log, "--arm", "--duration", "2.0")
+    # 3 s: the restart comes 1 s of estimator time after the vehicle starts, and its
+    # stream is confirmed 40 ms later (RESET_CONFIRM_S), before the service ends
+    service = serve(port, serve_log, "--arm", "--duration", "3.0")
     x = hover_state([0.0, 0.0, 1.0])
     heard = []
     drift = np.array([1e-4, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0])   # identical values in a

@@ -105,6 +105,10 @@ class EstimateTracker:
         self._warn(result)
         if result.reason is RejectReason.WRONG_SYSTEM:
             return False
+        if result.reason is RejectReason.RESET_UNCONFIRMED:
+            # held, not bad: a genuine reset ends the old stream, whose estimate then goes
+            # stale on its own; a spoofer's must not make the genuine estimate invalid
+            return True
         if self._component is not None and msg.get_srcComponent() != self._component:
             return True
         self._vehicle_ok = False
