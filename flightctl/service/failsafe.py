@@ -53,10 +53,12 @@ In NOMINAL/FALLBACK a cycle without a new estimate (but a fresh one) repeats the
 command without running the controller.
 
 An estimate is *fresh and valid* in a cycle when the last ODOMETRY from the vehicle's
-system was accepted (not NaN/inf, |q| within tolerance of 1, time strictly increasing, no
-estimator reset), is not frozen (`freeze_repeats` identical accepted messages in a row
-while armed) and the newest accepted one was read at most `stale_after_s`
-(config/flightctl.yaml: 0.05 s) before the cycle started. Messages from other systems and
+system was accepted (not NaN/inf, |q| within tolerance of 1, plausible, time strictly
+increasing; an estimator reset is accepted once confirmed and re-initialises the
+controller, and its unconfirmed messages leave the validity as it was), is not frozen
+(`freeze_repeats` identical accepted messages in a row while armed) and the newest
+accepted one was read at most `stale_after_s` (config/flightctl.yaml: 0.05 s) before the
+cycle started. Messages from other systems and
 link-level garbage are dropped and counted but do not change the estimate's validity.
 
 The failsafe only selects the command (model input units); the service converts it once
