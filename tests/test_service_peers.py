@@ -115,8 +115,8 @@ def test_estimator_restart_heartbeat_status_and_status_texts(tmp_path):
     its estimator restarts (time near 0, reset_counter + 1); it reads what the service says."""
     port = free_port()
     serve_log = tmp_path / "serve.jsonl"
-    # 3 s: the restart comes 1 s of estimator time after the vehicle starts, and its
-    # stream is confirmed 40 ms later (RESET_CONFIRM_S), before the service ends
+    # 3 s: the restart comes 0.5 s after arming and its stream is confirmed 40 ms later
+    # (RESET_CONFIRM_S), before the service ends
     service = serve(port, serve_log, "--arm", "--duration", "3.0")
     x = hover_state([0.0, 0.0, 1.0])
     heard = []
@@ -126,14 +126,21 @@ def test_estimator_restart_heartbeat_status_and_status_texts(tmp_path):
         with MavlinkLink(f"udpout:127.0.0.1:{port}", system_id=1, component_id=1) as vehicle:
             t_est, reset, step = 100.0, 0, 0.02
             end = time.monotonic() + 30
-            restarted_at = None
+            restarted_at = armed_at = None
             while service.poll() is None and time.monotonic() < end:
                 x = x + drift
                 vehicle.send(encode_odometry(vehicle.mav, t_est, x, reset_counter=reset))
                 vehicle.send_heartbeat_if_due(time.monotonic())
                 heard += vehicle.poll(64)
-                armed = any(m.get_type() == "STATUSTEXT" and "armed" in m.text for m in heard)
-                if armed and restarted_at is None and t_est > 101.0:
+                if armed_at is None and any(m.get_type() == "STATUSTEXT" and "armed" in m.text
+                                            for m in heard):
+                    armed_at = time.monotonic()
+                # in steady flight, 0.5 s after arming (the arming cycle can take most of a
+                # second on a loaded machine: a reset whose old estimate is already stale
+                # waits RESET_CONFIRM_S in LEVEL, and this vehicle sends no attitude of its
+                # own for LEVEL to fly on)
+                if (armed_at is not None and restarted_at is None
+                        and time.monotonic() - armed_at > 0.5):
                     t_est, reset, restarted_at = 0.001, 1, time.monotonic()   # probe 4
                 t_est += step
                 time.sleep(step)
