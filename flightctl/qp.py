@@ -376,8 +376,7 @@ class ProxQPSolver:
                           np.zeros(self.n_s) if self.soft else None)
 
     def solve(self, dx0: np.ndarray, deadline: Deadline | None = None,
-              hard_first: bool = True, soft_fallback: bool = True,
-              certify_slack: float | None = None) -> QPSolution:
+              hard_first: bool = True, certify_slack: float | None = None) -> QPSolution:
         """Feedback phase: add the dx0 terms, solve warm-started at du = 0 (the shifted guess).
 
         With a `deadline`, each solve's outer iterations are capped at what fits before it
@@ -389,10 +388,9 @@ class ProxQPSolver:
         expects it to fail (the QP of the previous cycle needed a slack), which saves the
         attempt's iterations in exactly the cycles that cost most.
 
-        `soft_fallback` False (soft rows only): the hard attempt alone; its failure is
-        returned as it is. (`RTI` no longer asks for it: a failed attempt proves nothing,
-        ProxQP's hard attempt declares feasible QPs primal infeasible or runs them to its
-        cap, so the soft QP decides whether a tightened QP keeps its tubes.)
+        A failed hard attempt goes on to the soft QP: it proves nothing (ProxQP declares
+        feasible QPs primal infeasible or runs them to its cap), so the soft QP decides
+        whether a tightened QP keeps its tubes.
         `certify_slack` s (soft rows only): a failed hard attempt whose row multipliers
         prove (`infeasibility_margin` > 0) that the rows cannot be met even with every
         slack at s is returned as it is, without the soft QP (whose slack would exceed s:
@@ -413,8 +411,6 @@ class ProxQPSolver:
                 return first
             if first.status is SolveStatus.DEADLINE:
                 return self.failed(SolveStatus.DEADLINE)
-            if not soft_fallback:
-                return first
             if (certify_slack is not None and np.all(np.isfinite(first.row_multipliers))
                     and infeasibility_margin(p, dx0, first.row_multipliers,
                                              certify_slack) > 0.0):

@@ -59,18 +59,12 @@ class RotorUnits:
         """
         return np.array(self._clipped_speeds(u))
 
-    def command_from_input(self, u) -> tuple[np.ndarray, list[float]]:
+    def speeds_and_controls(self, u) -> tuple[list[float], list[float]]:
         """`speeds_from_input` and `controls_from_speeds` in one pass on Python floats:
-        (rotor speeds [rad/s] (4,), wire controls as a list), the same numbers bit for
+        (rotor speeds [rad/s], wire controls), both as lists of 4, the same numbers bit for
         bit (the service's command path, every cycle; numpy's two array operations on a
         4-vector cost more than the arithmetic). Raises NonFiniteCommand as
         `speeds_from_input`."""
-        speeds, controls = self.speeds_and_controls(u)
-        return np.array(speeds), controls
-
-    def speeds_and_controls(self, u) -> tuple[list[float], list[float]]:
-        """`command_from_input` with both as lists of floats (the service's command path:
-        the record takes the speeds as floats)."""
         speeds = self._clipped_speeds(u)
         lo, span = self.speed_min_rad_s, self.speed_max_rad_s - self.speed_min_rad_s
         return speeds, [(w - lo) / span for w in speeds]

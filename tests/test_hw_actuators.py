@@ -40,14 +40,14 @@ def test_speed_to_control_is_linear_and_inverted_by_the_vehicle_side():
 
 
 def test_the_one_pass_command_equals_the_two_conversions_bit_for_bit():
-    """`command_from_input` (the service's path) against numpy's `speeds_from_input` then
+    """`speeds_and_controls` (the service's path) against numpy's `speeds_from_input` then
     `controls_from_speeds`, on random inputs inside and outside the range."""
     rng = np.random.default_rng(3)
     for _ in range(500):
         u = rng.uniform(-0.5, 2.0, 4)
-        speeds, controls = UNITS.command_from_input(u)
+        speeds, controls = UNITS.speeds_and_controls(u)
         ref = UNITS.speeds_from_input(u)
-        assert speeds.tolist() == ref.tolist()
+        assert speeds == ref.tolist()
         assert controls == UNITS.controls_from_speeds(ref).tolist()
 
 
@@ -56,7 +56,7 @@ def test_non_finite_commands_are_rejected_not_clipped(bad):
     with pytest.raises(NonFiniteCommand):
         UNITS.speeds_from_input([0.5, bad, 0.5, 0.5])
     with pytest.raises(NonFiniteCommand):
-        UNITS.command_from_input([0.5, bad, 0.5, 0.5])
+        UNITS.speeds_and_controls([0.5, bad, 0.5, 0.5])
     output = ActuatorOutput()
     with pytest.raises(CommandRejected):
         output.encode(mavlink.MAVLink(None), 1, [0.5, 0.5, 0.5, bad], armed=False)

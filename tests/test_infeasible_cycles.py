@@ -43,12 +43,12 @@ def _fly_recording(kind: str, **sets):
         hard["status"] = sol.status
         return sol
 
-    def recorded(dx0, deadline=None, hard_first=True, soft_fallback=True, **kw):
+    def recorded(dx0, deadline=None, hard_first=True, **kw):
         hard.clear()
         qp = dataclasses.replace(solver.problem, box_lower=solver.problem.box_lower.copy(),
                                  box_upper=solver.problem.box_upper.copy())
         soft_before = solver.soft_solves
-        sol = solve(dx0, deadline, hard_first, soft_fallback, **kw)
+        sol = solve(dx0, deadline, hard_first, **kw)
         calls.append(dict(cycle=cycle[0], qp=qp, dx0=dx0.copy(), sol=sol,
                           hard=hard.get("status"), soft=solver.soft_solves > soft_before))
         return sol

@@ -55,12 +55,12 @@ def instrument(controller):
     current: dict = {}
 
     def wrap_outer(fn):
-        def solve(dx0, deadline=None, hard_first=True, soft_fallback=True, **kw):
+        def solve(dx0, deadline=None, hard_first=True, **kw):
             current["hard_cpu"] = 0.0
             current["hard"] = None
             start = time.thread_time()
             soft_before = solver.soft_solves
-            sol = fn(dx0, deadline, hard_first, soft_fallback, **kw)
+            sol = fn(dx0, deadline, hard_first, **kw)
             cpu = time.thread_time() - start
             entry = {"cpu_ms": cpu * 1e3, "status": sol.status.value,
                      "iterations": sol.iterations,
