@@ -39,7 +39,7 @@ from typing import BinaryIO
 
 from hw_interface._mavlink import frame_crc, mavlink, mavutil
 from hw_interface.autopilot import AttitudeQuaternionMessage, VfrHudMessage
-from hw_interface.odometry import OdometryMessage
+from hw_interface.odometry import OdometryMessage, packet_reset_counter
 from hw_interface.reject import RejectReason
 from hw_interface.signing import (
     SigningConfig,
@@ -91,6 +91,11 @@ _STRUCT_DECODERS = {mavlink.MAVLINK_MSG_ID_ODOMETRY: OdometryMessage.from_packet
                     mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
                         AttitudeQuaternionMessage.from_packet,
                     mavlink.MAVLINK_MSG_ID_VFR_HUD: VfrHudMessage.from_packet}
+# Of the newest-only kinds, the field whose change between one sender's packets the
+# receiver must see even among superseded ones (`_take_newest`): an estimator reset is
+# confirmed only if the old stream has stopped, and a spoofer using the vehicle's own
+# (system, component) would otherwise hide the genuine stream behind its newer packets.
+_STREAM_FIELDS = {mavlink.MAVLINK_MSG_ID_ODOMETRY: packet_reset_counter}
 
 
 class PortInUse(OSError):
@@ -532,8 +537,11 @@ class MavlinkLink:
     def _take_newest(self, candidates: list, early: tuple | None = None) -> None:
         """Of one kind and sender's checked packets since the last poll (oldest first),
         decode the newest into the pending messages (the one before it if it does not
-        decode); the older ones are counted as superseded. `early`: (count, message) of
-        a prefetch's decode of candidate count - 1 (`prefetch`), used as its decode."""
+        decode); the older ones are counted as superseded. Of a kind with a stream field
+        (`_STREAM_FIELDS`: ODOMETRY's reset counter), the newest packet whose field
+        differs from that newest one's is delivered too, before it: the receiver sees
+        that two streams were interleaved. `early`: (count, message) of a prefetch's
+        decode of candidate count - 1 (`prefetch`), used as its decode."""
         newest = len(candidates) - 1
         for i in range(newest, -1, -1):
             packet, verified = candidates[i]
@@ -546,13 +554,39 @@ class MavlinkLink:
             if msg.__class__ is RejectReason:
                 self._drop(msg)
                 continue
-            if i:
-                msg_id = packet[7] | packet[8] << 8 | packet[9] << 16
-                self._superseded[msg_id] = self._superseded.get(msg_id, 0) + i
+            msg_id = packet[7] | packet[8] << 8 | packet[9] << 16
+            superseded = i
+            stream_field = _STREAM_FIELDS.get(msg_id) if i else None
+            if stream_field is not None:
+                other, tried = self._newest_other_stream(candidates, i, stream_field)
+                superseded -= tried
+                if other is not None:
+                    if self._tlog is not None:
+                        self._log(other[0])
+                    self._pending.append(other[1])
+            if superseded:
+                self._superseded[msg_id] = self._superseded.get(msg_id, 0) + superseded
             if self._tlog is not None:
                 self._log(packet)
             self._pending.append(msg)
             return
+
+    def _newest_other_stream(self, candidates: list, i: int,
+                             stream_field: Callable[[bytes], int]) -> tuple:
+        """((packet, decoded message) or None, packets decoded for it): the newest of
+        ``candidates[:i]`` whose stream field differs from ``candidates[i]``'s."""
+        own = stream_field(candidates[i][0])
+        tried = 0
+        for j in range(i - 1, -1, -1):
+            packet, verified = candidates[j]
+            if stream_field(packet) != own:
+                tried += 1
+                msg = self._decode(packet, *verified)
+                if msg.__class__ is RejectReason:
+                    self._drop(msg)
+                    continue
+                return (packet, msg), tried
+        return None, tried
 
     def _drop(self, reason: RejectReason) -> None:
         self._drop_counts[reason] += 1

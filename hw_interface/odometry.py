@@ -152,6 +152,16 @@ assert _PAYLOAD.format == mavlink.MAVLink_odometry_message.unpacker.format.repla
     "fff4fffffff", "3f4f3f3f")
 
 
+_RESET_COUNTER_OFFSET = struct.calcsize("<Q3f4f3f3f21f21fBB")   # in the payload
+
+
+def packet_reset_counter(packet: bytes) -> int:
+    """The ``reset_counter`` of a checked MAVLink 2 ODOMETRY packet, read from its bytes
+    (0 where MAVLink 2 dropped it as a trailing zero)."""
+    offset = mavlink.HEADER_LEN_V2 + _RESET_COUNTER_OFFSET
+    return packet[offset] if packet[1] > _RESET_COUNTER_OFFSET else 0
+
+
 class OdometryMessage(StructMessage):
     """An ODOMETRY decoded straight from a checked packet's payload (see
     `hw_interface._mavlink.StructMessage`): the fields of pymavlink's
@@ -378,6 +388,10 @@ class OdometryFilter:
     accepted_count: int = field(default=0, init=False)
     new_time_bases: int = field(default=0, init=False)
     prechecks_used: int = field(default=0, init=False)   # messages `process` found prechecked
+    # accepted messages of the current counter that cleared a new counter's stream being
+    # confirmed: two streams with the vehicle's id interleave (a spoofer, or a second
+    # estimator), and which one is genuine cannot be told from the link
+    interleaved_resets: int = field(default=0, init=False)
     _reject_counts: dict[RejectReason, int] = field(init=False, repr=False)
     _last_time_usec: int | None = field(default=None, init=False, repr=False)
     _max_offset_s: float | None = field(default=None, init=False, repr=False)
@@ -444,6 +458,8 @@ class OdometryFilter:
             offset_s = msg.time_usec * 1e-6 - now_s
             self._max_offset_s = (offset_s if new_time_base or self._max_offset_s is None
                                   else max(self._max_offset_s, offset_s))
+        if self._reset_candidate is not None and not new_time_base:
+            self.interleaved_resets += 1
         self._candidate = self._reset_candidate = None
         if new_time_base:
             return StateEstimate._of_values(decoded.time_s, decoded.values,

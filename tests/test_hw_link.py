@@ -712,6 +712,37 @@ def test_only_the_newest_odometry_per_sender_is_decoded(listener, raw_socket):
     assert listener.peer_alive(listener._clock(), 1.0)
 
 
+def test_a_second_reset_counter_of_one_sender_is_not_hidden_by_newer_packets(listener,
+                                                                              raw_socket):
+    """A spoofer with the vehicle's own (system, component) sends a new reset counter
+    after each genuine ODOMETRY: newest-only would hand the gate the spoofed packets alone,
+    and the "reset" would look as if the old stream had stopped. The newest packet of the
+    other counter is delivered before the newest one; one counter alone stays one."""
+    from flightctl.model import hover_state
+    from hw_interface.odometry import encode_odometry
+
+    x = hover_state([0.0, 0.0, 1.0])
+    newest_only = frozenset({mavlink.MAVLINK_MSG_ID_ODOMETRY})
+
+    def odometry(t_s, reset_counter):
+        return _packet(encode_odometry(mavlink.MAVLink(None), t_s, x,
+                                       reset_counter=reset_counter))
+
+    for i in range(3):
+        raw_socket.sendto(odometry(10.0 + 0.01 * i, 4), listener.local_address)   # genuine
+        raw_socket.sendto(odometry(0.001 * (i + 1), 5), listener.local_address)   # spoofed
+    time.sleep(0.1)
+    got = listener.poll(64, newest_only)
+    assert [(m.reset_counter, m.time_usec) for m in got] == [(4, 10_020_000), (5, 3000)]
+    assert listener.superseded_count == 4
+    # counter 0 travels as a dropped trailing zero: read as 0, the same stream as 0
+    for i in range(3):
+        raw_socket.sendto(odometry(11.0 + 0.01 * i, 0), listener.local_address)
+    time.sleep(0.1)
+    assert [m.time_usec for m in listener.poll(64, newest_only)] == [11_020_000]
+    assert listener.superseded_count == 6
+
+
 def test_a_bad_newest_odometry_falls_back_to_the_newest_valid_one(listener, raw_socket):
     """Only the newest valid one of a kind is decoded: garbage sent after the vehicle's
     stream (a corrupted CRC, a spoofed header) cannot take its estimate away; each

@@ -326,6 +326,37 @@ def test_spoofed_resets_between_genuine_messages_never_become_the_time_base():
     assert results[4].new_time_base and not results[5].new_time_base
 
 
+def test_the_reset_counter_read_from_a_packet_is_pymavlinks():
+    # the link reads it from the bytes of superseded packets (`packet_reset_counter`);
+    # MAVLink 2 drops trailing zero bytes, so counter 0 may not be on the wire at all
+    from hw_interface.odometry import packet_reset_counter
+    rng = np.random.default_rng(3)
+    for counter, estimator_type, quality in [(0, 0, 0), (0, 1, 0), (0, 0, -1), (7, 0, 0),
+                                             (255, 0, 0), (1, 6, 100)] + [
+            tuple(int(v) for v in rng.integers(0, 128, 3)) for _ in range(20)]:
+        mav = mavlink.MAVLink(None)
+        msg = mav.odometry_encode(1, 1, 2, 0, 0, 0, [1, 0, 0, 0], 0, 0, 0, 0, 0, 0,
+                                  [float("nan")] + [0] * 20, [0] * 21, counter,
+                                  estimator_type, quality)
+        packet = bytes(msg.pack(mav))
+        decoded = mavlink.MAVLink(None).parse_char(bytearray(packet))
+        assert packet_reset_counter(packet) == decoded.reset_counter == counter
+
+
+def test_interleaved_streams_are_counted_and_a_reset_alone_is_not():
+    gate = _gate()
+    for i in range(10):
+        now = 1.0 + 0.01 * i
+        assert isinstance(gate.process(_odometry(time_usec=5_000_000 + i * 10_000), now),
+                          StateEstimate)
+        gate.process(_odometry(time_usec=1_000 + i * 10_000, reset_counter=1), now + 0.005)
+    assert gate.interleaved_resets == 9          # each genuine one after a spoofed one
+    for i in range(6):                           # then the old stream stops: a real reset
+        gate.process(_odometry(time_usec=200_000 + i * 10_000, reset_counter=1),
+                     2.0 + 0.01 * i)
+    assert gate.new_time_bases == 1 and gate.interleaved_resets == 9
+
+
 def test_an_implausible_reset_is_rejected_before_it_moves_the_time_base():
     gate = _gate()
     gate.process(_odometry(time_usec=1_000_000), 0.0)

@@ -162,6 +162,61 @@ def test_estimator_restart_heartbeat_status_and_status_texts(tmp_path):
     assert mavlink.MAV_STATE_ACTIVE in statuses, statuses
 
 
+def test_a_spoofer_with_the_vehicles_own_id_moves_no_estimate_and_blocks_arming(tmp_path):
+    """Unsigned, a spoofer sends as the vehicle's own 1/1 (its estimator's id), with another
+    reset counter and a hover 3 m away, two packets after each genuine one, from before
+    arming: the service decodes only the newest ODOMETRY per sender and cycle, so these
+    hid the genuine stream and their "reset" was confirmed (the vehicle armed on the spoofed
+    estimate; in flight: LEVEL, DESCEND, a re-initialisation at the false state). The
+    service refuses to arm while the two streams interleave, and then flies on the
+    genuine estimate."""
+    port = free_port()
+    serve_log = tmp_path / "serve.jsonl"
+    service = serve(port, serve_log, "--arm", "--duration", "5.0")
+    genuine_x = hover_state([0.0, 0.0, 1.0])
+    spoofed_x = hover_state([3.0, 0.0, 1.0])
+    drift = np.array([1e-4, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0])   # not FROZEN
+    spoof_s = 1.5
+    try:
+        with MavlinkLink(f"udpout:127.0.0.1:{port}", system_id=1, component_id=1) as vehicle, \
+                MavlinkLink(f"udpout:127.0.0.1:{port}", system_id=1,
+                            component_id=1) as spoofer:
+            t_est, t_spoof, step = 100.0, 0.001, 0.01
+            end = time.monotonic() + 30
+            spoof_end = math.inf            # spoof_s after the service is heard (it listens)
+            while service.poll() is None and time.monotonic() < end:
+                genuine_x = genuine_x + drift
+                vehicle.send(encode_odometry(vehicle.mav, t_est, genuine_x))
+                vehicle.send_heartbeat_if_due(time.monotonic())
+                if spoof_end == math.inf and any(m.get_type() == "HEARTBEAT"
+                                                 for m in vehicle.poll(64)):
+                    spoof_end = time.monotonic() + spoof_s
+                if time.monotonic() < spoof_end:
+                    for _ in range(2):
+                        spoofed_x = spoofed_x + drift
+                        spoofer.send(encode_odometry(spoofer.mav, t_spoof, spoofed_x,
+                                                     reset_counter=1))
+                        t_spoof += step / 2
+                t_est += step
+                time.sleep(step)
+        out, _ = service.communicate(timeout=30)
+    finally:
+        if service.poll() is None:
+            service.kill()
+    assert service.returncode == 0, out
+    assert spoof_end < math.inf, out
+    lines = read(serve_log)
+    cycles, extra = [r for r in lines if "k" in r], lines[-1]["extra"]
+    assert extra["odometry streams interleaved"] > 10, extra
+    armed = [c for c in cycles if c["armed"]]
+    assert armed, out
+    # armed only once the spoofer had stopped (and no longer than the hold after it)
+    assert armed[0]["tick_s"] >= spoof_end, (armed[0]["tick_s"] - spoof_end, out)
+    # every armed cycle on the genuine estimate: nominal, at the genuine position
+    assert all(c["mode"] == "nominal" and not c["reinitialised"] for c in armed[1:]), out
+    assert all(abs(c["position"][0]) < 0.5 for c in armed if c["position"]), out
+
+
 def test_a_second_service_on_a_taken_port_exits_2(tmp_path):
     # probe 7: the second service started silently and took all the odometry
     port = free_port()

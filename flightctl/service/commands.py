@@ -6,8 +6,9 @@ acknowledgements, status texts and the heartbeat's system status.
   component 0 means any component of that system). Every one of them is answered with a
   COMMAND_ACK: ACCEPTED, DENIED (not a command source, or invalid parameters: a takeoff
   height outside the envelope), UNSUPPORTED (a command we do not implement) or
-  TEMPORARILY_REJECTED (arming without an estimate, a phase command the flight phase does
-  not allow now). Every rejection is also a STATUSTEXT, so a ground station shows why.
+  TEMPORARILY_REJECTED (arming without an estimate or while two estimate streams conflict,
+  a phase command the flight phase does not allow now). Every rejection is also a
+  STATUSTEXT, so a ground station shows why.
   Phase commands (`PHASE_COMMANDS`: NAV_TAKEOFF with the height above the floor in
   param7, NaN for the default; NAV_LAND; MISSION_START; NAV_LOITER_UNLIM to hold) are
   judged and applied by the flight phases (`phase_judge`, `flightctl.service.phases`).
@@ -123,14 +124,15 @@ class CommandHandler:
     def allowed(self, system: int, component: int) -> bool:
         return (system, component) in self.sources or (system, 0) in self.sources
 
-    def handle(self, msg, estimate_available: bool, link=None) -> Request | None:
+    def handle(self, msg, arm_refusal: str | None, link=None) -> Request | None:
         """Answer one COMMAND_LONG/COMMAND_INT (on `link`, where it came from; default the
-        vehicle's); return what the loop should do."""
+        vehicle's); return what the loop should do. `arm_refusal`: why arming is
+        temporarily refused now (no estimate, conflicting estimate streams), or None."""
         if not self.addressed_to_us(msg):
             return None
         link = self.link if link is None else link
         src = (msg.get_srcSystem(), msg.get_srcComponent())
-        outcome = self._decide(msg, src, estimate_available)
+        outcome = self._decide(msg, src, arm_refusal)
         link.send(link.mav.command_ack_encode(msg.command, outcome.result, 0, 0, *src))
         name = _command_name(msg.command)
         if outcome.result == mavlink.MAV_RESULT_ACCEPTED:
@@ -146,7 +148,7 @@ class CommandHandler:
                              f"{name.removeprefix('MAV_CMD_')} {key}: {outcome.reason}")
         return outcome.request
 
-    def _decide(self, msg, src, estimate_available: bool) -> CommandResult:
+    def _decide(self, msg, src, arm_refusal: str | None) -> CommandResult:
         if not self.allowed(*src):
             return CommandResult(None, mavlink.MAV_RESULT_DENIED,
                                  f"{src[0]}/{src[1]} not a command source")
@@ -162,9 +164,9 @@ class CommandHandler:
         if msg.command != mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
             return CommandResult(None, mavlink.MAV_RESULT_UNSUPPORTED, "not implemented")
         if msg.param1 >= 0.5:
-            if not estimate_available:
+            if arm_refusal is not None:
                 return CommandResult(None, mavlink.MAV_RESULT_TEMPORARILY_REJECTED,
-                                     "no estimate")
+                                     arm_refusal)
             return CommandResult(Request.ARM, mavlink.MAV_RESULT_ACCEPTED)
         if msg.param2 != FORCE_DISARM and self.in_flight():
             # the reason fits STATUSTEXT's 50 characters after "COMPONENT_ARM_DISARM denied: "

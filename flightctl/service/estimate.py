@@ -19,7 +19,12 @@ on the bus cannot make our estimate invalid: a flood of bad ODOMETRY spoofed fro
 component flew LEVEL and DESCEND while the genuine stream was fine; if the estimator
 itself stops, its estimate goes STALE after `stale_after_s`). An estimator reset (or a
 re-anchored time base, see `OdometryFilter`) is accepted and sets `reinitialise`: the
-loop re-initialises the controller at that estimate before it next runs it.
+loop re-initialises the controller at that estimate before it next runs it. Two streams
+with the vehicle's id and different reset counters that interleave (the gate keeps the one
+it accepted first: in flight the incumbent, before arming maybe a spoofer's, which the
+genuine stream cannot displace while it lasts) are counted and logged; any message of an
+unconfirmed reset makes the tracker `conflicted`: arming is refused until there has been
+none for STREAM_CONFLICT_HOLD_S.
 """
 
 from __future__ import annotations
@@ -40,6 +45,12 @@ _ODOMETRY_ID = mavlink.MAVLINK_MSG_ID_ODOMETRY
 
 REJECT_LOG_INTERVAL_S = 1.0
 """At most one warning per reject reason per interval (a flood must not flood the log)."""
+
+STREAM_CONFLICT_HOLD_S = 1.0
+"""Arming is refused until this long after the last ODOMETRY of the vehicle's system with
+another reset counter than the accepted one (`conflicted`): the gate keeps the stream it
+accepted first, and before arming that may be a spoofer's (a genuine reset pre-arm costs
+this wait too)."""
 
 
 class EstimateState(enum.Enum):
@@ -80,10 +91,16 @@ class EstimateTracker:
         self._component: int | None = None   # of the accepted estimates' stream
         self.last_reject: RejectReason | None = None
         self._reject_logged_s: dict[RejectReason, float] = {}
+        self._conflict_read_s = -math.inf   # loop clock of the last unconfirmed reset
+        self._conflict_logged_s = -math.inf
 
     def on_odometry(self, msg, read_s: float, read_perf_s: float) -> bool:
         """Pass one ODOMETRY through the gate; return whether it came from the vehicle."""
-        result = self.gate.process(msg, read_s)
+        gate = self.gate
+        interleaved = gate.interleaved_resets
+        result = gate.process(msg, read_s)
+        if gate.interleaved_resets != interleaved:
+            self._on_conflict(msg.reset_counter, read_s)
         if isinstance(result, StateEstimate):
             # on lists: np.array_equal cost ~10x as much for 13 values (NaN cannot be here)
             if self.estimate is not None and result.values == self.estimate.values:
@@ -107,13 +124,30 @@ class EstimateTracker:
             return False
         if result.reason is RejectReason.RESET_UNCONFIRMED:
             # held, not bad: a genuine reset ends the old stream, whose estimate then goes
-            # stale on its own; a spoofer's must not make the genuine estimate invalid
+            # stale on its own; a spoofer's must not make the genuine estimate invalid.
+            # Before arming it is a conflict: the stream accepted first may be a spoofer's
+            self._conflict_read_s = read_s
             return True
         if self._component is not None and msg.get_srcComponent() != self._component:
             return True
         self._vehicle_ok = False
         self.last_reject = result.reason
         return True
+
+    def conflicted(self, now_s: float) -> bool:
+        """An ODOMETRY of an unconfirmed reset (another reset counter than the accepted
+        stream's) within the last STREAM_CONFLICT_HOLD_S (loop clock): no arming."""
+        return now_s - self._conflict_read_s < STREAM_CONFLICT_HOLD_S
+
+    def _on_conflict(self, accepted_counter: int, read_s: float) -> None:
+        self._conflict_read_s = read_s
+        now = self._clock()
+        if now - self._conflict_logged_s >= REJECT_LOG_INTERVAL_S:
+            self._conflict_logged_s = now
+            log.warning("two ODOMETRY streams with the vehicle's id interleave (kept: "
+                        "reset_counter %d; a spoofer or a second estimator): no arming until "
+                        "the other has stopped for %g s; total %d", accepted_counter,
+                        STREAM_CONFLICT_HOLD_S, self.gate.interleaved_resets)
 
     def precheck(self, msgs) -> None:
         """In the slack before a cycle: the gate's checks that need no local time

@@ -287,8 +287,11 @@ class Service:
                         and not self.tracker.repeated):
                     self._for_degraded.fix(self.tracker.estimate.x, read_s)
             elif kind in ("COMMAND_LONG", "COMMAND_INT"):
-                request = self.commands.handle(msg, self.tracker.estimate is not None,
-                                               link=origin)
+                tracker = self.tracker
+                arm_refusal = ("no estimate" if tracker.estimate is None
+                               else "estimate streams conflict" if tracker.conflicted(read_s)
+                               else None)
+                request = self.commands.handle(msg, arm_refusal, link=origin)
                 if request is Request.ARM:
                     self._arm_requested = True
                 elif request is Request.DISARM:
@@ -527,7 +530,8 @@ class Service:
         attitude_ok = (None if est_ok and fs.mode in (Mode.NOMINAL, Mode.FALLBACK)
                        else self._attitude_ok(tick_s, est_ok))
         arming_warm = False
-        if self._arm_requested and not fs.armed and est_ok:
+        if (self._arm_requested and not fs.armed and est_ok
+                and not tracker.conflicted(tick_s)):
             self._arm_requested = False
             arming_warm = (self._prewarmed_x is not None
                            and np.array_equal(tracker.estimate.x, self._prewarmed_x))
@@ -819,6 +823,7 @@ class Service:
             "odometry new time bases": gate.new_time_bases,
             "odometry prechecked": gate.prechecks_used,
             "odometry rejected": {r.value: n for r, n in gate.reject_counts.items() if n},
+            "odometry streams interleaved": gate.interleaved_resets,
             "link dropped": {r.value: n for r, n in self.link.drop_counts.items() if n},
             "odometry superseded": self.link.superseded(mavlink.MAVLINK_MSG_ID_ODOMETRY),
             "attitude superseded": self.link.superseded(
