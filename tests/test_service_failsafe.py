@@ -10,6 +10,7 @@ import os
 import socket
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -104,9 +105,31 @@ def test_descent_timeout_hands_over_and_vehicle_disarm_ends_it():
     assert fs.cause is Cause.DESCENT_TIMEOUT and t == pytest.approx(0.02 + 0.1)  # level_s 0
     fs.vehicle_disarmed(t)
     assert fs.mode is Mode.DISARMED and fs.cause is Cause.VEHICLE_DISARMED
+    assert fs.command(None, [HOVER] * 4) is None     # it disarmed itself: nothing to send
     fs2 = machine()
     fs2.vehicle_disarmed(0.0)                        # a stale heartbeat in flight: ignored
     assert fs2.mode is Mode.NOMINAL
+
+
+def test_a_vehicle_disarm_report_is_believed_in_the_descent_not_while_levelling():
+    # LEVEL holds the height: no land detector fires there (and unsigned, the report may be
+    # a spoofer's); DESCEND ends in it, and the service then sends nothing, no disarm
+    fs = machine(level_s=0.1)
+    cycle(fs, 0.0)
+    cycle(fs, 0.02, S)
+    assert fs.mode is Mode.LEVEL
+    fs.vehicle_disarmed(0.03)
+    assert fs.mode is Mode.LEVEL and fs.command(None, [HOVER] * 4) == ([HOVER] * 4, True)
+    t = 0.02
+    while fs.mode is Mode.LEVEL:
+        t += 0.02
+        cycle(fs, t, S)
+    assert fs.mode is Mode.DESCEND
+    fs.vehicle_disarmed(t)
+    assert fs.mode is Mode.DISARMED and fs.cause is Cause.VEHICLE_DISARMED
+    assert fs.command(None, [HOVER] * 4) is None
+    fs.disarm(t + 0.02)                              # our own disarm still commands one
+    assert fs.command(None, None) == ([0.0] * 4, False)
 
 
 def test_recovery_needs_n_new_valid_estimates_and_reinitialises():
@@ -315,6 +338,62 @@ def test_odometry_stop_and_nan_two_processes(tmp_path):
     # Not asserted here: that the plant survives (in real time on a loaded machine the
     # vehicle's own 0.1 s command timeout may take over); the lockstep tests below judge
     # landings from the plant's truth.
+
+
+def test_a_spoofed_invalid_estimate_and_disarmed_heartbeat_do_not_stop_the_rotors(tmp_path):
+    """Unsigned, as the vehicle's own 1/1: a few ODOMETRY with a NaN position (each cycle's
+    newest: INVALID, LEVEL), then one HEARTBEAT with the armed flag clear. Believed in
+    LEVEL, that report disarmed the service, whose disarm stopped the rotors in the air
+    (docs/results/faults/heartbeat-disarm-probe: a crash at 5.7 m/s, tilt 167 deg). Judged
+    from the plant's log: never unpowered in the air, no crash."""
+    from test_service_bad_input import free_port, wait_armed
+
+    from hw_interface._mavlink import mavutil
+    from hw_interface.odometry import encode_odometry
+
+    port = free_port()
+    plant_log, serve_log = tmp_path / "plant.jsonl", tmp_path / "serve.jsonl"
+    out = tmp_path / "outcome.json"
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "flightctl.cli", "sitl", "--scenario", "track-A", "--lockstep",
+         "--with-serve", "--duration", "4.0", "--connect", f"udpout:127.0.0.1:{port}",
+         "--json", str(out), "--log", str(plant_log), "--serve-log", str(serve_log)],
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path)
+    try:
+        wait_armed(serve_log)
+        time.sleep(1.0)
+        spoofer = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=1,
+                                             source_component=1)
+        x = [0.0] * 13
+        x[6] = 1.0
+        for i in range(12):
+            msg = encode_odometry(spoofer.mav, 1e3 + 1e-3 * i, x)
+            msg.x = math.nan
+            spoofer.mav.send(msg)
+            time.sleep(0.005)
+        for _ in range(3):                       # in LEVEL and, maybe, in DESCEND
+            spoofer.mav.heartbeat_send(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4,
+                                       0, 0, mavlink.MAV_STATE_ACTIVE)
+            time.sleep(0.1)
+        spoofer.close()
+        stdout, _ = proc.communicate(timeout=240)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert out.exists(), stdout[-3000:]
+    rec = json.loads(out.read_text())
+    assert rec["outcome"] in ("completed", "landed"), (rec, stdout[-3000:])
+    if rec["outcome"] == "landed":
+        td = rec["touchdown"]
+        assert td["vertical_speed_m_s"] <= 1.0 and td["tilt_deg"] <= 20.0, td
+    serve = [json.loads(line) for line in serve_log.read_text().splitlines()]
+    assert any(r.get("mode") == "level" for r in serve), "the spoof never reached the loop"
+    plant = [json.loads(line) for line in plant_log.read_text().splitlines()]
+    airborne_unpowered = [r["t"] for r in plant if "x" in r and r["x"][2] > 0.05
+                          and r.get("armed") is not None and max(r["u"]) < 1e-6
+                          and r["t"] > 0.1]
+    assert not airborne_unpowered, airborne_unpowered[:5]
 
 
 def fly_fault(tmp_path, fault_args, duration_s=2.5, timeout=240, scenario="track-A"):

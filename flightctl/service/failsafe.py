@@ -26,7 +26,11 @@ States (``Mode``) and transitions, evaluated once per control cycle::
       --> DESCEND
     DESCEND   the same regulator, sinking at `descent_m_s` (0.5 m/s), but not over the
               footprint of an obstacle (there it holds the height).
-      the vehicle reports itself disarmed (its land detector) --> DISARMED
+      the vehicle reports itself disarmed (its land detector) --> DISARMED, sending
+              nothing (the vehicle has disarmed itself; a disarm of ours would matter only
+              if the report were false, and stop the rotors in the air). Not in LEVEL,
+              which holds the height: no land detector fires there, and on an unsigned
+              link the report may be a spoofer's (docs/results/faults/heartbeat-disarm-probe)
       `descent_timeout_s` (20 s)            --> HANDOVER
     LEVEL/DESCEND without a fresh attitude from either source (never an asymmetric
               command without one)           --> HANDOVER
@@ -218,8 +222,9 @@ class Failsafe:
             self._enter(Mode.LEVEL, now_s, Cause.STOP_REQUESTED)
 
     def vehicle_disarmed(self, now_s: float) -> None:
-        """The vehicle says it is disarmed (its land detector after our descent)."""
-        if self.mode.failsafe:
+        """The vehicle says it is disarmed (its land detector after our descent, or after
+        its own failsafe landed it): believed in DESCEND and HANDOVER only."""
+        if self.mode in (Mode.DESCEND, Mode.HANDOVER):
             self._enter(Mode.DISARMED, now_s, Cause.VEHICLE_DISARMED)
 
     def begin_cycle(self, now_s: float, estimate: EstimateState, new: bool = True,
@@ -298,7 +303,8 @@ class Failsafe:
     # -- the command of this cycle --------------------------------------------------------
     def command(self, u_controller, u_regulator=None) -> tuple[list[float], bool] | None:
         """The rotor command (model units, 4) and armed flag for this cycle's mode, or None
-        (HANDOVER, or LEVEL/DESCEND without a regulator command): send nothing.
+        (HANDOVER, DISARMED by the vehicle's report, or LEVEL/DESCEND without a regulator
+        command): send nothing.
 
         `u_controller` is the controller's u (or None when it did not run); it is passed on
         as is in NOMINAL/FALLBACK (the service checks and clips it once). `u_regulator` is
@@ -306,7 +312,7 @@ class Failsafe:
         """
         m = self.mode
         if m is Mode.DISARMED:
-            return [0.0] * 4, False
+            return None if self.cause is Cause.VEHICLE_DISARMED else ([0.0] * 4, False)
         if m is Mode.HANDOVER:
             return None
         if m.regulated:
