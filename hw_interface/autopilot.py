@@ -30,6 +30,7 @@ from hw_interface.odometry import DEFAULT_QUATERNION_TOLERANCE, Plausibility, Re
 from hw_interface.reject import RejectReason
 
 __all__ = [
+    "AttitudeContinuity",
     "AttitudeQuaternionMessage",
     "AttitudeSample",
     "HeightSample",
@@ -92,6 +93,45 @@ def decode_attitude_quaternion(msg, quaternion_tolerance: float = DEFAULT_QUATER
     return AttitudeSample(msg.time_boot_ms * 1e-3,
                           frames.q_ned_frd_to_q_enu_flu(np.array(q) / norm),
                           frames.frd_to_flu(np.array(w)))
+
+
+class AttitudeContinuity:
+    """One sender's ATTITUDE_QUATERNION stream, judged message by message on arrival: each
+    must come later (``time_boot_ms``) than the last one accepted and have turned from it
+    by no more than the rate limit allows over that time (plus one millisecond of stamp
+    resolution and the attitude noise). On an unsigned link a spoofer sending as the
+    vehicle a fixed attitude (the probe: 40 deg of roll, every 2 ms) was flown by the
+    level-and-descend regulator into the ground; its packets now fail against the genuine
+    stream (its own clock runs backwards, or the attitude jumps). Once the last accepted
+    one is older than ``fresh_s`` (local read time) any message starts the stream anew
+    (an autopilot's reboot resets ``time_boot_ms``). Messages that do not decode (not
+    finite, |q| far from 1) pass here and are refused by `decode_attitude_quaternion`,
+    without becoming the reference."""
+
+    def __init__(self, rate_max_rad_s: float, noise_rad: float, fresh_s: float):
+        self.rate_max_rad_s = rate_max_rad_s
+        self.noise_rad = noise_rad
+        self.fresh_s = fresh_s
+        self._last: tuple | None = None      # (time_boot_ms, q, read s) of the last accepted
+
+    def accepts(self, msg, read_s: float) -> bool:
+        q = (msg.q1, msg.q2, msg.q3, msg.q4)
+        norm2 = q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]
+        if not (math.isfinite(norm2) and norm2 > 0.25):
+            return True
+        last = self._last
+        if last is not None and read_s - last[2] <= self.fresh_s:
+            dt_s = (msg.time_boot_ms - last[0]) * 1e-3
+            if dt_s <= 0.0:
+                return False
+            p = last[1]
+            cos_half = abs(q[0] * p[0] + q[1] * p[1] + q[2] * p[2] + q[3] * p[3]) / math.sqrt(
+                norm2 * (p[0] * p[0] + p[1] * p[1] + p[2] * p[2] + p[3] * p[3]))
+            turned_rad = 2.0 * math.acos(min(1.0, cos_half))
+            if turned_rad > self.rate_max_rad_s * (dt_s + 1e-3) + self.noise_rad:
+                return False
+        self._last = (msg.time_boot_ms, q, read_s)
+        return True
 
 
 class AttitudeQuaternionMessage(StructMessage):

@@ -121,3 +121,42 @@ def test_the_struct_decoders_give_pymavlink_s_fields_and_the_same_samples():
         b = decode_attitude_quaternion(AttitudeQuaternionMessage.from_packet(packet))
         np.testing.assert_array_equal(a.q_enu_flu, b.q_enu_flu)
         np.testing.assert_array_equal(a.omega_flu_rad_s, b.omega_flu_rad_s)
+
+
+def test_attitude_continuity_keeps_the_genuine_stream_and_refuses_an_interleaved_one():
+    from scipy.spatial.transform import Rotation
+
+    from hw_interface.autopilot import AttitudeContinuity
+
+    rate_max, noise = 20.0, 0.02
+    gate = AttitudeContinuity(rate_max, noise, fresh_s=0.1)
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+
+    def message(t_ms, rotation):
+        x, y, z, w = rotation.as_quat()                   # scipy: scalar last
+        return mav.attitude_quaternion_encode(t_ms, w, x, y, z, 0.0, 0.0, 0.0)
+
+    # the genuine stream turns at 15 rad/s about a tilted axis, every 5 ms; the spoofer
+    # sends a fixed 40 deg roll after each genuine message, on its own clock or on the
+    # genuine one's plus 1 ms
+    axis = np.array([0.6, 0.8, 0.0])
+    spoofed = Rotation.from_euler("x", 40, degrees=True)
+    for i in range(200):
+        t_ms, read_s = 1000 + 5 * i, 5.0 + 0.005 * i
+        assert gate.accepts(message(t_ms, Rotation.from_rotvec(axis * 15.0 * t_ms * 1e-3)),
+                            read_s), i
+        assert not gate.accepts(message(t_ms + 1 if i % 2 else i, spoofed), read_s + 1e-4)
+    # the bound, against scipy's angle: just inside and just beyond it over 5 ms
+    last = Rotation.from_rotvec(axis * 15.0 * 1.995)
+    bound = rate_max * (0.005 + 1e-3) + noise
+    for turn, ok in ((0.99 * bound, True), (1.01 * bound, False)):
+        probe = Rotation.from_rotvec([0, 0, turn]) * last
+        assert math.isclose((probe * last.inv()).magnitude(), turn, rel_tol=1e-6)
+        assert gate.accepts(message(2000, probe), 6.0) is ok
+        gate = AttitudeContinuity(rate_max, noise, fresh_s=0.1)
+        assert gate.accepts(message(1995, last), 6.0)
+    # NaN or |q| far from 1 pass (the decoder refuses them) without becoming the reference
+    assert gate.accepts(mav.attitude_quaternion_encode(2000, math.nan, 0, 0, 0, 0, 0, 0), 6.0)
+    assert not gate.accepts(message(2005, spoofed), 6.005)
+    # after a gap longer than fresh_s (an autopilot reboot: time_boot_ms from 0) anew
+    assert gate.accepts(message(3, spoofed), 6.2)

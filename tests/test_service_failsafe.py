@@ -340,16 +340,13 @@ def test_odometry_stop_and_nan_two_processes(tmp_path):
     # landings from the plant's truth.
 
 
-def test_a_spoofed_invalid_estimate_and_disarmed_heartbeat_do_not_stop_the_rotors(tmp_path):
-    """Unsigned, as the vehicle's own 1/1: a few ODOMETRY with a NaN position (each cycle's
-    newest: INVALID, LEVEL), then one HEARTBEAT with the armed flag clear. Believed in
-    LEVEL, that report disarmed the service, whose disarm stopped the rotors in the air
-    (docs/results/faults/heartbeat-disarm-probe: a crash at 5.7 m/s, tilt 167 deg). Judged
-    from the plant's log: never unpowered in the air, no crash."""
+def fly_with_spoof(tmp_path, spoof):
+    """`flightctl sitl --with-serve --lockstep` on track-A; 1 s after the service armed,
+    `spoof(connection)` sends as the vehicle's own 1/1 (unsigned). The plant's record,
+    log samples and the service's log lines."""
     from test_service_bad_input import free_port, wait_armed
 
     from hw_interface._mavlink import mavutil
-    from hw_interface.odometry import encode_odometry
 
     port = free_port()
     plant_log, serve_log = tmp_path / "plant.jsonl", tmp_path / "serve.jsonl"
@@ -365,35 +362,77 @@ def test_a_spoofed_invalid_estimate_and_disarmed_heartbeat_do_not_stop_the_rotor
         time.sleep(1.0)
         spoofer = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=1,
                                              source_component=1)
-        x = [0.0] * 13
-        x[6] = 1.0
-        for i in range(12):
-            msg = encode_odometry(spoofer.mav, 1e3 + 1e-3 * i, x)
-            msg.x = math.nan
-            spoofer.mav.send(msg)
-            time.sleep(0.005)
-        for _ in range(3):                       # in LEVEL and, maybe, in DESCEND
-            spoofer.mav.heartbeat_send(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4,
-                                       0, 0, mavlink.MAV_STATE_ACTIVE)
-            time.sleep(0.1)
+        spoof(spoofer)
         spoofer.close()
         stdout, _ = proc.communicate(timeout=240)
     finally:
         if proc.poll() is None:
             proc.kill()
     assert out.exists(), stdout[-3000:]
-    rec = json.loads(out.read_text())
+    read = lambda path: [json.loads(line) for line in path.read_text().splitlines()]  # noqa: E731
+    return json.loads(out.read_text()), read(plant_log), read(serve_log), stdout
+
+
+def nan_odometry(spoofer, i):
+    """An ODOMETRY with a NaN position (our encoder refuses NaN; the field is set after)."""
+    from hw_interface.odometry import encode_odometry
+    x = [0.0] * 13
+    x[6] = 1.0
+    msg = encode_odometry(spoofer.mav, 1e3 + 1e-3 * i, x)
+    msg.x = math.nan
+    return msg
+
+
+def assert_no_crash_and_never_unpowered_in_the_air(rec, plant, serve, stdout):
     assert rec["outcome"] in ("completed", "landed"), (rec, stdout[-3000:])
     if rec["outcome"] == "landed":
         td = rec["touchdown"]
         assert td["vertical_speed_m_s"] <= 1.0 and td["tilt_deg"] <= 20.0, td
-    serve = [json.loads(line) for line in serve_log.read_text().splitlines()]
     assert any(r.get("mode") == "level" for r in serve), "the spoof never reached the loop"
-    plant = [json.loads(line) for line in plant_log.read_text().splitlines()]
     airborne_unpowered = [r["t"] for r in plant if "x" in r and r["x"][2] > 0.05
-                          and r.get("armed") is not None and max(r["u"]) < 1e-6
-                          and r["t"] > 0.1]
+                          and r["t"] > 0.1 and max(r["u"]) < 1e-6]
     assert not airborne_unpowered, airborne_unpowered[:5]
+
+
+def test_a_spoofed_invalid_estimate_and_disarmed_heartbeat_do_not_stop_the_rotors(tmp_path):
+    """Unsigned, as the vehicle's own 1/1: a few ODOMETRY with a NaN position (each cycle's
+    newest: INVALID, LEVEL), then one HEARTBEAT with the armed flag clear. Believed in
+    LEVEL, that report disarmed the service, whose disarm stopped the rotors in the air
+    (docs/results/faults/heartbeat-disarm-probe: a crash at 5.7 m/s, tilt 167 deg). Judged
+    from the plant's log: never unpowered in the air, no crash."""
+    def spoof(spoofer):
+        for i in range(12):
+            spoofer.mav.send(nan_odometry(spoofer, i))
+            time.sleep(0.005)
+        for _ in range(3):                       # in LEVEL and, maybe, in DESCEND
+            spoofer.mav.heartbeat_send(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4,
+                                       0, 0, mavlink.MAV_STATE_ACTIVE)
+            time.sleep(0.1)
+
+    assert_no_crash_and_never_unpowered_in_the_air(*fly_with_spoof(tmp_path, spoof))
+
+
+def test_a_spoofed_attitude_does_not_fly_the_failsafe_into_the_ground(tmp_path):
+    """Unsigned, as 1/1, every 2 ms for 2 s: ODOMETRY with a NaN position (INVALID: the
+    failsafe flies on the autopilot's ATTITUDE_QUATERNION) and ATTITUDE_QUATERNION of a
+    40 deg roll at rest. Flown, it put the vehicle into the ground at 5.6 m/s
+    (docs/results/faults/attitude-spoof-probe); refused on arrival (`AttitudeContinuity`),
+    the failsafe lands it."""
+    half = math.radians(40.0) / 2
+
+    def spoof(spoofer):
+        end = time.monotonic() + 2.0
+        i = 0
+        while time.monotonic() < end:
+            spoofer.mav.send(nan_odometry(spoofer, i))
+            spoofer.mav.attitude_quaternion_send(i, math.cos(half), math.sin(half), 0.0, 0.0,
+                                                 0.0, 0.0, 0.0)
+            i += 1
+            time.sleep(0.002)
+
+    rec, plant, serve, stdout = fly_with_spoof(tmp_path, spoof)
+    assert_no_crash_and_never_unpowered_in_the_air(rec, plant, serve, stdout)
+    assert serve[-1]["extra"]["attitude discontinuous"] > 100, serve[-1]["extra"]
 
 
 def fly_fault(tmp_path, fault_args, duration_s=2.5, timeout=240, scenario="track-A"):
