@@ -32,6 +32,7 @@ from hw_interface.reject import RejectReason
 __all__ = [
     "AttitudeContinuity",
     "AttitudeQuaternionMessage",
+    "ClimbContinuity",
     "AttitudeSample",
     "HeightSample",
     "VfrHudMessage",
@@ -131,6 +132,37 @@ class AttitudeContinuity:
             if turned_rad > self.rate_max_rad_s * (dt_s + 1e-3) + self.noise_rad:
                 return False
         self._last = (msg.time_boot_ms, q, read_s)
+        return True
+
+
+class ClimbContinuity:
+    """One sender's VFR_HUD stream, judged message by message on arrival: the climb rate
+    may change from the last one accepted by at most the acceleration limit over the read
+    time between them plus ``jitter_s`` (arrival jitter; VFR_HUD carries no stamp), plus
+    the velocity noise, and the height by the speed limit likewise plus the position
+    noise. A spoofer's "climbing at 3 m/s" as 1/1 made the descent's regulator push the
+    vehicle into the ground at 3.4 m/s (docs/results/faults/attitude-spoof-probe). After
+    ``fresh_s`` without one any message starts anew. Non-finite ones pass here and are
+    refused by `decode_vfr_hud`, without becoming the reference."""
+
+    def __init__(self, limits: Plausibility, fresh_s: float, jitter_s: float):
+        self.limits = limits
+        self.fresh_s = fresh_s
+        self.jitter_s = jitter_s
+        self._last: tuple | None = None      # (height, climb, read s) of the last accepted
+
+    def accepts(self, msg, read_s: float) -> bool:
+        alt, climb = msg.alt, msg.climb
+        if not (math.isfinite(alt) and math.isfinite(climb)):
+            return True
+        last = self._last
+        if last is not None and read_s - last[2] <= self.fresh_s:
+            lim = self.limits
+            dt_s = read_s - last[2] + self.jitter_s
+            if (abs(climb - last[1]) > lim.acceleration_max_m_s2 * dt_s + lim.velocity_noise_m_s
+                    or abs(alt - last[0]) > lim.speed_max_m_s * dt_s + lim.position_noise_m):
+                return False
+        self._last = (alt, climb, read_s)
         return True
 
 

@@ -160,3 +160,30 @@ def test_attitude_continuity_keeps_the_genuine_stream_and_refuses_an_interleaved
     assert not gate.accepts(message(2005, spoofed), 6.005)
     # after a gap longer than fresh_s (an autopilot reboot: time_boot_ms from 0) anew
     assert gate.accepts(message(3, spoofed), 6.2)
+
+
+def test_climb_continuity_keeps_the_genuine_stream_and_refuses_an_interleaved_one():
+    from hw_interface.autopilot import ClimbContinuity
+
+    limits = Plausibility(acceleration_max_m_s2=20.0, speed_max_m_s=10.0,
+                          velocity_noise_m_s=0.2, position_noise_m=0.1)
+    gate = ClimbContinuity(limits, fresh_s=0.1, jitter_s=0.02)
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    # the genuine descent at 0.5 m/s from 1.5 m read every 20 ms (VFR_HUD has no stamp);
+    # the spoofer's "climbing at 3 m/s" after each one, in the same poll
+    for i in range(50):
+        read_s = 1.0 + 0.02 * i
+        genuine = mav.vfr_hud_encode(0, 0, 0, 50, 1.5 - 0.5 * 0.02 * i, -0.5)
+        assert gate.accepts(genuine, read_s), i
+        assert not gate.accepts(mav.vfr_hud_encode(0, 0, 0, 50, 1.5, 3.0), read_s)
+    # the bound: a climb change of a_max x (dt + jitter) + noise is in, beyond it out
+    last_read_s = 1.0 + 0.02 * 49
+    bound = 20.0 * (0.02 + 0.02) + 0.2
+    for change, ok in ((0.99 * bound, True), (1.01 * bound, False)):
+        probe = ClimbContinuity(limits, fresh_s=0.1, jitter_s=0.02)
+        assert probe.accepts(mav.vfr_hud_encode(0, 0, 0, 50, 1.0, -0.5), last_read_s)
+        assert probe.accepts(mav.vfr_hud_encode(0, 0, 0, 50, 1.0, -0.5 + change),
+                             last_read_s + 0.02) is ok
+    # non-finite passes (the decoder refuses it); after a gap, anew
+    assert gate.accepts(mav.vfr_hud_encode(0, 0, 0, 50, math.nan, 0.0), last_read_s + 0.02)
+    assert gate.accepts(mav.vfr_hud_encode(0, 0, 0, 50, 1.5, 3.0), last_read_s + 0.2)

@@ -412,12 +412,12 @@ def test_a_spoofed_invalid_estimate_and_disarmed_heartbeat_do_not_stop_the_rotor
     assert_no_crash_and_never_unpowered_in_the_air(*fly_with_spoof(tmp_path, spoof))
 
 
-def test_a_spoofed_attitude_does_not_fly_the_failsafe_into_the_ground(tmp_path):
+def test_a_spoofed_attitude_and_climb_rate_do_not_fly_the_failsafe_into_the_ground(tmp_path):
     """Unsigned, as 1/1, every 2 ms for 2 s: ODOMETRY with a NaN position (INVALID: the
-    failsafe flies on the autopilot's ATTITUDE_QUATERNION) and ATTITUDE_QUATERNION of a
-    40 deg roll at rest. Flown, it put the vehicle into the ground at 5.6 m/s
-    (docs/results/faults/attitude-spoof-probe); refused on arrival (`AttitudeContinuity`),
-    the failsafe lands it."""
+    failsafe flies on the autopilot's ATTITUDE_QUATERNION and VFR_HUD), ATTITUDE_QUATERNION
+    of a 40 deg roll at rest and VFR_HUD climbing at 3 m/s. Flown, each alone put the
+    vehicle into the ground (5.6 m/s, 3.4 m/s: docs/results/faults/attitude-spoof-probe);
+    refused on arrival (`AttitudeContinuity`, `ClimbContinuity`), the failsafe lands it."""
     half = math.radians(40.0) / 2
 
     def spoof(spoofer):
@@ -427,12 +427,14 @@ def test_a_spoofed_attitude_does_not_fly_the_failsafe_into_the_ground(tmp_path):
             spoofer.mav.send(nan_odometry(spoofer, i))
             spoofer.mav.attitude_quaternion_send(i, math.cos(half), math.sin(half), 0.0, 0.0,
                                                  0.0, 0.0, 0.0)
+            spoofer.mav.vfr_hud_send(0.0, 0.0, 0, 50, 1.5, 3.0)
             i += 1
             time.sleep(0.002)
 
     rec, plant, serve, stdout = fly_with_spoof(tmp_path, spoof)
     assert_no_crash_and_never_unpowered_in_the_air(rec, plant, serve, stdout)
-    assert serve[-1]["extra"]["attitude discontinuous"] > 100, serve[-1]["extra"]
+    refused = serve[-1]["extra"]["telemetry discontinuous"]
+    assert refused["ATTITUDE_QUATERNION"] > 100 and refused["VFR_HUD"] > 100, refused
 
 
 def fly_fault(tmp_path, fault_args, duration_s=2.5, timeout=240, scenario="track-A"):

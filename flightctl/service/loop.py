@@ -79,7 +79,7 @@ from flightctl.service.sinks import CycleLogSink
 from flightctl.service.stats import CycleRecord, LoopStats, format_summary
 from hw_interface._mavlink import mavlink
 from hw_interface.actuators import ActuatorOutput
-from hw_interface.autopilot import AttitudeContinuity
+from hw_interface.autopilot import AttitudeContinuity, ClimbContinuity
 from hw_interface.link import MavlinkLink
 from hw_interface.odometry import OdometryFilter
 from hw_interface.setpoint import SetpointRejected, decode_setpoint, decode_waypoints
@@ -203,13 +203,17 @@ class Service:
         # the degraded mode's inputs, applied when its state is read (`_degraded_mode`)
         self._for_degraded = (PendingInputs(self.degraded) if self.degraded is not None
                               else None)
-        # the autopilot's attitude judged on arrival, in order: what a spoofer interleaves
-        # must not become the attitude the regulator flies (`AttitudeContinuity`)
+        # the autopilot's telemetry judged on arrival, in order: what a spoofer interleaves
+        # must not become what the regulator flies on (`AttitudeContinuity`,
+        # `ClimbContinuity`)
+        self._telemetry_streams = {}
         if self.degraded is not None:
-            self._attitude_stream = AttitudeContinuity(
-                self.degraded.limits.angular_rate_max_rad_s,
-                self.degraded.limits.attitude_noise_rad, self.degraded.state.fresh_s)
-        self.attitude_discontinuous = 0
+            limits, state = self.degraded.limits, self.degraded.state
+            self._telemetry_streams = {
+                "ATTITUDE_QUATERNION": AttitudeContinuity(
+                    limits.angular_rate_max_rad_s, limits.attitude_noise_rad, state.fresh_s),
+                "VFR_HUD": ClimbContinuity(limits, state.height_fresh_s, cfg.period_s)}
+        self.telemetry_discontinuous = dict.fromkeys(self._telemetry_streams, 0)
         if self.phases is not None:
             self.controller.rti.reference = self.phases.reference
             self.controller.rti.stage_floor = self.phases.stage_floor
@@ -313,9 +317,9 @@ class Service:
                     # its own failsafe flies (not our commands): estimation pauses
                     self._vehicle_failsafe = msg.system_status >= mavlink.MAV_STATE_CRITICAL
             elif self.degraded is not None:
-                if kind == "ATTITUDE_QUATERNION" and not self._attitude_stream.accepts(
-                        msg, read_s):
-                    self.attitude_discontinuous += 1
+                stream = self._telemetry_streams.get(kind)
+                if stream is not None and not stream.accepts(msg, read_s):
+                    self.telemetry_discontinuous[kind] += 1
                     continue
                 self._for_degraded.message(msg, read_s)
         return got_odometry
@@ -840,7 +844,8 @@ class Service:
             "odometry superseded": self.link.superseded(mavlink.MAVLINK_MSG_ID_ODOMETRY),
             "attitude superseded": self.link.superseded(
                 mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION),
-            "attitude discontinuous": self.attitude_discontinuous,
+            "telemetry discontinuous": {k: n for k, n in self.telemetry_discontinuous.items()
+                                        if n},
             "failsafe transitions": self.failsafe.transition_count,
             "commands": {k: n for k, n in self.commands.counts.items() if n},
             "setpoints": {k: n for k, n in self.setpoint_counts.items() if n},

@@ -8,10 +8,10 @@ import math
 import sys
 import time
 
+import numpy as np
+
 from hw_interface._mavlink import mavlink, mavutil
 from hw_interface.odometry import encode_odometry
-
-import numpy as np
 
 port = int(sys.argv[1]) if len(sys.argv) > 1 else 14540
 drop_s = float(sys.argv[2]) if len(sys.argv) > 2 else 0.06
