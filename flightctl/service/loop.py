@@ -846,6 +846,12 @@ class Service:
                 mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION),
             "telemetry discontinuous": {k: n for k, n in self.telemetry_discontinuous.items()
                                         if n},
+            # decoded and refused by the degraded mode (not finite, |q|, limits); inputs it
+            # never had to apply (`PendingInputs`)
+            "telemetry rejected": (self._for_degraded.settle().rejected
+                                   if self._for_degraded is not None else 0),
+            "telemetry superseded": (self._for_degraded.superseded
+                                     if self._for_degraded is not None else 0),
             "failsafe transitions": self.failsafe.transition_count,
             "commands": {k: n for k, n in self.commands.counts.items() if n},
             "setpoints": {k: n for k, n in self.setpoint_counts.items() if n},
