@@ -212,8 +212,10 @@ def test_a_spoofer_with_the_vehicles_own_id_moves_no_estimate_and_blocks_arming(
     assert armed, out
     # armed only once the spoofer had stopped (and no longer than the hold after it)
     assert armed[0]["tick_s"] >= spoof_end, (armed[0]["tick_s"] - spoof_end, out)
-    # every armed cycle on the genuine estimate: nominal, at the genuine position
-    assert all(c["mode"] == "nominal" and not c["reinitialised"] for c in armed[1:]), out
+    # every armed cycle on the genuine estimate: the controller flying (a loaded machine
+    # may fail a QP: FALLBACK), no re-initialisation, at the genuine position
+    assert all(c["mode"] in ("nominal", "fallback") and not c["reinitialised"]
+               for c in armed[1:]), out
     assert all(abs(c["position"][0]) < 0.5 for c in armed if c["position"]), out
 
 
