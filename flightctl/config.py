@@ -366,6 +366,13 @@ class QPSettings:
         "it cuts MPC's and ST-MPC's costliest infeasible cycles by about a quarter but not "
         "zoRO's, and moves most aperture flights (docs/results/envelope/infeasible-cycles); "
         "false: the hard attempt first in every cycle")
+    reuse_certificate: bool = spec(
+        default=True, doc="soft state rows: a tightened QP whose predecessor was infeasible is "
+        "first tested with the predecessor's row multipliers (a Farkas test, "
+        "qp.infeasibility_margin, microseconds); if they prove it infeasible, its hard attempt "
+        "and soft QP are skipped and the cycle goes to the untightened QP at once: the same "
+        "decision, proved, and the same solution (flightctl.rti.RTI.solve, "
+        "docs/results/envelope/certificate-reuse); false: every tightened QP is tried hard")
 
 
 @dataclass(frozen=True)

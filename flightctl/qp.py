@@ -277,6 +277,7 @@ class ProxQPSolver:
         self._hard_stale = False
         self.soft_solves = 0  # how many times the soft QP itself was solved (diagnostics)
         self.certified_infeasible = 0  # failed hard attempts proved infeasible (diagnostics)
+        self.reused_certificates = 0   # ... of them proved by `proves_infeasible`, no attempt
         self.hard = (ProxQPSolver(horizon, n_rows, dataclasses.replace(
             settings, max_iter=min(settings.max_iter, HARD_FIRST_MAX_ITER)))
             if self.soft else None)
@@ -369,6 +370,44 @@ class ProxQPSolver:
             box_upper = np.concatenate([box_upper, np.full(self.n_s, SLACK_MAX)])
         self.qp.update(l_box=box_lower, u_box=box_upper, update_preconditioner=False)
 
+    def proves_infeasible(self, dx0: np.ndarray, candidates: tuple[np.ndarray, ...],
+                          slack: float) -> np.ndarray | None:
+        """Farkas test of the loaded QP with row weights from outside (e.g. the multipliers
+        that proved the previous cycle's QP infeasible): the first candidate y with
+        `infeasibility_margin` > 0 (no du in the box meets the rows widened by `slack`) is
+        returned, and the soft QP is loaded as a failed hard attempt would have loaded it
+        (its equilibration serves the later soft QPs: the same flight as without the test);
+        None if no candidate proves it. No solve."""
+        y = self._proved(dx0, candidates, slack)
+        if y is not None:
+            if self.hard is not None and self._soft_stale:
+                self._load_own(self.problem)
+            self.certified_infeasible += 1
+            self.reused_certificates += 1
+        return y
+
+    def _proved(self, dx0: np.ndarray, candidates: tuple[np.ndarray, ...], slack: float
+                ) -> np.ndarray | None:
+        """The first y among the candidates, and then among their restrictions to one limit
+        (slack group) each, that proves the loaded QP infeasible (`infeasibility_margin`):
+        an infeasible QP is mostly infeasible in one limit, and the multipliers of the
+        others (their share of the optimality conditions, not of the certificate) can spoil
+        the test (aperture-low, the first cycles of infeasible stretches: 20 of 33 ST-MPC
+        attempts proved with y, 25 with its restrictions as well)."""
+        candidates = [y for y in candidates if y is not None and np.all(np.isfinite(y))]
+        for y in candidates:
+            if infeasibility_margin(self.problem, dx0, y, slack) > 0.0:
+                return y
+        if self.n_s > 1:
+            for y in candidates:
+                for k in range(self.n_s):
+                    on = self._group_matrix[:, k] > 0.0
+                    if np.any(y[on] != 0.0) and np.any(y[~on] != 0.0):
+                        yk = np.where(on, y, 0.0)
+                        if infeasibility_margin(self.problem, dx0, yk, slack) > 0.0:
+                            return yk
+        return None
+
     def failed(self, status: SolveStatus) -> QPSolution:
         """A solve that did not run or ended with `status`: zero step, zero multipliers."""
         N, m = self.n_u // NU, self.n_rows
@@ -411,9 +450,8 @@ class ProxQPSolver:
                 return first
             if first.status is SolveStatus.DEADLINE:
                 return self.failed(SolveStatus.DEADLINE)
-            if (certify_slack is not None and np.all(np.isfinite(first.row_multipliers))
-                    and infeasibility_margin(p, dx0, first.row_multipliers,
-                                             certify_slack) > 0.0):
+            if (certify_slack is not None
+                    and self._proved(dx0, (first.row_multipliers,), certify_slack) is not None):
                 # the soft QP loaded as it would have been for its solve: its equilibration
                 # serves the soft QPs of the cycles after it (not loading it moved flights
                 # by up to 2 cm where this one stays within the run-to-run noise)

@@ -124,6 +124,7 @@ class RTI:
                                    for lim in self.constraint.limits])
         self.strict = c.strict
         self.predict_infeasibility = c.qp.predict_infeasibility
+        self.reuse_certificate = c.qp.reuse_certificate
         self.linearisation = HorizonLinearisation(v, c.dt_s, c.horizon)
         R = self.constraint.n_rows
         self.solver = ProxQPSolver(self.N, self.N * R, c.qp, None if c.strict else c.slack_penalty,
@@ -144,6 +145,10 @@ class RTI:
         # (qp.ProxQPSolver.solve), prepared in the preparation phase
         self._soft_next = [False, False]
         self._needed_slack = [False, False]   # ... and the one of this cycle needed a slack
+        # row multipliers that showed the last tightened QP infeasible (its Farkas
+        # certificate, or the soft QP's multipliers where it needed a slack): this cycle's
+        # tightened QP is first tested with them (`qp.reuse_certificate`)
+        self._certificate: np.ndarray | None = None
         self.linearise_ms = 0.0  # wall time of the last preparation's two parts
         self.qp_build_ms = 0.0
 
@@ -232,10 +237,36 @@ class RTI:
         #   A tightened QP whose predecessor hit infeasibility is solved soft at once
         # instead (`predict_infeasibility`, prepared so), with the same rule, and the
         # untightened QP then changes only the box of the soft QP loaded.
+        #   A tightened QP whose predecessor was infeasible (`qp.reuse_certificate`): the
+        # predecessor's row multipliers, as they are and shifted by one stage as the
+        # horizon is, are a candidate Farkas certificate for it (an infeasible stretch of
+        # cycles is one obstacle seen from one stage further on); where one proves it
+        # infeasible by more than SLACK_TOL, its hard attempt (1-3 ms to a primal
+        # infeasibility declaration or the cap) and the soft QP (3-6 ms, only to find a
+        # slack) could only end in the untightened QP, which is solved at once. The same
+        # decision, proved, and the soft QP is loaded as the failed attempt would have
+        # loaded it, so the flight is the same (docs/results/envelope/certificate-reuse).
         soft_at_once = self._soft_next[0] and self.predict_infeasibility
-        sol = self._solve_soft_aware(dx0, 0, deadline,
-                                     hard_first=None if soft_at_once or not fallback else True,
-                                     certify=fallback)
+        proved = None
+        if (fallback and not soft_at_once and self.reuse_certificate and self.solver.soft
+                and self._certificate is not None):
+            y, R = self._certificate, self.constraint.n_rows
+            proved = self.solver.proves_infeasible(
+                dx0, (y, np.concatenate([y[R:], np.zeros(R)])), SLACK_TOL)
+        if proved is not None:
+            sol = self.solver.failed(SolveStatus.PRIMAL_INFEASIBLE)
+            # as after an attempt proved infeasible (`_solve_soft_aware`)
+            self._needed_slack[0] = False
+            self._soft_next[0] = self.predict_infeasibility
+        else:
+            certified_before = self.solver.certified_infeasible
+            sol = self._solve_soft_aware(dx0, 0, deadline,
+                                         hard_first=None if soft_at_once or not fallback
+                                         else True, certify=fallback)
+            infeasible = (self._needed_slack[0]
+                          or self.solver.certified_infeasible > certified_before)
+            proved = sol.row_multipliers.copy() if fallback and infeasible else None
+        self._certificate = proved
         relaxed_rows = self._needed_slack[0]
         if (not sol.status.ok or relaxed_rows) and fallback:
             if sol.status is not SolveStatus.DEADLINE:

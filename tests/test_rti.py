@@ -13,7 +13,7 @@ from flightctl import make_controller
 from flightctl.config import replace_path
 from flightctl.model import continuous_dynamics, hover_state, rk4
 from flightctl.qp import HARD_FIRST_MAX_ITER, SolveStatus, infeasibility_margin
-from flightctl.rti import RTI
+from flightctl.rti import RTI, align_quaternion
 from flightctl.scenario import load_scenario
 from sitl.plant import Plant
 
@@ -355,6 +355,62 @@ def test_a_qp_infeasible_only_by_the_tightening():
     np.testing.assert_allclose(u, ref_u, atol=1e-6)
     tol = 10 * sc.controller.qp.eps_abs                 # the QP tolerance, not more
     assert np.all(u >= sc.vehicle.input_min - tol) and np.all(u <= sc.vehicle.input_max + tol)
+
+
+def test_the_next_infeasible_tightened_qp_is_proved_by_the_last_certificate():
+    """`qp.reuse_certificate` (default): a tightened QP after one proved infeasible is first
+    tested with the multipliers that proved it; they prove it infeasible too (an LP, HiGHS,
+    agrees), so neither its hard attempt nor the soft QP is solved: one solve in the
+    cycle, the untightened QP's, equal to quadprog's hard untightened QP to 1e-6. Counted
+    from outside (the hard solver's calls): at d8cd9ca the second cycle tries the
+    tightened QP hard again (two calls). Off: the hard attempt again, the same solution."""
+    sc = _paper_rows(load_scenario("aperture"))
+    rho = np.full((sc.controller.horizon, 4), 0.2)
+    rho[0] = 0.0
+    results = {}
+    for reuse in (True, False):
+        rti = RTI(sc.with_controller(replace_path(sc.controller, "qp.reuse_certificate",
+                                                  reuse)))
+        x0, _ = _approaching_the_gap(rti, rho)
+        sol, u, _ = rti.solve(x0)
+        assert sol.status is SolveStatus.SOLVED and rti.last_solve_relaxed
+        # the next cycle: one step on along the plan, the same tubes
+        x1 = rti.predicted_states(sol, align_dx0(rti, x0))[1]
+        rti.shift(rti.predicted_states(sol, align_dx0(rti, x0)), u)
+        p = rti.prepare(sc.controller.dt_s, rho_u=rho)
+        q = dataclasses.replace(p.condensed, box_lower=p.condensed.box_lower.copy(),
+                                box_upper=p.condensed.box_upper.copy())
+        dx0 = x1 - p.x_bar[0]
+        assert not _lp_feasible(q, dx0, _rows_on(p))     # the tightened QP: infeasible
+        calls = _count_calls(rti.solver.hard)
+        soft_before = rti.solver.soft_solves
+        sol, u, _ = rti.solve(x1)
+        assert sol.status is SolveStatus.SOLVED and rti.last_solve_relaxed
+        assert rti.solver.soft_solves == soft_before and sol.slack.max() < 1e-7
+        np.testing.assert_array_equal(rti.prepared.rho_u, 0.0)
+        untightened = dataclasses.replace(q, box_lower=rti.prepared.condensed.box_lower,
+                                          box_upper=rti.prepared.condensed.box_upper)
+        np.testing.assert_allclose(sol.du, _hard_by_quadprog(untightened, dx0), atol=1e-6)
+        results[reuse] = (len(calls), rti.solver.reused_certificates, u)
+    assert results[True][:2] == (1, 1)       # the untightened QP only: the proof was reused
+    assert results[False][:2] == (2, 0)      # the tightened attempt, then the untightened
+    np.testing.assert_array_equal(results[True][2], results[False][2])
+
+
+def _count_calls(solver):
+    """Record each call of solver.solve (from outside the code under test)."""
+    calls, solve = [], solver.solve
+
+    def counted(dx0, deadline=None):
+        calls.append(1)
+        return solve(dx0, deadline)
+
+    solver.solve = counted
+    return calls
+
+
+def align_dx0(rti, x):
+    return align_quaternion(x, rti.prepared.x_bar[0]) - rti.prepared.x_bar[0]
 
 
 def _capped_hard_attempts(rti):
