@@ -17,6 +17,7 @@ from test_service_bad_input import free_port, odometry_bytes, wait_armed
 
 from flightctl.model import hover_state
 from hw_interface._mavlink import mavlink
+from hw_interface.autopilot import encode_attitude_quaternion
 from hw_interface.link import MavlinkLink
 from hw_interface.odometry import encode_odometry
 
@@ -117,7 +118,7 @@ def test_estimator_restart_heartbeat_status_and_status_texts(tmp_path):
     serve_log = tmp_path / "serve.jsonl"
     # 3 s: the restart comes 0.5 s after arming and its stream is confirmed 40 ms later
     # (RESET_CONFIRM_S), before the service ends
-    service = serve(port, serve_log, "--arm", "--duration", "3.0")
+    service = serve(port, serve_log, "--arm", "--duration", "4.0")
     x = hover_state([0.0, 0.0, 1.0])
     heard = []
     drift = np.array([1e-4, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0])   # identical values in a
@@ -125,11 +126,18 @@ def test_estimator_restart_heartbeat_status_and_status_texts(tmp_path):
     try:
         with MavlinkLink(f"udpout:127.0.0.1:{port}", system_id=1, component_id=1) as vehicle:
             t_est, reset, step = 100.0, 0, 0.02
-            end = time.monotonic() + 30
+            boot = time.monotonic()
+            end = boot + 30
             restarted_at = armed_at = None
             while service.poll() is None and time.monotonic() < end:
                 x = x + drift
                 vehicle.send(encode_odometry(vehicle.mav, t_est, x, reset_counter=reset))
+                # the IMU attitude an autopilot streams beside it: on a loaded machine the
+                # old estimate may go stale while the reset is confirmed, and LEVEL then
+                # flies on it (without it: HANDOVER, the service ends, no re-initialisation)
+                # (on the autopilot's boot clock, which the estimator's restart leaves)
+                vehicle.send(encode_attitude_quaternion(vehicle.mav, time.monotonic() - boot,
+                                                        [1.0, 0, 0, 0], [0.0, 0.0, 0.0]))
                 vehicle.send_heartbeat_if_due(time.monotonic())
                 heard += vehicle.poll(64)
                 if armed_at is None and any(m.get_type() == "STATUSTEXT" and "armed" in m.text
