@@ -301,29 +301,36 @@ class ActuatorOutput:
             On a control not finite in [0, 1]; nothing is built and the time is not
             consumed.
         """
+        channels = self._channels_of(controls)
+        time_usec = int(time_usec)
+        last = self._last_time_usec
+        if last is not None and time_usec <= last:
+            time_usec = last + 1
+        msg = self._message(channels, time_usec, armed)
+        self._last_time_usec = time_usec
+        return msg
+
+    def _channels_of(self, controls: Sequence[float]) -> list[float]:
+        """The rotors' controls on their channels, checked (CommandRejected)."""
         rotor = _rotor_values(controls)
         channels = [0.0] * NUM_ROTORS
         for value, channel in zip(rotor, self._channels, strict=True):
             channels[channel] = value
         # the check of `encode_hil_actuator_controls` / `encode_set_actuator_control_target`
-        # (same message), made once on the floats above; their wire layout, built here
+        # (same message), made once on the floats above; their wire layout, in `_message`
         if not all(0.0 <= c <= 1.0 for c in channels):
             raise CommandRejected(f"actuator controls {channels} not finite in [0, 1]")
-        time_usec = int(time_usec)
-        last = self._last_time_usec
-        if last is not None and time_usec <= last:
-            time_usec = last + 1
+        return channels
+
+    def _message(self, channels: list[float], time_usec: int, armed: bool) -> ActuatorCommand:
+        """The configured message of checked channel controls at `time_usec`."""
         if self._hil:
-            msg = ActuatorCommand(_HIL, time_usec,
-                                  (channels if armed else [0.0] * NUM_ROTORS) + _HIL_PADDING,
-                                  mode=_ARMED_MODE if armed else 0)
-        else:
-            wire = [0.0] * _SET_TARGET_CONTROLS_LEN
-            if armed:
-                wire[:NUM_ROTORS] = channels
-                wire[ARM_FLAG_CHANNEL] = 1.0
-            msg = ActuatorCommand(_SET_TARGET, time_usec, wire,
-                                  target_system=self.target_system,
-                                  target_component=self.target_component)
-        self._last_time_usec = time_usec
-        return msg
+            return ActuatorCommand(_HIL, time_usec,
+                                   (channels if armed else [0.0] * NUM_ROTORS) + _HIL_PADDING,
+                                   mode=_ARMED_MODE if armed else 0)
+        wire = [0.0] * _SET_TARGET_CONTROLS_LEN
+        if armed:
+            wire[:NUM_ROTORS] = channels
+            wire[ARM_FLAG_CHANNEL] = 1.0
+        return ActuatorCommand(_SET_TARGET, time_usec, wire, target_system=self.target_system,
+                               target_component=self.target_component)

@@ -261,6 +261,13 @@ class MavlinkLink:
             # save must not let the next run start below it.
             self._timestamp_store.save(self._conn.mav.signing.timestamp, clock())
         self._tlog: BinaryIO | None = open(tlog_path, "wb") if tlog_path is not None else None
+        # `send_all(fd, data, clients) -> bool`: the loop over a listening link's clients
+        # in one compiled call (`flightctl.service.command_frame.send_all`, set by the
+        # service's factory), False when it leaves the clients to the Python loop
+        self.send_all: Callable[[int, bytes, object], bool] | None = None
+        # `recv_into(fd, buffer) -> (n, address) | None`: recvfrom_into without an
+        # exception when nothing is waiting (`command_frame.recv_into`, set likewise)
+        self.recv_into: Callable[[int, bytearray], tuple | None] | None = None
 
     # -- properties ---------------------------------------------------------
 
@@ -309,12 +316,14 @@ class MavlinkLink:
             # client timeout (ours: `mavlink_connection` passes none), without their
             # per-packet clock read and set arithmetic: every client gets the packet
             buf = msg.pack(mav)
-            sendto = conn.port.sendto
-            for address in conn.clients:
-                try:
-                    sendto(buf, address)
-                except OSError:
-                    pass          # as pymavlink: best effort, and the other clients still get it
+            send_all = self.send_all
+            if send_all is None or not send_all(conn.fd, buf, conn.clients):
+                sendto = conn.port.sendto
+                for address in conn.clients:
+                    try:
+                        sendto(buf, address)
+                    except OSError:
+                        pass      # as pymavlink: best effort, and the other clients still get it
             mav.seq = (mav.seq + 1) % 256
             mav.total_packets_sent += 1
             mav.total_bytes_sent += len(buf)
@@ -479,17 +488,25 @@ class MavlinkLink:
         # our own read (mavudp.recv would register every sender as a reply address) into
         # the one receive buffer; a view of it is valid until the next read
         receive_into = conn.port.recvfrom_into
+        fast = self.recv_into
+        fd = conn.fd if fast is not None and conn.port.gettimeout() == 0.0 else None
         limit = self.max_datagram_bytes
         for _ in range(max_messages):
             if len(pending) >= max_messages:
                 break
-            try:
-                n, sender_address = receive_into(rx)
-            except BlockingIOError:
-                # Linux reports ICMP port-unreachable only on connected sockets, and
-                # mavutil connects none of the udpin/udpout sockets, so "nothing
-                # waiting" is the only expected error.
-                break
+            if fd is not None:
+                got = fast(fd, rx)               # None: nothing waiting (no exception)
+                if got is None:
+                    break
+                n, sender_address = got
+            else:
+                try:
+                    n, sender_address = receive_into(rx)
+                except BlockingIOError:
+                    # Linux reports ICMP port-unreachable only on connected sockets, and
+                    # mavutil connects none of the udpin/udpout sockets, so "nothing
+                    # waiting" is the only expected error.
+                    break
             if n <= limit and n >= _MIN_PACKET_LEN and rx[0] == _STX_V2:
                 # the usual datagram, one whole packet of a newest-only kind: checked and
                 # held without the general framing path (`_parse_datagram` does the same)

@@ -125,6 +125,8 @@ def service_overhead(duration_s: float, config: str | None = None) -> dict:
         "qp_over_budget": summary["extra"].get("qp over budget"),
         "odometry_superseded": summary["extra"].get("odometry superseded"),
         "odometry_prechecked": summary["extra"].get("odometry prechecked"),
+        "commands_compiled": summary["extra"].get("commands compiled"),
+        "commands_python": summary["extra"].get("commands python"),
         "realtime": summary["extra"].get("realtime"), "config": config,
         "timer_probe": probe, "load_average": os.getloadavg(),
     }
@@ -152,6 +154,8 @@ def format_overhead(r: dict) -> str:
         f"    of which feedback ms: {f(r['feedback_ms'])}  (the QP)",
         f"  skipped periods: {r['skipped_periods']}; qp over budget: {r['qp_over_budget']}; "
         f"odometry superseded (not decoded): {r['odometry_superseded']}",
+        f"  commands built compiled / in Python: {r.get('commands_compiled')} / "
+        f"{r.get('commands_python')}",
         f"  timer probe (sleeping loop, no work): lateness median {sleep['median_ms']:.3f} "
         f"p99 {sleep['p99_ms']:.3f} max {sleep['max_ms']:.1f} ms; "
         f"{sleep['over_20pct_period']} of {sleep['samples']} periods late by > 20 %",

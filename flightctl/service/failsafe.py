@@ -73,6 +73,8 @@ import enum
 from collections import deque
 from dataclasses import dataclass
 
+import numpy as np
+
 from flightctl.service.config import FailsafeConfig
 from flightctl.service.estimate import EstimateState
 
@@ -312,6 +314,9 @@ class Failsafe:
         if m.regulated:
             return None if u_regulator is None else ([float(v) for v in u_regulator], True)
         if u_controller is not None:
+            if (type(u_controller) is np.ndarray and u_controller.ndim == 1
+                    and u_controller.dtype.char == "d"):
+                return u_controller.tolist(), True     # the same floats, without a loop
             return [float(v) for v in u_controller], True
         if self._last_command is not None:     # fresh estimate, not a new one
             return list(self._last_command), True

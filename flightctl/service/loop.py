@@ -63,7 +63,7 @@ from flightctl.provenance import provenance
 from flightctl.qp import SolveStatus
 from flightctl.rotors import NonFiniteCommand, RotorUnits
 from flightctl.scenario import Scenario
-from flightctl.service import rt
+from flightctl.service import command_frame, rt
 from flightctl.service.adaptive import EstimatorFeed
 from flightctl.service.clearance import Clearance
 from flightctl.service.clock import MonotonicClock, VirtualClock
@@ -578,8 +578,6 @@ class Service:
             fb_end_cpu = time.thread_time()
             fb_ms = ctrl.times.feedback
             status = ctrl.last_status
-            if status.ok:
-                self._feedback.add(fb_ms * 1e-3)
             ran = True
             self.deadline_failures += status is SolveStatus.DEADLINE
             fs.after_feedback(tick_s, status.ok)
@@ -596,8 +594,9 @@ class Service:
             climb_ref = self._entered_regulation(tick_s, None, attitude_ok, est_ok)
             out = fs.command(None, self._regulate(tick_s, climb_ref, est_ok, False))
             msg = None if out is None else self.output.encode(self.link.mav, *out, tick_s)
-        self._announce_transitions()
-        if self.phases is not None:
+        if fs.transition_count != self._announced:
+            self._announce_transitions()
+        if self.phases is not None and self.phases.transition_count != self._phases_announced:
             self._announce_phases()
         u_model, armed = out if out is not None else (None, fs.armed)
         if msg is not None:
@@ -609,6 +608,8 @@ class Service:
         else:
             sent_perf = clock.perf_s()
         # -- the command is out: what follows prepares the next cycle and records this one
+        if ran and status.ok:
+            self._feedback.add(fb_ms * 1e-3)     # for the next cycle's share (`_plan_budget`)
         if msg is not None:
             if armed and self.degraded is not None:
                 self._for_degraded.sent(tick_s, u_model, est_ok)
@@ -836,6 +837,10 @@ class Service:
             "peer alive": self.link.peer_alive(self.clock.now_s(),
                                                self.cfg.link.peer_timeout_s),
             "realtime": self.rt_status,
+            # the compiled command path (`flightctl.service.command_frame`): commands it
+            # built, commands the Python path built
+            "commands compiled": getattr(self.output, "compiled_count", None),
+            "commands python": getattr(self.output, "python_count", None),
             **self._estimation_summary(),
         }
 
@@ -924,6 +929,8 @@ def build_service(cfg: ServiceConfig, *, arm: bool = False, lockstep: bool = Fal
         raise ConfigError(f"signing.timestamp_path: {exc}") from None
     except OSError as exc:      # a taken port (PortInUse), an address we cannot bind, ...
         raise ConfigError(f"link.device {lc.device}: {exc.strerror or exc}") from None
+    link.send_all = command_frame.send_all()      # None without a compiler
+    link.recv_into = command_frame.recv_into()
     gcs_link = None
     if lc.gcs_device:
         try:
