@@ -85,6 +85,9 @@ def test_frames_equal_pymavlink_and_python_path(kind, order):
         assert frame == _reference_frame(mav_r, kind, u, armed, int(t_s * 1e6), order,
                                          target=(7, 9))
         assert fast.last_speeds_rad_s == slow.last_speeds_rad_s
+        for name in ("time_usec", "controls", "mode", "flags", "group_mlx", "target_system",
+                     "target_component"):
+            assert getattr(a, name) == getattr(b, name)
         if armed:
             ref = np.clip(np.sqrt(np.maximum(u, 0.0) * UNITS.input_scale_rad2_s2),
                           UNITS.speed_min_rad_s, UNITS.speed_max_rad_s)

@@ -360,6 +360,10 @@ def recv_into():
     return None if module is None else module.recv_into
 
 
+_MESSAGE_FIELDS = frozenset({"controls", "mode", "flags", "group_mlx", "target_system",
+                             "target_component"})
+
+
 class FrameCommand:
     """An actuator command whose frame the compiled path built at encode time, for the
     sequence number and sender of `mav` then. `pack` returns those bytes when they still
@@ -390,6 +394,13 @@ class FrameCommand:
         controls = path.units.speeds_and_controls(self._u)[1]
         return path.actuators._message(path.actuators._channels_of(controls), self.time_usec,
                                        self._armed)
+
+    def __getattr__(self, name: str):
+        # the message's fields (`ActuatorCommand`'s: controls, mode, ...), for whoever
+        # reads them instead of the bytes (tests, fakes): the Python path's, unrounded
+        if name in _MESSAGE_FIELDS:
+            return getattr(self.python_message(), name)
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
 
     def get_msgbuf(self) -> bytes:
         return self._msgbuf
