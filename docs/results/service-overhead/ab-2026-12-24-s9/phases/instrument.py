@@ -1,0 +1,63 @@
+"""Scratch instrumentation (never committed into the service): perf_counter_ns stamps at
+the segment ends of `Service.cycle` in a COPY of a tree, dumped as JSON at exit to
+$S9_PHASES (per controller cycle: (segment, ns) pairs). Each segment is named after the
+mark that ends it ("prepare" is the controller's preparation call).
+
+    python instrument.py TREE_COPY
+"""
+import sys
+
+p = sys.argv[1] + '/flightctl/service/loop.py'
+s = open(p).read()
+marks = [
+ ("        received_perf = clock.perf_s()\n", "rx"),
+ ("        est_ok = estimate is EstimateState.VALID\n", "state"),
+ ("        flight_t = deadline_s - self._arm_tick_s\n", "decision"),
+ ("        ctrl = self.controller\n", "phases"),
+ ("            x = np.array(tracker.estimate.x)\n", "pre_fb"),
+ ("            fb_end_cpu = time.thread_time()\n", "feedback"),
+ ("        out = fs.command(u_ctrl if idle_u is None else idle_u, u_reg)\n", "command"),
+ ("        u_model, armed = out if out is not None else (None, fs.armed)\n", "encode"),
+ ("            sent_perf = clock.perf_s()            # the command is on the wire\n", "send"),
+ ("        hb_status, hb_mode = heartbeat_fields(fs.mode)\n", "after_send"),
+ ("        tracker.consumed()\n", "heartbeat"),
+ ("        if ran:\n            ctrl.prepare()\n", "prepare"),
+ ("        end_perf = clock.perf_s()\n", "end"),
+]
+for line, name in marks:
+    assert s.count(line) == 1, name
+    ind = line[:len(line) - len(line.lstrip())]
+    s = s.replace(line, line + f"{ind}_T.append(('{name}', time.perf_counter_ns()))\n")
+START = "        clock = self.clock\n        start_perf = clock.perf_s()\n"
+s = s.replace(START, START.replace(
+    "start_perf =", "_T.clear()\n        _T.append(('start', time.perf_counter_ns()))\n"
+    "        start_perf ="))
+END = "        self._prewarm_in_slack(tick_s, deadline_s, est_ok)\n        return rec\n"
+s = s.replace(END, END.replace(
+    "        return rec\n",
+    "        if ran and rec.flight_t_s is not None:\n"
+    "            _ROWS.append([(n, t - _T[i][1]) for i, (n, t) in enumerate(_T[1:])])\n"
+    "        return rec\n"))
+s = s.replace("\n@dataclass\nclass ServiceParts", '''
+_T: list = []
+_ROWS: list = []
+
+
+def _dump():
+    import json
+    import os
+    out = os.environ.get("S9_PHASES")
+    if out and _ROWS:
+        with open(out, "w") as f:
+            json.dump(_ROWS, f)
+
+
+import atexit  # noqa: E402
+
+atexit.register(_dump)
+
+
+@dataclass
+class ServiceParts''', 1)
+assert "_ROWS.append" in s and "atexit.register" in s
+open(p, 'w').write(s)
