@@ -375,6 +375,15 @@ class EstimationConfig:
     enabled: bool = spec(default=False, doc="estimate p in flight; the prediction uses p_hat")
     confidence: float = spec(0.5, 0.999999, "", "probability that the tube ellipsoid "
                              "contains the true p (chi^2, 4 dof)", default=0.99)
+    tube_quantile: str = spec(choices=("ellipsoid", "per-row"), default="ellipsoid",
+                              doc="what `confidence` is the probability of: the tube "
+                                  "ellipsoid W = c P containing p (c the chi^2(4) "
+                                  "quantile: every row's tightening holds together), or each "
+                                  "tightened row on its own (c the chi^2(1) quantile: "
+                                  "P(|theta' (p - p_hat)| <= rho) = confidence per row, the "
+                                  "back-off of a chance constraint; the ellipsoid then holds "
+                                  "p with chi^2_4(c), 84.4 % at 0.99). Both capped at the "
+                                  "prior box")
     innovation_std: tuple[float, ...] = spec(
         1e-9, 10, "m, m/s, 1, rad/s", "R of the filter on p alone (exact state estimates): "
         "one-step prediction error std of (r, v, q, w) per component, a loose bound on the "

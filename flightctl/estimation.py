@@ -34,8 +34,9 @@ Three things beyond the textbook filter:
   holds. Above the (1 - `jump_false_alarm`) quantile the covariance re-opens to the prior,
   so the estimate re-converges in a few cycles instead of at the random-walk rate.
   Both sums come for free: g_k = P^-1 (p_hat+ - p_hat), I_k = P^-1 P+ M' R^-1 M.
-* **Tube weight.** `param_weight()` is W = c P, c the `confidence` quantile of chi^2(4),
-  with its axes capped at the prior ellipsoid's: in the frame where the prior W_0 =
+* **Tube weight.** `param_weight()` is W = c P, c the `confidence` quantile of chi^2(4)
+  (`tube_quantile: per-row`: of chi^2(1), so that each tightened row, not the ellipsoid,
+  holds with probability `confidence`), with its axes capped at the prior ellipsoid's: in the frame where the prior W_0 =
   diag(Delta p_max^2) is the unit ball, the eigenvalues of c P above 1 become 1. So W <= W_0
   and W <= c P (Loewner order): the first cycles (P = P_0 >= W_0 / c) are today's ST-MPC,
   and once no axis is capped the ellipsoid contains p with probability `confidence`.
@@ -473,7 +474,11 @@ class ParameterEstimator:
                               f"rad/s), got {self.odometry_noise_std.tolist()}")
         var = std**2 + ODOMETRY_NOISE_GAIN * _per_component(self.odometry_noise_std) ** 2
         self.inv_noise = 1.0 / var                          # R^-1 diagonal (13,)
-        self.confidence_scale = float(chi2.ppf(config.confidence, NP))
+        # c of W = c P: the `confidence` quantile of chi^2(4) (the ellipsoid holds p) or of
+        # chi^2(1) (`tube_quantile: per-row`: each row's rho = sqrt(c theta' P theta) is
+        # the `confidence` quantile of |theta' (p - p_hat)| under N(p_hat, P))
+        dof = NP if config.tube_quantile == "ellipsoid" else 1
+        self.confidence_scale = float(chi2.ppf(config.confidence, dof))
         self.jump_threshold = float(chi2.isf(config.jump_false_alarm, NP))
         if np.any(self.odometry_noise_std > 0):
             # White odometry noise gives each innovation about twice the variance R

@@ -355,6 +355,38 @@ def test_tube_factor_against_lapack():
         np.testing.assert_allclose(L @ L.T, W_ref, atol=1e-12 * np.abs(W_ref).max())
 
 
+def test_per_row_tube_quantile_holds_each_row_with_the_confidence():
+    """`tube_quantile: per-row`: every tightened row's radius rho = sqrt(theta' W theta) is
+    the `confidence` quantile of |theta' dp| for dp ~ N(0, P) (Monte Carlo, numpy's own
+    draws), where the default ellipsoid (chi^2(4)) over-covers each row (99.97 % at 0.99)
+    and holds dp jointly with the confidence. Below the prior cap W = c P exactly."""
+    rng = np.random.default_rng(11)
+    A = rng.normal(size=(4, 4))
+    P = (A @ A.T + 0.5 * np.eye(4)) * np.outer(DELTA, DELTA) * 1e-3   # far inside the cap
+    samples = rng.multivariate_normal(np.zeros(4), P, size=200_000)
+    thetas = rng.normal(size=(20, 4)) / DELTA
+    n = len(samples)
+    for quantile, dof in (("ellipsoid", 4), ("per-row", 1)):
+        est = _estimator(tube_quantile=quantile, confidence=0.99)
+        est.covariance = P
+        W = est.param_weight()
+        np.testing.assert_allclose(W, chi2.ppf(0.99, dof) * P, rtol=1e-9)
+        rho = np.sqrt(np.einsum("ip,pq,iq->i", thetas, W, thetas))
+        inside_row = (np.abs(samples @ thetas.T) <= rho).mean(axis=0)
+        inside_joint = (np.einsum("kp,pq,kq->k", samples, np.linalg.inv(W), samples)
+                        <= 1).mean()
+        tol = 4 * np.sqrt(0.01 * 0.99 / n)
+        if quantile == "per-row":
+            assert np.all(np.abs(inside_row - 0.99) <= tol), inside_row
+            assert abs(inside_joint - chi2.cdf(chi2.ppf(0.99, 1), 4)) <= 4 * np.sqrt(
+                0.16 * 0.84 / n)
+        else:
+            assert np.all(inside_row >= 0.999), inside_row
+            assert abs(inside_joint - 0.99) <= tol
+    with pytest.raises(ConfigError, match="tube_quantile"):
+        replace_path(SCENARIO.controller, "estimation.tube_quantile", "joint")
+
+
 def test_odometry_noise_enters_R_and_the_jump_threshold():
     from flightctl import estimation
 
