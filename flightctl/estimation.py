@@ -36,10 +36,11 @@ Three things beyond the textbook filter:
   Both sums come for free: g_k = P^-1 (p_hat+ - p_hat), I_k = P^-1 P+ M' R^-1 M.
 * **Tube weight.** `param_weight()` is W = c P, c the `confidence` quantile of chi^2(4)
   (`tube_quantile: per-row`: of chi^2(1), so that each tightened row, not the ellipsoid,
-  holds with probability `confidence`), with its axes capped at the prior ellipsoid's: in the frame where the prior W_0 =
-  diag(Delta p_max^2) is the unit ball, the eigenvalues of c P above 1 become 1. So W <= W_0
-  and W <= c P (Loewner order): the first cycles (P = P_0 >= W_0 / c) are today's ST-MPC,
-  and once no axis is capped the ellipsoid contains p with probability `confidence`.
+  holds with probability `confidence`), with its axes capped at the prior ellipsoid's:
+  in the frame where the prior W_0 = diag(Delta p_max^2) is the unit ball, the eigenvalues
+  of c P above 1 become 1. So W <= W_0 and W <= c P (Loewner order): the first cycles
+  (P = P_0 >= W_0 / c) are today's ST-MPC, and once no axis is capped the ellipsoid
+  contains p with probability `confidence` (per-row: each row's tightening does).
 
 Identifiability (tests/test_estimation.py shows it with the Fisher information): at a
 level hover gx, gy act through the gravity torque and m_p through the vertical
