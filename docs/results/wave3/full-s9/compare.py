@@ -35,6 +35,52 @@ POINTS = {(0.04, 0.04, 0.02, 0.1): "g0449", (0.0, -0.04, 0.0, -0.1): "g0186",
           (0.04, 0.02, 0.0, 0.1): "g0425"}
 
 
+def aperture_rows(rs, kind="st-mpc"):
+    g = [r for r in rs if r["controller"] == kind and r["run"].startswith("g")]
+    if not g:
+        return None
+    ok = [r for r in g if r["success"] == "1"]
+    inside = [r for r in g if r["inside"] == "1"]
+    tp = [float(r["t_pass"]) for r in ok]
+    fails = collections.Counter(r["failure_reason"] for r in g if r["success"] != "1")
+    return (f"{100 * sum(r['success'] == '1' for r in inside) / len(inside):.1f} / "
+            f"{100 * len(ok) / len(g):.1f} | {sum(tp) / len(tp):.3f} | "
+            f"{', '.join(f'{k}={v}' for k, v in fails.items()) or '0'}")
+
+
+def track_a():
+    full = HERE.parent / "full"
+    sources = [(k, full / "track-A-estimate" / "runs.csv", "full (11709e1)")
+               for k in ("mpc", "st-mpc-lqr", "zoro")]
+    sources.append(("st-mpc", HERE.parent / "full-s6" / "track-A-estimate" / "runs.csv",
+                    "full-s6 (e79260e)"))
+    new = HERE / "track-A-estimate-st-mpc-per-row" / "runs.csv"
+    if not new.exists():
+        return
+    print("\n## Table V, track-A with estimation, full grid [m]\n")
+    print("| variant | source | runs | RMSE | max | worst point | failures |")
+    print("|---|---|---|---|---|---|---|")
+    for kind, path, label in sources + [("st-mpc", new, "full-s9 (b8a8880), per-row")]:
+        s = grid_stats([r for r in rows(path) if r["controller"] == kind])
+        if s:
+            print(f"| {kind} + estimation | {label} | {s['n']} | {s['rmse']:.4f} | "
+                  f"{s['max']:.4f} | {s['worst']} | {s['fail']} |")
+
+
+def table_vi():
+    print("\n## Table VI with estimation, adaptive ST-MPC: P_ie / total success [%], t_p mean "
+          "over its own successful runs [s], failures\n")
+    print("| setting | main (full-s7, 0cc8074) | t_p | failures | per-row (full-s9, b8a8880) | "
+          "t_p | failures |")
+    print("|---|---|---|---|---|---|---|")
+    for q in ("0.02", "0.05"):
+        old = aperture_rows(rows(HERE.parent / "full-s7" / f"aperture-N25-Qv{q}-estimate"
+                                 / "runs.csv"))
+        new = aperture_rows(rows(HERE / f"aperture-N25-Qv{q}-estimate-st-mpc-per-row"
+                                 / "runs.csv"))
+        print(f"| N25, Qv{q} | {old or '- | - | -'} | {new or '- | - | -'} |")
+
+
 def candidates():
     """The screening of candidate changes (candidates.jsonl, flown from d8cd9ca with
     settings): max deviation at five track-B points, each against its own nominal."""
@@ -70,10 +116,13 @@ def main():
         s = grid_stats(by[kind])
         print(f"| {kind} + estimation | full-s7 (0cc8074) | {s['n']} | {s['rmse']:.4f} | "
               f"{s['max']:.4f} | {s['worst']} | {s['fail']} |")
-    s = grid_stats(full)
-    if s:
-        print(f"| st-mpc + estimation, tube_quantile per-row | full-s9 (b8a8880) | {s['n']} | "
-              f"{s['rmse']:.4f} | {s['max']:.4f} | {s['worst']} | {s['fail']} |")
+    for kind, path in (("st-mpc", FULL), ("zoro", HERE / "track-B-estimate-zoro-per-row"
+                                            / "runs.csv")):
+        s = grid_stats([r for r in rows(path) if r["controller"] == kind])
+        if s:
+            print(f"| {kind} + estimation, tube_quantile per-row | full-s9 (b8a8880) | "
+                  f"{s['n']} | {s['rmse']:.4f} | {s['max']:.4f} | {s['worst']} | "
+                  f"{s['fail']} |")
     # the RMSE column is Table V's: the mean over the grid of each run's RMSE deviation
     if full:
         base = {r["run"]: float(r["max_deviation_m"]) for r in by["st-mpc"]}
@@ -144,4 +193,6 @@ def main():
 
 if __name__ == "__main__":
     main()
+    track_a()
+    table_vi()
     candidates()
