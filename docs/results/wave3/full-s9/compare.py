@@ -140,6 +140,14 @@ def main():
               f"{1e3 * med(d_zoro):+.2f} mm; base ST-MPC: "
               f"{100 * sum(v > 0 for v in d_old) / len(common):.0f} %, "
               f"{1e3 * med(d_old):+.2f} mm).")
+        zoro_pr = {r["run"]: float(r["max_deviation_m"])
+                   for r in rows(HERE / "track-B-estimate-zoro-per-row" / "runs.csv")
+                   if r["run"].startswith("g")}
+        if set(new) <= set(zoro_pr):
+            d_pr = sorted(new[k] - zoro_pr[k] for k in new)
+            print(f"Both with per-row: ST-MPC above zoRO at "
+                  f"{100 * sum(v > 0 for v in d_pr) / len(d_pr):.0f} % of points (median "
+                  f"{1e3 * med(d_pr):+.2f} mm).")
     ab = []
     if (HERE / "ab.jsonl").exists():
         for line in open(HERE / "ab.jsonl"):
