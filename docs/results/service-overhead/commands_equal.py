@@ -1,5 +1,6 @@
 """The commands of a deterministic flight, for a before/after comparison of the service's
-ordering (not part of the test suite; issue 10, section 6).
+ordering, and (since the ninth session) every datagram it sent to the vehicle socket in each
+cycle, in hex, compared byte for byte (not part of the test suite; issue 10, section 6).
 
     python docs/results/service-overhead/commands_equal.py OUT.json [CYCLES]
     python docs/results/service-overhead/commands_equal.py --compare A.json B.json
@@ -76,8 +77,16 @@ def fly(cycles: int) -> list[dict]:
         time.sleep(0.001)                                   # the datagrams in the socket
         tick = T0_S + (k + 1) * period + 0.001
         rec = svc.cycle(k, tick, tick)
+        time.sleep(0.0005)                                  # what it sent, in our socket
+        sent = []
+        vehicle.setblocking(False)
+        while True:
+            try:
+                sent.append(vehicle.recv(4096).hex())
+            except BlockingIOError:
+                break
         out.append({"k": k, "mode": rec.mode, "u": rec.command_rad_s, "est": rec.estimate,
-                    "qp": rec.qp_status, "it": rec.qp_iterations})
+                    "qp": rec.qp_status, "it": rec.qp_iterations, "wire": sent})
     svc.shutdown()
     return out
 
@@ -90,8 +99,15 @@ def compare(a_path: str, b_path: str) -> str:
     modes = {}
     for r in a:
         modes[r["mode"]] = modes.get(r["mode"], 0) + 1
-    return (f"{len(a)} cycles {modes}; modes, estimate states, QP statuses and iterations "
+    text = (f"{len(a)} cycles {modes}; modes, estimate states, QP statuses and iterations "
             f"equal: {same}; largest command difference {d:.3g} rad/s")
+    if "wire" not in a[0] or "wire" not in b[0]:
+        return text + " (no datagrams recorded: flown before the ninth session)"
+    wire = [r["wire"] == s["wire"] for r, s in zip(a, b, strict=True)]
+    frames = sum(len(r["wire"]) for r in a)
+    actuator = [f for r in a for f in r["wire"] if f[14:20] == "5d0000"]
+    return (text + f"; datagrams sent {frames} (HIL_ACTUATOR_CONTROLS {len(actuator)}), "
+            f"cycles whose datagrams are byte-identical: {sum(wire)} of {len(wire)}")
 
 
 if __name__ == "__main__":
