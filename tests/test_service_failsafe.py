@@ -340,10 +340,23 @@ def test_odometry_stop_and_nan_two_processes(tmp_path):
     # landings from the plant's truth.
 
 
+def serve_log_shows(path, predicate, timeout_s=60.0) -> bool:
+    """Whether a cycle line of the service's log meets `predicate` within `timeout_s`
+    (lockstep flies at the machine's speed: wall time says nothing about flight time)."""
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if path.exists():
+            for line in path.read_text().splitlines():
+                if line.startswith('{"k"') and predicate(json.loads(line)):
+                    return True
+        time.sleep(0.05)
+    return False
+
+
 def fly_with_spoof(tmp_path, spoof):
-    """`flightctl sitl --with-serve --lockstep` on track-A; 1 s after the service armed,
-    `spoof(connection)` sends as the vehicle's own 1/1 (unsigned). The plant's record,
-    log samples and the service's log lines."""
+    """`flightctl sitl --with-serve --lockstep` on track-A; from flight time 1 s on,
+    `spoof(connection, serve_log)` sends as the vehicle's own 1/1 (unsigned). The plant's
+    record, log samples and the service's log lines."""
     from test_service_bad_input import free_port, wait_armed
 
     from hw_interface._mavlink import mavutil
@@ -354,15 +367,15 @@ def fly_with_spoof(tmp_path, spoof):
     env = dict(os.environ, PYTHONPATH=str(REPO))
     proc = subprocess.Popen(
         [sys.executable, "-m", "flightctl.cli", "sitl", "--scenario", "track-A", "--lockstep",
-         "--with-serve", "--duration", "4.0", "--connect", f"udpout:127.0.0.1:{port}",
+         "--with-serve", "--duration", "12.0", "--connect", f"udpout:127.0.0.1:{port}",
          "--json", str(out), "--log", str(plant_log), "--serve-log", str(serve_log)],
         env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path)
     try:
         wait_armed(serve_log)
-        time.sleep(1.0)
+        assert serve_log_shows(serve_log, lambda c: (c["flight_t_s"] or 0.0) >= 1.0)
         spoofer = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=1,
                                              source_component=1)
-        spoof(spoofer)
+        spoof(spoofer, serve_log)
         spoofer.close()
         stdout, _ = proc.communicate(timeout=240)
     finally:
@@ -400,10 +413,14 @@ def test_a_spoofed_invalid_estimate_and_disarmed_heartbeat_do_not_stop_the_rotor
     LEVEL, that report disarmed the service, whose disarm stopped the rotors in the air
     (docs/results/faults/heartbeat-disarm-probe: a crash at 5.7 m/s, tilt 167 deg). Judged
     from the plant's log: never unpowered in the air, no crash."""
-    def spoof(spoofer):
-        for i in range(12):
-            spoofer.mav.send(nan_odometry(spoofer, i))
-            time.sleep(0.005)
+    def spoof(spoofer, serve_log):
+        end = time.monotonic() + 30
+        while time.monotonic() < end:
+            for i in range(10):                  # each cycle's newest one, until LEVEL
+                spoofer.mav.send(nan_odometry(spoofer, i))
+                time.sleep(0.002)
+            if '"mode": "level"' in serve_log.read_text():
+                break
         for _ in range(3):                       # in LEVEL and, maybe, in DESCEND
             spoofer.mav.heartbeat_send(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4,
                                        0, 0, mavlink.MAV_STATE_ACTIVE)
@@ -420,7 +437,7 @@ def test_a_spoofed_attitude_and_climb_rate_do_not_fly_the_failsafe_into_the_grou
     refused on arrival (`AttitudeContinuity`, `ClimbContinuity`), the failsafe lands it."""
     half = math.radians(40.0) / 2
 
-    def spoof(spoofer):
+    def spoof(spoofer, serve_log):
         end = time.monotonic() + 2.0
         i = 0
         while time.monotonic() < end:
