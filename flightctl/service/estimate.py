@@ -100,7 +100,7 @@ class EstimateTracker:
         interleaved = gate.interleaved_resets
         result = gate.process(msg, read_s)
         if gate.interleaved_resets != interleaved:
-            self._on_conflict(msg.reset_counter, read_s)
+            self._warn_interleaved(msg.reset_counter)
         if isinstance(result, StateEstimate):
             # on lists: np.array_equal cost ~10x as much for 13 values (NaN cannot be here)
             if self.estimate is not None and result.values == self.estimate.values:
@@ -139,8 +139,8 @@ class EstimateTracker:
         stream's) within the last STREAM_CONFLICT_HOLD_S (loop clock): no arming."""
         return now_s - self._conflict_read_s < STREAM_CONFLICT_HOLD_S
 
-    def _on_conflict(self, accepted_counter: int, read_s: float) -> None:
-        self._conflict_read_s = read_s
+    def _warn_interleaved(self, accepted_counter: int) -> None:
+        # (the conflict itself is timed by the unconfirmed messages, which come with it)
         now = self._clock()
         if now - self._conflict_logged_s >= REJECT_LOG_INTERVAL_S:
             self._conflict_logged_s = now
