@@ -158,6 +158,50 @@ def test_takeoff_climbs_at_the_bounded_rate_and_holds_only_once_up(scenario):
     assert ph.transitions[-1].cause is PhaseCause.HEIGHT_REACHED
 
 
+def test_a_failsafe_recovery_holds_where_the_vehicle_is_and_a_sortie_then_lands(scenario):
+    """Recovered in the MISSION at 3 s, 0.12 m up (below the 0.3 m floor margin), yawed
+    0.5 rad: HOLD at (x, y) and the floor margin with that yaw, not the mission's point;
+    with auto_sortie the hold ends in a landing, never in the mission again."""
+    ph = _phases(scenario, auto_sortie=True, auto_hold_s=2.0)
+    _airborne(scenario, ph)
+    x = hover_state(np.array([1.5, -0.4, 0.12]))
+    x[6:10] = [math.cos(0.25), 0.0, 0.0, math.sin(0.25)]
+    ph.failsafe_recovered(3.0, x)
+    assert ph.phase is Phase.HOLD and ph.transitions[-1].cause is PhaseCause.FAILSAFE_RECOVERED
+    pos, vel, q = ph.reference(np.array([3.0, 4.9]))
+    np.testing.assert_allclose(pos, [[1.5, -0.4, 0.3]] * 2, atol=1e-12)
+    np.testing.assert_array_equal(vel, 0.0)
+    assert yaw_of(q[1]) == pytest.approx(0.5)
+    ph.advance(4.9, x, None)
+    assert ph.phase is Phase.HOLD
+    ph.advance(5.0, x, None)
+    assert ph.phase is Phase.LAND
+    # in the landing: land on from where the vehicle is now
+    x2 = hover_state(np.array([2.0, 0.0, 0.8]))
+    ph.failsafe_recovered(6.0, x2)
+    assert ph.phase is Phase.LAND
+    pos = ph.reference(np.array([6.0, 30.0]))[0]
+    np.testing.assert_allclose(pos[0], [2.0, 0.0, 0.8], atol=1e-12)
+    np.testing.assert_allclose(pos[1, :2], [2.0, 0.0], atol=1e-12)
+    assert pos[1, 2] < 0.0                     # the landing reference ends below the floor
+    # on the ground nothing flies: nothing to hold
+    ph = _phases(scenario)
+    ph.arm(ground_state(scenario), 0.0)
+    ph.failsafe_recovered(1.0, ground_state(scenario))
+    assert ph.phase is Phase.IDLE
+
+
+def test_a_recovery_hold_stays_inside_the_ceiling_and_geofence(scenario):
+    env = dataclasses.replace(scenario.envelope, ceiling_z_m=2.0,
+                              geofence=Box(x_range_m=(-1.0, 1.0), y_range_m=(-1.0, 1.0),
+                                           z_range_m=(0.0, 5.0)))
+    ph = FlightPhases(PhaseConfig(), dataclasses.replace(scenario, envelope=env),
+                      scenario.vehicle.hover_input)
+    _airborne(scenario, ph)
+    ph.failsafe_recovered(2.0, hover_state(np.array([1.7, -3.0, 2.6])))
+    np.testing.assert_allclose(ph.reference(np.array([2.0]))[0][0], [1.0, -1.0, 2.0])
+
+
 def test_a_takeoff_or_setpoint_outside_the_envelope_changes_nothing(scenario):
     env = dataclasses.replace(scenario.envelope, ceiling_z_m=3.0,
                               geofence=Box((-1.0, 3.0), (-1.0, 3.0), (-1.0, 3.0)))

@@ -489,6 +489,19 @@ def test_odometry_stop_the_service_levels_and_lands_it(tmp_path):
 
 
 @pytest.mark.slow
+def test_after_a_recovery_the_vehicle_holds_instead_of_chasing_the_mission(tmp_path):
+    """ODOMETRY stops for 1 s on track-A (two processes, lockstep): LEVEL, DESCEND, the
+    estimate comes back, the service recovers. Judged on the plant's truth: the service
+    used to chase the mission's reference, which had run on 1 s, at 41.7 deg (31.3 deg
+    before the fault); holding where it is, the tilt after the fault is the levelling's
+    own, 20.5 deg."""
+    rc, rec = fly_fault(tmp_path, ["--fault", "stop:1.2:1.0"], duration_s=4.0)
+    assert rc == 0 and rec["outcome"] == "completed", rec
+    assert "flightctl nominal: recovered" in [m["text"] for m in rec["service_modes"]]
+    assert rec["max_tilt_deg_after_fault"] < 25.0
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("fault", [["--fault", "blackout:1.5:100"], ["--kill-serve-at", "1.5"]],
                          ids=["blackout", "kill"])
 def test_link_loss_or_a_killed_service_the_vehicle_lands_itself(tmp_path, fault):

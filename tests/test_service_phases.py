@@ -3,7 +3,7 @@ clock, the real controller): who gets which answer, what goes on the vehicle's w
 
 import numpy as np
 import pytest
-from test_service_cycle import PERIOD_S, FakeLink, odometry, run, wire_speeds
+from test_service_cycle import PERIOD_S, FakeLink, autopilot, odometry, run, wire_speeds
 
 from flightctl import load_scenario, make_controller
 from flightctl.model import hover_state
@@ -11,6 +11,7 @@ from flightctl.rotors import RotorUnits
 from flightctl.service.clock import VirtualClock
 from flightctl.service.commands import CommandHandler
 from flightctl.service.config import ServiceConfig
+from flightctl.service.degraded import DegradedMode
 from flightctl.service.estimate import EstimateTracker, plausibility_from
 from flightctl.service.failsafe import Failsafe
 from flightctl.service.loop import Service, ServiceParts
@@ -29,7 +30,9 @@ def scenario():
     return load_scenario("track-A")
 
 
-def make(scenario):
+def make(scenario, degraded=False):
+    """degraded: with the failsafe's level-and-descend regulator (else no attitude source:
+    a failsafe hands over)."""
     cfg = ServiceConfig(scenario="track-A", rate_hz=1 / PERIOD_S)
     clock, link, gcs = VirtualClock(), FakeLink(), FakeLink()
     v = scenario.vehicle
@@ -43,7 +46,9 @@ def make(scenario):
         output=CommandOutput(RotorUnits.of(v), ActuatorOutput()), clock=clock,
         commands=CommandHandler(link, 1, 191, cfg.link.command_sources),
         initial_state=hover_state(scenario.start),
-        phases=FlightPhases(cfg.phases, scenario, v.hover_input), gcs_link=gcs)
+        phases=FlightPhases(cfg.phases, scenario, v.hover_input), gcs_link=gcs,
+        degraded=DegradedMode(v, PERIOD_S, fc.attitude_fresh_s, fc.height_fresh_s,
+                              fc.velocity_young_s) if degraded else None)
     service = Service(cfg, parts, rt_apply=lambda _cfg: {})
     service.budget_s = None   # independent of this machine's speed (as test_service_cycle)
     controller.initialize(hover_state(scenario.start), 0.0)
@@ -126,3 +131,56 @@ def test_a_ground_station_commands_on_its_own_link_and_never_sees_the_rotors(sce
             break
     assert not rec.armed and service.phases.phase is Phase.DISARMED
     assert any(s == "flightctl phase disarmed: touchdown" for s in texts(gcs))
+
+
+def test_after_a_failsafe_the_vehicle_holds_where_it_is_and_no_command_starts_anything(
+        scenario):
+    """Armed in the air (MISSION), ODOMETRY stops: LEVEL. A mission start, a takeoff and
+    a setpoint sent meanwhile are refused (nothing they start would be flown). On recovery
+    the phase is HOLD at the estimate the service recovered on, not the mission's
+    reference, which ran on while the regulator flew."""
+    service, link, gcs, clock = make(scenario, degraded=True)
+    k, t, est_t = 0, 0.0, 1.0
+    offset = np.array([0.3, -0.2, 0.1])     # away from the reference: a hold is seen
+
+    def cycle(with_odometry=True):
+        nonlocal k, t, est_t
+        if with_odometry:
+            x = hover_state(scenario.start + offset)
+            x[0] += 1e-4 * k                # not a frozen estimator
+            odometry(link, scenario, est_t, x=x)
+            est_t += PERIOD_S
+        autopilot(link, t)
+        rec = run(service, clock, k, t)
+        k, t = k + 1, t + PERIOD_S
+        return rec
+
+    cycle()
+    command(gcs, M.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+    for _ in range(5):
+        rec = cycle()
+    assert rec.armed and service.phases.phase is Phase.MISSION
+    for _ in range(6):
+        rec = cycle(with_odometry=False)
+    assert rec.mode == "level"
+    command(gcs, M.MAV_CMD_MISSION_START)
+    command(gcs, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 2.0)
+    gcs.deliver(encode_setpoint(gcs.mav, 1, 191, 0, position_enu_m=(2, 0, 1.5),
+                                yaw_enu_rad=0.0), 255, 190)
+    rec = cycle(with_odometry=False)
+    assert acks(gcs)[-2:] == [
+        (M.MAV_CMD_MISSION_START, M.MAV_RESULT_TEMPORARILY_REJECTED, 255),
+        (M.MAV_CMD_NAV_TAKEOFF, M.MAV_RESULT_TEMPORARILY_REJECTED, 255)]
+    assert "MISSION_START temporarily_rejected: failsafe level" in texts(gcs)
+    assert any("setpoint refused: failsafe level" in s for s in texts(gcs))
+    assert service.phases.phase is Phase.MISSION      # nothing changed
+    recs = [cycle() for _ in range(8)]
+    recovered = next(i for i, r in enumerate(recs) if r.reinitialised)
+    assert recs[recovered + 1].mode == "nominal"
+    assert service.phases.phase is Phase.HOLD
+    assert service.phases.transitions[-1].cause.value == "failsafe recovered"
+    # held where the estimate was when it recovered (the odometry sent in that cycle)
+    x_recovered = scenario.start + offset + np.array([1e-4 * (recovered + 13), 0, 0])
+    pos, vel, _ = service.phases.reference(np.array([t, t + 5.0]))
+    np.testing.assert_allclose(pos, [x_recovered, x_recovered], atol=1e-9)
+    np.testing.assert_array_equal(vel, 0.0)

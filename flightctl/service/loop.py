@@ -74,7 +74,7 @@ from flightctl.service.estimate import EstimateState, EstimateTracker, plausibil
 from flightctl.service.failsafe import Cause, Failsafe, Mode, announcement
 from flightctl.service.notify import Notifier
 from flightctl.service.output import CommandOutput
-from flightctl.service.phases import FlightPhases, Mission, Phase
+from flightctl.service.phases import FAILSAFE_ALLOWS, FlightPhases, Mission, Phase, Refusal
 from flightctl.service.sinks import CycleLogSink
 from flightctl.service.stats import CycleRecord, LoopStats, format_summary
 from hw_interface._mavlink import mavlink
@@ -385,9 +385,17 @@ class Service:
     # -- flight phases ------------------------------------------------------------------
     def _phase_request(self, request, height_m):
         """A phase command, judged and applied at this moment's flight time."""
+        refusal = self._failsafe_refusal()
+        if refusal is not None and request.name not in FAILSAFE_ALLOWS:
+            return refusal
         est = self.tracker.estimate
         return self.phases.request(request, self.clock.now_s() - self._arm_tick_s,
                                    None if est is None else np.array(est.x), height_m)
+
+    def _failsafe_refusal(self) -> Refusal | None:
+        """While the failsafe flies the vehicle, what a phase command or setpoint gets."""
+        mode = self.failsafe.mode
+        return Refusal(f"failsafe {mode.value}") if mode.failsafe else None
 
     def _on_setpoint(self, msg, read_s: float) -> None:
         """A SET_POSITION_TARGET_LOCAL_NED or a TRAJECTORY_REPRESENTATION_WAYPOINTS (which
@@ -400,8 +408,10 @@ class Service:
             return
         t = read_s - self._arm_tick_s
         try:
-            refusal = (self.phases.trajectory(decode_waypoints(msg), t) if whole
-                       else self.phases.setpoint(decode_setpoint(msg), t))
+            refusal = self._failsafe_refusal()
+            if refusal is None:
+                refusal = (self.phases.trajectory(decode_waypoints(msg), t) if whole
+                           else self.phases.setpoint(decode_setpoint(msg), t))
             reason = None if refusal is None else refusal.reason
         except SetpointRejected as exc:
             reason = str(exc)
@@ -657,7 +667,10 @@ class Service:
         tracker.consumed()
         if recover:
             # after the ladder command went out: the slow re-initialisation, for the next
-            # cycle's flight time
+            # cycle's flight time, onto a hold where the vehicle is (`failsafe_recovered`)
+            if self.phases is not None:
+                self.phases.failsafe_recovered(flight_t + self.period_s,
+                                               tracker.estimate.x)
             ctrl.initialize(np.array(tracker.estimate.x), flight_t + self.period_s,
                             max_iter=IN_FLIGHT_INIT_ITERATIONS, deadline=deadline)
             tracker.reinitialise = False

@@ -22,6 +22,8 @@ controller's command is flown at all; this module decides what the controller tr
               the point's speed (|vel|, or trajectory_speed_m_s), stopping at each
       the last point reached                      --> HOLD there
     TAKEOFF/HOLD/MISSION/OFFBOARD/TRAJECTORY --NAV_LOITER_UNLIM--> HOLD; --NAV_LAND--> LAND
+    any phase in the air --the failsafe recovers (`failsafe_recovered`)--> HOLD where the
+              vehicle is (LAND: LAND from there); a sortie lands after that hold
     LAND      a vertical move to land_sink_m below the floor at descent_m_s
       touchdown (estimate within touchdown_height_m of the floor, |vz| below
       touchdown_speed_m_s, collective command below touchdown_thrust_fraction of hover,
@@ -36,6 +38,10 @@ takeoff and landing references, and the reference itself is always feasible. The
 reference ends below the ground, so that on contact the MPC lowers its thrust (a plan
 into the floor it cannot follow), which is what the touchdown detector sees; the plant's
 ground holds the vehicle.
+
+While the failsafe flies (LEVEL, DESCEND, HANDOVER) the loop refuses every phase command but
+hold and land, and every setpoint and trajectory (`FAILSAFE_ALLOWS`): what they would start
+would not be flown, and on recovery the vehicle holds anyway.
 
 Commands are judged here (`request`): a `Refusal` refuses one, and nothing changes.
 Every setpoint is checked against the envelope (floor + margin, ceiling, geofence,
@@ -62,6 +68,8 @@ from flightctl.service.config import PhaseConfig
 
 PHASE_ANNOUNCEMENT = "flightctl phase "
 MISSION_ANNOUNCEMENT = PHASE_ANNOUNCEMENT + "mission"
+FAILSAFE_ALLOWS = frozenset({"HOLD", "LAND"})
+"""Phase commands (`PhaseRequest` names) accepted while the failsafe flies the vehicle."""
 SETPOINT_CHECK_SAMPLES = 6
 """Points of a setpoint's extrapolation window checked against the envelope."""
 
@@ -103,6 +111,7 @@ class PhaseCause(enum.Enum):
     DISARMED = "disarmed"
     TRAJECTORY = "trajectory"
     TRAJECTORY_DONE = "trajectory done"
+    FAILSAFE_RECOVERED = "failsafe recovered"
 
 
 class PhaseRequest(enum.Enum):
@@ -385,6 +394,36 @@ class FlightPhases:
         if x is not None:
             pos = np.array([x[0:3]])
         self._enter(Phase.HOLD, t_s, cause, Hold(pos[0], yaw_of(q[0])))
+
+    def failsafe_recovered(self, t_s: float, x: np.ndarray) -> None:
+        """The failsafe gave the vehicle back at flight time t_s, estimate x (13,). Nothing
+        it was doing is resumed: a mission's or a trajectory's reference ran on while the
+        regulator flew, and chasing it is the most violent manoeuvre of the flight
+        (track-A, ODOMETRY stopped 1 s: 41.7 deg and 2.37 m/s after the recovery, against
+        31.3 deg and 1.48 m/s before the fault). As an autopilot stays in its failsafe
+        mode until the pilot chooses another: HOLD where the vehicle is (inside the floor
+        margin, ceiling and geofence), or go on landing from there. A sortie then lands
+        (`advance`: the mission counts as flown)."""
+        if not self.phase.flies:
+            return
+        if self.phase is Phase.LAND:
+            self._land(t_s, PhaseCause.FAILSAFE_RECOVERED, x)
+            return
+        self._mission_flown = True
+        self._enter(Phase.HOLD, t_s, PhaseCause.FAILSAFE_RECOVERED,
+                    Hold(self._inside_envelope(np.array(x[0:3], dtype=float)),
+                         yaw_of(x[6:10])))
+
+    def _inside_envelope(self, position_m: np.ndarray) -> np.ndarray:
+        """The nearest point to position_m (3,) above the floor margin, below the
+        ceiling and inside the geofence: a hold point the plan can reach."""
+        env, p = self.envelope, position_m.copy()
+        if env.geofence is not None:
+            p = np.clip(p, env.geofence.lower, env.geofence.upper)
+        p[2] = max(p[2], env.floor_z_m + env.floor_margin_m)
+        if env.ceiling_z_m is not None:
+            p[2] = min(p[2], env.ceiling_z_m)
+        return p
 
     def _takeoff(self, x: np.ndarray, t_s: float, height_m: float | None,
                  cause: PhaseCause) -> None:
