@@ -158,15 +158,15 @@ def test_takeoff_climbs_at_the_bounded_rate_and_holds_only_once_up(scenario):
     assert ph.transitions[-1].cause is PhaseCause.HEIGHT_REACHED
 
 
-def test_a_failsafe_recovery_holds_where_the_vehicle_is_and_a_sortie_then_lands(scenario):
-    """Recovered in the MISSION at 3 s, 0.12 m up (below the 0.3 m floor margin), yawed
+def test_a_failsafe_recovery_holds_or_lands_where_the_vehicle_is(scenario):
+    """Recovered from LEVEL in the MISSION at 3 s, 0.12 m up (below the 0.3 m floor margin), yawed
     0.5 rad: HOLD at (x, y) and the floor margin with that yaw, not the mission's point;
     with auto_sortie the hold ends in a landing, never in the mission again."""
     ph = _phases(scenario, auto_sortie=True, auto_hold_s=2.0)
     _airborne(scenario, ph)
     x = hover_state(np.array([1.5, -0.4, 0.12]))
     x[6:10] = [math.cos(0.25), 0.0, 0.0, math.sin(0.25)]
-    ph.failsafe_recovered(3.0, x)
+    ph.failsafe_recovered(3.0, x, descending=False)
     assert ph.phase is Phase.HOLD and ph.transitions[-1].cause is PhaseCause.FAILSAFE_RECOVERED
     pos, vel, q = ph.reference(np.array([3.0, 4.9]))
     np.testing.assert_allclose(pos, [[1.5, -0.4, 0.3]] * 2, atol=1e-12)
@@ -178,16 +178,25 @@ def test_a_failsafe_recovery_holds_where_the_vehicle_is_and_a_sortie_then_lands(
     assert ph.phase is Phase.LAND
     # in the landing: land on from where the vehicle is now
     x2 = hover_state(np.array([2.0, 0.0, 0.8]))
-    ph.failsafe_recovered(6.0, x2)
+    ph.failsafe_recovered(6.0, x2, descending=False)
     assert ph.phase is Phase.LAND
     pos = ph.reference(np.array([6.0, 30.0]))[0]
     np.testing.assert_allclose(pos[0], [2.0, 0.0, 0.8], atol=1e-12)
     np.testing.assert_allclose(pos[1, :2], [2.0, 0.0], atol=1e-12)
     assert pos[1, 2] < 0.0                     # the landing reference ends below the floor
+    # recovered in the failsafe's descent, 6 cm up: land on from there (a hold at the
+    # floor margin was a full-thrust hop), in the mission too
+    ph = _phases(scenario)
+    _airborne(scenario, ph)
+    ph.failsafe_recovered(4.6, hover_state(np.array([1.4, 0.0, 0.06])), descending=True)
+    assert ph.phase is Phase.LAND and ph.transitions[-1].cause is PhaseCause.FAILSAFE_RECOVERED
+    pos, vel, _ = ph.reference(np.array([4.6, 4.7]))
+    np.testing.assert_allclose(pos[0], [1.4, 0.0, 0.06], atol=1e-12)
+    assert np.all(vel[:, 2] <= 0.0) and pos[1, 2] < 0.06
     # on the ground nothing flies: nothing to hold
     ph = _phases(scenario)
     ph.arm(ground_state(scenario), 0.0)
-    ph.failsafe_recovered(1.0, ground_state(scenario))
+    ph.failsafe_recovered(1.0, ground_state(scenario), descending=True)
     assert ph.phase is Phase.IDLE
 
 
@@ -198,7 +207,7 @@ def test_a_recovery_hold_stays_inside_the_ceiling_and_geofence(scenario):
     ph = FlightPhases(PhaseConfig(), dataclasses.replace(scenario, envelope=env),
                       scenario.vehicle.hover_input)
     _airborne(scenario, ph)
-    ph.failsafe_recovered(2.0, hover_state(np.array([1.7, -3.0, 2.6])))
+    ph.failsafe_recovered(2.0, hover_state(np.array([1.7, -3.0, 2.6])), descending=False)
     np.testing.assert_allclose(ph.reference(np.array([2.0]))[0][0], [1.0, -1.0, 2.0])
 
 

@@ -489,16 +489,25 @@ def test_odometry_stop_the_service_levels_and_lands_it(tmp_path):
 
 
 @pytest.mark.slow
-def test_after_a_recovery_the_vehicle_holds_instead_of_chasing_the_mission(tmp_path):
-    """ODOMETRY stops for 1 s on track-A (two processes, lockstep): LEVEL, DESCEND, the
-    estimate comes back, the service recovers. Judged on the plant's truth: the service
-    used to chase the mission's reference, which had run on 1 s, at 41.7 deg (31.3 deg
-    before the fault); holding where it is, the tilt after the fault is the levelling's
-    own, 20.5 deg."""
-    rc, rec = fly_fault(tmp_path, ["--fault", "stop:1.2:1.0"], duration_s=4.0)
-    assert rc == 0 and rec["outcome"] == "completed", rec
+@pytest.mark.parametrize("fault, duration_s, outcome", [
+    ("stop:1.2:1.0", 4.0, "completed"),     # recovered in DESCEND at 0.8 m: lands from there
+    ("nan:1.6:0.4", 4.0, "completed"),      # recovered in LEVEL: holds where it is
+    ("stop:1.2:3.1", 8.0, "landed"),        # recovered in DESCEND at 0.15 m: lands
+], ids=["descend", "level", "descend-low"])
+def test_after_a_recovery_the_vehicle_holds_or_lands_instead_of_chasing_the_mission(
+        tmp_path, fault, duration_s, outcome):
+    """ODOMETRY stops or turns NaN on track-A (two processes, lockstep); the estimate comes
+    back and the service recovers. Judged on the plant's truth. The service used to chase
+    the mission's reference, which had run on meanwhile: 41.1, 38.3 and 45.0 deg after the
+    fault (31.3 deg before it; from 0.15 m up a climb-out at 3.9 m/s, never landing); now
+    the tilt after the fault is the levelling's own, 20.5-20.7 deg."""
+    rc, rec = fly_fault(tmp_path, ["--fault", fault], duration_s=duration_s)
+    assert rc == 0 and rec["outcome"] == outcome, rec
     assert "flightctl nominal: recovered" in [m["text"] for m in rec["service_modes"]]
     assert rec["max_tilt_deg_after_fault"] < 25.0
+    if outcome == "landed":
+        assert_landed_upright(rec, 1.2)
+        assert rec["touchdown"]["vertical_speed_m_s"] <= 0.5
 
 
 @pytest.mark.slow

@@ -43,8 +43,9 @@ States (``Mode``) and transitions, evaluated once per control cycle::
     LEVEL/DESCEND recovery: in the `recovery_valid_estimates`-th (5) consecutive cycle
               with a new, fresh, valid estimate the regulator's command is still sent, then
               the controller is re-initialised at that estimate for the next cycle's flight
-              time --> NOMINAL from the next cycle, holding where the vehicle is
-              (`FlightPhases.failsafe_recovered`). Not after a stop request.
+              time --> NOMINAL from the next cycle, holding where the vehicle is (from
+              DESCEND: landing from there; `FlightPhases.failsafe_recovered`). Not after a
+              stop request.
 
     SIGTERM while armed (`stop_requested`) --> LEVEL (no recovery), then as above; the
               service exits once DISARMED or in HANDOVER.

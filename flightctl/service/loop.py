@@ -667,10 +667,11 @@ class Service:
         tracker.consumed()
         if recover:
             # after the ladder command went out: the slow re-initialisation, for the next
-            # cycle's flight time, onto a hold where the vehicle is (`failsafe_recovered`)
+            # cycle's flight time, onto a hold or a landing from where the vehicle is
             if self.phases is not None:
                 self.phases.failsafe_recovered(flight_t + self.period_s,
-                                               tracker.estimate.x)
+                                               tracker.estimate.x,
+                                               descending=fs.mode is Mode.DESCEND)
             ctrl.initialize(np.array(tracker.estimate.x), flight_t + self.period_s,
                             max_iter=IN_FLIGHT_INIT_ITERATIONS, deadline=deadline)
             tracker.reinitialise = False

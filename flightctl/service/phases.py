@@ -22,8 +22,8 @@ controller's command is flown at all; this module decides what the controller tr
               the point's speed (|vel|, or trajectory_speed_m_s), stopping at each
       the last point reached                      --> HOLD there
     TAKEOFF/HOLD/MISSION/OFFBOARD/TRAJECTORY --NAV_LOITER_UNLIM--> HOLD; --NAV_LAND--> LAND
-    any phase in the air --the failsafe recovers (`failsafe_recovered`)--> HOLD where the
-              vehicle is (LAND: LAND from there); a sortie lands after that hold
+    any phase in the air --the failsafe recovers (`failsafe_recovered`)--> from LEVEL:
+              HOLD where the vehicle is; from DESCEND, or in LAND: LAND from there
     LAND      a vertical move to land_sink_m below the floor at descent_m_s
       touchdown (estimate within touchdown_height_m of the floor, |vz| below
       touchdown_speed_m_s, collective command below touchdown_thrust_fraction of hover,
@@ -395,18 +395,20 @@ class FlightPhases:
             pos = np.array([x[0:3]])
         self._enter(Phase.HOLD, t_s, cause, Hold(pos[0], yaw_of(q[0])))
 
-    def failsafe_recovered(self, t_s: float, x: np.ndarray) -> None:
-        """The failsafe gave the vehicle back at flight time t_s, estimate x (13,). Nothing
-        it was doing is resumed: a mission's or a trajectory's reference ran on while the
-        regulator flew, and chasing it is the most violent manoeuvre of the flight
-        (track-A, ODOMETRY stopped 1 s: 41.7 deg and 2.37 m/s after the recovery, against
-        31.3 deg and 1.48 m/s before the fault). As an autopilot stays in its failsafe
-        mode until the pilot chooses another: HOLD where the vehicle is (inside the floor
-        margin, ceiling and geofence), or go on landing from there. A sortie then lands
-        (`advance`: the mission counts as flown)."""
+    def failsafe_recovered(self, t_s: float, x: np.ndarray, descending: bool) -> None:
+        """The failsafe gave the vehicle back at flight time t_s, estimate x (13,), from
+        DESCEND (`descending`) or LEVEL. Nothing it interrupted is resumed: a mission's or a
+        trajectory's reference ran on while the regulator flew, and chasing it was the most
+        violent manoeuvre of the flight (track-A, ODOMETRY stopped 1 s: 41 deg and 2.4 m/s
+        after the recovery, against 31 deg and 1.5 m/s before the fault). As an autopilot
+        stays in its failsafe mode until the pilot chooses another: from DESCEND, or while
+        landing, LAND from where the vehicle is (a hold at the floor margin from 6 cm up
+        was a full-thrust hop); from LEVEL, HOLD where it is (inside the floor margin,
+        ceiling and geofence). A sortie then lands (`advance`: the mission counts as
+        flown)."""
         if not self.phase.flies:
             return
-        if self.phase is Phase.LAND:
+        if descending or self.phase is Phase.LAND:
             self._land(t_s, PhaseCause.FAILSAFE_RECOVERED, x)
             return
         self._mission_flown = True
