@@ -136,6 +136,8 @@ needs no such grace."""
 KILL = "kill"
 """Fault-window name of `--kill-serve-at`."""
 
+ARMED_NOISE_STREAM = 1
+"""The noise generator's stream from arming on: `np.random.default_rng([seed, 1])`."""
 LOCKSTEP_IDLE_S = 0.2
 """Lockstep, before arming: with no command for this long (wall), resend the held state."""
 LOCKSTEP_ARMED_IDLE_S = 2.0
@@ -310,6 +312,7 @@ class SimulatedVehicle:
         self.rotor_order = tuple(rotor_order)
         self.send_arm = send_arm
         self.service_component_id = service_component_id
+        self.seed = seed
         self.rng = np.random.default_rng(seed)
         self.sensors = sensors
         self._attitude_bias = self._random_direction(sensors.attitude_bias_rad)
@@ -490,6 +493,12 @@ class SimulatedVehicle:
                                     self._last_command_t)
                     if not self.armed_once:
                         self.armed_once = True
+                        # the flight's noise from a stream of its own: on the stand the
+                        # samples drawn depend on how long the service took to arm (wall
+                        # time), which made lockstep flights differ run to run (a kill at
+                        # the aperture's gap went through the wall in 3 of 12 runs)
+                        self.rng = np.random.default_rng([self.seed, ARMED_NOISE_STREAM])
+                        self._imu_sample = self.imu()
                         self.arm_t_est_s = self.t_est_s
                         self._last_command_t = 0.0
                         self._set_mode(VehicleMode.OFFBOARD, "armed command")

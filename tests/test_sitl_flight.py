@@ -131,6 +131,50 @@ def _poll(link, wait_s=1.0):
     return msgs
 
 
+def test_the_flight_noise_does_not_depend_on_how_long_the_vehicle_waited_on_its_stand():
+    """The same armed commands after 0 and after 7 steps on the stand (in lockstep their
+    number is the wall time the service took to arm, in 0.2 s steps): the IMU samples of
+    the flight, noise included, are the same. Drawn from one generator they were not, and
+    a kill at the aperture's gap went through the wall in 3 of 12 otherwise identical
+    lockstep flights."""
+    from flightctl.rotors import RotorUnits
+    from hw_interface.actuators import encode_hil_actuator_controls
+    from hw_interface.link import MavlinkLink
+    from sitl.vehicle import SimulatedVehicle
+
+    scenario = flightctl.load_scenario("track-A")
+    units = RotorUnits.of(scenario.vehicle)
+    controls = units.controls_from_speeds(units.speeds_from_input(
+        np.array([0.70, 0.80, 0.70, 0.65]) * scenario.vehicle.hover_input / 0.7))
+    flights = []
+    for stand_steps in (0, 7):
+        port = free_port()
+        onboard = MavlinkLink(f"udpin:127.0.0.1:{port}", system_id=1, component_id=191)
+        vehicle = SimulatedVehicle(scenario, device=f"udpout:127.0.0.1:{port}", lockstep=True)
+        try:
+            vehicle._telemetry(0.0)
+            _poll(onboard)
+            for _ in range(stand_steps):
+                vehicle._step_plant()
+                vehicle._telemetry(0.0)
+            samples = []
+            for k in range(5):
+                onboard.send(encode_hil_actuator_controls(onboard.mav, 1000 * (k + 1),
+                                                          controls, True))
+                deadline = time.monotonic() + 2.0
+                while not vehicle._receive(lambda v=vehicle: (v._step_plant(),
+                                                              v._telemetry(0.0))):
+                    assert time.monotonic() < deadline
+                q, omega = vehicle._imu_sample
+                samples.append(np.concatenate([q, omega, vehicle.baro(), vehicle.plant.x]))
+            flights.append(np.array(samples))
+        finally:
+            vehicle.close()
+            onboard.close()
+    assert np.any(flights[0][:, 0:4] != flights[0][0, 0:4])      # noisy and moving
+    np.testing.assert_array_equal(flights[0], flights[1])
+
+
 def test_lockstep_command_timeout_holds_from_the_first_armed_command():
     """Lockstep: one armed command, then none; the vehicle's failsafe engages once 0.1 s of
     plant time has passed, not after the real-time arming grace of 1 s."""
