@@ -545,11 +545,15 @@ class MavlinkLink:
             return
         self._heard.add(sender_address)
         key = (msg_id, packet[5], packet[6])
+        # its stream field (`_STREAM_FIELDS`) read now, mostly in a prefetch's slack: the
+        # poll compares the held packets' fields without reading each again
+        stream_field = _STREAM_FIELDS.get(msg_id)
+        held = (packet, verified, None if stream_field is None else stream_field(packet))
         candidates = self._held.get(key)
         if candidates is None:
-            self._held[key] = [(packet, verified)]
+            self._held[key] = [held]
         else:
-            candidates.append((packet, verified))
+            candidates.append(held)
 
     def _take_newest(self, candidates: list, early: tuple | None = None) -> None:
         """Of one kind and sender's checked packets since the last poll (oldest first),
@@ -561,7 +565,7 @@ class MavlinkLink:
         decode of candidate count - 1 (`prefetch`), used as its decode."""
         newest = len(candidates) - 1
         for i in range(newest, -1, -1):
-            packet, verified = candidates[i]
+            packet, verified, own_stream = candidates[i]
             if early is not None and i == newest and early[0] == newest + 1:
                 msg = early[1]
                 if msg.__class__ is not RejectReason and verified[0] is not None:
@@ -573,9 +577,8 @@ class MavlinkLink:
                 continue
             msg_id = packet[7] | packet[8] << 8 | packet[9] << 16
             superseded = i
-            stream_field = _STREAM_FIELDS.get(msg_id) if i else None
-            if stream_field is not None:
-                other, tried = self._newest_other_stream(candidates, i, stream_field)
+            if i and own_stream is not None:       # a kind with a stream field
+                other, tried = self._newest_other_stream(candidates, i, own_stream)
                 superseded -= tried
                 if other is not None:
                     if self._tlog is not None:
@@ -588,15 +591,14 @@ class MavlinkLink:
             self._pending.append(msg)
             return
 
-    def _newest_other_stream(self, candidates: list, i: int,
-                             stream_field: Callable[[bytes], int]) -> tuple:
+    def _newest_other_stream(self, candidates: list, i: int, own: int) -> tuple:
         """((packet, decoded message) or None, packets decoded for it): the newest of
-        ``candidates[:i]`` whose stream field differs from ``candidates[i]``'s."""
-        own = stream_field(candidates[i][0])
+        ``candidates[:i]`` whose stream field (read at `_hold`) differs from
+        ``candidates[i]``'s, `own`."""
         tried = 0
         for j in range(i - 1, -1, -1):
-            packet, verified = candidates[j]
-            if stream_field(packet) != own:
+            packet, verified, stream = candidates[j]
+            if stream != own:
                 tried += 1
                 msg = self._decode(packet, *verified)
                 if msg.__class__ is RejectReason:

@@ -501,7 +501,8 @@ class OdometryFilter:
         return decoded
 
     def _check(self, msg, now_s: float | None) -> StateEstimate | Rejected:
-        _require_odometry(msg)
+        if msg.__class__ is not OdometryMessage:   # the link's own decode is one
+            _require_odometry(msg)
         pre, self._pre = self._pre, None
         if (pre is not None and pre[0] is msg and pre[1] == self.accepted_count
                 and pre[4] is self.plausibility and pre[5] == self.quaternion_tolerance):

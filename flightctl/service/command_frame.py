@@ -441,12 +441,13 @@ class CompiledCommandPath:
         last = acts._last_time_usec
         if last is not None and time_usec <= last:
             time_usec = last + 1
-        frame = self.frame(u, armed, time_usec, mav)
-        if frame is None:
+        seq, system, component = mav.seq, mav.srcSystem, mav.srcComponent
+        built = self._frame(self._consts, u, armed, time_usec, seq, system, component)
+        if built is None:              # (what `frame` does, without its call)
             return None
+        frame, self.speeds = built
         acts._last_time_usec = time_usec
-        return FrameCommand(self, u[:], armed, time_usec, frame, mav.seq,
-                            (mav.srcSystem, mav.srcComponent))
+        return FrameCommand(self, u[:], armed, time_usec, frame, seq, (system, component))
 
 
 def compiled_path(units, actuators: ActuatorOutput) -> CompiledCommandPath | None:

@@ -734,12 +734,18 @@ class PendingInputs:
     def fix(self, x, read_s: float) -> None:
         """An accepted estimate (13,) read at `read_s` (not copied: estimates are
         read-only)."""
-        self._add((_FIX, x, read_s, True), 4 * self.COMPACT_AT)
+        log_ = self._log                 # `_add`, without its call (every cycle)
+        log_.append((_FIX, x, read_s, True))
+        if len(log_) >= 4 * self.COMPACT_AT:
+            self._compact()
 
     def message(self, msg, read_s: float) -> None:
         """A message from the vehicle; only ATTITUDE_QUATERNION and VFR_HUD are kept."""
         if msg.get_type() in ("ATTITUDE_QUATERNION", "VFR_HUD"):
-            self._add((_MESSAGE, msg, read_s, True), 4 * self.COMPACT_AT)
+            log_ = self._log             # `_add`, without its call (every cycle)
+            log_.append((_MESSAGE, msg, read_s, True))
+            if len(log_) >= 4 * self.COMPACT_AT:
+                self._compact()
 
     def sent(self, now_s: float, u_model, odometry_ok: bool) -> None:
         """A command (4,) went out at `now_s` (copied: the dead reckoning flies it later).
@@ -752,9 +758,12 @@ class PendingInputs:
         log_ = self._log
         log_.append(item)
         if len(log_) >= compact_at:
-            self._apply_head()
-            if len(log_) >= self.COMPACT_AT // 2:     # commands without fixes: all of it
-                self.settle()
+            self._compact()
+
+    def _compact(self) -> None:
+        self._apply_head()
+        if len(self._log) >= self.COMPACT_AT // 2:     # commands without fixes: all of it
+            self.settle()
 
     def _apply_head(self) -> None:
         """Apply everything before the first command after the last fix (see the class);

@@ -152,7 +152,7 @@ TRANSITIONS_KEPT = 256
 """Most recent transitions kept for the exit report (memory stays bounded)."""
 
 
-@dataclass
+@dataclass(frozen=True)
 class Decision:
     """What this cycle does: run the controller's feedback; re-initialise the controller
     after sending the command (recovery); fly the regulator with this climb rate."""
@@ -160,6 +160,11 @@ class Decision:
     run_controller: bool
     reinitialise: bool = False
     climb_ref_m_s: float | None = None      # None: the regulator does not fly
+
+
+_RUN = Decision(True)
+_DO_NOT_RUN = Decision(False)
+"""The two plain decisions, made once (`begin_cycle` returns one of them every cycle)."""
 
 
 class Failsafe:
@@ -250,16 +255,16 @@ class Failsafe:
             # one regulated period, and a new valid estimate is back: the RTI resumes with
             # the QP it had prepared (a single late or rejected message costs one period)
             self._enter(Mode.NOMINAL, now_s, Cause.ESTIMATE_BACK)
-            return Decision(True)
+            return _RUN
         if m in (Mode.DISARMED, Mode.HANDOVER):
-            return Decision(False)
+            return _DO_NOT_RUN
         if m in (Mode.NOMINAL, Mode.FALLBACK):
             if estimate_ok:
-                return Decision(new)
+                return _RUN if new else _DO_NOT_RUN
             self._enter(Mode.LEVEL, now_s, Cause.of_estimate(estimate))
         if not attitude_ok:
             self._enter(Mode.HANDOVER, now_s, Cause.NO_ATTITUDE)
-            return Decision(False)
+            return _DO_NOT_RUN
         if not self.stopping and self._valid_streak >= self.cfg.recovery_valid_estimates:
             # this cycle still sends the regulator's command; the loop re-initialises the
             # controller after sending it and calls `recovered`
@@ -269,7 +274,7 @@ class Failsafe:
         elif (self.mode is Mode.DESCEND
               and now_s - self._entered_s >= self.cfg.descent_timeout_s):
             self._enter(Mode.HANDOVER, now_s, Cause.DESCENT_TIMEOUT)
-            return Decision(False)
+            return _DO_NOT_RUN
         return Decision(False, climb_ref_m_s=self._climb_ref())
 
     def hand_over(self, now_s: float) -> None:

@@ -200,6 +200,9 @@ class Service:
         self._last_u: list[float] | None = None      # the last armed command sent
         self.setpoint_counts = {"accepted": 0, "refused": 0, "not ours": 0}
         self._refused_text = ("", -math.inf)
+        # (failsafe mode, phase, system_status, base_mode, custom_mode) of the last heartbeat
+        # fields worked out (`cycle`)
+        self._heartbeat: tuple = (None, None, 0, 0, 0)
         # the degraded mode's inputs, applied when its state is read (`_degraded_mode`)
         self._for_degraded = (PendingInputs(self.degraded) if self.degraded is not None
                               else None)
@@ -285,21 +288,24 @@ class Service:
         return whether any vehicle ODOMETRY was among them."""
         got_odometry = False
         vehicle = self.cfg.link.vehicle_system_id
+        tracker = self.tracker
+        gate = tracker.gate
+        for_degraded = self._for_degraded      # None exactly when there is no degraded mode
+        streams = self._telemetry_streams
         for msg in msgs:
             kind = msg.get_type()
             if origin is not None and kind not in GCS_MESSAGES:
                 continue
-            if kind in ("SET_POSITION_TARGET_LOCAL_NED",
-                        "TRAJECTORY_REPRESENTATION_WAYPOINTS"):
+            if kind == "ODOMETRY":
+                accepted = gate.accepted_count
+                got_odometry |= tracker.on_odometry(msg, read_s, read_perf_s)
+                if (for_degraded is not None and gate.accepted_count > accepted
+                        and not tracker.repeated):
+                    for_degraded.fix(tracker.estimate.x, read_s)
+            elif kind in ("SET_POSITION_TARGET_LOCAL_NED",
+                          "TRAJECTORY_REPRESENTATION_WAYPOINTS"):
                 self._on_setpoint(msg, read_s)
-            elif kind == "ODOMETRY":
-                accepted = self.tracker.gate.accepted_count
-                got_odometry |= self.tracker.on_odometry(msg, read_s, read_perf_s)
-                if (self.degraded is not None and self.tracker.gate.accepted_count > accepted
-                        and not self.tracker.repeated):
-                    self._for_degraded.fix(self.tracker.estimate.x, read_s)
             elif kind in ("COMMAND_LONG", "COMMAND_INT"):
-                tracker = self.tracker
                 arm_refusal = ("no estimate" if tracker.estimate is None
                                else "estimate streams conflict" if tracker.conflicted(read_s)
                                else None)
@@ -316,12 +322,12 @@ class Service:
                         self._vehicle_disarmed = True
                     # its own failsafe flies (not our commands): estimation pauses
                     self._vehicle_failsafe = msg.system_status >= mavlink.MAV_STATE_CRITICAL
-            elif self.degraded is not None:
-                stream = self._telemetry_streams.get(kind)
+            elif for_degraded is not None:
+                stream = streams.get(kind)
                 if stream is not None and not stream.accepts(msg, read_s):
                     self.telemetry_discontinuous[kind] += 1
                     continue
-                self._for_degraded.message(msg, read_s)
+                for_degraded.message(msg, read_s)
         return got_odometry
 
     def _degraded_mode(self) -> DegradedMode | None:
@@ -574,7 +580,8 @@ class Service:
         fb_ms = 0.0
         reset_reinit = False
         deadline = None
-        if self.budget_s is not None:
+        budget_s = self._budget_s
+        if budget_s is not None:
             # the rule of `flightctl.deadline`, its figures planned after the last cycle
             deadline = Deadline(start_perf + self._room_s, clock.perf_s)
         fb_end_cpu = None
@@ -588,11 +595,11 @@ class Service:
                     # after an initialisation the QP is new (a fresh guess: more
                     # iterations than in cruise), and its preparation was just done: the
                     # feedback may use the whole budget
-                    deadline = Deadline(start_perf + self.budget_s, clock.perf_s)
+                    deadline = Deadline(start_perf + budget_s, clock.perf_s)
                 ctrl.initialize(x, flight_t, max_iter=IN_FLIGHT_INIT_ITERATIONS,
                                 deadline=self._leaving_room_for_feedback(deadline))
             elif deadline is not None and self._whole_budget:
-                deadline = Deadline(start_perf + self.budget_s, clock.perf_s)
+                deadline = Deadline(start_perf + budget_s, clock.perf_s)
             self._whole_budget = False
             u_ctrl = ctrl.feedback(x, flight_t, self._with_a_solve_s_share(deadline))
             fb_end_cpu = time.thread_time()
@@ -601,8 +608,11 @@ class Service:
             ran = True
             self.deadline_failures += status is SolveStatus.DEADLINE
             fs.after_feedback(tick_s, status.ok)
-        climb_ref = self._entered_regulation(tick_s, climb_ref, attitude_ok, est_ok)
-        u_reg = self._regulate(tick_s, climb_ref, est_ok, was_regulated)
+        if climb_ref is None and not fs.mode.regulated:
+            u_reg = None             # what the two calls below return then (a nominal cycle)
+        else:
+            climb_ref = self._entered_regulation(tick_s, climb_ref, attitude_ok, est_ok)
+            u_reg = self._regulate(tick_s, climb_ref, est_ok, was_regulated)
         out = fs.command(u_ctrl if idle_u is None else idle_u, u_reg)
         msg = None
         try:
@@ -641,17 +651,21 @@ class Service:
                 u_model if msg is not None else None,
                 failsafe_flew=(msg is not None and armed and fs.mode.regulated)
                 or self._vehicle_failsafe)
+        phases = self.phases
         changed = (fs.transition_count != transitions_before
-                   or (self.phases is not None
-                       and self.phases.transition_count != phases_before))
-        custom_mode = self.phases.phase.custom_mode if self.phases is not None else 0
-        hb_status, hb_mode = heartbeat_fields(fs.mode)
+                   or (phases is not None and phases.transition_count != phases_before))
+        mode = fs.mode                         # this cycle's (a recovery changes it)
+        phase = phases.phase if phases is not None else None
+        hb = self._heartbeat
+        if hb[0] is not mode or hb[1] is not phase:    # worked out on a change only
+            hb = self._heartbeat = (mode, phase, *heartbeat_fields(mode),
+                                    phase.custom_mode if phase is not None else 0)
+        hb_status, hb_mode, custom_mode = hb[2], hb[3], hb[4]
         self.link.send_heartbeat_if_due(tick_s, hb_status, hb_mode, force=changed,
                                         custom_mode=custom_mode)
         if self.gcs_link is not None:
             self.gcs_link.send_heartbeat_if_due(tick_s, hb_status, hb_mode, force=changed,
                                                 custom_mode=custom_mode)
-        mode = fs.mode                         # this cycle's (a recovery changes it)
         latency_ms = ((sent_perf - tracker.read_perf_s) * 1e3 if ran and tracker.new
                       else None)
         tracker.consumed()
@@ -704,7 +718,7 @@ class Service:
         if fb_end_cpu is not None and not recover:
             # the feedback's reserve covers what follows it up to here, the records too
             self._after_feedback.add(time.thread_time() - fb_end_cpu)
-        if self.budget_s is not None:
+        if budget_s is not None:
             self._plan_budget()
         self._watchdog(rec.overrun)
         self._prewarm_in_slack(tick_s, deadline_s, est_ok)

@@ -79,12 +79,17 @@ class Phase(enum.Enum):
     @property
     def custom_mode(self) -> int:
         """HEARTBEAT custom_mode: the phase's index (0 DISARMED .. 6 LAND, 7 TRAJECTORY)."""
-        return list(Phase).index(self)
+        return _CUSTOM_MODE[self._name_]
 
     @property
     def flies(self) -> bool:
         """The MPC flies this phase (IDLE and DISARMED send fixed commands)."""
         return self not in (Phase.DISARMED, Phase.IDLE)
+
+
+_CUSTOM_MODE = {p._name_: i for i, p in enumerate(Phase)}
+"""`Phase.custom_mode` by member name, worked out once (it is read every cycle, for the
+heartbeat; `list(Phase).index` walked the enum each time)."""
 
 
 class PhaseCause(enum.Enum):
