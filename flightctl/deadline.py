@@ -79,7 +79,8 @@ class ShareDeadline(Deadline):
 
     def __init__(self, at_s: float, clock: Callable[[], float], share_s: float,
                  cpu_clock: Callable[[], float] = time.thread_time):
-        super().__init__(at_s, clock)
+        self.at_s = at_s               # `Deadline.__init__`'s, without its call (per cycle)
+        self.clock = clock
         self._cpu_clock = cpu_clock
         self._share_s = share_s
         self._cpu_end_s = cpu_clock() + share_s

@@ -219,6 +219,9 @@ class MavlinkLink:
         # of those, the newest one's message decoded by a prefetch (pure: the struct decode
         # of its bytes), per key: (how many were held then, the message or why it is none)
         self._early: dict[tuple[int, int, int], tuple] = {}
+        # and what the poll does with them (`_newest_plan`), per key: (how many were held
+        # then, the plan)
+        self._plans: dict[tuple[int, int, int], tuple] = {}
         self._heard: set = set()
         # one receive buffer for the link's life: recvfrom(65535) allocated 64 kB a datagram
         self._rx = bytearray(UDP_MAX_DATAGRAM_BYTES)
@@ -436,8 +439,12 @@ class MavlinkLink:
         if held:
             self._held = {}
             early, self._early = self._early, {}
+            plans, self._plans = self._plans, {}
             for key, candidates in held.items():
-                self._take_newest(candidates, early.get(key))
+                plan = plans.get(key)
+                if plan is None or plan[0] != len(candidates):   # more came since
+                    plan = (0, self._newest_plan(candidates, early.get(key)))
+                self._apply_plan(plan[1])
         if self._heard:
             self._register_heard()
         pending = self._pending
@@ -458,7 +465,10 @@ class MavlinkLink:
         would decode it (a pure function of its bytes): the poll returns that very
         message if nothing newer of its kind and sender came since, and decodes the newer
         one otherwise (what it returns, and every count, is the same either way; the
-        signing stream's timestamp is still accepted by the poll only).
+        signing stream's timestamp is still accepted by the poll only). What the poll
+        would then do with each such sender's held packets is worked out too
+        (`_newest_plan`, pure) and done by the poll if nothing of that kind and sender
+        came since (the same steps in the same order as working it out there).
 
         Returns those early messages (for checks of their own in the slack, e.g.
         `OdometryFilter.precheck`); nothing is delivered before the poll (the senders of
@@ -466,7 +476,7 @@ class MavlinkLink:
         self._read(max_messages, newest_only)
         if self._heard:
             self._register_heard()
-        early = self._early
+        early, plans = self._early, self._plans
         got = []
         for key, candidates in self._held.items():
             n = len(candidates)
@@ -478,7 +488,10 @@ class MavlinkLink:
                 if struct_decode is None:
                     continue
                 msg = self._decode_struct(struct_decode, candidates[-1][0])
-                early[key] = (n, msg)
+                early[key] = e = (n, msg)
+            plan = plans.get(key)
+            if plan is None or plan[0] != n:
+                plans[key] = (n, self._newest_plan(candidates, e))
             if msg.__class__ is not RejectReason:
                 got.append(msg)
         return got
@@ -563,49 +576,64 @@ class MavlinkLink:
         differs from that newest one's is delivered too, before it: the receiver sees
         that two streams were interleaved. `early`: (count, message) of a prefetch's
         decode of candidate count - 1 (`prefetch`), used as its decode."""
+        self._apply_plan(self._newest_plan(candidates, early))
+
+    def _newest_plan(self, candidates: list, early: tuple | None = None) -> tuple:
+        """What `_take_newest` does, as data and without doing it (a pure function of the
+        candidates: decodes only): (the drops' reasons, the decoded messages whose signing
+        stream is then accepted, with their checks' result, in order, the (packet,
+        message) pairs delivered, in order, the message id, how many are superseded)."""
+        drops: list = []
+        accepts: list = []
         newest = len(candidates) - 1
         for i in range(newest, -1, -1):
             packet, verified, own_stream = candidates[i]
             if early is not None and i == newest and early[0] == newest + 1:
                 msg = early[1]
-                if msg.__class__ is not RejectReason and verified[0] is not None:
-                    self._accept_stream(msg, *verified)
             else:
-                msg = self._decode(packet, *verified)
+                msg = self._decode_message(packet)
             if msg.__class__ is RejectReason:
-                self._drop(msg)
+                drops.append(msg)
                 continue
+            if verified[0] is not None:
+                accepts.append((msg, verified))
             msg_id = packet[7] | packet[8] << 8 | packet[9] << 16
             superseded = i
+            out = []
             if i and own_stream is not None:       # a kind with a stream field
-                other, tried = self._newest_other_stream(candidates, i, own_stream)
-                superseded -= tried
-                if other is not None:
-                    if self._tlog is not None:
-                        self._log(other[0])
-                    self._pending.append(other[1])
-            if superseded:
-                self._superseded[msg_id] = self._superseded.get(msg_id, 0) + superseded
+                # the newest of candidates[:i] whose stream field (read at `_hold`)
+                # differs from this one's
+                for j in range(i - 1, -1, -1):
+                    other_packet, other_verified, stream = candidates[j]
+                    if stream != own_stream:
+                        superseded -= 1
+                        other = self._decode_message(other_packet)
+                        if other.__class__ is RejectReason:
+                            drops.append(other)
+                            continue
+                        if other_verified[0] is not None:
+                            accepts.append((other, other_verified))
+                        out.append((other_packet, other))
+                        break
+            out.append((packet, msg))
+            return drops, accepts, out, msg_id, superseded
+        return drops, accepts, (), 0, 0
+
+    def _apply_plan(self, plan: tuple) -> None:
+        """Do what `_newest_plan` worked out: count the drops and the superseded, accept
+        the signing streams, log and deliver."""
+        drops, accepts, out, msg_id, superseded = plan
+        for reason in drops:
+            self._drop_counts[reason] += 1
+        for msg, verified in accepts:
+            self._accept_stream(msg, *verified)
+        if superseded:
+            self._superseded[msg_id] = self._superseded.get(msg_id, 0) + superseded
+        pending = self._pending
+        for packet, msg in out:
             if self._tlog is not None:
                 self._log(packet)
-            self._pending.append(msg)
-            return
-
-    def _newest_other_stream(self, candidates: list, i: int, own: int) -> tuple:
-        """((packet, decoded message) or None, packets decoded for it): the newest of
-        ``candidates[:i]`` whose stream field (read at `_hold`) differs from
-        ``candidates[i]``'s, `own`."""
-        tried = 0
-        for j in range(i - 1, -1, -1):
-            packet, verified, stream = candidates[j]
-            if stream != own:
-                tried += 1
-                msg = self._decode(packet, *verified)
-                if msg.__class__ is RejectReason:
-                    self._drop(msg)
-                    continue
-                return (packet, msg), tried
-        return None, tried
+            pending.append(msg)
 
     def _drop(self, reason: RejectReason) -> None:
         self._drop_counts[reason] += 1
@@ -709,18 +737,21 @@ class MavlinkLink:
         """The message of a checked packet: those the autopilot streams (ODOMETRY,
         ATTITUDE_QUATERNION, VFR_HUD) by one struct unpack each (`_STRUCT_DECODERS`), the
         rest by pymavlink."""
+        msg = self._decode_message(packet)
+        if msg.__class__ is not RejectReason:
+            self._accept_stream(msg, stream, timestamp)
+        return msg
+
+    def _decode_message(self, packet: bytes
+                        ) -> mavlink.MAVLink_message | OdometryMessage | RejectReason:
+        """`_decode` without accepting the signing stream (nothing but the decode)."""
         struct_decode = _STRUCT_DECODERS.get(packet[7] | packet[8] << 8 | packet[9] << 16)
         if struct_decode is not None:
-            msg = self._decode_struct(struct_decode, packet)
-            if msg.__class__ is RejectReason:
-                return msg
-        else:
-            try:
-                msg = self._decoder.decode(bytearray(packet))
-            except (mavlink.MAVError, struct.error):
-                return RejectReason.MALFORMED
-        self._accept_stream(msg, stream, timestamp)
-        return msg
+            return self._decode_struct(struct_decode, packet)
+        try:
+            return self._decoder.decode(bytearray(packet))
+        except (mavlink.MAVError, struct.error):
+            return RejectReason.MALFORMED
 
     @staticmethod
     def _decode_struct(struct_decode, packet: bytes):

@@ -100,12 +100,17 @@ class StateEstimate:
         The first estimate of a new time base (an estimator reset, or a re-anchored
         stream, see :class:`OdometryFilter`): the state may have jumped, so a controller
         should be re-initialised at it.
+    values : list of float
+        x as 13 Python floats (the same numbers), made with it: the gate and the tracker
+        compare them without converting the array back (a plain attribute, not a
+        property: it is read several times a cycle).
     """
 
     time_s: float
     x: np.ndarray
     reset_counter: int
     new_time_base: bool = False
+    values: list[float] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         x = np.array(self.x, dtype=float)
@@ -114,6 +119,7 @@ class StateEstimate:
         # frozen only stops attribute assignment; also freeze the buffer.
         x.setflags(write=False)
         object.__setattr__(self, "x", x)
+        object.__setattr__(self, "values", x.tolist())
 
     @classmethod
     def _of_values(cls, time_s: float, values: list[float], reset_counter: int,
@@ -129,14 +135,8 @@ class StateEstimate:
         set_(est, "x", x)
         set_(est, "reset_counter", reset_counter)
         set_(est, "new_time_base", new_time_base)
-        set_(est, "_values", values)
+        set_(est, "values", values)
         return est
-
-    @property
-    def values(self) -> list[float]:
-        """x as a list of Python floats (the same numbers)."""
-        v = self.__dict__.get("_values")
-        return v if v is not None else self.x.tolist()
 
 
 @dataclass(frozen=True)

@@ -797,6 +797,60 @@ def test_a_prefetch_then_a_poll_returns_what_one_poll_would(listener, raw_socket
     assert listener.poll(64, newest_only) == []
 
 
+@pytest.mark.parametrize("newer_after_prefetch", [False, True])
+def test_a_prefetch_then_a_poll_equals_one_poll_with_interleaved_streams(
+        raw_socket, newer_after_prefetch):
+    """The prefetch also works out what the poll does with each sender's held packets
+    (`_newest_plan`); against a second link that only polls, fed the same datagrams: the
+    same messages (two ODOMETRY streams of one sender interleaved: the other stream's
+    newest is delivered too; a bad CRC among them), the same superseded and drop counts,
+    whether or not more came between the prefetch and the poll."""
+    from flightctl.model import hover_state
+    from hw_interface.odometry import encode_odometry
+    from hw_interface.reject import RejectReason
+
+    x = hover_state([0.0, 0.0, 1.0])
+    newest_only = frozenset({mavlink.MAVLINK_MSG_ID_ODOMETRY,
+                             mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION})
+
+    def odometry(t_s, counter, component=1):
+        return _packet(encode_odometry(mavlink.MAVLink(None), t_s, x, reset_counter=counter),
+                       src_component=component)
+
+    bad = bytearray(odometry(1.035, 0))
+    bad[-1] ^= 0xFF                                     # its CRC
+    first = [odometry(1.0, 0), odometry(1.01, 1), odometry(1.02, 0), odometry(1.03, 0),
+             bytes(bad), odometry(1.0, 0, component=2), odometry(1.01, 0, component=2)]
+    second = [odometry(1.04, 1), odometry(1.05, 0)] if newer_after_prefetch else []
+    links = [MavlinkLink(f"udpin:{LOOPBACK}:0", system_id=2, component_id=1)
+             for _ in range(2)]
+    try:
+        prefetching, polling = links
+        for p in first:
+            for link in links:
+                raw_socket.sendto(p, link.local_address)
+        time.sleep(0.1)
+        early = prefetching.prefetch(64, newest_only)
+        assert len(early) == 2                          # the newest of each sender
+        for p in second:
+            for link in links:
+                raw_socket.sendto(p, link.local_address)
+        time.sleep(0.1)
+        got = [prefetching.poll(64, newest_only), polling.poll(64, newest_only)]
+        assert [_odometry_fields(m) for m in got[0]] == [_odometry_fields(m) for m in got[1]]
+        assert len(got[0]) == 3                         # component 1's two streams, then 2's
+        # the other stream's newest, then the newest
+        assert [(m.reset_counter, m.time_usec) for m in got[0][:2]] == (
+            [(1, 1_040_000), (0, 1_050_000)] if second else [(1, 1_010_000), (0, 1_030_000)])
+        assert prefetching.superseded_count == polling.superseded_count
+        assert prefetching.drop_counts == polling.drop_counts
+        assert prefetching.drop_counts[RejectReason.BAD_CRC] == 1
+        assert prefetching.poll(64, newest_only) == polling.poll(64, newest_only) == []
+    finally:
+        for link in links:
+            link.close()
+
+
 # -- telemetry log ---------------------------------------------------------------------
 
 

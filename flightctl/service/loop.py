@@ -432,13 +432,16 @@ class Service:
             if ph.phase is not Phase.DISARMED:
                 ph.disarmed(flight_t)
             return True, None, False
-        x = self.tracker.estimate.x       # read-only: what the phases keep of it stays
+        tracker = self.tracker
+        estimate = tracker.estimate
+        x = estimate.x                    # read-only: what the phases keep of it stays
         if arming:
             ph.arm(x, flight_t)
         elif est_ok and fs.mode in (Mode.NOMINAL, Mode.FALLBACK):
             ph.advance(flight_t, x, self._last_u)
         # at rest on the ground a perfect estimate repeats itself: not a frozen estimator
-        self.tracker.watch_freeze(not ph.near_ground(x))
+        # (judged on the estimate's floats: the same numbers as x, without numpy's scalar)
+        tracker.watch_freeze(not ph.near_ground(estimate.values))
         if ph.disarm_requested:           # touchdown, or a land command on the ground
             ph.disarm_requested = False
             fs.disarm(tick_s, Cause.LANDED)
@@ -570,9 +573,10 @@ class Service:
             recover = decision.reinitialise
             climb_ref = decision.climb_ref_m_s
         flight_t = deadline_s - self._arm_tick_s
-        phases_before = self.phases.transition_count if self.phases is not None else 0
+        phases = self.phases
+        phases_before = phases.transition_count if phases is not None else 0
         idle_u, phase_init = None, False
-        if self.phases is not None:
+        if phases is not None:
             may_run, idle_u, phase_init = self._phase_cycle(tick_s, flight_t, arming, est_ok)
             decision_run &= may_run
         ctrl = self.controller
@@ -651,7 +655,6 @@ class Service:
                 u_model if msg is not None else None,
                 failsafe_flew=(msg is not None and armed and fs.mode.regulated)
                 or self._vehicle_failsafe)
-        phases = self.phases
         changed = (fs.transition_count != transitions_before
                    or (phases is not None and phases.transition_count != phases_before))
         mode = fs.mode                         # this cycle's (a recovery changes it)

@@ -459,8 +459,9 @@ class FlightPhases:
             self.disarm_requested = True
             self._enter(Phase.DISARMED, t_s, PhaseCause.TOUCHDOWN)
 
-    def near_ground(self, x: np.ndarray) -> bool:
-        """On or just above the floor (the touchdown height): resting is possible."""
+    def near_ground(self, x) -> bool:
+        """On or just above the floor (the touchdown height): resting is possible. `x`:
+        the state (13,), an array or its 13 floats."""
         return float(x[2]) - self.floor_z_m <= self.cfg.touchdown_height_m
 
     # -- what the controller tracks -------------------------------------------------------
