@@ -57,9 +57,10 @@ class SolveStatus(enum.Enum):
     NON_FINITE = "non_finite"  # the solver returned NaN/inf, or its input held one
     DEADLINE = "deadline"      # would have run past the cycle's budget (flightctl.deadline)
 
-    @property
-    def ok(self) -> bool:
-        return self is SolveStatus.SOLVED
+    def __init__(self, value: str) -> None:
+        # `ok` (SOLVED): a plain attribute per member, worked out once; it is read several
+        # times a control cycle, and an Enum property cost ~1.5 us a read on the VM
+        self.ok = value == "solved"
 
 
 _STATUS = {

@@ -61,6 +61,11 @@ class EstimateState(enum.Enum):
     FROZEN = "frozen"
 
 
+_VALID = EstimateState.VALID
+"""(A module constant: read every cycle, and `EstimateState.VALID` is a slow lookup, see
+`flightctl.service.failsafe`.)"""
+
+
 class EstimateTracker:
     """Newest accepted estimate, when it was read, and whether the vehicle's last ODOMETRY
     was accepted.
@@ -172,7 +177,7 @@ class EstimateTracker:
             return EstimateState.FROZEN, age_s
         if age_s > self.stale_after_s:
             return EstimateState.STALE, age_s
-        return EstimateState.VALID, age_s
+        return _VALID, age_s
 
     @property
     def repeated(self) -> bool:

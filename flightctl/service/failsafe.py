@@ -91,15 +91,21 @@ class Mode(enum.Enum):
     DESCEND = "descend"
     HANDOVER = "handover"
 
-    @property
-    def failsafe(self) -> bool:
-        """Whether the command is not the controller's (LEVEL, DESCEND, HANDOVER)."""
-        return self in (Mode.LEVEL, Mode.DESCEND, Mode.HANDOVER)
+    def __init__(self, value: str) -> None:
+        # per member, plain attributes worked out once (they are read several times a
+        # cycle; an Enum property cost ~1.5 us a read on the VM, see _NOMINAL below):
+        # `failsafe`: the command is not the controller's (LEVEL, DESCEND, HANDOVER);
+        # `regulated`: flown by the level-and-descend regulator (LEVEL, DESCEND)
+        self.failsafe = value in ("level", "descend", "handover")
+        self.regulated = value in ("level", "descend")
 
-    @property
-    def regulated(self) -> bool:
-        """Flown by the level-and-descend regulator."""
-        return self in (Mode.LEVEL, Mode.DESCEND)
+
+# The members as module constants for the failsafe's per-cycle methods: `Mode.X` goes
+# through EnumType.__getattr__'s lookup hook, ~0.4 us a time on the VM (warm) against
+# ~0.06 us for a module constant, and a cycle made a dozen or more.
+_DISARMED, _NOMINAL, _FALLBACK = Mode.DISARMED, Mode.NOMINAL, Mode.FALLBACK
+_LEVEL, _DESCEND, _HANDOVER = Mode.LEVEL, Mode.DESCEND, Mode.HANDOVER
+_ESTIMATE_VALID = EstimateState.VALID
 
 
 class Cause(enum.Enum):
@@ -205,34 +211,34 @@ class Failsafe:
 
     @property
     def armed(self) -> bool:
-        return self.mode is not Mode.DISARMED
+        return self.mode is not _DISARMED
 
     @property
     def commanding(self) -> bool:
         """Whether this mode sends actuator commands (HANDOVER does not)."""
-        return self.mode is not Mode.HANDOVER
+        return self.mode is not _HANDOVER
 
     def arm(self, now_s: float) -> None:
         """Arm (the caller has just re-initialised the controller at a valid estimate)."""
         self._qp_failures = 0
         self._last_command = None
         self.stopping = False
-        self._enter(Mode.NOMINAL, now_s, Cause.ARMED)
+        self._enter(_NOMINAL, now_s, Cause.ARMED)
 
     def disarm(self, now_s: float, cause: Cause = Cause.DISARM_COMMAND) -> None:
-        self._enter(Mode.DISARMED, now_s, cause)
+        self._enter(_DISARMED, now_s, cause)
 
     def stop_requested(self, now_s: float) -> None:
         """SIGTERM: level and land; no recovery to NOMINAL from here."""
         self.stopping = True
-        if self.mode in (Mode.NOMINAL, Mode.FALLBACK):
-            self._enter(Mode.LEVEL, now_s, Cause.STOP_REQUESTED)
+        if self.mode in (_NOMINAL, _FALLBACK):
+            self._enter(_LEVEL, now_s, Cause.STOP_REQUESTED)
 
     def vehicle_disarmed(self, now_s: float) -> None:
         """The vehicle says it is disarmed (its land detector after our descent, or after
         its own failsafe landed it): believed in DESCEND and HANDOVER only."""
-        if self.mode in (Mode.DESCEND, Mode.HANDOVER):
-            self._enter(Mode.DISARMED, now_s, Cause.VEHICLE_DISARMED)
+        if self.mode in (_DESCEND, _HANDOVER):
+            self._enter(_DISARMED, now_s, Cause.VEHICLE_DISARMED)
 
     def begin_cycle(self, now_s: float, estimate: EstimateState, new: bool = True,
                     attitude_ok: bool = False) -> Decision:
@@ -243,69 +249,69 @@ class Failsafe:
         command is repeated and the mode kept. `attitude_ok`: a fresh attitude from either
         source (the regulator can fly).
         """
-        estimate_ok = estimate is EstimateState.VALID
+        estimate_ok = estimate is _ESTIMATE_VALID
         self._cycles_in_mode += 1
         if not estimate_ok:
             self._valid_streak = 0
         elif new:
             self._valid_streak += 1
         m = self.mode
-        if (m is Mode.LEVEL and self._cycles_in_mode == 1 and self.cause.estimate_lost
+        if (m is _LEVEL and self._cycles_in_mode == 1 and self.cause.estimate_lost
                 and estimate_ok and new and not self.stopping):
             # one regulated period, and a new valid estimate is back: the RTI resumes with
             # the QP it had prepared (a single late or rejected message costs one period)
-            self._enter(Mode.NOMINAL, now_s, Cause.ESTIMATE_BACK)
+            self._enter(_NOMINAL, now_s, Cause.ESTIMATE_BACK)
             return _RUN
-        if m in (Mode.DISARMED, Mode.HANDOVER):
+        if m in (_DISARMED, _HANDOVER):
             return _DO_NOT_RUN
-        if m in (Mode.NOMINAL, Mode.FALLBACK):
+        if m in (_NOMINAL, _FALLBACK):
             if estimate_ok:
                 return _RUN if new else _DO_NOT_RUN
-            self._enter(Mode.LEVEL, now_s, Cause.of_estimate(estimate))
+            self._enter(_LEVEL, now_s, Cause.of_estimate(estimate))
         if not attitude_ok:
-            self._enter(Mode.HANDOVER, now_s, Cause.NO_ATTITUDE)
+            self._enter(_HANDOVER, now_s, Cause.NO_ATTITUDE)
             return _DO_NOT_RUN
         if not self.stopping and self._valid_streak >= self.cfg.recovery_valid_estimates:
             # this cycle still sends the regulator's command; the loop re-initialises the
             # controller after sending it and calls `recovered`
             return Decision(False, reinitialise=True, climb_ref_m_s=self._climb_ref())
-        if self.mode is Mode.LEVEL and now_s - self._entered_s >= self.cfg.level_s:
-            self._enter(Mode.DESCEND, now_s, Cause.LEVELLED)
-        elif (self.mode is Mode.DESCEND
+        if self.mode is _LEVEL and now_s - self._entered_s >= self.cfg.level_s:
+            self._enter(_DESCEND, now_s, Cause.LEVELLED)
+        elif (self.mode is _DESCEND
               and now_s - self._entered_s >= self.cfg.descent_timeout_s):
-            self._enter(Mode.HANDOVER, now_s, Cause.DESCENT_TIMEOUT)
+            self._enter(_HANDOVER, now_s, Cause.DESCENT_TIMEOUT)
             return _DO_NOT_RUN
         return Decision(False, climb_ref_m_s=self._climb_ref())
 
     def hand_over(self, now_s: float) -> None:
         """No fresh attitude for the regulator: the autopilot's failsafe takes over."""
         if self.mode.regulated:
-            self._enter(Mode.HANDOVER, now_s, Cause.NO_ATTITUDE)
+            self._enter(_HANDOVER, now_s, Cause.NO_ATTITUDE)
 
     def _climb_ref(self) -> float:
-        return 0.0 if self.mode is Mode.LEVEL else -self.cfg.descent_m_s
+        return 0.0 if self.mode is _LEVEL else -self.cfg.descent_m_s
 
     def recovered(self, now_s: float) -> None:
         """The controller was re-initialised at a valid estimate: NOMINAL from next cycle."""
         self._qp_failures = 0
-        self._enter(Mode.NOMINAL, now_s, Cause.RECOVERED)
+        self._enter(_NOMINAL, now_s, Cause.RECOVERED)
 
     def after_feedback(self, now_s: float, qp_ok: bool) -> None:
         """Account for the QP status of the feedback that just ran."""
         if qp_ok:
             self._qp_failures = 0
-            if self.mode is Mode.FALLBACK:
-                self._enter(Mode.NOMINAL, now_s, Cause.QP_OK)
+            if self.mode is _FALLBACK:
+                self._enter(_NOMINAL, now_s, Cause.QP_OK)
             return
         self._qp_failures += 1
         if self._qp_failures >= self.horizon:
-            self._enter(Mode.LEVEL, now_s, Cause.QP_FALLBACK_EXHAUSTED)
-        elif self.mode is not Mode.FALLBACK:
-            self._enter(Mode.FALLBACK, now_s, Cause.QP_FAILED)
+            self._enter(_LEVEL, now_s, Cause.QP_FALLBACK_EXHAUSTED)
+        elif self.mode is not _FALLBACK:
+            self._enter(_FALLBACK, now_s, Cause.QP_FAILED)
 
     def command_rejected(self, now_s: float) -> None:
         """The controller's command was not finite: the regulator flies instead."""
-        self._enter(Mode.LEVEL, now_s, Cause.NON_FINITE_COMMAND)
+        self._enter(_LEVEL, now_s, Cause.NON_FINITE_COMMAND)
 
     # -- the command of this cycle --------------------------------------------------------
     def command(self, u_controller, u_regulator=None) -> tuple[list[float], bool] | None:
@@ -318,9 +324,9 @@ class Failsafe:
         the level-and-descend command for LEVEL/DESCEND.
         """
         m = self.mode
-        if m is Mode.DISARMED:
+        if m is _DISARMED:
             return None if self.cause is Cause.VEHICLE_DISARMED else ([0.0] * 4, False)
-        if m is Mode.HANDOVER:
+        if m is _HANDOVER:
             return None
         if m.regulated:
             return None if u_regulator is None else ([float(v) for v in u_regulator], True)

@@ -129,6 +129,13 @@ GCS_MESSAGES = frozenset({"COMMAND_LONG", "COMMAND_INT", "SET_POSITION_TARGET_LO
 REFUSED_SETPOINT_TEXT_S = 1.0
 """A STATUSTEXT per refused setpoint at most this often (a stream must not flood it)."""
 
+# Enum members as module constants for `cycle` (each `Mode.X` goes through
+# EnumType.__getattr__'s lookup hook, ~0.4 us on the VM; see `flightctl.service.failsafe`)
+_VALID = EstimateState.VALID
+_CONTROLLER_MODES = (Mode.NOMINAL, Mode.FALLBACK)
+_DEADLINE = SolveStatus.DEADLINE
+_IDLE = Phase.IDLE
+
 
 @dataclass
 class ServiceParts:
@@ -437,7 +444,7 @@ class Service:
         x = estimate.x                    # read-only: what the phases keep of it stays
         if arming:
             ph.arm(x, flight_t)
-        elif est_ok and fs.mode in (Mode.NOMINAL, Mode.FALLBACK):
+        elif est_ok and fs.mode in _CONTROLLER_MODES:
             ph.advance(flight_t, x, self._last_u)
         # at rest on the ground a perfect estimate repeats itself: not a frozen estimator
         # (judged on the estimate's floats: the same numbers as x, without numpy's scalar)
@@ -446,7 +453,7 @@ class Service:
             ph.disarm_requested = False
             fs.disarm(tick_s, Cause.LANDED)
             return False, None, False
-        if ph.phase is Phase.IDLE:
+        if ph.phase is _IDLE:
             if fs.mode.failsafe:          # on the ground there is nothing to level: disarm
                 fs.disarm(tick_s, Cause.LANDED)
             return False, ph.idle_input, False
@@ -534,7 +541,7 @@ class Service:
         received_perf = clock.perf_s()
         fs, tracker = self.failsafe, self.tracker
         estimate, age_s = tracker.state(tick_s)
-        est_ok = estimate is EstimateState.VALID
+        est_ok = estimate is _VALID
         transitions_before = fs.transition_count
         if self._disarm_requested:
             self._disarm_requested = False
@@ -552,7 +559,7 @@ class Service:
         # only a cycle that may regulate needs the attitude before its command: a nominal
         # one with a valid estimate asks after the feedback, and only if it failed over
         was_regulated = fs.mode.regulated
-        attitude_ok = (None if est_ok and fs.mode in (Mode.NOMINAL, Mode.FALLBACK)
+        attitude_ok = (None if est_ok and fs.mode in _CONTROLLER_MODES
                        else self._attitude_ok(tick_s, est_ok))
         arming_warm = False
         if (self._arm_requested and not fs.armed and est_ok
@@ -610,7 +617,7 @@ class Service:
             fb_ms = ctrl.times.feedback
             status = ctrl.last_status
             ran = True
-            self.deadline_failures += status is SolveStatus.DEADLINE
+            self.deadline_failures += status is _DEADLINE
             fs.after_feedback(tick_s, status.ok)
         if climb_ref is None and not fs.mode.regulated:
             u_reg = None             # what the two calls below return then (a nominal cycle)

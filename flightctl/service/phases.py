@@ -87,6 +87,11 @@ class Phase(enum.Enum):
         return self not in (Phase.DISARMED, Phase.IDLE)
 
 
+# the members as module constants for `FlightPhases.advance` (every cycle): `Phase.X` goes
+# through EnumType.__getattr__'s lookup hook, ~0.4 us a time on the VM
+_IDLE, _TAKEOFF, _HOLD, _MISSION = Phase.IDLE, Phase.TAKEOFF, Phase.HOLD, Phase.MISSION
+_OFFBOARD, _LAND, _TRAJECTORY = Phase.OFFBOARD, Phase.LAND, Phase.TRAJECTORY
+
 _CUSTOM_MODE = {p._name_: i for i, p in enumerate(Phase)}
 """`Phase.custom_mode` by member name, worked out once (it is read every cycle, for the
 heartbeat; `list(Phase).index` walked the enum each time)."""
@@ -424,24 +429,24 @@ class FlightPhases:
         """Automatic transitions at flight time t_s, estimate x (13,), last command u."""
         c, ph = self.cfg, self.phase
         in_phase_s = t_s - self._entered_s
-        if ph is Phase.IDLE and c.auto_sortie and in_phase_s >= c.auto_hold_s:
+        if ph is _IDLE and c.auto_sortie and in_phase_s >= c.auto_hold_s:
             self._takeoff(x, t_s, None, PhaseCause.AUTO)
-        elif ph is Phase.TAKEOFF:
+        elif ph is _TAKEOFF:
             if (self.profile.done(t_s)
                     and abs(float(x[2]) - self.takeoff_height_z) <= c.takeoff_tolerance_m):
                 self.hold_here(t_s, PhaseCause.HEIGHT_REACHED)
-        elif ph is Phase.MISSION and self.profile.done(t_s):
+        elif ph is _MISSION and self.profile.done(t_s):
             self.hold_here(t_s, PhaseCause.MISSION_DONE)
-        elif ph is Phase.OFFBOARD and t_s - self._last_setpoint_s >= c.setpoint_timeout_s:
+        elif ph is _OFFBOARD and t_s - self._last_setpoint_s >= c.setpoint_timeout_s:
             self.hold_here(t_s, PhaseCause.SETPOINT_TIMEOUT)
-        elif ph is Phase.TRAJECTORY and self.profile.done(t_s):
+        elif ph is _TRAJECTORY and self.profile.done(t_s):
             self.hold_here(t_s, PhaseCause.TRAJECTORY_DONE)
-        elif ph is Phase.HOLD and c.auto_sortie and in_phase_s >= c.auto_hold_s:
+        elif ph is _HOLD and c.auto_sortie and in_phase_s >= c.auto_hold_s:
             if not self._mission_flown and self.mission_reason(t_s) is None:
                 self._mission(t_s, PhaseCause.AUTO)
             else:
                 self._land(t_s, PhaseCause.AUTO)
-        elif ph is Phase.LAND:
+        elif ph is _LAND:
             self._detect_touchdown(t_s, x, u_last)
 
     def _detect_touchdown(self, t_s: float, x: np.ndarray, u_last) -> None:
