@@ -129,6 +129,13 @@ GCS_MESSAGES = frozenset({"COMMAND_LONG", "COMMAND_INT", "SET_POSITION_TARGET_LO
 REFUSED_SETPOINT_TEXT_S = 1.0
 """A STATUSTEXT per refused setpoint at most this often (a stream must not flood it)."""
 
+# Enum members as module constants for `cycle` (each `Mode.X` goes through
+# EnumType.__getattr__'s lookup hook, ~0.4 us on the VM; see `flightctl.service.failsafe`)
+_VALID = EstimateState.VALID
+_CONTROLLER_MODES = (Mode.NOMINAL, Mode.FALLBACK)
+_DEADLINE = SolveStatus.DEADLINE
+_IDLE = Phase.IDLE
+
 
 @dataclass
 class ServiceParts:
@@ -200,6 +207,9 @@ class Service:
         self._last_u: list[float] | None = None      # the last armed command sent
         self.setpoint_counts = {"accepted": 0, "refused": 0, "not ours": 0}
         self._refused_text = ("", -math.inf)
+        # (failsafe mode, phase, system_status, base_mode, custom_mode) of the last heartbeat
+        # fields worked out (`cycle`)
+        self._heartbeat: tuple = (None, None, 0, 0, 0)
         # the degraded mode's inputs, applied when its state is read (`_degraded_mode`)
         self._for_degraded = (PendingInputs(self.degraded) if self.degraded is not None
                               else None)
@@ -285,21 +295,24 @@ class Service:
         return whether any vehicle ODOMETRY was among them."""
         got_odometry = False
         vehicle = self.cfg.link.vehicle_system_id
+        tracker = self.tracker
+        gate = tracker.gate
+        for_degraded = self._for_degraded      # None exactly when there is no degraded mode
+        streams = self._telemetry_streams
         for msg in msgs:
             kind = msg.get_type()
             if origin is not None and kind not in GCS_MESSAGES:
                 continue
-            if kind in ("SET_POSITION_TARGET_LOCAL_NED",
-                        "TRAJECTORY_REPRESENTATION_WAYPOINTS"):
+            if kind == "ODOMETRY":
+                accepted = gate.accepted_count
+                got_odometry |= tracker.on_odometry(msg, read_s, read_perf_s)
+                if (for_degraded is not None and gate.accepted_count > accepted
+                        and not tracker.repeated):
+                    for_degraded.fix(tracker.estimate.x, read_s)
+            elif kind in ("SET_POSITION_TARGET_LOCAL_NED",
+                          "TRAJECTORY_REPRESENTATION_WAYPOINTS"):
                 self._on_setpoint(msg, read_s)
-            elif kind == "ODOMETRY":
-                accepted = self.tracker.gate.accepted_count
-                got_odometry |= self.tracker.on_odometry(msg, read_s, read_perf_s)
-                if (self.degraded is not None and self.tracker.gate.accepted_count > accepted
-                        and not self.tracker.repeated):
-                    self._for_degraded.fix(self.tracker.estimate.x, read_s)
             elif kind in ("COMMAND_LONG", "COMMAND_INT"):
-                tracker = self.tracker
                 arm_refusal = ("no estimate" if tracker.estimate is None
                                else "estimate streams conflict" if tracker.conflicted(read_s)
                                else None)
@@ -316,12 +329,12 @@ class Service:
                         self._vehicle_disarmed = True
                     # its own failsafe flies (not our commands): estimation pauses
                     self._vehicle_failsafe = msg.system_status >= mavlink.MAV_STATE_CRITICAL
-            elif self.degraded is not None:
-                stream = self._telemetry_streams.get(kind)
+            elif for_degraded is not None:
+                stream = streams.get(kind)
                 if stream is not None and not stream.accepts(msg, read_s):
                     self.telemetry_discontinuous[kind] += 1
                     continue
-                self._for_degraded.message(msg, read_s)
+                for_degraded.message(msg, read_s)
         return got_odometry
 
     def _degraded_mode(self) -> DegradedMode | None:
@@ -436,18 +449,21 @@ class Service:
             if ph.phase is not Phase.DISARMED:
                 ph.disarmed(flight_t)
             return True, None, False
-        x = self.tracker.estimate.x       # read-only: what the phases keep of it stays
+        tracker = self.tracker
+        estimate = tracker.estimate
+        x = estimate.x                    # read-only: what the phases keep of it stays
         if arming:
             ph.arm(x, flight_t)
-        elif est_ok and fs.mode in (Mode.NOMINAL, Mode.FALLBACK):
+        elif est_ok and fs.mode in _CONTROLLER_MODES:
             ph.advance(flight_t, x, self._last_u)
         # at rest on the ground a perfect estimate repeats itself: not a frozen estimator
-        self.tracker.watch_freeze(not ph.near_ground(x))
+        # (judged on the estimate's floats: the same numbers as x, without numpy's scalar)
+        tracker.watch_freeze(not ph.near_ground(estimate.values))
         if ph.disarm_requested:           # touchdown, or a land command on the ground
             ph.disarm_requested = False
             fs.disarm(tick_s, Cause.LANDED)
             return False, None, False
-        if ph.phase is Phase.IDLE:
+        if ph.phase is _IDLE:
             if fs.mode.failsafe:          # on the ground there is nothing to level: disarm
                 fs.disarm(tick_s, Cause.LANDED)
             return False, ph.idle_input, False
@@ -535,7 +551,7 @@ class Service:
         received_perf = clock.perf_s()
         fs, tracker = self.failsafe, self.tracker
         estimate, age_s = tracker.state(tick_s)
-        est_ok = estimate is EstimateState.VALID
+        est_ok = estimate is _VALID
         transitions_before = fs.transition_count
         if self._disarm_requested:
             self._disarm_requested = False
@@ -553,7 +569,7 @@ class Service:
         # only a cycle that may regulate needs the attitude before its command: a nominal
         # one with a valid estimate asks after the feedback, and only if it failed over
         was_regulated = fs.mode.regulated
-        attitude_ok = (None if est_ok and fs.mode in (Mode.NOMINAL, Mode.FALLBACK)
+        attitude_ok = (None if est_ok and fs.mode in _CONTROLLER_MODES
                        else self._attitude_ok(tick_s, est_ok))
         arming_warm = False
         if (self._arm_requested and not fs.armed and est_ok
@@ -574,9 +590,10 @@ class Service:
             recover = decision.reinitialise
             climb_ref = decision.climb_ref_m_s
         flight_t = deadline_s - self._arm_tick_s
-        phases_before = self.phases.transition_count if self.phases is not None else 0
+        phases = self.phases
+        phases_before = phases.transition_count if phases is not None else 0
         idle_u, phase_init = None, False
-        if self.phases is not None:
+        if phases is not None:
             may_run, idle_u, phase_init = self._phase_cycle(tick_s, flight_t, arming, est_ok)
             decision_run &= may_run
         ctrl = self.controller
@@ -584,7 +601,8 @@ class Service:
         fb_ms = 0.0
         reset_reinit = False
         deadline = None
-        if self.budget_s is not None:
+        budget_s = self._budget_s
+        if budget_s is not None:
             # the rule of `flightctl.deadline`, its figures planned after the last cycle
             deadline = Deadline(start_perf + self._room_s, clock.perf_s)
         fb_end_cpu = None
@@ -598,21 +616,24 @@ class Service:
                     # after an initialisation the QP is new (a fresh guess: more
                     # iterations than in cruise), and its preparation was just done: the
                     # feedback may use the whole budget
-                    deadline = Deadline(start_perf + self.budget_s, clock.perf_s)
+                    deadline = Deadline(start_perf + budget_s, clock.perf_s)
                 ctrl.initialize(x, flight_t, max_iter=IN_FLIGHT_INIT_ITERATIONS,
                                 deadline=self._leaving_room_for_feedback(deadline))
             elif deadline is not None and self._whole_budget:
-                deadline = Deadline(start_perf + self.budget_s, clock.perf_s)
+                deadline = Deadline(start_perf + budget_s, clock.perf_s)
             self._whole_budget = False
             u_ctrl = ctrl.feedback(x, flight_t, self._with_a_solve_s_share(deadline))
             fb_end_cpu = time.thread_time()
             fb_ms = ctrl.times.feedback
             status = ctrl.last_status
             ran = True
-            self.deadline_failures += status is SolveStatus.DEADLINE
+            self.deadline_failures += status is _DEADLINE
             fs.after_feedback(tick_s, status.ok)
-        climb_ref = self._entered_regulation(tick_s, climb_ref, attitude_ok, est_ok)
-        u_reg = self._regulate(tick_s, climb_ref, est_ok, was_regulated)
+        if climb_ref is None and not fs.mode.regulated:
+            u_reg = None             # what the two calls below return then (a nominal cycle)
+        else:
+            climb_ref = self._entered_regulation(tick_s, climb_ref, attitude_ok, est_ok)
+            u_reg = self._regulate(tick_s, climb_ref, est_ok, was_regulated)
         out = fs.command(u_ctrl if idle_u is None else idle_u, u_reg)
         msg = None
         try:
@@ -652,16 +673,19 @@ class Service:
                 failsafe_flew=(msg is not None and armed and fs.mode.regulated)
                 or self._vehicle_failsafe)
         changed = (fs.transition_count != transitions_before
-                   or (self.phases is not None
-                       and self.phases.transition_count != phases_before))
-        custom_mode = self.phases.phase.custom_mode if self.phases is not None else 0
-        hb_status, hb_mode = heartbeat_fields(fs.mode)
+                   or (phases is not None and phases.transition_count != phases_before))
+        mode = fs.mode                         # this cycle's (a recovery changes it)
+        phase = phases.phase if phases is not None else None
+        hb = self._heartbeat
+        if hb[0] is not mode or hb[1] is not phase:    # worked out on a change only
+            hb = self._heartbeat = (mode, phase, *heartbeat_fields(mode),
+                                    phase.custom_mode if phase is not None else 0)
+        hb_status, hb_mode, custom_mode = hb[2], hb[3], hb[4]
         self.link.send_heartbeat_if_due(tick_s, hb_status, hb_mode, force=changed,
                                         custom_mode=custom_mode)
         if self.gcs_link is not None:
             self.gcs_link.send_heartbeat_if_due(tick_s, hb_status, hb_mode, force=changed,
                                                 custom_mode=custom_mode)
-        mode = fs.mode                         # this cycle's (a recovery changes it)
         latency_ms = ((sent_perf - tracker.read_perf_s) * 1e3 if ran and tracker.new
                       else None)
         tracker.consumed()
@@ -718,7 +742,7 @@ class Service:
         if fb_end_cpu is not None and not recover:
             # the feedback's reserve covers what follows it up to here, the records too
             self._after_feedback.add(time.thread_time() - fb_end_cpu)
-        if self.budget_s is not None:
+        if budget_s is not None:
             self._plan_budget()
         self._watchdog(rec.overrun)
         self._prewarm_in_slack(tick_s, deadline_s, est_ok)
