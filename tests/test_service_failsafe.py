@@ -346,7 +346,8 @@ def serve_log_shows(path, predicate, timeout_s=60.0) -> bool:
     end = time.monotonic() + timeout_s
     while time.monotonic() < end:
         if path.exists():
-            for line in path.read_text().splitlines():
+            # only whole lines: the service may be writing the last one right now
+            for line in path.read_text().split("\n")[:-1]:
                 if line.startswith('{"k"') and predicate(json.loads(line)):
                     return True
         time.sleep(0.05)
