@@ -419,6 +419,21 @@ class EstimationConfig:
                             default=10)
     jump_false_alarm: float = spec(1e-12, 0.1, "", "probability that one test fires with no "
                                    "change (sets the chi^2 threshold)", default=1e-6)
+    mhe_start_samples: int = spec(0, 100, "samples", "joint filter (noisy state estimates): "
+                                  "for the first K samples after a start, a reset or a "
+                                  "detected payload change, the estimate is the batch MAP of "
+                                  "(x_0, p) over all samples so far (prior + every one-step "
+                                  "prediction through the controller's model), relinearised "
+                                  "at its own iterate (Gauss-Newton), covariance from its "
+                                  "Hessian; then the recursive filter from that mean and "
+                                  "covariance. 0: the filter from the first sample (the "
+                                  "flights before this setting); 25 (0.5 s at 50 Hz) makes "
+                                  "track-B's noisy start transient consistent "
+                                  "(docs/results/wave3/s10-mhe)", default=0)
+    mhe_iterations: int = spec(1, 20, "", "Gauss-Newton evaluations per sample of the "
+                               "moving-horizon start (warm-started at the previous sample's "
+                               "optimum; stops once a step is below 1e-3 of the posterior std)",
+                               default=6)
     model_change_iterations: int = spec(0, 20, "", "ST-MPC: when a preparation moves the "
                                         "prediction model's p by more than "
                                         "`model_change_threshold`, solve the new tightened QP "

@@ -264,6 +264,77 @@ def joint_update(vehicle: VehicleConfig, iterations: int, window: int,
                        ["state_next", "gate", "nu", "statistic", "detected", "L", "P_walk"])
 
 
+def mhe_normal_equations(vehicle: VehicleConfig, horizon: int) -> ca.Function:
+    """The moving-horizon start's Gauss-Newton normal equations over a window of `horizon`
+    samples (the prior on p is added by the caller):
+
+    (z = (x_0, p) (17), U (4 x K), U_prev (4 x K), H (2 x K): (h_prev, h) per sample,
+     Y (13 x K+1), Wt (13 x K+1), sel (K+1)) -> (J'WJ (17 x 17), J'W r (17), cost,
+     x_sel (13), T_sel = d x_sel / dz (13 x 17))
+
+    x_j(z) is the controller's RK4 model from x_0 (u_prev for h_prev, then u for h within
+    each sample: h_prev = 0 is the held command, an exact identity step), r_j = y_j - x_j
+    (y_j's quaternion in x_j's hemisphere), weighted by Wt (1 / noise variance, zero for the
+    window's unused samples; a column of zeros U, H there: x stays put). sel picks the
+    sample whose state and sensitivity are returned (the newest). One fold over the
+    window: no Python loop over samples."""
+    stage = joint_stage(vehicle)
+    x, Xs = ca.SX.sym("x", NX), ca.SX.sym("X", NX, NQ + NP)
+    u, up, hh, p = ca.SX.sym("u", 4), ca.SX.sym("up", 4), ca.SX.sym("hh", 2), ca.SX.sym("p", NP)
+    y, w, sel = ca.SX.sym("y", NX), ca.SX.sym("w", NX), ca.SX.sym("sel")
+    Hacc, gacc = ca.SX.sym("Hacc", NZ, NZ), ca.SX.sym("gacc", NZ)
+    cost, xsel, Tsel = ca.SX.sym("cost"), ca.SX.sym("xsel", NX), ca.SX.sym("Tsel", NX, NZ)
+
+    def residual(xj, Xj, yj, wj):
+        S = ca.horzcat(ca.vertcat(ca.SX.eye(3), ca.SX.zeros(NQ, 3)), Xj)   # d x_j / dz
+        sign = ca.if_else(ca.dot(yj[QUAT], xj[QUAT]) < 0, -1, 1)
+        r = ca.vertcat(yj[0:6], sign * yj[QUAT], yj[10:13]) - xj
+        WS = ca.mtimes(ca.diag(wj), S)
+        return ca.mtimes(S.T, WS), ca.mtimes(WS.T, r), ca.dot(r, wj * r), S
+
+    x1, X1 = _rk4(stage, x, up, p, hh[0], Xs)
+    x2, X2 = _rk4(stage, x1, u, p, hh[1], X1)
+    dH, dg, dc, S = residual(x2, X2, y, w)
+    carry = [x, Xs, Hacc, gacc, cost, xsel, Tsel]
+    out = [x2, X2, Hacc + dH, gacc + dg, cost + dc, xsel + sel * x2, Tsel + sel * S]
+    body = ca.Function("mhe_body", [ca.vertcat(*[ca.vec(c) for c in carry]), u, up, hh, y, w,
+                                    sel, p],
+                       [ca.vertcat(*[ca.vec(o) for o in out])])
+    fold = body.fold(horizon)
+
+    z, U, Up = ca.MX.sym("z", NZ), ca.MX.sym("U", 4, horizon), ca.MX.sym("U_prev", 4, horizon)
+    Hh = ca.MX.sym("H", 2, horizon)
+    Y, Wt = ca.MX.sym("Y", NX, horizon + 1), ca.MX.sym("Wt", NX, horizon + 1)
+    sel_all = ca.MX.sym("sel", horizon + 1)
+    x0, p0 = z[:NX], z[NX:]
+    X0 = ca.vertcat(ca.MX.zeros(3, NQ + NP), ca.horzcat(ca.MX.eye(NQ), ca.MX.zeros(NQ, NP)))
+    S0 = ca.horzcat(ca.MX.eye(NX), ca.MX.zeros(NX, NP))
+    y0, w0 = Y[:, 0], Wt[:, 0]
+    sign0 = ca.if_else(ca.dot(y0[QUAT], x0[QUAT]) < 0, -1, 1)
+    r0 = ca.vertcat(y0[0:6], sign0 * y0[QUAT], y0[10:13]) - x0
+    H0 = ca.diagcat(ca.diag(w0), ca.MX.zeros(NP, NP))
+    g0 = ca.vertcat(w0 * r0, ca.MX.zeros(NP))
+    init = [x0, X0, H0, g0, ca.dot(r0, w0 * r0), sel_all[0] * x0, sel_all[0] * S0]
+    final = fold(ca.vertcat(*[ca.vec(c) for c in init]), U, Up, Hh, Y[:, 1:], Wt[:, 1:],
+                 sel_all[1:].T, ca.repmat(p0, 1, horizon))
+    sizes = np.cumsum([0, NX, NX * (NQ + NP), NZ * NZ, NZ, 1, NX, NX * NZ])
+    part = [final[sizes[i]:sizes[i + 1]] for i in range(len(sizes) - 1)]
+    H = ca.reshape(part[2], NZ, NZ)
+    return ca.Function("mhe_normal_equations", [z, U, Up, Hh, Y, Wt, sel_all],
+                       [ca.densify(0.5 * (H + H.T)), part[3], part[4], part[5],
+                        ca.reshape(part[6], NX, NZ)],
+                       ["z", "U", "U_prev", "H", "Y", "Wt", "sel"],
+                       ["JWJ", "JWr", "cost", "x_sel", "T_sel"])
+
+
+@functools.lru_cache(maxsize=8)
+def _compiled_mhe(vehicle: VehicleConfig, horizon: int) -> ca.Function:
+    return codegen.compile_functions([mhe_normal_equations(vehicle, horizon)],
+                                     f"joint_mhe_{vehicle.name}_{horizon}",
+                                     f"the {vehicle.name} moving-horizon start, K = {horizon}",
+                                     optimisation="-O3")["mhe_normal_equations"]
+
+
 @functools.lru_cache(maxsize=8)
 def _compiled(vehicle: VehicleConfig, iterations: int, window: int) -> dict[str, ca.Function]:
     return codegen.compile_functions([joint_update(vehicle, iterations, window),
@@ -301,6 +372,13 @@ class JointParameterEstimator(ParameterEstimator):
             b.threshold[0] = self.jump_threshold
         self._switched.timing_var[0] = command_timing_std_s**2
         self._last_next: np.ndarray | None = None
+        self.mhe_samples = config.mhe_start_samples
+        if self.mhe_samples > 0:
+            self._mhe = MovingHorizonStart(_compiled_mhe(vehicle, self.mhe_samples),
+                                           self.mhe_samples, noise_var,
+                                           config.mhe_iterations)
+        else:
+            self._mhe = None
         self.reset()
 
     @property
@@ -328,6 +406,8 @@ class JointParameterEstimator(ParameterEstimator):
         self.covariance = self.prior_covariance
         self._jstate[NZ + NZ * NZ:] = 0.0
         self._last_next = None
+        if self._mhe is not None:
+            self._mhe.restart(self._jstate[NX:NZ], self.prior_covariance)
         self.jumps = 0
         self._outlier_run = 0
 
@@ -355,9 +435,103 @@ class JointParameterEstimator(ParameterEstimator):
         self._jstate[:] = b.state_next
         self._factor_out = b.L
         detected = bool(b.detected[0])
+        mhe = self._mhe
         if detected:
             self.jumps += 1
+            if mhe is not None:      # a new start: the window from this measurement
+                mhe.restart(self._jstate[NX:NZ], self.prior_covariance)
+        elif mhe is not None and mhe.active:
+            if not b.chain[0] and mhe.samples > 0:
+                mhe.active = False   # a broken chain hands over (the window is one chain)
+            else:
+                self._mhe_step(mhe, x, u, x_next, b)
         return EstimatorUpdate(b.nu.copy(), float(b.statistic[0]), detected)
+
+    def _mhe_step(self, mhe: MovingHorizonStart, x, u, x_next, b) -> None:
+        """The moving-horizon start: the filter's (x, p) and covariance replaced by the
+        window's batch MAP, projected onto the physical set as the filter's own update."""
+        switched = b is self._switched
+        h_prev = float(b.h_prev[0]) if switched else 0.0
+        u_prev = b.u_prev if switched else u
+        z_x, p, C = mhe.add(x, u, u_prev, h_prev, float(b.h[0]), x_next)
+        C_pp, C_xp = C[NX:, NX:], C[:NX, NX:]
+        p_proj = self.project(p, C_pp)
+        if np.any(p_proj != p):
+            z_x = z_x + C_xp @ np.linalg.solve(C_pp, p_proj - p)
+        self._jstate[:NX] = z_x
+        self._jstate[NX:NZ] = p_proj
+        self._Pi[:] = C
+        self._factor_out = None
+
+
+class MovingHorizonStart:
+    """The batch MAP of (x_0, p) over the first K samples of a chain (a start, a reset, a
+    detected payload change): minimise
+
+        sum_j |y_j - x_j(x_0, p)|^2_{Sigma^-1} + |p - p_prior|^2_{P_prior^-1}
+
+    (x_j the controller's RK4 model from x_0 with the commands sent; Sigma the odometry
+    noise; the model's own one-step error, ~1e-7 against ~1e-3 noise, neglected) by
+    Gauss-Newton relinearised at its own iterate, warm-started at the previous sample's
+    optimum. Its Laplace covariance of (x_k, p), T H^-1 T' with T = d(x_k, p)/d(x_0, p) at
+    the optimum, is what the recursive filter continues from after the K-th sample
+    (docs/results/wave3/s10-consistency/batch_map_probe.py is its offline form)."""
+
+    def __init__(self, function: ca.Function, horizon: int, noise_var: np.ndarray,
+                 iterations: int):
+        self.K, self.iterations = horizon, iterations
+        self.call = _Buffers(function)
+        self.noise_w = 1.0 / np.asarray(noise_var, float)
+        self.active, self.samples = False, 0
+        self.z = np.zeros(NZ)
+        self.evaluations = 0           # model evaluations over the window, all samples
+
+    def restart(self, p_prior: np.ndarray, P_prior: np.ndarray) -> None:
+        c = self.call
+        for a in (c.U, c.U_prev, c.H, c.Y, c.Wt, c.sel):
+            a[:] = 0.0
+        self.p_prior = np.array(p_prior, float)
+        self.P_prior_inv = np.linalg.inv(P_prior)
+        self.active, self.samples = True, 0
+
+    def add(self, x, u, u_prev, h_prev: float, h: float, x_next):
+        """Take sample (x_k, u_k, x_{k+1}) (the first one's x_k the window's y_0); return
+        (x_{k+1}, p, covariance of (x_{k+1}, p) (17 x 17)) at the window's optimum."""
+        c, n = self.call, self.samples
+        # CasADi's column-major inputs: a (rows, cols) matrix is a (cols, rows) array
+        if n == 0:
+            c.Y[0] = x
+            c.Wt[0] = self.noise_w
+            self.z[:NX], self.z[NX:] = x, self.p_prior
+        c.U[n], c.U_prev[n], c.H[n] = u, u_prev, (h_prev, h)
+        c.Y[n + 1], c.Wt[n + 1] = x_next, self.noise_w
+        c.sel[:] = 0.0
+        c.sel[n + 1] = 1.0
+        c.z[:] = self.z
+        P0i = self.P_prior_inv
+        for it in range(self.iterations):
+            c()
+            self.evaluations += 1
+            H = c.JWJ.copy()             # symmetric: the layout does not matter
+            H[NX:, NX:] += P0i
+            g = c.JWr - np.r_[np.zeros(NX), P0i @ (c.z[NX:] - self.p_prior)]
+            L = np.linalg.cholesky(H)
+            dz = np.linalg.solve(L.T, np.linalg.solve(L, g))
+            Hinv = np.linalg.solve(L.T, np.linalg.solve(L, np.eye(NZ)))
+            c.z[:] += dz
+            if np.all(np.abs(dz) <= 1e-3 * np.sqrt(np.diag(Hinv))) or it == self.iterations - 1:
+                break
+        # the last step is below 1e-3 std: x_k and T at the optimum to first order in it
+        T = np.zeros((NZ, NZ))
+        T[:NX] = c.T_sel.T
+        T[NX:, NX:] = np.eye(NP)
+        x_k = c.x_sel + T[:NX] @ dz
+        C = T @ Hinv @ T.T
+        self.z[:] = c.z
+        self.samples = n + 1
+        if self.samples >= self.K:
+            self.active = False        # the handover: the filter continues from here
+        return x_k, self.z[NX:].copy(), 0.5 * (C + C.T)
 
 
 def _odometry_gain() -> float:

@@ -45,11 +45,14 @@ def _odometry(rng):
     return measure
 
 
-def _flights(noise: bool, prior_std_factor: float, truncate_std: float, seed: int):
+def _flights(noise: bool, prior_std_factor: float, truncate_std: float, seed: int,
+             **settings):
     """(NEES (RUNS, cycles), c of W): RUNS flights with dp ~ the prior N(0, (factor
-    Delta p_max)^2), truncated at `truncate_std` prior stds."""
+    Delta p_max)^2), truncated at `truncate_std` prior stds; `settings` more estimation
+    settings (`mhe_start_samples=25`)."""
     rng = np.random.default_rng(seed)
-    overrides = {"estimation.enabled": True, "estimation.prior_std_factor": prior_std_factor}
+    overrides = {"estimation.enabled": True, "estimation.prior_std_factor": prior_std_factor,
+                 **{f"estimation.{k}": v for k, v in settings.items()}}
     nees = []
     for i in range(RUNS):
         ctrl = make_controller("st-mpc", SCENARIO, **overrides)
@@ -107,14 +110,15 @@ def test_noisy_estimates_consistent_when_the_initial_error_is_small():
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="known (docs/results/wave3/s10-consistency): with "
-                   "the full prior the first samples are linearised up to one prior std away "
-                   "from the true p: p lies outside c P in 6 % of these cycles (13 % with the "
-                   "README's noise seeds), against the stated 1 %; the mean NEES, 5.25 here "
-                   "and 7.39 there, is heavy-tailed (a few flights at 10-30)")
 def test_noisy_estimates_consistent_with_the_full_prior():
-    """The same with the prior of the box (dp drawn from it, truncated to the box)."""
-    nees, c = _flights(noise=True, prior_std_factor=1.0, truncate_std=1.0, seed=1)
+    """The same with the prior of the box (dp drawn from it, truncated to the box) and the
+    moving-horizon start over the first 0.5 s (`mhe_start_samples` 25). The recursive
+    filter alone is overconfident here (docs/results/wave3/s10-consistency: mean NEES 5.25,
+    p outside c P in 6.2 % of these cycles, 13 % with the README's noise seeds): its first
+    samples stay linearised up to one prior std from the true p. The window's batch MAP,
+    relinearised at its own optimum, measured 3.77 and 1.6 % (docs/results/wave3/s10-mhe)."""
+    nees, c = _flights(noise=True, prior_std_factor=1.0, truncate_std=1.0, seed=1,
+                       mhe_start_samples=25)
     lo, hi = _band()
     assert lo <= nees[:, CYCLES].mean() <= hi, nees[:, CYCLES].mean(axis=0)
     assert np.mean(nees[:, CYCLES] > c) <= 0.03

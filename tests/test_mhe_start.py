@@ -1,0 +1,128 @@
+"""The moving-horizon start of the joint filter (`estimation.mhe_start_samples`), judged
+against scipy's least squares on the same MAP objective, the true p, and the filter it
+hands over to. The data come from the controller's own discrete model with the true p
+(test_joint_estimation's generator), with the odometry noise of `flightctl sitl --noise`.
+"""
+
+import numpy as np
+import scipy.optimize
+from test_estimation import DELTA, DT, P_TRUE, VEHICLE, _rocking, _stabiliser
+from test_joint_estimation import NOISE, PER_COMPONENT, _joint
+
+from flightctl.estimation import OneStepModel
+from flightctl.model import continuous_dynamics, hover_state, rk4
+
+NX = 13
+
+
+def _data(rng, steps, p, noise=PER_COMPONENT):
+    """(Y (steps + 1, 13), U (steps, 4)): noisy estimates of the model's own trajectory."""
+    plant = OneStepModel(VEHICLE, DT)
+    x = hover_state([0.0, 0.0, 1.0])
+    ys, us = [x + noise * rng.normal(size=13)], []
+    for k in range(steps):
+        u = _stabiliser(x, p, rng, tilt_rad=_rocking(k))
+        plant(x, u, p)
+        x = plant.x_next.copy()
+        us.append(u)
+        ys.append(x + noise * rng.normal(size=13))
+    return np.array(ys), np.array(us)
+
+
+def _feed(est, Y, U, upto):
+    for k in range(upto):
+        est.update(Y[k], U[k], Y[k + 1])
+
+
+def _least_squares(Y, U, k, p_prior, P_prior):
+    """The MAP of (x_0, p) from y_0..y_k by scipy (its own iteration and finite-difference
+    Jacobian) through the controller's RK4 model; (z, covariance (J'J)^-1 of z)."""
+    f = rk4(continuous_dynamics(VEHICLE), DT, 1, "f")
+    L_inv = np.linalg.inv(np.linalg.cholesky(P_prior))
+    sigma = PER_COMPONENT
+
+    def residuals(z):
+        x, p, out = z[:NX], z[NX:], [(Y[0] - z[:NX]) / sigma]
+        for j in range(k):
+            x = np.array(f(x, U[j], p)).ravel()
+            y = Y[j + 1].copy()
+            if y[6:10] @ x[6:10] < 0:
+                y[6:10] *= -1
+            out.append((y - x) / sigma)
+        out.append(L_inv @ (p - p_prior))
+        return np.concatenate(out)
+
+    z0 = np.r_[Y[0], p_prior]
+    res = scipy.optimize.least_squares(residuals, z0, jac="3-point", method="lm",
+                                       x_scale=np.r_[sigma, np.sqrt(np.diag(P_prior))],
+                                       xtol=1e-14, ftol=1e-14, gtol=1e-14)
+    J = res.jac
+    return res.x, np.linalg.inv(J.T @ J), f
+
+
+def test_mhe_start_is_the_map_of_scipy_least_squares():
+    """At every window length checked, the estimator's (x_k, p) and its covariance are the
+    batch MAP that scipy finds on the same objective, to tight tolerance."""
+    rng = np.random.default_rng(5)
+    p_true = P_TRUE + np.array([0.3, -0.4, 0.2, 0.5]) * DELTA
+    Y, U = _data(rng, 12, p_true)
+    for k in (1, 4, 12):
+        est = _joint(mhe_start_samples=12)
+        p_prior, P_prior = est.p_hat.copy(), est.covariance.copy()
+        _feed(est, Y, U, k)
+        z, Cz, f = _least_squares(Y, U, k, p_prior, P_prior)
+        std = np.sqrt(np.diag(Cz[NX:, NX:]))
+        assert np.all(np.abs(est.p_hat - z[NX:]) <= 1e-3 * std), (est.p_hat - z[NX:]) / std
+        ratio = np.linalg.eigvals(np.linalg.solve(Cz[NX:, NX:], est.covariance)).real
+        assert np.all(np.abs(ratio - 1) <= 1e-2), ratio
+        x = z[:NX]
+        for j in range(k):
+            x = np.array(f(x, U[j], z[NX:])).ravel()
+        x_std = np.sqrt(np.diag(est._Pi[:NX, :NX]))
+        assert np.all(np.abs(est._jstate[:NX] - x) <= 1e-3 * x_std)
+
+
+def test_handover_is_continuous():
+    """Handing over after K samples and filtering sample K + 1 gives what the window of
+    K + 1 would: no jump of the mean or the covariance at the handover."""
+    rng = np.random.default_rng(6)
+    p_true = P_TRUE + np.array([-0.5, 0.6, 0.3, -0.7]) * DELTA
+    Y, U = _data(rng, 12, p_true)
+    handed, window = _joint(mhe_start_samples=11), _joint(mhe_start_samples=12)
+    _feed(handed, Y, U, 12)
+    _feed(window, Y, U, 12)
+    std = window.std
+    # (one sample moves p by about std / sqrt(k), 0.3 std here)
+    assert np.all(np.abs(handed.p_hat - window.p_hat) <= 0.1 * std), \
+        (handed.p_hat - window.p_hat) / std
+    ratio = np.linalg.eigvals(np.linalg.solve(window.covariance, handed.covariance)).real
+    assert np.all((ratio > 0.9) & (ratio < 1.1)), ratio
+    assert not handed._mhe.active and window._mhe.samples == 12
+
+
+def test_exact_data_recovers_p():
+    """Noise-free estimates of the model's own trajectory (the estimator still assumes the
+    odometry noise): after the window the error is the prior's pull, far inside the std."""
+    rng = np.random.default_rng(7)
+    p_true = P_TRUE + np.array([0.5, -0.5, 0.5, 0.5]) * DELTA
+    Y, U = _data(rng, 12, p_true, noise=0.0 * PER_COMPONENT)
+    est = _joint(mhe_start_samples=12)
+    p_prior, P_prior = est.p_hat.copy(), est.covariance.copy()
+    _feed(est, Y, U, 12)
+    e = est.p_hat - p_true
+    pull = est.covariance @ np.linalg.solve(P_prior, p_prior - p_true)   # P_k P_0^-1 e_0
+    assert np.all(np.abs(e - pull) <= 1e-2 * est.std), (e - pull) / est.std
+    assert np.all(np.abs(e) <= 0.05 * DELTA)      # the pull: at most a twentieth of the box
+
+
+def test_projection_and_restart_after_a_detected_change():
+    """The estimate stays in the physical set, and a detected change restarts the window."""
+    est = _joint(mhe_start_samples=11)
+    rng = np.random.default_rng(8)
+    Y, U = _data(rng, 11, P_TRUE)
+    _feed(est, Y, U, 11)
+    assert not est._mhe.active and np.all(est.p_hat >= est.lower) \
+        and np.all(est.p_hat <= est.upper)
+    est.reset()
+    assert est._mhe.active and est._mhe.samples == 0
+    assert NOISE.shape == (4,)
