@@ -264,75 +264,62 @@ def joint_update(vehicle: VehicleConfig, iterations: int, window: int,
                        ["state_next", "gate", "nu", "statistic", "detected", "L", "P_walk"])
 
 
-def mhe_normal_equations(vehicle: VehicleConfig, horizon: int) -> ca.Function:
-    """The moving-horizon start's Gauss-Newton normal equations over a window of `horizon`
-    samples (the prior on p is added by the caller):
+MHE_CHUNK = 5     # samples per compiled call of the moving-horizon start's fold
 
-    (z = (x_0, p) (17), U (4 x K), U_prev (4 x K), H (2 x K): (h_prev, h) per sample,
-     Y (13 x K+1), Wt (13 x K+1), sel (K+1)) -> (J'WJ (17 x 17), J'W r (17), cost,
-     x_sel (13), T_sel = d x_sel / dz (13 x 17))
 
-    x_j(z) is the controller's RK4 model from x_0 (u_prev for h_prev, then u for h within
-    each sample: h_prev = 0 is the held command, an exact identity step), r_j = y_j - x_j
-    (y_j's quaternion in x_j's hemisphere), weighted by Wt (1 / noise variance, zero for the
-    window's unused samples; a column of zeros U, H there: x stays put). sel picks the
-    sample whose state and sensitivity are returned (the newest). One fold over the
-    window: no Python loop over samples."""
+def mhe_carry_size() -> int:
+    return NX + NX * (NQ + NP) + NZ * NZ + NZ + 1 + NX + NX * NZ
+
+
+def mhe_chunk(vehicle: VehicleConfig, length: int, switched: bool) -> ca.Function:
+    """`length` samples of the moving-horizon start's Gauss-Newton normal equations:
+
+    (carry, U (4 x L), U_prev (4 x L), H (2 x L): (h_prev, h) per sample, Y (13 x L),
+     Wt (13 x L), sel (1 x L), p) -> carry
+
+    carry = (x_j, X_j = d x_j / d(v0, q0, w0, p), J'WJ (17 x 17), J'W r (17), cost,
+    x_sel, T_sel = d x_sel / d(x_0, p) (13 x 17)), all column-major. Per sample the
+    controller's RK4 model steps x (`switched`: u_prev for h_prev, then u for h; else u
+    for h), r = y - x (y's quaternion in x's hemisphere) adds its weighted normal
+    equations (Wt 1 / noise variance; zero, with h = 0, on the window's unused samples:
+    x stays put), and sel picks the newest sample's state and sensitivity. One fold: no
+    Python loop over the chunk's samples."""
     stage = joint_stage(vehicle)
     x, Xs = ca.SX.sym("x", NX), ca.SX.sym("X", NX, NQ + NP)
     u, up, hh, p = ca.SX.sym("u", 4), ca.SX.sym("up", 4), ca.SX.sym("hh", 2), ca.SX.sym("p", NP)
     y, w, sel = ca.SX.sym("y", NX), ca.SX.sym("w", NX), ca.SX.sym("sel")
     Hacc, gacc = ca.SX.sym("Hacc", NZ, NZ), ca.SX.sym("gacc", NZ)
     cost, xsel, Tsel = ca.SX.sym("cost"), ca.SX.sym("xsel", NX), ca.SX.sym("Tsel", NX, NZ)
-
-    def residual(xj, Xj, yj, wj):
-        S = ca.horzcat(ca.vertcat(ca.SX.eye(3), ca.SX.zeros(NQ, 3)), Xj)   # d x_j / dz
-        sign = ca.if_else(ca.dot(yj[QUAT], xj[QUAT]) < 0, -1, 1)
-        r = ca.vertcat(yj[0:6], sign * yj[QUAT], yj[10:13]) - xj
-        WS = ca.mtimes(ca.diag(wj), S)
-        return ca.mtimes(S.T, WS), ca.mtimes(WS.T, r), ca.dot(r, wj * r), S
-
-    x1, X1 = _rk4(stage, x, up, p, hh[0], Xs)
+    x1, X1 = _rk4(stage, x, up, p, hh[0], Xs) if switched else (x, Xs)
     x2, X2 = _rk4(stage, x1, u, p, hh[1], X1)
-    dH, dg, dc, S = residual(x2, X2, y, w)
+    S = ca.horzcat(ca.vertcat(ca.SX.eye(3), ca.SX.zeros(NQ, 3)), X2)      # d x_j / dz
+    sign = ca.if_else(ca.dot(y[QUAT], x2[QUAT]) < 0, -1, 1)
+    r = ca.vertcat(y[0:6], sign * y[QUAT], y[10:13]) - x2
+    WS = ca.mtimes(ca.diag(w), S)
     carry = [x, Xs, Hacc, gacc, cost, xsel, Tsel]
-    out = [x2, X2, Hacc + dH, gacc + dg, cost + dc, xsel + sel * x2, Tsel + sel * S]
-    body = ca.Function("mhe_body", [ca.vertcat(*[ca.vec(c) for c in carry]), u, up, hh, y, w,
-                                    sel, p],
+    out = [x2, X2, Hacc + ca.mtimes(S.T, WS), gacc + ca.mtimes(WS.T, r),
+           cost + ca.dot(r, w * r), xsel + sel * x2, Tsel + sel * S]
+    c_in = ca.vertcat(*[ca.vec(c) for c in carry])
+    body = ca.Function("mhe_body", [c_in, u, up, hh, y, w, sel, p],
                        [ca.vertcat(*[ca.vec(o) for o in out])])
-    fold = body.fold(horizon)
-
-    z, U, Up = ca.MX.sym("z", NZ), ca.MX.sym("U", 4, horizon), ca.MX.sym("U_prev", 4, horizon)
-    Hh = ca.MX.sym("H", 2, horizon)
-    Y, Wt = ca.MX.sym("Y", NX, horizon + 1), ca.MX.sym("Wt", NX, horizon + 1)
-    sel_all = ca.MX.sym("sel", horizon + 1)
-    x0, p0 = z[:NX], z[NX:]
-    X0 = ca.vertcat(ca.MX.zeros(3, NQ + NP), ca.horzcat(ca.MX.eye(NQ), ca.MX.zeros(NQ, NP)))
-    S0 = ca.horzcat(ca.MX.eye(NX), ca.MX.zeros(NX, NP))
-    y0, w0 = Y[:, 0], Wt[:, 0]
-    sign0 = ca.if_else(ca.dot(y0[QUAT], x0[QUAT]) < 0, -1, 1)
-    r0 = ca.vertcat(y0[0:6], sign0 * y0[QUAT], y0[10:13]) - x0
-    H0 = ca.diagcat(ca.diag(w0), ca.MX.zeros(NP, NP))
-    g0 = ca.vertcat(w0 * r0, ca.MX.zeros(NP))
-    init = [x0, X0, H0, g0, ca.dot(r0, w0 * r0), sel_all[0] * x0, sel_all[0] * S0]
-    final = fold(ca.vertcat(*[ca.vec(c) for c in init]), U, Up, Hh, Y[:, 1:], Wt[:, 1:],
-                 sel_all[1:].T, ca.repmat(p0, 1, horizon))
-    sizes = np.cumsum([0, NX, NX * (NQ + NP), NZ * NZ, NZ, 1, NX, NX * NZ])
-    part = [final[sizes[i]:sizes[i + 1]] for i in range(len(sizes) - 1)]
-    H = ca.reshape(part[2], NZ, NZ)
-    return ca.Function("mhe_normal_equations", [z, U, Up, Hh, Y, Wt, sel_all],
-                       [ca.densify(0.5 * (H + H.T)), part[3], part[4], part[5],
-                        ca.reshape(part[6], NX, NZ)],
-                       ["z", "U", "U_prev", "H", "Y", "Wt", "sel"],
-                       ["JWJ", "JWr", "cost", "x_sel", "T_sel"])
+    fold = body.fold(length)
+    C = ca.MX.sym("carry", mhe_carry_size())
+    U, Up = ca.MX.sym("U", 4, length), ca.MX.sym("U_prev", 4, length)
+    Hh, Y = ca.MX.sym("H", 2, length), ca.MX.sym("Y", NX, length)
+    Wt, Sel, P = ca.MX.sym("Wt", NX, length), ca.MX.sym("sel", 1, length), ca.MX.sym("p", NP)
+    name = "mhe_chunk_switched" if switched else "mhe_chunk"
+    return ca.Function(name, [C, U, Up, Hh, Y, Wt, Sel, P],
+                       [fold(C, U, Up, Hh, Y, Wt, Sel, ca.repmat(P, 1, length))],
+                       ["carry", "U", "U_prev", "H", "Y", "Wt", "sel", "p"], ["carry_next"])
 
 
 @functools.lru_cache(maxsize=8)
-def _compiled_mhe(vehicle: VehicleConfig, horizon: int) -> ca.Function:
-    return codegen.compile_functions([mhe_normal_equations(vehicle, horizon)],
-                                     f"joint_mhe_{vehicle.name}_{horizon}",
-                                     f"the {vehicle.name} moving-horizon start, K = {horizon}",
-                                     optimisation="-O3")["mhe_normal_equations"]
+def _compiled_mhe(vehicle: VehicleConfig) -> dict[str, ca.Function]:
+    return codegen.compile_functions([mhe_chunk(vehicle, MHE_CHUNK, False),
+                                      mhe_chunk(vehicle, MHE_CHUNK, True)],
+                                     f"joint_mhe_{vehicle.name}",
+                                     f"the {vehicle.name} moving-horizon start",
+                                     optimisation="-O3")
 
 
 @functools.lru_cache(maxsize=8)
@@ -374,8 +361,7 @@ class JointParameterEstimator(ParameterEstimator):
         self._last_next: np.ndarray | None = None
         self.mhe_samples = config.mhe_start_samples
         if self.mhe_samples > 0:
-            self._mhe = MovingHorizonStart(_compiled_mhe(vehicle, self.mhe_samples),
-                                           self.mhe_samples, noise_var,
+            self._mhe = MovingHorizonStart(_compiled_mhe(vehicle), self.mhe_samples, noise_var,
                                            config.mhe_iterations)
         else:
             self._mhe = None
@@ -475,63 +461,98 @@ class MovingHorizonStart:
     Gauss-Newton relinearised at its own iterate, warm-started at the previous sample's
     optimum. Its Laplace covariance of (x_k, p), T H^-1 T' with T = d(x_k, p)/d(x_0, p) at
     the optimum, is what the recursive filter continues from after the K-th sample
-    (docs/results/wave3/s10-consistency/batch_map_probe.py is its offline form)."""
+    (docs/results/wave3/s10-consistency/batch_map_probe.py is its offline form). Each
+    evaluation runs the model over the samples so far, `MHE_CHUNK` per compiled call."""
 
-    def __init__(self, function: ca.Function, horizon: int, noise_var: np.ndarray,
+    def __init__(self, functions: dict[str, ca.Function], horizon: int, noise_var: np.ndarray,
                  iterations: int):
         self.K, self.iterations = horizon, iterations
-        self.call = _Buffers(function)
+        self.held = _Buffers(functions["mhe_chunk"])
+        self.switched = _Buffers(functions["mhe_chunk_switched"])
+        n = -(-horizon // MHE_CHUNK) * MHE_CHUNK       # whole chunks
+        # the window, sample j's columns at row j (as the chunks' column-major inputs)
+        self.U, self.U_prev = np.zeros((n, 4)), np.zeros((n, 4))
+        self.H, self.Y, self.Wt = np.zeros((n, 2)), np.zeros((n + 1, NX)), np.zeros((n + 1, NX))
         self.noise_w = 1.0 / np.asarray(noise_var, float)
-        self.active, self.samples = False, 0
+        self.carry = np.zeros(mhe_carry_size())
+        self.X0 = np.zeros((NQ + NP, NX))               # column-major d x_0 / d(v0, q0, w0, p)
+        self.X0[np.arange(NQ), 3 + np.arange(NQ)] = 1.0
+        self.active, self.samples, self.any_switched = False, 0, False
         self.z = np.zeros(NZ)
         self.evaluations = 0           # model evaluations over the window, all samples
 
     def restart(self, p_prior: np.ndarray, P_prior: np.ndarray) -> None:
-        c = self.call
-        for a in (c.U, c.U_prev, c.H, c.Y, c.Wt, c.sel):
+        for a in (self.U, self.U_prev, self.H, self.Y, self.Wt):
             a[:] = 0.0
         self.p_prior = np.array(p_prior, float)
         self.P_prior_inv = np.linalg.inv(P_prior)
-        self.active, self.samples = True, 0
+        self.active, self.samples, self.any_switched = True, 0, False
+
+    def _evaluate(self, z: np.ndarray, samples: int):
+        """(J'WJ, J'W r, x_sel, T_sel) of the window's first `samples` samples at z."""
+        at = np.cumsum([0, NX, NX * (NQ + NP), NZ * NZ, NZ, 1, NX, NX * NZ])
+        c = self.carry
+        x0, y0 = z[:NX], self.Y[0].copy()
+        if y0[QUAT] @ x0[QUAT] < 0:
+            y0[QUAT] *= -1
+        r0 = y0 - x0
+        c[:] = 0.0
+        c[at[0]:at[1]] = x0
+        c[at[1]:at[2]] = self.X0.ravel()
+        H0 = c[at[2]:at[3]].reshape(NZ, NZ)
+        H0[np.arange(NX), np.arange(NX)] = self.noise_w
+        c[at[3]:at[3] + NX] = self.noise_w * r0
+        b = self.switched if self.any_switched else self.held
+        b.p[:] = z[NX:]
+        sel = np.zeros(MHE_CHUNK)
+        for start in range(0, samples, MHE_CHUNK):    # a few chunks, not samples
+            part = slice(start, start + MHE_CHUNK)
+            b.carry[:] = c
+            b.U[:], b.U_prev[:], b.H[:] = self.U[part], self.U_prev[part], self.H[part]
+            data = slice(start + 1, start + 1 + MHE_CHUNK)
+            b.Y[:], b.Wt[:] = self.Y[data], self.Wt[data]
+            sel[:] = 0.0
+            if start <= samples - 1 < start + MHE_CHUNK:
+                sel[samples - 1 - start] = 1.0
+            b.sel[:, 0] = sel
+            b()
+            c[:] = b.carry_next
+        self.evaluations += 1
+        return (c[at[2]:at[3]].reshape(NZ, NZ).copy(), c[at[3]:at[4]].copy(),
+                c[at[5]:at[6]].copy(), c[at[6]:at[7]].reshape(NZ, NX).T.copy())
 
     def add(self, x, u, u_prev, h_prev: float, h: float, x_next):
         """Take sample (x_k, u_k, x_{k+1}) (the first one's x_k the window's y_0); return
         (x_{k+1}, p, covariance of (x_{k+1}, p) (17 x 17)) at the window's optimum."""
-        c, n = self.call, self.samples
-        # CasADi's column-major inputs: a (rows, cols) matrix is a (cols, rows) array
+        n = self.samples
         if n == 0:
-            c.Y[0] = x
-            c.Wt[0] = self.noise_w
+            self.Y[0], self.Wt[0] = x, self.noise_w
             self.z[:NX], self.z[NX:] = x, self.p_prior
-        c.U[n], c.U_prev[n], c.H[n] = u, u_prev, (h_prev, h)
-        c.Y[n + 1], c.Wt[n + 1] = x_next, self.noise_w
-        c.sel[:] = 0.0
-        c.sel[n + 1] = 1.0
-        c.z[:] = self.z
-        P0i = self.P_prior_inv
+        self.U[n], self.U_prev[n], self.H[n] = u, u_prev, (h_prev, h)
+        self.any_switched |= h_prev > 0.0
+        self.Y[n + 1], self.Wt[n + 1] = x_next, self.noise_w
+        z, P0i = self.z.copy(), self.P_prior_inv
         for it in range(self.iterations):
-            c()
-            self.evaluations += 1
-            H = c.JWJ.copy()             # symmetric: the layout does not matter
+            H, g, x_k, T_x = self._evaluate(z, n + 1)
             H[NX:, NX:] += P0i
-            g = c.JWr - np.r_[np.zeros(NX), P0i @ (c.z[NX:] - self.p_prior)]
+            g[NX:] -= P0i @ (z[NX:] - self.p_prior)
             L = np.linalg.cholesky(H)
-            dz = np.linalg.solve(L.T, np.linalg.solve(L, g))
             Hinv = np.linalg.solve(L.T, np.linalg.solve(L, np.eye(NZ)))
-            c.z[:] += dz
+            dz = Hinv @ g
+            z += dz
             if np.all(np.abs(dz) <= 1e-3 * np.sqrt(np.diag(Hinv))) or it == self.iterations - 1:
                 break
         # the last step is below 1e-3 std: x_k and T at the optimum to first order in it
         T = np.zeros((NZ, NZ))
-        T[:NX] = c.T_sel.T
+        T[:NX] = T_x
         T[NX:, NX:] = np.eye(NP)
-        x_k = c.x_sel + T[:NX] @ dz
+        x_k = x_k + T_x @ dz
         C = T @ Hinv @ T.T
-        self.z[:] = c.z
+        self.z[:] = z
         self.samples = n + 1
         if self.samples >= self.K:
             self.active = False        # the handover: the filter continues from here
-        return x_k, self.z[NX:].copy(), 0.5 * (C + C.T)
+        return x_k, z[NX:].copy(), 0.5 * (C + C.T)
 
 
 def _odometry_gain() -> float:
