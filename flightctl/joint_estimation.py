@@ -28,6 +28,12 @@ odometry noise, `estimate.noise_std`). Per sample:
 4. The projection of p onto the physical set in the metric of its covariance, x moved by
    its conditional mean given that p.
 
+With `estimation.mhe_start_samples` K > 0 the first K samples of a chain (start, reset,
+detected change) are the moving-horizon start (`MovingHorizonStart`): after each, (x, p)
+and its covariance are replaced by the batch MAP of the window, relinearised at its own
+optimum, which the steps above, linearised once per sample, are not when the initial error
+is large (docs/results/wave3/s10-consistency, s10-mhe); the filter continues from it.
+
 With zero odometry noise the filter is the p-only one (x known exactly), which is what
 `make_estimator` then builds. A sample whose start is not the previous sample's end (a
 pause, a skipped estimate) starts the chain again from its measurement.
