@@ -28,6 +28,12 @@ odometry noise, `estimate.noise_std`). Per sample:
 4. The projection of p onto the physical set in the metric of its covariance, x moved by
    its conditional mean given that p.
 
+With `estimation.mhe_start_samples` K > 0 the first K samples of a chain (start, reset,
+detected change) are the moving-horizon start (`MovingHorizonStart`): after each, (x, p)
+and its covariance are replaced by the batch MAP of the window, relinearised at its own
+optimum, which the steps above, linearised once per sample, are not when the initial error
+is large (docs/results/wave3/s10-consistency, s10-mhe); the filter continues from it.
+
 With zero odometry noise the filter is the p-only one (x known exactly), which is what
 `make_estimator` then builds. A sample whose start is not the previous sample's end (a
 pause, a skipped estimate) starts the chain again from its measurement.
@@ -264,6 +270,64 @@ def joint_update(vehicle: VehicleConfig, iterations: int, window: int,
                        ["state_next", "gate", "nu", "statistic", "detected", "L", "P_walk"])
 
 
+MHE_CHUNK = 5     # samples per compiled call of the moving-horizon start's fold
+
+
+def mhe_carry_size() -> int:
+    return NX + NX * (NQ + NP) + NZ * NZ + NZ + 1 + NX + NX * NZ
+
+
+def mhe_chunk(vehicle: VehicleConfig, length: int, switched: bool) -> ca.Function:
+    """`length` samples of the moving-horizon start's Gauss-Newton normal equations:
+
+    (carry, U (4 x L), U_prev (4 x L), H (2 x L): (h_prev, h) per sample, Y (13 x L),
+     Wt (13 x L), sel (1 x L), p) -> carry
+
+    carry = (x_j, X_j = d x_j / d(v0, q0, w0, p), J'WJ (17 x 17), J'W r (17), cost,
+    x_sel, T_sel = d x_sel / d(x_0, p) (13 x 17)), all column-major. Per sample the
+    controller's RK4 model steps x (`switched`: u_prev for h_prev, then u for h; else u
+    for h), r = y - x (y's quaternion in x's hemisphere) adds its weighted normal
+    equations (Wt 1 / noise variance; zero, with h = 0, on the window's unused samples:
+    x stays put), and sel picks the newest sample's state and sensitivity. One fold: no
+    Python loop over the chunk's samples."""
+    stage = joint_stage(vehicle)
+    x, Xs = ca.SX.sym("x", NX), ca.SX.sym("X", NX, NQ + NP)
+    u, up, hh, p = ca.SX.sym("u", 4), ca.SX.sym("up", 4), ca.SX.sym("hh", 2), ca.SX.sym("p", NP)
+    y, w, sel = ca.SX.sym("y", NX), ca.SX.sym("w", NX), ca.SX.sym("sel")
+    Hacc, gacc = ca.SX.sym("Hacc", NZ, NZ), ca.SX.sym("gacc", NZ)
+    cost, xsel, Tsel = ca.SX.sym("cost"), ca.SX.sym("xsel", NX), ca.SX.sym("Tsel", NX, NZ)
+    x1, X1 = _rk4(stage, x, up, p, hh[0], Xs) if switched else (x, Xs)
+    x2, X2 = _rk4(stage, x1, u, p, hh[1], X1)
+    S = ca.horzcat(ca.vertcat(ca.SX.eye(3), ca.SX.zeros(NQ, 3)), X2)      # d x_j / dz
+    sign = ca.if_else(ca.dot(y[QUAT], x2[QUAT]) < 0, -1, 1)
+    r = ca.vertcat(y[0:6], sign * y[QUAT], y[10:13]) - x2
+    WS = ca.mtimes(ca.diag(w), S)
+    carry = [x, Xs, Hacc, gacc, cost, xsel, Tsel]
+    out = [x2, X2, Hacc + ca.mtimes(S.T, WS), gacc + ca.mtimes(WS.T, r),
+           cost + ca.dot(r, w * r), xsel + sel * x2, Tsel + sel * S]
+    c_in = ca.vertcat(*[ca.vec(c) for c in carry])
+    body = ca.Function("mhe_body", [c_in, u, up, hh, y, w, sel, p],
+                       [ca.vertcat(*[ca.vec(o) for o in out])])
+    fold = body.fold(length)
+    C = ca.MX.sym("carry", mhe_carry_size())
+    U, Up = ca.MX.sym("U", 4, length), ca.MX.sym("U_prev", 4, length)
+    Hh, Y = ca.MX.sym("H", 2, length), ca.MX.sym("Y", NX, length)
+    Wt, Sel, P = ca.MX.sym("Wt", NX, length), ca.MX.sym("sel", 1, length), ca.MX.sym("p", NP)
+    name = "mhe_chunk_switched" if switched else "mhe_chunk"
+    return ca.Function(name, [C, U, Up, Hh, Y, Wt, Sel, P],
+                       [fold(C, U, Up, Hh, Y, Wt, Sel, ca.repmat(P, 1, length))],
+                       ["carry", "U", "U_prev", "H", "Y", "Wt", "sel", "p"], ["carry_next"])
+
+
+@functools.lru_cache(maxsize=8)
+def _compiled_mhe(vehicle: VehicleConfig) -> dict[str, ca.Function]:
+    return codegen.compile_functions([mhe_chunk(vehicle, MHE_CHUNK, False),
+                                      mhe_chunk(vehicle, MHE_CHUNK, True)],
+                                     f"joint_mhe_{vehicle.name}",
+                                     f"the {vehicle.name} moving-horizon start",
+                                     optimisation="-O3")
+
+
 @functools.lru_cache(maxsize=8)
 def _compiled(vehicle: VehicleConfig, iterations: int, window: int) -> dict[str, ca.Function]:
     return codegen.compile_functions([joint_update(vehicle, iterations, window),
@@ -301,6 +365,12 @@ class JointParameterEstimator(ParameterEstimator):
             b.threshold[0] = self.jump_threshold
         self._switched.timing_var[0] = command_timing_std_s**2
         self._last_next: np.ndarray | None = None
+        self.mhe_samples = config.mhe_start_samples
+        if self.mhe_samples > 0:
+            self._mhe = MovingHorizonStart(_compiled_mhe(vehicle), self.mhe_samples, noise_var,
+                                           config.mhe_iterations)
+        else:
+            self._mhe = None
         self.reset()
 
     @property
@@ -328,6 +398,8 @@ class JointParameterEstimator(ParameterEstimator):
         self.covariance = self.prior_covariance
         self._jstate[NZ + NZ * NZ:] = 0.0
         self._last_next = None
+        if self._mhe is not None:
+            self._mhe.restart(self._jstate[NX:NZ], self.prior_covariance)
         self.jumps = 0
         self._outlier_run = 0
 
@@ -355,9 +427,138 @@ class JointParameterEstimator(ParameterEstimator):
         self._jstate[:] = b.state_next
         self._factor_out = b.L
         detected = bool(b.detected[0])
+        mhe = self._mhe
         if detected:
             self.jumps += 1
+            if mhe is not None:      # a new start: the window from this measurement
+                mhe.restart(self._jstate[NX:NZ], self.prior_covariance)
+        elif mhe is not None and mhe.active:
+            if not b.chain[0] and mhe.samples > 0:
+                mhe.active = False   # a broken chain hands over (the window is one chain)
+            else:
+                self._mhe_step(mhe, x, u, x_next, b)
         return EstimatorUpdate(b.nu.copy(), float(b.statistic[0]), detected)
+
+    def _mhe_step(self, mhe: MovingHorizonStart, x, u, x_next, b) -> None:
+        """The moving-horizon start: the filter's (x, p) and covariance replaced by the
+        window's batch MAP, projected onto the physical set as the filter's own update."""
+        switched = b is self._switched
+        h_prev = float(b.h_prev[0]) if switched else 0.0
+        u_prev = b.u_prev if switched else u
+        z_x, p, C = mhe.add(x, u, u_prev, h_prev, float(b.h[0]), x_next)
+        C_pp, C_xp = C[NX:, NX:], C[:NX, NX:]
+        p_proj = self.project(p, C_pp)
+        if np.any(p_proj != p):
+            z_x = z_x + C_xp @ np.linalg.solve(C_pp, p_proj - p)
+        self._jstate[:NX] = z_x
+        self._jstate[NX:NZ] = p_proj
+        self._Pi[:] = C
+        self._factor_out = None
+
+
+class MovingHorizonStart:
+    """The batch MAP of (x_0, p) over the first K samples of a chain (a start, a reset, a
+    detected payload change): minimise
+
+        sum_j |y_j - x_j(x_0, p)|^2_{Sigma^-1} + |p - p_prior|^2_{P_prior^-1}
+
+    (x_j the controller's RK4 model from x_0 with the commands sent; Sigma the odometry
+    noise; the model's own one-step error, ~1e-7 against ~1e-3 noise, neglected) by
+    Gauss-Newton relinearised at its own iterate, warm-started at the previous sample's
+    optimum. Its Laplace covariance of (x_k, p), T H^-1 T' with T = d(x_k, p)/d(x_0, p) at
+    the optimum, is what the recursive filter continues from after the K-th sample
+    (docs/results/wave3/s10-consistency/batch_map_probe.py is its offline form). Each
+    evaluation runs the model over the samples so far, `MHE_CHUNK` per compiled call."""
+
+    def __init__(self, functions: dict[str, ca.Function], horizon: int, noise_var: np.ndarray,
+                 iterations: int):
+        self.K, self.iterations = horizon, iterations
+        self.held = _Buffers(functions["mhe_chunk"])
+        self.switched = _Buffers(functions["mhe_chunk_switched"])
+        n = -(-horizon // MHE_CHUNK) * MHE_CHUNK       # whole chunks
+        # the window, sample j's columns at row j (as the chunks' column-major inputs)
+        self.U, self.U_prev = np.zeros((n, 4)), np.zeros((n, 4))
+        self.H, self.Y, self.Wt = np.zeros((n, 2)), np.zeros((n + 1, NX)), np.zeros((n + 1, NX))
+        self.noise_w = 1.0 / np.asarray(noise_var, float)
+        self.carry = np.zeros(mhe_carry_size())
+        self.X0 = np.zeros((NQ + NP, NX))               # column-major d x_0 / d(v0, q0, w0, p)
+        self.X0[np.arange(NQ), 3 + np.arange(NQ)] = 1.0
+        self.active, self.samples, self.any_switched = False, 0, False
+        self.z = np.zeros(NZ)
+        self.evaluations = 0           # model evaluations over the window, all samples
+
+    def restart(self, p_prior: np.ndarray, P_prior: np.ndarray) -> None:
+        for a in (self.U, self.U_prev, self.H, self.Y, self.Wt):
+            a[:] = 0.0
+        self.p_prior = np.array(p_prior, float)
+        self.P_prior_inv = np.linalg.inv(P_prior)
+        self.active, self.samples, self.any_switched = True, 0, False
+
+    def _evaluate(self, z: np.ndarray, samples: int):
+        """(J'WJ, J'W r, x_sel, T_sel) of the window's first `samples` samples at z."""
+        at = np.cumsum([0, NX, NX * (NQ + NP), NZ * NZ, NZ, 1, NX, NX * NZ])
+        c = self.carry
+        x0, y0 = z[:NX], self.Y[0].copy()
+        if y0[QUAT] @ x0[QUAT] < 0:
+            y0[QUAT] *= -1
+        r0 = y0 - x0
+        c[:] = 0.0
+        c[at[0]:at[1]] = x0
+        c[at[1]:at[2]] = self.X0.ravel()
+        H0 = c[at[2]:at[3]].reshape(NZ, NZ)
+        H0[np.arange(NX), np.arange(NX)] = self.noise_w
+        c[at[3]:at[3] + NX] = self.noise_w * r0
+        b = self.switched if self.any_switched else self.held
+        b.p[:] = z[NX:]
+        sel = np.zeros(MHE_CHUNK)
+        for start in range(0, samples, MHE_CHUNK):    # a few chunks, not samples
+            part = slice(start, start + MHE_CHUNK)
+            b.carry[:] = c
+            b.U[:], b.U_prev[:], b.H[:] = self.U[part], self.U_prev[part], self.H[part]
+            data = slice(start + 1, start + 1 + MHE_CHUNK)
+            b.Y[:], b.Wt[:] = self.Y[data], self.Wt[data]
+            sel[:] = 0.0
+            if start <= samples - 1 < start + MHE_CHUNK:
+                sel[samples - 1 - start] = 1.0
+            b.sel[:, 0] = sel
+            b()
+            c[:] = b.carry_next
+        self.evaluations += 1
+        return (c[at[2]:at[3]].reshape(NZ, NZ).copy(), c[at[3]:at[4]].copy(),
+                c[at[5]:at[6]].copy(), c[at[6]:at[7]].reshape(NZ, NX).T.copy())
+
+    def add(self, x, u, u_prev, h_prev: float, h: float, x_next):
+        """Take sample (x_k, u_k, x_{k+1}) (the first one's x_k the window's y_0); return
+        (x_{k+1}, p, covariance of (x_{k+1}, p) (17 x 17)) at the window's optimum."""
+        n = self.samples
+        if n == 0:
+            self.Y[0], self.Wt[0] = x, self.noise_w
+            self.z[:NX], self.z[NX:] = x, self.p_prior
+        self.U[n], self.U_prev[n], self.H[n] = u, u_prev, (h_prev, h)
+        self.any_switched |= h_prev > 0.0
+        self.Y[n + 1], self.Wt[n + 1] = x_next, self.noise_w
+        z, P0i = self.z.copy(), self.P_prior_inv
+        for it in range(self.iterations):
+            H, g, x_k, T_x = self._evaluate(z, n + 1)
+            H[NX:, NX:] += P0i
+            g[NX:] -= P0i @ (z[NX:] - self.p_prior)
+            L = np.linalg.cholesky(H)
+            Hinv = np.linalg.solve(L.T, np.linalg.solve(L, np.eye(NZ)))
+            dz = Hinv @ g
+            z += dz
+            if np.all(np.abs(dz) <= 1e-3 * np.sqrt(np.diag(Hinv))) or it == self.iterations - 1:
+                break
+        # the last step is below 1e-3 std: x_k and T at the optimum to first order in it
+        T = np.zeros((NZ, NZ))
+        T[:NX] = T_x
+        T[NX:, NX:] = np.eye(NP)
+        x_k = x_k + T_x @ dz
+        C = T @ Hinv @ T.T
+        self.z[:] = z
+        self.samples = n + 1
+        if self.samples >= self.K:
+            self.active = False        # the handover: the filter continues from here
+        return x_k, z[NX:].copy(), 0.5 * (C + C.T)
 
 
 def _odometry_gain() -> float:
