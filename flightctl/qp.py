@@ -198,6 +198,115 @@ def infeasibility_margin(problem: CondensedQP, dx0: np.ndarray, y: np.ndarray,
     return float(low.sum() - sigma - 1e-9 * scale)
 
 
+# `pair_certificate`: the candidate pairs of rows followed (the most promising by their
+# first bound) and the cutting-plane steps per pair. On the recorded first cycles of the
+# infeasible stretches of 40 aperture-low grid flights (31 QPs) every one was proved within
+# 2 steps; docs/results/envelope/s10-first-cycle.
+PAIR_CANDIDATES = 64
+PAIR_STEPS = 8
+
+
+def pair_certificate(problem: CondensedQP, dx0: np.ndarray, slack: float = 0.0
+                     ) -> np.ndarray | None:
+    """A Farkas certificate of one or two rows, from the QP data alone (no solve): row
+    weights y for `infeasibility_margin`, or None where none was found (which proves
+    nothing). Rows as a_k'du <= b_k (an upper side: C_j, u_j; a lower side: -C_j, -l_j),
+    each widened by `slack`.
+
+    - A point of the box that meets every row (du = 0 clipped to the box, the shifted
+      guess) shows the QP feasible: None, at the cost of one product with C. That is the
+      test in most cycles.
+    - One row: its least value over the box exceeds its bound (an interval test).
+    - Two rows i, j: phi(t) = min_box ((1-t) a_i + t a_j)'du - (1-t) b_i - t b_j > 0 for
+      some t in [0, 1] proves that no du in the box meets both. phi is concave and piecewise
+      linear; the best point of the box for a direction is a tangent line of phi, so phi is
+      maximised by cutting planes on t (Kelley's method in one dimension, from the tangents
+      at t = 0 and 1, which are the best points of row i and of row j). A pair is followed
+      only while its upper bound (the two lines' meeting point) is positive, which needs
+      each row broken at the other's best point and one of them broken at the clipped
+      du = 0; the PAIR_CANDIDATES with the largest bounds, PAIR_STEPS steps.
+    The infeasible tightened QPs of the aperture scenes are infeasible in two rows: the
+    aperture's top at an early stage against the floor or the aperture's bottom later
+    (thrust too weak within its tubes to dive under the top and then brake), or the tilt at
+    two stages. The caller verifies y with `infeasibility_margin` (its roundoff allowance)."""
+    C = problem.C
+    if C.shape[0] == 0:
+        return None
+    lower = problem.row_lower - problem.C_x0 @ dx0
+    upper = problem.row_upper - problem.C_x0 @ dx0
+    bl, bu = problem.box_lower, problem.box_upper
+    p0 = np.clip(0.0, bl, bu)
+    value = C @ p0
+    if not (np.any(value > upper + slack) or np.any(value < lower - slack)):
+        return None
+    on = np.any(C != 0.0, axis=1)
+    up, dn = on & (upper < INFINITY / 2), on & (lower > -INFINITY / 2)
+    a = np.concatenate([C[up], -C[dn]])
+    b = np.concatenate([upper[up], -lower[dn]]) + slack
+    row = np.concatenate([np.flatnonzero(up), np.flatnonzero(dn)])
+    sign = np.concatenate([np.ones(int(up.sum())), -np.ones(int(dn.sum()))])
+    spread = np.abs(a) @ (0.5 * (bu - bl))
+    centre = a @ (0.5 * (bl + bu))
+    least, most = centre - spread - b, centre + spread - b   # of a_k'du - b_k over the box
+
+    def certificate(k: np.ndarray, weight: np.ndarray) -> np.ndarray:
+        y = np.zeros(C.shape[0])
+        np.add.at(y, row[k], weight * sign[k])
+        return y
+
+    k = int(np.argmax(least))
+    if least[k] > 0.0:
+        return certificate(np.array([k]), np.ones(1))
+    broken0 = np.concatenate([value[up], -value[dn]]) - b > 0.0   # at the clipped du = 0
+    live = np.flatnonzero(most > 0.0)          # rows that some point of the box breaks
+    first = np.flatnonzero((most > 0.0) & broken0)
+    if len(first) == 0 or len(live) < 2:
+        return None
+
+    def best(rows):                            # argmin over the box of a_k'du
+        return np.where(a[rows] > 0.0, bl, bu)
+
+    at_live = a[first] @ best(live).T - b[first, None]    # (F, L): row f at live's best
+    at_first = a[live] @ best(first).T - b[live, None]    # (L, F)
+    fi, li = np.nonzero((at_live > 0.0) & (at_first.T > 0.0)
+                        & (first[:, None] != live[None, :]))
+    if len(fi) == 0:
+        return None
+    i, j = first[fi], live[li]
+    # tangents at t = 0 (row i's best point) and t = 1 (row j's): (value at i, value at j)
+    left_i, left_j = least[i], at_first[li, fi]
+    right_i, right_j = at_live[fi, li], least[j]
+
+    def meet():
+        t = (right_i - left_i) / ((left_j - left_i) - (right_j - right_i))
+        return t, left_i + t * (left_j - left_i)
+
+    t, bound = meet()
+    follow = np.flatnonzero(bound > 0.0)
+    if len(follow) > PAIR_CANDIDATES:
+        follow = follow[np.argpartition(-bound[follow], PAIR_CANDIDATES - 1)[:PAIR_CANDIDATES]]
+    for _ in range(PAIR_STEPS):
+        if len(follow) == 0:
+            return None
+        i, j, t = i[follow], j[follow], t[follow]
+        left_i, left_j, right_i, right_j = (v[follow] for v in (left_i, left_j, right_i,
+                                                                 right_j))
+        ai, aj = a[i], a[j]
+        p = np.where(ai + t[:, None] * (aj - ai) > 0.0, bl, bu)
+        vi = np.einsum("kn,kn->k", ai, p) - b[i]
+        vj = np.einsum("kn,kn->k", aj, p) - b[j]
+        phi = (1.0 - t) * vi + t * vj
+        m = int(np.argmax(phi))
+        if phi[m] > 0.0:
+            return certificate(np.array([i[m], j[m]]), np.array([1.0 - t[m], t[m]]))
+        rising = vj > vi                       # the new tangent replaces the left one
+        left_i, left_j = np.where(rising, vi, left_i), np.where(rising, vj, left_j)
+        right_i, right_j = np.where(rising, right_i, vi), np.where(rising, right_j, vj)
+        t, bound = meet()
+        follow = np.flatnonzero(bound > 0.0)
+    return None
+
+
 def _row_bounds(lower: np.ndarray, upper: np.ndarray, offset: np.ndarray):
     lower, upper = lower.ravel(), upper.ravel()
     return (np.where(lower > -INFINITY / 2, lower - offset, -INFINITY),
@@ -278,6 +387,7 @@ class ProxQPSolver:
         self.soft_solves = 0  # how many times the soft QP itself was solved (diagnostics)
         self.certified_infeasible = 0  # failed hard attempts proved infeasible (diagnostics)
         self.reused_certificates = 0   # ... of them proved by `proves_infeasible`, no attempt
+        self.a_priori_certificates = 0  # ... of them by `pair_certificate` (no attempt)
         self.hard = (ProxQPSolver(horizon, n_rows, dataclasses.replace(
             settings, max_iter=min(settings.max_iter, HARD_FIRST_MAX_ITER)))
             if self.soft else None)
@@ -371,19 +481,34 @@ class ProxQPSolver:
         self.qp.update(l_box=box_lower, u_box=box_upper, update_preconditioner=False)
 
     def proves_infeasible(self, dx0: np.ndarray, candidates: tuple[np.ndarray, ...],
-                          slack: float) -> np.ndarray | None:
+                          slack: float, a_priori: bool = False) -> np.ndarray | None:
         """Farkas test of the loaded QP with row weights from outside (e.g. the multipliers
         that proved the previous cycle's QP infeasible): the first candidate y with
         `infeasibility_margin` > 0 (no du in the box meets the rows widened by `slack`) is
         returned, and the soft QP is loaded as a failed hard attempt would have loaded it
         (its equilibration serves the later soft QPs: the same flight as without the test);
-        None if no candidate proves it. No solve."""
+        None if no candidate proves it. No solve. `a_priori`: where no candidate proves it,
+        a certificate of one or two rows from the QP data alone (`pair_certificate`)."""
         y = self._proved(dx0, candidates, slack)
+        if y is not None:
+            self.reused_certificates += 1
+        elif a_priori:
+            y = self.a_priori_certificate(dx0, slack)
+            self.a_priori_certificates += y is not None
         if y is not None:
             if self.hard is not None and self._soft_stale:
                 self._load_own(self.problem)
             self.certified_infeasible += 1
-            self.reused_certificates += 1
+        return y
+
+    def a_priori_certificate(self, dx0: np.ndarray, slack: float) -> np.ndarray | None:
+        """`pair_certificate` of the loaded QP, verified (`infeasibility_margin` > 0: no du
+        in the box meets the rows widened by `slack`), or None. No solve, no side effect."""
+        if self.n_rows == 0:
+            return None
+        y = pair_certificate(self.problem, dx0, slack)
+        if y is None or not infeasibility_margin(self.problem, dx0, y, slack) > 0.0:
+            return None
         return y
 
     def _proved(self, dx0: np.ndarray, candidates: tuple[np.ndarray, ...], slack: float

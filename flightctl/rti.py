@@ -125,6 +125,7 @@ class RTI:
         self.strict = c.strict
         self.predict_infeasibility = c.qp.predict_infeasibility
         self.reuse_certificate = c.qp.reuse_certificate
+        self.pair_certificate = c.qp.pair_certificate
         self.linearisation = HorizonLinearisation(v, c.dt_s, c.horizon)
         R = self.constraint.n_rows
         self.solver = ProxQPSolver(self.N, self.N * R, c.qp, None if c.strict else c.slack_penalty,
@@ -246,13 +247,20 @@ class RTI:
         # slack) could only end in the untightened QP, which is solved at once. The same
         # decision, proved, and the soft QP is loaded as the failed attempt would have
         # loaded it, so the flight is the same (docs/results/envelope/certificate-reuse).
+        #   Any tightened QP (`qp.pair_certificate`), the first of an infeasible stretch
+        # too, which no earlier certificate proves: a Farkas certificate of one or two rows
+        # from the QP data alone (`qp.pair_certificate`: the aperture's top early against the
+        # floor later, ...), with the same consequence.
         soft_at_once = self._soft_next[0] and self.predict_infeasibility
         proved = None
-        if (fallback and not soft_at_once and self.reuse_certificate and self.solver.soft
-                and self._certificate is not None):
-            y, R = self._certificate, self.constraint.n_rows
-            proved = self.solver.proves_infeasible(
-                dx0, (y, np.concatenate([y[R:], np.zeros(R)])), SLACK_TOL)
+        if fallback and not soft_at_once and self.solver.soft:
+            candidates = ()
+            if self.reuse_certificate and self._certificate is not None:
+                y, R = self._certificate, self.constraint.n_rows
+                candidates = (y, np.concatenate([y[R:], np.zeros(R)]))
+            if candidates or self.pair_certificate:
+                proved = self.solver.proves_infeasible(dx0, candidates, SLACK_TOL,
+                                                       a_priori=self.pair_certificate)
         if proved is not None:
             sol = self.solver.failed(SolveStatus.PRIMAL_INFEASIBLE)
             # as after an attempt proved infeasible (`_solve_soft_aware`)
@@ -262,7 +270,8 @@ class RTI:
             certified_before = self.solver.certified_infeasible
             sol = self._solve_soft_aware(dx0, 0, deadline,
                                          hard_first=None if soft_at_once or not fallback
-                                         else True, certify=fallback)
+                                         else True, certify=fallback,
+                                         a_priori=not fallback)
             infeasible = (self._needed_slack[0]
                           or self.solver.certified_infeasible > certified_before)
             proved = sol.row_multipliers.copy() if fallback and infeasible else None
@@ -299,19 +308,26 @@ class RTI:
             p.rows = p.rows.untightened()
             q.set_row_bounds(p.rows.lower, p.rows.upper)
         self.solver.update_box(q.box_lower, q.box_upper)
-        sol = self._solve_soft_aware(dx0, 1, deadline)
+        sol = self._solve_soft_aware(dx0, 1, deadline, a_priori=True)
         self.last_solve_relaxed = sol.status.ok
         return sol
 
     def _solve_soft_aware(self, dx0: np.ndarray, which: int, deadline: Deadline | None,
-                          hard_first: bool | None = None, certify: bool = False
-                          ) -> QPSolution:
+                          hard_first: bool | None = None, certify: bool = False,
+                          a_priori: bool = False) -> QPSolution:
         """`hard_first` None: hard first unless the last solve of this QP needed a slack.
         `certify`: a failed hard attempt whose multipliers prove that the soft QP would
-        need a slack above SLACK_TOL is returned as failed (the soft QP is skipped)."""
+        need a slack above SLACK_TOL is returned as failed (the soft QP is skipped).
+        `a_priori` (with `qp.pair_certificate`): a QP proved infeasible from its data
+        (`qp.pair_certificate`) skips the hard attempt, which could only fail, and goes to
+        the soft QP at once: the soft QP a failed attempt leads to, the same solution."""
         soft_before = self.solver.soft_solves
         if hard_first is None:
             hard_first = not self._soft_next[which]
+        if (hard_first and a_priori and self.pair_certificate and self.solver.soft
+                and self.solver.a_priori_certificate(dx0, SLACK_TOL) is not None):
+            hard_first = False
+            self.solver.a_priori_certificates += 1
         sol = self.solver.solve(dx0, deadline, hard_first=hard_first,
                                 certify_slack=SLACK_TOL if certify else None)
         if not self.solver.soft:

@@ -134,8 +134,47 @@ def test_every_qp_of_the_flight_against_quadprog(kind):
 def test_without_the_prediction_the_hard_attempts_run_to_their_cap():
     """`qp.predict_infeasibility: false` (the default) is the branch point's path
     (0cc8074, the same flights to 1.5e-12 m): there the same flight runs hard attempts to
-    their cap, which is what the first test rules out."""
-    c, result, calls = _fly_recording("mpc", **{"qp.predict_infeasibility": False})
+    their cap, which is what the first test rules out (`qp.pair_certificate` off: it skips
+    the attempts on QPs it proves infeasible, tests/test_rti.py)."""
+    c, result, calls = _fly_recording("mpc", **{"qp.predict_infeasibility": False,
+                                                "qp.pair_certificate": False})
     failed = [call for call in calls if call["hard"] not in (None, SolveStatus.SOLVED)]
     assert result.success and len(failed) >= 1
     assert all(call["hard"] is SolveStatus.MAX_ITER for call in failed)
+
+
+def test_the_pair_certificate_skips_only_attempts_that_fail_and_flies_the_same(monkeypatch):
+    """`qp.pair_certificate` (default) on the same flight (every cycle infeasible at the
+    wall): each QP it proves infeasible is infeasible by an LP (HiGHS; rows widened by
+    SLACK_TOL), its hard attempt is skipped (fewer attempts than without it) and its soft
+    QP solved at once, and the flight is the one without it (the same soft QPs)."""
+    from scipy.optimize import linprog
+
+    from flightctl.qp import ProxQPSolver
+
+    proofs, test = [], ProxQPSolver.a_priori_certificate
+
+    def recorded(self, dx0, slack):
+        y = test(self, dx0, slack)
+        if y is not None:
+            q = self.problem
+            proofs.append((q.C.copy(), q.row_lower - q.C_x0 @ dx0, q.row_upper - q.C_x0 @ dx0,
+                           q.box_lower.copy(), q.box_upper.copy()))
+        return y
+
+    monkeypatch.setattr(ProxQPSolver, "a_priori_certificate", recorded)
+    flights = {}
+    for on in (True, False):
+        c, result, calls = _fly_recording("mpc", **{"qp.predict_infeasibility": False,
+                                                    "qp.pair_certificate": on})
+        attempts = sum(call["hard"] is not None for call in calls)
+        flights[on] = (np.asarray(result.x), attempts, c.rti.solver.a_priori_certificates)
+    (x_on, attempts_on, proved), (x_off, attempts_off, _) = flights[True], flights[False]
+    assert proved >= 1 and len(proofs) == proved and attempts_on <= attempts_off - proved
+    np.testing.assert_allclose(x_on, x_off, atol=1e-9, rtol=0)
+    for C, lo, hi, bl, bu in proofs:
+        up, dn = hi < INFINITY / 2, lo > -INFINITY / 2
+        lp = linprog(np.zeros(C.shape[1]), A_ub=np.vstack([C[up], -C[dn]]),
+                     b_ub=np.r_[hi[up], -lo[dn]] + SLACK_TOL,
+                     bounds=np.column_stack([bl, bu]), method="highs")
+        assert lp.status == 2                      # infeasible

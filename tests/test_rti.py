@@ -12,7 +12,12 @@ from test_envelope import _hard_by_quadprog
 from flightctl import make_controller
 from flightctl.config import replace_path
 from flightctl.model import continuous_dynamics, hover_state, rk4
-from flightctl.qp import HARD_FIRST_MAX_ITER, SolveStatus, infeasibility_margin
+from flightctl.qp import (
+    HARD_FIRST_MAX_ITER,
+    SolveStatus,
+    infeasibility_margin,
+    pair_certificate,
+)
 from flightctl.rti import RTI, align_quaternion
 from flightctl.scenario import load_scenario
 from sitl.plant import Plant
@@ -369,8 +374,10 @@ def test_the_next_infeasible_tightened_qp_is_proved_by_the_last_certificate():
     rho[0] = 0.0
     results = {}
     for reuse in (True, False):
-        rti = RTI(sc.with_controller(replace_path(sc.controller, "qp.reuse_certificate",
-                                                  reuse)))
+        # without `qp.pair_certificate` (which proves this QP from its data alone: the
+        # next test), so that the reused certificate is what decides
+        controller = replace_path(sc.controller, "qp.pair_certificate", False)
+        rti = RTI(sc.with_controller(replace_path(controller, "qp.reuse_certificate", reuse)))
         x0, _ = _approaching_the_gap(rti, rho)
         sol, u, _ = rti.solve(x0)
         assert sol.status is SolveStatus.SOLVED and rti.last_solve_relaxed
@@ -395,6 +402,102 @@ def test_the_next_infeasible_tightened_qp_is_proved_by_the_last_certificate():
     assert results[True][:2] == (1, 1)       # the untightened QP only: the proof was reused
     assert results[False][:2] == (2, 0)      # the tightened attempt, then the untightened
     np.testing.assert_array_equal(results[True][2], results[False][2])
+
+
+def test_the_first_infeasible_tightened_qp_is_proved_from_its_data():
+    """`qp.pair_certificate` (default): the tightened QP of the aperture approach with tubes
+    0.2 (infeasible: an LP, HiGHS, says so), with no earlier certificate, is proved
+    infeasible from its data alone (one or two rows: `pair_certificate`, verified by the
+    Farkas margin), so neither its hard attempt nor the soft QP is solved: one solve in
+    the cycle, the untightened QP's, equal to quadprog's to 1e-6. Off: the hard attempt
+    first (two solves), the same command. At 3f21d87 (no such setting) the cycle makes two
+    calls."""
+    sc = _paper_rows(load_scenario("aperture"))
+    rho = np.full((sc.controller.horizon, 4), 0.2)
+    rho[0] = 0.0
+    results = {}
+    for on in (True, False):
+        rti = RTI(sc.with_controller(replace_path(sc.controller, "qp.pair_certificate", on)))
+        x0, p = _approaching_the_gap(rti, rho)
+        q = dataclasses.replace(p.condensed, box_lower=p.condensed.box_lower.copy(),
+                                box_upper=p.condensed.box_upper.copy())
+        dx0 = align_dx0(rti, x0)
+        assert not _lp_feasible(q, dx0, _rows_on(p))       # the tightened QP: infeasible
+        y = pair_certificate(q, dx0, 1e-7)
+        assert y is not None and np.count_nonzero(y) <= 2
+        assert infeasibility_margin(q, dx0, y, 1e-7) > 0.0
+        calls = _count_calls(rti.solver.hard)
+        sol, u, _ = rti.solve(x0)
+        assert sol.status is SolveStatus.SOLVED and rti.last_solve_relaxed
+        assert rti.solver.soft_solves == 0 and sol.slack.max() < 1e-7
+        untightened = dataclasses.replace(q, box_lower=rti.prepared.condensed.box_lower,
+                                          box_upper=rti.prepared.condensed.box_upper)
+        np.testing.assert_allclose(sol.du, _hard_by_quadprog(untightened, dx0), atol=1e-6)
+        results[on] = (len(calls), rti.solver.a_priori_certificates, u)
+    assert results[True][:2] == (1, 1)     # the untightened QP only
+    assert results[False][:2] == (2, 0)    # the tightened attempt, then the untightened
+    np.testing.assert_array_equal(results[True][2], results[False][2])
+
+
+def _lp_violation(C, lo, hi, bl, bu):
+    """min t s.t. lo - t <= C du <= hi + t, bl <= du <= bu (HiGHS): > 0 iff infeasible."""
+    from scipy.optimize import linprog
+
+    n = C.shape[1]
+    up, dn = hi < 1e19, lo > -1e19
+    A = np.vstack([np.hstack([C[up], -np.ones((up.sum(), 1))]),
+                   np.hstack([-C[dn], -np.ones((dn.sum(), 1))])])
+    lp = linprog(np.r_[np.zeros(n), 1.0], A_ub=A, b_ub=np.r_[hi[up], -lo[dn]],
+                 bounds=list(zip(bl, bu, strict=True)) + [(0.0, None)], method="highs")
+    assert lp.status == 0
+    return lp.x[-1]
+
+
+def test_the_pair_certificate_proves_infeasible_qps_only():
+    """`pair_certificate` against an LP (HiGHS) on random QPs (6 inputs, 5 rows, some with
+    one side only, boxes not containing 0): a certificate is found only where the LP says
+    the rows widened by 1e-7 cannot be met, and wherever two rows alone cannot be met
+    by more than 1e-6 (an LP per pair), it finds one. Then the aperture approach, tubes
+    0 to 0.3: proved exactly where the LP says infeasible (by more than 1e-6)."""
+    rng = np.random.default_rng(1)
+    slack, found, pairs = 1e-7, 0, 0
+    for _ in range(400):
+        n, m = 6, 5
+        C = rng.standard_normal((m, n)) * (rng.random((m, n)) < 0.7)
+        centre = rng.standard_normal(n)
+        bl, bu = centre - rng.exponential(1.0, n), centre + rng.exponential(1.0, n)
+        mid = C @ rng.uniform(bl, bu)
+        lo = mid + rng.standard_normal(m) * 1.5 - rng.exponential(0.5, m)
+        hi = lo + rng.exponential(1.0, m)
+        lo[rng.random(m) < 0.3] = -1e20
+        hi[rng.random(m) < 0.3] = 1e20
+        q = SimpleNamespace(C=C, C_x0=np.zeros((m, 13)), row_lower=lo, row_upper=hi,
+                            box_lower=bl, box_upper=bu)
+        y = pair_certificate(q, np.zeros(13), slack)
+        proved = y is not None and infeasibility_margin(q, np.zeros(13), y, slack) > 0.0
+        if proved:
+            assert _lp_violation(C, lo, hi, bl, bu) > slack
+            found += 1
+        two = max(_lp_violation(C[[i, j]], lo[[i, j]], hi[[i, j]], bl, bu)
+                  for i in range(m) for j in range(i + 1, m))
+        if two > 1e-6:
+            pairs += 1
+            assert proved
+    assert pairs >= 40 and found >= pairs
+    sc = _paper_rows(load_scenario("aperture"))
+    infeasible = 0
+    for tube in (0.0, 0.05, 0.1, 0.15, 0.2, 0.3):
+        rho = np.full((sc.controller.horizon, 4), tube)
+        rho[0] = 0.0
+        rti = RTI(sc)
+        _, p = _approaching_the_gap(rti, rho)
+        q, on = p.condensed, _rows_on(p)
+        t = _lp_violation(q.C[on], q.row_lower[on], q.row_upper[on], q.box_lower, q.box_upper)
+        y = pair_certificate(q, np.zeros(13), slack)
+        proved = y is not None and infeasibility_margin(q, np.zeros(13), y, slack) > 0.0
+        assert proved == bool(t > 1e-6) or (proved and t > slack)
+        infeasible += proved
+    assert infeasible >= 2
 
 
 def _count_calls(solver):
@@ -536,8 +639,10 @@ def test_the_farkas_test_proves_infeasible_qps_only():
 
 def test_an_infeasible_tightened_qp_whose_hard_attempt_reaches_its_cap_drops_its_tubes():
     """The same capped attempt on a tightened QP that is infeasible (an LP says so): the
-    soft tightened QP needs a slack, and the cycle goes to the untightened QP, as before."""
+    soft tightened QP needs a slack, and the cycle goes to the untightened QP, as before
+    (`qp.pair_certificate` off: it would prove this QP infeasible before any attempt)."""
     sc = _paper_rows(load_scenario("aperture"))
+    sc = sc.with_controller(replace_path(sc.controller, "qp.pair_certificate", False))
     rho = np.full((sc.controller.horizon, 4), 0.15)
     rho[0] = 0.0
     rti = RTI(sc)
