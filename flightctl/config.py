@@ -377,9 +377,10 @@ class QPSettings:
         default=True, doc="soft state rows: before any solve, a QP is tested for a Farkas "
         "certificate of one or two rows from its data alone (flightctl.qp.pair_certificate, "
         "tens of microseconds; one product with C where du = 0 meets the rows). Proved "
-        "infeasible, a tightened QP goes to the untightened QP at once and any other QP to "
-        "its soft QP at once, skipping hard attempts that could only fail: the same decisions "
-        "and solutions (docs/results/envelope/s10-first-cycle); false: hard attempts first")
+        "infeasible, a tightened QP goes to the untightened QP at once, and the untightened "
+        "QP to its soft QP at once, skipping hard attempts that could only fail: the same "
+        "decisions and solutions (docs/results/envelope/s10-first-cycle); false: hard "
+        "attempts first")
 
 
 @dataclass(frozen=True)

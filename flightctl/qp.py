@@ -204,6 +204,32 @@ def infeasibility_margin(problem: CondensedQP, dx0: np.ndarray, y: np.ndarray,
 # 2 steps; docs/results/envelope/s10-first-cycle.
 PAIR_CANDIDATES = 64
 PAIR_STEPS = 8
+# Projections that try to turn du = 0 into a point that meets every row (then the QP is
+# feasible and no pair is searched): of the recorded feasible tightened QPs, du = 0 meets
+# the rows of 814 / 1075 (aperture-low) and 852 / 1690 (dive), after up to 5 projections
+# 884 and 1315.
+FEASIBLE_POINT_REPAIRS = 5
+
+
+def _repaired_point_meets_the_rows(C: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+                                   bl: np.ndarray, bu: np.ndarray, slack: float,
+                                   p: np.ndarray) -> bool:
+    """Whether p in the box, or p after up to FEASIBLE_POINT_REPAIRS projections onto the
+    row it breaks most (then clipped to the box), meets every row widened by `slack`."""
+    norm2 = None
+    for k in range(FEASIBLE_POINT_REPAIRS + 1):
+        value = C @ p
+        over = np.maximum(value - upper, lower - value)
+        j = int(np.argmax(over))
+        if over[j] <= slack:
+            return True
+        if k == FEASIBLE_POINT_REPAIRS:
+            return False
+        if norm2 is None:
+            norm2 = np.einsum("ij,ij->i", C, C)
+        bound = upper[j] if value[j] > upper[j] else lower[j]
+        p = np.clip(p - (value[j] - bound) / norm2[j] * C[j], bl, bu)
+    return False
 
 
 def pair_certificate(problem: CondensedQP, dx0: np.ndarray, slack: float = 0.0
@@ -213,9 +239,11 @@ def pair_certificate(problem: CondensedQP, dx0: np.ndarray, slack: float = 0.0
     nothing). Rows as a_k'du <= b_k (an upper side: C_j, u_j; a lower side: -C_j, -l_j),
     each widened by `slack`.
 
-    - A point of the box that meets every row (du = 0 clipped to the box, the shifted
-      guess) shows the QP feasible: None, at the cost of one product with C. That is the
-      test in most cycles.
+    - A point of the box that meets every row shows the QP feasible: None. The point is
+      du = 0 clipped to the box (the shifted guess), or where that breaks rows by a little
+      (active rows, relinearised), the same after up to FEASIBLE_POINT_REPAIRS projections
+      onto the most broken row and back into the box: one product with C each. That is
+      the test in most cycles.
     - One row: its least value over the box exceeds its bound (an interval test).
     - Two rows i, j: phi(t) = min_box ((1-t) a_i + t a_j)'du - (1-t) b_i - t b_j > 0 for
       some t in [0, 1] proves that no du in the box meets both. phi is concave and piecewise
@@ -237,7 +265,7 @@ def pair_certificate(problem: CondensedQP, dx0: np.ndarray, slack: float = 0.0
     bl, bu = problem.box_lower, problem.box_upper
     p0 = np.clip(0.0, bl, bu)
     value = C @ p0
-    if not (np.any(value > upper + slack) or np.any(value < lower - slack)):
+    if _repaired_point_meets_the_rows(C, lower, upper, bl, bu, slack, p0):
         return None
     on = np.any(C != 0.0, axis=1)
     up, dn = on & (upper < INFINITY / 2), on & (lower > -INFINITY / 2)

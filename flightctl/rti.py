@@ -270,8 +270,7 @@ class RTI:
             certified_before = self.solver.certified_infeasible
             sol = self._solve_soft_aware(dx0, 0, deadline,
                                          hard_first=None if soft_at_once or not fallback
-                                         else True, certify=fallback,
-                                         a_priori=not fallback)
+                                         else True, certify=fallback)
             infeasible = (self._needed_slack[0]
                           or self.solver.certified_infeasible > certified_before)
             proved = sol.row_multipliers.copy() if fallback and infeasible else None

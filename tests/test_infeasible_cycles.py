@@ -144,10 +144,11 @@ def test_without_the_prediction_the_hard_attempts_run_to_their_cap():
 
 
 def test_the_pair_certificate_skips_only_attempts_that_fail_and_flies_the_same(monkeypatch):
-    """`qp.pair_certificate` (default) on the same flight (every cycle infeasible at the
-    wall): each QP it proves infeasible is infeasible by an LP (HiGHS; rows widened by
-    SLACK_TOL), its hard attempt is skipped (fewer attempts than without it) and its soft
-    QP solved at once, and the flight is the one without it (the same soft QPs)."""
+    """`qp.pair_certificate` (default) on zoRO's flight of the same point (the tightened QPs
+    infeasible at the wall): each QP it proves infeasible (tightened: the cycle goes to the
+    untightened QP at once; untightened: to its soft QP at once) is infeasible by an LP
+    (HiGHS; rows widened by SLACK_TOL), its hard attempt is skipped (fewer attempts than
+    without it), and the flight is the one without it (the same decisions)."""
     from scipy.optimize import linprog
 
     from flightctl.qp import ProxQPSolver
@@ -165,8 +166,8 @@ def test_the_pair_certificate_skips_only_attempts_that_fail_and_flies_the_same(m
     monkeypatch.setattr(ProxQPSolver, "a_priori_certificate", recorded)
     flights = {}
     for on in (True, False):
-        c, result, calls = _fly_recording("mpc", **{"qp.predict_infeasibility": False,
-                                                    "qp.pair_certificate": on})
+        c, result, calls = _fly_recording("zoro", **{"qp.predict_infeasibility": False,
+                                                     "qp.pair_certificate": on})
         attempts = sum(call["hard"] is not None for call in calls)
         flights[on] = (np.asarray(result.x), attempts, c.rti.solver.a_priori_certificates)
     (x_on, attempts_on, proved), (x_off, attempts_off, _) = flights[True], flights[False]
