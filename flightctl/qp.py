@@ -199,9 +199,10 @@ def infeasibility_margin(problem: CondensedQP, dx0: np.ndarray, y: np.ndarray,
 
 
 # `pair_certificate`: the candidate pairs of rows followed (the most promising by their
-# first bound) and the cutting-plane steps per pair. On the recorded first cycles of the
-# infeasible stretches of 40 aperture-low grid flights (31 QPs) every one was proved within
-# 2 steps; docs/results/envelope/s10-first-cycle.
+# first bound) and the cutting-plane steps per pair. The recorded first cycles of the
+# infeasible stretches of 90 grid flights (aperture, aperture-low, dive; ST-MPC, ST-MPC-LQR,
+# zoRO) were all proved within 3 steps (60 of 60; 53 within 2, 49 within 1), the later
+# cycles 582 of 583; docs/results/envelope/s10-first-cycle.
 PAIR_CANDIDATES = 64
 PAIR_STEPS = 8
 # Projections that try to turn du = 0 into a point that meets every row (then the QP is
