@@ -399,7 +399,7 @@ class Service:
     def _phase_request(self, request, height_m):
         """A phase command, judged and applied at this moment's flight time."""
         refusal = self._failsafe_refusal()
-        if refusal is not None and request.name not in FAILSAFE_ALLOWS:
+        if refusal is not None and request not in FAILSAFE_ALLOWS:
             return refusal
         est = self.tracker.estimate
         return self.phases.request(request, self.clock.now_s() - self._arm_tick_s,

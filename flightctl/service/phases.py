@@ -68,8 +68,6 @@ from flightctl.service.config import PhaseConfig
 
 PHASE_ANNOUNCEMENT = "flightctl phase "
 MISSION_ANNOUNCEMENT = PHASE_ANNOUNCEMENT + "mission"
-FAILSAFE_ALLOWS = frozenset({"HOLD", "LAND"})
-"""Phase commands (`PhaseRequest` names) accepted while the failsafe flies the vehicle."""
 SETPOINT_CHECK_SAMPLES = 6
 """Points of a setpoint's extrapolation window checked against the envelope."""
 
@@ -131,6 +129,10 @@ class PhaseRequest(enum.Enum):
     LAND = "land"
     MISSION = "mission"
     HOLD = "hold"
+
+
+FAILSAFE_ALLOWS = frozenset({PhaseRequest.HOLD, PhaseRequest.LAND})
+"""Phase commands accepted while the failsafe flies the vehicle."""
 
 
 @dataclass(frozen=True)
