@@ -211,6 +211,27 @@ def test_a_recovery_hold_stays_inside_the_ceiling_and_geofence(scenario):
     np.testing.assert_allclose(ph.reference(np.array([2.0]))[0][0], [1.0, -1.0, 2.0])
 
 
+def test_a_hold_command_holds_where_the_vehicle_is_inside_the_envelope(scenario):
+    """A hold command holds at the estimate, but (as a recovery hold) never below the floor
+    margin, above the ceiling or outside the geofence: below the margin the plan's floor
+    row would hold the vehicle up anyway and the reference must not pull against it."""
+    env = dataclasses.replace(scenario.envelope, ceiling_z_m=2.0,
+                              geofence=Box(x_range_m=(-1.0, 1.0), y_range_m=(-1.0, 1.0),
+                                           z_range_m=(0.0, 5.0)))
+    fenced = dataclasses.replace(scenario, envelope=env)
+    margin_z = env.floor_z_m + env.floor_margin_m
+    for where, held in (([0.5, 0.2, 1.2], [0.5, 0.2, 1.2]),          # inside: where it is
+                        ([0.5, 0.2, 0.1], [0.5, 0.2, margin_z]),     # below the floor margin
+                        ([1.7, -3.0, 2.6], [1.0, -1.0, 2.0])):      # outside fence, ceiling
+        ph = _phases(fenced)
+        _airborne(fenced, ph)
+        assert ph.request(PhaseRequest.HOLD, 2.0, hover_state(np.array(where))) is None
+        assert ph.phase is Phase.HOLD and ph.transitions[-1].cause is PhaseCause.HOLD_COMMAND
+        pos, vel, _ = ph.reference(np.array([2.0, 9.0]))
+        np.testing.assert_allclose(pos, [held, held], atol=1e-12)
+        np.testing.assert_array_equal(vel, 0.0)
+
+
 def test_a_takeoff_or_setpoint_outside_the_envelope_changes_nothing(scenario):
     env = dataclasses.replace(scenario.envelope, ceiling_z_m=3.0,
                               geofence=Box((-1.0, 3.0), (-1.0, 3.0), (-1.0, 3.0)))

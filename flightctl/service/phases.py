@@ -401,10 +401,12 @@ class FlightPhases:
 
     def hold_here(self, t_s: float, cause: PhaseCause, x: np.ndarray | None = None) -> None:
         """HOLD where the reference is now (no jump in the reference), or (a hold command)
-        where the estimate x is."""
+        where the estimate x is, moved inside the floor margin, ceiling and geofence as a
+        recovery hold is: the plan's floor row holds the vehicle above the margin anyway,
+        and a hold point below it would leave the reference fighting that row."""
         pos, _, q = self.profile(np.array([t_s]))
         if x is not None:
-            pos = np.array([x[0:3]])
+            pos = np.array([self._inside_envelope(np.array(x[0:3], dtype=float))])
         self._enter(Phase.HOLD, t_s, cause, Hold(pos[0], yaw_of(q[0])))
 
     def failsafe_recovered(self, t_s: float, x: np.ndarray, descending: bool) -> None:
