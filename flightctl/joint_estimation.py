@@ -33,6 +33,11 @@ detected change) are the moving-horizon start (`MovingHorizonStart`): after each
 and its covariance are replaced by the batch MAP of the window, relinearised at its own
 optimum, which the steps above, linearised once per sample, are not when the initial error
 is large (docs/results/wave3/s10-consistency, s10-mhe); the filter continues from it.
+The default is a short start, K = 3 with at most `mhe_cycle_steps` model steps per sample
+(each sample's iterations from the filter's one-step update of the previous optimum, one
+compiled call per iteration: `mhe_gauss_newton`), within the issue's 0.15 ms per cycle;
+almost all of the 25-sample window's consistency comes from relinearising the first
+samples (docs/results/wave3/s11-start).
 
 With zero odometry noise the filter is the p-only one (x known exactly), which is what
 `make_estimator` then builds. A sample whose start is not the previous sample's end (a
@@ -319,6 +324,64 @@ def mhe_chunk(vehicle: VehicleConfig, length: int, switched: bool) -> ca.Functio
                        ["carry", "U", "U_prev", "H", "Y", "Wt", "sel", "p"], ["carry_next"])
 
 
+MHE_DIRECT_MAX = 5   # windows of up to this many samples: one compiled call per step
+
+
+def mhe_gauss_newton(vehicle: VehicleConfig, length: int, switched: bool) -> ca.Function:
+    """One whole Gauss-Newton step of the moving-horizon start over exactly `length`
+    samples, as one compiled call (what `MovingHorizonStart._evaluate` and the numpy algebra
+    after it do, without a Python loop or a numpy call: the short windows' fast path):
+
+    (z = (x_0, p), U, U_prev (4 x L), H (2 x L), Y, Wt (13 x (L + 1)), p_prior, P_prior^-1)
+    -> (z + dz, x_L + T_x dz, T H^-1 T' (17 x 17), converged)
+
+    H, g the normal equations of the MAP objective at z (`mhe_chunk`'s, plus the prior),
+    dz = H^-1 g, T = d(x_L, p)/d(x_0, p) at z, converged: every |dz_i| <= 1e-3 of its
+    posterior std (the stopping test of the chunked path)."""
+    chunk = mhe_chunk(vehicle, length, switched)
+    z, p_prior = ca.MX.sym("z", NZ), ca.MX.sym("p_prior", NP)
+    P0i = ca.MX.sym("P_prior_inv", NP, NP)
+    U, Up = ca.MX.sym("U", 4, length), ca.MX.sym("U_prev", 4, length)
+    Hh, Y = ca.MX.sym("H", 2, length), ca.MX.sym("Y", NX, length + 1)
+    Wt = ca.MX.sym("Wt", NX, length + 1)
+    x0, p = z[:NX], z[NX:]
+    y0, w0 = Y[:, 0], Wt[:, 0]
+    sign = ca.if_else(ca.dot(y0[QUAT], x0[QUAT]) < 0, -1, 1)
+    r0 = ca.vertcat(y0[0:6], sign * y0[QUAT], y0[10:13]) - x0
+    X0 = ca.vertcat(ca.MX.zeros(3, NQ + NP), ca.horzcat(ca.MX.eye(NQ), ca.MX.zeros(NQ, NP)))
+    carry = ca.vertcat(x0, ca.vec(X0), ca.vec(ca.diag(ca.vertcat(w0, ca.MX.zeros(NP)))),
+                       ca.vertcat(w0 * r0, ca.MX.zeros(NP)), 0, ca.MX.zeros(NX),
+                       ca.MX.zeros(NX * NZ))
+    sel = ca.DM.zeros(1, length)
+    sel[0, length - 1] = 1.0                                  # the newest sample
+    c = chunk(carry, U, Up, Hh, Y[:, 1:], Wt[:, 1:], sel, p)
+    at = np.cumsum([0, NX, NX * (NQ + NP), NZ * NZ, NZ, 1, NX, NX * NZ])
+    H = ca.reshape(c[at[2]:at[3]], NZ, NZ) + ca.diagcat(ca.MX.zeros(NX, NX), P0i)
+    g = c[at[3]:at[4]] - ca.vertcat(ca.MX.zeros(NX), ca.mtimes(P0i, p - p_prior))
+    x_sel, T_x = c[at[5]:at[6]], ca.reshape(c[at[6]:at[7]], NX, NZ)
+    Hs, gs, Ts = ca.SX.sym("H", NZ, NZ), ca.SX.sym("g", NZ), ca.SX.sym("T", NX, NZ)
+    Hinv = _spd_inverse(0.5 * (Hs + Hs.T))
+    dz = ca.mtimes(Hinv, gs)
+    T = ca.vertcat(Ts, ca.horzcat(ca.SX.zeros(NP, NX), ca.SX.eye(NP)))
+    C = _symmetric_product(ca.mtimes(T, Hinv), T)
+    small = ca.mmin(ca.fabs(dz) <= 1e-3 * ca.sqrt(ca.diag(Hinv)))
+    algebra = ca.Function("mhe_algebra", [Hs, gs, Ts], [dz, C, small])
+    dz, C, small = algebra(H, g, T_x)
+    name = f"mhe_gn{length}_switched" if switched else f"mhe_gn{length}"
+    return ca.Function(name, [z, U, Up, Hh, Y, Wt, p_prior, P0i],
+                       [z + dz, x_sel + ca.mtimes(T_x, dz), ca.densify(C), small],
+                       ["z", "U", "U_prev", "H", "Y", "Wt", "p_prior", "P_prior_inv"],
+                       ["z_next", "x_k", "C", "converged"])
+
+
+@functools.lru_cache(maxsize=8)
+def _compiled_mhe_direct(vehicle: VehicleConfig, horizon: int) -> dict[str, ca.Function]:
+    return codegen.compile_functions(
+        [mhe_gauss_newton(vehicle, n, s) for n in range(1, horizon + 1) for s in (False, True)],
+        f"joint_mhe{horizon}_{vehicle.name}",
+        f"the {vehicle.name} moving-horizon start of {horizon} samples", optimisation="-O3")
+
+
 @functools.lru_cache(maxsize=8)
 def _compiled_mhe(vehicle: VehicleConfig) -> dict[str, ca.Function]:
     return codegen.compile_functions([mhe_chunk(vehicle, MHE_CHUNK, False),
@@ -357,18 +420,36 @@ class JointParameterEstimator(ParameterEstimator):
         self._Pi = self._jstate[NZ:NZ + NZ * NZ].reshape(NZ, NZ)     # symmetric
         self._held = _Buffers(functions["joint_update"], state=self._jstate)
         self._switched = _Buffers(functions["joint_update_switched"], state=self._jstate)
-        for b in (self._held, self._switched):
+        # With a bounded start (`mhe_cycle_steps`), the filter's update during the start is
+        # one linearisation (the start's iterations replace its result; it gives their
+        # first guess, the outlier gate and the jump test): its iterations would cost as
+        # much as the start's own in the first samples, where p moves most.
+        self._start_pair = None
+        if (config.mhe_start_samples > 0 and config.mhe_cycle_steps > 0
+                and config.iterations > 1 and np.all(noise_var > 0)):
+            one = _compiled(vehicle, 1, config.jump_window)
+            self._start_pair = (_Buffers(one["joint_update"], state=self._jstate),
+                                _Buffers(one["joint_update_switched"], state=self._jstate))
+        pairs = [(self._held, self._switched)] + ([self._start_pair] if self._start_pair
+                                                   else [])
+        for b in [b for pair in pairs for b in pair]:
             b.model_var[:], b.noise_var[:] = model_var, noise_var
             b.walk_rate[:] = np.diag(self.random_walk_rate)
             b.lower[:], b.upper[:], b.prior[:] = self.lower, self.upper, self.prior_covariance
             b.delta_max[:], b.c[0] = self._factor.delta, self.confidence_scale
             b.threshold[0] = self.jump_threshold
-        self._switched.timing_var[0] = command_timing_std_s**2
+        for _, switched in pairs:
+            switched.timing_var[0] = command_timing_std_s**2
         self._last_next: np.ndarray | None = None
-        self.mhe_samples = config.mhe_start_samples
+        # The start weighs each residual by the odometry noise alone (the model's own error
+        # neglected): with an exact block (zero noise) it is not defined; the filter is.
+        self.mhe_samples = config.mhe_start_samples if np.all(noise_var > 0) else 0
         if self.mhe_samples > 0:
+            direct = (_compiled_mhe_direct(vehicle, self.mhe_samples)
+                      if self.mhe_samples <= MHE_DIRECT_MAX else None)
             self._mhe = MovingHorizonStart(_compiled_mhe(vehicle), self.mhe_samples, noise_var,
-                                           config.mhe_iterations)
+                                           config.mhe_iterations, config.mhe_cycle_steps,
+                                           direct)
         else:
             self._mhe = None
         self.reset()
@@ -389,6 +470,9 @@ class JointParameterEstimator(ParameterEstimator):
         Pi[:NX, NX:] = 0.0
         Pi[NX:, :NX] = 0.0
         self._factor_out = None
+        mhe = getattr(self, "_mhe", None)
+        if mhe is not None and mhe.active and mhe.samples == 0:
+            mhe.restart(self._jstate[NX:NZ], P)     # a window not begun: its prior too
 
     def reset(self, p_hat: np.ndarray | None = None) -> None:
         if not hasattr(self, "_jstate"):
@@ -408,6 +492,26 @@ class JointParameterEstimator(ParameterEstimator):
             self._jstate[NZ + NZ * NZ:] = 0.0
         else:
             super()._reset_test()
+
+    @property
+    def jump_threshold(self) -> float:
+        return self._jump_threshold
+
+    @jump_threshold.setter
+    def jump_threshold(self, value: float) -> None:
+        ParameterEstimator.jump_threshold.fset(self, value)
+        for b in getattr(self, "_start_pair", None) or ():
+            b.threshold[0] = self._jump_threshold
+
+    def _bound_call(self, interval_s, u_prev, switch_s):
+        if self._start_pair is None or not self._mhe.active:
+            return super()._bound_call(interval_s, u_prev, switch_s)
+        pair = self._held, self._switched
+        self._held, self._switched = self._start_pair
+        try:
+            return super()._bound_call(interval_s, u_prev, switch_s)
+        finally:
+            self._held, self._switched = pair
 
     def update(self, x: np.ndarray, u: np.ndarray, x_next: np.ndarray,
                interval_s: float | None = None, u_prev: np.ndarray | None = None,
@@ -442,10 +546,12 @@ class JointParameterEstimator(ParameterEstimator):
     def _mhe_step(self, mhe: MovingHorizonStart, x, u, x_next, b) -> None:
         """The moving-horizon start: the filter's (x, p) and covariance replaced by the
         window's batch MAP, projected onto the physical set as the filter's own update."""
-        switched = b is self._switched
+        switched = b is self._switched or (self._start_pair is not None
+                                          and b is self._start_pair[1])
         h_prev = float(b.h_prev[0]) if switched else 0.0
         u_prev = b.u_prev if switched else u
-        z_x, p, C = mhe.add(x, u, u_prev, h_prev, float(b.h[0]), x_next)
+        z_x, p, C = mhe.add(x, u, u_prev, h_prev, float(b.h[0]), x_next,
+                            self._jstate[NX:NZ])     # the filter's update of this sample
         C_pp, C_xp = C[NX:, NX:], C[:NX, NX:]
         p_proj = self.project(p, C_pp)
         if np.any(p_proj != p):
@@ -471,10 +577,15 @@ class MovingHorizonStart:
     evaluation runs the model over the samples so far, `MHE_CHUNK` per compiled call."""
 
     def __init__(self, functions: dict[str, ca.Function], horizon: int, noise_var: np.ndarray,
-                 iterations: int):
-        self.K, self.iterations = horizon, iterations
+                 iterations: int, cycle_steps: int = 0,
+                 direct: dict[str, ca.Function] | None = None):
+        self.K, self.iterations, self.cycle_steps = horizon, iterations, cycle_steps
         self.held = _Buffers(functions["mhe_chunk"])
         self.switched = _Buffers(functions["mhe_chunk_switched"])
+        # the short windows' fast path: one compiled Gauss-Newton step per window length
+        self.direct = None if direct is None else [
+            (_Buffers(direct[f"mhe_gn{n}"]), _Buffers(direct[f"mhe_gn{n}_switched"]))
+            for n in range(1, horizon + 1)]
         n = -(-horizon // MHE_CHUNK) * MHE_CHUNK       # whole chunks
         # the window, sample j's columns at row j (as the chunks' column-major inputs)
         self.U, self.U_prev = np.zeros((n, 4)), np.zeros((n, 4))
@@ -527,18 +638,28 @@ class MovingHorizonStart:
         return (c[at[2]:at[3]].reshape(NZ, NZ).copy(), c[at[3]:at[4]].copy(),
                 c[at[5]:at[6]].copy(), c[at[6]:at[7]].reshape(NZ, NX).T.copy())
 
-    def add(self, x, u, u_prev, h_prev: float, h: float, x_next):
+    def add(self, x, u, u_prev, h_prev: float, h: float, x_next, p_guess=None):
         """Take sample (x_k, u_k, x_{k+1}) (the first one's x_k the window's y_0); return
-        (x_{k+1}, p, covariance of (x_{k+1}, p) (17 x 17)) at the window's optimum."""
+        (x_{k+1}, p, covariance of (x_{k+1}, p) (17 x 17)) at the window's optimum.
+        `p_guess` (with `cycle_steps`): the iterations start from it instead of the previous
+        sample's p (the recursive filter's update of the previous optimum with this sample:
+        one linearised step ahead, so that the few iterations the bound allows suffice)."""
         n = self.samples
         if n == 0:
             self.Y[0], self.Wt[0] = x, self.noise_w
             self.z[:NX], self.z[NX:] = x, self.p_prior
+        if p_guess is not None and self.cycle_steps > 0:
+            self.z[NX:] = p_guess
         self.U[n], self.U_prev[n], self.H[n] = u, u_prev, (h_prev, h)
         self.any_switched |= h_prev > 0.0
         self.Y[n + 1], self.Wt[n + 1] = x_next, self.noise_w
+        iterations = self.iterations
+        if self.cycle_steps > 0:     # at most cycle_steps model steps (samples) per sample
+            iterations = min(iterations, max(1, self.cycle_steps // (n + 1)))
+        if self.direct is not None:
+            return self._add_direct(n, iterations)
         z, P0i = self.z.copy(), self.P_prior_inv
-        for it in range(self.iterations):
+        for it in range(iterations):
             H, g, x_k, T_x = self._evaluate(z, n + 1)
             H[NX:, NX:] += P0i
             g[NX:] -= P0i @ (z[NX:] - self.p_prior)
@@ -546,7 +667,7 @@ class MovingHorizonStart:
             Hinv = np.linalg.solve(L.T, np.linalg.solve(L, np.eye(NZ)))
             dz = Hinv @ g
             z += dz
-            if np.all(np.abs(dz) <= 1e-3 * np.sqrt(np.diag(Hinv))) or it == self.iterations - 1:
+            if np.all(np.abs(dz) <= 1e-3 * np.sqrt(np.diag(Hinv))) or it == iterations - 1:
                 break
         # the last step is below 1e-3 std: x_k and T at the optimum to first order in it
         T = np.zeros((NZ, NZ))
@@ -559,6 +680,28 @@ class MovingHorizonStart:
         if self.samples >= self.K:
             self.active = False        # the handover: the filter continues from here
         return x_k, z[NX:].copy(), 0.5 * (C + C.T)
+
+    def _add_direct(self, n: int, iterations: int):
+        """`add`'s Gauss-Newton iterations as compiled calls over the n + 1 samples so far
+        (`mhe_gauss_newton`): the same steps and stopping test as the chunked path."""
+        held, switched = self.direct[n]
+        b = switched if self.any_switched else held
+        L = n + 1
+        b.U[:], b.U_prev[:], b.H[:] = self.U[:L], self.U_prev[:L], self.H[:L]
+        b.Y[:], b.Wt[:] = self.Y[:L + 1], self.Wt[:L + 1]
+        b.p_prior[:], b.P_prior_inv[:] = self.p_prior, self.P_prior_inv
+        b.z[:] = self.z
+        for it in range(iterations):
+            b()
+            self.evaluations += 1
+            if b.converged[0] > 0.5 or it == iterations - 1:
+                break
+            b.z[:] = b.z_next
+        self.z[:] = b.z_next
+        self.samples = L
+        if self.samples >= self.K:
+            self.active = False        # the handover: the filter continues from here
+        return b.x_k.copy(), self.z[NX:].copy(), b.C.copy()
 
 
 def _odometry_gain() -> float:

@@ -97,11 +97,11 @@ def test_payload_change_detected_and_reconverged_with_noise():
 def test_a_broken_chain_starts_from_the_measurement():
     """A sample whose start is not the last sample's end (a pause): x_k is the new
     measurement, with the odometry's covariance and no correlation with p, as in a new
-    filter holding the same estimate of p."""
+    filter holding the same estimate of p (the filter's rule: no moving-horizon start)."""
     rng = np.random.default_rng(23)
-    est = _joint()
+    est = _joint(mhe_start_samples=0)
     _fly_noisy([est], lambda k: P_TRUE, 30, rng)
-    fresh = _joint()
+    fresh = _joint(mhe_start_samples=0)
     fresh.reset(est.p_hat)
     fresh.covariance = est.covariance
     x = hover_state([0.1, 0.0, 1.0]) + PER_COMPONENT * rng.normal(size=13)
@@ -119,6 +119,7 @@ def test_joint_filter_without_noise_on_some_blocks():
     est = make_estimator(VEHICLE, DT, DELTA, EstimationConfig(enabled=True),
                          odometry_noise_std=noise)
     rng = np.random.default_rng(24)
+    assert est.mhe_samples == 0      # the moving-horizon start needs noise on every block
     _fly_noisy([est], lambda k: P_TRUE, 60, rng, noise=np.repeat(noise, [3, 3, 4, 3]))
     assert np.all(np.isfinite(est.p_hat)) and np.all(np.isfinite(est.covariance))
     assert np.abs(est.p_hat - P_TRUE)[[0, 1, 3]] == pytest.approx(0, abs=0.01)

@@ -67,7 +67,7 @@ def test_mhe_start_is_the_map_of_scipy_least_squares():
     p_true = P_TRUE + np.array([0.3, -0.4, 0.2, 0.5]) * DELTA
     Y, U = _data(rng, 12, p_true)
     for k in (1, 4, 12):
-        est = _joint(mhe_start_samples=12)
+        est = _joint(mhe_start_samples=12, mhe_cycle_steps=0)
         p_prior, P_prior = est.p_hat.copy(), est.covariance.copy()
         _feed(est, Y, U, k)
         z, Cz, f = _least_squares(Y, U, k, p_prior, P_prior)
@@ -88,7 +88,8 @@ def test_handover_is_continuous():
     rng = np.random.default_rng(6)
     p_true = P_TRUE + np.array([-0.5, 0.6, 0.3, -0.7]) * DELTA
     Y, U = _data(rng, 12, p_true)
-    handed, window = _joint(mhe_start_samples=11), _joint(mhe_start_samples=12)
+    handed = _joint(mhe_start_samples=11, mhe_cycle_steps=0)
+    window = _joint(mhe_start_samples=12, mhe_cycle_steps=0)
     _feed(handed, Y, U, 12)
     _feed(window, Y, U, 12)
     std = window.std
@@ -106,7 +107,7 @@ def test_exact_data_recovers_p():
     rng = np.random.default_rng(7)
     p_true = P_TRUE + np.array([0.5, -0.5, 0.5, 0.5]) * DELTA
     Y, U = _data(rng, 12, p_true, noise=0.0 * PER_COMPONENT)
-    est = _joint(mhe_start_samples=12)
+    est = _joint(mhe_start_samples=12, mhe_cycle_steps=0)
     p_prior, P_prior = est.p_hat.copy(), est.covariance.copy()
     _feed(est, Y, U, 12)
     e = est.p_hat - p_true
@@ -117,7 +118,7 @@ def test_exact_data_recovers_p():
 
 def test_projection_and_restart_after_a_detected_change():
     """The estimate stays in the physical set, and a detected change restarts the window."""
-    est = _joint(mhe_start_samples=11)
+    est = _joint(mhe_start_samples=11, mhe_cycle_steps=0)
     rng = np.random.default_rng(8)
     Y, U = _data(rng, 11, P_TRUE)
     _feed(est, Y, U, 11)
@@ -126,3 +127,69 @@ def test_projection_and_restart_after_a_detected_change():
     est.reset()
     assert est._mhe.active and est._mhe.samples == 0
     assert NOISE.shape == (4,)
+
+
+def test_default_short_start_is_the_map_of_scipy_least_squares():
+    """The default start (3 samples, at most 4 model steps per sample, the fast compiled
+    path): after each of its samples the estimate and covariance are the batch MAP that
+    scipy finds on the same objective (measured: p within 2e-5 std and the covariance's
+    eigenvalue ratios within 2e-4 after samples 1 and 2; after the third, where the bound
+    allows one evaluation, 2.7e-3 std and 2.4 %: that covariance is the Hessian's at the
+    warm start, one step from the optimum)."""
+    est = _joint()
+    assert est.mhe_samples == 3 and est._mhe.direct is not None and est._mhe.cycle_steps == 4
+    rng = np.random.default_rng(9)
+    p_true = P_TRUE + np.array([0.6, -0.5, 0.4, 0.7]) * DELTA
+    Y, U = _data(rng, 6, p_true)
+    for k in (1, 2, 3):
+        est = _joint()
+        p_prior, P_prior = est.p_hat.copy(), est.covariance.copy()
+        _feed(est, Y, U, k)
+        z, Cz, f = _least_squares(Y, U, k, p_prior, P_prior)
+        std = np.sqrt(np.diag(Cz[NX:, NX:]))
+        assert np.all(np.abs(est.p_hat - z[NX:]) <= 1e-2 * std), (est.p_hat - z[NX:]) / std
+        ratio = np.linalg.eigvals(np.linalg.solve(Cz[NX:, NX:], est.covariance)).real
+        assert np.all(np.abs(ratio - 1) <= (5e-2 if k == 3 else 1e-3)), ratio
+        x = z[:NX]
+        for j in range(k):
+            x = np.array(f(x, U[j], z[NX:])).ravel()
+        x_std = np.sqrt(np.diag(est._Pi[:NX, :NX]))
+        assert np.all(np.abs(est._jstate[:NX] - x) <= 1e-2 * x_std)
+        assert est._mhe.active == (k < 3)
+
+
+def test_default_short_start_keeps_its_step_bound():
+    """At most max(1, 4 // n) Gauss-Newton evaluations at the window's n-th sample: the
+    start's cost per cycle is bounded by 4 model steps whatever the data (a large initial
+    error: the prior's corner)."""
+    rng = np.random.default_rng(10)
+    p_true = P_TRUE + np.array([1.0, -1.0, 1.0, 1.0]) * DELTA
+    Y, U = _data(rng, 5, p_true)
+    est = _joint()
+    for n in range(1, 4):
+        before = est._mhe.evaluations
+        est.update(Y[n - 1], U[n - 1], Y[n])
+        assert 1 <= est._mhe.evaluations - before <= max(1, 4 // n)
+    before = est._mhe.evaluations
+    _feed(est, Y[3:], U[3:], 2)       # after the handover: the filter alone
+    assert est._mhe.evaluations == before and not est._mhe.active
+
+
+def test_default_short_start_exact_data_recovers_p():
+    """Noise-free estimates (the estimator still assumes the odometry noise): the start's
+    estimate is scipy's MAP of the same data; after 25 samples (start, then the filter,
+    which is not the batch MAP: measured 0.06-0.5 std from the prior's pull P_k P_0^-1
+    (p_0 - p)) the error is inside one std per parameter and a twentieth of the box."""
+    rng = np.random.default_rng(11)
+    p_true = P_TRUE + np.array([0.5, -0.5, 0.5, 0.5]) * DELTA
+    Y, U = _data(rng, 25, p_true, noise=0.0 * PER_COMPONENT)
+    est = _joint()
+    p_prior, P_prior = est.p_hat.copy(), est.covariance.copy()
+    _feed(est, Y, U, 3)
+    z, Cz, _ = _least_squares(Y, U, 3, p_prior, P_prior)
+    std = np.sqrt(np.diag(Cz[NX:, NX:]))
+    assert np.all(np.abs(est.p_hat - z[NX:]) <= 1e-2 * std), (est.p_hat - z[NX:]) / std
+    _feed(est, Y[3:], U[3:], 22)
+    e = est.p_hat - p_true
+    assert np.all(np.abs(e) <= est.std), e / est.std
+    assert np.all(np.abs(e) <= 0.05 * DELTA)
