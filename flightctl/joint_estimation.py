@@ -582,15 +582,20 @@ class MovingHorizonStart:
         self.K, self.iterations, self.cycle_steps = horizon, iterations, cycle_steps
         self.held = _Buffers(functions["mhe_chunk"])
         self.switched = _Buffers(functions["mhe_chunk_switched"])
-        # the short windows' fast path: one compiled Gauss-Newton step per window length
-        self.direct = None if direct is None else [
-            (_Buffers(direct[f"mhe_gn{n}"]), _Buffers(direct[f"mhe_gn{n}_switched"]))
-            for n in range(1, horizon + 1)]
         n = -(-horizon // MHE_CHUNK) * MHE_CHUNK       # whole chunks
         # the window, sample j's columns at row j (as the chunks' column-major inputs)
         self.U, self.U_prev = np.zeros((n, 4)), np.zeros((n, 4))
         self.H, self.Y, self.Wt = np.zeros((n, 2)), np.zeros((n + 1, NX)), np.zeros((n + 1, NX))
         self.noise_w = 1.0 / np.asarray(noise_var, float)
+        self.p_prior, self.P_prior_inv = np.zeros(NP), np.zeros((NP, NP))
+        # the short windows' fast path: one compiled Gauss-Newton step per window length,
+        # reading the window where it lives
+        self.direct = None if direct is None else [
+            tuple(_Buffers(direct[f"mhe_gn{n}{tail}"], U=self.U[:n], U_prev=self.U_prev[:n],
+                           H=self.H[:n], Y=self.Y[:n + 1], Wt=self.Wt[:n + 1],
+                           p_prior=self.p_prior, P_prior_inv=self.P_prior_inv)
+                  for tail in ("", "_switched"))
+            for n in range(1, horizon + 1)]
         self.carry = np.zeros(mhe_carry_size())
         self.X0 = np.zeros((NQ + NP, NX))               # column-major d x_0 / d(v0, q0, w0, p)
         self.X0[np.arange(NQ), 3 + np.arange(NQ)] = 1.0
@@ -601,8 +606,8 @@ class MovingHorizonStart:
     def restart(self, p_prior: np.ndarray, P_prior: np.ndarray) -> None:
         for a in (self.U, self.U_prev, self.H, self.Y, self.Wt):
             a[:] = 0.0
-        self.p_prior = np.array(p_prior, float)
-        self.P_prior_inv = np.linalg.inv(P_prior)
+        self.p_prior[:] = p_prior
+        self.P_prior_inv[:] = np.linalg.inv(P_prior)
         self.active, self.samples, self.any_switched = True, 0, False
 
     def _evaluate(self, z: np.ndarray, samples: int):
@@ -685,11 +690,8 @@ class MovingHorizonStart:
         """`add`'s Gauss-Newton iterations as compiled calls over the n + 1 samples so far
         (`mhe_gauss_newton`): the same steps and stopping test as the chunked path."""
         held, switched = self.direct[n]
-        b = switched if self.any_switched else held
+        b = switched if self.any_switched else held      # its window inputs are bound
         L = n + 1
-        b.U[:], b.U_prev[:], b.H[:] = self.U[:L], self.U_prev[:L], self.H[:L]
-        b.Y[:], b.Wt[:] = self.Y[:L + 1], self.Wt[:L + 1]
-        b.p_prior[:], b.P_prior_inv[:] = self.p_prior, self.P_prior_inv
         b.z[:] = self.z
         for it in range(iterations):
             b()

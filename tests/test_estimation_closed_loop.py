@@ -112,7 +112,7 @@ def test_noisy_estimates_consistent_when_the_initial_error_is_small():
 @pytest.mark.slow
 def test_noisy_estimates_consistent_with_the_full_prior():
     """The same with the prior of the box (dp drawn from it, truncated to the box) and the
-    default moving-horizon start (its first 3 samples, at most 4 model steps per sample).
+    default moving-horizon start (its first 3 samples, at most max(1, 2 // n) Gauss-Newton evaluations at its n-th).
     The recursive filter alone is overconfident here (docs/results/wave3/s10-consistency:
     mean NEES 5.25, p outside c P in 6.2 % of these cycles, 13 % with the README's noise
     seeds): its first samples stay linearised up to one prior std from the true p. The

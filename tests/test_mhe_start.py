@@ -130,14 +130,14 @@ def test_projection_and_restart_after_a_detected_change():
 
 
 def test_default_short_start_is_the_map_of_scipy_least_squares():
-    """The default start (3 samples, at most 4 model steps per sample, the fast compiled
+    """The default start (3 samples, at most 2 model steps per sample, the fast compiled
     path): after each of its samples the estimate and covariance are the batch MAP that
-    scipy finds on the same objective (measured: p within 2e-5 std and the covariance's
-    eigenvalue ratios within 2e-4 after samples 1 and 2; after the third, where the bound
-    allows one evaluation, 2.7e-3 std and 2.4 %: that covariance is the Hessian's at the
-    warm start, one step from the optimum)."""
+    scipy finds on the same objective, to the few Gauss-Newton evaluations the bound allows
+    (2, 1, 1: measured p within 3.9e-3, 6.7e-4, 2.7e-3 std and the covariance's eigenvalue
+    ratios within 1.4, 0.3, 2.4 %: the covariance is the Hessian's at the last iterate, one
+    step from the optimum)."""
     est = _joint()
-    assert est.mhe_samples == 3 and est._mhe.direct is not None and est._mhe.cycle_steps == 4
+    assert est.mhe_samples == 3 and est._mhe.direct is not None and est._mhe.cycle_steps == 2
     rng = np.random.default_rng(9)
     p_true = P_TRUE + np.array([0.6, -0.5, 0.4, 0.7]) * DELTA
     Y, U = _data(rng, 6, p_true)
@@ -149,7 +149,7 @@ def test_default_short_start_is_the_map_of_scipy_least_squares():
         std = np.sqrt(np.diag(Cz[NX:, NX:]))
         assert np.all(np.abs(est.p_hat - z[NX:]) <= 1e-2 * std), (est.p_hat - z[NX:]) / std
         ratio = np.linalg.eigvals(np.linalg.solve(Cz[NX:, NX:], est.covariance)).real
-        assert np.all(np.abs(ratio - 1) <= (5e-2 if k == 3 else 1e-3)), ratio
+        assert np.all(np.abs(ratio - 1) <= 5e-2), ratio
         x = z[:NX]
         for j in range(k):
             x = np.array(f(x, U[j], z[NX:])).ravel()
@@ -159,8 +159,8 @@ def test_default_short_start_is_the_map_of_scipy_least_squares():
 
 
 def test_default_short_start_keeps_its_step_bound():
-    """At most max(1, 4 // n) Gauss-Newton evaluations at the window's n-th sample: the
-    start's cost per cycle is bounded by 4 model steps whatever the data (a large initial
+    """At most max(1, 2 // n) Gauss-Newton evaluations at the window's n-th sample: the
+    start's cost per cycle is bounded by 2 model steps (3 at the third sample) whatever the data (a large initial
     error: the prior's corner)."""
     rng = np.random.default_rng(10)
     p_true = P_TRUE + np.array([1.0, -1.0, 1.0, 1.0]) * DELTA
@@ -169,7 +169,7 @@ def test_default_short_start_keeps_its_step_bound():
     for n in range(1, 4):
         before = est._mhe.evaluations
         est.update(Y[n - 1], U[n - 1], Y[n])
-        assert 1 <= est._mhe.evaluations - before <= max(1, 4 // n)
+        assert 1 <= est._mhe.evaluations - before <= max(1, 2 // n)
     before = est._mhe.evaluations
     _feed(est, Y[3:], U[3:], 2)       # after the handover: the filter alone
     assert est._mhe.evaluations == before and not est._mhe.active
