@@ -438,9 +438,9 @@ class EstimationConfig:
                                   "flights before this setting); 25 (0.5 s at 50 Hz, with "
                                   "`mhe_cycle_steps` 0) makes track-B's noisy start "
                                   "transient consistent at 0.9-1.3 ms per cycle "
-                                  "(docs/results/wave3/s10-mhe); the default 3 (with "
-                                  "`mhe_cycle_steps` 2) nearly as well within 0.15 ms "
-                                  "(docs/results/wave3/s11-start)", default=3)
+                                  "(docs/results/wave3/s10-mhe); 3 with `mhe_cycle_steps` 2 "
+                                  "nearly as well at 0.13-0.54 ms in its 3 cycles "
+                                  "(docs/results/wave3/s11-start)", default=0)
     mhe_iterations: int = spec(1, 20, "", "Gauss-Newton evaluations per sample of the "
                                "moving-horizon start (warm-started at the previous sample's "
                                "optimum; stops once a step is below 1e-3 of the posterior std)",
@@ -451,7 +451,7 @@ class EstimationConfig:
                                 "max(1, this // n) of `mhe_iterations`; bounds the start's cost "
                                 "per cycle; with a bound each sample's iterations start from "
                                 "the filter's update of the previous optimum. 0: no bound, "
-                                "from the previous optimum (s10-mhe's flights)", default=2)
+                                "from the previous optimum (s10-mhe's flights)", default=0)
     model_change_iterations: int = spec(0, 20, "", "ST-MPC: when a preparation moves the "
                                         "prediction model's p by more than "
                                         "`model_change_threshold`, solve the new tightened QP "

@@ -33,11 +33,11 @@ detected change) are the moving-horizon start (`MovingHorizonStart`): after each
 and its covariance are replaced by the batch MAP of the window, relinearised at its own
 optimum, which the steps above, linearised once per sample, are not when the initial error
 is large (docs/results/wave3/s10-consistency, s10-mhe); the filter continues from it.
-The default is a short start, K = 3 with at most `mhe_cycle_steps` model steps per sample
-(each sample's iterations from the filter's one-step update of the previous optimum, one
-compiled call per iteration: `mhe_gauss_newton`), within the issue's 0.15 ms per cycle;
-almost all of the 25-sample window's consistency comes from relinearising the first
-samples (docs/results/wave3/s11-start).
+A short start, K = 3 with `mhe_cycle_steps` 2 (at most max(1, 2 // n) Gauss-Newton
+evaluations at the window's n-th sample, each from the filter's one-step update of the
+previous optimum, one compiled call each: `mhe_gauss_newton`), is nearly as consistent as
+K = 25 on track-B and A; opt-in, as its 3 cycles cost 0.13-0.54 ms, above the issue's
+0.15 ms per cycle (docs/results/wave3/s11-start).
 
 With zero odometry noise the filter is the p-only one (x known exactly), which is what
 `make_estimator` then builds. A sample whose start is not the previous sample's end (a
@@ -282,6 +282,32 @@ def mhe_carry_size() -> int:
     return NX + NX * (NQ + NP) + NZ * NZ + NZ + 1 + NX + NX * NZ
 
 
+@functools.lru_cache(maxsize=8)
+def _mhe_body(vehicle: VehicleConfig, switched: bool) -> ca.Function:
+    """One sample of `mhe_chunk`'s fold (one Function per vehicle and timing, so that the
+    folds of every window length share its compiled code). MX: the RK4 stage is called,
+    not inlined four times, so the code the first (cold) samples run is small."""
+    stage = joint_stage(vehicle)
+    x, Xs = ca.MX.sym("x", NX), ca.MX.sym("X", NX, NQ + NP)
+    u, up, hh, p = ca.MX.sym("u", 4), ca.MX.sym("up", 4), ca.MX.sym("hh", 2), ca.MX.sym("p", NP)
+    y, w, sel = ca.MX.sym("y", NX), ca.MX.sym("w", NX), ca.MX.sym("sel")
+    Hacc, gacc = ca.MX.sym("Hacc", NZ, NZ), ca.MX.sym("gacc", NZ)
+    cost, xsel, Tsel = ca.MX.sym("cost"), ca.MX.sym("xsel", NX), ca.MX.sym("Tsel", NX, NZ)
+    x1, X1 = _rk4(stage, x, up, p, hh[0], Xs) if switched else (x, Xs)
+    x2, X2 = _rk4(stage, x1, u, p, hh[1], X1)
+    S = ca.horzcat(ca.vertcat(ca.MX.eye(3), ca.MX.zeros(NQ, 3)), X2)      # d x_j / dz
+    sign = ca.if_else(ca.dot(y[QUAT], x2[QUAT]) < 0, -1, 1)
+    r = ca.vertcat(y[0:6], sign * y[QUAT], y[10:13]) - x2
+    WS = ca.mtimes(ca.diag(w), S)
+    carry = [x, Xs, Hacc, gacc, cost, xsel, Tsel]
+    out = [x2, X2, Hacc + ca.mtimes(S.T, WS), gacc + ca.mtimes(WS.T, r),
+           cost + ca.dot(r, w * r), xsel + sel * x2, Tsel + sel * S]
+    c_in = ca.vertcat(*[ca.vec(c) for c in carry])
+    body = ca.Function("mhe_body", [c_in, u, up, hh, y, w, sel, p],
+                       [ca.vertcat(*[ca.vec(o) for o in out])])
+    return body
+
+
 def mhe_chunk(vehicle: VehicleConfig, length: int, switched: bool) -> ca.Function:
     """`length` samples of the moving-horizon start's Gauss-Newton normal equations:
 
@@ -295,24 +321,7 @@ def mhe_chunk(vehicle: VehicleConfig, length: int, switched: bool) -> ca.Functio
     equations (Wt 1 / noise variance; zero, with h = 0, on the window's unused samples:
     x stays put), and sel picks the newest sample's state and sensitivity. One fold: no
     Python loop over the chunk's samples."""
-    stage = joint_stage(vehicle)
-    x, Xs = ca.SX.sym("x", NX), ca.SX.sym("X", NX, NQ + NP)
-    u, up, hh, p = ca.SX.sym("u", 4), ca.SX.sym("up", 4), ca.SX.sym("hh", 2), ca.SX.sym("p", NP)
-    y, w, sel = ca.SX.sym("y", NX), ca.SX.sym("w", NX), ca.SX.sym("sel")
-    Hacc, gacc = ca.SX.sym("Hacc", NZ, NZ), ca.SX.sym("gacc", NZ)
-    cost, xsel, Tsel = ca.SX.sym("cost"), ca.SX.sym("xsel", NX), ca.SX.sym("Tsel", NX, NZ)
-    x1, X1 = _rk4(stage, x, up, p, hh[0], Xs) if switched else (x, Xs)
-    x2, X2 = _rk4(stage, x1, u, p, hh[1], X1)
-    S = ca.horzcat(ca.vertcat(ca.SX.eye(3), ca.SX.zeros(NQ, 3)), X2)      # d x_j / dz
-    sign = ca.if_else(ca.dot(y[QUAT], x2[QUAT]) < 0, -1, 1)
-    r = ca.vertcat(y[0:6], sign * y[QUAT], y[10:13]) - x2
-    WS = ca.mtimes(ca.diag(w), S)
-    carry = [x, Xs, Hacc, gacc, cost, xsel, Tsel]
-    out = [x2, X2, Hacc + ca.mtimes(S.T, WS), gacc + ca.mtimes(WS.T, r),
-           cost + ca.dot(r, w * r), xsel + sel * x2, Tsel + sel * S]
-    c_in = ca.vertcat(*[ca.vec(c) for c in carry])
-    body = ca.Function("mhe_body", [c_in, u, up, hh, y, w, sel, p],
-                       [ca.vertcat(*[ca.vec(o) for o in out])])
+    body = _mhe_body(vehicle, switched)
     fold = body.fold(length)
     C = ca.MX.sym("carry", mhe_carry_size())
     U, Up = ca.MX.sym("U", 4, length), ca.MX.sym("U_prev", 4, length)
@@ -359,14 +368,15 @@ def mhe_gauss_newton(vehicle: VehicleConfig, length: int, switched: bool) -> ca.
     H = ca.reshape(c[at[2]:at[3]], NZ, NZ) + ca.diagcat(ca.MX.zeros(NX, NX), P0i)
     g = c[at[3]:at[4]] - ca.vertcat(ca.MX.zeros(NX), ca.mtimes(P0i, p - p_prior))
     x_sel, T_x = c[at[5]:at[6]], ca.reshape(c[at[6]:at[7]], NX, NZ)
-    Hs, gs, Ts = ca.SX.sym("H", NZ, NZ), ca.SX.sym("g", NZ), ca.SX.sym("T", NX, NZ)
-    Hinv = _spd_inverse(0.5 * (Hs + Hs.T))
-    dz = ca.mtimes(Hinv, gs)
-    T = ca.vertcat(Ts, ca.horzcat(ca.SX.zeros(NP, NX), ca.SX.eye(NP)))
-    C = _symmetric_product(ca.mtimes(T, Hinv), T)
+    # The 17 x 17 algebra as looped (MX) operations, not unrolled: the first samples run
+    # this code cold (once per flight), where its size, not its flops, is the cost.
+    Hinv = ca.solve(0.5 * (H + H.T), ca.MX.eye(NZ), "qr")
+    Hinv = 0.5 * (Hinv + Hinv.T)
+    dz = ca.mtimes(Hinv, g)
+    T = ca.vertcat(T_x, ca.horzcat(ca.MX.zeros(NP, NX), ca.MX.eye(NP)))
+    C = ca.mtimes(ca.mtimes(T, Hinv), T.T)
+    C = 0.5 * (C + C.T)
     small = ca.mmin(ca.fabs(dz) <= 1e-3 * ca.sqrt(ca.diag(Hinv)))
-    algebra = ca.Function("mhe_algebra", [Hs, gs, Ts], [dz, C, small])
-    dz, C, small = algebra(H, g, T_x)
     name = f"mhe_gn{length}_switched" if switched else f"mhe_gn{length}"
     return ca.Function(name, [z, U, Up, Hh, Y, Wt, p_prior, P0i],
                        [z + dz, x_sel + ca.mtimes(T_x, dz), ca.densify(C), small],

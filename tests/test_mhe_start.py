@@ -13,6 +13,7 @@ from flightctl.estimation import OneStepModel
 from flightctl.model import continuous_dynamics, hover_state, rk4
 
 NX = 13
+SHORT = {"mhe_start_samples": 3, "mhe_cycle_steps": 2}   # the short start (s11-start)
 
 
 def _data(rng, steps, p, noise=PER_COMPONENT):
@@ -129,20 +130,20 @@ def test_projection_and_restart_after_a_detected_change():
     assert NOISE.shape == (4,)
 
 
-def test_default_short_start_is_the_map_of_scipy_least_squares():
-    """The default start (3 samples, at most 2 model steps per sample, the fast compiled
+def test_short_start_is_the_map_of_scipy_least_squares():
+    """The short start (3 samples, at most 2 model steps per sample, the fast compiled
     path): after each of its samples the estimate and covariance are the batch MAP that
     scipy finds on the same objective, to the few Gauss-Newton evaluations the bound allows
     (2, 1, 1: measured p within 3.9e-3, 6.7e-4, 2.7e-3 std and the covariance's eigenvalue
     ratios within 1.4, 0.3, 2.4 %: the covariance is the Hessian's at the last iterate, one
     step from the optimum)."""
-    est = _joint()
+    est = _joint(**SHORT)
     assert est.mhe_samples == 3 and est._mhe.direct is not None and est._mhe.cycle_steps == 2
     rng = np.random.default_rng(9)
     p_true = P_TRUE + np.array([0.6, -0.5, 0.4, 0.7]) * DELTA
     Y, U = _data(rng, 6, p_true)
     for k in (1, 2, 3):
-        est = _joint()
+        est = _joint(**SHORT)
         p_prior, P_prior = est.p_hat.copy(), est.covariance.copy()
         _feed(est, Y, U, k)
         z, Cz, f = _least_squares(Y, U, k, p_prior, P_prior)
@@ -158,14 +159,14 @@ def test_default_short_start_is_the_map_of_scipy_least_squares():
         assert est._mhe.active == (k < 3)
 
 
-def test_default_short_start_keeps_its_step_bound():
-    """At most max(1, 2 // n) Gauss-Newton evaluations at the window's n-th sample: the
-    start's cost per cycle is bounded by 2 model steps (3 at the third sample) whatever the data (a large initial
-    error: the prior's corner)."""
+def test_short_start_keeps_its_step_bound():
+    """At most max(1, 2 // n) Gauss-Newton evaluations at the window's n-th sample, each
+    over the n samples: at most 2, 2, 3 model steps per cycle whatever the data (a large
+    initial error: the prior's corner); after the handover the filter alone."""
     rng = np.random.default_rng(10)
     p_true = P_TRUE + np.array([1.0, -1.0, 1.0, 1.0]) * DELTA
     Y, U = _data(rng, 5, p_true)
-    est = _joint()
+    est = _joint(**SHORT)
     for n in range(1, 4):
         before = est._mhe.evaluations
         est.update(Y[n - 1], U[n - 1], Y[n])
@@ -175,7 +176,7 @@ def test_default_short_start_keeps_its_step_bound():
     assert est._mhe.evaluations == before and not est._mhe.active
 
 
-def test_default_short_start_exact_data_recovers_p():
+def test_short_start_exact_data_recovers_p():
     """Noise-free estimates (the estimator still assumes the odometry noise): the start's
     estimate is scipy's MAP of the same data; after 25 samples (start, then the filter,
     which is not the batch MAP: measured 0.06-0.5 std from the prior's pull P_k P_0^-1
@@ -183,7 +184,7 @@ def test_default_short_start_exact_data_recovers_p():
     rng = np.random.default_rng(11)
     p_true = P_TRUE + np.array([0.5, -0.5, 0.5, 0.5]) * DELTA
     Y, U = _data(rng, 25, p_true, noise=0.0 * PER_COMPONENT)
-    est = _joint()
+    est = _joint(**SHORT)
     p_prior, P_prior = est.p_hat.copy(), est.covariance.copy()
     _feed(est, Y, U, 3)
     z, Cz, _ = _least_squares(Y, U, 3, p_prior, P_prior)

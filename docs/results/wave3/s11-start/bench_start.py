@@ -100,6 +100,8 @@ def main(out: str, specs: list[str]):
             a = times[i, :, sl].ravel()
             row[name] = {"median_ms": float(np.median(a)), "p99_ms": float(np.percentile(a, 99)),
                          "max_ms": float(a.max())}
+        row["first_samples_median_ms"] = [round(float(np.median(times[i, :, j])), 4)
+                                          for j in range(6)]
         if k:
             row["evaluations_per_window"] = ests[i]._mhe.evaluations / REPEAT
         result[spec] = row
