@@ -438,8 +438,8 @@ class EstimationConfig:
                                   "flights before this setting); 25 (0.5 s at 50 Hz, with "
                                   "`mhe_cycle_steps` 0) makes track-B's noisy start "
                                   "transient consistent at 0.9-1.3 ms per cycle "
-                                  "(docs/results/wave3/s10-mhe); 3 with `mhe_cycle_steps` 2 "
-                                  "nearly as well at 0.13-0.54 ms in its 3 cycles "
+                                  "(docs/results/wave3/s10-mhe); 5 with `mhe_cycle_steps` 2 "
+                                  "nearly as well at 0.13-0.53 ms in its 5 cycles "
                                   "(docs/results/wave3/s11-start)", default=0)
     mhe_iterations: int = spec(1, 20, "", "Gauss-Newton evaluations per sample of the "
                                "moving-horizon start (warm-started at the previous sample's "

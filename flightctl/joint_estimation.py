@@ -33,10 +33,10 @@ detected change) are the moving-horizon start (`MovingHorizonStart`): after each
 and its covariance are replaced by the batch MAP of the window, relinearised at its own
 optimum, which the steps above, linearised once per sample, are not when the initial error
 is large (docs/results/wave3/s10-consistency, s10-mhe); the filter continues from it.
-A short start, K = 3 with `mhe_cycle_steps` 2 (at most max(1, 2 // n) Gauss-Newton
+A short start, K = 5 with `mhe_cycle_steps` 2 (at most max(1, 2 // n) Gauss-Newton
 evaluations at the window's n-th sample, each from the filter's one-step update of the
 previous optimum, one compiled call each: `mhe_gauss_newton`), is nearly as consistent as
-K = 25 on track-B and A; opt-in, as its 3 cycles cost 0.13-0.54 ms, above the issue's
+K = 25 on track-B and A; opt-in, as its 5 cycles cost 0.13-0.53 ms, above the issue's
 0.15 ms per cycle (docs/results/wave3/s11-start).
 
 With zero odometry noise the filter is the p-only one (x known exactly), which is what

@@ -112,15 +112,16 @@ def test_noisy_estimates_consistent_when_the_initial_error_is_small():
 @pytest.mark.slow
 def test_noisy_estimates_consistent_with_the_full_prior():
     """The same with the prior of the box (dp drawn from it, truncated to the box) and the
-    short moving-horizon start (its first 3 samples, at most max(1, 2 // n) Gauss-Newton
+    short moving-horizon start (its first 5 samples, at most max(1, 2 // n) Gauss-Newton
     evaluations at its n-th).
     The recursive filter alone is overconfident here (docs/results/wave3/s10-consistency:
     mean NEES 5.25, p outside c P in 6.2 % of these cycles, 13 % with the README's noise
     seeds): its first samples stay linearised up to one prior std from the true p. The
     window's batch MAP over 25 samples measured 3.77 and 1.6 % (docs/results/wave3/s10-mhe);
-    the short start's are in docs/results/wave3/s11-start."""
+    the short start's 3.89 and 1.8 % (docs/results/wave3/s11-start/test_flights_probe.txt:
+    with 3 samples 4.39 and 4.6 %, one flight outside in 19 of its 25 cycles)."""
     nees, c = _flights(noise=True, prior_std_factor=1.0, truncate_std=1.0, seed=1,
-                       mhe_start_samples=3, mhe_cycle_steps=2)
+                       mhe_start_samples=5, mhe_cycle_steps=2)
     lo, hi = _band()
     assert lo <= nees[:, CYCLES].mean() <= hi, nees[:, CYCLES].mean(axis=0)
     assert np.mean(nees[:, CYCLES] > c) <= 0.03

@@ -117,7 +117,7 @@ def test_a_broken_chain_starts_from_the_measurement():
 def test_joint_filter_without_noise_on_some_blocks():
     noise = (0.002, 0.01, 0.0, 0.0)          # exact attitude and rates: C_xx singular there
     est = make_estimator(VEHICLE, DT, DELTA,
-                         EstimationConfig(enabled=True, mhe_start_samples=3),
+                         EstimationConfig(enabled=True, mhe_start_samples=5),
                          odometry_noise_std=noise)
     rng = np.random.default_rng(24)
     assert est.mhe_samples == 0      # the moving-horizon start needs noise on every block

@@ -13,7 +13,7 @@ from flightctl.estimation import OneStepModel
 from flightctl.model import continuous_dynamics, hover_state, rk4
 
 NX = 13
-SHORT = {"mhe_start_samples": 3, "mhe_cycle_steps": 2}   # the short start (s11-start)
+SHORT = {"mhe_start_samples": 5, "mhe_cycle_steps": 2}   # the short start (s11-start)
 
 
 def _data(rng, steps, p, noise=PER_COMPONENT):
@@ -131,48 +131,48 @@ def test_projection_and_restart_after_a_detected_change():
 
 
 def test_short_start_is_the_map_of_scipy_least_squares():
-    """The short start (3 samples, at most 2 model steps per sample, the fast compiled
-    path): after each of its samples the estimate and covariance are the batch MAP that
-    scipy finds on the same objective, to the few Gauss-Newton evaluations the bound allows
-    (2, 1, 1: measured p within 3.9e-3, 6.7e-4, 2.7e-3 std and the covariance's eigenvalue
-    ratios within 1.4, 0.3, 2.4 %: the covariance is the Hessian's at the last iterate, one
-    step from the optimum)."""
+    """The short start (5 samples, `mhe_cycle_steps` 2, the fast compiled path): after
+    each of its samples the estimate and covariance are the batch MAP that scipy finds on
+    the same objective, to the few Gauss-Newton evaluations the bound allows (2, 1, 1, 1,
+    1: measured p within 3.9e-3, 6.7e-4, 2.7e-3, 1.3e-2, 4.4e-3 std, x within 1e-2 std, the
+    covariance's eigenvalue ratios within 1.4, 0.3, 2.4, 2.9, 1.6 %: the covariance is the
+    Hessian's at the last iterate, one step from the optimum)."""
     est = _joint(**SHORT)
-    assert est.mhe_samples == 3 and est._mhe.direct is not None and est._mhe.cycle_steps == 2
+    assert est.mhe_samples == 5 and est._mhe.direct is not None and est._mhe.cycle_steps == 2
     rng = np.random.default_rng(9)
     p_true = P_TRUE + np.array([0.6, -0.5, 0.4, 0.7]) * DELTA
     Y, U = _data(rng, 6, p_true)
-    for k in (1, 2, 3):
+    for k in (1, 2, 3, 4, 5):
         est = _joint(**SHORT)
         p_prior, P_prior = est.p_hat.copy(), est.covariance.copy()
         _feed(est, Y, U, k)
         z, Cz, f = _least_squares(Y, U, k, p_prior, P_prior)
         std = np.sqrt(np.diag(Cz[NX:, NX:]))
-        assert np.all(np.abs(est.p_hat - z[NX:]) <= 1e-2 * std), (est.p_hat - z[NX:]) / std
+        assert np.all(np.abs(est.p_hat - z[NX:]) <= 2e-2 * std), (est.p_hat - z[NX:]) / std
         ratio = np.linalg.eigvals(np.linalg.solve(Cz[NX:, NX:], est.covariance)).real
         assert np.all(np.abs(ratio - 1) <= 5e-2), ratio
         x = z[:NX]
         for j in range(k):
             x = np.array(f(x, U[j], z[NX:])).ravel()
         x_std = np.sqrt(np.diag(est._Pi[:NX, :NX]))
-        assert np.all(np.abs(est._jstate[:NX] - x) <= 1e-2 * x_std)
-        assert est._mhe.active == (k < 3)
+        assert np.all(np.abs(est._jstate[:NX] - x) <= 2e-2 * x_std)
+        assert est._mhe.active == (k < 5)
 
 
 def test_short_start_keeps_its_step_bound():
     """At most max(1, 2 // n) Gauss-Newton evaluations at the window's n-th sample, each
-    over the n samples: at most 2, 2, 3 model steps per cycle whatever the data (a large
+    over the n samples: at most 2, 2, 3, 4, 5 model steps per cycle whatever the data (a large
     initial error: the prior's corner); after the handover the filter alone."""
     rng = np.random.default_rng(10)
     p_true = P_TRUE + np.array([1.0, -1.0, 1.0, 1.0]) * DELTA
-    Y, U = _data(rng, 5, p_true)
+    Y, U = _data(rng, 7, p_true)
     est = _joint(**SHORT)
-    for n in range(1, 4):
+    for n in range(1, 6):
         before = est._mhe.evaluations
         est.update(Y[n - 1], U[n - 1], Y[n])
         assert 1 <= est._mhe.evaluations - before <= max(1, 2 // n)
     before = est._mhe.evaluations
-    _feed(est, Y[3:], U[3:], 2)       # after the handover: the filter alone
+    _feed(est, Y[5:], U[5:], 2)       # after the handover: the filter alone
     assert est._mhe.evaluations == before and not est._mhe.active
 
 
@@ -186,11 +186,11 @@ def test_short_start_exact_data_recovers_p():
     Y, U = _data(rng, 25, p_true, noise=0.0 * PER_COMPONENT)
     est = _joint(**SHORT)
     p_prior, P_prior = est.p_hat.copy(), est.covariance.copy()
-    _feed(est, Y, U, 3)
-    z, Cz, _ = _least_squares(Y, U, 3, p_prior, P_prior)
+    _feed(est, Y, U, 5)
+    z, Cz, _ = _least_squares(Y, U, 5, p_prior, P_prior)
     std = np.sqrt(np.diag(Cz[NX:, NX:]))
-    assert np.all(np.abs(est.p_hat - z[NX:]) <= 1e-2 * std), (est.p_hat - z[NX:]) / std
-    _feed(est, Y[3:], U[3:], 22)
+    assert np.all(np.abs(est.p_hat - z[NX:]) <= 2e-2 * std), (est.p_hat - z[NX:]) / std
+    _feed(est, Y[5:], U[5:], 20)
     e = est.p_hat - p_true
     assert np.all(np.abs(e) <= est.std), e / est.std
     assert np.all(np.abs(e) <= 0.05 * DELTA)
