@@ -33,6 +33,11 @@ detected change) are the moving-horizon start (`MovingHorizonStart`): after each
 and its covariance are replaced by the batch MAP of the window, relinearised at its own
 optimum, which the steps above, linearised once per sample, are not when the initial error
 is large (docs/results/wave3/s10-consistency, s10-mhe); the filter continues from it.
+A short start, K = 5 with `mhe_cycle_steps` 2 (at most max(1, 2 // n) Gauss-Newton
+evaluations at the window's n-th sample, each from the filter's one-step update of the
+previous optimum, one compiled call each: `mhe_gauss_newton`), is nearly as consistent as
+K = 25 on track-B and A; opt-in, as its 5 cycles cost 0.13-0.53 ms, above the issue's
+0.15 ms per cycle (docs/results/wave3/s11-start).
 
 With zero odometry noise the filter is the p-only one (x known exactly), which is what
 `make_estimator` then builds. A sample whose start is not the previous sample's end (a
@@ -277,6 +282,32 @@ def mhe_carry_size() -> int:
     return NX + NX * (NQ + NP) + NZ * NZ + NZ + 1 + NX + NX * NZ
 
 
+@functools.lru_cache(maxsize=8)
+def _mhe_body(vehicle: VehicleConfig, switched: bool) -> ca.Function:
+    """One sample of `mhe_chunk`'s fold (one Function per vehicle and timing, so that the
+    folds of every window length share its compiled code). MX: the RK4 stage is called,
+    not inlined four times, so the code the first (cold) samples run is small."""
+    stage = joint_stage(vehicle)
+    x, Xs = ca.MX.sym("x", NX), ca.MX.sym("X", NX, NQ + NP)
+    u, up, hh, p = ca.MX.sym("u", 4), ca.MX.sym("up", 4), ca.MX.sym("hh", 2), ca.MX.sym("p", NP)
+    y, w, sel = ca.MX.sym("y", NX), ca.MX.sym("w", NX), ca.MX.sym("sel")
+    Hacc, gacc = ca.MX.sym("Hacc", NZ, NZ), ca.MX.sym("gacc", NZ)
+    cost, xsel, Tsel = ca.MX.sym("cost"), ca.MX.sym("xsel", NX), ca.MX.sym("Tsel", NX, NZ)
+    x1, X1 = _rk4(stage, x, up, p, hh[0], Xs) if switched else (x, Xs)
+    x2, X2 = _rk4(stage, x1, u, p, hh[1], X1)
+    S = ca.horzcat(ca.vertcat(ca.MX.eye(3), ca.MX.zeros(NQ, 3)), X2)      # d x_j / dz
+    sign = ca.if_else(ca.dot(y[QUAT], x2[QUAT]) < 0, -1, 1)
+    r = ca.vertcat(y[0:6], sign * y[QUAT], y[10:13]) - x2
+    WS = ca.mtimes(ca.diag(w), S)
+    carry = [x, Xs, Hacc, gacc, cost, xsel, Tsel]
+    out = [x2, X2, Hacc + ca.mtimes(S.T, WS), gacc + ca.mtimes(WS.T, r),
+           cost + ca.dot(r, w * r), xsel + sel * x2, Tsel + sel * S]
+    c_in = ca.vertcat(*[ca.vec(c) for c in carry])
+    body = ca.Function("mhe_body", [c_in, u, up, hh, y, w, sel, p],
+                       [ca.vertcat(*[ca.vec(o) for o in out])])
+    return body
+
+
 def mhe_chunk(vehicle: VehicleConfig, length: int, switched: bool) -> ca.Function:
     """`length` samples of the moving-horizon start's Gauss-Newton normal equations:
 
@@ -290,24 +321,7 @@ def mhe_chunk(vehicle: VehicleConfig, length: int, switched: bool) -> ca.Functio
     equations (Wt 1 / noise variance; zero, with h = 0, on the window's unused samples:
     x stays put), and sel picks the newest sample's state and sensitivity. One fold: no
     Python loop over the chunk's samples."""
-    stage = joint_stage(vehicle)
-    x, Xs = ca.SX.sym("x", NX), ca.SX.sym("X", NX, NQ + NP)
-    u, up, hh, p = ca.SX.sym("u", 4), ca.SX.sym("up", 4), ca.SX.sym("hh", 2), ca.SX.sym("p", NP)
-    y, w, sel = ca.SX.sym("y", NX), ca.SX.sym("w", NX), ca.SX.sym("sel")
-    Hacc, gacc = ca.SX.sym("Hacc", NZ, NZ), ca.SX.sym("gacc", NZ)
-    cost, xsel, Tsel = ca.SX.sym("cost"), ca.SX.sym("xsel", NX), ca.SX.sym("Tsel", NX, NZ)
-    x1, X1 = _rk4(stage, x, up, p, hh[0], Xs) if switched else (x, Xs)
-    x2, X2 = _rk4(stage, x1, u, p, hh[1], X1)
-    S = ca.horzcat(ca.vertcat(ca.SX.eye(3), ca.SX.zeros(NQ, 3)), X2)      # d x_j / dz
-    sign = ca.if_else(ca.dot(y[QUAT], x2[QUAT]) < 0, -1, 1)
-    r = ca.vertcat(y[0:6], sign * y[QUAT], y[10:13]) - x2
-    WS = ca.mtimes(ca.diag(w), S)
-    carry = [x, Xs, Hacc, gacc, cost, xsel, Tsel]
-    out = [x2, X2, Hacc + ca.mtimes(S.T, WS), gacc + ca.mtimes(WS.T, r),
-           cost + ca.dot(r, w * r), xsel + sel * x2, Tsel + sel * S]
-    c_in = ca.vertcat(*[ca.vec(c) for c in carry])
-    body = ca.Function("mhe_body", [c_in, u, up, hh, y, w, sel, p],
-                       [ca.vertcat(*[ca.vec(o) for o in out])])
+    body = _mhe_body(vehicle, switched)
     fold = body.fold(length)
     C = ca.MX.sym("carry", mhe_carry_size())
     U, Up = ca.MX.sym("U", 4, length), ca.MX.sym("U_prev", 4, length)
@@ -317,6 +331,65 @@ def mhe_chunk(vehicle: VehicleConfig, length: int, switched: bool) -> ca.Functio
     return ca.Function(name, [C, U, Up, Hh, Y, Wt, Sel, P],
                        [fold(C, U, Up, Hh, Y, Wt, Sel, ca.repmat(P, 1, length))],
                        ["carry", "U", "U_prev", "H", "Y", "Wt", "sel", "p"], ["carry_next"])
+
+
+MHE_DIRECT_MAX = 5   # windows of up to this many samples: one compiled call per step
+
+
+def mhe_gauss_newton(vehicle: VehicleConfig, length: int, switched: bool) -> ca.Function:
+    """One whole Gauss-Newton step of the moving-horizon start over exactly `length`
+    samples, as one compiled call (what `MovingHorizonStart._evaluate` and the numpy algebra
+    after it do, without a Python loop or a numpy call: the short windows' fast path):
+
+    (z = (x_0, p), U, U_prev (4 x L), H (2 x L), Y, Wt (13 x (L + 1)), p_prior, P_prior^-1)
+    -> (z + dz, x_L + T_x dz, T H^-1 T' (17 x 17), converged)
+
+    H, g the normal equations of the MAP objective at z (`mhe_chunk`'s, plus the prior),
+    dz = H^-1 g, T = d(x_L, p)/d(x_0, p) at z, converged: every |dz_i| <= 1e-3 of its
+    posterior std (the stopping test of the chunked path)."""
+    chunk = mhe_chunk(vehicle, length, switched)
+    z, p_prior = ca.MX.sym("z", NZ), ca.MX.sym("p_prior", NP)
+    P0i = ca.MX.sym("P_prior_inv", NP, NP)
+    U, Up = ca.MX.sym("U", 4, length), ca.MX.sym("U_prev", 4, length)
+    Hh, Y = ca.MX.sym("H", 2, length), ca.MX.sym("Y", NX, length + 1)
+    Wt = ca.MX.sym("Wt", NX, length + 1)
+    x0, p = z[:NX], z[NX:]
+    y0, w0 = Y[:, 0], Wt[:, 0]
+    sign = ca.if_else(ca.dot(y0[QUAT], x0[QUAT]) < 0, -1, 1)
+    r0 = ca.vertcat(y0[0:6], sign * y0[QUAT], y0[10:13]) - x0
+    X0 = ca.vertcat(ca.MX.zeros(3, NQ + NP), ca.horzcat(ca.MX.eye(NQ), ca.MX.zeros(NQ, NP)))
+    carry = ca.vertcat(x0, ca.vec(X0), ca.vec(ca.diag(ca.vertcat(w0, ca.MX.zeros(NP)))),
+                       ca.vertcat(w0 * r0, ca.MX.zeros(NP)), 0, ca.MX.zeros(NX),
+                       ca.MX.zeros(NX * NZ))
+    sel = ca.DM.zeros(1, length)
+    sel[0, length - 1] = 1.0                                  # the newest sample
+    c = chunk(carry, U, Up, Hh, Y[:, 1:], Wt[:, 1:], sel, p)
+    at = np.cumsum([0, NX, NX * (NQ + NP), NZ * NZ, NZ, 1, NX, NX * NZ])
+    H = ca.reshape(c[at[2]:at[3]], NZ, NZ) + ca.diagcat(ca.MX.zeros(NX, NX), P0i)
+    g = c[at[3]:at[4]] - ca.vertcat(ca.MX.zeros(NX), ca.mtimes(P0i, p - p_prior))
+    x_sel, T_x = c[at[5]:at[6]], ca.reshape(c[at[6]:at[7]], NX, NZ)
+    # The 17 x 17 algebra as looped (MX) operations, not unrolled: the first samples run
+    # this code cold (once per flight), where its size, not its flops, is the cost.
+    Hinv = ca.solve(0.5 * (H + H.T), ca.MX.eye(NZ), "qr")
+    Hinv = 0.5 * (Hinv + Hinv.T)
+    dz = ca.mtimes(Hinv, g)
+    T = ca.vertcat(T_x, ca.horzcat(ca.MX.zeros(NP, NX), ca.MX.eye(NP)))
+    C = ca.mtimes(ca.mtimes(T, Hinv), T.T)
+    C = 0.5 * (C + C.T)
+    small = ca.mmin(ca.fabs(dz) <= 1e-3 * ca.sqrt(ca.diag(Hinv)))
+    name = f"mhe_gn{length}_switched" if switched else f"mhe_gn{length}"
+    return ca.Function(name, [z, U, Up, Hh, Y, Wt, p_prior, P0i],
+                       [z + dz, x_sel + ca.mtimes(T_x, dz), ca.densify(C), small],
+                       ["z", "U", "U_prev", "H", "Y", "Wt", "p_prior", "P_prior_inv"],
+                       ["z_next", "x_k", "C", "converged"])
+
+
+@functools.lru_cache(maxsize=8)
+def _compiled_mhe_direct(vehicle: VehicleConfig, horizon: int) -> dict[str, ca.Function]:
+    return codegen.compile_functions(
+        [mhe_gauss_newton(vehicle, n, s) for n in range(1, horizon + 1) for s in (False, True)],
+        f"joint_mhe{horizon}_{vehicle.name}",
+        f"the {vehicle.name} moving-horizon start of {horizon} samples", optimisation="-O3")
 
 
 @functools.lru_cache(maxsize=8)
@@ -357,18 +430,36 @@ class JointParameterEstimator(ParameterEstimator):
         self._Pi = self._jstate[NZ:NZ + NZ * NZ].reshape(NZ, NZ)     # symmetric
         self._held = _Buffers(functions["joint_update"], state=self._jstate)
         self._switched = _Buffers(functions["joint_update_switched"], state=self._jstate)
-        for b in (self._held, self._switched):
+        # With a bounded start (`mhe_cycle_steps`), the filter's update during the start is
+        # one linearisation (the start's iterations replace its result; it gives their
+        # first guess, the outlier gate and the jump test): its iterations would cost as
+        # much as the start's own in the first samples, where p moves most.
+        self._start_pair = None
+        if (config.mhe_start_samples > 0 and config.mhe_cycle_steps > 0
+                and config.iterations > 1 and np.all(noise_var > 0)):
+            one = _compiled(vehicle, 1, config.jump_window)
+            self._start_pair = (_Buffers(one["joint_update"], state=self._jstate),
+                                _Buffers(one["joint_update_switched"], state=self._jstate))
+        pairs = [(self._held, self._switched)] + ([self._start_pair] if self._start_pair
+                                                   else [])
+        for b in [b for pair in pairs for b in pair]:
             b.model_var[:], b.noise_var[:] = model_var, noise_var
             b.walk_rate[:] = np.diag(self.random_walk_rate)
             b.lower[:], b.upper[:], b.prior[:] = self.lower, self.upper, self.prior_covariance
             b.delta_max[:], b.c[0] = self._factor.delta, self.confidence_scale
             b.threshold[0] = self.jump_threshold
-        self._switched.timing_var[0] = command_timing_std_s**2
+        for _, switched in pairs:
+            switched.timing_var[0] = command_timing_std_s**2
         self._last_next: np.ndarray | None = None
-        self.mhe_samples = config.mhe_start_samples
+        # The start weighs each residual by the odometry noise alone (the model's own error
+        # neglected): with an exact block (zero noise) it is not defined; the filter is.
+        self.mhe_samples = config.mhe_start_samples if np.all(noise_var > 0) else 0
         if self.mhe_samples > 0:
+            direct = (_compiled_mhe_direct(vehicle, self.mhe_samples)
+                      if self.mhe_samples <= MHE_DIRECT_MAX else None)
             self._mhe = MovingHorizonStart(_compiled_mhe(vehicle), self.mhe_samples, noise_var,
-                                           config.mhe_iterations)
+                                           config.mhe_iterations, config.mhe_cycle_steps,
+                                           direct)
         else:
             self._mhe = None
         self.reset()
@@ -389,6 +480,9 @@ class JointParameterEstimator(ParameterEstimator):
         Pi[:NX, NX:] = 0.0
         Pi[NX:, :NX] = 0.0
         self._factor_out = None
+        mhe = getattr(self, "_mhe", None)
+        if mhe is not None and mhe.active and mhe.samples == 0:
+            mhe.restart(self._jstate[NX:NZ], P)     # a window not begun: its prior too
 
     def reset(self, p_hat: np.ndarray | None = None) -> None:
         if not hasattr(self, "_jstate"):
@@ -408,6 +502,26 @@ class JointParameterEstimator(ParameterEstimator):
             self._jstate[NZ + NZ * NZ:] = 0.0
         else:
             super()._reset_test()
+
+    @property
+    def jump_threshold(self) -> float:
+        return self._jump_threshold
+
+    @jump_threshold.setter
+    def jump_threshold(self, value: float) -> None:
+        ParameterEstimator.jump_threshold.fset(self, value)
+        for b in getattr(self, "_start_pair", None) or ():
+            b.threshold[0] = self._jump_threshold
+
+    def _bound_call(self, interval_s, u_prev, switch_s):
+        if self._start_pair is None or not self._mhe.active:
+            return super()._bound_call(interval_s, u_prev, switch_s)
+        pair = self._held, self._switched
+        self._held, self._switched = self._start_pair
+        try:
+            return super()._bound_call(interval_s, u_prev, switch_s)
+        finally:
+            self._held, self._switched = pair
 
     def update(self, x: np.ndarray, u: np.ndarray, x_next: np.ndarray,
                interval_s: float | None = None, u_prev: np.ndarray | None = None,
@@ -442,10 +556,12 @@ class JointParameterEstimator(ParameterEstimator):
     def _mhe_step(self, mhe: MovingHorizonStart, x, u, x_next, b) -> None:
         """The moving-horizon start: the filter's (x, p) and covariance replaced by the
         window's batch MAP, projected onto the physical set as the filter's own update."""
-        switched = b is self._switched
+        switched = b is self._switched or (self._start_pair is not None
+                                          and b is self._start_pair[1])
         h_prev = float(b.h_prev[0]) if switched else 0.0
         u_prev = b.u_prev if switched else u
-        z_x, p, C = mhe.add(x, u, u_prev, h_prev, float(b.h[0]), x_next)
+        z_x, p, C = mhe.add(x, u, u_prev, h_prev, float(b.h[0]), x_next,
+                            self._jstate[NX:NZ])     # the filter's update of this sample
         C_pp, C_xp = C[NX:, NX:], C[:NX, NX:]
         p_proj = self.project(p, C_pp)
         if np.any(p_proj != p):
@@ -471,8 +587,9 @@ class MovingHorizonStart:
     evaluation runs the model over the samples so far, `MHE_CHUNK` per compiled call."""
 
     def __init__(self, functions: dict[str, ca.Function], horizon: int, noise_var: np.ndarray,
-                 iterations: int):
-        self.K, self.iterations = horizon, iterations
+                 iterations: int, cycle_steps: int = 0,
+                 direct: dict[str, ca.Function] | None = None):
+        self.K, self.iterations, self.cycle_steps = horizon, iterations, cycle_steps
         self.held = _Buffers(functions["mhe_chunk"])
         self.switched = _Buffers(functions["mhe_chunk_switched"])
         n = -(-horizon // MHE_CHUNK) * MHE_CHUNK       # whole chunks
@@ -480,6 +597,15 @@ class MovingHorizonStart:
         self.U, self.U_prev = np.zeros((n, 4)), np.zeros((n, 4))
         self.H, self.Y, self.Wt = np.zeros((n, 2)), np.zeros((n + 1, NX)), np.zeros((n + 1, NX))
         self.noise_w = 1.0 / np.asarray(noise_var, float)
+        self.p_prior, self.P_prior_inv = np.zeros(NP), np.zeros((NP, NP))
+        # the short windows' fast path: one compiled Gauss-Newton step per window length,
+        # reading the window where it lives
+        self.direct = None if direct is None else [
+            tuple(_Buffers(direct[f"mhe_gn{n}{tail}"], U=self.U[:n], U_prev=self.U_prev[:n],
+                           H=self.H[:n], Y=self.Y[:n + 1], Wt=self.Wt[:n + 1],
+                           p_prior=self.p_prior, P_prior_inv=self.P_prior_inv)
+                  for tail in ("", "_switched"))
+            for n in range(1, horizon + 1)]
         self.carry = np.zeros(mhe_carry_size())
         self.X0 = np.zeros((NQ + NP, NX))               # column-major d x_0 / d(v0, q0, w0, p)
         self.X0[np.arange(NQ), 3 + np.arange(NQ)] = 1.0
@@ -490,8 +616,8 @@ class MovingHorizonStart:
     def restart(self, p_prior: np.ndarray, P_prior: np.ndarray) -> None:
         for a in (self.U, self.U_prev, self.H, self.Y, self.Wt):
             a[:] = 0.0
-        self.p_prior = np.array(p_prior, float)
-        self.P_prior_inv = np.linalg.inv(P_prior)
+        self.p_prior[:] = p_prior
+        self.P_prior_inv[:] = np.linalg.inv(P_prior)
         self.active, self.samples, self.any_switched = True, 0, False
 
     def _evaluate(self, z: np.ndarray, samples: int):
@@ -527,18 +653,28 @@ class MovingHorizonStart:
         return (c[at[2]:at[3]].reshape(NZ, NZ).copy(), c[at[3]:at[4]].copy(),
                 c[at[5]:at[6]].copy(), c[at[6]:at[7]].reshape(NZ, NX).T.copy())
 
-    def add(self, x, u, u_prev, h_prev: float, h: float, x_next):
+    def add(self, x, u, u_prev, h_prev: float, h: float, x_next, p_guess=None):
         """Take sample (x_k, u_k, x_{k+1}) (the first one's x_k the window's y_0); return
-        (x_{k+1}, p, covariance of (x_{k+1}, p) (17 x 17)) at the window's optimum."""
+        (x_{k+1}, p, covariance of (x_{k+1}, p) (17 x 17)) at the window's optimum.
+        `p_guess` (with `cycle_steps`): the iterations start from it instead of the previous
+        sample's p (the recursive filter's update of the previous optimum with this sample:
+        one linearised step ahead, so that the few iterations the bound allows suffice)."""
         n = self.samples
         if n == 0:
             self.Y[0], self.Wt[0] = x, self.noise_w
             self.z[:NX], self.z[NX:] = x, self.p_prior
+        if p_guess is not None and self.cycle_steps > 0:
+            self.z[NX:] = p_guess
         self.U[n], self.U_prev[n], self.H[n] = u, u_prev, (h_prev, h)
         self.any_switched |= h_prev > 0.0
         self.Y[n + 1], self.Wt[n + 1] = x_next, self.noise_w
+        iterations = self.iterations
+        if self.cycle_steps > 0:     # at most cycle_steps model steps (samples) per sample
+            iterations = min(iterations, max(1, self.cycle_steps // (n + 1)))
+        if self.direct is not None:
+            return self._add_direct(n, iterations)
         z, P0i = self.z.copy(), self.P_prior_inv
-        for it in range(self.iterations):
+        for it in range(iterations):
             H, g, x_k, T_x = self._evaluate(z, n + 1)
             H[NX:, NX:] += P0i
             g[NX:] -= P0i @ (z[NX:] - self.p_prior)
@@ -546,7 +682,7 @@ class MovingHorizonStart:
             Hinv = np.linalg.solve(L.T, np.linalg.solve(L, np.eye(NZ)))
             dz = Hinv @ g
             z += dz
-            if np.all(np.abs(dz) <= 1e-3 * np.sqrt(np.diag(Hinv))) or it == self.iterations - 1:
+            if np.all(np.abs(dz) <= 1e-3 * np.sqrt(np.diag(Hinv))) or it == iterations - 1:
                 break
         # the last step is below 1e-3 std: x_k and T at the optimum to first order in it
         T = np.zeros((NZ, NZ))
@@ -559,6 +695,25 @@ class MovingHorizonStart:
         if self.samples >= self.K:
             self.active = False        # the handover: the filter continues from here
         return x_k, z[NX:].copy(), 0.5 * (C + C.T)
+
+    def _add_direct(self, n: int, iterations: int):
+        """`add`'s Gauss-Newton iterations as compiled calls over the n + 1 samples so far
+        (`mhe_gauss_newton`): the same steps and stopping test as the chunked path."""
+        held, switched = self.direct[n]
+        b = switched if self.any_switched else held      # its window inputs are bound
+        L = n + 1
+        b.z[:] = self.z
+        for it in range(iterations):
+            b()
+            self.evaluations += 1
+            if b.converged[0] > 0.5 or it == iterations - 1:
+                break
+            b.z[:] = b.z_next
+        self.z[:] = b.z_next
+        self.samples = L
+        if self.samples >= self.K:
+            self.active = False        # the handover: the filter continues from here
+        return b.x_k.copy(), self.z[NX:].copy(), b.C.copy()
 
 
 def _odometry_gain() -> float:
