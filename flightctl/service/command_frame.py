@@ -306,7 +306,18 @@ _library: list = []          # [the module or None], filled at first use
 def _compile():
     """The compiled module, or None (no compiler, FLIGHTCTL_NO_CODEGEN, a failed build,
     or a pymavlink whose layouts are not the ones written here)."""
-    if os.environ.get("FLIGHTCTL_NO_CODEGEN") or _LAYOUT != _EXPECTED:
+    if _LAYOUT != _EXPECTED:
+        return None
+    return build_extension(_MODULE, _SOURCE, "the command path")
+
+
+def build_extension(name: str, source: str, what: str):
+    """The extension module `name` compiled from the C `source` with the system compiler
+    (`_FLAGS`, cached by a hash of everything that goes into it in `codegen.cache_dir()`),
+    or None (no compiler or headers, FLIGHTCTL_NO_CODEGEN, not CPython on a little-endian
+    host, a failed build): then `what` runs in Python. `flightctl.service.handle_c` builds
+    its module the same way."""
+    if os.environ.get("FLIGHTCTL_NO_CODEGEN"):
         return None
     if sys.byteorder != "little" or sys.implementation.name != "cpython":
         return None
@@ -314,27 +325,27 @@ def _compile():
     include = sysconfig.get_paths().get("include")
     if compiler is None or include is None or not os.path.exists(
             os.path.join(include, "Python.h")):
-        log.warning("no C compiler or no Python headers: the command path runs in Python")
+        log.warning("no C compiler or no Python headers: %s runs in Python", what)
         return None
-    key = (_SOURCE + compiler + " ".join(_FLAGS) + include + sys.version
+    key = (source + compiler + " ".join(_FLAGS) + include + sys.version
            + str(sysconfig.get_config_var("EXT_SUFFIX"))).encode()
-    library = cache_dir() / f"{_MODULE}_{hashlib.sha256(key).hexdigest()[:16]}.so"
+    library = cache_dir() / f"{name}_{hashlib.sha256(key).hexdigest()[:16]}.so"
     if not library.exists():
-        source = library.with_suffix(f".{os.getpid()}.c")
+        src = library.with_suffix(f".{os.getpid()}.c")
         partial = library.with_suffix(f".{os.getpid()}.tmp")
-        source.write_text(_SOURCE)
+        src.write_text(source)
         try:
-            subprocess.run([compiler, *_FLAGS, "-I", include, "-o", str(partial), str(source),
+            subprocess.run([compiler, *_FLAGS, "-I", include, "-o", str(partial), str(src),
                             "-lm"], check=True, capture_output=True)
             os.replace(partial, library)          # atomic: a parallel process never loads half
         except (OSError, subprocess.CalledProcessError) as exc:
-            log.warning("compiling the command path failed (%s): it runs in Python", exc)
+            log.warning("compiling %s failed (%s): it runs in Python", what, exc)
             return None
         finally:
-            source.unlink(missing_ok=True)
+            src.unlink(missing_ok=True)
             partial.unlink(missing_ok=True)
-    loader = importlib.machinery.ExtensionFileLoader(_MODULE, str(library))
-    spec = importlib.util.spec_from_file_location(_MODULE, str(library), loader=loader)
+    loader = importlib.machinery.ExtensionFileLoader(name, str(library))
+    spec = importlib.util.spec_from_file_location(name, str(library), loader=loader)
     module = importlib.util.module_from_spec(spec)
     loader.exec_module(module)
     return module

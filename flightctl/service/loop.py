@@ -72,6 +72,7 @@ from flightctl.service.config import ServiceConfig
 from flightctl.service.degraded import DegradedMode, PendingInputs
 from flightctl.service.estimate import EstimateState, EstimateTracker, plausibility_from
 from flightctl.service.failsafe import Cause, Failsafe, Mode, announcement
+from flightctl.service.handle_c import compiled_handler
 from flightctl.service.notify import Notifier
 from flightctl.service.output import CommandOutput
 from flightctl.service.phases import FAILSAFE_ALLOWS, FlightPhases, Mission, Phase, Refusal
@@ -224,6 +225,10 @@ class Service:
                     limits.angular_rate_max_rad_s, limits.attitude_noise_rad, state.fresh_s),
                 "VFR_HUD": ClimbContinuity(limits, state.height_fresh_s, cfg.period_s)}
         self.telemetry_discontinuous = dict.fromkeys(self._telemetry_streams, 0)
+        # the usual messages of the vehicle's link handled in C (`_handle`), or None
+        self._fast_handle = compiled_handler(
+            self.tracker, self._for_degraded, self._telemetry_streams.get("ATTITUDE_QUATERNION"),
+            self._telemetry_streams.get("VFR_HUD"), cfg.link.vehicle_system_id)
         if self.phases is not None:
             self.controller.rti.reference = self.phases.reference
             self.controller.rti.stage_floor = self.phases.stage_floor
@@ -292,50 +297,71 @@ class Service:
     # -- receiving ----------------------------------------------------------------------
     def _handle(self, msgs, read_s: float, read_perf_s: float, origin=None) -> bool:
         """Process received messages (from the ground station's link if `origin` is it);
-        return whether any vehicle ODOMETRY was among them."""
+        return whether any vehicle ODOMETRY was among them. The usual ones of the
+        vehicle's link in one compiled call (`flightctl.service.handle_c`: the same checks
+        and state as `_handle_one`), which leaves every other one to `_handle_one`."""
+        fast = self._fast_handle
+        if (fast is None or origin is not None or msgs.__class__ is not list
+                or read_s.__class__ is not float or fast[1][0] is not self.tracker
+                or fast[1][1] is not self.tracker.gate):
+            got_odometry = False
+            for msg in msgs:
+                got_odometry |= self._handle_one(msg, read_s, read_perf_s, origin)
+            return got_odometry
+        handle, ctx = fast
         got_odometry = False
-        vehicle = self.cfg.link.vehicle_system_id
+        i, n = 0, len(msgs)
+        while True:
+            r = handle(ctx, msgs, i, read_s, read_perf_s)
+            if r & 1:
+                got_odometry = True
+            i = r >> 1
+            if i >= n:
+                return got_odometry
+            got_odometry |= self._handle_one(msgs[i], read_s, read_perf_s, None)
+            i += 1
+
+    def _handle_one(self, msg, read_s: float, read_perf_s: float, origin=None) -> bool:
+        """One received message (see `_handle`); whether it was a vehicle ODOMETRY."""
+        kind = msg.get_type()
+        if origin is not None and kind not in GCS_MESSAGES:
+            return False
         tracker = self.tracker
-        gate = tracker.gate
         for_degraded = self._for_degraded      # None exactly when there is no degraded mode
-        streams = self._telemetry_streams
-        for msg in msgs:
-            kind = msg.get_type()
-            if origin is not None and kind not in GCS_MESSAGES:
-                continue
-            if kind == "ODOMETRY":
-                accepted = gate.accepted_count
-                got_odometry |= tracker.on_odometry(msg, read_s, read_perf_s)
-                if (for_degraded is not None and gate.accepted_count > accepted
-                        and not tracker.repeated):
-                    for_degraded.fix(tracker.estimate.x, read_s)
-            elif kind in ("SET_POSITION_TARGET_LOCAL_NED",
-                          "TRAJECTORY_REPRESENTATION_WAYPOINTS"):
-                self._on_setpoint(msg, read_s)
-            elif kind in ("COMMAND_LONG", "COMMAND_INT"):
-                arm_refusal = ("no estimate" if tracker.estimate is None
-                               else "estimate streams conflict" if tracker.conflicted(read_s)
-                               else None)
-                request = self.commands.handle(msg, arm_refusal, link=origin)
-                if request is Request.ARM:
-                    self._arm_requested = True
-                elif request is Request.DISARM:
-                    self._disarm_requested = True
-            elif msg.get_srcSystem() != vehicle:
-                continue
-            elif kind == "HEARTBEAT":
-                if msg.get_srcComponent() == self.cfg.link.vehicle_component_id:
-                    if not msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED:
-                        self._vehicle_disarmed = True
-                    # its own failsafe flies (not our commands): estimation pauses
-                    self._vehicle_failsafe = msg.system_status >= mavlink.MAV_STATE_CRITICAL
-            elif for_degraded is not None:
-                stream = streams.get(kind)
-                if stream is not None and not stream.accepts(msg, read_s):
-                    self.telemetry_discontinuous[kind] += 1
-                    continue
-                for_degraded.message(msg, read_s)
-        return got_odometry
+        if kind == "ODOMETRY":
+            gate = tracker.gate
+            accepted = gate.accepted_count
+            got_odometry = tracker.on_odometry(msg, read_s, read_perf_s)
+            if (for_degraded is not None and gate.accepted_count > accepted
+                    and not tracker.repeated):
+                for_degraded.fix(tracker.estimate.x, read_s)
+            return got_odometry
+        if kind in ("SET_POSITION_TARGET_LOCAL_NED", "TRAJECTORY_REPRESENTATION_WAYPOINTS"):
+            self._on_setpoint(msg, read_s)
+        elif kind in ("COMMAND_LONG", "COMMAND_INT"):
+            arm_refusal = ("no estimate" if tracker.estimate is None
+                           else "estimate streams conflict" if tracker.conflicted(read_s)
+                           else None)
+            request = self.commands.handle(msg, arm_refusal, link=origin)
+            if request is Request.ARM:
+                self._arm_requested = True
+            elif request is Request.DISARM:
+                self._disarm_requested = True
+        elif msg.get_srcSystem() != self.cfg.link.vehicle_system_id:
+            pass
+        elif kind == "HEARTBEAT":
+            if msg.get_srcComponent() == self.cfg.link.vehicle_component_id:
+                if not msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED:
+                    self._vehicle_disarmed = True
+                # its own failsafe flies (not our commands): estimation pauses
+                self._vehicle_failsafe = msg.system_status >= mavlink.MAV_STATE_CRITICAL
+        elif for_degraded is not None:
+            stream = self._telemetry_streams.get(kind)
+            if stream is not None and not stream.accepts(msg, read_s):
+                self.telemetry_discontinuous[kind] += 1
+                return False
+            for_degraded.message(msg, read_s)
+        return False
 
     def _degraded_mode(self) -> DegradedMode | None:
         """The degraded mode, brought up to date with what was received for it and the
