@@ -4,6 +4,7 @@ cycle, in hex, compared byte for byte (not part of the test suite; issue 10, sec
 
     python docs/results/service-overhead/commands_equal.py OUT.json [CYCLES]
     python docs/results/service-overhead/commands_equal.py --compare A.json B.json
+    PREFETCH=1 python docs/results/service-overhead/commands_equal.py OUT.json [CYCLES]
 
 One process: the service built by `build_service` from config/flightctl.yaml on a real
 loopback MavlinkLink, its cycles on virtual ticks with the budget off (so that nothing
@@ -30,6 +31,11 @@ from flightctl.service.config import load_service_config
 from hw_interface._mavlink import mavlink
 from hw_interface.autopilot import encode_attitude_quaternion, encode_vfr_hud
 from hw_interface.odometry import encode_odometry
+
+PREFETCH = os.environ.get("PREFETCH") == "1"
+"""PREFETCH=1 (eleventh session): the loop's prefetch and precheck before each cycle, as
+`Service.run` does them in its slack (then the compiled message handling of
+`flightctl.service.handle_c` takes the prechecked ODOMETRY too)."""
 
 REPO = os.path.join(os.path.dirname(os.path.abspath(loop.__file__)), "..", "..")
 T0_S = 1000.0
@@ -76,6 +82,10 @@ def fly(cycles: int) -> list[dict]:
         x = x_next.copy()
         time.sleep(0.001)                                   # the datagrams in the socket
         tick = T0_S + (k + 1) * period + 0.001
+        if PREFETCH:              # what the loop does in its slack before a cycle
+            early = svc.link.prefetch(loop.POLL_MAX_MESSAGES, loop.NEWEST_ONLY)
+            if early:
+                svc.tracker.precheck(early)
         rec = svc.cycle(k, tick, tick)
         time.sleep(0.0005)                                  # what it sent, in our socket
         sent = []
