@@ -381,6 +381,16 @@ class QPSettings:
         "QP to its soft QP at once, skipping hard attempts that could only fail: the same "
         "decisions and solutions (docs/results/envelope/s10-first-cycle); false: hard "
         "attempts first")
+    retry_declared_infeasible: bool = spec(
+        default=False, doc="soft state rows: a hard attempt that ProxQP ends primal "
+        "infeasible (and no certificate proves so) is solved once more as a hard QP, each row "
+        "and its bounds divided by the row's 2-norm, a fresh equilibration and "
+        "eps_primal_inf 1e-8, before the soft QP: of the recorded failed attempts that an LP "
+        "finds feasible most are then solved (their solution, not the soft QP's: the same "
+        "to the QP tolerance), and none that the LP finds infeasible "
+        "(flightctl.qp.ProxQPSolver, docs/results/envelope/s11-worst-cycle). Opt-in: it "
+        "moves the flights with such declarations at the QP tolerance; false: the soft QP "
+        "decides every failed attempt")
 
 
 @dataclass(frozen=True)

@@ -43,6 +43,14 @@ HARD_FIRST_MAX_ITER = 20
 # 1e-3 and 1e-4 took more again, 18 and 22: docs/results/envelope/infeasible-cycles).
 # Only the soft QP's start: its solution (eps_abs) is the same.
 SOFT_MU_IN = 1e-2
+# `qp.retry_declared_infeasible`: ProxQP's primal-infeasibility threshold of the retry of a
+# hard attempt it declared infeasible (ProxQP's default, that of the attempt, is 1e-4), whose
+# rows are divided by their 2-norms (1e-3 to 4 on the aperture scenes). On 41 LP-feasible
+# declared QPs of aperture-low, a fresh ProxQP (own equilibration, at most 20 outer
+# iterations) solves 5 with the attempt's settings, 24 with the rows scaled, 36 with the
+# rows scaled and 1e-6, 40 with the rows scaled and 1e-8; of the 6 LP-infeasible ones
+# none (docs/results/envelope/s11-worst-cycle, false_declarations.py).
+RETRY_EPS_PRIMAL_INF = 1e-8
 _PROXQP = proxsuite.proxqp.QPSolverOutput
 
 
@@ -377,9 +385,11 @@ class ProxQPSolver:
 
     def __init__(self, horizon: int, n_rows: int, settings: QPSettings,
                  slack_penalty: float | None = None, slack_group: np.ndarray | None = None,
-                 row_sides: tuple[np.ndarray, np.ndarray] | None = None):
+                 row_sides: tuple[np.ndarray, np.ndarray] | None = None,
+                 fresh_equilibration: bool = False):
         """`row_sides` (has_lower, has_upper) (n_rows,): which sides a soft row can have;
-        each needs its own solver row. Default: both."""
+        each needs its own solver row. Default: both. `fresh_equilibration`: every load
+        recomputes ProxQP's equilibration (the retry solver of a declared attempt)."""
         self.n_u = horizon * NU
         self.n_rows = n_rows
         self.soft = slack_penalty is not None and n_rows > 0
@@ -405,7 +415,8 @@ class ProxQPSolver:
             self.qp.settings.eps_primal_inf = 1e-12
             if settings.predict_infeasibility:
                 self.qp.settings.default_mu_in = SOFT_MU_IN
-        self._fresh_soft_equilibration = self.soft and settings.predict_infeasibility
+        self._fresh_soft_equilibration = ((self.soft and settings.predict_infeasibility)
+                                          or fresh_equilibration)
         self._initialised = False
         self._row_pattern: np.ndarray | None = None  # rows not zero at the equilibration
         self.preconditioner_updates = 0   # diagnostics
@@ -421,6 +432,15 @@ class ProxQPSolver:
         self.hard = (ProxQPSolver(horizon, n_rows, dataclasses.replace(
             settings, max_iter=min(settings.max_iter, HARD_FIRST_MAX_ITER)))
             if self.soft else None)
+        # `qp.retry_declared_infeasible`: the row-scaled hard solver of `_retry_declared`
+        self.retry = None
+        self.retried = 0          # declared attempts retried (diagnostics) ...
+        self.retry_solved = 0     # ... and solved by the retry
+        if self.soft and settings.retry_declared_infeasible:
+            self.retry = ProxQPSolver(horizon, n_rows, dataclasses.replace(
+                settings, max_iter=min(settings.max_iter, HARD_FIRST_MAX_ITER),
+                retry_declared_infeasible=False), fresh_equilibration=True)
+            self.retry.qp.settings.eps_primal_inf = RETRY_EPS_PRIMAL_INF
 
     def _extended(self, problem: CondensedQP) -> dict:
         """The QP in the solver's variables: (du) hard, or (du, s) soft."""
@@ -563,6 +583,32 @@ class ProxQPSolver:
                             return yk
         return None
 
+    def _retry_declared(self, dx0: np.ndarray, deadline: Deadline | None) -> QPSolution:
+        """The loaded hard QP once more (`qp.retry_declared_infeasible`), after ProxQP
+        declared the hard attempt primal infeasible: each row j and its bounds divided by
+        its 2-norm n_j (the same constraints; ProxQP's infeasibility test and its
+        equilibration see rows of one magnitude), a fresh equilibration and eps_primal_inf
+        RETRY_EPS_PRIMAL_INF, from du = 0 with cold duals, at most HARD_FIRST_MAX_ITER outer
+        iterations. SOLVED: the hard QP's minimiser (to eps_abs on the scaled rows), its row
+        multipliers scaled back (y_j = y~_j / n_j), slack zero. Otherwise it proves nothing
+        and the caller solves the soft QP, as without the retry."""
+        p = self.problem
+        norm = np.linalg.norm(p.C, axis=1)
+        norm = np.where(norm > 0.0, norm, 1.0)
+        finite_lo, finite_hi = p.row_lower > -INFINITY / 2, p.row_upper < INFINITY / 2
+        scaled = dataclasses.replace(
+            p, C=p.C / norm[:, None], C_x0=p.C_x0 / norm[:, None],
+            row_lower=np.where(finite_lo, p.row_lower / norm, -INFINITY),
+            row_upper=np.where(finite_hi, p.row_upper / norm, INFINITY))
+        self.retry.load(scaled)
+        self.retried += 1
+        sol = self.retry.solve(dx0, deadline)
+        if sol.status.ok:
+            self.retry_solved += 1
+            sol.row_multipliers = sol.row_multipliers / norm
+            sol.slack = np.zeros(self.n_s)
+        return sol
+
     def failed(self, status: SolveStatus) -> QPSolution:
         """A solve that did not run or ended with `status`: zero step, zero multipliers."""
         N, m = self.n_u // NU, self.n_rows
@@ -615,6 +661,12 @@ class ProxQPSolver:
                 self.certified_infeasible += 1
                 return first
             hard_iterations = first.iterations
+            if self.retry is not None and first.status is SolveStatus.PRIMAL_INFEASIBLE:
+                again = self._retry_declared(dx0, deadline)
+                if again.status.ok:
+                    again.iterations += hard_iterations
+                    return again
+                hard_iterations += again.iterations
         if self.hard is not None and self._soft_stale:
             self._load_own(p)
         limit = self.qp.settings.max_iter
