@@ -383,13 +383,13 @@ class QPSettings:
         "attempts first")
     retry_declared_infeasible: bool = spec(
         default=False, doc="soft state rows: a hard attempt that ProxQP ends primal "
-        "infeasible (and no certificate proves so) is solved once more as a hard QP, each row "
-        "and its bounds divided by the row's 2-norm, a fresh equilibration and "
-        "eps_primal_inf 1e-8, before the soft QP: of the recorded failed attempts that an LP "
-        "finds feasible most are then solved (their solution, not the soft QP's: the same "
-        "to the QP tolerance), and none that the LP finds infeasible "
+        "infeasible or at its cap (no certificate proving it infeasible) is solved once "
+        "more as a hard QP, each row and its bounds divided by the row's 2-norm, a fresh "
+        "equilibration and eps_primal_inf 1e-8, before the soft QP: of the recorded failed "
+        "attempts that an LP finds feasible most are then solved (their solution, not the "
+        "soft QP's: the same to the QP tolerance), and none that the LP finds infeasible "
         "(flightctl.qp.ProxQPSolver, docs/results/envelope/s11-worst-cycle). Opt-in: it "
-        "moves the flights with such declarations at the QP tolerance; false: the soft QP "
+        "moves the flights with such attempts at the QP tolerance; false: the soft QP "
         "decides every failed attempt")
 
 

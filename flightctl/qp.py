@@ -49,7 +49,8 @@ SOFT_MU_IN = 1e-2
 # declared QPs of aperture-low, a fresh ProxQP (own equilibration, at most 20 outer
 # iterations) solves 5 with the attempt's settings, 24 with the rows scaled, 36 with the
 # rows scaled and 1e-6, 40 with the rows scaled and 1e-8; of the 6 LP-infeasible ones
-# none (docs/results/envelope/s11-worst-cycle, false_declarations.py).
+# none; of the dive's capped attempts (LP-feasible) 70-100 % per controller
+# (docs/results/envelope/s11-worst-cycle, false_declarations.py).
 RETRY_EPS_PRIMAL_INF = 1e-8
 _PROXQP = proxsuite.proxqp.QPSolverOutput
 
@@ -585,7 +586,10 @@ class ProxQPSolver:
 
     def _retry_declared(self, dx0: np.ndarray, deadline: Deadline | None) -> QPSolution:
         """The loaded hard QP once more (`qp.retry_declared_infeasible`), after ProxQP
-        declared the hard attempt primal infeasible: each row j and its bounds divided by
+        declared the hard attempt primal infeasible or ran it to its cap (on the dive, 484
+        of 531 recorded failed attempts, all LP-feasible and their iterates meeting the
+        rows; the attempt's equilibration is that of an earlier QP, `_load_own`): each row j
+        and its bounds divided by
         its 2-norm n_j (the same constraints; ProxQP's infeasibility test and its
         equilibration see rows of one magnitude), a fresh equilibration and eps_primal_inf
         RETRY_EPS_PRIMAL_INF, from du = 0 with cold duals, at most HARD_FIRST_MAX_ITER outer
@@ -661,7 +665,8 @@ class ProxQPSolver:
                 self.certified_infeasible += 1
                 return first
             hard_iterations = first.iterations
-            if self.retry is not None and first.status is SolveStatus.PRIMAL_INFEASIBLE:
+            if self.retry is not None and first.status in (SolveStatus.PRIMAL_INFEASIBLE,
+                                                           SolveStatus.MAX_ITER):
                 again = self._retry_declared(dx0, deadline)
                 if again.status.ok:
                     again.iterations += hard_iterations
