@@ -52,6 +52,7 @@ SOFT_MU_IN = 1e-2
 # none; of the dive's capped attempts (LP-feasible) 70-100 % per controller
 # (docs/results/envelope/s11-worst-cycle, false_declarations.py).
 RETRY_EPS_PRIMAL_INF = 1e-8
+RETRY_PROOF_SLACK = 1e-7  # flightctl.rti.SLACK_TOL: a proof of a slack above it skips the retry
 _PROXQP = proxsuite.proxqp.QPSolverOutput
 
 
@@ -437,6 +438,7 @@ class ProxQPSolver:
         self.retry = None
         self.retried = 0          # declared attempts retried (diagnostics) ...
         self.retry_solved = 0     # ... and solved by the retry
+        self._pair_before_retry = settings.pair_certificate
         if self.soft and settings.retry_declared_infeasible:
             self.retry = ProxQPSolver(horizon, n_rows, dataclasses.replace(
                 settings, max_iter=min(settings.max_iter, HARD_FIRST_MAX_ITER),
@@ -584,6 +586,17 @@ class ProxQPSolver:
                             return yk
         return None
 
+    def _proved_before_retry(self, dx0: np.ndarray, certify_slack: float | None) -> bool:
+        """Whether a QP about to be retried is proved infeasible from its data
+        (`pair_certificate`, with `qp.pair_certificate`): then the retry could only fail and
+        the soft QP follows at once. Not where the caller certifies (`certify_slack`: a
+        tightened QP, which `RTI.solve` has tested so already). On the aperture scenes it
+        proves 5 of the 6 LP-infeasible recorded failed attempts (MPC's plain QPs, which
+        are not tested before their attempt), none of the others (it is a proof)."""
+        if certify_slack is not None or not self._pair_before_retry:
+            return False
+        return self.a_priori_certificate(dx0, RETRY_PROOF_SLACK) is not None
+
     def _retry_declared(self, dx0: np.ndarray, deadline: Deadline | None) -> QPSolution:
         """The loaded hard QP once more (`qp.retry_declared_infeasible`), after ProxQP
         declared the hard attempt primal infeasible or ran it to its cap (on the dive, 484
@@ -665,8 +678,9 @@ class ProxQPSolver:
                 self.certified_infeasible += 1
                 return first
             hard_iterations = first.iterations
-            if self.retry is not None and first.status in (SolveStatus.PRIMAL_INFEASIBLE,
-                                                           SolveStatus.MAX_ITER):
+            if (self.retry is not None
+                    and first.status in (SolveStatus.PRIMAL_INFEASIBLE, SolveStatus.MAX_ITER)
+                    and not self._proved_before_retry(dx0, certify_slack)):
                 again = self._retry_declared(dx0, deadline)
                 if again.status.ok:
                     again.iterations += hard_iterations
