@@ -439,6 +439,9 @@ class ProxQPSolver:
         self.retried = 0          # declared attempts retried (diagnostics) ...
         self.retry_solved = 0     # ... and solved by the retry
         self._pair_before_retry = settings.pair_certificate
+        # a retry failed and no hard attempt has solved since: failed retries come in
+        # stretches (track-keep-out: the keep-out rows need a slack cycle after cycle)
+        self._retry_failed = False
         if self.soft and settings.retry_declared_infeasible:
             self.retry = ProxQPSolver(horizon, n_rows, dataclasses.replace(
                 settings, max_iter=min(settings.max_iter, HARD_FIRST_MAX_ITER),
@@ -608,7 +611,10 @@ class ProxQPSolver:
         RETRY_EPS_PRIMAL_INF, from du = 0 with cold duals, at most HARD_FIRST_MAX_ITER outer
         iterations. SOLVED: the hard QP's minimiser (to eps_abs on the scaled rows), its row
         multipliers scaled back (y_j = y~_j / n_j), slack zero. Otherwise it proves nothing
-        and the caller solves the soft QP, as without the retry."""
+        and the caller solves the soft QP, as without the retry; and until a hard attempt
+        solves again no attempt is retried (`_retry_failed`: on track-keep-out, where the
+        keep-out rows need a slack cycle after cycle, retries that fail and then the soft
+        QP, 186-794 cycles per controller on 10 grid flights, drop to 3-13)."""
         p = self.problem
         norm = np.linalg.norm(p.C, axis=1)
         norm = np.where(norm > 0.0, norm, 1.0)
@@ -665,6 +671,7 @@ class ProxQPSolver:
             first = self.hard.solve(dx0, deadline)
             if first.status.ok:
                 first.slack = np.zeros(self.n_s)
+                self._retry_failed = False
                 return first
             if first.status is SolveStatus.DEADLINE:
                 return self.failed(SolveStatus.DEADLINE)
@@ -680,12 +687,14 @@ class ProxQPSolver:
             hard_iterations = first.iterations
             if (self.retry is not None
                     and first.status in (SolveStatus.PRIMAL_INFEASIBLE, SolveStatus.MAX_ITER)
+                    and not self._retry_failed
                     and not self._proved_before_retry(dx0, certify_slack)):
                 again = self._retry_declared(dx0, deadline)
                 if again.status.ok:
                     again.iterations += hard_iterations
                     return again
                 hard_iterations += again.iterations
+                self._retry_failed = again.status is not SolveStatus.DEADLINE
         if self.hard is not None and self._soft_stale:
             self._load_own(p)
         limit = self.qp.settings.max_iter

@@ -19,6 +19,8 @@ ratios; each ratio against that flight's median cycle CPU):
 - iterations: the worst infeasible cycle's ProxQP iterations and its excess over the
   alone solve's, against the flight's median iterations + 1 (deterministic; a soft
   iteration costs more than a hard one);
+- the number of infeasible cycles above 1.5x the median: by their CPU, and by their excess
+  (1 + excess / med > 1.5);
 - `alone / med` of the re-solved cycles (the untightened QP alone) against the worst
   feasible cycle with no infeasibility (`other / med`): whether (a) is an approach QP's cost.
 """
@@ -71,6 +73,8 @@ def stats(d):
         idx = np.flatnonzero(mark)
         s["worst"] = float(cpu[idx].max() / med)
         s["excess"] = float(excess[idx].max() / med)
+        s["over"] = int(np.sum(excess[idx] > 0.5 * med))   # 1 + excess / med > 1.5
+        s["over_raw"] = int(np.sum(cpu[idx] > 1.5 * med))
         s["literal"] = float((cpu - alone)[idx].max() / med)
         k = idx[np.argmax(excess[idx])]
         s["excess_at"] = (int(k), int(d["iterations"][k]), int(d["alone_it"][k]),
@@ -91,8 +95,8 @@ def main():
           "[ms] | worst / med | excess / med (cycle, iterations, alone iterations, solves, "
           "alone) | 1 + excess / med | (cycle - alone) / med (rest of a median cycle) | "
           "re-solved: alone / med | worst other cycle / med | iterations: worst / (med + 1), "
-          "excess / (med + 1) |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+          "excess / (med + 1) | infeasible cycles > 1.5x med: raw, by excess |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for scen in scens:
         runs = {v: load(os.path.join(folder, f"{v}-{scen}.jsonl")) for v in (a, b)}
         for kind in dict.fromkeys(k for k, _ in runs[a]):
@@ -112,7 +116,9 @@ def main():
                       f"{fmt(mx('excess'))}{at} | "
                       f"{fmt(None if ex is None else 1 + mx('excess'))} | {fmt(mx('literal'))} "
                       f"({np.median([s['rest'] for s in st]):.2f}) | {fmt(mx('resolved_alone'))} | "
-                      f"{fmt(mx('other'))} | {fmt(mx('worst_it'))}, {fmt(mx('excess_it'))} |")
+                      f"{fmt(mx('other'))} | {fmt(mx('worst_it'))}, {fmt(mx('excess_it'))} | "
+                      f"{sum(s.get('over_raw', 0) for s in st)}, "
+                      f"{sum(s.get('over', 0) for s in st)} |")
 
 
 if __name__ == "__main__":
