@@ -49,7 +49,8 @@ SOFT_MU_IN = 1e-2
 # declared QPs of aperture-low, a fresh ProxQP (own equilibration, at most 20 outer
 # iterations) solves 5 with the attempt's settings, 24 with the rows scaled, 36 with the
 # rows scaled and 1e-6, 40 with the rows scaled and 1e-8; of the 6 LP-infeasible ones
-# none; of the dive's capped attempts (LP-feasible) 70-100 % per controller
+# none; of all LP-feasible failed attempts of aperture-low, aperture and dive 68-100 %
+# per controller
 # (docs/results/envelope/s11-worst-cycle, false_declarations.py).
 RETRY_EPS_PRIMAL_INF = 1e-8
 RETRY_PROOF_SLACK = 1e-7  # flightctl.rti.SLACK_TOL: a proof of a slack above it skips the retry
@@ -602,8 +603,8 @@ class ProxQPSolver:
 
     def _retry_declared(self, dx0: np.ndarray, deadline: Deadline | None) -> QPSolution:
         """The loaded hard QP once more (`qp.retry_declared_infeasible`), after ProxQP
-        declared the hard attempt primal infeasible or ran it to its cap (on the dive, 484
-        of 531 recorded failed attempts, all LP-feasible and their iterates meeting the
+        declared the hard attempt primal infeasible or ran it to its cap (on the dive, 477
+        of 531 recorded failed attempts, 470 of them LP-feasible with iterates meeting the
         rows; the attempt's equilibration is that of an earlier QP, `_load_own`): each row j
         and its bounds divided by
         its 2-norm n_j (the same constraints; ProxQP's infeasibility test and its

@@ -1,6 +1,7 @@
 """`qp.retry_declared_infeasible` (opt-in): a hard attempt that ProxQP declares primal
-infeasible is solved once more with its rows scaled to unit 2-norm, a fresh equilibration
-and eps_primal_inf 1e-8 before the soft QP (docs/results/envelope/s11-worst-cycle).
+infeasible (or runs to its cap) is solved once more with its rows scaled to unit 2-norm, a
+fresh equilibration and eps_primal_inf 1e-8 before the soft QP
+(docs/results/envelope/s11-worst-cycle).
 
 The flight: ST-MPC-LQR on aperture-low, Table VI's N = 25, Q_v = 0.05, nominal plant:
 ProxQP declares feasible tightened QPs of its approach primal infeasible (an LP finds them
