@@ -381,6 +381,16 @@ class QPSettings:
         "QP to its soft QP at once, skipping hard attempts that could only fail: the same "
         "decisions and solutions (docs/results/envelope/s10-first-cycle); false: hard "
         "attempts first")
+    affine_feedback: bool = spec(
+        default=False, doc="the preparation phase also solves the prepared QP at the "
+        "predicted state (dx0 = 0) and factorises the KKT system of that solution's active "
+        "set: the solution and multipliers as affine functions of dx0 (flightctl.affine). "
+        "The feedback phase then evaluates them at the estimate and checks primal "
+        "feasibility and the active multipliers' signs (to eps_abs): where both hold, that "
+        "is the QP's exact solution and no ProxQP solve or certificate runs; where not (the "
+        "active set changed, a soft QP is due, no room before the deadline), the cycle "
+        "solves as with false. Opt-in: the solution differs from ProxQP's at its tolerance "
+        "(docs/results/service-overhead/feedback-s11)")
 
 
 @dataclass(frozen=True)

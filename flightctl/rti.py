@@ -15,6 +15,7 @@ import casadi as ca
 import numpy as np
 
 from flightctl import codegen
+from flightctl.affine import AffineFeedback
 from flightctl.config import VehicleConfig
 from flightctl.deadline import Deadline
 from flightctl.envelope import Limit, PathConstraints, PathRows
@@ -132,6 +133,8 @@ class RTI:
                                    slack_group=np.tile(np.arange(R), self.N) if R else None,
                                    row_sides=tuple(np.tile(side, self.N)
                                                    for side in self.constraint.sides()))
+        # `qp.affine_feedback`: the prepared QP's solution map in dx0 (flightctl.affine)
+        self.affine = AffineFeedback(self.N, self.N * R, c.qp) if c.qp.affine_feedback else None
         # what the plan tracks and the floor it keeps: the scenario's by default; the
         # service's flight phases swap them (flightctl.service.phases)
         self.reference = scenario.reference
@@ -194,6 +197,8 @@ class RTI:
                              self.x_bar[1:])
         self.solver.load(condensed,
                          soft_next=self._soft_next[0] and self.predict_infeasibility)
+        if self.affine is not None and not (self._soft_next[0] and self.predict_infeasibility):
+            self.affine.prepare(condensed)
         self.prepared = PreparedQP(t_s, self.x_bar.copy(), self.u_bar.copy(), lin.A.copy(),
                                    lin.B.copy(), lin.M.copy(), costs, rows, rho_u, condensed)
         self.linearise_ms = (linearised - start) * 1e3
@@ -216,6 +221,9 @@ class RTI:
         self.last_solve_relaxed = False
         tightened = np.any(p.rho_u > 0.0) or np.any(p.rows.rho > 0.0)
         fallback = tightened and not self.strict
+        sol = self._affine_solve(dx0, deadline, fallback)
+        if sol is not None:
+            return sol, p.u_bar + sol.du.reshape(self.N, NU), dx0
         # Soft rows: a slack > 0 says the hard tightened QP is infeasible; as for a failed
         # QP, the tightening must not be what breaks a state constraint (tried: keeping the
         # slacked plan flew ST-MPC into the aperture's wall where the untightened plan
@@ -290,6 +298,40 @@ class RTI:
         if not sol.status.ok:
             return sol, p.u_bar.copy(), dx0
         return sol, p.u_bar + sol.du.reshape(self.N, NU), dx0
+
+    def _affine_solve(self, dx0: np.ndarray, deadline: Deadline | None, fallback: bool
+                      ) -> QPSolution | None:
+        """`qp.affine_feedback`: the prepared QP's solution from its affine map
+        (flightctl.affine), in a cycle whose first solve would be a hard attempt (not the
+        soft QP at once), and where the map holds at dx0 (else None: `solve` goes on as
+        without the option). The map's solution is the QP's exact minimiser, feasible: the
+        hard attempt would have solved it (its status SOLVED, the same solution to ProxQP's
+        tolerance) and no certificate could prove the QP infeasible (its rows and box are
+        met within eps_abs < SLACK_TOL), so the bookkeeping is that of a hard attempt that
+        solved. No room for one ProxQP iteration before `deadline`: None (ProxQP's path
+        decides, as without the option)."""
+        a, s = self.affine, self.solver
+        if a is None or not a.usable(s.problem):
+            return None
+        soft_at_once = self._soft_next[0] and self.predict_infeasibility
+        if (soft_at_once if fallback else self._soft_next[0]) or (s.hard is not None
+                                                                   and s._hard_stale):
+            return None
+        cost = (s.hard if s.hard is not None else s).outer_cost
+        if deadline is not None and cost.known and not deadline.allows(cost.predicted_s()):
+            return None
+        sol = a.solve(dx0)
+        if sol is None:
+            return None
+        if s.soft:   # as `_solve_soft_aware` after a hard attempt that solved
+            sol.slack = np.zeros(s.n_s)
+            self._needed_slack[0] = self._soft_next[0] = False
+            if self.predict_infeasibility:
+                near = NEAR_INFEASIBLE_MULTIPLIER * s.slack_penalty
+                self._soft_next[0] = float(np.abs(sol.row_multipliers).max(initial=0.0)) > near
+        self._certificate = None
+        self._soft_next[1] = False
+        return sol
 
     def _solve_untightened(self, dx0: np.ndarray, deadline: Deadline | None = None
                            ) -> QPSolution:
