@@ -59,8 +59,10 @@ class AffineFeedback:
         self.problem: CondensedQP | None = None
         self._bounds: tuple | None = None
         self._signs: tuple[np.ndarray, np.ndarray] | None = None  # of the last map built
+        self.steps = settings.affine_feedback_steps
         self.prepared = self.guessed = self.unprepared = 0
         self.accepted = self.rejected_primal = self.rejected_dual = 0
+        self.corrected = 0   # ... of the rejected ones, solved by the active-set steps
         self._ok = False
 
     def _proxqp(self, p: CondensedQP) -> tuple[np.ndarray, np.ndarray] | None:
@@ -196,7 +198,9 @@ class AffineFeedback:
 
     def solve(self, dx0: np.ndarray) -> QPSolution | None:
         """The QP's solution at dx0 from the map, or None where the map does not hold
-        there (or is not prepared): the caller solves the QP as without the option."""
+        there (or is not prepared): the caller solves the QP as without the option.
+        Where the map does not hold, up to `qp.affine_feedback_steps` primal-dual
+        active-set steps (`_corrected`) from the map's active set may still find it."""
         if not self._ok or not np.all(np.isfinite(dx0)):
             return None
         sol = self._evaluate(dx0)
@@ -207,7 +211,95 @@ class AffineFeedback:
             self.rejected_primal += 1
         else:
             self.rejected_dual += 1
+        if self.steps:
+            sol = self._corrected(dx0)
+            self.corrected += sol is not None
+            return sol
         return None
+
+    def _corrected(self, dx0: np.ndarray) -> QPSolution | None:
+        """Primal-dual active-set steps at dx0 (Hintermueller, Ito, Kunisch 2002) from the
+        map's active set: entries and rows the candidate breaks join the set (at the
+        bound they break), active ones whose multiplier has the wrong sign leave it; the
+        KKT system of the new set is solved for this dx0 and checked again, at most
+        `steps` times. Accepted only where every optimality condition holds (as for the
+        map): then it is the QP's minimiser; else None (ProxQP)."""
+        p, tol, n = self.problem, self.tol, self.n_u
+        box_sign, row_sign = (v.copy() for v in self._signs)
+        y = self._y0 + self._Y @ dx0
+        du = y[:n]
+        k = self._n_primal
+        zb = np.zeros(n)
+        zb[self._fixed] = y[k:k + self._n_fixed]
+        zr = np.zeros(self.n_rows)
+        zr[self._rows] = y[k + self._n_fixed:]
+        shift = p.C_x0 @ dx0 if self.n_rows else None
+        g = p.g + p.G_x0 @ dx0
+        for i in range(self.steps + 1):
+            rv = p.C @ du if self.n_rows else None
+            changed = False
+            for sign, z, value, lo, hi in (
+                    (box_sign, zb, du, p.box_lower, p.box_upper),
+                    (row_sign, zr, rv, p.row_lower - shift if self.n_rows else None,
+                     p.row_upper - shift if self.n_rows else None)):
+                if value is None:
+                    continue
+                leave = ((sign > 0) & (z < -tol)) | ((sign < 0) & (z > tol))
+                up = (sign == 0) & (value > hi + tol)
+                dn = (sign == 0) & (value < lo - tol)
+                if leave.any() or up.any() or dn.any():
+                    changed = True
+                    sign[leave] = 0
+                    sign[up], sign[dn] = 1, -1
+            if not changed:
+                return QPSolution(SolveStatus.SOLVED, du, zb.reshape(-1, NU), zr, 0)
+            if i == self.steps:
+                break
+            step = self._kkt(p, g, shift, box_sign, row_sign)
+            if step is None:
+                return None
+            du, zb, zr = step
+        return None
+
+    def _kkt(self, p: CondensedQP, g: np.ndarray, shift: np.ndarray | None,
+             box_sign: np.ndarray, row_sign: np.ndarray):
+        """(du, box multipliers, row multipliers) of the active set at one dx0 (its terms in
+        g and the row shift), or None (more rows than free inputs, singular)."""
+        box_up = box_sign > 0
+        rows = np.flatnonzero(row_sign != 0)
+        free = np.flatnonzero(box_sign == 0)
+        fixed = np.flatnonzero(box_sign != 0)
+        n_f, n_r = len(free), len(rows)
+        if n_r > n_f:
+            return None
+        u_fixed = np.where(box_up, p.box_upper, p.box_lower)[fixed]
+        H, C = p.H, p.C
+        Cr = C[rows]
+        K = np.zeros((n_f + n_r, n_f + n_r))
+        K[:n_f, :n_f] = H[np.ix_(free, free)]
+        K[n_f:, :n_f] = Cr[:, free]
+        K[:n_f, n_f:] = Cr[:, free].T
+        rhs = np.empty(n_f + n_r)
+        rhs[:n_f] = -(g[free] + H[np.ix_(free, fixed)] @ u_fixed)
+        if n_r:
+            up = row_sign[rows] > 0
+            bound = np.where(up, p.row_upper[rows], p.row_lower[rows])
+            if np.any(np.abs(bound) >= INFINITY / 2):
+                return None
+            rhs[n_f:] = bound - shift[rows] - Cr[:, fixed] @ u_fixed
+        try:
+            sol = scipy.linalg.solve(K, rhs, assume_a="sym", check_finite=False)
+        except (np.linalg.LinAlgError, ValueError):
+            return None
+        if not np.all(np.isfinite(sol)):
+            return None
+        du = np.empty(self.n_u)
+        du[fixed], du[free] = u_fixed, sol[:n_f]
+        zr = np.zeros(self.n_rows)
+        zr[rows] = sol[n_f:]
+        zb = np.zeros(self.n_u)
+        zb[fixed] = -(H[fixed] @ du + g[fixed] + Cr.T[fixed] @ sol[n_f:])
+        return du, zb, zr
 
 
 __all__ = ["ACTIVE_MULTIPLIER", "AffineFeedback"]

@@ -391,6 +391,11 @@ class QPSettings:
         "active set changed, a soft QP is due, no room before the deadline), the cycle "
         "solves as with false. Opt-in: the solution differs from ProxQP's at its tolerance "
         "(docs/results/service-overhead/feedback-s11)")
+    affine_feedback_steps: int = spec(
+        0, 10, "", "with affine_feedback, where the affine map does not hold at the "
+        "estimate (the active set changed): at most this many primal-dual active-set steps "
+        "(a KKT solve each) from the map's active set, accepted only where every optimality "
+        "condition then holds (flightctl.affine); 0: ProxQP at once", default=0)
 
 
 @dataclass(frozen=True)

@@ -295,6 +295,7 @@ class Controller:
         if not (self.kind == "st-mpc" and self.estimator is not None
                 and est_cfg.model_change_iterations > 0):
             self._prepare(shift_stages=self.period_s / self.rti.dt_s)
+            self._prepare_affine()
             return
         start = time.perf_counter()
         model_before = self.rti.linearisation.p_in[0].copy()
@@ -307,6 +308,16 @@ class Controller:
                                  (time.perf_counter() - start),
                                  iterations=est_cfg.model_change_iterations)
             self.times.preparation = (time.perf_counter() - start) * 1e3
+        self._prepare_affine()
+
+    def _prepare_affine(self) -> None:
+        """`qp.affine_feedback`: the prepared QP's affine map (`RTI.prepare_affine`), its
+        time counted in the preparation's."""
+        if self.rti.affine is None:
+            return
+        start = time.perf_counter()
+        self.rti.prepare_affine()
+        self.times.preparation += (time.perf_counter() - start) * 1e3
 
     # -- internals -------------------------------------------------------------------------
     def _prepare(self, shift_stages: float) -> None:

@@ -135,6 +135,7 @@ class RTI:
                                                    for side in self.constraint.sides()))
         # `qp.affine_feedback`: the prepared QP's solution map in dx0 (flightctl.affine)
         self.affine = AffineFeedback(self.N, self.N * R, c.qp) if c.qp.affine_feedback else None
+        self._affine_stale = False
         # what the plan tracks and the floor it keeps: the scenario's by default; the
         # service's flight phases swap them (flightctl.service.phases)
         self.reference = scenario.reference
@@ -197,13 +198,24 @@ class RTI:
                              self.x_bar[1:])
         self.solver.load(condensed,
                          soft_next=self._soft_next[0] and self.predict_infeasibility)
-        if self.affine is not None and not (self._soft_next[0] and self.predict_infeasibility):
-            self.affine.prepare(condensed)
+        self._affine_stale = True   # `prepare_affine` builds its map
         self.prepared = PreparedQP(t_s, self.x_bar.copy(), self.u_bar.copy(), lin.A.copy(),
                                    lin.B.copy(), lin.M.copy(), costs, rows, rho_u, condensed)
         self.linearise_ms = (linearised - start) * 1e3
         self.qp_build_ms = (time.perf_counter() - linearised) * 1e3
         return self.prepared
+
+    def prepare_affine(self) -> None:
+        """`qp.affine_feedback`: the affine map of the QP prepared last (flightctl.affine),
+        built once per prepared QP, after the preparation proper (`Controller.prepare` calls
+        it: a QP solved right after its preparation, as in `solve_to_convergence` and the
+        initial tube iterations, does without and is solved by ProxQP). Not for a QP that
+        goes to the soft QP at once (`predict_infeasibility`): it is not solved hard."""
+        if self.affine is None or not self._affine_stale:
+            return
+        self._affine_stale = False
+        if not (self._soft_next[0] and self.predict_infeasibility):
+            self.affine.prepare(self.prepared.condensed)
 
     # -- feedback -------------------------------------------------------------------------
     def solve(self, x_hat: np.ndarray, deadline: Deadline | None = None

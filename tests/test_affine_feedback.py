@@ -71,16 +71,20 @@ def _active(box: np.ndarray, rows: np.ndarray, tol: float = 1e-7):
             tuple(np.sign(rows) * (np.abs(rows) > tol)))
 
 
-def test_random_qps_against_quadprog_and_proxqp_and_the_fallback_fires():
+@pytest.mark.parametrize("steps", [0, 3])
+def test_random_qps_against_quadprog_and_proxqp_and_the_fallback_fires(steps):
     """Random strictly convex QPs (box, two-sided/one-sided/inert rows, 12 inputs): the map's
     solution at dx0 against quadprog and ProxQP from scratch, to 1e-6 in du and in the
     multipliers, wherever the map accepts; where it refuses, quadprog's active set at dx0
-    is another one than the map's (the fallback was needed). Both happen often."""
+    is another one than the map's (the fallback was needed). Both happen often. With
+    `affine_feedback_steps` 3, the active-set steps solve some of the refused ones (against
+    quadprog too) and leave others to the fallback."""
     rng = np.random.default_rng(11)
-    accepted = refused = 0
+    accepted = refused = corrected = 0
     for _ in range(150):
         q = _random_qp(rng)
-        a = AffineFeedback(3, q.C.shape[0], QPSettings(eps_abs=1e-10))
+        a = AffineFeedback(3, q.C.shape[0], QPSettings(eps_abs=1e-10,
+                                                        affine_feedback_steps=steps))
         if not a.prepare(q):
             continue
         at0 = a.solve(np.zeros(13))
@@ -88,10 +92,17 @@ def test_random_qps_against_quadprog_and_proxqp_and_the_fallback_fires():
         np.testing.assert_allclose(at0.du, du0, atol=1e-6)
         for scale in (1e-3, 1e-2, 0.1, 0.5):
             dx0 = rng.normal(scale=scale, size=13)
+            before = a.corrected
             sol = a.solve(dx0)
-            du, box, rows = _by_quadprog(q, dx0)
+            try:
+                du, box, rows = _by_quadprog(q, dx0)
+            except ValueError:             # the QP is infeasible at dx0
+                assert sol is None
+                refused += 1
+                continue
             if sol is not None:
                 accepted += 1
+                corrected += a.corrected > before
                 np.testing.assert_allclose(sol.du, du, atol=1e-6)
                 np.testing.assert_allclose(sol.du, _by_proxqp(q, dx0), atol=1e-6)
                 np.testing.assert_allclose(sol.box_multipliers.ravel(), box, atol=1e-6)
@@ -99,7 +110,8 @@ def test_random_qps_against_quadprog_and_proxqp_and_the_fallback_fires():
             else:
                 refused += 1
                 assert _active(box, rows) != _active(box0, rows0)
-    assert accepted > 100 and refused > 100
+    assert accepted > 100 and refused > 50
+    assert (corrected > 50) if steps else corrected == 0
 
 
 def test_the_map_of_a_prepared_qp_is_of_that_qp_only():
@@ -122,14 +134,16 @@ def test_config_key_is_validated():
         replace_path(sc.controller, "qp.affine_feedback", "yes")
 
 
-def test_flight_qps_against_quadprog_and_the_same_flight():
+@pytest.mark.parametrize("steps", [0, 3])
+def test_flight_qps_against_quadprog_and_the_same_flight(steps):
     """The aperture (tubes, soft envelope and aperture rows; 1.5 s: the approach, where the
     aperture's rows bind) flown with the option: every solve the map gave against quadprog
     on the QP as prepared, to 1e-6; the states where it refused are those where quadprog's
     active set differs; and the flight against the flight without the option (ProxQP every
-    cycle), to 1e-5 m (ProxQP's own tolerance, eps_abs 1e-8 on the residuals)."""
+    cycle), to 1e-5 m (ProxQP's own tolerance, eps_abs 1e-8 on the residuals). With the
+    active-set steps (`qp.affine_feedback_steps` 3) likewise."""
     base = dataclasses.replace(flightctl.load_scenario("aperture"), duration_s=1.5)
-    sc = apply_sets(base, {"qp.affine_feedback": True})
+    sc = apply_sets(base, {"qp.affine_feedback": True, "qp.affine_feedback_steps": steps})
     c = flightctl.make_controller("st-mpc", sc)
     a = c.rti.affine
     calls = []
@@ -153,7 +167,8 @@ def test_flight_qps_against_quadprog_and_the_same_flight():
         if sol is not None:
             du, box, rows = _by_quadprog(q, dx0)
             np.testing.assert_allclose(sol.du, du, atol=1e-6)
-            np.testing.assert_allclose(sol.row_multipliers, rows, atol=1e-6 * max(1, np.abs(rows).max()))
+            np.testing.assert_allclose(sol.row_multipliers, rows,
+                                       atol=1e-6 * max(1.0, np.abs(rows).max()))
     # the fallback at states where the active set changes or the hard QP is infeasible:
     # larger deviations
     q, dx0, sol = calls[len(calls) // 2]
