@@ -24,6 +24,8 @@ None and the caller falls through to the ProxQP path as without the option.
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import proxsuite
 import scipy.linalg
@@ -35,17 +37,30 @@ from flightctl.qp import INFINITY, CondensedQP, QPSolution, SolveStatus
 # a ProxQP multiplier above this (absolute) marks a constraint of the active set taken
 # from the preparation's solution; the KKT solve on that set is then checked exactly
 ACTIVE_MULTIPLIER = 1e-9
+# active-set steps in the preparation from a guess that does not hold at dx0 = 0, before
+# ProxQP is asked for the active set
+PREPARE_STEPS = 5
+
+
+def _solve(K: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """K x = rhs (K symmetric); an ill-conditioned K (a degenerate active set: rows
+    dependent on each other and the fixed inputs) raises LinAlgWarning: no map from it."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", scipy.linalg.LinAlgWarning)
+        return scipy.linalg.solve(K, rhs, assume_a="sym", check_finite=False)
 
 
 class AffineFeedback:
     """The affine solution map of one prepared QP (see the module's docstring).
 
     The active set is first guessed from the previous QP's (shifted by one stage, as the
-    RTI shifts its guess between cycles; the last stage keeps its own); only where that
-    guess does not give the solution at dx0 = 0 does ProxQP solve the QP there.
+    RTI shifts its guess between cycles; the last stage keeps its own); where that guess
+    does not give the solution at dx0 = 0, up to PREPARE_STEPS active-set steps from it;
+    only where those do not end at the solution does ProxQP solve the QP there.
 
     Counters (diagnostics): `prepared` QPs whose active set gave a verified affine map
-    (`guessed` of them from the shifted active set, without ProxQP), `unprepared` ones where
+    (`guessed` of them from the shifted active set, `stepped` after active-set steps from
+    it, both without ProxQP), `unprepared` ones where
     it did not (ProxQP at dx0 = 0 failed, a singular KKT system, or the map at dx0 = 0
     broke the conditions), `accepted` feedback solves taken from the map,
     `rejected_primal` / `rejected_dual` ones that fell through because a box entry or row
@@ -60,7 +75,8 @@ class AffineFeedback:
         self._bounds: tuple | None = None
         self._signs: tuple[np.ndarray, np.ndarray] | None = None  # of the last map built
         self.steps = settings.affine_feedback_steps
-        self.prepared = self.guessed = self.unprepared = 0
+        self.prepared = self.guessed = self.stepped = self.unprepared = 0
+        self._built: CondensedQP | None = None   # the QP the stored map was built for
         self.accepted = self.rejected_primal = self.rejected_dual = 0
         self.corrected = 0   # ... of the rejected ones, solved by the active-set steps
         self._ok = False
@@ -97,6 +113,8 @@ class AffineFeedback:
                         problem.row_upper)
         if self._signs is not None and self._build(problem, *self._shifted()):
             self.guessed += 1
+        elif self._signs is not None and self._stepped(problem):
+            self.stepped += 1
         else:
             signs = self._proxqp(problem)
             if signs is None or not self._build(problem, *signs):
@@ -105,6 +123,14 @@ class AffineFeedback:
         self.prepared += 1
         self._ok = True
         return True
+
+    def _stepped(self, problem: CondensedQP) -> bool:
+        """The guess's map (just built) did not hold at dx0 = 0: up to PREPARE_STEPS
+        active-set steps there from it, and the map of the set they end with."""
+        if self._built is not problem:
+            return False
+        found = self._corrected(np.zeros(problem.G_x0.shape[1]), PREPARE_STEPS)
+        return found is not None and self._build(problem, *found[1])
 
     def _build(self, p: CondensedQP, box_sign: np.ndarray, row_sign: np.ndarray) -> bool:
         """The map of the active set (box_sign, row_sign), if it holds at dx0 = 0."""
@@ -134,8 +160,8 @@ class AffineFeedback:
         rhs[n_f:, 0] = bound - Cr[:, fixed] @ u_fixed
         rhs[n_f:, 1:] = -p.C_x0[rows]
         try:
-            sol = scipy.linalg.solve(K, rhs, assume_a="sym", check_finite=False)
-        except (np.linalg.LinAlgError, ValueError):
+            sol = _solve(K, rhs)
+        except (np.linalg.LinAlgError, ValueError, scipy.linalg.LinAlgWarning):
             return False
         if not np.all(np.isfinite(sol)):
             return False
@@ -173,6 +199,7 @@ class AffineFeedback:
         self._box = np.zeros(n)
         self._row_mult = np.zeros(m)
         self._signs = (box_sign, row_sign)
+        self._built = p
         return isinstance(self._evaluate(np.zeros(nx)), QPSolution)
 
     def usable(self, problem: CondensedQP) -> bool:
@@ -212,18 +239,20 @@ class AffineFeedback:
         else:
             self.rejected_dual += 1
         if self.steps:
-            sol = self._corrected(dx0)
-            self.corrected += sol is not None
-            return sol
+            found = self._corrected(dx0, self.steps)
+            self.corrected += found is not None
+            return None if found is None else found[0]
         return None
 
-    def _corrected(self, dx0: np.ndarray) -> QPSolution | None:
+    def _corrected(self, dx0: np.ndarray, steps: int
+                   ) -> tuple[QPSolution, tuple[np.ndarray, np.ndarray]] | None:
         """Primal-dual active-set steps at dx0 (Hintermueller, Ito, Kunisch 2002) from the
         map's active set: entries and rows the candidate breaks join the set (at the
         bound they break), active ones whose multiplier has the wrong sign leave it; the
         KKT system of the new set is solved for this dx0 and checked again, at most
         `steps` times. Accepted only where every optimality condition holds (as for the
-        map): then it is the QP's minimiser; else None (ProxQP)."""
+        map): then it is the QP's minimiser (returned with its active set); else None
+        (ProxQP)."""
         p, tol, n = self.problem, self.tol, self.n_u
         box_sign, row_sign = (v.copy() for v in self._signs)
         y = self._y0 + self._Y @ dx0
@@ -235,7 +264,7 @@ class AffineFeedback:
         zr[self._rows] = y[k + self._n_fixed:]
         shift = p.C_x0 @ dx0 if self.n_rows else None
         g = p.g + p.G_x0 @ dx0
-        for i in range(self.steps + 1):
+        for i in range(steps + 1):
             rv = p.C @ du if self.n_rows else None
             changed = False
             for sign, z, value, lo, hi in (
@@ -252,8 +281,9 @@ class AffineFeedback:
                     sign[leave] = 0
                     sign[up], sign[dn] = 1, -1
             if not changed:
-                return QPSolution(SolveStatus.SOLVED, du, zb.reshape(-1, NU), zr, 0)
-            if i == self.steps:
+                return (QPSolution(SolveStatus.SOLVED, du, zb.reshape(-1, NU), zr, 0),
+                        (box_sign, row_sign))
+            if i == steps:
                 break
             step = self._kkt(p, g, shift, box_sign, row_sign)
             if step is None:
@@ -288,8 +318,8 @@ class AffineFeedback:
                 return None
             rhs[n_f:] = bound - shift[rows] - Cr[:, fixed] @ u_fixed
         try:
-            sol = scipy.linalg.solve(K, rhs, assume_a="sym", check_finite=False)
-        except (np.linalg.LinAlgError, ValueError):
+            sol = _solve(K, rhs)
+        except (np.linalg.LinAlgError, ValueError, scipy.linalg.LinAlgWarning):
             return None
         if not np.all(np.isfinite(sol)):
             return None

@@ -5,7 +5,9 @@ test suite; issue 10, section 6, eleventh session).
 
 Flies SCENARIO (default track-A) with ST-MPC at horizon N (default 25) in-process and wraps
 the calls the feedback phase makes (ProxQP update/solve, the certificates, the affine
-feedback where present) in perf_counter timers. Per cycle after 20 of warm-up: median and
+feedback where present) in perf_counter timers, and `Controller.feedback` in thread CPU
+time as well (what preemption by other processes does not inflate). Per cycle after 20
+of warm-up: median and
 p99 of each segment and of the whole `Controller.feedback`, in us. Runs against any
 checkout through PYTHONPATH (a part a checkout lacks is skipped).
 """
@@ -14,6 +16,7 @@ import sys
 import time
 
 import numpy as np
+import yaml
 
 from flightctl import load_scenario, make_controller
 from flightctl.config import replace_path
@@ -24,7 +27,7 @@ N = int(sys.argv[2]) if len(sys.argv) > 2 else 25
 for item in sys.argv[3:]:   # controller overrides, e.g. qp.affine_feedback=true
     key, _, value = item.partition("=")
     scenario = scenario.with_controller(replace_path(
-        scenario.controller, key, {"true": True, "false": False}.get(value, value)))
+        scenario.controller, key, yaml.safe_load(value)))
 ctrl = make_controller("st-mpc", scenario, horizon=N)
 spent: dict[str, float] = {}
 cycle: list[dict] = []
@@ -86,9 +89,11 @@ fb = ctrl.feedback
 
 def feedback(*a, **k):
     spent.clear()
+    c0 = time.thread_time()
     t0 = time.perf_counter()
     u = fb(*a, **k)
     spent["controller.feedback"] = time.perf_counter() - t0
+    spent["controller.feedback (thread CPU)"] = time.thread_time() - c0
     cycle.append(dict(spent))
     return u
 
@@ -98,9 +103,11 @@ prep = ctrl.prepare
 
 
 def prepare(*a, **k):
+    c0 = time.thread_time()
     t0 = time.perf_counter()
     prep(*a, **k)
     cycle[-1]["prepare"] = time.perf_counter() - t0
+    cycle[-1]["prepare (thread CPU)"] = time.thread_time() - c0
 
 
 ctrl.prepare = prepare
@@ -114,5 +121,6 @@ for k in keys:
           f"mean {v.mean():8.1f} us  (in {np.mean([k in r for r in rows]) * 100:.0f} % of cycles)")
 a = getattr(rti, "affine", None)
 if a is not None:
-    print(f"  affine: prepared {a.prepared} unprepared {a.unprepared} accepted {a.accepted} "
-          f"rejected primal {a.rejected_primal} dual {a.rejected_dual}")
+    print(f"  affine: prepared {a.prepared} guessed {a.guessed} stepped {a.stepped} "
+          f"unprepared {a.unprepared} accepted {a.accepted} rejected primal "
+          f"{a.rejected_primal} dual {a.rejected_dual} corrected {a.corrected}")

@@ -1,16 +1,19 @@
 #!/bin/bash
 # Interleaved A/B of `flightctl bench --service-overhead S` (base tree, this branch with
-# qp.affine_feedback, and with affine_feedback_steps=3), REPS rounds, the campaign paused for
-# each round (three benches, under 5 minutes), `uptime` beside every figure:
-#   BASE=/tmp/s11-feedback-base REPS=2 S=60 bash ab.sh OUT_DIR
+# qp.affine_feedback, and with affine_feedback_steps=3) in rounds of two benches (about 4.3
+# minutes on the loaded VM), the campaign paused for each round only, `uptime` beside every
+# figure; ROUNDS (default "base,affine affine3,base affine,affine3": each variant twice):
+#   BASE=/tmp/s11-feedback-base S=60 bash ab.sh OUT_DIR
 set -e
 out=$(mkdir -p "${1:?usage: ab.sh OUT_DIR}" && cd "$1" && pwd)
 here=$(cd "$(dirname "$0")/../../../.." && pwd)
 s=${S:-60}
 trap 'kill -CONT -- $(cat /work/campaign_pids) 2>/dev/null' EXIT
-for rep in $(seq 1 "${REPS:-2}"); do
+declare -A seen
+for round in ${ROUNDS:-base,affine affine3,base affine,affine3}; do
   kill -STOP -- $(cat /work/campaign_pids) 2>/dev/null || true
-  for v in base affine affine3; do
+  for v in ${round//,/ }; do
+    seen[$v]=$(( ${seen[$v]:-0} + 1 )); rep=${seen[$v]}
     f="$out/${v}_$rep.txt"
     uptime > "$f"
     case $v in

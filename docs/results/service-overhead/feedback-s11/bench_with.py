@@ -20,7 +20,8 @@ HERE = os.path.abspath(__file__)
 
 
 def _value(text: str):
-    return {"true": True, "false": False}.get(text, text)
+    import yaml
+    return yaml.safe_load(text)     # true/false, numbers, strings as in the YAML files
 
 
 def bench(duration_s: float, sets: list[str]) -> None:
@@ -64,8 +65,8 @@ def serve(sets: list[str], argv: list[str]) -> int:
         if a is not None and os.environ.get("AFFINE_COUNTS"):
             with open(os.environ["AFFINE_COUNTS"], "a") as fh:
                 fh.write(json.dumps({k: getattr(a, k) for k in (
-                    "prepared", "guessed", "unprepared", "accepted", "rejected_primal",
-                    "rejected_dual")}) + "\n")
+                    "prepared", "guessed", "stepped", "unprepared", "accepted",
+                    "rejected_primal", "rejected_dual", "corrected")}) + "\n")
 
     sys.argv = ["flightctl"] + argv
     return main()
