@@ -136,6 +136,7 @@ class RTI:
         # `qp.affine_feedback`: the prepared QP's solution map in dx0 (flightctl.affine)
         self.affine = AffineFeedback(self.N, self.N * R, c.qp) if c.qp.affine_feedback else None
         self._affine_stale = False
+        self.last_solve_affine = False   # the last `solve` was the map's (no ProxQP)
         # what the plan tracks and the floor it keeps: the scenario's by default; the
         # service's flight phases swap them (flightctl.service.phases)
         self.reference = scenario.reference
@@ -234,6 +235,7 @@ class RTI:
         tightened = np.any(p.rho_u > 0.0) or np.any(p.rows.rho > 0.0)
         fallback = tightened and not self.strict
         sol = self._affine_solve(dx0, deadline, fallback)
+        self.last_solve_affine = sol is not None
         if sol is not None:
             return sol, p.u_bar + sol.du.reshape(self.N, NU), dx0
         # Soft rows: a slack > 0 says the hard tightened QP is infeasible; as for a failed

@@ -659,8 +659,12 @@ class Service:
         else:
             sent_perf = clock.perf_s()
         # -- the command is out: what follows prepares the next cycle and records this one
-        if ran and status.ok:
-            self._feedback.add(fb_ms * 1e-3)     # for the next cycle's share (`_plan_budget`)
+        if ran and status.ok and not getattr(getattr(ctrl, "rti", None), "last_solve_affine",
+                                             False):
+            # for the next cycle's share (`_plan_budget`): of feedbacks that ran ProxQP only
+            # (`qp.affine_feedback`: the map's take ~0.05 ms; a share of twice that cut the
+            # ProxQP solve of a cycle the map refused, three in a row: a hand-over)
+            self._feedback.add(fb_ms * 1e-3)
         if msg is not None:
             if armed and self.degraded is not None:
                 self._for_degraded.sent(tick_s, u_model, est_ok)

@@ -68,6 +68,10 @@ def serve(sets: list[str], argv: list[str]) -> int:
                     "prepared", "guessed", "stepped", "unprepared", "accepted",
                     "rejected_primal", "rejected_dual", "corrected")}) + "\n")
 
+    if os.environ.get("KEEP_LOG") and "--log" in argv:   # the cycle log, kept at exit
+        log = argv[argv.index("--log") + 1]
+        atexit.register(lambda: os.path.exists(log) and __import__("shutil").copy(
+            log, os.environ["KEEP_LOG"]))
     sys.argv = ["flightctl"] + argv
     return main()
 
