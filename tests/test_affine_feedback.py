@@ -193,3 +193,32 @@ def test_flight_qps_against_quadprog_and_the_same_flight(steps):
     assert refused > 0
     reference = fly(base, flightctl.make_controller("st-mpc", base))
     assert np.abs(np.asarray(flown.r) - np.asarray(reference.r)).max() < 1e-5
+
+
+def test_the_service_s_solve_share_counts_only_feedbacks_that_ran_proxqp():
+    """With the option, the service's `_feedback` cost (the next feedback's solve share,
+    twice its median) learns only from feedbacks that ran ProxQP (`RTI.last_solve_affine`
+    false): the map's ~0.05 ms ones would shrink the share below what a ProxQP solve of a
+    cycle the map refuses needs. Lockstep service fed the state its plan predicts (the
+    map holds), then one estimate far from it (the map refuses it: ProxQP, counted)."""
+    from test_service_cycle import PERIOD_S, make_service, odometry, run
+
+    from flightctl.model import hover_state
+
+    sc = apply_sets(flightctl.load_scenario("track-A"), {"qp.affine_feedback": True})
+    controller = flightctl.make_controller("st-mpc", sc, period_s=PERIOD_S)
+    service, link, clock = make_service(sc, controller)
+    t, k, ran_proxqp = 0.0, 0, 0
+    for i in range(12):
+        x = None if i < 2 else controller.rti.x_bar[0].copy()   # the plan's prediction
+        if i == 10:
+            x = hover_state(sc.start) + np.r_[np.zeros(3), 0.4, -0.3, 0.2, np.zeros(7)]
+        odometry(link, sc, 1.0 + t, x=x)
+        rec = run(service, clock, k, t)
+        t, k = t + PERIOD_S, k + 1
+        if rec.flight_t_s is not None and rec.qp_status == "solved":
+            ran_proxqp += not controller.rti.last_solve_affine
+        if i == 10:
+            assert not controller.rti.last_solve_affine     # refused: ProxQP solved it
+    assert controller.rti.affine.accepted >= 5
+    assert len(service._feedback._ring) == ran_proxqp >= 1

@@ -26,7 +26,7 @@ for f in sorted(glob.glob(os.path.join(sys.argv[1], "*_[0-9].txt"))):
                  f"{head.group(1)}{early}" if head else "?", taken))
 print("| run | load (1 min) | receive-to-send ms med / p99 | feedback ms med / p99 | "
       "controller ms med / p99 | overhead ms med / p99 | timer probe p99 ms | cycles | "
-      "map: accepted + stepped of solves |")
+      "map: accepted + corrected by the feedback steps, of solves |")
 print("|" + "---|" * 9)
 for r in sorted(rows, key=lambda r: (r[0].rstrip("0123456789_"), r[0])):
     print("| " + " | ".join(r) + " |")
