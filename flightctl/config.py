@@ -391,6 +391,21 @@ class QPSettings:
         "(flightctl.qp.ProxQPSolver, docs/results/envelope/s11-worst-cycle). Opt-in: it "
         "moves the flights with such attempts at the QP tolerance; false: the soft QP "
         "decides every failed attempt")
+    affine_feedback: bool = spec(
+        default=False, doc="the preparation phase also solves the prepared QP at the "
+        "predicted state (dx0 = 0) and factorises the KKT system of that solution's active "
+        "set: the solution and multipliers as affine functions of dx0 (flightctl.affine). "
+        "The feedback phase then evaluates them at the estimate and checks primal "
+        "feasibility and the active multipliers' signs (to eps_abs): where both hold, that "
+        "is the QP's exact solution and no ProxQP solve or certificate runs; where not (the "
+        "active set changed, a soft QP is due, no room before the deadline), the cycle "
+        "solves as with false. Opt-in: the solution differs from ProxQP's at its tolerance "
+        "(docs/results/service-overhead/feedback-s11)")
+    affine_feedback_steps: int = spec(
+        0, 10, "", "with affine_feedback, where the affine map does not hold at the "
+        "estimate (the active set changed): at most this many primal-dual active-set steps "
+        "(a KKT solve each) from the map's active set, accepted only where every optimality "
+        "condition then holds (flightctl.affine); 0: ProxQP at once", default=0)
 
 
 @dataclass(frozen=True)
