@@ -68,6 +68,9 @@ realtime:
   watchdog_ping_s: 0.5
   cycle_budget_ms: 0         # most a cycle may take; a QP that would run past it fails
                              # (FALLBACK, counted); 0: 0.9 of the period
+  affine_feedback: true      # the feedback evaluates the prepared QP's affine solution
+                             # (checked; ProxQP where it does not hold): receive-to-send
+                             # p99 0.7 ms against 1.9 (docs/results/service-overhead/feedback-s11)
 signing:
   enabled: false
   key_path: ""

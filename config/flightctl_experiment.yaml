@@ -58,6 +58,8 @@ realtime:
   watchdog_ping_s: 0.5
   cycle_budget_ms: 0         # most a cycle may take; a QP that would run past it fails
                              # (FALLBACK, counted); 0: 0.9 of the period
+  affine_feedback: true      # the feedback evaluates the prepared QP's affine solution
+                             # (checked; ProxQP where it does not hold)
 signing:
   enabled: false
   key_path: ""

@@ -159,6 +159,14 @@ class RealtimeConfig:
                                   "at most this often (an arming at that very estimate, a "
                                   "vehicle on its stand, then does not initialise in its "
                                   "cycle); 0: off", default=0.5)
+    affine_feedback: bool = spec(doc="the controller's feedback evaluates the prepared QP's "
+                                 "solution as an affine map of the estimate, checked "
+                                 "against every bound and multiplier sign, with ProxQP "
+                                 "where it does not hold (controller `qp.affine_feedback`): "
+                                 "the QP's work moves into the preparation, off the "
+                                 "receive-to-send path (docs/results/service-overhead/"
+                                 "feedback-s11); `sim` and campaigns keep it off, their "
+                                 "total CPU per cycle is lower without it", default=True)
 
 
 @dataclass(frozen=True)

@@ -996,6 +996,8 @@ def build_service(cfg: ServiceConfig, *, arm: bool = False, lockstep: bool = Fal
     overrides = {"horizon": cfg.horizon} if cfg.horizon else {}
     if cfg.estimation:
         overrides["estimation.enabled"] = True
+    if cfg.realtime.affine_feedback:
+        overrides["qp.affine_feedback"] = True
     controller = make_controller(cfg.controller, scenario, period_s=cfg.period_s, **overrides)
     feed = None
     if controller.estimator is not None:     # told the estimate source's noise
