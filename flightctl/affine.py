@@ -50,6 +50,16 @@ def _solve(K: np.ndarray, rhs: np.ndarray) -> np.ndarray:
         return scipy.linalg.solve(K, rhs, assume_a="sym", check_finite=False)
 
 
+def _kkt_matrix(H: np.ndarray, C_active: np.ndarray, free: np.ndarray) -> np.ndarray:
+    """The KKT matrix [[H_ff, C_af'], [C_af, 0]] of the free inputs and the active rows."""
+    n_f, n_r = len(free), len(C_active)
+    K = np.zeros((n_f + n_r, n_f + n_r))
+    K[:n_f, :n_f] = H[np.ix_(free, free)]
+    K[n_f:, :n_f] = C_active[:, free]
+    K[:n_f, n_f:] = C_active[:, free].T
+    return K
+
+
 class AffineFeedback:
     """The affine solution map of one prepared QP (see the module's docstring).
 
@@ -146,12 +156,8 @@ class AffineFeedback:
             return False
         u_fixed = np.where(box_up, p.box_upper, p.box_lower)[fixed]
         # KKT on the free inputs and the active rows; right-hand side [r0, R1] (dx0 terms)
-        H, C = p.H, p.C
-        Cr = C[rows]
-        K = np.zeros((n_f + n_r, n_f + n_r))
-        K[:n_f, :n_f] = H[np.ix_(free, free)]
-        K[n_f:, :n_f] = Cr[:, free]
-        K[:n_f, n_f:] = Cr[:, free].T
+        H, Cr = p.H, p.C[rows]
+        K = _kkt_matrix(H, Cr, free)
         nx = p.G_x0.shape[1]
         rhs = np.empty((n_f + n_r, 1 + nx))
         rhs[:n_f, 0] = -(p.g[free] + H[np.ix_(free, fixed)] @ u_fixed)
@@ -179,7 +185,7 @@ class AffineFeedback:
         # du (the free entries in the box), the rows' values C du + C_x0 dx0 within their
         # absolute bounds, the fixed entries' and active rows' multipliers of their sign
         on = np.flatnonzero((p.row_lower > -INFINITY / 2) | (p.row_upper < INFINITY / 2))
-        rv = C[on] @ du
+        rv = p.C[on] @ du
         rv[:, 1:] += p.C_x0[on]
         Y = np.concatenate([du, rv, zb, zr])
         inf = np.inf
@@ -303,12 +309,8 @@ class AffineFeedback:
         if n_r > n_f:
             return None
         u_fixed = np.where(box_up, p.box_upper, p.box_lower)[fixed]
-        H, C = p.H, p.C
-        Cr = C[rows]
-        K = np.zeros((n_f + n_r, n_f + n_r))
-        K[:n_f, :n_f] = H[np.ix_(free, free)]
-        K[n_f:, :n_f] = Cr[:, free]
-        K[:n_f, n_f:] = Cr[:, free].T
+        H, Cr = p.H, p.C[rows]
+        K = _kkt_matrix(H, Cr, free)
         rhs = np.empty(n_f + n_r)
         rhs[:n_f] = -(g[free] + H[np.ix_(free, fixed)] @ u_fixed)
         if n_r:
