@@ -14,13 +14,16 @@ campaign's summary.csv (what is not flown yet prints '-'). Versions:
   queue from the same checkout (run_full_s8.sh), Table VI at N = 35 with estimation in two
   folders per setting: <table>-estimate-st-mpc (flown first: it decides issue 13) and
   <table>-estimate-others.
+- wave 3, tenth-eleventh sessions: docs/results/wave3/full-s10/<table> (frozen 3f21d87,
+  whose default flights are main's 6abea55): track-B-yaw with estimation.
 <table>-estimate: the same with in-flight estimation (issue 13).
 Run from the repository root:  python docs/results/wave3/full/compare.py"""
 import csv
 from pathlib import Path
 
 RESULTS = Path("docs/results")
-FULL, S6, S7 = (RESULTS / "wave3" / name for name in ("full", "full-s6", "full-s7"))
+FULL, S6, S7, S10 = (RESULTS / "wave3" / name
+                      for name in ("full", "full-s6", "full-s7", "full-s10"))
 METHODS = ("MPC", "ST-MPC", "ST-MPC-LQR", "zoRO")
 APERTURE = tuple(f"aperture-N{n}-Qv{q}" for n in (25, 35) for q in ("0.02", "0.05"))
 TRACKS = ("track-A", "track-A-yaw", "track-B", "track-B-yaw")
@@ -82,7 +85,7 @@ def table_v() -> None:
                 ("wave 2", lambda c: [RESULTS / "wave2" / c]),
                 ("wave 3, sixth session's defaults", lambda c: [S7 / c, S6 / c, FULL / c]),
                 ("wave 3 + estimation",
-                 lambda c: [S7 / f"{c}-estimate", S6 / f"{c}-estimate",
+                 lambda c: [S10 / f"{c}-estimate", S7 / f"{c}-estimate", S6 / f"{c}-estimate",
                             FULL / f"{c}-estimate"]))
     header("Table V (tracking): RMSE deviation / max deviation [m]",
            ["case", "method", *(v for v, _ in versions), "wave 2 + estimation",
