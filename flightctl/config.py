@@ -391,6 +391,22 @@ class QPSettings:
         "(flightctl.qp.ProxQPSolver, docs/results/envelope/s11-worst-cycle). Opt-in: it "
         "moves the flights with such attempts at the QP tolerance; false: the soft QP "
         "decides every failed attempt")
+    scaled_hard_attempt: bool = spec(
+        default=False, doc="soft state rows: the hard attempt itself sees each row and its "
+        "bounds divided by the row's 2-norm and ProxQP's eps_primal_inf at 1e-8 (the "
+        "retry's scaling, qp.retry_declared_infeasible, applied to the first attempt), so "
+        "that feasible QPs are not declared primal infeasible in the first place; row "
+        "multipliers are scaled back, the QP and its solution are the same "
+        "(flightctl.qp.ProxQPSolver, docs/results/envelope/s12-worst-cycle); false: "
+        "the rows as built, ProxQP's eps_primal_inf 1e-4")
+    hard_attempt_after_slack: bool = spec(
+        default=False, doc="soft state rows: a plain or untightened QP whose predecessor needed "
+        "a slack is tried hard first like any other (`qp.pair_certificate`'s test from the QP "
+        "data decides, before the attempt, which go to the soft QP at once), instead of "
+        "going to the soft QP at once on the predecessor's word: feasible ones cost a hard "
+        "solve (9-17 ProxQP iterations) instead of the soft QP (42-56) "
+        "(flightctl.rti.RTI._solve_soft_aware, docs/results/envelope/s12-worst-cycle); "
+        "false: soft at once after a slack")
     affine_feedback: bool = spec(
         default=False, doc="the preparation phase also solves the prepared QP at the "
         "predicted state (dx0 = 0) and factorises the KKT system of that solution's active "

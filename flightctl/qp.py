@@ -389,10 +389,13 @@ class ProxQPSolver:
     def __init__(self, horizon: int, n_rows: int, settings: QPSettings,
                  slack_penalty: float | None = None, slack_group: np.ndarray | None = None,
                  row_sides: tuple[np.ndarray, np.ndarray] | None = None,
-                 fresh_equilibration: bool = False):
+                 fresh_equilibration: bool = False, row_scaled: bool = False):
         """`row_sides` (has_lower, has_upper) (n_rows,): which sides a soft row can have;
         each needs its own solver row. Default: both. `fresh_equilibration`: every load
-        recomputes ProxQP's equilibration (the retry solver of a declared attempt)."""
+        recomputes ProxQP's equilibration (the retry solver of a declared attempt).
+        `row_scaled` (hard rows only): ProxQP sees each row and its bounds divided by the
+        row's 2-norm (`qp.scaled_hard_attempt`: the hard attempt of a soft solver); the
+        loaded problem, its bounds and the returned row multipliers stay unscaled."""
         self.n_u = horizon * NU
         self.n_rows = n_rows
         self.soft = slack_penalty is not None and n_rows > 0
@@ -404,6 +407,8 @@ class ProxQPSolver:
         both = np.ones(n_rows, bool)
         self._lower, self._upper = (both, both) if row_sides is None else row_sides
         self.slack_penalty = slack_penalty
+        self._row_scaled = row_scaled and not self.soft
+        self._row_norm = np.ones(n_rows)
         n = self.n_u + self.n_s
         n_in = int(self._lower.sum() + self._upper.sum()) if self.soft else n_rows
         self.qp = proxsuite.proxqp.dense.QP(n, 0, n_in, True)
@@ -433,8 +438,11 @@ class ProxQPSolver:
         self.reused_certificates = 0   # ... of them proved by `proves_infeasible`, no attempt
         self.a_priori_certificates = 0  # ... of them by `pair_certificate` (no attempt)
         self.hard = (ProxQPSolver(horizon, n_rows, dataclasses.replace(
-            settings, max_iter=min(settings.max_iter, HARD_FIRST_MAX_ITER)))
+            settings, max_iter=min(settings.max_iter, HARD_FIRST_MAX_ITER)),
+            row_scaled=settings.scaled_hard_attempt)
             if self.soft else None)
+        if self.hard is not None and settings.scaled_hard_attempt:
+            self.hard.qp.settings.eps_primal_inf = RETRY_EPS_PRIMAL_INF
         # `qp.retry_declared_infeasible`: the row-scaled hard solver of `_retry_declared`
         self.retry = None
         self.retried = 0          # declared attempts retried (diagnostics) ...
@@ -452,8 +460,13 @@ class ProxQPSolver:
     def _extended(self, problem: CondensedQP) -> dict:
         """The QP in the solver's variables: (du) hard, or (du, s) soft."""
         if not self.soft:
-            return dict(H=problem.H, g=problem.g, C=problem.C, l=problem.row_lower,
-                        u=problem.row_upper, l_box=problem.box_lower, u_box=problem.box_upper)
+            C, lo, hi = problem.C, problem.row_lower, problem.row_upper
+            if self._row_scaled:
+                norm = np.linalg.norm(C, axis=1)
+                self._row_norm = np.where(norm > 0.0, norm, 1.0)
+                C, lo, hi = C / self._row_norm[:, None], self._scaled(lo), self._scaled(hi)
+            return dict(H=problem.H, g=problem.g, C=C, l=lo, u=hi, l_box=problem.box_lower,
+                        u_box=problem.box_upper)
         n_u, n_s = self.n_u, self.n_s
         H = np.zeros((n_u + n_s, n_u + n_s))
         H[:n_u, :n_u] = problem.H
@@ -467,17 +480,24 @@ class ProxQPSolver:
                     l_box=np.concatenate([problem.box_lower, np.zeros(n_s)]),
                     u_box=np.concatenate([problem.box_upper, np.full(n_s, SLACK_MAX)]))
 
+    def _scaled(self, bound: np.ndarray) -> np.ndarray:
+        """Row bounds as ProxQP sees them (`row_scaled`: divided by the row norms; the
+        infinite ones kept)."""
+        if not self._row_scaled:
+            return bound
+        return np.where(np.abs(bound) < INFINITY / 2, bound / self._row_norm, bound)
+
     def _g(self, g: np.ndarray) -> np.ndarray:
         return np.concatenate([g, np.full(self.n_s, self.slack_penalty)]) if self.soft else g
 
     def _rows_l(self, lower: np.ndarray) -> np.ndarray:
         if not self.soft:
-            return lower
+            return self._scaled(lower)
         return np.concatenate([lower[self._lower], np.full(self._upper.sum(), -INFINITY)])
 
     def _rows_u(self, upper: np.ndarray) -> np.ndarray:
         if not self.soft:
-            return upper
+            return self._scaled(upper)
         return np.concatenate([np.full(self._lower.sum(), INFINITY), upper[self._upper]])
 
     def load(self, problem: CondensedQP, soft_next: bool = False) -> None:
@@ -742,6 +762,8 @@ class ProxQPSolver:
             rows[self._upper] += z[n_lo:m_rows]
         else:
             m_rows, rows = m, z[:m]
+            if self._row_scaled:
+                rows = rows / self._row_norm
         slack = np.maximum(x[n_u:], 0.0) if self.soft else None
         return QPSolution(status, x[:n_u], z[m_rows:m_rows + n_u].reshape(N, NU), rows,
                           hard_iterations + int(res.info.iter), slack)

@@ -127,6 +127,7 @@ class RTI:
         self.predict_infeasibility = c.qp.predict_infeasibility
         self.reuse_certificate = c.qp.reuse_certificate
         self.pair_certificate = c.qp.pair_certificate
+        self.hard_after_slack = c.qp.hard_attempt_after_slack
         self.linearisation = HorizonLinearisation(v, c.dt_s, c.horizon)
         R = self.constraint.n_rows
         self.solver = ProxQPSolver(self.N, self.N * R, c.qp, None if c.strict else c.slack_penalty,
@@ -373,12 +374,19 @@ class RTI:
         """`hard_first` None: hard first unless the last solve of this QP needed a slack.
         `certify`: a failed hard attempt whose multipliers prove that the soft QP would
         need a slack above SLACK_TOL is returned as failed (the soft QP is skipped).
+        (`qp.hard_attempt_after_slack`: hard first, with the `a_priori` test, always.)
         `a_priori` (with `qp.pair_certificate`): a QP proved infeasible from its data
         (`qp.pair_certificate`) skips the hard attempt, which could only fail, and goes to
         the soft QP at once: the soft QP a failed attempt leads to, the same solution."""
         soft_before = self.solver.soft_solves
         if hard_first is None:
             hard_first = not self._soft_next[which]
+            if self.hard_after_slack:
+                # `qp.hard_attempt_after_slack`: the QP's own certificate decides, not
+                # whether its predecessor needed a slack (aperture-low, N = 25, Q_v 0.05:
+                # MPC's and ST-MPC-LQR's costliest cycles were soft QPs solved at once with
+                # zero slack, 42-56 ProxQP iterations where the hard QP takes 9-17)
+                hard_first, a_priori = True, True
         if (hard_first and a_priori and self.pair_certificate and self.solver.soft
                 and self.solver.a_priori_certificate(dx0, SLACK_TOL) is not None):
             hard_first = False
