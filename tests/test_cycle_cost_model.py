@@ -70,8 +70,8 @@ def test_a_cycle_costed_by_hand():
     solves; the excess is the attempt, the soft load and the soft QP less the alone solve."""
     m = _model()
     calib = {"P": {"dive|st-mpc": 2.0},
-             "solve": {"dive|h": {"coef": [0.1, 0.05, 0.2, 0.0]},
-                       "dive|s": {"coef": [0.5, 0.04, 0.0, 0.1]}},
+             "solve": {"dive|h": {"coef": [0.1, 0.05, 0.2, 0.0], "n": 1000},
+                       "dive|s": {"coef": [0.5, 0.04, 0.0, 0.1], "n": 1000}},
              "other": {"dive|lh0": 0.07, "dive|ls1": 0.6, "dive|cP0": 0.01}}
     cycle = dict(prep=0, fb=0, rel=0, slack=0.0, alone=["h", 15, 10, "PROXQP_SOLVED", 1, 0.0],
                  items=[_item("c", "P", "t", 0, 0.0), _item("q", "h", "t", 20, 0.0, 2),

@@ -21,7 +21,8 @@ worst such cycle, worst excess. Beside it s11's proxy: iterations against median
 Usage:
   python model.py fit CALIB.jsonl... > calib.json        (repeats merged: least CPU)
   python model.py check calib.json QUIET.jsonl...        (modelled against measured CPU)
-  python model.py table calib.json NAME=DIR...           (per setting x controller)
+  python model.py table calib.json NAME=DIR...           (per setting x controller;
+                                                           ONLY_OK=1: successful flights)
 """
 
 import gzip
@@ -33,6 +34,7 @@ from collections import defaultdict
 import numpy as np
 
 KINDS = ("mpc", "st-mpc", "st-mpc-lqr", "zoro")
+MIN_SOFT = 100   # soft-QP solves a setting's own soft fit needs (N = 35: 38, at load 12)
 
 
 def tag_of(flight):
@@ -142,13 +144,29 @@ class Model:
     def __init__(self, calib):
         self.c = calib
 
+    def _hard_b(self, tag):
+        horizon = tag.split("-N")[-1][:2] if "-N" in tag else "25"
+        for key in (f"{tag}|h", f"N{horizon}|h"):
+            if key in self.c["solve"]:
+                return self.c["solve"][key]["coef"][1]
+        raise KeyError(f"{tag}|h")
+
     def solve_ms(self, tag, role, it, mu, slack=0.0):
+        """A soft QP's fit needs MIN_SOFT solves of its setting (or horizon); otherwise the
+        N = 25 soft fit, scaled by the setting's hard CPU per iteration against N = 25's."""
         role = "s" if role == "s" else "h"
         horizon = tag.split("-N")[-1][:2] if "-N" in tag else "25"
-        for key in (f"{tag}|{role}", f"N{horizon}|{role}"):
+        scale = 1.0
+        keys = [f"{tag}|{role}", f"N{horizon}|{role}"]
+        if role == "s":
+            keys = [k for k in keys if self.c["solve"].get(k, {}).get("n", 0) >= MIN_SOFT]
+            if not keys:
+                keys, scale = ["N25|s"], self._hard_b(tag) / self.c["solve"]["N25|h"]["coef"][1]
+        for key in keys:
             if key in self.c["solve"]:
                 a, b, m, d = self.c["solve"][key]["coef"]
-                return a + b * it + m * mu + (d * it * _ill(slack) if role == "s" else 0.0)
+                return scale * (a + b * it + m * mu + (d * it * _ill(slack) if role == "s"
+                                                        else 0.0))
         raise KeyError(f"{tag}|{role}")
 
     def other_ms(self, tag, key):
@@ -223,6 +241,8 @@ def table(calib, named):
             if not fn.endswith(".jsonl") and not fn.endswith(".jsonl.gz"):
                 continue
             for f in read(os.path.join(d, fn)):
+                if os.environ.get("ONLY_OK") and not f["success"]:
+                    continue
                 r = m.flight(f)
                 mod, base, met, it, alone = r[:, 0], r[:, 1], r[:, 2] > 0, r[:, 3], r[:, 4]
                 med, med_it = np.median(mod), np.median(it) + 1.0
