@@ -64,6 +64,7 @@ from flightctl.estimation import (
     _spd_inverse,
     capped_factor,
     glr_statistic,
+    hover_input,
     projection,
 )
 from flightctl.model import continuous_dynamics
@@ -75,10 +76,13 @@ RELINEARISE_BOX = 1e-3   # another Gauss-Newton step after a step above this * D
 NQ = NX - 3       # the state's directions the model depends on: (v, q, w); r enters nothing
 
 
+@functools.lru_cache(maxsize=8)
 def joint_stage(vehicle: VehicleConfig) -> ca.Function:
     """(x, u, p, X) -> (f_c, df_c/dx X + df_c/dp [0 I]): an RK4 stage carrying the
     sensitivity X = dx/d(v0, q0, w0, p) (13 x 14). The sensitivity to the initial
-    position is not carried: f_c does not depend on r, so dx+/dr0 = [I; 0] exactly."""
+    position is not carried: f_c does not depend on r, so dx+/dr0 = [I; 0] exactly.
+    One Function per vehicle: every function that calls it and is compiled into the same
+    library shares its code (the filter's and the start's, `_compiled`)."""
     f_c = continuous_dynamics(vehicle)
     x, u, p = ca.SX.sym("x", NX), ca.SX.sym("u", 4), ca.SX.sym("p", NP)
     X = ca.SX.sym("X", NX, NQ + NP)
@@ -197,6 +201,7 @@ def joint_update(vehicle: VehicleConfig, iterations: int, window: int,
     extra_in = ([ca.MX.sym("u_prev", 4), ca.MX.sym("h_prev"), ca.MX.sym("timing_var")]
                 if switched else [])
     interval, chain = ca.MX.sym("interval"), ca.MX.sym("chain")
+    single = ca.MX.sym("single")      # 1: one linearisation, whatever `iterations` allows
     state = ca.MX.sym("state", joint_state_size(window))
     model_var, noise_var = ca.MX.sym("model_var", NX), ca.MX.sym("noise_var", NX)
     walk_rate, lower, upper = (ca.MX.sym(n, NP) for n in ("walk_rate", "lower", "upper"))
@@ -242,7 +247,12 @@ def joint_update(vehicle: VehicleConfig, iterations: int, window: int,
                                                                                   strict=True)]
         # the next iterate: the update's p (a converged or last one ends the loop)
         p_i = ca.if_else(done, p_i, o[0])
-        done = ca.logic_or(done, o[7]) if it < iterations - 1 else ca.MX(1)
+        if it == iterations - 1:
+            done = ca.MX(1)
+        else:
+            done = ca.logic_or(done, o[7])
+            if it == 0:
+                done = ca.logic_or(done, single)
     p_new, x_new, C_new, nu, g, info, gate, _ = result
 
     # step 3: the jump test
@@ -265,9 +275,9 @@ def joint_update(vehicle: VehicleConfig, iterations: int, window: int,
     L = capped_factor()(C_next[NX:, NX:], delta_max, c)
     names = (["x", "u", "x_next", "h"] + (["u_prev", "h_prev", "timing_var"] if switched
                                            else [])
-             + ["interval", "chain", "state", "model_var", "noise_var", "walk_rate", "lower",
-                "upper", "prior", "delta_max", "c", "threshold"])
-    inputs = [x, u, y, h, *extra_in, interval, chain, state, model_var, noise_var,
+             + ["interval", "chain", "single", "state", "model_var", "noise_var",
+                "walk_rate", "lower", "upper", "prior", "delta_max", "c", "threshold"])
+    inputs = [x, u, y, h, *extra_in, interval, chain, single, state, model_var, noise_var,
               walk_rate, lower, upper, prior, delta_max, c, threshold]
     return ca.Function("joint_update_switched" if switched else "joint_update", inputs,
                        [state_next, gate, nu, statistic, detected, L,
@@ -333,6 +343,7 @@ def mhe_chunk(vehicle: VehicleConfig, length: int, switched: bool) -> ca.Functio
                        ["carry", "U", "U_prev", "H", "Y", "Wt", "sel", "p"], ["carry_next"])
 
 
+MHE_LINSOL = "ldl"   # the start's 17 x 17 solve (H SPD)
 MHE_DIRECT_MAX = 5   # windows of up to this many samples: one compiled call per step
 
 
@@ -364,32 +375,44 @@ def mhe_gauss_newton(vehicle: VehicleConfig, length: int, switched: bool) -> ca.
     sel = ca.DM.zeros(1, length)
     sel[0, length - 1] = 1.0                                  # the newest sample
     c = chunk(carry, U, Up, Hh, Y[:, 1:], Wt[:, 1:], sel, p)
-    at = np.cumsum([0, NX, NX * (NQ + NP), NZ * NZ, NZ, 1, NX, NX * NZ])
-    H = ca.reshape(c[at[2]:at[3]], NZ, NZ) + ca.diagcat(ca.MX.zeros(NX, NX), P0i)
-    g = c[at[3]:at[4]] - ca.vertcat(ca.MX.zeros(NX), ca.mtimes(P0i, p - p_prior))
-    x_sel, T_x = c[at[5]:at[6]], ca.reshape(c[at[6]:at[7]], NX, NZ)
-    # The 17 x 17 algebra as looped (MX) operations, not unrolled: the first samples run
-    # this code cold (once per flight), where its size, not its flops, is the cost.
-    Hinv = ca.solve(0.5 * (H + H.T), ca.MX.eye(NZ), "qr")
-    Hinv = 0.5 * (Hinv + Hinv.T)
-    dz = ca.mtimes(Hinv, g)
-    T = ca.vertcat(T_x, ca.horzcat(ca.MX.zeros(NP, NX), ca.MX.eye(NP)))
-    C = ca.mtimes(ca.mtimes(T, Hinv), T.T)
-    C = 0.5 * (C + C.T)
-    small = ca.mmin(ca.fabs(dz) <= 1e-3 * ca.sqrt(ca.diag(Hinv)))
+    z_next, x_k, C, small = _mhe_algebra()(c, z, p_prior, P0i)
     name = f"mhe_gn{length}_switched" if switched else f"mhe_gn{length}"
-    return ca.Function(name, [z, U, Up, Hh, Y, Wt, p_prior, P0i],
-                       [z + dz, x_sel + ca.mtimes(T_x, dz), ca.densify(C), small],
+    return ca.Function(name, [z, U, Up, Hh, Y, Wt, p_prior, P0i], [z_next, x_k, C, small],
                        ["z", "U", "U_prev", "H", "Y", "Wt", "p_prior", "P_prior_inv"],
                        ["z_next", "x_k", "C", "converged"])
 
 
-@functools.lru_cache(maxsize=8)
-def _compiled_mhe_direct(vehicle: VehicleConfig, horizon: int) -> dict[str, ca.Function]:
-    return codegen.compile_functions(
-        [mhe_gauss_newton(vehicle, n, s) for n in range(1, horizon + 1) for s in (False, True)],
-        f"joint_mhe{horizon}_{vehicle.name}",
-        f"the {vehicle.name} moving-horizon start of {horizon} samples", optimisation="-O3")
+@functools.lru_cache(maxsize=1)
+def _mhe_algebra() -> ca.Function:
+    """The Gauss-Newton step after `mhe_chunk`'s fold: (carry, z, p_prior, P_prior^-1) ->
+    (z + dz, x_L + T_x dz, T H^-1 T', converged), one Function that every window length's
+    `mhe_gauss_newton` calls, so that its code is shared (and warm after the start's
+    first cycle) rather than one copy per length. MX (looped) operations, not unrolled:
+    the start runs this code once per cycle for a few cycles per flight, where its size,
+    not its flops, is the cost. H is SPD (J'WJ + the prior's weight on p, every residual
+    weighted): an LDL' solve, not QR (half the cost, s12-start)."""
+    c = ca.MX.sym("carry", mhe_carry_size())
+    z, p_prior = ca.MX.sym("z", NZ), ca.MX.sym("p_prior", NP)
+    P0i = ca.MX.sym("P_prior_inv", NP, NP)
+    p = z[NX:]
+    at = np.cumsum([0, NX, NX * (NQ + NP), NZ * NZ, NZ, 1, NX, NX * NZ])
+    H = ca.reshape(c[at[2]:at[3]], NZ, NZ) + ca.diagcat(ca.MX.zeros(NX, NX), P0i)
+    g = c[at[3]:at[4]] - ca.vertcat(ca.MX.zeros(NX), ca.mtimes(P0i, p - p_prior))
+    x_sel, T_x = c[at[5]:at[6]], ca.reshape(c[at[6]:at[7]], NX, NZ)
+    Hinv = ca.solve(0.5 * (H + H.T), ca.MX.eye(NZ), MHE_LINSOL)
+    Hinv = 0.5 * (Hinv + Hinv.T)
+    dz = ca.mtimes(Hinv, g)
+    # C = T H^-1 T' with T = [T_x; 0 I] by blocks: (x, x) T_x H^-1 T_x', (x, p) the
+    # p columns of T_x H^-1, (p, p) H^-1's own block
+    TH = ca.mtimes(T_x, Hinv)
+    C_xx = ca.mtimes(TH, T_x.T)
+    C_xp = TH[:, NX:]
+    C = ca.vertcat(ca.horzcat(0.5 * (C_xx + C_xx.T), C_xp), ca.horzcat(C_xp.T, Hinv[NX:, NX:]))
+    small = ca.mmin(ca.fabs(dz) <= 1e-3 * ca.sqrt(ca.diag(Hinv)))
+    return ca.Function("mhe_algebra", [c, z, p_prior, P0i],
+                       [z + dz, x_sel + ca.mtimes(T_x, dz), ca.densify(C), small],
+                       ["carry", "z", "p_prior", "P_prior_inv"],
+                       ["z_next", "x_k", "C", "converged"])
 
 
 @functools.lru_cache(maxsize=8)
@@ -402,10 +425,19 @@ def _compiled_mhe(vehicle: VehicleConfig) -> dict[str, ca.Function]:
 
 
 @functools.lru_cache(maxsize=8)
-def _compiled(vehicle: VehicleConfig, iterations: int, window: int) -> dict[str, ca.Function]:
-    return codegen.compile_functions([joint_update(vehicle, iterations, window),
-                                      joint_update(vehicle, iterations, window, True)],
-                                     f"joint_estimator_{vehicle.name}",
+def _compiled(vehicle: VehicleConfig, iterations: int, window: int,
+              start: int = 0) -> dict[str, ca.Function]:
+    """The filter's update (held, switched); with `start` (1..MHE_DIRECT_MAX) also the
+    short start's Gauss-Newton steps (`mhe_gauss_newton`, every window length up to it) in
+    the same library: they share the RK4 stage's code (`joint_stage`, the bulk of both),
+    which the filter has just run in the same cycle, so a start cycle does not fetch a
+    second copy of it cold (in flight the QPs between two updates evict it)."""
+    functions = [joint_update(vehicle, iterations, window),
+                 joint_update(vehicle, iterations, window, True)]
+    functions += [mhe_gauss_newton(vehicle, n, s) for n in range(1, start + 1)
+                  for s in (False, True)]
+    name = f"joint_estimator_{vehicle.name}" + (f"_start{start}" if start else "")
+    return codegen.compile_functions(functions, name,
                                      f"the {vehicle.name} joint (x, p) estimator",
                                      optimisation="-O3")   # dense algebra: 1.35x faster
 
@@ -423,7 +455,12 @@ class JointParameterEstimator(ParameterEstimator):
         model_var = _per_component(config.model_error_std) ** 2
         # the jump test sums white innovations now: no allowance for their correlation
         self.jump_threshold = self.jump_threshold * _odometry_gain() / 2.0
-        functions = _compiled(vehicle, config.iterations, config.jump_window)
+        # The start weighs each residual by the odometry noise alone (the model's own error
+        # neglected): with an exact block (zero noise) it is not defined; the filter is.
+        self.mhe_samples = config.mhe_start_samples if np.all(noise_var > 0) else 0
+        direct = 0 < self.mhe_samples <= MHE_DIRECT_MAX
+        functions = _compiled(vehicle, config.iterations, config.jump_window,
+                              self.mhe_samples if direct else 0)
         self._jstate = np.zeros(joint_state_size(config.jump_window))
         self._p_view = self._jstate[NX:NZ]
         self._p_view.flags.writeable = False
@@ -433,36 +470,46 @@ class JointParameterEstimator(ParameterEstimator):
         # With a bounded start (`mhe_cycle_steps`), the filter's update during the start is
         # one linearisation (the start's iterations replace its result; it gives their
         # first guess, the outlier gate and the jump test): its iterations would cost as
-        # much as the start's own in the first samples, where p moves most.
-        self._start_pair = None
-        if (config.mhe_start_samples > 0 and config.mhe_cycle_steps > 0
-                and config.iterations > 1 and np.all(noise_var > 0)):
-            one = _compiled(vehicle, 1, config.jump_window)
-            self._start_pair = (_Buffers(one["joint_update"], state=self._jstate),
-                                _Buffers(one["joint_update_switched"], state=self._jstate))
-        pairs = [(self._held, self._switched)] + ([self._start_pair] if self._start_pair
-                                                   else [])
-        for b in [b for pair in pairs for b in pair]:
+        # much as the start's own in the first samples, where p moves most. The same
+        # compiled update with its `single` input set, not a second library: the start's
+        # first cycle (and the one after a detected change) would run that code cold.
+        self._single_start = (config.mhe_start_samples > 0 and config.mhe_cycle_steps > 0
+                              and np.all(noise_var > 0))
+        for b in (self._held, self._switched):
             b.model_var[:], b.noise_var[:] = model_var, noise_var
             b.walk_rate[:] = np.diag(self.random_walk_rate)
             b.lower[:], b.upper[:], b.prior[:] = self.lower, self.upper, self.prior_covariance
             b.delta_max[:], b.c[0] = self._factor.delta, self.confidence_scale
             b.threshold[0] = self.jump_threshold
-        for _, switched in pairs:
-            switched.timing_var[0] = command_timing_std_s**2
+        self._switched.timing_var[0] = command_timing_std_s**2
         self._last_next: np.ndarray | None = None
-        # The start weighs each residual by the odometry noise alone (the model's own error
-        # neglected): with an exact block (zero noise) it is not defined; the filter is.
-        self.mhe_samples = config.mhe_start_samples if np.all(noise_var > 0) else 0
         if self.mhe_samples > 0:
-            direct = (_compiled_mhe_direct(vehicle, self.mhe_samples)
-                      if self.mhe_samples <= MHE_DIRECT_MAX else None)
             self._mhe = MovingHorizonStart(_compiled_mhe(vehicle), self.mhe_samples, noise_var,
                                            config.mhe_iterations, config.mhe_cycle_steps,
-                                           direct)
+                                           functions if direct else None)
         else:
             self._mhe = None
+        self._warm_up(vehicle)
         self.reset()
+
+    def _warm_up(self, vehicle: VehicleConfig) -> None:
+        """Run a start's worth of updates (and tube factors) here, on a vehicle at rest,
+        held and switched, then forget them (`reset` follows): the process's first call of
+        each compiled function (its library's pages, its symbols) and of the Python around
+        it is then not paid in the first cycles of the first flight (measured: 0.65 ->
+        0.18 ms for the start's first cycle, docs/results/wave3/s12-start). The compiled
+        functions keep no state between calls, so no estimate changes."""
+        x = np.zeros(NX)
+        x[QUAT.start] = 1.0
+        u = np.full(4, hover_input(vehicle, self.p_nominal[3]))
+        for interval in (None, 1.5 * self.period_s):
+            self.reset()
+            for _ in range(max(self.mhe_samples, 1) + 1):
+                self.update(x, u, x, interval, u if interval else None,
+                            0.5 * interval if interval else 0.0)
+                self.param_factor()
+        if self._mhe is not None:
+            self._mhe.evaluations = 0
 
     @property
     def covariance(self) -> np.ndarray:
@@ -503,26 +550,6 @@ class JointParameterEstimator(ParameterEstimator):
         else:
             super()._reset_test()
 
-    @property
-    def jump_threshold(self) -> float:
-        return self._jump_threshold
-
-    @jump_threshold.setter
-    def jump_threshold(self, value: float) -> None:
-        ParameterEstimator.jump_threshold.fset(self, value)
-        for b in getattr(self, "_start_pair", None) or ():
-            b.threshold[0] = self._jump_threshold
-
-    def _bound_call(self, interval_s, u_prev, switch_s):
-        if self._start_pair is None or not self._mhe.active:
-            return super()._bound_call(interval_s, u_prev, switch_s)
-        pair = self._held, self._switched
-        self._held, self._switched = self._start_pair
-        try:
-            return super()._bound_call(interval_s, u_prev, switch_s)
-        finally:
-            self._held, self._switched = pair
-
     def update(self, x: np.ndarray, u: np.ndarray, x_next: np.ndarray,
                interval_s: float | None = None, u_prev: np.ndarray | None = None,
                switch_s: float = 0.0) -> EstimatorUpdate:
@@ -530,6 +557,8 @@ class JointParameterEstimator(ParameterEstimator):
         last = self._last_next
         b.chain[0] = last is not None and (x is last or np.array_equal(x, last))
         b.x[:], b.u[:], b.x_next[:] = x, u, x_next
+        mhe = self._mhe
+        b.single[0] = self._single_start and mhe.active
         self._last_next = x_next       # the next sample's start, if it chains on
         b()
         if self.outlier_threshold is not None:
@@ -541,7 +570,6 @@ class JointParameterEstimator(ParameterEstimator):
         self._jstate[:] = b.state_next
         self._factor_out = b.L
         detected = bool(b.detected[0])
-        mhe = self._mhe
         if detected:
             self.jumps += 1
             if mhe is not None:      # a new start: the window from this measurement
@@ -556,19 +584,19 @@ class JointParameterEstimator(ParameterEstimator):
     def _mhe_step(self, mhe: MovingHorizonStart, x, u, x_next, b) -> None:
         """The moving-horizon start: the filter's (x, p) and covariance replaced by the
         window's batch MAP, projected onto the physical set as the filter's own update."""
-        switched = b is self._switched or (self._start_pair is not None
-                                          and b is self._start_pair[1])
+        switched = b is self._switched
         h_prev = float(b.h_prev[0]) if switched else 0.0
         u_prev = b.u_prev if switched else u
         z_x, p, C = mhe.add(x, u, u_prev, h_prev, float(b.h[0]), x_next,
                             self._jstate[NX:NZ])     # the filter's update of this sample
-        C_pp, C_xp = C[NX:, NX:], C[:NX, NX:]
-        p_proj = self.project(p, C_pp)
-        if np.any(p_proj != p):
-            z_x = z_x + C_xp @ np.linalg.solve(C_pp, p_proj - p)
         self._jstate[:NX] = z_x
-        self._jstate[NX:NZ] = p_proj
+        self._jstate[NX:NZ] = p
         self._Pi[:] = C
+        if not ((p >= self.lower).all() and (p <= self.upper).all()):
+            C_pp, C_xp = C[NX:, NX:], C[:NX, NX:]
+            p_proj = self.project(p, C_pp)
+            self._jstate[:NX] += C_xp @ np.linalg.solve(C_pp, p_proj - p)
+            self._jstate[NX:NZ] = p_proj
         self._factor_out = None
 
 
@@ -713,7 +741,7 @@ class MovingHorizonStart:
         self.samples = L
         if self.samples >= self.K:
             self.active = False        # the handover: the filter continues from here
-        return b.x_k.copy(), self.z[NX:].copy(), b.C.copy()
+        return b.x_k, b.z_next[NX:], b.C      # views: the caller copies them
 
 
 def _odometry_gain() -> float:
