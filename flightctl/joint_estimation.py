@@ -272,7 +272,7 @@ def joint_update(vehicle: VehicleConfig, iterations: int, window: int,
                       ca.vec(ca.horzcat(infos[:, 1:], ca.vec(info))))
     state_next = ca.vertcat(x_new, p_proj, ca.vec(C_next),
                             ca.if_else(detected, 0 * tail, tail))
-    L = capped_factor()(C_next[NX:, NX:], delta_max, c)
+    L = _capped_factor()(C_next[NX:, NX:], delta_max, c)
     names = (["x", "u", "x_next", "h"] + (["u_prev", "h_prev", "timing_var"] if switched
                                            else [])
              + ["interval", "chain", "single", "state", "model_var", "noise_var",
@@ -283,6 +283,13 @@ def joint_update(vehicle: VehicleConfig, iterations: int, window: int,
                        [state_next, gate, nu, statistic, detected, L,
                         Pi_walk[NX:, NX:]], names,
                        ["state_next", "gate", "nu", "statistic", "detected", "L", "P_walk"])
+
+
+@functools.lru_cache(maxsize=1)
+def _capped_factor() -> ca.Function:
+    """`capped_factor`, one Function for the filter's update and the start's steps (one
+    copy of its code in their library)."""
+    return capped_factor()
 
 
 MHE_CHUNK = 5     # samples per compiled call of the moving-horizon start's fold
@@ -296,26 +303,75 @@ def mhe_carry_size() -> int:
 def _mhe_body(vehicle: VehicleConfig, switched: bool) -> ca.Function:
     """One sample of `mhe_chunk`'s fold (one Function per vehicle and timing, so that the
     folds of every window length share its compiled code). MX: the RK4 stage is called,
-    not inlined four times, so the code the first (cold) samples run is small."""
+    not inlined four times, so the code the first (cold) samples run is small; the
+    element-wise RK4 combinations and the normal equations' accumulation are small SX
+    functions (straight-line code: in MX they cost more than the four stages)."""
     stage = joint_stage(vehicle)
     x, Xs = ca.MX.sym("x", NX), ca.MX.sym("X", NX, NQ + NP)
     u, up, hh, p = ca.MX.sym("u", 4), ca.MX.sym("up", 4), ca.MX.sym("hh", 2), ca.MX.sym("p", NP)
     y, w, sel = ca.MX.sym("y", NX), ca.MX.sym("w", NX), ca.MX.sym("sel")
     Hacc, gacc = ca.MX.sym("Hacc", NZ, NZ), ca.MX.sym("gacc", NZ)
     cost, xsel, Tsel = ca.MX.sym("cost"), ca.MX.sym("xsel", NX), ca.MX.sym("Tsel", NX, NZ)
-    x1, X1 = _rk4(stage, x, up, p, hh[0], Xs) if switched else (x, Xs)
-    x2, X2 = _rk4(stage, x1, u, p, hh[1], X1)
-    S = ca.horzcat(ca.vertcat(ca.MX.eye(3), ca.MX.zeros(NQ, 3)), X2)      # d x_j / dz
-    sign = ca.if_else(ca.dot(y[QUAT], x2[QUAT]) < 0, -1, 1)
-    r = ca.vertcat(y[0:6], sign * y[QUAT], y[10:13]) - x2
-    WS = ca.mtimes(ca.diag(w), S)
+    x1, X1 = _rk4_by_calls(stage, x, up, p, hh[0], Xs) if switched else (x, Xs)
+    x2, X2 = _rk4_by_calls(stage, x1, u, p, hh[1], X1)
     carry = [x, Xs, Hacc, gacc, cost, xsel, Tsel]
-    out = [x2, X2, Hacc + ca.mtimes(S.T, WS), gacc + ca.mtimes(WS.T, r),
-           cost + ca.dot(r, w * r), xsel + sel * x2, Tsel + sel * S]
+    out = [x2, X2, *_mhe_accumulate()(x2, X2, y, w, sel, Hacc, gacc, cost, xsel, Tsel)]
     c_in = ca.vertcat(*[ca.vec(c) for c in carry])
     body = ca.Function("mhe_body", [c_in, u, up, hh, y, w, sel, p],
                        [ca.vertcat(*[ca.vec(o) for o in out])])
     return body
+
+
+@functools.lru_cache(maxsize=1)
+def _rk4_point() -> ca.Function:
+    """(x, X, c, k, d) -> (x + c k, X + c d): an RK4 stage's point (SX)."""
+    x, X, c = ca.SX.sym("x", NX), ca.SX.sym("X", NX, NQ + NP), ca.SX.sym("c")
+    k, d = ca.SX.sym("k", NX), ca.SX.sym("d", NX, NQ + NP)
+    return ca.Function("rk4_point", [x, X, c, k, d], [x + c * k, X + c * d])
+
+
+@functools.lru_cache(maxsize=1)
+def _rk4_combine() -> ca.Function:
+    """(x, X, h, k1..k4, d1..d4) -> RK4's step of x and of its sensitivity X (SX)."""
+    x, X, h = ca.SX.sym("x", NX), ca.SX.sym("X", NX, NQ + NP), ca.SX.sym("h")
+    k = [ca.SX.sym(f"k{i}", NX) for i in range(4)]
+    d = [ca.SX.sym(f"d{i}", NX, NQ + NP) for i in range(4)]
+    return ca.Function("rk4_combine", [x, X, h, *k, *d],
+                       [x + h / 6 * (k[0] + 2 * k[1] + 2 * k[2] + k[3]),
+                        X + h / 6 * (d[0] + 2 * d[1] + 2 * d[2] + d[3])])
+
+
+def _rk4_by_calls(stage, x, u, p, h, X):
+    """`_rk4` (the same operations in the same order) with its element-wise steps as the
+    SX functions above."""
+    point = _rk4_point()
+    k1, d1 = stage(x, u, p, X)
+    a, A = point(x, X, h / 2, k1, d1)
+    k2, d2 = stage(a, u, p, A)
+    a, A = point(x, X, h / 2, k2, d2)
+    k3, d3 = stage(a, u, p, A)
+    a, A = point(x, X, h, k3, d3)
+    k4, d4 = stage(a, u, p, A)
+    return _rk4_combine()(x, X, h, k1, k2, k3, k4, d1, d2, d3, d4)
+
+
+@functools.lru_cache(maxsize=1)
+def _mhe_accumulate() -> ca.Function:
+    """(x_j, X_j, y_j, w, sel, J'WJ, J'W r, cost, x_sel, T_sel) -> the same with sample j
+    added: S = d x_j / dz = [[I; 0] X_j], r = y_j - x_j (y's quaternion in x's hemisphere),
+    J'WJ += S' diag(w) S (its upper triangle, mirrored), J'W r += S' diag(w) r, cost +=
+    r' diag(w) r, and sel (0 or 1) picks x_j and S (SX)."""
+    x2, X2 = ca.SX.sym("x", NX), ca.SX.sym("X", NX, NQ + NP)
+    y, w, sel = ca.SX.sym("y", NX), ca.SX.sym("w", NX), ca.SX.sym("sel")
+    Hacc, gacc = ca.SX.sym("Hacc", NZ, NZ), ca.SX.sym("gacc", NZ)
+    cost, xsel, Tsel = ca.SX.sym("cost"), ca.SX.sym("xsel", NX), ca.SX.sym("Tsel", NX, NZ)
+    S = ca.horzcat(ca.vertcat(ca.SX.eye(3), ca.SX.zeros(NQ, 3)), X2)
+    sign = ca.if_else(ca.dot(y[QUAT], x2[QUAT]) < 0, -1, 1)
+    r = ca.vertcat(y[0:6], sign * y[QUAT], y[10:13]) - x2
+    WS = ca.mtimes(ca.diag(w), S)
+    return ca.Function("mhe_accumulate", [x2, X2, y, w, sel, Hacc, gacc, cost, xsel, Tsel],
+                       [Hacc + _symmetric_product(S.T, WS.T), gacc + ca.mtimes(WS.T, r),
+                        cost + ca.dot(r, w * r), xsel + sel * x2, Tsel + sel * S])
 
 
 def mhe_chunk(vehicle: VehicleConfig, length: int, switched: bool) -> ca.Function:
@@ -343,43 +399,79 @@ def mhe_chunk(vehicle: VehicleConfig, length: int, switched: bool) -> ca.Functio
                        ["carry", "U", "U_prev", "H", "Y", "Wt", "sel", "p"], ["carry_next"])
 
 
-MHE_LINSOL = "ldl"   # the start's 17 x 17 solve (H SPD)
 MHE_DIRECT_MAX = 5   # windows of up to this many samples: one compiled call per step
 
 
-def mhe_gauss_newton(vehicle: VehicleConfig, length: int, switched: bool) -> ca.Function:
+def mhe_gauss_newton(vehicle: VehicleConfig, length: int, switched: bool,
+                     steps: int = 1) -> ca.Function:
     """One whole Gauss-Newton step of the moving-horizon start over exactly `length`
     samples, as one compiled call (what `MovingHorizonStart._evaluate` and the numpy algebra
     after it do, without a Python loop or a numpy call: the short windows' fast path):
 
-    (z = (x_0, p), U, U_prev (4 x L), H (2 x L), Y, Wt (13 x (L + 1)), p_prior, P_prior^-1)
-    -> (z + dz, x_L + T_x dz, T H^-1 T' (17 x 17), converged)
+    (z = (x_0, p), U, U_prev (4 x L), H (2 x L), Y, Wt (13 x (L + 1)), p_prior, P_prior^-1,
+     delta_max, c) -> (z + dz, x_L + T_x dz, T H^-1 T' (17 x 17), converged, L)
 
     H, g the normal equations of the MAP objective at z (`mhe_chunk`'s, plus the prior),
     dz = H^-1 g, T = d(x_L, p)/d(x_0, p) at z, converged: every |dz_i| <= 1e-3 of its
-    posterior std (the stopping test of the chunked path)."""
+    posterior std (the stopping test of the chunked path), L the tube factor of p's
+    covariance (`capped_factor` with delta_max, c: the filter's own output L).
+
+    `steps` > 1: that many Gauss-Newton steps in the one call, every step but the last
+    only z += H^-1 g (an LDL' solve of one right-hand side: no inverse, no covariance, no
+    stopping test), the last as above: the first sample's two evaluations at the cost of
+    one call (always both: the chunked path would stop after the first had it converged,
+    a step below 1e-3 of the posterior std)."""
     chunk = mhe_chunk(vehicle, length, switched)
     z, p_prior = ca.MX.sym("z", NZ), ca.MX.sym("p_prior", NP)
     P0i = ca.MX.sym("P_prior_inv", NP, NP)
+    delta_max, c_scale = ca.MX.sym("delta_max", NP), ca.MX.sym("c")
     U, Up = ca.MX.sym("U", 4, length), ca.MX.sym("U_prev", 4, length)
     Hh, Y = ca.MX.sym("H", 2, length), ca.MX.sym("Y", NX, length + 1)
     Wt = ca.MX.sym("Wt", NX, length + 1)
-    x0, p = z[:NX], z[NX:]
     y0, w0 = Y[:, 0], Wt[:, 0]
-    sign = ca.if_else(ca.dot(y0[QUAT], x0[QUAT]) < 0, -1, 1)
-    r0 = ca.vertcat(y0[0:6], sign * y0[QUAT], y0[10:13]) - x0
     X0 = ca.vertcat(ca.MX.zeros(3, NQ + NP), ca.horzcat(ca.MX.eye(NQ), ca.MX.zeros(NQ, NP)))
-    carry = ca.vertcat(x0, ca.vec(X0), ca.vec(ca.diag(ca.vertcat(w0, ca.MX.zeros(NP)))),
-                       ca.vertcat(w0 * r0, ca.MX.zeros(NP)), 0, ca.MX.zeros(NX),
-                       ca.MX.zeros(NX * NZ))
     sel = ca.DM.zeros(1, length)
     sel[0, length - 1] = 1.0                                  # the newest sample
-    c = chunk(carry, U, Up, Hh, Y[:, 1:], Wt[:, 1:], sel, p)
-    z_next, x_k, C, small = _mhe_algebra()(c, z, p_prior, P0i)
-    name = f"mhe_gn{length}_switched" if switched else f"mhe_gn{length}"
-    return ca.Function(name, [z, U, Up, Hh, Y, Wt, p_prior, P0i], [z_next, x_k, C, small],
-                       ["z", "U", "U_prev", "H", "Y", "Wt", "p_prior", "P_prior_inv"],
-                       ["z_next", "x_k", "C", "converged"])
+
+    def normal_equations(z):
+        x0, p = z[:NX], z[NX:]
+        sign = ca.if_else(ca.dot(y0[QUAT], x0[QUAT]) < 0, -1, 1)
+        r0 = ca.vertcat(y0[0:6], sign * y0[QUAT], y0[10:13]) - x0
+        carry = ca.vertcat(x0, ca.vec(X0), ca.vec(ca.diag(ca.vertcat(w0, ca.MX.zeros(NP)))),
+                           ca.vertcat(w0 * r0, ca.MX.zeros(NP)), 0, ca.MX.zeros(NX),
+                           ca.MX.zeros(NX * NZ))
+        return chunk(carry, U, Up, Hh, Y[:, 1:], Wt[:, 1:], sel, p)
+
+    z_i = z
+    for _ in range(steps - 1):
+        z_i = _mhe_step_only()(normal_equations(z_i), z_i, p_prior, P0i)
+    z_next, x_k, C, small = _mhe_algebra()(normal_equations(z_i), z_i, p_prior, P0i)
+    L = _capped_factor()(C[NX:, NX:], delta_max, c_scale)
+    name = (f"mhe_gn{length}" + (f"x{steps}" if steps > 1 else "")
+            + ("_switched" if switched else ""))
+    return ca.Function(name, [z, U, Up, Hh, Y, Wt, p_prior, P0i, delta_max, c_scale],
+                       [z_next, x_k, C, small, L],
+                       ["z", "U", "U_prev", "H", "Y", "Wt", "p_prior", "P_prior_inv",
+                        "delta_max", "c"], ["z_next", "x_k", "C", "converged", "L"])
+
+
+def _normal_equations(c, z, p_prior, P0i):
+    """(H (symmetrised), g, x_sel, T_x) of the MAP objective at z from `mhe_chunk`'s carry."""
+    at = np.cumsum([0, NX, NX * (NQ + NP), NZ * NZ, NZ, 1, NX, NX * NZ])
+    H = ca.reshape(c[at[2]:at[3]], NZ, NZ) + ca.diagcat(ca.MX.zeros(NX, NX), P0i)
+    g = c[at[3]:at[4]] - ca.vertcat(ca.MX.zeros(NX), ca.mtimes(P0i, z[NX:] - p_prior))
+    return (0.5 * (H + H.T), g, c[at[5]:at[6]], ca.reshape(c[at[6]:at[7]], NX, NZ))
+
+
+@functools.lru_cache(maxsize=1)
+def _mhe_step_only() -> ca.Function:
+    """(carry, z, p_prior, P_prior^-1) -> z + H^-1 g: a Gauss-Newton step without the
+    covariance (an inner step of `mhe_gauss_newton` with `steps` > 1)."""
+    c = ca.MX.sym("carry", mhe_carry_size())
+    z, p_prior = ca.MX.sym("z", NZ), ca.MX.sym("p_prior", NP)
+    P0i = ca.MX.sym("P_prior_inv", NP, NP)
+    H, g, _, _ = _normal_equations(c, z, p_prior, P0i)
+    return ca.Function("mhe_step_only", [c, z, p_prior, P0i], [z + ca.solve(H, g, "ldl")])
 
 
 @functools.lru_cache(maxsize=1)
@@ -388,18 +480,15 @@ def _mhe_algebra() -> ca.Function:
     (z + dz, x_L + T_x dz, T H^-1 T', converged), one Function that every window length's
     `mhe_gauss_newton` calls, so that its code is shared (and warm after the start's
     first cycle) rather than one copy per length. MX (looped) operations, not unrolled:
-    the start runs this code once per cycle for a few cycles per flight, where its size,
-    not its flops, is the cost. H is SPD (J'WJ + the prior's weight on p, every residual
-    weighted): an LDL' solve, not QR (half the cost, s12-start)."""
+    the start's first cycle runs this code cold, where its size, not its flops, is the
+    cost (an unrolled SX Cholesky version was 3.5 times faster warm and 3 times slower in
+    that cycle, docs/results/wave3/s12-start). H is SPD (J'WJ + the prior's weight on p,
+    every residual weighted): an LDL' solve, not QR (half the cost)."""
     c = ca.MX.sym("carry", mhe_carry_size())
     z, p_prior = ca.MX.sym("z", NZ), ca.MX.sym("p_prior", NP)
     P0i = ca.MX.sym("P_prior_inv", NP, NP)
-    p = z[NX:]
-    at = np.cumsum([0, NX, NX * (NQ + NP), NZ * NZ, NZ, 1, NX, NX * NZ])
-    H = ca.reshape(c[at[2]:at[3]], NZ, NZ) + ca.diagcat(ca.MX.zeros(NX, NX), P0i)
-    g = c[at[3]:at[4]] - ca.vertcat(ca.MX.zeros(NX), ca.mtimes(P0i, p - p_prior))
-    x_sel, T_x = c[at[5]:at[6]], ca.reshape(c[at[6]:at[7]], NX, NZ)
-    Hinv = ca.solve(0.5 * (H + H.T), ca.MX.eye(NZ), MHE_LINSOL)
+    H, g, x_sel, T_x = _normal_equations(c, z, p_prior, P0i)
+    Hinv = ca.solve(H, ca.MX.eye(NZ), "ldl")
     Hinv = 0.5 * (Hinv + Hinv.T)
     dz = ca.mtimes(Hinv, g)
     # C = T H^-1 T' with T = [T_x; 0 I] by blocks: (x, x) T_x H^-1 T_x', (x, p) the
@@ -436,6 +525,8 @@ def _compiled(vehicle: VehicleConfig, iterations: int, window: int,
                  joint_update(vehicle, iterations, window, True)]
     functions += [mhe_gauss_newton(vehicle, n, s) for n in range(1, start + 1)
                   for s in (False, True)]
+    if start:     # the first sample's two evaluations (`mhe_cycle_steps` 2) in one call
+        functions += [mhe_gauss_newton(vehicle, 1, s, steps=2) for s in (False, True)]
     name = f"joint_estimator_{vehicle.name}" + (f"_start{start}" if start else "")
     return codegen.compile_functions(functions, name,
                                      f"the {vehicle.name} joint (x, p) estimator",
@@ -487,6 +578,8 @@ class JointParameterEstimator(ParameterEstimator):
             self._mhe = MovingHorizonStart(_compiled_mhe(vehicle), self.mhe_samples, noise_var,
                                            config.mhe_iterations, config.mhe_cycle_steps,
                                            functions if direct else None)
+            self._mhe.delta_max[:] = self._factor.delta
+            self._mhe.c[0] = self.confidence_scale
         else:
             self._mhe = None
         self._warm_up(vehicle)
@@ -587,8 +680,8 @@ class JointParameterEstimator(ParameterEstimator):
         switched = b is self._switched
         h_prev = float(b.h_prev[0]) if switched else 0.0
         u_prev = b.u_prev if switched else u
-        z_x, p, C = mhe.add(x, u, u_prev, h_prev, float(b.h[0]), x_next,
-                            self._jstate[NX:NZ])     # the filter's update of this sample
+        z_x, p, C, L = mhe.add(x, u, u_prev, h_prev, float(b.h[0]), x_next,
+                               self._jstate[NX:NZ])     # the filter's update of this sample
         self._jstate[:NX] = z_x
         self._jstate[NX:NZ] = p
         self._Pi[:] = C
@@ -597,7 +690,7 @@ class JointParameterEstimator(ParameterEstimator):
             p_proj = self.project(p, C_pp)
             self._jstate[:NX] += C_xp @ np.linalg.solve(C_pp, p_proj - p)
             self._jstate[NX:NZ] = p_proj
-        self._factor_out = None
+        self._factor_out = L          # of C's p block (the projection moves p only)
 
 
 class MovingHorizonStart:
@@ -626,14 +719,22 @@ class MovingHorizonStart:
         self.H, self.Y, self.Wt = np.zeros((n, 2)), np.zeros((n + 1, NX)), np.zeros((n + 1, NX))
         self.noise_w = 1.0 / np.asarray(noise_var, float)
         self.p_prior, self.P_prior_inv = np.zeros(NP), np.zeros((NP, NP))
+        self.delta_max, self.c = np.zeros(NP), np.zeros(1)   # the tube factor's (direct path)
         # the short windows' fast path: one compiled Gauss-Newton step per window length,
         # reading the window where it lives
         self.direct = None if direct is None else [
             tuple(_Buffers(direct[f"mhe_gn{n}{tail}"], U=self.U[:n], U_prev=self.U_prev[:n],
                            H=self.H[:n], Y=self.Y[:n + 1], Wt=self.Wt[:n + 1],
-                           p_prior=self.p_prior, P_prior_inv=self.P_prior_inv)
+                           p_prior=self.p_prior, P_prior_inv=self.P_prior_inv,
+                           delta_max=self.delta_max, c=self.c)
                   for tail in ("", "_switched"))
             for n in range(1, horizon + 1)]
+        # the first sample's two evaluations in one call (with `cycle_steps` 2)
+        self.first_two = None if direct is None or "mhe_gn1x2" not in direct else tuple(
+            _Buffers(direct[f"mhe_gn1x2{tail}"], U=self.U[:1], U_prev=self.U_prev[:1],
+                     H=self.H[:1], Y=self.Y[:2], Wt=self.Wt[:2], p_prior=self.p_prior,
+                     P_prior_inv=self.P_prior_inv, delta_max=self.delta_max, c=self.c)
+            for tail in ("", "_switched"))
         self.carry = np.zeros(mhe_carry_size())
         self.X0 = np.zeros((NQ + NP, NX))               # column-major d x_0 / d(v0, q0, w0, p)
         self.X0[np.arange(NQ), 3 + np.arange(NQ)] = 1.0
@@ -683,7 +784,8 @@ class MovingHorizonStart:
 
     def add(self, x, u, u_prev, h_prev: float, h: float, x_next, p_guess=None):
         """Take sample (x_k, u_k, x_{k+1}) (the first one's x_k the window's y_0); return
-        (x_{k+1}, p, covariance of (x_{k+1}, p) (17 x 17)) at the window's optimum.
+        (x_{k+1}, p, covariance of (x_{k+1}, p) (17 x 17), its tube factor or None) at the
+        window's optimum.
         `p_guess` (with `cycle_steps`): the iterations start from it instead of the previous
         sample's p (the recursive filter's update of the previous optimum with this sample:
         one linearised step ahead, so that the few iterations the bound allows suffice)."""
@@ -722,12 +824,17 @@ class MovingHorizonStart:
         self.samples = n + 1
         if self.samples >= self.K:
             self.active = False        # the handover: the filter continues from here
-        return x_k, z[NX:].copy(), 0.5 * (C + C.T)
+        return x_k, z[NX:].copy(), 0.5 * (C + C.T), None
 
     def _add_direct(self, n: int, iterations: int):
         """`add`'s Gauss-Newton iterations as compiled calls over the n + 1 samples so far
-        (`mhe_gauss_newton`): the same steps and stopping test as the chunked path."""
+        (`mhe_gauss_newton`): the same steps and stopping test as the chunked path, but
+        the first sample's two evaluations are both made, in one call (`first_two`)."""
         held, switched = self.direct[n]
+        if n == 0 and iterations == 2 and self.first_two is not None:
+            held, switched = self.first_two      # both evaluations, one call
+            iterations = 1
+            self.evaluations += 1
         b = switched if self.any_switched else held      # its window inputs are bound
         L = n + 1
         b.z[:] = self.z
@@ -741,7 +848,7 @@ class MovingHorizonStart:
         self.samples = L
         if self.samples >= self.K:
             self.active = False        # the handover: the filter continues from here
-        return b.x_k, b.z_next[NX:], b.C      # views: the caller copies them
+        return b.x_k, b.z_next[NX:], b.C, b.L      # views: the caller copies them
 
 
 def _odometry_gain() -> float:

@@ -60,6 +60,18 @@ def timed():
 
 
 ctrl._estimate = timed
+
+
+def odometry(noise_rng):
+    scale = np.repeat(NOISE, [3, 3, 4, 3])
+
+    def measure(x):
+        y = x + noise_rng.normal(0.0, 1.0, 13) * scale
+        y[6:10] /= np.linalg.norm(y[6:10])
+        return y
+    return measure
+
+
 acc: dict = {}
 if os.environ.get("PARTS"):       # per compiled call: where a start cycle's time goes
     def wrap(b, label):
@@ -95,12 +107,7 @@ for i in range(FLIGHTS):
         dp = dp.copy()
         dp[3] = min(dp[3] + 0.3, 0.5)
         dp_at = 1.0
-    noise_rng, scale = np.random.default_rng(1000 + i), np.repeat(NOISE, [3, 3, 4, 3])
-
-    def measure(x):
-        y = x + noise_rng.normal(0.0, 1.0, 13) * scale
-        y[6:10] /= np.linalg.norm(y[6:10])
-        return y
+    measure = odometry(np.random.default_rng(1000 + i))
     est.reset()
     rec = {"t": [], "start": [], "jump": []}
     res = fly(sc, ctrl, dp=dp, dp_at_s=dp_at, measure=measure)

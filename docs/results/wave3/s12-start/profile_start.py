@@ -14,9 +14,9 @@ import time
 
 import numpy as np
 
+from flightctl import make_controller
 from flightctl.estimation import make_estimator
 from flightctl.scenario import load_scenario
-from flightctl import make_controller
 
 NOISE = (0.002, 0.01, 0.001, 0.01)
 REPEAT = int(os.environ.get("REPEAT", 40))
@@ -29,6 +29,8 @@ cc = ctrl.scenario.controller
 est = make_estimator(sc.vehicle, ctrl.period_s, cc.param_deviation_max,
                      dataclasses.replace(cc.estimation, **settings), odometry_noise_std=NOISE)
 acc = collections.defaultdict(float)
+if os.environ.get('NOFUSED') and est._mhe is not None:
+    est._mhe.first_two = None
 
 
 def timed(b, label):
@@ -46,7 +48,8 @@ for b in (est._held, est._switched):
 for b in getattr(est, "_start_pair", None) or ():
     timed(b, "filter1")
 if est._mhe is not None and est._mhe.direct:
-    for pair in est._mhe.direct:
+    fused = getattr(est._mhe, "first_two", None)
+    for pair in est._mhe.direct + ([fused] if fused else []):
         for b in pair:
             timed(b, "gn")
 timed(est._factor, "factor")
@@ -54,7 +57,7 @@ n = len(U)
 K = 8
 WARM = int(os.environ.get('WARM', 0))
 rows = collections.defaultdict(list)
-for r in range(REPEAT):
+for _r in range(REPEAT):
     est.reset()
     for j in range(n):
         if WARM and j < 5 and est._mhe is not None:

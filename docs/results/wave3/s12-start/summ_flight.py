@@ -34,6 +34,7 @@ for label, row in rows.items():
     out = [label]
     for k in ("start", "first", "other"):
         a = np.array(row[k])
-        out.append(f"{k} n={len(a)} {np.median(a):.3f} / {np.percentile(a, 99):.3f} / {a.max():.3f}")
+        out.append(f"{k} n={len(a)} {np.median(a):.3f} / {np.percentile(a, 99):.3f} / "
+                   f"{a.max():.3f}")
     out.append(f"load {min(row['load']):.2f}-{max(row['load']):.2f}")
     print(" | ".join(out))
