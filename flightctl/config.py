@@ -459,15 +459,16 @@ class EstimationConfig:
                                   "prediction through the controller's model), relinearised "
                                   "at its own iterate (Gauss-Newton), covariance from its "
                                   "Hessian; then the recursive filter from that mean and "
-                                  "covariance. Default 5 with `mhe_cycle_steps` 2: the filter "
-                                  "alone (0, the flights before s12-start) is overconfident "
-                                  "in the start transient (track-B NEES 7.39 over cycles 1-25, "
-                                  "band [2.86, 5.33], p outside c P in 12.8 % of them), the "
-                                  "start is not (4.13, 1.2 %), at 0.09-0.13 ms per cycle "
-                                  "(docs/results/wave3/s11-start, s12-start); 25 with "
-                                  "`mhe_cycle_steps` 0 was s10-mhe's (0.9-1.3 ms per cycle). "
-                                  "The filter on p alone (exact state estimates) has no start",
-                                  default=5)
+                                  "covariance. 0 (default): the filter from the first sample, "
+                                  "overconfident in the start transient (track-B NEES 7.39 "
+                                  "over cycles 1-25, band [2.86, 5.33], p outside c P in "
+                                  "12.8 % of them). 5 with `mhe_cycle_steps` 2 makes it "
+                                  "consistent (4.13, 1.2 %; docs/results/wave3/s11-start) at "
+                                  "0.10-0.19 ms in its cycles 2-5 and 0.15-0.23 ms in its "
+                                  "first, measured at load 7 (s12-start; the filter's own "
+                                  "cycles 0.04-0.09 ms): over the issue's 0.15 ms per cycle "
+                                  "in its first cycle, so opt-in. 25 with `mhe_cycle_steps` 0: "
+                                  "s10-mhe's, 0.9-1.3 ms per cycle", default=0)
     mhe_iterations: int = spec(1, 20, "", "Gauss-Newton evaluations per sample of the "
                                "moving-horizon start (warm-started at the previous sample's "
                                "optimum; stops once a step is below 1e-3 of the posterior std)",
@@ -478,10 +479,10 @@ class EstimationConfig:
                                 "max(1, this // n) of `mhe_iterations`; bounds the start's cost "
                                 "per cycle; with a bound each sample's iterations start from "
                                 "the filter's update of the previous optimum (one "
-                                "linearisation of the filter, not its iterations). Default 2: "
-                                "two evaluations at the first sample, one at each later one. "
-                                "0: no bound, from the previous optimum (s10-mhe's flights)",
-                                default=2)
+                                "linearisation of the filter, not its iterations). 2 with "
+                                "`mhe_start_samples` 5: two evaluations at the first sample "
+                                "(in one compiled call), one at each later one. 0: no bound, "
+                                "from the previous optimum (s10-mhe's flights)", default=0)
     model_change_iterations: int = spec(0, 20, "", "ST-MPC: when a preparation moves the "
                                         "prediction model's p by more than "
                                         "`model_change_threshold`, solve the new tightened QP "

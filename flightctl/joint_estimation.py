@@ -35,9 +35,15 @@ optimum, which the steps above, linearised once per sample, are not when the ini
 is large (docs/results/wave3/s10-consistency, s10-mhe); the filter continues from it.
 A short start, K = 5 with `mhe_cycle_steps` 2 (at most max(1, 2 // n) Gauss-Newton
 evaluations at the window's n-th sample, each from the filter's one-step update of the
-previous optimum, one compiled call each: `mhe_gauss_newton`), is nearly as consistent as
-K = 25 on track-B and A; opt-in, as its 5 cycles cost 0.13-0.53 ms, above the issue's
-0.15 ms per cycle (docs/results/wave3/s11-start).
+previous optimum, one compiled call per sample: `mhe_gauss_newton`), is nearly as consistent
+as K = 25 on track-B and A (docs/results/wave3/s11-start). Its cycles (s12-start): the
+filter's own update with one linearisation (its `single` input: the same compiled code,
+not a second library, which the start's first cycle would run cold), then the window's
+step, compiled into the filter's library so that both share the RK4 stage's code, its
+17 x 17 algebra one shared MX function (LDL'), the tube factor from the same call; every
+path is run once at construction (`_warm_up`). 0.10-0.19 ms in cycles 2-5 of a chain and
+0.15-0.23 ms in the first (its code cold), at load 7: over the issue's 0.15 ms per cycle
+in that cycle, so opt-in (`mhe_start_samples` 0 by default).
 
 With zero odometry noise the filter is the p-only one (x known exactly), which is what
 `make_estimator` then builds. A sample whose start is not the previous sample's end (a
@@ -303,75 +309,29 @@ def mhe_carry_size() -> int:
 def _mhe_body(vehicle: VehicleConfig, switched: bool) -> ca.Function:
     """One sample of `mhe_chunk`'s fold (one Function per vehicle and timing, so that the
     folds of every window length share its compiled code). MX: the RK4 stage is called,
-    not inlined four times, so the code the first (cold) samples run is small; the
-    element-wise RK4 combinations and the normal equations' accumulation are small SX
-    functions (straight-line code: in MX they cost more than the four stages)."""
+    not inlined four times, so the code the first (cold) samples run is small (SX
+    functions for the RK4 combinations and the accumulation, straight-line code of 120 kB,
+    were 10-20 % faster in the later cycles and that much slower in the first,
+    docs/results/wave3/s12-start)."""
     stage = joint_stage(vehicle)
     x, Xs = ca.MX.sym("x", NX), ca.MX.sym("X", NX, NQ + NP)
     u, up, hh, p = ca.MX.sym("u", 4), ca.MX.sym("up", 4), ca.MX.sym("hh", 2), ca.MX.sym("p", NP)
     y, w, sel = ca.MX.sym("y", NX), ca.MX.sym("w", NX), ca.MX.sym("sel")
     Hacc, gacc = ca.MX.sym("Hacc", NZ, NZ), ca.MX.sym("gacc", NZ)
     cost, xsel, Tsel = ca.MX.sym("cost"), ca.MX.sym("xsel", NX), ca.MX.sym("Tsel", NX, NZ)
-    x1, X1 = _rk4_by_calls(stage, x, up, p, hh[0], Xs) if switched else (x, Xs)
-    x2, X2 = _rk4_by_calls(stage, x1, u, p, hh[1], X1)
+    x1, X1 = _rk4(stage, x, up, p, hh[0], Xs) if switched else (x, Xs)
+    x2, X2 = _rk4(stage, x1, u, p, hh[1], X1)
+    S = ca.horzcat(ca.vertcat(ca.MX.eye(3), ca.MX.zeros(NQ, 3)), X2)      # d x_j / dz
+    sign = ca.if_else(ca.dot(y[QUAT], x2[QUAT]) < 0, -1, 1)
+    r = ca.vertcat(y[0:6], sign * y[QUAT], y[10:13]) - x2
+    WS = ca.mtimes(ca.diag(w), S)
     carry = [x, Xs, Hacc, gacc, cost, xsel, Tsel]
-    out = [x2, X2, *_mhe_accumulate()(x2, X2, y, w, sel, Hacc, gacc, cost, xsel, Tsel)]
+    out = [x2, X2, Hacc + ca.mtimes(S.T, WS), gacc + ca.mtimes(WS.T, r),
+           cost + ca.dot(r, w * r), xsel + sel * x2, Tsel + sel * S]
     c_in = ca.vertcat(*[ca.vec(c) for c in carry])
     body = ca.Function("mhe_body", [c_in, u, up, hh, y, w, sel, p],
                        [ca.vertcat(*[ca.vec(o) for o in out])])
     return body
-
-
-@functools.lru_cache(maxsize=1)
-def _rk4_point() -> ca.Function:
-    """(x, X, c, k, d) -> (x + c k, X + c d): an RK4 stage's point (SX)."""
-    x, X, c = ca.SX.sym("x", NX), ca.SX.sym("X", NX, NQ + NP), ca.SX.sym("c")
-    k, d = ca.SX.sym("k", NX), ca.SX.sym("d", NX, NQ + NP)
-    return ca.Function("rk4_point", [x, X, c, k, d], [x + c * k, X + c * d])
-
-
-@functools.lru_cache(maxsize=1)
-def _rk4_combine() -> ca.Function:
-    """(x, X, h, k1..k4, d1..d4) -> RK4's step of x and of its sensitivity X (SX)."""
-    x, X, h = ca.SX.sym("x", NX), ca.SX.sym("X", NX, NQ + NP), ca.SX.sym("h")
-    k = [ca.SX.sym(f"k{i}", NX) for i in range(4)]
-    d = [ca.SX.sym(f"d{i}", NX, NQ + NP) for i in range(4)]
-    return ca.Function("rk4_combine", [x, X, h, *k, *d],
-                       [x + h / 6 * (k[0] + 2 * k[1] + 2 * k[2] + k[3]),
-                        X + h / 6 * (d[0] + 2 * d[1] + 2 * d[2] + d[3])])
-
-
-def _rk4_by_calls(stage, x, u, p, h, X):
-    """`_rk4` (the same operations in the same order) with its element-wise steps as the
-    SX functions above."""
-    point = _rk4_point()
-    k1, d1 = stage(x, u, p, X)
-    a, A = point(x, X, h / 2, k1, d1)
-    k2, d2 = stage(a, u, p, A)
-    a, A = point(x, X, h / 2, k2, d2)
-    k3, d3 = stage(a, u, p, A)
-    a, A = point(x, X, h, k3, d3)
-    k4, d4 = stage(a, u, p, A)
-    return _rk4_combine()(x, X, h, k1, k2, k3, k4, d1, d2, d3, d4)
-
-
-@functools.lru_cache(maxsize=1)
-def _mhe_accumulate() -> ca.Function:
-    """(x_j, X_j, y_j, w, sel, J'WJ, J'W r, cost, x_sel, T_sel) -> the same with sample j
-    added: S = d x_j / dz = [[I; 0] X_j], r = y_j - x_j (y's quaternion in x's hemisphere),
-    J'WJ += S' diag(w) S (its upper triangle, mirrored), J'W r += S' diag(w) r, cost +=
-    r' diag(w) r, and sel (0 or 1) picks x_j and S (SX)."""
-    x2, X2 = ca.SX.sym("x", NX), ca.SX.sym("X", NX, NQ + NP)
-    y, w, sel = ca.SX.sym("y", NX), ca.SX.sym("w", NX), ca.SX.sym("sel")
-    Hacc, gacc = ca.SX.sym("Hacc", NZ, NZ), ca.SX.sym("gacc", NZ)
-    cost, xsel, Tsel = ca.SX.sym("cost"), ca.SX.sym("xsel", NX), ca.SX.sym("Tsel", NX, NZ)
-    S = ca.horzcat(ca.vertcat(ca.SX.eye(3), ca.SX.zeros(NQ, 3)), X2)
-    sign = ca.if_else(ca.dot(y[QUAT], x2[QUAT]) < 0, -1, 1)
-    r = ca.vertcat(y[0:6], sign * y[QUAT], y[10:13]) - x2
-    WS = ca.mtimes(ca.diag(w), S)
-    return ca.Function("mhe_accumulate", [x2, X2, y, w, sel, Hacc, gacc, cost, xsel, Tsel],
-                       [Hacc + _symmetric_product(S.T, WS.T), gacc + ca.mtimes(WS.T, r),
-                        cost + ca.dot(r, w * r), xsel + sel * x2, Tsel + sel * S])
 
 
 def mhe_chunk(vehicle: VehicleConfig, length: int, switched: bool) -> ca.Function:

@@ -194,3 +194,72 @@ def test_short_start_exact_data_recovers_p():
     e = est.p_hat - p_true
     assert np.all(np.abs(e) <= est.std), e / est.std
     assert np.all(np.abs(e) <= 0.05 * DELTA)
+
+
+def test_warm_up_changes_no_estimate(monkeypatch):
+    """The construction's warm-up (`_warm_up`: a start's worth of updates on a vehicle at
+    rest, then a reset) leaves nothing behind: the same data give bit-identical estimates,
+    covariances and tube factors with and without it, through the start, the handover and
+    a restart."""
+    from flightctl.joint_estimation import JointParameterEstimator
+
+    rng = np.random.default_rng(12)
+    p_true = P_TRUE + np.array([0.5, -0.4, 0.3, 0.6]) * DELTA
+    Y, U = _data(rng, 12, p_true)
+    warm = _joint(**SHORT)
+    monkeypatch.setattr(JointParameterEstimator, "_warm_up", lambda self, vehicle: None)
+    cold = _joint(**SHORT)
+    assert warm._mhe.evaluations == cold._mhe.evaluations == 0
+    for est in (warm, cold):
+        est.reset()
+    for k in range(12):
+        if k == 8:
+            warm.reset(), cold.reset()
+        for est in (warm, cold):
+            est.update(Y[k], U[k], Y[k + 1])
+        assert np.array_equal(warm._jstate, cold._jstate)
+        assert np.array_equal(warm.param_factor(), cold.param_factor())
+
+
+def test_start_filter_update_is_the_one_linearisation_filter():
+    """During the start the filter's update runs with its `single` input set: the same
+    compiled update as the filter with `iterations` 1 (a separate library), to round-off,
+    on the same first sample from the prior."""
+    rng = np.random.default_rng(13)
+    p_true = P_TRUE + np.array([0.8, -0.6, 0.5, 0.9]) * DELTA
+    Y, U = _data(rng, 3, p_true)
+    start, one = _joint(**SHORT), _joint(mhe_start_samples=0, iterations=1)
+    full = _joint(mhe_start_samples=0)
+    for k in range(2):
+        if k:   # the same state before the second sample too
+            one._jstate[:] = full._jstate[:] = start._jstate
+            one._last_next = full._last_next = start._last_next
+        for est in (start, one, full):
+            est.update(Y[k], U[k], Y[k + 1])
+        a, b = start._held.state_next, one._held.state_next
+        assert np.allclose(a, b, rtol=1e-12, atol=1e-18), np.abs(a - b).max()
+        assert not np.allclose(full._held.state_next[:17], a[:17], rtol=1e-6, atol=0)
+
+
+def test_first_sample_call_is_two_gauss_newton_steps():
+    """The first sample's two evaluations in one compiled call (`mhe_gn1x2`) equal two
+    calls of the one-step function, the second from the first's iterate (to round-off),
+    from a point away from the optimum."""
+    rng = np.random.default_rng(14)
+    p_true = P_TRUE + np.array([0.9, -0.9, 0.7, 0.9]) * DELTA
+    Y, U = _data(rng, 2, p_true)
+    est = _joint(**SHORT)
+    est.update(Y[0], U[0], Y[1])          # the window holds sample 1
+    mhe = est._mhe
+    z0 = np.r_[Y[0], est.p_nominal]
+    one, two = mhe.direct[0][0], mhe.first_two[0]
+    one.z[:] = z0
+    one()
+    assert one.converged[0] < 0.5
+    one.z[:] = one.z_next
+    one()
+    two.z[:] = z0
+    two()
+    for name in ("z_next", "x_k", "C", "L"):
+        a, b = getattr(one, name), getattr(two, name)
+        assert np.allclose(a, b, rtol=1e-10, atol=1e-14 * np.abs(a).max()), name
