@@ -464,11 +464,12 @@ class EstimationConfig:
                                   "over cycles 1-25, band [2.86, 5.33], p outside c P in "
                                   "12.8 % of them). 5 with `mhe_cycle_steps` 2 makes it "
                                   "consistent (4.13, 1.2 %; docs/results/wave3/s11-start) at "
-                                  "0.10-0.19 ms in its cycles 2-5 and 0.15-0.23 ms in its "
-                                  "first, measured at load 7 (s12-start; the filter's own "
-                                  "cycles 0.04-0.09 ms): over the issue's 0.15 ms per cycle "
-                                  "in its first cycle, so opt-in. 25 with `mhe_cycle_steps` 0: "
-                                  "s10-mhe's, 0.9-1.3 ms per cycle", default=0)
+                                  "0.09-0.17 ms in its cycles 2-5 and 0.150-0.19 ms in its "
+                                  "first (replayed, load 6-9; the filter alone 0.04-0.09 ms "
+                                  "in the same cycles; docs/results/wave3/s12-start): not "
+                                  "below the issue's 0.15 ms per cycle in its first cycle, so "
+                                  "opt-in. 25 with `mhe_cycle_steps` 0: s10-mhe's, 0.9-1.3 ms "
+                                  "per cycle", default=0)
     mhe_iterations: int = spec(1, 20, "", "Gauss-Newton evaluations per sample of the "
                                "moving-horizon start (warm-started at the previous sample's "
                                "optimum; stops once a step is below 1e-3 of the posterior std)",

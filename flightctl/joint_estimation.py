@@ -41,9 +41,9 @@ filter's own update with one linearisation (its `single` input: the same compile
 not a second library, which the start's first cycle would run cold), then the window's
 step, compiled into the filter's library so that both share the RK4 stage's code, its
 17 x 17 algebra one shared MX function (LDL'), the tube factor from the same call; every
-path is run once at construction (`_warm_up`). 0.10-0.19 ms in cycles 2-5 of a chain and
-0.15-0.23 ms in the first (its code cold), at load 7: over the issue's 0.15 ms per cycle
-in that cycle, so opt-in (`mhe_start_samples` 0 by default).
+path is run once at construction (`_warm_up`). 0.09-0.17 ms in cycles 2-5 of a chain and
+0.150-0.19 ms in the first (its code cold; replayed, load 6-9): not below the issue's
+0.15 ms per cycle in that cycle, so opt-in (`mhe_start_samples` 0 by default).
 
 With zero odometry noise the filter is the p-only one (x known exactly), which is what
 `make_estimator` then builds. A sample whose start is not the previous sample's end (a
