@@ -563,6 +563,7 @@ class JointParameterEstimator(ParameterEstimator):
                 self.param_factor()
         if self._mhe is not None:
             self._mhe.evaluations = 0
+        self.outliers = 0           # counters `reset` keeps (a flight's own)
 
     @property
     def covariance(self) -> np.ndarray:

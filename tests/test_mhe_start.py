@@ -9,7 +9,8 @@ import scipy.optimize
 from test_estimation import DELTA, DT, P_TRUE, VEHICLE, _rocking, _stabiliser
 from test_joint_estimation import NOISE, PER_COMPONENT, _joint
 
-from flightctl.estimation import OneStepModel
+from flightctl.config import EstimationConfig
+from flightctl.estimation import OneStepModel, make_estimator
 from flightctl.model import continuous_dynamics, hover_state, rk4
 
 NX = 13
@@ -210,6 +211,9 @@ def test_warm_up_changes_no_estimate(monkeypatch):
     monkeypatch.setattr(JointParameterEstimator, "_warm_up", lambda self, vehicle: None)
     cold = _joint(**SHORT)
     assert warm._mhe.evaluations == cold._mhe.evaluations == 0
+    gated = make_estimator(VEHICLE, DT, DELTA, EstimationConfig(enabled=True, **SHORT),
+                           odometry_noise_std=NOISE, outlier_probability=1e-3)
+    assert gated.outliers == gated.jumps == 0 and gated._mhe.samples == 0
     for est in (warm, cold):
         est.reset()
     for k in range(12):
