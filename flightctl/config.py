@@ -477,6 +477,15 @@ class EstimationConfig:
                                 "per cycle; with a bound each sample's iterations start from "
                                 "the filter's update of the previous optimum. 0: no bound, "
                                 "from the previous optimum (s10-mhe's flights)", default=0)
+    first_sample_feedback: str = spec(
+        choices=("off", "weight", "model"), default="off",
+        doc="the first QP prepared after a sample exists (cycle 1's) was prepared before any "
+            "sample, so its tubes use the prior box: 'weight' updates the estimator in that "
+            "cycle's feedback phase with the first sample and re-tightens the QP with the "
+            "new W (the prediction model keeps the p it was prepared at); 'model' also "
+            "re-linearises it at the new p_hat. One estimator update, one tube propagation "
+            "and one QP build in that one feedback phase. 'off': the sample waits for the "
+            "preparation (the flights before this setting)")
     model_change_iterations: int = spec(0, 20, "", "ST-MPC: when a preparation moves the "
                                         "prediction model's p by more than "
                                         "`model_change_threshold`, solve the new tightened QP "

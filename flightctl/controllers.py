@@ -159,6 +159,14 @@ class Controller:
         self.param_factor: np.ndarray | None = None
         self._fed: tuple[np.ndarray, np.ndarray, float, float] | None = None
         self.timeline = CommandTimeline(MAX_SAMPLE_PERIODS * self.period_s)
+        # `estimation.first_sample_feedback`: samples the estimator has taken, how many
+        # the prepared QP's tubes saw, what its tubes came from (the QP solved before it and
+        # its gains), and whether this cycle's sample was taken in the feedback phase
+        self._samples = 0
+        self._qp_samples = 0
+        self._tube_source: tuple[PreparedQP, np.ndarray] | None = None
+        self._sampled_in_feedback = False
+        self._observed = False     # the loop reports its samples' times (`observed`)
 
     # -- Alg. 1, L1-L4 ---------------------------------------------------------------------
     def initialize(self, x0: np.ndarray, t0: float, max_iter: int = 50,
@@ -245,6 +253,8 @@ class Controller:
         SolveStatus.DEADLINE). A failed solve is reported in `prediction.status`; its
         command is the shifted previous solution's first input."""
         start = time.perf_counter()
+        if self._first_sample_due():
+            self._first_sample_feedback(np.asarray(x, dtype=float), t)
         sol, u_pred, self._dx0 = self.rti.solve(np.asarray(x, dtype=float), deadline)
         d = self.diagnostics
         d.cycles += 1
@@ -327,6 +337,7 @@ class Controller:
         """
         t0 = time.perf_counter()
         self._estimate()
+        self._qp_samples = self._samples
         sol, x_pred, u_pred = self._solution
         solved_qp = self.rti.prepared
         if x_pred is None:
@@ -334,9 +345,11 @@ class Controller:
             self._solution = (sol, x_pred, u_pred)
         gains, tubes, capped = None, None, 0
         t1 = ts = time.perf_counter()
+        self._tube_source = None
         if self.kind != "mpc" and sol.status.ok:
             gains = self._gains(solved_qp, sol)
             t1 = time.perf_counter()
+            self._tube_source = (solved_qp, gains)
             tubes = self._tubes(solved_qp, gains)
             self._rho_u, capped = cap_radii(tubes.rho_u, self.rho_cap)
             # stage alignment as for rho_u (tubes.py): the rows on x_{i+1} of the next QP
@@ -442,6 +455,7 @@ class Controller:
         `u_sent` went out, in effect on the vehicle from `effective_s` (both on the
         estimates' clock). Without it the estimator takes the feedback's own time and
         command, in effect at once (`flightctl sim`)."""
+        self._observed = True
         if self._fed is not None:
             self._fed = (self._fed[0], np.array(u_sent, dtype=float), measured_s, effective_s)
 
@@ -458,16 +472,69 @@ class Controller:
             return
         start = time.perf_counter()
         x, u, measured_s, effective_s = self._fed
-        sample = self.timeline.estimate(x, measured_s)
+        # the sample ending at x was taken in the feedback phase (first_sample_feedback)
+        sample = None if self._sampled_in_feedback else self.timeline.estimate(x, measured_s)
+        self._sampled_in_feedback = False
         self.timeline.command(u, effective_s)
         self._fed = None
         if sample is not None:
-            # exactly one period (the sim): the estimator's own step, bit for bit
-            interval = (None if abs(sample.interval_s - self.period_s) <= 1e-9
-                        else sample.interval_s)
-            est.update(sample.x, sample.u, sample.x_next, interval, sample.u_prev,
-                       sample.switch_s)
+            self._update(sample)
         self._apply_estimate()
+        self.times.estimation = (time.perf_counter() - start) * 1e3
+
+    def _update(self, sample) -> None:
+        # exactly one period (the sim): the estimator's own step, bit for bit
+        interval = (None if abs(sample.interval_s - self.period_s) <= 1e-9
+                    else sample.interval_s)
+        self.estimator.update(sample.x, sample.u, sample.x_next, interval, sample.u_prev,
+                              sample.switch_s)
+        self._samples += 1
+
+    def _first_sample_due(self) -> bool:
+        """`estimation.first_sample_feedback`: the QP about to be solved was prepared
+        before the estimator had any sample, and the state estimate of this feedback
+        completes the first one (the previous feedback's estimate and command are known).
+        In-process loops only (`sim`, `campaign`): a loop that reports its samples' times
+        through `observed` (the service) times them on the estimates' clock, which the
+        feedback is not given, so there the sample waits for the preparation as before."""
+        return (self.estimator is not None and self._samples == 0 and self._qp_samples == 0
+                and not self._observed
+                and self.scenario.controller.estimation.first_sample_feedback != "off"
+                and self.timeline.has_estimate
+                and (self.kind == "mpc" or self._tube_source is not None))
+
+    def _first_sample_feedback(self, x: np.ndarray, t: float) -> None:
+        """The first sample in the feedback phase: update the estimator with it, recompute
+        the prepared QP's tubes from the same solution and gains with the new W, and build
+        the QP again (its linearisation at the new p_hat with 'model', at the p it was
+        prepared at with 'weight'). The preparation of this cycle takes no sample again."""
+        start = time.perf_counter()
+        sample = self.timeline.estimate(x, t)
+        if sample is None:
+            return
+        self._sampled_in_feedback = True
+        self._update(sample)
+        p_in = self.rti.linearisation.p_in.copy()
+        u_ref = self.rti.cost.u_ref.copy()
+        self._apply_estimate()
+        if self.scenario.controller.estimation.first_sample_feedback == "weight":
+            self.rti.linearisation.p_in[:] = p_in
+            self.rti.cost.u_ref[:] = u_ref
+        self._qp_samples = self._samples
+        changed = {"p_hat": self.rti.linearisation.p_in[0].copy(),
+                   "param_weight": self.param_factor @ self.param_factor.T}
+        if self._tube_source is not None:
+            solved_qp, gains = self._tube_source
+            tubes = self._tubes(solved_qp, gains)
+            rho_u, capped = cap_radii(tubes.rho_u, self.rho_cap)
+            self.diagnostics.capped_radii += capped - self.prediction.capped_radii
+            self._rho_u = rho_u
+            self._state_covariance = self._task_covariance(solved_qp, tubes)
+            changed.update(rho_u=rho_u.copy(), capped_radii=capped,
+                           position_tube=tubes.position_tube)
+        self.prediction = dataclasses.replace(self.prediction, **changed)
+        self.rti.prepare(self.rti.prepared.t_s, self._rho_u, self._state_covariance)
+        self._prepare_affine()
         self.times.estimation = (time.perf_counter() - start) * 1e3
 
     def _apply_estimate(self) -> None:

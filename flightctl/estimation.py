@@ -683,6 +683,11 @@ class CommandTimeline:
         self._commands.clear()
         self._last = None
 
+    @property
+    def has_estimate(self) -> bool:
+        """An estimate is known that the next one would pair with."""
+        return self._last is not None
+
     def command(self, u: np.ndarray, effective_s: float) -> None:
         self._commands.append((effective_s, np.array(u, dtype=float)))
         if len(self._commands) > 8:            # far more than one interval needs
