@@ -429,6 +429,14 @@ class EstimationConfig:
         "one-step prediction error std of (r, v, q, w) per component, a loose bound on the "
         "model error that also covers the service's timing", length=4,
         default=[1e-4, 2e-3, 1e-4, 1e-2])
+    exact_sample_noise: str = spec(
+        choices=("innovation_std", "model_error_std"), default="innovation_std",
+        doc="R of the filter on p alone where the loop's samples are exact (the in-process "
+            "sim and campaigns: the state estimate is the plant's state, one period, the "
+            "command in effect at once): `innovation_std` (a loose bound that also covers "
+            "the service's timing) or `model_error_std` (the model's own one-step error, all "
+            "that such a sample's innovation holds at the true p). The service's samples "
+            "keep `innovation_std`")
     model_error_std: tuple[float, ...] = spec(
         1e-9, 10, "m, m/s, 1, rad/s", "Q of the joint filter on (x, p) (noisy state "
         "estimates): the model's own one-step error std of (r, v, q, w) per component, the "

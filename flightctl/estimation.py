@@ -446,7 +446,8 @@ class ParameterEstimator:
 
     def __init__(self, vehicle: VehicleConfig, period_s: float, deviation_max,
                  config: EstimationConfig, odometry_noise_std=None,
-                 command_timing_std_s: float = 0.0, outlier_probability: float = 0.0):
+                 command_timing_std_s: float = 0.0, outlier_probability: float = 0.0,
+                 exact_samples: bool = False):
         self.config = config
         self.period_s = period_s
         self.p_nominal = np.array(vehicle.nominal_params, dtype=float)
@@ -464,7 +465,12 @@ class ParameterEstimator:
         self.prior_covariance = np.diag((config.prior_std_factor * delta) ** 2)
         self.random_walk_rate = np.diag(np.square(config.random_walk))   # per second
         self.process_noise = self.random_walk_rate * period_s
-        std = _per_component(config.innovation_std)
+        # R: `innovation_std`, or with exact samples (the in-process loops) and
+        # `exact_sample_noise: model_error_std` the model's own one-step error
+        self.exact_samples = exact_samples
+        std = _per_component(config.model_error_std
+                             if exact_samples and config.exact_sample_noise == "model_error_std"
+                             else config.innovation_std)
         # The state estimates' own noise n (std per block of r, v, q, w) enters the
         # innovation x_{k+1} + n_{k+1} - f(x_k + n_k) as n_{k+1} - A n_k: R gains
         # ODOMETRY_NOISE_GAIN * var(n) (see there).
@@ -724,12 +730,15 @@ def hover_input(vehicle: VehicleConfig, payload_mass_kg: float) -> float:
 
 def make_estimator(vehicle: VehicleConfig, period_s: float, deviation_max,
                    config: EstimationConfig, odometry_noise_std=None,
-                   command_timing_std_s: float = 0.0, outlier_probability: float = 0.0
-                   ) -> ParameterEstimator | None:
+                   command_timing_std_s: float = 0.0, outlier_probability: float = 0.0,
+                   exact_samples: bool = True) -> ParameterEstimator | None:
     """The estimator that `config` asks for, or None when estimation is off;
     `odometry_noise_std` (r, v, q, w) the state estimates' noise, `command_timing_std_s`
     how well the time a command took effect is known, `outlier_probability` the innovation
-    gate's false-alarm rate (defaults: none, exactly, no gate: the in-process sim). With
+    gate's false-alarm rate (defaults: none, exactly, no gate: the in-process sim);
+    `exact_samples`: the samples are the plant's states one period apart with the command
+    in effect at once (the in-process loops; the service passes False), which
+    `estimation.exact_sample_noise` may give the model's own one-step error as R. With
     noise, the joint filter on (x, p) (`flightctl.joint_estimation`): the state estimates
     are then measurements of x, not x itself."""
     if not config.enabled:
@@ -741,4 +750,5 @@ def make_estimator(vehicle: VehicleConfig, period_s: float, deviation_max,
                                        odometry_noise_std, command_timing_std_s,
                                        outlier_probability)
     return ParameterEstimator(vehicle, period_s, deviation_max, config, odometry_noise_std,
-                              command_timing_std_s, outlier_probability)
+                              command_timing_std_s, outlier_probability,
+                              exact_samples=exact_samples)

@@ -1006,7 +1006,8 @@ def build_service(cfg: ServiceConfig, *, arm: bool = False, lockstep: bool = Fal
                                                 cc.param_deviation_max, cc.estimation,
                                                 cfg.estimate.noise_std,
                                                 cfg.estimate.command_timing_std_s,
-                                                cfg.estimate.outlier_probability))
+                                                cfg.estimate.outlier_probability,
+                                                exact_samples=False))
         feed = EstimatorFeed(cfg.estimate.latency_s)
     clock = VirtualClock() if lockstep else MonotonicClock()
     lc = cfg.link
