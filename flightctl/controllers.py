@@ -166,7 +166,9 @@ class Controller:
         self._qp_samples = 0
         self._tube_source: tuple[PreparedQP, np.ndarray] | None = None
         self._sampled_in_feedback = False
-        self._observed = False     # the loop reports its samples' times (`observed`)
+        # the loop times the estimator's samples itself (`observed`: the service), so the
+        # feedback's own time is not the samples' clock (first_sample_feedback stays off)
+        self.samples_timed_by_loop = False
 
     # -- Alg. 1, L1-L4 ---------------------------------------------------------------------
     def initialize(self, x0: np.ndarray, t0: float, max_iter: int = 50,
@@ -455,7 +457,7 @@ class Controller:
         `u_sent` went out, in effect on the vehicle from `effective_s` (both on the
         estimates' clock). Without it the estimator takes the feedback's own time and
         command, in effect at once (`flightctl sim`)."""
-        self._observed = True
+        self.samples_timed_by_loop = True
         if self._fed is not None:
             self._fed = (self._fed[0], np.array(u_sent, dtype=float), measured_s, effective_s)
 
@@ -498,7 +500,7 @@ class Controller:
         through `observed` (the service) times them on the estimates' clock, which the
         feedback is not given, so there the sample waits for the preparation as before."""
         return (self.estimator is not None and self._samples == 0 and self._qp_samples == 0
-                and not self._observed
+                and not self.samples_timed_by_loop
                 and self.scenario.controller.estimation.first_sample_feedback != "off"
                 and self.timeline.has_estimate
                 and (self.kind == "mpc" or self._tube_source is not None))

@@ -1009,6 +1009,7 @@ def build_service(cfg: ServiceConfig, *, arm: bool = False, lockstep: bool = Fal
                                                 cfg.estimate.outlier_probability,
                                                 exact_samples=False))
         feed = EstimatorFeed(cfg.estimate.latency_s)
+        controller.samples_timed_by_loop = True   # `observed` times the samples
     clock = VirtualClock() if lockstep else MonotonicClock()
     lc = cfg.link
     signing = None
