@@ -71,7 +71,7 @@ def test_model_mode_solves_cycle_1_at_the_first_samples_estimate():
     # against the QP the default (`off`) prepares from the same history (QP 0 and u_0 are
     # the same): cycle 1's tubes are the prior box's there, smaller here
     off, xs_off, us_off, p_off, rho_off = _cycles("off", 2)
-    np.testing.assert_array_equal(us_off[0], us[0])
+    np.testing.assert_allclose(us_off[0], us[0], rtol=0, atol=1e-12)   # round-off only
     np.testing.assert_array_equal(p_off[1], nominal)
     assert rho_off[1].max() > 0
     assert np.all(solved_rho[1] <= rho_off[1] + 1e-12)
