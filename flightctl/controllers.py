@@ -447,6 +447,7 @@ class Controller:
         its hover feedforward u_h at m_hat) and sizes the tubes by `param_weight()`."""
         self.estimator = estimator
         self.param_factor = None
+        self._samples = self._qp_samples = 0       # a new estimator has no samples
         self.estimation_gap()
         if estimator is not None:
             self._apply_estimate()

@@ -16,6 +16,12 @@ from sitl.closed_loop import fly
 APERTURE = load_scenario("aperture")
 DELTA = np.array(APERTURE.controller.param_deviation_max)
 HEAVY = [0.0, -0.02, -0.01, 0.1]     # g0185
+# the estimator as it was when the setting was built: the first sample waits for cycle 1's
+# preparation, R is innovation_std (since the twelfth session the defaults take the first
+# sample in cycle 1's feedback with R at the model's error, and the model then moves by
+# less than the threshold in every preparation: docs/results/wave3/s12-trackB)
+BEFORE = {"estimation.first_sample_feedback": "off", "estimation.exact_sample_noise":
+          "innovation_std"}
 
 
 def _flight(dp, estimate=True, **settings):
@@ -24,7 +30,7 @@ def _flight(dp, estimate=True, **settings):
 
 
 def test_heavy_payload_passes_the_aperture_with_model_change_iterations():
-    ctrl, res = _flight(HEAVY, **{"estimation.model_change_iterations": 2})
+    ctrl, res = _flight(HEAVY, **BEFORE, **{"estimation.model_change_iterations": 2})
     assert res.success, res.failure_reason
     # the climb: the gap (centre 2.4 m, half height 0.1 m) is reached inside it
     ap = APERTURE.aperture
@@ -49,7 +55,22 @@ def test_model_change_iterations_need_a_moving_model():
                                      **{"estimation.model_change_iterations": 2})
     assert set_ctrl.diagnostics.model_changes == 0
     np.testing.assert_allclose(with_setting.x, plain.x, rtol=0, atol=1e-9)
-    default_ctrl, default = _flight(HEAVY)
-    zero_ctrl, zero = _flight(HEAVY, **{"estimation.model_change_iterations": 0})
+    default_ctrl, default = _flight(HEAVY, **BEFORE)
+    zero_ctrl, zero = _flight(HEAVY, **BEFORE, **{"estimation.model_change_iterations": 0})
     assert default_ctrl.diagnostics.model_changes == zero_ctrl.diagnostics.model_changes == 0
     np.testing.assert_allclose(zero.x, default.x, rtol=0, atol=1e-9)
+
+
+def test_heavy_payload_passes_the_aperture_with_the_first_sample_in_cycle_1():
+    """The defaults (first_sample_feedback model, R at the model's error) pass the same
+    point without model_change_iterations, where the estimator of BEFORE hits the wall
+    (docs/results/estimation/heavy-aperture-st-mpc): the model's big move is absorbed in
+    cycle 1's feedback, and no preparation moves it past the threshold afterwards."""
+    ctrl, res = _flight(HEAVY)
+    assert res.success, res.failure_reason
+    ap = APERTURE.aperture
+    in_gap = (res.r[:, 0] >= ap.x_range[0]) & (res.r[:, 0] <= ap.x_range[1])
+    assert in_gap.any()
+    assert np.all(np.abs(res.r[in_gap, 2] - ap.center_z) <= ap.half_height)
+    _, before = _flight(HEAVY, **BEFORE)
+    assert not before.success and before.failure_reason == "aperture_violation"
