@@ -1,0 +1,6 @@
+#!/bin/sh
+T=/work/wt/s12-trackb
+KINDS=st-mpc sh run_subset.sh $T /work/wt/s12-trackb/docs/results/wave3/s12-trackB/ap002_model_innov.jsonl '{"estimation.enabled": true, "estimation.first_sample_feedback": "model", "estimation.innovation_std": [1e-07, 3e-06, 5e-08, 2e-07], "horizon": 25, "weights.velocity": 0.02}' aperture /work/wt/s12-trackb/docs/results/wave3/s12-trackB/aperture_points.json
+KINDS=st-mpc sh run_subset.sh $T /work/wt/s12-trackb/docs/results/wave3/s12-trackB/ap005_model_innov.jsonl '{"estimation.enabled": true, "estimation.first_sample_feedback": "model", "estimation.innovation_std": [1e-07, 3e-06, 5e-08, 2e-07], "horizon": 25, "weights.velocity": 0.05}' aperture /work/wt/s12-trackb/docs/results/wave3/s12-trackB/aperture_points.json
+KINDS=st-mpc sh run_subset.sh $T /work/wt/s12-trackb/docs/results/wave3/s12-trackB/ap002_model.jsonl '{"estimation.enabled": true, "estimation.first_sample_feedback": "model", "horizon": 25, "weights.velocity": 0.02}' aperture /work/wt/s12-trackb/docs/results/wave3/s12-trackB/aperture_points.json
+KINDS=st-mpc sh run_subset.sh $T /work/wt/s12-trackb/docs/results/wave3/s12-trackB/ap005_model.jsonl '{"estimation.enabled": true, "estimation.first_sample_feedback": "model", "horizon": 25, "weights.velocity": 0.05}' aperture /work/wt/s12-trackb/docs/results/wave3/s12-trackB/aperture_points.json
