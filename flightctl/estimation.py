@@ -7,7 +7,9 @@ the state estimates and the commands actually sent:
 
 with f the controller's own discrete model (RK4 over one control period), so the estimator
 and the prediction can never disagree about the dynamics. The measurement noise R is
-diagonal (`innovation_std`), which makes the update a 4 x 4 information-form step:
+diagonal (`innovation_std`; in-process, where the samples are exact, `model_error_std`
+with `exact_sample_noise: model_error_std`, the default), which makes the update a 4 x 4
+information-form step:
 
     P+ = (P^-1 + M' R^-1 M)^-1,   p_hat+ = p_hat + P+ M' R^-1 nu.
 
