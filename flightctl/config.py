@@ -431,15 +431,16 @@ class EstimationConfig:
         "model error that also covers the service's timing", length=4,
         default=[1e-4, 2e-3, 1e-4, 1e-2])
     exact_sample_noise: str = spec(
-        choices=("innovation_std", "model_error_std"), default="model_error_std",
+        choices=("innovation_std", "model_error_std"), default="innovation_std",
         doc="R of the filter on p alone where the loop's samples are exact (the in-process "
             "sim and campaigns: the state estimate is the plant's state, one period, the "
             "command in effect at once): `innovation_std` (a loose bound that also covers "
             "the service's timing) or `model_error_std` (the model's own one-step error, all "
             "that such a sample's innovation holds at the true p; still cautious: closed-"
             "loop NEES 0.1-0.4 in the first cycles against 4, docs/results/wave3/s10-"
-            "consistency). The service's samples keep `innovation_std`. `innovation_std`: "
-            "the flights before e4c643f's successor")
+            "consistency; it lowers the estimator-on coverage of track-A to 89.5 % at one "
+            "stage, docs/results/wave3/s12-trackB). The service's samples keep "
+            "`innovation_std` (the default)")
     model_error_std: tuple[float, ...] = spec(
         1e-9, 10, "m, m/s, 1, rad/s", "Q of the joint filter on (x, p) (noisy state "
         "estimates): the model's own one-step error std of (r, v, q, w) per component, the "
@@ -489,7 +490,7 @@ class EstimationConfig:
                                 "the filter's update of the previous optimum. 0: no bound, "
                                 "from the previous optimum (s10-mhe's flights)", default=0)
     first_sample_feedback: str = spec(
-        choices=("off", "weight", "model"), default="model",
+        choices=("off", "weight", "model"), default="off",
         doc="cycle 1's QP is prepared before any sample exists (the first completes with "
             "cycle 1's state estimate), so it has the nominal p and the prior box: 'model' "
             "updates the estimator with that sample in cycle 1's feedback phase and builds "
@@ -498,8 +499,7 @@ class EstimationConfig:
             "model keeps the nominal p: worse on track-B, docs/results/wave3/s12-trackB). "
             "One estimator update, one tube propagation and one preparation in that one "
             "feedback phase, in-process loops only (the service times its samples itself "
-            "and keeps 'off'). 'off': the sample waits for the preparation (the flights "
-            "before e4c643f's successor)")
+            "and keeps 'off'). 'off' (default): the sample waits for the preparation")
     model_change_iterations: int = spec(0, 20, "", "ST-MPC: when a preparation moves the "
                                         "prediction model's p by more than "
                                         "`model_change_threshold`, solve the new tightened QP "

@@ -8,7 +8,7 @@ the state estimates and the commands actually sent:
 with f the controller's own discrete model (RK4 over one control period), so the estimator
 and the prediction can never disagree about the dynamics. The measurement noise R is
 diagonal (`innovation_std`; in-process, where the samples are exact, `model_error_std`
-with `exact_sample_noise: model_error_std`, the default), which makes the update a 4 x 4
+with the opt-in `exact_sample_noise: model_error_std`), which makes the update a 4 x 4
 information-form step:
 
     P+ = (P^-1 + M' R^-1 M)^-1,   p_hat+ = p_hat + P+ M' R^-1 nu.
@@ -733,13 +733,14 @@ def hover_input(vehicle: VehicleConfig, payload_mass_kg: float) -> float:
 def make_estimator(vehicle: VehicleConfig, period_s: float, deviation_max,
                    config: EstimationConfig, odometry_noise_std=None,
                    command_timing_std_s: float = 0.0, outlier_probability: float = 0.0,
-                   exact_samples: bool = True) -> ParameterEstimator | None:
+                   exact_samples: bool | None = None) -> ParameterEstimator | None:
     """The estimator that `config` asks for, or None when estimation is off;
     `odometry_noise_std` (r, v, q, w) the state estimates' noise, `command_timing_std_s`
     how well the time a command took effect is known, `outlier_probability` the innovation
     gate's false-alarm rate (defaults: none, exactly, no gate: the in-process sim);
     `exact_samples`: the samples are the plant's states one period apart with the command
-    in effect at once (the in-process loops; the service passes False), which
+    in effect at once (the in-process loops; the service passes False; None: exactly when
+    there is no noise, no timing uncertainty and no gate, the in-process defaults), which
     `estimation.exact_sample_noise` may give the model's own one-step error as R. With
     noise, the joint filter on (x, p) (`flightctl.joint_estimation`): the state estimates
     are then measurements of x, not x itself."""
@@ -751,6 +752,8 @@ def make_estimator(vehicle: VehicleConfig, period_s: float, deviation_max,
         return JointParameterEstimator(vehicle, period_s, deviation_max, config,
                                        odometry_noise_std, command_timing_std_s,
                                        outlier_probability)
+    if exact_samples is None:
+        exact_samples = command_timing_std_s == 0.0 and outlier_probability == 0.0
     return ParameterEstimator(vehicle, period_s, deviation_max, config, odometry_noise_std,
                               command_timing_std_s, outlier_probability,
                               exact_samples=exact_samples)

@@ -89,9 +89,7 @@ def _band():
 def test_exact_estimates_the_filter_is_cautious_and_w_contains_p():
     """The sim's exact state estimates: p lies inside c P in every cycle, and the filter
     is far more cautious than consistent (mean NEES below the band): with innovations
-    far smaller than R (1e4-1e6 times `innovation_std`; the default R since the twelfth
-    session, `model_error_std`, is still 50-100 times the sim's RMS one-step error,
-    docs/results/wave3/s10-consistency) the error is the prior's pull P_k P_0^-1 (p_0 - p), not
+    1e4-1e6 times smaller than R the error is the prior's pull P_k P_0^-1 (p_0 - p), not
     noise, and no constant R is consistent (the README: at the sim's real error the NEES
     is 40-400 in the first cycles and the jump test fires with no change)."""
     nees, c = _flights(noise=False, prior_std_factor=1.0, truncate_std=1.0, seed=1)

@@ -16,12 +16,14 @@ from sitl.closed_loop import fly
 APERTURE = load_scenario("aperture")
 DELTA = np.array(APERTURE.controller.param_deviation_max)
 HEAVY = [0.0, -0.02, -0.01, 0.1]     # g0185
-# the estimator as it was when the setting was built: the first sample waits for cycle 1's
-# preparation, R is innovation_std (since the twelfth session the defaults take the first
-# sample in cycle 1's feedback with R at the model's error, and the model then moves by
-# less than the threshold in every preparation: docs/results/wave3/s12-trackB)
+# the estimator the setting was built for (the defaults): the first sample waits for
+# cycle 1's preparation, R is innovation_std. With the opt-in pair FIRST_SAMPLE the first
+# sample is taken in cycle 1's feedback with R at the model's error, and the model then
+# moves by less than the threshold in every preparation (docs/results/wave3/s12-trackB)
 BEFORE = {"estimation.first_sample_feedback": "off", "estimation.exact_sample_noise":
           "innovation_std"}
+FIRST_SAMPLE = {"estimation.first_sample_feedback": "model",
+                "estimation.exact_sample_noise": "model_error_std"}
 
 
 def _flight(dp, estimate=True, **settings):
@@ -62,11 +64,11 @@ def test_model_change_iterations_need_a_moving_model():
 
 
 def test_heavy_payload_passes_the_aperture_with_the_first_sample_in_cycle_1():
-    """The defaults (first_sample_feedback model, R at the model's error) pass the same
-    point without model_change_iterations, where the estimator of BEFORE hits the wall
+    """FIRST_SAMPLE (first_sample_feedback model, R at the model's error) passes the same
+    point without model_change_iterations, where the defaults (BEFORE) hit the wall
     (docs/results/estimation/heavy-aperture-st-mpc): the model's big move is absorbed in
     cycle 1's feedback, and no preparation moves it past the threshold afterwards."""
-    ctrl, res = _flight(HEAVY)
+    ctrl, res = _flight(HEAVY, **FIRST_SAMPLE)
     assert res.success, res.failure_reason
     ap = APERTURE.aperture
     in_gap = (res.r[:, 0] >= ap.x_range[0]) & (res.r[:, 0] <= ap.x_range[1])
