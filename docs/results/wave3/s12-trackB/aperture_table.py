@@ -15,7 +15,8 @@ for n, q in ((25, "0.02"), (25, "0.05"), (35, "0.02"), (35, "0.05")):
             base[(n, q), r["run"]] = (r["success"] in ("1", "True"), r["failure_reason"],
                                  float(r["t_pass"]) if r["t_pass"] not in ("", "nan") else None,
                                  r["inside"] in ("1", "True"))
-print("| file | N, Q_v | points | pass (main) | pass | failures | mean t_p, both pass (main / this) | P_ie points pass |")
+print("| file | N, Q_v | points | pass (main) | pass | failures "
+      "| mean t_p, both pass (main / this) | P_ie points pass |")
 print("|---|---|---|---|---|---|---|---|")
 for path in sys.argv[1:]:
     q = (35 if "ap35" in path else 25, "0.02" if "002" in path else "0.05")
@@ -27,5 +28,5 @@ for path in sys.argv[1:]:
     tn = sum(j["t_pass"] for j in both) / max(len(both), 1)
     fails = ", ".join(f"{j['run']} {j['failure']}" for j in J if not j["success"]) or "-"
     ins = [j for j in J if base[q, j["run"]][3]]
-    print(f"| {path} | {q[0]}, {q[1]} | {len(J)} | {len(ok_base)} | {len(ok)} | {fails} | {tb:.3f} / {tn:.3f} | "
-          f"{sum(j['success'] for j in ins)} / {len(ins)} |")
+    print(f"| {path} | {q[0]}, {q[1]} | {len(J)} | {len(ok_base)} | {len(ok)} | {fails} "
+          f"| {tb:.3f} / {tn:.3f} | {sum(j['success'] for j in ins)} / {len(ins)} |")

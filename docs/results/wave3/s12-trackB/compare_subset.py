@@ -50,7 +50,8 @@ def report(name, table):
               f"{lowest[k]} / {len(runs)} |")
     st = table.get("st-mpc", {})
     for k in KINDS[1:]:
-        diffs = sorted(1e3 * (st[r] - table[k][r]) for r in runs if r in st and r in table.get(k, {}))
+        diffs = sorted(1e3 * (st[r] - table[k][r]) for r in runs
+                       if r in st and r in table.get(k, {}))
         if diffs:
             above = sum(d > 0 for d in diffs)
             print(f"- ST-MPC minus {k}: {diffs[0]:+.1f} to {diffs[-1]:+.1f} mm, median "
@@ -61,7 +62,7 @@ def main():
     subsets = [load_jsonl(p) for p in sys.argv[2:]]
     runs = {r for s in subsets for k in s for r in s[k]}
     report(f"main (e4c643f flights as in {sys.argv[1]})", load_base(sys.argv[1], runs))
-    for path, s in zip(sys.argv[2:], subsets):
+    for path, s in zip(sys.argv[2:], subsets, strict=True):
         report(path, s)
 
 
