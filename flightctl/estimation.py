@@ -7,7 +7,9 @@ the state estimates and the commands actually sent:
 
 with f the controller's own discrete model (RK4 over one control period), so the estimator
 and the prediction can never disagree about the dynamics. The measurement noise R is
-diagonal (`innovation_std`), which makes the update a 4 x 4 information-form step:
+diagonal (`innovation_std`; in-process, where the samples are exact, `model_error_std`
+with the opt-in `exact_sample_noise: model_error_std`), which makes the update a 4 x 4
+information-form step:
 
     P+ = (P^-1 + M' R^-1 M)^-1,   p_hat+ = p_hat + P+ M' R^-1 nu.
 
@@ -446,7 +448,8 @@ class ParameterEstimator:
 
     def __init__(self, vehicle: VehicleConfig, period_s: float, deviation_max,
                  config: EstimationConfig, odometry_noise_std=None,
-                 command_timing_std_s: float = 0.0, outlier_probability: float = 0.0):
+                 command_timing_std_s: float = 0.0, outlier_probability: float = 0.0,
+                 exact_samples: bool = False):
         self.config = config
         self.period_s = period_s
         self.p_nominal = np.array(vehicle.nominal_params, dtype=float)
@@ -464,7 +467,12 @@ class ParameterEstimator:
         self.prior_covariance = np.diag((config.prior_std_factor * delta) ** 2)
         self.random_walk_rate = np.diag(np.square(config.random_walk))   # per second
         self.process_noise = self.random_walk_rate * period_s
-        std = _per_component(config.innovation_std)
+        # R: `innovation_std`, or with exact samples (the in-process loops) and
+        # `exact_sample_noise: model_error_std` the model's own one-step error
+        self.exact_samples = exact_samples
+        std = _per_component(config.model_error_std
+                             if exact_samples and config.exact_sample_noise == "model_error_std"
+                             else config.innovation_std)
         # The state estimates' own noise n (std per block of r, v, q, w) enters the
         # innovation x_{k+1} + n_{k+1} - f(x_k + n_k) as n_{k+1} - A n_k: R gains
         # ODOMETRY_NOISE_GAIN * var(n) (see there).
@@ -683,6 +691,11 @@ class CommandTimeline:
         self._commands.clear()
         self._last = None
 
+    @property
+    def has_estimate(self) -> bool:
+        """An estimate is known that the next one would pair with."""
+        return self._last is not None
+
     def command(self, u: np.ndarray, effective_s: float) -> None:
         self._commands.append((effective_s, np.array(u, dtype=float)))
         if len(self._commands) > 8:            # far more than one interval needs
@@ -719,12 +732,16 @@ def hover_input(vehicle: VehicleConfig, payload_mass_kg: float) -> float:
 
 def make_estimator(vehicle: VehicleConfig, period_s: float, deviation_max,
                    config: EstimationConfig, odometry_noise_std=None,
-                   command_timing_std_s: float = 0.0, outlier_probability: float = 0.0
-                   ) -> ParameterEstimator | None:
+                   command_timing_std_s: float = 0.0, outlier_probability: float = 0.0,
+                   exact_samples: bool | None = None) -> ParameterEstimator | None:
     """The estimator that `config` asks for, or None when estimation is off;
     `odometry_noise_std` (r, v, q, w) the state estimates' noise, `command_timing_std_s`
     how well the time a command took effect is known, `outlier_probability` the innovation
-    gate's false-alarm rate (defaults: none, exactly, no gate: the in-process sim). With
+    gate's false-alarm rate (defaults: none, exactly, no gate: the in-process sim);
+    `exact_samples`: the samples are the plant's states one period apart with the command
+    in effect at once (the in-process loops; the service passes False; None: exactly when
+    there is no noise, no timing uncertainty and no gate, the in-process defaults), which
+    `estimation.exact_sample_noise` may give the model's own one-step error as R. With
     noise, the joint filter on (x, p) (`flightctl.joint_estimation`): the state estimates
     are then measurements of x, not x itself."""
     if not config.enabled:
@@ -735,5 +752,8 @@ def make_estimator(vehicle: VehicleConfig, period_s: float, deviation_max,
         return JointParameterEstimator(vehicle, period_s, deviation_max, config,
                                        odometry_noise_std, command_timing_std_s,
                                        outlier_probability)
+    if exact_samples is None:
+        exact_samples = command_timing_std_s == 0.0 and outlier_probability == 0.0
     return ParameterEstimator(vehicle, period_s, deviation_max, config, odometry_noise_std,
-                              command_timing_std_s, outlier_probability)
+                              command_timing_std_s, outlier_probability,
+                              exact_samples=exact_samples)

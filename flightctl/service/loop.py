@@ -1006,8 +1006,10 @@ def build_service(cfg: ServiceConfig, *, arm: bool = False, lockstep: bool = Fal
                                                 cc.param_deviation_max, cc.estimation,
                                                 cfg.estimate.noise_std,
                                                 cfg.estimate.command_timing_std_s,
-                                                cfg.estimate.outlier_probability))
+                                                cfg.estimate.outlier_probability,
+                                                exact_samples=False))
         feed = EstimatorFeed(cfg.estimate.latency_s)
+        controller.samples_timed_by_loop = True   # `observed` times the samples
     clock = VirtualClock() if lockstep else MonotonicClock()
     lc = cfg.link
     signing = None
