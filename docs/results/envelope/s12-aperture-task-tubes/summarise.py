@@ -22,8 +22,8 @@ def failed_points(folder: Path) -> dict:
     return out
 
 
-print("| setting | method | total success off -> on [%] | P_ie off / on [%] | t_p mean off -> on [s] "
-      "| failures off / on |")
+print("| setting | method | total success off -> on [%] | P_ie off / on [%] "
+      "| t_p mean off -> on [s] | failures off / on |")
 print("|---|---|---|---|---|---|")
 totals = {m: [0, 0, 0] for m in METHODS}
 for s in SETTINGS:
