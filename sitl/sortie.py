@@ -101,6 +101,10 @@ def fly_sortie(scenario: Scenario, controller: Controller, dp=None,
                 phases.reinitialise = False
                 controller.initialize(x, t, max_iter=IN_FLIGHT_INIT_ITERATIONS)
             u = controller.feedback(x, t)
+            if controller.estimator is not None and phases.near_ground(x):
+                # a sample with the vehicle on (or touching) the floor holds the ground's
+                # force, which the model has not: the estimator learns in the air only
+                controller.estimation_gap()
             controller.prepare()
             if (not controller.last_status.ok
                     and controller.diagnostics.consecutive_failures >= controller.N - 1):

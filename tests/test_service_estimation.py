@@ -176,6 +176,34 @@ def test_service_estimates_from_the_commands_on_the_wire_and_pauses_in_the_fails
     assert summary["paused cycles (failsafe)"] == feed.paused_cycles
 
 
+
+def test_the_feed_gives_the_estimator_no_sample_taken_on_the_ground():
+    """A cycle whose estimate is on or just above the floor (the loop asks the flight
+    phases, `near_ground`) pauses the estimator as a failsafe command does, counted apart;
+    an airborne cycle after it is observed again (the sample starts anew from there)."""
+    class Controller:
+        estimator = object()
+
+        def __init__(self):
+            self.gaps, self.observed_at = 0, []
+
+        def estimation_gap(self):
+            self.gaps += 1
+
+        def observed(self, measured_s, u_sent, effective_s):
+            self.observed_at.append(measured_s)
+
+    class Estimate:
+        time_s = 1.0
+
+    ctrl, feed = Controller(), EstimatorFeed(0.0)
+    feed.after_send(ctrl, True, Estimate(), 1.0, 1.0, np.zeros(4), failsafe_flew=False,
+                    on_ground=True)
+    assert ctrl.gaps == 1 and ctrl.observed_at == []
+    assert feed.ground_cycles == 1 and feed.paused_cycles == 0
+    feed.after_send(ctrl, True, Estimate(), 1.0, 1.0, np.zeros(4), failsafe_flew=False)
+    assert ctrl.gaps == 1 and ctrl.observed_at == [1.0]
+
 def test_two_processes_lockstep_with_noise(tmp_path):
     port = free_port()
     env = dict(os.environ, PYTHONPATH=str(REPO))

@@ -152,3 +152,22 @@ def test_gcs_script_errors_name_the_step(tmp_path):
     bad = subprocess.run(CLI + ["gcs", "wait flying"], env=ENV, capture_output=True,
                          text=True, timeout=60)
     assert bad.returncode == 2 and "PHASE one of disarmed, idle" in bad.stderr
+
+
+def test_a_sortie_with_the_estimator_learns_in_the_air_only():
+    """From the ground with a payload and a CoM offset: samples with the vehicle on the
+    floor (the takeoff's start, the landing's end) hold the ground's force, which the
+    model has not. Judged on the plant (the landing) and against the plant's true p; the
+    code before this test flew this sortie to `solver_failed` after touchdown (24 QP
+    failures, never disarmed)."""
+    from sitl.sortie import fly_sortie
+    sc = load_scenario("track-A")
+    ctrl = make_controller("st-mpc", sc, **{"estimation.enabled": True})
+    dp = np.array([0.03, -0.02, 0.01, 0.1])
+    r = fly_sortie(sc, ctrl, dp=dp)
+    assert r.success, r.failure_reason
+    assert r.touchdown["landed"] and r.solver_failures == 0
+    assert r.phases[-1]["to"] == "disarmed"
+    p_true = np.array(sc.vehicle.nominal_params) + dp
+    err = ctrl.estimator.p_hat - p_true
+    assert abs(err[3]) <= 0.02 and np.all(np.abs(err[:2]) <= 0.005), err

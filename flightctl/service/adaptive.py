@@ -47,18 +47,24 @@ class EstimatorFeed:
     def __init__(self, latency_s: float):
         self.latency_s = latency_s
         self._offsets: deque[float] = deque(maxlen=OFFSET_WINDOW)
-        self.paused_cycles = 0
+        self.paused_cycles = 0      # the failsafe's commands went out
+        self.ground_cycles = 0      # the estimate on or just above the floor
 
     def after_send(self, controller, ran: bool, estimate, read_s: float, sent_s: float,
-                   u_sent, failsafe_flew: bool) -> None:
+                   u_sent, failsafe_flew: bool, on_ground: bool = False) -> None:
         """`ran`: the controller's feedback ran this cycle on `estimate` (a
         `StateEstimate` read at `read_s`, loop clock) and `u_sent` went out at `sent_s`;
-        `failsafe_flew`: a command not of the controller went out instead."""
+        `failsafe_flew`: a command not of the controller went out instead; `on_ground`:
+        the estimate is on or just above the floor (a takeoff's start, a landing's end),
+        where the ground's force, which the model has not, is in the sample."""
         if controller.estimator is None:
             return
-        if failsafe_flew:
+        if failsafe_flew or on_ground:
             controller.estimation_gap()
-            self.paused_cycles += 1
+            if failsafe_flew:
+                self.paused_cycles += 1
+            else:
+                self.ground_cycles += 1
             return
         if not ran or u_sent is None:
             return

@@ -701,7 +701,9 @@ class Service:
                 ctrl, ran, tracker.estimate, tracker.read_s, clock.now_s(),
                 u_model if msg is not None else None,
                 failsafe_flew=(msg is not None and armed and fs.mode.regulated)
-                or self._vehicle_failsafe)
+                or self._vehicle_failsafe,
+                on_ground=(phases is not None and tracker.estimate is not None
+                           and phases.near_ground(tracker.estimate.values)))
         changed = (fs.transition_count != transitions_before
                    or (phases is not None and phases.transition_count != phases_before))
         mode = fs.mode                         # this cycle's (a recovery changes it)
@@ -950,6 +952,7 @@ class Service:
                                "payload changes detected": est.jumps,
                                "outliers ignored": est.outliers,
                                "paused cycles (failsafe)": feed.paused_cycles,
+                               "paused cycles (on the ground)": feed.ground_cycles,
                                "unpaired estimates": self.controller.timeline.skipped}}
 
     def _report(self) -> None:
