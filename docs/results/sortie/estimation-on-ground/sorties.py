@@ -23,5 +23,6 @@ for scenario in ("track-A", "track-B"):
             print(json.dumps({"label": sys.argv[1], "scenario": scenario, "controller": controller,
                               "dp": dp, "success": r.success, "failure": r.failure_reason,
                               "qp_failures": r.solver_failures,
-                              "touchdown_down_m_s": td.get("vertical_speed_m_s"), "touchdown_tilt_deg": td.get("tilt_deg"),
+                              "touchdown_down_m_s": td.get("vertical_speed_m_s"),
+                              "touchdown_tilt_deg": td.get("tilt_deg"),
                               "p_error": [round(float(e), 5) for e in err]}), flush=True)

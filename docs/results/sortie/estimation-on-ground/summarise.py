@@ -19,6 +19,8 @@ print("| scenario | controller | dp (gx, gy, gz m, m_p kg) | before: outcome / Q
       "touchdown down m/s / final m_p error kg | with the change |")
 print("|---|---|---|---|---|")
 for (scenario, controller, dp), v in by.items():
-    print(f"| {scenario} | {controller} | {dp} | {cell(v['main'])} | {cell(v['s12-int'])} |")
-ok = {label: sum(r["success"] for r in rows if r["label"] == label) for label in ("main", "s12-int")}
+    before, after = cell(v["main"]), cell(v["s12-int"])
+    print(f"| {scenario} | {controller} | {dp} | {before} | {after} |")
+ok = {label: sum(r["success"] for r in rows if r["label"] == label)
+      for label in ("main", "s12-int")}
 print(f"\nsuccesses: before {ok['main']} of {len(by)}, with the change {ok['s12-int']} of {len(by)}")
