@@ -23,4 +23,5 @@ for (scenario, controller, dp), v in by.items():
     print(f"| {scenario} | {controller} | {dp} | {before} | {after} |")
 ok = {label: sum(r["success"] for r in rows if r["label"] == label)
       for label in ("main", "s12-int")}
-print(f"\nsuccesses: before {ok['main']} of {len(by)}, with the change {ok['s12-int']} of {len(by)}")
+n = len(by)
+print(f"\nsuccesses: before {ok['main']} of {n}, with the change {ok['s12-int']} of {n}")
