@@ -15,15 +15,17 @@ campaign's summary.csv (what is not flown yet prints '-'). Versions:
   folders per setting: <table>-estimate-st-mpc (flown first: it decides issue 13) and
   <table>-estimate-others.
 - wave 3, tenth-eleventh sessions: docs/results/wave3/full-s10/<table> (frozen 3f21d87,
-  whose default flights are main's 6abea55): track-B-yaw with estimation.
+  whose default flights are main's 6abea55): track-B-yaw with estimation;
+- wave 3, twelfth session: docs/results/wave3/full-s12/<table> (frozen e4c643f, the same
+  default flights): track-B-yaw without estimation.
 <table>-estimate: the same with in-flight estimation (issue 13).
 Run from the repository root:  python docs/results/wave3/full/compare.py"""
 import csv
 from pathlib import Path
 
 RESULTS = Path("docs/results")
-FULL, S6, S7, S10 = (RESULTS / "wave3" / name
-                      for name in ("full", "full-s6", "full-s7", "full-s10"))
+FULL, S6, S7, S10, S12 = (RESULTS / "wave3" / name
+                           for name in ("full", "full-s6", "full-s7", "full-s10", "full-s12"))
 METHODS = ("MPC", "ST-MPC", "ST-MPC-LQR", "zoRO")
 APERTURE = tuple(f"aperture-N{n}-Qv{q}" for n in (25, 35) for q in ("0.02", "0.05"))
 TRACKS = ("track-A", "track-A-yaw", "track-B", "track-B-yaw")
@@ -83,7 +85,7 @@ def table_vi() -> None:
 def table_v() -> None:
     versions = (("pre-wave", lambda c: [RESULTS / c]),
                 ("wave 2", lambda c: [RESULTS / "wave2" / c]),
-                ("wave 3, sixth session's defaults", lambda c: [S7 / c, S6 / c, FULL / c]),
+                ("wave 3, sixth session's defaults", lambda c: [S12 / c, S7 / c, S6 / c, FULL / c]),
                 ("wave 3 + estimation",
                  lambda c: [S10 / f"{c}-estimate", S7 / f"{c}-estimate", S6 / f"{c}-estimate",
                             FULL / f"{c}-estimate"]))
