@@ -352,11 +352,7 @@ class Controller:
             gains = self._gains(solved_qp, sol)
             t1 = time.perf_counter()
             self._tube_source = (solved_qp, gains)
-            tubes = self._tubes(solved_qp, gains)
-            self._rho_u, capped = cap_radii(tubes.rho_u, self.rho_cap)
-            # stage alignment as for rho_u (tubes.py): the rows on x_{i+1} of the next QP
-            # take the tube of x_{i+1} here
-            self._state_covariance = self._task_covariance(solved_qp, tubes)
+            tubes, capped = self._set_tubes(solved_qp, gains)
         t2 = time.perf_counter()
         self.diagnostics.capped_radii += capped
         position_tube = (tubes.position_tube if tubes is not None
@@ -527,18 +523,24 @@ class Controller:
         changed = {"p_hat": self.rti.linearisation.p_in[0].copy(),
                    "param_weight": self.param_factor @ self.param_factor.T}
         if self._tube_source is not None:
-            solved_qp, gains = self._tube_source
-            tubes = self._tubes(solved_qp, gains)
-            rho_u, capped = cap_radii(tubes.rho_u, self.rho_cap)
+            tubes, capped = self._set_tubes(*self._tube_source)
             self.diagnostics.capped_radii += capped - self.prediction.capped_radii
-            self._rho_u = rho_u
-            self._state_covariance = self._task_covariance(solved_qp, tubes)
-            changed.update(rho_u=rho_u.copy(), capped_radii=capped,
+            changed.update(rho_u=self._rho_u.copy(), capped_radii=capped,
                            position_tube=tubes.position_tube)
         self.prediction = dataclasses.replace(self.prediction, **changed)
         self.rti.prepare(self.rti.prepared.t_s, self._rho_u, self._state_covariance)
         self._prepare_affine()
         self.times.estimation = (time.perf_counter() - start) * 1e3
+
+    def _set_tubes(self, solved_qp: PreparedQP, gains):
+        """The tubes of `solved_qp` with `gains` and the current W: the next QP's input
+        radii (capped) and its task rows' state covariance. Returns (tubes, capped)."""
+        tubes = self._tubes(solved_qp, gains)
+        self._rho_u, capped = cap_radii(tubes.rho_u, self.rho_cap)
+        # stage alignment as for rho_u (tubes.py): the rows on x_{i+1} of the next QP
+        # take the tube of x_{i+1} here
+        self._state_covariance = self._task_covariance(solved_qp, tubes)
+        return tubes, capped
 
     def _apply_estimate(self) -> None:
         est = self.estimator

@@ -454,7 +454,7 @@ class ProxQPSolver:
         if self.soft and settings.retry_declared_infeasible:
             self.retry = ProxQPSolver(horizon, n_rows, dataclasses.replace(
                 settings, max_iter=min(settings.max_iter, HARD_FIRST_MAX_ITER),
-                retry_declared_infeasible=False), fresh_equilibration=True)
+                retry_declared_infeasible=False), fresh_equilibration=True, row_scaled=True)
             self.retry.qp.settings.eps_primal_inf = RETRY_EPS_PRIMAL_INF
 
     def _extended(self, problem: CondensedQP) -> dict:
@@ -627,8 +627,9 @@ class ProxQPSolver:
         of 531 recorded failed attempts, 470 of them LP-feasible with iterates meeting the
         rows; the attempt's equilibration is that of an earlier QP, `_load_own`): each row j
         and its bounds divided by
-        its 2-norm n_j (the same constraints; ProxQP's infeasibility test and its
-        equilibration see rows of one magnitude), a fresh equilibration and eps_primal_inf
+        its 2-norm n_j (the retry solver is `row_scaled`: the same constraints; ProxQP's
+        infeasibility test and its equilibration see rows of one magnitude), a fresh
+        equilibration and eps_primal_inf
         RETRY_EPS_PRIMAL_INF, from du = 0 with cold duals, at most HARD_FIRST_MAX_ITER outer
         iterations. SOLVED: the hard QP's minimiser (to eps_abs on the scaled rows), its row
         multipliers scaled back (y_j = y~_j / n_j), slack zero. Otherwise it proves nothing
@@ -636,20 +637,11 @@ class ProxQPSolver:
         solves again no attempt is retried (`_retry_failed`: on track-keep-out, where the
         keep-out rows need a slack cycle after cycle, retries that fail and then the soft
         QP, 186-794 cycles per controller on 10 grid flights, drop to 3-13)."""
-        p = self.problem
-        norm = np.linalg.norm(p.C, axis=1)
-        norm = np.where(norm > 0.0, norm, 1.0)
-        finite_lo, finite_hi = p.row_lower > -INFINITY / 2, p.row_upper < INFINITY / 2
-        scaled = dataclasses.replace(
-            p, C=p.C / norm[:, None], C_x0=p.C_x0 / norm[:, None],
-            row_lower=np.where(finite_lo, p.row_lower / norm, -INFINITY),
-            row_upper=np.where(finite_hi, p.row_upper / norm, INFINITY))
-        self.retry.load(scaled)
+        self.retry.load(self.problem)
         self.retried += 1
         sol = self.retry.solve(dx0, deadline)
         if sol.status.ok:
             self.retry_solved += 1
-            sol.row_multipliers = sol.row_multipliers / norm
             sol.slack = np.zeros(self.n_s)
         return sol
 
