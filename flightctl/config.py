@@ -521,8 +521,8 @@ class EstimationConfig:
             "same solution and gains); 'weight' re-tightens it with the new W only (the "
             "model keeps the nominal p: worse on track-B, docs/results/wave3/s12-trackB). "
             "One estimator update, one tube propagation and one preparation in that one "
-            "feedback phase, in-process loops only (the service times its samples itself "
-            "and keeps 'off'). 'off' (default): the sample waits for the preparation")
+            "feedback phase (the service's too, timed on the estimates' clock). 'off' "
+            "(default): the sample waits for the preparation")
     model_change_iterations: int = spec(0, 20, "", "ST-MPC: when a preparation moves the "
                                         "prediction model's p by more than "
                                         "`model_change_threshold`, solve the new tightened QP "

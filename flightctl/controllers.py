@@ -250,13 +250,18 @@ class Controller:
         self.prepare()
         return u0
 
-    def feedback(self, x: np.ndarray, t: float, deadline: Deadline | None = None) -> np.ndarray:
+    def feedback(self, x: np.ndarray, t: float, deadline: Deadline | None = None,
+                 measured_s: float | None = None) -> np.ndarray:
         """Feedback phase: solve the prepared QP (before `deadline`, else the solve fails as
         SolveStatus.DEADLINE). A failed solve is reported in `prediction.status`; its
-        command is the shifted previous solution's first input."""
+        command is the shifted previous solution's first input. `measured_s`: when x was
+        measured on the estimates' clock, from a loop that times its samples itself
+        (`observed`: the service), so that `estimation.first_sample_feedback` may take
+        the first sample here too."""
         start = time.perf_counter()
-        if self._first_sample_due():
-            self._first_sample_feedback(np.asarray(x, dtype=float), t)
+        if self._first_sample_due(measured_s is not None):
+            self._first_sample_feedback(np.asarray(x, dtype=float),
+                                        t if measured_s is None else measured_s)
         sol, u_pred, self._dx0 = self.rti.solve(np.asarray(x, dtype=float), deadline)
         d = self.diagnostics
         d.cycles += 1
@@ -489,15 +494,15 @@ class Controller:
                               sample.switch_s)
         self._samples += 1
 
-    def _first_sample_due(self) -> bool:
+    def _first_sample_due(self, measured_time_given: bool) -> bool:
         """`estimation.first_sample_feedback`: the QP about to be solved was prepared
         before the estimator had any sample, and the state estimate of this feedback
         completes the first one (the previous feedback's estimate and command are known).
-        In-process loops only (`sim`, `campaign`): a loop that reports its samples' times
-        through `observed` (the service) times them on the estimates' clock, which the
-        feedback is not given, so there the sample waits for the preparation as before."""
+        A loop that reports its samples' times through `observed` (the service) times them
+        on the estimates' clock: there the sample is taken here only when the feedback is
+        given that time (`measured_s`), else it waits for the preparation as before."""
         return (self.estimator is not None and self._samples == 0 and self._qp_samples == 0
-                and not self.samples_timed_by_loop
+                and (measured_time_given or not self.samples_timed_by_loop)
                 and self.scenario.controller.estimation.first_sample_feedback != "off"
                 and self.timeline.has_estimate
                 and (self.kind == "mpc" or self._tube_source is not None))

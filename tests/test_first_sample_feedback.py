@@ -85,9 +85,10 @@ def test_weight_mode_keeps_the_model_and_shrinks_the_tubes():
     assert solved_rho[1].sum() < 0.5 * off[1].sum()
 
 
-def test_a_loop_that_reports_its_samples_times_keeps_the_sample_for_the_preparation():
-    """The service tells the controller its samples' times (`observed`, on the estimates'
-    clock, which the feedback does not get): there cycle 1's QP stays as prepared."""
+def test_a_loop_that_reports_its_samples_times_keeps_the_sample_without_its_time():
+    """A loop that tells the controller its samples' times (`observed`, on the estimates'
+    clock) but does not give the feedback that time: cycle 1's QP stays as prepared (the
+    service gives it, `measured_s`: test_service_estimation.py)."""
     ctrl = make_controller("st-mpc", SCENARIO, **{
         "estimation.enabled": True, "estimation.first_sample_feedback": "model"})
     x0 = hover_state(SCENARIO.start)

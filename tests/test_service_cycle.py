@@ -85,7 +85,7 @@ class NanController:
     def __init__(self, inner, from_call):
         self._inner, self._from, self._calls = inner, from_call, 0
 
-    def feedback(self, x, t, deadline=None):
+    def feedback(self, x, t, deadline=None, measured_s=None):
         u = self._inner.feedback(x, t, deadline)
         self._calls += 1
         return np.full(4, math.nan) if self._calls >= self._from else u
@@ -556,7 +556,7 @@ def test_qp_failures_hand_the_same_cycle_to_the_regulator(scenario, shared_contr
         def __init__(self, inner):
             self._inner, self.calls = inner, 0
 
-        def feedback(self, x, t, deadline=None):
+        def feedback(self, x, t, deadline=None, measured_s=None):
             self.calls += 1
             return self._inner.feedback(x, t, deadline)
 
@@ -659,7 +659,7 @@ class DeadlineSpy:
     def __init__(self, inner):
         self._inner, self.deadlines = inner, []
 
-    def feedback(self, x, t, deadline=None):
+    def feedback(self, x, t, deadline=None, measured_s=None):
         self.deadlines.append(None if deadline is None else deadline.at_s)
         return self._inner.feedback(x, t, deadline)
 
@@ -719,7 +719,7 @@ class Preempted:
     def __init__(self, inner):
         self._inner, self.perf_s = inner, [100.0]
 
-    def feedback(self, x, t, deadline=None):
+    def feedback(self, x, t, deadline=None, measured_s=None):
         self.perf_s[0] += 0.040
         return self._inner.feedback(x, t, deadline)
 

@@ -112,11 +112,11 @@ def test_timeline_pairs_on_the_estimates_clock():
     assert tl.estimate(x, 0.22) is None                    # a new chain
 
 
-def _service():
+def _service(**settings):
     cfg = ServiceConfig(scenario="track-A", rate_hz=1 / PERIOD_S, estimation=True)
     clock, link = VirtualClock(), FakeLink()
     ctrl = make_controller("st-mpc", SCENARIO, period_s=PERIOD_S,
-                           **{"estimation.enabled": True})
+                           **{"estimation.enabled": True, **settings})
     cc = ctrl.scenario.controller
     ec = cfg.estimate
     ctrl.use_estimator(make_estimator(VEHICLE, PERIOD_S, cc.param_deviation_max,
@@ -175,6 +175,48 @@ def test_service_estimates_from_the_commands_on_the_wire_and_pauses_in_the_fails
     summary = service.extra_summary()["estimation"]
     assert summary["paused cycles (failsafe)"] == feed.paused_cycles
 
+
+
+def test_the_service_takes_the_first_sample_in_cycle_1s_feedback():
+    """`estimation.first_sample_feedback: model` in the service: cycle 1's QP is solved at
+    the estimate of the first sample (x_0, u_0, x_1), timed on the estimates' clock. The
+    judge is a second estimator of the same configuration fed the states the service read
+    and the command on the wire (the service's own flights are not repeatable to the bit:
+    its solves have real-time deadlines)."""
+    service, link, clock, ctrl = _service(**{"estimation.first_sample_feedback": "model"})
+    plant = Plant(VEHICLE, PERIOD_S, hover_state(SCENARIO.start), DP, 0.0)
+    units = RotorUnits.of(VEHICLE)
+    solved_p, solves, states, commands = [], [], [], []
+    solve = ctrl.rti.solve
+
+    def recording_solve(*args, **kwargs):
+        solves.append(ctrl.rti.linearisation.p_in[0].copy())
+        return solve(*args, **kwargs)
+
+    ctrl.rti.solve = recording_solve
+    for k in range(3):
+        t = k * PERIOD_S
+        clock.set(t)
+        link.deliver(encode_odometry(link.mav, t, plant.x))
+        link.deliver(encode_attitude_quaternion(link.mav, t, plant.x[6:10], plant.x[10:13]))
+        link.deliver(encode_vfr_hud(link.mav, float(plant.x[2]), float(plant.x[5])))
+        assert service.cycle(k, t, t).armed
+        solved_p.append(solves[-1])           # the feedback's (arming also initialises)
+        states.append(np.array(service.parts.tracker.estimate.x))
+        msg = link.of_type("HIL_ACTUATOR_CONTROLS")[-1]
+        commands.append(units.input_from_speeds(wire_speeds(msg, VEHICLE)))
+        plant.step(commands[-1])
+    nominal = np.array(VEHICLE.nominal_params)
+    np.testing.assert_array_equal(solved_p[0], nominal)      # no sample exists in cycle 0
+    cc, ec = ctrl.scenario.controller, service.cfg.estimate
+    judge = make_estimator(VEHICLE, PERIOD_S, cc.param_deviation_max, cc.estimation,
+                           ec.noise_std, ec.command_timing_std_s, ec.outlier_probability)
+    judge.update(states[0], commands[0], states[1])
+    np.testing.assert_allclose(solved_p[1], judge.p_hat, rtol=0, atol=1e-12)
+    assert solved_p[1][3] > nominal[3] + 0.05                # it has seen the heavier vehicle
+    # the sample is not taken again in the preparation: the next one is (x_1, u_1, x_2)
+    judge.update(states[1], commands[1], states[2])
+    np.testing.assert_allclose(ctrl.estimator.p_hat, judge.p_hat, rtol=0, atol=1e-12)
 
 
 def test_the_feed_gives_the_estimator_no_sample_taken_on_the_ground():

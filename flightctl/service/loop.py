@@ -648,7 +648,10 @@ class Service:
             elif deadline is not None and self._whole_budget:
                 deadline = Deadline(start_perf + budget_s, clock.perf_s)
             self._whole_budget = False
-            u_ctrl = ctrl.feedback(x, flight_t, self._with_a_solve_s_share(deadline))
+            # the estimate's own time: the first sample (`estimation.first_sample_feedback`)
+            # is timed on the estimates' clock, as `EstimatorFeed` times the others
+            u_ctrl = ctrl.feedback(x, flight_t, self._with_a_solve_s_share(deadline),
+                                   measured_s=tracker.estimate.time_s)
             fb_end_cpu = time.thread_time()
             fb_ms = ctrl.times.feedback
             status = ctrl.last_status
