@@ -308,3 +308,37 @@ def test_estimation_settings_are_checked(capsys):
         load_service_config(cfg, **{"estimate.noise_std": [0.0, 0.0, 0.0]})
     assert main(["serve", "--estimate", "--odometry-noise", "0", "-1", "0", "0"]) == 2
     assert "--odometry-noise" in capsys.readouterr().err
+
+
+def test_two_processes_ground_start_learns_in_the_air_only_and_lands(tmp_path):
+    """A whole sortie from the ground with estimation, two processes in lockstep, judged on
+    the plant (its landing, its true p): the samples taken on the floor (the ground's force
+    is not in the model) are not learned from, so the estimate neither jumps nor loses what
+    it learned in the air (before the pause: 5 false payload changes, p_std back at the
+    prior, docs/results/sortie/estimation-on-ground)."""
+    dp = np.array([0.03, -0.02, 0.01, 0.1])
+    port = free_port()
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    plant_log, serve_log = tmp_path / "plant.jsonl", tmp_path / "serve.jsonl"
+    run = subprocess.run(
+        [sys.executable, "-m", "flightctl.cli", "sitl", "--scenario", "track-A",
+         "--ground-start", "--lockstep", "--with-serve", "--estimate", "--dp", *map(str, dp),
+         "--connect", f"udpout:127.0.0.1:{port}", "--log", str(plant_log),
+         "--serve-log", str(serve_log)],
+        env=env, capture_output=True, text=True, timeout=240)
+    assert run.returncode == 0, run.stdout + run.stderr
+    rows = [json.loads(line) for line in plant_log.read_text().splitlines()]
+    summary = rows[-1]["summary"]
+    assert summary["outcome"] == "landed" and summary["bad_commands"] == 0
+    touchdown = summary["touchdown"]
+    assert touchdown["vertical_speed_m_s"] <= 0.4 and touchdown["tilt_deg"] <= 5.0, touchdown
+    q = np.array([r["x"][6:10] for r in rows[:-1]])
+    tilt_deg = np.degrees(np.arccos(np.clip(1 - 2 * (q[:, 1]**2 + q[:, 2]**2), -1, 1)))
+    assert tilt_deg.max() <= 45.0 + 2.0, tilt_deg.max()       # inside the envelope
+    estimation = json.loads(serve_log.read_text().splitlines()[-1])["extra"]["estimation"]
+    assert estimation["payload changes detected"] == 0 and estimation["outliers ignored"] == 0
+    err = np.abs(np.array(estimation["p_hat"]) - (np.array(VEHICLE.nominal_params) + dp))
+    assert np.all(err[[0, 1]] <= 0.005) and err[3] <= 0.02, err    # issue 13's targets
+    prior_std = np.array(SCENARIO.controller.param_deviation_max)
+    assert np.all(np.array(estimation["p_std"]) < 0.1 * prior_std), estimation["p_std"]
+    assert estimation["paused cycles (on the ground)"] > 0
