@@ -249,9 +249,13 @@ def test_a_takeoff_or_setpoint_outside_the_envelope_changes_nothing(scenario):
     assert refusal.invalid and refusal.reason == "outside the geofence"
     refusal = ph.setpoint(Setpoint(velocity_enu_m_s=np.array([0.0, 0.0, -2.5])), 1.5)
     assert "floor" in refusal.reason          # its extrapolation would dive below it
+    for rate in (20.0, -2.01):                # faster than the vehicle turns
+        refusal = ph.setpoint(Setpoint(yaw_rate_enu_rad_s=rate), 1.5)
+        assert refusal.invalid and refusal.reason == "yaw rate above 2 rad/s"
     assert ph.phase is Phase.HOLD
     for a, b in zip(ph.reference(np.array([2.0])), before, strict=True):
         np.testing.assert_array_equal(a, b)
+    assert ph.setpoint(Setpoint(yaw_rate_enu_rad_s=-2.0), 1.6) is None   # at the limit
 
 
 def test_a_velocity_setpoint_is_extrapolated_and_a_lost_stream_holds_without_a_jump(

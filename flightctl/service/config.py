@@ -214,6 +214,11 @@ class PhaseConfig:
                                      "this long: HOLD at the last point", default=0.5)
     trajectory_speed_m_s: float = spec(0.05, 5.0, "m/s", "speed of a trajectory point "
                                        "sent without one", default=0.5)
+    max_yaw_rate_rad_s: float = spec(0.1, 10.0, "rad/s", "OFFBOARD setpoints with a faster "
+                                     "yaw rate are refused (measured, track-A: 1 and 2 rad/s "
+                                     "are followed, 20 rad/s averages out in the horizon and "
+                                     "the heading barely moves: docs/results/faults/"
+                                     "yaw-rate-setpoint-probe)", default=2.0)
     mission_start_tolerance_m: float = spec(0.01, 10.0, "m", "MISSION_START only this close "
                                             "to the scenario's start", default=0.3)
     auto_sortie: bool = spec(doc="after arming on the ground: take off, hold, fly the "

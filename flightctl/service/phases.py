@@ -622,6 +622,9 @@ class FlightPhases:
         values = np.concatenate([p, v, a, [yaw, rate]])
         if not np.all(np.isfinite(values)):
             return Refusal("non-finite field", invalid=True)
+        if abs(rate) > self.cfg.max_yaw_rate_rad_s:
+            return Refusal(f"yaw rate above {self.cfg.max_yaw_rate_rad_s:g} rad/s",
+                           invalid=True)
         profile = Extrapolated(p, v, a, yaw, rate, t_s, self.cfg.setpoint_timeout_s)
         window = t_s + np.linspace(0.0, self.cfg.setpoint_timeout_s, SETPOINT_CHECK_SAMPLES)
         pos, vel, _ = profile(window)
