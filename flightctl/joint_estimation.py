@@ -87,14 +87,33 @@ def joint_stage(vehicle: VehicleConfig) -> ca.Function:
     """(x, u, p, X) -> (f_c, df_c/dx X + df_c/dp [0 I]): an RK4 stage carrying the
     sensitivity X = dx/d(v0, q0, w0, p) (13 x 14). The sensitivity to the initial
     position is not carried: f_c does not depend on r, so dx+/dr0 = [I; 0] exactly.
+    f_c and its sparse Jacobian J = df_c/d(v, q, w, p) (93 nonzeros) are straight-line
+    code; J [X_vqw; 0 I] is one looped product, not 14 forward directions unrolled (the
+    code an update fetches cold in flight: 71 against 97 kB, docs/results/wave3/s13-speed;
+    the same derivative to rounding, `tests/test_joint_speed.py`).
     One Function per vehicle: every function that calls it and is compiled into the same
     library shares its code (the filter's and the start's, `_compiled`)."""
+    f_c = continuous_dynamics(vehicle)
+    x, u, p = ca.SX.sym("x", NX), ca.SX.sym("u", 4), ca.SX.sym("p", NP)
+    f = f_c(x, u, p)
+    value_jacobian = ca.Function("joint_f_jac", [x, u, p],
+                                 [f, ca.jacobian(f, ca.vertcat(x[3:], p))])
+    xm, um, pm = ca.MX.sym("x", NX), ca.MX.sym("u", 4), ca.MX.sym("p", NP)
+    X = ca.MX.sym("X", NX, NQ + NP)
+    f_m, J = value_jacobian(xm, um, pm)
+    dX = ca.mtimes(J[:, :NQ], X[3:, :]) + ca.horzcat(ca.MX.zeros(NX, NQ), J[:, NQ:])
+    return ca.Function("joint_stage", [xm, um, pm, X], [f_m, ca.densify(dX)])
+
+
+def joint_stage_forward(vehicle: VehicleConfig) -> ca.Function:
+    """`joint_stage` as 14 forward directions of f_c (SX, unrolled): the form it replaced,
+    kept as the tests' reference."""
     f_c = continuous_dynamics(vehicle)
     x, u, p = ca.SX.sym("x", NX), ca.SX.sym("u", 4), ca.SX.sym("p", NP)
     X = ca.SX.sym("X", NX, NQ + NP)
     f = f_c(x, u, p)
     seed_p = ca.horzcat(ca.SX.zeros(NP, NQ), ca.SX.eye(NP))
-    return ca.Function("joint_stage", [x, u, p, X],
+    return ca.Function("joint_stage_forward", [x, u, p, X],
                        [f, ca.jtimes(f, ca.vertcat(x, p), ca.vertcat(X, seed_p))])
 
 
@@ -187,11 +206,67 @@ def joint_gain() -> ca.Function:
                         ca.mtimes(LM.T, e), ca.mtimes(LM.T, LM), ca.dot(e, e)])
 
 
+@functools.lru_cache(maxsize=1)
+def joint_gain_looped() -> ca.Function:
+    """`joint_gain` (same inputs and outputs, the same quantities to rounding) as MX
+    operations: each product and the solve one looped routine in the generated code
+    (casadi_mtimes, an LDL' factorisation), not straight-line code. In flight the QPs
+    between two updates evict the estimator's code, so an update fetches all the code it
+    runs: `joint_gain`'s unrolled form is 213 kB of it (of the update's 340 kB) and cost
+    the in-flight update 2-4 times its warm time (docs/results/wave3/s13-speed). S^-1 is
+    applied by one LDL' solve with the right-hand sides [C_x, nu, M] (C_x' S^-1 C_x is
+    W'W of `joint_gain`, M' S^-1 nu its g, ...); the symmetric results are symmetrised."""
+    pred, G_vqwp, y = ca.MX.sym("pred", NX), ca.MX.sym("G", NX, NQ + NP), ca.MX.sym("y", NX)
+    p_i, p0 = ca.MX.sym("p_i", NP), ca.MX.sym("p0", NP)
+    Pi_in, rt, sigma = ca.MX.sym("Pi", NZ, NZ), ca.MX.sym("rt", NX), ca.MX.sym("sigma", NX)
+    Pi = 0.5 * (Pi_in + Pi_in.T)
+    M = G_vqwp[:, NQ:]
+    sign = ca.if_else(ca.dot(y[QUAT], pred[QUAT]) < 0, -1, 1)
+    y_aligned = ca.vertcat(y[0:6], sign * y[QUAT], y[10:13])
+    mean_x = pred + ca.mtimes(M, p0 - p_i)               # E[x_{k+1}] linearised at p_i
+    nu = y_aligned - mean_x
+    # G Pi with G = [[I; 0] G_vqwp]: the position columns of G are the identity
+    GPi = ca.vertcat(Pi[0:3, :], ca.MX.zeros(NQ, NZ)) + ca.mtimes(G_vqwp, Pi[3:, :])
+    G = ca.horzcat(ca.vertcat(ca.MX.eye(3), ca.MX.zeros(NQ, 3)), G_vqwp)
+    C_xx = ca.mtimes(GPi, G.T)
+    C_xx = 0.5 * (C_xx + C_xx.T) + ca.diag(rt - sigma)   # G Pi G' + Q
+    C_x = ca.horzcat(C_xx, GPi[:, NX:])                  # Cov(x_{k+1}, (x_{k+1}, p))
+    C = ca.vertcat(C_x, ca.horzcat(GPi[:, NX:].T, Pi[NX:, NX:]))
+    S = C_xx + ca.diag(sigma)
+    Y = ca.solve(S, ca.horzcat(C_x, nu, M), "ldl")      # S^-1 [C_x, nu, M]
+    Y_x, Y_nu, Y_M = Y[:, :NZ], Y[:, NZ], Y[:, NZ + 1:]
+    KC = ca.mtimes(C_x.T, Y_x)
+    C_new = C - 0.5 * (KC + KC.T)
+    z_new = ca.vertcat(mean_x, p0) + ca.mtimes(C_x.T, Y_nu)
+    info = ca.mtimes(M.T, Y_M)
+    return ca.Function("joint_gain", [pred, G_vqwp, y, p_i, p0, Pi_in, rt, sigma],
+                       [z_new[NX:], z_new[:NX], ca.densify(C_new), nu,
+                        ca.mtimes(M.T, Y_nu), 0.5 * (info + info.T), ca.dot(nu, Y_nu)])
+
+
 def _conditional_shift() -> ca.Function:
     """(C_xp, C_pp, dp) -> C_xp C_pp^-1 dp: how x moves when p is moved by dp."""
     C_xp, C_pp, dp = ca.SX.sym("C_xp", NX, NP), ca.SX.sym("C_pp", NP, NP), ca.SX.sym("dp", NP)
     return ca.Function("conditional_shift", [C_xp, C_pp, dp],
                        [ca.mtimes(C_xp, ca.mtimes(_spd_inverse(0.5 * (C_pp + C_pp.T)), dp))])
+
+
+@functools.lru_cache(maxsize=1)
+def _projected_if() -> ca.Function:
+    """(inside, p, x, C_pp, C_xp, lower, upper) -> (p projected onto the box, x moved by its
+    conditional mean), a conditional call: p inside the box (nearly every sample) is its own
+    projection and moves x by exactly 0, so the projection's code (SX, unrolled: 20 kB)
+    runs only for a p outside it; in flight every byte of code an update runs is fetched
+    cold (docs/results/wave3/s13-speed)."""
+    p, x = ca.MX.sym("p", NP), ca.MX.sym("x", NX)
+    C_pp, C_xp = ca.MX.sym("C_pp", NP, NP), ca.MX.sym("C_xp", NX, NP)
+    lower, upper = ca.MX.sym("lower", NP), ca.MX.sym("upper", NP)
+    args = [p, x, C_pp, C_xp, lower, upper]
+    p_proj = projection()(p, C_pp, lower, upper)
+    project = ca.Function("joint_project", args,
+                          [p_proj, x + _conditional_shift()(C_xp, C_pp, p_proj - p)])
+    keep = ca.Function("joint_keep", args, [p, x])
+    return ca.Function.if_else("joint_projected_if", keep, project)
 
 
 def joint_state_size(window: int) -> int:
@@ -202,7 +277,7 @@ def joint_update(vehicle: VehicleConfig, iterations: int, window: int,
                  switched: bool = False) -> ca.Function:
     """One whole update of `JointParameterEstimator` as one compiled function (see the
     module docstring for the steps)."""
-    model, gain = joint_model(vehicle, switched), joint_gain()
+    model, gain = joint_model(vehicle, switched), joint_gain_looped()
     x, u, y, h = ca.MX.sym("x", NX), ca.MX.sym("u", 4), ca.MX.sym("x_next", NX), ca.MX.sym("h")
     extra_in = ([ca.MX.sym("u_prev", 4), ca.MX.sym("h_prev"), ca.MX.sym("timing_var")]
                 if switched else [])
@@ -246,20 +321,28 @@ def joint_update(vehicle: VehicleConfig, iterations: int, window: int,
                        [p_sym] + [ca.MX.zeros(iterate.sparsity_out(i))
                                   for i in range(1, iterate.n_out())])
     step_if = ca.Function.if_else("joint_iterate_if", hold, iterate)
-    p_i, done, result = p0, ca.MX(0), None
-    for it in range(iterations):
-        o = step_if(done, p_i, done, *free)
-        result = o if result is None else [ca.if_else(done, r, n) for r, n in zip(result, o,
-                                                                                  strict=True)]
-        # the next iterate: the update's p (a converged or last one ends the loop)
-        p_i = ca.if_else(done, p_i, o[0])
-        if it == iterations - 1:
-            done = ca.MX(1)
-        else:
-            done = ca.logic_or(done, o[7])
-            if it == 0:
-                done = ca.logic_or(done, single)
-    p_new, x_new, C_new, nu, g, info, gate, _ = result
+    # The iterations as one fold over `iterations` (not unrolled: one copy of their code,
+    # which in flight is fetched cold every update). The carry: the next linearisation
+    # point p_i, `done`, and the outputs of the last iteration made (`hold` after done).
+    sizes = [iterate.numel_out(i) for i in range(iterate.n_out() - 1)]
+    carry = ca.MX.sym("carry", NP + 1 + sum(sizes))
+    first, single_c = ca.MX.sym("first"), ca.MX.sym("single")
+    c_p, c_done = carry[:NP], carry[NP]
+    kept = ca.vertsplit(carry[NP + 1:], list(np.cumsum([0, *sizes])))
+    o = step_if(c_done, c_p, c_done, *a)
+    result = [ca.if_else(c_done, r, ca.vec(n)) for r, n in zip(kept, o[:-1], strict=True)]
+    next_done = ca.logic_or(ca.logic_or(c_done, o[-1]), ca.logic_and(first, single_c))
+    body = ca.Function("joint_iteration", [carry, first, single_c, *a],
+                       [ca.vertcat(ca.if_else(c_done, c_p, o[0]), next_done, *result)])
+    flags = ca.DM.zeros(1, iterations)
+    flags[0, 0] = 1.0
+    fold = body.mapaccum("joint_iterations", iterations)
+    carry0 = ca.vertcat(p0, 0, ca.MX.zeros(sum(sizes)))
+    final = fold(carry0, flags, ca.repmat(single, 1, iterations),
+                 *[ca.repmat(e, 1, iterations) for e in free])[:, -1]
+    parts = ca.vertsplit(final[NP + 1:], list(np.cumsum([0, *sizes])))
+    p_new, x_new, C_new, nu, g, info, gate = (
+        ca.reshape(v, iterate.size_out(i)) for i, v in enumerate(parts))
 
     # step 3: the jump test
     score_sum = score_sum + (g - scores[:, 0])
@@ -268,8 +351,8 @@ def joint_update(vehicle: VehicleConfig, iterations: int, window: int,
     detected = statistic > threshold
     # step 4: the physical set; x follows p through their correlation
     C_pp, C_xp = C_new[NX:, NX:], C_new[:NX, NX:]
-    p_proj = projection()(p_new, C_pp, lower, upper)
-    x_new = x_new + _conditional_shift()(C_xp, C_pp, p_proj - p_new)
+    inside = ca.logic_and(ca.mmin(p_new >= lower), ca.mmin(p_new <= upper))
+    p_proj, x_new = _projected_if()(inside, p_new, x_new, C_pp, C_xp, lower, upper)
     # A detected change forgets what was learnt about p and restarts x from the
     # measurement: the filtered x followed the wrong model over the window.
     C_next = ca.if_else(detected, ca.densify(ca.diagcat(ca.diag(noise_var), prior)), C_new)
