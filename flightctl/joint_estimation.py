@@ -87,22 +87,19 @@ def joint_stage(vehicle: VehicleConfig) -> ca.Function:
     """(x, u, p, X) -> (f_c, df_c/dx X + df_c/dp [0 I]): an RK4 stage carrying the
     sensitivity X = dx/d(v0, q0, w0, p) (13 x 14). The sensitivity to the initial
     position is not carried: f_c does not depend on r, so dx+/dr0 = [I; 0] exactly.
-    f_c and its sparse Jacobian J = df_c/d(v, q, w, p) (93 nonzeros) are straight-line
-    code; J [X_vqw; 0 I] is one looped product, not 14 forward directions unrolled (the
-    code an update fetches cold in flight: 71 against 97 kB, docs/results/wave3/s13-speed;
-    the same derivative to rounding, `tests/test_joint_speed.py`).
+    f_c, its sparse Jacobian J = df_c/d(v, q, w, p) (93 nonzeros) and J [X_vqw; 0 I] in
+    straight-line code (6.2k operations), not 14 forward directions of f_c (8.1k): less code
+    for an update to fetch cold in flight and fewer instructions (docs/results/wave3/
+    s13-speed); the same derivative to rounding (`tests/test_joint_speed.py`).
     One Function per vehicle: every function that calls it and is compiled into the same
     library shares its code (the filter's and the start's, `_compiled`)."""
     f_c = continuous_dynamics(vehicle)
     x, u, p = ca.SX.sym("x", NX), ca.SX.sym("u", 4), ca.SX.sym("p", NP)
+    X = ca.SX.sym("X", NX, NQ + NP)
     f = f_c(x, u, p)
-    value_jacobian = ca.Function("joint_f_jac", [x, u, p],
-                                 [f, ca.jacobian(f, ca.vertcat(x[3:], p))])
-    xm, um, pm = ca.MX.sym("x", NX), ca.MX.sym("u", 4), ca.MX.sym("p", NP)
-    X = ca.MX.sym("X", NX, NQ + NP)
-    f_m, J = value_jacobian(xm, um, pm)
-    dX = ca.mtimes(J[:, :NQ], X[3:, :]) + ca.horzcat(ca.MX.zeros(NX, NQ), J[:, NQ:])
-    return ca.Function("joint_stage", [xm, um, pm, X], [f_m, ca.densify(dX)])
+    J = ca.jacobian(f, ca.vertcat(x[3:], p))
+    dX = ca.mtimes(J[:, :NQ], X[3:, :]) + ca.horzcat(ca.SX.zeros(NX, NQ), J[:, NQ:])
+    return ca.Function("joint_stage", [x, u, p, X], [f, ca.densify(dX)])
 
 
 def joint_stage_forward(vehicle: VehicleConfig) -> ca.Function:
@@ -206,42 +203,78 @@ def joint_gain() -> ca.Function:
                         ca.mtimes(LM.T, e), ca.mtimes(LM.T, LM), ca.dot(e, e)])
 
 
+@functools.lru_cache(maxsize=8)
+def _kernel(name: str, rows: int, cols: int, transposed: bool = False,
+            lower_solve: bool = False) -> ca.Function:
+    """A small straight-line SX kernel on one column v: A v (A rows x cols), A' v, or
+    L^-1 v (L lower triangular, rows x rows)."""
+    if lower_solve:
+        L, b = ca.SX.sym("L", rows, rows), ca.SX.sym("b", rows)
+        out = []
+        for i in range(rows):
+            acc = b[i]
+            for k in range(i):
+                acc = acc - L[i, k] * out[k]
+            out.append(acc / L[i, i])
+        return ca.Function(name, [L, b], [ca.vertcat(*out)])
+    A = ca.SX.sym("A", rows, cols)
+    v = ca.SX.sym("v", rows if transposed else cols)
+    return ca.Function(name, [A, v], [ca.mtimes(A.T if transposed else A, v)])
+
+
+def _by_columns(kernel: ca.Function, A, B):
+    """[kernel(A, B[:, 0]), ..., kernel(A, B[:, n-1])]: one call of the kernel's code per
+    column, A passed by reference (CasADi's map with a shared input copies it per column)."""
+    return ca.horzcat(*[kernel(A, B[:, j]) for j in range(B.shape[1])])
+
+
+@functools.lru_cache(maxsize=1)
+def _cholesky_factor() -> ca.Function:
+    """The lower Cholesky factor of a 13 x 13 SPD matrix (SX, unrolled: 13^3 / 6 flops)."""
+    S = ca.SX.sym("S", NX, NX)
+    L = _cholesky(S)
+    return ca.Function("joint_cholesky", [S], [ca.vertcat(*[ca.horzcat(*[
+        L[i][j] if j <= i else 0 for j in range(NX)]) for i in range(NX)])])
+
+
 @functools.lru_cache(maxsize=1)
 def joint_gain_looped() -> ca.Function:
-    """`joint_gain` (same inputs and outputs, the same quantities to rounding) as MX
-    operations: each product and the solve one looped routine in the generated code
-    (casadi_mtimes, an LDL' factorisation), not straight-line code. In flight the QPs
-    between two updates evict the estimator's code, so an update fetches all the code it
-    runs: `joint_gain`'s unrolled form is 213 kB of it (of the update's 340 kB) and cost
-    the in-flight update 2-4 times its warm time (docs/results/wave3/s13-speed). S^-1 is
-    applied by one LDL' solve with the right-hand sides [C_x, nu, M] (C_x' S^-1 C_x is
-    W'W of `joint_gain`, M' S^-1 nu its g, ...); the symmetric results are symmetrised."""
+    """`joint_gain` (same inputs and outputs, the same algebra to rounding: Cholesky
+    whitening of S, W = L^-1 C_x, C+ = C - W'W) with its products as small straight-line
+    kernels called once per column (`_kernel`, `_by_columns`) instead of one straight-line
+    block. In flight the
+    QPs between two updates evict the estimator's code, so an update fetches all the code it
+    runs: `joint_gain`'s unrolled form is 213 kB of it (of the update's 340 kB) and cost the
+    in-flight update 2-4 times its warm time (docs/results/wave3/s13-speed)."""
     pred, G_vqwp, y = ca.MX.sym("pred", NX), ca.MX.sym("G", NX, NQ + NP), ca.MX.sym("y", NX)
     p_i, p0 = ca.MX.sym("p_i", NP), ca.MX.sym("p0", NP)
     Pi_in, rt, sigma = ca.MX.sym("Pi", NZ, NZ), ca.MX.sym("rt", NX), ca.MX.sym("sigma", NX)
     Pi = 0.5 * (Pi_in + Pi_in.T)
+    G = ca.densify(ca.horzcat(ca.vertcat(ca.MX.eye(3), ca.MX.zeros(NQ, 3)), G_vqwp))
     M = G_vqwp[:, NQ:]
     sign = ca.if_else(ca.dot(y[QUAT], pred[QUAT]) < 0, -1, 1)
     y_aligned = ca.vertcat(y[0:6], sign * y[QUAT], y[10:13])
     mean_x = pred + ca.mtimes(M, p0 - p_i)               # E[x_{k+1}] linearised at p_i
     nu = y_aligned - mean_x
-    # G Pi with G = [[I; 0] G_vqwp]: the position columns of G are the identity
-    GPi = ca.vertcat(Pi[0:3, :], ca.MX.zeros(NQ, NZ)) + ca.mtimes(G_vqwp, Pi[3:, :])
-    G = ca.horzcat(ca.vertcat(ca.MX.eye(3), ca.MX.zeros(NQ, 3)), G_vqwp)
-    C_xx = ca.mtimes(GPi, G.T)
-    C_xx = 0.5 * (C_xx + C_xx.T) + ca.diag(rt - sigma)   # G Pi G' + Q
+    product = _kernel("joint_mv", NX, NZ)                # A v, A 13 x 17
+    GPi = _by_columns(product, G, Pi)                    # (13, 17) = Cov(x_{k+1}, z)
+    C_xx = _by_columns(product, GPi, G.T)                # G Pi G'
+    C_xx = 0.5 * (C_xx + C_xx.T) + ca.diag(rt - sigma)   # + Q
     C_x = ca.horzcat(C_xx, GPi[:, NX:])                  # Cov(x_{k+1}, (x_{k+1}, p))
     C = ca.vertcat(C_x, ca.horzcat(GPi[:, NX:].T, Pi[NX:, NX:]))
-    S = C_xx + ca.diag(sigma)
-    Y = ca.solve(S, ca.horzcat(C_x, nu, M), "ldl")      # S^-1 [C_x, nu, M]
-    Y_x, Y_nu, Y_M = Y[:, :NZ], Y[:, NZ], Y[:, NZ + 1:]
-    KC = ca.mtimes(C_x.T, Y_x)
-    C_new = C - 0.5 * (KC + KC.T)
-    z_new = ca.vertcat(mean_x, p0) + ca.mtimes(C_x.T, Y_nu)
-    info = ca.mtimes(M.T, Y_M)
+    L = _cholesky_factor()(C_xx + ca.diag(sigma))
+    whitened = _by_columns(_kernel("joint_solve", NX, NX, lower_solve=True), L,
+                           ca.horzcat(C_x, nu, M))       # L^-1 [C_x, nu, M]
+    W, e, LM = whitened[:, :NZ], whitened[:, NZ], whitened[:, NZ + 1:]
+    WtWe = _by_columns(_kernel("joint_mtv", NX, NZ, transposed=True), W, ca.horzcat(W, e))
+    WtW = WtWe[:, :NZ]
+    C_new = C - 0.5 * (WtW + WtW.T)
+    z_new = ca.vertcat(mean_x, p0) + WtWe[:, NZ]
+    LMt = _by_columns(_kernel("joint_mtv4", NX, NP, transposed=True), LM, ca.horzcat(LM, e))
+    info = LMt[:, :NP]
     return ca.Function("joint_gain", [pred, G_vqwp, y, p_i, p0, Pi_in, rt, sigma],
                        [z_new[NX:], z_new[:NX], ca.densify(C_new), nu,
-                        ca.mtimes(M.T, Y_nu), 0.5 * (info + info.T), ca.dot(nu, Y_nu)])
+                        LMt[:, NP], 0.5 * (info + info.T), ca.dot(e, e)])
 
 
 def _conditional_shift() -> ca.Function:
@@ -274,7 +307,7 @@ def joint_state_size(window: int) -> int:
 
 
 def joint_update(vehicle: VehicleConfig, iterations: int, window: int,
-                 switched: bool = False) -> ca.Function:
+                 switched: bool = False, nested: bool = True) -> ca.Function:
     """One whole update of `JointParameterEstimator` as one compiled function (see the
     module docstring for the steps)."""
     model, gain = joint_model(vehicle, switched), joint_gain_looped()
@@ -317,32 +350,49 @@ def joint_update(vehicle: VehicleConfig, iterations: int, window: int,
     # of the posterior std, would take two: noisy samples move p by about std / sqrt(k)).
     small = ca.mmin(ca.fabs(out[0] - p_sym) <= RELINEARISE_BOX * a_box)
     iterate = ca.Function("joint_iterate", [p_sym, d_sym, *a], [*out, small])
-    hold = ca.Function("joint_hold", [p_sym, d_sym, *a],
-                       [p_sym] + [ca.MX.zeros(iterate.sparsity_out(i))
-                                  for i in range(1, iterate.n_out())])
-    step_if = ca.Function.if_else("joint_iterate_if", hold, iterate)
-    # The iterations as one fold over `iterations` (not unrolled: one copy of their code,
-    # which in flight is fetched cold every update). The carry: the next linearisation
-    # point p_i, `done`, and the outputs of the last iteration made (`hold` after done).
-    sizes = [iterate.numel_out(i) for i in range(iterate.n_out() - 1)]
-    carry = ca.MX.sym("carry", NP + 1 + sum(sizes))
-    first, single_c = ca.MX.sym("first"), ca.MX.sym("single")
-    c_p, c_done = carry[:NP], carry[NP]
-    kept = ca.vertsplit(carry[NP + 1:], list(np.cumsum([0, *sizes])))
-    o = step_if(c_done, c_p, c_done, *a)
-    result = [ca.if_else(c_done, r, ca.vec(n)) for r, n in zip(kept, o[:-1], strict=True)]
-    next_done = ca.logic_or(ca.logic_or(c_done, o[-1]), ca.logic_and(first, single_c))
-    body = ca.Function("joint_iteration", [carry, first, single_c, *a],
-                       [ca.vertcat(ca.if_else(c_done, c_p, o[0]), next_done, *result)])
-    flags = ca.DM.zeros(1, iterations)
-    flags[0, 0] = 1.0
-    fold = body.mapaccum("joint_iterations", iterations)
-    carry0 = ca.vertcat(p0, 0, ca.MX.zeros(sum(sizes)))
-    final = fold(carry0, flags, ca.repmat(single, 1, iterations),
-                 *[ca.repmat(e, 1, iterations) for e in free])[:, -1]
-    parts = ca.vertsplit(final[NP + 1:], list(np.cumsum([0, *sizes])))
-    p_new, x_new, C_new, nu, g, info, gate = (
-        ca.reshape(v, iterate.size_out(i)) for i, v in enumerate(parts))
+    if nested:
+        # The iterations as nested conditional calls: iteration k + 1 runs inside the branch
+        # taken when iteration k has not converged, and the result is the last one made. The
+        # same iterations and result as a chain of `iterations` conditional calls whose
+        # outputs are selected after each (e4c643f..9e7168b), without what that chain did for
+        # every iteration not taken: zeros for each output and a selection over all of them
+        # (an update touched ~8 x 350 doubles for 1-2 iterations made).
+        n_out = iterate.n_out() - 1                          # the update's (without `small`)
+        o_sym = [ca.MX.sym(f"o{i}", iterate.sparsity_out(i)) for i in range(n_out)]
+        s_sym = ca.MX.sym("single")
+        level = None
+        for k in reversed(range(iterations)):
+            o = iterate(p_sym, 0, *a)
+            if level is None:         # the last iteration allowed: its result whatever it is
+                outputs = o[:n_out]
+            else:
+                keep = ca.Function(f"joint_done_{k}", [*o_sym, s_sym, *a], o_sym)
+                more = ca.Function(f"joint_more_{k}", [*o_sym, s_sym, *a],
+                                   level(o_sym[0], s_sym, *a))
+                done = o[-1] if k > 0 else ca.logic_or(o[-1], s_sym)
+                outputs = ca.Function.if_else(f"joint_next_{k}", keep, more)(
+                    done, *o[:n_out], s_sym, *a)
+            level = ca.Function(f"joint_iterations_{k}", [p_sym, s_sym, *a], outputs)
+        result = [*level(p0, single, *free), None]
+    else:   # the chain of 9e7168b, kept as the reference of tests/test_joint_speed.py
+        hold = ca.Function("joint_hold", [p_sym, d_sym, *a],
+                           [p_sym] + [ca.MX.zeros(iterate.sparsity_out(i))
+                                      for i in range(1, iterate.n_out())])
+        step_if = ca.Function.if_else("joint_iterate_if", hold, iterate)
+        p_i, done, result = p0, ca.MX(0), None
+        for it in range(iterations):
+            o = step_if(done, p_i, done, *free)
+            result = o if result is None else [ca.if_else(done, r, n) for r, n in zip(result, o,
+                                                                                      strict=True)]
+            # the next iterate: the update's p (a converged or last one ends the loop)
+            p_i = ca.if_else(done, p_i, o[0])
+            if it == iterations - 1:
+                done = ca.MX(1)
+            else:
+                done = ca.logic_or(done, o[7])
+                if it == 0:
+                    done = ca.logic_or(done, single)
+    p_new, x_new, C_new, nu, g, info, gate, _ = result
 
     # step 3: the jump test
     score_sum = score_sum + (g - scores[:, 0])

@@ -3,8 +3,10 @@ reference it was not built from: the looped gain against the unrolled Cholesky f
 replaces and against numpy's algebra on the module docstring's formulas; the conditional
 projection against the unconditional one."""
 
+import casadi as ca
 import numpy as np
 import pytest
+from test_estimation import DELTA, P_TRUE
 
 from flightctl.estimation import projection
 from flightctl.joint_estimation import (
@@ -19,6 +21,7 @@ from flightctl.joint_estimation import (
 )
 
 OUTPUTS = ("p+", "x+", "C+", "nu", "g", "I", "gate")
+P_TRUE_SHIFTED = P_TRUE + 0.8 * DELTA * np.array([1, -1, 1, 1])   # far from the prior
 
 
 def _gain_inputs(rng, scale=1.0):
@@ -137,3 +140,37 @@ def test_stage_sensitivity_is_the_forward_derivative_and_finite_differences():
             minus = np.array(f_c(x - t * X[:, j], u, p - t * dp)).ravel()
             np.testing.assert_allclose(dX[:, j], (plus - minus) / (2 * t), rtol=1e-6,
                                        atol=1e-6 * np.max(np.abs(dX[:, j])))
+
+
+def test_nested_iterations_are_the_chain_of_conditional_calls():
+    """The compiled update (iterations as nested conditional calls) against the chain of
+    9e7168b (every iteration a conditional call, outputs selected after each), evaluated by
+    CasADi's virtual machine from the same inputs, sample by sample of a noisy flight from
+    the prior: equal. The one-linearisation update differs in some samples, so iterations
+    beyond the first were made and compared."""
+    from test_estimation import VEHICLE
+    from test_joint_estimation import _fly_noisy, _joint
+
+    from flightctl.joint_estimation import joint_update
+
+    est = _joint()
+    cfg_iterations, window = 8, 10
+    chain = joint_update(VEHICLE, cfg_iterations, window, nested=False)
+    single = joint_update(VEHICLE, 1, window, nested=False)
+    b = est._held
+    call = b._call
+    worst, differs = [], []
+
+    def checked():
+        inputs = [ca.DM(arr.T) for arr in call.inputs]
+        call()
+        ref = chain.call(inputs)
+        one = single.call(inputs)
+        worst.append(max(np.max(np.abs(np.array(r).T.reshape(o.shape) - o))
+                         for r, o in zip(ref, call.outputs, strict=True)))
+        differs.append(np.max(np.abs(np.array(one[0]).T.reshape(call.outputs[0].shape)
+                                     - call.outputs[0])))
+    b._call = checked
+    _fly_noisy([est], lambda k: P_TRUE_SHIFTED, 25, np.random.default_rng(5))
+    assert len(worst) == 25 and max(worst) == 0.0
+    assert max(differs) > 0.0
