@@ -142,22 +142,24 @@ def test_stage_sensitivity_is_the_forward_derivative_and_finite_differences():
                                        atol=1e-6 * np.max(np.abs(dX[:, j])))
 
 
-def test_nested_iterations_are_the_chain_of_conditional_calls():
+@pytest.mark.parametrize("switched", [False, True])
+def test_nested_iterations_are_the_chain_of_conditional_calls(switched):
     """The compiled update (iterations as nested conditional calls) against the chain of
     9e7168b (every iteration a conditional call, outputs selected after each), evaluated by
     CasADi's virtual machine from the same inputs, sample by sample of a noisy flight from
-    the prior: equal. The one-linearisation update differs in some samples, so iterations
-    beyond the first were made and compared."""
-    from test_estimation import VEHICLE
+    far off the prior, the held command's update and the switched one's (latency: the
+    previous command for the first 30 % of the interval): equal. The one-linearisation
+    update differs, so iterations beyond the first were made and compared."""
+    from test_estimation import DT, VEHICLE
     from test_joint_estimation import _fly_noisy, _joint
 
     from flightctl.joint_estimation import joint_update
 
     est = _joint()
     cfg_iterations, window = 8, 10
-    chain = joint_update(VEHICLE, cfg_iterations, window, nested=False)
-    single = joint_update(VEHICLE, 1, window, nested=False)
-    b = est._held
+    chain = joint_update(VEHICLE, cfg_iterations, window, switched, nested=False)
+    single = joint_update(VEHICLE, 1, window, switched, nested=False)
+    b = est._switched if switched else est._held
     call = b._call
     worst, differs = [], []
 
@@ -171,6 +173,15 @@ def test_nested_iterations_are_the_chain_of_conditional_calls():
         differs.append(np.max(np.abs(np.array(one[0]).T.reshape(call.outputs[0].shape)
                                      - call.outputs[0])))
     b._call = checked
+    if switched:
+        previous = {"u": None}
+        update = est.update
+
+        def late(y, u, y_next):
+            u_prev = u if previous["u"] is None else previous["u"]
+            previous["u"] = u
+            return update(y, u, y_next, DT, u_prev, 0.3 * DT)
+        est.update = late
     _fly_noisy([est], lambda k: P_TRUE_SHIFTED, 25, np.random.default_rng(5))
     assert len(worst) == 25 and max(worst) == 0.0
     assert max(differs) > 0.0
