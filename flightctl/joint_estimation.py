@@ -45,6 +45,16 @@ path is run once at construction (`_warm_up`). 0.09-0.17 ms in cycles 2-5 of a c
 0.150-0.19 ms in the first (its code cold; replayed, load 6-9): not below the issue's
 0.15 ms per cycle in that cycle, so opt-in (`mhe_start_samples` 0 by default).
 
+In flight the QPs between two updates evict the estimator's code, and an update's cost is
+mostly fetching it (the same call made twice in a row: 0.2 ms, then 0.04;
+docs/results/wave3/s13-speed). So the compiled update is kept small rather than
+straight-line: the gain's products are small SX kernels called per column
+(`joint_gain_looped`; the unrolled `joint_gain` is the tests' reference), the RK4 stage
+carries its sensitivity through the explicit sparse Jacobian, the iterations are nested
+conditional calls, the projection runs only for p outside the box: ~205 kB of code per
+update instead of ~365, 0.65-0.70 of the in-flight cost at the same estimates (to 1e-14),
+still 0.16-0.18 ms per cycle at load 10-14.
+
 With zero odometry noise the filter is the p-only one (x known exactly), which is what
 `make_estimator` then builds. A sample whose start is not the previous sample's end (a
 pause, a skipped estimate) starts the chain again from its measurement.
