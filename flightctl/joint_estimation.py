@@ -52,7 +52,7 @@ straight-line: the gain's products are small SX kernels called per column
 (`joint_gain_looped`; the unrolled `joint_gain` is the tests' reference), the RK4 stage
 carries its sensitivity through the explicit sparse Jacobian, the iterations are nested
 conditional calls, the projection runs only for p outside the box: ~205 kB of code per
-update instead of ~365, 0.65-0.70 of the in-flight cost at the same estimates (to 1e-14),
+update instead of ~365, 0.63-0.82 of the in-flight cost at the same estimates (to 1e-14),
 still 0.16-0.18 ms per cycle at load 10-14.
 
 With zero odometry noise the filter is the p-only one (x known exactly), which is what
