@@ -45,6 +45,16 @@ path is run once at construction (`_warm_up`). 0.09-0.17 ms in cycles 2-5 of a c
 0.150-0.19 ms in the first (its code cold; replayed, load 6-9): not below the issue's
 0.15 ms per cycle in that cycle, so opt-in (`mhe_start_samples` 0 by default).
 
+In flight the QPs between two updates evict the estimator's code, and an update's cost is
+mostly fetching it (the same call made twice in a row: 0.2 ms, then 0.04;
+docs/results/wave3/s13-speed). So the compiled update is kept small rather than
+straight-line: the gain's products are small SX kernels called per column
+(`joint_gain_looped`; the unrolled `joint_gain` is the tests' reference), the RK4 stage
+carries its sensitivity through the explicit sparse Jacobian, the iterations are nested
+conditional calls, the projection runs only for p outside the box: ~205 kB of code per
+update instead of ~365, 0.63-0.82 of the in-flight cost at the same estimates (to 1e-14),
+still 0.16-0.18 ms per cycle at load 10-14.
+
 With zero odometry noise the filter is the p-only one (x known exactly), which is what
 `make_estimator` then builds. A sample whose start is not the previous sample's end (a
 pause, a skipped estimate) starts the chain again from its measurement.
@@ -87,14 +97,30 @@ def joint_stage(vehicle: VehicleConfig) -> ca.Function:
     """(x, u, p, X) -> (f_c, df_c/dx X + df_c/dp [0 I]): an RK4 stage carrying the
     sensitivity X = dx/d(v0, q0, w0, p) (13 x 14). The sensitivity to the initial
     position is not carried: f_c does not depend on r, so dx+/dr0 = [I; 0] exactly.
+    f_c, its sparse Jacobian J = df_c/d(v, q, w, p) (93 nonzeros) and J [X_vqw; 0 I] in
+    straight-line code (6.2k operations), not 14 forward directions of f_c (8.1k): less code
+    for an update to fetch cold in flight and fewer instructions (docs/results/wave3/
+    s13-speed); the same derivative to rounding (`tests/test_joint_speed.py`).
     One Function per vehicle: every function that calls it and is compiled into the same
     library shares its code (the filter's and the start's, `_compiled`)."""
     f_c = continuous_dynamics(vehicle)
     x, u, p = ca.SX.sym("x", NX), ca.SX.sym("u", 4), ca.SX.sym("p", NP)
     X = ca.SX.sym("X", NX, NQ + NP)
     f = f_c(x, u, p)
+    J = ca.jacobian(f, ca.vertcat(x[3:], p))
+    dX = ca.mtimes(J[:, :NQ], X[3:, :]) + ca.horzcat(ca.SX.zeros(NX, NQ), J[:, NQ:])
+    return ca.Function("joint_stage", [x, u, p, X], [f, ca.densify(dX)])
+
+
+def joint_stage_forward(vehicle: VehicleConfig) -> ca.Function:
+    """`joint_stage` as 14 forward directions of f_c (SX, unrolled): the form it replaced,
+    kept as the tests' reference."""
+    f_c = continuous_dynamics(vehicle)
+    x, u, p = ca.SX.sym("x", NX), ca.SX.sym("u", 4), ca.SX.sym("p", NP)
+    X = ca.SX.sym("X", NX, NQ + NP)
+    f = f_c(x, u, p)
     seed_p = ca.horzcat(ca.SX.zeros(NP, NQ), ca.SX.eye(NP))
-    return ca.Function("joint_stage", [x, u, p, X],
+    return ca.Function("joint_stage_forward", [x, u, p, X],
                        [f, ca.jtimes(f, ca.vertcat(x, p), ca.vertcat(X, seed_p))])
 
 
@@ -187,6 +213,80 @@ def joint_gain() -> ca.Function:
                         ca.mtimes(LM.T, e), ca.mtimes(LM.T, LM), ca.dot(e, e)])
 
 
+@functools.lru_cache(maxsize=8)
+def _kernel(name: str, rows: int, cols: int, transposed: bool = False,
+            lower_solve: bool = False) -> ca.Function:
+    """A small straight-line SX kernel on one column v: A v (A rows x cols), A' v, or
+    L^-1 v (L lower triangular, rows x rows)."""
+    if lower_solve:
+        L, b = ca.SX.sym("L", rows, rows), ca.SX.sym("b", rows)
+        out = []
+        for i in range(rows):
+            acc = b[i]
+            for k in range(i):
+                acc = acc - L[i, k] * out[k]
+            out.append(acc / L[i, i])
+        return ca.Function(name, [L, b], [ca.vertcat(*out)])
+    A = ca.SX.sym("A", rows, cols)
+    v = ca.SX.sym("v", rows if transposed else cols)
+    return ca.Function(name, [A, v], [ca.mtimes(A.T if transposed else A, v)])
+
+
+def _by_columns(kernel: ca.Function, A, B):
+    """[kernel(A, B[:, 0]), ..., kernel(A, B[:, n-1])]: one call of the kernel's code per
+    column, A passed by reference (CasADi's map with a shared input copies it per column)."""
+    return ca.horzcat(*[kernel(A, B[:, j]) for j in range(B.shape[1])])
+
+
+@functools.lru_cache(maxsize=1)
+def _cholesky_factor() -> ca.Function:
+    """The lower Cholesky factor of a 13 x 13 SPD matrix (SX, unrolled: 13^3 / 6 flops)."""
+    S = ca.SX.sym("S", NX, NX)
+    L = _cholesky(S)
+    return ca.Function("joint_cholesky", [S], [ca.vertcat(*[ca.horzcat(*[
+        L[i][j] if j <= i else 0 for j in range(NX)]) for i in range(NX)])])
+
+
+@functools.lru_cache(maxsize=1)
+def joint_gain_looped() -> ca.Function:
+    """`joint_gain` (same inputs and outputs, the same algebra to rounding: Cholesky
+    whitening of S, W = L^-1 C_x, C+ = C - W'W) with its products as small straight-line
+    kernels called once per column (`_kernel`, `_by_columns`) instead of one straight-line
+    block. In flight the
+    QPs between two updates evict the estimator's code, so an update fetches all the code it
+    runs: `joint_gain`'s unrolled form is 213 kB of it (of the update's 340 kB) and cost the
+    in-flight update 2-4 times its warm time (docs/results/wave3/s13-speed)."""
+    pred, G_vqwp, y = ca.MX.sym("pred", NX), ca.MX.sym("G", NX, NQ + NP), ca.MX.sym("y", NX)
+    p_i, p0 = ca.MX.sym("p_i", NP), ca.MX.sym("p0", NP)
+    Pi_in, rt, sigma = ca.MX.sym("Pi", NZ, NZ), ca.MX.sym("rt", NX), ca.MX.sym("sigma", NX)
+    Pi = 0.5 * (Pi_in + Pi_in.T)
+    G = ca.densify(ca.horzcat(ca.vertcat(ca.MX.eye(3), ca.MX.zeros(NQ, 3)), G_vqwp))
+    M = G_vqwp[:, NQ:]
+    sign = ca.if_else(ca.dot(y[QUAT], pred[QUAT]) < 0, -1, 1)
+    y_aligned = ca.vertcat(y[0:6], sign * y[QUAT], y[10:13])
+    mean_x = pred + ca.mtimes(M, p0 - p_i)               # E[x_{k+1}] linearised at p_i
+    nu = y_aligned - mean_x
+    product = _kernel("joint_mv", NX, NZ)                # A v, A 13 x 17
+    GPi = _by_columns(product, G, Pi)                    # (13, 17) = Cov(x_{k+1}, z)
+    C_xx = _by_columns(product, GPi, G.T)                # G Pi G'
+    C_xx = 0.5 * (C_xx + C_xx.T) + ca.diag(rt - sigma)   # + Q
+    C_x = ca.horzcat(C_xx, GPi[:, NX:])                  # Cov(x_{k+1}, (x_{k+1}, p))
+    C = ca.vertcat(C_x, ca.horzcat(GPi[:, NX:].T, Pi[NX:, NX:]))
+    L = _cholesky_factor()(C_xx + ca.diag(sigma))
+    whitened = _by_columns(_kernel("joint_solve", NX, NX, lower_solve=True), L,
+                           ca.horzcat(C_x, nu, M))       # L^-1 [C_x, nu, M]
+    W, e, LM = whitened[:, :NZ], whitened[:, NZ], whitened[:, NZ + 1:]
+    WtWe = _by_columns(_kernel("joint_mtv", NX, NZ, transposed=True), W, ca.horzcat(W, e))
+    WtW = WtWe[:, :NZ]
+    C_new = C - 0.5 * (WtW + WtW.T)
+    z_new = ca.vertcat(mean_x, p0) + WtWe[:, NZ]
+    LMt = _by_columns(_kernel("joint_mtv4", NX, NP, transposed=True), LM, ca.horzcat(LM, e))
+    info = LMt[:, :NP]
+    return ca.Function("joint_gain", [pred, G_vqwp, y, p_i, p0, Pi_in, rt, sigma],
+                       [z_new[NX:], z_new[:NX], ca.densify(C_new), nu,
+                        LMt[:, NP], 0.5 * (info + info.T), ca.dot(e, e)])
+
+
 def _conditional_shift() -> ca.Function:
     """(C_xp, C_pp, dp) -> C_xp C_pp^-1 dp: how x moves when p is moved by dp."""
     C_xp, C_pp, dp = ca.SX.sym("C_xp", NX, NP), ca.SX.sym("C_pp", NP, NP), ca.SX.sym("dp", NP)
@@ -194,15 +294,33 @@ def _conditional_shift() -> ca.Function:
                        [ca.mtimes(C_xp, ca.mtimes(_spd_inverse(0.5 * (C_pp + C_pp.T)), dp))])
 
 
+@functools.lru_cache(maxsize=1)
+def _projected_if() -> ca.Function:
+    """(inside, p, x, C_pp, C_xp, lower, upper) -> (p projected onto the box, x moved by its
+    conditional mean), a conditional call: p inside the box (nearly every sample) is its own
+    projection and moves x by exactly 0, so the projection's code (SX, unrolled: 20 kB)
+    runs only for a p outside it; in flight every byte of code an update runs is fetched
+    cold (docs/results/wave3/s13-speed)."""
+    p, x = ca.MX.sym("p", NP), ca.MX.sym("x", NX)
+    C_pp, C_xp = ca.MX.sym("C_pp", NP, NP), ca.MX.sym("C_xp", NX, NP)
+    lower, upper = ca.MX.sym("lower", NP), ca.MX.sym("upper", NP)
+    args = [p, x, C_pp, C_xp, lower, upper]
+    p_proj = projection()(p, C_pp, lower, upper)
+    project = ca.Function("joint_project", args,
+                          [p_proj, x + _conditional_shift()(C_xp, C_pp, p_proj - p)])
+    keep = ca.Function("joint_keep", args, [p, x])
+    return ca.Function.if_else("joint_projected_if", keep, project)
+
+
 def joint_state_size(window: int) -> int:
     return NZ + NZ * NZ + (NP + NP * NP) * (1 + window)
 
 
 def joint_update(vehicle: VehicleConfig, iterations: int, window: int,
-                 switched: bool = False) -> ca.Function:
+                 switched: bool = False, nested: bool = True) -> ca.Function:
     """One whole update of `JointParameterEstimator` as one compiled function (see the
     module docstring for the steps)."""
-    model, gain = joint_model(vehicle, switched), joint_gain()
+    model, gain = joint_model(vehicle, switched), joint_gain_looped()
     x, u, y, h = ca.MX.sym("x", NX), ca.MX.sym("u", 4), ca.MX.sym("x_next", NX), ca.MX.sym("h")
     extra_in = ([ca.MX.sym("u_prev", 4), ca.MX.sym("h_prev"), ca.MX.sym("timing_var")]
                 if switched else [])
@@ -242,23 +360,48 @@ def joint_update(vehicle: VehicleConfig, iterations: int, window: int,
     # of the posterior std, would take two: noisy samples move p by about std / sqrt(k)).
     small = ca.mmin(ca.fabs(out[0] - p_sym) <= RELINEARISE_BOX * a_box)
     iterate = ca.Function("joint_iterate", [p_sym, d_sym, *a], [*out, small])
-    hold = ca.Function("joint_hold", [p_sym, d_sym, *a],
-                       [p_sym] + [ca.MX.zeros(iterate.sparsity_out(i))
-                                  for i in range(1, iterate.n_out())])
-    step_if = ca.Function.if_else("joint_iterate_if", hold, iterate)
-    p_i, done, result = p0, ca.MX(0), None
-    for it in range(iterations):
-        o = step_if(done, p_i, done, *free)
-        result = o if result is None else [ca.if_else(done, r, n) for r, n in zip(result, o,
-                                                                                  strict=True)]
-        # the next iterate: the update's p (a converged or last one ends the loop)
-        p_i = ca.if_else(done, p_i, o[0])
-        if it == iterations - 1:
-            done = ca.MX(1)
-        else:
-            done = ca.logic_or(done, o[7])
-            if it == 0:
-                done = ca.logic_or(done, single)
+    if nested:
+        # The iterations as nested conditional calls: iteration k + 1 runs inside the branch
+        # taken when iteration k has not converged, and the result is the last one made. The
+        # same iterations and result as a chain of `iterations` conditional calls whose
+        # outputs are selected after each (e4c643f..9e7168b), without what that chain did for
+        # every iteration not taken: zeros for each output and a selection over all of them
+        # (an update touched ~8 x 350 doubles for 1-2 iterations made).
+        n_out = iterate.n_out() - 1                          # the update's (without `small`)
+        o_sym = [ca.MX.sym(f"o{i}", iterate.sparsity_out(i)) for i in range(n_out)]
+        s_sym = ca.MX.sym("single")
+        level = None
+        for k in reversed(range(iterations)):
+            o = iterate(p_sym, 0, *a)
+            if level is None:         # the last iteration allowed: its result whatever it is
+                outputs = o[:n_out]
+            else:
+                keep = ca.Function(f"joint_done_{k}", [*o_sym, s_sym, *a], o_sym)
+                more = ca.Function(f"joint_more_{k}", [*o_sym, s_sym, *a],
+                                   level(o_sym[0], s_sym, *a))
+                done = o[-1] if k > 0 else ca.logic_or(o[-1], s_sym)
+                outputs = ca.Function.if_else(f"joint_next_{k}", keep, more)(
+                    done, *o[:n_out], s_sym, *a)
+            level = ca.Function(f"joint_iterations_{k}", [p_sym, s_sym, *a], outputs)
+        result = [*level(p0, single, *free), None]
+    else:   # the chain of 9e7168b, kept as the reference of tests/test_joint_speed.py
+        hold = ca.Function("joint_hold", [p_sym, d_sym, *a],
+                           [p_sym] + [ca.MX.zeros(iterate.sparsity_out(i))
+                                      for i in range(1, iterate.n_out())])
+        step_if = ca.Function.if_else("joint_iterate_if", hold, iterate)
+        p_i, done, result = p0, ca.MX(0), None
+        for it in range(iterations):
+            o = step_if(done, p_i, done, *free)
+            result = o if result is None else [ca.if_else(done, r, n) for r, n in zip(result, o,
+                                                                                      strict=True)]
+            # the next iterate: the update's p (a converged or last one ends the loop)
+            p_i = ca.if_else(done, p_i, o[0])
+            if it == iterations - 1:
+                done = ca.MX(1)
+            else:
+                done = ca.logic_or(done, o[7])
+                if it == 0:
+                    done = ca.logic_or(done, single)
     p_new, x_new, C_new, nu, g, info, gate, _ = result
 
     # step 3: the jump test
@@ -268,8 +411,8 @@ def joint_update(vehicle: VehicleConfig, iterations: int, window: int,
     detected = statistic > threshold
     # step 4: the physical set; x follows p through their correlation
     C_pp, C_xp = C_new[NX:, NX:], C_new[:NX, NX:]
-    p_proj = projection()(p_new, C_pp, lower, upper)
-    x_new = x_new + _conditional_shift()(C_xp, C_pp, p_proj - p_new)
+    inside = ca.logic_and(ca.mmin(p_new >= lower), ca.mmin(p_new <= upper))
+    p_proj, x_new = _projected_if()(inside, p_new, x_new, C_pp, C_xp, lower, upper)
     # A detected change forgets what was learnt about p and restarts x from the
     # measurement: the filtered x followed the wrong model over the window.
     C_next = ca.if_else(detected, ca.densify(ca.diagcat(ca.diag(noise_var), prior)), C_new)
