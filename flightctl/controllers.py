@@ -164,7 +164,7 @@ class Controller:
         # its gains), and whether this cycle's sample was taken in the feedback phase
         self._samples = 0
         self._qp_samples = 0
-        self._tube_source: tuple[PreparedQP, np.ndarray] | None = None
+        self._tube_source: tuple[PreparedQP, np.ndarray, int] | None = None
         self._sampled_in_feedback = False
         # the loop times the estimator's samples itself (`observed`: the service), so the
         # feedback's own time is not the samples' clock (first_sample_feedback stays off)
@@ -351,12 +351,12 @@ class Controller:
         if self.kind != "mpc" and sol.status.ok:
             gains = self._gains(solved_qp, sol)
             t1 = time.perf_counter()
-            self._tube_source = (solved_qp, gains)
-            tubes, capped = self._set_tubes(solved_qp, gains)
+            self._tube_source = (solved_qp, gains, self._tube_shift(shift_stages))
+            tubes, capped = self._set_tubes(*self._tube_source)
         t2 = time.perf_counter()
         self.diagnostics.capped_radii += capped
-        position_tube = (tubes.position_tube if tubes is not None
-                         else np.zeros((self.N + 1, 3, 3)))
+        position_tube = (self._plan_position_tube(tubes, self._tube_source[2])
+                         if tubes is not None else np.zeros((self.N + 1, 3, 3)))
         rows = solved_qp.rows
         slack = sol.slack
         self.prediction = Prediction(x_pred, u_pred, sol.status, self._rho_u.copy(), gains,
@@ -404,7 +404,7 @@ class Controller:
                                    self._remark3_active, self.riccati)
         return stage_gains(self.tube_gains, self.gain_route, problem, self.riccati)
 
-    def _task_covariance(self, qp: PreparedQP, tubes: Tubes) -> np.ndarray:
+    def _task_covariance(self, qp: PreparedQP, tubes: Tubes, shift: int = 0) -> np.ndarray:
         """Cov (N, 13, 13) of x_{1..N} for the task tubes of the next QP.
 
         With remark3 own-stage the input tubes come from gains that leave a tightened-only
@@ -423,14 +423,45 @@ class Controller:
             return tubes.state_covariance[1:]
         gains = stage_gains(self.tube_gains, self.gain_route,
                             (A, B, Hx, Hu, remark3, varrho), self.riccati)
-        return self._tubes(qp, gains).state_covariance[1:]
+        return self._tubes(qp, gains, shift).state_covariance[1:]
 
-    def _tubes(self, qp: PreparedQP, gains: np.ndarray) -> Tubes:
+    def _tube_shift(self, shift_stages: float) -> int:
+        """Stages between the solved QP and the next one (`tube_alignment`: 'time'; the
+        preparation's shift rounded, 0 for a QP prepared again at the same time as in
+        `initialize` and `_converge_tubes`), or 0 ('index', and zoRO)."""
+        if self.kind == "zoro" or self.scenario.controller.tube_alignment == "index":
+            return 0
+        return int(min(max(round(shift_stages), 0), self.N - 1))
+
+    def _tubes(self, qp: PreparedQP, gains: np.ndarray, shift: int = 0) -> Tubes:
+        """Tubes of the next QP from the solved QP `qp` and its `gains`. `shift` s > 0
+        (`tube_alignment: time`): the next QP's stage i is stage i + s of `qp` in time, so
+        its sensitivity starts (Pi_0 = 0) at stage s and is propagated with the A, B, M and
+        F~ of stages s, s + 1, ...; the last s stages hold the last stage's, as the shift of
+        the guess holds its last stage (RTI.shift). Why: with index alignment (s = 0) the
+        first step of every next QP's tube is propagated with F_{k|k}, the gain of the
+        stage the solved QP has just sent, where Remark 3 can leave out nothing (rho_0 = 0):
+        every rotor saturated now is open loop in the first step of the next QP's tubes,
+        although the next QP's first input is F~_{k+1|k+1}'s (docs/results/envelope/
+        s13-aperture-low: ST-MPC's two aperture-low failures)."""
+        A, B, M = qp.A, qp.B, qp.M
+        if shift:
+            A, B, M, gains = (_advance(a, shift) for a in (A, B, M, gains))
         # A full W = L L' enters as M L with unit weights (Pi, Theta, Sigma are linear in M).
-        M = qp.M if self.param_factor is None else qp.M @ self.param_factor
+        M = M if self.param_factor is None else M @ self.param_factor
         if self.kind == "zoro":
-            return zoro_tubes(qp.A, qp.B, M, self.zoro_gain, self._tube_weight)
-        return self.tube_kernel(qp.A, qp.B, M, gains, self._tube_weight)
+            return zoro_tubes(A, B, M, self.zoro_gain, self._tube_weight)
+        return self.tube_kernel(A, B, M, gains, self._tube_weight)
+
+    def _plan_position_tube(self, tubes: Tubes, shift: int) -> np.ndarray:
+        """Pi_r W Pi_r' (N+1, 3, 3) around the solved plan (`Prediction.position_tube`):
+        time-aligned tubes describe the next QP's stages, i.e. the plan's stages s.., from
+        the known state at stage s (the stages before it: zero)."""
+        if not shift:
+            return tubes.position_tube
+        out = np.zeros_like(tubes.position_tube)
+        out[shift:] = tubes.position_tube[:-shift]
+        return out
 
     @property
     def _tube_weight(self) -> np.ndarray:
@@ -526,20 +557,22 @@ class Controller:
             tubes, capped = self._set_tubes(*self._tube_source)
             self.diagnostics.capped_radii += capped - self.prediction.capped_radii
             changed.update(rho_u=self._rho_u.copy(), capped_radii=capped,
-                           position_tube=tubes.position_tube)
+                           position_tube=self._plan_position_tube(tubes,
+                                                                  self._tube_source[2]))
         self.prediction = dataclasses.replace(self.prediction, **changed)
         self.rti.prepare(self.rti.prepared.t_s, self._rho_u, self._state_covariance)
         self._prepare_affine()
         self.times.estimation = (time.perf_counter() - start) * 1e3
 
-    def _set_tubes(self, solved_qp: PreparedQP, gains):
+    def _set_tubes(self, solved_qp: PreparedQP, gains, shift: int = 0):
         """The tubes of `solved_qp` with `gains` and the current W: the next QP's input
-        radii (capped) and its task rows' state covariance. Returns (tubes, capped)."""
-        tubes = self._tubes(solved_qp, gains)
+        radii (capped) and its task rows' state covariance, `shift` as in `_tubes`.
+        Returns (tubes, capped)."""
+        tubes = self._tubes(solved_qp, gains, shift)
         self._rho_u, capped = cap_radii(tubes.rho_u, self.rho_cap)
-        # stage alignment as for rho_u (tubes.py): the rows on x_{i+1} of the next QP
-        # take the tube of x_{i+1} here
-        self._state_covariance = self._task_covariance(solved_qp, tubes)
+        # stage alignment as for rho_u: the rows on x_{i+1} of the next QP take the tube
+        # of x_{i+1} of these tubes
+        self._state_covariance = self._task_covariance(solved_qp, tubes, shift)
         return tubes, capped
 
     def _apply_estimate(self) -> None:
@@ -563,6 +596,11 @@ class Controller:
                               self.scenario.controller.prox_regularisation)
         self.rti.prepared = None
         return gains[0]
+
+
+def _advance(a: np.ndarray, stages: int) -> np.ndarray:
+    """a (N, ...) advanced by `stages` along its first axis, the last entry held."""
+    return np.concatenate([a[stages:], np.repeat(a[-1:], stages, axis=0)])
 
 
 def make_controller(kind: str, scenario: Scenario, period_s: float | None = None,
