@@ -96,7 +96,11 @@ def measure_coverage(scenario, kind: str, at_s: float, samples: int, seed: int =
     if len(nominal.u) < k0 + N:
         raise RuntimeError(f"the nominal flight ended at {nominal.t[-1]:.2f} s "
                            f"({nominal.failure_reason}), before {at_s} s + the horizon")
-    rho = nominal.rho_u[k0]
+    # the radii that tighten the plan made at k0 around its known start x_k0: time-aligned
+    # tubes (tube_alignment: time) were computed in the preparation after k0 - 1, along
+    # the stages of that plan from k0 on; index-aligned ones after k0, from its own stages
+    aligned = (kind != "zoro" and scenario.controller.tube_alignment == "time")
+    rho = nominal.rho_u[k0 - 1 if aligned else k0]
     u_nom = nominal.u[k0:k0 + N]
     deviation = []
     for dp in dps:
@@ -166,8 +170,11 @@ def measure_coverage_estimated(scenario, kind: str, at_s: float, samples: int,
     short = dataclasses.replace(scenario, duration_s=(k0 + N + 1) * period)
     dp_at_s = (k0 - 0.5) * period
     history = fly(short, probe, log_tubes=True).estimation["series"]
-    p_hat = np.array(history["p_hat"][k0])
-    W = np.array(history["param_weight"][k0])
+    # the tubes of the plan at k0 (as in `measure_coverage`): time-aligned, those of the
+    # preparation after k0 - 1, sized by that preparation's estimate
+    k_tube = k0 - 1 if kind != "zoro" and scenario.controller.tube_alignment == "time" else k0
+    p_hat = np.array(history["p_hat"][k_tube])
+    W = np.array(history["param_weight"][k_tube])
     lam, V = np.linalg.eigh(0.5 * (W + W.T))
     factor = V * np.sqrt(np.maximum(lam, 0.0))                     # L L' = W
     dps = parameter_samples(np.ones(len(p_hat)), samples, seed) @ factor.T
@@ -177,7 +184,7 @@ def measure_coverage_estimated(scenario, kind: str, at_s: float, samples: int,
     if len(nominal.u) < k0 + N:
         raise RuntimeError(f"the nominal flight ended at {nominal.t[-1]:.2f} s "
                            f"({nominal.failure_reason}), before {at_s} s + the horizon")
-    rho, u_nom = nominal.rho_u[k0], nominal.u[k0:k0 + N]
+    rho, u_nom = nominal.rho_u[k_tube], nominal.u[k0:k0 + N]
     deviation = []
     for dp in dps:
         run = fly(short, make_controller(kind, scenario), dp=shift + dp, dp_at_s=dp_at_s)

@@ -342,8 +342,11 @@ def test_task_tubes_cover_monte_carlo_deviations_of_h(curvature, remark3, task_t
     logged = {}
 
     def log(t, x, u, c):
-        if abs(t - K0 * dt) < dt / 2:
+        # the task tubes of the QP solved at k0: time-aligned (tube_alignment: time), the
+        # preparation after k0 - 1 computes them, along the plan's stages from k0 on
+        if abs(t - (K0 - 1) * dt) < dt / 2:
             logged["cov"] = c._state_covariance.copy()     # (N, 13, 13) of x_{1..N} at k0
+        if abs(t - K0 * dt) < dt / 2:
             logged["x"] = c.prediction.x.copy()
 
     nominal = fly(short, flightctl.make_controller("st-mpc", sc, **settings), dp_at_s=dp_at_s,
@@ -393,22 +396,25 @@ def test_own_stage_task_tubes_are_the_state_tubes_of_the_remark3_gains():
     seen = []
     task_covariance = c._task_covariance
 
-    def recorded(qp, tubes):
-        out = task_covariance(qp, tubes)
-        seen.append((qp, tubes, c._solution[0], c.last_gain_problem, out))
+    def recorded(qp, tubes, shift=0):
+        out = task_covariance(qp, tubes, shift)
+        seen.append((qp, tubes, c._solution[0], c.last_gain_problem, out, shift))
         return out
 
     c._task_covariance = recorded
     fly(sc, c, dp=np.array([0.01, -0.01, 0.005, 0.05]))
     checked = 0
-    for qp, tubes, sol, problem, out in seen:
+    for qp, tubes, sol, problem, out, shift in seen:
         A, B, Hx, Hu, active, varrho = problem
         remark3 = c.active_set(qp, sol)
         if np.array_equal(remark3.input_multiplier, active.input_multiplier):
             np.testing.assert_array_equal(out, tubes.state_covariance[1:])
             continue
         gains = kkt_lu_gains(A, B, Hx, Hu, remark3, varrho).gains
-        want = sensitivity_tubes(qp.A, qp.B, qp.M, gains, c.param_weight).state_covariance[1:]
+        # time-aligned (tube_alignment: time): along the stages shift.. of the solved plan
+        A, B, M, gains = (np.concatenate([a[shift:], np.repeat(a[-1:], shift, axis=0)])
+                          for a in (qp.A, qp.B, qp.M, gains))
+        want = sensitivity_tubes(A, B, M, gains, c.param_weight).state_covariance[1:]
         scale = np.max(np.abs(want))
         np.testing.assert_allclose(out, want, rtol=0, atol=1e-6 * scale)
         # a tightened-only bound at stage 1 alone changes no state tube (Pi_0 = 0, and

@@ -94,16 +94,20 @@ def test_first_stage_radius_is_zero_and_tubes_start_from_zero(kind):
         np.testing.assert_allclose(nxt.condensed.box_lower[NU:],
                                    (u_min + pred.rho_u[1:] - nxt.u_bar[1:]).ravel(),
                                    atol=1e-15)
-        # Pi_0 = 0: no position spread at stage 0; stage 1 is one step of M_0 alone
-        np.testing.assert_array_equal(pred.position_tube[0], np.zeros((3, 3)))
-        F1 = pred.gains[1]
-        Pi1 = solved.M[0]
+        # Pi_0 = 0: no position spread at stage 0; stage 1 is one step of M_0 alone.
+        # ST-MPC's tubes are time-aligned (tube_alignment: time): the next QP starts from a
+        # known state at the plan's stage 1, so its stage 1 is one step of the plan's M_1,
+        # its input tube there F~_2 M_1, and the plan's tube is zero at stages 0 and 1
+        s = 1 if kind == "st-mpc" else 0
+        np.testing.assert_array_equal(pred.position_tube[:1 + s], np.zeros((1 + s, 3, 3)))
+        F1 = pred.gains[1 + s]
+        Pi1 = solved.M[s]
         expected = np.sqrt(np.diag(F1 @ Pi1 @ np.diag(W) @ Pi1.T @ F1.T))
         free = np.linalg.norm(F1 @ Pi1, axis=1) > 1e-12
         assert np.all(pred.rho_u[1][free] > 0), k
         np.testing.assert_allclose(pred.rho_u[1], np.minimum(expected, c.rho_cap),
                                    rtol=1e-10, atol=1e-14)
-        np.testing.assert_allclose(pred.position_tube[1],
+        np.testing.assert_allclose(pred.position_tube[1 + s],
                                    Pi1[POS] @ np.diag(W) @ Pi1[POS].T, rtol=1e-10, atol=1e-18)
         if kind == "zoro":
             np.testing.assert_array_equal(pred.gains[0], c.zoro_gain)
@@ -133,9 +137,9 @@ def test_lqr_variant_equals_st_mpc_without_active_constraints():
 
 # -- 6. reference implementations of (8)-(9), (19) and (40) ---------------------------------
 
-def _real_qp_and_gains(kind: str, k_stop: int):
+def _real_qp_and_gains(kind: str, k_stop: int, **overrides):
     sc = flightctl.load_scenario("track-A")
-    for k, c, solved, _ in cycles(sc, kind, k_stop + 1):
+    for k, c, solved, _ in cycles(sc, kind, k_stop + 1, **overrides):
         if k == k_stop:
             return sc, c, solved
 
@@ -164,8 +168,21 @@ def test_sensitivity_tubes_match_plain_loops(k_stop):
     first = c.tube_kernel(qp.A, qp.B, qp.M, F, W)
     c.tube_kernel(qp.A, qp.B, 2 * qp.M, F, W)
     np.testing.assert_allclose(first.rho_u, rho, rtol=1e-12, atol=1e-15)
-    # the controller applied exactly these radii, capped
-    np.testing.assert_allclose(c.prediction.rho_u, np.minimum(rho, c.rho_cap), rtol=1e-12)
+    # the controller applied exactly these radii, capped, propagated along the stages 1..N
+    # of the solved plan that the next QP tightens (tube_alignment: time; the last stage
+    # held); index alignment: along stages 0..N-1
+    def advanced(a):
+        return np.array([a[min(i + 1, len(a) - 1)] for i in range(len(a))])
+
+    rho_time = reference_sensitivity_tubes(*(advanced(a) for a in (qp.A, qp.B, qp.M, F)), W)[2]
+    np.testing.assert_allclose(c.prediction.rho_u, np.minimum(rho_time, c.rho_cap),
+                               rtol=1e-12, atol=1e-15)
+    assert np.abs(rho_time - rho).max() > 1e-3 * rho.max()   # else this says nothing
+    _, c_index, qp_index = _real_qp_and_gains("st-mpc", k_stop, tube_alignment="index")
+    rho_index = reference_sensitivity_tubes(qp_index.A, qp_index.B, qp_index.M,
+                                            c_index.prediction.gains, W)[2]
+    np.testing.assert_allclose(c_index.prediction.rho_u, np.minimum(rho_index, c.rho_cap),
+                               rtol=1e-12)
     # task tube of z_{i+1} by (10): sqrt(e_z' Pi_{i+1} W Pi_{i+1}' e_z)
     rho_z = [np.sqrt(Pi[i + 1][2] @ np.diag(W) @ Pi[i + 1][2]) for i in range(c.N)]
     np.testing.assert_allclose(task_tube_radii(tubes.state_sensitivity, W, 2), rho_z,
@@ -210,8 +227,10 @@ def test_tightening_keeps_the_qp_feasible_after_a_hard_start():
         nxt = c.rti.prepared
         assert np.all(u_min + nxt.rho_u <= u_max - nxt.rho_u), k
         assert np.all(nxt.condensed.box_lower <= nxt.condensed.box_upper), k
-        # capped entries: recount from the uncapped radii of the QP just solved
-        raw = sensitivity_tubes(solved.A, solved.B, solved.M, c.prediction.gains, W).rho_u
+        # capped entries: recount from the uncapped radii of the QP just solved, along
+        # its stages 1..N (time-aligned tubes; the last stage held)
+        raw = sensitivity_tubes(*(np.concatenate([a[1:], a[-1:]]) for a in
+                                  (solved.A, solved.B, solved.M, c.prediction.gains)), W).rho_u
         n_capped = int(np.count_nonzero(raw > c.rho_cap))
         assert c.prediction.capped_radii == n_capped, k
         np.testing.assert_allclose(nxt.rho_u, np.minimum(raw, c.rho_cap), rtol=1e-12)
