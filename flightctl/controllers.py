@@ -438,12 +438,14 @@ class Controller:
         (`tube_alignment: time`): the next QP's stage i is stage i + s of `qp` in time, so
         its sensitivity starts (Pi_0 = 0) at stage s and is propagated with the A, B, M and
         F~ of stages s, s + 1, ...; the last s stages hold the last stage's, as the shift of
-        the guess holds its last stage (RTI.shift). Why: with index alignment (s = 0) the
-        first step of every next QP's tube is propagated with F_{k|k}, the gain of the
-        stage the solved QP has just sent, where Remark 3 can leave out nothing (rho_0 = 0):
-        every rotor saturated now is open loop in the first step of the next QP's tubes,
-        although the next QP's first input is F~_{k+1|k+1}'s (docs/results/envelope/
-        s13-aperture-low: ST-MPC's two aperture-low failures)."""
+        the guess holds its last stage (RTI.shift). Why: the next QP is linearised along
+        those stages, and F~_{k+i|k+i} (31) is the feedback predicted for the time of
+        stage i; index alignment (s = 0) propagates the next QP's stage-i tube with the
+        dynamics and gains of one stage earlier, F_{k|k} (the gain of the command just
+        sent) first. The radii differ by a few per cent (ST-MPC, aperture-low, heavy
+        corner: stages 1-5, 0.133 vs 0.136 model units on average), but at the two grid
+        points where ST-MPC reached the aperture's wall the time-aligned tubes pass
+        (docs/results/envelope/s13-aperture-low)."""
         A, B, M = qp.A, qp.B, qp.M
         if shift:
             A, B, M, gains = (_advance(a, shift) for a in (A, B, M, gains))
