@@ -156,6 +156,11 @@ def test_out_of_range_names_the_range(tmp_path):
     assert "horizon" in msg and "[2, 200]" in msg and "500" in msg
 
 
+def test_a_bad_tube_alignment_names_the_key_and_the_choices(tmp_path):
+    msg = _controller_error(tmp_path, lambda d: d.update(tube_alignment="sideways"))
+    assert "tube_alignment" in msg and "time, index" in msg and "'sideways'" in msg
+
+
 def test_wrong_list_length(tmp_path):
     msg = _controller_error(tmp_path, lambda d: d.update(param_deviation_max=[0.1, 0.1]))
     assert "param_deviation_max" in msg and "length 4" in msg
