@@ -572,14 +572,16 @@ class ControllerConfig:
                             "left out of the tube gains: at every stage (the paper's Remark "
                             "3) or only at its own stage (kept in the cost-to-go behind it)")
     task_tubes: bool = spec(default=False, doc="tighten h(x,u) by its tube rho^h too")
-    tube_alignment: str = spec(choices=("time", "index"), default="time",
+    tube_alignment: str = spec(choices=("time", "index"), default="index",
                                doc="ST-MPC, ST-MPC-LQR: which stages of the solved plan the "
                                    "tubes of the next QP are propagated along (its stage i "
                                    "is the solved plan's stage i + 1 in time, Pi_0 = 0 at "
-                                   "the next QP's start): 'time', along the stages the next "
-                                   "QP tightens (A, B, M, F~ of stages 1..N, the last held "
-                                   "as the shift holds it); 'index', along stages 0..N-1, "
-                                   "F_{k|k} first (until session 13). zoRO keeps 'index'")
+                                   "the next QP's start): 'index', along stages 0..N-1, "
+                                   "F_{k|k} first (the default, as flown since the first "
+                                   "session); 'time', along the stages the next QP tightens "
+                                   "(A, B, M, F~ of stages 1..N, the last held as the shift "
+                                   "holds it; opt-in: measured in docs/results/envelope/"
+                                   "s13-aperture-low). zoRO keeps 'index'")
     initial_tube_iterations: int = spec(0, 20, "", "ST-MPC: after Alg. 1 L1-L4 (the OCP "
                                         "solved without tubes, its tubes, the first QP), "
                                         "solve the tightened QP at the same state and time "

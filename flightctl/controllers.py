@@ -444,8 +444,9 @@ class Controller:
         dynamics and gains of one stage earlier, F_{k|k} (the gain of the command just
         sent) first. The radii differ by a few per cent (ST-MPC, aperture-low, heavy
         corner: stages 1-5, 0.133 vs 0.136 model units on average), but at the two grid
-        points where ST-MPC reached the aperture's wall the time-aligned tubes pass
-        (docs/results/envelope/s13-aperture-low)."""
+        points where ST-MPC reached the aperture's wall the time-aligned tubes pass; at
+        other corners of P they lose points (docs/results/envelope/s13-aperture-low), so
+        'index' stays the default."""
         A, B, M = qp.A, qp.B, qp.M
         if shift:
             A, B, M, gains = (_advance(a, shift) for a in (A, B, M, gains))

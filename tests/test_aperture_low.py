@@ -2,10 +2,10 @@
 
 The grid points g0371 and g0377 of the 5x5x3x6 grid, dp = (+0.02, -0.02, 0 / +0.01,
 +0.1): the heavy corner with the CoM forward, outside E_p. With the tubes of the next QP
-propagated along the solved plan's stages 0..N-1 (`tube_alignment: index`, the default
-until session 13) ST-MPC reached the gap below its lower edge; MPC and zoRO pass. With
-the tubes along the stages 1..N that the next QP tightens (`time`, the default) it passes
-(docs/results/envelope/s13-aperture-low/README.md).
+propagated along the solved plan's stages 0..N-1 (`tube_alignment: index`, the default)
+ST-MPC reaches the gap below its lower edge; MPC and zoRO pass. With the tubes along the
+stages 1..N that the next QP tightens (`time`, opt-in: it costs corner points of other
+grids) it passes (docs/results/envelope/s13-aperture-low/README.md).
 """
 
 from __future__ import annotations
@@ -32,8 +32,8 @@ def _entered_the_wall(sc, r: np.ndarray) -> bool:
 @pytest.mark.parametrize("dp", HEAVY_FORWARD_CORNER, ids=["g0371", "g0377"])
 def test_st_mpc_passes_the_low_aperture_at_the_heavy_forward_corner(dp):
     sc = load_scenario("aperture-low")
-    assert sc.controller.tube_alignment == "time"
-    res = fly(sc, flightctl.make_controller("st-mpc", sc), dp=np.array(dp))
+    res = fly(sc, flightctl.make_controller("st-mpc", sc, tube_alignment="time"),
+              dp=np.array(dp))
     r = np.vstack([res.r, _last_plant_position(sc, res)])
     assert res.success, res.failure_reason
     assert not _entered_the_wall(sc, r)
@@ -42,10 +42,11 @@ def test_st_mpc_passes_the_low_aperture_at_the_heavy_forward_corner(dp):
 
 
 def test_with_index_aligned_tubes_st_mpc_enters_the_wall_there():
-    """The same flight as it was flown until session 13: the plant enters the wall (the
-    check above would have caught it)."""
+    """The same flight with the defaults (index-aligned tubes): the plant enters the wall
+    (the check above catches it)."""
     sc = load_scenario("aperture-low")
-    res = fly(sc, flightctl.make_controller("st-mpc", sc, tube_alignment="index"),
+    assert sc.controller.tube_alignment == "index"
+    res = fly(sc, flightctl.make_controller("st-mpc", sc),
               dp=np.array(HEAVY_FORWARD_CORNER[0]))
     assert res.failure_reason == "aperture_violation"
     # the flight ends at the first sample in the wall: the plant's state after the last

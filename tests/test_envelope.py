@@ -341,10 +341,13 @@ def test_task_tubes_cover_monte_carlo_deviations_of_h(curvature, remark3, task_t
     dp_at_s = (K0 - 0.5) * dt
     logged = {}
 
+    # the task tubes of the plan made at k0: index-aligned (the default), those the
+    # preparation after k0 computes from it; time-aligned (tube_alignment: time), those of
+    # the preparation after k0 - 1, along that plan's stages from k0 on
+    k_cov = K0 - 1 if sc.controller.tube_alignment == "time" else K0
+
     def log(t, x, u, c):
-        # the task tubes of the QP solved at k0: time-aligned (tube_alignment: time), the
-        # preparation after k0 - 1 computes them, along the plan's stages from k0 on
-        if abs(t - (K0 - 1) * dt) < dt / 2:
+        if abs(t - k_cov * dt) < dt / 2:
             logged["cov"] = c._state_covariance.copy()     # (N, 13, 13) of x_{1..N} at k0
         if abs(t - K0 * dt) < dt / 2:
             logged["x"] = c.prediction.x.copy()

@@ -134,9 +134,9 @@ def aperture_cycle():
         rows = c.rti.prepared.rows
         mu = np.abs(sol.row_multipliers).reshape(rows.gradient.shape[:2])
         return np.any(mu[:, rows.labels.index("aperture")] > 1e-6) and free0 >= 2
-    # the cycle measured above: with index-aligned tubes (the default until session 13);
-    # time-aligned, the first such cycle has other tubes, and the F P^-1 route (not the
-    # Riccati route, which flies) is off the differences by 3.5e-6 at stage 18 there
+    # the cycle measured above, with index-aligned tubes (the default); with the opt-in
+    # time-aligned ones the first such cycle has other tubes, and the F P^-1 route (not
+    # the Riccati route, which flies) is off the differences by 3.5e-6 at stage 18 there
     return fly_until("aperture", "st-mpc", stop, **TIGHT, aperture_lookahead_s=0.0,
                      tube_alignment="index")
 

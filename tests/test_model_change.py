@@ -74,8 +74,8 @@ def test_heavy_payload_passes_the_aperture_with_the_first_sample_in_cycle_1():
     in_gap = (res.r[:, 0] >= ap.x_range[0]) & (res.r[:, 0] <= ap.x_range[1])
     assert in_gap.any()
     assert np.all(np.abs(res.r[in_gap, 2] - ap.center_z) <= ap.half_height)
-    # the contrast as measured there, with the tubes index-aligned (tube_alignment: index,
-    # the default until session 13); with the time-aligned tubes (the default since) this
-    # point passes with BEFORE too (docs/results/envelope/s13-aperture-low)
+    # the contrast as measured there (index-aligned tubes, the default); with the opt-in
+    # time-aligned tubes this point passes with BEFORE too (docs/results/envelope/
+    # s13-aperture-low)
     _, before = _flight(HEAVY, **BEFORE, tube_alignment="index")
     assert not before.success and before.failure_reason == "aperture_violation"

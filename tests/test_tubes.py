@@ -76,12 +76,13 @@ def reference_zoro(A, B, M, K, W):
 
 # -- 4. rho_0 = 0 and tubes that grow from zero ----------------------------------------------
 
-@pytest.mark.parametrize("kind", ["st-mpc", "zoro"])
-def test_first_stage_radius_is_zero_and_tubes_start_from_zero(kind):
+@pytest.mark.parametrize("kind, alignment", [("st-mpc", "index"), ("st-mpc", "time"),
+                                             ("zoro", "index")])
+def test_first_stage_radius_is_zero_and_tubes_start_from_zero(kind, alignment):
     sc = flightctl.load_scenario("track-A")
     W = np.square(sc.controller.param_deviation_max)
     u_min, u_max = sc.vehicle.input_min, sc.vehicle.input_max
-    for k, c, solved, sol in cycles(sc, kind, 40):
+    for k, c, solved, sol in cycles(sc, kind, 40, tube_alignment=alignment):
         assert sol.status.ok
         pred, nxt = c.prediction, c.rti.prepared
         assert np.all(pred.rho_u[0] == 0.0), k
@@ -95,10 +96,10 @@ def test_first_stage_radius_is_zero_and_tubes_start_from_zero(kind):
                                    (u_min + pred.rho_u[1:] - nxt.u_bar[1:]).ravel(),
                                    atol=1e-15)
         # Pi_0 = 0: no position spread at stage 0; stage 1 is one step of M_0 alone.
-        # ST-MPC's tubes are time-aligned (tube_alignment: time): the next QP starts from a
-        # known state at the plan's stage 1, so its stage 1 is one step of the plan's M_1,
-        # its input tube there F~_2 M_1, and the plan's tube is zero at stages 0 and 1
-        s = 1 if kind == "st-mpc" else 0
+        # Time-aligned tubes (tube_alignment: time): the next QP starts from a known state
+        # at the plan's stage 1, so its stage 1 is one step of the plan's M_1, its input
+        # tube there F~_2 M_1, and the plan's tube is zero at stages 0 and 1
+        s = 1 if alignment == "time" else 0
         np.testing.assert_array_equal(pred.position_tube[:1 + s], np.zeros((1 + s, 3, 3)))
         F1 = pred.gains[1 + s]
         Pi1 = solved.M[s]
@@ -168,21 +169,22 @@ def test_sensitivity_tubes_match_plain_loops(k_stop):
     first = c.tube_kernel(qp.A, qp.B, qp.M, F, W)
     c.tube_kernel(qp.A, qp.B, 2 * qp.M, F, W)
     np.testing.assert_allclose(first.rho_u, rho, rtol=1e-12, atol=1e-15)
-    # the controller applied exactly these radii, capped, propagated along the stages 1..N
-    # of the solved plan that the next QP tightens (tube_alignment: time; the last stage
-    # held); index alignment: along stages 0..N-1
+    # the controller applied exactly these radii, capped (index alignment, the default:
+    # along the solved plan's stages 0..N-1)
+    np.testing.assert_allclose(c.prediction.rho_u, np.minimum(rho, c.rho_cap), rtol=1e-12)
+    # time alignment: along the stages 1..N that the next QP tightens, the last held
     def advanced(a):
         return np.array([a[min(i + 1, len(a) - 1)] for i in range(len(a))])
 
-    rho_time = reference_sensitivity_tubes(*(advanced(a) for a in (qp.A, qp.B, qp.M, F)), W)[2]
-    np.testing.assert_allclose(c.prediction.rho_u, np.minimum(rho_time, c.rho_cap),
+    _, c_time, qp_time = _real_qp_and_gains("st-mpc", k_stop, tube_alignment="time")
+    rho_time = reference_sensitivity_tubes(
+        *(advanced(a) for a in (qp_time.A, qp_time.B, qp_time.M, c_time.prediction.gains)),
+        W)[2]
+    np.testing.assert_allclose(c_time.prediction.rho_u, np.minimum(rho_time, c.rho_cap),
                                rtol=1e-12, atol=1e-15)
-    assert np.abs(rho_time - rho).max() > 1e-3 * rho.max()   # else this says nothing
-    _, c_index, qp_index = _real_qp_and_gains("st-mpc", k_stop, tube_alignment="index")
-    rho_index = reference_sensitivity_tubes(qp_index.A, qp_index.B, qp_index.M,
-                                            c_index.prediction.gains, W)[2]
-    np.testing.assert_allclose(c_index.prediction.rho_u, np.minimum(rho_index, c.rho_cap),
-                               rtol=1e-12)
+    unshifted = reference_sensitivity_tubes(qp_time.A, qp_time.B, qp_time.M,
+                                            c_time.prediction.gains, W)[2]
+    assert np.abs(rho_time - unshifted).max() > 1e-3 * rho_time.max()   # else vacuous
     # task tube of z_{i+1} by (10): sqrt(e_z' Pi_{i+1} W Pi_{i+1}' e_z)
     rho_z = [np.sqrt(Pi[i + 1][2] @ np.diag(W) @ Pi[i + 1][2]) for i in range(c.N)]
     np.testing.assert_allclose(task_tube_radii(tubes.state_sensitivity, W, 2), rho_z,
@@ -227,10 +229,8 @@ def test_tightening_keeps_the_qp_feasible_after_a_hard_start():
         nxt = c.rti.prepared
         assert np.all(u_min + nxt.rho_u <= u_max - nxt.rho_u), k
         assert np.all(nxt.condensed.box_lower <= nxt.condensed.box_upper), k
-        # capped entries: recount from the uncapped radii of the QP just solved, along
-        # its stages 1..N (time-aligned tubes; the last stage held)
-        raw = sensitivity_tubes(*(np.concatenate([a[1:], a[-1:]]) for a in
-                                  (solved.A, solved.B, solved.M, c.prediction.gains)), W).rho_u
+        # capped entries: recount from the uncapped radii of the QP just solved
+        raw = sensitivity_tubes(solved.A, solved.B, solved.M, c.prediction.gains, W).rho_u
         n_capped = int(np.count_nonzero(raw > c.rho_cap))
         assert c.prediction.capped_radii == n_capped, k
         np.testing.assert_allclose(nxt.rho_u, np.minimum(raw, c.rho_cap), rtol=1e-12)

@@ -21,7 +21,8 @@ from sitl.closed_loop import fly
 from sitl.plant import Plant
 
 VARIANTS = [("mpc", {}), ("zoro", {}), ("st-mpc", {"tube_alignment": "index"}),
-            ("st-mpc", {}), ("st-mpc", {"task_tubes": True})]
+            ("st-mpc", {"tube_alignment": "time"}),
+            ("st-mpc", {"tube_alignment": "time", "task_tubes": True})]
 CORNER = len(sys.argv) > 1 and sys.argv[1] == "corner"
 SETTINGS = {}
 for arg in sys.argv[2:]:
