@@ -407,6 +407,10 @@ class QPSettings:
         "solve (9-17 ProxQP iterations) instead of the soft QP (42-56) "
         "(flightctl.rti.RTI._solve_soft_aware, docs/results/envelope/s12-worst-cycle); "
         "false: soft at once after a slack")
+    untightened_soft_after_slack: bool = spec(
+        default=False, doc="soft state rows: where the tightened QP needed a slack, its "
+        "untightened re-solve goes to the soft QP at once (no hard attempt) "
+        "(flightctl.rti.RTI.solve, docs/results/envelope/s13-worst-cycle); false: as any QP")
     affine_feedback: bool = spec(
         default=False, doc="the preparation phase also solves the prepared QP at the "
         "predicted state (dx0 = 0) and factorises the KKT system of that solution's active "

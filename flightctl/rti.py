@@ -128,6 +128,7 @@ class RTI:
         self.reuse_certificate = c.qp.reuse_certificate
         self.pair_certificate = c.qp.pair_certificate
         self.hard_after_slack = c.qp.hard_attempt_after_slack
+        self.untightened_soft = c.qp.untightened_soft_after_slack
         self.linearisation = HorizonLinearisation(v, c.dt_s, c.horizon)
         R = self.constraint.n_rows
         self.solver = ProxQPSolver(self.N, self.N * R, c.qp, None if c.strict else c.slack_penalty,
@@ -307,7 +308,9 @@ class RTI:
                 if relaxed_rows and self.predict_infeasibility:
                     self._soft_next[1] = True
                 # nothing to build (only bounds change): the solver's deadline cap decides
-                sol = self._solve_untightened(dx0, deadline)
+                sol = self._solve_untightened(
+                    dx0, deadline,
+                    hard_first=False if relaxed_rows and self.untightened_soft else None)
         else:
             self._soft_next[1] = False  # a later re-solve starts from the hard QP again
         if not sol.status.ok:
@@ -348,8 +351,8 @@ class RTI:
         self._soft_next[1] = False
         return sol
 
-    def _solve_untightened(self, dx0: np.ndarray, deadline: Deadline | None = None
-                           ) -> QPSolution:
+    def _solve_untightened(self, dx0: np.ndarray, deadline: Deadline | None = None,
+                           hard_first: bool | None = None) -> QPSolution:
         """The tightening (39) must never make the QP infeasible by itself (with the
         aperture rows it can: the tightened thrust may not reach the gap in time). So a
         failed tightened QP is solved again with the nominal bounds, as standard MPC would
@@ -364,7 +367,7 @@ class RTI:
             p.rows = p.rows.untightened()
             q.set_row_bounds(p.rows.lower, p.rows.upper)
         self.solver.update_box(q.box_lower, q.box_upper)
-        sol = self._solve_soft_aware(dx0, 1, deadline, a_priori=True)
+        sol = self._solve_soft_aware(dx0, 1, deadline, hard_first=hard_first, a_priori=True)
         self.last_solve_relaxed = sol.status.ok
         return sol
 
