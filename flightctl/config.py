@@ -358,6 +358,11 @@ class QPSettings:
     max_iter: int = spec(1, 100000, "", "ProxQP outer (proximal) iterations", default=50)
     max_iter_in: int = spec(1, 100000, "", "ProxQP inner iterations per outer one; one solve "
                             "does at most max_iter * max_iter_in", default=20)
+    soft_max_iter_in: int = spec(1, 100000, "", "ProxQP inner iterations per outer one of the "
+                                 "soft QP (state rows soft); the hard attempt and hard QPs "
+                                 "keep max_iter_in. At 50 the dive's deep-slack soft QPs no "
+                                 "longer run 200-270 iterations (docs/results/envelope/"
+                                 "s13-worst-cycle)", default=20)
     predict_infeasibility: bool = spec(
         default=False, doc="soft state rows: after a cycle that hit infeasibility (a slack, a "
         "failed hard attempt) or came close (a row multiplier above 1 % of slack_penalty), "

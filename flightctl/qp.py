@@ -415,7 +415,12 @@ class ProxQPSolver:
         self.qp.settings.eps_abs = settings.eps_abs
         self.qp.settings.eps_rel = 0.0
         self.qp.settings.max_iter = settings.max_iter
-        self.qp.settings.max_iter_in = settings.max_iter_in
+        # the soft QP's own inner limit (`qp.soft_max_iter_in`): its deep-slack solves hit
+        # max_iter_in outer iteration after outer iteration (the dive: 261 iterations where
+        # 50 per outer iteration take 72); the hard attempt keeps max_iter_in, so that an
+        # attempt capped at HARD_FIRST_MAX_ITER outer iterations stays as cheap as it was
+        self.qp.settings.max_iter_in = (settings.soft_max_iter_in if self.soft
+                                        else settings.max_iter_in)
         self.qp.settings.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START
         if self.soft:
             # A soft QP is feasible by construction; with the default 1e-4 ProxQP declared
