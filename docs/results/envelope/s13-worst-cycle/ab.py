@@ -12,7 +12,8 @@ import sys
 
 import numpy as np
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "s12-worst-cycle"))
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.join(HERE, "..", "s12-worst-cycle"))
 import cycles  # noqa: E402  (wraps the solver for the per-item records)
 
 import flightctl  # noqa: E402

@@ -25,7 +25,8 @@ for key in runs:
     med, worst = float(np.median(t)), float(t[met].max()) if met.any() else 0.0
     ratio = ""
     if key[3] == "B" and prev is not None and prev[0] == key[:3]:
-        ratio = f"{med / prev[1]:.2f}, {worst / prev[2]:.2f}" if prev[2] else f"{med / prev[1]:.2f}, -"
+        ratio = (f"{med / prev[1]:.2f}, {worst / prev[2]:.2f}" if prev[2]
+                 else f"{med / prev[1]:.2f}, -")
     print(f"| {key[0]} {key[1]} {key[2]} | {key[3]} | {int(fs[0]['success'])} | {len(fs)} | "
           f"{min(loads):.1f}-{max(loads):.1f} | {med:.2f} | {np.percentile(t, 99):.2f} | "
           f"{worst:.2f} | {worst / med:.2f} | {ratio} |")

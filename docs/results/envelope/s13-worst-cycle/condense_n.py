@@ -1,7 +1,8 @@
 """`model.py table calib.json A=DIR B=DIR C=DIR ...` condensed for any number of versions: per
 setting x controller the flights (ok), and per version the infeasible cycles (of them > 1.5x
 the median) and the worst excess / median (the issue's figure).
-Usage: python ../s12-worst-cycle/model.py table calib.json A=.. B=.. | python condense_n.py A B .."""
+Usage:
+    python ../s12-worst-cycle/model.py table calib.json A=.. B=.. | python condense_n.py A B .."""
 import sys
 
 names = sys.argv[1:]

@@ -3,7 +3,6 @@ solvers the code does not use: HiGHS's feasibility margin of the hard QP (min t 
 widened by t; < 0: feasible), quadprog's hard minimiser and its row multipliers summed per
 slack group against the penalty c (the exact penalty needs c > that sum), and quadprog's
 soft QP's slacks. Usage (PYTHONPATH = the tree, cwd = the tree): python inexact_penalty.py NPZ"""
-import os
 import sys
 
 import numpy as np

@@ -9,7 +9,8 @@ from collections import defaultdict
 
 import numpy as np
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "s12-worst-cycle"))
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.join(HERE, "..", "s12-worst-cycle"))
 from model import Model, read, tag_of  # noqa: E402
 
 m = Model(json.load(open(sys.argv[1])))
@@ -25,7 +26,8 @@ for name, d in named:
             r = m.flight(f)
             mod, base, met = r[:, 0], r[:, 1], r[:, 2] > 0
             med = float(np.median(mod))
-            e = res[(tag_of(f), f["kind"])].setdefault(name, dict(n=0, ok=0, ex=0.0, med=[], p99=0.0))
+            e = res[(tag_of(f), f["kind"])].setdefault(
+                name, dict(n=0, ok=0, ex=0.0, med=[], p99=0.0))
             e["n"] += 1
             e["ok"] += bool(f["success"])
             e["med"].append(med)
