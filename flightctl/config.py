@@ -413,9 +413,12 @@ class QPSettings:
         "(flightctl.rti.RTI._solve_soft_aware, docs/results/envelope/s12-worst-cycle); "
         "false: soft at once after a slack")
     untightened_soft_after_slack: bool = spec(
-        default=False, doc="soft state rows: where the tightened QP needed a slack, its "
-        "untightened re-solve goes to the soft QP at once (no hard attempt) "
-        "(flightctl.rti.RTI.solve, docs/results/envelope/s13-worst-cycle); false: as any QP")
+        default=False, doc="soft state rows: where the cycle's tightened QP needed a slack, "
+        "its untightened re-solve goes to the soft QP at once instead of a hard attempt first "
+        "(on track-keep-out that attempt ran to its cap before the same soft QP: worst cycle "
+        "excess 1.58-1.76 -> 1.16-1.28 of the median; the same solutions, quadprog-checked) "
+        "(flightctl.rti.RTI.solve, docs/results/envelope/s13-worst-cycle); false: as any "
+        "untightened QP (qp.hard_attempt_after_slack and its predecessor decide)")
     affine_feedback: bool = spec(
         default=False, doc="the preparation phase also solves the prepared QP at the "
         "predicted state (dx0 = 0) and factorises the KKT system of that solution's active "

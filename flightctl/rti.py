@@ -308,6 +308,9 @@ class RTI:
                 if relaxed_rows and self.predict_infeasibility:
                     self._soft_next[1] = True
                 # nothing to build (only bounds change): the solver's deadline cap decides
+                # `qp.untightened_soft_after_slack`: after a slack, the untightened QP's
+                # soft QP at once (track-keep-out: its hard attempt ran to the cap, 23-26
+                # ProxQP iterations, before the same soft QP; s13-worst-cycle)
                 sol = self._solve_untightened(
                     dx0, deadline,
                     hard_first=False if relaxed_rows and self.untightened_soft else None)
@@ -353,7 +356,9 @@ class RTI:
 
     def _solve_untightened(self, dx0: np.ndarray, deadline: Deadline | None = None,
                            hard_first: bool | None = None) -> QPSolution:
-        """The tightening (39) must never make the QP infeasible by itself (with the
+        """`hard_first` as `_solve_soft_aware`'s (False: the soft QP at once).
+
+        The tightening (39) must never make the QP infeasible by itself (with the
         aperture rows it can: the tightened thrust may not reach the gap in time). So a
         failed tightened QP is solved again with the nominal bounds, as standard MPC would
         solve it this cycle, and the prepared QP becomes that QP (rho = 0), so that the
