@@ -358,6 +358,11 @@ class QPSettings:
     max_iter: int = spec(1, 100000, "", "ProxQP outer (proximal) iterations", default=50)
     max_iter_in: int = spec(1, 100000, "", "ProxQP inner iterations per outer one; one solve "
                             "does at most max_iter * max_iter_in", default=20)
+    soft_max_iter_in: int = spec(1, 100000, "", "ProxQP inner iterations per outer one of the "
+                                 "soft QP (state rows soft); the hard attempt and hard QPs "
+                                 "keep max_iter_in. At 50 the dive's deep-slack soft QPs no "
+                                 "longer run 200-270 iterations (docs/results/envelope/"
+                                 "s13-worst-cycle)", default=20)
     predict_infeasibility: bool = spec(
         default=False, doc="soft state rows: after a cycle that hit infeasibility (a slack, a "
         "failed hard attempt) or came close (a row multiplier above 1 % of slack_penalty), "
@@ -407,6 +412,13 @@ class QPSettings:
         "solve (9-17 ProxQP iterations) instead of the soft QP (42-56) "
         "(flightctl.rti.RTI._solve_soft_aware, docs/results/envelope/s12-worst-cycle); "
         "false: soft at once after a slack")
+    untightened_soft_after_slack: bool = spec(
+        default=False, doc="soft state rows: where the cycle's tightened QP needed a slack, "
+        "its untightened re-solve goes to the soft QP at once instead of a hard attempt first "
+        "(on track-keep-out that attempt ran to its cap before the same soft QP: worst cycle "
+        "excess 1.58-1.76 -> 1.16-1.28 of the median; the same solutions, quadprog-checked) "
+        "(flightctl.rti.RTI.solve, docs/results/envelope/s13-worst-cycle); false: as any "
+        "untightened QP (qp.hard_attempt_after_slack and its predecessor decide)")
     affine_feedback: bool = spec(
         default=False, doc="the preparation phase also solves the prepared QP at the "
         "predicted state (dx0 = 0) and factorises the KKT system of that solution's active "
