@@ -16,7 +16,7 @@ cycles the start ran in (`_mhe.samples` went up), the jump cycles, load.
 its OPENBLAS_NUM_THREADS=1 takes effect, as in the CLI's loops; s12's imported numpy first
 and flew with OpenBLAS's worker threads.)
 """
-import dataclasses
+import dataclasses  # noqa: I001  (flightctl before numpy, on purpose)
 import json
 import os
 import sys

@@ -6,7 +6,7 @@ seed 1, noise seed 1000 + i; flight 2 of each track has m_p + 0.3 kg at 1.5 s).
     PYTHONPATH=<tree> python noisy_flights.py OUT.npz [SETTINGS_JSON]
     python noisy_flights.py --compare BASE.npz NEW.npz
 """
-import dataclasses
+import dataclasses  # noqa: I001  (flightctl before numpy, on purpose)
 import json
 import sys
 
@@ -54,15 +54,15 @@ for track in ("track-A", "track-B"):
             dp_at = 1.5
         noise_rng, scale = np.random.default_rng(1000 + i), np.repeat(NOISE, [3, 3, 4, 3])
 
-        def measure(x, noise_rng=noise_rng):
+        def measure(x, noise_rng=noise_rng, scale=scale):
             y = x + noise_rng.normal(0.0, 1.0, 13) * scale
             y[6:10] /= np.linalg.norm(y[6:10])
             return y
         ps, Ps = [], []
         est.reset()
         res = fly(sc, ctrl, dp=dp, dp_at_s=dp_at, measure=measure,
-                  on_cycle=lambda t, x, u, c: (ps.append(est.p_hat.copy()),
-                                               Ps.append(est.covariance.copy())))
+                  on_cycle=lambda t, x, u, c, ps=ps, Ps=Ps, est=est: (
+                      ps.append(est.p_hat.copy()), Ps.append(est.covariance.copy())))
         key = f"{track}_{i}"
         arrays[key + ":p_hat"] = np.array(ps)
         arrays[key + ":P"] = np.array(Ps)

@@ -8,7 +8,7 @@ timeline. Also saves every update's inputs (for replay / callgrind) to OUT.npz.
 
     python profile_flight.py OUT.jsonl OUT.npz [SETTINGS_JSON]
 """
-import dataclasses
+import dataclasses  # noqa: I001  (flightctl before numpy, on purpose)
 import json
 import os
 import sys
@@ -106,7 +106,7 @@ for i in range(FLIGHTS):
     for track, (sc, ctrl, est, rows_now, rec) in runs.items():
         noise_rng, scale = np.random.default_rng(1000 + i), np.repeat(NOISE, [3, 3, 4, 3])
 
-        def measure(x, noise_rng=noise_rng):
+        def measure(x, noise_rng=noise_rng, scale=scale):
             y = x + noise_rng.normal(0.0, 1.0, 13) * scale
             y[6:10] /= np.linalg.norm(y[6:10])
             return y

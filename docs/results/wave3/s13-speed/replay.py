@@ -9,7 +9,7 @@ warm tight loop). CALLGRIND=1: no timing, one replay, instrumentation on only in
 updates (run under valgrind --tool=callgrind --collect-atstart=no). Prints / appends the
 per-update times and the final estimates (for the equality check between trees).
 """
-import json
+import json  # noqa: I001  (flightctl before numpy, on purpose)
 import os
 import sys
 import time
