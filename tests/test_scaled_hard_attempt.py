@@ -26,8 +26,9 @@ from sitl.closed_loop import fly
 DATA = os.path.join(os.path.dirname(__file__), "data", "declared_feasible_qp.npz")
 
 
-def _recorded():
-    d = np.load(DATA)
+def _recorded(path=DATA):
+    """A recorded condensed QP (npz of its H, g, C, bounds) and the file's other arrays."""
+    d = np.load(path)
     n_u, m = d["H"].shape[0], d["C"].shape[0]
     N = n_u // 4
     q = CondensedQP(H=d["H"], g=d["g"], G_x0=np.zeros((n_u, 13)), box_lower=d["box_lower"],

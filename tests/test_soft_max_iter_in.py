@@ -14,24 +14,17 @@ from __future__ import annotations
 import os
 
 import numpy as np
-import quadprog
+from test_infeasible_cycles import _soft_by_quadprog as soft_by_quadprog
+from test_scaled_hard_attempt import _recorded as recorded_qp
 
 from flightctl.config import QPSettings
-from flightctl.qp import INFINITY, SLACK_HESSIAN, CondensedQP, ProxQPSolver, SolveStatus
+from flightctl.qp import ProxQPSolver, SolveStatus
 
 DATA = os.path.join(os.path.dirname(__file__), "data", "deep_slack_soft_qp.npz")
 
 
 def _recorded():
-    d = np.load(DATA)
-    n_u, m = d["H"].shape[0], d["C"].shape[0]
-    N = n_u // 4
-    q = CondensedQP(H=d["H"], g=d["g"], G_x0=np.zeros((n_u, 13)), box_lower=d["box_lower"],
-                    box_upper=d["box_upper"], C=d["C"], C_x0=np.zeros((m, 13)),
-                    row_lower=d["row_lower"], row_upper=d["row_upper"],
-                    A=np.zeros((N, 13, 13)), B=np.zeros((N, 13, 4)), defects=np.zeros((N, 13)),
-                    row_offset=np.zeros(m))
-    return q, d
+    return recorded_qp(DATA)
 
 
 def _soft(inner: int):
@@ -46,24 +39,10 @@ def _soft(inner: int):
 
 
 def _soft_by_quadprog():
-    """min 1/2 du'H du + g'du + sum_k (c s_k + Z/2 s_k^2) over the box, s >= 0 and
-    l_j - s_k <= C_j du <= u_j + s_k (k the row's group), by Goldfarb-Idnani: (du, s)."""
+    """The same soft QP by Goldfarb-Idnani (test_infeasible_cycles' reference): (du, s)."""
     q, d = _recorded()
-    group, c = d["group"], float(d["slack_penalty"])
-    n_u, n_s = q.H.shape[0], int(group.max()) + 1
-    H = np.zeros((n_u + n_s, n_u + n_s))
-    H[:n_u, :n_u] = q.H
-    H[n_u:, n_u:] = SLACK_HESSIAN * np.eye(n_s)
-    S = np.zeros((len(group), n_s))
-    S[np.arange(len(group)), group] = 1.0
-    on = np.any(q.C != 0.0, axis=1)
-    lo, hi = on & (q.row_lower > -INFINITY / 2), on & (q.row_upper < INFINITY / 2)
-    A = np.vstack([np.eye(n_u + n_s), -np.eye(n_u + n_s)[:n_u],
-                   np.hstack([q.C[lo], S[lo]]), np.hstack([-q.C[hi], S[hi]])])
-    b = np.concatenate([q.box_lower, np.zeros(n_s), -q.box_upper, q.row_lower[lo],
-                        -q.row_upper[hi]])
-    x = quadprog.solve_qp(H, -np.concatenate([q.g, np.full(n_s, c)]), A.T, b, 0)[0]
-    return x[:n_u], x[n_u:]
+    return soft_by_quadprog(q, np.zeros(13), d["group"], d["has_lower"], d["has_upper"],
+                            float(d["slack_penalty"]))
 
 
 def test_the_deep_slack_soft_qp_takes_fewer_iterations_with_50_inner_and_the_same_solution():

@@ -13,13 +13,12 @@ from __future__ import annotations
 import copy
 
 import numpy as np
-import quadprog
 from test_envelope import _hard_by_quadprog
+from test_infeasible_cycles import _soft_by_quadprog as soft_by_quadprog
 
 import flightctl
 from flightctl import rti as rtim
 from flightctl.campaign.command import apply_sets
-from flightctl.qp import INFINITY, SLACK_HESSIAN
 from flightctl.rti import SLACK_TOL
 from sitl.closed_loop import fly
 
@@ -30,25 +29,9 @@ SETTINGS = {"qp.scaled_hard_attempt": True, "qp.hard_attempt_after_slack": True}
 
 
 def _soft_by_quadprog(q, dx0, solver):
-    """The soft QP min 1/2 du'H du + g'du + sum_k (c s_k + Z/2 s_k^2) over the box, s >= 0 and
-    l_j - s_k <= C_j du <= u_j + s_k (k the row's group), by quadprog: (du, s)."""
-    group = np.argmax(solver._group_matrix, axis=1)
-    n_u, n_s = q.H.shape[0], solver.n_s
-    g = q.g + q.G_x0 @ dx0
-    lo_b, hi_b = q.row_lower - q.C_x0 @ dx0, q.row_upper - q.C_x0 @ dx0
-    H = np.zeros((n_u + n_s, n_u + n_s))
-    H[:n_u, :n_u] = q.H
-    H[n_u:, n_u:] = SLACK_HESSIAN * np.eye(n_s)
-    S = np.zeros((len(group), n_s))
-    S[np.arange(len(group)), group] = 1.0
-    on = np.any(q.C != 0.0, axis=1)
-    lo, hi = on & (lo_b > -INFINITY / 2), on & (hi_b < INFINITY / 2)
-    A = np.vstack([np.eye(n_u + n_s), -np.eye(n_u + n_s)[:n_u],
-                   np.hstack([q.C[lo], S[lo]]), np.hstack([-q.C[hi], S[hi]])])
-    b = np.concatenate([q.box_lower, np.zeros(n_s), -q.box_upper, lo_b[lo], -hi_b[hi]])
-    x = quadprog.solve_qp(H, -np.concatenate([g, np.full(n_s, solver.slack_penalty)]), A.T,
-                          b, 0)[0]
-    return x[:n_u], x[n_u:]
+    """`solver`'s soft QP of q by Goldfarb-Idnani (test_infeasible_cycles' reference): (du, s)."""
+    return soft_by_quadprog(q, dx0, np.argmax(solver._group_matrix, axis=1), solver._lower,
+                            solver._upper, solver.slack_penalty)
 
 
 def _fly(kind: str, dp, on: bool):

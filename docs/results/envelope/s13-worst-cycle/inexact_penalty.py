@@ -23,6 +23,7 @@ class _Groups:       # what _soft_by_quadprog reads of a solver
         self._group_matrix = np.zeros((len(group), self.n_s))
         self._group_matrix[np.arange(len(group)), group] = 1.0
         self.slack_penalty = c
+        self._lower = self._upper = np.ones(len(group), dtype=bool)   # both sides
 
 
 for kind in ("zero", "slack"):
