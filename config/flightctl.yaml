@@ -93,6 +93,7 @@ phases:                      # flight phases (README: A whole sortie)
   touchdown_s: 0.3           #   all for this long: disarm
   setpoint_timeout_s: 0.5    # OFFBOARD without a setpoint this long: HOLD
   trajectory_speed_m_s: 0.5  # a trajectory point sent without a speed
+  max_setpoint_jump_m: 1.0   # position setpoints farther from the reference are refused
   max_yaw_rate_rad_s: 2.0    # setpoints with a faster yaw rate are refused
   mission_start_tolerance_m: 0.3   # MISSION_START only this close to the scenario's start
   auto_sortie: false         # serve --sortie: take off, mission, land without commands

@@ -249,6 +249,10 @@ def test_a_takeoff_or_setpoint_outside_the_envelope_changes_nothing(scenario):
     assert refusal.invalid and refusal.reason == "outside the geofence"
     refusal = ph.setpoint(Setpoint(velocity_enu_m_s=np.array([0.0, 0.0, -2.5])), 1.5)
     assert "floor" in refusal.reason          # its extrapolation would dive below it
+    # a jump of the reference: farther than max_setpoint_jump_m (1 m) from where it is now
+    jump = before[0][0] + np.array([0.8, 0.8, 0.0])
+    refusal = ph.setpoint(Setpoint(position_enu_m=jump), 1.5)
+    assert refusal.invalid and refusal.reason.startswith("position 1.13 m from the reference")
     for rate in (20.0, -2.01):                # faster than the vehicle turns
         refusal = ph.setpoint(Setpoint(yaw_rate_enu_rad_s=rate), 1.5)
         assert refusal.invalid and refusal.reason == "yaw rate above 2 rad/s"
@@ -256,6 +260,7 @@ def test_a_takeoff_or_setpoint_outside_the_envelope_changes_nothing(scenario):
     for a, b in zip(ph.reference(np.array([2.0])), before, strict=True):
         np.testing.assert_array_equal(a, b)
     assert ph.setpoint(Setpoint(yaw_rate_enu_rad_s=-2.0), 1.6) is None   # at the limit
+    assert ph.setpoint(Setpoint(position_enu_m=before[0][0] + [0.7, 0.7, 0.0]), 1.7) is None
 
 
 def test_a_velocity_setpoint_is_extrapolated_and_a_lost_stream_holds_without_a_jump(
@@ -301,7 +306,7 @@ def test_touchdown_needs_low_height_speed_and_thrust_for_its_time(scenario):
 def test_mission_start_only_at_the_start_and_custom_modes_distinct(scenario):
     ph = _phases(scenario)
     _airborne(scenario, ph)
-    assert ph.setpoint(Setpoint(position_enu_m=np.array([1.0, 1.0, 1.5])), 1.0) is None
+    assert ph.setpoint(Setpoint(position_enu_m=np.array([0.5, 0.5, 1.2])), 1.0) is None
     refusal = ph.request(PhaseRequest.MISSION, 1.1, None)
     assert refusal is not None and "from the mission start" in refusal.reason
     assert ph.setpoint(Setpoint(position_enu_m=np.array(scenario.start)), 1.2) is None

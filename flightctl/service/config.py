@@ -214,6 +214,13 @@ class PhaseConfig:
                                      "this long: HOLD at the last point", default=0.5)
     trajectory_speed_m_s: float = spec(0.05, 5.0, "m/s", "speed of a trajectory point "
                                        "sent without one", default=0.5)
+    max_setpoint_jump_m: float = spec(0.05, 10.0, "m", "OFFBOARD position setpoints farther "
+                                      "than this from the current reference are refused (a "
+                                      "far target goes as TRAJECTORY_REPRESENTATION_WAYPOINTS, "
+                                      "flown at the point's speed): setpoints alternating 2 m "
+                                      "apart every cycle put the vehicle into the ground in 2 "
+                                      "of 3 flights, 1 m apart it flew them in 2 of 2 (docs/"
+                                      "results/faults/position-pingpong-probe)", default=1.0)
     max_yaw_rate_rad_s: float = spec(0.1, 10.0, "rad/s", "OFFBOARD setpoints with a faster "
                                      "yaw rate are refused (measured, track-A: 1 and 2 rad/s "
                                      "are followed, 20 rad/s averages out in the horizon and "

@@ -631,6 +631,13 @@ class FlightPhases:
         reason = envelope_reason(self.envelope, pos, vel)
         if reason is not None:
             return Refusal(reason, invalid=True)
+        # a reference that jumps every cycle costs the QP its warm start (deadline-cut
+        # solves, the failsafe flying) and put the vehicle into the ground
+        jump_m = float(np.linalg.norm(p - pos_now[0]))
+        if jump_m > self.cfg.max_setpoint_jump_m:
+            return Refusal(f"position {jump_m:.2f} m from the reference, more than "
+                           f"{self.cfg.max_setpoint_jump_m:g} m (send a trajectory)",
+                           invalid=True)
         self._last_setpoint_s = t_s
         self._enter(Phase.OFFBOARD, t_s, PhaseCause.SETPOINT, profile)
         return None
