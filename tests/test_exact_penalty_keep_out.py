@@ -19,24 +19,16 @@ import pytest
 from test_declared_infeasible import _lp_margin
 from test_envelope import _hard_by_quadprog
 from test_infeasible_cycles import _soft_by_quadprog
+from test_scaled_hard_attempt import _recorded as recorded_qp
 
 from flightctl.config import QPSettings
-from flightctl.qp import CondensedQP, ProxQPSolver
+from flightctl.qp import ProxQPSolver
 
 DATA = os.path.join(os.path.dirname(__file__), "data", "keep_out_capped_qps.npz")
 
 
 def _recorded(kind: str):
-    d = np.load(DATA)
-    H, C = d[f"{kind}_H"], d[f"{kind}_C"]
-    n, m = H.shape[0], C.shape[0]
-    q = CondensedQP(H=H, g=d[f"{kind}_g"], G_x0=np.zeros((n, 13)),
-                    box_lower=d[f"{kind}_box_lower"], box_upper=d[f"{kind}_box_upper"], C=C,
-                    C_x0=np.zeros((m, 13)), row_lower=d[f"{kind}_row_lower"],
-                    row_upper=d[f"{kind}_row_upper"], A=np.zeros((n // 4, 13, 13)),
-                    B=np.zeros((n // 4, 13, 4)), defects=np.zeros((n // 4, 13)),
-                    row_offset=np.zeros(m))
-    return q, d
+    return recorded_qp(DATA, prefix=f"{kind}_")
 
 
 @pytest.mark.parametrize("kind", [

@@ -26,16 +26,18 @@ from sitl.closed_loop import fly
 DATA = os.path.join(os.path.dirname(__file__), "data", "declared_feasible_qp.npz")
 
 
-def _recorded(path=DATA):
-    """A recorded condensed QP (npz of its H, g, C, bounds) and the file's other arrays."""
+def _recorded(path=DATA, prefix=""):
+    """A recorded condensed QP (npz of its H, g, C, bounds, names after `prefix`) and the
+    file's arrays."""
     d = np.load(path)
-    n_u, m = d["H"].shape[0], d["C"].shape[0]
+    H, C = d[prefix + "H"], d[prefix + "C"]
+    n_u, m = H.shape[0], C.shape[0]
     N = n_u // 4
-    q = CondensedQP(H=d["H"], g=d["g"], G_x0=np.zeros((n_u, 13)), box_lower=d["box_lower"],
-                    box_upper=d["box_upper"], C=d["C"], C_x0=np.zeros((m, 13)),
-                    row_lower=d["row_lower"], row_upper=d["row_upper"],
-                    A=np.zeros((N, 13, 13)), B=np.zeros((N, 13, 4)), defects=np.zeros((N, 13)),
-                    row_offset=np.zeros(m))
+    q = CondensedQP(H=H, g=d[prefix + "g"], G_x0=np.zeros((n_u, 13)),
+                    box_lower=d[prefix + "box_lower"], box_upper=d[prefix + "box_upper"], C=C,
+                    C_x0=np.zeros((m, 13)), row_lower=d[prefix + "row_lower"],
+                    row_upper=d[prefix + "row_upper"], A=np.zeros((N, 13, 13)),
+                    B=np.zeros((N, 13, 4)), defects=np.zeros((N, 13)), row_offset=np.zeros(m))
     return q, d
 
 

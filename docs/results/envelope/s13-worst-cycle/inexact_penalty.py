@@ -10,9 +10,10 @@ import quadprog
 
 sys.path.insert(0, "tests")
 from test_declared_infeasible import _lp_margin  # noqa: E402
+from test_scaled_hard_attempt import _recorded as recorded_qp  # noqa: E402
 from test_untightened_soft_after_slack import _soft_by_quadprog  # noqa: E402
 
-from flightctl.qp import INFINITY, CondensedQP  # noqa: E402
+from flightctl.qp import INFINITY  # noqa: E402
 
 d = np.load(sys.argv[1])
 
@@ -29,13 +30,9 @@ class _Groups:       # what _soft_by_quadprog reads of a solver
 for kind in ("zero", "slack"):
     if f"{kind}_H" not in d:
         continue
-    H, C = d[f"{kind}_H"], d[f"{kind}_C"]
+    q, _ = recorded_qp(sys.argv[1], prefix=f"{kind}_")
+    H, C = q.H, q.C
     n, m = H.shape[0], C.shape[0]
-    q = CondensedQP(H=H, g=d[f"{kind}_g"], G_x0=np.zeros((n, 13)), box_lower=d[f"{kind}_box_lower"],
-                    box_upper=d[f"{kind}_box_upper"], C=C, C_x0=np.zeros((m, 13)),
-                    row_lower=d[f"{kind}_row_lower"], row_upper=d[f"{kind}_row_upper"],
-                    A=np.zeros((n // 4, 13, 13)), B=np.zeros((n // 4, 13, 4)),
-                    defects=np.zeros((n // 4, 13)), row_offset=np.zeros(m))
     lo, hi = q.row_lower > -INFINITY / 2, q.row_upper < INFINITY / 2
     A = np.vstack([np.eye(n), -np.eye(n), C[lo], -C[hi]])
     b = np.concatenate([q.box_lower, -q.box_upper, q.row_lower[lo], -q.row_upper[hi]])
