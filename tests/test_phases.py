@@ -169,7 +169,8 @@ def test_a_failsafe_recovery_holds_or_lands_where_the_vehicle_is(scenario):
     ph.failsafe_recovered(3.0, x, descending=False)
     assert ph.phase is Phase.HOLD and ph.transitions[-1].cause is PhaseCause.FAILSAFE_RECOVERED
     pos, vel, q = ph.reference(np.array([3.0, 4.9]))
-    np.testing.assert_allclose(pos, [[1.5, -0.4, 0.3]] * 2, atol=1e-12)
+    # from where the vehicle is (no jump) up to the margin, then held there
+    np.testing.assert_allclose(pos, [[1.5, -0.4, 0.12], [1.5, -0.4, 0.3]], atol=1e-12)
     np.testing.assert_array_equal(vel, 0.0)
     assert yaw_of(q[1]) == pytest.approx(0.5)
     ph.advance(4.9, x, None)
@@ -208,7 +209,8 @@ def test_a_recovery_hold_stays_inside_the_ceiling_and_geofence(scenario):
                       scenario.vehicle.hover_input)
     _airborne(scenario, ph)
     ph.failsafe_recovered(2.0, hover_state(np.array([1.7, -3.0, 2.6])), descending=False)
-    np.testing.assert_allclose(ph.reference(np.array([2.0]))[0][0], [1.0, -1.0, 2.0])
+    pos = ph.reference(np.array([2.0, 9.0]))[0]     # from the vehicle, moved inside
+    np.testing.assert_allclose(pos, [[1.7, -3.0, 2.6], [1.0, -1.0, 2.0]])
 
 
 def test_a_hold_command_holds_where_the_vehicle_is_inside_the_envelope(scenario):
@@ -228,8 +230,41 @@ def test_a_hold_command_holds_where_the_vehicle_is_inside_the_envelope(scenario)
         assert ph.request(PhaseRequest.HOLD, 2.0, hover_state(np.array(where))) is None
         assert ph.phase is Phase.HOLD and ph.transitions[-1].cause is PhaseCause.HOLD_COMMAND
         pos, vel, _ = ph.reference(np.array([2.0, 9.0]))
-        np.testing.assert_allclose(pos, [held, held], atol=1e-12)
+        # outside the envelope the reference starts where the vehicle is and moves in
+        np.testing.assert_allclose(pos, [where, held], atol=1e-12)
         np.testing.assert_array_equal(vel, 0.0)
+
+
+def test_a_landing_aborted_below_the_floor_margin_climbs_back_without_a_jump(scenario):
+    """NAV_LOITER_UNLIM in LAND 0.15 m up, sinking (the fourteenth session's hostile input):
+    the reference climbs from the vehicle to the floor margin at most at climb_m_s and
+    acceleration_m_s2, and the plan's floor follows it, so that every stage's floor row is
+    met by the reference itself (a hold point at the margin made the first stages
+    infeasible by 0.15 m: slacks and a full-thrust hop). Judged against the profile's
+    own definition: finite differences of the sampled reference."""
+    cfg = PhaseConfig()
+    ph = _phases(scenario)
+    _airborne(scenario, ph)
+    assert ph.request(PhaseRequest.LAND, 1.0, hover_state(np.array([0.4, 0.2, 1.0]))) is None
+    x = hover_state(np.array([0.4, 0.2, 0.15]))
+    x[5] = -0.3
+    assert ph.request(PhaseRequest.HOLD, 4.0, x) is None
+    assert ph.phase is Phase.HOLD
+    margin_z = scenario.envelope.floor_z_m + scenario.envelope.floor_margin_m
+    t = 4.0 + np.arange(0, 200) * 0.01
+    pos, vel, _ = ph.reference(t)
+    np.testing.assert_allclose(pos[0], [0.4, 0.2, 0.15], atol=1e-12)
+    np.testing.assert_allclose(pos[-1], [0.4, 0.2, margin_z], atol=1e-12)
+    np.testing.assert_allclose(pos[:, :2], [[0.4, 0.2]] * len(t), atol=1e-12)
+    assert np.all(np.diff(pos[:, 2]) >= 0.0)
+    fd_speed = np.diff(pos[:, 2]) / 0.01
+    assert fd_speed.max() <= cfg.climb_m_s + 1e-9
+    assert np.abs(np.diff(fd_speed) / 0.01).max() <= cfg.acceleration_m_s2 * 1.01
+    floor = ph.stage_floor(t)
+    np.testing.assert_allclose(floor, np.minimum(margin_z, pos[:, 2]), atol=1e-12)
+    assert np.all(pos[:, 2] >= floor - 1e-12)
+    ph.advance(t[-1], hover_state(pos[-1]), None)
+    assert ph.phase is Phase.HOLD and ph.stage_floor(t[-1:] + 1.0)[0] == margin_z
 
 
 def test_a_takeoff_or_setpoint_outside_the_envelope_changes_nothing(scenario):

@@ -34,7 +34,8 @@ envelope; nothing is an open-loop thrust ramp. The floor row (z >= floor + margi
 make the ground unreachable, so near the ground the plan's floor follows the reference:
 per stage, floor_i = min(floor_z + floor_margin, z_ref_i). It keeps its margin whenever
 the reference does (hold, mission, offboard: the row is unchanged), fades with the
-takeoff and landing references, and the reference itself is always feasible. The landing
+takeoff and landing references and with a hold's climb back to the margin (a hold asked
+below it), and the reference itself is always feasible. The landing
 reference ends below the ground, so that on contact the MPC lowers its thrust (a plan
 into the floor it cannot follow), which is what the touchdown detector sees; the plant's
 ground holds the vehicle.
@@ -405,9 +406,10 @@ class FlightPhases:
         recovery hold is: the plan's floor row holds the vehicle above the margin anyway,
         and a hold point below it would leave the reference fighting that row."""
         pos, _, q = self.profile(np.array([t_s]))
-        if x is not None:
-            pos = np.array([self._inside_envelope(np.array(x[0:3], dtype=float))])
-        self._enter(Phase.HOLD, t_s, cause, Hold(pos[0], yaw_of(q[0])))
+        if x is None:
+            self._enter(Phase.HOLD, t_s, cause, Hold(pos[0], yaw_of(q[0])))
+        else:
+            self._hold_inside_envelope(t_s, cause, np.array(x[0:3], dtype=float), yaw_of(q[0]))
 
     def failsafe_recovered(self, t_s: float, x: np.ndarray, descending: bool) -> None:
         """The failsafe gave the vehicle back at flight time t_s, estimate x (13,), from
@@ -426,9 +428,25 @@ class FlightPhases:
             self._land(t_s, PhaseCause.FAILSAFE_RECOVERED, x)
             return
         self._mission_flown = True
-        self._enter(Phase.HOLD, t_s, PhaseCause.FAILSAFE_RECOVERED,
-                    Hold(self._inside_envelope(np.array(x[0:3], dtype=float)),
-                         yaw_of(x[6:10])))
+        self._hold_inside_envelope(t_s, PhaseCause.FAILSAFE_RECOVERED,
+                                   np.array(x[0:3], dtype=float), yaw_of(x[6:10]))
+
+    def _hold_inside_envelope(self, t_s: float, cause: PhaseCause, position_m: np.ndarray,
+                              yaw_rad: float) -> None:
+        """HOLD at the point of the envelope nearest to position_m (3,). When that is not
+        position_m itself (a vehicle below the floor margin or outside the geofence), the
+        reference gets there by an acceleration-limited move at climb_m_s, not a jump: the
+        floor row follows the reference, so the plan stays feasible on the way. A hold
+        point at the margin 15 cm above a vehicle aborting its landing was a full-thrust
+        hop, with slacks on the floor row in every cycle (docs/results/faults/
+        aborted-landing-skim-probe)."""
+        target = self._inside_envelope(position_m)
+        if np.array_equal(target, position_m):
+            profile: Hold | Move = Hold(target, yaw_rad)
+        else:
+            profile = Move(position_m, target, t_s, self.cfg.climb_m_s,
+                           self.cfg.acceleration_m_s2, yaw_rad)
+        self._enter(Phase.HOLD, t_s, cause, profile)
 
     def _inside_envelope(self, position_m: np.ndarray) -> np.ndarray:
         """The nearest point to position_m (3,) above the floor margin, below the
@@ -520,7 +538,8 @@ class FlightPhases:
 
     def stage_floor(self, t_s: np.ndarray) -> np.ndarray | None:
         """Per stage, the plan's floor: min(floor + margin, z_ref); None: unchanged."""
-        if self.phase not in (Phase.TAKEOFF, Phase.LAND):
+        climbing_to_hold = self.phase is Phase.HOLD and isinstance(self.profile, Move)
+        if self.phase not in (Phase.TAKEOFF, Phase.LAND) and not climbing_to_hold:
             return None
         z_ref = self.profile(np.asarray(t_s, dtype=float))[0][:, 2]
         return np.minimum(self.floor_z_m + self.envelope.floor_margin_m, z_ref)
