@@ -14,6 +14,8 @@ Per recorded QP (dx0 terms already folded into g and the row bounds):
   costs W^2 times a state row's), to see whether that keeps them hard;
 - "closest_rows8": closest_rows with eps_primal_inf 1e-8 (ProxQP's default 1e-4) against
   false declarations of feasible QPs.
+- "plain": "closest" without primal_infeasibility_solving (the same hard ProxQP, fresh
+  equilibration, unscaled rows): what the mode itself changes, apart from the solver setup.
 CPU: time.thread_time of solve() alone, REPS interleaved repetitions, the median per QP.
 References (solvers the code does not use): quadprog's hard minimiser where HiGHS finds
 the rows satisfiable (margin <= 0); quadprog's phase-1 least squares min ||r(du)||^2 over
@@ -144,12 +146,12 @@ class Closest:
     rows scaled by it (no box, no equilibration) instead of the box."""
 
     def __init__(self, n, m, eps_abs, max_iter, max_iter_in, rows_weight=None,
-                 eps_primal_inf=None):
+                 eps_primal_inf=None, closest=True):
         self.w = rows_weight
         self.qp = proxsuite.proxqp.dense.QP(n, 0, m + (n if self.w else 0), self.w is None)
         s = self.qp.settings
         s.eps_abs, s.eps_rel, s.max_iter, s.max_iter_in = eps_abs, 0.0, max_iter, max_iter_in
-        s.primal_infeasibility_solving = True
+        s.primal_infeasibility_solving = closest
         if eps_primal_inf is not None:
             s.eps_primal_inf = eps_primal_inf
         s.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START
@@ -197,7 +199,8 @@ def main():
             closest = {"closest": Closest(n, m, *its),
                        "closest_rows": Closest(n, m, *its, rows_weight=W),
                        "closest_rows8": Closest(n, m, *its, rows_weight=W,
-                                                eps_primal_inf=1e-8)}
+                                                eps_primal_inf=1e-8),
+                       "plain": Closest(n, m, *its, closest=False)}
             runs = {"product": [], **{k: [] for k in closest}}
             for rep in range(REPS + 1):          # rep 0 untimed: every object initialised
                 prod.load(q, soft_next=not hard_first)

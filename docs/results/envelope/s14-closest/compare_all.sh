@@ -4,6 +4,7 @@
 TREE=$1; QPS=$2; OUT=$3
 HERE=$(cd "$(dirname "$0")" && pwd)
 . /work/venv/bin/activate
+export SAMPLE=${SAMPLE:-20} REPS=${REPS:-2}
 export PYTHONPATH=$TREE FLIGHTCTL_CACHE_DIR=/work/cache/s14-closest OPENBLAS_NUM_THREADS=1
 for tag in dive track-keep-out track-low aperture-low aperture-low-N25-Qv0.05; do
   for k in mpc st-mpc st-mpc-lqr zoro; do
