@@ -78,6 +78,11 @@ _STATUS = {
     _PROXQP.PROXQP_SOLVED: SolveStatus.SOLVED,
     _PROXQP.PROXQP_MAX_ITER_REACHED: SolveStatus.MAX_ITER,
     _PROXQP.PROXQP_PRIMAL_INFEASIBLE: SolveStatus.PRIMAL_INFEASIBLE,
+    # ProxQP's closest-feasible mode (primal_infeasibility_solving) stays off: it shifts the
+    # input box too (rotor limits violated by up to 0.62 on recorded infeasible QPs), in box
+    # mode never ends once the box shifts, and declares feasible QPs "closest" (du 0.48 from
+    # the hard minimiser); with the bounds as weighted rows 2.3x the soft path's CPU
+    # (docs/results/envelope/s14-closest)
     _PROXQP.PROXQP_SOLVED_CLOSEST_PRIMAL_FEASIBLE: SolveStatus.PRIMAL_INFEASIBLE,
     _PROXQP.PROXQP_DUAL_INFEASIBLE: SolveStatus.DUAL_INFEASIBLE,
     _PROXQP.PROXQP_NOT_RUN: SolveStatus.NOT_RUN,

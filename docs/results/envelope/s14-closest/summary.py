@@ -40,6 +40,10 @@ def table(rows, title):
         rs = by.get(c, [])
         if not rs:
             continue
+        it, cpu = [r["rec_it"] for r in rs], [r["rec_cpu_ms"] for r in rs]
+        print(f"| {c} | {len(rs)} | product as flown (recorded: stale equilibration) | - | "
+              f"{np.median(it):.0f} / {pct(it, 99):.0f} / {max(it)} | {np.median(cpu):.2f} / "
+              f"{pct(cpu, 99):.2f} / {max(cpu):.2f} | - | - | - | - | - | - |")
         for m in METHODS:
             e = [r[m] for r in rs]
             it = [x["it"] for x in e]
