@@ -169,6 +169,8 @@ class Controller:
         # the loop times the estimator's samples itself (`observed`: the service), so the
         # feedback's own time is not the samples' clock (first_sample_feedback stays off)
         self.samples_timed_by_loop = False
+        # `hold_estimate`: the estimator takes no more samples (coverage's rollouts)
+        self.estimate_held = False
 
     # -- Alg. 1, L1-L4 ---------------------------------------------------------------------
     def initialize(self, x0: np.ndarray, t0: float, max_iter: int = 50,
@@ -520,7 +522,17 @@ class Controller:
         self._apply_estimate()
         self.times.estimation = (time.perf_counter() - start) * 1e3
 
+    def hold_estimate(self) -> None:
+        """The estimator takes no more samples: p_hat, its covariance and W stay as they
+        are, and every later QP is linearised at that p_hat with tubes from that W. For
+        `flightctl.coverage.measure_coverage_estimated`: the tubes of a plan are a promise
+        about the deviations of the inputs for p in its W under the feedback of that plan's
+        model, which a rollout measures only while the model stays the plan's."""
+        self.estimate_held = True
+
     def _update(self, sample) -> None:
+        if self.estimate_held:
+            return
         # exactly one period (the sim): the estimator's own step, bit for bit
         interval = (None if abs(sample.interval_s - self.period_s) <= 1e-9
                     else sample.interval_s)
@@ -535,7 +547,8 @@ class Controller:
         A loop that reports its samples' times through `observed` (the service) times them
         on the estimates' clock: there the sample is taken here only when the feedback is
         given that time (`measured_s`), else it waits for the preparation as before."""
-        return (self.estimator is not None and self._samples == 0 and self._qp_samples == 0
+        return (self.estimator is not None and not self.estimate_held
+                and self._samples == 0 and self._qp_samples == 0
                 and (measured_time_given or not self.samples_timed_by_loop)
                 and self.scenario.controller.estimation.first_sample_feedback != "off"
                 and self.timeline.has_estimate

@@ -149,17 +149,34 @@ def format_coverage(r: CoverageResult, per_stage: bool = True) -> str:
     return "\n".join(lines)
 
 
+ROLLOUT_ESTIMATOR = ("held", "running")
+
+
 def measure_coverage_estimated(scenario, kind: str, at_s: float, samples: int,
-                               seed: int = 0, **overrides) -> CoverageResult:
+                               seed: int = 0, rollout_estimator: str = "held",
+                               **overrides) -> CoverageResult:
     """`measure_coverage` with the parameter estimator on (issue 13): the tubes of the plan
     at k0 are sized by the estimator's W(k0) (shrunk from the prior box by the flight so
     far, nominal parameters), so the samples are the deviations dp from the estimate that
     W claims: dp uniform in {dp' W(k0)^-1 dp <= 1} (a third on its boundary), and the
     plant switches at (k0 - 1/2) period to p_hat(k0) + dp. The reference is the flight
-    whose plant switches to p_hat(k0) itself. Every flight keeps its estimator running."""
+    whose plant switches to p_hat(k0) itself.
+
+    `rollout_estimator`: ``held`` (default), every flight's estimator stops taking samples
+    after the preparation the tubes of the plan at k0 came from
+    (`Controller.hold_estimate`), so over the horizon each flight is flown by the model
+    and W that plan was made with. That is what the tubes are a promise about: the
+    deviations of the inputs under the feedback of the plan's model for p in its W
+    (Sect. II-A; a later estimate makes a new plan with its own tubes, not a deviation
+    the old ones describe). ``running``: the estimators keep learning over the horizon,
+    the adaptive closed loop, whose inputs also move with p_hat (the learned part of dp),
+    which the fixed-model tubes do not contain (docs/results/wave3/s14-pair)."""
     from flightctl import make_controller
     from sitl.closed_loop import fly
 
+    if rollout_estimator not in ROLLOUT_ESTIMATOR:
+        raise ValueError(f"rollout_estimator: {rollout_estimator!r} (allowed: "
+                         f"{', '.join(ROLLOUT_ESTIMATOR)})")
     overrides = {**overrides, "estimation.enabled": True}
     probe = make_controller(kind, scenario, **overrides)
     scenario = probe.scenario
@@ -179,15 +196,32 @@ def measure_coverage_estimated(scenario, kind: str, at_s: float, samples: int,
     factor = V * np.sqrt(np.maximum(lam, 0.0))                     # L L' = W
     dps = parameter_samples(np.ones(len(p_hat)), samples, seed) @ factor.T
     shift = p_hat - np.array(scenario.vehicle.nominal_params)
-    nominal = fly(short, make_controller(kind, scenario), dp=shift, dp_at_s=dp_at_s,
-                  log_tubes=True)
+
+    def flown(dp, log_tubes=False):
+        held = []
+
+        def hold_after_k_tube(t, x, u, controller):
+            # after cycle k_tube's preparation, the one the plan at k0 and its tubes came from
+            if rollout_estimator == "held" and int(round(t / period)) == k_tube:
+                controller.hold_estimate()
+                held.append(controller.estimator.p_hat.copy())
+
+        controller = make_controller(kind, scenario)
+        run = fly(short, controller, dp=dp, dp_at_s=dp_at_s, log_tubes=log_tubes,
+                  on_cycle=hold_after_k_tube)
+        if held and (not np.array_equal(controller.estimator.p_hat, held[0])
+                     or np.abs(held[0] - p_hat).max() > HISTORY_ATOL):
+            raise RuntimeError("a held estimate moved, or was not the plan's at k0")
+        return run
+
+    nominal = flown(shift, log_tubes=True)
     if len(nominal.u) < k0 + N:
         raise RuntimeError(f"the nominal flight ended at {nominal.t[-1]:.2f} s "
                            f"({nominal.failure_reason}), before {at_s} s + the horizon")
     rho, u_nom = nominal.rho_u[k_tube], nominal.u[k0:k0 + N]
     deviation = []
     for dp in dps:
-        run = fly(short, make_controller(kind, scenario), dp=shift + dp, dp_at_s=dp_at_s)
+        run = flown(shift + dp)
         if len(run.u) < k0 + N:
             continue
         if np.abs(run.u[:k0 + 1] - nominal.u[:k0 + 1]).max() > HISTORY_ATOL:
@@ -197,7 +231,7 @@ def measure_coverage_estimated(scenario, kind: str, at_s: float, samples: int,
     inside = dev <= rho[None] + 1e-12
     half = N // 2
     return CoverageResult(
-        scenario=scenario.name, controller=f"{kind}+estimate",
+        scenario=scenario.name, controller=f"{kind}+estimate ({rollout_estimator})",
         tube_gains=scenario.controller.tube_gains, at_s=k0 * period, k0=k0,
         samples=len(dev), failed=samples - len(dev),
         per_stage=inside.mean(axis=(0, 2)), rho_max=rho.max(axis=1),

@@ -15,11 +15,13 @@ with the paper's future gains the tail collapses (README, docs/results/coverage)
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
 import flightctl
-from flightctl.coverage import measure_coverage, parameter_samples
+from flightctl.coverage import HISTORY_ATOL, measure_coverage, parameter_samples
 
 AT_S = 2.0
 MIN_WHOLE_HORIZON = 0.95
@@ -100,9 +102,17 @@ def _check_estimated(result, min_head_stage):
     assert ratio[:N // 2].max() >= 0.5, ratio     # not vacuous
 
 
+# s12-trackB's pair: R at the model's own one-step error, so W(k0) is tiny (sqrt eig
+# 8e-8..2e-5) and a rollout's estimator learns 10-26 % of its dp by stages 1-4
+PAIR = {"estimation.first_sample_feedback": "model",
+        "estimation.exact_sample_noise": "model_error_std"}
+ESTIMATED = pytest.mark.parametrize("overrides", [{}, PAIR], ids=["default", "pair"])
+
+
 def test_shrunk_tubes_cover_the_deviations_the_estimate_allows_fast():
     # issue 13: with the estimator on, the tubes are sized by its W(k0), far smaller than
     # the prior box; they must still cover the closed-loop deviations of p inside W(k0)
+    # under the model of the plan at k0 (the rollouts' estimators held from there)
     from flightctl.coverage import measure_coverage_estimated
 
     sc = flightctl.load_scenario("track-A")
@@ -112,11 +122,67 @@ def test_shrunk_tubes_cover_the_deviations_the_estimate_allows_fast():
     _check_estimated(r, MIN_STAGE_FAST)
 
 
+def test_a_held_estimate_keeps_the_model_and_w_and_changes_nothing_before():
+    # what the held rollouts rest on: after hold_estimate the prediction's p_hat and W stay
+    # those of the cycle it was called in, while the plant's p has changed, and the flight
+    # up to that cycle is the running one's
+    from flightctl import make_controller
+    from sitl.closed_loop import fly
+
+    sc = flightctl.load_scenario("track-A")
+    sc = dataclasses.replace(sc, duration_s=1.0)
+    assert make_controller("st-mpc", sc).period_s == 0.02
+    dp = np.array([0.02, -0.02, 0.01, 0.05])
+    k_hold = 30      # the plant's p changes half a period later, as in the coverage rollouts
+
+    def hold(t, x, u, c):
+        if int(round(t / c.period_s)) == k_hold:
+            c.hold_estimate()
+
+    runs = [fly(sc, make_controller("st-mpc", sc, **{"estimation.enabled": True}), dp=dp,
+                dp_at_s=(k_hold + 0.5) * 0.02, on_cycle=on_cycle) for on_cycle in (None, hold)]
+    (running, held) = [np.array(r.estimation["series"]["p_hat"]) for r in runs]
+    W_held = np.array(runs[1].estimation["series"]["param_weight"])
+    # (two flights agree to round-off, not bit for bit: HISTORY_ATOL)
+    assert np.abs(running[:k_hold + 1] - held[:k_hold + 1]).max() <= HISTORY_ATOL
+    assert np.abs(runs[0].u[:k_hold + 1] - runs[1].u[:k_hold + 1]).max() <= HISTORY_ATOL
+    assert np.all(held[k_hold + 1:] == held[k_hold]) and np.all(W_held[k_hold:] == W_held[k_hold])
+    # the running estimator does learn the change the held one ignores
+    assert abs(running[-1, 3] - held[-1, 3]) > 0.5 * dp[3], running[-1] - held[-1]
+
+
 @pytest.mark.slow
-def test_shrunk_tubes_cover_monte_carlo_deviations():
+@ESTIMATED
+def test_shrunk_tubes_cover_monte_carlo_deviations(overrides):
     from flightctl.coverage import format_coverage, measure_coverage_estimated
 
     sc = flightctl.load_scenario("track-A")
-    r = measure_coverage_estimated(sc, "st-mpc", AT_S, samples=50)
+    r = measure_coverage_estimated(sc, "st-mpc", AT_S, samples=50, **overrides)
     print("\n" + format_coverage(r))
     _check_estimated(r, MIN_STAGE)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("overrides", [
+    {}, pytest.param(PAIR, marks=pytest.mark.xfail(strict=True, reason=(
+        "the adaptive closed loop: a rollout's estimator learns its dp over the horizon and "
+        "its inputs move with p_hat, which the fixed-model tubes do not contain (stage 4 "
+        "89.5 %; held: every stage >= 99 %, docs/results/wave3/s14-pair)")))],
+    ids=["default", "pair"])
+def test_shrunk_tubes_cover_the_adaptive_closed_loop(overrides):
+    # the rollouts' estimators keep running: beyond the tubes' promise, kept where it holds
+    from flightctl.coverage import format_coverage, measure_coverage_estimated
+
+    sc = flightctl.load_scenario("track-A")
+    r = measure_coverage_estimated(sc, "st-mpc", AT_S, samples=50,
+                                   rollout_estimator="running", **overrides)
+    print("\n" + format_coverage(r))
+    _check_estimated(r, MIN_STAGE)
+
+
+def test_rollout_estimator_is_checked():
+    from flightctl.coverage import measure_coverage_estimated
+
+    with pytest.raises(ValueError, match="rollout_estimator.*held, running"):
+        measure_coverage_estimated(flightctl.load_scenario("track-A"), "st-mpc", AT_S,
+                                   samples=1, rollout_estimator="frozen")

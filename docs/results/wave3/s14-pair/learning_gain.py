@@ -1,0 +1,75 @@
+"""How the estimate moves in the running rollouts of the estimator-on coverage Monte Carlo
+(track-A, 2 s, the pair): the learned part of a sample's dp against the estimator's own
+prediction of it. Linearised, with exact samples (the in-process sim), the one-step
+prediction error of a flight at p_hat(k0) + dp is nu_j = M_j (dp - dp_hat_j) (the state
+and input deviations cancel: model and plant share A, B), and the information-form update
+gives e_{j+1} = (I - P_{j+1} M' R^-1 M) e_j = P_{j+1} P_j^-1 e_j for e = dp - dp_hat
+(random walk neglected), so after j informative samples
+
+    dp_hat_j = (I - P_j P_0^-1) dp,
+
+P_j the covariance of the reference flight (it does not depend on the innovations). This is
+the estimator's gain over the horizon that a tube of the adaptive loop would have to carry
+(Theta_j = F_j Pi_j + G_j (I - P_j P_0^-1), G_j = du/dp_hat of the controller), and the
+fixed-model tubes leave out.
+python learning_gain.py [samples]"""
+import dataclasses
+import sys
+
+import numpy as np
+
+import flightctl
+from flightctl import make_controller
+from flightctl.coverage import parameter_samples
+from sitl.closed_loop import fly
+
+PAIR = {"estimation.enabled": True, "estimation.first_sample_feedback": "model",
+        "estimation.exact_sample_noise": "model_error_std"}
+samples = int(sys.argv[1]) if len(sys.argv) > 1 else 20
+probe = make_controller("st-mpc", flightctl.load_scenario("track-A"), **PAIR)
+sc = probe.scenario
+N, period = probe.N, probe.period_s
+k0 = int(round(2.0 / period))
+assert sc.controller.tube_alignment == "index"     # the tubes of the plan at k0: cycle k0's
+short = dataclasses.replace(sc, duration_s=(k0 + N + 1) * period)
+dp_at_s = (k0 - 0.5) * period
+series = fly(short, probe).estimation["series"]
+p_hat0 = np.array(series["p_hat"][k0])
+W = np.array(series["param_weight"][k0])
+lam, V = np.linalg.eigh(0.5 * (W + W.T))
+dps = parameter_samples(np.ones(4), samples, 0) @ (V * np.sqrt(np.maximum(lam, 0))).T
+shift = p_hat0 - np.array(sc.vehicle.nominal_params)
+
+
+def flown(dp):
+    p_hats, covs = [], []
+
+    def record(t, x, u, c):
+        if int(round(t / period)) >= k0:      # after cycle k0 + j's preparation: j samples
+            p_hats.append(c.estimator.p_hat.copy())
+            covs.append(c.estimator.covariance.copy())
+
+    fly(short, make_controller("st-mpc", sc), dp=dp, dp_at_s=dp_at_s, on_cycle=record)
+    return np.array(p_hats)[:N], np.array(covs)[:N]
+
+
+ref_p, ref_P = flown(shift)
+P0_inv = np.linalg.inv(ref_P[0])
+gain = np.eye(4)[None] - ref_P @ P0_inv                       # (N, 4, 4)
+err, frac_seen, frac_pred = [], [], []
+for dp in dps:
+    p, _ = flown(shift + dp)
+    learned = p - ref_p
+    predicted = gain @ dp
+    scale = np.sqrt(dp @ np.linalg.solve(W, dp))                # in W's metric
+    winv = np.linalg.inv(W)
+    err.append([np.sqrt(d @ winv @ d) / scale for d in learned - predicted])
+    frac_seen.append(learned @ dp / (dp @ dp))
+    frac_pred.append(predicted @ dp / (dp @ dp))
+err, frac_seen, frac_pred = map(np.array, (err, frac_seen, frac_pred))
+print(f"track-A, t = 2 s, the pair, {samples} samples in W(k0); j = informative samples taken")
+print("   j  learned fraction of dp (median): seen, predicted by (I - P_j P_0^-1);  "
+      "|seen - predicted| / |dp| in W^-1 (median, max)")
+for j in range(N):
+    print(f"{j:4d}  {np.median(frac_seen[:, j]):+.3f}  {np.median(frac_pred[:, j]):+.3f}"
+          f"   {np.median(err[:, j]):.3f}  {err[:, j].max():.3f}")
