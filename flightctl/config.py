@@ -466,8 +466,10 @@ class EstimationConfig:
             "the service's timing) or `model_error_std` (the model's own one-step error, all "
             "that such a sample's innovation holds at the true p; still cautious: closed-"
             "loop NEES 0.1-0.4 in the first cycles against 4, docs/results/wave3/s10-"
-            "consistency; it lowers the estimator-on coverage of track-A to 89.5 % at one "
-            "stage, docs/results/wave3/s12-trackB). The service's samples keep "
+            "consistency; W(k0) is then tiny and a rollout's estimator learns its dp within "
+            "the horizon: track-A's coverage of the adaptive loop is 89.5 % at stage 4, of "
+            "the tubes' own promise (the plan's model held) >= 99.0 % on stages 1-12, "
+            "docs/results/wave3/s14-pair). The service's samples keep "
             "`innovation_std` (the default)")
     model_error_std: tuple[float, ...] = spec(
         1e-9, 10, "m, m/s, 1, rad/s", "Q of the joint filter on (x, p) (noisy state "

@@ -3,14 +3,14 @@
 prediction of it. Linearised, with exact samples (the in-process sim), the one-step
 prediction error of a flight at p_hat(k0) + dp is nu_j = M_j (dp - dp_hat_j) (the state
 and input deviations cancel: model and plant share A, B), and the information-form update
-gives e_{j+1} = (I - P_{j+1} M' R^-1 M) e_j = P_{j+1} P_j^-1 e_j for e = dp - dp_hat
-(random walk neglected), so after j informative samples
+gives e_{j+1} = (I - P_{j+1} M' R^-1 M) e_j = P_{j+1} (P_j + Q)^-1 e_j for e = dp - dp_hat
+(Q the random walk over a period), so after j informative samples
 
-    dp_hat_j = (I - P_j P_0^-1) dp,
+    dp_hat_j = (I - Phi_j) dp,   Phi_j = P_j (P_{j-1} + Q)^-1 Phi_{j-1},  Phi_0 = I,
 
 P_j the covariance of the reference flight (it does not depend on the innovations). This is
 the estimator's gain over the horizon that a tube of the adaptive loop would have to carry
-(Theta_j = F_j Pi_j + G_j (I - P_j P_0^-1), G_j = du/dp_hat of the controller), and the
+(Theta_j = F_j Pi_j + G_j (I - Phi_j), G_j = du/dp_hat of the controller), and the
 fixed-model tubes leave out.
 python learning_gain.py [samples]"""
 import dataclasses
@@ -54,8 +54,11 @@ def flown(dp):
 
 
 ref_p, ref_P = flown(shift)
-P0_inv = np.linalg.inv(ref_P[0])
-gain = np.eye(4)[None] - ref_P @ P0_inv                       # (N, 4, 4)
+Q = probe.estimator.process_noise
+Phi = [np.eye(4)]
+for j in range(1, N):
+    Phi.append(ref_P[j] @ np.linalg.solve(ref_P[j - 1] + Q, Phi[-1]))
+gain = np.eye(4)[None] - np.array(Phi)                        # (N, 4, 4)
 err, frac_seen, frac_pred = [], [], []
 for dp in dps:
     p, _ = flown(shift + dp)
@@ -68,7 +71,7 @@ for dp in dps:
     frac_pred.append(predicted @ dp / (dp @ dp))
 err, frac_seen, frac_pred = map(np.array, (err, frac_seen, frac_pred))
 print(f"track-A, t = 2 s, the pair, {samples} samples in W(k0); j = informative samples taken")
-print("   j  learned fraction of dp (median): seen, predicted by (I - P_j P_0^-1);  "
+print("   j  learned fraction of dp (median): seen, predicted by (I - Phi_j);  "
       "|seen - predicted| / |dp| in W^-1 (median, max)")
 for j in range(N):
     print(f"{j:4d}  {np.median(frac_seen[:, j]):+.3f}  {np.median(frac_pred[:, j]):+.3f}"
