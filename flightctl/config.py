@@ -555,6 +555,20 @@ class EstimationConfig:
                                          "unit; about 1e-3 per cycle once converged, 1.4 and "
                                          "0.8 in the first two updates of a 0.1 kg payload)",
                                          default=0.1)
+    tube_learning: str = spec(
+        choices=("off", "estimator-gain"), default="off",
+        doc="ST-MPC, ST-MPC-LQR with the filter on p alone: what the input tubes assume the "
+            "estimate does over the horizon. 'off' (default): nothing, the paper's tubes of a "
+            "fixed model (Theta_i = F~_i Pi_i). 'estimator-gain': it keeps learning, and the "
+            "re-planned inputs follow it: Theta_i = F~_i Pi_i + G (I - Phi_{i-1}) L, G = "
+            "du_0/dp_hat of the QP just solved (its gain problem's Riccati recursion with the "
+            "model's defects M_i delta and u_ref(m_hat) as affine terms), I - Phi_j the part "
+            "of p - p_hat the filter learns in j samples along the plan (its P, R, Q and the "
+            "plan's M), L L' = W. Where R is the model's own error (exact_sample_noise: "
+            "model_error_std) the filter learns 10-26 % of p - p_hat in 1-4 samples, and the "
+            "fixed-model tubes cover the adaptive loop in 89.5 % at track-A's stage 4; with "
+            "this 99.6 %, worst 98.0 % (docs/results/wave3/s14-pair). Costs about 1 ms a "
+            "cycle (numpy), so in-process only")
 
     def __post_init__(self):
         lo, hi = self.payload_mass_range_kg

@@ -27,6 +27,7 @@ from flightctl.estimation import (
     CommandTimeline,
     ParameterEstimator,
     hover_input,
+    learned_fraction,
     make_estimator,
 )
 from flightctl.gains import (
@@ -35,6 +36,7 @@ from flightctl.gains import (
     Remark3,
     RiccatiKernel,
     TubeGains,
+    model_sensitivity,
     own_stage_gains,
     riccati_gains,
     stage_gains,
@@ -44,7 +46,7 @@ from flightctl.model import NU, NX, hover_state
 from flightctl.qp import QPSolution, SolveStatus
 from flightctl.rti import RTI, SLACK_TOL, PreparedQP
 from flightctl.scenario import Scenario
-from flightctl.tubes import TubeKernel, Tubes, cap_radii, zoro_tubes
+from flightctl.tubes import TubeKernel, Tubes, cap_radii, sensitivity_tubes, zoro_tubes
 
 CONTROLLER_KINDS = ("mpc", "st-mpc", "st-mpc-lqr", "zoro")
 MULTIPLIER_TOL = 1e-7   # |mu| above this counts as active
@@ -457,11 +459,39 @@ class Controller:
         A, B, M = qp.A, qp.B, qp.M
         if shift:
             A, B, M, gains = (_advance(a, shift) for a in (A, B, M, gains))
+        if self._learning_tubes():
+            return self._tubes_with_learning(qp, A, B, M, gains)
         # A full W = L L' enters as M L with unit weights (Pi, Theta, Sigma are linear in M).
         M = M if self.param_factor is None else M @ self.param_factor
         if self.kind == "zoro":
             return zoro_tubes(A, B, M, self.zoro_gain, self._tube_weight)
         return self.tube_kernel(A, B, M, gains, self._tube_weight)
+
+    def _learning_tubes(self) -> bool:
+        """`estimation.tube_learning: estimator-gain` applies: sensitivity tubes, the filter
+        on p alone (its R and Q; the joint filter's samples are noisy), one sample a stage."""
+        est = self.estimator
+        return (self.scenario.controller.estimation.tube_learning == "estimator-gain"
+                and est is not None and self.param_factor is not None
+                and self.kind in ("st-mpc", "st-mpc-lqr") and hasattr(est, "inv_noise")
+                and self.last_gain_problem is not None
+                and abs(self.rti.dt_s - self.period_s) <= 1e-9)
+
+    def _tubes_with_learning(self, qp: PreparedQP, A, B, M, gains) -> Tubes:
+        """Theta_i = F~_i Pi_i + G (I - Phi_{i-1}) L (`estimation.tube_learning`): the QP of
+        stage i is built i - 1 samples after this one, at an estimate that has learned
+        (I - Phi_{i-1}) (p - p_hat) (`learned_fraction`, along the stages' M), and its
+        first input follows it by G = du_0/dp_hat of the QP just solved
+        (`model_sensitivity` of its gain problem)."""
+        est, L = self.estimator, self.param_factor
+        u_ref_sensitivity = np.zeros((NU, len(L)))
+        u_ref_sensitivity[:, 3] = (hover_input(self.scenario.vehicle, 1.0)
+                                   - hover_input(self.scenario.vehicle, 0.0))   # linear in m
+        G = model_sensitivity(*self.last_gain_problem, qp.M, u_ref_sensitivity)
+        learned = learned_fraction(est.covariance, M, est.inv_noise, est.process_noise)
+        offset = np.zeros((self.N, NU, len(L)))
+        offset[2:] = G @ learned[1:-1] @ L
+        return sensitivity_tubes(A, B, M @ L, gains, np.ones(len(L)), offset)
 
     def _plan_position_tube(self, tubes: Tubes, shift: int) -> np.ndarray:
         """Pi_r W Pi_r' (N+1, 3, 3) around the solved plan (`Prediction.position_tube`):

@@ -723,6 +723,24 @@ class CommandTimeline:
         return Sample(x0, u, self._last[0], interval, at_start, effective - t0)
 
 
+def learned_fraction(P, M, inv_noise, process_noise) -> np.ndarray:
+    """I - Phi_j (N, 4, 4), j = 0..N-1: the part of p - p_hat the filter on p alone learns
+    in j exact samples with sensitivities M_0..M_{j-1} (M (N, 13, 4), R^-1 = `inv_noise`
+    (13,), Q = `process_noise`, P now). Linearised, such a sample's innovation is
+    M (p - p_hat) (the state and input deviations cancel: model and plant share A and B),
+    so the information-form update gives e+ = P+ (P + Q)^-1 e, Phi_j the product."""
+    N, n_p = M.shape[0], M.shape[2]
+    Phi = np.eye(n_p)
+    out = np.zeros((N, n_p, n_p))
+    for j in range(1, N):
+        prior = P + process_noise
+        info = np.linalg.inv(prior) + M[j - 1].T @ (inv_noise[:, None] * M[j - 1])
+        P = np.linalg.inv(info)
+        Phi = P @ np.linalg.solve(prior, Phi)
+        out[j] = np.eye(n_p) - Phi
+    return out
+
+
 def hover_input(vehicle: VehicleConfig, payload_mass_kg: float) -> float:
     """u_h = m g / (4 k_f) per rotor, in input units, for the payload `payload_mass_kg`."""
     mass = vehicle.mass_robot_kg + payload_mass_kg

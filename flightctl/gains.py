@@ -146,6 +146,27 @@ def riccati_cost_to_go(A, B, Hx, Hu, active: ActiveSet, varrho: float) -> np.nda
     return P_next
 
 
+def model_sensitivity(A, B, Hx, Hu, active: ActiveSet, varrho: float, M,
+                      u_ref_sensitivity) -> np.ndarray:
+    """G = du_0/dp (4, n_p) of the gain problem's first input to its model's parameters:
+    a change delta moves the defect of every stage by M_i delta (M (N, 13, n_p)) and the
+    input reference by `u_ref_sensitivity` delta (4, n_p). The backward Riccati recursion
+    with those affine terms, P_{i+1} the cost-to-go behind stage i, s the derivative of its
+    linear term (s_N = 0):
+
+        k_i = -(R~_i + B_i' P_{i+1} B_i)^-1 (B_i' (P_{i+1} M_i + s_{i+1}) - H_u,i U),
+        s_i = A_i' (P_{i+1} (B_i k_i + M_i) + s_{i+1}),   G = k_0."""
+    _, R = regularised_stage_hessians(Hx, Hu, active, varrho)
+    P_next = riccati_cost_to_go(A, B, Hx, Hu, active, varrho)
+    s = np.zeros((A.shape[1], M.shape[2]))
+    for i in range(A.shape[0] - 1, -1, -1):
+        P, Bt = P_next[i], B[i].T
+        k = -np.linalg.solve(R[i] + Bt @ P @ B[i],
+                             Bt @ (P @ M[i] + s) - Hu[i] @ u_ref_sensitivity)
+        s = A[i].T @ (P @ (B[i] @ k + M[i]) + s)
+    return k
+
+
 def regularised_input_hessians(Hu, active: ActiveSet, varrho: float) -> np.ndarray:
     """Hu (N, 4, 4) plus the active input bounds' Lambda / varrho (`active` inputs only)."""
     R = Hu.copy()

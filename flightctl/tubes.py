@@ -33,13 +33,19 @@ class Tubes:
     state_covariance: np.ndarray | None = None
 
 
-def sensitivity_tubes(A, B, M, gains, param_weight) -> Tubes:
-    """Pi_{i+1} = (A_i + B_i F~_i) Pi_i + M_i, Theta_i = F~_i Pi_i, Pi_0 = 0 (8)-(9)."""
+def sensitivity_tubes(A, B, M, gains, param_weight, input_offset=None) -> Tubes:
+    """Pi_{i+1} = (A_i + B_i F~_i) Pi_i + M_i, Theta_i = F~_i Pi_i, Pi_0 = 0 (8)-(9).
+
+    `input_offset` (N, 4, n_p): a part of Theta_i beyond the feedback, Theta_i = F~_i Pi_i +
+    input_offset_i, flown through the dynamics as every input deviation is
+    (`estimation.tube_learning`: the re-planned inputs following the estimate)."""
     N = A.shape[0]
     Pi = np.zeros((N + 1, A.shape[1], M.shape[2]))
+    Theta = np.zeros((N, B.shape[2], M.shape[2]))
+    offset = np.zeros_like(Theta) if input_offset is None else input_offset
     for i in range(N):
-        Pi[i + 1] = (A[i] + B[i] @ gains[i]) @ Pi[i] + M[i]
-    Theta = np.matmul(gains, Pi[:N])
+        Theta[i] = gains[i] @ Pi[i] + offset[i]
+        Pi[i + 1] = A[i] @ Pi[i] + B[i] @ Theta[i] + M[i]
     rho_u = np.sqrt(np.einsum("kjp,p,kjp->kj", Theta, param_weight, Theta))
     Pr = Pi[:, POS, :]
     position_tube = np.einsum("kap,p,kbp->kab", Pr, param_weight, Pr)
