@@ -567,8 +567,8 @@ class EstimationConfig:
             "plan's M), L L' = W. Where R is the model's own error (exact_sample_noise: "
             "model_error_std) the filter learns 10-26 % of p - p_hat in 1-4 samples, and the "
             "fixed-model tubes cover the adaptive loop in 89.5 % at track-A's stage 4; with "
-            "this 99.6 %, worst 98.0 % (docs/results/wave3/s14-pair). Costs about 1 ms a "
-            "cycle (numpy), so in-process only")
+            "this 99.6 %, worst 98.0 % (docs/results/wave3/s14-pair). numpy: +3 ms of "
+            "preparation (median 2.4 -> 5.5 ms at load 4), so for the in-process sim")
 
     def __post_init__(self):
         lo, hi = self.payload_mass_range_kg
