@@ -1,4 +1,5 @@
-"""Side by side: points_base.jsonl (e68563d) and points_new.jsonl (this branch)."""
+"""Side by side: points_base.jsonl (e68563d), points_new.jsonl (this branch) and
+points_learning.jsonl (this branch, estimation.tube_learning: estimator-gain)."""
 import json
 from pathlib import Path
 
@@ -19,10 +20,12 @@ def rows(name):
 
 
 base, new = rows("points_base.jsonl"), rows("points_new.jsonl")
-print("| track (point) | controller | max dev. base [m] | max dev. new [m] | RMSE base / new [m] |")
-print("|---|---|---|---|---|")
+learning = rows("points_learning.jsonl")
+print("| track (point) | controller | max dev. base [m] | new [m] | new + tube_learning [m] "
+      "| RMSE base / new / + tube_learning [m] |")
+print("|---|---|---|---|---|---|")
 for (sc, kind), b in base.items():
-    n = new[(sc, kind)]
+    n, le = new[(sc, kind)], learning[(sc, kind)]
     point = "g0449" if sc.startswith("track-B") else "g0377"
-    print(f"| {sc} ({point}) | {kind} | {b['max']:.5f} | {n['max']:.5f} | "
-          f"{b['rmse']:.5f} / {n['rmse']:.5f} |")
+    print(f"| {sc} ({point}) | {kind} | {b['max']:.5f} | {n['max']:.5f} | {le['max']:.5f} | "
+          f"{b['rmse']:.5f} / {n['rmse']:.5f} / {le['rmse']:.5f} |")
