@@ -24,7 +24,9 @@ if __name__ == "__main__":
     scenario = load_scenario("track-A")
     for at_s in (2.0, 0.02):
         for iterations in (2, 0):
+            # "running": the measure coverage.txt was made with (before s14-pair's "held")
             r = measure_coverage_estimated(scenario, "st-mpc", at_s, samples=50,
+                                           rollout_estimator="running",
                                            initial_tube_iterations=iterations)
             with OUT.open("a") as f:
                 f.write(f"initial_tube_iterations={iterations} (load {os.getloadavg()[0]:.1f})\n"
