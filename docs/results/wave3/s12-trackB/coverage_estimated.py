@@ -9,6 +9,7 @@ from flightctl.coverage import format_coverage, measure_coverage_estimated
 overrides = json.loads(sys.argv[1]) if len(sys.argv) > 1 else {}
 r = measure_coverage_estimated(flightctl.load_scenario("track-A"), "st-mpc", 2.0,
                                samples=int(sys.argv[2]) if len(sys.argv) > 2 else 50,
+                               rollout_estimator="running",   # the measure of its outputs
                                **overrides)
 print(overrides)
 print(format_coverage(r))
