@@ -363,6 +363,17 @@ class QPSettings:
                                  "keep max_iter_in. At 50 the dive's deep-slack soft QPs no "
                                  "longer run 200-270 iterations (docs/results/envelope/"
                                  "s13-worst-cycle)", default=20)
+    penalty_escalations: int = spec(0, 3, "", "soft state rows: how many times a soft QP "
+                                    "that ends with a slack above SLACK_TOL (1e-7) and whose "
+                                    "own row multipliers do not prove its hard QP infeasible "
+                                    "is solved again with the slack penalty of its slacked "
+                                    "groups 10x higher (the exact penalty needs c above the "
+                                    "hard multipliers' sum per group; track-keep-out's "
+                                    "feasible tightened QPs need 1.1-6.8x slack_penalty: "
+                                    "flightctl.qp.ProxQPSolver, docs/results/envelope/"
+                                    "s14-penalty). 0: the slack stands; above 3 (c >= 1e8) "
+                                    "ProxQP no longer solves them to quadprog's solution",
+                                    default=0)
     predict_infeasibility: bool = spec(
         default=False, doc="soft state rows: after a cycle that hit infeasibility (a slack, a "
         "failed hard attempt) or came close (a row multiplier above 1 % of slack_penalty), "

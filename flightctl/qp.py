@@ -54,6 +54,18 @@ SOFT_MU_IN = 1e-2
 # (docs/results/envelope/s11-worst-cycle, false_declarations.py).
 RETRY_EPS_PRIMAL_INF = 1e-8
 RETRY_PROOF_SLACK = 1e-7  # flightctl.rti.SLACK_TOL: a proof of a slack above it skips the retry
+# `qp.penalty_escalations`: the factor on the slack penalty of a slacked group per escalated
+# re-solve; ProxQP's mu_in of that re-solve is SOFT_MU_IN over the square of the factor
+# reached (whatever the first soft solve's: ProxQP's 1e-1, or SOFT_MU_IN).
+# The exact penalty needs c_k > sum over group k's rows of |mu_j| of the hard minimiser;
+# track-keep-out's tightened QPs that HiGHS finds feasible by 2.6e-5 and 8.4e-4 have
+# keep-out sums of 6.8e4 and 1.1e4 against c = 1e4 (s13-worst-cycle). The soft QP's
+# multipliers at a slack are c_k + Z s_k whatever the hard ones are, so c grows
+# geometrically. A soft QP's multipliers reach c_k by about 1/mu_in per iteration, so a 10x c
+# from SOFT_MU_IN took 102 ProxQP iterations on the recorded QP, 54 with mu_in / 10, 34 with
+# mu_in / 100 (the first soft solve: 33); 100x: 188, 107 at / 1e2, 59 at / 1e4
+# (docs/results/envelope/s14-penalty).
+PENALTY_ESCALATION = 10.0
 _PROXQP = proxsuite.proxqp.QPSolverOutput
 
 
@@ -378,6 +390,18 @@ class ProxQPSolver:
     the rows [C, S] >= l and [C, -S] <= u (only the sides a row can have), and s >= 0 joins
     the box; inputs stay hard.
 
+    Penalty escalation (`qp.penalty_escalations` E > 0): c is a fixed number and the rule can
+    fail on a feasible, near-degenerate QP (track-keep-out: keep-out multipliers 6.8e4 on a QP
+    feasible by 2.6e-5, c = 1e4), whose soft QP then takes a slack. So a soft solve that ends
+    with a group's slack above RETRY_PROOF_SLACK is judged by its own row multipliers
+    (`_proved`, a Farkas test with the rows widened by that slack): proved, the hard QP is
+    infeasible and the slack stands; not proved, the soft QP is solved again with c_k
+    multiplied by PENALTY_ESCALATION for every slacked group k (the others keep theirs), at
+    most E times. A truly infeasible QP ends with its slack (at most E re-solves, each from
+    du = 0 with cold duals like the first); a feasible one with c_k > sum |mu_j| of its hard
+    multipliers ends with zero slack, the hard minimiser. A re-solve that fails (its cap, the
+    deadline) leaves the last slacked solution. The next solve starts from c again.
+
     Hard first: the soft QP costs 8 ProxQP iterations where the hard one needs 2, so a
     cycle first solves the hard QP with at most HARD_FIRST_MAX_ITER outer iterations; only
     if that does not end SOLVED is the soft QP loaded and solved (or at once, `hard_first`
@@ -407,6 +431,11 @@ class ProxQPSolver:
         both = np.ones(n_rows, bool)
         self._lower, self._upper = (both, both) if row_sides is None else row_sides
         self.slack_penalty = slack_penalty
+        # the current solve's factor on c per group (`qp.penalty_escalations`)
+        self._penalty_factor = np.ones(self.n_s)
+        self.penalty_escalations = settings.penalty_escalations if self.soft else 0
+        self.escalated_solves = 0      # escalated re-solves run (diagnostics) ...
+        self.escalated_to_zero = 0     # ... and those that ended with zero slack
         self._row_scaled = row_scaled and not self.soft
         self._row_norm = np.ones(n_rows)
         n = self.n_u + self.n_s
@@ -493,7 +522,8 @@ class ProxQPSolver:
         return np.where(np.abs(bound) < INFINITY / 2, bound / self._row_norm, bound)
 
     def _g(self, g: np.ndarray) -> np.ndarray:
-        return np.concatenate([g, np.full(self.n_s, self.slack_penalty)]) if self.soft else g
+        return (np.concatenate([g, self.slack_penalty * self._penalty_factor]) if self.soft
+                else g)
 
     def _rows_l(self, lower: np.ndarray) -> np.ndarray:
         if not self.soft:
@@ -657,7 +687,8 @@ class ProxQPSolver:
                           np.zeros(self.n_s) if self.soft else None)
 
     def solve(self, dx0: np.ndarray, deadline: Deadline | None = None,
-              hard_first: bool = True, certify_slack: float | None = None) -> QPSolution:
+              hard_first: bool = True, certify_slack: float | None = None,
+              escalation: int = 0) -> QPSolution:
         """Feedback phase: add the dx0 terms, solve warm-started at du = 0 (the shifted guess).
 
         With a `deadline`, each solve's outer iterations are capped at what fits before it
@@ -676,6 +707,7 @@ class ProxQPSolver:
         prove (`infeasibility_margin` > 0) that the rows cannot be met even with every
         slack at s is returned as it is, without the soft QP (whose slack would exceed s:
         all the caller wanted to know).
+        `escalation` (internal): the re-solve's depth of `qp.penalty_escalations` (class doc).
         """
         p = self.problem
         N, m, n_u = self.n_u // NU, self.n_rows, self.n_u
@@ -762,5 +794,37 @@ class ProxQPSolver:
             if self._row_scaled:
                 rows = rows / self._row_norm
         slack = np.maximum(x[n_u:], 0.0) if self.soft else None
-        return QPSolution(status, x[:n_u], z[m_rows:m_rows + n_u].reshape(N, NU), rows,
-                          hard_iterations + int(res.info.iter), slack)
+        sol = QPSolution(status, x[:n_u], z[m_rows:m_rows + n_u].reshape(N, NU), rows,
+                         hard_iterations + int(res.info.iter), slack)
+        if self.soft and escalation < self.penalty_escalations and status.ok:
+            sol = self._escalated(dx0, deadline, sol, escalation)
+        return sol
+
+    def _escalated(self, dx0: np.ndarray, deadline: Deadline | None, sol: QPSolution,
+                   escalation: int) -> QPSolution:
+        """`qp.penalty_escalations` (class doc): `sol`, the soft solution with the penalty
+        factors of this depth, or where it has a slack that its multipliers do not prove
+        needed, the re-solve with the slacked groups' penalties PENALTY_ESCALATION x higher
+        (itself escalated up to the limit)."""
+        slacked = sol.slack > RETRY_PROOF_SLACK
+        if (not np.any(slacked)
+                or self._proved(dx0, (sol.row_multipliers,), RETRY_PROOF_SLACK) is not None):
+            return sol
+        base_mu_in = self.qp.settings.default_mu_in
+        factor = self._penalty_factor.copy()
+        try:
+            self._penalty_factor = np.where(slacked, factor * PENALTY_ESCALATION, factor)
+            self.qp.settings.default_mu_in = (
+                SOFT_MU_IN / float(self._penalty_factor.max()) ** 2)
+            self.escalated_solves += 1
+            again = self.solve(dx0, deadline, hard_first=False, escalation=escalation + 1)
+        finally:
+            self._penalty_factor = factor
+            self.qp.settings.default_mu_in = base_mu_in
+        if not again.status.ok:
+            sol.iterations += again.iterations
+            return sol
+        again.iterations += sol.iterations
+        self.escalated_to_zero += escalation == 0 and not np.any(
+            again.slack > RETRY_PROOF_SLACK)
+        return again
