@@ -688,7 +688,7 @@ class ProxQPSolver:
 
     def solve(self, dx0: np.ndarray, deadline: Deadline | None = None,
               hard_first: bool = True, certify_slack: float | None = None,
-              escalation: int = 0) -> QPSolution:
+              escalate: bool = True, escalation: int = 0) -> QPSolution:
         """Feedback phase: add the dx0 terms, solve warm-started at du = 0 (the shifted guess).
 
         With a `deadline`, each solve's outer iterations are capped at what fits before it
@@ -707,7 +707,9 @@ class ProxQPSolver:
         prove (`infeasibility_margin` > 0) that the rows cannot be met even with every
         slack at s is returned as it is, without the soft QP (whose slack would exceed s:
         all the caller wanted to know).
-        `escalation` (internal): the re-solve's depth of `qp.penalty_escalations` (class doc).
+        `escalate` False: no `qp.penalty_escalations` re-solve for this solve (the caller
+        expects the QP infeasible: `RTI` after a cycle whose QP of this kind was);
+        `escalation` (internal): the re-solve's depth (class doc).
         """
         p = self.problem
         N, m, n_u = self.n_u // NU, self.n_rows, self.n_u
@@ -796,7 +798,8 @@ class ProxQPSolver:
         slack = np.maximum(x[n_u:], 0.0) if self.soft else None
         sol = QPSolution(status, x[:n_u], z[m_rows:m_rows + n_u].reshape(N, NU), rows,
                          hard_iterations + int(res.info.iter), slack)
-        if self.soft and escalation < self.penalty_escalations and status.ok:
+        if (self.soft and escalation < self.penalty_escalations and status.ok
+                and (escalate or escalation)):
             sol = self._escalated(dx0, deadline, sol, escalation)
         return sol
 

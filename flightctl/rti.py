@@ -153,6 +153,14 @@ class RTI:
         # (qp.ProxQPSolver.solve), prepared in the preparation phase
         self._soft_next = [False, False]
         self._needed_slack = [False, False]   # ... and the one of this cycle needed a slack
+        # per solve of a cycle: whether the last cycle's was infeasible (needed a slack, or a
+        # certificate proved it: the first solve; needed a slack: the re-solve, False where
+        # none ran). `qp.penalty_escalations` escalates only a QP whose predecessor was not:
+        # on track-keep-out 168 of 175 tightened QPs after an infeasible one kept their slack
+        # when escalated, 70 of 112 after a feasible one lost it (docs/results/envelope/
+        # s14-penalty)
+        self._infeasible_last = [False, False]
+        self._escalate = [True, True]
         # row multipliers that showed the last tightened QP infeasible (its Farkas
         # certificate, or the soft QP's multipliers where it needed a slack): this cycle's
         # tightened QP is first tested with them (`qp.reuse_certificate`)
@@ -234,6 +242,8 @@ class RTI:
         p = self.prepared
         dx0 = align_quaternion(x_hat, p.x_bar[0]) - p.x_bar[0]
         self.last_solve_relaxed = False
+        self._escalate = [not v for v in self._infeasible_last]
+        self._infeasible_last = [False, False]
         tightened = np.any(p.rho_u > 0.0) or np.any(p.rows.rho > 0.0)
         fallback = tightened and not self.strict
         sol = self._affine_solve(dx0, deadline, fallback)
@@ -300,6 +310,7 @@ class RTI:
             proved = sol.row_multipliers.copy() if fallback and infeasible else None
         self._certificate = proved
         relaxed_rows = self._needed_slack[0]
+        self._infeasible_last[0] = relaxed_rows or proved is not None
         if (not sol.status.ok or relaxed_rows) and fallback:
             if sol.status is not SolveStatus.DEADLINE:
                 # The tightened QP needed a slack: the untightened one, a little wider, is
@@ -314,6 +325,7 @@ class RTI:
                 sol = self._solve_untightened(
                     dx0, deadline,
                     hard_first=False if relaxed_rows and self.untightened_soft else None)
+                self._infeasible_last[1] = self._needed_slack[1]
         else:
             self._soft_next[1] = False  # a later re-solve starts from the hard QP again
         if not sol.status.ok:
@@ -400,7 +412,8 @@ class RTI:
             hard_first = False
             self.solver.a_priori_certificates += 1
         sol = self.solver.solve(dx0, deadline, hard_first=hard_first,
-                                certify_slack=SLACK_TOL if certify else None)
+                                certify_slack=SLACK_TOL if certify else None,
+                                escalate=self._escalate[which])
         if not self.solver.soft:
             return sol
         needed = sol.status.ok and float(sol.slack.max(initial=0.0)) > SLACK_TOL

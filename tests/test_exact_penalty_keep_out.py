@@ -1,17 +1,19 @@
-"""Issue 11 §3's exact-penalty promise, on the QP where it is known not to hold (a known
-defect, found in the thirteenth session: docs/results/envelope/s13-worst-cycle, "Noticed").
+"""Issue 11 §3's exact-penalty promise (the soft QP gives the hard QP's solution whenever that
+is feasible) on the QP where the fixed penalty breaks it, and `qp.penalty_escalations`
+(opt-in), which keeps it (docs/results/envelope/s14-penalty).
 
-tests/data/keep_out_capped_qps.npz ("slack": record_capped.py there) is a tightened QP of
-ST-MPC on track-keep-out (dp = (0.02, -0.02, 0.02, -0.1)) that HiGHS finds feasible, by a
-margin of 2.6e-5, but whose hard minimiser has keep-out multipliers summing to 6.8e4 against
-slack_penalty 1e4: the penalty is below the rule's bound (c > the sum of |mu| of a slack
-group), so the soft QP takes a slack and the cycle drops its tubes. The test is what the
-issue asks (the soft QP gives the hard QP's solution when that is feasible); it is expected
-to fail until the penalty follows the multipliers, and turns into an error when it passes.
+tests/data/keep_out_capped_qps.npz ("slack": s13-worst-cycle/record_capped.py) is a tightened
+QP of ST-MPC on track-keep-out (dp = (0.02, -0.02, 0.02, -0.1)) that HiGHS finds feasible, by
+a margin of 2.6e-5, but whose hard minimiser has keep-out multipliers summing to 6.8e4
+against slack_penalty 1e4: below the rule's bound (c > the sum of |mu| of a slack group), so
+the fixed-penalty soft QP takes a slack and the cycle drops its tubes. With one escalation
+(c = 1e5 for the keep-out group) the soft QP is the hard QP. A truly infeasible QP (HiGHS's
+margin > 0) still ends with its slack, after at most the allowed escalations.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import os
 
 import numpy as np
@@ -22,33 +24,97 @@ from test_infeasible_cycles import _soft_by_quadprog
 from test_scaled_hard_attempt import _recorded as recorded_qp
 
 from flightctl.config import QPSettings
-from flightctl.qp import ProxQPSolver
+from flightctl.qp import INFINITY, PENALTY_ESCALATION, ProxQPSolver
+from flightctl.rti import SLACK_TOL
 
 DATA = os.path.join(os.path.dirname(__file__), "data", "keep_out_capped_qps.npz")
+DEEP = os.path.join(os.path.dirname(__file__), "data", "deep_slack_soft_qp.npz")
+Z = np.zeros(13)
 
 
 def _recorded(kind: str):
     return recorded_qp(DATA, prefix=f"{kind}_")
 
 
-@pytest.mark.parametrize("kind", [
-    "zero",      # feasible by 4.1e-3, multipliers 3.7e3 < c: the soft QP is exact
-    pytest.param("slack", marks=pytest.mark.xfail(
-        strict=True, reason="known defect: keep-out multipliers 6.8e4 above slack_penalty "
-        "1e4 on a QP feasible by 2.6e-5 (s13-worst-cycle)")),
-])
-def test_the_soft_qp_is_the_hard_qp_where_that_is_feasible(kind):
-    q, d = _recorded(kind)
-    assert _lp_margin(q, np.zeros(13)) < 0                     # feasible (HiGHS)
-    hard = _hard_by_quadprog(q, np.zeros(13))
-    c = float(d["slack_penalty"])
-    _, slack_ref = _soft_by_quadprog(q, np.zeros(13), d["group"], d["has_lower"],
-                                     d["has_upper"], c)
-    n_u, m = q.H.shape[0], q.C.shape[0]
-    solver = ProxQPSolver(n_u // 4, m, QPSettings(), c, slack_group=d["group"],
-                          row_sides=(d["has_lower"], d["has_upper"]))
+def _soft(q, d, escalations: int, predict: bool = False):
+    settings = QPSettings(penalty_escalations=escalations, predict_infeasibility=predict)
+    solver = ProxQPSolver(q.H.shape[0] // 4, q.C.shape[0], settings, float(d["slack_penalty"]),
+                          slack_group=d["group"], row_sides=(d["has_lower"], d["has_upper"]))
     solver.load(q, soft_next=True)
-    sol = solver.solve(np.zeros(13), hard_first=False)
+    sol = solver.solve(Z, hard_first=False)
     assert sol.status.ok
-    assert slack_ref.max() <= 1e-9 and sol.slack.max() <= 1e-9, (slack_ref, sol.slack)
-    np.testing.assert_allclose(sol.du, hard, atol=1e-3)     # ProxQP at its keep-out accuracy
+    return solver, sol
+
+
+def _narrowed(delta: float):
+    """The "slack" QP with every finite row bound moved inwards by delta: infeasible by
+    delta - 2.6e-5 (HiGHS's margin grows by delta), as near-degenerate as the original."""
+    q, d = _recorded("slack")
+    lo, hi = q.row_lower, q.row_upper
+    return dataclasses.replace(q, row_lower=np.where(lo > -INFINITY / 2, lo + delta, lo),
+                               row_upper=np.where(hi < INFINITY / 2, hi - delta, hi)), d
+
+
+def test_the_fixed_penalty_takes_a_slack_on_the_feasible_keep_out_qp():
+    """The defect, as the default (no escalation) has it: HiGHS feasible, quadprog's soft QP
+    at c = 1e4 takes a slack (so it is the penalty, not ProxQP), and so does ProxQP's."""
+    q, d = _recorded("slack")
+    assert _lp_margin(q, Z) < 0
+    c = float(d["slack_penalty"])
+    _, slack_ref = _soft_by_quadprog(q, Z, d["group"], d["has_lower"], d["has_upper"], c)
+    _, sol = _soft(q, d, 0)
+    assert slack_ref.max() > 1e-5 and sol.slack.max() > 1e-5
+
+
+@pytest.mark.parametrize("kind", [
+    "zero",      # feasible by 4.1e-3, multipliers 3.7e3 < c: exact without escalation
+    "slack",     # feasible by 2.6e-5, multipliers 6.8e4 > c: one escalation (c = 1e5)
+])
+@pytest.mark.parametrize("predict", [False, True])   # ProxQP's mu_in of the first solve
+def test_the_soft_qp_is_the_hard_qp_where_that_is_feasible(kind, predict):
+    q, d = _recorded(kind)
+    assert _lp_margin(q, Z) < 0                     # feasible (HiGHS)
+    hard = _hard_by_quadprog(q, Z)
+    solver, sol = _soft(q, d, 1, predict)
+    assert sol.slack.max() <= 1e-9, sol.slack
+    assert solver.escalated_solves == (kind == "slack")
+    # the escalated solve at ProxQP's eps_abs 1e-8 is quadprog's hard minimiser to 1e-6; the
+    # unescalated "zero" QP is ProxQP at its keep-out accuracy (1.2e-4 from quadprog's)
+    np.testing.assert_allclose(sol.du, hard, atol=1e-6 if kind == "slack" else 1e-3)
+    # the raised penalty is the solve's own: the next solve starts from c again
+    assert np.all(solver._g(q.g)[q.H.shape[0]:] == float(d["slack_penalty"]))
+
+
+@pytest.mark.parametrize("delta", [1e-4, 1e-3, 1e-2])
+def test_an_infeasible_qp_keeps_its_slack_after_at_most_the_allowed_escalations(delta):
+    """Infeasible by HiGHS (the independent judge); the soft QP's multipliers do not prove it
+    at c = 1e4, so it is escalated, at most twice, and ends with a slack: that of quadprog's
+    soft QP at the penalty reached (the minimum violation, HiGHS's margin, to 1 %)."""
+    q, d = _narrowed(delta)
+    margin = _lp_margin(q, Z)
+    assert margin > 0.5 * delta
+    solver, sol = _soft(q, d, 2)
+    assert 1 <= solver.escalated_solves <= 2 and solver.escalated_to_zero == 0
+    assert sol.slack.max() > SLACK_TOL
+    c = float(d["slack_penalty"]) * PENALTY_ESCALATION ** solver.escalated_solves
+    du_ref, slack_ref = _soft_by_quadprog(q, Z, d["group"], d["has_lower"], d["has_upper"], c)
+    np.testing.assert_allclose(sol.slack, slack_ref, atol=1e-7)
+    np.testing.assert_allclose(sol.du, du_ref, atol=1e-5)
+    assert abs(sol.slack.max() - margin) <= 0.01 * margin
+
+
+def test_a_deep_slack_qp_is_proved_infeasible_by_its_multipliers_and_not_escalated():
+    """The dive's recorded soft QP (slack 0.74, HiGHS margin 0.65): its own row multipliers
+    prove the slack needed, so no re-solve runs and the solution is the unescalated one."""
+    q, d = recorded_qp(DEEP)
+    assert _lp_margin(q, Z) > 0.5
+    settings = QPSettings(eps_abs=float(d["eps_abs"]), max_iter=int(d["max_iter"]),
+                          penalty_escalations=2)
+    solver = ProxQPSolver(q.H.shape[0] // 4, q.C.shape[0], settings, float(d["slack_penalty"]),
+                          slack_group=d["group"], row_sides=(d["has_lower"], d["has_upper"]))
+    solver.load(q, soft_next=True)
+    sol = solver.solve(Z, hard_first=False)
+    assert sol.status.ok and solver.escalated_solves == 0
+    _, slack_ref = _soft_by_quadprog(q, Z, d["group"], d["has_lower"], d["has_upper"],
+                                     float(d["slack_penalty"]))
+    np.testing.assert_allclose(sol.slack, slack_ref, atol=1e-7)
