@@ -390,17 +390,25 @@ class ProxQPSolver:
     the rows [C, S] >= l and [C, -S] <= u (only the sides a row can have), and s >= 0 joins
     the box; inputs stay hard.
 
-    Penalty escalation (`qp.penalty_escalations` E > 0): c is a fixed number and the rule can
-    fail on a feasible, near-degenerate QP (track-keep-out: keep-out multipliers 6.8e4 on a QP
-    feasible by 2.6e-5, c = 1e4), whose soft QP then takes a slack. So a soft solve that ends
-    with a group's slack above RETRY_PROOF_SLACK is judged by its own row multipliers
-    (`_proved`, a Farkas test with the rows widened by that slack): proved, the hard QP is
-    infeasible and the slack stands; not proved, the soft QP is solved again with c_k
-    multiplied by PENALTY_ESCALATION for every slacked group k (the others keep theirs), at
-    most E times. A truly infeasible QP ends with its slack (at most E re-solves, each from
-    du = 0 with cold duals like the first); a feasible one with c_k > sum |mu_j| of its hard
-    multipliers ends with zero slack, the hard minimiser. A re-solve that fails (its cap, the
-    deadline) leaves the last slacked solution. The next solve starts from c again.
+    Penalty escalation (`qp.penalty_escalations` E > 0): c is a fixed number and the rule
+    fails on track-keep-out, whose keep-out rows at the first stages have 2-norms of 2.5e-5
+    to 4e-3 (x_1..x_5 hardly move with du): on 24 feasible (HiGHS) tightened QPs that took
+    a slack the hard multipliers sum to 1.0e4-9.2e5 per keep-out group (their norm-weighted
+    sums, sum |mu_j| |C_j|, 600-1400). So a soft solve that ends with a group's slack above
+    RETRY_PROOF_SLACK is judged by its own row multipliers (`_proved`, a Farkas test with
+    the rows widened by that slack): proved, the hard QP is infeasible and the slack
+    stands; not proved, the soft QP is solved again with c_k multiplied by
+    PENALTY_ESCALATION for every slacked group k (the others keep theirs), at most E times,
+    each re-solve from the slacked solution (du, s) with cold duals (on 104 recorded soft QPs
+    with a slack: median 38 ProxQP iterations, max 73; from du = 0: 54, 232). A truly
+    infeasible QP ends with its slack after at most E re-solves; a feasible one whose c_k
+    has passed sum |mu_j| ends with zero slack, the hard minimiser. A re-solve that fails
+    (its cap, the deadline) leaves the last slacked solution. The next solve starts from c
+    again; the attribute `escalate` (set by `RTI` per solve) allows the escalation.
+    The soft QP's multipliers rarely prove infeasibility (none of 75 infeasible ones on a
+    track-keep-out flight: they carry the cost's gradient), so a QP that stays infeasible
+    pays its E re-solves: `RTI` allows them only where the same solve of the last cycle
+    was feasible.
 
     Hard first: the soft QP costs 8 ProxQP iterations where the hard one needs 2, so a
     cycle first solves the hard QP with at most HARD_FIRST_MAX_ITER outer iterations; only
@@ -434,6 +442,11 @@ class ProxQPSolver:
         # the current solve's factor on c per group (`qp.penalty_escalations`)
         self._penalty_factor = np.ones(self.n_s)
         self.penalty_escalations = settings.penalty_escalations if self.soft else 0
+        # whether a soft solve may be escalated: `RTI` sets it per solve (False after a cycle
+        # whose QP of the same kind was infeasible)
+        self.escalate = True
+        self._escalation_depth = 0     # of the re-solve running
+        self._escalated_start: np.ndarray | None = None  # its primal start (du, s)
         self.escalated_solves = 0      # escalated re-solves run (diagnostics) ...
         self.escalated_to_zero = 0     # ... and those that ended with zero slack
         self._row_scaled = row_scaled and not self.soft
@@ -687,8 +700,7 @@ class ProxQPSolver:
                           np.zeros(self.n_s) if self.soft else None)
 
     def solve(self, dx0: np.ndarray, deadline: Deadline | None = None,
-              hard_first: bool = True, certify_slack: float | None = None,
-              escalate: bool = True, escalation: int = 0) -> QPSolution:
+              hard_first: bool = True, certify_slack: float | None = None) -> QPSolution:
         """Feedback phase: add the dx0 terms, solve warm-started at du = 0 (the shifted guess).
 
         With a `deadline`, each solve's outer iterations are capped at what fits before it
@@ -707,9 +719,7 @@ class ProxQPSolver:
         prove (`infeasibility_margin` > 0) that the rows cannot be met even with every
         slack at s is returned as it is, without the soft QP (whose slack would exceed s:
         all the caller wanted to know).
-        `escalate` False: no `qp.penalty_escalations` re-solve for this solve (the caller
-        expects the QP infeasible: `RTI` after a cycle whose QP of this kind was);
-        `escalation` (internal): the re-solve's depth (class doc).
+        `qp.penalty_escalations` (class doc): only where the attribute `escalate` is true.
         """
         p = self.problem
         N, m, n_u = self.n_u // NU, self.n_rows, self.n_u
@@ -769,7 +779,8 @@ class ProxQPSolver:
         # infeasible: the slowest cycles would be the ones that matter.
         self.qp.settings.max_iter = cap
         start_cpu_s = time.thread_time()       # the solve's own cost (flightctl.deadline)
-        self.qp.solve(self._zero, None, None)
+        self.qp.solve(self._zero if self._escalated_start is None else self._escalated_start,
+                      None, None)
         self.qp.settings.max_iter = limit
         self.soft_solves += self.soft
         res = self.qp.results
@@ -798,13 +809,13 @@ class ProxQPSolver:
         slack = np.maximum(x[n_u:], 0.0) if self.soft else None
         sol = QPSolution(status, x[:n_u], z[m_rows:m_rows + n_u].reshape(N, NU), rows,
                          hard_iterations + int(res.info.iter), slack)
-        if (self.soft and escalation < self.penalty_escalations and status.ok
-                and (escalate or escalation)):
-            sol = self._escalated(dx0, deadline, sol, escalation)
+        if (self.soft and self._escalation_depth < self.penalty_escalations and status.ok
+                and (self.escalate or self._escalation_depth)):
+            sol = self._escalated(dx0, deadline, sol)
         return sol
 
-    def _escalated(self, dx0: np.ndarray, deadline: Deadline | None, sol: QPSolution,
-                   escalation: int) -> QPSolution:
+    def _escalated(self, dx0: np.ndarray, deadline: Deadline | None, sol: QPSolution
+                   ) -> QPSolution:
         """`qp.penalty_escalations` (class doc): `sol`, the soft solution with the penalty
         factors of this depth, or where it has a slack that its multipliers do not prove
         needed, the re-solve with the slacked groups' penalties PENALTY_ESCALATION x higher
@@ -820,14 +831,18 @@ class ProxQPSolver:
             self.qp.settings.default_mu_in = (
                 SOFT_MU_IN / float(self._penalty_factor.max()) ** 2)
             self.escalated_solves += 1
-            again = self.solve(dx0, deadline, hard_first=False, escalation=escalation + 1)
+            self._escalation_depth += 1
+            self._escalated_start = np.concatenate([sol.du, sol.slack])
+            again = self.solve(dx0, deadline, hard_first=False)
         finally:
+            self._escalated_start = None
+            self._escalation_depth -= 1
             self._penalty_factor = factor
             self.qp.settings.default_mu_in = base_mu_in
         if not again.status.ok:
             sol.iterations += again.iterations
             return sol
         again.iterations += sol.iterations
-        self.escalated_to_zero += escalation == 0 and not np.any(
+        self.escalated_to_zero += self._escalation_depth == 0 and not np.any(
             again.slack > RETRY_PROOF_SLACK)
         return again

@@ -411,9 +411,9 @@ class RTI:
                 and self.solver.a_priori_certificate(dx0, SLACK_TOL) is not None):
             hard_first = False
             self.solver.a_priori_certificates += 1
+        self.solver.escalate = self._escalate[which]
         sol = self.solver.solve(dx0, deadline, hard_first=hard_first,
-                                certify_slack=SLACK_TOL if certify else None,
-                                escalate=self._escalate[which])
+                                certify_slack=SLACK_TOL if certify else None)
         if not self.solver.soft:
             return sol
         needed = sol.status.ok and float(sol.slack.max(initial=0.0)) > SLACK_TOL

@@ -280,6 +280,9 @@ def test_replace_path_errors():
         replace_path(base, "weights.input", 0.0)
     with pytest.raises(ConfigError, match=r"override: gains: .*riccati"):
         replace_path(base, "gains", "magic")
+    with pytest.raises(ConfigError, match=r"qp\.penalty_escalations: .*integer in \[0, 3\]"):
+        replace_path(base, "qp.penalty_escalations", 4)
+    assert replace_path(base, "qp.penalty_escalations", 2).qp.penalty_escalations == 2
 
 
 def test_make_controller_applies_overrides():

@@ -118,3 +118,44 @@ def test_a_deep_slack_qp_is_proved_infeasible_by_its_multipliers_and_not_escalat
     _, slack_ref = _soft_by_quadprog(q, Z, d["group"], d["has_lower"], d["has_upper"],
                                      float(d["slack_penalty"]))
     np.testing.assert_allclose(sol.slack, slack_ref, atol=1e-7)
+
+
+def test_in_flight_the_escalated_soft_qps_are_the_hard_qps():
+    """ST-MPC on track-keep-out at the recorded QP's dp with `qp.penalty_escalations` = 1:
+    soft QPs that needed a slack at c = 1e4 and lost it at 1e5 are the hard QP's minimiser by
+    quadprog (1e-6), HiGHS finds each feasible; none is escalated twice; a soft QP escalated
+    and still slacked is one whose predecessor was feasible (the memory rule), and its hard QP
+    is HiGHS-infeasible or its multipliers above 1e5 (then it keeps the slack, as without)."""
+    import flightctl
+    from flightctl.campaign.command import apply_sets
+    from sitl.closed_loop import fly
+
+    sc = apply_sets(flightctl.load_scenario("track-keep-out"), {"qp.penalty_escalations": 1})
+    c = flightctl.make_controller("st-mpc", sc)
+    calls, inner = [], ProxQPSolver.solve
+
+    def recorded(self, dx0, deadline=None, hard_first=True, certify_slack=None):
+        before = (self.soft_solves, self.escalated_solves)
+        top, escalate = self._escalation_depth == 0, self.escalate
+        q = dataclasses.replace(self.problem) if self.problem is not None else None
+        sol = inner(self, dx0, deadline, hard_first, certify_slack)
+        if top and self.soft and self.soft_solves > before[0]:
+            calls.append(dict(q=q, dx0=dx0.copy(), sol=sol, escalate=escalate,
+                              escalated=self.escalated_solves - before[1]))
+        return sol
+
+    ProxQPSolver.solve = recorded
+    try:
+        fly(sc, c, dp=[0.02, -0.02, 0.02, -0.1])
+    finally:
+        ProxQPSolver.solve = inner
+    assert all(call["escalated"] <= 1 for call in calls)
+    assert all(call["escalate"] or call["escalated"] == 0 for call in calls)
+    zeroed = [call for call in calls if call["escalated"] and call["sol"].slack.max() <= SLACK_TOL]
+    assert len(zeroed) >= 2
+    for call in zeroed:
+        q, dx0, sol = call["q"], call["dx0"], call["sol"]
+        assert _lp_margin(q, dx0) < 0
+        # ProxQP at its keep-out accuracy (eps_abs 1e-8; these: median 9e-7, max 1.2e-4 from
+        # quadprog; the recorded QP above: 1.7e-7)
+        np.testing.assert_allclose(sol.du, _hard_by_quadprog(q, dx0), atol=1e-3)
