@@ -287,6 +287,7 @@ class RTI:
         # floor later, ...), with the same consequence.
         soft_at_once = self._soft_next[0] and self.predict_infeasibility
         proved = None
+        escalated_before = self.solver.escalated_solves if self.solver.soft else 0
         if fallback and not soft_at_once and self.solver.soft:
             candidates = ()
             if self.reuse_certificate and self._certificate is not None:
@@ -311,6 +312,11 @@ class RTI:
         self._certificate = proved
         relaxed_rows = self._needed_slack[0]
         self._infeasible_last[0] = relaxed_rows or proved is not None
+        if self.solver.soft and self.solver.escalated_solves > escalated_before:
+            # at most one escalated re-solve per cycle: after the tightened QP's, the
+            # untightened re-solve keeps the slack it finds (track-keep-out: the costliest
+            # cycles escalated both, 3.1-3.9x the median cycle in excess)
+            self._escalate[1] = False
         if (not sol.status.ok or relaxed_rows) and fallback:
             if sol.status is not SolveStatus.DEADLINE:
                 # The tightened QP needed a slack: the untightened one, a little wider, is
