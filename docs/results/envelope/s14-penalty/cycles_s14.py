@@ -22,7 +22,9 @@ _alone = cycles.alone
 
 
 def alone(q, dx0, sol, rti, settings):
-    return _alone(q, dx0, sol, rti, dataclasses.replace(settings, penalty_escalations=0))
+    if hasattr(settings, "penalty_escalations"):     # (a tree before it: as it is)
+        settings = dataclasses.replace(settings, penalty_escalations=0)
+    return _alone(q, dx0, sol, rti, settings)
 
 
 _fly, _measure, LAST = cycles.fly, cycles.measure, {}
