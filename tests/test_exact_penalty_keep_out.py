@@ -25,7 +25,7 @@ from test_scaled_hard_attempt import _recorded as recorded_qp
 
 from flightctl.config import QPSettings
 from flightctl.qp import INFINITY, PENALTY_ESCALATION, ProxQPSolver
-from flightctl.rti import SLACK_TOL
+from flightctl.rti import RTI, SLACK_TOL
 
 DATA = os.path.join(os.path.dirname(__file__), "data", "keep_out_capped_qps.npz")
 DEEP = os.path.join(os.path.dirname(__file__), "data", "deep_slack_soft_qp.npz")
@@ -123,9 +123,9 @@ def test_a_deep_slack_qp_is_proved_infeasible_by_its_multipliers_and_not_escalat
 def test_in_flight_the_escalated_soft_qps_are_the_hard_qps():
     """ST-MPC on track-keep-out at the recorded QP's dp with `qp.penalty_escalations` = 1:
     soft QPs that needed a slack at c = 1e4 and lost it at 1e5 are the hard QP's minimiser by
-    quadprog (1e-6), HiGHS finds each feasible; none is escalated twice; a soft QP escalated
-    and still slacked is one whose predecessor was feasible (the memory rule), and its hard QP
-    is HiGHS-infeasible or its multipliers above 1e5 (then it keeps the slack, as without)."""
+    quadprog (to ProxQP's accuracy on these QPs), HiGHS finds each feasible; no solve is
+    escalated twice, no cycle runs two escalated re-solves, and a solve after an infeasible
+    one of its kind is not escalated (`RTI`'s rule)."""
     import flightctl
     from flightctl.campaign.command import apply_sets
     from sitl.closed_loop import fly
@@ -144,11 +144,20 @@ def test_in_flight_the_escalated_soft_qps_are_the_hard_qps():
                               escalated=self.escalated_solves - before[1]))
         return sol
 
-    ProxQPSolver.solve = recorded
+    per_cycle, cycle_solve = [], RTI.solve
+
+    def cycle(self, *a, **k):
+        before = self.solver.escalated_solves
+        out = cycle_solve(self, *a, **k)
+        per_cycle.append(self.solver.escalated_solves - before)
+        return out
+
+    ProxQPSolver.solve, RTI.solve = recorded, cycle
     try:
         fly(sc, c, dp=[0.02, -0.02, 0.02, -0.1])
     finally:
-        ProxQPSolver.solve = inner
+        ProxQPSolver.solve, RTI.solve = inner, cycle_solve
+    assert max(per_cycle) == 1                     # at most one escalated re-solve a cycle
     assert all(call["escalated"] <= 1 for call in calls)
     assert all(call["escalate"] or call["escalated"] == 0 for call in calls)
     zeroed = [call for call in calls if call["escalated"] and call["sol"].slack.max() <= SLACK_TOL]
