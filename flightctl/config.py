@@ -369,7 +369,7 @@ class QPSettings:
                                     "is solved again with the slack penalty of its slacked "
                                     "groups 10x higher (the exact penalty needs c above the "
                                     "hard multipliers' sum per group; track-keep-out's "
-                                    "feasible tightened QPs need 1.1-6.8x slack_penalty: "
+                                    "feasible soft QPs need 1.1-500x slack_penalty: "
                                     "flightctl.qp.ProxQPSolver, docs/results/envelope/"
                                     "s14-penalty). 0: the slack stands; above 3 (c >= 1e8) "
                                     "ProxQP no longer solves them to quadprog's solution",

@@ -392,30 +392,30 @@ class ProxQPSolver:
 
     Penalty escalation (`qp.penalty_escalations` E > 0): c is a fixed number and the rule
     fails on track-keep-out, whose keep-out rows at the first stages have 2-norms of 2.5e-5
-    to 4e-3 (x_1..x_5 hardly move with du): on 24 feasible (HiGHS) tightened QPs that took
-    a slack the hard multipliers sum to 1.0e4-9.2e5 per keep-out group (their norm-weighted
-    sums, sum |mu_j| |C_j|, 600-1400). So a soft solve that ends with a group's slack above
-    RETRY_PROOF_SLACK is judged by its own row multipliers (`_proved`, a Farkas test with
-    the rows widened by that slack): proved, the hard QP is infeasible and the slack
-    stands; not proved, the soft QP is solved again with c_k multiplied by
-    PENALTY_ESCALATION for every slacked group k (the others keep theirs), at most E times,
-    each re-solve from the slacked solution (du, s) with cold duals (on 104 recorded soft QPs
-    with a slack: median 38 ProxQP iterations, max 73; from du = 0: 54, 232). A truly
-    infeasible QP ends with its slack after at most E re-solves; a feasible one whose c_k
-    has passed sum |mu_j| ends with zero slack, the hard minimiser. A re-solve that fails
-    (its cap, the deadline) leaves the last slacked solution. The next solve starts from c
-    again; the attribute `escalate` (set by `RTI` per solve) allows the escalation.
-    The soft QP's multipliers rarely prove infeasibility (none of 75 infeasible ones on a
-    track-keep-out flight: they carry the cost's gradient), so a QP that stays infeasible
-    pays its E re-solves: `RTI` allows them only where the same solve of the last cycle
-    was feasible.
+    to 7e-3 (x_1..x_5 hardly move with du): on 27 soft QPs of two ST-MPC flights that HiGHS
+    finds feasible and that took a slack at c = 1e4 the hard multipliers sum to 1.1e4-5.1e6
+    per keep-out group (their norm-weighted sums, sum |mu_j| |C_j|, 440-5300). So a soft
+    solve that ends with a group's slack above RETRY_PROOF_SLACK is judged by its own row
+    multipliers (`_proved`, a Farkas test with the rows widened by that slack): proved, the
+    hard QP is infeasible and the slack stands; not proved, the soft QP is solved again
+    with c_k multiplied by PENALTY_ESCALATION for every slacked group k (the others keep
+    theirs), at most E times, each re-solve from the slacked solution (du, s) with cold
+    duals (on 104 recorded soft QPs with a slack: median 38 ProxQP iterations, max 74; from
+    du = 0: 54, 232). A truly infeasible QP ends with its slack after at most E re-solves;
+    a feasible one whose c_k has passed sum |mu_j| ends with zero slack, the hard
+    minimiser. A re-solve that fails (its cap, the deadline) leaves the last slacked
+    solution. The next solve starts from c again; the attribute `escalate` (set by `RTI`
+    per solve) allows the escalation. The soft QP's multipliers rarely prove infeasibility
+    (none of 73 HiGHS-infeasible ones of a track-keep-out flight: they carry the cost's
+    gradient), so a QP that stays infeasible pays its E re-solves: `RTI` allows them only
+    where the same solve of the last cycle was feasible, and one per cycle.
 
     Hard first: the soft QP costs 8 ProxQP iterations where the hard one needs 2, so a
     cycle first solves the hard QP with at most HARD_FIRST_MAX_ITER outer iterations; only
     if that does not end SOLVED is the soft QP loaded and solved (or at once, `hard_first`
     False, when the caller expects the hard QP to be infeasible). Both give the same
-    solution whenever the hard QP is feasible (the penalty is exact), so this changes the
-    cost, not the result.
+    solution whenever the hard QP is feasible and c exceeds its multipliers (the penalty is
+    exact), so this changes the cost, not the result.
     """
 
     def __init__(self, horizon: int, n_rows: int, settings: QPSettings,

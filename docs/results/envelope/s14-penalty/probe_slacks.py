@@ -90,4 +90,4 @@ if DUMP:
                         **DUMP)
 print(json.dumps(dict(scenario=name, kind=kind, dp=dp, sets=sys.argv[4:], flight=True,
                       success=bool(res.success), reason=res.failure_reason,
-                      soft_with_slack=sum(f[3].slack.max() > TOL for f in found))), flush=True)
+                      soft_with_slack=int(sum(f[3].slack.max() > TOL for f in found)))), flush=True)
