@@ -56,15 +56,16 @@ RETRY_EPS_PRIMAL_INF = 1e-8
 RETRY_PROOF_SLACK = 1e-7  # flightctl.rti.SLACK_TOL: a proof of a slack above it skips the retry
 # `qp.penalty_escalations`: the factor on the slack penalty of a slacked group per escalated
 # re-solve; ProxQP's mu_in of that re-solve is SOFT_MU_IN over the square of the factor
-# reached (whatever the first soft solve's: ProxQP's 1e-1, or SOFT_MU_IN).
-# The exact penalty needs c_k > sum over group k's rows of |mu_j| of the hard minimiser;
-# track-keep-out's tightened QPs that HiGHS finds feasible by 2.6e-5 and 8.4e-4 have
-# keep-out sums of 6.8e4 and 1.1e4 against c = 1e4 (s13-worst-cycle). The soft QP's
-# multipliers at a slack are c_k + Z s_k whatever the hard ones are, so c grows
-# geometrically. A soft QP's multipliers reach c_k by about 1/mu_in per iteration, so a 10x c
-# from SOFT_MU_IN took 102 ProxQP iterations on the recorded QP, 54 with mu_in / 10, 34 with
-# mu_in / 100 (the first soft solve: 33); 100x: 188, 107 at / 1e2, 59 at / 1e4
-# (docs/results/envelope/s14-penalty).
+# reached (whatever the first soft solve's: ProxQP's 1e-1, or SOFT_MU_IN). The exact
+# penalty needs c_k > sum over group k's rows of |mu_j| of the hard minimiser; the soft
+# QP's multipliers at a slack are c_k + Z s_k whatever the hard ones are, so c grows
+# geometrically. A soft QP's multipliers reach c_k by about 1/mu_in per iteration: on 108
+# recorded soft QPs of track-keep-out that need a slack at 1e4, the re-solve at 1e5 from
+# the slacked solution took median 46 / 36 / 26 / 26 ProxQP iterations (max 157 / 164 /
+# 75 / 80) at mu_in 1e-3 / 1e-4 / 1e-5 / 1e-6, from du = 0 at 1e-4: 54 (max 254)
+# (docs/results/envelope/s14-penalty, data/escalation_start.md). 1e-4 (= 1e-2 / 10^2), not
+# less: at 1e-5 the recorded QP of tests/test_exact_penalty_keep_out.py ends 4.7e-6 from
+# quadprog's hard minimiser instead of 1.7e-7.
 PENALTY_ESCALATION = 10.0
 _PROXQP = proxsuite.proxqp.QPSolverOutput
 
@@ -400,10 +401,10 @@ class ProxQPSolver:
     hard QP is infeasible and the slack stands; not proved, the soft QP is solved again
     with c_k multiplied by PENALTY_ESCALATION for every slacked group k (the others keep
     theirs), at most E times, each re-solve from the slacked solution (du, s) with cold
-    duals (on 104 recorded soft QPs with a slack: median 38 ProxQP iterations, max 74; from
-    du = 0: 54, 232). A truly infeasible QP ends with its slack after at most E re-solves;
-    a feasible one whose c_k has passed sum |mu_j| ends with zero slack, the hard
-    minimiser. A re-solve that fails (its cap, the deadline) leaves the last slacked
+    duals and a small mu_in (36 ProxQP iterations median on 108 recorded soft QPs with a
+    slack, max 164; from du = 0: 54, 254). A truly infeasible QP ends with its slack after at
+    most E re-solves; a feasible one whose c_k has passed sum |mu_j| ends with zero slack,
+    the hard minimiser. A re-solve that fails (its cap, the deadline) leaves the last slacked
     solution. The next solve starts from c again; the attribute `escalate` (set by `RTI`
     per solve) allows the escalation. The soft QP's multipliers rarely prove infeasibility
     (none of 73 HiGHS-infeasible ones of a track-keep-out flight: they carry the cost's
