@@ -168,3 +168,23 @@ def test_in_flight_the_escalated_soft_qps_are_the_hard_qps():
         # ProxQP at its keep-out accuracy (eps_abs 1e-8; these: median 9e-7, max 1.2e-4 from
         # quadprog; the recorded QP above: 1.7e-7)
         np.testing.assert_allclose(sol.du, _hard_by_quadprog(q, dx0), atol=1e-3)
+
+
+def test_an_escalation_with_no_room_before_the_deadline_leaves_the_slacked_solution():
+    """The re-solve is capped by the cycle's deadline like any solve: with no room left the
+    first soft solution (its slack, its du, SOLVED) is returned, as without escalation."""
+    from flightctl.deadline import Deadline
+
+    q, d = _recorded("slack")
+    _, plain = _soft(q, d, 0)
+    settings = QPSettings(penalty_escalations=1)
+    solver = ProxQPSolver(q.H.shape[0] // 4, q.C.shape[0], settings, float(d["slack_penalty"]),
+                          slack_group=d["group"], row_sides=(d["has_lower"], d["has_upper"]))
+    solver.load(q, soft_next=True)
+    # the first soft solve's cost is unknown, so it runs uncapped; the re-solve sees its
+    # measured cost against a deadline already past
+    sol = solver.solve(Z, Deadline(0.0, clock=lambda: 1.0), hard_first=False)
+    assert sol.status.ok and solver.escalated_solves == 1 and solver.escalated_to_zero == 0
+    assert sol.slack.max() > 1e-5
+    np.testing.assert_allclose(sol.du, plain.du, atol=1e-12)
+    np.testing.assert_allclose(sol.slack, plain.slack, atol=1e-12)
