@@ -54,6 +54,19 @@ SOFT_MU_IN = 1e-2
 # (docs/results/envelope/s11-worst-cycle, false_declarations.py).
 RETRY_EPS_PRIMAL_INF = 1e-8
 RETRY_PROOF_SLACK = 1e-7  # flightctl.rti.SLACK_TOL: a proof of a slack above it skips the retry
+# `qp.penalty_escalations`: the factor on the slack penalty of a slacked group per escalated
+# re-solve; ProxQP's mu_in of that re-solve is SOFT_MU_IN over the square of the factor
+# reached (whatever the first soft solve's: ProxQP's 1e-1, or SOFT_MU_IN). The exact
+# penalty needs c_k > sum over group k's rows of |mu_j| of the hard minimiser; the soft
+# QP's multipliers at a slack are c_k + Z s_k whatever the hard ones are, so c grows
+# geometrically. A soft QP's multipliers reach c_k by about 1/mu_in per iteration: on 108
+# recorded soft QPs of track-keep-out that need a slack at 1e4, the re-solve at 1e5 from
+# the slacked solution took median 46 / 36 / 26 / 26 ProxQP iterations (max 157 / 164 /
+# 75 / 80) at mu_in 1e-3 / 1e-4 / 1e-5 / 1e-6, from du = 0 at 1e-4: 54 (max 254)
+# (docs/results/envelope/s14-penalty, data/escalation_start.md). 1e-4 (= 1e-2 / 10^2), not
+# less: at 1e-5 the recorded QP of tests/test_exact_penalty_keep_out.py ends 4.7e-6 from
+# quadprog's hard minimiser instead of 1.7e-7.
+PENALTY_ESCALATION = 10.0
 _PROXQP = proxsuite.proxqp.QPSolverOutput
 
 
@@ -383,12 +396,32 @@ class ProxQPSolver:
     the rows [C, S] >= l and [C, -S] <= u (only the sides a row can have), and s >= 0 joins
     the box; inputs stay hard.
 
+    Penalty escalation (`qp.penalty_escalations` E > 0): c is a fixed number and the rule
+    fails on track-keep-out, whose keep-out rows at the first stages have 2-norms of 2.5e-5
+    to 7e-3 (x_1..x_5 hardly move with du): on 27 soft QPs of two ST-MPC flights that HiGHS
+    finds feasible and that took a slack at c = 1e4 the hard multipliers sum to 1.1e4-5.1e6
+    per keep-out group (their norm-weighted sums, sum |mu_j| |C_j|, 440-5300). So a soft
+    solve that ends with a group's slack above RETRY_PROOF_SLACK is judged by its own row
+    multipliers (`_proved`, a Farkas test with the rows widened by that slack): proved, the
+    hard QP is infeasible and the slack stands; not proved, the soft QP is solved again
+    with c_k multiplied by PENALTY_ESCALATION for every slacked group k (the others keep
+    theirs), at most E times, each re-solve from the slacked solution (du, s) with cold
+    duals and a small mu_in (36 ProxQP iterations median on 108 recorded soft QPs with a
+    slack, max 164; from du = 0: 54, 254). A truly infeasible QP ends with its slack after at
+    most E re-solves; a feasible one whose c_k has passed sum |mu_j| ends with zero slack,
+    the hard minimiser. A re-solve that fails (its cap, the deadline) leaves the last slacked
+    solution. The next solve starts from c again; the attribute `escalate` (set by `RTI`
+    per solve) allows the escalation. The soft QP's multipliers rarely prove infeasibility
+    (none of 73 HiGHS-infeasible ones of a track-keep-out flight: they carry the cost's
+    gradient), so a QP that stays infeasible pays its E re-solves: `RTI` allows them only
+    where the same solve of the last cycle was feasible, and one per cycle.
+
     Hard first: the soft QP costs 8 ProxQP iterations where the hard one needs 2, so a
     cycle first solves the hard QP with at most HARD_FIRST_MAX_ITER outer iterations; only
     if that does not end SOLVED is the soft QP loaded and solved (or at once, `hard_first`
     False, when the caller expects the hard QP to be infeasible). Both give the same
-    solution whenever the hard QP is feasible (the penalty is exact), so this changes the
-    cost, not the result.
+    solution whenever the hard QP is feasible and c exceeds its multipliers (the penalty is
+    exact), so this changes the cost, not the result.
     """
 
     def __init__(self, horizon: int, n_rows: int, settings: QPSettings,
@@ -412,6 +445,16 @@ class ProxQPSolver:
         both = np.ones(n_rows, bool)
         self._lower, self._upper = (both, both) if row_sides is None else row_sides
         self.slack_penalty = slack_penalty
+        # the current solve's factor on c per group (`qp.penalty_escalations`)
+        self._penalty_factor = np.ones(self.n_s)
+        self.penalty_escalations = settings.penalty_escalations if self.soft else 0
+        # whether a soft solve may be escalated: `RTI` sets it per solve (False after a cycle
+        # whose QP of the same kind was infeasible)
+        self.escalate = True
+        self._escalation_depth = 0     # of the re-solve running
+        self._escalated_start: np.ndarray | None = None  # its primal start (du, s)
+        self.escalated_solves = 0      # escalated re-solves run (diagnostics) ...
+        self.escalated_to_zero = 0     # ... and those that ended with zero slack
         self._row_scaled = row_scaled and not self.soft
         self._row_norm = np.ones(n_rows)
         n = self.n_u + self.n_s
@@ -498,7 +541,8 @@ class ProxQPSolver:
         return np.where(np.abs(bound) < INFINITY / 2, bound / self._row_norm, bound)
 
     def _g(self, g: np.ndarray) -> np.ndarray:
-        return np.concatenate([g, np.full(self.n_s, self.slack_penalty)]) if self.soft else g
+        return (np.concatenate([g, self.slack_penalty * self._penalty_factor]) if self.soft
+                else g)
 
     def _rows_l(self, lower: np.ndarray) -> np.ndarray:
         if not self.soft:
@@ -681,6 +725,7 @@ class ProxQPSolver:
         prove (`infeasibility_margin` > 0) that the rows cannot be met even with every
         slack at s is returned as it is, without the soft QP (whose slack would exceed s:
         all the caller wanted to know).
+        `qp.penalty_escalations` (class doc): only where the attribute `escalate` is true.
         """
         p = self.problem
         N, m, n_u = self.n_u // NU, self.n_rows, self.n_u
@@ -740,7 +785,8 @@ class ProxQPSolver:
         # infeasible: the slowest cycles would be the ones that matter.
         self.qp.settings.max_iter = cap
         start_cpu_s = time.thread_time()       # the solve's own cost (flightctl.deadline)
-        self.qp.solve(self._zero, None, None)
+        self.qp.solve(self._zero if self._escalated_start is None else self._escalated_start,
+                      None, None)
         self.qp.settings.max_iter = limit
         self.soft_solves += self.soft
         res = self.qp.results
@@ -767,5 +813,42 @@ class ProxQPSolver:
             if self._row_scaled:
                 rows = rows / self._row_norm
         slack = np.maximum(x[n_u:], 0.0) if self.soft else None
-        return QPSolution(status, x[:n_u], z[m_rows:m_rows + n_u].reshape(N, NU), rows,
-                          hard_iterations + int(res.info.iter), slack)
+        sol = QPSolution(status, x[:n_u], z[m_rows:m_rows + n_u].reshape(N, NU), rows,
+                         hard_iterations + int(res.info.iter), slack)
+        if (self.soft and self._escalation_depth < self.penalty_escalations and status.ok
+                and (self.escalate or self._escalation_depth)):
+            sol = self._escalated(dx0, deadline, sol)
+        return sol
+
+    def _escalated(self, dx0: np.ndarray, deadline: Deadline | None, sol: QPSolution
+                   ) -> QPSolution:
+        """`qp.penalty_escalations` (class doc): `sol`, the soft solution with the penalty
+        factors of this depth, or where it has a slack that its multipliers do not prove
+        needed, the re-solve with the slacked groups' penalties PENALTY_ESCALATION x higher
+        (itself escalated up to the limit)."""
+        slacked = sol.slack > RETRY_PROOF_SLACK
+        if (not np.any(slacked)
+                or self._proved(dx0, (sol.row_multipliers,), RETRY_PROOF_SLACK) is not None):
+            return sol
+        base_mu_in = self.qp.settings.default_mu_in
+        factor = self._penalty_factor.copy()
+        try:
+            self._penalty_factor = np.where(slacked, factor * PENALTY_ESCALATION, factor)
+            self.qp.settings.default_mu_in = (
+                SOFT_MU_IN / float(self._penalty_factor.max()) ** 2)
+            self.escalated_solves += 1
+            self._escalation_depth += 1
+            self._escalated_start = np.concatenate([sol.du, sol.slack])
+            again = self.solve(dx0, deadline, hard_first=False)
+        finally:
+            self._escalated_start = None
+            self._escalation_depth -= 1
+            self._penalty_factor = factor
+            self.qp.settings.default_mu_in = base_mu_in
+        if not again.status.ok:
+            sol.iterations += again.iterations
+            return sol
+        again.iterations += sol.iterations
+        self.escalated_to_zero += self._escalation_depth == 0 and not np.any(
+            again.slack > RETRY_PROOF_SLACK)
+        return again

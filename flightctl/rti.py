@@ -153,6 +153,14 @@ class RTI:
         # (qp.ProxQPSolver.solve), prepared in the preparation phase
         self._soft_next = [False, False]
         self._needed_slack = [False, False]   # ... and the one of this cycle needed a slack
+        # per solve of a cycle: whether the last cycle's was infeasible (needed a slack, or a
+        # certificate proved it: the first solve; needed a slack: the re-solve, False where
+        # none ran). `qp.penalty_escalations` escalates only a QP whose predecessor was not:
+        # on track-keep-out 168 of 175 tightened QPs after an infeasible one kept their slack
+        # when escalated, 70 of 112 after a feasible one lost it (docs/results/envelope/
+        # s14-penalty)
+        self._infeasible_last = [False, False]
+        self._escalate = [True, True]
         # row multipliers that showed the last tightened QP infeasible (its Farkas
         # certificate, or the soft QP's multipliers where it needed a slack): this cycle's
         # tightened QP is first tested with them (`qp.reuse_certificate`)
@@ -234,6 +242,8 @@ class RTI:
         p = self.prepared
         dx0 = align_quaternion(x_hat, p.x_bar[0]) - p.x_bar[0]
         self.last_solve_relaxed = False
+        self._escalate = [not v for v in self._infeasible_last]
+        self._infeasible_last = [False, False]
         tightened = np.any(p.rho_u > 0.0) or np.any(p.rows.rho > 0.0)
         fallback = tightened and not self.strict
         sol = self._affine_solve(dx0, deadline, fallback)
@@ -277,6 +287,7 @@ class RTI:
         # floor later, ...), with the same consequence.
         soft_at_once = self._soft_next[0] and self.predict_infeasibility
         proved = None
+        escalated_before = self.solver.escalated_solves if self.solver.soft else 0
         if fallback and not soft_at_once and self.solver.soft:
             candidates = ()
             if self.reuse_certificate and self._certificate is not None:
@@ -300,6 +311,12 @@ class RTI:
             proved = sol.row_multipliers.copy() if fallback and infeasible else None
         self._certificate = proved
         relaxed_rows = self._needed_slack[0]
+        self._infeasible_last[0] = relaxed_rows or proved is not None
+        if self.solver.soft and self.solver.escalated_solves > escalated_before:
+            # at most one escalated re-solve per cycle: after the tightened QP's, the
+            # untightened re-solve keeps the slack it finds (track-keep-out: the costliest
+            # cycles escalated both, 3.1-3.9x the median cycle in excess)
+            self._escalate[1] = False
         if (not sol.status.ok or relaxed_rows) and fallback:
             if sol.status is not SolveStatus.DEADLINE:
                 # The tightened QP needed a slack: the untightened one, a little wider, is
@@ -314,6 +331,7 @@ class RTI:
                 sol = self._solve_untightened(
                     dx0, deadline,
                     hard_first=False if relaxed_rows and self.untightened_soft else None)
+                self._infeasible_last[1] = self._needed_slack[1]
         else:
             self._soft_next[1] = False  # a later re-solve starts from the hard QP again
         if not sol.status.ok:
@@ -399,6 +417,7 @@ class RTI:
                 and self.solver.a_priori_certificate(dx0, SLACK_TOL) is not None):
             hard_first = False
             self.solver.a_priori_certificates += 1
+        self.solver.escalate = self._escalate[which]
         sol = self.solver.solve(dx0, deadline, hard_first=hard_first,
                                 certify_slack=SLACK_TOL if certify else None)
         if not self.solver.soft:
