@@ -3,9 +3,8 @@
 # Usage: sh compare_all.sh TREE QPS_DIR OUT.jsonl
 TREE=$1; QPS=$2; OUT=$3
 HERE=$(cd "$(dirname "$0")" && pwd)
-. /work/venv/bin/activate
 export SAMPLE=${SAMPLE:-20} REPS=${REPS:-2}
-export PYTHONPATH=$TREE FLIGHTCTL_CACHE_DIR=/work/cache/s14-closest OPENBLAS_NUM_THREADS=1
+export PYTHONPATH=$TREE OPENBLAS_NUM_THREADS=1
 for tag in dive track-keep-out track-low aperture-low aperture-low-N25-Qv0.05; do
   for k in mpc st-mpc st-mpc-lqr zoro; do
     f=$QPS/$tag-$k.npz

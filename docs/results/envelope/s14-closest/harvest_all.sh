@@ -5,8 +5,7 @@
 TREE=$1; OUT=$2; ONLY=$3
 HERE=$(cd "$(dirname "$0")" && pwd)
 R=$(cd "$HERE/../../" && pwd)
-. /work/venv/bin/activate
-export PYTHONPATH=$TREE FLIGHTCTL_CACHE_DIR=/work/cache/s14-closest OPENBLAS_NUM_THREADS=1
+export PYTHONPATH=$TREE OPENBLAS_NUM_THREADS=1
 CAND="qp.scaled_hard_attempt=true qp.hard_attempt_after_slack=true qp.untightened_soft_after_slack=true qp.soft_max_iter_in=50"
 mkdir -p "$OUT"
 for tag in $ONLY; do

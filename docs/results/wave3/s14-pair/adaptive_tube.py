@@ -15,32 +15,18 @@ cycle k0 + j - 2, so that the QP of k0 + j is the first built at the bumped mode
 and rho^a_j = the row norms of Theta^a_j. Checks: with G = 0 the kernel's rho is
 reproduced; the coverage of the running rollouts by rho^a against by rho.
 python adaptive_tube.py [samples]"""
-import dataclasses
 import sys
 
 import numpy as np
+from pair_at_2s import pair_at_2s
 
-import flightctl
 from flightctl import make_controller
-from flightctl.coverage import parameter_samples
 from sitl.closed_loop import fly
 
-PAIR = {"estimation.enabled": True, "estimation.first_sample_feedback": "model",
-        "estimation.exact_sample_noise": "model_error_std"}
 samples = int(sys.argv[1]) if len(sys.argv) > 1 else 50
-probe = make_controller("st-mpc", flightctl.load_scenario("track-A"), **PAIR)
-sc = probe.scenario
-N, period = probe.N, probe.period_s
-k0 = int(round(2.0 / period))
-assert sc.controller.tube_alignment == "index"
-short = dataclasses.replace(sc, duration_s=(k0 + N + 1) * period)
-dp_at_s = (k0 - 0.5) * period
-series = fly(short, probe).estimation["series"]
-p_hat0 = np.array(series["p_hat"][k0])
-W = np.array(series["param_weight"][k0])
-lam, V = np.linalg.eigh(0.5 * (W + W.T))
-dps = parameter_samples(np.ones(4), samples, 0) @ (V * np.sqrt(np.maximum(lam, 0))).T
-shift = p_hat0 - np.array(sc.vehicle.nominal_params)
+s = pair_at_2s(samples)
+probe, sc, N, period, k0, short = s.probe, s.sc, s.N, s.period, s.k0, s.short
+dp_at_s, series, p_hat0, W, dps, shift = s.dp_at_s, s.series, s.p_hat0, s.W, s.dps, s.shift
 
 
 def flown(dp, hold=False, bump=None, capture=None):

@@ -13,34 +13,20 @@ derivative of the cost-to-go's linear term):
 
 U = du_ref/dp (4 x 4, the m_p column du_h/dm).
 python analytic_g.py [samples]"""
-import dataclasses
 import sys
 
 import numpy as np
+from pair_at_2s import pair_at_2s
 
-import flightctl
 from flightctl import make_controller
-from flightctl.coverage import parameter_samples
 from flightctl.estimation import hover_input
 from flightctl.gains import regularised_stage_hessians, riccati_cost_to_go
 from sitl.closed_loop import fly
 
-PAIR = {"estimation.enabled": True, "estimation.first_sample_feedback": "model",
-        "estimation.exact_sample_noise": "model_error_std"}
 samples = int(sys.argv[1]) if len(sys.argv) > 1 else 50
-probe = make_controller("st-mpc", flightctl.load_scenario("track-A"), **PAIR)
-sc = probe.scenario
-N, period = probe.N, probe.period_s
-k0 = int(round(2.0 / period))
-assert sc.controller.tube_alignment == "index"
-short = dataclasses.replace(sc, duration_s=(k0 + N + 1) * period)
-dp_at_s = (k0 - 0.5) * period
-series = fly(short, probe).estimation["series"]
-p_hat0 = np.array(series["p_hat"][k0])
-W = np.array(series["param_weight"][k0])
-lam, V = np.linalg.eigh(0.5 * (W + W.T))
-dps = parameter_samples(np.ones(4), samples, 0) @ (V * np.sqrt(np.maximum(lam, 0))).T
-shift = p_hat0 - np.array(sc.vehicle.nominal_params)
+s = pair_at_2s(samples)
+probe, sc, N, period, k0, short = s.probe, s.sc, s.N, s.period, s.k0, s.short
+dp_at_s, series, p_hat0, W, dps, shift = s.dp_at_s, s.series, s.p_hat0, s.W, s.dps, s.shift
 du_h_dm = (hover_input(sc.vehicle, 1e-3) - hover_input(sc.vehicle, 0.0)) / 1e-3   # linear
 
 

@@ -13,32 +13,18 @@ the estimator's gain over the horizon that a tube of the adaptive loop would hav
 (Theta_j = F_j Pi_j + G_j (I - Phi_j), G_j = du/dp_hat of the controller), and the
 fixed-model tubes leave out.
 python learning_gain.py [samples]"""
-import dataclasses
 import sys
 
 import numpy as np
+from pair_at_2s import pair_at_2s
 
-import flightctl
 from flightctl import make_controller
-from flightctl.coverage import parameter_samples
 from sitl.closed_loop import fly
 
-PAIR = {"estimation.enabled": True, "estimation.first_sample_feedback": "model",
-        "estimation.exact_sample_noise": "model_error_std"}
 samples = int(sys.argv[1]) if len(sys.argv) > 1 else 20
-probe = make_controller("st-mpc", flightctl.load_scenario("track-A"), **PAIR)
-sc = probe.scenario
-N, period = probe.N, probe.period_s
-k0 = int(round(2.0 / period))
-assert sc.controller.tube_alignment == "index"     # the tubes of the plan at k0: cycle k0's
-short = dataclasses.replace(sc, duration_s=(k0 + N + 1) * period)
-dp_at_s = (k0 - 0.5) * period
-series = fly(short, probe).estimation["series"]
-p_hat0 = np.array(series["p_hat"][k0])
-W = np.array(series["param_weight"][k0])
-lam, V = np.linalg.eigh(0.5 * (W + W.T))
-dps = parameter_samples(np.ones(4), samples, 0) @ (V * np.sqrt(np.maximum(lam, 0))).T
-shift = p_hat0 - np.array(sc.vehicle.nominal_params)
+s = pair_at_2s(samples)
+probe, sc, N, period, k0, short = s.probe, s.sc, s.N, s.period, s.k0, s.short
+dp_at_s, series, p_hat0, W, dps, shift = s.dp_at_s, s.series, s.p_hat0, s.W, s.dps, s.shift
 
 
 def flown(dp):
