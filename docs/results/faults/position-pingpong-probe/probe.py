@@ -11,25 +11,20 @@ import sys
 import time
 
 from hw_interface._mavlink import mavlink, mavutil
+from hw_interface.setpoint import encode_setpoint
 
 port = int(sys.argv[1]) if len(sys.argv) > 1 else 14540
 duration_s = float(sys.argv[2]) if len(sys.argv) > 2 else 3.0
 distance = float(sys.argv[3]) if len(sys.argv) > 3 else 2.0
 M = mavlink
-POSITION_ONLY = (M.POSITION_TARGET_TYPEMASK_VX_IGNORE | M.POSITION_TARGET_TYPEMASK_VY_IGNORE
-                 | M.POSITION_TARGET_TYPEMASK_VZ_IGNORE | M.POSITION_TARGET_TYPEMASK_AX_IGNORE
-                 | M.POSITION_TARGET_TYPEMASK_AY_IGNORE | M.POSITION_TARGET_TYPEMASK_AZ_IGNORE
-                 | M.POSITION_TARGET_TYPEMASK_YAW_IGNORE
-                 | M.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
 side = distance / math.sqrt(2.0)
 gcs = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=255,
                                  source_component=190)
 t0, n = time.time(), 0
 while time.time() < t0 + duration_s:
     far = n % 2
-    gcs.mav.set_position_target_local_ned_send(
-        int((time.time() - t0) * 1e3), 1, 191, M.MAV_FRAME_LOCAL_NED, POSITION_ONLY,
-        side * far, side * far, -1.5, 0, 0, 0, 0, 0, 0, 0, 0)
+    gcs.mav.send(encode_setpoint(gcs.mav, 1, 191, int((time.time() - t0) * 1e3),
+                                 position_enu_m=(side * far, side * far, 1.5)))
     n += 1
     time.sleep(0.02)
 gcs.mav.command_long_send(1, 191, M.MAV_CMD_NAV_LAND, 0, 0, 0, 0, 0, 0, 0, 0)

@@ -8,25 +8,20 @@ import sys
 import time
 
 from hw_interface._mavlink import mavlink, mavutil
+from hw_interface.setpoint import encode_setpoint
 
 port = int(sys.argv[1]) if len(sys.argv) > 1 else 14540
 steps = int(sys.argv[2]) if len(sys.argv) > 2 else 5
 step = float(sys.argv[3]) if len(sys.argv) > 3 else 0.9
 M = mavlink
-POSITION_ONLY = (M.POSITION_TARGET_TYPEMASK_VX_IGNORE | M.POSITION_TARGET_TYPEMASK_VY_IGNORE
-                 | M.POSITION_TARGET_TYPEMASK_VZ_IGNORE | M.POSITION_TARGET_TYPEMASK_AX_IGNORE
-                 | M.POSITION_TARGET_TYPEMASK_AY_IGNORE | M.POSITION_TARGET_TYPEMASK_AZ_IGNORE
-                 | M.POSITION_TARGET_TYPEMASK_YAW_IGNORE
-                 | M.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
 gcs = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=255,
                                  source_component=190)
 t0, n = time.time(), 0
 east = 0.0
 for k in range(steps + 100):              # the walk, then 2 s holding its end
     east = step * min(k, steps)
-    gcs.mav.set_position_target_local_ned_send(
-        int((time.time() - t0) * 1e3), 1, 191, M.MAV_FRAME_LOCAL_NED, POSITION_ONLY,
-        0.0, east, -1.5, 0, 0, 0, 0, 0, 0, 0, 0)      # NED: y is east
+    gcs.mav.send(encode_setpoint(gcs.mav, 1, 191, int((time.time() - t0) * 1e3),
+                                 position_enu_m=(east, 0.0, 1.5)))   # position only
     n += 1
     time.sleep(0.02)
 gcs.mav.command_long_send(1, 191, M.MAV_CMD_NAV_LAND, 0, 0, 0, 0, 0, 0, 0, 0)
